@@ -1,0 +1,8 @@
+"""vmlab: a research testbed for vertex connection and merging (Georgiev et al. 2012)."""
+__version__ = "0.1.0"
+
+from .errors import VmlabError  # noqa: E402
+from .render import Renderer, render  # noqa: E402  (binds vmlab.render to the function, not the module)
+from .scene import builtin_scenes, load_scene  # noqa: E402
+
+__all__ = ["Renderer", "VmlabError", "builtin_scenes", "load_scene", "render", "__version__"]

@@ -1,0 +1,371 @@
+"""Stage 3 of an iteration: trace the camera sub-paths and evaluate every technique.
+
+Per bounce: one batch of closest-hit queries; `camera_hit` completes the MIS
+quantities at the new vertex, adds emission (s = 0) and merging (against the merge
+grid, no rays needed) and counts the shadow rays the vertex needs; `camera_connect`
+fills them (next-event estimation, s = 1, and connections to the vertices of one
+light sub-path, s >= 2) at prefix-sum offsets; one batch of occlusion queries;
+`accumulate` adds the visible ones; `camera_scatter` samples the next ray.
+
+Camera path i belongs to pixel pix[i], and every write goes to that pixel only, so
+the prange loops never write one pixel from two threads.
+
+Equations: the VCM technical report (Georgiev et al. 2012): hit update (34)-(36),
+s = 0 (42)-(43), next-event (44)-(45), connection (40)-(41), merging (38)-(39),
+full weight (37). dVCM at the first camera vertex stands for light tracing (t = 1),
+later ones for connections; the s = 1 term of an emission hit reuses it unmasked.
+"""
+import numba as nb
+import numpy as np
+
+from ..accel import OFFSET_REL
+from ..kernels import bsdf, lights
+from ..kernels.camera import ray_pdf_w, primary_ray
+from ..kernels.sampling import EPS_COSINE
+from ..kernels.rng import rand
+from ..mergegrid import query_buckets
+from .common import layer_index, mis, offset, surface
+from .lightpass import DIMS_PER_VERTEX
+
+INF = 1e30
+
+
+@nb.njit(cache=True, parallel=True)
+def camera_generate(cam, prm, pix, o, d, thr, vcm, vc, vm):
+    """Primary rays through uniformly jittered pixel positions (box filter), tech. rep. (31)-(33)."""
+    w = int(cam[13])
+    for i in nb.prange(pix.shape[0]):
+        p = pix[i]
+        x = (p % w) + rand(prm.seed, prm.iteration, p, 0)
+        y = (p // w) + rand(prm.seed, prm.iteration, p, 1)
+        dx, dy, dz = primary_ray(cam, x, y)
+        o[i, 0], o[i, 1], o[i, 2] = cam[0], cam[1], cam[2]
+        d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
+        thr[i, 0] = thr[i, 1] = thr[i, 2] = 1.0
+        vcm[i] = mis(prm.n_light / ray_pdf_w(cam, dx, dy, dz), prm.beta) * prm.en_lt
+        vc[i] = 0.0
+        vm[i] = 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _add(film, layers, prm, p, k, column, w, cr, cg, cb):
+    """Add a contribution of weight w (cr, cg, cb already weighted) to pixel p and its technique layer."""
+    film[p, 0] += cr
+    film[p, 1] += cg
+    film[p, 2] += cb
+    if k <= prm.layer_max and w > 0.0:
+        li = layer_index(k, column)
+        layers[li, 0, p, 0] += cr
+        layers[li, 0, p, 1] += cg
+        layers[li, 0, p, 2] += cb
+        layers[li, 1, p, 0] += cr / w
+        layers[li, 1, p, 1] += cg / w
+        layers[li, 1, p, 2] += cb / w
+
+
+@nb.njit(cache=True, inline="always")
+def _emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
+    """(r, g, b, weight) of a camera ray that hits or escapes to light l: tech. rep. (42)-(43)."""
+    er, eg, eb, pdf_a, pdf_e = lights.radiance(sc.lights, sc.bounds, l, dx, dy, dz)
+    if er == 0.0 and eg == 0.0 and eb == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if plen == 1:
+        return er, eg, eb, 1.0  # the light seen directly: only s = 0 can build it
+    if prm.en_s0 == 0.0 and not specular:
+        return 0.0, 0.0, 0.0, 0.0
+    pick = sc.light_pmf[l]
+    w_camera = mis(pdf_a * pick, prm.beta) * vcm * prm.en_nee + mis(pdf_e * pick, prm.beta) * vc
+    w = 1.0 / (1.0 + w_camera)
+    return er * w, eg * w, eb * w, w
+
+
+@nb.njit(cache=True, parallel=True)
+def camera_hit(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
+               lv, grid, alive, vp, vn, vmat, nshadow):
+    for i in nb.prange(pix.shape[0]):
+        p = pix[i]
+        nshadow[i] = 0
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        if prim[i] < 0:
+            alive[i] = False
+            bg = sc.background[0]
+            if bg >= 0:
+                er, eg, eb, w = _emission(sc, prm, bg, plen[i], vcm[i], vc[i], spec[i], dx, dy, dz)
+                _add(film, layers, prm, p, plen[i], 0, w, thr[i, 0] * er, thr[i, 1] * eg, thr[i, 2] * eb)
+            continue
+        px, py, pz, nx, ny, nz, m, light = surface(sc, prim[i], o[i, 0], o[i, 1], o[i, 2], dx, dy, dz, t[i],
+                                                   u[i], v[i])
+        cos_hit = abs(nx * dx + ny * dy + nz * dz)
+        # tech. rep. (34)-(36): complete the MIS quantities with the new segment
+        vcm[i] *= mis(t[i] * t[i], prm.beta)
+        inv = 1.0 / mis(max(cos_hit, 1e-300), prm.beta)
+        vcm[i] *= inv
+        vc[i] *= inv
+        vm[i] *= inv
+        if light >= 0:
+            alive[i] = False
+            er, eg, eb, w = _emission(sc, prm, light, plen[i], vcm[i], vc[i], spec[i], dx, dy, dz)
+            _add(film, layers, prm, p, plen[i], 0, w, thr[i, 0] * er, thr[i, 1] * eg, thr[i, 2] * eb)
+            continue
+        if cos_hit < EPS_COSINE or plen[i] >= prm.max_len:
+            alive[i] = False
+            continue
+        wfx, wfy, wfz = -dx, -dy, -dz
+        nx, ny, nz = bsdf.orient_normal(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
+        vp[i, 0], vp[i, 1], vp[i, 2] = px, py, pz
+        vn[i, 0], vn[i, 1], vn[i, 2] = nx, ny, nz
+        vmat[i] = m
+        if bsdf.is_delta(sc.mats, m, nx * wfx + ny * wfy + nz * wfz):
+            continue
+        if prm.en_merge > 0.0:
+            _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm[i], vc[i], vm[i], plen[i],
+                   film, layers, lv, grid)
+            if prm.ppm:
+                alive[i] = False  # PPM merges at the first non-specular camera vertex only
+                continue
+        count = 1 if prm.en_nee > 0.0 else 0
+        if prm.en_conn > 0.0 and lv.path.shape[0] > 0:
+            lp = p % prm.n_light
+            for j in range(lv.start[lp], lv.start[lp + 1]):
+                if lv.plen[j] + 1 + plen[i] > prm.max_len:
+                    break  # a light path's vertices are stored in increasing length
+                count += 1
+        nshadow[i] = count
+
+
+@nb.njit(cache=True, inline="always")
+def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc, vm, plen, film, layers, lv,
+           grid):
+    """Vertex merging with every light vertex within r: tech. rep. (38)-(39), normalised by 1 / (pi r^2 N)."""
+    buckets = np.empty(8, np.int64)
+    nb_ = query_buckets(grid, px, py, pz, buckets)
+    cont_cam = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
+    vcm_m = vcm if plen == 1 else vcm * prm.en_conn
+    for b in range(nb_):
+        for q in range(grid.start[buckets[b]], grid.start[buckets[b] + 1]):
+            j = grid.index[q]
+            k = lv.plen[j] + plen
+            if k > prm.max_len:
+                continue
+            ddx, ddy, ddz = lv.pos[j, 0] - px, lv.pos[j, 1] - py, lv.pos[j, 2] - pz
+            if ddx * ddx + ddy * ddy + ddz * ddz > grid.radius2:
+                continue
+            lwx, lwy, lwz = lv.wi[j, 0], lv.wi[j, 1], lv.wi[j, 2]
+            fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, lwx, lwy, lwz)
+            if fr == 0.0 and fg == 0.0 and fb == 0.0:
+                continue
+            pdf_f *= cont_cam
+            # the reverse pdf continues the light path, so its roulette is the light vertex's
+            lm = lv.mat[j]
+            pdf_r *= bsdf.continuation(sc.mats, lm, lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lwx, lwy, lwz)
+            if prm.ppm:
+                w = 1.0
+            else:
+                w_light = lv.vcm[j] * prm.vc_w + lv.vm[j] * mis(pdf_f, prm.beta)
+                w_camera = vcm_m * prm.vc_w + vm * mis(pdf_r, prm.beta)
+                w = 1.0 / (w_light + 1.0 + w_camera)
+            s = w * prm.vm_norm
+            _add(film, layers, prm, p, k, k + plen, w, s * thr[i, 0] * fr * lv.thr[j, 0],
+                 s * thr[i, 1] * fg * lv.thr[j, 1], s * thr[i, 2] * fb * lv.thr[j, 2])
+
+
+@nb.njit(cache=True, parallel=True)
+def camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nshadow, offsets, prim_eps, lv,
+                   sh_o, sh_d, sh_t, sh_c, sh_w, sh_col):
+    """Fill the shadow rays of next-event estimation (s = 1) and connections (s >= 2)."""
+    for i in nb.prange(pix.shape[0]):
+        if nshadow[i] == 0:
+            continue
+        p = pix[i]
+        j = offsets[i]
+        m = vmat[i]
+        px, py, pz = vp[i, 0], vp[i, 1], vp[i, 2]
+        nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
+        wfx, wfy, wfz = -d[i, 0], -d[i, 1], -d[i, 2]
+        eps = prim_eps[prim[i]]
+        cont = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
+        vcm_m = vcm[i] if plen[i] == 1 else vcm[i] * prm.en_conn
+        if prm.en_nee > 0.0:
+            sh_t[j] = 0.0  # no ray unless filled below
+            sh_w[j] = 0.0
+            sh_col[j] = 1
+            base = DIMS_PER_VERTEX * plen[i]
+            l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, p, base))
+            pick = sc.light_pmf[l]
+            er, eg, eb, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = lights.illuminate(
+                sc.lights, sc.bounds, l, px, py, pz, rand(prm.seed, prm.iteration, p, base + 1),
+                rand(prm.seed, prm.iteration, p, base + 2))
+            if er != 0.0 or eg != 0.0 or eb != 0.0:
+                fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, lx, ly, lz)
+                if fr != 0.0 or fg != 0.0 or fb != 0.0:
+                    pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
+                    pdf_r *= cont
+                    # tech. rep. (44): ratio of solid-angle pdfs at this vertex (the light's terms cancel)
+                    w_light = mis(pdf_f / (pick * pdf_w), prm.beta) * prm.en_s0
+                    # tech. rep. (45)
+                    w_camera = mis(pdf_e * cos_to / (pdf_w * cos_l), prm.beta) * (
+                        prm.vm_w + vcm_m + vc[i] * mis(pdf_r, prm.beta))
+                    w = 1.0 / (w_light + 1.0 + w_camera)
+                    k = w * cos_to / (pick * pdf_w)
+                    ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, lx, ly, lz)
+                    sh_o[j, 0], sh_o[j, 1], sh_o[j, 2] = ox, oy, oz
+                    sh_d[j, 0], sh_d[j, 1], sh_d[j, 2] = lx, ly, lz
+                    # stop short of the light's surface by the spawn offset's relative margin
+                    sh_t[j] = dist * (1.0 - OFFSET_REL) if dist < INF else INF
+                    sh_c[j, 0] = k * er * fr * thr[i, 0]
+                    sh_c[j, 1] = k * eg * fg * thr[i, 1]
+                    sh_c[j, 2] = k * eb * fb * thr[i, 2]
+                    sh_w[j] = w
+                    sh_col[j] = 1
+            j += 1
+        if j == offsets[i + 1]:
+            continue
+        lp = p % prm.n_light
+        for q in range(lv.start[lp], lv.start[lp] + (offsets[i + 1] - j)):
+            sh_t[j] = 0.0
+            sh_w[j] = 0.0
+            sh_col[j] = lv.plen[q] + 1  # s = light vertices incl. the one on the light
+            _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, thr, vcm_m, vc[i], eps, lv,
+                     prim_eps, sh_o, sh_d, sh_t, sh_c, sh_w)
+            j += 1
+
+
+@nb.njit(cache=True, inline="always")
+def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, thr, vcm_m, vc, eps, lv, prim_eps,
+             sh_o, sh_d, sh_t, sh_c, sh_w):
+    """Connect camera vertex i to light vertex q: tech. rep. (40)-(41)."""
+    dx, dy, dz = lv.pos[q, 0] - px, lv.pos[q, 1] - py, lv.pos[q, 2] - pz
+    dist2 = dx * dx + dy * dy + dz * dz
+    dist = np.sqrt(dist2)
+    if dist == 0.0:
+        return
+    dx, dy, dz = dx / dist, dy / dist, dz / dist
+    fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, dx, dy, dz)
+    if fr == 0.0 and fg == 0.0 and fb == 0.0:
+        return
+    cpdf_f *= cont
+    cpdf_r *= cont
+    lm = lv.mat[q]
+    lnx, lny, lnz = lv.n[q, 0], lv.n[q, 1], lv.n[q, 2]
+    lwx, lwy, lwz = lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2]
+    gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate(sc.mats, lm, lnx, lny, lnz, lwx, lwy, lwz, -dx, -dy, -dz)
+    if gr == 0.0 and gg == 0.0 and gb == 0.0:
+        return
+    lcont = bsdf.continuation(sc.mats, lm, lnx, lny, lnz, lwx, lwy, lwz)
+    lpdf_f *= lcont
+    lpdf_r *= lcont
+    geom = cos_l * cos_cam / dist2
+    cpdf_a = cpdf_f * cos_l / dist2
+    lpdf_a = lpdf_f * cos_cam / dist2
+    w_light = mis(cpdf_a, prm.beta) * (prm.vm_w + lv.vcm[q] + lv.vc[q] * mis(lpdf_r, prm.beta))
+    w_camera = mis(lpdf_a, prm.beta) * (prm.vm_w + vcm_m + vc * mis(cpdf_r, prm.beta))
+    w = 1.0 / (w_light + 1.0 + w_camera)
+    k = w * geom
+    ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, dx, dy, dz)
+    # end just before the light vertex, offset to the side the connection arrives from
+    qeps = eps
+    tx, ty, tz = offset(lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2], lnx, lny, lnz, qeps, -dx, -dy, -dz)
+    ex, ey, ez = tx - ox, ty - oy, tz - oz
+    sh_o[j, 0], sh_o[j, 1], sh_o[j, 2] = ox, oy, oz
+    sh_d[j, 0], sh_d[j, 1], sh_d[j, 2] = dx, dy, dz
+    sh_t[j] = ex * dx + ey * dy + ez * dz
+    sh_c[j, 0] = k * fr * gr * thr[i, 0] * lv.thr[q, 0]
+    sh_c[j, 1] = k * fg * gg * thr[i, 1] * lv.thr[q, 1]
+    sh_c[j, 2] = k * fb * gb * thr[i, 2] * lv.thr[q, 2]
+    sh_w[j] = w
+
+
+@nb.njit(cache=True, parallel=True)
+def accumulate(prm, pix, plen, offsets, occluded, sh_c, sh_w, sh_col, film, layers):
+    """Add the unoccluded shadow-ray contributions of each camera path to its own pixel."""
+    for i in nb.prange(pix.shape[0]):
+        p = pix[i]
+        t = plen[i] + 1  # camera vertices incl. the camera
+        for j in range(offsets[i], offsets[i + 1]):
+            if sh_w[j] > 0.0 and not occluded[j]:
+                s = sh_col[j]
+                _add(film, layers, prm, p, s + t - 1, s, sh_w[j], sh_c[j, 0], sh_c[j, 1], sh_c[j, 2])
+
+
+@nb.njit(cache=True, parallel=True)
+def camera_scatter(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, vn, vmat, prim, prim_eps):
+    """Sample the next direction, Russian roulette, tech. rep. (34)-(36) / (53)-(55)."""
+    for i in nb.prange(pix.shape[0]):
+        if not alive[i]:
+            continue
+        p = pix[i]
+        base = DIMS_PER_VERTEX * plen[i]
+        m = vmat[i]
+        nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
+        wfx, wfy, wfz = -d[i, 0], -d[i, 1], -d[i, 2]
+        fr, fg, fb, wx, wy, wz, pdf, cos_out, event = bsdf.sample(
+            sc.mats, m, nx, ny, nz, wfx, wfy, wfz, False, rand(prm.seed, prm.iteration, p, base + 3),
+            rand(prm.seed, prm.iteration, p, base + 4), rand(prm.seed, prm.iteration, p, base + 5))
+        if event == bsdf.EVENT_NONE:
+            alive[i] = False
+            continue
+        specular = event >= bsdf.EVENT_REFLECT
+        pdf_rev = pdf if specular else bsdf.pdf(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, wx, wy, wz, True)
+        cont = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
+        if rand(prm.seed, prm.iteration, p, base + 6) > cont:
+            alive[i] = False
+            continue
+        pdf *= cont
+        pdf_rev *= cont
+        if specular:
+            vcm[i] = 0.0
+            vc[i] *= mis(cos_out, prm.beta)
+            vm[i] *= mis(cos_out, prm.beta)
+        else:
+            vcm_m = vcm[i] if plen[i] == 1 else vcm[i] * prm.en_conn
+            g = mis(cos_out / pdf, prm.beta)
+            r = mis(pdf_rev, prm.beta)
+            vc_new = g * (vc[i] * r + vcm_m + prm.vm_w)
+            vm_new = g * (vm[i] * r + vcm_m * prm.vc_w + 1.0)
+            vcm[i] = mis(1.0 / pdf, prm.beta)  # unmasked: its class depends on the technique that uses it
+            vc[i] = vc_new
+            vm[i] = vm_new
+            spec[i] = False
+        k = cos_out / pdf
+        thr[i, 0] *= fr * k
+        thr[i, 1] *= fg * k
+        thr[i, 2] *= fb * k
+        ox, oy, oz = offset(vp[i, 0], vp[i, 1], vp[i, 2], nx, ny, nz, prim_eps[prim[i]], wx, wy, wz)
+        o[i, 0], o[i, 1], o[i, 2] = ox, oy, oz
+        d[i, 0], d[i, 1], d[i, 2] = wx, wy, wz
+        plen[i] += 1
+
+
+def trace_camera_paths(accel, sc, cam, prm, film, layers, lv, grid):
+    n = prm.n_pixels
+    pix = np.arange(n, dtype=np.int64)
+    o, d, thr = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    vcm, vc, vm = np.empty(n), np.empty(n), np.empty(n)
+    camera_generate(cam, prm, pix, o, d, thr, vcm, vc, vm)
+    spec = np.ones(n, np.bool_)
+    plen = np.ones(n, np.int32)
+    while len(pix):
+        m = len(pix)
+        t, prim, u, v = accel.closest_hit(o, d)
+        alive = np.ones(m, np.bool_)
+        vp, vn, vmat = np.empty((m, 3)), np.empty((m, 3)), np.zeros(m, np.int32)
+        nshadow = np.empty(m, np.int64)
+        camera_hit(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers, lv, grid,
+                   alive, vp, vn, vmat, nshadow)
+        offsets = np.zeros(m + 1, np.int64)
+        np.cumsum(nshadow, out=offsets[1:])
+        total = int(offsets[-1])
+        if total:
+            sh_o, sh_d, sh_t = np.empty((total, 3)), np.empty((total, 3)), np.empty(total)
+            sh_c, sh_w, sh_col = np.empty((total, 3)), np.empty(total), np.empty(total, np.int64)
+            camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nshadow, offsets,
+                           accel.prim_eps, lv, sh_o, sh_d, sh_t, sh_c, sh_w, sh_col)
+            occ = np.ones(total, np.bool_)
+            q = np.flatnonzero(sh_w > 0.0)
+            if len(q):
+                occ[q] = accel.occluded(sh_o[q], sh_d[q], sh_t[q])
+            accumulate(prm, pix, plen, offsets, occ, sh_c, sh_w, sh_col, film, layers)
+        camera_scatter(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, vn, vmat, prim, accel.prim_eps)
+        keep = np.flatnonzero(alive)
+        pix, o, d, thr = pix[keep], o[keep], d[keep], thr[keep]
+        vcm, vc, vm, spec, plen = vcm[keep], vc[keep], vm[keep], spec[keep], plen[keep]

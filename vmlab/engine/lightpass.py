@@ -1,0 +1,254 @@
+"""Stage 1 of an iteration: trace the light sub-paths.
+
+Wavefront: `emit` starts every path; then per bounce the accelerator answers one
+batch of closest-hit queries, `light_hit` updates the MIS quantities at the new
+vertex, stores it (if non-specular) and prepares its connection to the camera
+(light tracing, t = 1), one batch of occlusion queries tests those connections,
+`splat` adds the visible ones to the film, and `light_scatter` samples the next
+ray. Finished paths are compacted away between bounces.
+
+MIS quantities follow the VCM technical report (Georgiev et al. 2012):
+initialisation eqs. (31)-(33), update on hit and scattering eqs. (34)-(36),
+specular scattering eqs. (53)-(55). Technique classes are masked at creation:
+dVCM at the first light vertex stands for next-event estimation (s = 1), later
+ones for connections (s >= 2); dVC's initial term stands for s = 0.
+"""
+from collections import namedtuple
+
+import numba as nb
+import numpy as np
+
+from ..accel import OFFSET_REL
+from ..kernels import bsdf, lights
+from ..kernels.camera import C_F, C_FWD, C_POS, world_to_raster
+from ..kernels.rng import LIGHT_STREAM, rand
+from ..kernels.sampling import EPS_COSINE
+from ..scene.scene import L_AREA, L_TYPE
+from .common import layer_index, mis, offset, surface
+
+LightVertices = namedtuple("LightVertices", [
+    "pos", "n", "wi", "mat", "thr", "plen", "vcm", "vc", "vm", "path", "start"])
+
+DIMS_PER_VERTEX = 8  # rng dimensions reserved per path vertex: a bounce's numbers never depend on others
+
+
+def empty_vertices(n_light):
+    z3 = np.zeros((0, 3))
+    z = np.zeros(0)
+    return LightVertices(z3, z3, z3, np.zeros(0, np.int32), z3, np.zeros(0, np.int32), z, z, z,
+                         np.zeros(0, np.int64), np.zeros(n_light + 1, np.int64))
+
+
+@nb.njit(cache=True, parallel=True)
+def emit(sc, prm, n, o, d, thr, vcm, vc, vm, finite):
+    """Sample each light sub-path's first ray and initialise its MIS quantities (tech. rep. (31)-(33))."""
+    for i in nb.prange(n):
+        path = LIGHT_STREAM + i
+        l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, path, 0))
+        pick = sc.light_pmf[l]
+        r, g, b, ox, oy, oz, dx, dy, dz, pdf_e, pdf_d, cos_l = lights.emit(
+            sc.lights, sc.bounds, l, rand(prm.seed, prm.iteration, path, 1), rand(prm.seed, prm.iteration, path, 2),
+            rand(prm.seed, prm.iteration, path, 3), rand(prm.seed, prm.iteration, path, 4))
+        pdf_e *= pick
+        pdf_d *= pick
+        if int(sc.lights[l, L_TYPE]) == L_AREA:  # leave the emitter's surface (accel.py explains the offset)
+            eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30)
+            ox += eps * dx
+            oy += eps * dy
+            oz += eps * dz
+        o[i, 0], o[i, 1], o[i, 2] = ox, oy, oz
+        d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
+        thr[i, 0], thr[i, 1], thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
+        vcm[i] = mis(pdf_d / pdf_e, prm.beta) * prm.en_nee
+        if lights.is_delta_light(sc.lights, l):
+            vc[i] = 0.0
+        else:
+            used_cos = cos_l if lights.is_finite_light(sc.lights, l) else 1.0
+            vc[i] = mis(used_cos / pdf_e, prm.beta) * prm.en_s0
+        vm[i] = vc[i] * prm.vc_w
+        finite[i] = lights.is_finite_light(sc.lights, l)
+
+
+@nb.njit(cache=True, parallel=True)
+def light_hit(sc, cam, prm, idx, o, d, thr, vcm, vc, vm, plen, finite, t, prim, u, v, prim_eps,
+              alive, store, vp, vn, vmat, lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer):
+    """Process each path's new hit: MIS update, vertex storage, connection to the camera (t = 1)."""
+    for i in nb.prange(idx.shape[0]):
+        store[i] = False
+        lt_pix[i] = -1
+        if prim[i] < 0:
+            alive[i] = False
+            continue
+        px, py, pz, nx, ny, nz, m, light = surface(sc, prim[i], o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1],
+                                                   d[i, 2], t[i], u[i], v[i])
+        if light >= 0:  # lights absorb: they do not reflect (SmallVCM)
+            alive[i] = False
+            continue
+        cos_hit = abs(nx * d[i, 0] + ny * d[i, 1] + nz * d[i, 2])
+        if cos_hit < EPS_COSINE:
+            alive[i] = False
+            continue
+        # tech. rep. (34)-(36), the part known only after tracing; infinite lights' first
+        # segment is in solid angle already (tech. rep. Sec. 5.1)
+        if plen[i] > 1 or finite[i]:
+            vcm[i] *= mis(t[i] * t[i], prm.beta)
+        inv = 1.0 / mis(cos_hit, prm.beta)
+        vcm[i] *= inv
+        vc[i] *= inv
+        vm[i] *= inv
+        wix, wiy, wiz = -d[i, 0], -d[i, 1], -d[i, 2]
+        nx, ny, nz = bsdf.orient_normal(sc.mats, m, nx, ny, nz, wix, wiy, wiz)
+        vp[i, 0], vp[i, 1], vp[i, 2] = px, py, pz
+        vn[i, 0], vn[i, 1], vn[i, 2] = nx, ny, nz
+        vmat[i] = m
+        delta = bsdf.is_delta(sc.mats, m, nx * wix + ny * wiy + nz * wiz)
+        if not delta:
+            store[i] = prm.en_conn > 0.0 or prm.en_merge > 0.0
+            if prm.en_lt > 0.0:
+                _connect_to_camera(sc, cam, prm, i, px, py, pz, nx, ny, nz, m, wix, wiy, wiz, thr, vcm[i], vc[i],
+                                   plen[i], prim_eps[prim[i]], lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer)
+        if plen[i] + 2 > prm.max_len:  # the next vertex could make no path short enough
+            alive[i] = False
+
+
+@nb.njit(cache=True, inline="always")
+def _connect_to_camera(sc, cam, prm, i, px, py, pz, nx, ny, nz, m, wix, wiy, wiz, thr, vcm, vc, plen, eps,
+                       lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer):
+    """Light tracing (t = 1), tech. rep. (46)-(47): weight against every technique with more camera vertices."""
+    dx, dy, dz = cam[C_POS] - px, cam[C_POS + 1] - py, cam[C_POS + 2] - pz
+    cos_cam = -(cam[C_FWD] * dx + cam[C_FWD + 1] * dy + cam[C_FWD + 2] * dz)
+    if cos_cam <= 0.0:
+        return
+    x, y, inside = world_to_raster(cam, px, py, pz)
+    if not inside:
+        return
+    dist2 = dx * dx + dy * dy + dz * dz
+    dist = np.sqrt(dist2)
+    dx, dy, dz = dx / dist, dy / dist, dz / dist
+    cos_cam /= dist
+    fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wix, wiy, wiz, dx, dy, dz)
+    if fr == 0.0 and fg == 0.0 and fb == 0.0:
+        return
+    pdf_r *= bsdf.continuation(sc.mats, m, nx, ny, nz, wix, wiy, wiz)
+    # image-plane (unit pixel area) density -> surface area density at the vertex
+    r_img = cam[C_F] / cos_cam
+    image_to_surface = r_img * r_img / cos_cam * cos_to_cam / dist2
+    w_light = mis(image_to_surface / prm.n_light, prm.beta) * (prm.vm_w + vcm + vc * mis(pdf_r, prm.beta))
+    w = 1.0 / (1.0 + w_light)
+    k = image_to_surface / prm.n_light
+    cu_r, cu_g, cu_b = thr[i, 0] * fr * k, thr[i, 1] * fg * k, thr[i, 2] * fb * k
+    ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, dx, dy, dz)
+    lt_o[i, 0], lt_o[i, 1], lt_o[i, 2] = ox, oy, oz
+    lt_d[i, 0], lt_d[i, 1], lt_d[i, 2] = dx, dy, dz
+    lt_t[i] = dist
+    lt_c[i, 0], lt_c[i, 1], lt_c[i, 2] = w * cu_r, w * cu_g, w * cu_b
+    lt_cu[i, 0], lt_cu[i, 1], lt_cu[i, 2] = cu_r, cu_g, cu_b
+    lt_pix[i] = min(int(y), int(cam[14]) - 1) * int(cam[13]) + min(int(x), int(cam[13]) - 1)
+    k_len = plen + 1
+    lt_layer[i] = layer_index(k_len, k_len) if k_len <= prm.layer_max else -1
+
+
+@nb.njit(cache=True)
+def splat(film, layers, lt_c, lt_cu, lt_pix, lt_layer, occluded):
+    """Add visible light-tracing contributions. Serial: many paths may land on one pixel."""
+    for i in range(lt_pix.shape[0]):
+        p = lt_pix[i]
+        if p < 0 or occluded[i]:
+            continue
+        for c in range(3):
+            film[p, c] += lt_c[i, c]
+        if lt_layer[i] >= 0:
+            for c in range(3):
+                layers[lt_layer[i], 0, p, c] += lt_c[i, c]
+                layers[lt_layer[i], 1, p, c] += lt_cu[i, c]
+
+
+@nb.njit(cache=True, parallel=True)
+def light_scatter(sc, prm, idx, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vmat, prim, prim_eps):
+    """Sample the next direction, Russian roulette, tech. rep. (34)-(36) / (53)-(55) before the next hit."""
+    for i in nb.prange(idx.shape[0]):
+        if not alive[i]:
+            continue
+        path = LIGHT_STREAM + idx[i]
+        base = DIMS_PER_VERTEX * plen[i]
+        m = vmat[i]
+        nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
+        wix, wiy, wiz = -d[i, 0], -d[i, 1], -d[i, 2]
+        fr, fg, fb, wx, wy, wz, pdf, cos_out, event = bsdf.sample(
+            sc.mats, m, nx, ny, nz, wix, wiy, wiz, True, rand(prm.seed, prm.iteration, path, base + 3),
+            rand(prm.seed, prm.iteration, path, base + 4), rand(prm.seed, prm.iteration, path, base + 5))
+        if event == bsdf.EVENT_NONE:
+            alive[i] = False
+            continue
+        specular = event >= bsdf.EVENT_REFLECT
+        pdf_rev = pdf if specular else bsdf.pdf(sc.mats, m, nx, ny, nz, wix, wiy, wiz, wx, wy, wz, True)
+        cont = bsdf.continuation(sc.mats, m, nx, ny, nz, wix, wiy, wiz)
+        if rand(prm.seed, prm.iteration, path, base + 6) > cont:
+            alive[i] = False
+            continue
+        pdf *= cont
+        pdf_rev *= cont
+        if specular:  # tech. rep. (53)-(55): pdf_fwd = pdf_rev cancels
+            vcm[i] = 0.0
+            vc[i] *= mis(cos_out, prm.beta)
+            vm[i] *= mis(cos_out, prm.beta)
+        else:
+            g = mis(cos_out / pdf, prm.beta)
+            r = mis(pdf_rev, prm.beta)
+            vc_new = g * (vc[i] * r + vcm[i] + prm.vm_w)
+            vm_new = g * (vm[i] * r + vcm[i] * prm.vc_w + 1.0)
+            vcm[i] = mis(1.0 / pdf, prm.beta) * prm.en_conn
+            vc[i] = vc_new
+            vm[i] = vm_new
+        k = cos_out / pdf
+        thr[i, 0] *= fr * k
+        thr[i, 1] *= fg * k
+        thr[i, 2] *= fb * k
+        ox, oy, oz = offset(vp[i, 0], vp[i, 1], vp[i, 2], vn[i, 0], vn[i, 1], vn[i, 2], prim_eps[prim[i]], wx, wy, wz)
+        o[i, 0], o[i, 1], o[i, 2] = ox, oy, oz
+        d[i, 0], d[i, 1], d[i, 2] = wx, wy, wz
+        plen[i] += 1
+
+
+def trace_light_paths(accel, sc, cam, prm, film, layers):
+    """Trace prm.n_light light sub-paths; splat light tracing; return the stored LightVertices."""
+    n = prm.n_light
+    idx = np.arange(n, dtype=np.int64)
+    o, d, thr = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    vcm, vc, vm = np.empty(n), np.empty(n), np.empty(n)
+    finite = np.empty(n, np.bool_)
+    emit(sc, prm, n, o, d, thr, vcm, vc, vm, finite)
+    plen = np.ones(n, np.int32)
+    chunks = []
+    while len(idx):
+        m = len(idx)
+        t, prim, u, v = accel.closest_hit(o, d)
+        alive = np.ones(m, np.bool_)
+        store = np.empty(m, np.bool_)
+        vp, vn, vmat = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.int32)
+        lt_o, lt_d, lt_t = np.empty((m, 3)), np.empty((m, 3)), np.empty(m)
+        lt_c, lt_cu = np.empty((m, 3)), np.empty((m, 3))
+        lt_pix, lt_layer = np.empty(m, np.int64), np.empty(m, np.int64)
+        light_hit(sc, cam, prm, idx, o, d, thr, vcm, vc, vm, plen, finite, t, prim, u, v, accel.prim_eps,
+                  alive, store, vp, vn, vmat, lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer)
+        s = np.flatnonzero(store)
+        if len(s):
+            chunks.append((vp[s], vn[s], -d[s], vmat[s], thr[s].copy(), plen[s].copy(), vcm[s].copy(),
+                           vc[s].copy(), vm[s].copy(), idx[s]))
+        c = np.flatnonzero(lt_pix >= 0)
+        if len(c):
+            occ = np.zeros(m, np.bool_)
+            occ[c] = accel.occluded(lt_o[c], lt_d[c], lt_t[c])
+            splat(film, layers, lt_c, lt_cu, lt_pix, lt_layer, occ)
+        light_scatter(sc, prm, idx, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vmat, prim, accel.prim_eps)
+        keep = np.flatnonzero(alive)
+        idx, o, d, thr = idx[keep], o[keep], d[keep], thr[keep]
+        vcm, vc, vm, plen, finite = vcm[keep], vc[keep], vm[keep], plen[keep], finite[keep]
+    if not chunks:
+        return empty_vertices(n)
+    cols = [np.concatenate(c) for c in zip(*chunks)]
+    order = np.argsort(cols[-1], kind="stable")  # by path; within a path, by length (bounce order)
+    cols = [np.ascontiguousarray(c[order]) for c in cols]
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(cols[-1], minlength=n), out=start[1:])
+    return LightVertices(*cols, start)

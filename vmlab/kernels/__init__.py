@@ -1,0 +1,1 @@
+"""@njit kernels only: arrays and scalars in, arrays and scalars out. No Python objects."""

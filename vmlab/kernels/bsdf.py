@@ -1,0 +1,190 @@
+"""Materials as one SmallVCM-style BSDF: diffuse + Phong + mirror lobes, plus refraction (ior > 0).
+
+A vertex's BSDF is (material row m, unit normal n, unit direction w_fix). w_fix points to
+the previous vertex of the sub-path that reached it; w_gen is the direction being
+evaluated or sampled. `from_light` is True on light sub-paths: it selects the adjoint
+BSDF (radiance is scaled by (eta_fix / eta_gen)^2 across refraction only for camera
+sub-paths; Veach 1997, Sec. 5.2).
+
+Every non-refractive material is two-sided: `orient_normal` flips n to w_fix's side.
+Refractive materials keep the outward normal so the side tells inside from outside.
+
+Evaluate returns f (no cosine), |cos(n, w_gen)|, and the forward (w_fix -> w_gen) and
+reverse (w_gen -> w_fix) solid-angle pdfs of the lobes that `sample` can produce. The
+component selection probabilities are luminance albedos (SmallVCM `GetComponentProbabilities`).
+"""
+import math
+
+import numba as nb
+
+from ..scene.scene import M_EXP, M_IOR, M_KD, M_KM, M_KS
+from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, power_cosine_hemisphere, power_cosine_pdf, to_world
+
+EPS_PHONG = 1e-3
+
+EVENT_NONE, EVENT_DIFFUSE, EVENT_PHONG, EVENT_REFLECT, EVENT_REFRACT = 0, 1, 2, 3, 4
+
+
+@nb.njit(cache=True, inline="always")
+def _lum(r, g, b):
+    return 0.212671 * r + 0.715160 * g + 0.072169 * b
+
+
+@nb.njit(cache=True)
+def fresnel_dielectric(cos_inc, ior):
+    """Unpolarised Fresnel reflectance; cos_inc < 0 means arriving from inside (eta_int = ior)."""
+    if ior < 0.0:
+        return 1.0
+    if cos_inc < 0.0:
+        cos_inc = -cos_inc
+        eta = ior
+    else:
+        eta = 1.0 / ior
+    sin_t2 = eta * eta * (1.0 - cos_inc * cos_inc)
+    if sin_t2 >= 1.0:
+        return 1.0
+    cos_t = math.sqrt(1.0 - sin_t2)
+    t1 = eta * cos_t
+    r_par = (cos_inc - t1) / (cos_inc + t1)
+    t2 = eta * cos_inc
+    r_perp = (t2 - cos_t) / (t2 + cos_t)
+    return 0.5 * (r_par * r_par + r_perp * r_perp)
+
+
+@nb.njit(cache=True)
+def orient_normal(mats, m, nx, ny, nz, wx, wy, wz):
+    """Two-sided materials: the normal on w_fix's side. Refractive ones keep the outward normal."""
+    if mats[m, M_IOR] < 0.0 and nx * wx + ny * wy + nz * wz < 0.0:
+        return -nx, -ny, -nz
+    return nx, ny, nz
+
+
+@nb.njit(cache=True)
+def lobe_probabilities(mats, m, cos_fix):
+    """(p_diffuse, p_phong, p_reflect, p_refract, continuation, fresnel R) at a vertex.
+
+    The continuation (Russian roulette) probability is the largest channel of the
+    total reflectance, so throughput never grows (SmallVCM)."""
+    ior = mats[m, M_IOR]
+    R = fresnel_dielectric(cos_fix, ior)
+    ad = _lum(mats[m, M_KD], mats[m, M_KD + 1], mats[m, M_KD + 2])
+    ap = _lum(mats[m, M_KS], mats[m, M_KS + 1], mats[m, M_KS + 2])
+    ar = R * _lum(mats[m, M_KM], mats[m, M_KM + 1], mats[m, M_KM + 2])
+    at = (1.0 - R) if ior > 0.0 else 0.0
+    total = ad + ap + ar + at
+    if total < 1e-9:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, R
+    cont = 0.0
+    for c in range(3):
+        cont = max(cont, mats[m, M_KD + c] + mats[m, M_KS + c] + R * mats[m, M_KM + c])
+    cont = min(1.0, max(0.0, cont + at))
+    return ad / total, ap / total, ar / total, at / total, cont, R
+
+
+@nb.njit(cache=True)
+def is_delta(mats, m, cos_fix):
+    """True when the vertex scatters only specularly (no connection or merging possible)."""
+    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix)
+    return pd == 0.0 and pp == 0.0
+
+
+@nb.njit(cache=True)
+def continuation(mats, m, nx, ny, nz, wfx, wfy, wfz):
+    return lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz)[4]
+
+
+@nb.njit(cache=True)
+def evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
+    """(f_r, f_g, f_b, |cos_gen|, pdf_forward, pdf_reverse) for the non-specular lobes."""
+    cos_fix = nx * wfx + ny * wfy + nz * wfz
+    cos_gen = nx * wgx + ny * wgy + nz * wgz
+    if cos_fix * cos_gen <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix)
+    fr = fg = fb = 0.0
+    pdf_f = pdf_r = 0.0
+    if pd > 0.0:
+        fr += mats[m, M_KD] * INV_PI
+        fg += mats[m, M_KD + 1] * INV_PI
+        fb += mats[m, M_KD + 2] * INV_PI
+        pdf_f += pd * abs(cos_gen) * INV_PI
+        pdf_r += pd * abs(cos_fix) * INV_PI
+    if pp > 0.0:
+        # Phong lobe about the mirror direction of w_fix: rho (n+2)/(2 pi) max(0, <r, w_gen>)^n
+        rx, ry, rz = 2.0 * cos_fix * nx - wfx, 2.0 * cos_fix * ny - wfy, 2.0 * cos_fix * nz - wfz
+        dot_r = rx * wgx + ry * wgy + rz * wgz
+        if dot_r > EPS_PHONG:
+            e = mats[m, M_EXP]
+            lobe = (e + 2.0) * 0.5 * INV_PI * dot_r ** e
+            fr += mats[m, M_KS] * lobe
+            fg += mats[m, M_KS + 1] * lobe
+            fb += mats[m, M_KS + 2] * lobe
+            p = pp * power_cosine_pdf(dot_r, e)  # symmetric in w_fix and w_gen
+            pdf_f += p
+            pdf_r += p
+    return fr, fg, fb, abs(cos_gen), pdf_f, pdf_r
+
+
+@nb.njit(cache=True)
+def pdf(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, reverse):
+    """Solid-angle pdf of sampling w_gen from w_fix (or w_fix from w_gen if reverse), non-specular lobes."""
+    r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+    return r[5] if reverse else r[4]
+
+
+@nb.njit(cache=True)
+def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
+    """Sample w_gen. Returns (f_r, f_g, f_b, wgx, wgy, wgz, pdf, |cos_gen|, event).
+
+    f is the BSDF value (specular lobes pre-divided by |cos_gen|, so that
+    f |cos| / pdf is the lobe's weight); pdf includes the lobe selection
+    probability; event is EVENT_NONE when nothing was sampled."""
+    cos_fix = nx * wfx + ny * wfy + nz * wfz
+    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix)
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EVENT_NONE)
+    if u3 < pd + pp:
+        if u3 < pd:
+            lx, ly, lz = cosine_hemisphere(u1, u2)
+            if cos_fix < 0.0:
+                lz = -lz
+            wgx, wgy, wgz = to_world(lx, ly, lz, nx, ny, nz)
+            event = EVENT_DIFFUSE
+        else:
+            rx, ry, rz = 2.0 * cos_fix * nx - wfx, 2.0 * cos_fix * ny - wfy, 2.0 * cos_fix * nz - wfz
+            lx, ly, lz = power_cosine_hemisphere(u1, u2, mats[m, M_EXP])
+            wgx, wgy, wgz = to_world(lx, ly, lz, rx, ry, rz)
+            event = EVENT_PHONG
+        fr, fg, fb, c, pdf_f, pdf_r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+        if pdf_f <= 0.0 or c < EPS_COSINE:
+            return zero
+        return fr, fg, fb, wgx, wgy, wgz, pdf_f, c, event
+    if u3 < pd + pp + pr:
+        wgx, wgy, wgz = 2.0 * cos_fix * nx - wfx, 2.0 * cos_fix * ny - wfy, 2.0 * cos_fix * nz - wfz
+        c = abs(cos_fix)
+        if c < EPS_COSINE:
+            return zero
+        k = R / c
+        return (k * mats[m, M_KM], k * mats[m, M_KM + 1], k * mats[m, M_KM + 2], wgx, wgy, wgz, pr, c,
+                EVENT_REFLECT)
+    if pt <= 0.0:
+        return zero
+    ior = mats[m, M_IOR]
+    if cos_fix < 0.0:  # inside the medium, leaving it
+        eta, ci, sign = ior, -cos_fix, -1.0
+    else:
+        eta, ci, sign = 1.0 / ior, cos_fix, 1.0
+    sin_t2 = eta * eta * (1.0 - ci * ci)
+    if sin_t2 >= 1.0:
+        return zero  # total internal reflection: R = 1 so pt = 0; kept for safety
+    ct = math.sqrt(1.0 - sin_t2)
+    # w_gen = -eta w_fix + (eta cos_i - cos_t) n, on the far side of the surface
+    a = eta * ci - ct
+    wgx = -eta * wfx + sign * a * nx
+    wgy = -eta * wfy + sign * a * ny
+    wgz = -eta * wfz + sign * a * nz
+    if ct < EPS_COSINE:
+        return zero
+    k = (1.0 - R) / ct
+    if not from_light:
+        k *= eta * eta  # radiance compresses entering a denser medium
+    return k, k, k, wgx, wgy, wgz, pt, ct, EVENT_REFRACT

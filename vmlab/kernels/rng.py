@@ -1,0 +1,32 @@
+"""Counter-based random numbers: u = hash(seed, iteration, path, dimension).
+
+A sample depends only on those four integers, never on which thread or process
+draws it, so images are identical for any thread, chunk or worker count.
+The hash is two rounds of the splitmix64 finaliser (Steele et al. 2014).
+"""
+import numba as nb
+import numpy as np
+
+LIGHT_STREAM = 1 << 40  # light sub-path p draws from stream LIGHT_STREAM + p; camera paths from p
+
+_K1 = np.uint64(0x9E3779B97F4A7C15)
+_K2 = np.uint64(0xD1B54A32D192ED03)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_INV53 = 1.0 / 9007199254740992.0
+
+
+@nb.njit(cache=True, inline="always")
+def _mix(z):
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@nb.njit(cache=True)
+def rand(seed, iteration, path, dim):
+    """Uniform float64 in [0, 1) for (seed, iteration, path, dimension)."""
+    a = _mix(np.uint64(seed) * _K1 + np.uint64(iteration))
+    b = _mix(a ^ (np.uint64(path) * _K2 + np.uint64(dim)))
+    return float(b >> _S11) * _INV53

@@ -1,0 +1,150 @@
+"""The scene as flat arrays: what every kernel sees.
+
+Kernels receive a `SceneArrays` named tuple of numpy arrays (numba types it as
+a tuple, so it can be cached); they never see a Python object.
+"""
+from collections import namedtuple
+
+import numpy as np
+
+# Material columns (one row per material). A material is a SmallVCM-style
+# combination of lobes: diffuse + Phong + mirror, and refraction when ior > 0.
+M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
+MATERIAL_WIDTH = 11
+
+# Light types and columns (one row per light; an area light is one triangle).
+L_AREA, L_POINT, L_DIRECTIONAL, L_BACKGROUND = 0, 1, 2, 3
+LIGHT_TYPE_NAMES = {L_AREA: "area", L_POINT: "point", L_DIRECTIONAL: "directional", L_BACKGROUND: "background"}
+# 0 type | 1-3 radiance (area, background), intensity (point), irradiance (directional)
+# 4-6 p0 (area) or position (point) | 7-9 e1 (area) or travel direction (directional)
+# 10-12 e2 (area) | 13-15 unit normal (area) | 16 area (area)
+L_TYPE, L_E, L_P, L_E1, L_E2, L_N, L_AREA_COL = 0, 1, 4, 7, 10, 13, 16
+LIGHT_WIDTH = 17
+
+SceneArrays = namedtuple(
+    "SceneArrays",
+    [
+        "tri_v",       # (T, 3, 3) float64 triangle corners
+        "tri_mat",     # (T,) int32 material row
+        "tri_light",   # (T,) int32 light row, -1 if the triangle does not emit
+        "sph",         # (S, 4) float64 centre xyz, radius
+        "sph_mat",     # (S,) int32
+        "mats",        # (M, MATERIAL_WIDTH) float64
+        "lights",      # (L, LIGHT_WIDTH) float64
+        "light_pmf",   # (L,) float64 selection probability (proportional to power)
+        "light_cdf",   # (L,) float64
+        "bounds",      # (4,) float64 bounding-sphere centre xyz, radius
+        "background",  # (1,) int32 light row of the background light, -1 if none
+    ],
+)
+
+
+def luminance(rgb):
+    rgb = np.asarray(rgb, dtype=np.float64)
+    return 0.212671 * rgb[0] + 0.715160 * rgb[1] + 0.072169 * rgb[2]
+
+
+class Scene:
+    """A loaded scene: geometry, materials, lights and camera, plus the arrays kernels use."""
+
+    def __init__(self, name, source, camera, material_names, mats, tri_v, tri_mat, tri_emission,
+                 sph, sph_mat, point_lights, directional_lights, background):
+        self.name = name
+        self.source = source              # the file it was loaded from (or None)
+        self.camera = camera              # dict: position, forward, up, fov (degrees, horizontal)
+        self.material_names = list(material_names)
+        tri_v = np.asarray(tri_v, np.float64).reshape(-1, 3, 3)
+        sph = np.asarray(sph, np.float64).reshape(-1, 4)
+        self.bounds = self._bounding_sphere(tri_v, sph, point_lights)
+
+        rows, tri_light = [], np.full(len(tri_v), -1, np.int32)
+        for i, e in enumerate(tri_emission):
+            if e is None:
+                continue
+            p0, p1, p2 = tri_v[i]
+            e1, e2 = p1 - p0, p2 - p0
+            c = np.cross(e1, e2)
+            area = 0.5 * np.linalg.norm(c)
+            if area <= 0:
+                continue
+            row = np.zeros(LIGHT_WIDTH)
+            row[L_TYPE] = L_AREA
+            row[L_E:L_E + 3], row[L_P:L_P + 3] = e, p0
+            row[L_E1:L_E1 + 3], row[L_E2:L_E2 + 3] = e1, e2
+            row[L_N:L_N + 3], row[L_AREA_COL] = c / np.linalg.norm(c), area
+            tri_light[i] = len(rows)
+            rows.append(row)
+        for pos, intensity in point_lights:
+            row = np.zeros(LIGHT_WIDTH)
+            row[L_TYPE], row[L_E:L_E + 3], row[L_P:L_P + 3] = L_POINT, intensity, pos
+            rows.append(row)
+        for direction, irradiance in directional_lights:
+            row = np.zeros(LIGHT_WIDTH)
+            d = np.asarray(direction, np.float64)
+            row[L_TYPE], row[L_E:L_E + 3], row[L_E1:L_E1 + 3] = L_DIRECTIONAL, irradiance, d / np.linalg.norm(d)
+            rows.append(row)
+        bg = -1
+        if background is not None:
+            row = np.zeros(LIGHT_WIDTH)
+            row[L_TYPE], row[L_E:L_E + 3] = L_BACKGROUND, background
+            bg = len(rows)
+            rows.append(row)
+        lights = np.array(rows, np.float64).reshape(-1, LIGHT_WIDTH)
+        power = np.array([self._power(r) for r in lights])
+        if len(lights) and power.sum() > 0:
+            pmf = power / power.sum()
+        else:
+            pmf = np.zeros(len(lights))
+        self.light_power = power
+        self.arrays = SceneArrays(
+            tri_v=tri_v, tri_mat=np.asarray(tri_mat, np.int32).reshape(-1), tri_light=tri_light,
+            sph=sph, sph_mat=np.asarray(sph_mat, np.int32).reshape(-1),
+            mats=np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH),
+            lights=lights, light_pmf=pmf, light_cdf=np.cumsum(pmf),
+            bounds=self.bounds, background=np.array([bg], np.int32),
+        )
+
+    @staticmethod
+    def _bounding_sphere(tri_v, sph, point_lights):
+        """Centre and radius of the sphere around the bounding box of all geometry (SmallVCM's scene sphere)."""
+        pts = [tri_v.reshape(-1, 3)]
+        if len(sph):
+            pts += [sph[:, :3] - sph[:, 3:4], sph[:, :3] + sph[:, 3:4]]
+        pts += [np.asarray(p, np.float64).reshape(1, 3) for p, _ in point_lights]
+        pts = np.concatenate(pts)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        return np.concatenate([(lo + hi) / 2, [np.linalg.norm(hi - lo) / 2]])
+
+    def _power(self, row):
+        """Emitted power (luminance) used for light selection; any positive choice is unbiased.
+
+        area: pi * A * L (one-sided Lambertian emitter); point: 4 pi I;
+        directional: E * pi R^2 (the flux through the scene's bounding disc);
+        background: pi L * 4 pi R^2 (the flux a constant environment sends into the bounding sphere).
+        """
+        lum = luminance(row[L_E:L_E + 3])
+        R = self.bounds[3]
+        t = int(row[L_TYPE])
+        if t == L_AREA:
+            return np.pi * row[L_AREA_COL] * lum
+        if t == L_POINT:
+            return 4 * np.pi * lum
+        if t == L_DIRECTIONAL:
+            return np.pi * R * R * lum
+        return 4 * np.pi * np.pi * R * R * lum
+
+    @property
+    def n_triangles(self):
+        return len(self.arrays.tri_v)
+
+    @property
+    def n_spheres(self):
+        return len(self.arrays.sph)
+
+    def describe(self):
+        kinds = {}
+        for r in self.arrays.lights:
+            n = LIGHT_TYPE_NAMES[int(r[L_TYPE])]
+            kinds[n] = kinds.get(n, 0) + 1
+        lights = ", ".join(f"{v} {k}" for k, v in kinds.items()) or "no lights"
+        return f"{self.n_triangles} triangles, {self.n_spheres} spheres, {lights}"
