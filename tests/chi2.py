@@ -54,29 +54,48 @@ def frame_from_axis(axis):
 class SphericalDomain:
     """Unit directions, parameterised by (z = cos theta, phi) in the frame `frame` (rows s, t, n).
 
-    dA = dz dphi, so cells of a regular (z, phi) grid have equal solid angle. `z_range`
-    restricts the domain to a cap (or band) about n; directions outside count as "rest".
-    Points are (k, 3) arrays of world-space directions."""
+    dA = dz dphi, so cells of a regular (z, phi) grid have equal solid angle. `z_range` and
+    `phi_range` restrict the domain to a band or a patch; directions outside count as
+    "rest". Points are (k, 3) arrays of world-space directions."""
 
-    periodic_v = True
-
-    def __init__(self, frame=None, z_range=(-1.0, 1.0)):
+    def __init__(self, frame=None, z_range=(-1.0, 1.0), phi_range=(0.0, 2.0 * math.pi)):
         self.frame = np.eye(3) if frame is None else np.asarray(frame, np.float64)
-        self.bounds = ((float(z_range[0]), float(z_range[1])), (0.0, 2.0 * math.pi))
+        self.bounds = ((float(z_range[0]), float(z_range[1])), (float(phi_range[0]), float(phi_range[1])))
+        self.periodic_v = phi_range[0] <= 0.0 and phi_range[1] >= 2.0 * math.pi
+
+    @classmethod
+    def enclosing(cls, directions, margin=0.05):
+        """A (z, phi) patch around a small set of directions (e.g. the outline of a light seen
+        from a receiver), in a frame whose pole is perpendicular to their mean and whose
+        phi = pi points along it, so the patch sits on the equator where cells are nearly square."""
+        d = np.asarray(directions, np.float64)
+        m = d.mean(axis=0)
+        m /= np.linalg.norm(m)
+        pole = frame_from_axis(m)[0]
+        x = -m
+        frame = np.array([x, np.cross(pole, x), pole])
+        dom = cls(frame)
+        z, phi = dom.to_params(d)
+        (z0, z1), (p0, p1) = (z.min(), z.max()), (phi.min(), phi.max())
+        dz, dp = margin * (z1 - z0), margin * (p1 - p0)
+        return cls(frame, (max(-1.0, z0 - dz), min(1.0, z1 + dz)), (p0 - dp, p1 + dp))
 
     def to_params(self, points):
-        local = np.asarray(points, np.float64) @ self.frame.T
-        norm = np.linalg.norm(local, axis=1)
+        p = np.asarray(points, np.float64)
+        F = self.frame
+        x, y, z = (p[:, 0] * F[k, 0] + p[:, 1] * F[k, 1] + p[:, 2] * F[k, 2] for k in range(3))
         with np.errstate(invalid="ignore", divide="ignore"):
-            z = local[:, 2] / norm
-        phi = np.mod(np.arctan2(local[:, 1], local[:, 0]), 2.0 * math.pi)
-        return z, phi
+            z = z / np.sqrt(x * x + y * y + z * z)
+        return z, np.mod(np.arctan2(y, x), 2.0 * math.pi)
 
     def from_params(self, z, phi):
         r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-        local = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-        return local @ self.frame, np.ones_like(z)
-
+        x, y = r * np.cos(phi), r * np.sin(phi)
+        F = self.frame
+        out = np.empty((len(z), 3))
+        for k in range(3):
+            out[:, k] = x * F[0, k] + y * F[1, k] + z * F[2, k]
+        return out, np.ones_like(z)
 
 class PlanarDomain:
     """A rectangle of the plane, points (k, 2); the identity map."""
@@ -92,6 +111,29 @@ class PlanarDomain:
 
     def from_params(self, u, v):
         return np.stack([u, v], axis=1), np.ones_like(u)
+
+
+class TriangleDomain:
+    """Barycentrics (b1, b2), b1, b2 >= 0, b1 + b2 <= 1 (points (k, 2)), charted by the square
+    (s, t) = ((1 - b1)^2, b2 / (1 - b1)): b = (1 - sqrt(s), t sqrt(s)) has the constant
+    Jacobian 1/2, so cells are equal-area and the triangle's edges are cell boundaries (no
+    pdf discontinuity inside the domain for a pdf supported on the whole triangle)."""
+
+    periodic_v = False
+    bounds = ((0.0, 1.0), (0.0, 1.0))
+
+    def to_params(self, points):
+        b = np.asarray(points, np.float64)
+        r = 1.0 - b[:, 0]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.where(r > 0, b[:, 1] / np.where(r > 0, r, 1.0), 0.0)
+        # points outside the triangle map outside the square (or to NaN): they count as rest
+        t = np.where((b[:, 0] < 0) | (b[:, 1] < 0), -1.0, t)
+        return r * r * np.sign(r), t
+
+    def from_params(self, s, t):
+        r = np.sqrt(s)
+        return np.stack([1.0 - r, t * r], axis=1), np.full_like(s, 0.5)
 
 
 class DiscDomain:
@@ -137,64 +179,104 @@ def histogram(points, domain, res, n_total=None):
     return counts, float(n_total - ok.sum())
 
 
-def _cell_integrals(pdf, domain, u_lo, v_lo, du, dv, xs, ws):
-    """Integral of pdf over the cells with lower corners (u_lo, v_lo), nodes xs/weights ws on [0, 1]."""
-    xu, xv = np.meshgrid(xs, xs, indexing="ij")
-    wuv = np.outer(ws, ws).ravel()
+def _simpson_weights(m):
+    w = np.ones(m + 1)
+    w[1:-1:2], w[2:-1:2] = 4.0, 2.0
+    return w / (3.0 * m)
+
+
+def _box_integrals(pdf, domain, u_lo, v_lo, du, dv, m):
+    """Composite-Simpson integrals (m intervals a side, m even) of pdf over boxes with lower
+    corners (u_lo, v_lo); the same with m / 2 intervals on every other node (an error
+    estimate; None when m = 2), and the (m + 1)^2 node values of each box."""
+    x = np.linspace(0.0, 1.0, m + 1)
+    xu, xv = np.meshgrid(x, x, indexing="ij")
     u = (u_lo[:, None] + xu.ravel()[None, :] * du).ravel()
     v = (v_lo[:, None] + xv.ravel()[None, :] * dv).ravel()
     pts, jac = domain.from_params(u, v)
     vals = np.asarray(pdf(pts), np.float64).reshape(len(u_lo), -1)
-    jac = jac.reshape(len(u_lo), -1)
     if np.any(~np.isfinite(vals)) or np.any(vals < 0):
         raise ValueError("pdf returned a negative or non-finite value")
-    return (vals * jac * wuv[None, :]).sum(axis=1) * du * dv, vals
+    f = (vals * jac.reshape(len(u_lo), -1)).reshape(len(u_lo), m + 1, m + 1)
+    w = _simpson_weights(m)
+    fine = np.einsum("kij,i,j->k", f, w, w) * du * dv
+    coarse = None
+    if m > 2:
+        w2 = _simpson_weights(m // 2)
+        coarse = np.einsum("kij,i,j->k", f[:, ::2, ::2], w2, w2) * du * dv
+    return fine, coarse, vals
 
 
-def integrate_pdf(pdf, domain, res, order=4, refine=24):
+_NEIGHBOURS = [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if a or b]
+
+
+def _neighbour_differs(gi, gj, status, n_u, n_v, periodic_v):
+    """For boxes at integer grid positions (gi, gj) of an n_u x n_v grid: does any of the eight
+    neighbours that is also in the set have a different status?"""
+    keys = gi * n_v + gj
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    out = np.zeros(len(gi), bool)
+    for a, b in _NEIGHBOURS:
+        ni, nj = gi + a, gj + b
+        if periodic_v:
+            nj = np.mod(nj, n_v)
+        valid = (ni >= 0) & (ni < n_u) & (nj >= 0) & (nj < n_v)
+        nk = ni * n_v + nj
+        pos = np.minimum(np.searchsorted(sorted_keys, nk), len(keys) - 1)
+        found = valid & (sorted_keys[pos] == nk)
+        out |= found & (status[order[pos]] != status)
+    return out
+
+
+def integrate_pdf(pdf, domain, res, depth=6, rtol=1e-9, extra=None, force_depth=5, max_boxes=1_000_000):
     """Integral of pdf (a vectorised function of domain points) over every histogram cell.
 
-    Gauss-Legendre of the given order per cell; cells where the pdf is zero at some nodes
-    and not at others, or whose zero/non-zero status differs from a neighbour's, are
-    re-integrated with a (refine x refine+1) midpoint grid (the two counts differ so that no
-    node lies on a cell diagonal, where triangle domains are cut)."""
+    Composite Simpson (5 x 5 nodes) per cell, refined adaptively: a box is split in 2 x 2
+    (down to `depth` halvings, 5 x 5 nodes again per box)
+    - where the pdf jumps between zero and non-zero (the edge of its support: a horizon,
+      the outline of a light): the pdf is zero at some of the box's nodes and not at others,
+      or one of its eight neighbours at the same level has a different zero/non-zero status.
+      Every level's nodes include its parent's (closed rules on nested boxes), so support
+      seen at one level is never lost at the next;
+    - where the pdf is smooth but poorly resolved (a sharp lobe): the estimate changes by
+      more than rtol times the total between a box and its four children (at the first level:
+      between Simpson on 5 x 5 and on 3 x 3 nodes).
+    Cells in the boolean mask `extra` are subdivided `force_depth` times unconditionally
+    (chi2_test passes the cells that received samples but look empty: a thin sliver of
+    support may hide between the nodes)."""
     nu, nv = res
     (u0, u1), (v0, v1) = domain.bounds
     du, dv = (u1 - u0) / nu, (v1 - v0) / nv
-    iu, iv = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    u_lo, v_lo = (u0 + iu * du).ravel(), (v0 + iv * dv).ravel()
-    x, w = np.polynomial.legendre.leggauss(order)
-    integral, vals = _cell_integrals(pdf, domain, u_lo, v_lo, du, dv, 0.5 * (x + 1.0), 0.5 * w)
-    integral = integral.reshape(nu, nv)
-    nonzero = vals > 0
-    status = (nonzero.any(axis=1).astype(np.int8) + nonzero.all(axis=1)).reshape(nu, nv)  # 0 zero, 1 mixed, 2 full
-    todo = status == 1
-    for axis, periodic in ((0, False), (1, domain.periodic_v)):
-        for shift in (1, -1):
-            rolled = np.roll(status, shift, axis=axis)
-            diff = rolled != status
-            if not periodic:  # np.roll wraps: ignore the wrapped row
-                idx = [slice(None)] * 2
-                idx[axis] = 0 if shift == 1 else -1
-                diff[tuple(idx)] = False
-            todo |= diff
-    if refine and todo.any():
-        sel = todo.ravel()
-        xs_u = (np.arange(refine) + 0.5) / refine
-        xs_v = (np.arange(refine + 1) + 0.5) / (refine + 1)
-        uu, vv = np.meshgrid(xs_u, xs_v, indexing="ij")
-        m = uu.size
-        lo_u, lo_v = u_lo[sel], v_lo[sel]
-        fine = np.empty(len(lo_u))
-        chunk = max(1, 400000 // m)
-        for a in range(0, len(lo_u), chunk):
-            cu = (lo_u[a:a + chunk, None] + uu.ravel()[None, :] * du).ravel()
-            cv = (lo_v[a:a + chunk, None] + vv.ravel()[None, :] * dv).ravel()
-            pts, jac = domain.from_params(cu, cv)
-            vals = np.asarray(pdf(pts), np.float64) * jac
-            fine[a:a + chunk] = vals.reshape(-1, m).mean(axis=1) * du * dv
-        integral.ravel()[sel] = fine
-    return integral
+    gi, gj = (g.ravel() for g in np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij"))
+    owner = gi * nv + gj
+    forced = np.zeros(nu * nv, bool) if extra is None else np.asarray(extra, bool).ravel().copy()
+    total = np.zeros(nu * nv)
+    n_u, n_v = nu, nv
+    parent = tol = None
+    for level in range(depth + 1):
+        integral, coarse, vals = _box_integrals(pdf, domain, u0 + gi * du, v0 + gj * dv, du, dv, 4)
+        if level == 0:
+            tol = rtol * max(integral.sum(), 1e-300)
+            todo = np.abs(integral - coarse) > tol
+        else:
+            todo = np.tile(np.abs(integral.reshape(4, -1).sum(axis=0) - parent) > tol, 4)
+        nonzero = vals > 0
+        status = nonzero.any(axis=1).astype(np.int8) + nonzero.all(axis=1)  # 0 zero, 1 mixed, 2 non-zero
+        todo |= (status == 1) | _neighbour_differs(gi, gj, status, n_u, n_v, domain.periodic_v)
+        if level < force_depth:
+            todo |= forced
+        if level == depth or 4 * todo.sum() > max_boxes:
+            todo[:] = False
+        np.add.at(total, owner[~todo], integral[~todo])
+        if not todo.any():
+            break
+        gi, gj, owner, forced, parent = gi[todo], gj[todo], owner[todo], forced[todo], integral[todo]
+        gi = np.concatenate([2 * gi, 2 * gi + 1, 2 * gi, 2 * gi + 1])
+        gj = np.concatenate([2 * gj, 2 * gj, 2 * gj + 1, 2 * gj + 1])
+        owner, forced = np.tile(owner, 4), np.tile(forced, 4)
+        du, dv, n_u, n_v = du / 2, dv / 2, 2 * n_u, 2 * n_v
+    return total.reshape(nu, nv)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -288,6 +370,9 @@ class Chi2Result:
             im = ax[2].imshow(np.clip(resid, -5, 5), aspect="auto", cmap="RdBu_r", vmin=-5, vmax=5)
             ax[2].set_title("(O - E) / sqrt(E)")
             fig.colorbar(im, ax=ax[2])
+            for a in ax:
+                a.set_xlabel("v (phi for directions and discs)")
+                a.set_ylabel("u (cos theta for directions)")
             fig.suptitle(self.summary(), fontsize=7)
             fig.savefig(stem + ".png", dpi=80)
             plt.close(fig)
@@ -318,7 +403,7 @@ def _finish(name, observed, expected, rest_o, rest_e, n, threshold, integral, mi
                       rest_o, rest_e, integral, reason)
 
 
-def chi2_test(points, pdf, domain, threshold, n_total=None, res=(32, 64), name="chi2", order=4, refine=24,
+def chi2_test(points, pdf, domain, threshold, n_total=None, res=(32, 64), name="chi2", depth=6,
               min_expected=MIN_EXPECTED):
     """Chi-square test that `points` (domain space; n_total attempts, failures omitted) follow `pdf`.
 
@@ -327,7 +412,10 @@ def chi2_test(points, pdf, domain, threshold, n_total=None, res=(32, 64), name="
     than one (a sampler that sometimes fails); the deficit is the expected rest count."""
     n = len(points) if n_total is None else int(n_total)
     observed, rest_o = histogram(points, domain, res, n)
-    cell = integrate_pdf(pdf, domain, res, order=order, refine=refine)
+    cell = integrate_pdf(pdf, domain, res, depth=depth)
+    empty = (cell <= 0) & (observed > 0)
+    if empty.any():  # make sure no thin sliver of the support was missed there
+        cell = integrate_pdf(pdf, domain, res, depth=depth, extra=empty)
     integral = float(cell.sum())
     expected = cell * n
     rest_e = max(0.0, n * (1.0 - integral))

@@ -1,6 +1,10 @@
 """vmlab: a research testbed for vertex connection and merging (Georgiev et al. 2012)."""
 __version__ = "0.1.0"
 
+from ._numba_cache import configure as _configure_numba_cache  # noqa: E402
+
+NUMBA_CACHE = _configure_numba_cache()  # before any kernel module is imported
+
 from .errors import VmlabError  # noqa: E402
 from .render import Renderer, render  # noqa: E402  (binds vmlab.render to the function, not the module)
 from .scene import builtin_scenes, load_scene  # noqa: E402

@@ -102,11 +102,9 @@ def camera_hit(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, 
         vcm[i] *= inv
         vc[i] *= inv
         vm[i] *= inv
-        if light >= 0:
-            alive[i] = False
+        if light >= 0:  # emission (s = 0); the path goes on if the emitter's material also reflects
             er, eg, eb, w = _emission(sc, prm, light, plen[i], vcm[i], vc[i], spec[i], dx, dy, dz)
             _add(film, layers, prm, p, plen[i], 0, w, thr[i, 0] * er, thr[i, 1] * eg, thr[i, 2] * eb)
-            continue
         if cos_hit < EPS_COSINE or plen[i] >= prm.max_len:
             alive[i] = False
             continue

@@ -23,7 +23,7 @@ from ..kernels import bsdf, lights
 from ..kernels.camera import C_F, C_FWD, C_POS, world_to_raster
 from ..kernels.rng import LIGHT_STREAM, rand
 from ..kernels.sampling import EPS_COSINE
-from ..scene.scene import L_AREA, L_TYPE
+from ..scene.scene import L_AREA, L_N, L_TYPE
 from .common import layer_index, mis, offset, surface
 
 LightVertices = namedtuple("LightVertices", [
@@ -53,9 +53,9 @@ def emit(sc, prm, n, o, d, thr, vcm, vc, vm, finite):
         pdf_d *= pick
         if int(sc.lights[l, L_TYPE]) == L_AREA:  # leave the emitter's surface (accel.py explains the offset)
             eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30)
-            ox += eps * dx
-            oy += eps * dy
-            oz += eps * dz
+            ox += eps * sc.lights[l, L_N]
+            oy += eps * sc.lights[l, L_N + 1]
+            oz += eps * sc.lights[l, L_N + 2]
         o[i, 0], o[i, 1], o[i, 2] = ox, oy, oz
         d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
         thr[i, 0], thr[i, 1], thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
@@ -79,11 +79,9 @@ def light_hit(sc, cam, prm, idx, o, d, thr, vcm, vc, vm, plen, finite, t, prim, 
         if prim[i] < 0:
             alive[i] = False
             continue
+        # an emitter is a surface like any other here: its material decides (black absorbs)
         px, py, pz, nx, ny, nz, m, light = surface(sc, prim[i], o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1],
                                                    d[i, 2], t[i], u[i], v[i])
-        if light >= 0:  # lights absorb: they do not reflect (SmallVCM)
-            alive[i] = False
-            continue
         cos_hit = abs(nx * d[i, 0] + ny * d[i, 1] + nz * d[i, 2])
         if cos_hit < EPS_COSINE:
             alive[i] = False

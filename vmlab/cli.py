@@ -1,0 +1,136 @@
+"""The `vmlab` command: render, scenes, and (from vmlab.exp) experiment, fit, plot, compare."""
+import argparse
+import os
+import sys
+import time
+
+from .errors import VmlabError
+
+
+def _render(args):
+    from .engine import TECHNIQUES
+    from .film import write_exr, write_png
+    from .render import ALGORITHM_NAMES, Renderer
+
+    if args.algorithm not in ALGORITHM_NAMES:
+        raise VmlabError(f"--algorithm: unknown algorithm {args.algorithm!r}; allowed: {', '.join(ALGORITHM_NAMES)}")
+    techniques = None
+    if args.techniques_enabled is not None:
+        techniques = [t.strip() for t in args.techniques_enabled.split(",") if t.strip()]
+        if not techniques:
+            raise VmlabError(f"--techniques-enabled: the technique set is empty; choose from {', '.join(TECHNIQUES)}")
+    layer_max = args.techniques_max_length if args.techniques else 0
+    for flag, path in (("--output", args.output), ("--png", args.png), ("--techniques", args.techniques)):
+        if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+            raise VmlabError(f"{flag}: directory of {path} does not exist")
+    if args.output and not args.output.lower().endswith(".exr"):
+        raise VmlabError(f"--output: expected an .exr path, got {args.output}")
+    t0 = time.perf_counter()
+    r = Renderer(args.scene, algorithm=args.algorithm, resolution=args.resolution, seed=args.seed,
+                 max_length=args.max_length, light_paths=args.light_paths, radius_factor=args.radius_factor,
+                 radius=args.radius, alpha=args.alpha, schedule=args.schedule, techniques=techniques,
+                 mis_beta=args.mis_beta, technique_layers=layer_max)
+    print(f"{r.scene.name}: {r.scene.describe()}; {args.algorithm} [{','.join(r.techniques) or 'eye light'}] "
+          f"at {r.width}x{r.height}", file=sys.stderr)
+    interrupted = False
+    try:
+        r.run(iterations=args.iterations, time=args.time, progress=not args.quiet)
+    except KeyboardInterrupt:
+        interrupted = True
+        print(f"interrupted: keeping the {r.iterations} finished iterations", file=sys.stderr)
+    if r.iterations == 0:
+        raise VmlabError("no iteration finished; nothing written")
+    meta = r.metadata()
+    meta["time"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    if args.output:
+        write_exr(args.output, r.image(), meta)
+    if args.png:
+        write_png(args.png, r.image(), args.exposure)
+    if args.techniques:
+        from .techfig import technique_figure
+
+        layers = r.layer_images()
+        write_exr(args.techniques, r.image(), dict(meta, layers="per-technique: NAME.weighted / NAME.unweighted"),
+                  layers=layers)
+        fig = os.path.splitext(args.techniques)[0] + ".png"
+        technique_figure(fig, layers, layer_max, args.exposure,
+                         title=f"{r.scene.name}, {args.algorithm}, {r.iterations} iterations")
+        print(f"technique layers: {args.techniques} ({len(layers)} layers), figure {fig}", file=sys.stderr)
+    n = r.iterations
+    sps = n * r.width * r.height / max(r.elapsed, 1e-9)
+    print(f"{n} iterations in {r.elapsed:.2f} s ({r.elapsed / n:.4f} s/iteration, {sps:,.0f} samples/s; "
+          f"{time.perf_counter() - t0:.2f} s with set-up)" + (" [interrupted]" if interrupted else ""))
+    return 130 if interrupted else 0
+
+
+def _scenes(args):
+    from .scene import builtin_scenes, load_scene
+
+    for name in builtin_scenes():
+        try:
+            desc = load_scene(name).describe()
+        except VmlabError as e:
+            desc = f"error: {e}"
+        print(f"{name:30s} {desc}")
+    return 0
+
+
+def build_parser():
+    from .engine.params import ALGORITHMS, SCHEDULES
+
+    p = argparse.ArgumentParser(prog="vmlab", description="VCM research testbed: render, dissect, measure.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("render", help="render a scene with one algorithm",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r.add_argument("--scene", default="cbox-spheres-ceiling", help="built-in scene name (see `vmlab scenes`) or path")
+    r.add_argument("--algorithm", default="pt", help="one of: " + ", ".join(f"{k}" for k in ALGORITHMS))
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--iterations", type=int, help="iterations (one sample per pixel each); default 16")
+    g.add_argument("--time", type=float, help="render for this many seconds instead")
+    r.add_argument("--resolution", default="256", help="W or WxH")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--max-length", type=int, default=10, help="maximum path length in segments")
+    r.add_argument("--output", help="EXR of the mean radiance")
+    r.add_argument("--png", help="sRGB PNG preview")
+    r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    r.add_argument("--light-paths", type=int, help="light sub-paths per iteration (default: one per pixel)")
+    r.add_argument("--radius-factor", type=float, default=0.003, help="r_1 as a fraction of the scene's radius")
+    r.add_argument("--radius", type=float, help="absolute r_1 (overrides --radius-factor)")
+    r.add_argument("--alpha", type=float, default=0.75, help="radius reduction parameter in (0, 1]")
+    r.add_argument("--schedule", default="closed-form", help="radius schedule: " + ", ".join(SCHEDULES))
+    r.add_argument("--techniques-enabled", help="comma-separated subset of s0,nee,conn,lt,merge")
+    r.add_argument("--mis-beta", type=float, default=2.0, help="MIS exponent: 2 power, 1 balance heuristic")
+    r.add_argument("--techniques", help="EXR of per-technique layers (weighted and unweighted); a PNG figure beside")
+    r.add_argument("--techniques-max-length", type=int, default=4, help="path lengths in --techniques")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_render)
+
+    s = sub.add_parser("scenes", help="list the built-in scenes")
+    s.set_defaults(func=_scenes)
+    try:
+        from .exp import cli as exp_cli
+    except ImportError:
+        exp_cli = None
+    if exp_cli is not None and hasattr(exp_cli, "register"):
+        exp_cli.register(sub)
+    return p
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "command", None) == "render" and args.iterations is None and args.time is None:
+        args.iterations = 16
+    try:
+        return args.func(args)
+    except VmlabError as e:
+        print(f"vmlab: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vmlab: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,399 @@
+"""Plots of a run folder (matplotlib, Agg; every plot as PNG and PDF, or plots.formats):
+
+    error-N-SCENE          log-log MSE against N per method, one panel per mask, fitted lines over the
+                           fit window, dashed reference slopes -1 and -2/3, the reference's noise floor
+    error-time-SCENE       the same against render time (fitted lines over the same window)
+    variance-bias-SCENE    variance (solid) and squared bias (dashed) against N
+    slope-alpha            measured MSE, variance and bias^2 slopes against alpha, with the theory
+                           -min(alpha, 2(1 - alpha)), -alpha and -2(1 - alpha) (when alpha is swept)
+    sweep-PARAM-SCENE      final MSE and slope against any other swept numeric setting
+    insets-SCENE           reference, each method at its last checkpoint (repetition 0), an inset and
+                           the per-pixel error, like Figure 1 of Georgiev et al. 2012
+
+Reads only the run folder (metrics.csv, ensemble.csv, fits.json, images/, references/).
+"""
+import math
+import os
+
+import numpy as np
+
+from ..errors import VmlabError
+from . import records
+from .config import load_config
+
+SWEEP_PARAMS = ("alpha", "radius_factor", "radius", "mis_beta", "light_paths", "max_length")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, plot_dir, name, formats, written):
+    os.makedirs(plot_dir, exist_ok=True)
+    for fmt in formats:
+        path = os.path.join(plot_dir, f"{name}.{fmt}")
+        tmp = os.path.join(plot_dir, f".{name}.tmp{os.getpid()}.{fmt}")
+        fig.savefig(tmp, dpi=150, bbox_inches="tight")
+        os.replace(tmp, path)
+        written.append(path)
+    _plt().close(fig)
+
+
+def _colors(cfg):
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10"]
+    return {m.name: cmap(i % 10) for i, m in enumerate(cfg.methods)}
+
+
+def _ref_slopes(ax, xs, ys):
+    """Dashed lines of slope -1 and -2/3 through the top-left of the data."""
+    xs = [x for x in xs if x > 0]
+    ys = [y for y in ys if y and y > 0]
+    if not xs or not ys:
+        return
+    x0, x1 = min(xs), max(xs)
+    y0 = max(ys)
+    xx = np.array([x0, x1])
+    for s, ls in ((-1.0, "--"), (-2.0 / 3.0, (0, (5, 2, 1, 2)))):
+        ax.plot(xx, y0 * (xx / x0) ** s, color="0.45", lw=1.0, ls=ls, zorder=1,
+                label=f"slope {'-1' if s == -1 else '-2/3'}")
+
+
+def _grid(n):
+    cols = min(n, 3)
+    return (n + cols - 1) // cols, cols
+
+
+def _mask_names(cfg, scene):
+    return ["all"] + [m.name for m in cfg.masks_for(scene)]
+
+
+def _ens(ensemble, scene, method, mask):
+    es = [e for e in ensemble if e["scene"] == scene and e["method"] == method and e["mask"] == mask]
+    return sorted(es, key=lambda e: e["checkpoint"])
+
+
+def _fit_of(fits, scene, method, mask):
+    for rec in fits:
+        if rec["scene"] == scene and rec["method"] == method:
+            return rec if mask == "all" else rec.get("masks", {}).get(mask)
+    return None
+
+
+def _rec(fits, scene, method):
+    return next((r for r in fits if r["scene"] == scene and r["method"] == method), None)
+
+
+def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
+    plt = _plt()
+    colors = _colors(cfg)
+    for scene in cfg.scenes:
+        masks = _mask_names(cfg, scene.key)
+        rows, cols = _grid(len(masks))
+        fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.2 * rows), squeeze=False)
+        for ax, mname in zip(axes.flat, masks):
+            allx, ally = [], []
+            floor = None
+            for m in cfg.methods:
+                es = _ens(ensemble, scene.key, m.name, mname)
+                if not es:
+                    continue
+                x = np.array([e["checkpoint"] if against == "N" else e["time_s"] for e in es], float)
+                y = np.array([e["mse"] for e in es], float)
+                err = np.array([e["mse_stderr"] or 0.0 for e in es], float)
+                floor = es[0].get("noise_floor") or floor
+                ax.errorbar(x, y, yerr=err, color=colors[m.name], marker="o", ms=3, lw=1.2, capsize=2,
+                            label=m.label)
+                allx += list(x)
+                ally += list(y)
+                f = _fit_of(fits, scene.key, m.name, mname)
+                rec = _rec(fits, scene.key, m.name)
+                if f and rec and rec.get("window") and f.get("slope") is not None and math.isfinite(f["slope"]):
+                    lo, hi = rec["window"]
+                    sel = [(xi, yi, e) for xi, yi, e in zip(x, y, es) if lo <= e["checkpoint"] <= hi]
+                    if against == "N":
+                        xx = np.array([lo, hi], float)
+                        ax.plot(xx, math.exp(f["intercept"]) * xx ** f["slope"], color=colors[m.name], lw=2.2,
+                                alpha=0.45)
+                        ax.annotate(f"{f['slope']:+.2f}", (hi, math.exp(f["intercept"]) * hi ** f["slope"]),
+                                    color=colors[m.name], fontsize=7, xytext=(3, 0), textcoords="offset points")
+                    elif len(sel) >= 2:
+                        from .fit import loglog_fit
+
+                        sx = np.array([s[0] for s in sel])
+                        s, c = loglog_fit(sx, [s[1] for s in sel])
+                        if math.isfinite(s):
+                            xx = np.array([sx.min(), sx.max()])
+                            ax.plot(xx, math.exp(c) * xx ** s, color=colors[m.name], lw=2.2, alpha=0.45)
+                            ax.annotate(f"{s:+.2f}", (xx[1], math.exp(c) * xx[1] ** s), color=colors[m.name],
+                                        fontsize=7, xytext=(3, 0), textcoords="offset points")
+            if not allx:
+                ax.set_visible(False)
+                continue
+            _ref_slopes(ax, allx, ally)
+            if floor:
+                ax.axhline(floor, color="k", lw=0.8, ls=":", label="reference noise floor")
+                ax.axhline(cfg.floor_factor * floor, color="k", lw=0.5, ls=":", alpha=0.4)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("iterations N" if against == "N" and cfg.checkpoints.kind == "iterations"
+                          else ("checkpoint (s)" if against == "N" else "render time (s)"))
+            ax.set_ylabel("MSE")
+            ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.2)
+            ax.legend(fontsize=7)
+        for ax in list(axes.flat)[len(masks):]:
+            ax.set_visible(False)
+        fig.tight_layout()
+        _save(fig, plot_dir, f"error-{'N' if against == 'N' else 'time'}-{scene.key}", cfg.plots.formats, written)
+
+
+def plot_variance_bias(cfg, ensemble, fits, plot_dir, written):
+    plt = _plt()
+    colors = _colors(cfg)
+    for scene in cfg.scenes:
+        masks = _mask_names(cfg, scene.key)
+        if not any(e.get("variance") is not None for e in ensemble if e["scene"] == scene.key):
+            continue
+        rows, cols = _grid(len(masks))
+        fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.2 * rows), squeeze=False)
+        for ax, mname in zip(axes.flat, masks):
+            allx, ally = [], []
+            floor = None
+            for m in cfg.methods:
+                es = [e for e in _ens(ensemble, scene.key, m.name, mname) if e.get("variance") is not None]
+                if not es:
+                    continue
+                x = np.array([e["checkpoint"] for e in es], float)
+                v = np.array([e["variance"] for e in es], float)
+                b = np.array([e["bias2"] for e in es], float)
+                floor = es[0].get("noise_floor") or floor
+                f = _fit_of(fits, scene.key, m.name, mname) or {}
+                vs, bs = f.get("variance_slope"), f.get("bias2_slope")
+                ax.plot(x, v, color=colors[m.name], marker="o", ms=3, lw=1.2,
+                        label=f"{m.label} variance" + (f" ({vs:+.2f})" if vs is not None else ""))
+                pos = b > 0
+                ax.plot(x[pos], b[pos], color=colors[m.name], marker="s", ms=3, lw=1.2, ls="--",
+                        label=f"{m.label} bias²" + (f" ({bs:+.2f})" if bs is not None else ""))
+                allx += list(x)
+                ally += list(v)
+            if not allx:
+                ax.set_visible(False)
+                continue
+            _ref_slopes(ax, allx, ally)
+            if floor:
+                ax.axhline(floor, color="k", lw=0.8, ls=":", label="reference noise floor")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("checkpoint")
+            ax.set_ylabel("variance, squared bias")
+            ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.2)
+            ax.legend(fontsize=6)
+        for ax in list(axes.flat)[len(masks):]:
+            ax.set_visible(False)
+        fig.tight_layout()
+        _save(fig, plot_dir, f"variance-bias-{scene.key}", cfg.plots.formats, written)
+
+
+def _sweep_groups(cfg, param):
+    """Groups of methods that differ only in `param` (at least 3 distinct values)."""
+    groups = {}
+    for m in cfg.methods:
+        if m.settings.get(param) is None:
+            continue
+        key = tuple((k, str(v)) for k, v in sorted(m.settings.items()) if k != param) + \
+            (("checkpoints", str(m.checkpoints)),)
+        groups.setdefault(key, []).append(m)
+    return [sorted(g, key=lambda m: m.settings[param]) for g in groups.values()
+            if len({m.settings[param] for m in g}) >= 3]
+
+
+def plot_slope_alpha(cfg, fits, plot_dir, written):
+    plt = _plt()
+    groups = [g for g in _sweep_groups(cfg, "alpha") if any(m.uses_merging for m in g)]
+    if not groups:
+        return
+    panels = [(s.key, mname) for s in cfg.scenes for mname in _mask_names(cfg, s.key)]
+    rows, cols = _grid(len(panels))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.2 * rows), squeeze=False)
+    a = np.linspace(0.02, 0.98, 200)
+    for ax, (scene, mname) in zip(axes.flat, panels):
+        ax.plot(a, -np.minimum(a, 2 * (1 - a)), color="k", lw=1.5, label="theory MSE: -min(α, 2(1-α))")
+        ax.plot(a, -a, color="C0", lw=0.8, ls="--", label="theory variance: -α")
+        ax.plot(a, -2 * (1 - a), color="C3", lw=0.8, ls="--", label="theory bias²: -2(1-α)")
+        for gi, g in enumerate(groups):
+            for key, color, marker, lab in (("", "k", "o", "MSE"), ("variance_", "C0", "^", "variance"),
+                                           ("bias2_", "C3", "v", "bias²")):
+                xs, ys, lo, hi = [], [], [], []
+                for m in g:
+                    f = _fit_of(fits, scene, m.name, mname)
+                    if not f or f.get(key + "slope") is None or not math.isfinite(f[key + "slope"]):
+                        continue
+                    s = f[key + "slope"]
+                    ci = f.get(key + "ci") or [s, s]
+                    xs.append(m.settings["alpha"])
+                    ys.append(s)
+                    lo.append(max(0.0, s - ci[0]))
+                    hi.append(max(0.0, ci[1] - s))
+                if xs:
+                    off = {"": 0.0, "variance_": -0.006, "bias2_": 0.006}[key]
+                    ax.errorbar(np.array(xs) + off, ys, yerr=[lo, hi], color=color, marker=marker, ls="none",
+                                capsize=3, ms=5, label=f"measured {lab}" + (f" ({g[0].algorithm})" if len(groups) > 1
+                                                                             else ""))
+        ax.set_xlabel("α")
+        ax.set_ylabel("slope of log error against log N")
+        ax.set_xlim(0, 1)
+        ax.set_title(f"{scene}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+        ax.grid(True, alpha=0.2)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    _save(fig, plot_dir, "slope-alpha", cfg.plots.formats, written)
+
+
+def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
+    plt = _plt()
+    for param in SWEEP_PARAMS:
+        if param == "alpha":
+            continue
+        groups = _sweep_groups(cfg, param)
+        if not groups:
+            continue
+        for scene in cfg.scenes:
+            masks = _mask_names(cfg, scene.key)
+            fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+            for gi, g in enumerate(groups):
+                for mi, mname in enumerate(masks):
+                    xs, final, sl, lo, hi = [], [], [], [], []
+                    for m in g:
+                        es = _ens(ensemble, scene.key, m.name, mname)
+                        f = _fit_of(fits, scene.key, m.name, mname)
+                        if not es:
+                            continue
+                        xs.append(m.settings[param])
+                        final.append(es[-1]["mse"])
+                        s = f.get("slope") if f else None
+                        sl.append(s if s is not None else math.nan)
+                        ci = (f.get("ci") if f else None) or [sl[-1], sl[-1]]
+                        lo.append(max(0.0, sl[-1] - ci[0]) if math.isfinite(sl[-1]) else 0.0)
+                        hi.append(max(0.0, ci[1] - sl[-1]) if math.isfinite(sl[-1]) else 0.0)
+                    if not xs:
+                        continue
+                    lab = f"{g[0].algorithm} {mname}"
+                    axes[0].plot(xs, final, marker="o", color=f"C{mi}", label=lab)
+                    axes[1].errorbar(xs, sl, yerr=[lo, hi], marker="o", color=f"C{mi}", capsize=3, label=lab)
+            for ax in axes:
+                if param in ("radius_factor", "radius"):
+                    ax.set_xscale("log")
+                ax.set_xlabel(param)
+                ax.grid(True, which="both", alpha=0.2)
+                ax.legend(fontsize=7)
+            axes[0].set_yscale("log")
+            axes[0].set_ylabel("MSE at the last checkpoint")
+            axes[1].set_ylabel("fitted MSE slope")
+            axes[1].axhline(-1, color="0.5", ls="--", lw=0.8)
+            axes[1].axhline(-2 / 3, color="0.5", ls=(0, (5, 2, 1, 2)), lw=0.8)
+            fig.suptitle(f"{scene.key}: sweep of {param}", fontsize=10)
+            fig.tight_layout()
+            _save(fig, plot_dir, f"sweep-{param}-{scene.key}", cfg.plots.formats, written)
+
+
+def plot_insets(cfg, run_dir, ensemble, plot_dir, written):
+    from ..film import read_exr, to_srgb8
+    from .runner import ckpt_tag
+
+    plt = _plt()
+    import matplotlib.patches as patches
+
+    for scene in cfg.scenes:
+        ref_path = os.path.join(run_dir, "references", f"{scene.key}.exr")
+        if not os.path.isfile(ref_path):
+            continue
+        ref, _, layers = read_exr(ref_path, with_layers=True)
+        cols = [("reference", ref, None)]
+        for m in cfg.methods:
+            done = [e["checkpoint"] for e in ensemble if e["scene"] == scene.key and e["method"] == m.name
+                    and e["mask"] == "all"]
+            for v in sorted(done, reverse=True):
+                p = os.path.join(run_dir, "images", scene.key, m.name, f"{ckpt_tag(m.checkpoints.kind, v)}.exr")
+                if os.path.isfile(p):
+                    img, meta = read_exr(p)
+                    cols.append((m.label, img, (v, meta, m)))
+                    break
+        if len(cols) < 2:
+            continue
+        h, w = ref.shape[:2]
+        mask = None
+        if cfg.plots.inset:
+            mask = next((mk for mk in cfg.masks_for(scene.key) if mk.name == cfg.plots.inset), None)
+        if mask is None and cfg.masks_for(scene.key):
+            mask = cfg.masks_for(scene.key)[0]
+        rect = mask.rect if mask else (w // 4, h // 4, 3 * w // 4, 3 * h // 4)
+        x0, y0, x1, y1 = rect
+        errs = [np.mean((img - ref) ** 2, axis=2) for _, img, _ in cols[1:]]
+        vmax = float(np.quantile(np.concatenate([e.ravel() for e in errs]), 0.99)) or 1e-12
+        n = len(cols)
+        fig, axes = plt.subplots(3, n, figsize=(2.4 * n, 7.4), squeeze=False)
+        for j, (label, img, extra) in enumerate(cols):
+            ax = axes[0, j]
+            ax.imshow(to_srgb8(img, cfg.plots.exposure), interpolation="nearest")
+            ax.add_patch(patches.Rectangle((x0 - 0.5, y0 - 0.5), x1 - x0, y1 - y0, fill=False, ec="yellow", lw=1))
+            if extra is None:
+                ax.set_title("reference", fontsize=8)
+            else:
+                v, meta, m = extra
+                mse = float(np.mean((img - ref) ** 2))
+                ax.set_title(f"{label}\n{m.checkpoints.label(v)}, {meta.get('iterations', '?')} it\n"
+                             f"RMSE {math.sqrt(mse):.3g}", fontsize=7)
+            axes[1, j].imshow(to_srgb8(img[y0:y1, x0:x1], cfg.plots.exposure), interpolation="nearest")
+            if extra is None:
+                var = layers.get("variance")
+                if var is not None:
+                    axes[2, j].imshow(np.mean(var, axis=2), cmap="magma", vmin=0, vmax=vmax, interpolation="nearest")
+                    axes[2, j].set_title("reference variance", fontsize=7)
+            else:
+                im = axes[2, j].imshow(errs[j - 1], cmap="magma", vmin=0, vmax=vmax, interpolation="nearest")
+                axes[2, j].set_title("squared error", fontsize=7)
+            for i in range(3):
+                axes[i, j].set_xticks([])
+                axes[i, j].set_yticks([])
+        axes[1, 0].set_ylabel(f"inset {mask.name if mask else 'centre'}", fontsize=8)
+        fig.colorbar(im, ax=axes[2, :].tolist(), shrink=0.8, label="squared error (mean over RGB)")
+        fig.suptitle(scene.key, fontsize=10)
+        _save(fig, plot_dir, f"insets-{scene.key}", cfg.plots.formats, written)
+
+
+def plot_run(run_dir, log=print):
+    """Write every plot of a run folder into RUN_DIR/plots; returns the paths written."""
+    run_dir = os.path.abspath(run_dir)
+    cfg_path = os.path.join(run_dir, "config.resolved.toml")
+    if not os.path.isfile(cfg_path):
+        raise VmlabError(f"{run_dir}: not a run folder (no config.resolved.toml)")
+    cfg = load_config(cfg_path, check_files=False)
+    if not os.path.isfile(os.path.join(run_dir, "fits.json")) or not os.path.isfile(os.path.join(run_dir,
+                                                                                                  "ensemble.csv")):
+        from .fit import fit_run
+
+        fit_run(run_dir, log=log)
+    fits = records.read_json(os.path.join(run_dir, "fits.json"), default=[])
+    ensemble = records.read_csv(os.path.join(run_dir, "ensemble.csv"))
+    for e in ensemble:
+        e["scene"], e["method"], e["mask"] = str(e["scene"]), str(e["method"]), str(e["mask"])
+    plot_dir = os.path.join(run_dir, "plots")
+    written = []
+    plot_error_curves(cfg, ensemble, fits, plot_dir, written, "N")
+    plot_error_curves(cfg, ensemble, fits, plot_dir, written, "time")
+    plot_variance_bias(cfg, ensemble, fits, plot_dir, written)
+    plot_slope_alpha(cfg, fits, plot_dir, written)
+    plot_sweeps(cfg, ensemble, fits, plot_dir, written)
+    plot_insets(cfg, run_dir, ensemble, plot_dir, written)
+    log(f"vmlab: wrote {len(written)} plot files to {plot_dir}")
+    return written

@@ -1,0 +1,203 @@
+"""Run records: atomic file writes, run.json (code version, library versions, host, times, status),
+metrics.csv, and a lock so two processes never write the same run folder."""
+import csv
+import io
+import json
+import math
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from ..errors import VmlabError
+
+PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def now():
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+# ----------------------------------------------------------------------------------------------
+# atomic writes: write a sibling temporary file, then rename over the target (POSIX rename is atomic,
+# so a reader or a resumed run sees the old file or the new one, never half of one)
+
+def _tmp(path):
+    return f"{path}.tmp{os.getpid()}"
+
+
+def write_text(path, text):
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = _tmp(path)
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def write_json(path, obj):
+    write_text(path, json.dumps(_jsonable(obj), indent=2) + "\n")
+
+
+def read_json(path, default=None):
+    if not os.path.isfile(path):
+        return default
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def write_npy(path, array):
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = _tmp(path) + ".npy"
+    np.save(tmp, array)
+    os.replace(tmp, path)
+
+
+def write_csv(path, rows, columns):
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _csv_value(r.get(k)) for k in columns})
+    write_text(path, buf.getvalue())
+
+
+def _csv_value(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ""
+    return v
+
+
+def read_csv(path):
+    """Rows of a CSV as dicts, numbers converted (ints stay ints), empty cells None."""
+    if not os.path.isfile(path):
+        return []
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    return [{k: _parse(v) for k, v in r.items()} for r in rows]
+
+
+def _parse(v):
+    if v is None or v == "":
+        return None
+    try:
+        return int(v)
+    except ValueError:
+        pass
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+# ----------------------------------------------------------------------------------------------
+# provenance
+
+def git_info(directory=PACKAGE_DIR):
+    """{'commit': sha or None, 'dirty': bool or None} of the git checkout holding `directory`.
+    Read-only: `--no-optional-locks` keeps `git status` from touching the index."""
+    if os.environ.get("VMLAB_NO_GIT"):
+        return dict(commit=None, dirty=None, note="VMLAB_NO_GIT set")
+    try:
+        commit = subprocess.run(["git", "--no-optional-locks", "-C", directory, "rev-parse", "HEAD"],
+                                capture_output=True, text=True, timeout=10)
+        if commit.returncode != 0:
+            return dict(commit=None, dirty=None, note="not a git checkout")
+        status = subprocess.run(["git", "--no-optional-locks", "-C", directory, "status", "--porcelain",
+                                 "--untracked-files=no"], capture_output=True, text=True, timeout=20)
+        dirty = bool(status.stdout.strip()) if status.returncode == 0 else None
+        return dict(commit=commit.stdout.strip(), dirty=dirty)
+    except (OSError, subprocess.SubprocessError):
+        return dict(commit=None, dirty=None, note="git not available")
+
+
+def versions():
+    from importlib import metadata
+
+    out = {"python": platform.python_version()}
+    for dist in ("vmlab", "numba", "embreex", "numpy", "scipy", "matplotlib"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def host_info():
+    return dict(hostname=socket.gethostname(), platform=platform.platform(), machine=platform.machine(),
+                cpus=os.cpu_count(), numba_threads=os.environ.get("NUMBA_NUM_THREADS"))
+
+
+# ----------------------------------------------------------------------------------------------
+# the lock
+
+class RunLock:
+    """An exclusive lock file in the run folder; a lock left by a dead process on this host is taken over."""
+
+    def __init__(self, run_dir):
+        self.path = os.path.join(run_dir, ".lock")
+        self.held = False
+
+    def __enter__(self):
+        me = dict(pid=os.getpid(), host=socket.gethostname(), since=now())
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                other = read_json(self.path, default={}) if os.path.getsize(self.path) else {}
+                if other.get("host") == me["host"] and not _alive(other.get("pid")):
+                    os.remove(self.path)  # stale: its process is gone
+                    continue
+                raise VmlabError(f"{os.path.dirname(self.path)}: run folder is in use by process "
+                                 f"{other.get('pid')} on {other.get('host')} since {other.get('since')} "
+                                 f"(delete {self.path} if that process is gone)")
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self.held = True
+            return self
+        raise VmlabError(f"{self.path}: cannot take the run lock")
+
+    def __exit__(self, *exc):
+        if self.held:
+            try:
+                os.remove(self.path)
+            except FileNotFoundError:
+                pass
+            self.held = False
+        return False
+
+
+def _alive(pid):
+    if not isinstance(pid, int):
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def command_line():
+    return [os.path.basename(sys.argv[0])] + sys.argv[1:] if sys.argv else []

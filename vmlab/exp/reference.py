@@ -1,0 +1,178 @@
+"""References: rendered on demand and cached by a key of everything that affects them, or given as EXR.
+
+A rendered reference is the mean of `reference.iterations` iterations split into `chunks`
+consecutive chunks (iterations 1..N of one seed; iteration i is a pure function of (seed, i), so
+the split changes nothing but lets a long render resume chunk by chunk). The spread of the chunk
+means estimates the per-pixel variance of the reference itself,
+
+    var_ref(p) = sum_k n_k (m_k(p) - m(p))^2 / ((K - 1) N),
+
+stored as the EXR layer `variance`. Its mean over a mask is the reference's noise floor: the MSE
+that a perfect image would still show against this reference. (With a progressive radius the
+chunks also differ by their shrinking bias, which makes the estimate conservative.)
+"""
+import hashlib
+import json
+import os
+import shutil
+
+import numpy as np
+
+from ..errors import VmlabError
+from . import records
+
+KEY_VERSION = 1  # bump when the meaning of a cached reference changes
+
+
+def file_digest(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def scene_digest(scene_path):
+    """sha256 over the scene TOML and every mesh file it names (in file order)."""
+    h = hashlib.sha256()
+    h.update(file_digest(scene_path).encode())
+    try:
+        try:
+            import tomllib
+        except ModuleNotFoundError:
+            import tomli as tomllib
+        with open(scene_path, "rb") as f:
+            doc = tomllib.load(f)
+        base = os.path.dirname(os.path.abspath(scene_path))
+        for s in doc.get("shapes", []) or []:
+            if isinstance(s, dict) and s.get("type") == "mesh" and isinstance(s.get("file"), str):
+                p = s["file"] if os.path.isabs(s["file"]) else os.path.join(base, s["file"])
+                if os.path.isfile(p):
+                    h.update(file_digest(p).encode())
+    except Exception:  # a malformed scene fails later, in the renderer, with a better message
+        pass
+    return h.hexdigest()
+
+
+def key_material(cfg, scene):
+    """Everything that determines a rendered reference image, as a JSON-able dict."""
+    r = cfg.reference
+    settings = {k: (list(v) if isinstance(v, tuple) else v) for k, v in sorted(r.settings.items())}
+    return dict(key_version=KEY_VERSION, scene=scene.key, scene_sha256=scene_digest(scene.path),
+                resolution=list(cfg.resolution), algorithm=r.algorithm, iterations=r.iterations,
+                seed=r.seed, chunks=r.chunks, settings=settings)
+
+
+def cache_key(material):
+    text = json.dumps(material, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class Reference:
+    """A reference image, its per-pixel variance (None if unknown) and where it came from."""
+
+    def __init__(self, image, variance=None, source=None, key=None, noise_floor=None, meta=None):
+        self.image = np.asarray(image, np.float64)
+        self.variance = None if variance is None else np.asarray(variance, np.float64)
+        self.source = source
+        self.key = key
+        self.given_floor = noise_floor
+        self.meta = meta or {}
+
+    def floor(self, rect=None):
+        """Expected MSE over `rect` due to the reference's noise (None when unknown)."""
+        from .metrics import noise_floor
+
+        if self.variance is not None:
+            return noise_floor(self.variance, rect)
+        return self.given_floor
+
+
+def load_reference_exr(path, resolution=None, what="reference", noise_floor=None):
+    from ..film import read_exr
+
+    image, meta, layers = read_exr(path, with_layers=True)
+    if resolution is not None and (image.shape[1], image.shape[0]) != tuple(resolution):
+        raise VmlabError(f"{what}: {path} is {image.shape[1]}x{image.shape[0]}, the experiment renders "
+                         f"{resolution[0]}x{resolution[1]}")
+    variance = layers.get("variance")
+    return Reference(image, variance, source=os.path.abspath(path), key=meta.get("reference_key"),
+                     noise_floor=noise_floor, meta=meta)
+
+
+def cache_paths(cfg, scene, key):
+    cache = os.path.abspath(cfg.reference.cache)
+    w, h = cfg.resolution
+    stem = f"{scene.key}-{cfg.reference.algorithm}-{w}x{h}-{cfg.reference.iterations}-{key[:16]}"
+    return os.path.join(cache, stem + ".exr"), os.path.join(cache, stem + ".json"), \
+        os.path.join(cache, stem + ".partial")
+
+
+def obtain(cfg, scene, factory, progress=None, log=print):
+    """The reference of `scene`: the given EXR, else the cached render, else render it now (resumably)."""
+    from ..film import write_exr
+
+    if scene.key in cfg.reference.files:
+        path = cfg.reference.files[scene.key]
+        ref = load_reference_exr(path, cfg.resolution, f"reference.files.{scene.key}", cfg.reference.noise_floor)
+        ref.key = "file:" + file_digest(path)
+        return ref
+    material = key_material(cfg, scene)
+    key = cache_key(material)
+    exr, meta_path, partial = cache_paths(cfg, scene, key)
+    if os.path.isfile(exr):
+        ref = load_reference_exr(exr, cfg.resolution, f"reference cache {exr}")
+        if ref.key == key:
+            return ref
+        log(f"vmlab: {exr}: cached reference has key {ref.key}, expected {key}; rendering it again")
+
+    r = cfg.reference
+    w, h = cfg.resolution
+    n, k = r.iterations, r.chunks
+    sizes = [n // k + (1 if i < n % k else 0) for i in range(k)]
+    firsts = np.concatenate([[1], 1 + np.cumsum(sizes)[:-1]]).astype(int)
+    os.makedirs(partial, exist_ok=True)
+    records.write_json(os.path.join(partial, "key.json"), dict(key=key, material=material))
+    renderer = None
+    means = []
+    bar = progress(total=n, desc=f"reference {scene.key}", unit="it") if progress else None
+    try:
+        for i, (first, size) in enumerate(zip(firsts, sizes)):
+            chunk_path = os.path.join(partial, f"chunk{i:03d}.npy")
+            if os.path.isfile(chunk_path):
+                means.append(np.load(chunk_path))
+                if bar:
+                    bar.update(size)
+                continue
+            if renderer is None:
+                renderer = factory(scene.spec, algorithm=r.algorithm, resolution=cfg.resolution, seed=r.seed,
+                                   **r.settings)
+            total = np.zeros((h * w, 3))
+            done = 0
+            step = max(1, size // 8)
+            while done < size:
+                c = min(step, size - done)
+                film = renderer.render_chunk(int(first + done), int(c))
+                total += np.asarray(film.sum, np.float64).reshape(h * w, 3)
+                done += c
+                if bar:
+                    bar.update(c)
+            mean = (total / size).reshape(h, w, 3)
+            records.write_npy(chunk_path, mean)
+            means.append(mean)
+    finally:
+        if bar:
+            bar.close()
+    m = np.stack(means)                       # (K, H, W, 3)
+    nk = np.asarray(sizes, np.float64)[:, None, None, None]
+    mean = np.sum(nk * m, axis=0) / n
+    variance = np.sum(nk * (m - mean) ** 2, axis=0) / ((k - 1) * n)
+    floor = float(np.mean(variance))
+    meta = dict(reference_key=key, scene=scene.key, algorithm=r.algorithm, iterations=n, seed=r.seed,
+                chunks=k, noise_floor=f"{floor:.6g}", settings=json.dumps(material["settings"], sort_keys=True))
+    write_exr(exr, mean, metadata=meta, layers={"variance": variance})
+    records.write_json(meta_path, dict(key=key, material=material, noise_floor=floor, exr=os.path.basename(exr),
+                                       created=records.now()))
+    shutil.rmtree(partial, ignore_errors=True)
+    # return what was written (float32-rounded), so a later run reading the cache sees the same numbers
+    return load_reference_exr(exr, cfg.resolution, f"reference cache {exr}")

@@ -1,0 +1,443 @@
+"""Running an experiment: every (scene, method, repetition) to every checkpoint, resumably.
+
+Run folder (docs/experiments.md has the full description):
+
+    config.toml            the config as given          config.resolved.toml   every default filled in
+    run.json               code version, library versions, host, times, status
+    metrics.csv            one row per scene, method, repetition, checkpoint
+    references.json        where each scene's reference came from, its noise floor per mask
+    references/SCENE.exr   the reference used (with its per-pixel variance as layer 'variance')
+    images/SCENE/METHOD/N000016.exr   repetition 0 at every checkpoint
+    state/SCENE/METHOD/repNNN/        per-run state: state.json (the commit point), the float64
+                                      running sum at the last checkpoint, the float32 image at every
+                                      checkpoint (for variance and bias across repetitions)
+    ensemble.csv, fits.json, summary.md, plots/    written by the analysis (fit, plot)
+
+Resume: each checkpoint writes its image, its running sum and then state.json, each by an atomic
+rename; state.json names the sum file it goes with. A rerun reads state.json, keeps every finished
+checkpoint and continues from the saved sum with `render_chunk` (iterations are pure functions of
+(seed, i)), so an interrupt loses at most the checkpoint in progress and nothing is rendered twice.
+"""
+import hashlib
+import json
+import os
+import shutil
+import sys
+import time
+
+import numpy as np
+
+from ..errors import VmlabError
+from . import records
+from .config import load_config, resolved_toml
+from .metrics import METRICS, column, image_metrics
+from .reference import obtain as obtain_reference, scene_digest
+
+BASE_COLUMNS = ("scene", "method", "repetition", "seed", "checkpoint", "stop", "iterations", "time_s")
+
+
+def default_factory():
+    """Renderer factory over vmlab.render.Renderer, loading each scene once."""
+    try:
+        from ..render import Renderer
+    except ImportError as e:
+        raise VmlabError(f"vmlab.render is not available ({e}); the experiment layer needs the renderer") from None
+    from ..scene import load_scene
+
+    scenes = {}
+
+    def make(scene, **kwargs):
+        if scene not in scenes:
+            scenes[scene] = load_scene(scene)
+        return Renderer(scenes[scene], **kwargs)
+
+    return make
+
+
+def ckpt_tag(kind, value):
+    return f"N{int(value):06d}" if kind == "iterations" else f"t{float(value):010.3f}s"
+
+
+def metric_columns(cfg):
+    cols = list(BASE_COLUMNS) + list(METRICS)
+    for m in cfg.masks:
+        cols += [column(k, m.name) for k in METRICS]
+    return cols + ["finished_at"]
+
+
+def run_dir_paths(out):
+    return dict(run=os.path.join(out, "run.json"), metrics=os.path.join(out, "metrics.csv"),
+                refs=os.path.join(out, "references.json"), state=os.path.join(out, "state"),
+                images=os.path.join(out, "images"), references=os.path.join(out, "references"))
+
+
+def state_dir(out, scene, method, rep):
+    return os.path.join(out, "state", scene, method, f"rep{rep:03d}")
+
+
+def _digest(obj):
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+class _Progress:
+    """One tqdm bar over the runs, weighted by iterations (or seconds for equal-time runs)."""
+
+    def __init__(self, enabled, total, initial, unit, desc):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, unit=unit, desc=desc, dynamic_ncols=True,
+                            smoothing=0.05, file=sys.stderr)
+
+    def update(self, n):
+        if self.bar:
+            self.bar.update(n)
+
+    def note(self, text):
+        if self.bar:
+            self.bar.set_postfix_str(text, refresh=False)
+
+    def write(self, text):
+        if self.bar:
+            self.bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr)
+
+    def close(self):
+        if self.bar:
+            self.bar.close()
+
+
+class _Accumulator:
+    """The running mean of one run. Fresh runs call renderer.run(); resumed runs continue from the
+    saved running sum with renderer.render_chunk(first, count)."""
+
+    def __init__(self, renderer, shape, total=None, iterations=0, elapsed=0.0):
+        self.r = renderer
+        self.shape = shape
+        self.fresh = iterations == 0
+        self.total = np.zeros(shape) if total is None else np.asarray(total, np.float64).reshape(shape)
+        self.iterations = int(iterations)
+        self.elapsed = float(elapsed)
+
+    def _chunk(self, n):
+        t0 = time.perf_counter()
+        if self.fresh:
+            self.r.run(iterations=int(n))
+        else:
+            film = self.r.render_chunk(self.iterations + 1, int(n))
+            self.total += np.asarray(film.sum, np.float64).reshape(self.shape)
+        self.elapsed += time.perf_counter() - t0
+        self.iterations += int(n)
+
+    def to_iterations(self, target, progress):
+        """Run until `target` iterations, in pieces of about a second (for the progress bar)."""
+        while self.iterations < target:
+            rate = self.elapsed / self.iterations if self.iterations else None
+            n = target - self.iterations
+            if rate:
+                n = min(n, max(1, int(1.0 / max(rate, 1e-9))))
+            else:
+                n = min(n, 2)
+            self._chunk(n)
+            progress(n)
+
+    def to_time(self, target, progress):
+        """Run until the run's render time reaches `target` seconds (at least one iteration if short)."""
+        before = self.elapsed
+        remaining = target - self.elapsed
+        if remaining <= 0:
+            return
+        if self.fresh:
+            t0 = time.perf_counter()
+            n0 = self.r.iterations
+            self.r.run(time=remaining)
+            self.elapsed += time.perf_counter() - t0
+            self.iterations += self.r.iterations - n0
+        else:
+            while self.elapsed < target:
+                rate = self.elapsed / self.iterations if self.iterations else 0.0
+                left = target - self.elapsed
+                n = max(1, int(0.5 * left / rate)) if rate > 0 else 1
+                self._chunk(n)
+        progress(self.elapsed - before)
+
+    def image(self):
+        if self.fresh:
+            return np.asarray(self.r.image(), np.float64).reshape(self.shape)
+        return self.total / max(self.iterations, 1)
+
+    def running_sum(self):
+        if self.fresh:
+            return self.image() * self.iterations
+        return self.total
+
+
+def _render_fingerprint(cfg, scene, method, rep):
+    return dict(scene=scene.key, scene_sha256=scene_digest(scene.path), resolution=list(cfg.resolution),
+                seed=cfg.seed + rep, stop=method.checkpoints.kind,
+                settings={k: (list(v) if isinstance(v, tuple) else v) for k, v in method.settings.items()})
+
+
+def _diff(a, b, prefix=""):
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va!r} -> {vb!r}")
+    return out
+
+
+def _write_reference_copy(out, scene, ref):
+    from ..film import write_exr
+
+    path = os.path.join(out, "references", f"{scene.key}.exr")
+    layers = {"variance": ref.variance} if ref.variance is not None else None
+    write_exr(path, ref.image, metadata=dict(reference_key=ref.key, source=ref.source), layers=layers)
+    return path
+
+
+def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress=True, analyse=True,
+                   plots=None, log=None):
+    """Run (or resume) the experiment of `config_path` into `out_dir` (default runs/NAME).
+
+    `renderer_factory(scene, algorithm=, resolution=, seed=, **settings)` makes a renderer with the
+    vmlab.render.Renderer interface (default: that class). Returns the run folder.
+    """
+    cfg = load_config(config_path)
+    out = os.path.abspath(out_dir or os.path.join("runs", cfg.name))
+    os.makedirs(out, exist_ok=True)
+    say = log or (lambda s: print(s, file=sys.stderr))
+    factory = renderer_factory or default_factory()
+    paths = run_dir_paths(out)
+    with records.RunLock(out):
+        if os.path.abspath(config_path) != os.path.join(out, "config.toml"):
+            shutil.copyfile(config_path, os.path.join(out, "config.toml"))
+        records.write_text(os.path.join(out, "config.resolved.toml"), resolved_toml(cfg))
+        run = records.read_json(paths["run"], default=None) or dict(name=cfg.name, created=records.now(),
+                                                                  sessions=[])
+        session = dict(start=records.now(), pid=os.getpid(), command=records.command_line(), status="running")
+        run.update(name=cfg.name, description=cfg.description, config=os.path.abspath(config_path),
+                   status="running", git=records.git_info(), versions=records.versions(), host=records.host_info())
+        run.setdefault("start_time", session["start"])
+        run["sessions"] = run.get("sessions", []) + [session]
+        records.write_json(paths["run"], run)
+
+        def finish(status, **extra):
+            session.update(end=records.now(), status=status, **extra)
+            run.update(status=status, end_time=session["end"], **extra)
+            records.write_json(paths["run"], run)
+
+        try:
+            _run_all(cfg, out, factory, progress, say, run)
+        except KeyboardInterrupt:
+            finish("interrupted")
+            raise
+        except BaseException as e:
+            finish("failed", error=f"{type(e).__name__}: {e}")
+            raise
+        run.pop("error", None)
+        finish("finished")
+        if analyse:
+            try:
+                from .fit import fit_run
+
+                fit_run(out, log=say)
+                if plots if plots is not None else cfg.plots.enabled:
+                    from .plot import plot_run
+
+                    plot_run(out, log=say)
+                run["analysis"] = "ok"
+            except Exception as e:
+                run["analysis"] = f"failed: {type(e).__name__}: {e}"
+                records.write_json(paths["run"], run)
+                raise
+            records.write_json(paths["run"], run)
+    return out
+
+
+def _tqdm_factory(enabled):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return lambda **kw: tqdm(dynamic_ncols=True, file=sys.stderr, **kw)
+
+
+def _run_all(cfg, out, factory, progress, say, run):
+    paths = run_dir_paths(out)
+    w, h = cfg.resolution
+    shape = (h, w, 3)
+
+    # references first (each has its own bar), then one bar over every run
+    refs, ref_info = {}, records.read_json(paths["refs"], default={})
+    for scene in cfg.scenes:
+        ref = obtain_reference(cfg, scene, factory, progress=_tqdm_factory(progress), log=say)
+        refs[scene.key] = ref
+        copy = os.path.join(paths["references"], f"{scene.key}.exr")
+        if ref_info.get(scene.key, {}).get("key") != ref.key or not os.path.isfile(copy):
+            _write_reference_copy(out, scene, ref)
+        floors = {"all": ref.floor()}
+        floors.update({m.name: ref.floor(m.rect) for m in cfg.masks_for(scene.key)})
+        ref_info[scene.key] = dict(key=ref.key, source=ref.source, file=os.path.relpath(copy, out),
+                                   algorithm=ref.meta.get("algorithm"), iterations=ref.meta.get("iterations"),
+                                   noise_floor=floors, noise_floor_known=ref.variance is not None
+                                   or ref.given_floor is not None)
+        if ref.floor() is None:
+            say(f"vmlab: warning: the noise floor of the reference of {scene.key} is unknown "
+                "(give reference.noise_floor or an EXR with a 'variance' layer)")
+    records.write_json(paths["refs"], ref_info)
+
+    runs = [(s, m, r) for s in cfg.scenes for m in cfg.methods for r in range(cfg.repetitions)]
+    states = {}
+    for s, m, r in runs:
+        states[(s.key, m.name, r)] = _load_state(cfg, out, s, m, r, refs[s.key])
+    kinds = {m.checkpoints.kind for m in cfg.methods}
+    unit = ("it" if kinds == {"iterations"} else "s") if len(kinds) == 1 else "checkpoint"
+
+    def weight(m, done_to, value):
+        return value - done_to if unit in ("it", "s") else 1
+
+    total = initial = 0.0
+    for s, m, r in runs:
+        st = states[(s.key, m.name, r)]
+        last = m.checkpoints.values[-1]
+        if unit == "checkpoint":
+            total += len(m.checkpoints.values)
+            initial += len(set(st["done"]) & set(m.checkpoints.values))
+        else:
+            total += last
+            initial += min(last, st["accum"]["iterations"] if unit == "it" else st["accum"]["elapsed"])
+    bar = _Progress(progress, total=total, initial=initial, unit=unit, desc=cfg.name)
+    columns = metric_columns(cfg)
+    warned = set()
+    n_done = sum(len(st["done"]) for st in states.values())
+    n_total = sum(len(m.checkpoints.values) for _, m, _ in runs)
+
+    def write_metrics():
+        rows = []
+        for s, m, r in runs:
+            st = states[(s.key, m.name, r)]
+            rows += [row for row in st["rows"] if row["checkpoint"] in m.checkpoints.values]
+        records.write_csv(paths["metrics"], rows, columns)
+
+    write_metrics()
+    try:
+        for s, m, r in runs:
+            st = states[(s.key, m.name, r)]
+            todo = [v for v in m.checkpoints.values if v not in st["done"]]
+            if not todo:
+                continue
+            bar.note(f"{s.key} {m.name} rep {r}")
+            renderer = factory(s.spec, algorithm=m.algorithm, resolution=cfg.resolution, seed=cfg.seed + r,
+                               **{k: v for k, v in m.render_kwargs().items() if k != "algorithm"})
+            if cfg.warmup:
+                renderer.render_chunk(1, 1)  # compile and allocate outside the timed region; result unused
+            acc = _resume_accumulator(out, st, renderer, shape)
+            sd = state_dir(out, s.key, m.name, r)
+            ref = refs[s.key]
+            masks = cfg.masks_for(s.key)
+            for v in todo:
+                if m.checkpoints.kind == "iterations":
+                    acc.to_iterations(v, lambda n: bar.update(n if unit == "it" else 0))
+                else:
+                    acc.to_time(v, lambda dt: bar.update(dt if unit == "s" else 0))
+                if unit == "checkpoint":
+                    bar.update(1)
+                tag = ckpt_tag(m.checkpoints.kind, v)
+                img = acc.image().astype(np.float32)
+                row = dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r, checkpoint=v,
+                           stop=m.checkpoints.kind, iterations=acc.iterations, time_s=acc.elapsed)
+                row.update(image_metrics(img, ref.image, masks, cfg.rel_epsilon))
+                row["finished_at"] = records.now()
+                # 1. the data files, 2. state.json (the commit point), 3. the derived metrics.csv
+                records.write_npy(os.path.join(sd, f"img-{tag}.npy"), img)
+                sum_file = f"sum-{tag}.npy"
+                records.write_npy(os.path.join(sd, sum_file), acc.running_sum())
+                if r == 0:
+                    from ..film import write_exr
+
+                    write_exr(os.path.join(out, "images", s.key, m.name, f"{tag}.exr"), img,
+                              metadata=dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r,
+                                            checkpoint=v, iterations=acc.iterations, time_s=f"{acc.elapsed:.6g}",
+                                            settings=json.dumps(m.render_kwargs(), sort_keys=True)))
+                old_sum = st["accum"].get("file")
+                st["done"].append(v)
+                st["rows"].append(row)
+                st["accum"] = dict(file=sum_file, iterations=acc.iterations, elapsed=acc.elapsed)
+                st["updated"] = row["finished_at"]
+                records.write_json(os.path.join(sd, "state.json"), st)
+                if old_sum and old_sum != sum_file:
+                    try:
+                        os.remove(os.path.join(sd, old_sum))
+                    except FileNotFoundError:
+                        pass
+                write_metrics()
+                n_done += 1
+                run["progress"] = dict(checkpoints_done=n_done, checkpoints_total=n_total)
+                _floor_warning(cfg, s, m, row, ref, masks, warned, bar)
+            del renderer
+    finally:
+        bar.close()
+        run["progress"] = dict(checkpoints_done=n_done, checkpoints_total=n_total)
+
+
+def _floor_warning(cfg, scene, method, row, ref, masks, warned, bar):
+    for name, rect in [("all", None)] + [(mk.name, mk.rect) for mk in masks]:
+        floor = ref.floor(rect)
+        mse = row[column("mse", name)]
+        key = (scene.key, method.name, name)
+        if floor and mse < cfg.floor_factor * floor and key not in warned:
+            warned.add(key)
+            bar.write(f"vmlab: warning: {scene.key} {method.name} {name}: MSE {mse:.3g} at "
+                      f"{method.checkpoints.label(row['checkpoint'])} is within {cfg.floor_factor:g}x of the "
+                      f"reference's noise floor {floor:.3g}; the measured error there is the reference's")
+
+
+def _load_state(cfg, out, scene, method, rep, ref):
+    """The run's state.json, checked against the config; metrics recomputed if only they changed."""
+    sd = state_dir(out, scene.key, method.name, rep)
+    fp = _render_fingerprint(cfg, scene, method, rep)
+    metric_key = _digest(dict(reference=ref.key, masks=[(m.name, m.rect) for m in cfg.masks_for(scene.key)],
+                              rel_epsilon=cfg.rel_epsilon))
+    path = os.path.join(sd, "state.json")
+    st = records.read_json(path)
+    if st is None:
+        return dict(scene=scene.key, method=method.name, repetition=rep, seed=cfg.seed + rep, render=fp,
+                    metric_key=metric_key, done=[], rows=[], accum=dict(file=None, iterations=0, elapsed=0.0))
+    diff = _diff(st["render"], fp)
+    if diff:
+        raise VmlabError(f"{out}: holds {scene.key} / {method.name} / repetition {rep} rendered with other "
+                         f"settings ({'; '.join(diff)}); finished work is never overwritten: use another --out "
+                         f"or delete {sd}")
+    if st["done"]:
+        last = max(st["done"])
+        early = [v for v in method.checkpoints.values if v < last and v not in st["done"]]
+        if early:
+            raise VmlabError(f"{cfg.file}: checkpoints: {scene.key} / {method.name} / repetition {rep} in {out} "
+                             f"has already run past {method.checkpoints.label(last)}; it cannot go back to "
+                             f"{', '.join(method.checkpoints.label(v) for v in early)} (use another --out)")
+    if st.get("metric_key") != metric_key and st["rows"]:
+        masks = cfg.masks_for(scene.key)
+        for row in st["rows"]:
+            img = np.load(os.path.join(sd, f"img-{ckpt_tag(method.checkpoints.kind, row['checkpoint'])}.npy"))
+            for k in list(row):
+                if k.split("_")[0] in METRICS:
+                    del row[k]
+            row.update(image_metrics(img, ref.image, masks, cfg.rel_epsilon))
+        st["metric_key"] = metric_key
+        records.write_json(path, st)
+    st["metric_key"] = metric_key
+    return st
+
+
+def _resume_accumulator(out, st, renderer, shape):
+    a = st["accum"]
+    if not a.get("file") or a["iterations"] == 0:
+        return _Accumulator(renderer, shape)
+    sd = state_dir(out, st["scene"], st["method"], st["repetition"])
+    total = np.load(os.path.join(sd, a["file"]))
+    return _Accumulator(renderer, shape, total=total, iterations=a["iterations"], elapsed=a["elapsed"])

@@ -1,0 +1,95 @@
+"""summary.md of a run folder: the fitted slopes and the RMSE tables, in Markdown."""
+import os
+
+from . import records
+
+
+def _f(v, fmt="{:.3g}"):
+    return "–" if v is None else fmt.format(v)
+
+
+def _slope(v, ci):
+    if v is None:
+        return "–"
+    s = f"{v:+.2f}"
+    if ci:
+        s += f" [{ci[0]:+.2f}, {ci[1]:+.2f}]"
+    return s
+
+
+def fit_table(fits, with_masks=True):
+    """Markdown table of fit records."""
+    lines = ["| scene | method | mask | MSE slope [95% CI] | variance slope | bias² slope | theory | window | reps |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for rec in fits:
+        parts = [("all", rec)] + (sorted(rec.get("masks", {}).items()) if with_masks else [])
+        for mname, r in parts:
+            th = rec.get("theory_slope")
+            if th is None and rec.get("theory_slope_merging") is not None:
+                th_s = f"{rec['theory_slope_merging']:+.2f} (merging-only paths)"
+            else:
+                th_s = _f(th, "{:+.2f}")
+            win = rec.get("window")
+            lines.append(f"| {rec['scene']} | {rec['method']} | {mname} | {_slope(r.get('slope'), r.get('ci'))} | "
+                         f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
+                         f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | {th_s} | "
+                         f"{'–' if not win else f'{win[0]:g}–{win[1]:g}'} | {rec.get('repetitions')} |")
+    return "\n".join(lines)
+
+
+def error_tables(cfg, ensemble, metric="rmse"):
+    """One Markdown table per (scene, mask): checkpoints down, methods across, mean `metric`."""
+    out = []
+    for scene in cfg.scenes:
+        for mname in ["all"] + [m.name for m in cfg.masks_for(scene.key)]:
+            es = [e for e in ensemble if e["scene"] == scene.key and e["mask"] == mname]
+            if not es:
+                continue
+            methods = [m.name for m in cfg.methods if any(e["method"] == m.name for e in es)]
+            cps = sorted({e["checkpoint"] for e in es})
+            kind = "iterations" if all(isinstance(c, int) for c in cps) else "seconds"
+            out.append(f"#### {scene.key}, {'whole image' if mname == 'all' else 'mask ' + mname}: "
+                       f"mean {metric.upper()} over repetitions")
+            out.append("")
+            out.append(f"| {kind} | " + " | ".join(methods) + " |")
+            out.append("|---|" + "---|" * len(methods))
+            for c in cps:
+                cells = []
+                for m in methods:
+                    e = next((e for e in es if e["method"] == m and e["checkpoint"] == c), None)
+                    if e is None:
+                        cells.append("–")
+                    elif kind == "seconds":
+                        cells.append(f"{_f(e.get(metric))} ({e['iterations']:.0f} it)")
+                    else:
+                        cells.append(_f(e.get(metric)))
+                out.append(f"| {c:g} | " + " | ".join(cells) + " |")
+            out.append("")
+    return "\n".join(out)
+
+
+def write_summary(run_dir, cfg, fits, ensemble, ref_info):
+    run = records.read_json(os.path.join(run_dir, "run.json"), default={})
+    lines = [f"# {cfg.name}", ""]
+    if cfg.description:
+        lines += [cfg.description.strip(), ""]
+    lines += [f"status: {run.get('status', '?')}; started {run.get('start_time', '?')}, "
+              f"ended {run.get('end_time', '?')}; commit {run.get('git', {}).get('commit')} "
+              f"(dirty: {run.get('git', {}).get('dirty')})", ""]
+    lines += ["## References", "", "| scene | source | noise floor (MSE), whole image | masks |", "|---|---|---|---|"]
+    for scene in cfg.scenes:
+        info = ref_info.get(scene.key, {})
+        fl = info.get("noise_floor", {})
+        masks = ", ".join(f"{k}: {_f(v)}" for k, v in fl.items() if k != "all") or "–"
+        lines.append(f"| {scene.key} | {os.path.basename(str(info.get('source')))} | {_f(fl.get('all'))} | {masks} |")
+    lines += ["", "## Fitted slopes", "", "log MSE = c + s log N by least squares over the window; 95 % CI by "
+              "bootstrap over repetitions.", "", fit_table(fits), ""]
+    lines += ["## Errors", "", error_tables(cfg, ensemble), ""]
+    warns = []
+    for rec in fits:
+        for m, r in [("all", rec)] + list(rec.get("masks", {}).items()):
+            for w in r.get("warnings", []):
+                warns.append(w if w.startswith(rec["scene"] + " ") else f"{rec['scene']} {rec['method']} {m}: {w}")
+    if warns:
+        lines += ["## Warnings", ""] + [f"- {w}" for w in warns] + [""]
+    records.write_text(os.path.join(run_dir, "summary.md"), "\n".join(lines))

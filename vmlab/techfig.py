@@ -1,0 +1,41 @@
+"""The per-technique pyramid figure: rows are path lengths k, columns the techniques that build them."""
+import numpy as np
+
+
+def technique_figure(path, layers, layer_max, exposure=0.0, title=None):
+    """PNG (or PDF) of weighted (left block) and unweighted (right block) technique images.
+
+    Row k holds, left to right, s = 0..k (t = k + 1 - s) and then merges at camera vertex t = 2..k.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .film import to_srgb8
+
+    cols = 2 * layer_max
+    fig, axes = plt.subplots(layer_max, 2 * cols, figsize=(1.3 * 2 * cols, 1.4 * layer_max + 0.6), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for kind, offset in (("weighted", 0), ("unweighted", cols)):
+        for k in range(1, layer_max + 1):
+            names = [f"k{k}.s{s}t{k + 1 - s}" for s in range(k + 1)] + [f"k{k}.merge_t{t}" for t in range(2, k + 1)]
+            for c, name in enumerate(names):
+                img = layers.get(f"{name}.{kind}")
+                if img is None:
+                    continue
+                ax = axes[k - 1, offset + c]
+                ax.imshow(to_srgb8(img, exposure), interpolation="nearest")
+                label = name.split(".", 1)[1].replace("merge_", "m ")
+                ax.set_title(f"{label}", fontsize=7)
+        axes[0, offset].text(0, -0.45, kind, transform=axes[0, offset].transAxes, fontsize=9, weight="bold")
+    for k in range(1, layer_max + 1):
+        axes[k - 1, 0].text(-0.15, 0.5, f"k={k}", transform=axes[k - 1, 0].transAxes, fontsize=8, ha="right",
+                            va="center")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return np.array(0)
