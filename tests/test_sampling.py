@@ -577,6 +577,8 @@ def test_glass_specular(name, inside, theta, from_light):
     np.testing.assert_allclose(tan_gen, np.broadcast_to(-(eta_fix / eta_gen) * tan_fix, tan_gen.shape), atol=1e-12)
     np.testing.assert_allclose(refr[:, 7], np.abs(w @ n), rtol=1e-12)
     np.testing.assert_allclose(refr[:, 6], 1.0 - R, rtol=1e-12)
+    e = _bsdf_eval_pairs(MATS, GLASS, n, np.ascontiguousarray(np.broadcast_to(wf, w.shape)), np.ascontiguousarray(w))
+    assert np.all(e[:, [0, 1, 2, 4, 5]] == 0.0)  # glass has no non-specular lobe
     # radiance scaling: camera sub-paths carry radiance, (eta_fix / eta_gen)^2; light sub-paths carry
     # importance/flux, no scaling (Veach 1997, Sec. 5.2)
     scale = 1.0 if from_light else (eta_fix / eta_gen) ** 2
@@ -669,14 +671,37 @@ def test_light_rows(ceiling):
         assert normal[2] < 0  # the ceiling light faces down
 
 
-@pytest.mark.parametrize("l,receiver", [(0, (0.1, -0.2, -1.28)), (1, (1.2, 1.1, 0.9))], ids=["floor", "grazing"])
+def _light_patch(row, p):
+    """A (z, phi) patch of directions around the triangle `row` seen from p."""
+    p0, e1, e2, normal, area = _triangle(row)
+    t = np.linspace(0.0, 1.0, 400)[:, None]
+    outline = np.concatenate([p0 + t * e1, p0 + t * e2, p0 + e1 + t * (e2 - e1)]) - p
+    return SphericalDomain.enclosing(outline / np.linalg.norm(outline, axis=1, keepdims=True))
+
+
+GRAZING_RECEIVER = (1.2, 1.1, 0.9)
+
+
+def test_power_rejects_solid_angle_for_area_sampling(ceiling):
+    """Area sampling of the light checked against uniform solid-angle sampling of the same
+    spherical triangle (a measure mix-up), seen from a grazing receiver."""
+    lights, bounds = ceiling.lights, ceiling.bounds
+    row, p = lights[1], np.array(GRAZING_RECEIVER)
+    domain = _light_patch(row, p)
+    s = _illuminate_many(lights, bounds, 1, p, uniforms(200_000, 2, 890))
+    inside = _area_light_direct_pdf(row, p)
+    omega = integrate_pdf(lambda w: (inside(w) > 0).astype(np.float64), domain, (32, 32)).sum()
+    r = chi2_test(s[:, 3:6], lambda w: (inside(w) > 0) / omega, domain, THRESHOLD, res=(32, 32),
+                  name="power-solid-angle")
+    r.assert_rejected()
+
+
+@pytest.mark.parametrize("l,receiver", [(0, (0.1, -0.2, -1.28)), (1, GRAZING_RECEIVER)], ids=["floor", "grazing"])
 def test_area_illuminate_chi2(ceiling, l, receiver):
     lights, bounds = ceiling.lights, ceiling.bounds
     row, p = lights[l], np.array(receiver, np.float64)
     p0, e1, e2, normal, area = _triangle(row)
-    t = np.linspace(0.0, 1.0, 400)[:, None]
-    outline = np.concatenate([p0 + t * e1, p0 + t * e2, p0 + e1 + t * (e2 - e1)]) - p
-    domain = SphericalDomain.enclosing(outline / np.linalg.norm(outline, axis=1, keepdims=True))
+    domain = _light_patch(row, p)
     s = _illuminate_many(lights, bounds, l, p, uniforms(LIGHT_SAMPLES, 2, 800 + l))
     ok = s[:, 7] > 0
     assert ok.mean() > 0.9999

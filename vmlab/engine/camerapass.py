@@ -24,7 +24,8 @@ from ..kernels.camera import ray_pdf_w, primary_ray
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.rng import rand
 from ..mergegrid import query_buckets
-from .common import layer_index, mis, offset, surface
+from .common import layer_index, offset, surface
+from .mis import camera_init, camera_vcm, on_hit, on_scatter, w_connect, w_emission, w_merge, w_next_event
 from .lightpass import DIMS_PER_VERTEX
 
 INF = 1e30
@@ -42,9 +43,7 @@ def camera_generate(cam, prm, pix, o, d, thr, vcm, vc, vm):
         o[i, 0], o[i, 1], o[i, 2] = cam[0], cam[1], cam[2]
         d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
         thr[i, 0] = thr[i, 1] = thr[i, 2] = 1.0
-        vcm[i] = mis(prm.n_light / ray_pdf_w(cam, dx, dy, dz), prm.beta) * prm.en_lt
-        vc[i] = 0.0
-        vm[i] = 0.0
+        vcm[i], vc[i], vm[i] = camera_init(ray_pdf_w(cam, dx, dy, dz), prm)
 
 
 @nb.njit(cache=True, inline="always")
@@ -74,8 +73,7 @@ def _emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
     if prm.en_s0 == 0.0 and not specular:
         return 0.0, 0.0, 0.0, 0.0
     pick = sc.light_pmf[l]
-    w_camera = mis(pdf_a * pick, prm.beta) * vcm * prm.en_nee + mis(pdf_e * pick, prm.beta) * vc
-    w = 1.0 / (1.0 + w_camera)
+    w = w_emission(vcm, vc, pdf_a * pick, pdf_e * pick, prm)
     return er * w, eg * w, eb * w, w
 
 
@@ -97,11 +95,7 @@ def camera_hit(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, 
                                                    u[i], v[i])
         cos_hit = abs(nx * dx + ny * dy + nz * dz)
         # tech. rep. (34)-(36): complete the MIS quantities with the new segment
-        vcm[i] *= mis(t[i] * t[i], prm.beta)
-        inv = 1.0 / mis(max(cos_hit, 1e-300), prm.beta)
-        vcm[i] *= inv
-        vc[i] *= inv
-        vm[i] *= inv
+        vcm[i], vc[i], vm[i] = on_hit(vcm[i], vc[i], vm[i], t[i] * t[i], cos_hit, False, prm)
         if light >= 0:  # emission (s = 0); the path goes on if the emitter's material also reflects
             er, eg, eb, w = _emission(sc, prm, light, plen[i], vcm[i], vc[i], spec[i], dx, dy, dz)
             _add(film, layers, prm, p, plen[i], 0, w, thr[i, 0] * er, thr[i, 1] * eg, thr[i, 2] * eb)
@@ -138,7 +132,7 @@ def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc
     buckets = np.empty(8, np.int64)
     nb_ = query_buckets(grid, px, py, pz, buckets)
     cont_cam = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
-    vcm_m = vcm if plen == 1 else vcm * prm.en_conn
+    vcm_m = camera_vcm(vcm, plen, prm)
     for b in range(nb_):
         for q in range(grid.start[buckets[b]], grid.start[buckets[b] + 1]):
             j = grid.index[q]
@@ -156,12 +150,7 @@ def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc
             # the reverse pdf continues the light path, so its roulette is the light vertex's
             lm = lv.mat[j]
             pdf_r *= bsdf.continuation(sc.mats, lm, lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lwx, lwy, lwz)
-            if prm.ppm:
-                w = 1.0
-            else:
-                w_light = lv.vcm[j] * prm.vc_w + lv.vm[j] * mis(pdf_f, prm.beta)
-                w_camera = vcm_m * prm.vc_w + vm * mis(pdf_r, prm.beta)
-                w = 1.0 / (w_light + 1.0 + w_camera)
+            w = w_merge(lv.vcm[j], lv.vm[j], pdf_f, vcm_m, vm, pdf_r, prm)
             s = w * prm.vm_norm
             _add(film, layers, prm, p, k, k + plen, w, s * thr[i, 0] * fr * lv.thr[j, 0],
                  s * thr[i, 1] * fg * lv.thr[j, 1], s * thr[i, 2] * fb * lv.thr[j, 2])
@@ -182,7 +171,7 @@ def camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nsha
         wfx, wfy, wfz = -d[i, 0], -d[i, 1], -d[i, 2]
         eps = prim_eps[prim[i]]
         cont = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
-        vcm_m = vcm[i] if plen[i] == 1 else vcm[i] * prm.en_conn
+        vcm_m = camera_vcm(vcm[i], plen[i], prm)
         if prm.en_nee > 0.0:
             sh_t[j] = 0.0  # no ray unless filled below
             sh_w[j] = 0.0
@@ -198,12 +187,7 @@ def camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nsha
                 if fr != 0.0 or fg != 0.0 or fb != 0.0:
                     pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
                     pdf_r *= cont
-                    # tech. rep. (44): ratio of solid-angle pdfs at this vertex (the light's terms cancel)
-                    w_light = mis(pdf_f / (pick * pdf_w), prm.beta) * prm.en_s0
-                    # tech. rep. (45)
-                    w_camera = mis(pdf_e * cos_to / (pdf_w * cos_l), prm.beta) * (
-                        prm.vm_w + vcm_m + vc[i] * mis(pdf_r, prm.beta))
-                    w = 1.0 / (w_light + 1.0 + w_camera)
+                    w = w_next_event(vcm_m, vc[i], pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to, pdf_w, cos_l, prm)
                     k = w * cos_to / (pick * pdf_w)
                     ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, lx, ly, lz)
                     sh_o[j, 0], sh_o[j, 1], sh_o[j, 2] = ox, oy, oz
@@ -255,9 +239,7 @@ def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, t
     geom = cos_l * cos_cam / dist2
     cpdf_a = cpdf_f * cos_l / dist2
     lpdf_a = lpdf_f * cos_cam / dist2
-    w_light = mis(cpdf_a, prm.beta) * (prm.vm_w + lv.vcm[q] + lv.vc[q] * mis(lpdf_r, prm.beta))
-    w_camera = mis(lpdf_a, prm.beta) * (prm.vm_w + vcm_m + vc * mis(cpdf_r, prm.beta))
-    w = 1.0 / (w_light + 1.0 + w_camera)
+    w = w_connect(lv.vcm[q], lv.vc[q], lpdf_r, cpdf_a, vcm_m, vc, cpdf_r, lpdf_a, prm)
     k = w * geom
     ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, dx, dy, dz)
     # end just before the light vertex, offset to the side the connection arrives from
@@ -310,19 +292,10 @@ def camera_scatter(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, 
             continue
         pdf *= cont
         pdf_rev *= cont
-        if specular:
-            vcm[i] = 0.0
-            vc[i] *= mis(cos_out, prm.beta)
-            vm[i] *= mis(cos_out, prm.beta)
-        else:
-            vcm_m = vcm[i] if plen[i] == 1 else vcm[i] * prm.en_conn
-            g = mis(cos_out / pdf, prm.beta)
-            r = mis(pdf_rev, prm.beta)
-            vc_new = g * (vc[i] * r + vcm_m + prm.vm_w)
-            vm_new = g * (vm[i] * r + vcm_m * prm.vc_w + 1.0)
-            vcm[i] = mis(1.0 / pdf, prm.beta)  # unmasked: its class depends on the technique that uses it
-            vc[i] = vc_new
-            vm[i] = vm_new
+        # dVCM stays unmasked: its class depends on the technique that will use it (camera_vcm)
+        vcm[i], vc[i], vm[i] = on_scatter(camera_vcm(vcm[i], plen[i], prm), vc[i], vm[i], pdf, pdf_rev, cos_out,
+                                          specular, prm)
+        if not specular:
             spec[i] = False
         k = cos_out / pdf
         thr[i, 0] *= fr * k

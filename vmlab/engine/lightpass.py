@@ -24,7 +24,8 @@ from ..kernels.camera import C_F, C_FWD, C_POS, world_to_raster
 from ..kernels.rng import LIGHT_STREAM, rand
 from ..kernels.sampling import EPS_COSINE
 from ..scene.scene import L_AREA, L_N, L_TYPE
-from .common import layer_index, mis, offset, surface
+from .common import layer_index, offset, surface
+from .mis import light_init, on_hit, on_scatter, w_light_trace
 
 LightVertices = namedtuple("LightVertices", [
     "pos", "n", "wi", "mat", "thr", "plen", "vcm", "vc", "vm", "path", "start"])
@@ -59,14 +60,8 @@ def emit(sc, prm, n, o, d, thr, vcm, vc, vm, finite):
         o[i, 0], o[i, 1], o[i, 2] = ox, oy, oz
         d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
         thr[i, 0], thr[i, 1], thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
-        vcm[i] = mis(pdf_d / pdf_e, prm.beta) * prm.en_nee
-        if lights.is_delta_light(sc.lights, l):
-            vc[i] = 0.0
-        else:
-            used_cos = cos_l if lights.is_finite_light(sc.lights, l) else 1.0
-            vc[i] = mis(used_cos / pdf_e, prm.beta) * prm.en_s0
-        vm[i] = vc[i] * prm.vc_w
         finite[i] = lights.is_finite_light(sc.lights, l)
+        vcm[i], vc[i], vm[i] = light_init(pdf_e, pdf_d, cos_l, lights.is_delta_light(sc.lights, l), finite[i], prm)
 
 
 @nb.njit(cache=True, parallel=True)
@@ -88,12 +83,7 @@ def light_hit(sc, cam, prm, idx, o, d, thr, vcm, vc, vm, plen, finite, t, prim, 
             continue
         # tech. rep. (34)-(36), the part known only after tracing; infinite lights' first
         # segment is in solid angle already (tech. rep. Sec. 5.1)
-        if plen[i] > 1 or finite[i]:
-            vcm[i] *= mis(t[i] * t[i], prm.beta)
-        inv = 1.0 / mis(cos_hit, prm.beta)
-        vcm[i] *= inv
-        vc[i] *= inv
-        vm[i] *= inv
+        vcm[i], vc[i], vm[i] = on_hit(vcm[i], vc[i], vm[i], t[i] * t[i], cos_hit, plen[i] == 1 and not finite[i], prm)
         wix, wiy, wiz = -d[i, 0], -d[i, 1], -d[i, 2]
         nx, ny, nz = bsdf.orient_normal(sc.mats, m, nx, ny, nz, wix, wiy, wiz)
         vp[i, 0], vp[i, 1], vp[i, 2] = px, py, pz
@@ -131,8 +121,7 @@ def _connect_to_camera(sc, cam, prm, i, px, py, pz, nx, ny, nz, m, wix, wiy, wiz
     # image-plane (unit pixel area) density -> surface area density at the vertex
     r_img = cam[C_F] / cos_cam
     image_to_surface = r_img * r_img / cos_cam * cos_to_cam / dist2
-    w_light = mis(image_to_surface / prm.n_light, prm.beta) * (prm.vm_w + vcm + vc * mis(pdf_r, prm.beta))
-    w = 1.0 / (1.0 + w_light)
+    w = w_light_trace(vcm, vc, pdf_r, image_to_surface, prm)
     k = image_to_surface / prm.n_light
     cu_r, cu_g, cu_b = thr[i, 0] * fr * k, thr[i, 1] * fg * k, thr[i, 2] * fb * k
     ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, dx, dy, dz)
@@ -186,18 +175,8 @@ def light_scatter(sc, prm, idx, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vma
             continue
         pdf *= cont
         pdf_rev *= cont
-        if specular:  # tech. rep. (53)-(55): pdf_fwd = pdf_rev cancels
-            vcm[i] = 0.0
-            vc[i] *= mis(cos_out, prm.beta)
-            vm[i] *= mis(cos_out, prm.beta)
-        else:
-            g = mis(cos_out / pdf, prm.beta)
-            r = mis(pdf_rev, prm.beta)
-            vc_new = g * (vc[i] * r + vcm[i] + prm.vm_w)
-            vm_new = g * (vm[i] * r + vcm[i] * prm.vc_w + 1.0)
-            vcm[i] = mis(1.0 / pdf, prm.beta) * prm.en_conn
-            vc[i] = vc_new
-            vm[i] = vm_new
+        vcm_new, vc[i], vm[i] = on_scatter(vcm[i], vc[i], vm[i], pdf, pdf_rev, cos_out, specular, prm)
+        vcm[i] = vcm_new * prm.en_conn  # from the second light vertex on, dVCM stands for a connection
         k = cos_out / pdf
         thr[i, 0] *= fr * k
         thr[i, 1] *= fg * k

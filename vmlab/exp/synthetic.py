@@ -18,7 +18,7 @@ import numpy as np
 
 from ..film import Film
 
-CALLS = []  # (seed, first, count) of every chunk rendered, for tests that check nothing is recomputed
+CALLS = []  # (algorithm, seed, first, count) of every chunk rendered, for tests that check nothing is recomputed
 
 
 def truth(width, height):
@@ -67,7 +67,7 @@ class SyntheticRenderer:
         return self._film.iterations
 
     def render_chunk(self, first, count):
-        CALLS.append((self.seed, int(first), int(count)))
+        CALLS.append((self.algorithm, self.seed, int(first), int(count)))
         film = Film(self.width, self.height)
         for i in range(int(first), int(first) + int(count)):
             film.sum += self._iteration(i).reshape(-1, 3)
