@@ -25,7 +25,7 @@ def bpt_empty():
 
 
 @pytest.mark.parametrize("algorithm, techniques, beta", [
-    ("pt", None, 2.0), ("lt", None, 2.0), ("bpt", None, 1.0),
+    ("pt", None, 2.0), ("bpt", None, 1.0),
     ("bpt", "s0", 2.0), ("bpt", "nee", 2.0), ("bpt", "lt", 2.0), ("bpt", "s0,lt", 2.0),
     ("bpt", "nee,conn", 2.0), ("bpt", "lt,conn", 2.0), ("bpt", "s0,nee,conn", 2.0), ("vcm", "s0,nee,lt", 2.0),
 ])
@@ -33,6 +33,16 @@ def test_unbiased_estimators_agree_in_a_diffuse_box(bpt_empty, algorithm, techni
     imgs = run(algorithm, techniques=techniques, mis_beta=beta)
     p = agreement_pvalue(bpt_empty, imgs)
     assert p > ALPHA, f"{algorithm} [{techniques}] disagrees with bpt: p = {p:.2e}"
+
+
+def test_traditional_light_tracing_agrees_except_on_the_light(bpt_empty):
+    """`lt` traces no camera paths, so the light seen directly is black: elsewhere it agrees."""
+    imgs = run("lt")
+    light = bpt_empty.mean(axis=(0, 3)) > 5.0  # pixels that see the emitter
+    assert light.any() and np.all(imgs.mean(axis=(0, 3))[light] < 1.0)
+    blocks = ~light.reshape(4, 4, 4, 4).any(axis=(1, 3))
+    p = agreement_pvalue(bpt_empty, imgs, mask=np.repeat(blocks.reshape(-1), 3))
+    assert p > ALPHA, f"lt disagrees with bpt away from the light: p = {p:.2e}"
 
 
 def test_the_agreement_test_has_power(bpt_empty):

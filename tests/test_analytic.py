@@ -52,7 +52,8 @@ def _opts(algorithm):
 
 @pytest.mark.parametrize("algorithm", ALGS)
 def test_white_furnace(algorithm):
-    truth = sum(A ** j for j in range(M))
+    # traditional light tracing traces no camera paths: it misses the emission seen directly
+    truth = sum(A ** j for j in range(1 if algorithm == "lt" else 0, M))
     imgs, _ = batches(furnace_scene(), algorithm, 16, 8, 4, max_length=M, **_opts(algorithm))
     mean, err = mean_and_error(imgs)
     assert np.all(np.abs(mean - truth) < 4.5 * err + (0.02 * truth if algorithm in ("bpm", "ppm") else 1e-9)), \

@@ -49,7 +49,7 @@ class Renderer:
         self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
         self.width, self.height = parse_resolution(resolution)
         self.algorithm = algorithm
-        self.techniques, self.ppm = resolve_techniques(algorithm, techniques)
+        self.techniques, self.ppm, self.light_only = resolve_techniques(algorithm, techniques)
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise VmlabError(f"--seed: expected a non-negative integer, got {seed!r}")
         if not isinstance(max_length, (int, np.integer)) or max_length < 1:
@@ -103,7 +103,8 @@ class Renderer:
         film = Film(self.width, self.height, self.layer_names)
         for i in range(first, first + count):
             self.light_vertices = render_iteration(self.accel, self.scene.arrays, self.cam, self.params(i),
-                                                   film.sum, film.layers, eye_light=self.algorithm == "el")
+                                                   film.sum, film.layers, eye_light=self.algorithm == "el",
+                                                   light_only=self.light_only)
             film.iterations += 1
         return film
 

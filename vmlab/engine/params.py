@@ -12,7 +12,8 @@ vertices of the full path, Veach 1997 notation):
 
 MIS weights are renormalised over the enabled techniques. Purely specular camera
 paths that reach a light are counted by s0 even when s0 is disabled, since no other
-technique can build them.
+technique can build them; only the `lt` preset, traditional light tracing as in the
+reference implementation, traces no camera paths at all.
 """
 import math
 from collections import namedtuple
@@ -24,7 +25,9 @@ TECHNIQUES = ("s0", "nee", "conn", "lt", "merge")
 ALGORITHMS = {
     "el": dict(techniques=(), description="eye light: |cos| times albedo at the first hit (preview)"),
     "pt": dict(techniques=("s0", "nee"), description="path tracing with next-event estimation and MIS"),
-    "lt": dict(techniques=("lt",), description="light tracing (particle tracing splatted to the camera)"),
+    "lt": dict(techniques=("lt",), light_only=True,
+               description="traditional light tracing: light paths splatted to the camera, no camera paths "
+                           "(as SmallVCM: lights seen directly or through specular surfaces stay black)"),
     "ppm": dict(techniques=("merge",), ppm=True,
                 description="progressive photon mapping: merge at the first non-specular camera vertex, no MIS"),
     "bpm": dict(techniques=("merge",), description="bidirectional photon mapping: merging at every camera vertex, MIS"),
@@ -48,13 +51,14 @@ Params = namedtuple("Params", [
 
 
 def resolve_techniques(algorithm, techniques=None):
-    """(enabled technique tuple, ppm flag) for an algorithm and an optional subset."""
+    """(enabled technique tuple, ppm flag, light-only flag) for an algorithm and an optional subset."""
     if algorithm not in ALGORITHMS:
         raise VmlabError(f"--algorithm: unknown algorithm {algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
     spec = ALGORITHMS[algorithm]
     ppm = bool(spec.get("ppm", False))
+    light_only = bool(spec.get("light_only", False))
     if techniques is None or algorithm == "el":
-        return tuple(spec["techniques"]), ppm
+        return tuple(spec["techniques"]), ppm, light_only
     if isinstance(techniques, str):
         techniques = [t.strip() for t in techniques.split(",") if t.strip()]
     techniques = tuple(techniques)
@@ -66,7 +70,9 @@ def resolve_techniques(algorithm, techniques=None):
         raise VmlabError(f"--techniques-enabled: the technique set is empty; choose from {', '.join(TECHNIQUES)}")
     if ppm and set(techniques) != {"merge"}:
         raise VmlabError("--techniques-enabled: ppm is merging only; use bpm or vcm for other technique sets")
-    return tuple(t for t in TECHNIQUES if t in techniques), ppm
+    if light_only and set(techniques) != {"lt"}:
+        raise VmlabError("--techniques-enabled: lt is light tracing only; use bpt or vcm for other technique sets")
+    return tuple(t for t in TECHNIQUES if t in techniques), ppm, light_only
 
 
 def radius_at(iteration, r1, alpha, schedule):
