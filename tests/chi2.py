@@ -1,16 +1,18 @@
 """Chi-square goodness-of-fit tests for sampling routines, after Mitsuba 3's `mitsuba.python.chi2`.
 
-A sampler draws N samples; they are binned over a 2-D parameterisation of the domain
-(for directions: (cos theta, phi) about a chosen axis, whose cells all have the same solid
-angle). The pdf that the sampler claims is integrated over every cell (Gauss-Legendre
-nodes per cell; cells where the pdf switches between zero and non-zero, and their
-neighbours, are re-integrated on a fine midpoint grid), giving expected counts. Samples
-that fell outside the histogram (the sampler failed, or landed outside the domain) go to
-one extra "rest" cell whose expected count is N (1 - integral of the pdf over the domain),
-so a pdf that is off by a constant factor is caught too. Cells with an expected count
-below 5 are pooled (in increasing order of expectation) until the pool reaches 5; the
-statistic sum (O - E)^2 / E has (cells - 1) degrees of freedom. Any sample in a cell whose
-expected count is exactly zero fails the test outright.
+A sampler draws N samples; they are binned over a 2-D parameterisation of the domain whose
+cells all have the same measure (for directions: (cos theta, phi) about a chosen axis, or a
+patch of it; for discs: (r^2, phi); for triangles: a square chart with constant Jacobian).
+The pdf that the sampler claims is integrated over every cell (composite Simpson, refined
+adaptively where the pdf's support ends inside a cell or where a sharp lobe is poorly
+resolved; see `integrate_pdf`), giving expected counts. Samples that fell outside the
+histogram (the sampler failed, or landed outside the domain) go to one extra "rest" cell
+whose expected count is N (1 - integral of the pdf over the domain), so a pdf that is off
+by a constant factor is caught too. Cells with an expected count below 5 are pooled (in
+increasing order of expectation) until the pool reaches 5; the statistic
+sum (O - E)^2 / E has (cells - 1) degrees of freedom. Any sample in a histogram cell whose
+expected count is exactly zero fails the test outright, and so does a pdf that integrates
+to more than 1 + 1e-3.
 
 A file that runs k tests compares each p-value against the Sidak-corrected level
 1 - (1 - alpha)^(1/k), so that the whole file fails by chance with probability alpha.
@@ -23,7 +25,7 @@ import math
 import os
 import re
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
@@ -96,6 +98,7 @@ class SphericalDomain:
         for k in range(3):
             out[:, k] = x * F[0, k] + y * F[1, k] + z * F[2, k]
         return out, np.ones_like(z)
+
 
 class PlanarDomain:
     """A rectangle of the plane, points (k, 2); the identity map."""
@@ -187,8 +190,8 @@ def _simpson_weights(m):
 
 def _box_integrals(pdf, domain, u_lo, v_lo, du, dv, m):
     """Composite-Simpson integrals (m intervals a side, m even) of pdf over boxes with lower
-    corners (u_lo, v_lo); the same with m / 2 intervals on every other node (an error
-    estimate; None when m = 2), and the (m + 1)^2 node values of each box."""
+    corners (u_lo, v_lo); the same with m / 2 intervals on every other node (for an error
+    estimate; None when m = 2); and the (m + 1)^2 node values of each box."""
     x = np.linspace(0.0, 1.0, m + 1)
     xu, xv = np.meshgrid(x, x, indexing="ij")
     u = (u_lo[:, None] + xu.ravel()[None, :] * du).ravel()
@@ -332,7 +335,6 @@ class Chi2Result:
     rest_expected: float = 0.0
     integral: float = float("nan")
     reason: str = None
-    notes: list = field(default_factory=list)
 
     @property
     def passed(self):
@@ -394,7 +396,10 @@ class Chi2Result:
 
 def _finish(name, observed, expected, rest_o, rest_e, n, threshold, integral, min_expected):
     obs = np.concatenate([np.ravel(observed), [rest_o]])
-    exp = np.concatenate([np.ravel(expected), [rest_e]])
+    # the rest cell's expectation is a difference of integrals: floor it at the integration
+    # tolerance, so that a few legitimate failures of a sampler whose pdf integrates to 1
+    # within rounding are pooled rather than declared impossible
+    exp = np.concatenate([np.ravel(expected), [max(rest_e, 1e-6 * n)]])
     stat, dof, reason = pooled_chi2(obs, exp, min_expected)
     if reason is None and integral > 1.0 + 1e-3:
         reason = f"the pdf integrates to {integral:.6f} > 1 over the domain"

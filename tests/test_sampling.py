@@ -417,7 +417,8 @@ def test_bsdf_chi2(name, m, n, theta, back, from_light, res):
     wf = direction_at(n, theta, 25.0)
     if back:  # two-sided material seen from behind, normal not flipped by the caller
         wf = -wf
-    s = _bsdf_sample_many(MATS, m, n, wf, from_light, uniforms(BSDF_SAMPLES, 3, 300 + [c[0] for c in BSDF_CASES].index(name)))
+    seed = 300 + [c[0] for c in BSDF_CASES].index(name)
+    s = _bsdf_sample_many(MATS, m, n, wf, from_light, uniforms(BSDF_SAMPLES, 3, seed))
     ev = s[:, 8]
     ok = ev != EVENT_NONE
     assert np.all(np.isin(ev[ok], [EVENT_DIFFUSE, EVENT_PHONG]))
