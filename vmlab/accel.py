@@ -10,6 +10,7 @@ which bounds the float32 rounding error of Embree's vertices and the ray origin
 (pbrt-v4, Sec. 6.8.6 uses the same reasoning with tighter bounds).
 """
 import math
+import time
 
 import numba as nb
 import numpy as np
@@ -35,12 +36,11 @@ class Accel:
         sph_scale = (np.abs(self.sph[:, :3]).max(axis=1) + self.sph[:, 3]) if len(self.sph) else np.zeros(0)
         self.prim_eps = np.concatenate([tri_scale, sph_scale]) * OFFSET_REL + 1e-30
         self.rays_traced = 0
-        self.seconds = 0.0  # wall time inside queries (for profiling)
+        self.seconds = 0.0  # wall time inside queries, spheres included (for profiling)
+        self.embree_seconds = 0.0  # of which inside Embree
 
     def closest_hit(self, o, d):
         """t (inf on a miss), primitive (triangles first, then spheres; -1 on a miss), u, v barycentrics."""
-        import time
-
         t0 = time.perf_counter()
         n = len(o)
         self.rays_traced += n
@@ -49,7 +49,9 @@ class Accel:
         u = np.zeros(n)
         v = np.zeros(n)
         if n and self.embree is not None:
+            te = time.perf_counter()
             r = self.embree.run(o.astype(np.float32), d.astype(np.float32), output=1)
+            self.embree_seconds += time.perf_counter() - te
             hit = r["primID"] >= 0
             prim[hit] = r["primID"][hit]
             t[hit] = r["tfar"][hit]
@@ -62,15 +64,15 @@ class Accel:
 
     def occluded(self, o, d, tmax):
         """True where something lies on the segment o + s d, 0 < s < tmax."""
-        import time
-
         t0 = time.perf_counter()
         n = len(o)
         self.rays_traced += n
         occ = np.zeros(n, np.bool_)
         if n and self.embree is not None:
+            te = time.perf_counter()
             r = self.embree.run(o.astype(np.float32), d.astype(np.float32),
                                 dists=np.minimum(tmax, 3e38).astype(np.float32), query="OCCLUDED")
+            self.embree_seconds += time.perf_counter() - te
             occ = r >= 0
         if n and len(self.sph):
             _spheres_occluded(o, d, tmax, self.sph, occ)

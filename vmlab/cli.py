@@ -63,6 +63,21 @@ def _render(args):
     return 130 if interrupted else 0
 
 
+def _bench(args):
+    from .bench import ALGORITHMS, format_table, run_bench
+
+    algs = args.algorithms.split(",") if args.algorithms else list(ALGORITHMS)
+    bad = [a for a in algs if a not in ALGORITHMS]
+    if bad:
+        raise VmlabError(f"--algorithms: unknown {', '.join(bad)}; allowed: {', '.join(ALGORITHMS)}")
+    res = [int(x) for x in args.resolutions.split(",")]
+    rec = run_bench(args.out, resolutions=res, algorithms=algs, iterations=args.iterations, mesh=not args.no_mesh)
+    print(format_table(rec))
+    if args.out:
+        print(f"record: {args.out}")
+    return 0
+
+
 def _scenes(args):
     from .scene import builtin_scenes, load_scene
 
@@ -105,6 +120,15 @@ def build_parser():
     r.add_argument("--techniques-max-length", type=int, default=4, help="path lengths in --techniques")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_render)
+
+    b = sub.add_parser("bench", help="benchmark every algorithm (seconds per iteration, rays/s, profile, memory)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    b.add_argument("--out", default="bench.json", help="JSON record of the run")
+    b.add_argument("--resolutions", default="256,512")
+    b.add_argument("--algorithms", help="comma-separated subset of pt,lt,ppm,bpm,bpt,vcm")
+    b.add_argument("--iterations", type=int, default=5, help="timed iterations per configuration (median)")
+    b.add_argument("--no-mesh", action="store_true", help="skip the 1.3M-triangle mesh scene")
+    b.set_defaults(func=_bench)
 
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.set_defaults(func=_scenes)
