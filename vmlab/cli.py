@@ -34,7 +34,21 @@ def _render(args):
           f"at {r.width}x{r.height}", file=sys.stderr)
     interrupted = False
     try:
-        r.run(iterations=args.iterations, time=args.time, progress=not args.quiet)
+        if args.executor == "dask":
+            from .distributed import close, connect, dashboard, run_on_dask
+
+            if args.time is not None:
+                raise VmlabError("--time: not available with --executor dask; give --iterations")
+            client = connect(args.scheduler, args.workers)
+            link = dashboard(client)
+            if link:
+                print(f"dask dashboard: {link}", file=sys.stderr)
+            try:
+                run_on_dask(r, client, args.iterations, chunk=args.chunk, progress=not args.quiet)
+            finally:
+                close(client)
+        else:
+            r.run(iterations=args.iterations, time=args.time, progress=not args.quiet)
     except KeyboardInterrupt:
         interrupted = True
         print(f"interrupted: keeping the {r.iterations} finished iterations", file=sys.stderr)
@@ -119,6 +133,11 @@ def build_parser():
     r.add_argument("--techniques", help="EXR of per-technique layers (weighted and unweighted); a PNG figure beside")
     r.add_argument("--techniques-max-length", type=int, default=4, help="path lengths in --techniques")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--executor", default="local", choices=("local", "dask"),
+                   help="local: this process, all cores; dask: chunks of iterations on a dask cluster")
+    r.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786); default: a LocalCluster")
+    r.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes")
+    r.add_argument("--chunk", type=int, help="iterations per dask task (default: a quarter per worker)")
     r.set_defaults(func=_render)
 
     b = sub.add_parser("bench", help="benchmark every algorithm (seconds per iteration, rays/s, profile, memory)",

@@ -1,0 +1,129 @@
+"""Dask executor: iterations split into chunks, rendered on any number of workers, merged in order.
+
+Iteration i depends only on (seed, i), so a chunk is a pure task: a worker that dies has
+its chunks rerun elsewhere with the same result. Chunk films are merged in chunk order,
+so the image does not depend on which worker finished first; it equals the local render
+up to floating-point reassociation of the sums (relative 1e-15; bit-identical with
+`chunk=1`, where both add the same per-iteration sums in the same order).
+
+Each worker process builds a scene's Renderer (and its Embree structures) once and keeps
+it for later chunks; kernels load from the on-disk numba cache (see _numba_cache.py),
+so a new worker does not recompile what another process already compiled.
+"""
+import os
+import time
+
+from .errors import VmlabError
+from .film import Film
+
+_WORKER_RENDERERS = {}  # per worker process: settings key -> Renderer (a cache, never shared)
+
+
+def _renderer(settings):
+    from .render import Renderer
+
+    key = repr(sorted((k, repr(v)) for k, v in settings.items()))
+    r = _WORKER_RENDERERS.get(key)
+    if r is None:
+        r = Renderer(**settings)
+        _WORKER_RENDERERS[key] = r
+    return r
+
+
+def render_chunk_task(settings, first, count):
+    """Dask task: (sums, layer sums, iterations) of iterations first .. first + count - 1."""
+    film = _renderer(settings).render_chunk(first, count)
+    return film.sum, film.layers, film.iterations
+
+
+def connect(scheduler=None, workers=2, timeout=10.0):
+    """A dask.distributed Client: to `scheduler` (tcp://host:port), or to a new LocalCluster on 127.0.0.1."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise VmlabError("--executor dask: dask.distributed is not installed; pip install -e '.[dask]'") from None
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=timeout)
+        except (OSError, TimeoutError) as e:
+            raise VmlabError(f"--scheduler: cannot reach {scheduler} within {timeout:g} s ({e})") from None
+    if workers < 1:
+        raise VmlabError(f"--workers: expected a positive integer, got {workers}")
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address="127.0.0.1:0", env={"NUMBA_NUM_THREADS": str(threads)})
+    return Client(cluster)
+
+
+def close(client):
+    """Close the client and, if connect() started one, its LocalCluster (workers first, quietly)."""
+    import logging
+
+    cluster = getattr(client, "cluster", None)
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)  # workers' farewell heartbeats are noise
+    if cluster is not None:
+        cluster.close()
+    client.close()
+
+
+def dashboard(client):
+    try:
+        return client.dashboard_link
+    except Exception:
+        return None
+
+
+def render_distributed(client, settings, first, count, chunk=None, progress=False, on_chunk=None):
+    """Film of iterations first .. first + count - 1 rendered as chunks on the client's workers.
+
+    on_chunk(done, total) is called as chunks complete (in completion order)."""
+    from dask.distributed import as_completed
+
+    from .render import Renderer
+
+    if chunk is None:
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        chunk = max(1, count // (4 * n_workers))
+    probe = Renderer(**settings)  # validates the settings here, with a clear error, before any task runs
+    starts = list(range(first, first + count, chunk))
+    futures = [client.submit(render_chunk_task, settings, s, min(chunk, first + count - s), pure=False)
+               for s in starts]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(futures), unit="chunk", desc="dask", leave=False)
+    for done, _ in enumerate(as_completed(futures), 1):
+        if bar is not None:
+            bar.update(1)
+        if on_chunk is not None:
+            on_chunk(done, len(futures))
+    if bar is not None:
+        bar.close()
+    film = Film(probe.width, probe.height, probe.layer_names)
+    for f in futures:  # merge in chunk order: independent of completion order
+        s, layers, n = f.result()
+        part = Film(probe.width, probe.height, probe.layer_names)
+        part.sum, part.layers, part.iterations = s, layers, n
+        film.merge(part)
+    return film
+
+
+def settings_of(renderer):
+    """The keyword arguments that rebuild a Renderer on a worker."""
+    s = renderer.scene
+    return dict(scene=s.source if s.source and os.path.isfile(str(s.source)) else s,
+                algorithm=renderer.algorithm, resolution=(renderer.width, renderer.height), seed=renderer.seed,
+                max_length=renderer.max_length, light_paths=renderer.light_paths, radius=renderer.r1,
+                alpha=renderer.alpha, schedule=renderer.schedule, techniques=list(renderer.techniques) if
+                renderer.algorithm not in ("el",) else None, mis_beta=renderer.mis_beta,
+                technique_layers=renderer.technique_layers)
+
+
+def run_on_dask(renderer, client, iterations, chunk=None, progress=False):
+    """Render `iterations` more iterations of `renderer` on the cluster and add them to its film."""
+    t = time.perf_counter()
+    film = render_distributed(client, settings_of(renderer), renderer.iterations + 1, iterations, chunk, progress)
+    renderer.add(film)
+    renderer.elapsed += time.perf_counter() - t
+    return renderer
