@@ -173,6 +173,9 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("vmlab: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `vmlab scenes | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":
