@@ -129,3 +129,15 @@ def test_theory_slopes():
     assert t["theory_slope"] is None and t["theory_slope_merging"] == pytest.approx(-0.5)
     t = theory(dict(algorithm="vcm", alpha=0.75, schedule="closed-form", techniques=("merge",)))
     assert t["theory_slope"] == pytest.approx(-0.5)
+
+
+def test_trimmed_mse_drops_the_worst_pixels():
+    from vmlab.exp.fit import trimmed_mse
+
+    ref = np.zeros((10, 10, 3))
+    img = np.full((10, 10, 3), 0.1)
+    img[3, 4] = 100.0                                   # one firefly in 100 pixels
+    assert trimmed_mse(img, ref, 0.01) == pytest.approx(0.01)
+    assert trimmed_mse(img, ref, 0.0) == pytest.approx((99 * 0.01 + 1e4) / 100)
+    both = trimmed_mse(np.stack([img, img * 2]), ref, 0.01)
+    assert both == pytest.approx([0.01, 0.04])

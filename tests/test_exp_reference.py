@@ -140,3 +140,73 @@ def test_given_exr_reference(tmp_path):
     cfg = cfg_of(tmp_path, CONFIG.replace("[reference]", '[reference]\nfile = "small.exr"'), "small.toml")
     with pytest.raises(VmlabError, match="reference.files.cbox-spheres-ceiling: .*4x4.*8x8"):
         reference.obtain(cfg, cfg.scenes[0], SyntheticRenderer)
+
+
+def test_chunk_held_by_another_live_process_is_waited_for(tmp_path):
+    """Two experiments sharing a reference: a chunk locked by a live process is not rendered twice."""
+    import json
+    import socket
+    import threading
+
+    cfg = cfg_of(tmp_path)
+    exr, _, partial = reference.cache_paths(cfg, cfg.scenes[0], key(cfg))
+    os.makedirs(partial)
+    lock = os.path.join(partial, "chunk002.npy.lock")
+    with open(lock, "w") as f:
+        json.dump(dict(pid=os.getpid(), host=socket.gethostname()), f)   # "another" live process
+
+    def other_process_finishes():
+        r = SyntheticRenderer("x", algorithm="vcm", resolution=(8, 8), seed=cfg.reference.seed)
+        film = r.render_chunk(129, 64)
+        np.save(os.path.join(partial, "chunk002.npy"), film.image())
+        os.remove(lock)
+
+    t = threading.Timer(1.5, other_process_finishes)
+    t.start()
+    ref = reference.obtain(cfg, cfg.scenes[0], SyntheticRenderer)
+    t.join()
+    mine = sorted(i for c in synthetic.CALLS if c[1] == cfg.reference.seed for i in range(c[2], c[2] + c[3]))
+    assert mine.count(129) == 1                            # rendered once, by the "other" process
+    full = SyntheticRenderer("x", algorithm="vcm", resolution=(8, 8), seed=cfg.reference.seed)
+    full.run(iterations=512)
+    assert np.allclose(ref.image, full.image(), atol=1e-6)
+
+
+def test_stale_chunk_lock_is_taken_over(tmp_path):
+    import json
+    import socket
+
+    cfg = cfg_of(tmp_path)
+    _, _, partial = reference.cache_paths(cfg, cfg.scenes[0], key(cfg))
+    os.makedirs(partial)
+    with open(os.path.join(partial, "chunk000.npy.lock"), "w") as f:
+        json.dump(dict(pid=2 ** 22 + 12345, host=socket.gethostname()), f)   # no such process
+    reference.obtain(cfg, cfg.scenes[0], SyntheticRenderer)
+    assert sum(c[3] for c in synthetic.CALLS) == 512
+
+
+def test_reference_finished_by_another_process_while_waiting(tmp_path):
+    import json
+    import socket
+    import threading
+
+    from vmlab.film import write_exr
+
+    cfg = cfg_of(tmp_path)
+    k = key(cfg)
+    exr, _, partial = reference.cache_paths(cfg, cfg.scenes[0], k)
+    os.makedirs(partial)
+    with open(os.path.join(partial, "chunk007.npy.lock"), "w") as f:
+        json.dump(dict(pid=os.getpid(), host=socket.gethostname()), f)
+    full = SyntheticRenderer("x", algorithm="vcm", resolution=(8, 8), seed=cfg.reference.seed)
+    full.run(iterations=512)
+
+    def other_process_finishes():      # writes the finished reference and removes the partial folder
+        write_exr(exr, full.image(), metadata=dict(reference_key=k))
+        shutil.rmtree(partial)
+
+    t = threading.Timer(1.5, other_process_finishes)
+    t.start()
+    ref = reference.obtain(cfg, cfg.scenes[0], SyntheticRenderer)
+    t.join()
+    assert np.allclose(ref.image, full.image(), atol=1e-6) and ref.key == k

@@ -85,14 +85,14 @@ def test_interrupt_then_resume_recomputes_nothing(tmp_path):
     st = records.read_json("cut/state/cbox-spheres-ceiling/pt/rep001/state.json")
     assert st["done"] == [4, 8] and st["accum"]["iterations"] == 8
     rows = metrics("cut")
-    assert len(rows) == 4 + 2                              # pt rep 0 finished, rep 1 up to N=8
+    assert len(rows) == 4 + 4 + 2             # repetition-major: pt and ppm rep 0 finished, pt rep 1 up to N=8
     assert not any(c[0] == "vcm" for c in synthetic.CALLS)  # the reference came from the cache
 
     synthetic.CALLS.clear()
     SyntheticRenderer.fail_at = None
     run(cfg, "cut")
     calls = synthetic.CALLS
-    assert not any(c[0] == "pt" and c[1] == 1 for c in calls)            # pt rep 0: nothing rendered again
+    assert not any(c[1] == 1 for c in calls)                  # pt and ppm rep 0: nothing rendered again
     pt1 = [c for c in calls if c[0] == "pt" and c[1] == 2]
     assert pt1[0][2] == 9                                                  # continues after iteration 8
     rendered = sorted(i for c in pt1 for i in range(c[2], c[2] + c[3]))
@@ -157,11 +157,14 @@ def test_kill_9_loses_at_most_the_checkpoint_in_progress(tmp_path):
 
 def test_changed_render_settings_are_refused(tmp_path):
     run(config(tmp_path), "out")
-    cfg2 = config(tmp_path, CONFIG.replace("alpha = 0.5", "alpha = 0.6"), "exp2.toml")
+    synthetic.CALLS.clear()
+    cfg2 = config(tmp_path, CONFIG.replace("alpha = 0.5", "alpha = 0.6").replace("iterations = 64", "iterations = 128"),
+                  "exp2.toml")
     with pytest.raises(VmlabError) as e:
         run(cfg2, "out")
     msg = str(e.value)
     assert "ppm" in msg and "settings.alpha: 0.5 -> 0.6" in msg and "another --out" in msg
+    assert synthetic.CALLS == []                  # refused before rendering the new reference
 
 
 def test_more_checkpoints_continue_from_the_last(tmp_path):

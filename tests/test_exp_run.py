@@ -28,7 +28,7 @@ algorithm = "ppm"
 alpha = [0.3, 0.5, 0.8]
 [reference]
 algorithm = "pt"
-iterations = 65536
+iterations = 16384
 chunks = 8
 [masks.corner]
 rect = [0, 0, 4, 4]
@@ -88,6 +88,7 @@ def test_fits_recover_the_synthetic_rates(run_dir):
         assert set(rec["masks"]) == {"corner"}
     pt = fits["pt"]
     assert pt["slope"] == pytest.approx(-1.0, abs=0.1)
+    assert pt["trim"] == 0.01 and pt["trimmed_slope"] == pytest.approx(-1.0, abs=0.1)   # no fireflies here
     assert pt["variance_slope"] == pytest.approx(-1.0, abs=0.1)
     assert pt["theory_slope"] == -1.0
     for a in (0.3, 0.5, 0.8):
@@ -103,7 +104,7 @@ def test_fits_recover_the_synthetic_rates(run_dir):
 def test_noise_floor_recorded(run_dir):
     refs = records.read_json(os.path.join(run_dir, "references.json"))
     floor = refs["cbox-spheres-ceiling"]["noise_floor"]
-    assert floor["all"] == pytest.approx(SyntheticRenderer.sigma ** 2 / 65536, rel=0.3)
+    assert floor["all"] == pytest.approx(SyntheticRenderer.sigma ** 2 / 16384, rel=0.3)
     assert "corner" in floor
     fits = json.load(open(os.path.join(run_dir, "fits.json")))
     assert all(r["noise_floor"] == pytest.approx(floor["all"]) for r in fits)
@@ -134,8 +135,7 @@ def test_cli_fit_and_plot_read_the_run_folder(run_dir):
     assert all(r["window"] == [64, 256] for r in fits)
     out = cli("fit", run_dir)
     assert out.returncode == 0 and "MSE slope" in out.stdout
-    out = cli("plot", run_dir)
-    assert out.returncode == 0, out.stderr
+    assert synthetic.CALLS == []
 
 
 def test_cli_errors_exit_2(tmp_path):

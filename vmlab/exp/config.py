@@ -8,7 +8,7 @@ docs/experiments.md is the reference for every key. In short:
                     alpha, mis_beta, light_paths, max_length, checkpoints
     [reference]     algorithm, iterations, seed, chunks, cache, file, files, noise_floor, + method settings
     [masks.NAME]    rect = [x0, y0, x1, y1] (pixels) | rect_fraction = [...]; scenes = [...]
-    [metrics]       rel_epsilon, floor_factor
+    [metrics]       rel_epsilon, floor_factor, trim
     [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor
     [plots]         enabled, formats, exposure, inset
 
@@ -51,7 +51,7 @@ REFERENCE_KEYS = ("algorithm", "iterations", "seed", "chunks", "cache", "file", 
                   "techniques", "schedule", "radius_factor", "radius", "alpha", "mis_beta", "light_paths",
                   "max_length")
 MASK_KEYS = ("rect", "rect_fraction", "scenes")
-METRICS_KEYS = ("rel_epsilon", "floor_factor")
+METRICS_KEYS = ("rel_epsilon", "floor_factor", "trim")
 FIT_KEYS = ("octaves", "window", "bootstrap", "confidence", "seed", "exclude_near_floor")
 PLOTS_KEYS = ("enabled", "formats", "exposure", "inset")
 
@@ -163,6 +163,7 @@ class ExperimentConfig:
     masks: list
     rel_epsilon: float = 0.01
     floor_factor: float = 4.0
+    trim: float = 0.01
     fit: FitConfig = field(default_factory=FitConfig)
     plots: PlotConfig = field(default_factory=PlotConfig)
 
@@ -572,6 +573,7 @@ def build_config(doc, file="<config>", check_files=True):
     metrics = c.table(doc.get("metrics", {}), "metrics", METRICS_KEYS)
     rel_eps = c.number(metrics.get("rel_epsilon", 0.01), "metrics.rel_epsilon", lo=0, lo_open=True)
     floor_factor = c.number(metrics.get("floor_factor", 4.0), "metrics.floor_factor", lo=1)
+    trim = c.number(metrics.get("trim", 0.01), "metrics.trim", lo=0, hi=0.5, hi_open=True)
 
     fd = c.table(doc.get("fit", {}), "fit", FIT_KEYS)
     fit = FitConfig()
@@ -609,7 +611,8 @@ def build_config(doc, file="<config>", check_files=True):
     return ExperimentConfig(file=file, name=name, description=description, scenes=scenes,
                             resolution=resolution, max_length=max_length, repetitions=repetitions, seed=seed,
                             warmup=warmup, checkpoints=checkpoints, methods=methods, reference=reference,
-                            masks=masks, rel_epsilon=rel_eps, floor_factor=floor_factor, fit=fit, plots=plots)
+                            masks=masks, rel_epsilon=rel_eps, floor_factor=floor_factor, trim=trim, fit=fit,
+                            plots=plots)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -662,7 +665,7 @@ def resolved_doc(cfg):
     if cfg.masks:
         doc["masks"] = {m.name: dict(rect=list(m.rect), **({"scenes": list(m.scenes)} if m.scenes else {}))
                         for m in cfg.masks}
-    doc["metrics"] = dict(rel_epsilon=cfg.rel_epsilon, floor_factor=cfg.floor_factor)
+    doc["metrics"] = dict(rel_epsilon=cfg.rel_epsilon, floor_factor=cfg.floor_factor, trim=cfg.trim)
     f = cfg.fit
     fd = dict(octaves=f.octaves, bootstrap=f.bootstrap, confidence=f.confidence, seed=f.seed,
               exclude_near_floor=f.exclude_near_floor)

@@ -29,23 +29,23 @@ from .config import load_config
 from .metrics import column, crop
 
 ENSEMBLE_COLUMNS = ("scene", "method", "mask", "checkpoint", "repetitions", "iterations", "time_s", "mse",
-                    "mse_stderr", "rmse", "relmse", "variance", "bias2", "noise_floor", "near_floor")
+                    "mse_stderr", "rmse", "relmse", "variance", "bias2", "mse_trim", "noise_floor", "near_floor")
 
 
 # ----------------------------------------------------------------------------------------------
 # the statistics
 
-def loglog_fit(x, y):
+def loglog_fit(x, y, min_points=2):
     """(slope, intercept) of log y = intercept + slope log x over the points with y > 0."""
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     ok = (y > 0) & np.isfinite(y)
-    if ok.sum() < 2:
+    if ok.sum() < max(2, min_points):
         return math.nan, math.nan
     s, c = np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)
     return float(s), float(c)
 
 
-def slopes(x, Y):
+def slopes(x, Y, min_points=2):
     """Least-squares log-log slope of every row of Y (B, K) against x (K), skipping y <= 0."""
     lx = np.log(np.asarray(x, np.float64))[None, :]
     Y = np.asarray(Y, np.float64)
@@ -58,7 +58,7 @@ def slopes(x, Y):
         dx = (lx - mx[:, None]) * ok
         sxx = (dx * dx).sum(axis=1)
         s = (dx * (ly - my[:, None])).sum(axis=1) / sxx
-    s[(n < 2) | ~(sxx > 0)] = np.nan
+    s[(n < max(2, min_points)) | ~(sxx > 0)] = np.nan
     return s
 
 
@@ -80,15 +80,16 @@ def bootstrap_weights(R, B, seed):
     return rng.multinomial(R, np.full(R, 1.0 / R), size=B).astype(np.float64)
 
 
-def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0):
+def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2):
     """Fit log stat(w) against log x: stat(W) maps (n, R) repetition weights to (n, K) values.
-    Returns dict(slope, intercept, ci, values, bootstrap_ok)."""
+    Points <= 0 are left out; with fewer than `min_points` left there is no fit.
+    Returns dict(slope, intercept, ci, values, points, bootstrap_ok)."""
     ones = np.ones((1, R))
     values = stat(ones)[0]
-    s, c = loglog_fit(x, values)
-    out = dict(slope=s, intercept=c, ci=None, values=values)
+    s, c = loglog_fit(x, values, min_points)
+    out = dict(slope=s, intercept=c, ci=None, values=values, points=int(np.sum(values > 0)))
     if R >= 2 and B > 0 and math.isfinite(s):
-        boot = slopes(x, stat(bootstrap_weights(R, B, seed)))
+        boot = slopes(x, stat(bootstrap_weights(R, B, seed)), min_points)
         good = boot[np.isfinite(boot)]
         if len(good) >= max(10, B // 2):
             a = (1 - confidence) / 2
@@ -138,6 +139,18 @@ class Gram:
         diag = np.einsum("krr->kr", self.G)
         per_rep = diag - 2 * self.g + self.c[:, None]   # (K, R)
         return W @ per_rep.T / self.R
+
+
+def trimmed_mse(images, reference, trim):
+    """Per-image MSE after dropping the fraction `trim` of pixels with the largest squared error
+    (mean over RGB): images (..., H, W, 3) -> (...). Shows how much of the MSE is fireflies."""
+    err = np.mean((np.asarray(images, np.float64) - np.asarray(reference, np.float64)) ** 2, axis=-1)
+    err = err.reshape(err.shape[:-2] + (-1,))
+    P = err.shape[-1]
+    keep = P - int(math.ceil(trim * P)) if trim > 0 else P
+    keep = max(1, keep)
+    part = np.partition(err, keep - 1, axis=-1)[..., :keep] if keep < P else err
+    return part.mean(axis=-1)
 
 
 def theory(method_settings):
@@ -233,6 +246,9 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
                 W = np.ones((1, len(have)))
                 e["variance"] = float(g.variance(W)[0, 0])
                 e["bias2"] = float(g.bias2(W)[0, 0])
+                if cfg.trim > 0:
+                    e["mse_trim"] = float(np.mean(trimmed_mse(crop_stack(imgs, rect), crop(reference, rect),
+                                                              cfg.trim)))
             ensemble.append(e)
 
     if len(xs) < 2 or not reps:
@@ -260,17 +276,23 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
         res.update(slope=f["slope"], intercept=f["intercept"], ci=f["ci"])
         res.update(variance_slope=None, variance_intercept=None, variance_ci=None,
                    bias2_slope=None, bias2_intercept=None, bias2_ci=None)
+        if window_imgs is not None and cfg.trim > 0:
+            T = trimmed_mse(crop_stack(window_imgs, rect), crop(reference, rect), cfg.trim).T   # (R, K)
+            ft = fit_statistic(xs, mse_stat(T), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
+            res.update(trim=cfg.trim, trimmed_slope=ft["slope"], trimmed_ci=ft["ci"])
         if window_imgs is not None:
             gram = Gram.from_images(crop_stack(window_imgs, rect), crop(reference, rect))
             fv = fit_statistic(xs, gram.variance, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
-            fb = fit_statistic(xs, gram.bias2, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
+            fb = fit_statistic(xs, gram.bias2, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed,
+                               min_points=min(3, len(xs)))
             res.update(variance_slope=fv["slope"], variance_intercept=fv["intercept"], variance_ci=fv["ci"],
                        bias2_slope=fb["slope"], bias2_intercept=fb["intercept"], bias2_ci=fb["ci"])
             nonpos = [v for v, y in zip(xs, fb["values"]) if not y > 0]
             if nonpos:
                 res.setdefault("warnings", []).append(
                     f"bias^2 estimate <= 0 (below its own noise) at {', '.join(map(str, nonpos))}: left out of "
-                    "the bias2 fit")
+                    "the bias2 fit" + ("" if math.isfinite(fb["slope"]) else "; too few points left: no bias2 fit"))
+            res["bias2_points"] = fb["points"]
             bnear = [v for v, y in zip(xs, fb["values"]) if floor and 0 < y < cfg.floor_factor * floor]
             if bnear:
                 res.setdefault("warnings", []).append(

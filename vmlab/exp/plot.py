@@ -33,12 +33,12 @@ def _plt():
     return plt
 
 
-def _save(fig, plot_dir, name, formats, written):
+def _save(fig, plot_dir, name, formats, written, tight=False):
     os.makedirs(plot_dir, exist_ok=True)
     for fmt in formats:
         path = os.path.join(plot_dir, f"{name}.{fmt}")
         tmp = os.path.join(plot_dir, f".{name}.tmp{os.getpid()}.{fmt}")
-        fig.savefig(tmp, dpi=150, bbox_inches="tight")
+        fig.savefig(tmp, dpi=120, bbox_inches="tight" if tight else None)
         os.replace(tmp, path)
         written.append(path)
     _plt().close(fig)
@@ -146,7 +146,7 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                           else ("checkpoint (s)" if against == "N" else "render time (s)"))
             ax.set_ylabel("MSE")
             ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
-            ax.grid(True, which="both", alpha=0.2)
+            ax.grid(True, which="major", alpha=0.25)
             ax.legend(fontsize=7)
         for ax in list(axes.flat)[len(masks):]:
             ax.set_visible(False)
@@ -194,7 +194,7 @@ def plot_variance_bias(cfg, ensemble, fits, plot_dir, written):
             ax.set_xlabel("checkpoint")
             ax.set_ylabel("variance, squared bias")
             ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
-            ax.grid(True, which="both", alpha=0.2)
+            ax.grid(True, which="major", alpha=0.25)
             ax.legend(fontsize=6)
         for ax in list(axes.flat)[len(masks):]:
             ax.set_visible(False)
@@ -294,7 +294,7 @@ def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
                 if param in ("radius_factor", "radius"):
                     ax.set_xscale("log")
                 ax.set_xlabel(param)
-                ax.grid(True, which="both", alpha=0.2)
+                ax.grid(True, which="major", alpha=0.25)
                 ax.legend(fontsize=7)
             axes[0].set_yscale("log")
             axes[0].set_ylabel("MSE at the last checkpoint")
@@ -302,7 +302,7 @@ def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
             axes[1].axhline(-1, color="0.5", ls="--", lw=0.8)
             axes[1].axhline(-2 / 3, color="0.5", ls=(0, (5, 2, 1, 2)), lw=0.8)
             fig.suptitle(f"{scene.key}: sweep of {param}", fontsize=10)
-            fig.tight_layout()
+            fig.tight_layout(rect=(0, 0, 1, 0.95))
             _save(fig, plot_dir, f"sweep-{param}-{scene.key}", cfg.plots.formats, written)
 
 
@@ -338,8 +338,13 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written):
             mask = cfg.masks_for(scene.key)[0]
         rect = mask.rect if mask else (w // 4, h // 4, 3 * w // 4, 3 * h // 4)
         x0, y0, x1, y1 = rect
+        from matplotlib.colors import LogNorm
+
         errs = [np.mean((img - ref) ** 2, axis=2) for _, img, _ in cols[1:]]
-        vmax = float(np.quantile(np.concatenate([e.ravel() for e in errs]), 0.99)) or 1e-12
+        flat = np.concatenate([e.ravel() for e in errs])
+        vmax = float(np.quantile(flat, 0.995)) if np.any(flat > 0) else 1.0
+        vmax = vmax if vmax > 0 else 1.0
+        norm = LogNorm(vmin=vmax * 1e-4, vmax=vmax, clip=True)   # one scale for all: orders of magnitude
         n = len(cols)
         fig, axes = plt.subplots(3, n, figsize=(2.4 * n, 7.4), squeeze=False)
         for j, (label, img, extra) in enumerate(cols):
@@ -357,10 +362,12 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written):
             if extra is None:
                 var = layers.get("variance")
                 if var is not None:
-                    axes[2, j].imshow(np.mean(var, axis=2), cmap="magma", vmin=0, vmax=vmax, interpolation="nearest")
+                    axes[2, j].imshow(np.maximum(np.mean(var, axis=2), vmax * 1e-4), cmap="magma", norm=norm,
+                                      interpolation="nearest")
                     axes[2, j].set_title("reference variance", fontsize=7)
             else:
-                im = axes[2, j].imshow(errs[j - 1], cmap="magma", vmin=0, vmax=vmax, interpolation="nearest")
+                im = axes[2, j].imshow(np.maximum(errs[j - 1], vmax * 1e-4), cmap="magma", norm=norm,
+                                       interpolation="nearest")
                 axes[2, j].set_title("squared error", fontsize=7)
             for i in range(3):
                 axes[i, j].set_xticks([])
@@ -368,7 +375,7 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written):
         axes[1, 0].set_ylabel(f"inset {mask.name if mask else 'centre'}", fontsize=8)
         fig.colorbar(im, ax=axes[2, :].tolist(), shrink=0.8, label="squared error (mean over RGB)")
         fig.suptitle(scene.key, fontsize=10)
-        _save(fig, plot_dir, f"insets-{scene.key}", cfg.plots.formats, written)
+        _save(fig, plot_dir, f"insets-{scene.key}", cfg.plots.formats, written, tight=True)
 
 
 def plot_run(run_dir, log=print):

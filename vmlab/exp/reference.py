@@ -15,6 +15,8 @@ import hashlib
 import json
 import os
 import shutil
+import socket
+import time
 
 import numpy as np
 
@@ -100,6 +102,54 @@ def load_reference_exr(path, resolution=None, what="reference", noise_floor=None
                      noise_floor=noise_floor, meta=meta)
 
 
+class _ChunkLock:
+    """An O_EXCL lock file for one reference chunk; a lock of a dead process on this host is stale."""
+
+    def __init__(self, path):
+        self.path = path
+        self.held = False
+
+    def acquire(self):
+        me = dict(pid=os.getpid(), host=socket.gethostname())
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                try:
+                    with open(self.path, encoding="utf-8") as f:
+                        other = json.load(f)
+                except (OSError, ValueError):
+                    other = {}
+                if other.get("host") == me["host"] and not records._alive(other.get("pid")):
+                    try:
+                        os.remove(self.path)
+                    except FileNotFoundError:
+                        pass
+                    continue
+                return False
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self.held = True
+            return True
+        return False
+
+    def release(self):
+        if self.held:
+            try:
+                os.remove(self.path)
+            except FileNotFoundError:
+                pass
+            self.held = False
+
+
+def _cached(exr, key, cfg):
+    """The cached reference at `exr` if it exists and carries `key`, else None."""
+    if not os.path.isfile(exr):
+        return None
+    ref = load_reference_exr(exr, cfg.resolution, f"reference cache {exr}")
+    return ref if ref.key == key else None
+
+
 def cache_paths(cfg, scene, key):
     cache = os.path.abspath(cfg.reference.cache)
     w, h = cfg.resolution
@@ -121,10 +171,10 @@ def obtain(cfg, scene, factory, progress=None, log=print):
     key = cache_key(material)
     exr, meta_path, partial = cache_paths(cfg, scene, key)
     if os.path.isfile(exr):
-        ref = load_reference_exr(exr, cfg.resolution, f"reference cache {exr}")
-        if ref.key == key:
+        ref = _cached(exr, key, cfg)
+        if ref is not None:
             return ref
-        log(f"vmlab: {exr}: cached reference has key {ref.key}, expected {key}; rendering it again")
+        log(f"vmlab: {exr}: cached reference has another key; rendering it again")
 
     r = cfg.reference
     w, h = cfg.resolution
@@ -132,38 +182,80 @@ def obtain(cfg, scene, factory, progress=None, log=print):
     sizes = [n // k + (1 if i < n % k else 0) for i in range(k)]
     firsts = np.concatenate([[1], 1 + np.cumsum(sizes)[:-1]]).astype(int)
     os.makedirs(partial, exist_ok=True)
-    records.write_json(os.path.join(partial, "key.json"), dict(key=key, material=material))
-    renderer = None
-    means = []
-    bar = progress(total=n, desc=f"reference {scene.key}", unit="it") if progress else None
     try:
-        for i, (first, size) in enumerate(zip(firsts, sizes)):
-            chunk_path = os.path.join(partial, f"chunk{i:03d}.npy")
-            if os.path.isfile(chunk_path):
-                means.append(np.load(chunk_path))
-                if bar:
-                    bar.update(size)
-                continue
-            if renderer is None:
-                renderer = factory(scene.spec, algorithm=r.algorithm, resolution=cfg.resolution, seed=r.seed,
-                                   **r.settings)
-            total = np.zeros((h * w, 3))
-            done = 0
-            step = max(1, size // 8)
-            while done < size:
-                c = min(step, size - done)
-                film = renderer.render_chunk(int(first + done), int(c))
-                total += np.asarray(film.sum, np.float64).reshape(h * w, 3)
-                done += c
-                if bar:
-                    bar.update(c)
-            mean = (total / size).reshape(h, w, 3)
-            records.write_npy(chunk_path, mean)
-            means.append(mean)
+        records.write_json(os.path.join(partial, "key.json"), dict(key=key, material=material))
+    except FileNotFoundError:  # removed by an experiment that just finished this reference
+        ref = _cached(exr, key, cfg)
+        if ref is not None:
+            return ref
+        raise
+    renderer = None
+    means = {}
+    bar = progress(total=n, desc=f"reference {scene.key}", unit="it") if progress else None
+    held = []
+    try:
+        pending = list(range(k))
+        while pending:
+            done_elsewhere = _cached(exr, key, cfg)
+            if done_elsewhere is not None:        # another experiment finished this reference
+                return done_elsewhere
+            waiting = []
+            for i in pending:
+                first, size = int(firsts[i]), int(sizes[i])
+                chunk_path = os.path.join(partial, f"chunk{i:03d}.npy")
+                if os.path.isfile(chunk_path):
+                    try:
+                        means[i] = np.load(chunk_path)
+                    except FileNotFoundError:      # the partial folder is gone: finished elsewhere
+                        waiting.append(i)
+                        continue
+                    if bar:
+                        bar.update(size)
+                    continue
+                # another experiment rendering the same reference holds this chunk: do the others first
+                lock = _ChunkLock(chunk_path + ".lock")
+                try:
+                    got = lock.acquire()
+                except FileNotFoundError:           # the partial folder is gone: finished elsewhere
+                    waiting.append(i)
+                    continue
+                if not got:
+                    waiting.append(i)
+                    continue
+                held.append(lock)
+                if os.path.isfile(chunk_path):     # finished while we looked
+                    lock.release()
+                    waiting.append(i)
+                    continue
+                if renderer is None:
+                    renderer = factory(scene.spec, algorithm=r.algorithm, resolution=cfg.resolution, seed=r.seed,
+                                       **r.settings)
+                total = np.zeros((h * w, 3))
+                done = 0
+                step = max(1, size // 8)
+                while done < size:
+                    c = min(step, size - done)
+                    film = renderer.render_chunk(first + done, c)
+                    total += np.asarray(film.sum, np.float64).reshape(h * w, 3)
+                    done += c
+                    if bar:
+                        bar.update(c)
+                mean = (total / size).reshape(h, w, 3)
+                records.write_npy(chunk_path, mean)
+                lock.release()
+                means[i] = mean
+            if waiting and len(waiting) == len(pending):
+                time.sleep(1.0)                    # all that is left is being rendered elsewhere
+            pending = waiting
     finally:
+        for lock in held:
+            lock.release()
         if bar:
             bar.close()
-    m = np.stack(means)                       # (K, H, W, 3)
+    done_elsewhere = _cached(exr, key, cfg)
+    if done_elsewhere is not None:
+        return done_elsewhere
+    m = np.stack([means[i] for i in range(k)])  # (K, H, W, 3)
     nk = np.asarray(sizes, np.float64)[:, None, None, None]
     mean = np.sum(nk * m, axis=0) / n
     variance = np.sum(nk * (m - mean) ** 2, axis=0) / ((k - 1) * n)

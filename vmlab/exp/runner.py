@@ -21,7 +21,6 @@ checkpoint and continues from the saved sum with `render_chunk` (iterations are 
 import hashlib
 import json
 import os
-import shutil
 import sys
 import time
 
@@ -215,7 +214,8 @@ def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress
     paths = run_dir_paths(out)
     with records.RunLock(out):
         if os.path.abspath(config_path) != os.path.join(out, "config.toml"):
-            shutil.copyfile(config_path, os.path.join(out, "config.toml"))
+            with open(config_path, encoding="utf-8") as f:
+                records.write_text(os.path.join(out, "config.toml"), f.read())
         records.write_text(os.path.join(out, "config.resolved.toml"), resolved_toml(cfg))
         run = records.read_json(paths["run"], default=None) or dict(name=cfg.name, created=records.now(),
                                                                   sessions=[])
@@ -272,6 +272,13 @@ def _run_all(cfg, out, factory, progress, say, run):
     w, h = cfg.resolution
     shape = (h, w, 3)
 
+    # repetition-major order: an experiment stopped early has every (scene, method) with fewer
+    # repetitions, which the fits can use, rather than some methods with none
+    runs = [(s, m, r) for r in range(cfg.repetitions) for s in cfg.scenes for m in cfg.methods]
+    by_name = sorted(runs, key=lambda t: (cfg.scenes.index(t[0]), cfg.methods.index(t[1]), t[2]))
+    for s, m, r in runs:  # refuse a changed config before spending time on references
+        _check_state(cfg, out, s, m, r)
+
     # references first (each has its own bar), then one bar over every run
     refs, ref_info = {}, records.read_json(paths["refs"], default={})
     for scene in cfg.scenes:
@@ -291,7 +298,6 @@ def _run_all(cfg, out, factory, progress, say, run):
                 "(give reference.noise_floor or an EXR with a 'variance' layer)")
     records.write_json(paths["refs"], ref_info)
 
-    runs = [(s, m, r) for s in cfg.scenes for m in cfg.methods for r in range(cfg.repetitions)]
     states = {}
     for s, m, r in runs:
         states[(s.key, m.name, r)] = _load_state(cfg, out, s, m, r, refs[s.key])
@@ -319,7 +325,7 @@ def _run_all(cfg, out, factory, progress, say, run):
 
     def write_metrics():
         rows = []
-        for s, m, r in runs:
+        for s, m, r in by_name:
             st = states[(s.key, m.name, r)]
             rows += [row for row in st["rows"] if row["checkpoint"] in m.checkpoints.values]
         records.write_csv(paths["metrics"], rows, columns)
@@ -397,17 +403,14 @@ def _floor_warning(cfg, scene, method, row, ref, masks, warned, bar):
                       f"reference's noise floor {floor:.3g}; the measured error there is the reference's")
 
 
-def _load_state(cfg, out, scene, method, rep, ref):
-    """The run's state.json, checked against the config; metrics recomputed if only they changed."""
+def _check_state(cfg, out, scene, method, rep):
+    """The run's state.json (None if new), refused if it was rendered with other settings or has
+    passed a checkpoint that the config now asks for."""
     sd = state_dir(out, scene.key, method.name, rep)
     fp = _render_fingerprint(cfg, scene, method, rep)
-    metric_key = _digest(dict(reference=ref.key, masks=[(m.name, m.rect) for m in cfg.masks_for(scene.key)],
-                              rel_epsilon=cfg.rel_epsilon))
-    path = os.path.join(sd, "state.json")
-    st = records.read_json(path)
+    st = records.read_json(os.path.join(sd, "state.json"))
     if st is None:
-        return dict(scene=scene.key, method=method.name, repetition=rep, seed=cfg.seed + rep, render=fp,
-                    metric_key=metric_key, done=[], rows=[], accum=dict(file=None, iterations=0, elapsed=0.0))
+        return None, fp
     diff = _diff(st["render"], fp)
     if diff:
         raise VmlabError(f"{out}: holds {scene.key} / {method.name} / repetition {rep} rendered with other "
@@ -420,6 +423,19 @@ def _load_state(cfg, out, scene, method, rep, ref):
             raise VmlabError(f"{cfg.file}: checkpoints: {scene.key} / {method.name} / repetition {rep} in {out} "
                              f"has already run past {method.checkpoints.label(last)}; it cannot go back to "
                              f"{', '.join(method.checkpoints.label(v) for v in early)} (use another --out)")
+    return st, fp
+
+
+def _load_state(cfg, out, scene, method, rep, ref):
+    """The run's state, checked against the config; metrics recomputed if only they changed."""
+    st, fp = _check_state(cfg, out, scene, method, rep)
+    sd = state_dir(out, scene.key, method.name, rep)
+    path = os.path.join(sd, "state.json")
+    metric_key = _digest(dict(reference=ref.key, masks=[(m.name, m.rect) for m in cfg.masks_for(scene.key)],
+                              rel_epsilon=cfg.rel_epsilon))
+    if st is None:
+        return dict(scene=scene.key, method=method.name, repetition=rep, seed=cfg.seed + rep, render=fp,
+                    metric_key=metric_key, done=[], rows=[], accum=dict(file=None, iterations=0, elapsed=0.0))
     if st.get("metric_key") != metric_key and st["rows"]:
         masks = cfg.masks_for(scene.key)
         for row in st["rows"]:

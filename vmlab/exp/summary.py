@@ -5,11 +5,11 @@ from . import records
 
 
 def _f(v, fmt="{:.3g}"):
-    return "–" if v is None else fmt.format(v)
+    return "–" if v is None or v != v else fmt.format(v)
 
 
 def _slope(v, ci):
-    if v is None:
+    if v is None or v != v:
         return "–"
     s = f"{v:+.2f}"
     if ci:
@@ -19,8 +19,8 @@ def _slope(v, ci):
 
 def fit_table(fits, with_masks=True):
     """Markdown table of fit records."""
-    lines = ["| scene | method | mask | MSE slope [95% CI] | variance slope | bias² slope | theory | window | reps |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scene | method | mask | MSE slope [95% CI] | variance slope | bias² slope | trimmed MSE slope | theory "
+             "| window | reps |", "|---|---|---|---|---|---|---|---|---|---|"]
     for rec in fits:
         parts = [("all", rec)] + (sorted(rec.get("masks", {}).items()) if with_masks else [])
         for mname, r in parts:
@@ -32,7 +32,8 @@ def fit_table(fits, with_masks=True):
             win = rec.get("window")
             lines.append(f"| {rec['scene']} | {rec['method']} | {mname} | {_slope(r.get('slope'), r.get('ci'))} | "
                          f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
-                         f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | {th_s} | "
+                         f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | "
+                         f"{_slope(r.get('trimmed_slope'), r.get('trimmed_ci'))} | {th_s} | "
                          f"{'–' if not win else f'{win[0]:g}–{win[1]:g}'} | {rec.get('repetitions')} |")
     return "\n".join(lines)
 
@@ -83,7 +84,8 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
         masks = ", ".join(f"{k}: {_f(v)}" for k, v in fl.items() if k != "all") or "–"
         lines.append(f"| {scene.key} | {os.path.basename(str(info.get('source')))} | {_f(fl.get('all'))} | {masks} |")
     lines += ["", "## Fitted slopes", "", "log MSE = c + s log N by least squares over the window; 95 % CI by "
-              "bootstrap over repetitions.", "", fit_table(fits), ""]
+              f"bootstrap over repetitions. Trimmed MSE: the worst {100 * cfg.trim:g} % of pixel errors dropped.",
+              "", fit_table(fits), ""]
     lines += ["## Errors", "", error_tables(cfg, ensemble), ""]
     warns = []
     for rec in fits:
