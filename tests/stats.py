@@ -47,8 +47,9 @@ def agreement_pvalue(a, b, block=4, mask=None):
     dof = (va[keep] + vb[keep]) ** 2 / (va[keep] ** 2 / (na - 1) + vb[keep] ** 2 / (nb_ - 1) + 1e-300)
     p = 2 * stats.t.sf(np.abs(t), dof)
     p_blocks = 1 - (1 - p.min()) ** len(p)  # Sidak over the blocks: local errors
-    # the whole image's mean: a small uniform error that no single block reveals
-    ga, gb = a.mean(axis=(1, 2, 3)), b.mean(axis=(1, 2, 3))
+    # the whole (masked) image's mean: a small uniform error that no single block reveals
+    sel = mask if mask is not None else slice(None)
+    ga, gb = ma[:, sel].mean(axis=1), mb[:, sel].mean(axis=1)
     p_mean = stats.ttest_ind(ga, gb, equal_var=False).pvalue if (ga.var() + gb.var()) > 0 else 1.0
     return float(min(1.0, 2 * min(p_blocks, p_mean)))  # Bonferroni over the two
 
