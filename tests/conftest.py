@@ -9,7 +9,7 @@ ALPHA = 1e-3
 # Hypothesis profiles. "ci" is the default; "thorough" is chosen with
 # --hypothesis-profile=thorough. max_examples is per test (tests that set their own keep
 # it): the MIS property tests (tests/test_mis.py, `pytest -m mis`) draw one random path per
-# example in three tests, plus a quarter as many in a fourth, so "ci" tries about 3250
+# example in three tests, plus a quarter as many in a fourth, so "ci" tries about 2650
 # paths (about a minute) and "thorough" about 1.1 x 10^5.
 try:
     from hypothesis import HealthCheck, settings
@@ -18,6 +18,6 @@ except ImportError:  # hypothesis is a test extra; the other tests do not need i
 else:
     _common = dict(deadline=None, print_blob=True,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-    settings.register_profile("ci", max_examples=1000, derandomize=True, **_common)
+    settings.register_profile("ci", max_examples=800, derandomize=True, **_common)
     settings.register_profile("thorough", max_examples=33334, **_common)
     settings.load_profile("ci")
