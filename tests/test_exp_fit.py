@@ -141,3 +141,17 @@ def test_trimmed_mse_drops_the_worst_pixels():
     assert trimmed_mse(img, ref, 0.0) == pytest.approx((99 * 0.01 + 1e4) / 100)
     both = trimmed_mse(np.stack([img, img * 2]), ref, 0.01)
     assert both == pytest.approx([0.01, 0.04])
+
+
+def test_bootstrap_bias2_is_centred_on_the_estimate():
+    """Under resampling, plain bias2 drifts up by variance / R; the corrected one does not."""
+    rng = np.random.default_rng(9)
+    R = 6
+    ref = np.zeros((6, 6, 3))
+    images = (0.01 + 0.3 * rng.normal(size=(1, R, 6, 6, 3)))     # tiny bias, large variance
+    g = Gram.from_images(images, ref)
+    W = bootstrap_weights(R, 20000, seed=1)
+    est = g.bias2(np.ones((1, R)))[0, 0]
+    var = g.variance(np.ones((1, R)))[0, 0]
+    assert np.mean(g.bias2_bootstrap(W)) == pytest.approx(est, abs=0.05 * var / R)
+    assert np.mean(g.bias2(W)) - est == pytest.approx(var / R, rel=0.1)

@@ -80,16 +80,17 @@ def bootstrap_weights(R, B, seed):
     return rng.multinomial(R, np.full(R, 1.0 / R), size=B).astype(np.float64)
 
 
-def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2):
+def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boot_stat=None):
     """Fit log stat(w) against log x: stat(W) maps (n, R) repetition weights to (n, K) values.
-    Points <= 0 are left out; with fewer than `min_points` left there is no fit.
+    Points <= 0 are left out; with fewer than `min_points` left there is no fit. `boot_stat`
+    (default `stat`) is used on the bootstrap resamplings, for statistics that need a correction there.
     Returns dict(slope, intercept, ci, values, points, bootstrap_ok)."""
     ones = np.ones((1, R))
     values = stat(ones)[0]
     s, c = loglog_fit(x, values, min_points)
     out = dict(slope=s, intercept=c, ci=None, values=values, points=int(np.sum(values > 0)))
     if R >= 2 and B > 0 and math.isfinite(s):
-        boot = slopes(x, stat(bootstrap_weights(R, B, seed)), min_points)
+        boot = slopes(x, (boot_stat or stat)(bootstrap_weights(R, B, seed)), min_points)
         good = boot[np.isfinite(boot)]
         if len(good) >= max(10, B // 2):
             a = (1 - confidence) / 2
@@ -134,6 +135,18 @@ class Gram:
         R = self.R
         mean_sq = self._quad(W) / R ** 2 - 2.0 / R * (W @ self.g.T) + self.c[None, :]
         return mean_sq - self.variance(W) / R
+
+    def bias2_bootstrap(self, W):
+        """bias2 on a bootstrap resampling, corrected so that its bootstrap mean is the estimate.
+
+        A resampling with replacement has E*[variance*] = (R - 1) / R * variance and
+        E*[mean (Ibar* - Ref)^2] = mean (Ibar - Ref)^2 + (R - 1) / R * variance / R, so subtracting
+        variance* (2R - 1) / (R (R - 1)) gives E*[bias2*] = bias2. (Plain `bias2` is biased up by
+        variance / R under resampling, which shifts percentile intervals off the estimate when the
+        squared bias is small.)"""
+        R = self.R
+        mean_sq = self._quad(W) / R ** 2 - 2.0 / R * (W @ self.g.T) + self.c[None, :]
+        return mean_sq - self.variance(W) * (2 * R - 1) / (R * (R - 1))
 
     def mse(self, W):
         diag = np.einsum("krr->kr", self.G)
@@ -284,7 +297,7 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             gram = Gram.from_images(crop_stack(window_imgs, rect), crop(reference, rect))
             fv = fit_statistic(xs, gram.variance, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
             fb = fit_statistic(xs, gram.bias2, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed,
-                               min_points=min(3, len(xs)))
+                               min_points=min(3, len(xs)), boot_stat=gram.bias2_bootstrap)
             res.update(variance_slope=fv["slope"], variance_intercept=fv["intercept"], variance_ci=fv["ci"],
                        bias2_slope=fb["slope"], bias2_intercept=fb["intercept"], bias2_ci=fb["ci"])
             nonpos = [v for v, y in zip(xs, fb["values"]) if not y > 0]
@@ -293,6 +306,10 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
                     f"bias^2 estimate <= 0 (below its own noise) at {', '.join(map(str, nonpos))}: left out of "
                     "the bias2 fit" + ("" if math.isfinite(fb["slope"]) else "; too few points left: no bias2 fit"))
             res["bias2_points"] = fb["points"]
+            if math.isfinite(fb["slope"]) and fb["ci"] is None and len(reps) >= 2 and fitc.bootstrap > 0:
+                res.setdefault("warnings", []).append(
+                    f"bias^2 is within its own noise: only {fb.get('bootstrap_ok', 0)} of {fitc.bootstrap} "
+                    "resamplings of the repetitions give a bias2 fit, so its slope is not resolved (no interval)")
             bnear = [v for v, y in zip(xs, fb["values"]) if floor and 0 < y < cfg.floor_factor * floor]
             if bnear:
                 res.setdefault("warnings", []).append(

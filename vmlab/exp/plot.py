@@ -231,22 +231,29 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
         for gi, g in enumerate(groups):
             for key, color, marker, lab in (("", "k", "o", "MSE"), ("variance_", "C0", "^", "variance"),
                                            ("bias2_", "C3", "v", "bias²")):
-                xs, ys, lo, hi = [], [], [], []
+                xs, ys, lo, hi, open_x, open_y = [], [], [], [], [], []
                 for m in g:
                     f = _fit_of(fits, scene, m.name, mname)
                     if not f or f.get(key + "slope") is None or not math.isfinite(f[key + "slope"]):
                         continue
                     s = f[key + "slope"]
-                    ci = f.get(key + "ci") or [s, s]
+                    ci = f.get(key + "ci")
+                    if not ci:                      # no interval: the statistic is within its noise
+                        open_x.append(m.settings["alpha"])
+                        open_y.append(s)
+                        continue
                     xs.append(m.settings["alpha"])
                     ys.append(s)
                     lo.append(max(0.0, s - ci[0]))
                     hi.append(max(0.0, ci[1] - s))
+                off = {"": 0.0, "variance_": -0.006, "bias2_": 0.006}[key]
+                suffix = f" ({g[0].algorithm})" if len(groups) > 1 else ""
                 if xs:
-                    off = {"": 0.0, "variance_": -0.006, "bias2_": 0.006}[key]
                     ax.errorbar(np.array(xs) + off, ys, yerr=[lo, hi], color=color, marker=marker, ls="none",
-                                capsize=3, ms=5, label=f"measured {lab}" + (f" ({g[0].algorithm})" if len(groups) > 1
-                                                                             else ""))
+                                capsize=3, ms=5, label=f"measured {lab}" + suffix)
+                if open_x:
+                    ax.plot(np.array(open_x) + off, open_y, color=color, marker=marker, ls="none", ms=5, mfc="none",
+                            label=f"{lab}, not resolved (no interval)" + suffix)
         ax.set_xlabel("α")
         ax.set_ylabel("slope of log error against log N")
         ax.set_xlim(0, 1)
