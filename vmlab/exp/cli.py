@@ -3,7 +3,6 @@
 vmlab/cli.py calls `register(subparsers)`; `python -m vmlab.exp.cli ...` runs them on their own.
 Every handler raises VmlabError for bad input; the caller prints it and exits 2.
 """
-import argparse
 import json
 import sys
 
@@ -105,20 +104,7 @@ def cmd_compare(args):
     return 0
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(prog="vmlab", description="vmlab experiment layer")
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args) or 0
-    except VmlabError as e:
-        print(f"vmlab: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("vmlab: interrupted; run the same command again to resume", file=sys.stderr)
-        return 130
+if __name__ == "__main__":  # `python -m vmlab.exp.cli ARGS` is `vmlab ARGS`
+    from ..cli import main
 
-
-if __name__ == "__main__":
     sys.exit(main())
