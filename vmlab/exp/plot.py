@@ -122,7 +122,7 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                         ax.plot(xx, math.exp(f["intercept"]) * xx ** f["slope"], color=colors[m.name], lw=2.2,
                                 alpha=0.45)
                         ax.annotate(f"{f['slope']:+.2f}", (hi, math.exp(f["intercept"]) * hi ** f["slope"]),
-                                    color=colors[m.name], fontsize=7, xytext=(3, 0), textcoords="offset points")
+                                    color=colors[m.name], fontsize=8, xytext=(3, 0), textcoords="offset points")
                     elif len(sel) >= 2:
                         from .fit import loglog_fit
 
@@ -132,7 +132,7 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                             xx = np.array([sx.min(), sx.max()])
                             ax.plot(xx, math.exp(c) * xx ** s, color=colors[m.name], lw=2.2, alpha=0.45)
                             ax.annotate(f"{s:+.2f}", (xx[1], math.exp(c) * xx[1] ** s), color=colors[m.name],
-                                        fontsize=7, xytext=(3, 0), textcoords="offset points")
+                                        fontsize=8, xytext=(3, 0), textcoords="offset points")
             if not allx:
                 ax.set_visible(False)
                 continue
