@@ -80,7 +80,7 @@ def bootstrap_weights(R, B, seed):
     return rng.multinomial(R, np.full(R, 1.0 / R), size=B).astype(np.float64)
 
 
-def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boot_stat=None):
+def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boot_stat=None, min_reps=2):
     """Fit log stat(w) against log x: stat(W) maps (n, R) repetition weights to (n, K) values.
     Points <= 0 are left out; with fewer than `min_points` left there is no fit. `boot_stat`
     (default `stat`) is used on the bootstrap resamplings, for statistics that need a correction there.
@@ -89,7 +89,7 @@ def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boo
     values = stat(ones)[0]
     s, c = loglog_fit(x, values, min_points)
     out = dict(slope=s, intercept=c, ci=None, values=values, points=int(np.sum(values > 0)))
-    if R >= 2 and B > 0 and math.isfinite(s):
+    if R >= max(2, min_reps) and B > 0 and math.isfinite(s):
         boot = slopes(x, (boot_stat or stat)(bootstrap_weights(R, B, seed)), min_points)
         good = boot[np.isfinite(boot)]
         if len(good) >= max(10, B // 2):
@@ -295,9 +295,10 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             res.update(trim=cfg.trim, trimmed_slope=ft["slope"], trimmed_ci=ft["ci"])
         if window_imgs is not None:
             gram = Gram.from_images(crop_stack(window_imgs, rect), crop(reference, rect))
-            fv = fit_statistic(xs, gram.variance, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
+            # resamplings of two repetitions are too few to say anything about a spread across them
+            fv = fit_statistic(xs, gram.variance, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed, min_reps=3)
             fb = fit_statistic(xs, gram.bias2, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed,
-                               min_points=min(3, len(xs)), boot_stat=gram.bias2_bootstrap)
+                               min_points=min(3, len(xs)), boot_stat=gram.bias2_bootstrap, min_reps=3)
             res.update(variance_slope=fv["slope"], variance_intercept=fv["intercept"], variance_ci=fv["ci"],
                        bias2_slope=fb["slope"], bias2_intercept=fb["intercept"], bias2_ci=fb["ci"])
             nonpos = [v for v, y in zip(xs, fb["values"]) if not y > 0]
@@ -306,7 +307,7 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
                     f"bias^2 estimate <= 0 (below its own noise) at {', '.join(map(str, nonpos))}: left out of "
                     "the bias2 fit" + ("" if math.isfinite(fb["slope"]) else "; too few points left: no bias2 fit"))
             res["bias2_points"] = fb["points"]
-            if math.isfinite(fb["slope"]) and fb["ci"] is None and len(reps) >= 2 and fitc.bootstrap > 0:
+            if math.isfinite(fb["slope"]) and fb["ci"] is None and len(reps) >= 3 and fitc.bootstrap > 0:
                 res.setdefault("warnings", []).append(
                     f"bias^2 is within its own noise: only {fb.get('bootstrap_ok', 0)} of {fitc.bootstrap} "
                     "resamplings of the repetitions give a bias2 fit, so its slope is not resolved (no interval)")
