@@ -140,18 +140,29 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
             if floor:
                 ax.axhline(floor, color="k", lw=0.8, ls=":", label="reference noise floor")
                 ax.axhline(cfg.floor_factor * floor, color="k", lw=0.5, ls=":", alpha=0.4)
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-            ax.set_xlabel("iterations N" if against == "N" and cfg.checkpoints.kind == "iterations"
-                          else ("checkpoint (s)" if against == "N" else "render time (s)"))
-            ax.set_ylabel("MSE")
-            ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
-            ax.grid(True, which="major", alpha=0.25)
-            ax.legend(fontsize=7)
-        for ax in list(axes.flat)[len(masks):]:
-            ax.set_visible(False)
-        fig.tight_layout()
-        _save(fig, plot_dir, f"error-{'N' if against == 'N' else 'time'}-{scene.key}", cfg.plots.formats, written)
+            _style_loglog(ax, scene, mname, "iterations N" if against == "N" and cfg.checkpoints.kind == "iterations"
+                          else ("checkpoint (s)" if against == "N" else "render time (s)"), "MSE", 7)
+        _finish(fig, axes, len(masks), plot_dir, f"error-{'N' if against == 'N' else 'time'}-{scene.key}", cfg,
+                written)
+
+
+def _style_loglog(ax, scene, mname, xlabel, ylabel, legend_size):
+    """Log-log axes of one scene and mask, labelled and gridded alike in every error plot."""
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+    ax.grid(True, which="major", alpha=0.25)
+    ax.legend(fontsize=legend_size)
+
+
+def _finish(fig, axes, used, plot_dir, name, cfg, written):
+    """Hide the unused panels and save the figure in every configured format."""
+    for ax in list(axes.flat)[used:]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    _save(fig, plot_dir, name, cfg.plots.formats, written)
 
 
 def plot_variance_bias(cfg, ensemble, fits, plot_dir, written):
@@ -189,17 +200,8 @@ def plot_variance_bias(cfg, ensemble, fits, plot_dir, written):
             _ref_slopes(ax, allx, ally)
             if floor:
                 ax.axhline(floor, color="k", lw=0.8, ls=":", label="reference noise floor")
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-            ax.set_xlabel("checkpoint")
-            ax.set_ylabel("variance, squared bias")
-            ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
-            ax.grid(True, which="major", alpha=0.25)
-            ax.legend(fontsize=6)
-        for ax in list(axes.flat)[len(masks):]:
-            ax.set_visible(False)
-        fig.tight_layout()
-        _save(fig, plot_dir, f"variance-bias-{scene.key}", cfg.plots.formats, written)
+            _style_loglog(ax, scene, mname, "checkpoint", "variance, squared bias", 6)
+        _finish(fig, axes, len(masks), plot_dir, f"variance-bias-{scene.key}", cfg, written)
 
 
 def _sweep_groups(cfg, param):
