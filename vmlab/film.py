@@ -4,7 +4,6 @@ A `Film` holds sums over a range of iterations, so films from chunks rendered
 anywhere add up (`Film.merge`) to the film of the whole range.
 """
 import os
-import time
 
 import numpy as np
 
@@ -133,6 +132,3 @@ def write_png(path, image, exposure=0.0):
     out.write_image(np.ascontiguousarray(img))
     out.close()
 
-
-def timestamp():
-    return time.strftime("%Y-%m-%dT%H:%M:%S%z")

@@ -1,7 +1,4 @@
 """The per-technique pyramid figure: rows are path lengths k, columns the techniques that build them."""
-import numpy as np
-
-
 def technique_figure(path, layers, layer_max, exposure=0.0, title=None):
     """PNG (or PDF) of weighted (left block) and unweighted (right block) technique images.
 
@@ -38,4 +35,4 @@ def technique_figure(path, layers, layer_max, exposure=0.0, title=None):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return np.array(0)
+    return path
