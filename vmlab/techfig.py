@@ -1,4 +1,6 @@
 """The per-technique pyramid figure: rows are path lengths k, columns the techniques that build them."""
+
+
 def technique_figure(path, layers, layer_max, exposure=0.0, title=None):
     """PNG (or PDF) of weighted (left block) and unweighted (right block) technique images.
 
