@@ -158,8 +158,28 @@ def cache_paths(cfg, scene, key):
         os.path.join(cache, stem + ".partial")
 
 
-def obtain(cfg, scene, factory, progress=None, log=print):
-    """The reference of `scene`: the given EXR, else the cached render, else render it now (resumably)."""
+def chunk_mean(renderer, first, size, shape, on_progress=None):
+    """The mean of iterations first .. first + size - 1, rendered in eight steps (one per progress update)."""
+    h, w, _ = shape
+    total = np.zeros((h * w, 3))
+    done = 0
+    step = max(1, size // 8)
+    while done < size:
+        c = min(step, size - done)
+        film = renderer.render_chunk(first + done, c)
+        total += np.asarray(film.sum, np.float64).reshape(h * w, 3)
+        done += c
+        if on_progress is not None:
+            on_progress(c)
+    return (total / size).reshape(h, w, 3)
+
+
+def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
+    """The reference of `scene`: the given EXR, else the cached render, else render it now (resumably).
+
+    `pool(scene, [(chunk, first, size), ...])`, if given, renders the chunks this process has
+    locked elsewhere (on a Dask cluster: vmlab.exp.cluster) and yields (chunk, mean) as they finish,
+    each mean computed by `chunk_mean`, so the reference is the same wherever its chunks ran."""
     from ..film import write_exr
 
     if scene.key in cfg.reference.files:
@@ -200,6 +220,7 @@ def obtain(cfg, scene, factory, progress=None, log=print):
             if done_elsewhere is not None:        # another experiment finished this reference
                 return done_elsewhere
             waiting = []
+            grabbed = {}                           # chunk -> (lock, path): this process renders it on `pool`
             for i in pending:
                 first, size = int(firsts[i]), int(sizes[i])
                 chunk_path = os.path.join(partial, f"chunk{i:03d}.npy")
@@ -227,23 +248,25 @@ def obtain(cfg, scene, factory, progress=None, log=print):
                     lock.release()
                     waiting.append(i)
                     continue
+                if pool is not None:               # rendered below, all of them at once
+                    grabbed[i] = (lock, chunk_path)
+                    continue
                 if renderer is None:
                     renderer = factory(scene.spec, algorithm=r.algorithm, resolution=cfg.resolution, seed=r.seed,
                                        **r.settings)
-                total = np.zeros((h * w, 3))
-                done = 0
-                step = max(1, size // 8)
-                while done < size:
-                    c = min(step, size - done)
-                    film = renderer.render_chunk(first + done, c)
-                    total += np.asarray(film.sum, np.float64).reshape(h * w, 3)
-                    done += c
-                    if bar:
-                        bar.update(c)
-                mean = (total / size).reshape(h, w, 3)
+                mean = chunk_mean(renderer, first, size, (h, w, 3), bar.update if bar else None)
                 records.write_npy(chunk_path, mean)
                 lock.release()
                 means[i] = mean
+            if grabbed:
+                jobs = [(i, int(firsts[i]), int(sizes[i])) for i in grabbed]
+                for i, mean in pool(scene, jobs):  # in completion order
+                    lock, chunk_path = grabbed.pop(i)
+                    records.write_npy(chunk_path, mean)
+                    lock.release()
+                    means[i] = mean
+                    if bar:
+                        bar.update(int(sizes[i]))
             if waiting and len(waiting) == len(pending):
                 time.sleep(1.0)                    # all that is left is being rendered elsewhere
             pending = waiting
