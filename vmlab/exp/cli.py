@@ -18,6 +18,13 @@ def register(subparsers):
     p.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME, NAME from the config)")
     p.add_argument("--no-plots", action="store_true", help="fit but do not plot at the end")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--executor", default="local", choices=("local", "dask"),
+                   help="local: this process, all cores (default); dask: every checkpoint and reference chunk "
+                   "as a task on a dask cluster (docs/distributed.md)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="dask scheduler address; default: a LocalCluster on 127.0.0.1")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default 2; the cores are split "
+                   "between them)")
     p.set_defaults(func=cmd_experiment)
 
     p = subparsers.add_parser("fit", help="fit convergence rates of a run folder (writes fits.json)",
@@ -48,8 +55,13 @@ def register(subparsers):
 def cmd_experiment(args):
     from .runner import run_experiment
 
+    if args.executor == "local" and (args.scheduler or args.workers is not None):
+        raise VmlabError("--scheduler and --workers need --executor dask")
+    if args.scheduler and args.workers is not None:
+        raise VmlabError("--workers: starts a LocalCluster; with --scheduler the cluster's own workers run the tasks")
     out = run_experiment(args.config, args.out, progress=not args.no_progress,
-                         plots=False if args.no_plots else None)
+                         plots=False if args.no_plots else None, executor=args.executor,
+                         scheduler=args.scheduler, workers=2 if args.workers is None else args.workers)
     print(f"vmlab: run folder {out}")
     _print_fits(out)
     return 0

@@ -17,6 +17,10 @@ Resume: each checkpoint writes its image, its running sum and then state.json, e
 rename; state.json names the sum file it goes with. A rerun reads state.json, keeps every finished
 checkpoint and continues from the saved sum with `render_chunk` (iterations are pure functions of
 (seed, i)), so an interrupt loses at most the checkpoint in progress and nothing is rendered twice.
+
+Executors: "local" renders in this process; "dask" (vmlab/exp/cluster.py) renders every checkpoint
+and reference chunk as a Dask task, and this process commits the results with the same code, so
+the run folder is the same (timing columns aside) and either executor resumes the other's.
 """
 import hashlib
 import json
@@ -199,18 +203,56 @@ def _write_reference_copy(out, scene, ref):
     return path
 
 
+EXECUTORS = ("local", "dask")
+
+
 def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress=True, analyse=True,
-                   plots=None, log=None):
+                   plots=None, log=None, executor="local", scheduler=None, workers=2, client=None):
     """Run (or resume) the experiment of `config_path` into `out_dir` (default runs/NAME).
 
     `renderer_factory(scene, algorithm=, resolution=, seed=, **settings)` makes a renderer with the
     vmlab.render.Renderer interface (default: that class). Returns the run folder.
+
+    executor "dask" renders on a Dask cluster: `client` (a dask.distributed Client, kept open), else
+    one from vmlab.distributed.connect(scheduler, workers) (closed at the end). There
+    `renderer_factory` must be picklable (a class or module-level function) and is called on the
+    workers with the scene's spec; None builds vmlab.render.Renderer from the loaded scene.
     """
+    if executor not in EXECUTORS:
+        raise VmlabError(f"--executor: unknown executor {executor!r}; allowed: {', '.join(EXECUTORS)}")
+    if client is not None:
+        executor = "dask"
     cfg = load_config(config_path)
     out = os.path.abspath(out_dir or os.path.join("runs", cfg.name))
-    os.makedirs(out, exist_ok=True)
     say = log or (lambda s: print(s, file=sys.stderr))
     factory = renderer_factory or default_factory()
+    own_client = None
+    if executor == "dask" and client is None:
+        from ..distributed import connect
+
+        client = own_client = connect(scheduler, workers)
+    try:
+        return _run_experiment(cfg, config_path, out, factory, progress, analyse, plots, say,
+                               _cluster(client, renderer_factory, say) if executor == "dask" else None)
+    finally:
+        if own_client is not None:
+            from ..distributed import close
+
+            close(own_client)
+
+
+def _cluster(client, renderer_factory, say):
+    from ..distributed import dashboard
+    from .cluster import Cluster
+
+    link = dashboard(client)
+    if link:
+        say(f"dask dashboard: {link}")
+    return Cluster(client, renderer_factory)
+
+
+def _run_experiment(cfg, config_path, out, factory, progress, analyse, plots, say, cluster):
+    os.makedirs(out, exist_ok=True)
     paths = run_dir_paths(out)
     with records.RunLock(out):
         if os.path.abspath(config_path) != os.path.join(out, "config.toml"):
@@ -219,7 +261,8 @@ def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress
         records.write_text(os.path.join(out, "config.resolved.toml"), resolved_toml(cfg))
         run = records.read_json(paths["run"], default=None) or dict(name=cfg.name, created=records.now(),
                                                                   sessions=[])
-        session = dict(start=records.now(), pid=os.getpid(), command=records.command_line(), status="running")
+        session = dict(start=records.now(), pid=os.getpid(), command=records.command_line(), status="running",
+                       executor="local" if cluster is None else cluster.describe())
         run.update(name=cfg.name, description=cfg.description, config=os.path.abspath(config_path),
                    status="running", git=records.git_info(), versions=records.versions(), host=records.host_info())
         run.setdefault("start_time", session["start"])
@@ -232,7 +275,7 @@ def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress
             records.write_json(paths["run"], run)
 
         try:
-            _run_all(cfg, out, factory, progress, say, run)
+            _run_all(cfg, out, factory, progress, say, run, cluster)
         except KeyboardInterrupt:
             finish("interrupted")
             raise
@@ -267,7 +310,7 @@ def _tqdm_factory(enabled):
     return lambda **kw: tqdm(dynamic_ncols=True, file=sys.stderr, **kw)
 
 
-def _run_all(cfg, out, factory, progress, say, run):
+def _run_all(cfg, out, factory, progress, say, run, cluster=None):
     paths = run_dir_paths(out)
     w, h = cfg.resolution
     shape = (h, w, 3)
@@ -282,7 +325,8 @@ def _run_all(cfg, out, factory, progress, say, run):
     # references first (each has its own bar), then one bar over every run
     refs, ref_info = {}, records.read_json(paths["refs"], default={})
     for scene in cfg.scenes:
-        ref = obtain_reference(cfg, scene, factory, progress=_tqdm_factory(progress), log=say)
+        ref = obtain_reference(cfg, scene, factory, progress=_tqdm_factory(progress), log=say,
+                               pool=cluster.reference_pool(cfg) if cluster is not None else None)
         refs[scene.key] = ref
         copy = os.path.join(paths["references"], f"{scene.key}.exr")
         if ref_info.get(scene.key, {}).get("key") != ref.key or not os.path.isfile(copy):
@@ -330,8 +374,50 @@ def _run_all(cfg, out, factory, progress, say, run):
             rows += [row for row in st["rows"] if row["checkpoint"] in m.checkpoints.values]
         records.write_csv(paths["metrics"], rows, columns)
 
+    def commit(s, m, r, v, img, running_sum, iterations, elapsed):
+        """Checkpoint v of run (s, m, r) is done: its files, then state.json, then metrics.csv."""
+        nonlocal n_done
+        st = states[(s.key, m.name, r)]
+        sd = state_dir(out, s.key, m.name, r)
+        ref = refs[s.key]
+        masks = cfg.masks_for(s.key)
+        tag = ckpt_tag(m.checkpoints.kind, v)
+        row = dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r, checkpoint=v,
+                   stop=m.checkpoints.kind, iterations=iterations, time_s=elapsed)
+        row.update(image_metrics(img, ref.image, masks, cfg.rel_epsilon))
+        row["finished_at"] = records.now()
+        # 1. the data files, 2. state.json (the commit point), 3. the derived metrics.csv
+        records.write_npy(os.path.join(sd, f"img-{tag}.npy"), img)
+        sum_file = f"sum-{tag}.npy"
+        records.write_npy(os.path.join(sd, sum_file), running_sum)
+        if r == 0:
+            from ..film import write_exr
+
+            write_exr(os.path.join(out, "images", s.key, m.name, f"{tag}.exr"), img,
+                      metadata=dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r,
+                                    checkpoint=v, iterations=iterations, time_s=f"{elapsed:.6g}",
+                                    settings=json.dumps(m.render_kwargs(), sort_keys=True)))
+        old_sum = st["accum"].get("file")
+        st["done"].append(v)
+        st["rows"].append(row)
+        st["accum"] = dict(file=sum_file, iterations=iterations, elapsed=elapsed)
+        st["updated"] = row["finished_at"]
+        records.write_json(os.path.join(sd, "state.json"), st)
+        if old_sum and old_sum != sum_file:
+            try:
+                os.remove(os.path.join(sd, old_sum))
+            except FileNotFoundError:
+                pass
+        write_metrics()
+        n_done += 1
+        run["progress"] = dict(checkpoints_done=n_done, checkpoints_total=n_total)
+        _floor_warning(cfg, s, m, row, ref, masks, warned, bar)
+
     write_metrics()
     try:
+        if cluster is not None:
+            _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit)
+            return
         for s, m, r in runs:
             st = states[(s.key, m.name, r)]
             todo = [v for v in m.checkpoints.values if v not in st["done"]]
@@ -343,9 +429,6 @@ def _run_all(cfg, out, factory, progress, say, run):
             if cfg.warmup:
                 renderer.render_chunk(1, 1)  # compile and allocate outside the timed region; result unused
             acc = _resume_accumulator(out, st, renderer, shape)
-            sd = state_dir(out, s.key, m.name, r)
-            ref = refs[s.key]
-            masks = cfg.masks_for(s.key)
             for v in todo:
                 if m.checkpoints.kind == "iterations":
                     acc.to_iterations(v, lambda n: bar.update(n if unit == "it" else 0))
@@ -353,42 +436,79 @@ def _run_all(cfg, out, factory, progress, say, run):
                     acc.to_time(v, lambda dt: bar.update(dt if unit == "s" else 0))
                 if unit == "checkpoint":
                     bar.update(1)
-                tag = ckpt_tag(m.checkpoints.kind, v)
-                img = acc.image().astype(np.float32)
-                row = dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r, checkpoint=v,
-                           stop=m.checkpoints.kind, iterations=acc.iterations, time_s=acc.elapsed)
-                row.update(image_metrics(img, ref.image, masks, cfg.rel_epsilon))
-                row["finished_at"] = records.now()
-                # 1. the data files, 2. state.json (the commit point), 3. the derived metrics.csv
-                records.write_npy(os.path.join(sd, f"img-{tag}.npy"), img)
-                sum_file = f"sum-{tag}.npy"
-                records.write_npy(os.path.join(sd, sum_file), acc.running_sum())
-                if r == 0:
-                    from ..film import write_exr
-
-                    write_exr(os.path.join(out, "images", s.key, m.name, f"{tag}.exr"), img,
-                              metadata=dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r,
-                                            checkpoint=v, iterations=acc.iterations, time_s=f"{acc.elapsed:.6g}",
-                                            settings=json.dumps(m.render_kwargs(), sort_keys=True)))
-                old_sum = st["accum"].get("file")
-                st["done"].append(v)
-                st["rows"].append(row)
-                st["accum"] = dict(file=sum_file, iterations=acc.iterations, elapsed=acc.elapsed)
-                st["updated"] = row["finished_at"]
-                records.write_json(os.path.join(sd, "state.json"), st)
-                if old_sum and old_sum != sum_file:
-                    try:
-                        os.remove(os.path.join(sd, old_sum))
-                    except FileNotFoundError:
-                        pass
-                write_metrics()
-                n_done += 1
-                run["progress"] = dict(checkpoints_done=n_done, checkpoints_total=n_total)
-                _floor_warning(cfg, s, m, row, ref, masks, warned, bar)
+                commit(s, m, r, v, acc.image().astype(np.float32), acc.running_sum(), acc.iterations, acc.elapsed)
             del renderer
     finally:
         bar.close()
         run["progress"] = dict(checkpoints_done=n_done, checkpoints_total=n_total)
+
+
+def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
+    """Every checkpoint still to do as a Dask task (a chain per run); commits in each run's order."""
+    from dask.distributed import as_completed
+
+    pending = {}  # future -> (run index, position in its chain)
+    chains = {}   # run index -> [run, checkpoints, state after the last commit, next position]
+    for idx, (s, m, r) in enumerate(runs):
+        st = states[(s.key, m.name, r)]
+        todo = [v for v in m.checkpoints.values if v not in st["done"]]
+        if not todo:
+            continue
+        a = st["accum"]
+        if a.get("file") and a["iterations"] > 0:  # continue from the saved sum, as _resume_accumulator
+            total = np.load(os.path.join(state_dir(out, s.key, m.name, r), a["file"]))
+            start = dict(sum=np.asarray(total, np.float64).reshape(shape), shape=shape, iterations=a["iterations"],
+                         elapsed=a["elapsed"], fresh=False)
+        else:
+            start = dict(sum=None, shape=shape, iterations=0, elapsed=0.0, fresh=True)
+        settings = dict(m.render_kwargs(), resolution=tuple(cfg.resolution))
+        # earlier runs first, and a run's next checkpoint before later runs: an interrupted sweep keeps
+        # whole runs in the local runner's repetition-major order
+        futures = cluster.submit_run(s, settings, cfg.seed + r, cfg.warmup, start, m.checkpoints.kind, todo,
+                                     priority=-idx)
+        chains[idx] = [(s, m, r), todo, start, 0]
+        for pos, f in enumerate(futures):
+            pending[f] = (idx, pos)
+    n_tasks, n_finished = len(pending), 0
+    if not n_tasks:
+        return
+    workers = [cluster.n_workers(), time.monotonic()]
+
+    def note():
+        if time.monotonic() - workers[1] > 5.0:      # the worker count is a scheduler call: not every task
+            workers[:] = [cluster.n_workers(), time.monotonic()]
+        bar.note(f"{n_finished}/{n_tasks} tasks, {workers[0]} dask workers")
+
+    note()
+    arrived = {}
+    try:
+        for f in as_completed(list(pending)):
+            idx, pos = pending[f]
+            arrived[(idx, pos)] = f
+            chain = chains[idx]
+            while (idx, chain[3]) in arrived:          # commit in checkpoint order
+                g = arrived.pop((idx, chain[3]))
+                res = g.result()                       # a task's error is raised here
+                del pending[g]
+                (s, m, r), todo, before = chain[0], chain[1], chain[2]
+                v = todo[chain[3]]
+                if unit == "it":
+                    bar.update(res["iterations"] - before["iterations"])
+                elif unit == "s":
+                    bar.update(res["elapsed"] - before["elapsed"])
+                else:
+                    bar.update(1)
+                total, n = res["sum"], res["iterations"]
+                image = total / max(n, 1)              # as _Accumulator.image and .running_sum
+                running_sum = image * n if res["fresh"] else total
+                commit(s, m, r, v, image.astype(np.float32), running_sum, n, res["elapsed"])
+                chain[2] = dict(iterations=n, elapsed=res["elapsed"])
+                chain[3] += 1
+                n_finished += 1
+                note()
+    finally:
+        if pending:
+            cluster.client.cancel(list(pending))
 
 
 def _floor_warning(cfg, scene, method, row, ref, masks, warned, bar):

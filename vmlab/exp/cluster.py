@@ -1,0 +1,193 @@
+"""`vmlab experiment --executor dask`: the experiment's runs and reference chunks as Dask tasks.
+
+Each (scene, method, repetition) run is a chain of tasks, one per checkpoint still to do: task k
+takes the run's state after checkpoint k-1 (its float64 running sum, iterations, render seconds)
+and returns the state at checkpoint k. A task is pure: its result depends only on its arguments
+(iteration i is a function of (seed, i)), so Dask may rerun it anywhere. The driver, the process
+running `vmlab experiment`, commits each checkpoint as its task finishes, with the same code and the
+same files as the local runner (vmlab/exp/runner.py), so a run folder resumes with either executor.
+
+The sums are formed as the local runner forms them: a fresh run adds one iteration's film at a
+time (as Renderer.run does), a run resumed from a saved sum adds one `render_chunk` per checkpoint
+(as the local runner does when a checkpoint takes under a second). Fresh runs therefore give
+bit-identical metrics on both executors; tests/test_exp_dask.py checks it.
+
+Reference chunks are tasks too (`reference_pool`); their means come from the same function as
+local ones (reference.chunk_mean).
+
+Workers keep one Renderer per (scene, settings) and make a shallow copy with the run's seed and an
+empty film for each task: the scene's Embree structures are built once per worker process. (That
+copy shares the Accel's ray buffers, so a worker must run one task at a time: threads_per_worker=1,
+as vmlab.distributed.connect and docs/distributed.md set up.)
+"""
+import copy
+import time
+from collections import OrderedDict
+
+import numpy as np
+
+_BASES = OrderedDict()   # per worker process: (scene id, settings) -> Renderer, the most recent last
+MAX_BASES = 8            # Embree structures kept per worker
+SCATTER_BYTES = 1 << 16  # a resumed run's saved sum larger than this goes to the cluster once, not in the task
+
+
+def _settings_key(scene_id, settings):
+    return (scene_id, repr(sorted((k, repr(v)) for k, v in settings.items())))
+
+
+def task_renderer(factory, scene, scene_id, settings, seed, warmup):
+    """A renderer of `scene` with `settings` and `seed` and nothing accumulated yet.
+
+    factory None: vmlab.render.Renderer, built once per (scene, settings) on this worker and copied.
+    Otherwise `factory(scene, seed=seed, **settings)` (a picklable class or function), built each time."""
+    if factory is not None:
+        r = factory(scene, seed=seed, **settings)
+        if warmup:
+            r.render_chunk(1, 1)
+        return r
+    from ..film import Film
+    from ..render import Renderer
+
+    key = _settings_key(scene_id, settings)
+    base = _BASES.get(key)
+    if base is None:
+        base = Renderer(scene, seed=seed, **settings)
+        if warmup:
+            base.render_chunk(1, 1)   # compile and allocate once per worker, outside every timed region
+        _BASES[key] = base
+        while len(_BASES) > MAX_BASES:
+            _BASES.popitem(last=False)
+    else:
+        _BASES.move_to_end(key)
+    r = copy.copy(base)               # shares scene, camera and Accel; its own seed and film
+    r.seed = int(seed)
+    r.film = Film(r.width, r.height, r.layer_names)
+    r.elapsed = 0.0
+    return r
+
+
+def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kind, target):
+    """Dask task: the run's state at checkpoint `target` from its `state` at the previous one.
+
+    state: dict(sum=(H, W, 3) float64 running sum (None: zeros), shape=(H, W, 3), iterations, elapsed,
+    fresh). Returns a new dict of the same form; the input is never modified (Dask may hand the same
+    object to a retry)."""
+    r = task_renderer(factory, scene, scene_id, settings, seed, warmup)
+    shape = tuple(state["shape"])
+    if state["sum"] is None:                                     # a fresh run
+        total = np.zeros((int(np.prod(shape)) // 3, 3))
+    else:
+        total = np.array(state["sum"], np.float64).reshape(-1, 3)   # a copy, laid out as film.sum
+    n, elapsed, fresh = int(state["iterations"]), float(state["elapsed"]), bool(state["fresh"])
+
+    def add(first, count):
+        np.add(total, np.asarray(r.render_chunk(first, count).sum, np.float64).reshape(-1, 3), out=total)
+
+    if kind == "iterations":
+        t0 = time.perf_counter()
+        if fresh:
+            for i in range(n + 1, int(target) + 1):   # one iteration at a time, as Renderer.run
+                add(i, 1)
+        elif n < target:
+            add(n + 1, int(target) - n)
+        elapsed += time.perf_counter() - t0
+        n = max(n, int(target))
+    else:                                              # render seconds, at least one iteration
+        t0 = time.perf_counter()
+        start = elapsed
+        if elapsed < target:
+            if fresh:
+                while True:
+                    n += 1
+                    add(n, 1)
+                    if time.perf_counter() - t0 >= target - start:
+                        break
+                elapsed = start + time.perf_counter() - t0
+            else:
+                while elapsed < target:
+                    rate = elapsed / n if n else 0.0
+                    c = max(1, int(0.5 * (target - elapsed) / rate)) if rate > 0 else 1
+                    t1 = time.perf_counter()
+                    add(n + 1, c)
+                    elapsed += time.perf_counter() - t1
+                    n += c
+    return dict(sum=total.reshape(shape), shape=shape, iterations=n, elapsed=elapsed, fresh=fresh)
+
+
+def reference_chunk_task(factory, scene, scene_id, settings, seed, first, size, shape):
+    """Dask task: the mean of reference iterations first .. first + size - 1 (reference.chunk_mean)."""
+    from .reference import chunk_mean
+
+    r = task_renderer(factory, scene, scene_id, settings, seed, warmup=False)
+    return chunk_mean(r, first, size, tuple(shape))
+
+
+class Cluster:
+    """The driver's side: scenes shipped once to the workers, tasks submitted, results in completion order."""
+
+    def __init__(self, client, factory=None):
+        self.client = client
+        self.factory = factory        # None: vmlab.render.Renderer on the workers
+        self._scenes = {}
+
+    def n_workers(self):
+        try:
+            return len(self.client.scheduler_info().get("workers", {}))
+        except Exception:
+            return 0
+
+    def scene(self, entry):
+        """(what the workers build the renderer from, its cache id) for a config SceneEntry."""
+        if entry.key not in self._scenes:
+            from .reference import scene_digest
+
+            if self.factory is None:
+                # the loaded scene goes to the workers once: they need no copy of the scene files
+                from ..scene import load_scene
+
+                obj = self.client.scatter(load_scene(entry.spec), broadcast=True, hash=False)
+            else:
+                obj = entry.spec
+            self._scenes[entry.key] = (obj, f"{entry.key}:{scene_digest(entry.path) if entry.path else entry.spec}")
+        return self._scenes[entry.key]
+
+    def describe(self):
+        """For run.json: the scheduler's address and the number of workers."""
+        try:
+            address = self.client.scheduler.address
+        except Exception:
+            address = None
+        return dict(kind="dask", scheduler=address, workers=self.n_workers())
+
+    def submit_run(self, entry, settings, seed, warmup, start, kind, targets, priority=0):
+        """Futures of the run's checkpoints `targets` (in order), each depending on the one before."""
+        obj, sid = self.scene(entry)
+        prev = start
+        if start["sum"] is not None and start["sum"].nbytes > SCATTER_BYTES:
+            prev = dict(start, sum=self.client.scatter(start["sum"], hash=False))
+        futures = []
+        for v in targets:
+            prev = self.client.submit(checkpoint_task, self.factory, obj, sid, settings, seed, warmup, prev, kind, v,
+                                      pure=False, priority=priority)
+            futures.append(prev)
+        return futures
+
+    def reference_pool(self, cfg):
+        """A `pool` for reference.obtain: its chunks rendered as tasks on the cluster."""
+        from dask.distributed import as_completed
+
+        r = cfg.reference
+        w, h = cfg.resolution
+        settings = dict(r.settings, algorithm=r.algorithm, resolution=tuple(cfg.resolution))
+
+        def pool(entry, jobs):
+            obj, sid = self.scene(entry)
+            futures = {self.client.submit(reference_chunk_task, self.factory, obj, sid, settings, r.seed, first, size,
+                                          (h, w, 3), pure=False): i for i, first, size in jobs}
+            try:
+                for f in as_completed(futures):
+                    yield futures[f], f.result()
+            finally:
+                self.client.cancel(list(futures))
+
+        return pool
