@@ -19,7 +19,7 @@ def test_grid_equals_brute_force(n, nq, r, seed, clustered):
         pos = np.round(pos * 4) / 4 + rng.normal(0, r / 3, (n, 3))
     q = np.concatenate([rng.uniform(-1.2, 1.2, (nq, 3)), pos[:nq]]) if n else rng.uniform(-1, 1, (nq, 3))
     grid = build_grid(pos, r)
-    got = query(grid, pos, q)
+    got = query(grid, q)
     want = brute_force(pos, q, r)
     for g, w in zip(got, want):
         assert np.array_equal(g, w)
@@ -29,4 +29,4 @@ def test_each_vertex_found_once_even_when_cells_collide():
     # a table of size 1 maps every cell to one bucket: it must be visited once, not 8 times
     pos = np.array([[0.0, 0.0, 0.0]])
     grid = build_grid(pos, 0.1)
-    assert [len(x) for x in query(grid, pos, np.array([[0.01, 0.0, 0.0], [0.5, 0.5, 0.5]]))] == [1, 0]
+    assert [len(x) for x in query(grid, np.array([[0.01, 0.0, 0.0], [0.5, 0.5, 0.5]]))] == [1, 0]

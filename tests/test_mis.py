@@ -752,7 +752,7 @@ def kernel_light_trace(ei, prm, L):
     vcm, vc, _ = L[k - 1]
     lt = [np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), np.zeros((1, 3)),
           -np.ones(1, np.int64), np.zeros(1, np.int64)]
-    _connect_to_camera(p.sc, p.cam, prm, 0, *p.pos[k - 1], *ei.l_n[k - 1], int(p.mat[k - 1]), *ei.l_wi[k - 1],
+    _connect_to_camera(p.sc, p.cam, prm, 0, 0, *p.pos[k - 1], *ei.l_n[k - 1], int(p.mat[k - 1]), *ei.l_wi[k - 1],
                        np.ones((1, 3)), vcm, vc, k - 1, 1e-7, *lt)
     if lt[5][0] < 0:
         return None  # off the film: the kernel does not connect
@@ -799,10 +799,15 @@ def kernel_next_event(path, prm, pixel):
     _, C, _ = engine_states(ei, prm)
     vcm, vc, _, plen = C[1]
     sh = [np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros(1, np.int64)]
-    camera_connect(sc, prm, np.array([pixel], np.int64), -ei.c_wf[1][None], np.ones((1, 3)), np.array([vcm]),
-                   np.array([vc]), np.array([plen], np.int32), np.zeros(1, np.int64), x1[None].copy(),
-                   ei.c_n[1][None].copy(), np.array([path.mat[1]], np.int32), np.ones(1, np.int64),
-                   np.array([0, 1], np.int64), np.zeros(1), empty_vertices(prm.n_light), *sh)
+    def at_pixel(x, dtype=np.float64):  # camera path state lives at the path's (pixel's) row
+        a = np.zeros((pixel + 1,) + np.shape(x), dtype)
+        a[pixel] = x
+        return a
+
+    camera_connect(0, 1, sc, prm, np.array([pixel], np.int64), at_pixel(-ei.c_wf[1]), at_pixel(np.ones(3)), at_pixel(vcm),
+                   at_pixel(vc), at_pixel(plen, np.int32), at_pixel(0, np.int64), at_pixel(x1), at_pixel(ei.c_n[1]),
+                   at_pixel(path.mat[1], np.int32), np.array([0, 1], np.int64), np.zeros(1),
+                   empty_vertices(prm.n_light), *sh)
     return new, sh[4][0]
 
 

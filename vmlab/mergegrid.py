@@ -2,16 +2,17 @@
 
 Build: cell size 2r, hash of integer cell coordinates into a table as large as the
 vertex count, counting sort (count per bucket, prefix sum, scatter): linear time,
-no Python loops. Query: the 2x2x2 cells nearest to the point (chosen by which half
-of its cell it lies in) hold every vertex within r; buckets are visited once even
-when two of those cells hash alike, so nothing is counted twice.
+no Python loops. The positions are also stored in bucket order, so a query's
+distance tests read contiguous memory. Query: the 2x2x2 cells nearest to the point
+(chosen by which half of its cell it lies in) hold every vertex within r; buckets
+are visited once even when two of those cells hash alike, so nothing is counted twice.
 """
 from collections import namedtuple
 
 import numba as nb
 import numpy as np
 
-Grid = namedtuple("Grid", ["start", "index", "lo", "inv_cell", "radius2"])
+Grid = namedtuple("Grid", ["start", "index", "pos", "lo", "inv_cell", "radius2"])  # pos[q] = points[index[q]]
 
 _P1, _P2, _P3 = np.uint64(73856093), np.uint64(19349663), np.uint64(83492791)
 
@@ -36,10 +37,13 @@ def _build(pos, lo, inv_cell, size):
         count[b + 1] += count[b]
     fill = count[:-1].copy()
     index = np.empty(n, np.int64)
+    sorted_pos = np.empty((n, 3))
     for i in range(n):
-        index[fill[bucket[i]]] = i
+        q = fill[bucket[i]]
+        index[q] = i
+        sorted_pos[q, 0], sorted_pos[q, 1], sorted_pos[q, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
         fill[bucket[i]] += 1
-    return count, index
+    return count, index, sorted_pos
 
 
 def build_grid(pos, radius):
@@ -48,13 +52,15 @@ def build_grid(pos, radius):
     lo = pos.min(axis=0) if len(pos) else np.zeros(3)
     inv_cell = 1.0 / (2.0 * radius)
     size = max(len(pos), 1)
-    start, index = _build(pos, lo, inv_cell, size)
-    return Grid(start=start, index=index, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
+    start, index, sorted_pos = _build(pos, lo, inv_cell, size)
+    return Grid(start=start, index=index, pos=sorted_pos, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
 
 
 @nb.njit(cache=True)
-def query_buckets(grid, px, py, pz, out):
-    """Fill out[0:m] with the distinct buckets holding every point within r of p; returns m."""
+def query_buckets(grid, px, py, pz):
+    """The buckets of the 2x2x2 cells nearest p, which hold every point within r of p, as a
+    tuple of 8 (on the stack: queries run inside prange loops); a bucket that an earlier
+    cell also hashed to is -1, so no bucket is visited twice."""
     size = grid.start.shape[0] - 1
     fx = (px - grid.lo[0]) * grid.inv_cell
     fy = (py - grid.lo[1]) * grid.inv_cell
@@ -63,46 +69,48 @@ def query_buckets(grid, px, py, pz, out):
     bx = cx - 1 if fx - cx < 0.5 else cx
     by = cy - 1 if fy - cy < 0.5 else cy
     bz = cz - 1 if fz - cz < 0.5 else cz
-    m = 0
-    for dx in range(2):
-        for dy in range(2):
-            for dz in range(2):
-                b = _bucket(bx + dx, by + dy, bz + dz, size)
-                seen = False
-                for j in range(m):
-                    if out[j] == b:
-                        seen = True
-                if not seen:
-                    out[m] = b
-                    m += 1
-    return m
+    b0 = _bucket(bx, by, bz, size)
+    b1 = _bucket(bx, by, bz + 1, size)
+    b2 = _bucket(bx, by + 1, bz, size)
+    b3 = _bucket(bx, by + 1, bz + 1, size)
+    b4 = _bucket(bx + 1, by, bz, size)
+    b5 = _bucket(bx + 1, by, bz + 1, size)
+    b6 = _bucket(bx + 1, by + 1, bz, size)
+    b7 = _bucket(bx + 1, by + 1, bz + 1, size)
+    b1 = -1 if b1 == b0 else b1
+    b2 = -1 if b2 == b0 or b2 == b1 else b2
+    b3 = -1 if b3 == b0 or b3 == b1 or b3 == b2 else b3
+    b4 = -1 if b4 == b0 or b4 == b1 or b4 == b2 or b4 == b3 else b4
+    b5 = -1 if b5 == b0 or b5 == b1 or b5 == b2 or b5 == b3 or b5 == b4 else b5
+    b6 = -1 if b6 == b0 or b6 == b1 or b6 == b2 or b6 == b3 or b6 == b4 or b6 == b5 else b6
+    b7 = -1 if b7 == b0 or b7 == b1 or b7 == b2 or b7 == b3 or b7 == b4 or b7 == b5 or b7 == b6 else b7
+    return (b0, b1, b2, b3, b4, b5, b6, b7)
 
 
 @nb.njit(cache=True)
-def _query_all(grid, pos, queries):
-    """For tests: (counts, flat indices) of points within r of each query point."""
-    out = np.empty(8, np.int64)
+def _query_all(grid, queries):
+    """For tests: (counts, flat indices) of points within r of each query point, found as the engine does."""
     counts = np.zeros(queries.shape[0], np.int64)
     found = []
     for q in range(queries.shape[0]):
-        m = query_buckets(grid, queries[q, 0], queries[q, 1], queries[q, 2], out)
-        for j in range(m):
-            b = out[j]
+        qx, qy, qz = queries[q, 0], queries[q, 1], queries[q, 2]
+        buckets = query_buckets(grid, qx, qy, qz)
+        for c in range(8):
+            b = buckets[c]
+            if b < 0:
+                continue
             for k in range(grid.start[b], grid.start[b + 1]):
-                i = grid.index[k]
-                d0 = pos[i, 0] - queries[q, 0]
-                d1 = pos[i, 1] - queries[q, 1]
-                d2 = pos[i, 2] - queries[q, 2]
+                d0, d1, d2 = grid.pos[k, 0] - qx, grid.pos[k, 1] - qy, grid.pos[k, 2] - qz
                 if d0 * d0 + d1 * d1 + d2 * d2 <= grid.radius2:
                     counts[q] += 1
-                    found.append(i)
+                    found.append(grid.index[k])
     return counts, np.array(found, dtype=np.int64)
 
 
-def query(grid, pos, queries):
+def query(grid, queries):
     """Indices of the points within r of each query point, as a list of sorted arrays."""
     queries = np.ascontiguousarray(queries, np.float64).reshape(-1, 3)
-    if len(pos) == 0:
+    if len(grid.index) == 0:
         return [np.zeros(0, np.int64) for _ in queries]
-    counts, flat = _query_all(grid, np.ascontiguousarray(pos, np.float64), queries)
+    counts, flat = _query_all(grid, queries)
     return [np.sort(a) for a in np.split(flat, np.cumsum(counts)[:-1])]

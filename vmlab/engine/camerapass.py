@@ -7,8 +7,8 @@ fills them (next-event estimation, s = 1, and connections to the vertices of one
 light sub-path, s >= 2) at prefix-sum offsets; one batch of occlusion queries;
 `accumulate` adds the visible ones; `camera_scatter` samples the next ray.
 
-Camera path i belongs to pixel pix[i], and every write goes to that pixel only, so
-the prange loops never write one pixel from two threads.
+Camera path i is pixel i's, its state stays at row i, and every film write goes to that
+pixel only, so the prange loops over the active queue never write one pixel from two threads.
 
 Equations: the VCM technical report (Georgiev et al. 2012): hit update (34)-(36),
 s = 0 (42)-(43), next-event (44)-(45), connection (40)-(41), merging (38)-(39),
@@ -24,6 +24,7 @@ from ..kernels.camera import ray_pdf_w, primary_ray
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.rng import rand
 from ..mergegrid import query_buckets
+from ..parallel import parallel_for
 from .common import layer_index, offset, surface
 from .mis import camera_init, camera_vcm, on_hit, on_scatter, w_connect, w_emission, w_merge, w_next_event
 from .lightpass import DIMS_PER_VERTEX
@@ -31,22 +32,21 @@ from .lightpass import DIMS_PER_VERTEX
 INF = 1e30
 
 
-@nb.njit(cache=True, parallel=True)
-def camera_generate(cam, prm, pix, o, d, thr, vcm, vc, vm):
+@nb.njit(cache=True, nogil=True)
+def camera_generate(lo, hi, cam, prm, o, d, thr, vcm, vc, vm):
     """Primary rays through uniformly jittered pixel positions (box filter), tech. rep. (31)-(33)."""
     w = int(cam[13])
-    for i in nb.prange(pix.shape[0]):
-        p = pix[i]
+    for p in range(lo, hi):
         x = (p % w) + rand(prm.seed, prm.iteration, p, 0)
         y = (p // w) + rand(prm.seed, prm.iteration, p, 1)
         dx, dy, dz = primary_ray(cam, x, y)
-        o[i, 0], o[i, 1], o[i, 2] = cam[0], cam[1], cam[2]
-        d[i, 0], d[i, 1], d[i, 2] = dx, dy, dz
-        thr[i, 0] = thr[i, 1] = thr[i, 2] = 1.0
-        vcm[i], vc[i], vm[i] = camera_init(ray_pdf_w(cam, dx, dy, dz), prm)
+        o[p, 0], o[p, 1], o[p, 2] = cam[0], cam[1], cam[2]
+        d[p, 0], d[p, 1], d[p, 2] = dx, dy, dz
+        thr[p, 0] = thr[p, 1] = thr[p, 2] = 1.0
+        vcm[p], vc[p], vm[p] = camera_init(ray_pdf_w(cam, dx, dy, dz), prm)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _add(film, layers, prm, p, k, column, w, cr, cg, cb):
     """Add a contribution of weight w (cr, cg, cb already weighted) to pixel p and its technique layer."""
     film[p, 0] += cr
@@ -62,7 +62,7 @@ def _add(film, layers, prm, p, k, column, w, cr, cg, cb):
         layers[li, 1, p, 2] += cb / w
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
     """(r, g, b, weight) of a camera ray that hits or escapes to light l: tech. rep. (42)-(43)."""
     er, eg, eb, pdf_a, pdf_e = lights.radiance(sc.lights, sc.bounds, l, dx, dy, dz)
@@ -77,12 +77,13 @@ def _emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
     return er * w, eg * w, eb * w, w
 
 
-@nb.njit(cache=True, parallel=True)
-def camera_hit(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
+@nb.njit(cache=True, nogil=True)
+def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
                lv, grid, alive, vp, vn, vmat, nshadow):
-    for i in nb.prange(pix.shape[0]):
-        p = pix[i]
-        nshadow[i] = 0
+    """Complete each active path's new vertex: MIS update, emission (s = 0), merging, shadow-ray count."""
+    for k in range(lo, hi):
+        i = p = active[k]  # a camera path is its pixel
+        nshadow[k] = 0
         dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
         if prim[i] < 0:
             alive[i] = False
@@ -122,25 +123,27 @@ def camera_hit(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, 
                 if lv.plen[j] + 1 + plen[i] > prm.max_len:
                     break  # a light path's vertices are stored in increasing length
                 count += 1
-        nshadow[i] = count
+        nshadow[k] = count
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc, vm, plen, film, layers, lv,
            grid):
     """Vertex merging with every light vertex within r: tech. rep. (38)-(39), normalised by 1 / (pi r^2 N)."""
-    buckets = np.empty(8, np.int64)
-    nb_ = query_buckets(grid, px, py, pz, buckets)
+    buckets = query_buckets(grid, px, py, pz)
     cont_cam = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
     vcm_m = camera_vcm(vcm, plen, prm)
-    for b in range(nb_):
-        for q in range(grid.start[buckets[b]], grid.start[buckets[b] + 1]):
+    for c in range(8):
+        b = buckets[c]
+        if b < 0:
+            continue
+        for q in range(grid.start[b], grid.start[b + 1]):
+            ddx, ddy, ddz = grid.pos[q, 0] - px, grid.pos[q, 1] - py, grid.pos[q, 2] - pz
+            if ddx * ddx + ddy * ddy + ddz * ddz > grid.radius2:
+                continue
             j = grid.index[q]
             k = lv.plen[j] + plen
             if k > prm.max_len:
-                continue
-            ddx, ddy, ddz = lv.pos[j, 0] - px, lv.pos[j, 1] - py, lv.pos[j, 2] - pz
-            if ddx * ddx + ddy * ddy + ddz * ddz > grid.radius2:
                 continue
             lwx, lwy, lwz = lv.wi[j, 0], lv.wi[j, 1], lv.wi[j, 2]
             fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, lwx, lwy, lwz)
@@ -156,15 +159,16 @@ def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc
                  s * thr[i, 1] * fg * lv.thr[j, 1], s * thr[i, 2] * fb * lv.thr[j, 2])
 
 
-@nb.njit(cache=True, parallel=True)
-def camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nshadow, offsets, prim_eps, lv,
+@nb.njit(cache=True, nogil=True)
+def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn, vmat, offsets, prim_eps, lv,
                    sh_o, sh_d, sh_t, sh_c, sh_w, sh_col):
-    """Fill the shadow rays of next-event estimation (s = 1) and connections (s >= 2)."""
-    for i in nb.prange(pix.shape[0]):
-        if nshadow[i] == 0:
+    """Fill the shadow rays of next-event estimation (s = 1) and connections (s >= 2) at offsets[k]:
+    rows left without a ray get sh_t = 0 (never traced) and sh_w = 0."""
+    for k in range(lo, hi):
+        if offsets[k] == offsets[k + 1]:
             continue
-        p = pix[i]
-        j = offsets[i]
+        i = p = active[k]
+        j = offsets[k]
         m = vmat[i]
         px, py, pz = vp[i, 0], vp[i, 1], vp[i, 2]
         nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
@@ -188,22 +192,22 @@ def camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nsha
                     pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
                     pdf_r *= cont
                     w = w_next_event(vcm_m, vc[i], pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to, pdf_w, cos_l, prm)
-                    k = w * cos_to / (pick * pdf_w)
+                    g = w * cos_to / (pick * pdf_w)
                     ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, lx, ly, lz)
                     sh_o[j, 0], sh_o[j, 1], sh_o[j, 2] = ox, oy, oz
                     sh_d[j, 0], sh_d[j, 1], sh_d[j, 2] = lx, ly, lz
                     # stop short of the light's surface by the spawn offset's relative margin
                     sh_t[j] = dist * (1.0 - OFFSET_REL) if dist < INF else INF
-                    sh_c[j, 0] = k * er * fr * thr[i, 0]
-                    sh_c[j, 1] = k * eg * fg * thr[i, 1]
-                    sh_c[j, 2] = k * eb * fb * thr[i, 2]
+                    sh_c[j, 0] = g * er * fr * thr[i, 0]
+                    sh_c[j, 1] = g * eg * fg * thr[i, 1]
+                    sh_c[j, 2] = g * eb * fb * thr[i, 2]
                     sh_w[j] = w
                     sh_col[j] = 1
             j += 1
-        if j == offsets[i + 1]:
+        if j == offsets[k + 1]:
             continue
         lp = p % prm.n_light
-        for q in range(lv.start[lp], lv.start[lp] + (offsets[i + 1] - j)):
+        for q in range(lv.start[lp], lv.start[lp] + (offsets[k + 1] - j)):
             sh_t[j] = 0.0
             sh_w[j] = 0.0
             sh_col[j] = lv.plen[q] + 1  # s = light vertices incl. the one on the light
@@ -212,7 +216,7 @@ def camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nsha
             j += 1
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, thr, vcm_m, vc, eps, lv, prim_eps,
              sh_o, sh_d, sh_t, sh_c, sh_w):
     """Connect camera vertex i to light vertex q: tech. rep. (40)-(41)."""
@@ -255,25 +259,25 @@ def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, t
     sh_w[j] = w
 
 
-@nb.njit(cache=True, parallel=True)
-def accumulate(prm, pix, plen, offsets, occluded, sh_c, sh_w, sh_col, film, layers):
+@nb.njit(cache=True, nogil=True)
+def accumulate(lo, hi, prm, active, plen, offsets, occluded, sh_c, sh_w, sh_col, film, layers):
     """Add the unoccluded shadow-ray contributions of each camera path to its own pixel."""
-    for i in nb.prange(pix.shape[0]):
-        p = pix[i]
-        t = plen[i] + 1  # camera vertices incl. the camera
-        for j in range(offsets[i], offsets[i + 1]):
+    for k in range(lo, hi):
+        p = active[k]
+        t = plen[p] + 1  # camera vertices incl. the camera
+        for j in range(offsets[k], offsets[k + 1]):
             if sh_w[j] > 0.0 and not occluded[j]:
                 s = sh_col[j]
                 _add(film, layers, prm, p, s + t - 1, s, sh_w[j], sh_c[j, 0], sh_c[j, 1], sh_c[j, 2])
 
 
-@nb.njit(cache=True, parallel=True)
-def camera_scatter(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, vn, vmat, prim, prim_eps):
+@nb.njit(cache=True, nogil=True)
+def camera_scatter(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, vn, vmat, prim, prim_eps):
     """Sample the next direction, Russian roulette, tech. rep. (34)-(36) / (53)-(55)."""
-    for i in nb.prange(pix.shape[0]):
+    for k in range(lo, hi):
+        i = p = active[k]
         if not alive[i]:
             continue
-        p = pix[i]
         base = DIMS_PER_VERTEX * plen[i]
         m = vmat[i]
         nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
@@ -297,10 +301,10 @@ def camera_scatter(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, 
                                           specular, prm)
         if not specular:
             spec[i] = False
-        k = cos_out / pdf
-        thr[i, 0] *= fr * k
-        thr[i, 1] *= fg * k
-        thr[i, 2] *= fb * k
+        f = cos_out / pdf
+        thr[i, 0] *= fr * f
+        thr[i, 1] *= fg * f
+        thr[i, 2] *= fb * f
         ox, oy, oz = offset(vp[i, 0], vp[i, 1], vp[i, 2], nx, ny, nz, prim_eps[prim[i]], wx, wy, wz)
         o[i, 0], o[i, 1], o[i, 2] = ox, oy, oz
         d[i, 0], d[i, 1], d[i, 2] = wx, wy, wz
@@ -308,35 +312,37 @@ def camera_scatter(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, 
 
 
 def trace_camera_paths(accel, sc, cam, prm, film, layers, lv, grid):
+    """Trace one camera sub-path per pixel and add every technique's contributions to the film.
+
+    Wavefront with a queue of active paths (pbrt-v4 style): path state lives in arrays
+    indexed by pixel and stays in place; each bounce the queue keeps the paths still alive."""
     n = prm.n_pixels
-    pix = np.arange(n, dtype=np.int64)
     o, d, thr = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     vcm, vc, vm = np.empty(n), np.empty(n), np.empty(n)
-    camera_generate(cam, prm, pix, o, d, thr, vcm, vc, vm)
+    t, prim, u, v = np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n)
+    vp, vn, vmat = np.empty((n, 3)), np.empty((n, 3)), np.zeros(n, np.int32)
+    alive = np.empty(n, np.bool_)
     spec = np.ones(n, np.bool_)
     plen = np.ones(n, np.int32)
-    while len(pix):
-        m = len(pix)
-        t, prim, u, v = accel.closest_hit(o, d)
-        alive = np.ones(m, np.bool_)
-        vp, vn, vmat = np.empty((m, 3)), np.empty((m, 3)), np.zeros(m, np.int32)
+    parallel_for(camera_generate, n, cam, prm, o, d, thr, vcm, vc, vm)
+    active = np.arange(n, dtype=np.int64)
+    while len(active):
+        m = len(active)
+        accel.intersect(o, d, active, t, prim, u, v)
+        alive[active] = True
         nshadow = np.empty(m, np.int64)
-        camera_hit(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers, lv, grid,
-                   alive, vp, vn, vmat, nshadow)
+        parallel_for(camera_hit, m, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
+                     lv, grid, alive, vp, vn, vmat, nshadow)
         offsets = np.zeros(m + 1, np.int64)
         np.cumsum(nshadow, out=offsets[1:])
         total = int(offsets[-1])
         if total:
             sh_o, sh_d, sh_t = np.empty((total, 3)), np.empty((total, 3)), np.empty(total)
             sh_c, sh_w, sh_col = np.empty((total, 3)), np.empty(total), np.empty(total, np.int64)
-            camera_connect(sc, prm, pix, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nshadow, offsets,
-                           accel.prim_eps, lv, sh_o, sh_d, sh_t, sh_c, sh_w, sh_col)
-            occ = np.ones(total, np.bool_)
-            q = np.flatnonzero(sh_w > 0.0)
-            if len(q):
-                occ[q] = accel.occluded(sh_o[q], sh_d[q], sh_t[q])
-            accumulate(prm, pix, plen, offsets, occ, sh_c, sh_w, sh_col, film, layers)
-        camera_scatter(sc, prm, pix, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, vn, vmat, prim, accel.prim_eps)
-        keep = np.flatnonzero(alive)
-        pix, o, d, thr = pix[keep], o[keep], d[keep], thr[keep]
-        vcm, vc, vm, spec, plen = vcm[keep], vc[keep], vm[keep], spec[keep], plen[keep]
+            parallel_for(camera_connect, m, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn, vmat, offsets,
+                         accel.prim_eps, lv, sh_o, sh_d, sh_t, sh_c, sh_w, sh_col)
+            occ = accel.occluded(sh_o, sh_d, sh_t)
+            parallel_for(accumulate, m, prm, active, plen, offsets, occ, sh_c, sh_w, sh_col, film, layers)
+        parallel_for(camera_scatter, m, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, vn, vmat,
+                     prim, accel.prim_eps)
+        active = active[alive[active]]

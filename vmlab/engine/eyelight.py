@@ -6,22 +6,23 @@ from ..kernels import lights
 from ..kernels.camera import primary_ray
 from ..kernels.rng import rand
 from ..scene.scene import M_KD, M_KM, M_KS
+from ..parallel import parallel_for
 from .common import surface
 
 
-@nb.njit(cache=True, parallel=True)
-def eye_rays(cam, prm, o, d):
+@nb.njit(cache=True, nogil=True)
+def eye_rays(lo, hi, cam, prm, o, d):
     w = int(cam[13])
-    for p in nb.prange(o.shape[0]):
+    for p in range(lo, hi):
         dx, dy, dz = primary_ray(cam, (p % w) + rand(prm.seed, prm.iteration, p, 0),
                                  (p // w) + rand(prm.seed, prm.iteration, p, 1))
         o[p, 0], o[p, 1], o[p, 2] = cam[0], cam[1], cam[2]
         d[p, 0], d[p, 1], d[p, 2] = dx, dy, dz
 
 
-@nb.njit(cache=True, parallel=True)
-def eye_shade(sc, o, d, t, prim, u, v, film):
-    for p in nb.prange(o.shape[0]):
+@nb.njit(cache=True, nogil=True)
+def eye_shade(lo, hi, sc, o, d, t, prim, u, v, film):
+    for p in range(lo, hi):
         dx, dy, dz = d[p, 0], d[p, 1], d[p, 2]
         if prim[p] < 0:
             bg = sc.background[0]
@@ -47,6 +48,6 @@ def eye_shade(sc, o, d, t, prim, u, v, film):
 def trace_eye_light(accel, sc, cam, prm, film):
     n = prm.n_pixels
     o, d = np.empty((n, 3)), np.empty((n, 3))
-    eye_rays(cam, prm, o, d)
+    parallel_for(eye_rays, n, cam, prm, o, d)
     t, prim, u, v = accel.closest_hit(o, d)
-    eye_shade(sc, o, d, t, prim, u, v, film)
+    parallel_for(eye_shade, n, sc, o, d, t, prim, u, v, film)

@@ -24,6 +24,7 @@ from ..kernels.camera import C_F, C_FWD, C_POS, world_to_raster
 from ..kernels.rng import LIGHT_STREAM, rand
 from ..kernels.sampling import EPS_COSINE
 from ..scene.scene import L_AREA, L_N, L_TYPE
+from ..parallel import parallel_for
 from .common import layer_index, offset, surface
 from .mis import light_init, on_hit, on_scatter, w_light_trace
 
@@ -40,10 +41,10 @@ def empty_vertices(n_light):
                          np.zeros(0, np.int64), np.zeros(n_light + 1, np.int64))
 
 
-@nb.njit(cache=True, parallel=True)
-def emit(sc, prm, n, o, d, thr, vcm, vc, vm, finite):
+@nb.njit(cache=True, nogil=True)
+def emit(lo, hi, sc, prm, o, d, thr, vcm, vc, vm, finite):
     """Sample each light sub-path's first ray and initialise its MIS quantities (tech. rep. (31)-(33))."""
-    for i in nb.prange(n):
+    for i in range(lo, hi):
         path = LIGHT_STREAM + i
         l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, path, 0))
         pick = sc.light_pmf[l]
@@ -64,13 +65,18 @@ def emit(sc, prm, n, o, d, thr, vcm, vc, vm, finite):
         vcm[i], vc[i], vm[i] = light_init(pdf_e, pdf_d, cos_l, lights.is_delta_light(sc.lights, l), finite[i], prm)
 
 
-@nb.njit(cache=True, parallel=True)
-def light_hit(sc, cam, prm, idx, o, d, thr, vcm, vc, vm, plen, finite, t, prim, u, v, prim_eps,
+@nb.njit(cache=True, nogil=True)
+def light_hit(lo, hi, sc, cam, prm, active, o, d, thr, vcm, vc, vm, plen, finite, t, prim, u, v, prim_eps,
               alive, store, vp, vn, vmat, lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer):
-    """Process each path's new hit: MIS update, vertex storage, connection to the camera (t = 1)."""
-    for i in nb.prange(idx.shape[0]):
-        store[i] = False
-        lt_pix[i] = -1
+    """Process each active path's new hit: MIS update, vertex storage, connection to the camera (t = 1).
+
+    Path state is indexed by path (i); store and the camera connection lt_* by queue position (k),
+    lt_t[k] = 0 where there is none."""
+    for k in range(lo, hi):
+        i = active[k]
+        store[k] = False
+        lt_pix[k] = -1
+        lt_t[k] = 0.0
         if prim[i] < 0:
             alive[i] = False
             continue
@@ -91,18 +97,19 @@ def light_hit(sc, cam, prm, idx, o, d, thr, vcm, vc, vm, plen, finite, t, prim, 
         vmat[i] = m
         delta = bsdf.is_delta(sc.mats, m, nx * wix + ny * wiy + nz * wiz)
         if not delta:
-            store[i] = prm.en_conn > 0.0 or prm.en_merge > 0.0
+            store[k] = prm.en_conn > 0.0 or prm.en_merge > 0.0
             if prm.en_lt > 0.0:
-                _connect_to_camera(sc, cam, prm, i, px, py, pz, nx, ny, nz, m, wix, wiy, wiz, thr, vcm[i], vc[i],
+                _connect_to_camera(sc, cam, prm, i, k, px, py, pz, nx, ny, nz, m, wix, wiy, wiz, thr, vcm[i], vc[i],
                                    plen[i], prim_eps[prim[i]], lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer)
         if plen[i] + 2 > prm.max_len:  # the next vertex could make no path short enough
             alive[i] = False
 
 
-@nb.njit(cache=True, inline="always")
-def _connect_to_camera(sc, cam, prm, i, px, py, pz, nx, ny, nz, m, wix, wiy, wiz, thr, vcm, vc, plen, eps,
+@nb.njit(cache=True)
+def _connect_to_camera(sc, cam, prm, i, k, px, py, pz, nx, ny, nz, m, wix, wiy, wiz, thr, vcm, vc, plen, eps,
                        lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer):
-    """Light tracing (t = 1), tech. rep. (46)-(47): weight against every technique with more camera vertices."""
+    """Light tracing (t = 1), tech. rep. (46)-(47): weight against every technique with more camera vertices.
+    Reads path i's throughput, writes the connection to row k."""
     dx, dy, dz = cam[C_POS] - px, cam[C_POS + 1] - py, cam[C_POS + 2] - pz
     cos_cam = -(cam[C_FWD] * dx + cam[C_FWD + 1] * dy + cam[C_FWD + 2] * dz)
     if cos_cam <= 0.0:
@@ -122,17 +129,17 @@ def _connect_to_camera(sc, cam, prm, i, px, py, pz, nx, ny, nz, m, wix, wiy, wiz
     r_img = cam[C_F] / cos_cam
     image_to_surface = r_img * r_img / cos_cam * cos_to_cam / dist2
     w = w_light_trace(vcm, vc, pdf_r, image_to_surface, prm)
-    k = image_to_surface / prm.n_light
-    cu_r, cu_g, cu_b = thr[i, 0] * fr * k, thr[i, 1] * fg * k, thr[i, 2] * fb * k
+    s = image_to_surface / prm.n_light
+    cu_r, cu_g, cu_b = thr[i, 0] * fr * s, thr[i, 1] * fg * s, thr[i, 2] * fb * s
     ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, dx, dy, dz)
-    lt_o[i, 0], lt_o[i, 1], lt_o[i, 2] = ox, oy, oz
-    lt_d[i, 0], lt_d[i, 1], lt_d[i, 2] = dx, dy, dz
-    lt_t[i] = dist
-    lt_c[i, 0], lt_c[i, 1], lt_c[i, 2] = w * cu_r, w * cu_g, w * cu_b
-    lt_cu[i, 0], lt_cu[i, 1], lt_cu[i, 2] = cu_r, cu_g, cu_b
-    lt_pix[i] = min(int(y), int(cam[14]) - 1) * int(cam[13]) + min(int(x), int(cam[13]) - 1)
+    lt_o[k, 0], lt_o[k, 1], lt_o[k, 2] = ox, oy, oz
+    lt_d[k, 0], lt_d[k, 1], lt_d[k, 2] = dx, dy, dz
+    lt_t[k] = dist
+    lt_c[k, 0], lt_c[k, 1], lt_c[k, 2] = w * cu_r, w * cu_g, w * cu_b
+    lt_cu[k, 0], lt_cu[k, 1], lt_cu[k, 2] = cu_r, cu_g, cu_b
+    lt_pix[k] = min(int(y), int(cam[14]) - 1) * int(cam[13]) + min(int(x), int(cam[13]) - 1)
     k_len = plen + 1
-    lt_layer[i] = layer_index(k_len, k_len) if k_len <= prm.layer_max else -1
+    lt_layer[k] = layer_index(k_len, k_len) if k_len <= prm.layer_max else -1
 
 
 @nb.njit(cache=True)
@@ -150,13 +157,14 @@ def splat(film, layers, lt_c, lt_cu, lt_pix, lt_layer, occluded):
                 layers[lt_layer[i], 1, p, c] += lt_cu[i, c]
 
 
-@nb.njit(cache=True, parallel=True)
-def light_scatter(sc, prm, idx, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vmat, prim, prim_eps):
+@nb.njit(cache=True, nogil=True)
+def light_scatter(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vmat, prim, prim_eps):
     """Sample the next direction, Russian roulette, tech. rep. (34)-(36) / (53)-(55) before the next hit."""
-    for i in nb.prange(idx.shape[0]):
+    for k in range(lo, hi):
+        i = active[k]
         if not alive[i]:
             continue
-        path = LIGHT_STREAM + idx[i]
+        path = LIGHT_STREAM + i
         base = DIMS_PER_VERTEX * plen[i]
         m = vmat[i]
         nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
@@ -177,55 +185,112 @@ def light_scatter(sc, prm, idx, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vma
         pdf_rev *= cont
         vcm_new, vc[i], vm[i] = on_scatter(vcm[i], vc[i], vm[i], pdf, pdf_rev, cos_out, specular, prm)
         vcm[i] = vcm_new * prm.en_conn  # from the second light vertex on, dVCM stands for a connection
-        k = cos_out / pdf
-        thr[i, 0] *= fr * k
-        thr[i, 1] *= fg * k
-        thr[i, 2] *= fb * k
+        f = cos_out / pdf
+        thr[i, 0] *= fr * f
+        thr[i, 1] *= fg * f
+        thr[i, 2] *= fb * f
         ox, oy, oz = offset(vp[i, 0], vp[i, 1], vp[i, 2], vn[i, 0], vn[i, 1], vn[i, 2], prim_eps[prim[i]], wx, wy, wz)
         o[i, 0], o[i, 1], o[i, 2] = ox, oy, oz
         d[i, 0], d[i, 1], d[i, 2] = wx, wy, wz
         plen[i] += 1
 
 
+@nb.njit(cache=True, nogil=True)
+def _store_vertices(lo, hi, rows, at, vp, vn, d, vmat, thr, plen, vcm, vc, vm, out):
+    """Append the vertices of paths `rows` to the LightVertices `out` from row `at`."""
+    for k in range(lo, hi):
+        i, j = rows[k], at + k
+        for c in range(3):
+            out.pos[j, c] = vp[i, c]
+            out.n[j, c] = vn[i, c]
+            out.wi[j, c] = -d[i, c]
+            out.thr[j, c] = thr[i, c]
+        out.mat[j], out.plen[j], out.vcm[j], out.vc[j], out.vm[j] = vmat[i], plen[i], vcm[i], vc[i], vm[i]
+        out.path[j] = i
+
+
+@nb.njit(cache=True)
+def _path_order(path, n_light, start):
+    """Stable counting sort of vertices by path (bounce order kept within a path); fills start."""
+    for j in range(path.shape[0]):
+        start[path[j] + 1] += 1
+    for p in range(n_light):
+        start[p + 1] += start[p]
+    fill = start[:-1].copy()
+    order = np.empty(path.shape[0], np.int64)
+    for j in range(path.shape[0]):
+        order[fill[path[j]]] = j
+        fill[path[j]] += 1
+    return order
+
+
+@nb.njit(cache=True, nogil=True)
+def _gather_rows(lo, hi, order, src, dst):
+    """dst[j] = src[order[j]] for a 2-d column."""
+    for j in range(lo, hi):
+        for c in range(src.shape[1]):
+            dst[j, c] = src[order[j], c]
+
+
+def _vertex_arrays(n, n_light):
+    z3 = lambda: np.empty((n, 3))  # noqa: E731
+    return LightVertices(z3(), z3(), z3(), np.empty(n, np.int32), z3(), np.empty(n, np.int32), np.empty(n),
+                         np.empty(n), np.empty(n), np.empty(n, np.int64), np.zeros(n_light + 1, np.int64))
+
+
+def _grow(lv, count, need, n_light):
+    """lv with room for `need` vertices (capacity doubles; the first `count` rows are kept)."""
+    if need <= len(lv.path):
+        return lv
+    bigger = _vertex_arrays(max(need, 2 * len(lv.path)), n_light)
+    for a, b in zip(bigger[:-1], lv[:-1]):
+        a[:count] = b[:count]
+    return bigger
+
+
 def trace_light_paths(accel, sc, cam, prm, film, layers):
-    """Trace prm.n_light light sub-paths; splat light tracing; return the stored LightVertices."""
+    """Trace prm.n_light light sub-paths; splat light tracing; return the stored LightVertices.
+
+    Wavefront over a queue of active paths: state stays at the path's row; stored vertices
+    are appended bounce by bounce (storage grows with the vertices made, not with paths
+    times maximum length) and finally sorted by path in linear time."""
     n = prm.n_light
-    idx = np.arange(n, dtype=np.int64)
     o, d, thr = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     vcm, vc, vm = np.empty(n), np.empty(n), np.empty(n)
     finite = np.empty(n, np.bool_)
-    emit(sc, prm, n, o, d, thr, vcm, vc, vm, finite)
+    t, prim, u, v = np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n)
+    vp, vn, vmat = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, np.int32)
+    alive = np.empty(n, np.bool_)
+    parallel_for(emit, n, sc, prm, o, d, thr, vcm, vc, vm, finite)
     plen = np.ones(n, np.int32)
-    chunks = []
-    while len(idx):
-        m = len(idx)
-        t, prim, u, v = accel.closest_hit(o, d)
-        alive = np.ones(m, np.bool_)
+    stored = _vertex_arrays(n if prm.en_conn > 0 or prm.en_merge > 0 else 0, n)
+    count = 0
+    active = np.arange(n, dtype=np.int64)
+    while len(active):
+        m = len(active)
+        accel.intersect(o, d, active, t, prim, u, v)
+        alive[active] = True
         store = np.empty(m, np.bool_)
-        vp, vn, vmat = np.empty((m, 3)), np.empty((m, 3)), np.empty(m, np.int32)
         lt_o, lt_d, lt_t = np.empty((m, 3)), np.empty((m, 3)), np.empty(m)
         lt_c, lt_cu = np.empty((m, 3)), np.empty((m, 3))
         lt_pix, lt_layer = np.empty(m, np.int64), np.empty(m, np.int64)
-        light_hit(sc, cam, prm, idx, o, d, thr, vcm, vc, vm, plen, finite, t, prim, u, v, accel.prim_eps,
-                  alive, store, vp, vn, vmat, lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer)
-        s = np.flatnonzero(store)
-        if len(s):
-            chunks.append((vp[s], vn[s], -d[s], vmat[s], thr[s].copy(), plen[s].copy(), vcm[s].copy(),
-                           vc[s].copy(), vm[s].copy(), idx[s]))
-        c = np.flatnonzero(lt_pix >= 0)
-        if len(c):
-            occ = np.zeros(m, np.bool_)
-            occ[c] = accel.occluded(lt_o[c], lt_d[c], lt_t[c])
-            splat(film, layers, lt_c, lt_cu, lt_pix, lt_layer, occ)
-        light_scatter(sc, prm, idx, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vmat, prim, accel.prim_eps)
-        keep = np.flatnonzero(alive)
-        idx, o, d, thr = idx[keep], o[keep], d[keep], thr[keep]
-        vcm, vc, vm, plen, finite = vcm[keep], vc[keep], vm[keep], plen[keep], finite[keep]
-    if not chunks:
+        parallel_for(light_hit, m, sc, cam, prm, active, o, d, thr, vcm, vc, vm, plen, finite, t, prim, u, v,
+                     accel.prim_eps, alive, store, vp, vn, vmat, lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer)
+        rows = active[store]
+        if len(rows):
+            stored = _grow(stored, count, count + len(rows), n)
+            parallel_for(_store_vertices, len(rows), rows, count, vp, vn, d, vmat, thr, plen, vcm, vc, vm, stored)
+            count += len(rows)
+        if prm.en_lt > 0:
+            splat(film, layers, lt_c, lt_cu, lt_pix, lt_layer, accel.occluded(lt_o, lt_d, lt_t))
+        parallel_for(light_scatter, m, sc, prm, active, o, d, thr, vcm, vc, vm, plen, alive, vp, vn, vmat, prim,
+                     accel.prim_eps)
+        active = active[alive[active]]
+    if not count:
         return empty_vertices(n)
-    cols = [np.concatenate(c) for c in zip(*chunks)]
-    order = np.argsort(cols[-1], kind="stable")  # by path; within a path, by length (bounce order)
-    cols = [np.ascontiguousarray(c[order]) for c in cols]
-    start = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(cols[-1], minlength=n), out=start[1:])
-    return LightVertices(*cols, start)
+    lv = _vertex_arrays(count, n)
+    order = _path_order(stored.path[:count], n, lv.start)
+    for src, dst in zip(stored[:-1], lv[:-1]):
+        parallel_for(_gather_rows, count, order, src.reshape(len(src), -1),
+                     dst.reshape(count, -1))
+    return lv

@@ -1,0 +1,85 @@
+"""Ray queries: Embree called directly from numba agrees with embreex, and the queue interface holds."""
+import numba
+import numpy as np
+import pytest
+
+from vmlab.accel import Accel
+from vmlab.errors import VmlabError
+from vmlab.parallel import GRAIN, parallel_for
+from vmlab.scene import load_scene
+
+
+def random_rays(n, seed):
+    rng = np.random.default_rng(seed)
+    o = rng.uniform(-0.95, 0.95, (n, 3))
+    d = rng.normal(size=(n, 3))
+    return o, d / np.linalg.norm(d, axis=1)[:, None], rng.uniform(0.0, 2.5, n)
+
+
+@pytest.mark.parametrize("scene", ["cbox-spheres-ceiling", "cbox-glossy-mirror-ceiling"])
+def test_direct_embree_matches_embreex(scene):
+    arrays = load_scene(scene).arrays
+    direct, ref = Accel(arrays, "direct"), Accel(arrays, "embreex")
+    o, d, tmax = random_rays(3 * GRAIN + 17, 1)  # several chunks on two threads
+    t, prim, u, v = direct.closest_hit(o, d)
+    t_r, prim_r, u_r, v_r = ref.closest_hit(o, d)
+    assert np.mean(prim == prim_r) > 0.9999  # a ray grazing an edge may pick its neighbour
+    same = prim == prim_r
+    hit = same & (prim >= 0)
+    assert hit.mean() > 0.5 and np.all(np.isinf(t[prim < 0]))
+    np.testing.assert_allclose(t[hit], t_r[hit], rtol=1e-6)
+    tri = hit & (prim < len(arrays.tri_v))
+    np.testing.assert_allclose(u[tri], u_r[tri], atol=1e-5)
+    np.testing.assert_allclose(v[tri], v_r[tri], atol=1e-5)
+    occ, occ_r = direct.occluded(o, d, tmax), ref.occluded(o, d, tmax)
+    assert 0.05 < occ.mean() < 0.95 and np.mean(occ == occ_r) > 0.9999
+
+
+def test_rows_and_empty_segments():
+    accel = Accel(load_scene("cbox-spheres-ceiling").arrays)
+    o, d, tmax = random_rays(1000, 2)
+    t_all, prim_all, _, _ = accel.closest_hit(o, d)
+    rows = np.arange(1, 1000, 3, dtype=np.int64)
+    t, prim, u, v = np.full(1000, -7.0), np.full(1000, -7, np.int32), np.zeros(1000), np.zeros(1000)
+    accel.intersect(o, d, rows, t, prim, u, v)
+    assert np.array_equal(t[rows], t_all[rows]) and np.array_equal(prim[rows], prim_all[rows])
+    others = np.setdiff1d(np.arange(1000), rows)
+    assert np.all(t[others] == -7.0) and np.all(prim[others] == -7)  # rows not queued are untouched
+    before = accel.rays_traced
+    tmax[::2] = 0.0  # "no ray": never traced, never occluded
+    occ = accel.occluded(o, d, tmax)
+    assert not occ[::2].any() and occ[1::2].any()
+    assert accel.rays_traced - before == 500
+
+
+def test_spheres_only_scene():
+    arrays = load_scene("cbox-spheres-ceiling").arrays
+    n_tri = len(arrays.tri_v)
+    full, spheres = Accel(arrays), Accel(arrays._replace(tri_v=arrays.tri_v[:0]))
+    o, d, _ = random_rays(2000, 3)
+    t, prim, _, _ = full.closest_hit(o, d)
+    t_s, prim_s, _, _ = spheres.closest_hit(o, d)
+    on_sphere = prim >= n_tri
+    assert on_sphere.any() and (prim_s < 0).any()
+    assert np.array_equal(prim_s[on_sphere], prim[on_sphere] - n_tri)
+    np.testing.assert_allclose(t_s[on_sphere], t[on_sphere], rtol=1e-12)
+    assert np.all(np.isinf(t_s[prim_s < 0])) and not on_sphere[prim_s < 0].any()
+
+
+def test_unknown_backend_is_a_clear_error():
+    with pytest.raises(VmlabError, match="allowed: direct, embreex"):
+        Accel(load_scene("cbox-spheres-ceiling").arrays, "optix")
+
+
+def test_parallel_for_covers_every_row_once_in_order():
+    hits = np.zeros(10 * GRAIN + 3, np.int64)
+
+    @numba.njit(nogil=True)
+    def mark(lo, hi, out):
+        for i in range(lo, hi):
+            out[i] += 1
+        return hi - lo
+
+    counts = parallel_for(mark, len(hits), hits)
+    assert np.all(hits == 1) and sum(counts) == len(hits)
+    assert parallel_for(mark, 0, hits) == [0]

@@ -1,0 +1,62 @@
+"""Parallel for over a queue: serial `nogil` kernels run on chunks by a pool of threads.
+
+Every stage kernel is `kernel(lo, hi, *arrays)`, a plain `@njit(nogil=True)` loop over
+queue rows lo .. hi - 1 (pbrt-v4's ParallelFor over a work queue). Compared with numba's
+`prange` this compiles in about half the time (no parfor passes), balances load
+dynamically (rows cost very different amounts: a vertex in a dense photon region merges
+with many), and degrades gracefully when other processes share the cores (a busy thread
+takes fewer chunks instead of stalling an OpenMP barrier).
+
+The thread count is numba's (`NUMBA_NUM_THREADS`, `numba.set_num_threads`), so one
+setting governs all parallelism. Rows are independent and each is written by exactly one
+chunk, so results never depend on the thread count or on the chunking.
+"""
+import itertools
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
+
+GRAIN = 2048  # rows per chunk at least: a chunk's launch (~10 us) stays small beside its work
+CHUNKS_PER_THREAD = 4  # chunks are taken dynamically: a thread that finishes early takes the next
+
+_pool = None
+_pool_size = 0
+_lock = threading.Lock()
+
+
+def threads():
+    return numba.get_num_threads()
+
+
+def _executor(n):
+    global _pool, _pool_size
+    with _lock:
+        if _pool is None or _pool_size < n:
+            _pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="vmlab")
+            _pool_size = n
+        return _pool
+
+
+def parallel_for(kernel, n, *args):
+    """Run kernel(lo, hi, *args) over rows [0, n) in chunks on threads() threads (the caller's
+    among them); return the chunks' results in row order."""
+    nt = threads()
+    if nt <= 1 or n < 2 * GRAIN:
+        return [kernel(0, n, *args)]
+    chunks = max(2, min(nt * CHUNKS_PER_THREAD, n // GRAIN))
+    bounds = [n * c // chunks for c in range(chunks + 1)]
+    results = [None] * chunks
+    next_chunk = itertools.count()  # next() on a count is atomic under the GIL
+
+    def work():
+        for c in iter(lambda: next(next_chunk), None):
+            if c >= chunks:
+                return
+            results[c] = kernel(bounds[c], bounds[c + 1], *args)
+
+    helpers = [_executor(nt - 1).submit(work) for _ in range(nt - 1)]
+    work()
+    for h in helpers:
+        h.result()
+    return results
