@@ -204,3 +204,10 @@ def test_cli_flags(tmp_path, cfg, capsys):
     assert main(["experiment", cfg, "--out", str(tmp_path / "o"), "--executor", "dask", "--workers", "0"]) == 2
     assert "--workers: expected a positive integer" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "o")              # refused before the run folder is made
+
+
+def test_workers_run_the_numba_threads_connect_gives_them(client):
+    from vmlab.distributed import worker_threads
+
+    want = max(1, (os.cpu_count() or 1) // 2)
+    assert client.gather(client.map(lambda i: worker_threads(), range(4), pure=False)) == [want] * 4

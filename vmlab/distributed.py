@@ -19,6 +19,21 @@ from .film import Film
 _WORKER_RENDERERS = {}  # per worker process: settings key -> Renderer (a cache, never shared)
 
 
+def worker_threads():
+    """Numba threads for this task: NUMBA_NUM_THREADS as connect() gives it to the worker.
+
+    A Nanny sets a worker's `env` only after the spawned process has imported its parent's main
+    module, and with it vmlab and numba, so numba starts with the machine's core count; every
+    worker of a LocalCluster would run that many threads. numba.set_num_threads masks the extra
+    ones (per calling thread, hence per task). Returns the count in effect."""
+    import numba
+
+    want = os.environ.get("NUMBA_NUM_THREADS")
+    if want and want.isdigit() and int(want) >= 1:
+        numba.set_num_threads(min(int(want), numba.config.NUMBA_NUM_THREADS))
+    return numba.get_num_threads()
+
+
 def _renderer(settings):
     from .render import Renderer
 
@@ -32,6 +47,7 @@ def _renderer(settings):
 
 def render_chunk_task(settings, first, count):
     """Dask task: (sums, layer sums, iterations) of iterations first .. first + count - 1."""
+    worker_threads()
     film = _renderer(settings).render_chunk(first, count)
     return film.sum, film.layers, film.iterations
 

@@ -40,6 +40,9 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
 
     factory None: vmlab.render.Renderer, built once per (scene, settings) on this worker and copied.
     Otherwise `factory(scene, seed=seed, **settings)` (a picklable class or function), built each time."""
+    from ..distributed import worker_threads
+
+    worker_threads()
     if factory is not None:
         r = factory(scene, seed=seed, **settings)
         if warmup:
