@@ -118,7 +118,7 @@ class Accel:
         return occ
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _sphere_t(ox, oy, oz, dx, dy, dz, s, tmax):
     """Nearest root of |o + t d - c| = r in (0, tmax), or -1 (d need not be unit)."""
     lx, ly, lz = ox - s[0], oy - s[1], oz - s[2]

@@ -1,9 +1,11 @@
 """`vmlab bench`: seconds per iteration, ray rate, where the time goes, compile time, peak memory.
 
 Each (scene, resolution, algorithm) runs in its own subprocess so peak memory (ru_maxrss)
-belongs to that configuration alone. Time is split with cProfile: numba kernels are
-the dispatcher calls of vmlab's @njit functions, ray queries are what `Accel` measured
-(Embree separately), and glue is the rest (numpy compaction, allocation, Python).
+belongs to that configuration alone. Wall time is split three ways: ray queries (the
+kernels that call Embree, with the float64 sphere tests of the same rays), the other
+stage kernels (vmlab.parallel times each), and glue: the rest (Python, numpy queue
+updates, allocation, and the serial kernels: light-tracing splats, merge-grid build,
+vertex sort).
 The reference column is SmallVCM (C++, OpenMP on 2 cores) on this machine, quoted
 from the performance issue; vmlab / reference below 1 is faster.
 """
@@ -50,58 +52,34 @@ def mesh_scene_path(cache_dir, subdivisions=8):
 
 def measure(scene, algorithm, resolution, iterations):
     """Run in this process: one warm-up iteration, then `iterations` timed ones."""
-    import cProfile
-    import pstats
     import resource
 
-    import numba
-
+    from . import parallel
     from .render import Renderer
 
     t0 = time.perf_counter()
     r = Renderer(scene, algorithm=algorithm, resolution=resolution)
     r.run(iterations=1)
     first = time.perf_counter() - t0
-    times, kernel, rays, embree, queries = [], 0.0, 0, 0.0, 0.0
-    prof = cProfile.Profile()
+    times, rays, queries, kernels = [], 0, 0.0, 0.0
     for _ in range(iterations):
-        a_rays, a_emb, a_all = r.accel.rays_traced, r.accel.embree_seconds, r.accel.seconds
+        a_rays, a_queries = r.accel.rays_traced, r.accel.seconds
+        a_kernels = sum(parallel.kernel_seconds.values())
         t = time.perf_counter()
-        prof.enable()
         r.run(iterations=1)
-        prof.disable()
         times.append(time.perf_counter() - t)
         rays += r.accel.rays_traced - a_rays
-        embree += r.accel.embree_seconds - a_emb
-        queries += r.accel.seconds - a_all
-    st = pstats.Stats(prof)
-    for (file, line, name), (cc, nc, tt, ct, callers) in st.stats.items():
-        if "vmlab" in file and (name, file) in _kernel_names():
-            kernel += tt
+        queries += r.accel.seconds - a_queries
+        kernels += sum(parallel.kernel_seconds.values()) - a_kernels
+    kernels -= queries  # the ray-query kernels run through parallel_for too
     total = sum(times)
     return dict(scene=r.scene.name, algorithm=algorithm, resolution=resolution, iterations=iterations,
-                seconds_per_iteration=statistics.median(times), seconds_min=min(times), rays_per_second=rays / total,
-                share_embree=embree / total, share_spheres=(queries - embree) / total,
-                share_kernels=kernel / total, share_glue=max(0.0, 1 - queries / total - kernel / total),
-                first_iteration_seconds=first, light_vertices=r.light_vertices,
-                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, threads=numba.get_num_threads())
-
-
-def _kernel_names():
-    """(function name, file) of every numba dispatcher vmlab defines."""
-    import importlib
-    import inspect
-
-    import numba.core.registry
-
-    out = set()
-    for mod in ("vmlab.mergegrid", "vmlab.engine.lightpass", "vmlab.engine.camerapass",  # accel: in queries
-                "vmlab.engine.eyelight"):
-        m = importlib.import_module(mod)
-        for name, obj in vars(m).items():
-            if isinstance(obj, numba.core.registry.CPUDispatcher):
-                out.add((obj.py_func.__name__, inspect.getsourcefile(obj.py_func)))
-    return out
+                triangles=r.accel.n_tri, seconds_per_iteration=statistics.median(times), seconds_min=min(times),
+                rays_per_second=rays / total, rays_per_iteration=rays / iterations,
+                share_queries=queries / total, share_kernels=max(0.0, kernels / total),
+                share_glue=max(0.0, 1 - (queries + kernels) / total), first_iteration_seconds=first,
+                light_vertices=r.light_vertices, embree=r.accel.backend,
+                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, threads=parallel.threads())
 
 
 def _child(args):
@@ -117,16 +95,18 @@ def _spawn(scene, algorithm, resolution, iterations, env=None):
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def compile_times():
-    """Cold (empty numba cache) and warm start-up: wall time to the first finished iteration of vcm and pt."""
+def compile_times(algorithms=("pt", "vcm")):
+    """Start-up of a first render (process start to the first finished 16x16 iteration), each
+    algorithm in a fresh process: cold with an empty numba cache, then warm from that cache."""
     out = {}
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, VMLAB_CACHE_DIR=cache)
-        for label in ("cold", "warm"):
-            t = time.perf_counter()
-            code = "import vmlab; [vmlab.render('cbox-spheres-ceiling', a, iterations=1, resolution=16) for a in ('pt', 'vcm')]"
-            subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
-            out[f"{label}_seconds"] = time.perf_counter() - t
+    for a in algorithms:
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, VMLAB_CACHE_DIR=cache)
+            for label in ("cold", "warm"):
+                t = time.perf_counter()
+                code = f"import vmlab; vmlab.render('cbox-spheres-ceiling', '{a}', iterations=1, resolution=16)"
+                subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
+                out[f"{a}_{label}_seconds"] = time.perf_counter() - t
     return out
 
 
@@ -156,15 +136,16 @@ def run_bench(out_path=None, resolutions=(256, 512), algorithms=ALGORITHMS, scen
 
 
 def format_table(record):
-    lines = [f"compile: cold {record['compile']['cold_seconds']:.1f} s, warm {record['compile']['warm_seconds']:.1f} s "
-             "(two renders, process start to finish)",
+    c = record["compile"]
+    lines = ["first render, process start to finish: " + ", ".join(
+        f"{a} cold {c[f'{a}_cold_seconds']:.1f} s / warm {c[f'{a}_warm_seconds']:.1f} s"
+        for a in sorted({k.split('_')[0] for k in c})),
              f"{'scene':28s} {'res':>4s} {'alg':4s} {'s/it':>8s} {'ref':>7s} {'ratio':>6s} {'Mray/s':>7s} "
-             f"{'embree':>6s} {'sphere':>6s} {'kernel':>6s} {'glue':>5s} {'MB':>6s}"]
+             f"{'rays':>6s} {'kernel':>6s} {'glue':>5s} {'MB':>6s}"]
     for x in record["runs"]:
         ref = f"{x['reference_seconds']:.3f}" if x["reference_seconds"] else "-"
         ratio = f"{x['ratio_to_reference']:.2f}" if x["ratio_to_reference"] else "-"
         lines.append(f"{x['scene']:28s} {x['resolution']:4d} {x['algorithm']:4s} {x['seconds_per_iteration']:8.3f} "
-                     f"{ref:>7s} {ratio:>6s} {x['rays_per_second'] / 1e6:7.2f} {x['share_embree']:6.0%} "
-                     f"{x['share_spheres']:6.0%} {x['share_kernels']:6.0%} {x['share_glue']:5.0%} "
-                     f"{x['peak_rss_mb']:6.0f}")
+                     f"{ref:>7s} {ratio:>6s} {x['rays_per_second'] / 1e6:7.2f} {x['share_queries']:6.0%} "
+                     f"{x['share_kernels']:6.0%} {x['share_glue']:5.0%} {x['peak_rss_mb']:6.0f}")
     return "\n".join(lines)

@@ -56,7 +56,7 @@ def build_grid(pos, radius):
     return Grid(start=start, index=index, pos=sorted_pos, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def query_buckets(grid, px, py, pz):
     """The buckets of the 2x2x2 cells nearest p, which hold every point within r of p, as a
     tuple of 8 (on the stack: queries run inside prange loops); a bucket that an earlier

@@ -13,6 +13,8 @@ chunk, so results never depend on the thread count or on the chunking.
 """
 import itertools
 import threading
+import time
+from collections import defaultdict
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -23,6 +25,7 @@ CHUNKS_PER_THREAD = 4  # chunks are taken dynamically: a thread that finishes ea
 _pool = None
 _pool_size = 0
 _lock = threading.Lock()
+kernel_seconds = defaultdict(float)  # wall time per kernel name, for `vmlab bench` (always on: ~1 us a call)
 
 
 def threads():
@@ -41,6 +44,14 @@ def _executor(n):
 def parallel_for(kernel, n, *args):
     """Run kernel(lo, hi, *args) over rows [0, n) in chunks on threads() threads (the caller's
     among them); return the chunks' results in row order."""
+    t0 = time.perf_counter()
+    try:
+        return _run(kernel, n, args)
+    finally:
+        kernel_seconds[kernel.__name__] += time.perf_counter() - t0
+
+
+def _run(kernel, n, args):
     nt = threads()
     if nt <= 1 or n < 2 * GRAIN:
         return [kernel(0, n, *args)]

@@ -46,7 +46,7 @@ def camera_generate(lo, hi, cam, prm, o, d, thr, vcm, vc, vm):
         vcm[p], vc[p], vm[p] = camera_init(ray_pdf_w(cam, dx, dy, dz), prm)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _add(film, layers, prm, p, k, column, w, cr, cg, cb):
     """Add a contribution of weight w (cr, cg, cb already weighted) to pixel p and its technique layer."""
     film[p, 0] += cr
@@ -62,7 +62,7 @@ def _add(film, layers, prm, p, k, column, w, cr, cg, cb):
         layers[li, 1, p, 2] += cb / w
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
     """(r, g, b, weight) of a camera ray that hits or escapes to light l: tech. rep. (42)-(43)."""
     er, eg, eb, pdf_a, pdf_e = lights.radiance(sc.lights, sc.bounds, l, dx, dy, dz)
@@ -126,7 +126,7 @@ def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, p
         nshadow[k] = count
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc, vm, plen, film, layers, lv,
            grid):
     """Vertex merging with every light vertex within r: tech. rep. (38)-(39), normalised by 1 / (pi r^2 N)."""
@@ -216,7 +216,7 @@ def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn,
             j += 1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, thr, vcm_m, vc, eps, lv, prim_eps,
              sh_o, sh_d, sh_t, sh_c, sh_w):
     """Connect camera vertex i to light vertex q: tech. rep. (40)-(41)."""

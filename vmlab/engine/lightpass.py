@@ -105,7 +105,7 @@ def light_hit(lo, hi, sc, cam, prm, active, o, d, thr, vcm, vc, vm, plen, finite
             alive[i] = False
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _connect_to_camera(sc, cam, prm, i, k, px, py, pz, nx, ny, nz, m, wix, wiy, wiz, thr, vcm, vc, plen, eps,
                        lt_o, lt_d, lt_t, lt_c, lt_cu, lt_pix, lt_layer):
     """Light tracing (t = 1), tech. rep. (46)-(47): weight against every technique with more camera vertices.
@@ -225,11 +225,17 @@ def _path_order(path, n_light, start):
 
 
 @nb.njit(cache=True, nogil=True)
-def _gather_rows(lo, hi, order, src, dst):
-    """dst[j] = src[order[j]] for a 2-d column."""
+def _gather_vertices(lo, hi, order, src, dst):
+    """Row j of the LightVertices dst is row order[j] of src."""
     for j in range(lo, hi):
-        for c in range(src.shape[1]):
-            dst[j, c] = src[order[j], c]
+        q = order[j]
+        for c in range(3):
+            dst.pos[j, c] = src.pos[q, c]
+            dst.n[j, c] = src.n[q, c]
+            dst.wi[j, c] = src.wi[q, c]
+            dst.thr[j, c] = src.thr[q, c]
+        dst.mat[j], dst.plen[j], dst.path[j] = src.mat[q], src.plen[q], src.path[q]
+        dst.vcm[j], dst.vc[j], dst.vm[j] = src.vcm[q], src.vc[q], src.vm[q]
 
 
 def _vertex_arrays(n, n_light):
@@ -290,7 +296,5 @@ def trace_light_paths(accel, sc, cam, prm, film, layers):
         return empty_vertices(n)
     lv = _vertex_arrays(count, n)
     order = _path_order(stored.path[:count], n, lv.start)
-    for src, dst in zip(stored[:-1], lv[:-1]):
-        parallel_for(_gather_rows, count, order, src.reshape(len(src), -1),
-                     dst.reshape(count, -1))
+    parallel_for(_gather_vertices, count, order, stored, lv)
     return lv

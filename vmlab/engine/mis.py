@@ -20,7 +20,7 @@ import numba as nb
 from .common import mis
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def light_init(pdf_emit_w, pdf_direct_a, cos_light, delta, finite, prm):
     """tech. rep. (31)-(33) with light selection folded into both pdfs: (dVCM, dVC, dVM)."""
     vcm = mis(pdf_direct_a / pdf_emit_w, prm.beta) * prm.en_nee
@@ -31,13 +31,13 @@ def light_init(pdf_emit_w, pdf_direct_a, cos_light, delta, finite, prm):
     return vcm, vc, vc * prm.vc_w
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def camera_init(camera_pdf_w, prm):
     """tech. rep. (31)-(33) for the camera: dVCM = Mis(N_light / p_camera), dVC = dVM = 0."""
     return mis(prm.n_light / camera_pdf_w, prm.beta) * prm.en_lt, 0.0, 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def on_hit(vcm, vc, vm, dist2, cos_hit, in_solid_angle, prm):
     """tech. rep. (34)-(36), the part known once the ray has hit: area measure at the new vertex.
     `in_solid_angle` skips the distance for the first segment of an infinite light (Sec. 5.1)."""
@@ -47,13 +47,13 @@ def on_hit(vcm, vc, vm, dist2, cos_hit, in_solid_angle, prm):
     return vcm * inv, vc * inv, vm * inv
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def camera_vcm(vcm, plen, prm):
     """Camera dVCM with its technique class switched: light tracing at the first vertex, then connection."""
     return vcm if plen == 1 else vcm * prm.en_conn
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def on_scatter(vcm_masked, vc, vm, pdf_fwd, pdf_rev, cos_out, specular, prm):
     """tech. rep. (34)-(36) before the ray is traced (non-specular) or (53)-(55) (specular).
     pdfs include the continuation probability. Returns the unmasked dVCM."""
@@ -66,14 +66,14 @@ def on_scatter(vcm_masked, vc, vm, pdf_fwd, pdf_rev, cos_out, specular, prm):
     return mis(1.0 / pdf_fwd, prm.beta), vc_new, vm_new
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def w_emission(vcm, vc, pdf_direct_a, pdf_emit_w, prm):
     """s = 0, a camera sub-path hits a light: tech. rep. (42)-(43), (37). pdfs include selection."""
     w_camera = mis(pdf_direct_a, prm.beta) * vcm * prm.en_nee + mis(pdf_emit_w, prm.beta) * vc
     return 1.0 / (1.0 + w_camera)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def w_next_event(vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, pick_direct_w, emit_w, cos_to_light, direct_w,
                  cos_at_light, prm):
     """s = 1: tech. rep. (44)-(45), (37). bsdf_fwd_w is 0 for delta lights; pdfs include roulette."""
@@ -83,7 +83,7 @@ def w_next_event(vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, pick_direct_w, emit_w, 
     return 1.0 / (w_light + 1.0 + w_camera)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def w_connect(light_vcm, light_vc, light_rev_w, camera_fwd_a, camera_vcm_masked, camera_vc, camera_rev_w,
               light_fwd_a, prm):
     """s >= 2, t >= 2: tech. rep. (40)-(41), (37)."""
@@ -92,7 +92,7 @@ def w_connect(light_vcm, light_vc, light_rev_w, camera_fwd_a, camera_vcm_masked,
     return 1.0 / (w_light + 1.0 + w_camera)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def w_light_trace(light_vcm, light_vc, light_rev_w, camera_pdf_a, prm):
     """t = 1: tech. rep. (46)-(47), (37); the camera's pdf counts all N_light light paths."""
     w_light = mis(camera_pdf_a / prm.n_light, prm.beta) * (prm.vm_w + light_vcm + light_vc * mis(light_rev_w,
@@ -100,7 +100,7 @@ def w_light_trace(light_vcm, light_vc, light_rev_w, camera_pdf_a, prm):
     return 1.0 / (1.0 + w_light)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def w_merge(light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, camera_rev_w, prm):
     """Vertex merging: tech. rep. (38)-(39), (37). PPM uses no MIS (weight 1)."""
     if prm.ppm:

@@ -24,7 +24,7 @@ def camera_array(camera, width, height):
     return np.concatenate([pos, fwd, right, up, [f, width, height]])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def primary_ray(cam, x, y):
     """Unit direction through raster point (x, y) (continuous pixel coordinates)."""
     f = cam[C_F]
@@ -37,7 +37,7 @@ def primary_ray(cam, x, y):
     return dx / n, dy / n, dz / n
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def ray_pdf_w(cam, dx, dy, dz):
     """Solid-angle pdf of the primary ray direction d: (f / cos)^2 / cos."""
     c = cam[C_FWD] * dx + cam[C_FWD + 1] * dy + cam[C_FWD + 2] * dz

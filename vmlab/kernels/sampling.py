@@ -7,7 +7,7 @@ INV_PI = 1.0 / math.pi
 EPS_COSINE = 1e-6  # directions closer than this to a tangent plane are rejected (as in SmallVCM)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def frame(nx, ny, nz):
     """Tangent s and bitangent t with (s, t, n) right-handed orthonormal (Duff et al. 2017)."""
     sign = 1.0 if nz >= 0.0 else -1.0
@@ -16,13 +16,13 @@ def frame(nx, ny, nz):
     return (1.0 + sign * nx * nx * a, sign * b, -sign * nx), (b, sign + ny * ny * a, -ny)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def to_world(lx, ly, lz, nx, ny, nz):
     s, t = frame(nx, ny, nz)
     return (lx * s[0] + ly * t[0] + lz * nx, lx * s[1] + ly * t[1] + lz * ny, lx * s[2] + ly * t[2] + lz * nz)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def cosine_hemisphere(u1, u2):
     """Local direction about +z with pdf cos(theta) / pi."""
     r = math.sqrt(u1)
@@ -30,7 +30,7 @@ def cosine_hemisphere(u1, u2):
     return r * math.cos(phi), r * math.sin(phi), math.sqrt(max(0.0, 1.0 - u1))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def power_cosine_hemisphere(u1, u2, exponent):
     """Local direction about +z with pdf (n + 1) / (2 pi) cos^n(theta)."""
     phi = 2.0 * math.pi * u2
@@ -39,14 +39,14 @@ def power_cosine_hemisphere(u1, u2, exponent):
     return sin_t * math.cos(phi), sin_t * math.sin(phi), cos_t
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def power_cosine_pdf(cos_t, exponent):
     if cos_t <= 0.0:
         return 0.0
     return (exponent + 1.0) * 0.5 * INV_PI * cos_t ** exponent
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def uniform_sphere(u1, u2):
     """Uniform direction on the unit sphere, pdf 1 / (4 pi)."""
     z = 1.0 - 2.0 * u1
@@ -58,7 +58,7 @@ def uniform_sphere(u1, u2):
 UNIFORM_SPHERE_PDF = 0.25 * INV_PI
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def concentric_disc(u1, u2):
     """Shirley-Chiu concentric map to the unit disc, area pdf 1 / pi."""
     a, b = 2.0 * u1 - 1.0, 2.0 * u2 - 1.0
@@ -71,7 +71,7 @@ def concentric_disc(u1, u2):
     return r * math.cos(phi), r * math.sin(phi)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def uniform_triangle(u1, u2):
     """Barycentrics (b1, b2) uniform over a triangle: p = p0 + b1 e1 + b2 e2."""
     su = math.sqrt(u1)
