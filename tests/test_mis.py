@@ -44,13 +44,13 @@ from vmlab import load_scene
 from vmlab.engine import mis
 from vmlab.engine.camerapass import _connect, _emission, _merge, camera_connect
 from vmlab.engine.common import layer_names
-from vmlab.engine.lightpass import DIMS_PER_VERTEX, LightVertices, _connect_to_camera, empty_vertices
+from vmlab.engine.lightpass import (DIMS_PER_VERTEX, LightVertices, _connect_to_camera, build_merge_grid,
+                                    empty_vertices)
 from vmlab.engine.params import TECHNIQUES, make_params
 from vmlab.kernels import bsdf, lights
 from vmlab.kernels.camera import C_F, C_FWD, C_POS, camera_array, primary_ray, ray_pdf_w, world_to_raster
 from vmlab.kernels.rng import rand
 from vmlab.kernels.sampling import frame
-from vmlab.mergegrid import build_grid
 from vmlab.scene.scene import (L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E1, L_E2, L_N, L_P, L_POINT, L_TYPE, M_IOR,
                                M_KD, M_KM, M_KS)
 
@@ -762,11 +762,11 @@ def kernel_light_trace(ei, prm, L):
 def kernel_merge(ei, prm, L, C, j):
     p = ei.path
     lv = _light_vertex(ei, j, L)
-    grid = build_grid(lv.pos, math.sqrt(prm.radius2))
+    grid = build_merge_grid(p.sc, lv, math.sqrt(prm.radius2))
     film, layers = np.zeros((1, 3)), np.zeros((len(layer_names(prm.layer_max)), 2, 1, 3))
     cv = C[j]
     _merge(p.sc, prm, 0, 0, *p.pos[j], *ei.c_n[j], int(p.mat[j]), *ei.c_wf[j], np.ones((1, 3)), cv[0], cv[1], cv[2],
-           cv[3], film, layers, lv, grid)
+           cv[3], film, layers, grid)
     row = np.flatnonzero(layers[:, 1, 0, :].sum(1))
     assert len(row) == 1
     return layers[row[0], 0, 0].sum() / layers[row[0], 1, 0].sum()

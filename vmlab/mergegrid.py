@@ -2,8 +2,9 @@
 
 Build: cell size 2r, hash of integer cell coordinates into a table as large as the
 vertex count, counting sort (count per bucket, prefix sum, scatter): linear time,
-no Python loops. The positions are also stored in bucket order, so a query's
-distance tests read contiguous memory. Query: the 2x2x2 cells nearest to the point
+no Python loops. The points' rows (position first, then whatever the caller needs
+at a merge) are stored in bucket order, so a query reads contiguous memory: one
+cache miss per bucket instead of one per vertex and attribute. Query: the 2x2x2 cells nearest to the point
 (chosen by which half of its cell it lies in) hold every vertex within r; buckets
 are visited once even when two of those cells hash alike, so nothing is counted twice.
 """
@@ -12,7 +13,9 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-Grid = namedtuple("Grid", ["start", "index", "pos", "lo", "inv_cell", "radius2"])  # pos[q] = points[index[q]]
+from .parallel import parallel_for
+
+Grid = namedtuple("Grid", ["start", "index", "data", "lo", "inv_cell", "radius2"])  # data[q] = points[index[q]]
 
 _P1, _P2, _P3 = np.uint64(73856093), np.uint64(19349663), np.uint64(83492791)
 
@@ -25,6 +28,7 @@ def _bucket(ix, iy, iz, size):
 
 @nb.njit(cache=True)
 def _build(pos, lo, inv_cell, size):
+    """Counting sort of the points by bucket: (start, index), index[q] the point in slot q."""
     n = pos.shape[0]
     bucket = np.empty(n, np.int64)
     count = np.zeros(size + 1, np.int64)
@@ -37,23 +41,30 @@ def _build(pos, lo, inv_cell, size):
         count[b + 1] += count[b]
     fill = count[:-1].copy()
     index = np.empty(n, np.int64)
-    sorted_pos = np.empty((n, 3))
     for i in range(n):
-        q = fill[bucket[i]]
-        index[q] = i
-        sorted_pos[q, 0], sorted_pos[q, 1], sorted_pos[q, 2] = pos[i, 0], pos[i, 1], pos[i, 2]
+        index[fill[bucket[i]]] = i
         fill[bucket[i]] += 1
-    return count, index, sorted_pos
+    return count, index
 
 
-def build_grid(pos, radius):
-    """Grid over points pos (N, 3) for range queries of the given radius."""
-    pos = np.ascontiguousarray(pos, np.float64).reshape(-1, 3)
-    lo = pos.min(axis=0) if len(pos) else np.zeros(3)
+@nb.njit(cache=True, nogil=True)
+def _gather_rows(lo, hi, index, src, dst):
+    for q in range(lo, hi):
+        for c in range(src.shape[1]):
+            dst[q, c] = src[index[q], c]
+
+
+def build_grid(points, radius):
+    """Grid over points (N, k >= 3; columns 0-2 the position) for range queries of the given radius."""
+    points = np.asarray(points, np.float64)
+    points = np.ascontiguousarray(points.reshape(len(points), -1) if points.size else np.zeros((0, 3)))
+    lo = points[:, :3].min(axis=0) if len(points) else np.zeros(3)
     inv_cell = 1.0 / (2.0 * radius)
-    size = max(len(pos), 1)
-    start, index, sorted_pos = _build(pos, lo, inv_cell, size)
-    return Grid(start=start, index=index, pos=sorted_pos, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
+    size = max(len(points), 1)
+    start, index = _build(points, lo, inv_cell, size)
+    data = np.empty_like(points)
+    parallel_for(_gather_rows, len(points), index, points, data)
+    return Grid(start=start, index=index, data=data, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
 
 
 @nb.njit(cache=True, inline="always")
@@ -100,7 +111,7 @@ def _query_all(grid, queries):
             if b < 0:
                 continue
             for k in range(grid.start[b], grid.start[b + 1]):
-                d0, d1, d2 = grid.pos[k, 0] - qx, grid.pos[k, 1] - qy, grid.pos[k, 2] - qz
+                d0, d1, d2 = grid.data[k, 0] - qx, grid.data[k, 1] - qy, grid.data[k, 2] - qz
                 if d0 * d0 + d1 * d1 + d2 * d2 <= grid.radius2:
                     counts[q] += 1
                     found.append(grid.index[k])

@@ -3,11 +3,10 @@
 Which stages run, and which MIS terms are switched on, follows from the enabled
 techniques (see params.py); the stages themselves never branch on the algorithm's name.
 """
-from ..mergegrid import build_grid
 from .camerapass import trace_camera_paths
 from .common import layer_names
 from .eyelight import trace_eye_light
-from .lightpass import empty_vertices, trace_light_paths
+from .lightpass import build_merge_grid, empty_vertices, trace_light_paths
 from .params import ALGORITHMS, SCHEDULES, TECHNIQUES, make_params, radius_at, resolve_techniques
 
 
@@ -20,7 +19,7 @@ def render_iteration(accel, sc, cam, prm, film, layers, eye_light=False, light_o
     lv = trace_light_paths(accel, sc, cam, prm, film, layers) if needs_light else empty_vertices(prm.n_light)
     if light_only:
         return len(lv.path)
-    grid = build_grid(lv.pos if prm.en_merge > 0 else lv.pos[:0], prm.radius2 ** 0.5)
+    grid = build_merge_grid(sc, lv if prm.en_merge > 0 else empty_vertices(prm.n_light), prm.radius2 ** 0.5)
     trace_camera_paths(accel, sc, cam, prm, film, layers, lv, grid)
     return len(lv.path)
 

@@ -27,7 +27,7 @@ from ..mergegrid import query_buckets
 from ..parallel import parallel_for
 from .common import layer_index, offset, surface
 from .mis import camera_init, camera_vcm, on_hit, on_scatter, w_connect, w_emission, w_merge, w_next_event
-from .lightpass import DIMS_PER_VERTEX
+from .lightpass import DIMS_PER_VERTEX, R_CONT, R_PLEN, R_POS, R_THR, R_VCM, R_VM, R_WI
 
 INF = 1e30
 
@@ -112,7 +112,7 @@ def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, p
             continue
         if prm.en_merge > 0.0:
             _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm[i], vc[i], vm[i], plen[i],
-                   film, layers, lv, grid)
+                   film, layers, grid)
             if prm.ppm:
                 alive[i] = False  # PPM merges at the first non-specular camera vertex only
                 continue
@@ -127,9 +127,9 @@ def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, p
 
 
 @nb.njit(cache=True, inline="always")
-def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc, vm, plen, film, layers, lv,
-           grid):
-    """Vertex merging with every light vertex within r: tech. rep. (38)-(39), normalised by 1 / (pi r^2 N)."""
+def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc, vm, plen, film, layers, grid):
+    """Vertex merging with every light vertex within r: tech. rep. (38)-(39), normalised by 1 / (pi r^2 N).
+    The grid's rows are the light vertices' merge records (lightpass.build_merge_grid)."""
     buckets = query_buckets(grid, px, py, pz)
     cont_cam = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
     vcm_m = camera_vcm(vcm, plen, prm)
@@ -138,25 +138,24 @@ def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc
         if b < 0:
             continue
         for q in range(grid.start[b], grid.start[b + 1]):
-            ddx, ddy, ddz = grid.pos[q, 0] - px, grid.pos[q, 1] - py, grid.pos[q, 2] - pz
+            rec = grid.data[q]
+            ddx, ddy, ddz = rec[R_POS] - px, rec[R_POS + 1] - py, rec[R_POS + 2] - pz
             if ddx * ddx + ddy * ddy + ddz * ddz > grid.radius2:
                 continue
-            j = grid.index[q]
-            k = lv.plen[j] + plen
+            k = int(rec[R_PLEN]) + plen
             if k > prm.max_len:
                 continue
-            lwx, lwy, lwz = lv.wi[j, 0], lv.wi[j, 1], lv.wi[j, 2]
-            fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, lwx, lwy, lwz)
+            fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, rec[R_WI],
+                                                             rec[R_WI + 1], rec[R_WI + 2])
             if fr == 0.0 and fg == 0.0 and fb == 0.0:
                 continue
             pdf_f *= cont_cam
             # the reverse pdf continues the light path, so its roulette is the light vertex's
-            lm = lv.mat[j]
-            pdf_r *= bsdf.continuation(sc.mats, lm, lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lwx, lwy, lwz)
-            w = w_merge(lv.vcm[j], lv.vm[j], pdf_f, vcm_m, vm, pdf_r, prm)
+            pdf_r *= rec[R_CONT]
+            w = w_merge(rec[R_VCM], rec[R_VM], pdf_f, vcm_m, vm, pdf_r, prm)
             s = w * prm.vm_norm
-            _add(film, layers, prm, p, k, k + plen, w, s * thr[i, 0] * fr * lv.thr[j, 0],
-                 s * thr[i, 1] * fg * lv.thr[j, 1], s * thr[i, 2] * fb * lv.thr[j, 2])
+            _add(film, layers, prm, p, k, k + plen, w, s * thr[i, 0] * fr * rec[R_THR],
+                 s * thr[i, 1] * fg * rec[R_THR + 1], s * thr[i, 2] * fb * rec[R_THR + 2])
 
 
 @nb.njit(cache=True, nogil=True)

@@ -23,8 +23,9 @@ from ..kernels import bsdf, lights
 from ..kernels.camera import C_F, C_FWD, C_POS, world_to_raster
 from ..kernels.rng import LIGHT_STREAM, rand
 from ..kernels.sampling import EPS_COSINE
-from ..scene.scene import L_AREA, L_N, L_TYPE
+from ..mergegrid import build_grid
 from ..parallel import parallel_for
+from ..scene.scene import L_AREA, L_N, L_TYPE
 from .common import layer_index, offset, surface
 from .mis import light_init, on_hit, on_scatter, w_light_trace
 
@@ -252,6 +253,32 @@ def _grow(lv, count, need, n_light):
     for a, b in zip(bigger[:-1], lv[:-1]):
         a[:count] = b[:count]
     return bigger
+
+
+# A light vertex as merging reads it: one contiguous row per vertex in the merge grid's
+# bucket order. The roulette of continuing the light path there (the reverse pdf's factor)
+# is evaluated once per vertex here instead of once per merge.
+R_POS, R_WI, R_THR, R_VCM, R_VM, R_PLEN, R_CONT = 0, 3, 6, 9, 10, 11, 12
+MERGE_RECORD = 13
+
+
+@nb.njit(cache=True, nogil=True)
+def _merge_records(lo, hi, sc, lv, out):
+    for j in range(lo, hi):
+        for c in range(3):
+            out[j, R_POS + c] = lv.pos[j, c]
+            out[j, R_WI + c] = lv.wi[j, c]
+            out[j, R_THR + c] = lv.thr[j, c]
+        out[j, R_VCM], out[j, R_VM], out[j, R_PLEN] = lv.vcm[j], lv.vm[j], lv.plen[j]
+        out[j, R_CONT] = bsdf.continuation(sc.mats, lv.mat[j], lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lv.wi[j, 0],
+                                           lv.wi[j, 1], lv.wi[j, 2])
+
+
+def build_merge_grid(sc, lv, radius):
+    """The merge grid over light vertices lv: rows are their merge records (R_* columns)."""
+    records = np.empty((len(lv.path), MERGE_RECORD))
+    parallel_for(_merge_records, len(lv.path), sc, lv, records)
+    return build_grid(records, radius)
 
 
 def trace_light_paths(accel, sc, cam, prm, film, layers):
