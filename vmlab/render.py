@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 
+from . import _warmup
 from .accel import Accel
 from .engine import ALGORITHMS, SCHEDULES, layer_names, make_params, radius_at, render_iteration, resolve_techniques
 from .errors import VmlabError
@@ -101,6 +102,9 @@ class Renderer:
     def render_chunk(self, first, count):
         """A Film holding the sums of iterations first .. first + count - 1 (pure: same input, same film)."""
         film = Film(self.width, self.height, self.layer_names)
+        prm = self.params(first)
+        if self.algorithm != "el" and not self.light_only and (prm.en_lt > 0 or prm.en_conn > 0 or prm.en_merge > 0):
+            _warmup.ensure(needs_light=True)  # both passes: compile them in parallel on a cold cache
         for i in range(first, first + count):
             self.light_vertices = render_iteration(self.accel, self.scene.arrays, self.cam, self.params(i),
                                                    film.sum, film.layers, eye_light=self.algorithm == "el",

@@ -16,9 +16,10 @@ Reference chunks are tasks too (`reference_pool`); their means come from the sam
 local ones (reference.chunk_mean).
 
 Workers keep one Renderer per (scene, settings) and make a shallow copy with the run's seed and an
-empty film for each task: the scene's Embree structures are built once per worker process. (That
-copy shares the Accel's ray buffers, so a worker must run one task at a time: threads_per_worker=1,
-as vmlab.distributed.connect and docs/distributed.md set up.)
+empty film for each task: the scene's Embree structures are built once per worker process. (The
+copies share the Accel, whose ray buffers are per thread, so several tasks may run at once; one
+task per worker with numba's threads inside it, as vmlab.distributed.connect and
+docs/distributed.md set up, is the efficient way.)
 """
 import copy
 import time

@@ -1,0 +1,30 @@
+"""The cold-start warm-up compiles without changing what is rendered."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import vmlab
+from vmlab import _warmup
+
+RENDER = ("import sys, numpy as np, vmlab; "
+          "np.save(sys.argv[1], vmlab.render('cbox-spheres-ceiling', 'vcm', iterations=2, resolution=8, seed=3))")
+
+
+def test_warm_cache_is_detected_and_ensure_does_nothing():
+    vmlab.render("cbox-spheres-ceiling", "vcm", iterations=1, resolution=4)
+    assert not _warmup.cold()
+    _warmup.ensure(needs_light=True)  # already done / warm: returns at once
+
+
+@pytest.mark.slow
+def test_cold_start_renders_the_same_image(tmp_path):
+    """A render on an empty numba cache (helper process compiling the light pass) equals a warm one."""
+    env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
+    for name in ("cold", "warm"):
+        subprocess.run([sys.executable, "-c", RENDER, str(tmp_path / name)], check=True, env=env, timeout=600)
+    assert np.array_equal(np.load(tmp_path / "cold.npy"), np.load(tmp_path / "warm.npy"))
+    assert np.array_equal(np.load(tmp_path / "warm.npy"),
+                          vmlab.render("cbox-spheres-ceiling", "vcm", iterations=2, resolution=8, seed=3))
