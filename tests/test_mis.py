@@ -739,10 +739,10 @@ def _light_vertex(ei, i, L):
 def kernel_connect(ei, prm, L, C, s):
     p, sc = ei.path, ei.path.sc
     n, wf, m = ei.c_n[s], ei.c_wf[s], int(p.mat[s])
-    cont = bsdf.continuation(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2])
+    pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(sc.mats, m, float(np.dot(n, wf)))
     sh_o, sh_d, sh_t, sh_c, sh_w = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), np.zeros(1)
     cv = C[s]
-    _connect(sc, prm, 0, 0, 0, *p.pos[s], *n, m, *wf, cont, np.ones((1, 3)), mis.camera_vcm(cv[0], cv[3], prm), cv[1],
+    _connect(sc, prm, 0, 0, 0, *p.pos[s], *n, m, *wf, pd, pp, cont, np.ones((1, 3)), mis.camera_vcm(cv[0], cv[3], prm), cv[1],
              1e-7, _light_vertex(ei, s - 1, L), np.zeros(1), sh_o, sh_d, sh_t, sh_c, sh_w)
     return sh_w[0]
 

@@ -131,7 +131,7 @@ def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc
     """Vertex merging with every light vertex within r: tech. rep. (38)-(39), normalised by 1 / (pi r^2 N).
     The grid's rows are the light vertices' merge records (lightpass.build_merge_grid)."""
     buckets = query_buckets(grid, px, py, pz)
-    cont_cam = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
+    pd, pp, _, _, cont_cam, _ = bsdf.lobe_probabilities(sc.mats, m, nx * wfx + ny * wfy + nz * wfz)
     vcm_m = camera_vcm(vcm, plen, prm)
     for c in range(8):
         b = buckets[c]
@@ -145,8 +145,8 @@ def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc
             k = int(rec[R_PLEN]) + plen
             if k > prm.max_len:
                 continue
-            fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, rec[R_WI],
-                                                             rec[R_WI + 1], rec[R_WI + 2])
+            fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(sc.mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
+                                                                   rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
             if fr == 0.0 and fg == 0.0 and fb == 0.0:
                 continue
             pdf_f *= cont_cam
@@ -173,7 +173,7 @@ def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn,
         nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
         wfx, wfy, wfz = -d[i, 0], -d[i, 1], -d[i, 2]
         eps = prim_eps[prim[i]]
-        cont = bsdf.continuation(sc.mats, m, nx, ny, nz, wfx, wfy, wfz)
+        pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(sc.mats, m, nx * wfx + ny * wfy + nz * wfz)
         vcm_m = camera_vcm(vcm[i], plen[i], prm)
         if prm.en_nee > 0.0:
             sh_t[j] = 0.0  # no ray unless filled below
@@ -186,7 +186,8 @@ def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn,
                 sc.lights, sc.bounds, l, px, py, pz, rand(prm.seed, prm.iteration, p, base + 1),
                 rand(prm.seed, prm.iteration, p, base + 2))
             if er != 0.0 or eg != 0.0 or eb != 0.0:
-                fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, lx, ly, lz)
+                fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(sc.mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
+                                                                       lx, ly, lz)
                 if fr != 0.0 or fg != 0.0 or fb != 0.0:
                     pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
                     pdf_r *= cont
@@ -210,14 +211,14 @@ def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn,
             sh_t[j] = 0.0
             sh_w[j] = 0.0
             sh_col[j] = lv.plen[q] + 1  # s = light vertices incl. the one on the light
-            _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, thr, vcm_m, vc[i], eps, lv,
-                     prim_eps, sh_o, sh_d, sh_t, sh_c, sh_w)
+            _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, thr, vcm_m, vc[i], eps,
+                     lv, prim_eps, sh_o, sh_d, sh_t, sh_c, sh_w)
             j += 1
 
 
 @nb.njit(cache=True, inline="always")
-def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, thr, vcm_m, vc, eps, lv, prim_eps,
-             sh_o, sh_d, sh_t, sh_c, sh_w):
+def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, thr, vcm_m, vc, eps, lv,
+             prim_eps, sh_o, sh_d, sh_t, sh_c, sh_w):
     """Connect camera vertex i to light vertex q: tech. rep. (40)-(41)."""
     dx, dy, dz = lv.pos[q, 0] - px, lv.pos[q, 1] - py, lv.pos[q, 2] - pz
     dist2 = dx * dx + dy * dy + dz * dz
@@ -225,7 +226,8 @@ def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, cont, t
     if dist == 0.0:
         return
     dx, dy, dz = dx / dist, dy / dist, dz / dist
-    fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wfx, wfy, wfz, dx, dy, dz)
+    fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate_lobes(sc.mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, dx, dy,
+                                                              dz)
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return
     cpdf_f *= cont

@@ -96,11 +96,18 @@ def continuation(mats, m, nx, ny, nz, wfx, wfy, wfz):
 @nb.njit(cache=True)
 def evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
     """(f_r, f_g, f_b, |cos_gen|, pdf_forward, pdf_reverse) for the non-specular lobes."""
+    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz)
+    return evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+
+
+@nb.njit(cache=True)
+def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
+    """evaluate() with the lobe probabilities of (m, w_fix) given: a vertex evaluated against
+    many directions (merging, connections) computes them once."""
     cos_fix = nx * wfx + ny * wfy + nz * wfz
     cos_gen = nx * wgx + ny * wgy + nz * wgz
     if cos_fix * cos_gen <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix)
     fr = fg = fb = 0.0
     pdf_f = pdf_r = 0.0
     if pd > 0.0:
