@@ -650,8 +650,7 @@ def engine_states(ei, prm):
             vcm, vc, vm = mis.on_hit(vcm, vc, vm, *ei.l_hit[i], prm)
             L[i] = (vcm, vc, vm)
             if i <= k - 2:
-                vcm_new, vc, vm = mis.on_scatter(vcm, vc, vm, *ei.l_scatter[i], prm)
-                vcm = vcm_new * prm.en_conn
+                vcm, vc, vm = mis.light_on_scatter(vcm, vc, vm, *ei.l_scatter[i], prm)
     # camera sub-path: state after the hit at x_i, and its path length
     C = {}
     vcm, vc, vm = mis.camera_init(ei.cam_pdf_w, prm)
@@ -664,7 +663,7 @@ def engine_states(ei, prm):
             reaches_light = False  # PPM: the camera path ends at its first non-specular vertex
             break
         if i in ei.c_scatter:
-            vcm, vc, vm = mis.on_scatter(mis.camera_vcm(vcm, plen, prm), vc, vm, *ei.c_scatter[i], prm)
+            vcm, vc, vm = mis.camera_on_scatter(vcm, vc, vm, plen, *ei.c_scatter[i], prm)
             plen += 1
     # the camera ray that hits an area light (camera_hit's on_hit at the emitter) or escapes
     s0 = None
@@ -742,8 +741,9 @@ def kernel_connect(ei, prm, L, C, s):
     pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(sc.mats, m, float(np.dot(n, wf)))
     sh_o, sh_d, sh_t, sh_c, sh_w = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), np.zeros(1)
     cv = C[s]
-    _connect(sc, prm, 0, 0, 0, *p.pos[s], *n, m, *wf, pd, pp, cont, np.ones((1, 3)), mis.camera_vcm(cv[0], cv[3], prm), cv[1],
-             1e-7, _light_vertex(ei, s - 1, L), np.zeros(1), sh_o, sh_d, sh_t, sh_c, sh_w)
+    _connect(sc, prm, 0, 0, 0, *p.pos[s], *n, m, *wf, pd, pp, cont, np.ones((1, 3)),
+             mis.camera_vcm(cv[0], cv[3], prm), cv[1], 1e-7, _light_vertex(ei, s - 1, L), np.zeros(1),
+             sh_o, sh_d, sh_t, sh_c, sh_w)
     return sh_w[0]
 
 
@@ -804,9 +804,9 @@ def kernel_next_event(path, prm, pixel):
         a[pixel] = x
         return a
 
-    camera_connect(0, 1, sc, prm, np.array([pixel], np.int64), at_pixel(-ei.c_wf[1]), at_pixel(np.ones(3)), at_pixel(vcm),
-                   at_pixel(vc), at_pixel(plen, np.int32), at_pixel(0, np.int64), at_pixel(x1), at_pixel(ei.c_n[1]),
-                   at_pixel(path.mat[1], np.int32), np.array([0, 1], np.int64), np.zeros(1),
+    camera_connect(0, 1, sc, prm, np.array([pixel], np.int64), at_pixel(-ei.c_wf[1]), at_pixel(np.ones(3)),
+                   at_pixel(vcm), at_pixel(vc), at_pixel(plen, np.int32), at_pixel(0, np.int64), at_pixel(x1),
+                   at_pixel(ei.c_n[1]), at_pixel(path.mat[1], np.int32), np.array([0, 1], np.int64), np.zeros(1),
                    empty_vertices(prm.n_light), *sh)
     return new, sh[4][0]
 

@@ -26,7 +26,7 @@ from ..kernels.rng import rand
 from ..mergegrid import query_buckets
 from ..parallel import parallel_for
 from .common import layer_index, offset, surface
-from .mis import camera_init, camera_vcm, on_hit, on_scatter, w_connect, w_emission, w_merge, w_next_event
+from .mis import camera_init, camera_on_scatter, camera_vcm, on_hit, w_connect, w_emission, w_merge, w_next_event
 from .lightpass import DIMS_PER_VERTEX, R_CONT, R_PLEN, R_POS, R_THR, R_VCM, R_VM, R_WI
 
 INF = 1e30
@@ -298,8 +298,7 @@ def camera_scatter(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, 
         pdf *= cont
         pdf_rev *= cont
         # dVCM stays unmasked: its class depends on the technique that will use it (camera_vcm)
-        vcm[i], vc[i], vm[i] = on_scatter(camera_vcm(vcm[i], plen[i], prm), vc[i], vm[i], pdf, pdf_rev, cos_out,
-                                          specular, prm)
+        vcm[i], vc[i], vm[i] = camera_on_scatter(vcm[i], vc[i], vm[i], plen[i], pdf, pdf_rev, cos_out, specular, prm)
         if not specular:
             spec[i] = False
         f = cos_out / pdf

@@ -27,7 +27,7 @@ from ..mergegrid import build_grid
 from ..parallel import parallel_for
 from ..scene.scene import L_AREA, L_N, L_TYPE
 from .common import layer_index, offset, surface
-from .mis import light_init, on_hit, on_scatter, w_light_trace
+from .mis import light_init, light_on_scatter, on_hit, w_light_trace
 
 LightVertices = namedtuple("LightVertices", [
     "pos", "n", "wi", "mat", "thr", "plen", "vcm", "vc", "vm", "path", "start"])
@@ -184,8 +184,7 @@ def light_scatter(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, plen, alive, 
             continue
         pdf *= cont
         pdf_rev *= cont
-        vcm_new, vc[i], vm[i] = on_scatter(vcm[i], vc[i], vm[i], pdf, pdf_rev, cos_out, specular, prm)
-        vcm[i] = vcm_new * prm.en_conn  # from the second light vertex on, dVCM stands for a connection
+        vcm[i], vc[i], vm[i] = light_on_scatter(vcm[i], vc[i], vm[i], pdf, pdf_rev, cos_out, specular, prm)
         f = cos_out / pdf
         thr[i, 0] *= fr * f
         thr[i, 1] *= fg * f

@@ -67,6 +67,21 @@ def on_scatter(vcm_masked, vc, vm, pdf_fwd, pdf_rev, cos_out, specular, prm):
 
 
 @nb.njit(cache=True, inline="always")
+def light_on_scatter(vcm, vc, vm, pdf_fwd, pdf_rev, cos_out, specular, prm):
+    """on_scatter on a light sub-path. From its second vertex on, dVCM stands for a
+    connection (s >= 2), so it leaves masked by that technique's switch."""
+    vcm_new, vc_new, vm_new = on_scatter(vcm, vc, vm, pdf_fwd, pdf_rev, cos_out, specular, prm)
+    return vcm_new * prm.en_conn, vc_new, vm_new
+
+
+@nb.njit(cache=True, inline="always")
+def camera_on_scatter(vcm, vc, vm, plen, pdf_fwd, pdf_rev, cos_out, specular, prm):
+    """on_scatter on a camera sub-path of plen segments: dVCM enters masked by the technique
+    its last vertex stands for (camera_vcm) and leaves unmasked."""
+    return on_scatter(camera_vcm(vcm, plen, prm), vc, vm, pdf_fwd, pdf_rev, cos_out, specular, prm)
+
+
+@nb.njit(cache=True, inline="always")
 def w_emission(vcm, vc, pdf_direct_a, pdf_emit_w, prm):
     """s = 0, a camera sub-path hits a light: tech. rep. (42)-(43), (37). pdfs include selection."""
     w_camera = mis(pdf_direct_a, prm.beta) * vcm * prm.en_nee + mis(pdf_emit_w, prm.beta) * vc
