@@ -54,23 +54,16 @@ def _gather_rows(lo, hi, index, src, dst):
             dst[q, c] = src[index[q], c]
 
 
-def build_grid(points, radius, fill_rows=None):
-    """Grid over points (N, k >= 3; columns 0-2 the position) for range queries of the given radius.
-
-    fill_rows(index, data), if given, writes data[q] = the row of point index[q] itself (so
-    rows made on the fly need not be made once more in point order); then only the
-    positions need be passed as points."""
+def build_grid(points, radius):
+    """Grid over points (N, k >= 3; columns 0-2 the position) for range queries of the given radius."""
     points = np.asarray(points, np.float64)
     points = np.ascontiguousarray(points.reshape(len(points), -1) if points.size else np.zeros((0, 3)))
     lo = points[:, :3].min(axis=0) if len(points) else np.zeros(3)
     inv_cell = 1.0 / (2.0 * radius)
     size = max(len(points), 1)
     start, index = _build(points, lo, inv_cell, size)
-    if fill_rows is None:
-        data = np.empty_like(points)
-        parallel_for(_gather_rows, len(points), index, points, data)
-    else:
-        data = fill_rows(index)
+    data = np.empty_like(points)
+    parallel_for(_gather_rows, len(points), index, points, data)
     return Grid(start=start, index=index, data=data, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
 
 

@@ -262,27 +262,22 @@ MERGE_RECORD = 13
 
 
 @nb.njit(cache=True, nogil=True)
-def _merge_records(lo, hi, sc, lv, index, out):
-    """out[q] = the merge record of light vertex index[q] (the grid's bucket order)."""
-    for q in range(lo, hi):
-        j = index[q]
+def _merge_records(lo, hi, sc, lv, out):
+    for j in range(lo, hi):
         for c in range(3):
-            out[q, R_POS + c] = lv.pos[j, c]
-            out[q, R_WI + c] = lv.wi[j, c]
-            out[q, R_THR + c] = lv.thr[j, c]
-        out[q, R_VCM], out[q, R_VM], out[q, R_PLEN] = lv.vcm[j], lv.vm[j], lv.plen[j]
-        out[q, R_CONT] = bsdf.continuation(sc.mats, lv.mat[j], lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lv.wi[j, 0],
+            out[j, R_POS + c] = lv.pos[j, c]
+            out[j, R_WI + c] = lv.wi[j, c]
+            out[j, R_THR + c] = lv.thr[j, c]
+        out[j, R_VCM], out[j, R_VM], out[j, R_PLEN] = lv.vcm[j], lv.vm[j], lv.plen[j]
+        out[j, R_CONT] = bsdf.continuation(sc.mats, lv.mat[j], lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lv.wi[j, 0],
                                            lv.wi[j, 1], lv.wi[j, 2])
 
 
 def build_merge_grid(sc, lv, radius):
     """The merge grid over light vertices lv: rows are their merge records (R_* columns)."""
-    def records(index):
-        out = np.empty((len(index), MERGE_RECORD))
-        parallel_for(_merge_records, len(index), sc, lv, index, out)
-        return out
-
-    return build_grid(lv.pos, radius, records)
+    records = np.empty((len(lv.path), MERGE_RECORD))
+    parallel_for(_merge_records, len(lv.path), sc, lv, records)
+    return build_grid(records, radius)
 
 
 def trace_light_paths(accel, sc, cam, prm, film, layers):
