@@ -1,11 +1,12 @@
 """Stage 3 of an iteration: trace the camera sub-paths and evaluate every technique.
 
 Per bounce: one batch of closest-hit queries; `camera_hit` completes the MIS
-quantities at the new vertex, adds emission (s = 0) and merging (against the merge
-grid, no rays needed) and counts the shadow rays the vertex needs; `camera_connect`
-fills them (next-event estimation, s = 1, and connections to the vertices of one
-light sub-path, s >= 2) at prefix-sum offsets; one batch of occlusion queries;
-`accumulate` adds the visible ones; `camera_scatter` samples the next ray.
+quantities at the new vertex, adds emission (s = 0) and counts the shadow rays the
+vertex needs; `camera_merge` adds merging (against the merge grid, no rays needed);
+`camera_connect` fills the shadow rays (next-event estimation, s = 1, and connections
+to the vertices of one light sub-path, s >= 2) at prefix-sum offsets; one batch of
+occlusion queries; `accumulate` adds the visible ones; `camera_scatter` samples the
+next ray.
 
 Camera path i is pixel i's, its state stays at row i, and every film write goes to that
 pixel only, so the prange loops over the active queue never write one pixel from two threads.
@@ -79,11 +80,13 @@ def _emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
 
 @nb.njit(cache=True, nogil=True)
 def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
-               lv, grid, alive, vp, vn, vmat, nshadow):
-    """Complete each active path's new vertex: MIS update, emission (s = 0), merging, shadow-ray count."""
+               lv, alive, vp, vn, vmat, mergeable, nshadow):
+    """Complete each active path's new vertex: MIS update, emission (s = 0), whether it can merge,
+    its shadow-ray count."""
     for k in range(lo, hi):
         i = p = active[k]  # a camera path is its pixel
         nshadow[k] = 0
+        mergeable[k] = False
         dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
         if prim[i] < 0:
             alive[i] = False
@@ -111,8 +114,7 @@ def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, p
         if bsdf.is_delta(sc.mats, m, nx * wfx + ny * wfy + nz * wfz):
             continue
         if prm.en_merge > 0.0:
-            _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm[i], vc[i], vm[i], plen[i],
-                   film, layers, grid)
+            mergeable[k] = True
             if prm.ppm:
                 alive[i] = False  # PPM merges at the first non-specular camera vertex only
                 continue
@@ -124,6 +126,18 @@ def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, p
                     break  # a light path's vertices are stored in increasing length
                 count += 1
         nshadow[k] = count
+
+
+@nb.njit(cache=True, nogil=True)
+def camera_merge(lo, hi, sc, prm, active, d, thr, vcm, vc, vm, plen, vp, vn, vmat, mergeable, film, layers, grid):
+    """Vertex merging at the active paths' non-specular vertices. A stage of its own, so that
+    algorithms without merging neither run nor compile it."""
+    for k in range(lo, hi):
+        if not mergeable[k]:
+            continue
+        i = p = active[k]
+        _merge(sc, prm, p, i, vp[i, 0], vp[i, 1], vp[i, 2], vn[i, 0], vn[i, 1], vn[i, 2], vmat[i], -d[i, 0], -d[i, 1],
+               -d[i, 2], thr, vcm[i], vc[i], vm[i], plen[i], film, layers, grid)
 
 
 @nb.njit(cache=True, inline="always")
@@ -330,9 +344,12 @@ def trace_camera_paths(accel, sc, cam, prm, film, layers, lv, grid):
         m = len(active)
         accel.intersect(o, d, active, t, prim, u, v)
         alive[active] = True
-        nshadow = np.empty(m, np.int64)
+        nshadow, mergeable = np.empty(m, np.int64), np.empty(m, np.bool_)
         parallel_for(camera_hit, m, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
-                     lv, grid, alive, vp, vn, vmat, nshadow)
+                     lv, alive, vp, vn, vmat, mergeable, nshadow)
+        if prm.en_merge > 0:
+            parallel_for(camera_merge, m, sc, prm, active, d, thr, vcm, vc, vm, plen, vp, vn, vmat, mergeable, film,
+                         layers, grid)
         offsets = np.zeros(m + 1, np.int64)
         np.cumsum(nshadow, out=offsets[1:])
         total = int(offsets[-1])
