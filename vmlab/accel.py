@@ -56,13 +56,13 @@ class Accel:
         self.prim_eps = np.concatenate([tri_scale, sph_scale]) * OFFSET_REL + 1e-30
         self.rays_traced = 0
         self.seconds = 0.0  # wall time inside queries, spheres included (for profiling)
-        self.embree_seconds = 0.0  # of which inside Embree (embreex backend only: direct calls share kernels)
 
     def _ray_buffer(self, n):
+        """This thread's Embree ray rows (RTCRayHit structs), at least n; grown geometrically, reused."""
         rays = getattr(self._local, "rays", None)
-        if rays is None or len(rays) < n:  # grown geometrically, reused across calls
-            rays = self._local.rays = np.zeros((max(n, 2 * len(rays) if rays is not None else 0), embree.STRIDE),
-                                               np.float32)
+        if rays is None or len(rays) < n:
+            size = max(n, 2 * len(rays)) if rays is not None else n
+            rays = self._local.rays = np.zeros((size, embree.STRIDE), np.float32)
         return rays
 
     def closest_hit(self, o, d):
@@ -82,9 +82,7 @@ class Accel:
                 handle = self.scene.handle if self.scene is not None else 0
                 parallel_for(_closest, n, handle, self._ray_buffer(n), rows, o, d, self.sph, self.n_tri, t, prim, u, v)
         elif n:
-            te = time.perf_counter()
             r = self.embree.run(o[rows].astype(np.float32), d[rows].astype(np.float32), output=1)
-            self.embree_seconds += time.perf_counter() - te
             hit = r["primID"] >= 0
             t[rows] = np.where(hit, r["tfar"], np.inf)
             prim[rows] = np.where(hit, r["primID"], NO_HIT)
@@ -103,14 +101,13 @@ class Accel:
         if self.embree is None:
             if n:
                 handle = self.scene.handle if self.scene is not None else 0
-                self.rays_traced += sum(parallel_for(_occluded, n, handle, self._ray_buffer(n), o, d, tmax, self.sph, occ))
+                traced = parallel_for(_occluded, n, handle, self._ray_buffer(n), o, d, tmax, self.sph, occ)
+                self.rays_traced += sum(traced)
         elif n:
             q = np.flatnonzero(tmax > 0.0)
             self.rays_traced += len(q)
-            te = time.perf_counter()
             r = self.embree.run(o[q].astype(np.float32), d[q].astype(np.float32),
                                 dists=np.minimum(tmax[q], 3e38).astype(np.float32), query="OCCLUDED")
-            self.embree_seconds += time.perf_counter() - te
             occ[q] = r >= 0
             if len(self.sph):
                 parallel_for(_occluded, n, 0, self._ray_buffer(0), o, d, tmax, self.sph, occ)

@@ -61,7 +61,8 @@ def _run(kernel, n, args):
     next_chunk = itertools.count()  # next() on a count is atomic under the GIL
 
     def work():
-        for c in iter(lambda: next(next_chunk), None):
+        while True:
+            c = next(next_chunk)
             if c >= chunks:
                 return
             results[c] = kernel(bounds[c], bounds[c + 1], *args)

@@ -36,10 +36,7 @@ DIMS_PER_VERTEX = 8  # rng dimensions reserved per path vertex: a bounce's numbe
 
 
 def empty_vertices(n_light):
-    z3 = np.zeros((0, 3))
-    z = np.zeros(0)
-    return LightVertices(z3, z3, z3, np.zeros(0, np.int32), z3, np.zeros(0, np.int32), z, z, z,
-                         np.zeros(0, np.int64), np.zeros(n_light + 1, np.int64))
+    return _vertex_arrays(0, n_light)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -239,9 +236,10 @@ def _gather_vertices(lo, hi, order, src, dst):
 
 
 def _vertex_arrays(n, n_light):
-    z3 = lambda: np.empty((n, 3))  # noqa: E731
-    return LightVertices(z3(), z3(), z3(), np.empty(n, np.int32), z3(), np.empty(n, np.int32), np.empty(n),
-                         np.empty(n), np.empty(n), np.empty(n, np.int64), np.zeros(n_light + 1, np.int64))
+    """Room for n light vertices (LightVertices columns; start all zero)."""
+    return LightVertices(np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3)), np.empty(n, np.int32),
+                         np.empty((n, 3)), np.empty(n, np.int32), np.empty(n), np.empty(n), np.empty(n),
+                         np.empty(n, np.int64), np.zeros(n_light + 1, np.int64))
 
 
 def _grow(lv, count, need, n_light):
