@@ -56,6 +56,8 @@ def test_technique_layers_exr_and_figure(tmp_path):
     (["--max-length", "0"], "--max-length: expected a positive number"),
     (["--light-paths", "0"], "--light-paths: expected a positive integer"),
     (["--output", "/no/such/dir/x.exr"], "--output: directory of /no/such/dir/x.exr does not exist"),
+    (["--workers", "3"], "--scheduler and --workers need --executor dask"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler and --workers need --executor dask"),
 ])
 def test_bad_arguments_get_one_clear_line(args, needle, capsys):
     assert main(["render", "--quiet", "--resolution", "8", *args]) == 2

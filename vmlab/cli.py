@@ -20,6 +20,8 @@ def _render(args):
         if not techniques:
             raise VmlabError(f"--techniques-enabled: the technique set is empty; choose from {', '.join(TECHNIQUES)}")
     layer_max = args.techniques_max_length if args.techniques else 0
+    if args.executor == "local" and (args.scheduler or args.workers is not None):
+        raise VmlabError("--scheduler and --workers need --executor dask")
     for flag, path in (("--output", args.output), ("--png", args.png), ("--techniques", args.techniques)):
         if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
             raise VmlabError(f"{flag}: directory of {path} does not exist")
@@ -39,7 +41,7 @@ def _render(args):
 
             if args.time is not None:
                 raise VmlabError("--time: not available with --executor dask; give --iterations")
-            client = connect(args.scheduler, args.workers)
+            client = connect(args.scheduler, 2 if args.workers is None else args.workers)
             link = dashboard(client)
             if link:
                 print(f"dask dashboard: {link}", file=sys.stderr)
@@ -136,7 +138,7 @@ def build_parser():
     r.add_argument("--executor", default="local", choices=("local", "dask"),
                    help="local: this process, all cores; dask: chunks of iterations on a dask cluster")
     r.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786); default: a LocalCluster")
-    r.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes")
+    r.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default 2)")
     r.add_argument("--chunk", type=int, help="iterations per dask task (default: a quarter per worker)")
     r.set_defaults(func=_render)
 
