@@ -1,10 +1,10 @@
-"""Ray queries: Embree called directly from numba agrees with embreex, and the queue interface holds."""
+"""Ray queries: Embree called directly from numba agrees with embreex's own queries, and the queue
+interface holds."""
 import numba
 import numpy as np
 import pytest
 
 from vmlab.accel import Accel
-from vmlab.errors import VmlabError
 from vmlab.parallel import GRAIN, parallel_for
 from vmlab.scene import load_scene
 
@@ -16,22 +16,33 @@ def random_rays(n, seed):
     return o, d / np.linalg.norm(d, axis=1)[:, None], rng.uniform(0.0, 2.5, n)
 
 
-@pytest.mark.parametrize("scene", ["cbox-spheres-ceiling", "cbox-glossy-mirror-ceiling"])
+def embreex_reference(arrays, o, d, tmax):
+    """Triangles only, through embreex's own batched queries: (t, prim, u, v), occluded."""
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene, np.ascontiguousarray(arrays.tri_v, dtype=np.float32))
+    r = scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
+    occ = scene.run(o.astype(np.float32), d.astype(np.float32), dists=tmax.astype(np.float32), query="OCCLUDED")
+    return r["tfar"], r["primID"], r["u"], r["v"], occ >= 0
+
+
+@pytest.mark.parametrize("scene", ["cbox-spheres-ceiling", "cbox-glossy-mirror-ceiling", "cbox-empty-ceiling"])
 def test_direct_embree_matches_embreex(scene):
     arrays = load_scene(scene).arrays
-    direct, ref = Accel(arrays, "direct"), Accel(arrays, "embreex")
+    tri_only = arrays._replace(sph=arrays.sph[:0])  # embreex knows no analytic spheres
+    accel = Accel(tri_only)
     o, d, tmax = random_rays(3 * GRAIN + 17, 1)  # several chunks on two threads
-    t, prim, u, v = direct.closest_hit(o, d)
-    t_r, prim_r, u_r, v_r = ref.closest_hit(o, d)
+    t, prim, u, v = accel.closest_hit(o, d)
+    t_r, prim_r, u_r, v_r, occ_r = embreex_reference(arrays, o, d, tmax)
     assert np.mean(prim == prim_r) > 0.9999  # a ray grazing an edge may pick its neighbour
-    same = prim == prim_r
-    hit = same & (prim >= 0)
+    hit = (prim == prim_r) & (prim >= 0)
     assert hit.mean() > 0.5 and np.all(np.isinf(t[prim < 0]))
     np.testing.assert_allclose(t[hit], t_r[hit], rtol=1e-6)
-    tri = hit & (prim < len(arrays.tri_v))
-    np.testing.assert_allclose(u[tri], u_r[tri], atol=1e-5)
-    np.testing.assert_allclose(v[tri], v_r[tri], atol=1e-5)
-    occ, occ_r = direct.occluded(o, d, tmax), ref.occluded(o, d, tmax)
+    np.testing.assert_allclose(u[hit], u_r[hit], atol=1e-5)
+    np.testing.assert_allclose(v[hit], v_r[hit], atol=1e-5)
+    occ = accel.occluded(o, d, tmax)
     assert 0.05 < occ.mean() < 0.95 and np.mean(occ == occ_r) > 0.9999
 
 
@@ -64,11 +75,6 @@ def test_spheres_only_scene():
     assert np.array_equal(prim_s[on_sphere], prim[on_sphere] - n_tri)
     np.testing.assert_allclose(t_s[on_sphere], t[on_sphere], rtol=1e-12)
     assert np.all(np.isinf(t_s[prim_s < 0])) and not on_sphere[prim_s < 0].any()
-
-
-def test_unknown_backend_is_a_clear_error():
-    with pytest.raises(VmlabError, match="allowed: direct, embreex"):
-        Accel(load_scene("cbox-spheres-ceiling").arrays, "optix")
 
 
 def test_parallel_for_covers_every_row_once_in_order():

@@ -18,15 +18,15 @@ The engine side (`EngineInputs`, `engine_weights`) calls the very numba function
 renderer's kernels call (vmlab.engine.mis, the BSDF, the lights, the camera, and the
 camera pass's `_emission`), with the arguments the kernels build, in the kernels' order:
 lightpass.emit / light_hit / light_scatter / _connect_to_camera and
-camerapass.camera_generate / camera_hit / _emission / _merge / camera_connect / _connect /
+camerapass.camera_generate / camera_hit / _emission / _merge / _next_event / _connect /
 camera_scatter.  Only the random sampling of the kernels is replaced by evaluation at the
 path's given vertices (random numbers that reproduce the path for `emit` and
 `illuminate`; `bsdf.evaluate`, which is what `bsdf.sample` returns for non-specular lobes;
 `bsdf.sample` with the lobe chosen for specular ones).  Exact distances replace the ray
 parameters of the kernels (which start from offset origins).  The per-technique argument
 assembly of the kernels (area conversions, continuation factors, masks) is inline in their
-prange loops, so EngineInputs transcribes it; a separate test calls the kernels' own
-_connect, _connect_to_camera, _merge and camera_connect on the harness's sub-path states and
+loops over queue rows, so EngineInputs transcribes it; a separate test calls the kernels' own
+_connect, _connect_to_camera, _merge and _next_event on the harness's sub-path states and
 checks that they too return the oracle's weights.
 """
 import contextlib
@@ -42,10 +42,9 @@ import oracle
 from oracle import Path, oriented_normal, unit
 from vmlab import load_scene
 from vmlab.engine import mis
-from vmlab.engine.camerapass import _connect, _emission, _merge, camera_connect
+from vmlab.engine.camerapass import _connect, _emission, _merge, _next_event
 from vmlab.engine.common import layer_names
-from vmlab.engine.lightpass import (DIMS_PER_VERTEX, LightVertices, _connect_to_camera, build_merge_grid,
-                                    empty_vertices)
+from vmlab.engine.lightpass import DIMS_PER_VERTEX, LightVertices, _connect_to_camera, build_merge_grid
 from vmlab.engine.params import TECHNIQUES, make_params
 from vmlab.kernels import bsdf, lights
 from vmlab.kernels.camera import C_F, C_FWD, C_POS, camera_array, primary_ray, ray_pdf_w, world_to_raster
@@ -579,7 +578,7 @@ class EngineInputs:
             if self.finite:  # an area light: camera_hit's on_hit at the emitter
                 dd = p.pos[0] - p.pos[1]
                 self.s0_hit = (float(np.dot(dd, dd)), abs(float(np.dot(p.nrm[0], self.s0_dir))))
-        # next event at x_1 (camerapass.camera_connect)
+        # next event at x_1 (camerapass._next_event)
         if k >= 2 and not self.c_spec[1]:
             r = illuminate_for_path(p)
             _, _, _, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = r
@@ -722,7 +721,7 @@ def params(subset, beta, radius, n_light, ppm=False, max_len=10, layer_max=0, se
 
 # The kernels' own per-technique functions, on the harness's sub-path states: they check that
 # EngineInputs transcribes the argument assembly of _connect, _connect_to_camera, _merge and
-# camera_connect's next-event branch faithfully (those run inside prange loops and cannot be
+# _next_event faithfully (the kernels call them inside loops over queue rows, which cannot be
 # handed a fixed path otherwise).
 
 def _light_vertex(ei, i, L):
@@ -739,12 +738,10 @@ def kernel_connect(ei, prm, L, C, s):
     p, sc = ei.path, ei.path.sc
     n, wf, m = ei.c_n[s], ei.c_wf[s], int(p.mat[s])
     pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(sc.mats, m, float(np.dot(n, wf)))
-    sh_o, sh_d, sh_t, sh_c, sh_w = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), np.zeros(1)
     cv = C[s]
-    _connect(sc, prm, 0, 0, 0, *p.pos[s], *n, m, *wf, pd, pp, cont, np.ones((1, 3)),
-             mis.camera_vcm(cv[0], cv[3], prm), cv[1], 1e-7, _light_vertex(ei, s - 1, L), np.zeros(1),
-             sh_o, sh_d, sh_t, sh_c, sh_w)
-    return sh_w[0]
+    r = _connect(sc, prm, 0, *p.pos[s], *n, m, *wf, pd, pp, cont, 1.0, 1.0, 1.0, mis.camera_vcm(cv[0], cv[3], prm),
+                 cv[1], 1e-7, _light_vertex(ei, s - 1, L))
+    return r[10]
 
 
 def kernel_light_trace(ei, prm, L):
@@ -773,7 +770,7 @@ def kernel_merge(ei, prm, L, C, j):
 
 
 def kernel_next_event(path, prm, pixel):
-    """camera_connect's next event at x_1 of camera path `pixel`: it picks the light and the
+    """camera_connect's next event (_next_event) at x_1 of camera path `pixel`: it picks the light and the
     point with its own random numbers, so the path's x_0 is replaced by that point.
     Returns (the new path, the kernel's weight) or None when that sample cannot be used."""
     sc, k = path.sc, path.k
@@ -798,17 +795,11 @@ def kernel_next_event(path, prm, pixel):
     ei = EngineInputs(new)
     _, C, _ = engine_states(ei, prm)
     vcm, vc, _, plen = C[1]
-    sh = [np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros(1, np.int64)]
-    def at_pixel(x, dtype=np.float64):  # camera path state lives at the path's (pixel's) row
-        a = np.zeros((pixel + 1,) + np.shape(x), dtype)
-        a[pixel] = x
-        return a
-
-    camera_connect(0, 1, sc, prm, np.array([pixel], np.int64), at_pixel(-ei.c_wf[1]), at_pixel(np.ones(3)),
-                   at_pixel(vcm), at_pixel(vc), at_pixel(plen, np.int32), at_pixel(0, np.int64), at_pixel(x1),
-                   at_pixel(ei.c_n[1]), at_pixel(path.mat[1], np.int32), np.array([0, 1], np.int64), np.zeros(1),
-                   empty_vertices(prm.n_light), *sh)
-    return new, sh[4][0]
+    n, wf, m = ei.c_n[1], ei.c_wf[1], int(path.mat[1])
+    pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(sc.mats, m, float(np.dot(n, wf)))
+    r = _next_event(sc, prm, pixel, plen, *x1, *n, m, *wf, pd, pp, cont, 1.0, 1.0, 1.0,
+                    mis.camera_vcm(vcm, plen, prm), vc, 1e-7)
+    return new, r[10]
 
 
 # --------------------------------------------------------------------------------------------
@@ -928,7 +919,7 @@ def test_ppm_merges_once_with_weight_one(case, radius, n_light):
 @settings(max_examples=max(50, settings.default.max_examples // 4))
 @given(paths, betas, radii, light_counts, st.sampled_from(SUBSETS))
 def test_the_kernels_technique_functions_give_the_oracle_weights(case, beta, radius, n_light, subset):
-    """_connect, _connect_to_camera, _merge and camera_connect (next event), called on the
+    """_connect, _connect_to_camera, _merge and _next_event, called on the
     sub-path states, return the oracle's weights: the harness's transcription is faithful."""
     path = random_path(*case)
     pixel = case[2] % (W * H)

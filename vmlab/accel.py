@@ -1,10 +1,10 @@
 """Ray queries: the only module that knows how intersection is done.
 
-Triangles go to Embree: by default called directly from numba kernels, so both cores
-trace (embree.py), or through embreex's single-threaded batched `run` (backend
-"embreex", kept as a cross-check). Analytic spheres are intersected in float64 in the
-same kernels, the closest hit winning. Callers pass structure-of-arrays rays and get
-arrays back.
+Triangles go to Embree, called directly from numba kernels on every thread (embree.py);
+analytic spheres are intersected in float64 in the same loops, the closest hit winning.
+Two forms: batched queries over queued rays (`Accel.intersect`, `Accel.occluded`), and
+`occluded_one`, an occlusion query a stage kernel makes itself where the shadow ray is
+built (on a ray row of its own, `Accel.ray_rows`).
 
 Self-intersection: spawned rays start offset along the geometric normal by
 `OFFSET_REL` times the largest coordinate magnitude of the primitive they leave,
@@ -12,7 +12,6 @@ which bounds the float32 rounding error of Embree's vertices and the ray origin
 (pbrt-v4, Sec. 6.8.6 uses the same reasoning with tighter bounds).
 """
 import math
-import os
 import threading
 import time
 
@@ -20,44 +19,28 @@ import numba as nb
 import numpy as np
 
 from . import embree
-from .errors import VmlabError
 from .parallel import parallel_for
 
 OFFSET_REL = 2.0 ** -16
 NO_HIT = -1
-BACKENDS = ("direct", "embreex")
 
 
 class Accel:
     """Closest-hit and occlusion queries over a scene's triangles and spheres."""
 
-    def __init__(self, arrays, backend=None):
-        backend = backend or os.environ.get("VMLAB_EMBREE", "direct")
-        if backend not in BACKENDS:
-            raise VmlabError(f"VMLAB_EMBREE: unknown Embree backend {backend!r}; allowed: {', '.join(BACKENDS)}")
-        self.backend = backend
+    def __init__(self, arrays):
         self.n_tri = len(arrays.tri_v)
         self.sph = np.ascontiguousarray(arrays.sph)
-        self.embree = None  # embreex scene
-        self.scene = None  # direct: EmbreeScene (owns the RTCScene)
-        self._local = threading.local()  # Embree's ray rows, per Python thread (Dask workers may share an Accel)
-        if self.n_tri and backend == "direct":
-            from .embree import EmbreeScene
-
-            self.scene = EmbreeScene(arrays.tri_v)
-        elif self.n_tri:
-            from embreex import rtcore_scene
-            from embreex.mesh_construction import TriangleMesh
-
-            self.embree = rtcore_scene.EmbreeScene()
-            TriangleMesh(self.embree, np.ascontiguousarray(arrays.tri_v, dtype=np.float32))
+        self.scene = embree.EmbreeScene(arrays.tri_v) if self.n_tri else None  # owns the RTCScene
+        self.handle = self.scene.handle if self.scene is not None else 0  # what kernels take (0: no triangles)
+        self._local = threading.local()  # ray rows per Python thread (Dask workers may share an Accel)
         tri_scale = np.abs(arrays.tri_v).max(axis=(1, 2)) if self.n_tri else np.zeros(0)
         sph_scale = (np.abs(self.sph[:, :3]).max(axis=1) + self.sph[:, 3]) if len(self.sph) else np.zeros(0)
         self.prim_eps = np.concatenate([tri_scale, sph_scale]) * OFFSET_REL + 1e-30
         self.rays_traced = 0
-        self.seconds = 0.0  # wall time inside queries, spheres included (for profiling)
+        self.seconds = 0.0  # wall time inside the batched queries, spheres included (for profiling)
 
-    def _ray_buffer(self, n):
+    def ray_rows(self, n):
         """This thread's Embree ray rows (RTCRayHit structs), at least n; grown geometrically, reused."""
         rays = getattr(self._local, "rays", None)
         if rays is None or len(rays) < n:
@@ -77,19 +60,8 @@ class Accel:
         t0 = time.perf_counter()
         n = len(rows)
         self.rays_traced += n
-        if self.embree is None:
-            if n:
-                handle = self.scene.handle if self.scene is not None else 0
-                parallel_for(_closest, n, handle, self._ray_buffer(n), rows, o, d, self.sph, self.n_tri, t, prim, u, v)
-        elif n:
-            r = self.embree.run(o[rows].astype(np.float32), d[rows].astype(np.float32), output=1)
-            hit = r["primID"] >= 0
-            t[rows] = np.where(hit, r["tfar"], np.inf)
-            prim[rows] = np.where(hit, r["primID"], NO_HIT)
-            u[rows] = np.where(hit, r["u"], 0.0)
-            v[rows] = np.where(hit, r["v"], 0.0)
-            if len(self.sph):
-                parallel_for(_closest, n, 0, self._ray_buffer(0), rows, o, d, self.sph, self.n_tri, t, prim, u, v)
+        if n:
+            parallel_for(_closest, n, self.handle, self.ray_rows(n), rows, o, d, self.sph, self.n_tri, t, prim, u, v)
         self.seconds += time.perf_counter() - t0
 
     def occluded(self, o, d, tmax):
@@ -98,19 +70,9 @@ class Accel:
         t0 = time.perf_counter()
         n = len(o)
         occ = np.zeros(n, np.bool_)
-        if self.embree is None:
-            if n:
-                handle = self.scene.handle if self.scene is not None else 0
-                traced = parallel_for(_occluded, n, handle, self._ray_buffer(n), o, d, tmax, self.sph, occ)
-                self.rays_traced += sum(traced)
-        elif n:
-            q = np.flatnonzero(tmax > 0.0)
-            self.rays_traced += len(q)
-            r = self.embree.run(o[q].astype(np.float32), d[q].astype(np.float32),
-                                dists=np.minimum(tmax[q], 3e38).astype(np.float32), query="OCCLUDED")
-            occ[q] = r >= 0
-            if len(self.sph):
-                parallel_for(_occluded, n, 0, self._ray_buffer(0), o, d, tmax, self.sph, occ)
+        if n:
+            self.rays_traced += sum(parallel_for(_occluded, n, self.handle, self.ray_rows(n), o, d, tmax, self.sph,
+                                                 occ))
         self.seconds += time.perf_counter() - t0
         return occ
 
@@ -139,23 +101,36 @@ def _sphere_t(ox, oy, oz, dx, dy, dz, s, tmax):
 
 
 
+@nb.njit(cache=True, inline="always")
+def occluded_one(scene, rays, bits, address, slot, sph, ox, oy, oz, dx, dy, dz, tmax):
+    """True if something lies on o + s d, 0 < s < tmax: Embree's triangles (scene != 0) on ray
+    row `slot` (the caller's own), then the spheres. For stage kernels that trace their own
+    shadow rays; bits = rays.view(np.uint32) and address = rays.ctypes.data, taken once per
+    kernel call."""
+    if scene != 0:
+        embree.set_ray(rays, bits, slot, ox, oy, oz, dx, dy, dz, min(tmax, 3e38))
+        embree.occlude(scene, address, slot)
+        if rays[slot, 8] == -np.inf:  # Embree's mark of an occluded ray
+            return True
+    for s in range(sph.shape[0]):
+        if _sphere_t(ox, oy, oz, dx, dy, dz, sph[s], tmax) > 0.0:
+            return True
+    return False
+
+
 @nb.njit(cache=True, nogil=True)
 def _closest(lo, hi, scene, rays, rows, o, d, sph, n_tri, t, prim, u, v):
-    """Closest hits of rays rows[lo:hi]: Embree's triangles (scene != 0), then spheres in float64
-    (when scene == 0 and there are triangles, t and prim already hold embreex's answer)."""
+    """Closest hits of rays rows[lo:hi]: Embree's triangles (scene != 0), then spheres in float64."""
     bits = rays.view(np.uint32)
     address = rays.ctypes.data
     for k in range(lo, hi):
         i = rows[k]
+        t[i], prim[i], u[i], v[i] = np.inf, NO_HIT, 0.0, 0.0
         if scene != 0:
             embree.set_ray(rays, bits, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], np.inf)
             embree.intersect(scene, address, k)
             if bits[k, 18] != embree.INVALID:
                 t[i], prim[i], u[i], v[i] = rays[k, 8], bits[k, 17], rays[k, 15], rays[k, 16]
-            else:
-                t[i], prim[i], u[i], v[i] = np.inf, NO_HIT, 0.0, 0.0
-        elif n_tri == 0:
-            t[i], prim[i], u[i], v[i] = np.inf, NO_HIT, 0.0, 0.0
         for s in range(sph.shape[0]):
             ts = _sphere_t(o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], sph[s], t[i])
             if ts > 0.0:
@@ -165,23 +140,13 @@ def _closest(lo, hi, scene, rays, rows, o, d, sph, n_tri, t, prim, u, v):
 
 @nb.njit(cache=True, nogil=True)
 def _occluded(lo, hi, scene, rays, o, d, tmax, sph, occ):
-    """occ[i] |= something on the open segment (0, tmax[i]) for lo <= i < hi with tmax[i] > 0:
-    Embree's triangles (scene != 0), then spheres. Returns the number of rays traced."""
+    """occ[i] = occluded_one(ray i) for lo <= i < hi with tmax[i] > 0. Returns the rays traced."""
     bits = rays.view(np.uint32)
     address = rays.ctypes.data
     traced = 0
     for i in range(lo, hi):
-        if tmax[i] <= 0.0:
-            continue
-        traced += 1
-        if scene != 0 and not occ[i]:
-            embree.set_ray(rays, bits, i, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], min(tmax[i], 3e38))
-            embree.occlude(scene, address, i)
-            occ[i] = rays[i, 8] == -np.inf
-        if occ[i]:
-            continue
-        for s in range(sph.shape[0]):
-            if _sphere_t(o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], sph[s], tmax[i]) > 0.0:
-                occ[i] = True
-                break
+        if tmax[i] > 0.0:
+            traced += 1
+            occ[i] = occluded_one(scene, rays, bits, address, i, sph, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1],
+                                  d[i, 2], tmax[i])
     return traced

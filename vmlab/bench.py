@@ -78,7 +78,7 @@ def measure(scene, algorithm, resolution, iterations):
                 rays_per_second=rays / total, rays_per_iteration=rays / iterations,
                 share_queries=queries / total, share_kernels=max(0.0, kernels / total),
                 share_glue=max(0.0, 1 - (queries + kernels) / total), first_iteration_seconds=first,
-                light_vertices=r.light_vertices, embree=r.accel.backend,
+                light_vertices=r.light_vertices,
                 peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, threads=parallel.threads())
 
 

@@ -1,12 +1,10 @@
 """Stage 3 of an iteration: trace the camera sub-paths and evaluate every technique.
 
 Per bounce: one batch of closest-hit queries; `camera_hit` completes the MIS
-quantities at the new vertex, adds emission (s = 0) and counts the shadow rays the
-vertex needs; `camera_merge` adds merging (against the merge grid, no rays needed);
-`camera_connect` fills the shadow rays (next-event estimation, s = 1, and connections
-to the vertices of one light sub-path, s >= 2) at prefix-sum offsets; one batch of
-occlusion queries; `accumulate` adds the visible ones; `camera_scatter` samples the
-next ray.
+quantities at the new vertex and adds emission (s = 0); `camera_merge` adds merging
+(against the merge grid, no rays needed); `camera_connect` makes next-event estimation
+(s = 1) and the connections to the vertices of one light sub-path (s >= 2), tracing
+each shadow ray where it is made; `camera_scatter` samples the next ray.
 
 Camera path i is pixel i's, its state stays at row i, and every film write goes to that
 pixel only, so the prange loops over the active queue never write one pixel from two threads.
@@ -19,7 +17,7 @@ later ones for connections; the s = 1 term of an emission hit reuses it unmasked
 import numba as nb
 import numpy as np
 
-from ..accel import OFFSET_REL
+from ..accel import OFFSET_REL, occluded_one
 from ..kernels import bsdf, lights
 from ..kernels.camera import ray_pdf_w, primary_ray
 from ..kernels.sampling import EPS_COSINE
@@ -80,13 +78,12 @@ def _emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
 
 @nb.njit(cache=True, nogil=True)
 def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
-               lv, alive, vp, vn, vmat, mergeable, nshadow):
-    """Complete each active path's new vertex: MIS update, emission (s = 0), whether it can merge,
-    its shadow-ray count."""
+               alive, vp, vn, vmat, nonspecular):
+    """Complete each active path's new vertex: MIS update, emission (s = 0), and whether it can
+    merge and connect (non-specular)."""
     for k in range(lo, hi):
         i = p = active[k]  # a camera path is its pixel
-        nshadow[k] = 0
-        mergeable[k] = False
+        nonspecular[k] = False
         dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
         if prim[i] < 0:
             alive[i] = False
@@ -113,27 +110,18 @@ def camera_hit(lo, hi, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, p
         vmat[i] = m
         if bsdf.is_delta(sc.mats, m, nx * wfx + ny * wfy + nz * wfz):
             continue
-        if prm.en_merge > 0.0:
-            mergeable[k] = True
-            if prm.ppm:
-                alive[i] = False  # PPM merges at the first non-specular camera vertex only
-                continue
-        count = 1 if prm.en_nee > 0.0 else 0
-        if prm.en_conn > 0.0 and lv.path.shape[0] > 0:
-            lp = p % prm.n_light
-            for j in range(lv.start[lp], lv.start[lp + 1]):
-                if lv.plen[j] + 1 + plen[i] > prm.max_len:
-                    break  # a light path's vertices are stored in increasing length
-                count += 1
-        nshadow[k] = count
+        nonspecular[k] = True
+        if prm.ppm and prm.en_merge > 0.0:
+            alive[i] = False  # PPM merges at the first non-specular camera vertex only
 
 
 @nb.njit(cache=True, nogil=True)
-def camera_merge(lo, hi, sc, prm, active, d, thr, vcm, vc, vm, plen, vp, vn, vmat, mergeable, film, layers, grid):
+def camera_merge(lo, hi, sc, prm, active, d, thr, vcm, vc, vm, plen, vp, vn, vmat, nonspecular, film, layers,
+                 grid):
     """Vertex merging at the active paths' non-specular vertices. A stage of its own, so that
     algorithms without merging neither run nor compile it."""
     for k in range(lo, hi):
-        if not mergeable[k]:
+        if not nonspecular[k]:
             continue
         i = p = active[k]
         _merge(sc, prm, p, i, vp[i, 0], vp[i, 1], vp[i, 2], vn[i, 0], vn[i, 1], vn[i, 2], vmat[i], -d[i, 0], -d[i, 1],
@@ -173,15 +161,19 @@ def _merge(sc, prm, p, i, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, thr, vcm, vc
 
 
 @nb.njit(cache=True, nogil=True)
-def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn, vmat, offsets, prim_eps, lv,
-                   sh_o, sh_d, sh_t, sh_c, sh_w, sh_col):
-    """Fill the shadow rays of next-event estimation (s = 1) and connections (s >= 2) at offsets[k]:
-    rows left without a ray get sh_t = 0 (never traced) and sh_w = 0."""
+def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nonspecular, prim_eps, lv,
+                   scene, rays, sph, film, layers):
+    """Next-event estimation (s = 1) and connections to the vertices of one light sub-path
+    (s >= 2) at each active path's non-specular vertex. Each shadow ray is traced where it
+    is made (accel.occluded_one on the row's own ray slot k) and, if clear, added to the
+    path's pixel. Returns the number of shadow rays traced."""
+    bits = rays.view(np.uint32)
+    address = rays.ctypes.data
+    traced = 0
     for k in range(lo, hi):
-        if offsets[k] == offsets[k + 1]:
+        if not nonspecular[k]:
             continue
         i = p = active[k]
-        j = offsets[k]
         m = vmat[i]
         px, py, pz = vp[i, 0], vp[i, 1], vp[i, 2]
         nx, ny, nz = vn[i, 0], vn[i, 1], vn[i, 2]
@@ -190,60 +182,71 @@ def camera_connect(lo, hi, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn,
         pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(sc.mats, m, nx * wfx + ny * wfy + nz * wfz)
         vcm_m = camera_vcm(vcm[i], plen[i], prm)
         if prm.en_nee > 0.0:
-            sh_t[j] = 0.0  # no ray unless filled below
-            sh_w[j] = 0.0
-            sh_col[j] = 1
-            base = DIMS_PER_VERTEX * plen[i]
-            l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, p, base))
-            pick = sc.light_pmf[l]
-            er, eg, eb, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = lights.illuminate(
-                sc.lights, sc.bounds, l, px, py, pz, rand(prm.seed, prm.iteration, p, base + 1),
-                rand(prm.seed, prm.iteration, p, base + 2))
-            if er != 0.0 or eg != 0.0 or eb != 0.0:
-                fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(sc.mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
-                                                                       lx, ly, lz)
-                if fr != 0.0 or fg != 0.0 or fb != 0.0:
-                    pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
-                    pdf_r *= cont
-                    w = w_next_event(vcm_m, vc[i], pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to, pdf_w, cos_l, prm)
-                    g = w * cos_to / (pick * pdf_w)
-                    ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, lx, ly, lz)
-                    sh_o[j, 0], sh_o[j, 1], sh_o[j, 2] = ox, oy, oz
-                    sh_d[j, 0], sh_d[j, 1], sh_d[j, 2] = lx, ly, lz
-                    # stop short of the light's surface by the spawn offset's relative margin
-                    sh_t[j] = dist * (1.0 - OFFSET_REL) if dist < INF else INF
-                    sh_c[j, 0] = g * er * fr * thr[i, 0]
-                    sh_c[j, 1] = g * eg * fg * thr[i, 1]
-                    sh_c[j, 2] = g * eb * fb * thr[i, 2]
-                    sh_w[j] = w
-                    sh_col[j] = 1
-            j += 1
-        if j == offsets[k + 1]:
+            ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = _next_event(
+                sc, prm, p, plen[i], px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, thr[i, 0], thr[i, 1],
+                thr[i, 2], vcm_m, vc[i], eps)
+            if w > 0.0:
+                traced += 1
+                if not occluded_one(scene, rays, bits, address, k, sph, ox, oy, oz, dx, dy, dz, tmax):
+                    _add(film, layers, prm, p, plen[i] + 1, 1, w, cr, cg, cb)
+        if prm.en_conn == 0.0 or lv.path.shape[0] == 0:
             continue
         lp = p % prm.n_light
-        for q in range(lv.start[lp], lv.start[lp] + (offsets[k + 1] - j)):
-            sh_t[j] = 0.0
-            sh_w[j] = 0.0
-            sh_col[j] = lv.plen[q] + 1  # s = light vertices incl. the one on the light
-            _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, thr, vcm_m, vc[i], eps,
-                     lv, prim_eps, sh_o, sh_d, sh_t, sh_c, sh_w)
-            j += 1
+        for q in range(lv.start[lp], lv.start[lp + 1]):
+            if lv.plen[q] + 1 + plen[i] > prm.max_len:
+                break  # a light path's vertices are stored in increasing length
+            ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = _connect(
+                sc, prm, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, thr[i, 0], thr[i, 1], thr[i, 2],
+                vcm_m, vc[i], eps, lv)
+            if w > 0.0:
+                traced += 1
+                if not occluded_one(scene, rays, bits, address, k, sph, ox, oy, oz, dx, dy, dz, tmax):
+                    s = lv.plen[q] + 1  # light vertices incl. the one on the light
+                    _add(film, layers, prm, p, s + plen[i], s, w, cr, cg, cb)
+    return traced
 
 
 @nb.njit(cache=True, inline="always")
-def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, thr, vcm_m, vc, eps, lv,
-             prim_eps, sh_o, sh_d, sh_t, sh_c, sh_w):
-    """Connect camera vertex i to light vertex q: tech. rep. (40)-(41)."""
+def _next_event(sc, prm, p, plen, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, tr, tg, tb, vcm_m, vc,
+                eps):
+    """Next-event estimation at camera vertex p's x (plen segments from the camera): tech. rep.
+    (44)-(45). Returns the shadow ray (origin, direction, tmax), its contribution and weight
+    (weight 0: no ray)."""
+    base = DIMS_PER_VERTEX * plen
+    l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, p, base))
+    pick = sc.light_pmf[l]
+    er, eg, eb, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = lights.illuminate(
+        sc.lights, sc.bounds, l, px, py, pz, rand(prm.seed, prm.iteration, p, base + 1),
+        rand(prm.seed, prm.iteration, p, base + 2))
+    if er == 0.0 and eg == 0.0 and eb == 0.0:
+        return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
+    fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(sc.mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, lx, ly, lz)
+    if fr == 0.0 and fg == 0.0 and fb == 0.0:
+        return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
+    pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
+    pdf_r *= cont
+    w = w_next_event(vcm_m, vc, pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to, pdf_w, cos_l, prm)
+    g = w * cos_to / (pick * pdf_w)
+    ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, lx, ly, lz)
+    # stop short of the light's surface by the spawn offset's relative margin
+    tmax = dist * (1.0 - OFFSET_REL) if dist < INF else INF
+    return ox, oy, oz, lx, ly, lz, tmax, g * er * fr * tr, g * eg * fg * tg, g * eb * fb * tb, w
+
+
+@nb.njit(cache=True, inline="always")
+def _connect(sc, prm, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp, cont, tr, tg, tb, vcm_m, vc, eps, lv):
+    """Connect the camera vertex x to light vertex q: tech. rep. (40)-(41). Returns the shadow
+    ray (origin, direction, tmax), its contribution and weight (weight 0: no ray)."""
     dx, dy, dz = lv.pos[q, 0] - px, lv.pos[q, 1] - py, lv.pos[q, 2] - pz
     dist2 = dx * dx + dy * dy + dz * dz
     dist = np.sqrt(dist2)
     if dist == 0.0:
-        return
+        return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate_lobes(sc.mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, dx, dy,
                                                               dz)
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
-        return
+        return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     cpdf_f *= cont
     cpdf_r *= cont
     lm = lv.mat[q]
@@ -251,7 +254,7 @@ def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp,
     lwx, lwy, lwz = lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2]
     gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate(sc.mats, lm, lnx, lny, lnz, lwx, lwy, lwz, -dx, -dy, -dz)
     if gr == 0.0 and gg == 0.0 and gb == 0.0:
-        return
+        return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     lcont = bsdf.continuation(sc.mats, lm, lnx, lny, lnz, lwx, lwy, lwz)
     lpdf_f *= lcont
     lpdf_r *= lcont
@@ -259,31 +262,13 @@ def _connect(sc, prm, i, j, q, px, py, pz, nx, ny, nz, m, wfx, wfy, wfz, pd, pp,
     cpdf_a = cpdf_f * cos_l / dist2
     lpdf_a = lpdf_f * cos_cam / dist2
     w = w_connect(lv.vcm[q], lv.vc[q], lpdf_r, cpdf_a, vcm_m, vc, cpdf_r, lpdf_a, prm)
-    k = w * geom
+    g = w * geom
     ox, oy, oz = offset(px, py, pz, nx, ny, nz, eps, dx, dy, dz)
     # end just before the light vertex, offset to the side the connection arrives from
-    qeps = eps
-    tx, ty, tz = offset(lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2], lnx, lny, lnz, qeps, -dx, -dy, -dz)
-    ex, ey, ez = tx - ox, ty - oy, tz - oz
-    sh_o[j, 0], sh_o[j, 1], sh_o[j, 2] = ox, oy, oz
-    sh_d[j, 0], sh_d[j, 1], sh_d[j, 2] = dx, dy, dz
-    sh_t[j] = ex * dx + ey * dy + ez * dz
-    sh_c[j, 0] = k * fr * gr * thr[i, 0] * lv.thr[q, 0]
-    sh_c[j, 1] = k * fg * gg * thr[i, 1] * lv.thr[q, 1]
-    sh_c[j, 2] = k * fb * gb * thr[i, 2] * lv.thr[q, 2]
-    sh_w[j] = w
-
-
-@nb.njit(cache=True, nogil=True)
-def accumulate(lo, hi, prm, active, plen, offsets, occluded, sh_c, sh_w, sh_col, film, layers):
-    """Add the unoccluded shadow-ray contributions of each camera path to its own pixel."""
-    for k in range(lo, hi):
-        p = active[k]
-        t = plen[p] + 1  # camera vertices incl. the camera
-        for j in range(offsets[k], offsets[k + 1]):
-            if sh_w[j] > 0.0 and not occluded[j]:
-                s = sh_col[j]
-                _add(film, layers, prm, p, s + t - 1, s, sh_w[j], sh_c[j, 0], sh_c[j, 1], sh_c[j, 2])
+    tx, ty, tz = offset(lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2], lnx, lny, lnz, eps, -dx, -dy, -dz)
+    tmax = (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz
+    return (ox, oy, oz, dx, dy, dz, tmax, g * fr * gr * tr * lv.thr[q, 0], g * fg * gg * tg * lv.thr[q, 1],
+            g * fb * gb * tb * lv.thr[q, 2], w)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -344,22 +329,16 @@ def trace_camera_paths(accel, sc, cam, prm, film, layers, lv, grid):
         m = len(active)
         accel.intersect(o, d, active, t, prim, u, v)
         alive[active] = True
-        nshadow, mergeable = np.empty(m, np.int64), np.empty(m, np.bool_)
+        nonspecular = np.empty(m, np.bool_)
         parallel_for(camera_hit, m, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, t, prim, u, v, film, layers,
-                     lv, alive, vp, vn, vmat, mergeable, nshadow)
+                     alive, vp, vn, vmat, nonspecular)
         if prm.en_merge > 0:
-            parallel_for(camera_merge, m, sc, prm, active, d, thr, vcm, vc, vm, plen, vp, vn, vmat, mergeable, film,
+            parallel_for(camera_merge, m, sc, prm, active, d, thr, vcm, vc, vm, plen, vp, vn, vmat, nonspecular, film,
                          layers, grid)
-        offsets = np.zeros(m + 1, np.int64)
-        np.cumsum(nshadow, out=offsets[1:])
-        total = int(offsets[-1])
-        if total:
-            sh_o, sh_d, sh_t = np.empty((total, 3)), np.empty((total, 3)), np.empty(total)
-            sh_c, sh_w, sh_col = np.empty((total, 3)), np.empty(total), np.empty(total, np.int64)
-            parallel_for(camera_connect, m, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn, vmat, offsets,
-                         accel.prim_eps, lv, sh_o, sh_d, sh_t, sh_c, sh_w, sh_col)
-            occ = accel.occluded(sh_o, sh_d, sh_t)
-            parallel_for(accumulate, m, prm, active, plen, offsets, occ, sh_c, sh_w, sh_col, film, layers)
+        if prm.en_nee > 0 or prm.en_conn > 0:
+            accel.rays_traced += sum(parallel_for(
+                camera_connect, m, sc, prm, active, d, thr, vcm, vc, plen, prim, vp, vn, vmat, nonspecular,
+                accel.prim_eps, lv, accel.handle, accel.ray_rows(m), accel.sph, film, layers))
         parallel_for(camera_scatter, m, sc, prm, active, o, d, thr, vcm, vc, vm, spec, plen, alive, vp, vn, vmat,
                      prim, accel.prim_eps)
         active = active[alive[active]]
