@@ -1,11 +1,12 @@
 """`vmlab bench`: seconds per iteration, ray rate, where the time goes, compile time, peak memory.
 
 Each (scene, resolution, algorithm) runs in its own subprocess so peak memory (ru_maxrss)
-belongs to that configuration alone. Wall time is split three ways: ray queries (the
-kernels that call Embree, with the float64 sphere tests of the same rays), the other
-stage kernels (vmlab.parallel times each), and glue: the rest (Python, numpy queue
+belongs to that configuration alone. Wall time is split three ways: batched ray queries
+(Accel's closest-hit and occlusion kernels, with the float64 sphere tests of the same
+rays), the other stage kernels (vmlab.parallel times each; camera_connect's shadow rays
+are traced inside it, so they count here), and glue: the rest (Python, numpy queue
 updates, allocation, and the serial kernels: light-tracing splats, merge-grid build,
-vertex sort).
+vertex sort). Rays per second counts every ray, wherever it was traced.
 The reference column is SmallVCM (C++, OpenMP on 2 cores) on this machine, quoted
 from the performance issue; vmlab / reference below 1 is faster.
 """
