@@ -151,40 +151,73 @@ def host_info():
 # ----------------------------------------------------------------------------------------------
 # the lock
 
-class RunLock:
-    """An exclusive lock file in the run folder; a lock left by a dead process on this host is taken over."""
+class LockFile:
+    """An O_EXCL lock file holding its owner's pid, host and start time; a lock left by a dead
+    process on this host is stale and taken over."""
 
-    def __init__(self, run_dir):
-        self.path = os.path.join(run_dir, ".lock")
+    def __init__(self, path):
+        self.path = path
         self.held = False
+        self.holder = {}  # the owner's record when acquire() failed
 
-    def __enter__(self):
+    def acquire(self):
+        """True if this process now holds the lock; False (holder set) if another live one does."""
         me = dict(pid=os.getpid(), host=socket.gethostname(), since=now())
         for _ in range(2):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
             except FileExistsError:
-                other = read_json(self.path, default={}) if os.path.getsize(self.path) else {}
-                if other.get("host") == me["host"] and not _alive(other.get("pid")):
-                    os.remove(self.path)  # stale: its process is gone
+                self.holder = _lock_holder(self.path)
+                if not self.holder or (self.holder.get("host") == me["host"] and not _alive(self.holder.get("pid"))):
+                    _remove(self.path)  # stale (its process is gone), or gone / half-written: try again
                     continue
-                raise VmlabError(f"{os.path.dirname(self.path)}: run folder is in use by process "
-                                 f"{other.get('pid')} on {other.get('host')} since {other.get('since')} "
-                                 f"(delete {self.path} if that process is gone)")
+                return False
             with os.fdopen(fd, "w") as f:
                 json.dump(me, f)
             self.held = True
+            return True
+        return False
+
+    def release(self):
+        if self.held:
+            _remove(self.path)
+            self.held = False
+
+
+class RunLock:
+    """An exclusive lock on a run folder (its `.lock` file), for `with`."""
+
+    def __init__(self, run_dir):
+        self.lock = LockFile(os.path.join(run_dir, ".lock"))
+
+    def __enter__(self):
+        if self.lock.acquire():
             return self
-        raise VmlabError(f"{self.path}: cannot take the run lock")
+        other = self.lock.holder
+        if other:
+            raise VmlabError(f"{os.path.dirname(self.lock.path)}: run folder is in use by process "
+                             f"{other.get('pid')} on {other.get('host')} since {other.get('since')} "
+                             f"(delete {self.lock.path} if that process is gone)")
+        raise VmlabError(f"{self.lock.path}: cannot take the run lock")
 
     def __exit__(self, *exc):
-        if self.held:
-            try:
-                os.remove(self.path)
-            except FileNotFoundError:
-                pass
-            self.held = False
+        self.lock.release()
         return False
+
+
+def _lock_holder(path):
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}
+
+
+def _remove(path):
+    try:
+        os.remove(path)
+    except FileNotFoundError:
+        pass
 
 
 def _alive(pid):

@@ -15,7 +15,6 @@ import hashlib
 import json
 import os
 import shutil
-import socket
 import time
 
 import numpy as np
@@ -100,46 +99,6 @@ def load_reference_exr(path, resolution=None, what="reference", noise_floor=None
     variance = layers.get("variance")
     return Reference(image, variance, source=os.path.abspath(path), key=meta.get("reference_key"),
                      noise_floor=noise_floor, meta=meta)
-
-
-class _ChunkLock:
-    """An O_EXCL lock file for one reference chunk; a lock of a dead process on this host is stale."""
-
-    def __init__(self, path):
-        self.path = path
-        self.held = False
-
-    def acquire(self):
-        me = dict(pid=os.getpid(), host=socket.gethostname())
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                try:
-                    with open(self.path, encoding="utf-8") as f:
-                        other = json.load(f)
-                except (OSError, ValueError):
-                    other = {}
-                if other.get("host") == me["host"] and not records._alive(other.get("pid")):
-                    try:
-                        os.remove(self.path)
-                    except FileNotFoundError:
-                        pass
-                    continue
-                return False
-            with os.fdopen(fd, "w") as f:
-                json.dump(me, f)
-            self.held = True
-            return True
-        return False
-
-    def release(self):
-        if self.held:
-            try:
-                os.remove(self.path)
-            except FileNotFoundError:
-                pass
-            self.held = False
 
 
 def _cached(exr, key, cfg):
@@ -234,7 +193,7 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
                         bar.update(size)
                     continue
                 # another experiment rendering the same reference holds this chunk: do the others first
-                lock = _ChunkLock(chunk_path + ".lock")
+                lock = records.LockFile(chunk_path + ".lock")
                 try:
                     got = lock.acquire()
                 except FileNotFoundError:           # the partial folder is gone: finished elsewhere
