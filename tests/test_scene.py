@@ -34,7 +34,6 @@ def test_reference_facts(name):
     assert cam["fov"] == 45.0
     assert np.allclose(cam["forward"], np.array([0.00688625, 0.998505, -0.0542161]) /
                        np.linalg.norm([0.00688625, 0.998505, -0.0542161]), rtol=0, atol=1e-15)
-    names = s.material_names
     mats = a.mats
     glossy = "glossy" in name
     floor_mat = mats[a.tri_mat[np.all(np.isclose(a.tri_v[:, :, 2], -1.28002), axis=1)]]

@@ -1,6 +1,4 @@
 """The public rendering API: `Renderer` (incremental, chunkable) and `render` (one call)."""
-import math
-import time
 
 import numpy as np
 
