@@ -163,7 +163,7 @@ def direction_at(n, theta_deg, azimuth_deg=0.0):
 
 
 def material_row(kd=0.0, ks=0.0, exponent=0.0, km=0.0, ior=-1.0):
-    """A material row laid out as vmlab/scene/format.py builds it."""
+    """A material row laid out as vmlab/scene/materials.py builds it."""
     row = np.zeros(MATERIAL_WIDTH)
     row[M_KD:M_KD + 3], row[M_KS:M_KS + 3], row[M_EXP] = kd, ks, exponent
     row[M_KM:M_KM + 3], row[M_IOR] = km, ior
