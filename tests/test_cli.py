@@ -40,7 +40,7 @@ def test_technique_layers_exr_and_figure(tmp_path):
 
 @pytest.mark.parametrize("args, needle", [
     (["--scene", "no-such-scene"], "unknown scene 'no-such-scene'; built-in scenes: cbox"),
-    (["--algorithm", "mlt"], "--algorithm: unknown algorithm 'mlt'; allowed: el, pt, lt, ppm, bpm, bpt, vcm"),
+    (["--algorithm", "mlt"], "--algorithm: unknown algorithm 'mlt'; allowed: el, pt, lt, ppm, sppm, bpm, bpt, vcm"),
     (["--iterations", "0"], "--iterations: expected a positive integer, got 0"),
     (["--iterations", "-3"], "--iterations: expected a positive integer"),
     (["--time", "0"], "--time: expected a positive number"),

@@ -50,7 +50,7 @@ def test_minimal_config_defaults(tmp_path):
 @pytest.mark.parametrize("snippet, key, words", [
     ('[[methods]]\nalgorithm = "vcm"\ncolour = 3\n', "methods[1].colour", "unknown key"),
     ('[[methods]]\nalgorithm = "pt"\nalhpa = 0.5\n', "methods[1].alhpa", "unknown key"),
-    ('[[methods]]\nalgorithm = "vmc"\n', "methods[1].algorithm", "allowed: el, pt, lt, ppm, bpm, bpt, vcm"),
+    ('[[methods]]\nalgorithm = "vmc"\n', "methods[1].algorithm", "allowed: el, pt, lt, ppm, sppm, bpm, bpt, vcm"),
     ('[[methods]]\nname = "x"\n', "methods[1].algorithm", "missing required key"),
     ('[[methods]]\nalgorithm = "ppm"\nalpha = 1.5\n', "methods[1].alpha", "<= 1"),
     ('[[methods]]\nalgorithm = "ppm"\nalpha = [0.5, 0.0]\n', "methods[1].alpha[1]", "> 0"),
@@ -180,17 +180,17 @@ def test_method_facts_follow_the_engine_technique_sets(tmp_path):
     from vmlab.exp.fit import theory
 
     methods = [("ppm", None), ("bpm", None), ("vcm", None), ("bpt", None), ("vcm", ["merge"]),
-               ("vcm", ["conn", "nee"]), ("bpm", ["merge"]), ("lt", None)]
+               ("vcm", ["conn", "nee"]), ("bpm", ["merge"]), ("lt", None), ("sppm", None)]
     text = BASE.replace('[[methods]]\nalgorithm = "pt"\n', "".join(
         f'[[methods]]\nname = "m{i}"\nalgorithm = "{a}"\n' + (f"techniques = {t!r}\n".replace("'", '"') if t else "")
         for i, (a, t) in enumerate(methods)))
     cfg = load(tmp_path, text)
-    assert [m.uses_merging for m in cfg.methods] == [True, True, True, False, True, False, True, False]
-    assert [m.merging_only for m in cfg.methods] == [True, True, False, False, True, False, True, False]
+    assert [m.uses_merging for m in cfg.methods] == [True, True, True, False, True, False, True, False, True]
+    assert [m.merging_only for m in cfg.methods] == [True, True, False, False, True, False, True, False, True]
     slopes = [theory(m.settings).get("theory_slope") for m in cfg.methods]
     kz = -min(0.75, 2 * (1 - 0.75))
-    assert slopes == [kz, kz, None, -1.0, kz, -1.0, kz, -1.0]
-    assert tuple(ALGORITHMS) == ("el", "pt", "lt", "ppm", "bpm", "bpt", "vcm")
+    assert slopes == [kz, kz, None, -1.0, kz, -1.0, kz, -1.0, kz]
+    assert tuple(ALGORITHMS) == ("el", "pt", "lt", "ppm", "sppm", "bpm", "bpt", "vcm")
 
 
 def test_shipped_configs_are_valid():

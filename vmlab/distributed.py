@@ -13,6 +13,7 @@ it for later chunks (render.cached_renderer); kernels load from the on-disk numb
 import os
 import time
 
+from .engine import sequential
 from .errors import VmlabError
 from .film import Film
 from .validate import positive_int, scheduler_address
@@ -89,6 +90,9 @@ def render_distributed(client, settings, first, count, chunk=None, progress=Fals
     from .render import Renderer
 
     positive_int(chunk, "--chunk")
+    if sequential(settings.algorithm):
+        raise VmlabError(f"--executor dask: {settings.algorithm} renders its iterations in order (each depends on "
+                         "the ones before), so they cannot run as chunks on several workers; use --executor local")
     if chunk is None:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         chunk = max(1, count // (4 * n_workers))

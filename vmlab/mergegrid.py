@@ -125,6 +125,13 @@ def gather_within(grid, px, py, pz, found):
     """The range query: rows q of grid.data within r of p (|data[q, :3] - p|^2 <= r^2), written
     to found[0 .. n - 1] in bucket order; returns n. If n > len(found), found was too small and
     holds only its first len(found) rows: call again with at least n."""
+    return gather_within_radius(grid, px, py, pz, grid.radius2, found)
+
+
+@nb.njit(cache=True, inline="always")
+def gather_within_radius(grid, px, py, pz, radius2, found):
+    """gather_within for a query radius of its own, sqrt(radius2) <= the grid's r (stochastic
+    progressive photon mapping's per-pixel radii)."""
     n = 0
     buckets = query_buckets(grid, px, py, pz)
     for c in range(8):
@@ -133,7 +140,7 @@ def gather_within(grid, px, py, pz, found):
             continue
         for q in range(grid.start[b], grid.start[b + 1]):
             dx, dy, dz = grid.data[q, 0] - px, grid.data[q, 1] - py, grid.data[q, 2] - pz
-            if dx * dx + dy * dy + dz * dz <= grid.radius2:
+            if dx * dx + dy * dy + dz * dz <= radius2:
                 if n < found.shape[0]:
                     found[n] = q
                 n += 1

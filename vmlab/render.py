@@ -9,7 +9,7 @@ import numpy as np
 from . import _warmup, resources
 from ._version import __version__
 from .accel import Accel
-from .engine import ALGORITHMS, FilmArrays, integrator, layer_names, make_params, radius_at
+from .engine import ALGORITHMS, FilmArrays, integrator, layer_names, make_params, radius_at, sequential
 from .errors import VmlabError
 from .film import Film
 from .kernels.camera import camera_array
@@ -41,8 +41,8 @@ class Renderer:
             raise VmlabError(f"{self.scene.source}: the scene emits no light")
         self.settings = settings
         self.techniques, self.ppm, self.light_only = settings.enabled
-        self._iterate = integrator(settings.algorithm)
         self.r1 = settings.radius if settings.radius is not None else settings.radius_factor * float(self.scene.bounds[3])
+        self._iterate = self._integrator()
         self.layer_names = layer_names(settings.technique_layers)
         light, stores, camera = resources.light_load(settings.algorithm, self.techniques, settings.n_light)
         resources.check_memory(self.width, self.height, light, len(self.layer_names), stores, camera,
@@ -69,6 +69,15 @@ class Renderer:
     def iterations(self):
         return self.film.iterations
 
+    def _integrator(self):
+        """The algorithm's iteration function; a sequential one (sppm) is an object holding this render's state."""
+        return integrator(self.algorithm, self.width * self.height, self.r1, self.alpha)
+
+    @property
+    def sequential_state(self):
+        """A sequential algorithm's state (engine/sppm.py Sppm: snapshot(), restore()), or None."""
+        return self._iterate if sequential(self.algorithm) else None
+
     def radius(self, iteration):
         return radius_at(iteration, self.r1, self.alpha, self.schedule)
 
@@ -83,10 +92,13 @@ class Renderer:
         r.settings = self.settings.replace(seed=seed)
         r.film = Film(self.width, self.height, self.layer_names)
         r.elapsed, r.light_vertices = 0.0, 0
+        r._iterate = r._integrator()
         return r
 
     def render_chunk(self, first, count):
-        """A Film holding the sums of iterations first .. first + count - 1 (pure: same input, same film)."""
+        """A Film holding the sums of iterations first .. first + count - 1 (pure: same input, same film).
+        A sequential algorithm (sppm) is not pure: it renders the iterations that follow the ones it
+        has rendered, and its film's increments add up to its running estimate."""
         film = Film(self.width, self.height, self.layer_names)
         _warmup.ensure(self.settings)
         if not self.layer_names:  # sums only: the kernels add straight into the film

@@ -82,6 +82,9 @@ class RenderSettings:
             raise VmlabError(f"--techniques-max-length: expected a non-negative integer, got {self.technique_layers!r}")
         if self.technique_layers > MAX_TECHNIQUE_LAYERS:
             raise VmlabError(f"--techniques-max-length: at most {MAX_TECHNIQUE_LAYERS} (each length k adds 2k layers)")
+        if ALGORITHMS[self.algorithm].get("sequential") and self.technique_layers:
+            raise VmlabError(f"--techniques-max-length: {self.algorithm} has no per-technique layers (its pixels "
+                             "are photon-density estimates accumulated over iterations); use ppm for them")
         for k in ("seed", "max_length", "technique_layers"):
             set_(k, int(getattr(self, k)))
         if self.light_paths is not None:

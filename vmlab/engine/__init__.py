@@ -12,6 +12,7 @@ from .lightpass import build_merge_grid, trace_light_paths
 from .params import (ALGORITHMS, SCHEDULES, TECHNIQUES, make_params, merges, merging_only, radius_at,
                      resolve_techniques)
 from ..mergegrid import empty_grid
+from .sppm import Sppm
 from .state import MERGE_RECORD, FilmArrays, light_vertices
 
 
@@ -34,12 +35,22 @@ def eye_light(accel, sc, cam, prm, film):
     return 0
 
 
-INTEGRATORS = {"bidirectional": bidirectional, "light_tracing": light_tracing, "eye_light": eye_light}
+INTEGRATORS = {"bidirectional": bidirectional, "light_tracing": light_tracing, "eye_light": eye_light, "sppm": Sppm}
 
 
-def integrator(algorithm):
-    """The iteration function of an algorithm: f(accel, sc, cam, prm, film) -> light vertices stored."""
-    return INTEGRATORS[ALGORITHMS[algorithm]["integrator"]]
+def integrator(algorithm, n_pixels=None, r1=None, alpha=None):
+    """The iteration function of an algorithm: f(accel, sc, cam, prm, film) -> light vertices stored.
+    A sequential algorithm (ALGORITHMS[...]["sequential"], e.g. sppm) gets an integrator object
+    of its own that holds the render's state: n_pixels, r1 and alpha set it up."""
+    make = INTEGRATORS[ALGORITHMS[algorithm]["integrator"]]
+    if ALGORITHMS[algorithm].get("sequential"):
+        return make(n_pixels, r1, alpha)
+    return make
+
+
+def sequential(algorithm):
+    """Does iteration i of the algorithm depend on iterations 1 .. i - 1 (so no chunk can run elsewhere)?"""
+    return bool(ALGORITHMS[algorithm].get("sequential"))
 
 
 def compile_kernels(light=True, camera=True):
@@ -76,4 +87,5 @@ def compiled():
 
 
 __all__ = ["ALGORITHMS", "INTEGRATORS", "SCHEDULES", "TECHNIQUES", "FilmArrays", "compile_kernels", "compiled",
-           "integrator", "layer_names", "make_params", "merges", "merging_only", "radius_at", "resolve_techniques"]
+           "integrator", "layer_names", "make_params", "merges", "merging_only", "radius_at", "resolve_techniques",
+           "sequential"]

@@ -281,11 +281,12 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q):
             g * fg * gg * ps.thr[p, 1] * lv.thr[q, 1], g * fb * gb * ps.thr[p, 2] * lv.thr[q, 2], w)
 
 
-def trace_camera_paths(accel, sc, cam, prm, film, lv, grid):
+def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None):
     """Trace one camera sub-path per pixel and add every technique's contributions to the film.
 
     Wavefront with a queue of active paths (pbrt-v4 style): path state lives in a PathState
-    indexed by pixel and stays in place; each bounce the queue keeps the paths still alive."""
+    indexed by pixel and stays in place; each bounce the queue keeps the paths still alive.
+    sppm: an SppmState (engine/sppm.py) whose visible points gather instead of merging."""
     n = prm.n_pixels
     ps = path_state(n)
     parallel_for(camera_generate, n, cam, prm, ps)
@@ -295,7 +296,11 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid):
         accel.trace(active, ps)
         ps.alive[active] = True
         parallel_for(camera_hit, m, sc, prm, active, ps, film)
-        if prm.en_merge > 0:
+        if prm.en_merge > 0 and sppm is not None:
+            from .sppm import gather  # sppm.py builds on this module
+
+            parallel_for(gather, m, sc, prm, active, ps, sppm, grid)
+        elif prm.en_merge > 0:
             parallel_for(camera_merge, m, sc, prm, active, ps, film, grid)
         if prm.en_nee > 0 or prm.en_conn > 0:
             parallel_for(camera_connect, m, sc, prm, accel.query(m), active, ps, lv, film)

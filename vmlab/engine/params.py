@@ -32,6 +32,9 @@ ALGORITHMS = {
                            "(as SmallVCM: lights seen directly or through specular surfaces stay black)"),
     "ppm": dict(techniques=("merge",), ppm=True,
                 description="progressive photon mapping: merge at the first non-specular camera vertex, no MIS"),
+    "sppm": dict(techniques=("merge",), ppm=True, integrator="sppm", sequential=True,
+                 description="stochastic progressive photon mapping (Hachisuka and Jensen 2009): PPM with a radius "
+                             "and photon statistics per pixel; its iterations run in order"),
     "bpm": dict(techniques=("merge",), description="bidirectional photon mapping: merging at every camera vertex, MIS"),
     "bpt": dict(techniques=("s0", "nee", "conn", "lt"), description="bidirectional path tracing"),
     "vcm": dict(techniques=TECHNIQUES, description="vertex connection and merging"),
@@ -83,7 +86,7 @@ def resolve_techniques(algorithm, techniques=None):
     if not techniques:
         raise VmlabError(f"--techniques-enabled: the technique set is empty; choose from {', '.join(TECHNIQUES)}")
     if ppm and set(techniques) != {"merge"}:
-        raise VmlabError("--techniques-enabled: ppm is merging only; use bpm or vcm for other technique sets")
+        raise VmlabError(f"--techniques-enabled: {algorithm} is merging only; use bpm or vcm for other technique sets")
     if light_only and set(techniques) != {"lt"}:
         raise VmlabError("--techniques-enabled: lt is light tracing only; use bpt or vcm for other technique sets")
     return tuple(t for t in TECHNIQUES if t in techniques), ppm, light_only

@@ -1,0 +1,157 @@
+"""Stochastic progressive photon mapping (Hachisuka and Jensen 2009): per-pixel radii.
+
+An iteration is PPM's (light pass -> merge grid -> camera paths through specular bounces
+to their first non-specular vertex, the visible point), but the visible point of pixel p
+gathers the photons within its own radius R_p and, instead of adding a density estimate,
+accumulates the pixel's photon statistics. After the pass each pixel updates them
+(Hachisuka and Jensen 2009, Sec. 4, eqs. 6-9, with alpha the fraction of new photons kept):
+
+    N' = N + alpha M,   R'^2 = R^2 N' / (N + M),   tau' = (tau + Phi) R'^2 / R^2
+
+where M is the number of photons found this iteration and Phi the flux they bring (camera
+throughput x BSDF x photon throughput, summed). The radiance estimate after i iterations
+of n light paths each is L_p = tau_p / (pi R_p^2 n i), plus the emission that the camera
+paths saw directly or through specular chains (the film's mean, as in PPM).
+
+Unlike every other algorithm, iteration i depends on all earlier ones (the radii), so an
+SPPM render is sequential: `Sppm` holds the per-pixel state and refuses an iteration out
+of order. The film still holds a running sum whose mean is the estimate: after iteration i
+the update adds E_p(i) - E_p(i - 1) to pixel p's sum, with E_p(i) = i L_p(i) = tau_p /
+(pi R_p^2 n), so film.sum / i = emission mean + L_p(i) at every i, and chunks, checkpoints
+and `Film.merge` keep working.
+"""
+import math
+from collections import namedtuple
+
+import numba as nb
+import numpy as np
+
+from ..errors import VmlabError
+from ..kernels import bsdf
+from ..mergegrid import gather_within_radius
+from ..parallel import parallel_for, stage
+from .camerapass import lobes_at, trace_camera_paths
+from .lightpass import build_merge_grid, trace_light_paths
+from .state import R_PLEN, R_THR, R_WI
+
+SppmState = namedtuple("SppmState", [
+    "radius2",   # (n_pixels,) R_p^2
+    "photons",   # (n_pixels,) N_p, the accumulated (fractional) photon count
+    "tau",       # (n_pixels, 3) accumulated flux, unnormalised (divide by pi R^2 n i)
+    "found",     # (n_pixels,) M_p of the iteration being rendered
+    "flux",      # (n_pixels, 3) Phi_p of the iteration being rendered
+])
+
+
+def sppm_state(n_pixels, r1):
+    """Every pixel starts at radius r1 with no photons."""
+    return SppmState(radius2=np.full(n_pixels, float(r1) ** 2), photons=np.zeros(n_pixels),
+                     tau=np.zeros((n_pixels, 3)), found=np.zeros(n_pixels), flux=np.zeros((n_pixels, 3)))
+
+
+@nb.njit(cache=True, nogil=True)
+def gather(lo, hi, sc, prm, queue, ps, st, grid):
+    """The visible points among the active paths gather their photons (the camera pass's merge
+    stage for SPPM; it allocates the range query's row buffer, like camerapass.camera_merge)."""
+    found = np.empty(256, np.int64)
+    for k in range(lo, hi):
+        p = queue[k]
+        if ps.nonspec[p]:
+            n = gather_at(sc, prm, ps, p, st, grid, found)
+            if n > found.shape[0]:
+                found = np.empty(2 * n, np.int64)
+                gather_at(sc, prm, ps, p, st, grid, found)
+
+
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def gather_at(sc, prm, ps, p, st, grid, found):
+    """Add the photons within R_p of pixel p's visible point to M_p and Phi_p. Returns the number
+    of rows within R_p; if more than found.shape[0], nothing was added: call again."""
+    n = gather_within_radius(grid, ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2], st.radius2[p], found)
+    if n == 0 or n > found.shape[0]:
+        return n
+    m, plen = ps.mat[p], ps.plen[p]
+    nx, ny, nz = ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]
+    wfx, wfy, wfz = -ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2]
+    pd, pp, _ = lobes_at(sc, ps, p)
+    data = grid.data
+    count, fr_sum, fg_sum, fb_sum = 0, 0.0, 0.0, 0.0
+    for j in range(n):
+        rec = data[found[j]]
+        if int(rec[R_PLEN]) + plen > prm.max_len:
+            continue  # a path longer than max_length: not part of the estimate, not counted
+        count += 1
+        fr, fg, fb, _, _, _ = bsdf.evaluate_lobes(sc.mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
+                                                  rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
+        fr_sum += fr * rec[R_THR]
+        fg_sum += fg * rec[R_THR + 1]
+        fb_sum += fb * rec[R_THR + 2]
+    st.found[p] += count
+    st.flux[p, 0] += ps.thr[p, 0] * fr_sum
+    st.flux[p, 1] += ps.thr[p, 1] * fg_sum
+    st.flux[p, 2] += ps.thr[p, 2] * fb_sum
+    return n
+
+
+@stage
+def update(lo, hi, st, alpha, inv_n_light, film_sum):
+    """Hachisuka and Jensen's per-pixel update after an iteration; adds E_p(i) - E_p(i - 1) to
+    the film (see the module docstring) and clears the iteration's M_p and Phi_p."""
+    for p in range(lo, hi):
+        r2 = st.radius2[p]
+        before = 1.0 / (math.pi * r2) * inv_n_light
+        old = (st.tau[p, 0] * before, st.tau[p, 1] * before, st.tau[p, 2] * before)
+        m = st.found[p]
+        if m > 0.0:
+            n_new = st.photons[p] + alpha * m
+            shrink = n_new / (st.photons[p] + m)
+            st.photons[p] = n_new
+            st.radius2[p] = r2 * shrink
+        else:
+            shrink = 1.0
+        after = 1.0 / (math.pi * st.radius2[p]) * inv_n_light
+        for c in range(3):
+            st.tau[p, c] = (st.tau[p, c] + st.flux[p, c]) * shrink
+            film_sum[p, c] += st.tau[p, c] * after - old[c]
+            st.flux[p, c] = 0.0
+        st.found[p] = 0.0
+
+
+class Sppm:
+    """The SPPM integrator of one render: its per-pixel state, advanced one iteration at a time.
+    Called as every integrator is, f(accel, sc, cam, prm, film) -> light vertices stored."""
+
+    def __init__(self, n_pixels, r1, alpha):
+        self.state = sppm_state(n_pixels, r1)
+        self.alpha = float(alpha)
+        self.iterations = 0
+
+    def __call__(self, accel, sc, cam, prm, film):
+        if prm.iteration != self.iterations + 1:
+            raise VmlabError(
+                f"sppm renders its iterations in order (each pixel's radius depends on every earlier iteration): "
+                f"iteration {self.iterations + 1} is next, iteration {prm.iteration} was asked for; render it in one "
+                "process from its first iteration on (not in chunks on several workers)")
+        st = self.state
+        lv = trace_light_paths(accel, sc, cam, prm, film)
+        grid = build_merge_grid(sc, lv, math.sqrt(st.radius2.max()))  # cells fit the largest radius
+        trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=st)
+        parallel_for(update, prm.n_pixels, st, self.alpha, 1.0 / prm.n_light, film.sum)
+        self.iterations += 1
+        return len(lv.path)
+
+    def snapshot(self):
+        """The state as a dict of arrays (with the iteration count), for checkpoints."""
+        out = {k: v.copy() for k, v in self.state._asdict().items() if k in ("radius2", "photons", "tau")}
+        out["iterations"] = np.array(self.iterations)
+        return out
+
+    def restore(self, snapshot):
+        """Continue from a snapshot() exactly: the next iteration is snapshot's count + 1."""
+        for k in ("radius2", "photons", "tau"):
+            a = np.asarray(snapshot[k], np.float64)
+            if a.shape != getattr(self.state, k).shape:
+                raise VmlabError(f"sppm state: {k} has shape {a.shape}, this render needs "
+                                 f"{getattr(self.state, k).shape}")
+            getattr(self.state, k)[...] = a
+        self.iterations = int(snapshot["iterations"])
