@@ -54,7 +54,7 @@ def polygon_irradiance(corners, p, n):
 
 
 def illuminate_irradiance(sc, l, p, n, count, seed):
-    s = _illuminate_many(sc.lights, sc.bounds, l, np.asarray(p, np.float64), uniforms(count, 2, seed))
+    s = _illuminate_many(sc, l, np.asarray(p, np.float64), uniforms(count, 2, seed))
     ok = s[:, 7] > 0
     cos = np.maximum(0.0, s[:, 3:6] @ n)
     return np.where(ok[:, None], s[:, 0:3] * (cos / np.where(ok, s[:, 7], 1.0))[:, None], 0.0)
@@ -89,7 +89,7 @@ def test_background_irradiance_is_pi_L():
     # and a camera ray that escapes sees L
     D = np.ascontiguousarray(uniforms(100, 3, 4) - 0.5)
     D /= np.linalg.norm(D, axis=1, keepdims=True)
-    np.testing.assert_allclose(_radiance_many(sc.lights, sc.bounds, l, D)[:, 0:3], np.broadcast_to(L, (100, 3)))
+    np.testing.assert_allclose(_radiance_many(sc, l, D)[:, 0:3], np.broadcast_to(L, (100, 3)))
 
 
 @pytest.mark.parametrize("p, n", [((0.1, -0.2, -1.28), (0, 0, 1)), ((1.2, 1.1, 0.9), (-1, 0, 0)),
@@ -108,7 +108,7 @@ def test_area_light_irradiance(p, n):
 
 def disc_irradiance(sc, l, centre, n, rho, count, seed):
     """Per-particle estimates of the mean irradiance on the front (n) side of a disc."""
-    s = _emit_many(sc.lights, sc.bounds, l, uniforms(count, 4, seed))
+    s = _emit_many(sc, l, uniforms(count, 4, seed))
     o, d = s[:, 3:6], s[:, 6:9]
     dn = d @ n
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -490,7 +490,7 @@ def emit_for_path(path):
         u = _u_sphere(path.omega) + (0.5, 0.5)
     else:
         u = (0.5, 0.5, 0.5, 0.5)
-    r = lights.emit(sc.lights, sc.bounds, l, *u)
+    r = lights.emit(sc, l, *u)
     want = path.omega if not path.finite_light else unit(path.pos[1] - path.pos[0])
     assert np.allclose(r[6:9], want, atol=1e-8), (r[6:9], want)
     if path.finite_light:
@@ -508,7 +508,7 @@ def illuminate_for_path(path):
         u = _u_sphere(-path.omega)
     else:
         u = (0.5, 0.5)
-    r = lights.illuminate(sc.lights, sc.bounds, l, x1[0], x1[1], x1[2], *u)
+    r = lights.illuminate(sc, l, x1[0], x1[1], x1[2], *u)
     assert np.allclose(r[3:6], path.to_light(1), atol=1e-8), (r[3:6], path.to_light(1))
     return r
 
@@ -815,7 +815,7 @@ def kernel_next_event(path, prm, pixel):
     x1 = path.pos[1]
     plen = k - 1
     l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_PICK)))
-    r = lights.illuminate(sc.lights, sc.bounds, l, *x1, rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_POINT)),
+    r = lights.illuminate(sc, l, *x1, rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_POINT)),
                           rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_POINT + 1)))
     if r[0] == 0.0 and r[1] == 0.0 and r[2] == 0.0:
         return None

@@ -108,33 +108,45 @@ def _bsdf_eval_pairs(mats, m, n, WF, WG):
 
 
 @nb.njit(cache=True)
-def _illuminate_many(lights, bounds, l, p, U):
+def _illuminate_many(sc, l, p, U):
     """Rows: rgb, direction xyz, distance, directPdfW, emissionPdfW, cosAtLight."""
     out = np.empty((U.shape[0], 10))
     for i in range(U.shape[0]):
-        r = illuminate(lights, bounds, l, p[0], p[1], p[2], U[i, 0], U[i, 1])
+        r = illuminate(sc, l, p[0], p[1], p[2], U[i, 0], U[i, 1])
         for j in range(10):
             out[i, j] = r[j]
     return out
 
 
 @nb.njit(cache=True)
-def _emit_many(lights, bounds, l, U):
+def _emit_many(sc, l, U):
     """Rows: rgb, origin xyz, direction xyz, emissionPdfW, directPdfA, cosAtLight."""
     out = np.empty((U.shape[0], 12))
     for i in range(U.shape[0]):
-        r = emit(lights, bounds, l, U[i, 0], U[i, 1], U[i, 2], U[i, 3])
+        r = emit(sc, l, U[i, 0], U[i, 1], U[i, 2], U[i, 3])
         for j in range(12):
             out[i, j] = r[j]
     return out
 
 
 @nb.njit(cache=True)
-def _radiance_many(lights, bounds, l, D):
-    """Rows: rgb, directPdfA, emissionPdfW for camera-ray directions D."""
+def _radiance_many(sc, l, D):
+    """Rows: rgb, directPdfA, emissionPdfW for camera-ray directions D (lights whose radiance and pdfs
+    depend on the direction only: triangles, background, envmap)."""
     out = np.empty((D.shape[0], 5))
     for i in range(D.shape[0]):
-        r = radiance(lights, bounds, l, D[i, 0], D[i, 1], D[i, 2])
+        r = radiance(sc, l, 0.0, 0.0, 0.0, D[i, 0], D[i, 1], D[i, 2], 1.0)
+        for j in range(5):
+            out[i, j] = r[j]
+    return out
+
+
+@nb.njit(cache=True)
+def _radiance_from(sc, l, O, D, T):
+    """Rows: rgb, directPdfA, emissionPdfW for camera rays O + t D that hit light l at t = T."""
+    out = np.empty((D.shape[0], 5))
+    for i in range(D.shape[0]):
+        r = radiance(sc, l, O[i, 0], O[i, 1], O[i, 2], D[i, 0], D[i, 1], D[i, 2], T[i])
         for j in range(5):
             out[i, j] = r[j]
     return out
@@ -689,7 +701,7 @@ def test_power_rejects_solid_angle_for_area_sampling(ceiling):
     lights, bounds = ceiling.lights, ceiling.bounds
     row, p = lights[1], np.array(GRAZING_RECEIVER)
     domain = _light_patch(row, p)
-    s = _illuminate_many(lights, bounds, 1, p, uniforms(200_000, 2, 890))
+    s = _illuminate_many(ceiling, 1, p, uniforms(200_000, 2, 890))
     inside = _area_light_direct_pdf(row, p)
     omega = integrate_pdf(lambda w: (inside(w) > 0).astype(np.float64), domain, (32, 32)).sum()
     r = chi2_test(s[:, 3:6], lambda w: (inside(w) > 0) / omega, domain, THRESHOLD, res=(32, 32),
@@ -703,7 +715,7 @@ def test_area_illuminate_chi2(ceiling, l, receiver):
     row, p = lights[l], np.array(receiver, np.float64)
     p0, e1, e2, normal, area = _triangle(row)
     domain = _light_patch(row, p)
-    s = _illuminate_many(lights, bounds, l, p, uniforms(LIGHT_SAMPLES, 2, 800 + l))
+    s = _illuminate_many(ceiling, l, p, uniforms(LIGHT_SAMPLES, 2, 800 + l))
     ok = s[:, 7] > 0
     assert ok.mean() > 0.9999
     d, dist = s[ok, 3:6], s[ok, 6]
@@ -723,14 +735,14 @@ def test_area_illuminate_chi2(ceiling, l, receiver):
     np.testing.assert_allclose(s[ok, 8], cos_l / (math.pi * area), rtol=1e-10)
     np.testing.assert_allclose(s[ok, 0:3], np.broadcast_to(row[L_E:L_E + 3], (ok.sum(), 3)))
     # radiance() seen along the same ray reports the same pdfs
-    rad = _radiance_many(lights, bounds, l, np.ascontiguousarray(d))
+    rad = _radiance_many(ceiling, l, np.ascontiguousarray(d))
     np.testing.assert_allclose(rad[:, 0:3], s[ok, 0:3])
     np.testing.assert_allclose(rad[:, 3] * dist ** 2 / cos_l, s[ok, 7], rtol=1e-10)
     np.testing.assert_allclose(rad[:, 4], s[ok, 8], rtol=1e-12)
     # emit() producing the same ray (from q towards the receiver) reports the same emissionPdfW
     keep = cos_l > 1e-3
     U = _emit_uniforms_for_area_ray(row, q[keep], -d[keep])
-    e = _emit_many(lights, bounds, l, np.ascontiguousarray(U))
+    e = _emit_many(ceiling, l, np.ascontiguousarray(U))
     np.testing.assert_allclose(e[:, 3:6], q[keep], atol=1e-9)
     np.testing.assert_allclose(e[:, 6:9], -d[keep], atol=1e-7)
     np.testing.assert_allclose(e[:, 9], s[ok, 8][keep], rtol=1e-6)
@@ -739,11 +751,11 @@ def test_area_illuminate_chi2(ceiling, l, receiver):
 
 def test_area_light_is_one_sided(ceiling):
     lights, bounds = ceiling.lights, ceiling.bounds
-    s = _illuminate_many(lights, bounds, 0, np.array([0.0, 0.0, 1.27]), uniforms(10_000, 2, 810))
+    s = _illuminate_many(ceiling, 0, np.array([0.0, 0.0, 1.27]), uniforms(10_000, 2, 810))
     assert np.all(s[:, 0:3] == 0) and np.all(s[:, 7:10] == 0)
     up = _warp_samples(W_COSINE, uniforms(1000, 2, 811), 0.0, np.array([0.0, 0.0, 1.0]))
-    assert np.all(_radiance_many(lights, bounds, 0, -up) == 0)  # camera rays going down hit its back
-    assert np.all(_radiance_many(lights, bounds, 0, up)[:, 3] > 0)  # and going up its front
+    assert np.all(_radiance_many(ceiling, 0, -up) == 0)  # camera rays going down hit its back
+    assert np.all(_radiance_many(ceiling, 0, up)[:, 3] > 0)  # and going up its front
 
 
 def test_area_emit_direction_chi2(ceiling):
@@ -751,7 +763,7 @@ def test_area_emit_direction_chi2(ceiling):
     l = 0
     row = lights[l]
     p0, e1, e2, normal, area = _triangle(row)
-    s = _emit_many(lights, bounds, l, uniforms(LIGHT_SAMPLES, 4, 820))
+    s = _emit_many(ceiling, l, uniforms(LIGHT_SAMPLES, 4, 820))
     d = s[:, 6:9]
     cos_out = d @ normal
     assert np.all(cos_out > 0)
@@ -761,7 +773,7 @@ def test_area_emit_direction_chi2(ceiling):
     np.testing.assert_allclose(s[:, 0:3], row[L_E:L_E + 3][None, :] * cos_out[:, None], rtol=1e-9, atol=1e-15)
 
     def pdf(w):  # direction pdf = emissionPdfW / (1/area), from radiance() of the reverse camera ray
-        rad = _radiance_many(lights, bounds, l, np.ascontiguousarray(-w))
+        rad = _radiance_many(ceiling, l, np.ascontiguousarray(-w))
         return np.where(rad[:, 3] > 0, rad[:, 4] / np.where(rad[:, 3] > 0, rad[:, 3], 1.0), 0.0)
 
     chi2_test(d, pdf, SphericalDomain(frame_from_axis(normal)), THRESHOLD, res=(32, 64),
@@ -772,7 +784,7 @@ def test_area_emit_position_chi2(ceiling):
     lights, bounds = ceiling.lights, ceiling.bounds
     l = 1
     row = lights[l]
-    s = _emit_many(lights, bounds, l, uniforms(LIGHT_SAMPLES, 4, 830))
+    s = _emit_many(ceiling, l, uniforms(LIGHT_SAMPLES, 4, 830))
     b, off = _barycentrics(row, s[:, 3:6])
     np.testing.assert_allclose(off, 0.0, atol=1e-12)
     chi2_test(b, _triangle_pdf, TriangleDomain(), THRESHOLD, res=(32, 32), name="emit-area-position").assert_passed()
@@ -807,10 +819,10 @@ def test_background_illuminate_chi2(sky):
     l = int(sky.background[0])
     assert int(lights[l, L_TYPE]) == L_BACKGROUND
     p = np.array([0.2, -0.3, 0.1])
-    s = _illuminate_many(lights, bounds, l, p, uniforms(LIGHT_SAMPLES, 2, 840))
+    s = _illuminate_many(sky, l, p, uniforms(LIGHT_SAMPLES, 2, 840))
     d = s[:, 3:6]
     assert np.all(s[:, 6] >= lk.INFINITY)
-    rad = _radiance_many(lights, bounds, l, np.ascontiguousarray(d))
+    rad = _radiance_many(sky, l, np.ascontiguousarray(d))
     np.testing.assert_allclose(s[:, 7], rad[:, 3], rtol=1e-12)
     np.testing.assert_allclose(s[:, 8], rad[:, 4], rtol=1e-12)
     np.testing.assert_allclose(s[:, 0:3], rad[:, 0:3])
@@ -818,7 +830,7 @@ def test_background_illuminate_chi2(sky):
     np.testing.assert_allclose(s[:, 8], 1.0 / (4 * math.pi) / (math.pi * R * R), rtol=1e-12)
 
     def pdf(w):
-        return _radiance_many(lights, bounds, l, np.ascontiguousarray(w))[:, 3]
+        return _radiance_many(sky, l, np.ascontiguousarray(w))[:, 3]
 
     chi2_test(d, pdf, SphericalDomain(frame_from_axis([0.3, 0.4, -0.2])), THRESHOLD, res=(32, 64),
               name="illuminate-background").assert_passed()
@@ -826,7 +838,7 @@ def test_background_illuminate_chi2(sky):
     dz = -d[:1000]
     U = np.stack([(1.0 - dz[:, 2]) / 2, np.mod(np.arctan2(dz[:, 1], dz[:, 0]) / (2 * math.pi), 1.0),
                   np.full(1000, 0.3), np.full(1000, 0.6)], axis=1)
-    e = _emit_many(lights, bounds, l, U)
+    e = _emit_many(sky, l, U)
     np.testing.assert_allclose(e[:, 6:9], dz, atol=1e-9)
     np.testing.assert_allclose(e[:, 9], s[:1000, 8], rtol=1e-12)
     np.testing.assert_allclose(e[:, 10], s[:1000, 7], rtol=1e-12)
@@ -835,19 +847,19 @@ def test_background_illuminate_chi2(sky):
 def test_background_emit_direction_chi2(sky):
     lights, bounds = sky.lights, sky.bounds
     l = int(sky.background[0])
-    s = _emit_many(lights, bounds, l, uniforms(LIGHT_SAMPLES, 4, 850))
+    s = _emit_many(sky, l, uniforms(LIGHT_SAMPLES, 4, 850))
     d = s[:, 6:9]
-    rad = _radiance_many(lights, bounds, l, np.ascontiguousarray(-d))
+    rad = _radiance_many(sky, l, np.ascontiguousarray(-d))
     np.testing.assert_allclose(s[:, 10], rad[:, 3], rtol=1e-12)  # directPdfA: illuminate's pdf for -d
     np.testing.assert_allclose(s[:, 9], rad[:, 4], rtol=1e-12)
-    chi2_test(d, lambda w: _radiance_many(lights, bounds, l, np.ascontiguousarray(-w))[:, 3], SphericalDomain(),
+    chi2_test(d, lambda w: _radiance_many(sky, l, np.ascontiguousarray(-w))[:, 3], SphericalDomain(),
               THRESHOLD, res=(32, 64), name="emit-background-direction").assert_passed()
 
 
 def test_background_emit_position_chi2(sky):
     lights, bounds = sky.lights, sky.bounds
     l = int(sky.background[0])
-    s = _emit_many(lights, bounds, l, uniforms(LIGHT_SAMPLES, 4, 860))
+    s = _emit_many(sky, l, uniforms(LIGHT_SAMPLES, 4, 860))
     _check_bounding_disc(s, bounds, "emit-background-position")
 
 
@@ -856,7 +868,7 @@ def test_point_light(point):
     l = 0
     assert int(lights[l, L_TYPE]) == L_POINT
     pos = lights[l, L_P:L_P + 3]
-    s = _emit_many(lights, bounds, l, uniforms(LIGHT_SAMPLES, 4, 870))
+    s = _emit_many(point, l, uniforms(LIGHT_SAMPLES, 4, 870))
     np.testing.assert_array_equal(s[:, 3:6], np.broadcast_to(pos, (len(s), 3)))
     np.testing.assert_allclose(s[:, 9], 1.0 / (4 * math.pi), rtol=1e-12)
     np.testing.assert_allclose(s[:, 0:3], np.broadcast_to(lights[l, L_E:L_E + 3], (len(s), 3)))
@@ -864,18 +876,18 @@ def test_point_light(point):
               THRESHOLD, res=(32, 64), name="emit-point-direction").assert_passed()
     # illuminate: the one direction to the light, SmallVCM's delta-light pdf conventions
     p = np.array([0.3, 0.2, -1.0])
-    r = _illuminate_many(lights, bounds, l, p, uniforms(10, 2, 871))
+    r = _illuminate_many(point, l, p, uniforms(10, 2, 871))
     dist = np.linalg.norm(pos - p)
     np.testing.assert_allclose(r[:, 3:6], np.broadcast_to((pos - p) / dist, (10, 3)), atol=1e-12)
     np.testing.assert_allclose(r[:, 6], dist, rtol=1e-12)
     np.testing.assert_allclose(r[:, 7], dist ** 2, rtol=1e-12)
     np.testing.assert_allclose(r[:, 8], 1.0 / (4 * math.pi), rtol=1e-12)
     assert lk.is_delta_light(lights, l)
-    np.testing.assert_array_equal(_radiance_many(lights, bounds, l, np.ascontiguousarray(r[:, 3:6])), 0.0)
+    np.testing.assert_array_equal(_radiance_many(point, l, np.ascontiguousarray(r[:, 3:6])), 0.0)
     # emit() producing the reverse ray reports the same emissionPdfW
     back = -r[:1, 3:6]
     U = np.array([[(1.0 - back[0, 2]) / 2, math.atan2(back[0, 1], back[0, 0]) / (2 * math.pi) % 1.0, 0.5, 0.5]])
-    e = _emit_many(lights, bounds, l, U)
+    e = _emit_many(point, l, U)
     np.testing.assert_allclose(e[0, 6:9], back[0], atol=1e-9)
     assert e[0, 9] == pytest.approx(r[0, 8], rel=1e-12)
 
@@ -885,11 +897,11 @@ def test_directional_light(sun):
     l = [i for i in range(len(lights)) if int(lights[i, L_TYPE]) == L_DIRECTIONAL][0]
     travel = lights[l, L_E1:L_E1 + 3]
     np.testing.assert_allclose(travel, unit([-1.0, 1.5, -1.0]), atol=1e-12)
-    s = _emit_many(lights, bounds, l, uniforms(LIGHT_SAMPLES, 4, 880))
+    s = _emit_many(sun, l, uniforms(LIGHT_SAMPLES, 4, 880))
     np.testing.assert_allclose(s[:, 6:9], np.broadcast_to(travel, (len(s), 3)), atol=0)
     np.testing.assert_allclose(s[:, 10], 1.0)
     _check_bounding_disc(s, bounds, "emit-directional-position")
-    r = _illuminate_many(lights, bounds, l, np.array([0.1, 0.2, 0.3]), uniforms(10, 2, 881))
+    r = _illuminate_many(sun, l, np.array([0.1, 0.2, 0.3]), uniforms(10, 2, 881))
     np.testing.assert_allclose(r[:, 3:6], np.broadcast_to(-travel, (10, 3)), atol=0)
     np.testing.assert_allclose(r[:, 7], 1.0)
     np.testing.assert_allclose(r[:, 8], s[:10, 9], rtol=1e-12)  # emissionPdfW: the same for every ray

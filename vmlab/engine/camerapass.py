@@ -66,9 +66,10 @@ def add(film, prm, p, k, column, w, cr, cg, cb):
 
 
 @nb.njit(cache=True, inline="always")
-def emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
-    """(r, g, b, weight) of a camera ray that hits or escapes to light l: tech. rep. (42)-(43)."""
-    er, eg, eb, pdf_a, pdf_e = lights.radiance(sc.lights, sc.bounds, l, dx, dy, dz)
+def emission(sc, prm, l, plen, vcm, vc, specular, ox, oy, oz, dx, dy, dz, dist):
+    """(r, g, b, weight) of a camera ray o + t d that hits light l at t = dist or escapes to it:
+    tech. rep. (42)-(43)."""
+    er, eg, eb, pdf_a, pdf_e = lights.radiance(sc, l, ox, oy, oz, dx, dy, dz, dist)
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     if plen == 1:
@@ -82,8 +83,8 @@ def emission(sc, prm, l, plen, vcm, vc, specular, dx, dy, dz):
 
 @nb.njit(cache=True, inline="always")
 def _add_emission(sc, prm, ps, p, l, film):
-    er, eg, eb, w = emission(sc, prm, l, ps.plen[p], ps.vcm[p], ps.vc[p], ps.spec[p], ps.d[p, 0], ps.d[p, 1],
-                             ps.d[p, 2])
+    er, eg, eb, w = emission(sc, prm, l, ps.plen[p], ps.vcm[p], ps.vc[p], ps.spec[p], ps.o[p, 0], ps.o[p, 1],
+                             ps.o[p, 2], ps.d[p, 0], ps.d[p, 1], ps.d[p, 2], ps.t[p])
     add(film, prm, p, ps.plen[p], 0, w, ps.thr[p, 0] * er, ps.thr[p, 1] * eg, ps.thr[p, 2] * eb)
 
 
@@ -99,6 +100,7 @@ def camera_hit(lo, hi, sc, prm, queue, ps, film):
                 _add_emission(sc, prm, ps, p, sc.background[0], film)
             continue
         cos_hit, light = arrive(sc, prm, ps, p, False)
+        light = lights.hit_light(sc, ps.prim[p], light)
         if light >= 0:  # emission (s = 0); the path goes on if the emitter's material also reflects
             _add_emission(sc, prm, ps, p, light, film)
         if cos_hit < EPS_COSINE or ps.plen[p] >= prm.max_len:
@@ -212,7 +214,7 @@ def next_event(sc, prm, ax, ps, p, lobes):
     l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_PICK)))
     pick = sc.light_pmf[l]
     er, eg, eb, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = lights.illuminate(
-        sc.lights, sc.bounds, l, px, py, pz, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT)),
+        sc, l, px, py, pz, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT)),
         rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT + 1)))
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0

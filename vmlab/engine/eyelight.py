@@ -26,15 +26,16 @@ def eye_shade(lo, hi, sc, ps, film):
         if ps.prim[p] < 0:
             bg = sc.background[0]
             if bg >= 0:
-                r, g, b, _, _ = lights.radiance(sc.lights, sc.bounds, bg, dx, dy, dz)
+                r, g, b, _, _ = lights.radiance(sc, bg, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p])
                 film.sum[p, 0] += r
                 film.sum[p, 1] += g
                 film.sum[p, 2] += b
             continue
         px, py, pz, nx, ny, nz, m, light = surface(sc, ps.prim[p], ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz,
                                                    ps.t[p], ps.u[p], ps.v[p])
+        light = lights.hit_light(sc, ps.prim[p], light)
         if light >= 0:
-            r, g, b, _, _ = lights.radiance(sc.lights, sc.bounds, light, dx, dy, dz)
+            r, g, b, _, _ = lights.radiance(sc, light, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p])
             film.sum[p, 0] += r
             film.sum[p, 1] += g
             film.sum[p, 2] += b

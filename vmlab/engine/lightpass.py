@@ -24,8 +24,8 @@ from ..kernels.rng import D_EMIT, D_LIGHT_PICK, LIGHT_STREAM, rand
 from ..kernels.sampling import EPS_COSINE
 from ..mergegrid import build_grid_with
 from ..parallel import parallel_for, stage
-from ..scene.scene import L_AREA, L_N, L_TYPE
-from .common import layer_index
+from ..scene.scene import L_AREA, L_E1, L_N, L_P, L_SPHERE, L_TYPE
+from .common import layer_index, mis
 from .mis import light_init, w_light_trace
 from .state import (MERGE_RECORD, camera_splats, grow, light_vertices, merge_records, path_state, sort_by_path,
                     store_vertices)
@@ -48,14 +48,20 @@ def start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4):
     """Light sub-path i leaves light l along the ray lights.emit samples from (u1 .. u4), with its
     MIS quantities initialised (tech. rep. (31)-(33); the light's selection folded into both pdfs)."""
     pick = sc.light_pmf[l]
-    r, g, b, ox, oy, oz, dx, dy, dz, pdf_e, pdf_d, cos_l = lights.emit(sc.lights, sc.bounds, l, u1, u2, u3, u4)
+    r, g, b, ox, oy, oz, dx, dy, dz, pdf_e, pdf_d, cos_l = lights.emit(sc, l, u1, u2, u3, u4)
     pdf_e *= pick
     pdf_d *= pick
-    if int(sc.lights[l, L_TYPE]) == L_AREA:  # leave the emitter's surface (accel.py explains the offset)
+    t = int(sc.lights[l, L_TYPE])
+    if t == L_AREA:  # leave the emitter's surface (accel.py explains the offset)
         eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30)
         ox += eps * sc.lights[l, L_N]
         oy += eps * sc.lights[l, L_N + 1]
         oz += eps * sc.lights[l, L_N + 2]
+    elif t == L_SPHERE:  # the same, along the sphere's outward normal
+        eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30) / sc.lights[l, L_E1]
+        ox += eps * (ox - sc.lights[l, L_P])
+        oy += eps * (oy - sc.lights[l, L_P + 1])
+        oz += eps * (oz - sc.lights[l, L_P + 2])
     ps.o[i, 0], ps.o[i, 1], ps.o[i, 2] = ox, oy, oz
     ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = dx, dy, dz
     ps.thr[i, 0], ps.thr[i, 1], ps.thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
@@ -76,6 +82,8 @@ def light_hit(lo, hi, sc, cam, prm, ax, queue, ps, splats):
             ps.alive[i] = ps.nonspec[i] = False
             continue
         cos_hit, _ = arrive(sc, prm, ps, i, ps.plen[i] == 1 and not ps.finite[i])
+        if ps.plen[i] == 1 and sc.sph_light.shape[0] > 0:
+            ps.vcm[i] *= sphere_first_hit(sc, prm, ps, i)
         if cos_hit < EPS_COSINE:
             ps.alive[i] = ps.nonspec[i] = False
             continue
@@ -87,6 +95,19 @@ def light_hit(lo, hi, sc, cam, prm, ax, queue, ps, splats):
                 splats.pix[k], splats.layer[k] = pix, layer
         if ps.plen[i] + 2 > prm.max_len:  # the next vertex could make no path short enough
             ps.alive[i] = False
+
+
+@nb.njit(cache=True, inline="always")
+def sphere_first_hit(sc, prm, ps, i):
+    """Mis(directPdfA / cosAtLight) of light path i's first vertex if it left a sphere light, else 1:
+    the cone's solid-angle pdf seen from the hit over the squared distance (lights.emit put cosAtLight
+    in directPdfA's place, as the pdf depends on this point). The light is drawn again from the path's
+    numbers, as emit drew it."""
+    l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK))
+    if int(sc.lights[l, L_TYPE]) != L_SPHERE:
+        return 1.0
+    pdf_w = lights.sphere_direct_pdf(sc.lights, l, ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2])
+    return mis(pdf_w / (ps.t[i] * ps.t[i]), prm.beta)
 
 
 @nb.njit(cache=True, inline="always")

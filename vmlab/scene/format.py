@@ -3,7 +3,7 @@
     [camera]    position, forward (or look_at), up, fov (horizontal degrees)
     [materials.NAME]  type = diffuse | glossy | mirror | glass | black
     [[shapes]]  type = triangles | quads | mesh | sphere  (+ material, optional emission)
-    [[lights]]  type = point | directional | background
+    [[lights]]  type = point | spot | directional | background (constant) | envmap
 
 docs/scene-format.md is the full reference. Every error names the file and key. One module per
 section: materials.py, shapes.py, emitters.py; fields.py reads and checks values.
@@ -68,12 +68,13 @@ def build_scene(doc, file="<scene>"):
             c.fail(key, f"unknown material {v!r}; defined: {', '.join(names)}")
         return mat_index[v]
 
-    tri_v, tri_mat, tri_em, sph, sph_mat = parse_shapes(c, doc, file, material)
-    point, directional, background = parse_lights(c, doc)
-    if not any(e is not None and np.any(e > 0) for e in tri_em) and not point and not directional and background is None:
+    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em = parse_shapes(c, doc, file, material)
+    point, directional, background, others = parse_lights(c, doc, file)
+    if (not any(e is not None and np.any(e > 0) for e in list(tri_em) + list(sph_em)) and not point and not directional
+            and background is None and not others):
         c.fail("lights", "the scene has no light: add [[lights]] or an emissive shape (emission = [r, g, b])")
     if not len(tri_v) and not len(sph):
         c.fail("shapes", "the scene has no geometry")
 
     return Scene(name, file, camera, names, rows, tri_v, tri_mat, tri_em,
-                 sph, sph_mat, point, directional, background)
+                 sph, sph_mat, point, directional, background, sph_emission=sph_em, lights=others)

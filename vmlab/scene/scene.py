@@ -3,22 +3,31 @@
 Kernels receive a `SceneArrays` named tuple of numpy arrays (numba types it as
 a tuple, so it can be cached); they never see a Python object.
 """
+import math
 from collections import namedtuple
 
 import numpy as np
+
+from ..kernels import envmap
 
 # Material columns (one row per material). A material is a SmallVCM-style
 # combination of lobes: diffuse + Phong + mirror, and refraction when ior > 0.
 M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
 MATERIAL_WIDTH = 11
 
-# Light types and columns (one row per light; an area light is one triangle).
-L_AREA, L_POINT, L_DIRECTIONAL, L_BACKGROUND = 0, 1, 2, 3
-LIGHT_TYPE_NAMES = {L_AREA: "area", L_POINT: "point", L_DIRECTIONAL: "directional", L_BACKGROUND: "background"}
-# 0 type | 1-3 radiance (area, background), intensity (point), irradiance (directional)
-# 4-6 p0 (area) or position (point) | 7-9 e1 (area) or travel direction (directional)
-# 10-12 e2 (area) | 13-15 unit normal (area) | 16 area (area)
+# Light types and columns (one row per light; an area light is one triangle or one sphere).
+L_AREA, L_POINT, L_DIRECTIONAL, L_BACKGROUND, L_ENVMAP, L_SPOT, L_SPHERE = 0, 1, 2, 3, 4, 5, 6
+LIGHT_TYPE_NAMES = {L_AREA: "area", L_POINT: "point", L_DIRECTIONAL: "directional", L_BACKGROUND: "background",
+                    L_ENVMAP: "envmap", L_SPOT: "spot", L_SPHERE: "sphere area"}
+# 0 type | 1-3 radiance (area, sphere, background), intensity (point, spot), irradiance (directional),
+#   scale (envmap: times the image)
+# 4-6 p0 (area), position (point, spot), centre (sphere) | 7-9 e1 (area), travel direction
+#   (directional), beam axis (spot), radius (sphere, col 7) | 10-12 e2 (area), cos cutoff,
+#   cos beam width, cutoff angle in radians (spot) | 13-15 unit normal (area), 1 / (cutoff - beam
+#   width) (spot, col 13) | 16 area (area, sphere)
+# envmap: 4-12 the world-to-local rotation, row-major (columns L_ROT ..)
 L_TYPE, L_E, L_P, L_E1, L_E2, L_N, L_AREA_COL = 0, 1, 4, 7, 10, 13, 16
+L_ROT = 4
 LIGHT_WIDTH = 17
 
 SceneArrays = namedtuple(
@@ -34,9 +43,34 @@ SceneArrays = namedtuple(
         "light_pmf",   # (L,) float64 selection probability (proportional to power)
         "light_cdf",   # (L,) float64
         "bounds",      # (4,) float64 bounding-sphere centre xyz, radius
-        "background",  # (1,) int32 light row of the background light, -1 if none
+        "background",  # (1,) int32 light row of the background light (constant or envmap), -1 if none
+        "sph_light",   # (S,) int32 light row of each sphere, -1 if it does not emit; empty if no sphere emits
+        "env_rgb",     # (H, W + 1, 3) float64 envmap texels, column W repeating column 0 (kernels/envmap.py)
+        "env_cdf",     # (C,) float64 cdf over the envmap's (H - 1) W bilinear cells
+        "env_pdf",     # (C,) float64 solid-angle density of each cell
     ],
 )
+
+
+def spot_row(light):
+    """The light row of a spot (emitters.py's dict: position, axis, intensity, cutoff and beam width in degrees)."""
+    row = np.zeros(LIGHT_WIDTH)
+    cut, beam = math.radians(light["cutoff_angle"]), math.radians(light["beam_width"])
+    axis = np.asarray(light["axis"], np.float64)
+    row[L_TYPE], row[L_E:L_E + 3], row[L_P:L_P + 3] = L_SPOT, light["intensity"], light["position"]
+    row[L_E1:L_E1 + 3] = axis / np.linalg.norm(axis)
+    row[L_E2], row[L_E2 + 1], row[L_E2 + 2] = math.cos(cut), math.cos(beam), cut
+    row[L_N] = 1.0 / (cut - beam) if cut > beam else 0.0
+    return row
+
+
+def spot_solid_angle(row):
+    """Integral of Mitsuba's spot falloff over the sphere: 2 pi (1 - cos b) + the linear ramp from b to c."""
+    c, b = row[L_E2 + 2], math.acos(min(1.0, row[L_E2 + 1]))
+    total = 2 * math.pi * (1 - math.cos(b))
+    if c > b:  # integral of (c - t) / (c - b) sin t dt from b to c, in closed form
+        total += 2 * math.pi * ((c - b) * math.cos(b) - (math.sin(c) - math.sin(b))) / (c - b)
+    return total
 
 
 def luminance(rgb):
@@ -48,14 +82,17 @@ class Scene:
     """A loaded scene: geometry, materials, lights and camera, plus the arrays kernels use."""
 
     def __init__(self, name, source, camera, material_names, mats, tri_v, tri_mat, tri_emission,
-                 sph, sph_mat, point_lights, directional_lights, background):
+                 sph, sph_mat, point_lights, directional_lights, background, sph_emission=None, lights=()):
+        """background: a constant radiance (rgb) or None; sph_emission: per sphere rgb or None;
+        lights: further [[lights]] as dicts (emitters.py): spot and envmap."""
         self.name = name
         self.source = source              # the file it was loaded from (or None)
         self.camera = camera              # dict: position, forward, up, fov (degrees, horizontal)
         self.material_names = list(material_names)
         tri_v = np.asarray(tri_v, np.float64).reshape(-1, 3, 3)
         sph = np.asarray(sph, np.float64).reshape(-1, 4)
-        self.bounds = self._bounding_sphere(tri_v, sph, point_lights)
+        self.bounds = self._bounding_sphere(tri_v, sph, [p for p, _ in point_lights]
+                                            + [s["position"] for s in lights if s["type"] == "spot"])
 
         rows, tri_light = [], np.full(len(tri_v), -1, np.int32)
         for i, e in enumerate(tri_emission):
@@ -74,6 +111,17 @@ class Scene:
             row[L_N:L_N + 3], row[L_AREA_COL] = c / np.linalg.norm(c), area
             tri_light[i] = len(rows)
             rows.append(row)
+        sph_light = np.full(len(sph), -1, np.int32)
+        for k, e in enumerate(sph_emission or ()):
+            if e is None:
+                continue
+            row = np.zeros(LIGHT_WIDTH)
+            row[L_TYPE], row[L_E:L_E + 3], row[L_P:L_P + 3] = L_SPHERE, e, sph[k, :3]
+            row[L_E1], row[L_AREA_COL] = sph[k, 3], 4 * np.pi * sph[k, 3] ** 2
+            sph_light[k] = len(rows)
+            rows.append(row)
+        if not np.any(sph_light >= 0):
+            sph_light = sph_light[:0]  # no sphere emits: the light pass's first-hit correction is skipped
         for pos, intensity in point_lights:
             row = np.zeros(LIGHT_WIDTH)
             row[L_TYPE], row[L_E:L_E + 3], row[L_P:L_P + 3] = L_POINT, intensity, pos
@@ -83,12 +131,25 @@ class Scene:
             d = np.asarray(direction, np.float64)
             row[L_TYPE], row[L_E:L_E + 3], row[L_E1:L_E1 + 3] = L_DIRECTIONAL, irradiance, d / np.linalg.norm(d)
             rows.append(row)
+        for light in lights:
+            if light["type"] == "spot":
+                rows.append(spot_row(light))
         bg = -1
+        env = envmap.empty()
         if background is not None:
             row = np.zeros(LIGHT_WIDTH)
             row[L_TYPE], row[L_E:L_E + 3] = L_BACKGROUND, background
             bg = len(rows)
             rows.append(row)
+        for light in lights:
+            if light["type"] == "envmap":
+                row = np.zeros(LIGHT_WIDTH)
+                row[L_TYPE], row[L_E:L_E + 3] = L_ENVMAP, light["scale"]
+                row[L_ROT:L_ROT + 9] = np.asarray(light["to_local"], np.float64).reshape(9)
+                env = envmap.build(light["image"])
+                bg = len(rows)
+                rows.append(row)
+        self.env_integral = env[3]  # integral of the image's luminance over the sphere (before scale)
         lights = np.array(rows, np.float64).reshape(-1, LIGHT_WIDTH)
         power = np.array([self._power(r) for r in lights])
         if len(lights) and power.sum() > 0:
@@ -102,6 +163,7 @@ class Scene:
             mats=np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH),
             lights=lights, light_pmf=pmf, light_cdf=np.cumsum(pmf),
             bounds=self.bounds, background=np.array([bg], np.int32),
+            sph_light=sph_light, env_rgb=env[0], env_cdf=env[1], env_pdf=env[2],
         )
 
     @staticmethod
@@ -110,7 +172,7 @@ class Scene:
         pts = [tri_v.reshape(-1, 3)]
         if len(sph):
             pts += [sph[:, :3] - sph[:, 3:4], sph[:, :3] + sph[:, 3:4]]
-        pts += [np.asarray(p, np.float64).reshape(1, 3) for p, _ in point_lights]
+        pts += [np.asarray(p, np.float64).reshape(1, 3) for p in point_lights]
         pts = np.concatenate(pts)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         return np.concatenate([(lo + hi) / 2, [np.linalg.norm(hi - lo) / 2]])
@@ -125,12 +187,16 @@ class Scene:
         lum = luminance(row[L_E:L_E + 3])
         R = self.bounds[3]
         t = int(row[L_TYPE])
-        if t == L_AREA:
+        if t == L_AREA or t == L_SPHERE:
             return np.pi * row[L_AREA_COL] * lum
         if t == L_POINT:
             return 4 * np.pi * lum
+        if t == L_SPOT:  # I times the solid angle of the cone, the falloff integrated exactly
+            return spot_solid_angle(row) * lum
         if t == L_DIRECTIONAL:
             return np.pi * R * R * lum
+        if t == L_ENVMAP:  # pi R^2 times the integral of L over the sphere, as for the constant case
+            return np.pi * R * R * lum * self.env_integral
         return 4 * np.pi * np.pi * R * R * lum
 
     @property

@@ -9,13 +9,13 @@ SHAPE_KEYS = {
     "triangles": {"vertices", "triangles", "material", "emission"},
     "quads": {"vertices", "quads", "material", "emission"},
     "mesh": {"file", "material", "materials", "emission", "scale", "translate"},
-    "sphere": {"center", "radius", "material"},
+    "sphere": {"center", "radius", "material", "emission"},
 }
 
 
 def parse_shapes(c, doc, file, material):
-    """(tri_v, tri_mat, tri_emission, sph, sph_mat); material(name, key) -> material row."""
-    tri_v, tri_mat, tri_em, sph, sph_mat = [], [], [], [], []
+    """(tri_v, tri_mat, tri_emission, sph, sph_mat, sph_emission); material(name, key) -> material row."""
+    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em = [], [], [], [], [], []
     shapes = doc.get("shapes", [])
     if not isinstance(shapes, list):
         c.fail("shapes", "expected an array of tables [[shapes]]")
@@ -30,6 +30,7 @@ def parse_shapes(c, doc, file, material):
             sph.append(np.concatenate([c.vec3(s["center"], f"{key}.center"),
                                        [c.number(s["radius"], f"{key}.radius", lo=0, lo_open=True)]]))
             sph_mat.append(material(s["material"], f"{key}.material"))
+            sph_em.append(emission if emission is not None and np.any(emission > 0) else None)  # outward radiance
             continue
         if t in ("triangles", "quads"):
             verts = s["vertices"]
@@ -58,7 +59,7 @@ def parse_shapes(c, doc, file, material):
 
     tri_v = np.concatenate(tri_v) if tri_v else np.zeros((0, 3, 3))
     tri_mat = np.concatenate(tri_mat) if tri_mat else np.zeros(0, np.int32)
-    return tri_v, tri_mat, tri_em, np.array(sph).reshape(-1, 4), np.array(sph_mat, np.int32)
+    return tri_v, tri_mat, tri_em, np.array(sph).reshape(-1, 4), np.array(sph_mat, np.int32), sph_em
 
 
 def _load_mesh(c, s, key, scene_file, material):
