@@ -4,15 +4,18 @@
 the conventions of both renderers matched (docs/mitsuba3-conventions.md): non-refractive surfaces
 two-sided (`twosided`), area lights one-sided toward cross(v1 - v0, v2 - v0) with black emitting
 faces, a box reconstruction filter one pixel wide, the horizontal field of view, and `max_depth`
-in path segments as vmlab's max_length. Materials Mitsuba has no counterpart for (vmlab's Phong
+in path segments as vmlab's max_length. Lights map to Mitsuba's plugins of the same names: spot
+(cutoff_angle and beam_width in degrees, aimed by look_at), envmap (the scene's image as a
+Bitmap, its rotation as to_world, its scale as `scale`) and sphere area lights (an `area`
+emitter on Mitsuba's sphere). Materials Mitsuba has no counterpart for (vmlab's Phong
 lobe) raise ValueError. Triangles go through PLY files, one per (material, light) group, with
 face normals."""
 import os
 
 import numpy as np
 
-from vmlab.scene.scene import L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E, L_E1, L_P, L_POINT, L_TYPE, M_IOR, M_KD, \
-    M_KM, M_KS
+from vmlab.scene.scene import L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E, L_E1, L_E2, L_ENVMAP, L_P, L_POINT, L_ROT, \
+    L_SPHERE, L_SPOT, L_TYPE, M_IOR, M_KD, M_KM, M_KS
 
 
 def available():
@@ -82,6 +85,8 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
     for k, s in enumerate(sc.sph):
         d[f"sphere-{k}"] = {"type": "sphere", "center": s[:3].tolist(), "radius": float(s[3]),
                             "bsdf": _bsdf(sc.mats, int(sc.sph_mat[k]))}
+        if k < len(sc.sph_light) and sc.sph_light[k] >= 0:
+            d[f"sphere-{k}"]["emitter"] = {"type": "area", "radiance": _rgb(sc.lights[sc.sph_light[k], L_E:L_E + 3])}
     for l, row in enumerate(sc.lights):
         t = int(row[L_TYPE])
         if t == L_POINT:
@@ -91,8 +96,22 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
                                "irradiance": _rgb(row[L_E:L_E + 3])}
         elif t == L_BACKGROUND:
             d[f"light-{l}"] = {"type": "constant", "radiance": _rgb(row[L_E:L_E + 3])}
+        elif t == L_SPOT:
+            p, axis = row[L_P:L_P + 3], row[L_E1:L_E1 + 3]
+            up = [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0]
+            d[f"light-{l}"] = {"type": "spot", "intensity": _rgb(row[L_E:L_E + 3]),
+                               "cutoff_angle": float(np.degrees(row[L_E2 + 2])),
+                               "beam_width": float(np.degrees(np.arccos(min(1.0, row[L_E2 + 1])))),
+                               "to_world": mi.ScalarTransform4f().look_at(origin=p.tolist(), target=(p + axis).tolist(),
+                                                                          up=up)}
+        elif t == L_ENVMAP:
+            to_world = np.eye(4)
+            to_world[:3, :3] = row[L_ROT:L_ROT + 9].reshape(3, 3).T
+            assert np.all(row[L_E:L_E + 3] == row[L_E])  # Mitsuba's scale is one number
+            d[f"light-{l}"] = {"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(sc.env_rgb[:, :-1], np.float32)),
+                               "scale": float(row[L_E]), "to_world": mi.ScalarTransform4f(to_world.tolist())}
         else:
-            assert t == L_AREA  # on its triangles above
+            assert t in (L_AREA, L_SPHERE)  # on its triangles or sphere above
     return d
 
 

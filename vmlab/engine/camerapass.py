@@ -234,6 +234,7 @@ def next_event(sc, prm, ax, ps, p, lobes):
         qx, qy, qz = px + dist * lx, py + dist * ly, pz + dist * lz
         tmax = ((qx - ox) * lx + (qy - oy) * ly + (qz - oz) * lz
                 - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist))
+        tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, lx, ly, lz, tmax)
     return (ox, oy, oz, lx, ly, lz, tmax, g * er * fr * ps.thr[p, 0], g * eg * fg * ps.thr[p, 1],
             g * eb * fb * ps.thr[p, 2], w)
 

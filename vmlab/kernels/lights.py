@@ -94,6 +94,22 @@ def sphere_direct_pdf(lights, l, px, py, pz):
     return 0.5 * INV_PI / one_minus_cos
 
 
+@nb.njit(cache=True, inline="always")
+def shadow_tmax(lights, l, ox, oy, oz, dx, dy, dz, tmax):
+    """The shadow ray o + t d toward a point of light l ends at tmax; for a sphere light it ends
+    instead just before the ray's own entry into the sphere: the ray starts off the receiver, and near
+    the silhouette a shift that small moves the entry point by far more than the end's margin."""
+    if int(lights[l, L_TYPE]) != L_SPHERE:
+        return tmax
+    lx, ly, lz = ox - lights[l, L_P], oy - lights[l, L_P + 1], oz - lights[l, L_P + 2]
+    b = lx * dx + ly * dy + lz * dz
+    disc = b * b - (lx * lx + ly * ly + lz * lz - lights[l, L_E1] * lights[l, L_E1])
+    if disc < 0.0:
+        return tmax  # it passes by: nothing of the light blocks it
+    t = -b - math.sqrt(disc)
+    return min(tmax, t * (1.0 - 2.0 ** -16)) if t > 0.0 else tmax
+
+
 @nb.njit(cache=True)
 def pick_light(light_cdf, u):
     """Index of the light whose cdf interval holds u (lights chosen proportionally to power)."""
