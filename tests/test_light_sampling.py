@@ -29,7 +29,7 @@ from test_mitsuba_lights import env_image, write_exr
 from test_sampling import _emit_many, _illuminate_many, _radiance_from, _radiance_many, uniforms
 from vmlab.kernels import lights as lk
 from vmlab.scene import build_scene
-from vmlab.scene.scene import L_ENVMAP, L_SPHERE, L_SPOT, L_TYPE, luminance
+from vmlab.scene.scene import L_DIRECTIONAL, L_ENVMAP, L_POINT, L_SPHERE, L_SPOT, L_TYPE, luminance
 
 N = 200_000
 THRESHOLD = sidak(ALPHA, 14)  # the chi-square and Kolmogorov-Smirnov tests of this file
@@ -259,3 +259,100 @@ def test_mesh_light_of_many_triangles(tmp_path):
     truth = 2.0 * polygon_irradiance(np.array(verts[1:-1]), p, n)  # the fan's outline, in order
     se = est.std() / math.sqrt(N)
     assert abs(est.mean() - truth) < 4 * se, (est.mean(), truth, se)
+
+
+def test_light_power_is_the_emitted_flux(env, ball):
+    """Selection power (scene.Scene._power) equals the flux `emit` carries (mean of colour / pdf
+    over emitted rays, in luminance): pi A L for the sphere light, the integral of I times the
+    falloff for the spot; for the envmap pi R^2 times the integral of L over the sphere (the flux
+    into the bounding sphere), here by quadrature of `radiance`."""
+    def flux(sc, l, seed):
+        e = _emit_many(sc.arrays, l, uniforms(N, 4, seed))
+        f = luminance(np.moveaxis(e[:, 0:3], -1, 0)) / e[:, 9]
+        return f.mean(), f.std() / math.sqrt(N)
+
+    l = int(ball.arrays.sph_light[0])
+    m, se = flux(ball, l, 940)
+    assert ball.light_power[l] == pytest.approx(math.pi * 4 * math.pi * 0.25 * luminance([3.0, 2.0, 1.0]), rel=1e-12)
+    assert abs(m / ball.light_power[l] - 1) < 4 * se / m
+    spot = scene_with([{"type": "spot", "position": [0, 0, 2], "direction": [0, 0, -1], "intensity": 3,
+                        "cutoff_angle": 40, "beam_width": 15}])
+    m, se = flux(spot, 0, 941)
+    assert abs(m / spot.light_power[0] - 1) < 4 * se / m
+    a = env.arrays
+    l = int(a.background[0])
+    nz, nphi = 400, 800
+    z = -1 + (np.arange(nz) + 0.5) * 2 / nz
+    phi = (np.arange(nphi) + 0.5) * 2 * math.pi / nphi
+    Z, P = np.meshgrid(z, phi, indexing="ij")
+    s = np.sqrt(1 - Z * Z)
+    w = np.ascontiguousarray(np.stack([s * np.cos(P), s * np.sin(P), Z], -1).reshape(-1, 3))
+    L = _radiance_many(a, l, w)[:, 0:3]
+    integral = luminance(L.T).sum() * (2 / nz) * (2 * math.pi / nphi)
+    assert env.light_power[l] == pytest.approx(math.pi * a.bounds[3] ** 2 * integral, rel=2e-3)
+
+
+def test_scale_multiplies_every_light(tmp_path):
+    """`scale` (Mitsuba's emitter scale) multiplies what each [[lights]] entry emits, and nothing else."""
+    write_exr(tmp_path / "e.exr", env_image())
+    entries = [{"type": "point", "position": [0, 0, 2], "intensity": [1, 2, 3]},
+               {"type": "spot", "position": [0, 0, 2], "direction": [0, 0, -1], "intensity": [1, 2, 3]},
+               {"type": "directional", "direction": [0, 0.3, -1], "irradiance": [1, 2, 3]},
+               {"type": "constant", "radiance": [1, 2, 3]},
+               {"type": "envmap", "filename": str(tmp_path / "e.exr")}]
+    for entry in entries:
+        plain = scene_with([entry], tmp=tmp_path).arrays
+        scaled = scene_with([dict(entry, scale=2.5)], tmp=tmp_path).arrays
+        np.testing.assert_allclose(scaled.lights[:, 1:4], 2.5 * plain.lights[:, 1:4], rtol=1e-15, err_msg=entry["type"])
+        np.testing.assert_array_equal(scaled.lights[:, 4:], plain.lights[:, 4:])
+        np.testing.assert_array_equal(scaled.env_rgb, plain.env_rgb)
+    # background and constant are one light
+    a = scene_with([{"type": "background", "radiance": [1, 2, 3]}]).arrays
+    b = scene_with([{"type": "constant", "radiance": [1, 2, 3]}]).arrays
+    np.testing.assert_array_equal(a.lights, b.lights)
+
+
+@pytest.mark.parametrize("entry, message", [
+    ({"type": "envmap", "filename": "missing.exr"}, "lights[0].filename: image file not found"),
+    ({"type": "envmap", "filename": "e.txt"}, "lights[0].filename: unsupported image format '.txt'"),
+    ({"type": "envmap", "filename": "e.exr", "to_world": {"scale": 2}}, "lights[0].to_world: an envmap's to_world must be a rotation"),
+    ({"type": "spot", "position": [0, 0, 1], "intensity": 1}, "lights[0]: give exactly one of 'direction' or 'look_at'"),
+    ({"type": "spot", "position": [0, 0, 1], "direction": [0, 0, -1], "intensity": 1, "cutoff_angle": 10,
+      "beam_width": 12}, "lights[0].beam_width: must be <= 10.0"),
+    ({"type": "spot", "position": [0, 0, 1], "direction": [0, 0, -1], "intensity": 1, "cutoff_angle": 100},
+     "lights[0].cutoff_angle: must be <= 90"),
+    ({"type": "point", "position": [0, 0, 1], "intensity": 1, "scale": -1}, "lights[0].scale: must be >= 0"),
+    ({"type": "spot", "intensity": 1, "direction": [0, 0, 1], "to_world": {"translate": [0, 0, 1]}},
+     "lights[0]: give 'to_world' or 'position'"),
+])
+def test_light_errors_name_the_key(tmp_path, entry, message):
+    from vmlab.errors import VmlabError
+
+    write_exr(tmp_path / "e.exr", env_image())
+    (tmp_path / "e.txt").write_text("x")
+    with pytest.raises(VmlabError, match=r".*s\.toml: " + message.replace("(", r"\(").replace(")", r"\)")
+                       .replace("[", r"\[").replace("]", r"\]").replace("'", "'")):
+        scene_with([entry], tmp=tmp_path)
+
+
+def test_two_environments_are_refused(tmp_path):
+    from vmlab.errors import VmlabError
+
+    write_exr(tmp_path / "e.exr", env_image())
+    with pytest.raises(VmlabError, match=r"lights\[1\]: only one environment light"):
+        scene_with([{"type": "constant", "radiance": 1}, {"type": "envmap", "filename": str(tmp_path / "e.exr")}],
+                   tmp=tmp_path)
+
+
+def test_to_world_places_point_spot_and_directional():
+    """Mitsuba's frames: a point at to_world's origin, a spot along its local +z, a directional light
+    travelling along its local +z."""
+    lookat = {"lookat": {"origin": [1, 2, 3], "target": [1, 2, 0], "up": [0, 1, 0]}}
+    a = scene_with([{"type": "point", "to_world": lookat, "intensity": 1},
+                    {"type": "spot", "to_world": lookat, "intensity": 1},
+                    {"type": "directional", "to_world": lookat, "irradiance": 1}]).arrays
+    row = {int(r[L_TYPE]): r for r in a.lights}
+    np.testing.assert_allclose(row[L_POINT][4:7], [1, 2, 3])
+    np.testing.assert_allclose(row[L_SPOT][4:7], [1, 2, 3])
+    np.testing.assert_allclose(row[L_SPOT][7:10], [0, 0, -1], atol=1e-12)
+    np.testing.assert_allclose(row[L_DIRECTIONAL][7:10], [0, 0, -1], atol=1e-12)
