@@ -144,3 +144,35 @@ def test_glossy_and_mixed_spheres_in_a_constant_environment(algorithm, kind):
     imgs, _ = batches(sphere_scene({"type": "glossy", **spec}), algorithm, RES, 12, PER, seed=4, max_length=4,
                       light_paths=LIGHT_PATHS)
     check(imgs, truth, False, 0.05, f"{algorithm}-{kind}")
+
+
+def envmap_sphere_scene(material, folder, shape=(6, 12)):
+    """The furnace with its constant background given as a uniform envmap image of L_e."""
+    import OpenImageIO as oiio
+
+    path = str(folder / "uniform.exr")
+    img = np.ascontiguousarray(np.broadcast_to(LE.astype(np.float32), (*shape, 3)))
+    out = oiio.ImageOutput.create(path)
+    out.open(path, oiio.ImageSpec(shape[1], shape[0], 3, "float"))
+    out.write_image(img)
+    out.close()
+    return build_scene({
+        "camera": CAM, "materials": {"m": material},
+        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": "m"}],
+        "lights": [{"type": "envmap", "filename": path, "scale": 0.5,
+                    "to_world": {"rotate": {"axis": [1, 1, 0], "angle": 40}}}],
+    }, str(folder / "env-furnace.toml"))
+
+
+@pytest.mark.parametrize("algorithm", ["pt", "lt", "bpt", "vcm"])
+def test_diffuse_sphere_in_a_uniform_envmap(algorithm, tmp_path):
+    """A uniform envmap image (scale 0.5, rotated) is the constant environment 0.5 L_e: the diffuse
+    sphere shows 0.5 L_e kd at every pixel, through the envmap's own sampling, emission and pdfs
+    (a cell-sampling density off by its sin(theta) weighting, or a solid-angle conversion missed,
+    biases it). Rejects a 5 % error of the image mean (vcm: 6 %, with merging's 1 % allowance)."""
+    kd = 0.5
+    truth = np.tile(0.5 * LE * kd, (RES // BLOCK) ** 2)
+    opts = MERGE_OPTS if algorithm == "vcm" else {}
+    imgs, _ = batches(envmap_sphere_scene({"type": "diffuse", "albedo": kd}, tmp_path), algorithm, RES, 12, PER,
+                      seed=7, max_length=6, light_paths=LIGHT_PATHS, **opts)
+    check(imgs, truth, algorithm == "vcm", 0.06 if algorithm == "vcm" else 0.05, f"envmap-{algorithm}")

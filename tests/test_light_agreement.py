@@ -31,15 +31,28 @@ except ImportError:  # Python 3.10
 
 B, PER, RES = 12, 32, 16
 PER_TECHNIQUES = 64
-LIGHTS = ["sun", "sky", "point", "ceiling"]
-CLAIM = dict(sun=0.20, sky=0.15, point=0.10, ceiling=0.20)
+LIGHTS = ["sun", "sky", "point", "ceiling", "envmap"]
+CLAIM = dict(sun=0.20, sky=0.15, point=0.10, ceiling=0.20, envmap=0.15)
 
 
 def light_box(light):
-    """The glossy reference box lit by `light`, its specular spheres made white and glossy."""
-    name = "cbox-glossy-mirror-ceiling" if light == "ceiling" else f"cbox-glossy-spheres-{light}"
+    """The glossy reference box lit by `light`, its specular spheres made white and glossy. `envmap`:
+    the sky box with its constant sky replaced by the non-uniform test image of
+    tests/test_mitsuba_lights.py, rotated (so the box's opening sees its bright patch)."""
+    name = {"ceiling": "cbox-glossy-mirror-ceiling", "envmap": "cbox-glossy-spheres-sky"}.get(
+        light, f"cbox-glossy-spheres-{light}")
     with open(os.path.join(SCENE_DIR, name + ".toml"), "rb") as f:
         doc = tomllib.load(f)
+    if light == "envmap":
+        import tempfile
+
+        from test_mitsuba_lights import env_image, write_exr
+
+        path = os.path.join(tempfile.mkdtemp(prefix="vmlab-envmap-"), "env.exr")
+        write_exr(path, env_image())
+        assert [x["type"] for x in doc["lights"]] == ["background"]
+        doc["lights"] = [{"type": "envmap", "filename": path, "to_world": {"rotate": {"axis": [1, 0, 0], "angle": 90}}}]
+        name = "cbox-glossy-spheres-envmap"
     used = {s["material"] for s in doc["shapes"] if s["type"] == "sphere"}
     assert used <= {"mirror", "glass"}, used  # the ceiling box has one big mirror sphere
     doc["materials"]["mirror"] = {"type": "diffuse", "albedo": [0.7, 0.7, 0.7]}

@@ -108,7 +108,7 @@ def _minimal(**over):
      "shapes[0].radius: must be > 0"),
     (_minimal(shapes=[{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "red"}]),
      "shapes[0].material: unknown material 'red'; defined: white"),
-    (_minimal(lights=[{"type": "spot", "position": [0, 0, 0]}]), "lights[0].type: got 'spot'; allowed: point"),
+    (_minimal(lights=[{"type": "projector", "position": [0, 0, 0]}]), "lights[0].type: got 'projector'; allowed: point, spot"),
     (_minimal(lights=[]), "the scene has no light"),
     (_minimal(shapes=[{"type": "triangles", "vertices": [[0, 0, 0]], "triangles": [[0, 1, 2]],
                        "material": "white"}]), "shapes[0].triangles[0]: expected 3 integer indices in 0..0"),

@@ -236,11 +236,11 @@ def emit(sc, l, u1, u2, u3, u4):
         nx, ny, nz = uniform_sphere(u3, u4)
         r = lights[l, L_E1]
         ox, oy, oz = lights[l, L_P] + r * nx, lights[l, L_P + 1] + r * ny, lights[l, L_P + 2] + r * nz
-        lx, ly, lz = cosine_hemisphere(u1, u2)
-        lz = max(lz, EPS_COSINE)
-        dx, dy, dz = to_world(lx, ly, lz, nx, ny, nz)
+        lx, ly, cos_l = cosine_hemisphere(u1, u2)
+        cos_l = max(cos_l, EPS_COSINE)
+        dx, dy, dz = to_world(lx, ly, cos_l, nx, ny, nz)
         inv_area = 1.0 / lights[l, L_AREA_COL]
-        return er * lz, eg * lz, eb * lz, ox, oy, oz, dx, dy, dz, lz * INV_PI * inv_area, lz, lz
+        return er * cos_l, eg * cos_l, eb * cos_l, ox, oy, oz, dx, dy, dz, cos_l * INV_PI * inv_area, cos_l, cos_l
     if t == L_DIRECTIONAL:
         dx, dy, dz = lights[l, L_E1], lights[l, L_E1 + 1], lights[l, L_E1 + 2]
         pdf_w = 1.0
