@@ -356,3 +356,39 @@ def test_to_world_places_point_spot_and_directional():
     np.testing.assert_allclose(row[L_SPOT][4:7], [1, 2, 3])
     np.testing.assert_allclose(row[L_SPOT][7:10], [0, 0, -1], atol=1e-12)
     np.testing.assert_allclose(row[L_DIRECTIONAL][7:10], [0, 0, -1], atol=1e-12)
+
+
+def test_envmap_file_is_relative_to_the_scene_and_eye_light_shows_the_lights(tmp_path):
+    """A TOML scene naming its envmap relative to itself loads; the eye-light preview shows the
+    envmap where rays escape and an emitting sphere's radiance where they hit it."""
+    import vmlab
+    from vmlab.scene import load_scene_file
+
+    (tmp_path / "maps").mkdir()
+    write_exr(tmp_path / "maps" / "env.exr", np.full((4, 8, 3), 0.25, np.float32))
+    (tmp_path / "s.toml").write_text('''
+[camera]
+position = [0, -4, 0]
+look_at = [0, 0, 0]
+up = [0, 0, 1]
+fov = 30
+[materials.white]
+type = "diffuse"
+albedo = 0.5
+[[shapes]]
+type = "sphere"
+center = [0, 0, 0]
+radius = 0.5
+material = "white"
+emission = [2, 3, 4]
+[[lights]]
+type = "envmap"
+filename = "maps/env.exr"
+scale = 2
+''')
+    sc = load_scene_file(tmp_path / "s.toml")
+    r = vmlab.Renderer(sc, algorithm="el", resolution=16, seed=1)
+    r.run(iterations=1)
+    img = r.image()
+    np.testing.assert_allclose(img[8, 8], [2, 3, 4])      # the sphere seen head-on
+    np.testing.assert_allclose(img[0, 0], [0.5, 0.5, 0.5])  # the map, 2 x 0.25
