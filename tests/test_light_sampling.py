@@ -392,3 +392,26 @@ scale = 2
     img = r.image()
     np.testing.assert_allclose(img[8, 8], [2, 3, 4])      # the sphere seen head-on
     np.testing.assert_allclose(img[0, 0], [0.5, 0.5, 0.5])  # the map, 2 x 0.25
+
+
+def test_envmap_png_is_decoded_from_srgb(tmp_path):
+    """An 8-bit PNG is sRGB-encoded (Mitsuba decodes it to linear); an EXR is linear as stored."""
+    import OpenImageIO as oiio
+
+    from vmlab.errors import VmlabError
+    from vmlab.scene.emitters import read_latlong
+    from vmlab.scene.fields import Fields
+
+    code = np.array([[[0, 10, 128], [255, 64, 200]], [[30, 90, 250], [5, 180, 100]]], np.uint8)
+    out = oiio.ImageOutput.create(str(tmp_path / "e.png"))
+    out.open(str(tmp_path / "e.png"), oiio.ImageSpec(2, 2, 3, "uint8"))
+    out.write_image(code)
+    out.close()
+    c = code / 255.0
+    srgb_to_linear = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_allclose(read_latlong(Fields("s"), str(tmp_path / "e.png"), "k"), srgb_to_linear, rtol=1e-6)
+    write_exr(tmp_path / "e.exr", c.astype(np.float32))
+    np.testing.assert_allclose(read_latlong(Fields("s"), str(tmp_path / "e.exr"), "k"), c, rtol=1e-6)
+    write_exr(tmp_path / "one.exr", np.ones((1, 4, 3), np.float32))
+    with pytest.raises(VmlabError, match="at least 2 x 2 pixels"):
+        read_latlong(Fields("s"), str(tmp_path / "one.exr"), "k")
