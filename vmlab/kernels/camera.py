@@ -16,13 +16,22 @@ C_POS, C_FWD, C_RIGHT, C_UP, C_F, C_W, C_H = 0, 3, 6, 9, 12, 13, 14
 
 
 def camera_array(camera, width, height):
+    """camera: position, forward, up, fov (degrees along fov_axis: x (default), y, diagonal,
+    smaller, larger, as Mitsuba's perspective sensor), optional right (a camera given by a
+    to_world matrix, possibly mirrored: then up and right are used as given)."""
     pos = np.asarray(camera["position"], np.float64)
     fwd = np.asarray(camera["forward"], np.float64)
     fwd = fwd / np.linalg.norm(fwd)
-    right = np.cross(fwd, np.asarray(camera["up"], np.float64))
-    right /= np.linalg.norm(right)
-    up = np.cross(right, fwd)
-    f = width / (2.0 * math.tan(math.radians(camera["fov"]) / 2.0))
+    if "right" in camera:
+        right = np.asarray(camera["right"], np.float64) / np.linalg.norm(camera["right"])
+        up = np.asarray(camera["up"], np.float64) / np.linalg.norm(camera["up"])
+    else:
+        right = np.cross(fwd, np.asarray(camera["up"], np.float64))
+        right /= np.linalg.norm(right)
+        up = np.cross(right, fwd)
+    extent = {"x": width, "y": height, "diagonal": math.hypot(width, height), "smaller": min(width, height),
+              "larger": max(width, height)}[camera.get("fov_axis", "x")]
+    f = extent / (2.0 * math.tan(math.radians(camera["fov"]) / 2.0))
     return np.concatenate([pos, fwd, right, up, [f, width, height]])
 
 

@@ -1,6 +1,7 @@
 """The TOML scene format: parse, validate, and build a `Scene`.
 
-    [camera]    position, forward (or look_at), up, fov (horizontal degrees)
+    [camera]    position, forward (or look_at), up, or to_world (Mitsuba's sensor frame); fov, fov_axis
+    [film]      width, height: the default resolution;  [integrator] max_depth: the default max length
     [materials.NAME]  type = diffuse | glossy | mirror | glass | black
     [[shapes]]  type = triangles | quads | mesh | sphere  (+ material, optional emission)
     [[lights]]  type = point | directional | background
@@ -18,14 +19,16 @@ from .fields import Fields
 from .materials import parse_materials
 from .scene import Scene
 from .shapes import parse_shapes
+from .transform import parse_transform
 
 try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-TOP_KEYS = {"name", "description", "camera", "materials", "shapes", "lights"}
-CAMERA_KEYS = {"position", "forward", "look_at", "up", "fov"}
+TOP_KEYS = {"name", "description", "camera", "materials", "shapes", "lights", "film", "integrator"}
+CAMERA_KEYS = {"position", "forward", "look_at", "up", "fov", "fov_axis", "to_world"}
+FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
 
 
 def load_scene_file(path):
@@ -45,20 +48,8 @@ def build_scene(doc, file="<scene>"):
     c.check_keys(doc, TOP_KEYS, "", required=("camera", "materials"))
     name = doc.get("name", os.path.splitext(os.path.basename(file))[0])
 
-    cam = doc["camera"]
-    c.check_keys(cam, CAMERA_KEYS, "camera", required=("position", "up", "fov"))
-    position = c.vec3(cam["position"], "camera.position")
-    if ("forward" in cam) == ("look_at" in cam):
-        c.fail("camera", "give exactly one of 'forward' or 'look_at'")
-    forward = (c.vec3(cam["forward"], "camera.forward", nonzero=True) if "forward" in cam
-               else c.vec3(cam["look_at"], "camera.look_at") - position)
-    if not np.any(forward):
-        c.fail("camera.look_at", "must differ from camera.position")
-    up = c.vec3(cam["up"], "camera.up", nonzero=True)
-    if np.linalg.norm(np.cross(forward, up)) < 1e-9 * np.linalg.norm(forward) * np.linalg.norm(up):
-        c.fail("camera.up", "must not be parallel to the viewing direction")
-    fov = c.number(cam["fov"], "camera.fov", lo=0, hi=179, lo_open=True)
-    camera = dict(position=position, forward=forward / np.linalg.norm(forward), up=up, fov=fov)
+    camera = _camera(c, doc["camera"])
+    film, integrator = _render_defaults(c, doc)
 
     names, rows = parse_materials(c, doc["materials"])
     mat_index = {n: i for i, n in enumerate(names)}
@@ -75,5 +66,58 @@ def build_scene(doc, file="<scene>"):
     if not len(tri_v) and not len(sph):
         c.fail("shapes", "the scene has no geometry")
 
-    return Scene(name, file, camera, names, rows, tri_v, tri_mat, tri_em,
-                 sph, sph_mat, point, directional, background)
+    scene = Scene(name, file, camera, names, rows, tri_v, tri_mat, tri_em,
+                  sph, sph_mat, point, directional, background)
+    scene.render_defaults = dict(film, **integrator)
+    return scene
+
+
+def _render_defaults(c, doc):
+    """[film] width, height -> resolution; [integrator] max_depth -> max_length (used where the
+    user gives neither: RenderSettings)."""
+    film, integ = doc.get("film", {}), doc.get("integrator", {})
+    c.check_keys(film, {"width", "height"}, "film", required=("width", "height") if film else ())
+    c.check_keys(integ, {"max_depth"}, "integrator")
+    out_f, out_i = {}, {}
+    if film:
+        out_f["resolution"] = tuple(_count(c, film[k], f"film.{k}", 1) for k in ("width", "height"))
+    if "max_depth" in integ:
+        out_i["max_length"] = _count(c, integ["max_depth"], "integrator.max_depth", 1)
+    return out_f, out_i
+
+
+def _count(c, v, key, lo):
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        c.fail(key, f"expected an integer >= {lo}, got {v!r}")
+    return v
+
+
+def _camera(c, cam):
+    """position, unit forward, up, fov, fov_axis, and (from to_world) the image's right vector."""
+    c.check_keys(cam, CAMERA_KEYS, "camera", required=("fov",) if "to_world" in cam else ("position", "up", "fov"))
+    fov = c.number(cam["fov"], "camera.fov", lo=0, hi=179, lo_open=True)
+    fov_axis = cam.get("fov_axis", "x")
+    if fov_axis not in FOV_AXES:
+        c.fail("camera.fov_axis", f"got {fov_axis!r}; allowed: {', '.join(FOV_AXES)}")
+    if "to_world" in cam:
+        for k in ("position", "forward", "look_at", "up"):
+            if k in cam:
+                c.fail(f"camera.{k}", "give either to_world or position/forward/look_at/up, not both")
+        m = parse_transform(c, cam["to_world"], "camera.to_world")
+        # Mitsuba's perspective sensor looks along local +z with +y up; the image's x axis runs
+        # along local -x (its sample space mirrors x), so a mirroring matrix mirrors the image
+        cols = [m[:3, j] / np.linalg.norm(m[:3, j]) for j in range(3)]
+        if max(abs(np.dot(cols[i], cols[j])) for i, j in ((0, 1), (0, 2), (1, 2))) > 1e-6:
+            c.fail("camera.to_world", "the camera's transform must not shear (its axes must stay orthogonal)")
+        return dict(position=m[:3, 3].copy(), forward=cols[2], up=cols[1], right=-cols[0], fov=fov, fov_axis=fov_axis)
+    position = c.vec3(cam["position"], "camera.position")
+    if ("forward" in cam) == ("look_at" in cam):
+        c.fail("camera", "give exactly one of 'forward' or 'look_at'")
+    forward = (c.vec3(cam["forward"], "camera.forward", nonzero=True) if "forward" in cam
+               else c.vec3(cam["look_at"], "camera.look_at") - position)
+    if not np.any(forward):
+        c.fail("camera.look_at", "must differ from camera.position")
+    up = c.vec3(cam["up"], "camera.up", nonzero=True)
+    if np.linalg.norm(np.cross(forward, up)) < 1e-9 * np.linalg.norm(forward) * np.linalg.norm(up):
+        c.fail("camera.up", "must not be parallel to the viewing direction")
+    return dict(position=position, forward=forward / np.linalg.norm(forward), up=up, fov=fov, fov_axis=fov_axis)

@@ -3,14 +3,23 @@ import os
 
 import numpy as np
 
+from . import primitives
 from .fields import FLOAT32_MAX
+from .transform import apply_points, parse_transform
 
 SHAPE_KEYS = {
     "triangles": {"vertices", "triangles", "material", "emission"},
     "quads": {"vertices", "quads", "material", "emission"},
     "mesh": {"file", "material", "materials", "emission", "scale", "translate"},
     "sphere": {"center", "radius", "material"},
+    # Mitsuba 3's primitives (primitives.py), tessellated
+    "rectangle": {"material", "emission", "flip_normals"},
+    "cube": {"material", "emission", "flip_normals"},
+    "disk": {"material", "emission", "flip_normals", "segments"},
+    "cylinder": {"p0", "p1", "radius", "material", "emission", "flip_normals", "segments"},
 }
+for _keys in SHAPE_KEYS.values():
+    _keys.add("to_world")
 
 
 def parse_shapes(c, doc, file, material):
@@ -23,15 +32,18 @@ def parse_shapes(c, doc, file, material):
         key = f"shapes[{i}]"
         t = c.choice(s, key, list(SHAPE_KEYS))
         required = {"triangles": ("vertices", "triangles", "material"), "quads": ("vertices", "quads", "material"),
-                    "mesh": ("file",), "sphere": ("center", "radius", "material")}[t]
+                    "mesh": ("file",), "sphere": ("material",)}.get(t, ("material",))
         c.check_keys(s, SHAPE_KEYS[t], key, required=required)
         emission = c.vec3(s["emission"], f"{key}.emission", nonneg=True) if "emission" in s else None
+        to_world = parse_transform(c, s["to_world"], f"{key}.to_world") if "to_world" in s else None
         if t == "sphere":
-            sph.append(np.concatenate([c.vec3(s["center"], f"{key}.center"),
-                                       [c.number(s["radius"], f"{key}.radius", lo=0, lo_open=True)]]))
+            sph.append(_sphere(c, s, key, to_world))
             sph_mat.append(material(s["material"], f"{key}.material"))
             continue
-        if t in ("triangles", "quads"):
+        if t in primitives.BUILDERS:
+            tri = _primitive(c, s, key, t)
+            mids = np.full(len(tri), material(s["material"], f"{key}.material"))
+        elif t in ("triangles", "quads"):
             verts = s["vertices"]
             if not isinstance(verts, list) or not verts:
                 c.fail(f"{key}.vertices", "expected a non-empty list of [x, y, z]")
@@ -52,6 +64,10 @@ def parse_shapes(c, doc, file, material):
             mids = np.full(len(tri), m)
         else:
             tri, mids = _load_mesh(c, s, key, file, material)
+        if to_world is not None:
+            tri = apply_points(to_world, tri)
+            if not np.all(np.abs(tri) <= FLOAT32_MAX):
+                c.fail(f"{key}.to_world", "vertices beyond the float32 range after the transform")
         tri_v.append(tri)
         tri_mat.append(mids)
         tri_em += [emission] * len(tri)
@@ -59,6 +75,46 @@ def parse_shapes(c, doc, file, material):
     tri_v = np.concatenate(tri_v) if tri_v else np.zeros((0, 3, 3))
     tri_mat = np.concatenate(tri_mat) if tri_mat else np.zeros(0, np.int32)
     return tri_v, tri_mat, tri_em, np.array(sph).reshape(-1, 4), np.array(sph_mat, np.int32)
+
+
+def _sphere(c, s, key, to_world):
+    """centre, radius; Mitsuba's sphere: to_world applied after center and radius (defaults 0 and 1)."""
+    center = c.vec3(s.get("center", [0, 0, 0]), f"{key}.center")
+    radius = c.number(s.get("radius", 1.0), f"{key}.radius", lo=0, lo_open=True)
+    if to_world is None:
+        for k in ("center", "radius"):
+            if k not in s:
+                c.fail(f"{key}.{k}", "missing required key (or give to_world)")
+        return np.concatenate([center, [radius]])
+    m = to_world[:3, :3]
+    k = abs(np.linalg.det(m)) ** (1 / 3)
+    if not np.allclose(m.T @ m, k * k * np.eye(3), rtol=0, atol=1e-9 * max(k * k, 1)) or np.any(to_world[3] != [0, 0, 0, 1]):
+        c.fail(f"{key}.to_world", "a sphere's transform must be a rotation, uniform scale and translation "
+               "(vmlab's spheres are analytic)")
+    return np.concatenate([apply_points(to_world, center), [radius * k]])
+
+
+def _primitive(c, s, key, t):
+    """(n, 3, 3) triangles of a rectangle, cube, disk or cylinder in its local frame."""
+    args = {}
+    if "segments" in s:
+        n = s["segments"]
+        if isinstance(n, bool) or not isinstance(n, int) or not 3 <= n <= 4096:
+            c.fail(f"{key}.segments", f"expected an integer in 3..4096, got {n!r}")
+        args["segments"] = n
+    if t == "cylinder":
+        args["p0"] = c.vec3(s.get("p0", [0, 0, 0]), f"{key}.p0")
+        args["p1"] = c.vec3(s.get("p1", [0, 0, 1]), f"{key}.p1")
+        if not np.any(args["p1"] - args["p0"]):
+            c.fail(f"{key}.p1", "must differ from p0")
+        args["radius"] = c.number(s.get("radius", 1.0), f"{key}.radius", lo=0, lo_open=True)
+    v, f, n, _ = primitives.BUILDERS[t](**args)
+    flip = s.get("flip_normals", False)
+    if not isinstance(flip, bool):
+        c.fail(f"{key}.flip_normals", f"expected true or false, got {flip!r}")
+    if flip:
+        f, n = primitives.flip(f, n)
+    return v[f]
 
 
 def _load_mesh(c, s, key, scene_file, material):
