@@ -11,9 +11,10 @@ from .guard import Terminated, exit_status
 
 def render_settings(args):
     """The RenderSettings of `vmlab render`'s flags (validated there)."""
+    from .scene.mitsuba_cli import scene_argument
     from .settings import RenderSettings
 
-    return RenderSettings(scene=args.scene, algorithm=args.algorithm, resolution=args.resolution, seed=args.seed,
+    return RenderSettings(scene=scene_argument(args), algorithm=args.algorithm, resolution=args.resolution, seed=args.seed,
                           max_length=args.max_length, light_paths=args.light_paths, radius_factor=args.radius_factor,
                           radius=args.radius, alpha=args.alpha, schedule=args.schedule,
                           techniques=args.techniques_enabled, mis_beta=args.mis_beta,
@@ -159,9 +160,10 @@ def build_parser():
     g = r.add_mutually_exclusive_group()
     g.add_argument("--iterations", type=int, help="iterations (one sample per pixel each); default 16")
     g.add_argument("--time", type=float, help="render for this many seconds instead")
-    r.add_argument("--resolution", default="256", help="W or WxH")
+    r.add_argument("--resolution", help="W or WxH (default: the scene's film size, else 256)")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--max-length", type=int, default=10, help="maximum path length in segments")
+    r.add_argument("--max-length", type=int, help="maximum path length in segments (default: the scene's "
+                   "max_depth, else 10)")
     r.add_argument("--output", help="EXR of the mean radiance")
     r.add_argument("--png", help="sRGB PNG preview")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
@@ -185,6 +187,10 @@ def build_parser():
     r.add_argument("--max-memory", metavar="SIZE", help="memory a render may need (e.g. 64G, or off); default: "
                    "the memory available now (renders that cannot fit are refused before they start)")
     r.set_defaults(func=_render)
+    from .scene import mitsuba_cli
+
+    mitsuba_cli.add_xml_flags(r)
+    mitsuba_cli.register(sub)
 
     b = sub.add_parser("bench", help="benchmark every algorithm (seconds per iteration, rays/s, profile, memory)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)

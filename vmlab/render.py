@@ -191,8 +191,8 @@ def cached_renderer(settings, scene_key=None, warmup=False):
     return base.with_seed(settings.seed)
 
 
-def render(scene, algorithm="pt", iterations=None, time=None, resolution=256, seed=0, progress=False, **options):
-    """Render and return the (H, W, 3) float64 mean radiance image."""
+def render(scene, algorithm="pt", iterations=None, time=None, resolution=None, seed=0, progress=False, **options):
+    """Render and return the (H, W, 3) float64 mean radiance image (resolution None: the scene's film, else 256)."""
     if iterations is None and time is None:
         iterations = 16
     r = Renderer(scene, algorithm=algorithm, resolution=resolution, seed=seed, **options)

@@ -12,7 +12,8 @@ from .engine.params import ALGORITHMS, SCHEDULES, resolve_techniques
 from .errors import VmlabError
 from . import validate
 
-MAX_TECHNIQUE_LAYERS = 12  # each path length k adds 2k layers
+MAX_TECHNIQUE_LAYERS = 12
+DEFAULT_RESOLUTION, DEFAULT_MAX_LENGTH = (256, 256), 10  # when neither the user nor the scene says  # each path length k adds 2k layers
 
 
 def parse_resolution(resolution):
@@ -38,13 +39,14 @@ def _integer(value):
 @dataclass(frozen=True)
 class RenderSettings:
     """scene: a built-in name, a scene file's path or a loaded vmlab.scene.Scene.
-    light_paths None: one per pixel. radius None: r_1 = radius_factor * the scene's radius.
+    resolution, max_length None: the scene's [film] / [integrator] (a Mitsuba scene's film and
+    max_depth), else 256x256 and 10. light_paths None: one per pixel. radius None: r_1 = radius_factor * the scene's radius.
     techniques None: the algorithm's own; otherwise any subset of TECHNIQUES (MIS renormalised)."""
     scene: object = "cbox-spheres-ceiling"
     algorithm: str = "pt"
-    resolution: tuple = (256, 256)
+    resolution: tuple = None
     seed: int = 0
-    max_length: int = 10
+    max_length: int = None
     light_paths: object = None
     radius_factor: float = 0.003
     radius: object = None
@@ -56,6 +58,14 @@ class RenderSettings:
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen: normalise once, here)
+        if self.resolution is None or self.max_length is None:
+            from .scene import scene_render_defaults
+
+            d = scene_render_defaults(self.scene)
+            if self.resolution is None:
+                set_("resolution", d.get("resolution", DEFAULT_RESOLUTION))
+            if self.max_length is None:
+                set_("max_length", d.get("max_length", DEFAULT_MAX_LENGTH))
         set_("resolution", parse_resolution(self.resolution))
         if self.algorithm not in ALGORITHMS:
             raise VmlabError(f"--algorithm: unknown algorithm {self.algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
