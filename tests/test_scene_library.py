@@ -1,0 +1,65 @@
+"""vmlab's scene library (configs/scenes/generate_library.py): the committed XML and TOML files are
+what the generator writes, the TOML is the XML's translation, and vmlab agrees with Mitsuba 3 on
+them (slow: the room's light arrives after many diffuse bounces, so it takes many samples)."""
+import importlib.util
+import os
+
+import numpy as np
+import pytest
+
+import mitsuba_reference
+from conftest import ALPHA
+from stats import agreement_pvalue, batches, detectable_error
+from vmlab.scene import SCENE_DIR, load_scene
+from vmlab.scene.materials import MATERIAL_KEYS
+from vmlab.scene.mitsuba_xml import load_xml
+
+
+def generator():
+    spec = importlib.util.spec_from_file_location("genlib", os.path.join(SCENE_DIR, "generate_library.py"))
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    return gen
+
+
+def test_library_files_are_up_to_date(tmp_path):
+    gen = generator()
+    gen.write(str(tmp_path))
+    for name in gen.SCENES:
+        for rel in (f"xml/{name}.xml", f"{name}.toml"):
+            with open(os.path.join(SCENE_DIR, rel)) as a, open(tmp_path / rel) as b:
+                assert a.read() == b.read(), rel
+
+
+def test_the_room_toml_is_the_xml():
+    a = load_scene("vcm-room")
+    b = load_xml(os.path.join(SCENE_DIR, "xml", "vcm-room.xml"))
+    for k in a.arrays._fields:
+        assert np.array_equal(getattr(a.arrays, k), getattr(b.arrays, k)), k
+    assert a.render_defaults == b.render_defaults == {"resolution": (320, 240), "max_length": 12}
+    assert a.n_triangles < 1000   # modest: the experiments run on 2 cores
+
+
+RES, B, PER, SPP, BLOCK = (64, 48), 8, 64, 64, 16
+
+
+def _mitsuba(name):
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    scene = mi.load_file(os.path.join(SCENE_DIR, "xml", name + ".xml"), width=str(RES[0]), height=str(RES[1]))
+    return np.array([np.array(mi.render(scene, seed=b, spp=SPP), dtype=np.float64) for b in range(B)])
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not mitsuba_reference.available(), reason="Mitsuba 3 is not installed")
+@pytest.mark.parametrize("name, algorithm, claim", [("vcm-room", "vcm", 0.04), ("veach-mis", "vcm", 0.04)])
+def test_library_scene_agrees_with_mitsuba(name, algorithm, claim):
+    if name == "veach-mis" and ("roughconductor" not in MATERIAL_KEYS):
+        pytest.skip("needs issue 13: material type roughconductor (and emission on spheres) is not in this vmlab")
+    ref = _mitsuba(name)
+    imgs = batches(os.path.join(SCENE_DIR, "xml", name + ".xml"), algorithm, RES, B, PER, seed=11)[0]
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    rel = imgs.mean() / ref.mean() - 1.0
+    assert p > ALPHA, f"{name} {algorithm}: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"
+    assert detectable_error(ref, imgs, block=BLOCK) < claim
