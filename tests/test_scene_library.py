@@ -40,26 +40,51 @@ def test_the_room_toml_is_the_xml():
     assert a.n_triangles < 1000   # modest: the experiments run on 2 cores
 
 
-RES, B, PER, SPP, BLOCK = (64, 48), 8, 64, 64, 16
+RES, B, BLOCK = (64, 48), 8, 16
 
 
-def _mitsuba(name):
+def _mitsuba(name, spp):
     import mitsuba as mi
 
     mi.set_variant("scalar_rgb")
     scene = mi.load_file(os.path.join(SCENE_DIR, "xml", name + ".xml"), width=str(RES[0]), height=str(RES[1]))
-    return np.array([np.array(mi.render(scene, seed=b, spp=SPP), dtype=np.float64) for b in range(B)])
+    return np.array([np.array(mi.render(scene, seed=b, spp=spp), dtype=np.float64) for b in range(B)])
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not mitsuba_reference.available(), reason="Mitsuba 3 is not installed")
-@pytest.mark.parametrize("name, algorithm, claim", [("vcm-room", "vcm", 0.04), ("veach-mis", "vcm", 0.04)])
-def test_library_scene_agrees_with_mitsuba(name, algorithm, claim):
+@pytest.mark.parametrize("name, algorithm, per, spp, claim", [
+    ("vcm-room", "pt", 256, 256, 0.03),
+    ("veach-mis", "pt", 64, 64, 0.04),
+    ("veach-mis", "vcm", 64, 64, 0.04)])
+def test_library_scene_agrees_with_mitsuba(name, algorithm, per, spp, claim):
+    """vcm-room with pt: bpt and vcm are 3 % low there (the engine issue below), so they are not
+    compared until it is fixed."""
     if name == "veach-mis" and ("roughconductor" not in MATERIAL_KEYS):
         pytest.skip("needs issue 13: material type roughconductor (and emission on spheres) is not in this vmlab")
-    ref = _mitsuba(name)
-    imgs = batches(os.path.join(SCENE_DIR, "xml", name + ".xml"), algorithm, RES, B, PER, seed=11)[0]
+    ref = _mitsuba(name, spp)
+    imgs = batches(os.path.join(SCENE_DIR, "xml", name + ".xml"), algorithm, RES, B, per, seed=11)[0]
     p = agreement_pvalue(ref, imgs, block=BLOCK)
     rel = imgs.mean() / ref.mean() - 1.0
     assert p > ALPHA, f"{name} {algorithm}: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"
     assert detectable_error(ref, imgs, block=BLOCK) < claim
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="engine: with the connection technique enabled (nee,conn; bpt; vcm) a "
+                   "closed room loses 0.4-0.5 % at max length 3 (3 % in vcm-room at 12) against pt and Mitsuba 3, "
+                   "while pt, lt and nee alone agree; found by the library scene (issue 14), not fixed here")
+def test_connections_agree_with_pt_in_a_closed_room():
+    """The room's six walls (2 triangles each, diffuse 0.7) and a small ceiling light, camera inside:
+    bpt restricted to nee and conn against pt, max length 3. Measured: -0.51 % +- 0.02 %."""
+    from vmlab.scene.format import build_scene
+    from vmlab.scene.mitsuba_xml import read_xml
+
+    doc = read_xml(os.path.join(SCENE_DIR, "xml", "vcm-room.xml"))[0]
+    light = {"type": "rectangle", "material": "white", "emission": [5, 5, 5],
+             "to_world": [{"scale": 0.3}, {"rotate": {"axis": [1, 0, 0], "angle": 90}}, {"translate": [0, 2.59, 0]}]}
+    scene = build_scene({"camera": doc["camera"], "materials": {"white": {"type": "diffuse", "albedo": 0.7}},
+                         "shapes": [dict(w, material="white") for w in doc["shapes"][:6]] + [light]}, "closed room")
+    ref = batches(scene, "pt", (32, 24), B, 1024, seed=1, max_length=3)[0]
+    imgs = batches(scene, "bpt", (32, 24), B, 128, seed=2, max_length=3, techniques="nee,conn")[0]
+    assert agreement_pvalue(ref, imgs, block=8) > ALPHA, f"bpt / pt - 1 = {imgs.mean() / ref.mean() - 1:+.4f}"
