@@ -155,7 +155,7 @@ def build_parser():
 
     r = sub.add_parser("render", help="render a scene with one algorithm",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    r.add_argument("--scene", default="cbox-spheres-ceiling", help="built-in scene name (see `vmlab scenes`) or path")
+    r.add_argument("--scene", default="cbox-spheres-ceiling", help="built-in scene name (see `vmlab scenes`) or the path of a .toml or Mitsuba .xml scene")
     r.add_argument("--algorithm", default="pt", help="one of: " + ", ".join(f"{k}" for k in ALGORITHMS))
     g = r.add_mutually_exclusive_group()
     g.add_argument("--iterations", type=int, help="iterations (one sample per pixel each); default 16")

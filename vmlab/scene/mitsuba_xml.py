@@ -391,7 +391,7 @@ class Importer:
         return {"scale": [su, sv], "offset": [ou, ov]}
 
     # ---- BSDFs
-    def material(self, node, hint):
+    def material(self, node, hint, two_sided=False):
         """The name of the [materials.NAME] a <bsdf> (or ref) becomes; None for a null BSDF."""
         if node.tag == "ref":
             node = self._ref(node, node.attrib.get("id"), ("bsdf",))
@@ -401,7 +401,7 @@ class Importer:
             base, i = name, 2
             while name in self.materials:
                 name, i = f"{base}-{i}", i + 1
-            m = self.bsdf(node, two_sided=False)
+            m = self.bsdf(node, two_sided)
             if m is None:
                 self._bsdf_names[key] = None
                 return None
@@ -420,8 +420,9 @@ class Importer:
             if len(inner) == 1:
                 return self.bsdf(inner[0], two_sided=True)
             if len(inner) == 2:
-                front = self.material(inner[0], f"{node.attrib.get('id', 'twosided')}-front")
-                back = self.material(inner[1], f"{node.attrib.get('id', 'twosided')}-back")
+                # each side is one face of the twosided pair: no sidedness of its own
+                front = self.material(inner[0], f"{node.attrib.get('id', 'twosided')}-front", True)
+                back = self.material(inner[1], f"{node.attrib.get('id', 'twosided')}-back", True)
                 return {"type": "twosided", "bsdf": front, "back": back}
             self.fail(node, f"twosided takes one or two nested <bsdf>, got {len(inner)}")
         if t in ("mask", "bumpmap", "normalmap", "blendbsdf", "coating", "roughcoating"):
@@ -463,10 +464,11 @@ class Importer:
         return self.value(c, ("float", "integer"))
 
     def _rough(self, p, out):
+        node = p.get("distribution")
         d = self.number(p, "distribution", None, ("string",))
         if d is not None:
             if d not in ("beckmann", "ggx"):
-                self.warn(p.get("distribution") or Node("bsdf", {}, "?", 0), f"distribution {d!r}: beckmann used")
+                self.warn(node, f"distribution {d!r} is not supported: beckmann used")
                 d = "beckmann"
             out["distribution"] = d
         for k in ("alpha", "alpha_u", "alpha_v"):
