@@ -633,8 +633,10 @@ class Importer:
     def _default_material(self, node):
         """Mitsuba gives a shape without a BSDF a one-sided grey diffuse (0.5)."""
         if "default-diffuse" not in self.materials:
-            self.materials["default-diffuse"] = self.bsdf(Node("bsdf", {"type": "diffuse"}, node.file, node.line),
-                                                          two_sided=False)
+            # the warning (if any) points at the first shape without a BSDF
+            self.materials["default-diffuse"] = self.bsdf(
+                Node("bsdf", {"type": "diffuse", "id": "(the default of a shape without a bsdf)"}, node.file,
+                     node.line), two_sided=False)
         return "default-diffuse"
 
     def _pop_transform(self, p):
