@@ -260,7 +260,7 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q):
     lm = lv.mat[q]
     lnx, lny, lnz = lv.n[q, 0], lv.n[q, 1], lv.n[q, 2]
     lwx, lwy, lwz = lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2]
-    gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate(sc.mats, lm, lnx, lny, lnz, lwx, lwy, lwz, -dx, -dy, -dz)
+    gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate_light(sc.mats, lm, lnx, lny, lnz, lwx, lwy, lwz, -dx, -dy, -dz)
     if gr == 0.0 and gg == 0.0 and gb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     lcont = bsdf.continuation(sc.mats, lm, lnx, lny, lnz, lwx, lwy, lwz)

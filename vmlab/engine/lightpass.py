@@ -110,7 +110,7 @@ def light_trace(sc, cam, prm, ax, ps, i):
     dist = np.sqrt(dist2)
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     cos_cam /= dist
-    fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate(sc.mats, m, nx, ny, nz, wix, wiy, wiz, dx, dy, dz)
+    fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(sc.mats, m, nx, ny, nz, wix, wiy, wiz, dx, dy, dz)
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return none
     pdf_r *= bsdf.continuation(sc.mats, m, nx, ny, nz, wix, wiy, wiz)

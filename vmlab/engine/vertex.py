@@ -31,6 +31,7 @@ def arrive(sc, prm, ps, i, in_solid_angle):
     cos_hit = abs(nx * dx + ny * dy + nz * dz)
     ps.vcm[i], ps.vc[i], ps.vm[i] = on_hit(ps.vcm[i], ps.vc[i], ps.vm[i], ps.t[i] * ps.t[i], cos_hit, in_solid_angle,
                                            prm)
+    m = bsdf.facing_material(sc.mats, m, nx, ny, nz, -dx, -dy, -dz)
     nx, ny, nz = bsdf.orient_normal(sc.mats, m, nx, ny, nz, -dx, -dy, -dz)
     ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2] = px, py, pz
     ps.n[i, 0], ps.n[i, 1], ps.n[i, 2] = nx, ny, nz

@@ -12,12 +12,16 @@ Refractive materials keep the outward normal so the side tells inside from outsi
 Evaluate returns f (no cosine), |cos(n, w_gen)|, and the forward (w_fix -> w_gen) and
 reverse (w_gen -> w_fix) solid-angle pdfs of the lobes that `sample` can produce. The
 component selection probabilities are luminance albedos (SmallVCM `GetComponentProbabilities`).
+
+Rows whose M_TYPE is not T_SMALLVCM are Mitsuba 3's BSDFs (kernels/microfacet.py): every function
+below hands them over after one test of that column, so the SmallVCM rows keep their arithmetic.
 """
 import math
 
 import numba as nb
 
-from ..scene.scene import M_EXP, M_IOR, M_KD, M_KM, M_KS
+from ..scene.scene import M_BACK, M_EXP, M_IOR, M_KD, M_KM, M_KS, M_TYPE
+from . import microfacet
 from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, power_cosine_hemisphere, power_cosine_pdf, to_world
 
 EPS_PHONG = 1e-3
@@ -51,6 +55,16 @@ def fresnel_dielectric(cos_inc, ior):
     return 0.5 * (r_par * r_par + r_perp * r_perp)
 
 
+@nb.njit(cache=True, inline="always")
+def facing_material(mats, m, nx, ny, nz, wx, wy, wz):
+    """The row that shades a hit seen from direction w: the material's back row (twosided's `back`,
+    black for a one-sided material) when w is behind the geometric normal n, else m itself."""
+    b = mats[m, M_BACK]
+    if b != 0.0 and nx * wx + ny * wy + nz * wz < 0.0:
+        return int(b) - 1
+    return m
+
+
 @nb.njit(cache=True)
 def orient_normal(mats, m, nx, ny, nz, wx, wy, wz):
     """Two-sided materials: the normal on w_fix's side. Refractive ones keep the outward normal."""
@@ -65,6 +79,8 @@ def lobe_probabilities(mats, m, cos_fix):
 
     The continuation (Russian roulette) probability is the largest channel of the
     total reflectance, so throughput never grows (SmallVCM)."""
+    if mats[m, M_TYPE] != 0.0:
+        return microfacet.lobes(mats, m, cos_fix)
     ior = mats[m, M_IOR]
     R = fresnel_dielectric(cos_fix, ior)
     ad = _lum(mats[m, M_KD], mats[m, M_KD + 1], mats[m, M_KD + 2])
@@ -103,7 +119,9 @@ def evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
 @nb.njit(cache=True)
 def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
     """evaluate() with the lobe probabilities of (m, w_fix) given: a vertex evaluated against
-    many directions (merging, connections) computes them once."""
+    many directions (merging, connections) computes them once. Camera sub-paths (radiance)."""
+    if mats[m, M_TYPE] != 0.0:
+        return microfacet.evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, False)
     cos_fix = nx * wfx + ny * wfy + nz * wfz
     cos_gen = nx * wgx + ny * wgy + nz * wgz
     if cos_fix * cos_gen <= 0.0:
@@ -133,6 +151,16 @@ def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
 
 
 @nb.njit(cache=True)
+def evaluate_light(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
+    """evaluate() at a light sub-path's vertex: the adjoint BSDF (it differs from evaluate only for
+    rough refraction, whose radiance form has eta_o^2; microfacet.py)."""
+    if mats[m, M_TYPE] != 0.0:
+        pd, pp, pr, pt, cont, R = microfacet.lobes(mats, m, nx * wfx + ny * wfy + nz * wfz)
+        return microfacet.evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, True)
+    return evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+
+
+@nb.njit(cache=True)
 def pdf(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, reverse):
     """Solid-angle pdf of sampling w_gen from w_fix (or w_fix from w_gen if reverse), non-specular lobes."""
     r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
@@ -146,6 +174,8 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
     f is the BSDF value (specular lobes pre-divided by |cos_gen|, so that
     f |cos| / pdf is the lobe's weight); pdf includes the lobe selection
     probability; event is EVENT_NONE when nothing was sampled."""
+    if mats[m, M_TYPE] != 0.0:
+        return microfacet.sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3)
     cos_fix = nx * wfx + ny * wfy + nz * wfz
     pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix)
     zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EVENT_NONE)

@@ -1,30 +1,183 @@
-"""[materials.NAME] tables -> material rows (vmlab/scene/scene.py's M_* columns)."""
+"""[materials.NAME] tables -> material rows (vmlab/scene/scene.py's M_* columns).
+
+vmlab's own types (diffuse, glossy, mirror, glass, black) are SmallVCM-style rows; the others are
+Mitsuba 3's plugins of the same names, with its parameter names and defaults
+(docs/scene-format.md, docs/mitsuba3-conventions.md), evaluated by kernels/microfacet.py.
+"""
 import numpy as np
 
-from .scene import MATERIAL_WIDTH, M_EXP, M_IOR, M_KD, M_KM, M_KS
+from ..kernels.microfacet import ALPHA_DELTA
+from .scene import (MATERIAL_WIDTH, M_AU, M_AV, M_BACK, M_CONT, M_DIST, M_ETA, M_EXP, M_FDR, M_IOR, M_K, M_KD, M_KM,
+                    M_KS, M_NONLIN, M_SPEC, M_SPW, M_TRANS, M_TYPE, M_VIS, T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC,
+                    T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC, T_THINDIELECTRIC)
 
+ROUGH = {"distribution", "alpha", "alpha_u", "alpha_v", "sample_visible"}
 MATERIAL_KEYS = {
-    "diffuse": {"albedo"},
-    "glossy": {"diffuse", "specular", "exponent"},
-    "mirror": {"reflectance"},
+    "diffuse": {"albedo", "reflectance", "two_sided"},
+    "glossy": {"diffuse", "specular", "exponent", "two_sided"},
+    "mirror": {"reflectance", "two_sided"},
     "glass": {"ior"},
     "black": set(),
+    "conductor": {"eta", "k", "material", "specular_reflectance", "two_sided"},
+    "roughconductor": {"eta", "k", "material", "specular_reflectance", "two_sided"} | ROUGH,
+    "dielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"},
+    "thindielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"},
+    "roughdielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"} | ROUGH,
+    "plastic": {"diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear", "two_sided"},
+    "twosided": {"bsdf", "back"},
+}
+
+# Conductors' complex IOR (eta, k) per RGB channel: the values Mitsuba 3.9.1 (scalar_rgb) derives
+# from its spectral tables of measured optical constants (`mi.load_dict({"type": "conductor",
+# "material": NAME})`), so that a named metal means the same in both renderers. "none": eta 0,
+# k 1, a perfect mirror (Mitsuba's default).
+METALS = {
+    "none": ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)),
+    "Ag": ((0.155276, 0.116728, 0.138388), (4.828354, 3.122222, 2.146901)),
+    "Al": ((1.657501, 0.880405, 0.521244), (9.223811, 6.269502, 4.837004)),
+    "Au": ((0.143036, 0.375307, 1.442045), (3.982997, 2.385556, 1.603359)),
+    "Be": ((4.185012, 3.185029, 2.784061), (3.835466, 3.010122, 2.868994)),
+    "Cr": ((4.369668, 2.916505, 1.654905), (5.206547, 4.231306, 3.754699)),
+    "Cu": ((0.201005, 0.923750, 1.102215), (3.913262, 2.453045, 2.142090)),
+    "Hg": ((2.398939, 1.440028, 0.909570), (6.327587, 4.371925, 3.421764)),
+    "Ir": ((3.086300, 2.082191, 1.617915), (5.592153, 4.067088, 3.267312)),
+    "K": ((0.064043, 0.046410, 0.038185), (2.104200, 1.348940, 0.913126)),
+    "Li": ((0.265791, 0.195618, 0.220949), (3.540155, 2.311123, 1.668607)),
+    "Mo": ((4.483974, 3.525131, 2.776310), (4.111437, 3.420827, 3.150607)),
+    "Na_palik": ((0.060269, 0.056141, 0.061988), (3.179273, 2.112490, 1.579041)),
+    "Nb": ((3.420074, 2.790093, 2.395629), (3.441395, 2.737666, 2.579746)),
+    "Ni_palik": ((2.367305, 1.663373, 1.467078), (4.498812, 3.050153, 2.345439)),
+    "Rh": ((2.585793, 1.860216, 1.554263), (6.782260, 4.702987, 3.976073)),
+    "Ta": ((2.062721, 2.392939, 2.627929), (2.408360, 1.741486, 1.947028)),
+    "TiN": ((1.648450, 1.150516, 1.379823), (3.368328, 1.943498, 1.102068)),
+    "V_palik": ((4.277582, 3.512949, 2.761071), (3.491301, 2.889455, 3.111522)),
+    "W": ((4.370817, 3.300246, 2.998407), (3.500641, 2.604874, 2.273233)),
+}
+# Mitsuba 3's named indices of refraction (its ior.h table).
+IORS = {
+    "vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
+    "water": 1.3330, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461, "glycerol": 1.4729,
+    "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458,
+    "pyrex": 1.470, "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
+    "amber": 1.55, "pet": 1.5750, "diamond": 2.419,
 }
 
 
+def fresnel_diffuse_reflectance(eta):
+    """Hemispherical average of the Fresnel reflectance meeting an interface of relative IOR eta
+    (Mitsuba's choice of fits: Egan & Hilgeman 1973 for eta < 1, d'Eon & Irving 2011 otherwise)."""
+    if eta < 1.0:
+        return -1.4399 * eta * eta + 0.7099 * eta + 0.6681 + 0.0636 / eta
+    x = 1.0 / eta
+    return 0.919317 + x * (-3.4793 + x * (6.75335 + x * (-7.80989 + x * (4.98554 + x * -1.36881))))
+
+
+def _ior(c, m, key, name, default):
+    v = m.get(name, default)
+    if isinstance(v, str):
+        if v not in IORS:
+            c.fail(f"{key}.{name}", f"unknown IOR {v!r}; named: {', '.join(IORS)}")
+        return IORS[v]
+    return c.number(v, f"{key}.{name}", lo=0, lo_open=True)
+
+
+def _bool(c, m, key, name, default):
+    v = m.get(name, default)
+    if not isinstance(v, bool):
+        c.fail(f"{key}.{name}", f"expected true or false, got {v!r}")
+    return v
+
+
+def _reflectance(c, m, key, name, default):
+    v = c.vec3(m.get(name, default), f"{key}.{name}", nonneg=True)
+    if np.any(v > 1.0):
+        c.fail(f"{key}.{name}", f"reflectance above 1 per channel would create energy (got {v.tolist()})")
+    return v
+
+
+def _rough(c, m, key, row):
+    """distribution, alpha or alpha_u + alpha_v, sample_visible into row; False when the roughness is
+    below ALPHA_DELTA in both directions (the caller then makes the smooth counterpart)."""
+    d = m.get("distribution", "beckmann")
+    if d not in ("beckmann", "ggx"):
+        c.fail(f"{key}.distribution", f"got {d!r}; allowed: beckmann, ggx")
+    if "alpha" in m and ("alpha_u" in m or "alpha_v" in m):
+        c.fail(f"{key}.alpha", "give alpha, or alpha_u and alpha_v, not both")
+    if ("alpha_u" in m) != ("alpha_v" in m):
+        c.fail(f"{key}.alpha_u", "alpha_u and alpha_v go together")
+    au = c.number(m.get("alpha_u", m.get("alpha", 0.1)), f"{key}.alpha", lo=0)
+    av = c.number(m.get("alpha_v", m.get("alpha", 0.1)), f"{key}.alpha", lo=0)
+    row[M_AU], row[M_AV] = au, av
+    row[M_DIST] = 1.0 if d == "ggx" else 0.0
+    row[M_VIS] = 1.0 if _bool(c, m, key, "sample_visible", True) else 0.0
+    return max(au, av) >= ALPHA_DELTA
+
+
+def _conductor(c, m, key, row):
+    name = m.get("material", "none")
+    if "material" in m and ("eta" in m or "k" in m):
+        c.fail(f"{key}.material", "give material, or eta and k, not both")
+    if name not in METALS:
+        c.fail(f"{key}.material", f"unknown metal {name!r}; named: {', '.join(METALS)}")
+    eta, k = METALS[name]
+    row[M_ETA:M_ETA + 3] = c.vec3(m.get("eta", list(eta)), f"{key}.eta", nonneg=True)
+    row[M_K:M_K + 3] = c.vec3(m.get("k", list(k)), f"{key}.k", nonneg=True)
+    row[M_SPEC:M_SPEC + 3] = _reflectance(c, m, key, "specular_reflectance", 1.0)
+    row[M_CONT] = min(1.0, row[M_SPEC:M_SPEC + 3].max())
+    row[M_KM:M_KM + 3] = row[M_SPEC:M_SPEC + 3]  # the eye light's albedo only
+
+
+def _dielectric(c, m, key, row):
+    int_ior = _ior(c, m, key, "int_ior", 1.5046)
+    ext_ior = _ior(c, m, key, "ext_ior", 1.000277)
+    if int_ior == ext_ior:
+        c.fail(f"{key}.int_ior", f"must differ from ext_ior (both {int_ior})")
+    row[M_ETA] = row[M_IOR] = int_ior / ext_ior
+    row[M_SPEC:M_SPEC + 3] = _reflectance(c, m, key, "specular_reflectance", 1.0)
+    row[M_TRANS:M_TRANS + 3] = _reflectance(c, m, key, "specular_transmittance", 1.0)
+    row[M_CONT] = min(1.0, max(row[M_SPEC:M_SPEC + 3].max(), row[M_TRANS:M_TRANS + 3].max()))
+    row[M_KM:M_KM + 3] = row[M_SPEC:M_SPEC + 3]
+
+
+def _plastic(c, m, key, row):
+    int_ior = _ior(c, m, key, "int_ior", 1.49)
+    ext_ior = _ior(c, m, key, "ext_ior", 1.000277)
+    if int_ior == ext_ior:
+        c.fail(f"{key}.int_ior", f"must differ from ext_ior (both {int_ior})")
+    eta = int_ior / ext_ior
+    row[M_ETA] = eta
+    d = _reflectance(c, m, key, "diffuse_reflectance", 0.5)
+    s = _reflectance(c, m, key, "specular_reflectance", 1.0)
+    row[M_TRANS:M_TRANS + 3], row[M_SPEC:M_SPEC + 3] = d, s
+    row[M_FDR] = fresnel_diffuse_reflectance(1.0 / eta)
+    row[M_NONLIN] = 1.0 if _bool(c, m, key, "nonlinear", False) else 0.0
+    row[M_SPW] = s.mean() / (d.mean() + s.mean()) if d.mean() + s.mean() > 0 else 0.5  # Mitsuba's weight
+    row[M_CONT] = min(1.0, max(d.max(), s.max()))
+    row[M_KD:M_KD + 3] = d  # the eye light's albedo only
+
+
 def parse_materials(c, mats_doc):
-    """(names, rows) of the scene's materials, in file order; c is the file's `Fields`."""
+    """(names, rows) of the scene's materials, in file order; c is the file's `Fields`. Rows past
+    len(names) are hidden: the black back face of one-sided materials."""
     if not isinstance(mats_doc, dict) or not mats_doc:
         c.fail("materials", "expected a table with at least one [materials.NAME]")
-    names, rows = [], []
-    for mname, m in mats_doc.items():
+    names = list(mats_doc)
+    rows = [None] * len(names)
+    one_sided, types = [], {}
+    for i, (mname, m) in enumerate(mats_doc.items()):
         key = f"materials.{mname}"
         t = c.choice(m, key, list(MATERIAL_KEYS))
         c.check_keys(m, MATERIAL_KEYS[t], key)
+        types[mname] = t
+        if t == "twosided":
+            continue
         row = np.zeros(MATERIAL_WIDTH)
         row[M_IOR] = -1.0
         if t == "diffuse":
-            row[M_KD:M_KD + 3] = c.vec3(m.get("albedo", 0.8), f"{key}.albedo", nonneg=True)
+            if "albedo" in m and "reflectance" in m:
+                c.fail(f"{key}.reflectance", "give reflectance (or its alias albedo), not both")
+            k = "reflectance" if "reflectance" in m else "albedo"
+            row[M_KD:M_KD + 3] = c.vec3(m.get(k, 0.8), f"{key}.{k}", nonneg=True)
         elif t == "glossy":
             row[M_KD:M_KD + 3] = c.vec3(m.get("diffuse", 0.0), f"{key}.diffuse", nonneg=True)
             row[M_KS:M_KS + 3] = c.vec3(m.get("specular", 0.5), f"{key}.specular", nonneg=True)
@@ -34,9 +187,50 @@ def parse_materials(c, mats_doc):
         elif t == "glass":
             row[M_KM:M_KM + 3] = 1.0
             row[M_IOR] = c.number(m.get("ior", 1.5), f"{key}.ior", lo=0, lo_open=True)
+        elif t in ("conductor", "roughconductor"):
+            _conductor(c, m, key, row)
+            row[M_TYPE] = T_ROUGHCONDUCTOR if t == "roughconductor" and _rough(c, m, key, row) else T_CONDUCTOR
+        elif t in ("dielectric", "thindielectric", "roughdielectric"):
+            _dielectric(c, m, key, row)
+            row[M_TYPE] = {"dielectric": T_DIELECTRIC, "thindielectric": T_THINDIELECTRIC}.get(t, T_DIELECTRIC)
+            if t == "roughdielectric" and _rough(c, m, key, row):
+                row[M_TYPE] = T_ROUGHDIELECTRIC
+        elif t == "plastic":
+            _plastic(c, m, key, row)
+            row[M_TYPE] = T_PLASTIC
         albedo = row[M_KD:M_KD + 3] + row[M_KS:M_KS + 3]
         if np.any(albedo > 1.0) or np.any(row[M_KM:M_KM + 3] > 1.0):
             c.fail(key, f"reflectance above 1 per channel would create energy (got {albedo.tolist()})")
-        names.append(mname)
-        rows.append(row)
-    return names, np.array(rows)
+        if "two_sided" in m and not _bool(c, m, key, "two_sided", True):
+            one_sided.append(i)
+        rows[i] = row
+    for i, (mname, m) in enumerate(mats_doc.items()):
+        if rows[i] is not None:
+            continue
+        key = f"materials.{mname}"
+        c.check_keys(m, MATERIAL_KEYS["twosided"], key, required=("bsdf",))
+        front, back = _named(c, m, key, "bsdf", names, rows, types), None
+        if "back" in m:
+            back = _named(c, m, key, "back", names, rows, types)
+        row = rows[front].copy()
+        row[M_BACK] = 0.0 if back is None else back + 1.0
+        rows[i] = row
+    rows = np.array(rows)
+    if one_sided:
+        black = np.zeros(MATERIAL_WIDTH)
+        black[M_IOR] = -1.0
+        rows[one_sided, M_BACK] = len(rows) + 1.0
+        rows = np.vstack([rows, black])
+    return names, rows
+
+
+def _named(c, m, key, name, names, rows, mats_types):
+    """Row index of the material twosided's `bsdf` or `back` names (not transmissive, not twosided)."""
+    v = m[name]
+    plain = [n for n in names if mats_types[n] != "twosided"]
+    if not isinstance(v, str) or v not in plain:
+        c.fail(f"{key}.{name}", f"unknown material {v!r}; defined (not twosided): {', '.join(plain)}")
+    j = names.index(v)
+    if rows[j][M_IOR] > 0:
+        c.fail(f"{key}.{name}", f"{v!r} transmits light: twosided takes reflective materials only")
+    return j

@@ -10,7 +10,21 @@ import numpy as np
 # Material columns (one row per material). A material is a SmallVCM-style
 # combination of lobes: diffuse + Phong + mirror, and refraction when ior > 0.
 M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
-MATERIAL_WIDTH = 11
+
+# --- Mitsuba 3's BSDFs (kernels/microfacet.py; issue 13, materials) --------------------------
+# M_TYPE selects the model: T_SMALLVCM rows (all of the above, every existing scene) keep their
+# exact arithmetic; the others read the columns below. M_BACK is 1 + the row used when a path
+# arrives from behind the geometric normal (0: none; one-sided materials point it at a black row).
+# M_SPEC specular reflectance | M_TRANS specular transmittance, or plastic's diffuse reflectance |
+# M_ETA conductor eta (rgb) or dielectric / plastic relative IOR (first) | M_K conductor k (rgb) |
+# M_AU, M_AV roughness | M_DIST 0 beckmann, 1 ggx | M_VIS sample visible normals | M_FDR plastic's
+# internal diffuse reflectance | M_NONLIN plastic nonlinear | M_SPW plastic's specular sampling
+# weight | M_CONT Russian roulette continuation (a constant per material).
+M_TYPE, M_BACK, M_SPEC, M_TRANS, M_ETA, M_K, M_AU, M_AV, M_DIST, M_VIS, M_FDR, M_NONLIN, M_SPW, M_CONT = (
+    11, 12, 13, 16, 19, 22, 25, 26, 27, 28, 29, 30, 31, 32)
+T_SMALLVCM, T_CONDUCTOR, T_ROUGHCONDUCTOR, T_DIELECTRIC, T_THINDIELECTRIC, T_ROUGHDIELECTRIC, T_PLASTIC = range(7)
+MATERIAL_WIDTH = 33
+# --- end of the materials block ----------------------------------------------------------------
 
 # Light types and columns (one row per light; an area light is one triangle).
 L_AREA, L_POINT, L_DIRECTIONAL, L_BACKGROUND = 0, 1, 2, 3
