@@ -13,6 +13,9 @@ import numpy as np
 
 from vmlab.scene.scene import L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E, L_E1, L_P, L_POINT, L_TYPE, M_IOR, M_KD, \
     M_KM, M_KS
+from vmlab.scene.scene import (M_AU, M_AV, M_BACK, M_DIST, M_ETA, M_K, M_NONLIN, M_SPEC, M_TRANS, M_TYPE, M_VIS,
+                               T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC,
+                               T_SMALLVCM, T_THINDIELECTRIC)
 
 
 def available():
@@ -29,8 +32,49 @@ def _rgb(v):
     return {"type": "rgb", "value": [float(x) for x in v]}
 
 
+# --- Mitsuba 3's BSDFs (issue 13, materials): vmlab rows of M_TYPE != T_SMALLVCM -------------------
+def _plugin(row):
+    """The Mitsuba plugin of a microfacet.py row, without sidedness."""
+    t = int(row[M_TYPE])
+    rough = {"distribution": "ggx" if row[M_DIST] > 0 else "beckmann", "alpha_u": float(row[M_AU]),
+             "alpha_v": float(row[M_AV]), "sample_visible": bool(row[M_VIS] > 0)}
+    if t in (T_CONDUCTOR, T_ROUGHCONDUCTOR):
+        d = {"type": "conductor", "eta": _rgb(row[M_ETA:M_ETA + 3]), "k": _rgb(row[M_K:M_K + 3]),
+             "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3])}
+        if t == T_ROUGHCONDUCTOR:
+            d.update(type="roughconductor", **rough)
+        return d
+    if t in (T_DIELECTRIC, T_THINDIELECTRIC, T_ROUGHDIELECTRIC):
+        d = {"type": {T_DIELECTRIC: "dielectric", T_THINDIELECTRIC: "thindielectric"}.get(t, "roughdielectric"),
+             "int_ior": float(row[M_ETA]), "ext_ior": 1.0, "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3]),
+             "specular_transmittance": _rgb(row[M_TRANS:M_TRANS + 3])}
+        if t == T_ROUGHDIELECTRIC:
+            d.update(**rough)
+        return d
+    assert t == T_PLASTIC
+    return {"type": "plastic", "int_ior": float(row[M_ETA]), "ext_ior": 1.0,
+            "diffuse_reflectance": _rgb(row[M_TRANS:M_TRANS + 3]), "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3]),
+            "nonlinear": bool(row[M_NONLIN] > 0)}
+
+
+def _sided(mats, m, front):
+    """front (a Mitsuba BSDF of row m) with row m's sidedness: vmlab's two-sided default, a black back
+    (one-sided: Mitsuba's bare BSDF) or another row's back (twosided with two BSDFs)."""
+    back = int(mats[m, M_BACK]) - 1
+    if back < 0:
+        return {"type": "twosided", "bsdf": front}
+    if mats[back, M_TYPE] == T_SMALLVCM and not np.any(mats[back, :M_IOR]):  # black
+        return front
+    b = dict(_bsdf(mats, back))
+    return {"type": "twosided", "front": front, "back": b["bsdf"] if b["type"] == "twosided" else b}
+# --- end of the materials block --------------------------------------------------------------------
+
+
 def _bsdf(mats, m):
     row = mats[m]
+    if row[M_TYPE] != T_SMALLVCM:
+        p = _plugin(row)
+        return p if row[M_IOR] > 0 else _sided(mats, m, p)
     kd, ks, km, ior = row[M_KD:M_KD + 3], row[M_KS:M_KS + 3], row[M_KM:M_KM + 3], row[M_IOR]
     if ior > 0:
         return {"type": "dielectric", "int_ior": float(ior), "ext_ior": 1.0}

@@ -74,3 +74,64 @@ def test_the_comparison_rejects_an_error_above_its_claim(scene, error, tmp_path_
     imgs = batches(SCENES[scene](), "pt", RES, B, PER, seed=4, max_length=MAX_LEN)[0]
     assert agreement_pvalue(ref, imgs, block=BLOCK) > ALPHA
     assert agreement_pvalue(ref, imgs * error, block=BLOCK) < ALPHA
+
+
+# --- Mitsuba 3's BSDFs (issue 13, materials) -----------------------------------------------------
+# Each new material on the floor and both spheres of the sky box (every other surface diffuse), the
+# scene written once as TOML tables and converted for Mitsuba by mitsuba_reference. A constant sky
+# lights every lobe from every direction, so a wrong f, Fresnel term or IOR anywhere on the lobe
+# moves the image mean; 16x16 blocks localise it (floor vs spheres). Same statistics and power
+# claim as the diffuse sky box above: MAT_CLAIM is the smallest uniform error rejected with
+# probability 0.95 at these sample counts.
+MATERIAL_CASES = {
+    "roughconductor-ggx-au": ({"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.2},
+                              None),
+    # on the floor only: a sphere's tangents are Mitsuba's (u, v) parametrisation's, vmlab's the frame of n
+    "roughconductor-beckmann-aniso": ({"type": "roughconductor", "material": "Cu", "alpha_u": 0.05,
+                                       "alpha_v": 0.3}, "floor"),
+    "conductor-ag": ({"type": "conductor", "material": "Ag"}, None),
+    "plastic": ({"type": "plastic", "diffuse_reflectance": [0.2, 0.4, 0.7]}, None),
+    "plastic-nonlinear-onesided": ({"type": "plastic", "diffuse_reflectance": [0.7, 0.3, 0.2], "nonlinear": True,
+                                    "two_sided": False}, None),
+    "roughdielectric-ggx": (None, {"type": "roughdielectric", "distribution": "ggx", "alpha": 0.2}),
+    "roughdielectric-beckmann": (None, {"type": "roughdielectric", "alpha": 0.3, "int_ior": 1.33}),
+    "dielectric": (None, {"type": "dielectric", "int_ior": "bk7"}),
+    "thindielectric": (None, {"type": "thindielectric"}),
+}
+MAT_CLAIM = 0.03
+FAST = {"roughconductor-ggx-au"}  # the default tier; the rest are marked slow
+
+
+def material_version(case):
+    """The sky box with the case's material on the floor and the spheres (reflective ones; "floor":
+    the floor only) or on the spheres only (transmissive ones)."""
+    import tomllib
+
+    floor, spheres = MATERIAL_CASES[case]
+    with open(resolve_scene_path("cbox-glossy-spheres-sky"), "rb") as f:
+        doc = tomllib.load(f)
+    for key, m in doc["materials"].items():
+        if m["type"] in ("glossy", "mirror", "glass"):
+            doc["materials"][key] = {"type": "diffuse", "albedo": [0.803922, 0.803922, 0.803922]}
+    doc["materials"]["case"] = dict(floor if floor is not None else spheres)
+    for shape in doc["shapes"]:
+        if (shape["type"] == "sphere" and spheres != "floor") or (floor is not None and shape["material"] == "glossy"):
+            shape["material"] = "case"
+    doc["name"] = f"sky-{case}"
+    return build_scene(doc, f"sky box ({case})")
+
+
+@pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
+@pytest.mark.parametrize("case", [pytest.param(c, marks=() if c in FAST else pytest.mark.slow)
+                                  for c in MATERIAL_CASES])
+def test_material_agrees_with_mitsuba(case, algorithm, tmp_path_factory):
+    key = "material-" + case
+    if key not in _MITSUBA:
+        _MITSUBA[key] = mitsuba_reference.mitsuba_batches(material_version(case), RES, RES, B, SPP, MAX_LEN,
+                                                          str(tmp_path_factory.mktemp("mitsuba")))
+    ref = _MITSUBA[key]
+    imgs = batches(material_version(case), algorithm, RES, B, PER, seed=5, max_length=MAX_LEN)[0]
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    rel = imgs.mean() / ref.mean() - 1.0
+    assert p > ALPHA, f"{case} {algorithm}: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"
+    assert detectable_error(ref, imgs, block=BLOCK) < MAT_CLAIM

@@ -175,9 +175,11 @@ def lobes(mats, m, cos_fix):
         ps = f * w / (f * w + (1.0 - f) * (1.0 - w))  # Mitsuba's steering of samples to the coating
         return 1.0 - ps, 0.0, ps, 0.0, cont, f
     if t == T_DIELECTRIC or t == T_THINDIELECTRIC:
-        f = fresnel_dielectric(cos_fix, mats[m, M_ETA])[0]
-        if t == T_THINDIELECTRIC and f < 1.0:
-            f = 2.0 * f / (1.0 + f)  # every internal reflection of the slab summed
+        if t == T_THINDIELECTRIC:  # a slab: the same from both sides, every internal reflection summed
+            f = fresnel_dielectric(abs(cos_fix), mats[m, M_ETA])[0]
+            f = 2.0 * f / (1.0 + f)
+        else:
+            f = fresnel_dielectric(cos_fix, mats[m, M_ETA])[0]
         a = f * _lum(mats[m, M_SPEC], mats[m, M_SPEC + 1], mats[m, M_SPEC + 2])
         b = (1.0 - f) * _lum(mats[m, M_TRANS], mats[m, M_TRANS + 1], mats[m, M_TRANS + 2])
         if a + b <= 0.0:
