@@ -102,7 +102,7 @@ def _minimal(**over):
 
 @pytest.mark.parametrize("doc, needle", [
     (_minimal(extra=1), "extra: unknown key"),
-    (_minimal(materials={"w": {"type": "plastic"}}), "materials.w.type: got 'plastic'; allowed: diffuse"),
+    (_minimal(materials={"w": {"type": "velvet"}}), "materials.w.type: got 'velvet'; allowed: diffuse"),
     (_minimal(materials={"w": {"type": "diffuse", "albdo": 1}}), "materials.w.albdo: unknown key"),
     (_minimal(shapes=[{"type": "sphere", "center": [0, 0, 0], "radius": -1, "material": "white"}]),
      "shapes[0].radius: must be > 0"),
