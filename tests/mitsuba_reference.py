@@ -87,14 +87,18 @@ def _bsdf(mats, m):
     return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": _rgb(kd)}}
 
 
-def _write_ply(path, tri):
-    """Triangles (n, 3, 3) as a PLY of unshared vertices (so face normals follow each winding)."""
+def _write_ply(path, tri, uv_xy=False):
+    """Triangles (n, 3, 3) as a PLY of unshared vertices (so face normals follow each winding).
+    uv_xy: texture coordinates (u, v) = (x, y), so that Mitsuba's tangent dp/du is +x, the tangent
+    vmlab's sampling.frame(n) gives a +-z normal (an anisotropic roughness then means the same)."""
     n = len(tri)
+    uv = "property float u\nproperty float v\n" if uv_xy else ""
     with open(path, "w") as f:
         f.write(f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-                f"property float z\nelement face {n}\nproperty list uchar int vertex_indices\nend_header\n")
+                f"property float z\n{uv}element face {n}\nproperty list uchar int vertex_indices\nend_header\n")
         for v in tri.reshape(-1, 3):
-            f.write("%.17g %.17g %.17g\n" % (v[0], v[1], v[2]))
+            f.write(("%.17g %.17g %.17g %.17g %.17g\n" % (v[0], v[1], v[2], v[0], v[1])) if uv_xy else
+                    ("%.17g %.17g %.17g\n" % (v[0], v[1], v[2])))
         for i in range(n):
             f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
 
@@ -118,7 +122,13 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
         groups.setdefault((int(sc.tri_mat[i]), int(sc.tri_light[i])), []).append(i)
     for (m, light), rows in groups.items():
         path = os.path.join(folder, f"group-{m}-{light}.ply")
-        _write_ply(path, sc.tri_v[rows])
+        tri = sc.tri_v[rows]
+        aniso = sc.mats[m, M_TYPE] != T_SMALLVCM and sc.mats[m, M_AU] != sc.mats[m, M_AV]
+        if aniso:
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            if np.any(np.abs(normal[:, :2]) > 1e-9 * np.abs(normal[:, 2:])):
+                raise ValueError(f"material row {m}: anisotropic roughness is converted on z-facing triangles only")
+        _write_ply(path, tri, uv_xy=aniso)
         shape = {"type": "ply", "filename": path, "face_normals": True, "bsdf": _bsdf(sc.mats, m)}
         if light >= 0:
             shape["emitter"] = {"type": "area", "radiance": _rgb(sc.lights[light, L_E:L_E + 3])}

@@ -86,7 +86,8 @@ def test_the_comparison_rejects_an_error_above_its_claim(scene, error, tmp_path_
 MATERIAL_CASES = {
     "roughconductor-ggx-au": ({"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.2},
                               None),
-    # on the floor only: a sphere's tangents are Mitsuba's (u, v) parametrisation's, vmlab's the frame of n
+    # on the floor only: vmlab's tangent is sampling.frame(n)'s (x on a z-facing floor); Mitsuba's is dp/du,
+    # which mitsuba_reference makes x by writing (u, v) = (x, y) (a sphere's would be its parametrisation's)
     "roughconductor-beckmann-aniso": ({"type": "roughconductor", "material": "Cu", "alpha_u": 0.05,
                                        "alpha_v": 0.3}, "floor"),
     "conductor-ag": ({"type": "conductor", "material": "Ag"}, None),
@@ -122,18 +123,8 @@ def material_version(case):
 
 
 @pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
-KNOWN = {"roughconductor-beckmann-aniso": "vmlab 0.6-0.8 % darker than Mitsuba (p ~ 1e-5 at 32x32, 512 spp): "
-                                            "the anisotropic frame or Beckmann convention is not resolved yet"}
-
-
-def _case_marks(c):
-    marks = [] if c in FAST else [pytest.mark.slow]
-    if c in KNOWN:
-        marks.append(pytest.mark.xfail(reason=KNOWN[c], strict=False))
-    return marks
-
-
-@pytest.mark.parametrize("case", [pytest.param(c, marks=_case_marks(c)) for c in MATERIAL_CASES])
+@pytest.mark.parametrize("case", [pytest.param(c, marks=() if c in FAST else pytest.mark.slow)
+                                  for c in MATERIAL_CASES])
 def test_material_agrees_with_mitsuba(case, algorithm, tmp_path_factory):
     key = "material-" + case
     if key not in _MITSUBA:
