@@ -15,7 +15,7 @@ from vmlab.scene.scene import L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E, L_E1, L_
     M_KM, M_KS
 from vmlab.scene.scene import (M_AU, M_AV, M_BACK, M_DIST, M_ETA, M_K, M_NONLIN, M_SPEC, M_TRANS, M_TYPE, M_VIS,
                                T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC,
-                               T_SMALLVCM, T_THINDIELECTRIC)
+                               T_ROUGHPLASTIC, T_SMALLVCM, T_THINDIELECTRIC)
 
 
 def available():
@@ -51,10 +51,14 @@ def _plugin(row):
         if t == T_ROUGHDIELECTRIC:
             d.update(**rough)
         return d
-    assert t == T_PLASTIC
-    return {"type": "plastic", "int_ior": float(row[M_ETA]), "ext_ior": 1.0,
-            "diffuse_reflectance": _rgb(row[M_TRANS:M_TRANS + 3]), "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3]),
-            "nonlinear": bool(row[M_NONLIN] > 0)}
+    assert t in (T_PLASTIC, T_ROUGHPLASTIC)
+    d = {"type": "plastic", "int_ior": float(row[M_ETA]), "ext_ior": 1.0,
+         "diffuse_reflectance": _rgb(row[M_TRANS:M_TRANS + 3]), "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3]),
+         "nonlinear": bool(row[M_NONLIN] > 0)}
+    if t == T_ROUGHPLASTIC:
+        d.update(type="roughplastic", distribution=rough["distribution"], alpha=rough["alpha_u"],
+                 sample_visible=rough["sample_visible"])
+    return d
 
 
 def _sided(mats, m, front):

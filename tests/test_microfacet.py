@@ -38,6 +38,8 @@ DOC = {
     "rglass": {"type": "roughdielectric", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5, "ext_ior": 1.0},
     "rglass_beck": {"type": "roughdielectric", "alpha": 0.2, "int_ior": "bk7"},
     "plastic": {"type": "plastic", "diffuse_reflectance": [0.8, 0.5, 0.2]},
+    "rplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.2, "diffuse_reflectance": [0.8, 0.5, 0.2]},
+    "rplastic_beck": {"type": "roughplastic", "diffuse_reflectance": 0.6, "nonlinear": True},
     "conductor": {"type": "conductor", "material": "Ag"},
     "glass": {"type": "dielectric"},
     "thin": {"type": "thindielectric", "int_ior": 1.5, "ext_ior": 1.0},
@@ -57,6 +59,8 @@ CHI2_CASES = [
     ("rglass", 30.0, True, True, (64, 128)),
     ("rglass_beck", 75.0, True, False, (64, 128)),
     ("plastic", 50.0, False, False, (32, 64)),
+    ("rplastic", 30.0, False, True, (64, 128)),
+    ("rplastic_beck", 70.0, False, False, (64, 128)),
 ]
 N_CHI2 = len(CHI2_CASES)
 THRESHOLD = sidak(0.01, N_CHI2)
@@ -96,7 +100,7 @@ def test_sampling_chi2(name, theta, below, from_light, res):
     r.assert_passed()
 
 
-@pytest.mark.parametrize("name", ["ggx", "ggx_nv", "beck_aniso", "rglass", "rglass_beck", "plastic", "ts"])
+@pytest.mark.parametrize("name", ["ggx", "ggx_nv", "beck_aniso", "rglass", "rglass_beck", "plastic", "rplastic", "ts"])
 @pytest.mark.parametrize("from_light", [False, True])
 def test_sample_matches_evaluate(name, from_light):
     m = IDX[name]
@@ -114,7 +118,7 @@ def test_sample_matches_evaluate(name, from_light):
         assert np.all(np.isfinite(s)) and np.all(s[:, 6] > 0)
 
 
-@pytest.mark.parametrize("name", ["ggx", "beck_aniso", "rglass", "plastic"])
+@pytest.mark.parametrize("name", ["ggx", "beck_aniso", "rglass", "plastic", "rplastic"])
 def test_reverse_pdf_and_reciprocity(name):
     m = IDX[name]
     rng = np.random.default_rng(900 + m)
@@ -158,7 +162,8 @@ def _sampled_albedo(m, wf, from_light, n=400_000, seed=1):
 
 @pytest.mark.parametrize("name,theta", [("mirror_ggx", 0.0), ("mirror_ggx", 60.0), ("ggx", 30.0),
                                         ("beck_aniso", 50.0), ("plastic", 20.0), ("plastic", 75.0),
-                                        ("rglass", 40.0), ("rglass", 160.0)])
+                                        ("rglass", 40.0), ("rglass", 160.0), ("rplastic", 10.0),
+                                        ("rplastic_beck", 65.0)])
 def test_albedo_quadrature_matches_sampler(name, theta):
     """Quadrature of f |cos| (evaluate only) equals the sampler's mean weight (delta lobes: the
     plastic's coating adds F(theta) specular_reflectance, computed here)."""
@@ -214,6 +219,21 @@ def test_fresnel_diffuse_reflectance_fit():
         ref = (f * mu * w).sum()  # 2 * (1/2) sum
         assert fresnel_diffuse_reflectance(eta) == pytest.approx(ref, rel=6e-3), eta
     assert fresnel_diffuse_reflectance(1 / (1.49 / 1.000277)) == pytest.approx(0.5905, abs=1e-4)  # Mitsuba's fdr_int
+
+
+def test_roughplastic_tables_approach_the_smooth_coating():
+    """At alpha 1e-3 the coating's transmittance table is 1 - F(mu) and its internal reflectance the
+    smooth F_dr (Mitsuba's 64-point mean of 2 R(mu) mu, compared with the same sum of the exact F)."""
+    table = np.zeros(64)
+    eta = 1.49 / 1.000277
+    r_int = microfacet.rough_tables(True, 1e-3, eta, table)
+    mu = np.maximum(1e-6, np.linspace(0, 1, 64))
+    smooth_t = np.array([1 - microfacet.fresnel_dielectric(u, eta)[0] for u in mu])
+    np.testing.assert_allclose(table[8:], smooth_t[8:], rtol=2e-3)  # grazing rows: the visible-normal limit
+    smooth_r = 2 * np.mean([microfacet.fresnel_dielectric(u, 1 / eta)[0] * u for u in mu])
+    assert r_int == pytest.approx(smooth_r, rel=5e-3)
+    rough = microfacet.rough_tables(True, 0.3, eta, np.zeros(64))
+    assert rough < r_int  # Smith's single scattering loses energy: less is reflected back
 
 
 def test_specular_types_are_delta_and_conserve():

@@ -1,4 +1,5 @@
-"""Mitsuba 3's BSDFs (conductor, roughconductor, dielectric, thindielectric, roughdielectric, plastic):
+"""Mitsuba 3's BSDFs (conductor, roughconductor, dielectric, thindielectric, roughdielectric, plastic,
+roughplastic):
 the material rows whose M_TYPE column is not T_SMALLVCM. bsdf.py dispatches here on that column.
 
 Conventions are bsdf.py's: w_fix points to the previous vertex of the sub-path, w_gen is evaluated
@@ -25,14 +26,21 @@ transmission: pdf(w) = pdf(h) eta_gen^2 |w_gen.h| / (eta_fix w_fix.h + eta_gen w
 Roughness is clamped to ALPHA_MIN (as Mitsuba 3 clamps it) so pdfs stay finite; materials.py makes
 a rough material with alpha < ALPHA_DELTA its smooth counterpart (a delta lobe: no connection or
 merging against a near-delta lobe whose pdfs reach 1 / alpha^2).
+
+roughplastic (Mitsuba's model): f = F(w_fix.h) D G / (4 |cos_fix| |cos_gen|) specular_reflectance
++ rho / (1 - R_int rho^[nonlinear]) T(cos_fix) T(cos_gen) / (pi eta^2), where T(mu) is the energy a
+rough dielectric interface transmits at incidence mu (single scattering: the expectation over visible
+normals of (1 - F) G1 of the refracted direction) and R_int = 2 mean_k(R(mu_k) mu_k) over the 64
+table points, R(mu) the reflectance of the interface seen from inside (rough_tables computes both).
 """
 import math
 
 import numba as nb
+import numpy as np
 
 from ..scene.scene import (M_AU, M_AV, M_CONT, M_DIST, M_ETA, M_FDR, M_K, M_NONLIN, M_SPEC, M_SPW, M_TRANS,
-                           M_TYPE, M_VIS, T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC,
-                           T_THINDIELECTRIC)
+                           M_TEXT, M_TYPE, M_VIS, T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR,
+                           T_ROUGHDIELECTRIC, T_ROUGHPLASTIC, T_THINDIELECTRIC, TEXT_RES)
 from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, frame
 
 ALPHA_MIN = 1e-4
@@ -155,6 +163,75 @@ def normal_pdf(ggx, visible, au, av, vx, vy, vz, hx, hy, hz):
     return d * hz
 
 
+@nb.njit(cache=True)
+def rough_tables(ggx, alpha, eta, out):
+    """out[k] = T(mu_k), mu_k = max(1e-6, k / (len(out) - 1)): the energy transmitted through a rough
+    interface of relative IOR eta at incidence mu_k; returns R_int = 2 mean_k(R(mu_k) mu_k) with R the
+    reflectance of the interface from inside (relative IOR 1 / eta). Expectations over the visible
+    normals of w_i by a 48 x 48 Gauss-Legendre rule in the sampler's (u1, u2): GGX through the
+    visible-normal sampler, Beckmann through D cos sampling weighted by G1(w_i) |w_i.h| / (cos_i cos_h)."""
+    nodes, weights = _gl48()
+    n = out.shape[0]
+    r_int = 0.0
+    for k in range(n):
+        mu = max(1e-6, k / (n - 1))
+        vx, vz = math.sqrt(1.0 - mu * mu), mu
+        t_sum = r_sum = 0.0
+        for i in range(nodes.shape[0]):
+            for j in range(nodes.shape[0]):
+                u1, u2 = 0.5 * nodes[i] + 0.5, 0.5 * nodes[j] + 0.5
+                hx, hy, hz = sample_normal(ggx, True, alpha, alpha, vx, 0.0, vz, u1, u2)
+                c = vx * hx + vz * hz
+                wgt = 0.25 * weights[i] * weights[j]
+                if not ggx:  # D cos samples reweighted to the visible-normal density
+                    wgt *= smith_g1(ggx, alpha, alpha, vx, 0.0, vz, hx, hy, hz) * max(c, 0.0) / (vz * hz)
+                if c <= 0.0 or wgt == 0.0:
+                    continue
+                # transmission into the coating (eta) and reflection inside it (1 / eta)
+                f, cos_t = fresnel_dielectric(c, eta)
+                if f < 1.0:
+                    e = 1.0 / eta
+                    a = e * c - cos_t
+                    tx, ty, tz = -e * vx + a * hx, a * hy, -e * vz + a * hz
+                    t_sum += wgt * (1.0 - f) * smith_g1(ggx, alpha, alpha, tx, ty, tz, hx, hy, hz)
+                fi = fresnel_dielectric(c, 1.0 / eta)[0]
+                rx, ry, rz = 2.0 * c * hx - vx, 2.0 * c * hy, 2.0 * c * hz - vz
+                if rz > 0.0:
+                    r_sum += wgt * fi * smith_g1(ggx, alpha, alpha, rx, ry, rz, hx, hy, hz)
+        out[k] = t_sum
+        r_int += r_sum * mu
+    return 2.0 * r_int / n
+
+
+@nb.njit(cache=True)
+def _gl48():
+    """48-point Gauss-Legendre nodes and weights on [-1, 1] (Newton on P_48)."""
+    m = 48
+    x, w = np.empty(m), np.empty(m)
+    for i in range(m):
+        z = math.cos(math.pi * (i + 0.75) / (m + 0.5))
+        for _ in range(100):
+            p1, p2 = 1.0, 0.0
+            for j in range(1, m + 1):
+                p1, p2 = ((2.0 * j - 1.0) * z * p1 - (j - 1.0) * p2) / j, p1
+            dp = m * (z * p1 - p2) / (z * z - 1.0)
+            dz = p1 / dp
+            z -= dz
+            if abs(dz) < 1e-15:
+                break
+        x[i], w[i] = z, 2.0 / ((1.0 - z * z) * dp * dp)
+    return x, w
+
+
+@nb.njit(cache=True, inline="always")
+def _transmittance(mats, m, mu):
+    """Mitsuba's linear interpolation of roughplastic's table at cos theta = mu."""
+    x = min(max(mu, 0.0), 1.0) * (TEXT_RES - 1)
+    i = min(int(x), TEXT_RES - 2)
+    a, b = mats[m, M_TEXT + i], mats[m, M_TEXT + i + 1]
+    return a + (b - a) * (x - i)
+
+
 @nb.njit(cache=True, inline="always")
 def _local(wx, wy, wz, s, t, nx, ny, nz):
     return (wx * s[0] + wy * s[1] + wz * s[2], wx * t[0] + wy * t[1] + wz * t[2], wx * nx + wy * ny + wz * nz)
@@ -169,6 +246,12 @@ def lobes(mats, m, cos_fix):
         return 0.0, 0.0, 1.0, 0.0, cont, 1.0
     if t == T_ROUGHCONDUCTOR or t == T_ROUGHDIELECTRIC:
         return 0.0, 1.0, 0.0, 0.0, cont, 0.0
+    if t == T_ROUGHPLASTIC:
+        ti = _transmittance(mats, m, abs(cos_fix))
+        w = mats[m, M_SPW]
+        a, b = (1.0 - ti) * w, ti * (1.0 - w)
+        ps = a / (a + b) if a + b > 0.0 else 0.0
+        return 1.0 - ps, ps, 0.0, 0.0, cont, 0.0
     if t == T_PLASTIC:
         f = fresnel_dielectric(abs(cos_fix), mats[m, M_ETA])[0]
         w = mats[m, M_SPW]
@@ -207,7 +290,7 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
     zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if pd == 0.0 and pp == 0.0:
         return zero
-    if t == T_PLASTIC:
+    if t == T_PLASTIC:  # the coating's reflection is a delta lobe: only the substrate here
         if cos_f * cos_g <= 0.0:
             return zero
         eta = mats[m, M_ETA]
@@ -239,6 +322,19 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
         sf, sg = (1.0 if fz > 0.0 else -1.0), (1.0 if gz > 0.0 else -1.0)
         pf = normal_pdf(ggx, visible, au, av, sf * fx, sf * fy, sf * fz, hx, hy, hz) / (4.0 * c_fh)
         pr = normal_pdf(ggx, visible, au, av, sg * gx, sg * gy, sg * gz, hx, hy, hz) / (4.0 * c_fh)
+        if t == T_ROUGHPLASTIC:
+            f = fresnel_dielectric(c_fh, mats[m, M_ETA])[0] * common
+            eta = mats[m, M_ETA]
+            k = _transmittance(mats, m, abs(fz)) * _transmittance(mats, m, abs(gz)) * INV_PI / (eta * eta)
+            rho_r, rho_g, rho_b = mats[m, M_TRANS], mats[m, M_TRANS + 1], mats[m, M_TRANS + 2]
+            nl = mats[m, M_NONLIN] > 0.0
+            fdr = mats[m, M_FDR]
+            dr = rho_r / (1.0 - fdr * (rho_r if nl else 1.0))
+            dg = rho_g / (1.0 - fdr * (rho_g if nl else 1.0))
+            db = rho_b / (1.0 - fdr * (rho_b if nl else 1.0))
+            pd_r, pp_r = lobes(mats, m, gz)[:2]
+            return (f * mats[m, M_SPEC] + k * dr, f * mats[m, M_SPEC + 1] + k * dg, f * mats[m, M_SPEC + 2] + k * db,
+                    abs(gz), pp * pf + pd * abs(gz) * INV_PI, pp_r * pr + pd_r * abs(fz) * INV_PI)
         if t == T_ROUGHCONDUCTOR:
             fr = common * mats[m, M_SPEC] * fresnel_conductor(c_fh, mats[m, M_ETA], mats[m, M_K])
             fg = common * mats[m, M_SPEC + 1] * fresnel_conductor(c_fh, mats[m, M_ETA + 1], mats[m, M_K + 1])

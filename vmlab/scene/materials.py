@@ -6,10 +6,10 @@ Mitsuba 3's plugins of the same names, with its parameter names and defaults
 """
 import numpy as np
 
-from ..kernels.microfacet import ALPHA_DELTA
+from ..kernels.microfacet import ALPHA_DELTA, ALPHA_MIN, rough_tables
 from .scene import (MATERIAL_WIDTH, M_AU, M_AV, M_BACK, M_CONT, M_DIST, M_ETA, M_EXP, M_FDR, M_IOR, M_K, M_KD, M_KM,
-                    M_KS, M_NONLIN, M_SPEC, M_SPW, M_TRANS, M_TYPE, M_VIS, T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC,
-                    T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC, T_THINDIELECTRIC)
+                    M_KS, M_NONLIN, M_SPEC, M_SPW, M_TEXT, M_TRANS, M_TYPE, M_VIS, T_CONDUCTOR, T_DIELECTRIC,
+                    T_PLASTIC, T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC, T_ROUGHPLASTIC, T_THINDIELECTRIC, TEXT_RES)
 
 ROUGH = {"distribution", "alpha", "alpha_u", "alpha_v", "sample_visible"}
 MATERIAL_KEYS = {
@@ -24,6 +24,8 @@ MATERIAL_KEYS = {
     "thindielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"},
     "roughdielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"} | ROUGH,
     "plastic": {"diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear", "two_sided"},
+    "roughplastic": {"diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear", "two_sided",
+                     "distribution", "alpha", "sample_visible"},
     "twosided": {"bsdf", "back"},
 }
 
@@ -103,7 +105,7 @@ def _rough(c, m, key, row):
         c.fail(f"{key}.distribution", f"got {d!r}; allowed: beckmann, ggx")
     if "alpha" in m and ("alpha_u" in m or "alpha_v" in m):
         c.fail(f"{key}.alpha", "give alpha, or alpha_u and alpha_v, not both")
-    if ("alpha_u" in m) != ("alpha_v" in m):
+    if ("alpha_u" in m) != ("alpha_v" in m):  # (roughplastic: isotropic only, as Mitsuba; its keys say so)
         c.fail(f"{key}.alpha_u", "alpha_u and alpha_v go together")
     au = c.number(m.get("alpha_u", m.get("alpha", 0.1)), f"{key}.alpha", lo=0)
     av = c.number(m.get("alpha_v", m.get("alpha", 0.1)), f"{key}.alpha", lo=0)
@@ -195,9 +197,14 @@ def parse_materials(c, mats_doc):
             row[M_TYPE] = {"dielectric": T_DIELECTRIC, "thindielectric": T_THINDIELECTRIC}.get(t, T_DIELECTRIC)
             if t == "roughdielectric" and _rough(c, m, key, row):
                 row[M_TYPE] = T_ROUGHDIELECTRIC
-        elif t == "plastic":
+        elif t in ("plastic", "roughplastic"):
             _plastic(c, m, key, row)
             row[M_TYPE] = T_PLASTIC
+            if t == "roughplastic" and _rough(c, m, key, row):
+                row[M_TYPE] = T_ROUGHPLASTIC
+                table = np.zeros(TEXT_RES)
+                row[M_FDR] = rough_tables(bool(row[M_DIST] > 0), max(row[M_AU], ALPHA_MIN), row[M_ETA], table)
+                row[M_TEXT:M_TEXT + TEXT_RES] = table
         albedo = row[M_KD:M_KD + 3] + row[M_KS:M_KS + 3]
         if np.any(albedo > 1.0) or np.any(row[M_KM:M_KM + 3] > 1.0):
             c.fail(key, f"reflectance above 1 per channel would create energy (got {albedo.tolist()})")

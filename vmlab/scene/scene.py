@@ -22,8 +22,12 @@ M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
 # weight | M_CONT Russian roulette continuation (a constant per material).
 M_TYPE, M_BACK, M_SPEC, M_TRANS, M_ETA, M_K, M_AU, M_AV, M_DIST, M_VIS, M_FDR, M_NONLIN, M_SPW, M_CONT = (
     11, 12, 13, 16, 19, 22, 25, 26, 27, 28, 29, 30, 31, 32)
-T_SMALLVCM, T_CONDUCTOR, T_ROUGHCONDUCTOR, T_DIELECTRIC, T_THINDIELECTRIC, T_ROUGHDIELECTRIC, T_PLASTIC = range(7)
-MATERIAL_WIDTH = 33
+# M_TEXT: roughplastic's table of the coating's transmittance at cos theta = 0, 1/63, .., 1
+# (TEXT_RES entries, Mitsuba's resolution; kernels/microfacet.py rough_tables).
+T_SMALLVCM, T_CONDUCTOR, T_ROUGHCONDUCTOR, T_DIELECTRIC, T_THINDIELECTRIC, T_ROUGHDIELECTRIC, T_PLASTIC, \
+    T_ROUGHPLASTIC = range(8)
+M_TEXT, TEXT_RES = 33, 64
+MATERIAL_WIDTH = M_TEXT + TEXT_RES
 # --- end of the materials block ----------------------------------------------------------------
 
 # Light types and columns (one row per light; an area light is one triangle).
