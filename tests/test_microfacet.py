@@ -212,7 +212,7 @@ def test_fresnel_conductor_matches_complex_amplitudes():
 
 def test_fresnel_diffuse_reflectance_fit():
     """The fits Mitsuba uses against 2 int_0^1 F(mu) mu dmu (within their published 0.6 % error)."""
-    x, w = np.polynomial.legendre.leggauss(2000)
+    x, w = np.polynomial.legendre.leggauss(400)
     mu = (x + 1) / 2
     for eta in [1.33, 1.49, 1.8, 1 / 1.33, 1 / 1.49]:
         f = np.array([microfacet.fresnel_dielectric(u, eta)[0] for u in mu])
