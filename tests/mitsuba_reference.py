@@ -16,6 +16,9 @@ import numpy as np
 
 from vmlab.scene.scene import L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E, L_E1, L_E2, L_ENVMAP, L_P, L_POINT, L_ROT, \
     L_SPHERE, L_SPOT, L_TYPE, M_IOR, M_KD, M_KM, M_KS
+from vmlab.scene.scene import (M_AU, M_AV, M_BACK, M_DIST, M_ETA, M_K, M_NONLIN, M_SPEC, M_TRANS, M_TYPE, M_VIS,
+                               T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC,
+                               T_ROUGHPLASTIC, T_SMALLVCM, T_THINDIELECTRIC)
 
 
 def available():
@@ -32,8 +35,53 @@ def _rgb(v):
     return {"type": "rgb", "value": [float(x) for x in v]}
 
 
+# --- Mitsuba 3's BSDFs (issue 13, materials): vmlab rows of M_TYPE != T_SMALLVCM -------------------
+def _plugin(row):
+    """The Mitsuba plugin of a microfacet.py row, without sidedness."""
+    t = int(row[M_TYPE])
+    rough = {"distribution": "ggx" if row[M_DIST] > 0 else "beckmann", "alpha_u": float(row[M_AU]),
+             "alpha_v": float(row[M_AV]), "sample_visible": bool(row[M_VIS] > 0)}
+    if t in (T_CONDUCTOR, T_ROUGHCONDUCTOR):
+        d = {"type": "conductor", "eta": _rgb(row[M_ETA:M_ETA + 3]), "k": _rgb(row[M_K:M_K + 3]),
+             "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3])}
+        if t == T_ROUGHCONDUCTOR:
+            d.update(type="roughconductor", **rough)
+        return d
+    if t in (T_DIELECTRIC, T_THINDIELECTRIC, T_ROUGHDIELECTRIC):
+        d = {"type": {T_DIELECTRIC: "dielectric", T_THINDIELECTRIC: "thindielectric"}.get(t, "roughdielectric"),
+             "int_ior": float(row[M_ETA]), "ext_ior": 1.0, "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3]),
+             "specular_transmittance": _rgb(row[M_TRANS:M_TRANS + 3])}
+        if t == T_ROUGHDIELECTRIC:
+            d.update(**rough)
+        return d
+    assert t in (T_PLASTIC, T_ROUGHPLASTIC)
+    d = {"type": "plastic", "int_ior": float(row[M_ETA]), "ext_ior": 1.0,
+         "diffuse_reflectance": _rgb(row[M_TRANS:M_TRANS + 3]), "specular_reflectance": _rgb(row[M_SPEC:M_SPEC + 3]),
+         "nonlinear": bool(row[M_NONLIN] > 0)}
+    if t == T_ROUGHPLASTIC:
+        d.update(type="roughplastic", distribution=rough["distribution"], alpha=rough["alpha_u"],
+                 sample_visible=rough["sample_visible"])
+    return d
+
+
+def _sided(mats, m, front):
+    """front (a Mitsuba BSDF of row m) with row m's sidedness: vmlab's two-sided default, a black back
+    (one-sided: Mitsuba's bare BSDF) or another row's back (twosided with two BSDFs)."""
+    back = int(mats[m, M_BACK]) - 1
+    if back < 0:
+        return {"type": "twosided", "bsdf": front}
+    if mats[back, M_TYPE] == T_SMALLVCM and not np.any(mats[back, :M_IOR]):  # black
+        return front
+    b = dict(_bsdf(mats, back))
+    return {"type": "twosided", "front": front, "back": b["bsdf"] if b["type"] == "twosided" else b}
+# --- end of the materials block --------------------------------------------------------------------
+
+
 def _bsdf(mats, m):
     row = mats[m]
+    if row[M_TYPE] != T_SMALLVCM:
+        p = _plugin(row)
+        return p if row[M_IOR] > 0 else _sided(mats, m, p)
     kd, ks, km, ior = row[M_KD:M_KD + 3], row[M_KS:M_KS + 3], row[M_KM:M_KM + 3], row[M_IOR]
     if ior > 0:
         return {"type": "dielectric", "int_ior": float(ior), "ext_ior": 1.0}
@@ -46,14 +94,18 @@ def _bsdf(mats, m):
     return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": _rgb(kd)}}
 
 
-def _write_ply(path, tri):
-    """Triangles (n, 3, 3) as a PLY of unshared vertices (so face normals follow each winding)."""
+def _write_ply(path, tri, uv_xy=False):
+    """Triangles (n, 3, 3) as a PLY of unshared vertices (so face normals follow each winding).
+    uv_xy: texture coordinates (u, v) = (x, y), so that Mitsuba's tangent dp/du is +x, the tangent
+    vmlab's sampling.frame(n) gives a +-z normal (an anisotropic roughness then means the same)."""
     n = len(tri)
+    uv = "property float u\nproperty float v\n" if uv_xy else ""
     with open(path, "w") as f:
         f.write(f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-                f"property float z\nelement face {n}\nproperty list uchar int vertex_indices\nend_header\n")
+                f"property float z\n{uv}element face {n}\nproperty list uchar int vertex_indices\nend_header\n")
         for v in tri.reshape(-1, 3):
-            f.write("%.17g %.17g %.17g\n" % (v[0], v[1], v[2]))
+            f.write(("%.17g %.17g %.17g %.17g %.17g\n" % (v[0], v[1], v[2], v[0], v[1])) if uv_xy else
+                    ("%.17g %.17g %.17g\n" % (v[0], v[1], v[2])))
         for i in range(n):
             f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
 
@@ -77,7 +129,13 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
         groups.setdefault((int(sc.tri_mat[i]), int(sc.tri_light[i])), []).append(i)
     for (m, light), rows in groups.items():
         path = os.path.join(folder, f"group-{m}-{light}.ply")
-        _write_ply(path, sc.tri_v[rows])
+        tri = sc.tri_v[rows]
+        aniso = sc.mats[m, M_TYPE] != T_SMALLVCM and sc.mats[m, M_AU] != sc.mats[m, M_AV]
+        if aniso:
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            if np.any(np.abs(normal[:, :2]) > 1e-9 * np.abs(normal[:, 2:])):
+                raise ValueError(f"material row {m}: anisotropic roughness is converted on z-facing triangles only")
+        _write_ply(path, tri, uv_xy=aniso)
         shape = {"type": "ply", "filename": path, "face_normals": True, "bsdf": _bsdf(sc.mats, m)}
         if light >= 0:
             shape["emitter"] = {"type": "area", "radiance": _rgb(sc.lights[light, L_E:L_E + 3])}
