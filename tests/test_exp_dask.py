@@ -1,7 +1,7 @@
 """`vmlab experiment --executor dask`: a 2-worker LocalCluster (127.0.0.1) writes the local run folder.
 
 Fresh runs form their sums exactly as the local runner does, so metrics.csv is compared exactly
-(every column but time_s and finished_at, as text), and so are the state files and the reference.
+(every column but time_s, cpu_s and finished_at, as text), and so are the state files and the reference.
 A run resumed from a saved sum adds the rest as chunks on either executor; those sums are
 reassociated, so resumed runs are compared to the uninterrupted one to relative 1e-12.
 """
@@ -41,11 +41,11 @@ rect = [0, 0, 16, 8]
 [plots]
 enabled = false
 """
-TIMING = ("time_s", "finished_at")
+TIMING = ("time_s", "cpu_s", "finished_at")
 
 
 def timed(column):
-    """Columns that depend on how long the renders took: time_s, finished_at, efficiency[_MASK]."""
+    """Columns that depend on how long the renders took: time_s, cpu_s, finished_at, efficiency[_MASK]."""
     return column in TIMING or column.split("_")[0] == "efficiency"
 
 
@@ -193,8 +193,8 @@ def test_equal_time_checkpoints_on_dask(client, tmp_path, monkeypatch):
                          progress=False, analyse=False, log=lambda s: None)
     rows = records.read_csv(os.path.join(out, "metrics.csv"))
     assert len(rows) == 2 * 2
-    for r in rows:
-        assert r["stop"] == "time" and r["time_s"] >= r["checkpoint"] and r["iterations"] >= 1
+    for r in rows:  # CPU seconds by default (one task thread per worker: the process's CPU time is the task's)
+        assert r["stop"] == "time" and r["cpu_s"] >= r["checkpoint"] and r["iterations"] >= 1
     for rep in (0, 1):
         a, b = [r["iterations"] for r in rows if r["repetition"] == rep]
         assert b > a

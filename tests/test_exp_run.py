@@ -78,19 +78,22 @@ def test_metrics_csv_has_one_row_per_scene_method_repetition_checkpoint(run_dir)
 
 
 def test_efficiency_is_one_over_mse_times_time(run_dir):
-    """metrics.csv, ensemble.csv, summary.md and the plots carry the relative efficiency 1 / (MSE x seconds)."""
+    """metrics.csv, ensemble.csv, summary.md and the plots carry the relative efficiency 1 / (MSE x seconds),
+    on the default time basis: the render's CPU seconds (cpu_s), recorded beside its wall seconds (time_s)."""
     with open(os.path.join(run_dir, "metrics.csv")) as f:
         rows = list(csv.DictReader(f))
     for r in rows:
+        assert float(r["cpu_s"]) > 0 and float(r["time_s"]) > 0
         for mask in ("", "_corner"):
-            want = 1.0 / (float(r["mse" + mask]) * float(r["time_s"]))
+            want = 1.0 / (float(r["mse" + mask]) * float(r["cpu_s"]))
             assert float(r["efficiency" + mask]) == pytest.approx(want, rel=1e-12)
     with open(os.path.join(run_dir, "ensemble.csv")) as f:
         ens = list(csv.DictReader(f))
     for e in ens:
-        assert float(e["efficiency"]) == pytest.approx(1.0 / (float(e["mse"]) * float(e["time_s"])), rel=1e-12)
+        assert float(e["efficiency"]) == pytest.approx(1.0 / (float(e["mse"]) * float(e["cpu_s"])), rel=1e-12)
     summary = open(os.path.join(run_dir, "summary.md")).read()
-    assert "## Efficiency" in summary and "efficiency 1 / (MSE x seconds)" in summary
+    assert "## Efficiency" in summary and "Time basis: **CPU time**" in summary
+    assert "efficiency 1 / (MSE x CPU time seconds)" in summary
     assert os.path.isfile(os.path.join(run_dir, "plots", "efficiency-cbox-spheres-ceiling.png"))
 
 
@@ -187,6 +190,7 @@ def test_equal_time_checkpoints(tmp_path, monkeypatch):
         scenes = ["cbox-spheres-ceiling"]
         resolution = 8
         repetitions = 2
+        time_basis = "wall"
         [checkpoints]
         time = [0.05, 0.1, 0.2]
         [[methods]]

@@ -48,52 +48,74 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
     return cached_renderer(RenderSettings(scene=scene, seed=int(seed), **settings), scene_key=scene_id, warmup=warmup)
 
 
-def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kind, target):
+def _shared_worker():
+    """True on a Dask worker running more than one task thread: its process CPU time mixes tasks."""
+    try:
+        from distributed import get_worker
+
+        return get_worker().state.nthreads > 1
+    except (ImportError, ValueError, AttributeError):  # not on a worker: this process is the render's
+        return False
+
+
+def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kind, target, basis="wall"):
     """Dask task: the run's state at checkpoint `target` from its `state` at the previous one.
 
     state: dict(sum=(H, W, 3) float64 running sum (None: zeros), shape=(H, W, 3), iterations, elapsed,
-    fresh). Returns a new dict of the same form; the input is never modified (Dask may hand the same
-    object to a retry)."""
+    cpu, fresh); elapsed and cpu are the render's wall and process CPU seconds (clock.py; cpu None
+    where unknown). Time checkpoints count seconds on `basis`. Returns a new dict of the same form;
+    the input is never modified (Dask may hand the same object to a retry)."""
+    from ..errors import VmlabError
+    from .clock import Clock
+
     r = task_renderer(factory, scene, scene_id, settings, seed, warmup)
     shape = tuple(state["shape"])
     if state["sum"] is None:                                     # a fresh run
         total = np.zeros((int(np.prod(shape)) // 3, 3))
     else:
         total = np.array(state["sum"], np.float64).reshape(-1, 3)   # a copy, laid out as film.sum
-    n, elapsed, fresh = int(state["iterations"]), float(state["elapsed"]), bool(state["fresh"])
+    n, fresh = int(state["iterations"]), bool(state["fresh"])
+    cpu = state.get("cpu")
+    if _shared_worker():
+        if kind == "time" and basis == "cpu":
+            raise VmlabError("CPU-time checkpoints need Dask workers with one task thread each (this one runs "
+                             "several, whose CPU time the process shares): start them with --nthreads 1, or set "
+                             "time_basis = \"wall\"")
+        cpu = None
+    clock = Clock(state["elapsed"], cpu)
 
     def add(first, count):
-        np.add(total, np.asarray(r.render_chunk(first, count).sum, np.float64).reshape(-1, 3), out=total)
+        with clock:
+            film = r.render_chunk(first, count)
+        np.add(total, np.asarray(film.sum, np.float64).reshape(-1, 3), out=total)
 
     if kind == "iterations":
-        t0 = time.perf_counter()
         if fresh:
             for i in range(n + 1, int(target) + 1):   # one iteration at a time, as Renderer.run
                 add(i, 1)
         elif n < target:
             add(n + 1, int(target) - n)
-        elapsed += time.perf_counter() - t0
         n = max(n, int(target))
-    else:                                              # render seconds, at least one iteration
-        t0 = time.perf_counter()
-        start = elapsed
-        if elapsed < target:
+    elif clock.seconds(basis) is None:
+        raise VmlabError("this run was begun before its CPU time was recorded: it cannot stop at CPU-time "
+                         "checkpoints (use another --out, or time_basis = \"wall\")")
+    else:                                              # render seconds on `basis`, at least one iteration
+        spent = clock.seconds(basis)
+        if spent < target:
             if fresh:
                 while True:
                     n += 1
                     add(n, 1)
-                    if time.perf_counter() - t0 >= target - start:
+                    if clock.seconds(basis) >= target:
                         break
-                elapsed = start + time.perf_counter() - t0
             else:
-                while elapsed < target:
-                    rate = elapsed / n if n else 0.0
-                    c = max(1, int(0.5 * (target - elapsed) / rate)) if rate > 0 else 1
-                    t1 = time.perf_counter()
+                while clock.seconds(basis) < target:
+                    spent = clock.seconds(basis)
+                    rate = spent / n if n else 0.0
+                    c = max(1, int(0.5 * (target - spent) / rate)) if rate > 0 else 1
                     add(n + 1, c)
-                    elapsed += time.perf_counter() - t1
                     n += c
-    return dict(sum=total.reshape(shape), shape=shape, iterations=n, elapsed=elapsed, fresh=fresh)
+    return dict(sum=total.reshape(shape), shape=shape, iterations=n, elapsed=clock.wall, cpu=clock.cpu, fresh=fresh)
 
 
 def reference_chunk_task(factory, scene, scene_id, settings, seed, first, size, shape):
@@ -141,7 +163,7 @@ class Cluster:
             address = None
         return dict(kind="dask", scheduler=address, workers=self.n_workers())
 
-    def submit_run(self, entry, settings, seed, warmup, start, kind, targets, priority=0):
+    def submit_run(self, entry, settings, seed, warmup, start, kind, targets, priority=0, basis="wall"):
         """Futures of the run's checkpoints `targets` (in order), each depending on the one before."""
         obj, sid = self.scene(entry)
         prev = start
@@ -150,7 +172,7 @@ class Cluster:
         futures = []
         for v in targets:
             prev = self.client.submit(checkpoint_task, self.factory, obj, sid, settings, seed, warmup, prev, kind, v,
-                                      pure=False, priority=priority)
+                                      basis, pure=False, priority=priority)
             futures.append(prev)
         return futures
 

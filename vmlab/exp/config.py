@@ -2,14 +2,14 @@
 
 docs/experiments.md is the reference for every key. In short:
 
-    name, description, scenes, resolution, max_length, repetitions, seed, warmup
+    name, description, scenes, resolution, max_length, repetitions, seed, warmup, time_basis
     [checkpoints]   iterations = [...] | powers_of_two = [lo, hi] | time = [seconds, ...]
     [[methods]]     name, label, algorithm, techniques, schedule, radius_factor, radius,
                     alpha, mis_beta, light_paths, max_length, checkpoints
     [reference]     algorithm, iterations, seed, chunks, cache, file, files, noise_floor, + method settings
     [masks.NAME]    rect = [x0, y0, x1, y1] (pixels) | rect_fraction = [...]; scenes = [...]
     [metrics]       rel_epsilon, floor_factor, trim
-    [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor
+    [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor, estimator, groups
     [plots]         enabled, formats, exposure, inset
 
 Any method setting given as a list is a sweep: the method expands into the cartesian
@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 from ..engine.params import ALGORITHMS as _ENGINE_ALGORITHMS, SCHEDULES, TECHNIQUES, merges, merging_only
 from ..errors import VmlabError
+from .clock import BASES as TIME_BASES
 
 try:
     import tomllib
@@ -33,6 +34,7 @@ except ModuleNotFoundError:  # Python 3.10
 ALGORITHMS = tuple(_ENGINE_ALGORITHMS)  # the engine's table decides what each method is (params.py)
 CHECKPOINT_KINDS = ("iterations", "powers_of_two", "time")
 PLOT_FORMATS = ("png", "pdf", "svg")
+ESTIMATORS = ("mean", "median-of-means")  # fit.estimator: how the per-repetition MSEs make the fitted MSE
 
 # Renderer settings of a method, in the order they are written and swept.
 METHOD_SETTINGS = ("algorithm", "techniques", "schedule", "radius_factor", "radius", "alpha", "mis_beta",
@@ -42,13 +44,13 @@ RENDER_DEFAULTS = dict(techniques=None, schedule="closed-form", radius_factor=0.
                        mis_beta=2.0, light_paths=None)
 
 TOP_KEYS = ("name", "description", "scenes", "resolution", "max_length", "repetitions", "seed", "warmup",
-            "checkpoints", "methods", "reference", "masks", "metrics", "fit", "plots")
+            "time_basis", "checkpoints", "methods", "reference", "masks", "metrics", "fit", "plots")
 REFERENCE_KEYS = ("algorithm", "iterations", "seed", "chunks", "cache", "file", "files", "noise_floor",
                   "techniques", "schedule", "radius_factor", "radius", "alpha", "mis_beta", "light_paths",
                   "max_length")
 MASK_KEYS = ("rect", "rect_fraction", "scenes")
 METRICS_KEYS = ("rel_epsilon", "floor_factor", "trim")
-FIT_KEYS = ("octaves", "window", "bootstrap", "confidence", "seed", "exclude_near_floor")
+FIT_KEYS = ("octaves", "window", "bootstrap", "confidence", "seed", "exclude_near_floor", "estimator", "groups")
 PLOTS_KEYS = ("enabled", "formats", "exposure", "inset")
 
 DEFAULT_REFERENCE_SEED = 1_000_003  # far from the repetition seeds 1, 2, ...
@@ -129,6 +131,8 @@ class FitConfig:
     confidence: float = 0.95
     seed: int = 0
     exclude_near_floor: bool = False
+    estimator: str = "mean"
+    groups: int = 8      # median-of-means: groups of repetitions
 
 
 @dataclass
@@ -159,6 +163,7 @@ class ExperimentConfig:
     trim: float = 0.01
     fit: FitConfig = field(default_factory=FitConfig)
     plots: PlotConfig = field(default_factory=PlotConfig)
+    time_basis: str = "cpu"   # clock of time checkpoints, efficiency and error-against-time (clock.py)
 
     def scene(self, key):
         for s in self.scenes:
@@ -546,6 +551,7 @@ def build_config(doc, file="<config>", check_files=True):
     seed = c.integer(doc.get("seed", 1), "seed", lo=0)
     _check_seed(c, seed, "seed", repetitions - 1)
     warmup = c.boolean(doc.get("warmup", True), "warmup")
+    time_basis = c.string(doc.get("time_basis", "cpu"), "time_basis", TIME_BASES)
     checkpoints = _checkpoints(c, doc["checkpoints"], "checkpoints")
 
     methods_doc = doc["methods"]
@@ -599,6 +605,16 @@ def build_config(doc, file="<config>", check_files=True):
         fit.seed = c.integer(fd["seed"], "fit.seed", lo=0)
     if "exclude_near_floor" in fd:
         fit.exclude_near_floor = c.boolean(fd["exclude_near_floor"], "fit.exclude_near_floor")
+    if "estimator" in fd:
+        fit.estimator = c.string(fd["estimator"], "fit.estimator", ESTIMATORS)
+    if "groups" in fd:
+        if fit.estimator != "median-of-means":
+            c.fail("fit.groups", 'applies only to estimator = "median-of-means"')
+        fit.groups = c.integer(fd["groups"], "fit.groups", lo=2)
+    if fit.estimator == "median-of-means" and repetitions < 2 * fit.groups:
+        c.fail("fit.groups" if "groups" in fd else "fit.estimator",
+               f"median-of-means with {fit.groups} groups needs at least {2 * fit.groups} repetitions "
+               f"(two per group), got {repetitions}")
 
     pd = c.table(doc.get("plots", {}), "plots", PLOTS_KEYS)
     plots = PlotConfig()
@@ -616,7 +632,7 @@ def build_config(doc, file="<config>", check_files=True):
                             resolution=resolution, max_length=max_length, repetitions=repetitions, seed=seed,
                             warmup=warmup, checkpoints=checkpoints, methods=methods, reference=reference,
                             masks=masks, rel_epsilon=rel_eps, floor_factor=floor_factor, trim=trim, fit=fit,
-                            plots=plots)
+                            plots=plots, time_basis=time_basis)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -649,7 +665,8 @@ def resolved_doc(cfg):
     """The config as a plain dict with every default filled in and every sweep expanded."""
     doc = dict(name=cfg.name, description=cfg.description, scenes=[s.spec for s in cfg.scenes],
                resolution=list(cfg.resolution), max_length=cfg.max_length, repetitions=cfg.repetitions,
-               seed=cfg.seed, warmup=cfg.warmup, checkpoints=_checkpoints_doc(cfg.checkpoints))
+               seed=cfg.seed, warmup=cfg.warmup, time_basis=cfg.time_basis,
+               checkpoints=_checkpoints_doc(cfg.checkpoints))
     methods = []
     for m in cfg.methods:
         md = dict(name=m.name, label=m.label)
@@ -672,7 +689,9 @@ def resolved_doc(cfg):
     doc["metrics"] = dict(rel_epsilon=cfg.rel_epsilon, floor_factor=cfg.floor_factor, trim=cfg.trim)
     f = cfg.fit
     fd = dict(octaves=f.octaves, bootstrap=f.bootstrap, confidence=f.confidence, seed=f.seed,
-              exclude_near_floor=f.exclude_near_floor)
+              exclude_near_floor=f.exclude_near_floor, estimator=f.estimator)
+    if f.estimator == "median-of-means":
+        fd["groups"] = f.groups
     if f.window is not None:
         fd["window"] = list(f.window)
     doc["fit"] = fd

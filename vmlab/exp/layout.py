@@ -13,8 +13,9 @@ from .metrics import METRICS, column
 
 TIMED = ("efficiency",)  # metrics.csv columns derived from the render time as well as the image
 
-# metrics.csv: one row per finished checkpoint, these columns (then METRICS per mask, finished_at)
-BASE_COLUMNS = ("scene", "method", "repetition", "seed", "checkpoint", "stop", "iterations", "time_s")
+# metrics.csv: one row per finished checkpoint, these columns (then METRICS per mask, finished_at);
+# time_s is wall seconds, cpu_s process CPU seconds of the render (clock.py)
+BASE_COLUMNS = ("scene", "method", "repetition", "seed", "checkpoint", "stop", "iterations", "time_s", "cpu_s")
 
 
 def ckpt_tag(kind, value):

@@ -64,10 +64,14 @@ def efficiency(mse, seconds):
     return 1.0 / (mse * seconds)
 
 
-def add_efficiency(row, mask_names=()):
-    """Set row's efficiency columns (whole image and each mask) from its MSE columns and time_s."""
+def add_efficiency(row, mask_names=(), basis="cpu"):
+    """Set row's efficiency columns (whole image and each mask) from its MSE columns and its render
+    seconds on `basis` (cpu_s or time_s, clock.py)."""
+    from .clock import column as time_column
+
+    seconds = row.get(time_column(basis))
     for name in ["all"] + list(mask_names):
-        row[column("efficiency", name)] = efficiency(row.get(column("mse", name)), row.get("time_s"))
+        row[column("efficiency", name)] = efficiency(row.get(column("mse", name)), seconds)
     return row
 
 

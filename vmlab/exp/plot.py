@@ -4,6 +4,7 @@
                            fit window, dashed reference slopes -1 and -2/3, the reference's noise floor
     error-time-SCENE       the same against render time (fitted lines over the same window)
     efficiency-SCENE       relative efficiency 1 / (MSE x time) against render time
+                           (render time on the config's time_basis, CPU or wall seconds, named on the axes)
     variance-bias-SCENE    variance (solid) and squared bias (dashed) against N
     slope-alpha            measured MSE, variance and bias^2 slopes against alpha, with the theory
                            -min(alpha, 2(1 - alpha)), -alpha and -2(1 - alpha) (when alpha is swept)
@@ -20,6 +21,7 @@ import numpy as np
 
 from ..errors import VmlabError
 from . import integrity, records
+from .clock import column as time_column, label as time_label
 from .config import load_config
 from .layout import checkpoint_image, reference_image
 
@@ -108,6 +110,7 @@ def _rec(fits, scene, method):
 def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
     plt = _plt()
     colors = _colors(cfg)
+    tcol, tlabel = time_column(cfg.time_basis), f"render {time_label(cfg.time_basis)} (s)"
     for scene in cfg.scenes:
         fig, axes, masks = _mask_panels(plt, cfg, scene.key)
         for ax, mname in zip(axes.flat, masks):
@@ -117,7 +120,10 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                 es = _ens(ensemble, scene.key, m.name, mname)
                 if not es:
                     continue
-                x = np.array([e["checkpoint"] if against == "N" else e["time_s"] for e in es], float)
+                es = [e for e in es if against == "N" or e.get(tcol) is not None]
+                if not es:
+                    continue
+                x = np.array([e["checkpoint"] if against == "N" else e[tcol] for e in es], float)
                 y = np.array([e["mse"] for e in es], float)
                 err = np.array([e["mse_stderr"] or 0.0 for e in es], float)
                 floor = es[0].get("noise_floor") or floor
@@ -154,7 +160,8 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                 ax.axhline(floor, color="k", lw=0.8, ls=":", label="reference noise floor")
                 ax.axhline(cfg.floor_factor * floor, color="k", lw=0.5, ls=":", alpha=0.4)
             _style_loglog(ax, scene, mname, "iterations N" if against == "N" and cfg.checkpoints.kind == "iterations"
-                          else ("checkpoint (s)" if against == "N" else "render time (s)"), "MSE", 7)
+                          else (f"checkpoint, {time_label(cfg.time_basis)} (s)" if against == "N" else tlabel),
+                          "MSE", 7)
         _finish(fig, axes, len(masks), plot_dir, f"error-{'N' if against == 'N' else 'time'}-{scene.key}", cfg,
                 written)
 
@@ -164,20 +171,21 @@ def plot_efficiency(cfg, ensemble, plot_dir, written):
     so an equal-time comparison reads as one number per method (higher is better)."""
     plt = _plt()
     colors = _colors(cfg)
+    tcol, tlabel = time_column(cfg.time_basis), f"render {time_label(cfg.time_basis)} (s)"
     for scene in cfg.scenes:
         fig, axes, masks = _mask_panels(plt, cfg, scene.key)
         for ax, mname in zip(axes.flat, masks):
             drawn = False
             for m in cfg.methods:
-                es = [e for e in _ens(ensemble, scene.key, m.name, mname) if e.get("efficiency")]
+                es = [e for e in _ens(ensemble, scene.key, m.name, mname) if e.get("efficiency") and e.get(tcol)]
                 if es:
-                    ax.plot([e["time_s"] for e in es], [e["efficiency"] for e in es], color=colors[m.name],
+                    ax.plot([e[tcol] for e in es], [e["efficiency"] for e in es], color=colors[m.name],
                             marker="o", ms=3, lw=1.2, label=m.label)
                     drawn = True
             if not drawn:
                 ax.set_visible(False)
                 continue
-            _style_loglog(ax, scene, mname, "render time (s)", "efficiency 1 / (MSE x s)", 7)
+            _style_loglog(ax, scene, mname, tlabel, f"efficiency 1 / (MSE x {time_label(cfg.time_basis)} s)", 7)
         _finish(fig, axes, len(masks), plot_dir, f"efficiency-{scene.key}", cfg, written)
 
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..errors import VmlabError
 from . import integrity, records
+from .clock import Clock
 from .config import load_config, resolved_toml
 from .metrics import METRICS, add_efficiency, column, image_metrics
 from .layout import checkpoint_image, ckpt_tag, metric_columns, reference_image, run_dir_paths, state_dir
@@ -95,24 +96,32 @@ class _Progress:
 
 class _Accumulator:
     """The running mean of one run. Fresh runs call renderer.run(); resumed runs continue from the
-    saved running sum with renderer.render_chunk(first, count)."""
+    saved running sum with renderer.render_chunk(first, count). `clock` adds up the renderer's
+    calls on the wall clock and in process CPU time (clock.py)."""
 
-    def __init__(self, renderer, shape, total=None, iterations=0, elapsed=0.0):
+    def __init__(self, renderer, shape, total=None, iterations=0, elapsed=0.0, cpu=0.0):
         self.r = renderer
         self.shape = shape
         self.fresh = iterations == 0
         self.total = np.zeros(shape) if total is None else np.asarray(total, np.float64).reshape(shape)
         self.iterations = int(iterations)
-        self.elapsed = float(elapsed)
+        self.clock = Clock(elapsed, cpu)
+
+    @property
+    def elapsed(self):
+        return self.clock.wall
+
+    @property
+    def cpu(self):
+        return self.clock.cpu
 
     def _chunk(self, n):
-        t0 = time.perf_counter()
-        if self.fresh:
-            self.r.run(iterations=int(n))
-        else:
-            film = self.r.render_chunk(self.iterations + 1, int(n))
-            self.total += np.asarray(film.sum, np.float64).reshape(self.shape)
-        self.elapsed += time.perf_counter() - t0
+        with self.clock:
+            if self.fresh:
+                self.r.run(iterations=int(n))
+            else:
+                film = self.r.render_chunk(self.iterations + 1, int(n))
+                self.total += np.asarray(film.sum, np.float64).reshape(self.shape)
         self.iterations += int(n)
 
     def to_iterations(self, target, progress):
@@ -127,25 +136,28 @@ class _Accumulator:
             self._chunk(n)
             progress(n)
 
-    def to_time(self, target, progress):
-        """Run until the run's render time reaches `target` seconds (at least one iteration if short)."""
-        before = self.elapsed
-        remaining = target - self.elapsed
-        if remaining <= 0:
+    def to_time(self, target, progress, basis="wall"):
+        """Run until the run's render time on `basis` ('wall' or 'cpu') reaches `target` seconds (at
+        least one iteration if short)."""
+        if self.clock.seconds(basis) is None:
+            raise VmlabError("this run was begun before its CPU time was recorded: it cannot stop at CPU-time "
+                             "checkpoints (use another --out, or time_basis = \"wall\")")
+        before = self.clock.seconds(basis)
+        if target - before <= 0:
             return
-        if self.fresh:
-            t0 = time.perf_counter()
+        if self.fresh and basis == "wall":
             n0 = self.r.iterations
-            self.r.run(time=remaining)
-            self.elapsed += time.perf_counter() - t0
+            with self.clock:
+                self.r.run(time=target - before)
             self.iterations += self.r.iterations - n0
         else:
-            while self.elapsed < target:
-                rate = self.elapsed / self.iterations if self.iterations else 0.0
-                left = target - self.elapsed
-                n = max(1, int(0.5 * left / rate)) if rate > 0 else 1
+            # pieces of half the time left at the rate so far: a checkpoint overshoots by about one iteration
+            while self.clock.seconds(basis) < target:
+                spent = self.clock.seconds(basis)
+                rate = spent / self.iterations if self.iterations else 0.0
+                n = max(1, int(0.5 * (target - spent) / rate)) if rate > 0 else 1
                 self._chunk(n)
-        progress(self.elapsed - before)
+        progress(self.clock.seconds(basis) - before)
 
     def image(self):
         if self.fresh:
@@ -159,9 +171,12 @@ class _Accumulator:
 
 
 def _render_fingerprint(cfg, scene, method, rep):
-    return dict(scene=scene.key, scene_sha256=scene_digest(scene.path), resolution=list(cfg.resolution),
-                seed=cfg.seed + rep, stop=method.checkpoints.kind,
-                settings={k: (list(v) if isinstance(v, tuple) else v) for k, v in method.settings.items()})
+    fp = dict(scene=scene.key, scene_sha256=scene_digest(scene.path), resolution=list(cfg.resolution),
+              seed=cfg.seed + rep, stop=method.checkpoints.kind,
+              settings={k: (list(v) if isinstance(v, tuple) else v) for k, v in method.settings.items()})
+    if method.checkpoints.kind == "time":  # the clock decides where a time checkpoint falls
+        fp["time_basis"] = cfg.time_basis
+    return fp
 
 
 def _diff(a, b, prefix=""):
@@ -379,12 +394,17 @@ def _progress_bar(cfg, runs, states, progress):
             initial += len(set(st["done"]) & set(m.checkpoints.values))
         else:
             total += last
-            initial += min(last, st["accum"]["iterations"] if unit == "it" else st["accum"]["elapsed"])
+            initial += min(last, st["accum"]["iterations"] if unit == "it" else _seconds(st["accum"], cfg.time_basis))
     return _Progress(progress, total=total, initial=initial, unit=unit, desc=cfg.name), unit
 
 
+def _seconds(accum, basis):
+    """A run state's render seconds on `basis` (0 where its CPU time was not recorded)."""
+    return (accum.get("cpu") or 0.0) if basis == "cpu" else accum["elapsed"]
+
+
 class _Committer:
-    """Commits finished checkpoints: `commit(s, m, r, v, img, running_sum, iterations, elapsed)`
+    """Commits finished checkpoints: `commit(s, m, r, v, img, running_sum, iterations, elapsed, cpu)`
     writes the data files, then state.json (the commit point), then the derived metrics.csv."""
 
     def __init__(self, cfg, out, runs, states, refs, run, bar):
@@ -405,7 +425,7 @@ class _Committer:
     def note_progress(self):
         self.run["progress"] = dict(checkpoints_done=self.done, checkpoints_total=self.total)
 
-    def __call__(self, s, m, r, v, img, running_sum, iterations, elapsed):
+    def __call__(self, s, m, r, v, img, running_sum, iterations, elapsed, cpu):
         cfg, out = self.cfg, self.out
         st = self.states[(s.key, m.name, r)]
         sd = state_dir(out, s.key, m.name, r)
@@ -413,9 +433,9 @@ class _Committer:
         masks = cfg.masks_for(s.key)
         tag = ckpt_tag(m.checkpoints.kind, v)
         row = dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r, checkpoint=v,
-                   stop=m.checkpoints.kind, iterations=iterations, time_s=elapsed)
+                   stop=m.checkpoints.kind, iterations=iterations, time_s=elapsed, cpu_s=cpu)
         row.update(image_metrics(img, ref.image, masks, cfg.rel_epsilon))
-        add_efficiency(row, [mk.name for mk in masks])
+        add_efficiency(row, [mk.name for mk in masks], cfg.time_basis)
         row["finished_at"] = records.now()
         # 1. the data files, 2. state.json (the commit point), 3. the derived metrics.csv
         integrity.record_file(st, f"img-{tag}.npy", records.write_npy(os.path.join(sd, f"img-{tag}.npy"), img))
@@ -427,11 +447,12 @@ class _Committer:
             write_exr(checkpoint_image(out, s.key, m.name, m.checkpoints.kind, v), img,
                       metadata=dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r,
                                     checkpoint=v, iterations=iterations, time_s=f"{elapsed:.6g}",
+                                    cpu_s="" if cpu is None else f"{cpu:.6g}",
                                     settings=json.dumps(m.render_kwargs(), sort_keys=True)))
         old_sum = st["accum"].get("file")
         st["done"].append(v)
         st["rows"].append(row)
-        st["accum"] = dict(file=sum_file, iterations=iterations, elapsed=elapsed)
+        st["accum"] = dict(file=sum_file, iterations=iterations, elapsed=elapsed, cpu=cpu)
         st["updated"] = row["finished_at"]
         if old_sum and old_sum != sum_file:
             integrity.forget_file(st, old_sum)
@@ -464,10 +485,11 @@ def _run_locally(cfg, out, factory, runs, states, shape, unit, bar, commit):
             if m.checkpoints.kind == "iterations":
                 acc.to_iterations(v, lambda n: bar.update(n if unit == "it" else 0))
             else:
-                acc.to_time(v, lambda dt: bar.update(dt if unit == "s" else 0))
+                acc.to_time(v, lambda dt: bar.update(dt if unit == "s" else 0), cfg.time_basis)
             if unit == "checkpoint":
                 bar.update(1)
-            commit(s, m, r, v, acc.image().astype(np.float32), acc.running_sum(), acc.iterations, acc.elapsed)
+            commit(s, m, r, v, acc.image().astype(np.float32), acc.running_sum(), acc.iterations, acc.elapsed,
+                   acc.cpu)
         del renderer
 
 
@@ -486,14 +508,14 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
         if a.get("file") and a["iterations"] > 0:  # continue from the saved sum, as _resume_accumulator
             total = integrity.load_npy(state_dir(out, s.key, m.name, r), a["file"], st, size=int(np.prod(shape)))
             start = dict(sum=np.asarray(total, np.float64).reshape(shape), shape=shape, iterations=a["iterations"],
-                         elapsed=a["elapsed"], fresh=False)
+                         elapsed=a["elapsed"], cpu=a.get("cpu"), fresh=False)
         else:
-            start = dict(sum=None, shape=shape, iterations=0, elapsed=0.0, fresh=True)
+            start = dict(sum=None, shape=shape, iterations=0, elapsed=0.0, cpu=0.0, fresh=True)
         settings = dict(m.render_kwargs(), resolution=tuple(cfg.resolution))
         # earlier runs first, and a run's next checkpoint before later runs: an interrupted sweep keeps
         # whole runs in the local runner's repetition-major order
         futures = cluster.submit_run(s, settings, cfg.seed + r, cfg.warmup, start, m.checkpoints.kind, todo,
-                                     priority=-idx)
+                                     priority=-idx, basis=cfg.time_basis)
         chains[idx] = [(s, m, r), todo, start, 0]
         for pos, f in enumerate(futures):
             pending[f] = (idx, pos)
@@ -523,14 +545,14 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
                 if unit == "it":
                     bar.update(res["iterations"] - before["iterations"])
                 elif unit == "s":
-                    bar.update(res["elapsed"] - before["elapsed"])
+                    bar.update((_seconds(res, cfg.time_basis) - _seconds(before, cfg.time_basis)))
                 else:
                     bar.update(1)
                 total, n = res["sum"], res["iterations"]
                 image = total / max(n, 1)              # as _Accumulator.image and .running_sum
                 running_sum = image * n if res["fresh"] else total
-                commit(s, m, r, v, image.astype(np.float32), running_sum, n, res["elapsed"])
-                chain[2] = dict(iterations=n, elapsed=res["elapsed"])
+                commit(s, m, r, v, image.astype(np.float32), running_sum, n, res["elapsed"], res.get("cpu"))
+                chain[2] = dict(iterations=n, elapsed=res["elapsed"], cpu=res.get("cpu"))
                 chain[3] += 1
                 n_finished += 1
                 note()
@@ -583,7 +605,8 @@ def _load_state(cfg, out, scene, method, rep, ref):
                               rel_epsilon=cfg.rel_epsilon))
     if st is None:
         return dict(scene=scene.key, method=method.name, repetition=rep, seed=cfg.seed + rep, render=fp,
-                    metric_key=metric_key, done=[], rows=[], accum=dict(file=None, iterations=0, elapsed=0.0))
+                    metric_key=metric_key, done=[], rows=[],
+                    accum=dict(file=None, iterations=0, elapsed=0.0, cpu=0.0))
     if st.get("metric_key") != metric_key and st["rows"]:
         masks = cfg.masks_for(scene.key)
         for row in st["rows"]:
@@ -592,13 +615,13 @@ def _load_state(cfg, out, scene, method, rep, ref):
                 if k.split("_")[0] in METRICS:
                     del row[k]
             row.update(image_metrics(img, ref.image, masks, cfg.rel_epsilon))
-            add_efficiency(row, [mk.name for mk in masks])
+            add_efficiency(row, [mk.name for mk in masks], cfg.time_basis)
         st["metric_key"] = metric_key
         integrity.write_state(path, st)
     st["metric_key"] = metric_key
-    for row in st["rows"]:  # runs from before efficiency was a column
-        if "efficiency" not in row:
-            add_efficiency(row, [mk.name for mk in cfg.masks_for(scene.key)])
+    for row in st["rows"]:  # on the config's time basis; runs from before CPU time was recorded have none
+        row.setdefault("cpu_s", None)
+        add_efficiency(row, [mk.name for mk in cfg.masks_for(scene.key)], cfg.time_basis)
     return st
 
 
@@ -608,4 +631,5 @@ def _resume_accumulator(out, st, renderer, shape):
         return _Accumulator(renderer, shape)
     sd = state_dir(out, st["scene"], st["method"], st["repetition"])
     total = integrity.load_npy(sd, a["file"], st, size=int(np.prod(shape)))
-    return _Accumulator(renderer, shape, total=total, iterations=a["iterations"], elapsed=a["elapsed"])
+    return _Accumulator(renderer, shape, total=total, iterations=a["iterations"], elapsed=a["elapsed"],
+                        cpu=a.get("cpu"))

@@ -3,6 +3,7 @@ import os
 
 from ..errors import VmlabError
 from . import records
+from .clock import label as time_label
 
 
 def _f(v, fmt="{:.3g}"):
@@ -19,9 +20,14 @@ def _slope(v, ci):
 
 
 def fit_table(fits, with_masks=True):
-    """Markdown table of fit records."""
-    lines = ["| scene | method | mask | MSE slope [95% CI] | variance slope | bias² slope | trimmed MSE slope | theory "
-             "| window | reps |", "|---|---|---|---|---|---|---|---|---|---|"]
+    """Markdown table of fit records (with a median-of-means column where the fits have one)."""
+    mom = any("mom_slope" in r for rec in fits for r in [rec] + list(rec.get("masks", {}).values()))
+    groups = next((r.get("mom_groups") for rec in fits for r in [rec] + list(rec.get("masks", {}).values())
+                   if r.get("mom_groups")), None)
+    lines = ["| scene | method | mask | MSE slope [95% CI] | "
+             + (f"median-of-means MSE slope ({groups} groups) | " if mom else "")
+             + "variance slope | bias² slope | trimmed MSE slope | theory | window | reps |",
+             "|---|---|---|---|" + ("---|" if mom else "") + "---|---|---|---|---|---|"]
     for rec in fits:
         parts = [("all", rec)] + (sorted(rec.get("masks", {}).items()) if with_masks else [])
         for mname, r in parts:
@@ -32,7 +38,8 @@ def fit_table(fits, with_masks=True):
                 th_s = _f(th, "{:+.2f}")
             win = rec.get("window")
             lines.append(f"| {rec['scene']} | {rec['method']} | {mname} | {_slope(r.get('slope'), r.get('ci'))} | "
-                         f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
+                         + (f"{_slope(r.get('mom_slope'), r.get('mom_ci'))} | " if mom else "")
+                         + f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
                          f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | "
                          f"{_slope(r.get('trimmed_slope'), r.get('trimmed_ci'))} | {th_s} | "
                          f"{'–' if not win else f'{win[0]:g}–{win[1]:g}'} | {rec.get('repetitions')} |")
@@ -91,11 +98,18 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
     lines += ["", "## Fitted slopes", "", "log MSE = c + s log N by least squares over the window; 95 % CI by "
               f"bootstrap over repetitions. Trimmed MSE: the worst {100 * cfg.trim:g} % of pixel errors dropped.",
               "", fit_table(fits), ""]
-    lines += ["## Errors", "", error_tables(cfg, ensemble), ""]
-    lines += ["## Efficiency", "", "Relative efficiency 1 / (MSE x render seconds) of the mean MSE at the mean render "
-              "time over repetitions: higher is better; at equal time it ranks the methods as the MSE does, and "
-              "across checkpoints it shows which method buys error most cheaply.", "",
-              error_tables(cfg, ensemble, "efficiency", "efficiency 1 / (MSE x seconds)"), ""]
+    timed = any(m.checkpoints.kind == "time" for m in cfg.methods)
+    lines += ["## Errors", ""] + ([f"Time checkpoints are seconds of render {time_label(cfg.time_basis)}.", ""]
+                                  if timed else []) + [error_tables(cfg, ensemble), ""]
+    basis = time_label(cfg.time_basis)
+    lines += ["## Efficiency", "", f"Time basis: **{basis}** (`time_basis = \"{cfg.time_basis}\"`"
+              + (": the render process's CPU seconds, summed over its threads, which other work on the machine "
+                 "does not inflate" if cfg.time_basis == "cpu" else ": seconds on the wall clock, which grow with "
+                 "whatever else runs on the machine") + "). Relative efficiency 1 / (MSE x render seconds) of the "
+              "mean MSE at the mean render time over repetitions, both on that basis: higher is better; at equal "
+              "time it ranks the methods as the MSE does, and across checkpoints it shows which method buys error "
+              "most cheaply.", "",
+              error_tables(cfg, ensemble, "efficiency", f"efficiency 1 / (MSE x {basis} seconds)"), ""]
     warns = fit_warnings(fits)
     if warns:
         lines += ["## Warnings", ""] + [f"- {w}" for w in warns] + [""]
