@@ -75,6 +75,10 @@ def test_minimal_config_defaults(tmp_path):
     ('[plots]\nformats = ["png", "gif"]\n', "plots.formats", "allowed: png, pdf, svg"),
     ('[plots]\ninset = "nomask"\n', "plots.inset", "got 'nomask'"),
     ('[metrics]\nrel_epsilon = 0\n', "metrics.rel_epsilon", "> 0"),
+    ('[fit]\nestimator = "median"\n', "fit.estimator", "allowed: mean, median-of-means"),
+    ('[fit]\ngroups = 4\n', "fit.groups", "applies only to estimator"),
+    ('[fit]\nestimator = "median-of-means"\n', "fit.estimator", "needs at least 16 repetitions"),
+    ('[fit]\nestimator = "median-of-means"\ngroups = 1\n', "fit.groups", ">= 2"),
 ])
 def test_bad_values_name_the_key(tmp_path, snippet, key, words):
     msg = error(tmp_path, BASE + snippet)
@@ -91,6 +95,7 @@ def test_bad_values_name_the_key(tmp_path, snippet, key, words):
     (BASE.replace('scenes = ["cbox-spheres-ceiling"]', 'scenes = ["no-such-scene"]'), "scenes[0]", "unknown scene"),
     (BASE.replace("resolution = 16", "resolution = [16, 16, 3]"), "resolution", "[WIDTH, HEIGHT]"),
     (BASE.replace("repetitions = 2", "repetitions = 0"), "repetitions", ">= 1"),
+    (BASE.replace("repetitions = 2", 'repetitions = 2\ntime_basis = "gpu"'), "time_basis", "allowed: cpu, wall"),
     (BASE.replace("[[methods]]\nalgorithm = \"pt\"\n", ""), "methods", "missing required key"),
 ])
 def test_bad_structure_names_the_key(tmp_path, text, key, words):

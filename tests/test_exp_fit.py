@@ -155,3 +155,38 @@ def test_bootstrap_bias2_is_centred_on_the_estimate():
     var = g.variance(np.ones((1, R)))[0, 0]
     assert np.mean(g.bias2_bootstrap(W)) == pytest.approx(est, abs=0.05 * var / R)
     assert np.mean(g.bias2(W)) - est == pytest.approx(var / R, rel=0.1)
+
+
+def test_median_of_means_groups_in_order():
+    from vmlab.exp.fit import median_of_means
+
+    M = np.array([[1.0, 10.0], [3.0, 10.0], [5.0, 10.0], [7.0, 10.0], [100.0, 10.0], [200.0, 10.0], [9.0, 1.0]])
+    # groups of 3, 2, 2 rows (array_split): means [3, 10], [53.5, 10], [104.5, 5.5] -> medians 53.5, 10
+    assert median_of_means(M, 3) == pytest.approx([53.5, 10.0])
+    assert median_of_means(M, 1) == pytest.approx(M.mean(axis=0))
+    # on a stack of resamplings (B, R, K) it works row by row
+    stack = np.stack([M, 2 * M])
+    assert np.allclose(median_of_means(stack, 3), [[53.5, 10.0], [107.0, 20.0]])
+
+
+def test_median_of_means_slope_is_consistent_and_tighter_under_heavy_tails():
+    """Per-repetition MSE = c N^s times a heavy-tailed factor (Pareto, tail index 1.2: a finite mean, no
+    variance) whose law does not depend on N: the slope of the median of means is the true one, and its
+    interval is narrower than the mean's, which the rare huge factors set."""
+    from vmlab.exp.fit import fit_median_of_means
+
+    x = 2.0 ** np.arange(7, 12)
+    true = -1.0
+    widths, hits = [], 0
+    for t in range(20):
+        rng = np.random.default_rng(100 + t)
+        M = 0.3 * x[None, :] ** true * (1.0 + rng.pareto(1.2, size=(64, len(x))))
+        mean = fit_statistic(x, mse_stat(M), 64, B=400, seed=t)
+        mom = fit_median_of_means(x, M, 8, B=400, seed=t)
+        assert mom["groups"] == 8 and np.all(mom["values"] < M.mean(axis=0) * 1.5)
+        widths.append((mom["ci"][1] - mom["ci"][0], mean["ci"][1] - mean["ci"][0]))
+        hits += mom["ci"][0] <= true <= mom["ci"][1]
+        assert mom["slope"] == pytest.approx(true, abs=0.25)
+    w = np.array(widths)
+    assert np.median(w[:, 0]) < 0.8 * np.median(w[:, 1])
+    assert hits >= 15

@@ -17,6 +17,10 @@ resamplings of the repetitions with replacement. Points with y <= 0 are left out
 Variance and bias for a resampling with counts w_r follow from the per-checkpoint Gram matrix
 G_rs = mean_p I_r(p) I_s(p), g_r = mean_p I_r(p) Ref(p), c = mean_p Ref(p)^2, so the bootstrap
 needs no pass over the pixels.
+
+fit.estimator = "median-of-means" adds a fit of a lighter-tailed MSE statistic (docs/experiments.md,
+"Median of means"): the repetitions split into G groups, the MSE at each N the median over groups
+of the group's mean per-repetition MSE (Nemirovsky and Yudin 1983; Lugosi and Mendelson 2019).
 """
 import math
 import os
@@ -28,9 +32,10 @@ from ..errors import VmlabError
 from . import integrity, records
 from .config import load_config
 from .layout import checkpoint_array, state_dir
+from .clock import column as time_column
 from .metrics import column, crop, efficiency
 
-ENSEMBLE_COLUMNS = ("scene", "method", "mask", "checkpoint", "repetitions", "iterations", "time_s", "mse",
+ENSEMBLE_COLUMNS = ("scene", "method", "mask", "checkpoint", "repetitions", "iterations", "time_s", "cpu_s", "mse",
                     "mse_stderr", "rmse", "relmse", "efficiency", "variance", "bias2", "mse_trim", "noise_floor",
                     "near_floor")
 
@@ -99,6 +104,34 @@ def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boo
             a = (1 - confidence) / 2
             out["ci"] = [float(np.quantile(good, a)), float(np.quantile(good, 1 - a))]
         out["bootstrap_ok"] = int(len(good))
+    return out
+
+
+def median_of_means(M, groups):
+    """Median over `groups` groups of consecutive rows of the row means: M (..., R, K) -> (..., K).
+    Groups differ in size by at most one (numpy.array_split)."""
+    M = np.asarray(M, np.float64)
+    parts = np.array_split(np.arange(M.shape[-2]), groups)
+    means = np.stack([M[..., p, :].mean(axis=-2) for p in parts], axis=-2)
+    return np.median(means, axis=-2)
+
+
+def fit_median_of_means(x, M, groups, B=2000, confidence=0.95, seed=0):
+    """Log-log fit of the median of means of per-repetition values M (R, K) against x (K), with the
+    percentile interval over B resamplings of the repetitions with replacement (each resampling is
+    grouped in its drawn order, so its groups are random). Returns dict(slope, intercept, ci, values)."""
+    M = np.asarray(M, np.float64)
+    R = M.shape[0]
+    values = median_of_means(M, groups)
+    s, c = loglog_fit(x, values)
+    out = dict(slope=s, intercept=c, ci=None, values=values, groups=int(groups))
+    if B > 0 and math.isfinite(s):
+        idx = np.random.default_rng(seed).integers(0, R, size=(B, R))
+        boot = slopes(x, median_of_means(M[idx], groups))
+        good = boot[np.isfinite(boot)]
+        if len(good) >= max(10, B // 2):
+            a = (1 - confidence) / 2
+            out["ci"] = [float(np.quantile(good, a)), float(np.quantile(good, 1 - a))]
     return out
 
 
@@ -218,6 +251,13 @@ def crop_stack(images, rect):
     return images[..., y0:y1, x0:x1, :]
 
 
+def _mean_or_none(vals):
+    """Mean of the values, None if any is missing (a run begun before CPU time was recorded)."""
+    if not vals or any(v is None or v == "" for v in vals):
+        return None
+    return float(np.mean(vals))
+
+
 def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
     """(fit record, ensemble rows, warnings) of one (scene, method)."""
     fitc = cfg.fit
@@ -235,7 +275,8 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
     rec = dict(scene=scene.key, method=method.name, label=method.label, algorithm=method.algorithm,
                alpha=method.settings.get("alpha"), radius_factor=method.settings.get("radius_factor"),
                settings=method.render_kwargs(), x=method.checkpoints.kind,
-               window=[xs[0], xs[-1]] if len(xs) >= 2 else None, points=len(xs), repetitions=len(reps))
+               window=[xs[0], xs[-1]] if len(xs) >= 2 else None, points=len(xs), repetitions=len(reps),
+               time_basis=cfg.time_basis)
     rec.update(theory(method.settings))
     warnings, ensemble = [], []
 
@@ -254,10 +295,12 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             e = dict(scene=scene.key, method=method.name, mask=mname, checkpoint=v, repetitions=len(have),
                      iterations=float(np.mean([by_rep[rep][v]["iterations"] for rep in have])),
                      time_s=float(np.mean([by_rep[rep][v]["time_s"] for rep in have])),
+                     cpu_s=_mean_or_none([by_rep[rep][v].get("cpu_s") for rep in have]),
                      mse=float(vals.mean()), rmse=float(math.sqrt(vals.mean())), relmse=float(rel.mean()),
                      mse_stderr=float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None,
                      noise_floor=floor, near_floor=int(bool(floor and vals.mean() < cfg.floor_factor * floor)))
-            e["efficiency"] = efficiency(e["mse"], e["time_s"])  # of the mean error at the mean time
+            # of the mean error at the mean time, on the config's clock
+            e["efficiency"] = efficiency(e["mse"], e[time_column(cfg.time_basis)])
             if imgs is not None:
                 g = Gram.from_images(crop_stack(imgs, rect), crop(reference, rect))
                 W = np.ones((1, len(have)))
@@ -291,6 +334,16 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
                 f = fit_statistic(xs_u, mse_stat(M[:, use]), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
                 res["excluded_near_floor"] = near
         res.update(slope=f["slope"], intercept=f["intercept"], ci=f["ci"])
+        if fitc.estimator == "median-of-means" and len(reps) >= 2 * fitc.groups:
+            use = [v in res.get("excluded_near_floor", ()) for v in xs]
+            keep = ~np.array(use, bool)
+            fm = fit_median_of_means([v for v, k in zip(xs, keep) if k], M[:, keep], fitc.groups, fitc.bootstrap,
+                                     fitc.confidence, fitc.seed)
+            res.update(mom_slope=fm["slope"], mom_intercept=fm["intercept"], mom_ci=fm["ci"], mom_groups=fm["groups"])
+        elif fitc.estimator == "median-of-means":
+            res.setdefault("warnings", []).append(
+                f"median of means: {len(reps)} repetitions finished the window, fewer than two per group "
+                f"({fitc.groups} groups): no median-of-means fit")
         res.update(variance_slope=None, variance_intercept=None, variance_ci=None,
                    bias2_slope=None, bias2_intercept=None, bias2_ci=None)
         if window_imgs is not None and cfg.trim > 0:
