@@ -190,3 +190,36 @@ def test_median_of_means_slope_is_consistent_and_tighter_under_heavy_tails():
     w = np.array(widths)
     assert np.median(w[:, 0]) < 0.8 * np.median(w[:, 1])
     assert hits >= 15
+
+
+def test_local_slopes_follow_a_sum_of_two_power_laws():
+    """MSE = a/N + b/N^0.75 (VCM inside a mask with connection and merging-only paths): the local slope
+    over two-octave windows goes from about -1 to about -0.75, through the crossover a/N = b/N^0.75."""
+    from vmlab.exp.fit import local_slopes, two_rate_local, two_rate_model
+
+    x = 2.0 ** np.arange(0, 19)
+    a, b = 4.0, 0.5                           # crossover at (a / b)^4 = 4096
+    y = a / x + b * x ** -0.75
+    rng = np.random.default_rng(3)
+    M = y[None, :] * rng.lognormal(0.0, 0.03, size=(16, len(x)))
+    loc = local_slopes(x, M, 2, B=200)
+    assert [w["lo"] for w in loc] == list(x[:-2]) and all(w["hi"] == 4 * w["lo"] for w in loc)
+    s = np.array([w["slope"] for w in loc])
+    assert s[0] < -0.93 and s[-1] > -0.85                 # from the -1 part toward the -0.75 part
+    assert all(w["ci"][0] < w["slope"] < w["ci"][1] for w in loc)
+    m = two_rate_model(x, y, (-1.0, -0.75))
+    assert m["a"] == pytest.approx(a, rel=1e-6) and m["b"] == pytest.approx(b, rel=1e-6)
+    assert m["crossover"] == pytest.approx((a / b) ** 4, rel=1e-6) and m["residual"] < 1e-9
+    centre = np.array([w["centre"] for w in loc])
+    want = two_rate_local(m, centre)
+    assert np.max(np.abs(s - want)) < 0.05                # local fits match the model's local slope
+    assert two_rate_local(m, m["crossover"]) == pytest.approx(-0.875)   # equal shares: the mean slope
+
+
+def test_two_rate_model_keeps_its_terms_non_negative():
+    from vmlab.exp.fit import two_rate_model
+
+    x = 2.0 ** np.arange(0, 10)
+    m = two_rate_model(x, 3.0 * x ** -0.75, (-1.0, -0.75))   # no -1 part at all
+    assert m["a"] == pytest.approx(0.0, abs=1e-9) and m["b"] == pytest.approx(3.0, rel=1e-6)
+    assert m["crossover"] is None

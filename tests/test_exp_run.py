@@ -216,3 +216,52 @@ def test_equal_time_checkpoints(tmp_path, monkeypatch):
     fits = json.load(open(os.path.join(out, "fits.json")))
     assert {r["x"] for r in fits} == {"time"}
     assert os.path.isfile(os.path.join(out, "images", "cbox-spheres-ceiling", "pt", "t000000.050s.exr"))
+
+
+def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
+    """fit.local_octaves gives every (method, mask) its local slopes and VCM its two-rate model, drawn in
+    plots/local-slope-SCENE; fit.estimator = median-of-means adds mom_slope beside the mean's slope."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("VMLAB_NO_GIT", "1")
+    (tmp_path / "loc.toml").write_text(textwrap.dedent("""
+        scenes = ["cbox-spheres-ceiling"]
+        resolution = 8
+        repetitions = 4
+        warmup = false
+        [checkpoints]
+        powers_of_two = [2, 7]
+        [[methods]]
+        algorithm = "vcm"
+        [[methods]]
+        algorithm = "ppm"
+        alpha = 0.5
+        [reference]
+        algorithm = "pt"
+        iterations = 4096
+        chunks = 4
+        [masks.corner]
+        rect = [0, 0, 4, 4]
+        [fit]
+        bootstrap = 200
+        estimator = "median-of-means"
+        groups = 2
+        local_octaves = 2
+        [plots]
+        formats = ["png"]
+        """))
+    out = run_experiment(str(tmp_path / "loc.toml"), "run", renderer_factory=SyntheticRenderer, progress=False,
+                         log=lambda s: None)
+    fits = {r["method"]: r for r in json.load(open(os.path.join(out, "fits.json")))}
+    for rec in fits.values():
+        for r in (rec, rec["masks"]["corner"]):
+            assert [(w["lo"], w["hi"]) for w in r["local"]] == [(4, 16), (8, 32), (16, 64), (32, 128)]
+            assert all(w["ci"] and w["ci"][0] <= w["ci"][1] for w in r["local"])
+            assert r["mom_groups"] == 2 and r["mom_ci"] is not None and r["mom_slope"] == pytest.approx(
+                r["slope"], abs=0.3)
+    # the synthetic VCM is unbiased: its local slopes are -1 and its two-rate model needs no -alpha part
+    assert all(w["slope"] == pytest.approx(-1.0, abs=0.25) for w in fits["vcm"]["local"])
+    m = fits["vcm"]["two_rate"]
+    assert m["slopes"] == [-1.0, -0.75] and m["a"] > 0 and m["b"] < 0.2 * m["a"]
+    assert "two_rate" not in fits["ppm"]                   # merging only: one rate
+    assert os.path.isfile(os.path.join(out, "plots", "local-slope-cbox-spheres-ceiling.png"))
+    assert "median-of-means MSE slope (2 groups)" in open(os.path.join(out, "summary.md")).read()

@@ -9,7 +9,8 @@ docs/experiments.md is the reference for every key. In short:
     [reference]     algorithm, iterations, seed, chunks, cache, file, files, noise_floor, + method settings
     [masks.NAME]    rect = [x0, y0, x1, y1] (pixels) | rect_fraction = [...]; scenes = [...]
     [metrics]       rel_epsilon, floor_factor, trim
-    [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor, estimator, groups
+    [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor, estimator, groups,
+                    local_octaves
     [plots]         enabled, formats, exposure, inset
 
 Any method setting given as a list is a sweep: the method expands into the cartesian
@@ -50,7 +51,8 @@ REFERENCE_KEYS = ("algorithm", "iterations", "seed", "chunks", "cache", "file", 
                   "max_length")
 MASK_KEYS = ("rect", "rect_fraction", "scenes")
 METRICS_KEYS = ("rel_epsilon", "floor_factor", "trim")
-FIT_KEYS = ("octaves", "window", "bootstrap", "confidence", "seed", "exclude_near_floor", "estimator", "groups")
+FIT_KEYS = ("octaves", "window", "bootstrap", "confidence", "seed", "exclude_near_floor", "estimator", "groups",
+            "local_octaves")
 PLOTS_KEYS = ("enabled", "formats", "exposure", "inset")
 
 DEFAULT_REFERENCE_SEED = 1_000_003  # far from the repetition seeds 1, 2, ...
@@ -133,6 +135,7 @@ class FitConfig:
     exclude_near_floor: bool = False
     estimator: str = "mean"
     groups: int = 8      # median-of-means: groups of repetitions
+    local_octaves: float = None  # local slopes over sliding windows this many octaves wide (None: none)
 
 
 @dataclass
@@ -611,6 +614,8 @@ def build_config(doc, file="<config>", check_files=True):
         if fit.estimator != "median-of-means":
             c.fail("fit.groups", 'applies only to estimator = "median-of-means"')
         fit.groups = c.integer(fd["groups"], "fit.groups", lo=2)
+    if "local_octaves" in fd:
+        fit.local_octaves = c.number(fd["local_octaves"], "fit.local_octaves", lo=0, lo_open=True)
     if fit.estimator == "median-of-means" and repetitions < 2 * fit.groups:
         c.fail("fit.groups" if "groups" in fd else "fit.estimator",
                f"median-of-means with {fit.groups} groups needs at least {2 * fit.groups} repetitions "
@@ -692,6 +697,8 @@ def resolved_doc(cfg):
               exclude_near_floor=f.exclude_near_floor, estimator=f.estimator)
     if f.estimator == "median-of-means":
         fd["groups"] = f.groups
+    if f.local_octaves is not None:
+        fd["local_octaves"] = f.local_octaves
     if f.window is not None:
         fd["window"] = list(f.window)
     doc["fit"] = fd

@@ -135,6 +135,54 @@ def fit_median_of_means(x, M, groups, B=2000, confidence=0.95, seed=0):
     return out
 
 
+def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0):
+    """MSE slopes over sliding windows [x_i, x_i 2^octaves] of the checkpoints x (K) of per-repetition
+    values M (R, K), each with its bootstrap interval: [dict(lo, hi, centre, slope, ci)]. A window
+    needs two checkpoints; windows that would reach past the last checkpoint are left out."""
+    x = np.asarray(x, np.float64)
+    M = np.asarray(M, np.float64)
+    out = []
+    for i in range(len(x)):
+        hi = x[i] * 2.0 ** octaves
+        if hi > x[-1] * (1 + 1e-9):
+            break
+        idx = np.nonzero((x >= x[i]) & (x <= hi * (1 + 1e-9)))[0]
+        if len(idx) < 2:
+            continue
+        f = fit_statistic(x[idx], mse_stat(M[:, idx]), M.shape[0], B, confidence, seed)
+        out.append(dict(lo=float(x[idx[0]]), hi=float(x[idx[-1]]), centre=float(np.sqrt(x[idx[0]] * x[idx[-1]])),
+                        slope=f["slope"], ci=f["ci"]))
+    return out
+
+
+def two_rate_model(x, y, slopes):
+    """The MSE as a sum of two power laws with given slopes: y ~ a x^s1 + b x^s2, a, b >= 0, fitted by
+    non-negative least squares on the relative error. Returns dict(a, b, slopes, crossover, residual,
+    local): crossover is the x where the two terms are equal (None if one term is 0), residual the rms
+    of log(model / y), local(x) the model's local slope d log y / d log x."""
+    from scipy.optimize import nnls
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    ok = (y > 0) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    s1, s2 = slopes
+    A = np.stack([x ** s1 / y, x ** s2 / y], axis=1)
+    (a, b), _ = nnls(A, np.ones(len(x)))
+    a, b = (v if v > 1e-9 * max(a, b) else 0.0 for v in (a, b))   # round-off of a term nnls set to 0
+    model = a * x ** s1 + b * x ** s2
+    cross = (a / b) ** (1.0 / (s2 - s1)) if a > 0 and b > 0 and s1 != s2 else None
+    return dict(a=float(a), b=float(b), slopes=[float(s1), float(s2)], crossover=None if cross is None else float(cross),
+                residual=float(np.sqrt(np.mean(np.log(model / y) ** 2))) if np.all(model > 0) else None)
+
+
+def two_rate_local(model, x):
+    """The local slope of a two_rate_model at x: the terms' slopes weighted by their shares."""
+    x = np.asarray(x, np.float64)
+    (s1, s2), a, b = model["slopes"], model["a"], model["b"]
+    t1, t2 = a * x ** s1, b * x ** s2
+    return (s1 * t1 + s2 * t2) / (t1 + t2)
+
+
 def mse_stat(M):
     """stat() for the mean over repetitions of per-repetition values M (R, K)."""
     M = np.asarray(M, np.float64)
@@ -256,6 +304,24 @@ def _mean_or_none(vals):
     if not vals or any(v is None or v == "" for v in vals):
         return None
     return float(np.mean(vals))
+
+
+def _local(fitc, method, by_rep, x_all, mname):
+    """Local slopes over every checkpoint (fit.local_octaves), from the repetitions that finished all
+    of them; for a method that merges and connects (VCM) also the two-rate model: the MSE as a part
+    converging at -1 (paths connections reach) plus a part at -alpha (paths only merging reaches; the
+    variance rate, which leads while the squared bias -2(1 - alpha) is below it)."""
+    reps = sorted(rep for rep, d in by_rep.items() if all(v in d for v in x_all))
+    if len(reps) < 2 or len(x_all) < 2:
+        return {}
+    M = np.array([[by_rep[rep][v][column("mse", mname)] for v in x_all] for rep in reps], np.float64)
+    out = dict(local=local_slopes(x_all, M, fitc.local_octaves, fitc.bootstrap, fitc.confidence, fitc.seed),
+               local_octaves=fitc.local_octaves, local_repetitions=len(reps))
+    a = method.settings.get("alpha")
+    if method.uses_merging and not method.merging_only and a is not None and a < 1 and \
+            method.settings.get("schedule") != "constant":
+        out["two_rate"] = two_rate_model(x_all, M.mean(axis=0), (-1.0, -float(a)))
+    return out
 
 
 def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
@@ -383,6 +449,8 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             warnings.append(msg)
         if floor is None:
             res.setdefault("warnings", []).append("reference noise floor unknown")
+        if fitc.local_octaves:
+            res.update(_local(fitc, method, by_rep, x_all, mname))
         per_mask[mname] = res
     rec.update(per_mask.pop("all"))
     if per_mask:

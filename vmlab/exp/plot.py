@@ -8,6 +8,8 @@
     variance-bias-SCENE    variance (solid) and squared bias (dashed) against N
     slope-alpha            measured MSE, variance and bias^2 slopes against alpha, with the theory
                            -min(alpha, 2(1 - alpha)), -alpha and -2(1 - alpha) (when alpha is swept)
+    local-slope-SCENE      MSE slope over sliding windows of fit.local_octaves against N, with the
+                           rates -1 and -alpha and VCM's two-rate model (when fit.local_octaves is set)
     sweep-PARAM-SCENE      final MSE and slope against any other swept numeric setting
     insets-SCENE           reference, each method at its last checkpoint (repetition 0), an inset and
                            the per-pixel error, like Figure 1 of Georgiev et al. 2012
@@ -300,13 +302,75 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
         ax.set_xlabel("α")
         ax.set_ylabel("slope of log error against log N")
         ax.set_xlim(0, 1)
-        ax.set_title(f"{scene}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+        # the measured slopes are over a finite window: say which, as the theory is asymptotic
+        wins = {tuple(r["window"]) for g in groups for m in g for r in [_rec(fits, scene, m.name)]
+                if r and r.get("window")}
+        win = f", fit over N = {min(w[0] for w in wins):g}..{max(w[1] for w in wins):g}" if wins else ""
+        ax.set_title(f"{scene}: {'whole image' if mname == 'all' else 'mask ' + mname}{win}", fontsize=9)
         ax.grid(True, alpha=0.2)
         ax.legend(fontsize=6)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     fig.tight_layout()
     _save(fig, plot_dir, "slope-alpha", cfg.plots.formats, written)
+
+
+def plot_local_slopes(cfg, fits, plot_dir, written):
+    """local-slope-SCENE: the MSE slope over sliding windows of fit.local_octaves octaves against the
+    window's centre N, with 95 % intervals, one panel per mask; the rates -1 and -alpha, and for VCM
+    the local slope of its two-rate model (fit.py), whose crossover N is marked."""
+    if not cfg.fit.local_octaves:
+        return
+    plt = _plt()
+    colors = _colors(cfg)
+    for scene in cfg.scenes:
+        fig, axes, masks = _mask_panels(plt, cfg, scene.key)
+        used = 0
+        for ax, mname in zip(axes.flat, masks):
+            drawn, alphas = False, set()
+            for m in cfg.methods:
+                f = _fit_of(fits, scene.key, m.name, mname)
+                loc = [w for w in (f or {}).get("local", []) if w["slope"] is not None and math.isfinite(w["slope"])]
+                if not loc:
+                    continue
+                c = np.array([w["centre"] for w in loc])
+                y = np.array([w["slope"] for w in loc])
+                lo = [max(0.0, w["slope"] - w["ci"][0]) if w["ci"] else 0.0 for w in loc]
+                hi = [max(0.0, w["ci"][1] - w["slope"]) if w["ci"] else 0.0 for w in loc]
+                ax.errorbar(c, y, yerr=[lo, hi], color=colors[m.name], marker="o", ms=4, lw=1.2, capsize=3,
+                            label=m.label)
+                drawn = True
+                if m.uses_merging and m.settings.get("alpha"):
+                    alphas.add(m.settings["alpha"])
+                model = f.get("two_rate")
+                if model and model.get("residual") is not None:
+                    from .fit import two_rate_local
+
+                    xx = np.geomspace(loc[0]["lo"], loc[-1]["hi"], 100)
+                    ax.plot(xx, two_rate_local(model, xx), color=colors[m.name], lw=2.0, alpha=0.4,
+                            label=f"{m.label}: {model['slopes'][0]:g} and {model['slopes'][1]:g} parts fitted")
+                    if model.get("crossover") and loc[0]["lo"] <= model["crossover"] <= loc[-1]["hi"]:
+                        ax.axvline(model["crossover"], color=colors[m.name], lw=0.8, ls=":",
+                                   label=f"crossover N = {model['crossover']:.3g}")
+            if not drawn:
+                ax.set_visible(False)
+                continue
+            used += 1
+            ax.axhline(-1.0, color="0.3", lw=1.0, ls="--", label="-1 (connections)")
+            for a in sorted(alphas):
+                ax.axhline(-a, color="0.5", lw=1.0, ls="-.", label=f"-α = {-a:g} (merging variance)")
+                ax.axhline(-min(a, 2 * (1 - a)), color="0.6", lw=0.8, ls=":",
+                           label=f"-min(α, 2(1-α)) = {-min(a, 2 * (1 - a)):.2f} (merging, asymptotic)")
+            ax.set_xscale("log")
+            ax.set_xlabel(f"iterations N (window centre, {cfg.fit.local_octaves:g} octaves wide)")
+            ax.set_ylabel("local MSE slope")
+            ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.2)
+            ax.legend(fontsize=6)
+        if used:
+            _finish(fig, axes, len(masks), plot_dir, f"local-slope-{scene.key}", cfg, written)
+        else:
+            plt.close(fig)
 
 
 def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
@@ -478,6 +542,7 @@ def plot_run(run_dir, log=print):
     plot_efficiency(cfg, ensemble, plot_dir, written)
     plot_variance_bias(cfg, ensemble, fits, plot_dir, written)
     plot_slope_alpha(cfg, fits, plot_dir, written)
+    plot_local_slopes(cfg, fits, plot_dir, written)
     plot_sweeps(cfg, ensemble, fits, plot_dir, written)
     plot_insets(cfg, run_dir, ensemble, plot_dir, written, log)
     log(f"vmlab: wrote {len(written)} plot files to {plot_dir}")
