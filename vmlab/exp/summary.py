@@ -46,6 +46,40 @@ def fit_table(fits, with_masks=True):
     return "\n".join(lines)
 
 
+def local_tables(cfg, fits):
+    """One Markdown table per (scene, mask) of the local slopes: windows down, methods across."""
+    out = []
+    for scene in cfg.scenes:
+        for mname in ["all"] + [m.name for m in cfg.masks_for(scene.key)]:
+            recs = []
+            for m in cfg.methods:
+                rec = next((r for r in fits if r["scene"] == scene.key and r["method"] == m.name), None)
+                r = rec if rec is None or mname == "all" else rec.get("masks", {}).get(mname)
+                if r and r.get("local"):
+                    recs.append((m.name, r))
+            if not recs:
+                continue
+            wins = sorted({(w["lo"], w["hi"]) for _, r in recs for w in r["local"]})
+            out += [f"#### {scene.key}, {'whole image' if mname == 'all' else 'mask ' + mname}", "",
+                    "| window N | " + " | ".join(n for n, _ in recs) + " |", "|---|" + "---|" * len(recs)]
+            for lo, hi in wins:
+                cells = []
+                for _, r in recs:
+                    w = next((w for w in r["local"] if (w["lo"], w["hi"]) == (lo, hi)), None)
+                    cells.append("–" if w is None else _slope(w["slope"], w["ci"]))
+                out.append(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + " |")
+            for name, r in recs:
+                t = r.get("two_rate")
+                if t:
+                    cross = "none (one part is 0)" if t["crossover"] is None else f"N = {t['crossover']:.3g}"
+                    out.append("")
+                    out.append(f"{name}: two-rate model a = {t['a']:.3g} (slope {t['slopes'][0]:g}), b = {t['b']:.3g} "
+                               f"(slope {t['slopes'][1]:g}), crossover {cross}, rms log residual "
+                               f"{_f(t['residual'], '{:.3f}')}")
+            out.append("")
+    return "\n".join(out)
+
+
 def error_tables(cfg, ensemble, metric="rmse", what=None):
     """One Markdown table per (scene, mask): checkpoints down, methods across, the ensemble's `metric`
     (`what` says what it is; default: its mean over repetitions)."""
@@ -99,6 +133,11 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
               f"bootstrap over repetitions. Trimmed MSE: the worst {100 * cfg.trim:g} % of pixel errors dropped.",
               "", fit_table(fits), ""]
     timed = any(m.checkpoints.kind == "time" for m in cfg.methods)
+    if cfg.fit.local_octaves:
+        lines += ["## Local slopes", "", f"MSE slope over windows [N, N x 2^{cfg.fit.local_octaves:g}] (95 % bootstrap "
+                  "CI over repetitions). Two-rate model: MSE = a N^-1 + b N^-alpha fitted to the mean MSE over every "
+                  "checkpoint (non-negative least squares on the relative error); its crossover is where the two "
+                  "parts are equal.", "", local_tables(cfg, fits), ""]
     lines += ["## Errors", ""] + ([f"Time checkpoints are seconds of render {time_label(cfg.time_basis)}.", ""]
                                   if timed else []) + [error_tables(cfg, ensemble), ""]
     basis = time_label(cfg.time_basis)
