@@ -216,3 +216,39 @@ def test_workers_run_the_numba_threads_connect_gives_them(client):
 
     want = max(1, (os.cpu_count() or 1) // 2)
     assert client.gather(client.map(lambda i: worker_threads(), range(4), pure=False)) == [want] * 4
+
+
+def test_cpu_time_on_a_worker_with_several_task_threads(tmp_path, monkeypatch):
+    """Two task threads share one worker process, so its CPU time is no task's: cpu_s is left empty for
+    iteration checkpoints and CPU-time checkpoints are refused with a message that says what to do."""
+    from dask.distributed import Client, LocalCluster
+
+    from vmlab.errors import VmlabError
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("VMLAB_NO_GIT", "1")
+    body = textwrap.dedent("""
+        scenes = ["cbox-spheres-ceiling"]
+        resolution = 8
+        repetitions = 2
+        [checkpoints]
+        {checkpoints}
+        [[methods]]
+        algorithm = "pt"
+        [reference]
+        iterations = 16
+        chunks = 2
+        [plots]
+        enabled = false
+        """)
+    (tmp_path / "it.toml").write_text(body.format(checkpoints="iterations = [4, 8]"))
+    (tmp_path / "t.toml").write_text(body.format(checkpoints="time = [0.02]"))
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as lc, Client(lc) as c:
+        out = run_experiment(str(tmp_path / "it.toml"), "it", renderer_factory=SyntheticRenderer, client=c,
+                             progress=False, analyse=False, log=lambda s: None)
+        rows = records.read_csv(os.path.join(out, "metrics.csv"))
+        assert len(rows) == 4 and all(r["cpu_s"] in (None, "") and r["time_s"] > 0 for r in rows)
+        with pytest.raises(VmlabError, match="one task thread each"):
+            run_experiment(str(tmp_path / "t.toml"), "t", renderer_factory=SyntheticRenderer, client=c,
+                           progress=False, analyse=False, log=lambda s: None)

@@ -53,9 +53,10 @@ def _shared_worker():
     try:
         from distributed import get_worker
 
-        return get_worker().state.nthreads > 1
-    except (ImportError, ValueError, AttributeError):  # not on a worker: this process is the render's
+        w = get_worker()
+    except (ImportError, ValueError):  # not on a worker: this process is the render's
         return False
+    return int(getattr(getattr(w, "state", None), "nthreads", None) or getattr(w, "nthreads", 1)) > 1
 
 
 def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kind, target, basis="wall"):
