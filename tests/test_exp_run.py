@@ -256,6 +256,7 @@ def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
         for r in (rec, rec["masks"]["corner"]):
             assert [(w["lo"], w["hi"]) for w in r["local"]] == [(4, 16), (8, 32), (16, 64), (32, 128)]
             assert all(w["ci"] and w["ci"][0] <= w["ci"][1] for w in r["local"])
+            assert all(w["mom_ci"] and w["mom_slope"] == pytest.approx(w["slope"], abs=0.4) for w in r["local"])
             assert r["mom_groups"] == 2 and r["mom_ci"] is not None and r["mom_slope"] == pytest.approx(
                 r["slope"], abs=0.3)
     # the synthetic VCM is unbiased: its local slopes are -1 and its two-rate model needs no -alpha part

@@ -135,10 +135,11 @@ def fit_median_of_means(x, M, groups, B=2000, confidence=0.95, seed=0):
     return out
 
 
-def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0):
+def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0, groups=None):
     """MSE slopes over sliding windows [x_i, x_i 2^octaves] of the checkpoints x (K) of per-repetition
-    values M (R, K), each with its bootstrap interval: [dict(lo, hi, centre, slope, ci)]. A window
-    needs two checkpoints; windows that would reach past the last checkpoint are left out."""
+    values M (R, K), each with its bootstrap interval: [dict(lo, hi, centre, slope, ci)], with
+    groups: also the median-of-means slope (mom_slope, mom_ci). A window needs two checkpoints;
+    windows that would reach past the last checkpoint are left out."""
     x = np.asarray(x, np.float64)
     M = np.asarray(M, np.float64)
     out = []
@@ -150,8 +151,12 @@ def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0):
         if len(idx) < 2:
             continue
         f = fit_statistic(x[idx], mse_stat(M[:, idx]), M.shape[0], B, confidence, seed)
-        out.append(dict(lo=float(x[idx[0]]), hi=float(x[idx[-1]]), centre=float(np.sqrt(x[idx[0]] * x[idx[-1]])),
-                        slope=f["slope"], ci=f["ci"]))
+        w = dict(lo=float(x[idx[0]]), hi=float(x[idx[-1]]), centre=float(np.sqrt(x[idx[0]] * x[idx[-1]])),
+                 slope=f["slope"], ci=f["ci"])
+        if groups and M.shape[0] >= 2 * groups:
+            fm = fit_median_of_means(x[idx], M[:, idx], groups, B, confidence, seed)
+            w.update(mom_slope=fm["slope"], mom_ci=fm["ci"])
+        out.append(w)
     return out
 
 
@@ -315,7 +320,8 @@ def _local(fitc, method, by_rep, x_all, mname):
     if len(reps) < 2 or len(x_all) < 2:
         return {}
     M = np.array([[by_rep[rep][v][column("mse", mname)] for v in x_all] for rep in reps], np.float64)
-    out = dict(local=local_slopes(x_all, M, fitc.local_octaves, fitc.bootstrap, fitc.confidence, fitc.seed),
+    groups = fitc.groups if fitc.estimator == "median-of-means" else None
+    out = dict(local=local_slopes(x_all, M, fitc.local_octaves, fitc.bootstrap, fitc.confidence, fitc.seed, groups),
                local_octaves=fitc.local_octaves, local_repetitions=len(reps))
     a = method.settings.get("alpha")
     if method.uses_merging and not method.merging_only and a is not None and a < 1 and \

@@ -339,6 +339,14 @@ def plot_local_slopes(cfg, fits, plot_dir, written):
                 hi = [max(0.0, w["ci"][1] - w["slope"]) if w["ci"] else 0.0 for w in loc]
                 ax.errorbar(c, y, yerr=[lo, hi], color=colors[m.name], marker="o", ms=4, lw=1.2, capsize=3,
                             label=m.label)
+                mom = [w for w in loc if w.get("mom_slope") is not None and math.isfinite(w["mom_slope"])]
+                if mom:                             # beside the mean's points, a little to the right
+                    ym = np.array([w["mom_slope"] for w in mom])
+                    ax.errorbar(np.array([w["centre"] for w in mom]) * 1.08, ym,
+                                yerr=[[max(0.0, w["mom_slope"] - w["mom_ci"][0]) if w["mom_ci"] else 0.0 for w in mom],
+                                      [max(0.0, w["mom_ci"][1] - w["mom_slope"]) if w["mom_ci"] else 0.0 for w in mom]],
+                                color=colors[m.name], marker="s", ms=3.5, mfc="none", lw=0.8, ls=":", capsize=2,
+                                label=f"{m.label}, median of means")
                 drawn = True
                 if m.uses_merging and m.settings.get("alpha"):
                     alphas.add(m.settings["alpha"])

@@ -66,7 +66,10 @@ def local_tables(cfg, fits):
                 cells = []
                 for _, r in recs:
                     w = next((w for w in r["local"] if (w["lo"], w["hi"]) == (lo, hi)), None)
-                    cells.append("–" if w is None else _slope(w["slope"], w["ci"]))
+                    cell = "–" if w is None else _slope(w["slope"], w["ci"])
+                    if w is not None and "mom_slope" in w:
+                        cell += f"; median of means {_slope(w['mom_slope'], w['mom_ci'])}"
+                    cells.append(cell)
                 out.append(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + " |")
             for name, r in recs:
                 t = r.get("two_rate")
