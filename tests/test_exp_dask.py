@@ -1,7 +1,7 @@
 """`vmlab experiment --executor dask`: a 2-worker LocalCluster (127.0.0.1) writes the local run folder.
 
 Fresh runs form their sums exactly as the local runner does, so metrics.csv is compared exactly
-(every column but time_s and finished_at, as text), and so are the state files and the reference.
+(every column but time_s, cpu_s and finished_at, as text), and so are the state files and the reference.
 A run resumed from a saved sum adds the rest as chunks on either executor; those sums are
 reassociated, so resumed runs are compared to the uninterrupted one to relative 1e-12.
 """
@@ -41,11 +41,11 @@ rect = [0, 0, 16, 8]
 [plots]
 enabled = false
 """
-TIMING = ("time_s", "finished_at")
+TIMING = ("time_s", "cpu_s", "finished_at")
 
 
 def timed(column):
-    """Columns that depend on how long the renders took: time_s, finished_at, efficiency[_MASK]."""
+    """Columns that depend on how long the renders took: time_s, cpu_s, finished_at, efficiency[_MASK]."""
     return column in TIMING or column.split("_")[0] == "efficiency"
 
 
@@ -193,8 +193,8 @@ def test_equal_time_checkpoints_on_dask(client, tmp_path, monkeypatch):
                          progress=False, analyse=False, log=lambda s: None)
     rows = records.read_csv(os.path.join(out, "metrics.csv"))
     assert len(rows) == 2 * 2
-    for r in rows:
-        assert r["stop"] == "time" and r["time_s"] >= r["checkpoint"] and r["iterations"] >= 1
+    for r in rows:  # CPU seconds by default (one task thread per worker: the process's CPU time is the task's)
+        assert r["stop"] == "time" and r["cpu_s"] >= r["checkpoint"] and r["iterations"] >= 1
     for rep in (0, 1):
         a, b = [r["iterations"] for r in rows if r["repetition"] == rep]
         assert b > a
@@ -216,3 +216,39 @@ def test_workers_run_the_numba_threads_connect_gives_them(client):
 
     want = max(1, (os.cpu_count() or 1) // 2)
     assert client.gather(client.map(lambda i: worker_threads(), range(4), pure=False)) == [want] * 4
+
+
+def test_cpu_time_on_a_worker_with_several_task_threads(tmp_path, monkeypatch):
+    """Two task threads share one worker process, so its CPU time is no task's: cpu_s is left empty for
+    iteration checkpoints and CPU-time checkpoints are refused with a message that says what to do."""
+    from dask.distributed import Client, LocalCluster
+
+    from vmlab.errors import VmlabError
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("VMLAB_NO_GIT", "1")
+    body = textwrap.dedent("""
+        scenes = ["cbox-spheres-ceiling"]
+        resolution = 8
+        repetitions = 2
+        [checkpoints]
+        {checkpoints}
+        [[methods]]
+        algorithm = "pt"
+        [reference]
+        iterations = 16
+        chunks = 2
+        [plots]
+        enabled = false
+        """)
+    (tmp_path / "it.toml").write_text(body.format(checkpoints="iterations = [4, 8]"))
+    (tmp_path / "t.toml").write_text(body.format(checkpoints="time = [0.02]"))
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as lc, Client(lc) as c:
+        out = run_experiment(str(tmp_path / "it.toml"), "it", renderer_factory=SyntheticRenderer, client=c,
+                             progress=False, analyse=False, log=lambda s: None)
+        rows = records.read_csv(os.path.join(out, "metrics.csv"))
+        assert len(rows) == 4 and all(r["cpu_s"] in (None, "") and r["time_s"] > 0 for r in rows)
+        with pytest.raises(VmlabError, match="one task thread each"):
+            run_experiment(str(tmp_path / "t.toml"), "t", renderer_factory=SyntheticRenderer, client=c,
+                           progress=False, analyse=False, log=lambda s: None)

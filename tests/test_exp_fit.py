@@ -155,3 +155,71 @@ def test_bootstrap_bias2_is_centred_on_the_estimate():
     var = g.variance(np.ones((1, R)))[0, 0]
     assert np.mean(g.bias2_bootstrap(W)) == pytest.approx(est, abs=0.05 * var / R)
     assert np.mean(g.bias2(W)) - est == pytest.approx(var / R, rel=0.1)
+
+
+def test_median_of_means_groups_in_order():
+    from vmlab.exp.fit import median_of_means
+
+    M = np.array([[1.0, 10.0], [3.0, 10.0], [5.0, 10.0], [7.0, 10.0], [100.0, 10.0], [200.0, 10.0], [9.0, 1.0]])
+    # groups of 3, 2, 2 rows (array_split): means [3, 10], [53.5, 10], [104.5, 5.5] -> medians 53.5, 10
+    assert median_of_means(M, 3) == pytest.approx([53.5, 10.0])
+    assert median_of_means(M, 1) == pytest.approx(M.mean(axis=0))
+    # on a stack of resamplings (B, R, K) it works row by row
+    stack = np.stack([M, 2 * M])
+    assert np.allclose(median_of_means(stack, 3), [[53.5, 10.0], [107.0, 20.0]])
+
+
+def test_median_of_means_slope_is_consistent_and_tighter_under_heavy_tails():
+    """Per-repetition MSE = c N^s times a heavy-tailed factor (Pareto, tail index 1.2: a finite mean, no
+    variance) whose law does not depend on N: the slope of the median of means is the true one, and its
+    interval is narrower than the mean's, which the rare huge factors set."""
+    from vmlab.exp.fit import fit_median_of_means
+
+    x = 2.0 ** np.arange(7, 12)
+    true = -1.0
+    widths, hits = [], 0
+    for t in range(20):
+        rng = np.random.default_rng(100 + t)
+        M = 0.3 * x[None, :] ** true * (1.0 + rng.pareto(1.2, size=(64, len(x))))
+        mean = fit_statistic(x, mse_stat(M), 64, B=400, seed=t)
+        mom = fit_median_of_means(x, M, 8, B=400, seed=t)
+        assert mom["groups"] == 8 and np.all(mom["values"] < M.mean(axis=0) * 1.5)
+        widths.append((mom["ci"][1] - mom["ci"][0], mean["ci"][1] - mean["ci"][0]))
+        hits += mom["ci"][0] <= true <= mom["ci"][1]
+        assert mom["slope"] == pytest.approx(true, abs=0.25)
+    w = np.array(widths)
+    assert np.median(w[:, 0]) < 0.8 * np.median(w[:, 1])
+    assert hits >= 15
+
+
+def test_local_slopes_follow_a_sum_of_two_power_laws():
+    """MSE = a/N + b/N^0.75 (VCM inside a mask with connection and merging-only paths): the local slope
+    over two-octave windows goes from about -1 to about -0.75, through the crossover a/N = b/N^0.75."""
+    from vmlab.exp.fit import local_slopes, two_rate_local, two_rate_model
+
+    x = 2.0 ** np.arange(0, 19)
+    a, b = 4.0, 0.5                           # crossover at (a / b)^4 = 4096
+    y = a / x + b * x ** -0.75
+    rng = np.random.default_rng(3)
+    M = y[None, :] * rng.lognormal(0.0, 0.03, size=(16, len(x)))
+    loc = local_slopes(x, M, 2, B=200)
+    assert [w["lo"] for w in loc] == list(x[:-2]) and all(w["hi"] == 4 * w["lo"] for w in loc)
+    s = np.array([w["slope"] for w in loc])
+    assert s[0] < -0.93 and s[-1] > -0.85                 # from the -1 part toward the -0.75 part
+    assert all(w["ci"][0] < w["slope"] < w["ci"][1] for w in loc)
+    m = two_rate_model(x, y, (-1.0, -0.75))
+    assert m["a"] == pytest.approx(a, rel=1e-6) and m["b"] == pytest.approx(b, rel=1e-6)
+    assert m["crossover"] == pytest.approx((a / b) ** 4, rel=1e-6) and m["residual"] < 1e-9
+    centre = np.array([w["centre"] for w in loc])
+    want = two_rate_local(m, centre)
+    assert np.max(np.abs(s - want)) < 0.05                # local fits match the model's local slope
+    assert two_rate_local(m, m["crossover"]) == pytest.approx(-0.875)   # equal shares: the mean slope
+
+
+def test_two_rate_model_keeps_its_terms_non_negative():
+    from vmlab.exp.fit import two_rate_model
+
+    x = 2.0 ** np.arange(0, 10)
+    m = two_rate_model(x, 3.0 * x ** -0.75, (-1.0, -0.75))   # no -1 part at all
+    assert m["a"] == pytest.approx(0.0, abs=1e-9) and m["b"] == pytest.approx(3.0, rel=1e-6)
+    assert m["crossover"] is None

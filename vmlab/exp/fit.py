@@ -17,6 +17,10 @@ resamplings of the repetitions with replacement. Points with y <= 0 are left out
 Variance and bias for a resampling with counts w_r follow from the per-checkpoint Gram matrix
 G_rs = mean_p I_r(p) I_s(p), g_r = mean_p I_r(p) Ref(p), c = mean_p Ref(p)^2, so the bootstrap
 needs no pass over the pixels.
+
+fit.estimator = "median-of-means" adds a fit of a lighter-tailed MSE statistic (docs/experiments.md,
+"Median of means"): the repetitions split into G groups, the MSE at each N the median over groups
+of the group's mean per-repetition MSE (Nemirovsky and Yudin 1983; Lugosi and Mendelson 2019).
 """
 import math
 import os
@@ -28,9 +32,10 @@ from ..errors import VmlabError
 from . import integrity, records
 from .config import load_config
 from .layout import checkpoint_array, state_dir
+from .clock import column as time_column
 from .metrics import column, crop, efficiency
 
-ENSEMBLE_COLUMNS = ("scene", "method", "mask", "checkpoint", "repetitions", "iterations", "time_s", "mse",
+ENSEMBLE_COLUMNS = ("scene", "method", "mask", "checkpoint", "repetitions", "iterations", "time_s", "cpu_s", "mse",
                     "mse_stderr", "rmse", "relmse", "efficiency", "variance", "bias2", "mse_trim", "noise_floor",
                     "near_floor")
 
@@ -100,6 +105,87 @@ def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boo
             out["ci"] = [float(np.quantile(good, a)), float(np.quantile(good, 1 - a))]
         out["bootstrap_ok"] = int(len(good))
     return out
+
+
+def median_of_means(M, groups):
+    """Median over `groups` groups of consecutive rows of the row means: M (..., R, K) -> (..., K).
+    Groups differ in size by at most one (numpy.array_split)."""
+    M = np.asarray(M, np.float64)
+    parts = np.array_split(np.arange(M.shape[-2]), groups)
+    means = np.stack([M[..., p, :].mean(axis=-2) for p in parts], axis=-2)
+    return np.median(means, axis=-2)
+
+
+def fit_median_of_means(x, M, groups, B=2000, confidence=0.95, seed=0):
+    """Log-log fit of the median of means of per-repetition values M (R, K) against x (K), with the
+    percentile interval over B resamplings of the repetitions with replacement (each resampling is
+    grouped in its drawn order, so its groups are random). Returns dict(slope, intercept, ci, values)."""
+    M = np.asarray(M, np.float64)
+    R = M.shape[0]
+    values = median_of_means(M, groups)
+    s, c = loglog_fit(x, values)
+    out = dict(slope=s, intercept=c, ci=None, values=values, groups=int(groups))
+    if B > 0 and math.isfinite(s):
+        idx = np.random.default_rng(seed).integers(0, R, size=(B, R))
+        boot = slopes(x, median_of_means(M[idx], groups))
+        good = boot[np.isfinite(boot)]
+        if len(good) >= max(10, B // 2):
+            a = (1 - confidence) / 2
+            out["ci"] = [float(np.quantile(good, a)), float(np.quantile(good, 1 - a))]
+    return out
+
+
+def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0, groups=None):
+    """MSE slopes over sliding windows [x_i, x_i 2^octaves] of the checkpoints x (K) of per-repetition
+    values M (R, K), each with its bootstrap interval: [dict(lo, hi, centre, slope, ci)], with
+    groups: also the median-of-means slope (mom_slope, mom_ci). A window needs two checkpoints;
+    windows that would reach past the last checkpoint are left out."""
+    x = np.asarray(x, np.float64)
+    M = np.asarray(M, np.float64)
+    out = []
+    for i in range(len(x)):
+        hi = x[i] * 2.0 ** octaves
+        if hi > x[-1] * (1 + 1e-9):
+            break
+        idx = np.nonzero((x >= x[i]) & (x <= hi * (1 + 1e-9)))[0]
+        if len(idx) < 2:
+            continue
+        f = fit_statistic(x[idx], mse_stat(M[:, idx]), M.shape[0], B, confidence, seed)
+        w = dict(lo=float(x[idx[0]]), hi=float(x[idx[-1]]), centre=float(np.sqrt(x[idx[0]] * x[idx[-1]])),
+                 slope=f["slope"], ci=f["ci"])
+        if groups and M.shape[0] >= 2 * groups:
+            fm = fit_median_of_means(x[idx], M[:, idx], groups, B, confidence, seed)
+            w.update(mom_slope=fm["slope"], mom_ci=fm["ci"])
+        out.append(w)
+    return out
+
+
+def two_rate_model(x, y, slopes):
+    """The MSE as a sum of two power laws with given slopes: y ~ a x^s1 + b x^s2, a, b >= 0, fitted by
+    non-negative least squares on the relative error. Returns dict(a, b, slopes, crossover, residual,
+    local): crossover is the x where the two terms are equal (None if one term is 0), residual the rms
+    of log(model / y), local(x) the model's local slope d log y / d log x."""
+    from scipy.optimize import nnls
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    ok = (y > 0) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    s1, s2 = slopes
+    A = np.stack([x ** s1 / y, x ** s2 / y], axis=1)
+    (a, b), _ = nnls(A, np.ones(len(x)))
+    a, b = (v if v > 1e-9 * max(a, b) else 0.0 for v in (a, b))   # round-off of a term nnls set to 0
+    model = a * x ** s1 + b * x ** s2
+    cross = (a / b) ** (1.0 / (s2 - s1)) if a > 0 and b > 0 and s1 != s2 else None
+    return dict(a=float(a), b=float(b), slopes=[float(s1), float(s2)], crossover=None if cross is None else float(cross),
+                residual=float(np.sqrt(np.mean(np.log(model / y) ** 2))) if np.all(model > 0) else None)
+
+
+def two_rate_local(model, x):
+    """The local slope of a two_rate_model at x: the terms' slopes weighted by their shares."""
+    x = np.asarray(x, np.float64)
+    (s1, s2), a, b = model["slopes"], model["a"], model["b"]
+    t1, t2 = a * x ** s1, b * x ** s2
+    return (s1 * t1 + s2 * t2) / (t1 + t2)
 
 
 def mse_stat(M):
@@ -218,6 +304,32 @@ def crop_stack(images, rect):
     return images[..., y0:y1, x0:x1, :]
 
 
+def _mean_or_none(vals):
+    """Mean of the values, None if any is missing (a run begun before CPU time was recorded)."""
+    if not vals or any(v is None or v == "" for v in vals):
+        return None
+    return float(np.mean(vals))
+
+
+def _local(fitc, method, by_rep, x_all, mname):
+    """Local slopes over every checkpoint (fit.local_octaves), from the repetitions that finished all
+    of them; for a method that merges and connects (VCM) also the two-rate model: the MSE as a part
+    converging at -1 (paths connections reach) plus a part at -alpha (paths only merging reaches; the
+    variance rate, which leads while the squared bias -2(1 - alpha) is below it)."""
+    reps = sorted(rep for rep, d in by_rep.items() if all(v in d for v in x_all))
+    if len(reps) < 2 or len(x_all) < 2:
+        return {}
+    M = np.array([[by_rep[rep][v][column("mse", mname)] for v in x_all] for rep in reps], np.float64)
+    groups = fitc.groups if fitc.estimator == "median-of-means" else None
+    out = dict(local=local_slopes(x_all, M, fitc.local_octaves, fitc.bootstrap, fitc.confidence, fitc.seed, groups),
+               local_octaves=fitc.local_octaves, local_repetitions=len(reps))
+    a = method.settings.get("alpha")
+    if method.uses_merging and not method.merging_only and a is not None and a < 1 and \
+            method.settings.get("schedule") != "constant":
+        out["two_rate"] = two_rate_model(x_all, M.mean(axis=0), (-1.0, -float(a)))
+    return out
+
+
 def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
     """(fit record, ensemble rows, warnings) of one (scene, method)."""
     fitc = cfg.fit
@@ -235,7 +347,8 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
     rec = dict(scene=scene.key, method=method.name, label=method.label, algorithm=method.algorithm,
                alpha=method.settings.get("alpha"), radius_factor=method.settings.get("radius_factor"),
                settings=method.render_kwargs(), x=method.checkpoints.kind,
-               window=[xs[0], xs[-1]] if len(xs) >= 2 else None, points=len(xs), repetitions=len(reps))
+               window=[xs[0], xs[-1]] if len(xs) >= 2 else None, points=len(xs), repetitions=len(reps),
+               time_basis=cfg.time_basis)
     rec.update(theory(method.settings))
     warnings, ensemble = [], []
 
@@ -254,10 +367,12 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             e = dict(scene=scene.key, method=method.name, mask=mname, checkpoint=v, repetitions=len(have),
                      iterations=float(np.mean([by_rep[rep][v]["iterations"] for rep in have])),
                      time_s=float(np.mean([by_rep[rep][v]["time_s"] for rep in have])),
+                     cpu_s=_mean_or_none([by_rep[rep][v].get("cpu_s") for rep in have]),
                      mse=float(vals.mean()), rmse=float(math.sqrt(vals.mean())), relmse=float(rel.mean()),
                      mse_stderr=float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None,
                      noise_floor=floor, near_floor=int(bool(floor and vals.mean() < cfg.floor_factor * floor)))
-            e["efficiency"] = efficiency(e["mse"], e["time_s"])  # of the mean error at the mean time
+            # of the mean error at the mean time, on the config's clock
+            e["efficiency"] = efficiency(e["mse"], e[time_column(cfg.time_basis)])
             if imgs is not None:
                 g = Gram.from_images(crop_stack(imgs, rect), crop(reference, rect))
                 W = np.ones((1, len(have)))
@@ -291,6 +406,16 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
                 f = fit_statistic(xs_u, mse_stat(M[:, use]), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
                 res["excluded_near_floor"] = near
         res.update(slope=f["slope"], intercept=f["intercept"], ci=f["ci"])
+        if fitc.estimator == "median-of-means" and len(reps) >= 2 * fitc.groups:
+            use = [v in res.get("excluded_near_floor", ()) for v in xs]
+            keep = ~np.array(use, bool)
+            fm = fit_median_of_means([v for v, k in zip(xs, keep) if k], M[:, keep], fitc.groups, fitc.bootstrap,
+                                     fitc.confidence, fitc.seed)
+            res.update(mom_slope=fm["slope"], mom_intercept=fm["intercept"], mom_ci=fm["ci"], mom_groups=fm["groups"])
+        elif fitc.estimator == "median-of-means":
+            res.setdefault("warnings", []).append(
+                f"median of means: {len(reps)} repetitions finished the window, fewer than two per group "
+                f"({fitc.groups} groups): no median-of-means fit")
         res.update(variance_slope=None, variance_intercept=None, variance_ci=None,
                    bias2_slope=None, bias2_intercept=None, bias2_ci=None)
         if window_imgs is not None and cfg.trim > 0:
@@ -330,6 +455,8 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             warnings.append(msg)
         if floor is None:
             res.setdefault("warnings", []).append("reference noise floor unknown")
+        if fitc.local_octaves:
+            res.update(_local(fitc, method, by_rep, x_all, mname))
         per_mask[mname] = res
     rec.update(per_mask.pop("all"))
     if per_mask:

@@ -4,9 +4,12 @@
                            fit window, dashed reference slopes -1 and -2/3, the reference's noise floor
     error-time-SCENE       the same against render time (fitted lines over the same window)
     efficiency-SCENE       relative efficiency 1 / (MSE x time) against render time
+                           (render time on the config's time_basis, CPU or wall seconds, named on the axes)
     variance-bias-SCENE    variance (solid) and squared bias (dashed) against N
     slope-alpha            measured MSE, variance and bias^2 slopes against alpha, with the theory
                            -min(alpha, 2(1 - alpha)), -alpha and -2(1 - alpha) (when alpha is swept)
+    local-slope-SCENE      MSE slope over sliding windows of fit.local_octaves against N, with the
+                           rates -1 and -alpha and VCM's two-rate model (when fit.local_octaves is set)
     sweep-PARAM-SCENE      final MSE and slope against any other swept numeric setting
     insets-SCENE           reference, each method at its last checkpoint (repetition 0), an inset and
                            the per-pixel error, like Figure 1 of Georgiev et al. 2012
@@ -20,6 +23,7 @@ import numpy as np
 
 from ..errors import VmlabError
 from . import integrity, records
+from .clock import column as time_column, label as time_label
 from .config import load_config
 from .layout import checkpoint_image, reference_image
 
@@ -108,6 +112,7 @@ def _rec(fits, scene, method):
 def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
     plt = _plt()
     colors = _colors(cfg)
+    tcol, tlabel = time_column(cfg.time_basis), f"render {time_label(cfg.time_basis)} (s)"
     for scene in cfg.scenes:
         fig, axes, masks = _mask_panels(plt, cfg, scene.key)
         for ax, mname in zip(axes.flat, masks):
@@ -117,7 +122,10 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                 es = _ens(ensemble, scene.key, m.name, mname)
                 if not es:
                     continue
-                x = np.array([e["checkpoint"] if against == "N" else e["time_s"] for e in es], float)
+                es = [e for e in es if against == "N" or e.get(tcol) is not None]
+                if not es:
+                    continue
+                x = np.array([e["checkpoint"] if against == "N" else e[tcol] for e in es], float)
                 y = np.array([e["mse"] for e in es], float)
                 err = np.array([e["mse_stderr"] or 0.0 for e in es], float)
                 floor = es[0].get("noise_floor") or floor
@@ -154,7 +162,8 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                 ax.axhline(floor, color="k", lw=0.8, ls=":", label="reference noise floor")
                 ax.axhline(cfg.floor_factor * floor, color="k", lw=0.5, ls=":", alpha=0.4)
             _style_loglog(ax, scene, mname, "iterations N" if against == "N" and cfg.checkpoints.kind == "iterations"
-                          else ("checkpoint (s)" if against == "N" else "render time (s)"), "MSE", 7)
+                          else (f"checkpoint, {time_label(cfg.time_basis)} (s)" if against == "N" else tlabel),
+                          "MSE", 7)
         _finish(fig, axes, len(masks), plot_dir, f"error-{'N' if against == 'N' else 'time'}-{scene.key}", cfg,
                 written)
 
@@ -164,20 +173,21 @@ def plot_efficiency(cfg, ensemble, plot_dir, written):
     so an equal-time comparison reads as one number per method (higher is better)."""
     plt = _plt()
     colors = _colors(cfg)
+    tcol, tlabel = time_column(cfg.time_basis), f"render {time_label(cfg.time_basis)} (s)"
     for scene in cfg.scenes:
         fig, axes, masks = _mask_panels(plt, cfg, scene.key)
         for ax, mname in zip(axes.flat, masks):
             drawn = False
             for m in cfg.methods:
-                es = [e for e in _ens(ensemble, scene.key, m.name, mname) if e.get("efficiency")]
+                es = [e for e in _ens(ensemble, scene.key, m.name, mname) if e.get("efficiency") and e.get(tcol)]
                 if es:
-                    ax.plot([e["time_s"] for e in es], [e["efficiency"] for e in es], color=colors[m.name],
+                    ax.plot([e[tcol] for e in es], [e["efficiency"] for e in es], color=colors[m.name],
                             marker="o", ms=3, lw=1.2, label=m.label)
                     drawn = True
             if not drawn:
                 ax.set_visible(False)
                 continue
-            _style_loglog(ax, scene, mname, "render time (s)", "efficiency 1 / (MSE x s)", 7)
+            _style_loglog(ax, scene, mname, tlabel, f"efficiency 1 / (MSE x {time_label(cfg.time_basis)} s)", 7)
         _finish(fig, axes, len(masks), plot_dir, f"efficiency-{scene.key}", cfg, written)
 
 
@@ -292,13 +302,83 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
         ax.set_xlabel("α")
         ax.set_ylabel("slope of log error against log N")
         ax.set_xlim(0, 1)
-        ax.set_title(f"{scene}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+        # the measured slopes are over a finite window: say which, as the theory is asymptotic
+        wins = {tuple(r["window"]) for g in groups for m in g for r in [_rec(fits, scene, m.name)]
+                if r and r.get("window")}
+        win = f", fit over N = {min(w[0] for w in wins):g}..{max(w[1] for w in wins):g}" if wins else ""
+        ax.set_title(f"{scene}: {'whole image' if mname == 'all' else 'mask ' + mname}{win}", fontsize=9)
         ax.grid(True, alpha=0.2)
         ax.legend(fontsize=6)
     for ax in list(axes.flat)[len(panels):]:
         ax.set_visible(False)
     fig.tight_layout()
     _save(fig, plot_dir, "slope-alpha", cfg.plots.formats, written)
+
+
+def plot_local_slopes(cfg, fits, plot_dir, written):
+    """local-slope-SCENE: the MSE slope over sliding windows of fit.local_octaves octaves against the
+    window's centre N, with 95 % intervals, one panel per mask; the rates -1 and -alpha, and for VCM
+    the local slope of its two-rate model (fit.py), whose crossover N is marked."""
+    if not cfg.fit.local_octaves:
+        return
+    plt = _plt()
+    colors = _colors(cfg)
+    for scene in cfg.scenes:
+        fig, axes, masks = _mask_panels(plt, cfg, scene.key)
+        used = 0
+        for ax, mname in zip(axes.flat, masks):
+            drawn, alphas = False, set()
+            for m in cfg.methods:
+                f = _fit_of(fits, scene.key, m.name, mname)
+                loc = [w for w in (f or {}).get("local", []) if w["slope"] is not None and math.isfinite(w["slope"])]
+                if not loc:
+                    continue
+                c = np.array([w["centre"] for w in loc])
+                y = np.array([w["slope"] for w in loc])
+                lo = [max(0.0, w["slope"] - w["ci"][0]) if w["ci"] else 0.0 for w in loc]
+                hi = [max(0.0, w["ci"][1] - w["slope"]) if w["ci"] else 0.0 for w in loc]
+                ax.errorbar(c, y, yerr=[lo, hi], color=colors[m.name], marker="o", ms=4, lw=1.2, capsize=3,
+                            label=m.label)
+                mom = [w for w in loc if w.get("mom_slope") is not None and math.isfinite(w["mom_slope"])]
+                if mom:                             # beside the mean's points, a little to the right
+                    ym = np.array([w["mom_slope"] for w in mom])
+                    ax.errorbar(np.array([w["centre"] for w in mom]) * 1.08, ym,
+                                yerr=[[max(0.0, w["mom_slope"] - w["mom_ci"][0]) if w["mom_ci"] else 0.0 for w in mom],
+                                      [max(0.0, w["mom_ci"][1] - w["mom_slope"]) if w["mom_ci"] else 0.0 for w in mom]],
+                                color=colors[m.name], marker="s", ms=3.5, mfc="none", lw=0.8, ls=":", capsize=2,
+                                label=f"{m.label}, median of means")
+                drawn = True
+                if m.uses_merging and m.settings.get("alpha"):
+                    alphas.add(m.settings["alpha"])
+                model = f.get("two_rate")
+                if model and model.get("residual") is not None:
+                    from .fit import two_rate_local
+
+                    xx = np.geomspace(loc[0]["lo"], loc[-1]["hi"], 100)
+                    ax.plot(xx, two_rate_local(model, xx), color=colors[m.name], lw=2.0, alpha=0.4,
+                            label=f"{m.label}: {model['slopes'][0]:g} and {model['slopes'][1]:g} parts fitted")
+                    if model.get("crossover") and loc[0]["lo"] <= model["crossover"] <= loc[-1]["hi"]:
+                        ax.axvline(model["crossover"], color=colors[m.name], lw=0.8, ls=":",
+                                   label=f"crossover N = {model['crossover']:.3g}")
+            if not drawn:
+                ax.set_visible(False)
+                continue
+            used += 1
+            ax.axhline(-1.0, color="0.3", lw=1.0, ls="--", label="-1 (connections)")
+            for a in sorted(alphas):
+                ax.axhline(-a, color="0.5", lw=1.0, ls="-.", label=f"-α = {-a:g} (merging variance)")
+                ax.axhline(-min(a, 2 * (1 - a)), color="0.6", lw=0.8, ls=":",
+                           label=f"-min(α, 2(1-α)) = {-min(a, 2 * (1 - a)):.2f} (merging, asymptotic)")
+            ax.set_xscale("log")
+            ax.set_xlabel(f"iterations N (window centre, {cfg.fit.local_octaves:g} octaves wide)")
+            ax.set_ylabel("local MSE slope")
+            ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.2)
+            ax.legend(fontsize=6)
+        if used:
+            _finish(fig, axes, len(masks), plot_dir, f"local-slope-{scene.key}", cfg, written)
+        else:
+            plt.close(fig)
 
 
 def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
@@ -470,6 +550,7 @@ def plot_run(run_dir, log=print):
     plot_efficiency(cfg, ensemble, plot_dir, written)
     plot_variance_bias(cfg, ensemble, fits, plot_dir, written)
     plot_slope_alpha(cfg, fits, plot_dir, written)
+    plot_local_slopes(cfg, fits, plot_dir, written)
     plot_sweeps(cfg, ensemble, fits, plot_dir, written)
     plot_insets(cfg, run_dir, ensemble, plot_dir, written, log)
     log(f"vmlab: wrote {len(written)} plot files to {plot_dir}")

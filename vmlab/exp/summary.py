@@ -3,6 +3,7 @@ import os
 
 from ..errors import VmlabError
 from . import records
+from .clock import label as time_label
 
 
 def _f(v, fmt="{:.3g}"):
@@ -19,9 +20,14 @@ def _slope(v, ci):
 
 
 def fit_table(fits, with_masks=True):
-    """Markdown table of fit records."""
-    lines = ["| scene | method | mask | MSE slope [95% CI] | variance slope | bias² slope | trimmed MSE slope | theory "
-             "| window | reps |", "|---|---|---|---|---|---|---|---|---|---|"]
+    """Markdown table of fit records (with a median-of-means column where the fits have one)."""
+    mom = any("mom_slope" in r for rec in fits for r in [rec] + list(rec.get("masks", {}).values()))
+    groups = next((r.get("mom_groups") for rec in fits for r in [rec] + list(rec.get("masks", {}).values())
+                   if r.get("mom_groups")), None)
+    lines = ["| scene | method | mask | MSE slope [95% CI] | "
+             + (f"median-of-means MSE slope ({groups} groups) | " if mom else "")
+             + "variance slope | bias² slope | trimmed MSE slope | theory | window | reps |",
+             "|---|---|---|---|" + ("---|" if mom else "") + "---|---|---|---|---|---|"]
     for rec in fits:
         parts = [("all", rec)] + (sorted(rec.get("masks", {}).items()) if with_masks else [])
         for mname, r in parts:
@@ -32,11 +38,49 @@ def fit_table(fits, with_masks=True):
                 th_s = _f(th, "{:+.2f}")
             win = rec.get("window")
             lines.append(f"| {rec['scene']} | {rec['method']} | {mname} | {_slope(r.get('slope'), r.get('ci'))} | "
-                         f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
+                         + (f"{_slope(r.get('mom_slope'), r.get('mom_ci'))} | " if mom else "")
+                         + f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
                          f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | "
                          f"{_slope(r.get('trimmed_slope'), r.get('trimmed_ci'))} | {th_s} | "
                          f"{'–' if not win else f'{win[0]:g}–{win[1]:g}'} | {rec.get('repetitions')} |")
     return "\n".join(lines)
+
+
+def local_tables(cfg, fits):
+    """One Markdown table per (scene, mask) of the local slopes: windows down, methods across."""
+    out = []
+    for scene in cfg.scenes:
+        for mname in ["all"] + [m.name for m in cfg.masks_for(scene.key)]:
+            recs = []
+            for m in cfg.methods:
+                rec = next((r for r in fits if r["scene"] == scene.key and r["method"] == m.name), None)
+                r = rec if rec is None or mname == "all" else rec.get("masks", {}).get(mname)
+                if r and r.get("local"):
+                    recs.append((m.name, r))
+            if not recs:
+                continue
+            wins = sorted({(w["lo"], w["hi"]) for _, r in recs for w in r["local"]})
+            out += [f"#### {scene.key}, {'whole image' if mname == 'all' else 'mask ' + mname}", "",
+                    "| window N | " + " | ".join(n for n, _ in recs) + " |", "|---|" + "---|" * len(recs)]
+            for lo, hi in wins:
+                cells = []
+                for _, r in recs:
+                    w = next((w for w in r["local"] if (w["lo"], w["hi"]) == (lo, hi)), None)
+                    cell = "–" if w is None else _slope(w["slope"], w["ci"])
+                    if w is not None and "mom_slope" in w:
+                        cell += f"; median of means {_slope(w['mom_slope'], w['mom_ci'])}"
+                    cells.append(cell)
+                out.append(f"| {lo:g}–{hi:g} | " + " | ".join(cells) + " |")
+            for name, r in recs:
+                t = r.get("two_rate")
+                if t:
+                    cross = "none (one part is 0)" if t["crossover"] is None else f"N = {t['crossover']:.3g}"
+                    out.append("")
+                    out.append(f"{name}: two-rate model a = {t['a']:.3g} (slope {t['slopes'][0]:g}), b = {t['b']:.3g} "
+                               f"(slope {t['slopes'][1]:g}), crossover {cross}, rms log residual "
+                               f"{_f(t['residual'], '{:.3f}')}")
+            out.append("")
+    return "\n".join(out)
 
 
 def error_tables(cfg, ensemble, metric="rmse", what=None):
@@ -91,11 +135,23 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
     lines += ["", "## Fitted slopes", "", "log MSE = c + s log N by least squares over the window; 95 % CI by "
               f"bootstrap over repetitions. Trimmed MSE: the worst {100 * cfg.trim:g} % of pixel errors dropped.",
               "", fit_table(fits), ""]
-    lines += ["## Errors", "", error_tables(cfg, ensemble), ""]
-    lines += ["## Efficiency", "", "Relative efficiency 1 / (MSE x render seconds) of the mean MSE at the mean render "
-              "time over repetitions: higher is better; at equal time it ranks the methods as the MSE does, and "
-              "across checkpoints it shows which method buys error most cheaply.", "",
-              error_tables(cfg, ensemble, "efficiency", "efficiency 1 / (MSE x seconds)"), ""]
+    timed = any(m.checkpoints.kind == "time" for m in cfg.methods)
+    if cfg.fit.local_octaves:
+        lines += ["## Local slopes", "", f"MSE slope over windows [N, N x 2^{cfg.fit.local_octaves:g}] (95 % bootstrap "
+                  "CI over repetitions). Two-rate model: MSE = a N^-1 + b N^-alpha fitted to the mean MSE over every "
+                  "checkpoint (non-negative least squares on the relative error); its crossover is where the two "
+                  "parts are equal.", "", local_tables(cfg, fits), ""]
+    lines += ["## Errors", ""] + ([f"Time checkpoints are seconds of render {time_label(cfg.time_basis)}.", ""]
+                                  if timed else []) + [error_tables(cfg, ensemble), ""]
+    basis = time_label(cfg.time_basis)
+    lines += ["## Efficiency", "", f"Time basis: **{basis}** (`time_basis = \"{cfg.time_basis}\"`"
+              + (": the render process's CPU seconds, summed over its threads, which other work on the machine "
+                 "does not inflate" if cfg.time_basis == "cpu" else ": seconds on the wall clock, which grow with "
+                 "whatever else runs on the machine") + "). Relative efficiency 1 / (MSE x render seconds) of the "
+              "mean MSE at the mean render time over repetitions, both on that basis: higher is better; at equal "
+              "time it ranks the methods as the MSE does, and across checkpoints it shows which method buys error "
+              "most cheaply.", "",
+              error_tables(cfg, ensemble, "efficiency", f"efficiency 1 / (MSE x {basis} seconds)"), ""]
     warns = fit_warnings(fits)
     if warns:
         lines += ["## Warnings", ""] + [f"- {w}" for w in warns] + [""]
