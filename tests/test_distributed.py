@@ -1,4 +1,5 @@
 """Dask executor: a 2-worker LocalCluster renders the local image; a dead worker changes nothing."""
+import os
 import time
 
 import numpy as np
@@ -57,3 +58,20 @@ def test_unreachable_scheduler_fails_clearly_within_the_timeout():
     with pytest.raises(VmlabError, match="--scheduler: cannot reach tcp://127.0.0.1:1 within 2 s"):
         connect("tcp://127.0.0.1:1", timeout=2)
     assert time.perf_counter() - t < 20
+
+
+def test_worker_threads_survive_a_compile_after_the_environment_changed():
+    """A Nanny sets NUMBA_NUM_THREADS only after numba was imported with the machine's count; the
+    first compile in a task (a cold cache) must not then fail on numba's launched-pool check."""
+    import subprocess
+    import sys
+
+    code = ("import os, numba\n"
+            "os.environ['NUMBA_NUM_THREADS'] = '1'\n"
+            "from vmlab.distributed import worker_threads\n"
+            "assert worker_threads() == 1\n"
+            "numba.njit(lambda x: x + 1)(1)\n"   # a compile: numba re-reads its environment
+            "print('ok')\n")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_NUM_THREADS"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -24,9 +24,16 @@ def worker_threads():
     A Nanny sets a worker's `env` only after the spawned process has imported its parent's main
     module, and with it vmlab and numba, so numba starts with the machine's core count; every
     worker of a LocalCluster would run that many threads. numba.set_num_threads masks the extra
-    ones (per calling thread, hence per task). Returns the count in effect."""
+    ones (per calling thread, hence per task). numba re-reads its environment whenever it compiles
+    and refuses a thread count other than the pool it launched, so the configuration is reloaded
+    first: the pool is launched with the worker's own count (else a cold cache fails the first
+    compile in a task: "Cannot set NUMBA_NUM_THREADS ... once the threads have been launched").
+    Returns the count in effect."""
     import numba
+    from numba.np.ufunc import parallel
 
+    if not parallel._is_initialized:
+        numba.core.config.reload_config()
     want = os.environ.get("NUMBA_NUM_THREADS")
     if want and want.isdigit() and int(want) >= 1:
         numba.set_num_threads(min(int(want), numba.config.NUMBA_NUM_THREADS))
