@@ -252,3 +252,49 @@ def test_cpu_time_on_a_worker_with_several_task_threads(tmp_path, monkeypatch):
         with pytest.raises(VmlabError, match="one task thread each"):
             run_experiment(str(tmp_path / "t.toml"), "t", renderer_factory=SyntheticRenderer, client=c,
                            progress=False, analyse=False, log=lambda s: None)
+
+
+SPPM = """
+name = "sppm"
+scenes = ["cbox-spheres-ceiling"]
+resolution = 8
+repetitions = 1
+[checkpoints]
+iterations = [2, 4, 8]
+[[methods]]
+algorithm = "sppm"
+radius_factor = 0.05
+[reference]
+algorithm = "pt"
+iterations = 16
+chunks = 2
+[plots]
+enabled = false
+"""
+
+
+def test_sppm_resumes_exactly_on_either_executor(client, tmp_path, monkeypatch):
+    """sppm's per-pixel radii and photon statistics are part of the committed state: runs cut after
+    a checkpoint and resumed (locally, or as Dask tasks) equal the uninterrupted run; the warm-up
+    renders on a twin, so it does not advance the state."""
+    monkeypatch.setenv("VMLAB_NO_GIT", "1")
+    p = tmp_path / "sppm.toml"
+    p.write_text(textwrap.dedent(SPPM))
+    cfg = str(p)
+    whole = run(cfg, str(tmp_path / "whole"))
+    st = records.read_json(os.path.join(whole, "state", "cbox-spheres-ceiling", "sppm", "rep000", "state.json"))
+    assert sorted(st["accum"]["sequential"]) == ["iterations", "photons", "radius2", "tau"]
+
+    def same(out):
+        a, b = records.read_csv(os.path.join(out, "metrics.csv")), records.read_csv(os.path.join(whole, "metrics.csv"))
+        assert [r["checkpoint"] for r in a] == [2, 4, 8]
+        for x, y in zip(a, b):
+            assert x["mse"] == pytest.approx(y["mse"], rel=1e-9, abs=0), x["checkpoint"]
+
+    for first, then, where in ((None, client, "a"), (client, None, "b")):
+        undo = interrupt_after(monkeypatch, 1)
+        with pytest.raises(KeyboardInterrupt):
+            run(cfg, str(tmp_path / where), **({"client": first} if first else {}))
+        undo()
+        out = run(cfg, str(tmp_path / where), **({"client": then} if then else {}))
+        same(out)

@@ -21,7 +21,6 @@ copies share the Accel, whose ray buffers are per thread, so several tasks may r
 task per worker with numba's threads inside it, as vmlab.distributed.connect and
 docs/distributed.md set up, is the efficient way.)
 """
-import time
 
 import numpy as np
 
@@ -38,9 +37,11 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
 
     worker_threads()
     if factory is not None:
+        from .runner import warm_up
+
         r = factory(scene, seed=seed, **settings)
         if warmup:
-            r.render_chunk(1, 1)
+            warm_up(r)
         return r
     from ..render import cached_renderer
     from ..settings import RenderSettings
@@ -63,13 +64,15 @@ def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kin
     """Dask task: the run's state at checkpoint `target` from its `state` at the previous one.
 
     state: dict(sum=(H, W, 3) float64 running sum (None: zeros), shape=(H, W, 3), iterations, elapsed,
-    cpu, fresh); elapsed and cpu are the render's wall and process CPU seconds (clock.py; cpu None
+    cpu, fresh, sequential: a sequential algorithm's state, Sppm.snapshot(), or None); elapsed and cpu are the render's wall and process CPU seconds (clock.py; cpu None
     where unknown). Time checkpoints count seconds on `basis`. Returns a new dict of the same form;
     the input is never modified (Dask may hand the same object to a retry)."""
     from ..errors import VmlabError
     from .clock import Clock
 
     r = task_renderer(factory, scene, scene_id, settings, seed, warmup)
+    if state.get("sequential") is not None:  # sppm: its per-pixel state at the previous checkpoint
+        r.sequential_state.restore(state["sequential"])
     shape = tuple(state["shape"])
     if state["sum"] is None:                                     # a fresh run
         total = np.zeros((int(np.prod(shape)) // 3, 3))
@@ -116,7 +119,9 @@ def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kin
                     c = max(1, int(0.5 * (target - spent) / rate)) if rate > 0 else 1
                     add(n + 1, c)
                     n += c
-    return dict(sum=total.reshape(shape), shape=shape, iterations=n, elapsed=clock.wall, cpu=clock.cpu, fresh=fresh)
+    seq = getattr(r, "sequential_state", None)
+    return dict(sum=total.reshape(shape), shape=shape, iterations=n, elapsed=clock.wall, cpu=clock.cpu, fresh=fresh,
+                sequential=None if seq is None else seq.snapshot())
 
 
 def reference_chunk_task(factory, scene, scene_id, settings, seed, first, size, shape):

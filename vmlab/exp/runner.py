@@ -404,8 +404,9 @@ def _seconds(accum, basis):
 
 
 class _Committer:
-    """Commits finished checkpoints: `commit(s, m, r, v, img, running_sum, iterations, elapsed, cpu)`
-    writes the data files, then state.json (the commit point), then the derived metrics.csv."""
+    """Commits finished checkpoints: `commit(s, m, r, v, img, running_sum, iterations, elapsed, cpu,
+    sequential)` writes the data files, then state.json (the commit point), then the derived
+    metrics.csv. sequential: a sequential algorithm's state (sppm: Sppm.snapshot()), or None."""
 
     def __init__(self, cfg, out, runs, states, refs, run, bar):
         self.cfg, self.out, self.states, self.refs, self.run, self.bar = cfg, out, states, refs, run, bar
@@ -425,7 +426,7 @@ class _Committer:
     def note_progress(self):
         self.run["progress"] = dict(checkpoints_done=self.done, checkpoints_total=self.total)
 
-    def __call__(self, s, m, r, v, img, running_sum, iterations, elapsed, cpu):
+    def __call__(self, s, m, r, v, img, running_sum, iterations, elapsed, cpu, sequential=None):
         cfg, out = self.cfg, self.out
         st = self.states[(s.key, m.name, r)]
         sd = state_dir(out, s.key, m.name, r)
@@ -449,17 +450,24 @@ class _Committer:
                                     checkpoint=v, iterations=iterations, time_s=f"{elapsed:.6g}",
                                     cpu_s="" if cpu is None else f"{cpu:.6g}",
                                     settings=json.dumps(m.render_kwargs(), sort_keys=True)))
-        old_sum = st["accum"].get("file")
+        seq_files = {}
+        for key, array in (sequential or {}).items():  # what a resumed sequential run continues from
+            seq_files[key] = f"seq-{key}-{tag}.npy"
+            integrity.record_file(st, seq_files[key], records.write_npy(os.path.join(sd, seq_files[key]), array))
+        old = [st["accum"].get("file")] + list((st["accum"].get("sequential") or {}).values())
+        old = [f for f in old if f and f != sum_file and f not in seq_files.values()]
         st["done"].append(v)
         st["rows"].append(row)
         st["accum"] = dict(file=sum_file, iterations=iterations, elapsed=elapsed, cpu=cpu)
+        if seq_files:
+            st["accum"]["sequential"] = seq_files
         st["updated"] = row["finished_at"]
-        if old_sum and old_sum != sum_file:
-            integrity.forget_file(st, old_sum)
+        for f in old:
+            integrity.forget_file(st, f)
         integrity.write_state(os.path.join(sd, "state.json"), st)
-        if old_sum and old_sum != sum_file:
+        for f in old:
             try:
-                os.remove(os.path.join(sd, old_sum))
+                os.remove(os.path.join(sd, f))
             except FileNotFoundError:
                 pass
         self.write_metrics()
@@ -479,7 +487,7 @@ def _run_locally(cfg, out, factory, runs, states, shape, unit, bar, commit):
         renderer = factory(s.spec, algorithm=m.algorithm, resolution=cfg.resolution, seed=cfg.seed + r,
                            **{k: v for k, v in m.render_kwargs().items() if k != "algorithm"})
         if cfg.warmup:
-            renderer.render_chunk(1, 1)  # compile and allocate outside the timed region; result unused
+            warm_up(renderer)
         acc = _resume_accumulator(out, st, renderer, shape)
         for v in todo:
             if m.checkpoints.kind == "iterations":
@@ -489,7 +497,7 @@ def _run_locally(cfg, out, factory, runs, states, shape, unit, bar, commit):
             if unit == "checkpoint":
                 bar.update(1)
             commit(s, m, r, v, acc.image().astype(np.float32), acc.running_sum(), acc.iterations, acc.elapsed,
-                   acc.cpu)
+                   acc.cpu, snapshot(renderer))
         del renderer
 
 
@@ -507,7 +515,8 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
         a = st["accum"]
         if a.get("file") and a["iterations"] > 0:  # continue from the saved sum, as _resume_accumulator
             total = integrity.load_npy(state_dir(out, s.key, m.name, r), a["file"], st, size=int(np.prod(shape)))
-            start = dict(sum=np.asarray(total, np.float64).reshape(shape), shape=shape, iterations=a["iterations"],
+            start = dict(sequential=load_sequential(out, st),
+                         sum=np.asarray(total, np.float64).reshape(shape), shape=shape, iterations=a["iterations"],
                          elapsed=a["elapsed"], cpu=a.get("cpu"), fresh=False)
         else:
             start = dict(sum=None, shape=shape, iterations=0, elapsed=0.0, cpu=0.0, fresh=True)
@@ -551,7 +560,8 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
                 total, n = res["sum"], res["iterations"]
                 image = total / max(n, 1)              # as _Accumulator.image and .running_sum
                 running_sum = image * n if res["fresh"] else total
-                commit(s, m, r, v, image.astype(np.float32), running_sum, n, res["elapsed"], res.get("cpu"))
+                commit(s, m, r, v, image.astype(np.float32), running_sum, n, res["elapsed"], res.get("cpu"),
+                       res.get("sequential"))
                 chain[2] = dict(iterations=n, elapsed=res["elapsed"], cpu=res.get("cpu"))
                 chain[3] += 1
                 n_finished += 1
@@ -625,11 +635,36 @@ def _load_state(cfg, out, scene, method, rep, ref):
     return st
 
 
+def warm_up(renderer):
+    """Compile and allocate outside the timed region, on a twin that shares the renderer's scene
+    structures but not its film or state (a sequential algorithm's state must not advance)."""
+    twin = renderer.with_seed(renderer.seed) if hasattr(renderer, "with_seed") else renderer
+    twin.render_chunk(1, 1)
+
+
+def snapshot(renderer):
+    """A sequential algorithm's state to commit with a checkpoint (engine/sppm.py), or None."""
+    seq = getattr(renderer, "sequential_state", None)
+    return None if seq is None else seq.snapshot()
+
+
+def load_sequential(out, st):
+    """The sequential state committed with the run's last checkpoint, or None."""
+    files = st["accum"].get("sequential")
+    if not files:
+        return None
+    sd = state_dir(out, st["scene"], st["method"], st["repetition"])
+    return {key: integrity.load_npy(sd, name, st) for key, name in files.items()}
+
+
 def _resume_accumulator(out, st, renderer, shape):
     a = st["accum"]
     if not a.get("file") or a["iterations"] == 0:
         return _Accumulator(renderer, shape)
     sd = state_dir(out, st["scene"], st["method"], st["repetition"])
+    seq = load_sequential(out, st)
+    if seq is not None:
+        renderer.sequential_state.restore(seq)
     total = integrity.load_npy(sd, a["file"], st, size=int(np.prod(shape)))
     return _Accumulator(renderer, shape, total=total, iterations=a["iterations"], elapsed=a["elapsed"],
                         cpu=a.get("cpu"))
