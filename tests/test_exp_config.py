@@ -74,6 +74,7 @@ def test_minimal_config_defaults(tmp_path):
     ('[fit]\nconfidence = 1.0\n', "fit.confidence", "< 1"),
     ('[plots]\nformats = ["png", "gif"]\n', "plots.formats", "allowed: png, pdf, svg"),
     ('[plots]\ninset = "nomask"\n', "plots.inset", "got 'nomask'"),
+    ('[masks.m]\nrect = [0, 0, 4, 4]\n[plots]\ninset = ["m", "nomask"]\n', "plots.inset", "got 'nomask'; allowed: m"),
     ('[metrics]\nrel_epsilon = 0\n', "metrics.rel_epsilon", "> 0"),
     ('[fit]\nestimator = "median"\n', "fit.estimator", "allowed: mean, median-of-means"),
     ('[fit]\ngroups = 4\n', "fit.groups", "applies only to estimator"),

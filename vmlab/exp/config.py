@@ -630,8 +630,11 @@ def build_config(doc, file="<config>", check_files=True):
         plots.formats = tuple(c.string(x, "plots.formats", PLOT_FORMATS) for x in arr)
     if "exposure" in pd:
         plots.exposure = c.number(pd["exposure"], "plots.exposure")
-    if "inset" in pd:
-        plots.inset = c.string(pd["inset"], "plots.inset", [m.name for m in masks])
+    if "inset" in pd:  # one mask name, or a list of them (one inset row each)
+        names = [m.name for m in masks]
+        v = pd["inset"]
+        plots.inset = ((c.string(v, "plots.inset", names),) if isinstance(v, str) else
+                       tuple(c.string(x, "plots.inset", names) for x in c.array(v, "plots.inset")))
 
     return ExperimentConfig(file=file, name=name, description=description, scenes=scenes,
                             resolution=resolution, max_length=max_length, repetitions=repetitions, seed=seed,
@@ -705,7 +708,7 @@ def resolved_doc(cfg):
     p = cfg.plots
     pd = dict(enabled=p.enabled, formats=list(p.formats), exposure=p.exposure)
     if p.inset is not None:
-        pd["inset"] = p.inset
+        pd["inset"] = list(p.inset)
     doc["plots"] = pd
     return doc
 

@@ -472,13 +472,11 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
         if len(cols) < 2:
             continue
         h, w = ref.shape[:2]
-        mask = None
-        if cfg.plots.inset:
-            mask = next((mk for mk in cfg.masks_for(scene.key) if mk.name == cfg.plots.inset), None)
-        if mask is None and cfg.masks_for(scene.key):
-            mask = cfg.masks_for(scene.key)[0]
-        rect = mask.rect if mask else (w // 4, h // 4, 3 * w // 4, 3 * h // 4)
-        x0, y0, x1, y1 = rect
+        scene_masks = cfg.masks_for(scene.key)
+        chosen = [mk for name in (cfg.plots.inset or ()) for mk in scene_masks if mk.name == name]
+        if not chosen and scene_masks:
+            chosen = [scene_masks[0]]
+        insets = [(mk.name, mk.rect) for mk in chosen] or [("centre", (w // 4, h // 4, 3 * w // 4, 3 * h // 4))]
         from matplotlib.colors import LogNorm
 
         errs = [np.mean((img - ref) ** 2, axis=2) for _, img, _ in cols[1:]]
@@ -486,12 +484,14 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
         vmax = float(np.quantile(flat, 0.995)) if np.any(flat > 0) else 1.0
         vmax = vmax if vmax > 0 else 1.0
         norm = LogNorm(vmin=vmax * 1e-4, vmax=vmax, clip=True)   # one scale for all: orders of magnitude
-        n = len(cols)
-        fig, axes = plt.subplots(3, n, figsize=(2.4 * n, 7.4), squeeze=False)
+        n, k = len(cols), len(insets)
+        err_row = 1 + k
+        fig, axes = plt.subplots(2 + k, n, figsize=(2.4 * n, 2.5 * (2 + k)), squeeze=False)
         for j, (label, img, extra) in enumerate(cols):
             ax = axes[0, j]
             ax.imshow(to_srgb8(img, cfg.plots.exposure), interpolation="nearest")
-            ax.add_patch(patches.Rectangle((x0 - 0.5, y0 - 0.5), x1 - x0, y1 - y0, fill=False, ec="yellow", lw=1))
+            for (name, (x0, y0, x1, y1)), colour in zip(insets, ("yellow", "cyan", "magenta", "lime")):
+                ax.add_patch(patches.Rectangle((x0 - 0.5, y0 - 0.5), x1 - x0, y1 - y0, fill=False, ec=colour, lw=1))
             if extra is None:
                 ax.set_title("reference", fontsize=8)
             else:
@@ -499,22 +499,27 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
                 mse = float(np.mean((img - ref) ** 2))
                 ax.set_title(f"{label}\n{m.checkpoints.label(v)}, {meta.get('iterations', '?')} it\n"
                              f"RMSE {math.sqrt(mse):.3g}", fontsize=7)
-            axes[1, j].imshow(to_srgb8(img[y0:y1, x0:x1], cfg.plots.exposure), interpolation="nearest")
+            for i, (name, (x0, y0, x1, y1)) in enumerate(insets, 1):
+                axes[i, j].imshow(to_srgb8(img[y0:y1, x0:x1], cfg.plots.exposure), interpolation="nearest")
+                if extra is not None:
+                    axes[i, j].set_title(f"RMSE {math.sqrt(float(np.mean((img - ref)[y0:y1, x0:x1] ** 2))):.3g}",
+                                         fontsize=7)
             if extra is None:
                 var = layers.get("variance")
                 if var is not None:
-                    axes[2, j].imshow(np.maximum(np.mean(var, axis=2), vmax * 1e-4), cmap="magma", norm=norm,
-                                      interpolation="nearest")
-                    axes[2, j].set_title("reference variance", fontsize=7)
+                    axes[err_row, j].imshow(np.maximum(np.mean(var, axis=2), vmax * 1e-4), cmap="magma", norm=norm,
+                                            interpolation="nearest")
+                    axes[err_row, j].set_title("reference variance", fontsize=7)
             else:
-                im = axes[2, j].imshow(np.maximum(errs[j - 1], vmax * 1e-4), cmap="magma", norm=norm,
-                                       interpolation="nearest")
-                axes[2, j].set_title("squared error", fontsize=7)
-            for i in range(3):
+                im = axes[err_row, j].imshow(np.maximum(errs[j - 1], vmax * 1e-4), cmap="magma", norm=norm,
+                                             interpolation="nearest")
+                axes[err_row, j].set_title("squared error", fontsize=7)
+            for i in range(2 + k):
                 axes[i, j].set_xticks([])
                 axes[i, j].set_yticks([])
-        axes[1, 0].set_ylabel(f"inset {mask.name if mask else 'centre'}", fontsize=8)
-        fig.colorbar(im, ax=axes[2, :].tolist(), shrink=0.8, label="squared error (mean over RGB)")
+        for i, (name, _) in enumerate(insets, 1):
+            axes[i, 0].set_ylabel(f"inset {name}", fontsize=8)
+        fig.colorbar(im, ax=axes[err_row, :].tolist(), shrink=0.8, label="squared error (mean over RGB)")
         fig.suptitle(scene.key, fontsize=10)
         _save(fig, plot_dir, f"insets-{scene.key}", cfg.plots.formats, written, tight=True)
 
