@@ -276,11 +276,16 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q):
                   lpdf_a, prm)
     g = w * geom
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, dx, dy, dz)
-    # end just before the light vertex, offset (by the camera vertex's margin) to the side the connection arrives from
+    # end just before the light vertex, offset (by the camera vertex's margin) to the side the connection arrives
+    # from, and aim at that point: along d itself, the end's projection onto d can lie past the light vertex's
+    # surface (between facing parallel walls whenever cos < 1 / sqrt(2)), which then occludes the connection
     eps = ax.eps[ps.prim[p]]
     tx, ty, tz = offset(lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2], lnx, lny, lnz, eps, -dx, -dy, -dz)
-    tmax = (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz
-    return (ox, oy, oz, dx, dy, dz, tmax, g * fr * gr * ps.thr[p, 0] * lv.thr[q, 0],
+    sx, sy, sz = tx - ox, ty - oy, tz - oz
+    tmax = np.sqrt(sx * sx + sy * sy + sz * sz)
+    if tmax == 0.0:
+        return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
+    return (ox, oy, oz, sx / tmax, sy / tmax, sz / tmax, tmax, g * fr * gr * ps.thr[p, 0] * lv.thr[q, 0],
             g * fg * gg * ps.thr[p, 1] * lv.thr[q, 1], g * fb * gb * ps.thr[p, 2] * lv.thr[q, 2], w)
 
 
