@@ -227,15 +227,18 @@ def next_event(sc, prm, ax, ps, p, lobes):
                      cos_l, prm)
     g = w * cos_to / (pick * pdf_w)
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, lx, ly, lz)
-    tmax = INF
+    sx, sy, sz, tmax = lx, ly, lz, INF
     if dist < INF:
-        # measured from the offset origin (which is nearer the light than x), stopping short of
-        # the light's surface by the spawn offset's relative margin at the light point
+        # aimed from the offset origin at the light point, stopping short of it by the spawn offset's
+        # relative margin: along l itself the end's projection can lie past the light's surface (a light
+        # parallel to the receiver, cos < 0.77 in a room 1 m high), which then occludes the light's own point
         qx, qy, qz = px + dist * lx, py + dist * ly, pz + dist * lz
-        tmax = ((qx - ox) * lx + (qy - oy) * ly + (qz - oz) * lz
-                - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist))
-        tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, lx, ly, lz, tmax)
-    return (ox, oy, oz, lx, ly, lz, tmax, g * er * fr * ps.thr[p, 0], g * eg * fg * ps.thr[p, 1],
+        sx, sy, sz = qx - ox, qy - oy, qz - oz
+        to_q = np.sqrt(sx * sx + sy * sy + sz * sz)
+        sx, sy, sz = sx / to_q, sy / to_q, sz / to_q
+        tmax = to_q - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)
+        tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, sx, sy, sz, tmax)
+    return (ox, oy, oz, sx, sy, sz, tmax, g * er * fr * ps.thr[p, 0], g * eg * fg * ps.thr[p, 1],
             g * eb * fb * ps.thr[p, 2], w)
 
 
