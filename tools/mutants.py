@@ -89,12 +89,16 @@ MUTANTS = [
     Mutant("sphere-cone-pdf", "lights: sphere light solid-angle pdf", "vmlab/kernels/lights.py",
            "dx, dy, dz, d, 0.5 * INV_PI / one_minus_cos,", "dx, dy, dz, d, 0.55 * INV_PI / one_minus_cos,",
            ["tests/test_light_sampling.py", "-k", "sphere"]),
-    Mutant("sphere-shadow-end", "lights: sphere light shadow ray", "vmlab/engine/camerapass.py",
-           "tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, lx, ly, lz, tmax)", "pass",
-           ["tests/test_mitsuba_lights.py", "-k", "pt-sphere"]),
+    # (sphere-shadow-end, which dropped lights.shadow_tmax, is gone: next_event's shadow ray now aims at the
+    # light point from its offset origin, so the sphere's entry is that point but in a band O(offset) wide)
     Mutant("connect-shadow-end", "connection: shadow ray end", "vmlab/engine/camerapass.py",
            "return (ox, oy, oz, sx / tmax, sy / tmax, sz / tmax, tmax, ",
            "return (ox, oy, oz, dx, dy, dz, (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz, ",
+           ["tests/test_connection.py", "-k", "2m"]),
+    Mutant("nee-shadow-end", "next event: shadow ray end", "vmlab/engine/camerapass.py",
+           "tmax = to_q - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)",
+           "sx, sy, sz = lx, ly, lz\n        tmax = (qx - ox) * lx + (qy - oy) * ly + (qz - oz) * lz"
+           " - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)",
            ["tests/test_connection.py"]),
     Mutant("sphere-first-hit", "MIS: sphere light directPdfA on light paths", "vmlab/engine/lightpass.py",
            "return mis(pdf_w / (ps.t[i] * ps.t[i]), prm.beta)", "return 1.0",
