@@ -11,7 +11,10 @@ ray is counted where it is traced (`Accel.rays_traced`).
 Self-intersection: spawned rays start offset along the geometric normal by
 `OFFSET_REL` times the largest coordinate magnitude of the primitive they leave,
 which bounds the float32 rounding error of Embree's vertices and the ray origin
-(pbrt-v4, Sec. 6.8.6 uses the same reasoning with tighter bounds).
+(pbrt-v4, Sec. 6.8.6 uses the same reasoning with tighter bounds). A shadow ray between
+two points aims from its offset origin at its (offset) end and is that long: ending it at the
+end's projection onto the unshifted direction instead can pass the end's surface (between
+facing parallel surfaces at oblique angles) and occlude the ray on that surface itself.
 """
 import math
 import threading
