@@ -227,15 +227,18 @@ def next_event(sc, prm, ax, ps, p, lobes):
                      cos_l, prm)
     g = w * cos_to / (pick * pdf_w)
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, lx, ly, lz)
-    tmax = INF
+    sx, sy, sz, tmax = lx, ly, lz, INF
     if dist < INF:
-        # measured from the offset origin (which is nearer the light than x), stopping short of
-        # the light's surface by the spawn offset's relative margin at the light point
+        # aimed from the offset origin at the light point, stopping short of it by the spawn offset's
+        # relative margin: along l itself the end's projection can lie past the light's surface (a light
+        # parallel to the receiver, cos < 0.77 in a room 1 m high), which then occludes the light's own point
         qx, qy, qz = px + dist * lx, py + dist * ly, pz + dist * lz
-        tmax = ((qx - ox) * lx + (qy - oy) * ly + (qz - oz) * lz
-                - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist))
-        tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, lx, ly, lz, tmax)
-    return (ox, oy, oz, lx, ly, lz, tmax, g * er * fr * ps.thr[p, 0], g * eg * fg * ps.thr[p, 1],
+        sx, sy, sz = qx - ox, qy - oy, qz - oz
+        to_q = np.sqrt(sx * sx + sy * sy + sz * sz)
+        sx, sy, sz = sx / to_q, sy / to_q, sz / to_q
+        tmax = to_q - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)
+        tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, sx, sy, sz, tmax)
+    return (ox, oy, oz, sx, sy, sz, tmax, g * er * fr * ps.thr[p, 0], g * eg * fg * ps.thr[p, 1],
             g * eb * fb * ps.thr[p, 2], w)
 
 
@@ -276,11 +279,16 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q):
                   lpdf_a, prm)
     g = w * geom
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, dx, dy, dz)
-    # end just before the light vertex, offset (by the camera vertex's margin) to the side the connection arrives from
+    # end just before the light vertex, offset (by the camera vertex's margin) to the side the connection arrives
+    # from, and aim at that point: along d itself, the end's projection onto d can lie past the light vertex's
+    # surface (between facing parallel walls whenever cos < 1 / sqrt(2)), which then occludes the connection
     eps = ax.eps[ps.prim[p]]
     tx, ty, tz = offset(lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2], lnx, lny, lnz, eps, -dx, -dy, -dz)
-    tmax = (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz
-    return (ox, oy, oz, dx, dy, dz, tmax, g * fr * gr * ps.thr[p, 0] * lv.thr[q, 0],
+    sx, sy, sz = tx - ox, ty - oy, tz - oz
+    tmax = np.sqrt(sx * sx + sy * sy + sz * sz)
+    if tmax == 0.0:
+        return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
+    return (ox, oy, oz, sx / tmax, sy / tmax, sz / tmax, tmax, g * fr * gr * ps.thr[p, 0] * lv.thr[q, 0],
             g * fg * gg * ps.thr[p, 1] * lv.thr[q, 1], g * fb * gb * ps.thr[p, 2] * lv.thr[q, 2], w)
 
 
