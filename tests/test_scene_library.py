@@ -55,11 +55,13 @@ def _mitsuba(name, spp):
 @pytest.mark.skipif(not mitsuba_reference.available(), reason="Mitsuba 3 is not installed")
 @pytest.mark.parametrize("name, algorithm, per, spp, claim", [
     ("vcm-room", "pt", 256, 256, 0.03),
+    ("vcm-room", "bpt", 64, 256, 0.04),
+    ("vcm-room", "vcm", 64, 256, 0.04),
     ("veach-mis", "pt", 64, 64, 0.04),
     ("veach-mis", "vcm", 64, 64, 0.04)])
 def test_library_scene_agrees_with_mitsuba(name, algorithm, per, spp, claim):
-    """vcm-room with pt: bpt and vcm are 3 % low there (the engine issue below), so they are not
-    compared until it is fixed."""
+    """Both library scenes, against Mitsuba's path tracer (bpt and vcm on vcm-room were 3 % low before
+    the connection's shadow-ray fix: docs/scene-library.md)."""
     if name == "veach-mis" and ("roughconductor" not in MATERIAL_KEYS):
         pytest.skip("needs issue 13: material type roughconductor (and emission on spheres) is not in this vmlab")
     ref = _mitsuba(name, spp)
@@ -71,12 +73,11 @@ def test_library_scene_agrees_with_mitsuba(name, algorithm, per, spp, claim):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="engine: with the connection technique enabled (nee,conn; bpt; vcm) a "
-                   "closed room loses 0.4-0.5 % at max length 3 (3 % in vcm-room at 12) against pt and Mitsuba 3, "
-                   "while pt, lt and nee alone agree; found by the library scene (issue 14), not fixed here")
 def test_connections_agree_with_pt_in_a_closed_room():
     """The room's six walls (2 triangles each, diffuse 0.7) and a small ceiling light, camera inside:
-    bpt restricted to nee and conn against pt, max length 3. Measured: -0.51 % +- 0.02 %."""
+    bpt restricted to nee and conn against pt, max length 3. It found the connection's shadow ray
+    ending past the light vertex (camerapass.connect; tests/test_connection.py pins it): -0.51 %
+    +- 0.02 % before the fix."""
     from vmlab.scene.format import build_scene
     from vmlab.scene.mitsuba_xml import read_xml
 

@@ -23,7 +23,8 @@ from ..errors import VmlabError
 from .. import durable
 from . import records
 
-KEY_VERSION = 1  # bump when the meaning of a cached reference changes
+KEY_VERSION = 2  # bump when the meaning of a cached reference changes (2: the connection and
+#                 next-event shadow rays fixed, camerapass.connect/next_event: bpt and vcm images changed)
 
 
 def file_digest(path):
