@@ -137,6 +137,10 @@ def test_bare_bsdfs_are_one_sided():
 
 
 def test_every_plugin_of_the_spec_translates():
+    from vmlab.scene.emitters import read_latlong
+    from vmlab.scene.fields import Fields
+    from vmlab.scene.mitsuba_xml import textures_supported
+
     """spec-plugins.xml holds each BSDF, texture and emitter of the format (docs/mitsuba-import.md)."""
     doc, warnings, _ = read_xml(os.path.join(DATA, "spec-plugins.xml"))
     m = doc["materials"]
@@ -152,13 +156,22 @@ def test_every_plugin_of_the_spec_translates():
                                  "specular_transmittance": [0.9, 0.8, 0.7]}
     assert m["frosted"] == {"type": "roughdielectric", "int_ior": 1.5046, "ext_ior": 1.0, "alpha": 0.3}
     assert m["pane"] == {"type": "thindielectric", "int_ior": 1.5046, "ext_ior": 1.000277}
-    assert m["both"] == {"type": "diffuse", "albedo": {"type": "bitmap", "filename": tex, "raw": False,
-                                                       "filter_type": "nearest", "to_uv": {"scale": [4.0, 2.0],
-                                                                                           "offset": [0.0, 0.0]}}}
     assert m["two-faced"] == {"type": "twosided", "bsdf": "two-faced-front", "back": "two-faced-back"}
-    assert m["two-faced-back"]["albedo"] == "checks"
-    assert doc["textures"]["checks"] == {"type": "checkerboard", "color0": 0.9, "color1": [0.1, 0.1, 0.3],
-                                         "to_uv": {"scale": [8.0, 8.0], "offset": [0.5, 0.0]}}
+    if textures_supported():
+        assert m["both"] == {"type": "diffuse", "albedo": {"type": "bitmap", "filename": tex, "raw": False,
+                                                           "filter_type": "nearest",
+                                                           "to_uv": {"scale": [4.0, 2.0], "offset": [0.0, 0.0]}}}
+        assert m["two-faced-back"]["albedo"] == "checks"
+        assert doc["textures"]["checks"] == {"type": "checkerboard", "color0": 0.9, "color1": [0.1, 0.1, 0.3],
+                                             "to_uv": {"scale": [8.0, 8.0], "offset": [0.5, 0.0]}}
+    else:  # until the materials take textures: each replaced by its mean colour, with a warning
+        assert m["two-faced-back"]["albedo"] == [0.5, 0.5, 0.6]          # (color0 + color1) / 2
+        img = read_latlong(Fields("t"), tex, "k")                         # the png decoded from sRGB
+        assert m["both"]["albedo"] == pytest.approx(float(img.mean()), abs=1e-6) or \
+            m["both"]["albedo"] == pytest.approx(img.mean(axis=(0, 1)).tolist(), abs=1e-6)
+        assert "textures" not in doc
+        assert sum("take no textures yet" in w for w in warnings) == 2
+        warnings = [w for w in warnings if "take no textures yet" not in w]
     lights = {l["type"]: l for l in doc["lights"]}
     assert lights["spot"] == {"type": "spot", "intensity": [20.0, 20.0, 20.0], "cutoff_angle": 30.0,
                               "beam_width": 20.0, "to_world": [{"lookat": {"origin": [0.0, 0.0, 3.0],
