@@ -90,12 +90,7 @@ def _spot(c, light, key, m, scale):
 
 
 def _envmap(c, light, key, m, scale, scene_file):
-    rel = light["filename"]
-    if not isinstance(rel, str):
-        c.fail(f"{key}.filename", "expected a path string")
-    path = rel if os.path.isabs(rel) else os.path.join(os.path.dirname(os.path.abspath(scene_file)), rel)
-    if not os.path.isfile(path):
-        c.fail(f"{key}.filename", f"image file not found: {path}")
+    path = c.path(light["filename"], f"{key}.filename", scene_file, "image")
     ext = os.path.splitext(path)[1].lower()
     if ext not in IMAGE_EXTENSIONS:
         c.fail(f"{key}.filename", f"unsupported image format {ext!r}; allowed: {', '.join(IMAGE_EXTENSIONS)}")

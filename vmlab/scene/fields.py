@@ -1,5 +1,6 @@
 """Reading values out of a parsed scene file, with errors that name the file and the key."""
 import math
+import os
 
 import numpy as np
 
@@ -55,3 +56,12 @@ class Fields:
         if t not in choices:
             self.fail(f"{key}.type", f"got {t!r}; allowed: {', '.join(choices)}")
         return t
+
+    def path(self, v, key, scene_file, what):
+        """The path of a file the scene names (relative to the scene file), which must exist."""
+        if not isinstance(v, str):
+            self.fail(key, "expected a path string")
+        path = v if os.path.isabs(v) else os.path.join(os.path.dirname(os.path.abspath(scene_file)), v)
+        if not os.path.isfile(path):
+            self.fail(key, f"{what} file not found: {path}")
+        return path

@@ -121,12 +121,7 @@ def _primitive(c, s, key, t):
 def _load_mesh(c, s, key, scene_file, material):
     import trimesh
 
-    rel = s["file"]
-    if not isinstance(rel, str):
-        c.fail(f"{key}.file", "expected a path string")
-    path = rel if os.path.isabs(rel) else os.path.join(os.path.dirname(os.path.abspath(scene_file)), rel)
-    if not os.path.isfile(path):
-        c.fail(f"{key}.file", f"mesh file not found: {path}")
+    path = c.path(s["file"], f"{key}.file", scene_file, "mesh")
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".obj", ".ply", ".glb", ".gltf", ".stl", ".off"):
         c.fail(f"{key}.file", f"unsupported mesh format {ext!r}; allowed: .obj, .ply, .glb, .gltf, .stl, .off")
