@@ -51,21 +51,24 @@ def _executor(n):
         return _pool
 
 
-def parallel_for(kernel, n, *args):
+def parallel_for(kernel, n, *args, chunks=None):
     """Run kernel(lo, hi, *args) over rows [0, n) in chunks on threads() threads (the caller's
-    among them); return the chunks' results in row order."""
+    among them); return the chunks' results in row order. chunks: exactly that many equal chunks
+    (for kernels whose every call has a cost of its own), else as many as GRAIN and the threads make."""
     t0 = time.perf_counter()
     try:
-        return _run(kernel, n, args)
+        return _run(kernel, n, args, chunks)
     finally:
         kernel_seconds[kernel.__name__] += time.perf_counter() - t0
 
 
-def _run(kernel, n, args):
+def _run(kernel, n, args, chunks=None):
     nt = threads()
-    if nt <= 1 or n < 2 * GRAIN:
+    if chunks is None:
+        chunks = 1 if nt <= 1 or n < 2 * GRAIN else max(2, min(nt * CHUNKS_PER_THREAD, n // GRAIN))
+    chunks = max(1, min(chunks, n))
+    if chunks == 1:
         return [kernel(0, n, *args)]
-    chunks = max(2, min(nt * CHUNKS_PER_THREAD, n // GRAIN))
     bounds = [n * c // chunks for c in range(chunks + 1)]
     results = [None] * chunks
     next_chunk = itertools.count()  # next() on a count is atomic under the GIL

@@ -6,7 +6,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from . import _warmup, resources
+from . import _heap, _warmup, resources
 from ._version import __version__
 from .accel import Accel
 from .engine import ALGORITHMS, FilmArrays, integrator, layer_names, make_params, radius_at, sequential
@@ -17,6 +17,7 @@ from .scene import Scene, load_scene
 from .settings import RenderSettings
 
 ALGORITHM_NAMES = tuple(ALGORITHMS)
+_heap.keep_freed_memory()  # before the first render allocates (vmlab/_heap.py)
 
 
 class Renderer:

@@ -5,8 +5,8 @@ accelerator answers one batch of closest-hit queries (`Accel.trace`), `light_hit
 completes each new vertex (vertex.arrive) and connects it to the camera (light
 tracing, t = 1, its shadow ray traced in place), the non-specular vertices are
 appended to the stored LightVertices, `splat` adds the visible camera connections to
-the film (serially: many paths land on one pixel), and `vertex.scatter` samples the
-next ray. The vertices are finally sorted by path (state.sort_by_path).
+the film (each pixel's in queue order, whatever the threads), and `vertex.scatter` samples the
+next ray. Where connections read them, the vertices are finally sorted by path (state.sort_by_path).
 
 MIS quantities follow the VCM technical report (Georgiev et al. 2012): initialisation
 eqs. (31)-(33), update on hit and scattering eqs. (34)-(36), specular scattering eqs.
@@ -25,12 +25,12 @@ from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
 from .vertex import is_smooth, shading_correction
 from ..mergegrid import build_grid_with
-from ..parallel import parallel_for, stage
+from ..parallel import parallel_for, stage, threads
 from ..scene.scene import L_AREA, L_E1, L_N, L_P, L_SPHERE, L_TYPE
 from .common import layer_index, mis
 from .mis import light_init, pixel_vc, w_light_trace_px
 from .mis_full import if_full, record_emit, record_hit, w_light_trace_full
-from .state import (MERGE_RECORD, camera_splats, full_mis, grow, light_vertices, merge_records, path_state, pixel_mis,
+from .state import (MERGE_RECORD, camera_splats, first_rows, full_mis, grow, light_vertices, merge_records, path_state, pixel_mis,
                     sort_by_path, store_vertices)
 from .vertex import arrive, scatter
 
@@ -167,11 +167,13 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
 
 
 @stage
-def splat(film, splats):
-    """Add the visible light-tracing contributions. Serial: many paths may land on one pixel."""
+def splat(lo, hi, film, splats):
+    """Add the visible light-tracing contributions that land on pixels lo .. hi - 1. Many paths may land
+    on one pixel, so each call owns a band of pixels and scans every splat: a pixel's contributions are
+    added in queue order, whatever the number of bands, so the sums do not depend on the threads."""
     for k in range(splats.pix.shape[0]):
         p = splats.pix[k]
-        if p < 0:
+        if p < lo or p >= hi:
             continue
         for c in range(3):
             film.sum[p, c] += splats.c[k, c]
@@ -196,7 +198,9 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
         ps = ps._replace(mis=full_mis(n, prm.max_len))
     parallel_for(emit, n, sc, prm, ps)
     storing = prm.en_conn > 0 or prm.en_merge > 0
-    stored = light_vertices(n if storing else 0, n, textured)
+    # a light path stores at most one vertex a bounce, about two in a closed box (resources.py): room for
+    # three saves the copies of growing (state.grow) in most scenes
+    stored = light_vertices(n * min(3, prm.max_len) if storing else 0, n, textured)
     count = 0
     active = np.arange(n, dtype=np.int64)
     while len(active):
@@ -211,10 +215,12 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
             parallel_for(store_vertices, len(rows), rows, count, ps, stored)
             count += len(rows)
         if prm.en_lt > 0:
-            splat(film, splats)
+            parallel_for(splat, prm.n_pixels, film, splats, chunks=threads())  # one band per thread: one scan each
         parallel_for(scatter, m, sc, prm, accel.query(m), active, ps, True)
         active = active[ps.alive[active]]
-    lv = sort_by_path(stored, count)
+    # connections read a light path's vertices at start[p] .. start[p + 1] - 1; merging reads only the merge
+    # grid's records (whose bucket order is its own), so without connections the sort is skipped
+    lv = sort_by_path(stored, count) if prm.en_conn > 0 else first_rows(stored, count)
     return lv._replace(pdfs=ps.mis.own) if prm.mis_mode > 0 else lv
 
 

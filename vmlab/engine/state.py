@@ -150,6 +150,13 @@ def _copy_shading(src, i, dst, j):
             dst.row[j, c] = src.row[i, c]
 
 
+def first_rows(stored, count):
+    """The first `count` vertices of `stored` as they were appended (views, not copies), `start` left
+    unfilled: for merging, which never asks for a path's vertices."""
+    return LightVertices(*[v if name in ("start", "pdfs") else v[:count]
+                           for name, v in zip(LightVertices._fields, stored)])
+
+
 def sort_by_path(stored, count):
     """The first `count` vertices of `stored`, sorted by path in linear time, with `start` filled."""
     lv = light_vertices(count, len(stored.start) - 1, stored.row.shape[1] > 0)
