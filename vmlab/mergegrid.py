@@ -34,6 +34,16 @@ def _bucket(ix, iy, iz, size):
 
 
 @nb.njit(cache=True)
+def _lower_corner(pos):
+    """The componentwise minimum of the points (numpy's min over axis 0 of an (N, 3) array is ten times slower)."""
+    lo = pos[0].copy()
+    for i in range(1, pos.shape[0]):
+        for c in range(3):
+            lo[c] = min(lo[c], pos[i, c])
+    return lo
+
+
+@nb.njit(cache=True)
 def _build(pos, lo, inv_cell, size):
     """Counting sort of the points by bucket: (start, index), index[q] the point in slot q."""
     n = pos.shape[0]
@@ -81,7 +91,7 @@ def build_grid_with(pos, radius, columns, fill, *args):
     fill(lo, hi, *args, slot, data) writes: point i to data[slot[i]]. The caller writes
     the rows straight into bucket order, in one pass and without a copy in point order."""
     n = len(pos)
-    lo = pos.min(axis=0) if n else np.zeros(3)
+    lo = _lower_corner(pos) if n else np.zeros(3)
     inv_cell = 1.0 / (2.0 * radius)
     start, index, slot = _build(pos, lo, inv_cell, max(n, 1))
     data = np.empty((n, columns))
