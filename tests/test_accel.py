@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from vmlab.accel import Accel
-from vmlab.parallel import GRAIN, parallel_for
+from vmlab.parallel import GRAIN, STAGES_ROWS, parallel_for, parallel_stages
 from vmlab.scene import load_scene
 
 
@@ -89,3 +89,42 @@ def test_parallel_for_covers_every_row_once_in_order():
     counts = parallel_for(mark, len(hits), hits)
     assert np.all(hits == 1) and sum(counts) == len(hits)
     assert parallel_for(mark, 0, hits) == [0]
+
+
+def test_parallel_for_with_given_chunks_makes_that_many():
+    hits = np.zeros(5, np.int64)
+
+    @numba.njit(nogil=True)
+    def mark(lo, hi, out):
+        for i in range(lo, hi):
+            out[i] += 1
+        return hi - lo
+
+    counts = parallel_for(mark, len(hits), hits, chunks=2)  # even below GRAIN: a band per thread
+    assert np.all(hits == 1) and counts == [2, 3] and sum(counts) == len(hits)
+
+
+def test_parallel_stages_run_each_stage_on_every_row_after_the_stages_before_it():
+    """No barrier between stages, but a row's stages run in order: stage 2 sees stage 1's value of its row."""
+    n = 3 * STAGES_ROWS + 7
+    queue = np.arange(n, dtype=np.int64)[::-1].copy()  # rows reached through a queue, as the engine does
+    first, second = np.zeros(n, np.int64), np.zeros(n, np.int64)
+
+    @numba.njit(nogil=True)
+    def stage_one(lo, hi, q, a):
+        for k in range(lo, hi):
+            a[q[k]] += 3 * q[k] + 1
+
+    @numba.njit(nogil=True)
+    def stage_two(lo, hi, q, a, b):
+        for k in range(lo, hi):
+            b[q[k]] += a[q[k]] + 1
+
+    for threads in (1, 2):
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        first[:], second[:] = 0, 0
+        seconds = parallel_stages(n, (stage_one, queue, first), (stage_two, queue, first, second))
+        assert np.array_equal(first, 3 * np.arange(n) + 1)
+        assert np.array_equal(second, first + 1)
+        assert set(seconds) == {"stage_one", "stage_two"} and min(seconds.values()) >= 0.0
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)

@@ -97,6 +97,14 @@ class Accel:
             parallel_for(_closest, n, self.query(n), rows, o, d, t, prim, u, v)
         self.seconds += time.perf_counter() - t0
 
+    def trace_stage(self, rows, ps):
+        """trace() as a stage for parallel.parallel_stages: (kernel, *args); count_seconds adds its time."""
+        return (_closest, self.query(len(rows)), rows, ps.o, ps.d, ps.t, ps.prim, ps.u, ps.v)
+
+    def count_seconds(self, kernel_seconds):
+        """Add the batched queries' share of a parallel_stages call ({kernel: seconds}) to self.seconds."""
+        self.seconds += kernel_seconds.get(_closest.__name__, 0.0)
+
     def trace(self, rows, ps):
         """The closest hits of the sub-paths `rows` of PathState ps (its o, d), into its t, prim, u, v."""
         self.intersect(ps.o, ps.d, rows, ps.t, ps.prim, ps.u, ps.v)

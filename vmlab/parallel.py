@@ -21,6 +21,7 @@ import numba
 
 GRAIN = 2048  # rows per chunk at least: a chunk's launch (~10 us) stays small beside its work
 CHUNKS_PER_THREAD = 4  # chunks are taken dynamically: a thread that finishes early takes the next
+STAGES_ROWS = 8192  # rows per chunk at most in parallel_stages: a chunk's path state stays in one core's cache
 
 def stage(kernel):
     """Compile a stage kernel: a serial `nogil` loop over rows [lo, hi) that allocates nothing.
@@ -60,6 +61,45 @@ def parallel_for(kernel, n, *args, chunks=None):
         return _run(kernel, n, args, chunks)
     finally:
         kernel_seconds[kernel.__name__] += time.perf_counter() - t0
+
+
+def parallel_stages(n, *stages):
+    """Run stages, each a tuple (kernel, *args), over rows [0, n): each chunk of rows runs stage 1, then
+    stage 2, ... on its own rows, and a thread goes on to the next chunk without waiting for the other
+    chunks (one barrier at the end, not one per stage). For stages whose row k reads only what earlier
+    stages wrote for row k (a bounce of the camera pass: closest hit, hit, merge, connect, scatter):
+    the same rows in the same order as stage-by-stage parallel_for calls, so the results are the same,
+    while a chunk's path state is read by one core, still in its cache, and a bounce pays one thread
+    wake-up instead of one per stage (about 50 us each here; docs/performance.md, "Fused bounces").
+    kernel_seconds gets each kernel's time summed over chunks, divided by the threads (its share of the
+    call's wall time); returns {kernel name: that time} for this call."""
+    nt = threads()
+    chunks = 1 if nt <= 1 or n < 2 * GRAIN else max(nt * CHUNKS_PER_THREAD, -(-n // STAGES_ROWS))
+    bounds = [n * c // chunks for c in range(chunks + 1)]
+    next_chunk = itertools.count()
+    spent = [[0.0] * len(stages) for _ in range(nt)]
+
+    def work(t):
+        mine = spent[t]
+        while True:
+            c = next(next_chunk)
+            if c >= chunks:
+                return
+            for j, (kernel, *args) in enumerate(stages):
+                t0 = time.perf_counter()
+                kernel(bounds[c], bounds[c + 1], *args)
+                mine[j] += time.perf_counter() - t0
+
+    helpers = [_executor(nt - 1).submit(work, t) for t in range(1, min(nt, chunks))]
+    work(0)
+    for h in helpers:
+        h.result()
+    out = {}
+    for j, (kernel, *_) in enumerate(stages):
+        out[kernel.__name__] = out.get(kernel.__name__, 0.0) + sum(s[j] for s in spent) / min(nt, chunks)
+    for name, seconds in out.items():
+        kernel_seconds[name] += seconds
+    return out
 
 
 def _run(kernel, n, args, chunks=None):

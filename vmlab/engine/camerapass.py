@@ -25,7 +25,7 @@ from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
 from .vertex import is_smooth, shading_correction
 from ..mergegrid import gather_within_radius
-from ..parallel import parallel_for, stage
+from ..parallel import parallel_for, parallel_stages, stage
 from .common import layer_index
 from .mis import camera_init, camera_vcm, pixel_vc, pixel_vm, w_connect_px, w_emission, w_merge_px, w_next_event_px
 from .mis_full import (if_full, record_hit, w_connect_full, w_emission_full, w_merge_full,
@@ -138,6 +138,7 @@ def camera_hit(lo, hi, sc, prm, queue, ps, film, pm):
     whether it goes on and whether it can merge and connect (ps.nonspec)."""
     for k in range(lo, hi):
         p = queue[k]  # a camera path is its pixel
+        ps.alive[p] = True
         if ps.prim[p] < 0:
             ps.alive[p] = ps.nonspec[p] = False
             if sc.background[0] >= 0:
@@ -397,16 +398,16 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
     active = np.arange(n, dtype=np.int64)
     while len(active):
         m = len(active)
-        accel.trace(active, ps)
-        ps.alive[active] = True
-        parallel_for(camera_hit, m, sc, prm, active, ps, film, pm)
+        # every stage of a bounce touches only its own path's row (and pixel): one fused pass of chunks
+        stages = [accel.trace_stage(active, ps), (camera_hit, sc, prm, active, ps, film, pm)]
         if prm.en_merge > 0 and sppm is not None:
             from .sppm import gather  # sppm.py builds on this module
 
-            parallel_for(gather, m, sc, prm, active, ps, sppm, grid)
+            stages.append((gather, sc, prm, active, ps, sppm, grid))
         elif prm.en_merge > 0:
-            parallel_for(camera_merge, m, sc, prm, active, ps, film, grid, pm)
+            stages.append((camera_merge, sc, prm, active, ps, film, grid, pm))
         if prm.en_nee > 0 or prm.en_conn > 0:
-            parallel_for(camera_connect, m, sc, prm, accel.query(m), active, ps, lv, film, pm)
-        parallel_for(scatter, m, sc, prm, accel.query(m), active, ps, False)
+            stages.append((camera_connect, sc, prm, accel.query(m), active, ps, lv, film, pm))
+        stages.append((scatter, sc, prm, accel.query(m), active, ps, False))
+        accel.count_seconds(parallel_stages(m, *stages))
         active = active[ps.alive[active]]

@@ -25,7 +25,7 @@ from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
 from .vertex import is_smooth, shading_correction
 from ..mergegrid import build_grid_with
-from ..parallel import parallel_for, stage, threads
+from ..parallel import parallel_for, parallel_stages, stage, threads
 from ..scene.scene import L_AREA, L_E1, L_N, L_P, L_SPHERE, L_TYPE
 from .common import layer_index, mis
 from .mis import light_init, pixel_vc, w_light_trace_px
@@ -83,6 +83,7 @@ def light_hit(lo, hi, sc, cam, prm, ax, queue, ps, splats, pm):
     for k in range(lo, hi):
         i = queue[k]
         splats.pix[k] = -1
+        ps.alive[i] = True
         if ps.prim[i] < 0:
             ps.alive[i] = ps.nonspec[i] = False
             continue
@@ -205,18 +206,21 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
     active = np.arange(n, dtype=np.int64)
     while len(active):
         m = len(active)
-        accel.trace(active, ps)
-        ps.alive[active] = True
         splats = camera_splats(m)
-        parallel_for(light_hit, m, sc, cam, prm, accel.query(m), active, ps, splats, pm)
-        rows = active[ps.nonspec[active]] if storing else active[:0]
-        if len(rows):
-            stored = grow(stored, count, count + len(rows))
-            parallel_for(store_vertices, len(rows), rows, count, ps, stored)
-            count += len(rows)
+        accel.count_seconds(parallel_stages(m, accel.trace_stage(active, ps),
+                                            (light_hit, sc, cam, prm, accel.query(m), active, ps, splats, pm)))
         if prm.en_lt > 0:
             parallel_for(splat, prm.n_pixels, film, splats, chunks=threads())  # one band per thread: one scan each
-        parallel_for(scatter, m, sc, prm, accel.query(m), active, ps, True)
+        stages = [(scatter, sc, prm, accel.query(m), active, ps, True)]
+        if storing:  # the vertices that can connect and merge, in queue order, from row `count` on
+            keep = ps.nonspec[active]
+            slots = np.cumsum(keep) + (count - 1)
+            new = int(slots[-1]) + 1 - count
+            if new:
+                stored = grow(stored, count, count + new)
+                stages.insert(0, (store_vertices, active, slots, ps, stored))  # before scatter moves the path on
+                count += new
+        parallel_stages(m, *stages)
         active = active[ps.alive[active]]
     # connections read a light path's vertices at start[p] .. start[p + 1] - 1; merging reads only the merge
     # grid's records (whose bucket order is its own), so without connections the sort is skipped

@@ -93,10 +93,13 @@ def grow(lv, count, need):
 
 
 @stage
-def store_vertices(lo, hi, rows, at, ps, out):
-    """Append the vertices just hit by the sub-paths `rows` of state ps to out, from row `at` on."""
+def store_vertices(lo, hi, queue, slots, ps, out):
+    """Store the vertex just hit by each sub-path queue[k] of state ps that can connect and merge
+    (ps.nonspec) in row slots[k] of out."""
     for k in range(lo, hi):
-        i, j = rows[k], at + k
+        i, j = queue[k], slots[k]
+        if not ps.nonspec[i]:
+            continue
         for c in range(3):
             out.pos[j, c] = ps.pos[i, c]
             out.n[j, c] = ps.n[i, c]
