@@ -207,20 +207,23 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
     while len(active):
         m = len(active)
         splats = camera_splats(m)
-        accel.count_seconds(parallel_stages(m, accel.trace_stage(active, ps),
-                                            (light_hit, sc, cam, prm, accel.query(m), active, ps, splats, pm)))
+        stages = [accel.trace_stage(active, ps), (light_hit, sc, cam, prm, accel.query(m), active, ps, splats, pm)]
+        moving = (scatter, sc, prm, accel.query(m), active, ps, True)
+        if not storing:  # light tracing alone: nothing between the hit and the next ray
+            stages.append(moving)
+        accel.count_seconds(parallel_stages(m, *stages))
         if prm.en_lt > 0:
             parallel_for(splat, prm.n_pixels, film, splats, chunks=threads())  # one band per thread: one scan each
-        stages = [(scatter, sc, prm, accel.query(m), active, ps, True)]
         if storing:  # the vertices that can connect and merge, in queue order, from row `count` on
             keep = ps.nonspec[active]
             slots = np.cumsum(keep) + (count - 1)
             new = int(slots[-1]) + 1 - count
+            stages = [moving]
             if new:
                 stored = grow(stored, count, count + new)
                 stages.insert(0, (store_vertices, active, slots, ps, stored))  # before scatter moves the path on
                 count += new
-        parallel_stages(m, *stages)
+            parallel_stages(m, *stages)
         active = active[ps.alive[active]]
     # connections read a light path's vertices at start[p] .. start[p + 1] - 1; merging reads only the merge
     # grid's records (whose bucket order is its own), so without connections the sort is skipped
