@@ -46,7 +46,7 @@ from vmlab.engine.camerapass import camera_hit, connect, lobes_at, merge_at, nex
 from vmlab.engine.common import layer_index, layer_names
 from vmlab.engine.lightpass import build_merge_grid, light_hit, light_trace, start_light_path
 from vmlab.engine.params import TECHNIQUES, make_params
-from vmlab.engine.state import FilmArrays, LightVertices, camera_splats, path_state, pixel_mis
+from vmlab.engine.state import FilmArrays, LightVertices, camera_splats, path_state
 from vmlab.engine.vertex import continue_path
 from vmlab.kernels import bsdf, lights
 from vmlab.kernels.camera import C_F, C_FWD, C_POS, camera_array, primary_ray, world_to_raster
@@ -565,16 +565,18 @@ def engine_states(ei, prm, pm=None):
     and the stored-vertex fields (normal, direction back) of the light sub-path after light_hit at
     x_i; C[i] = (dVCM, dVC, dVM, path length) of the camera sub-path after camera_hit at x_i; and
     the weight camera_hit gives s = 0 where the camera sub-path reaches the light (None where it
-    cannot, 0.0 where it reaches it with the technique off). pm: the per-pixel constants (state.PixelMis,
-    default uniform); L[i] and C[i] end with the affine coefficients (vc_b, vm_d) of mis.pixel_vc."""
+    cannot, 0.0 where it reaches it with the technique off). pm: the per-pixel constants (state.PixelMis;
+    None: uniform, the kernels' uniform variant); L[i] and C[i] end with the affine coefficients (vc_b, vm_d)
+    of mis.pixel_vc (None in the uniform variant, whose states do not carry them)."""
     p, k, sc, geo = ei.path, ei.path.k, ei.path.sc, ei.geo
     prm = prm._replace(layer_max=k)
-    pm = pixel_mis(prm, W * H) if pm is None else pm
+    pixel = pm is not None
+    affine = (lambda ps: (ps.vc_b[0], ps.vm_d[0])) if pixel else (lambda ps: (None, None))  # noqa: E731
     ax = geo.accel.query(1)
     queue = np.zeros(1, np.int64)
     L = {}
     if k >= 2:  # light sub-path: start_light_path, then light_hit / continue_path per vertex
-        ps = path_state(1)
+        ps = path_state(1, pixel=pixel)
         start_light_path(sc, prm, ps, 0, p.light, *ei.emit_u)
         for i in range(1, k):
             if i == 1 and not ei.finite:  # the ray starts on the bounding disc (lights.emit)
@@ -583,13 +585,13 @@ def engine_states(ei, prm, pm=None):
             else:
                 set_segment(ps, geo, p.pos[i - 1], p.pos[i], p.mat[i])
             light_hit(0, 1, sc, p.cam, prm, ax, queue, ps, camera_splats(1), pm)
-            L[i] = (ps.vcm[0], ps.vc[0], ps.vm[0], ps.n[0].copy(), -ps.d[0], ps.thr[0].copy(), ps.vc_b[0], ps.vm_d[0])
+            L[i] = (ps.vcm[0], ps.vc[0], ps.vm[0], ps.n[0].copy(), -ps.d[0], ps.thr[0].copy()) + affine(ps)
             if i <= k - 2:
                 m, n, wf = int(ps.mat[0]), ps.n[0].copy(), -ps.d[0]
                 continue_path(sc, prm, ax, ps, 0, True, *sample_toward(sc, m, n, wf, p.to_camera(i), True), 0.0)
     # camera sub-path: start_camera_path, then camera_hit / continue_path per vertex
     C = {}
-    ps = path_state(1)
+    ps = path_state(1, pixel=pixel)
     film = FilmArrays(np.zeros((1, 3)), np.zeros((len(layer_names(k)), 2, 1, 3)))
     d0 = unit(p.pos[k - 1] - p.pos[k]) if (k >= 2 or ei.finite) else -p.omega
     start_camera_path_px(p.cam, prm, ps, 0, *d0, pm)
@@ -597,7 +599,7 @@ def engine_states(ei, prm, pm=None):
     for i in range(k - 1, 0, -1):
         set_segment(ps, geo, p.pos[i + 1], p.pos[i], p.mat[i])
         camera_hit(0, 1, sc, prm, queue, ps, film, pm)
-        C[i] = (ps.vcm[0], ps.vc[0], ps.vm[0], int(ps.plen[0]), ps.vc_b[0], ps.vm_d[0])
+        C[i] = (ps.vcm[0], ps.vc[0], ps.vm[0], int(ps.plen[0])) + affine(ps)
         if not ps.alive[0]:  # PPM: the camera path ends at its first non-specular vertex
             reaches_light = False
             break
@@ -766,24 +768,26 @@ def _light_vertex(ei, i, L):
                          mat=np.array([p.mat[i]], np.int32), thr=thr[None].copy(), plen=np.array([i], np.int32),
                          vcm=np.array([vcm]), vc=np.array([vc]), vm=np.array([vm]), path=np.zeros(1, np.int64),
                          start=np.array([0, 1], np.int64), uv=np.zeros((1, 2)), ns=n[None].copy(),
-                         row=np.empty((0, 0)), vc_b=np.array([vc_b]), vm_d=np.array([vm_d]))  # flat, untextured
+                         row=np.empty((0, 0)), vc_b=None if vc_b is None else np.array([vc_b]),
+                         vm_d=None if vm_d is None else np.array([vm_d]))  # flat, untextured
 
 
 def _camera_vertex(ei, j, C):
     """A one-row PathState holding camera vertex x_j as camera_hit left it."""
     p = ei.path
-    ps = path_state(1)
+    ps = path_state(1, pixel=C[j][4] is not None)
     ps.pos[0], ps.n[0], ps.d[0], ps.mat[0] = p.pos[j], ei.c_n[j], -ei.c_wf[j], p.mat[j]
     ps.ns[0] = ps.n[0]  # flat shading
     ps.prim[0] = locate(ei.geo, p.pos[j], p.mat[j])[0]
-    ps.vcm[0], ps.vc[0], ps.vm[0], ps.plen[0], ps.vc_b[0], ps.vm_d[0] = C[j]
+    ps.vcm[0], ps.vc[0], ps.vm[0], ps.plen[0] = C[j][:4]
+    if C[j][4] is not None:
+        ps.vc_b[0], ps.vm_d[0] = C[j][4:]
     ps.thr[0] = 1.0
     return ps
 
 
 def kernel_connect(ei, prm, L, C, s, pm=None):
     ps = _camera_vertex(ei, s, C)
-    pm = pixel_mis(prm, W * H) if pm is None else pm
     r = connect(ei.path.sc, prm, ei.geo.accel.query(1), ps, 0, lobes_at(ei.path.sc, ps, 0), _light_vertex(ei, s - 1, L),
                 0, pm)
     return r[10]
@@ -792,12 +796,13 @@ def kernel_connect(ei, prm, L, C, s, pm=None):
 def kernel_light_trace(ei, prm, L, pm=None):
     p, k = ei.path, ei.path.k
     vcm, vc, _, n, wi, _, vc_b, _ = L[k - 1]
-    ps = path_state(1)
+    ps = path_state(1, pixel=vc_b is not None)
     ps.pos[0], ps.n[0], ps.d[0], ps.mat[0], ps.plen[0] = p.pos[k - 1], n, -wi, p.mat[k - 1], k - 1
     ps.ns[0] = n  # flat shading
     ps.prim[0] = locate(ei.geo, p.pos[k - 1], p.mat[k - 1])[0]
-    ps.vcm[0], ps.vc[0], ps.thr[0], ps.vc_b[0] = vcm, vc, 1.0, vc_b
-    pm = pixel_mis(prm, W * H) if pm is None else pm
+    ps.vcm[0], ps.vc[0], ps.thr[0] = vcm, vc, 1.0
+    if vc_b is not None:
+        ps.vc_b[0] = vc_b
     r = light_trace(p.sc, p.cam, prm, ei.geo.accel.query(1), ps, 0, pm)
     if r[13] < 0:
         return None  # off the film: the kernel does not connect
@@ -806,8 +811,8 @@ def kernel_light_trace(ei, prm, L, pm=None):
 
 def kernel_merge(ei, prm, L, C, j, pm=None):
     p = ei.path
-    pm = pixel_mis(prm, W * H) if pm is None else pm
-    grid = build_merge_grid(p.sc, _light_vertex(ei, j, L), max(prm.radius, float(np.sqrt(pm.radius2[0]))))
+    r = prm.radius if pm is None else max(prm.radius, float(np.sqrt(pm.radius2[0])))
+    grid = build_merge_grid(p.sc, _light_vertex(ei, j, L), r)
     film = FilmArrays(np.zeros((1, 3)), np.zeros((len(layer_names(prm.layer_max)), 2, 1, 3)))
     assert merge_at(p.sc, prm, _camera_vertex(ei, j, C), 0, film, grid, np.empty(4, np.int64), pm) == 1
     row = np.flatnonzero(film.layers[:, 1, 0, :].sum(1))
@@ -845,11 +850,10 @@ def kernel_next_event(path, prm, pixel):
     # next_event draws from camera path `pixel`'s stream: the vertex goes to that row of a state
     big = path_state(pixel + 1)
     for a, b in zip(big, ps):
-        if isinstance(a, np.ndarray) and len(b):  # per-path arrays (PathState.mis is empty with the recursive
-            # weights, the textured-row field without textures)
+        if isinstance(a, np.ndarray) and len(b):  # per-path arrays (PathState.mis and vc_b / vm_d are None in
+            # the uniform variant, the textured-row field is empty without textures)
             a[pixel] = b[0]
-    return new, next_event(sc, prm, ei.geo.accel.query(1), big, pixel, lobes_at(sc, big, pixel),
-                           pixel_mis(prm, max(W * H, pixel + 1)))[10]
+    return new, next_event(sc, prm, ei.geo.accel.query(1), big, pixel, lobes_at(sc, big, pixel), None)[10]
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,6 +8,9 @@ must carry the difference exactly. Checked on the random paths of tests/test_mis
 technique subset, through the kernels' own state updates and technique functions. With uniform
 constants the per-pixel functions give today's weights bit for bit.
 """
+import pathlib
+import tempfile
+
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
@@ -15,8 +18,12 @@ import oracle
 from test_mis import (H, REL_TOL, SUBSETS, SUM_TOL, TINY, W, EngineInputs, betas, engine_states, engine_weights,
                       kernel_connect, kernel_light_trace, kernel_merge, light_counts, params, paths, radii,
                       random_path)
-from vmlab.engine import mis
-from vmlab.engine.state import PixelMis, pixel_mis
+from test_mis_full_render import built
+from vmlab import load_scene
+from vmlab.accel import Accel
+from vmlab.engine import TECHNIQUES, bidirectional, layer_names, make_params, mis
+from vmlab.engine.state import FilmArrays, PixelMis, pixel_mis
+from vmlab.kernels.camera import camera_array
 
 factors = st.floats(-1.2, 1.2).map(lambda e: 10.0 ** e)  # variance.FACTOR_MAX = 16
 # r_p / r: SPPM's radii only shrink from the global r_1 (the base SppmRadii traces with is the largest
@@ -131,3 +138,23 @@ def test_pixel_constants_are_constants_per_pixel():
             assert np.isclose(vm_w[i], a * f, rtol=1e-12) and np.isclose(vc_w[i], b / f, rtol=1e-12)
             assert np.isclose(vm_norm[i], c, rtol=1e-12)
         assert not mis.pixel_constants(r * r, 10, beta, False)[0].any()
+
+
+def test_uniform_and_per_pixel_kernel_variants_render_the_same_films():
+    """A render with pm None compiles the kernels' uniform variant (no per-pixel arrays, no affine
+    coefficients in its states, 13-double merge records); with every pixel at the iteration's own
+    constants the per-pixel variant must give the same film, sums and technique layers, bit for bit
+    (vcm: every technique; a textured, smooth-shaded scene and a Cornell box with a point light)."""
+    with tempfile.TemporaryDirectory() as d:
+        scenes = [load_scene("cbox-spheres-point"), built("smooth-textured", pathlib.Path(d))]
+    for scene in scenes:
+        sc, w = scene.arrays, 12
+        n = w * w
+        prm = make_params(5, 2, 8, n, n, TECHNIQUES, False, 2.0, 0.05 * scene.bounds[3], 4)
+        films = []
+        for pm in (None, pixel_mis(prm, n)):
+            film = FilmArrays(np.zeros((n, 3)), np.zeros((len(layer_names(4)), 2, n, 3)))
+            bidirectional(Accel(sc), sc, camera_array(scene.camera, w, w), prm, film, pm)
+            films.append(film)
+        assert films[0].sum.any() and films[0].layers.any()
+        assert np.array_equal(films[0].sum, films[1].sum) and np.array_equal(films[0].layers, films[1].layers)

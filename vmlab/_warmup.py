@@ -34,20 +34,21 @@ def split(parts):
 def ensure(settings):
     """Before the first render of this process: on a cold cache, compile what the render needs
     in two processes."""
-    from .engine import compile_kernels, missing, parts_needed
+    from .engine import compile_kernels, missing, mis_variants, parts_needed
 
+    variants = mis_variants(settings)  # uniform and / or per-pixel merge factors (engine/mis.py)
     needed = parts_needed(settings.algorithm, settings.techniques)
-    if _done.issuperset(needed) or os.environ.get("VMLAB_NO_WARMUP"):
+    if _done.issuperset((p, v) for p in needed for v in variants) or os.environ.get("VMLAB_NO_WARMUP"):
         return
-    _done.update(needed)
-    helper_parts, mine = split(missing(needed))
+    _done.update((p, v) for p in needed for v in variants)
+    helper_parts, mine = split(missing(needed, variants))
     if not helper_parts or not mine:
         return  # nothing to overlap: the render compiles what is missing
     helper = subprocess.Popen([sys.executable, "-c", "from vmlab.engine import compile_kernels; "
-                               f"compile_kernels(parts={helper_parts!r})"], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL, env=dict(os.environ))
+                               f"compile_kernels(parts={helper_parts!r}, variants={variants!r})"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ))
     try:
-        compile_kernels(parts=mine)
+        compile_kernels(parts=mine, variants=variants)
     finally:
         try:
             helper.wait(timeout=300)

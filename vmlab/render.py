@@ -9,7 +9,8 @@ import numpy as np
 from . import _warmup, resources
 from ._version import __version__
 from .accel import Accel
-from .engine import ALGORITHMS, FilmArrays, integrator, layer_names, make_params, radius_at, sequential
+from .engine import (ALGORITHMS, FilmArrays, integrator, layer_names, make_params, mis_variants, radius_at,
+                     sequential)
 from .errors import VmlabError
 from .film import Film
 from .kernels.camera import camera_array
@@ -46,7 +47,8 @@ class Renderer:
         self.layer_names = layer_names(settings.technique_layers)
         light, stores, camera = resources.light_load(settings.algorithm, self.techniques, settings.n_light)
         resources.check_memory(self.width, self.height, light, len(self.layer_names), stores, camera,
-                               max_memory)  # before any allocation; max_memory is no render setting
+                               max_memory, pixel=True in mis_variants(settings),
+                               full=settings.mis_mode > 0)  # before any allocation; max_memory is no render setting
         self.cam = camera_array(self.scene.camera, self.width, self.height)
         self.accel = Accel(self.scene.arrays)
         self.film = Film(self.width, self.height, self.layer_names)

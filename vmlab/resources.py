@@ -6,14 +6,18 @@ follow each other, so the peak is at least the film plus the larger of the two:
 
     film             per pixel: sums 2 x 24 (the renderer's film and the iteration's), plus
                      2 x 2 x 24 per technique layer
-    light pass       per light path: its PathState row 184 (engine/state.py: 21 doubles, 3 int32,
+    light pass       per light path: its PathState row 224 (engine/state.py: 26 doubles, 3 int32,
                      4 bools), queue index 8, the light-tracing splats of its queue row 64
                      (6 doubles, 2 int64), and with connections or merging room for one stored
-                     vertex (LightVertices row 192: 22 doubles, 2 int32, 1 int64)
-    camera pass      per pixel: its PathState row 240 and queue index 8 (eye light the same);
-                     plus the stored light vertices (192 each) with their merge records
-                     (15 doubles), the grid's copy of them (15 doubles) and its bucket and index
+                     vertex (LightVertices row 176: 20 doubles, 2 int32, 1 int64)
+    camera pass      per pixel: its PathState row 224 and queue index 8 (eye light the same);
+                     plus the stored light vertices (176 each) with their merge records
+                     (13 doubles), the grid's copy of them (13 doubles) and its bucket and index
                      (2 int64)
+
+Renders with per-pixel merge factors (SPPM radii, variance-aware MIS) add the affine coefficients
+vc_b, vm_d (2 doubles) to every PathState row and stored vertex and R_VM_D to the merge record;
+the non-recursive MIS adds R_PATH (state.record_width), its density lists are not counted.
 
 Embree's ray rows are per thread and chunk, not per path, and are not counted.
 Paths store about two vertices each in a closed box, so a render refused here could never have
@@ -27,23 +31,30 @@ from .errors import VmlabError
 
 FILM_BYTES = 2 * 24         # per pixel
 LAYER_BYTES = 2 * 2 * 24    # per pixel and technique layer
-PATH_STATE_BYTES = 28 * 8 + 3 * 4 + 4 + 8  # (uv, ns, vc_b, vm_d included; textured rows are not)  # a PathState row and its queue index
+PATH_STATE_BYTES = 26 * 8 + 3 * 4 + 4 + 8  # a PathState row (uv, ns included; textured rows are not) and its queue index
 LIGHT_PATH_BYTES = PATH_STATE_BYTES + 6 * 8 + 2 * 8
-STORED_VERTEX_BYTES = 22 * 8 + 2 * 4 + 8
+STORED_VERTEX_BYTES = 20 * 8 + 2 * 4 + 8
 CAMERA_PATH_BYTES = PATH_STATE_BYTES
 EYE_RAY_BYTES = PATH_STATE_BYTES
-MERGE_VERTEX_BYTES = 15 * 8 + 15 * 8 + 2 * 8
+MERGE_RECORD_BYTES = 13 * 8  # state.record_width of an ordinary render
+MERGE_VERTEX_BYTES = 2 * MERGE_RECORD_BYTES + 2 * 8  # the records, the grid's copy, bucket and index
+AFFINE_BYTES = 2 * 8  # vc_b, vm_d per PathState row and stored vertex (per-pixel merge factors only)
 
 _UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
 
 
-def render_bytes(width, height, light_paths=0, layers=0, stores_vertices=True, camera=CAMERA_PATH_BYTES):
+def render_bytes(width, height, light_paths=0, layers=0, stores_vertices=True, camera=CAMERA_PATH_BYTES, pixel=False,
+                 full=False):
     """Lower bound on the bytes one iteration holds (see the module docstring); `camera` is the
-    camera pass's bytes per pixel (0: light tracing only)."""
+    camera pass's bytes per pixel (0: light tracing only); pixel: per-pixel merge factors; full:
+    the non-recursive MIS."""
     n_pix, n_light = int(width) * int(height), int(light_paths)
-    vertices = n_light * STORED_VERTEX_BYTES if stores_vertices else 0
-    light = n_light * LIGHT_PATH_BYTES + vertices
-    cam = n_pix * camera + (vertices + n_light * MERGE_VERTEX_BYTES if stores_vertices else 0) if camera else 0
+    affine = AFFINE_BYTES if pixel else 0
+    record = 2 * 8 if pixel else (8 if full else 0)  # R_PATH and R_VM_D, or R_PATH alone (state.record_width)
+    vertices = n_light * (STORED_VERTEX_BYTES + affine) if stores_vertices else 0
+    light = n_light * (LIGHT_PATH_BYTES + affine) + vertices
+    merge = n_light * (MERGE_VERTEX_BYTES + 2 * record)
+    cam = n_pix * (camera + affine) + (vertices + merge if stores_vertices else 0) if camera else 0
     return n_pix * (FILM_BYTES + LAYER_BYTES * int(layers)) + max(light, cam)
 
 
@@ -121,9 +132,10 @@ def light_load(algorithm, techniques, light_paths):
 
 
 def check_memory(width, height, light_paths, layers=0, stores_vertices=True, camera=CAMERA_PATH_BYTES,
-                 max_memory=None, what="a render", flag="--resolution"):
-    """Refuse, naming the flags to change, a render whose lower-bound memory exceeds the limit."""
-    need = render_bytes(width, height, light_paths, layers, stores_vertices, camera)
+                 max_memory=None, what="a render", flag="--resolution", pixel=False, full=False):
+    """Refuse, naming the flags to change, a render whose lower-bound memory exceeds the limit
+    (pixel, full: render_bytes)."""
+    need = render_bytes(width, height, light_paths, layers, stores_vertices, camera, pixel, full)
     limit, source = memory_limit(max_memory)
     if limit is not None and need > limit:
         paths = f" with {light_paths} light paths per iteration" if light_paths else ""

@@ -24,7 +24,8 @@ def bidirectional(accel, sc, cam, prm, film, pm=None):
     pm: per-pixel MIS constants and radii (state.PixelMis; None: uniform). The grid's cells fit
     the largest radius; each camera vertex filters by its pixel's."""
     needs_light = prm.en_lt > 0 or prm.en_conn > 0 or prm.en_merge > 0
-    lv = trace_light_paths(accel, sc, cam, prm, film, pm) if needs_light else light_vertices(0, prm.n_light)
+    lv = (trace_light_paths(accel, sc, cam, prm, film, pm) if needs_light else
+          light_vertices(0, prm.n_light, pixel=pm is not None))
     r = prm.radius if pm is None else max(prm.radius, float(np.sqrt(pm.radius2.max())))
     grid = build_merge_grid(sc, lv, r) if prm.en_merge > 0 else empty_grid(prm.radius, MERGE_RECORD)
     trace_camera_paths(accel, sc, cam, prm, film, lv, grid, pm=pm)
@@ -111,10 +112,19 @@ def _tiny():
     return sc, accel, cam, prm, film
 
 
-def compile_kernels(light=True, camera=True, parts=None):
-    """Compile (or load from numba's cache) the kernels of one pass or both, or of the named PARTS.
-    Kernel types do not depend on the scene or the resolution, so this compiles exactly what any
-    render needs (tests/test_warmup.py checks that a render afterwards compiles nothing)."""
+def compile_kernels(light=True, camera=True, parts=None, variants=(False,)):
+    """Compile (or load from numba's cache) the kernels of one pass or both, or of the named PARTS,
+    in each of the variants (mis_variants: False uniform, True with per-pixel merge factors). Kernel
+    types do not depend on the scene or the resolution, so this compiles exactly what a render
+    needs (tests/test_warmup.py checks that a render afterwards compiles nothing)."""
+    if parts is None:
+        parts = (("light",) if light else ()) + (CAMERA_PARTS if camera else ())
+    for pixel in variants:
+        _compile(parts, pixel)
+
+
+def _compile(parts, pixel):
+    """compile_kernels of one variant (pixel: with per-pixel merge factors)."""
     import numpy as np
 
     from ..accel import _closest
@@ -123,13 +133,12 @@ def compile_kernels(light=True, camera=True, parts=None):
     from .state import path_state, pixel_mis
     from .vertex import scatter
 
-    if parts is None:
-        parts = (("light",) if light else ()) + (CAMERA_PARTS if camera else ())
     sc, accel, cam, prm, film = _tiny()
+    pm = pixel_mis(prm, 16) if pixel else None
     if "light" in parts:
-        build_merge_grid(sc, trace_light_paths(accel, sc, cam, prm, film), prm.radius)
-    ps, rows, lv, ax = path_state(16), np.arange(16, dtype=np.int64), light_vertices(0, 16), accel.query(16)
-    grid, pm = empty_grid(prm.radius, MERGE_RECORD), pixel_mis(prm, 16)
+        build_merge_grid(sc, trace_light_paths(accel, sc, cam, prm, film, pm), prm.radius)
+    ps, rows, ax = path_state(16, pixel=pixel), np.arange(16, dtype=np.int64), accel.query(16)
+    lv, grid = light_vertices(0, 16, pixel=pixel), empty_grid(prm.radius, MERGE_RECORD)
     calls = {
         "camera_generate": [(camera_generate, cam, prm, ps, pm)],
         "trace": [(_closest, ax, rows, ps.o, ps.d, ps.t, ps.prim, ps.u, ps.v)],
@@ -145,8 +154,9 @@ def compile_kernels(light=True, camera=True, parts=None):
             kernel(0, 0, *args)  # an empty range: compiles for these types, runs nothing
 
 
-def missing(parts):
-    """The parts whose kernels are not in numba's on-disk cache yet (a cold start)."""
+def missing(parts, variants=(False,)):
+    """The parts whose kernels are not in numba's on-disk cache yet (a cold start) in one of the
+    variants (mis_variants)."""
     from ..accel import _closest
     from .camerapass import camera_connect, camera_generate, camera_hit, camera_merge
     from .lightpass import light_hit
@@ -155,14 +165,36 @@ def missing(parts):
 
     probe = dict(light=light_hit, camera_generate=camera_generate, trace=_closest, camera_hit=camera_hit,
                  camera_merge=camera_merge, gather=gather, camera_connect=camera_connect, scatter=scatter)
-    return tuple(p for p in parts if not _cached(probe[p]))
+    return tuple(p for p in parts if not all(_cached(probe[p], pixel) for pixel in variants))
 
 
-def _cached(kernel):
+def mis_variants(settings):
+    """The kernel variants a render uses: False uniform (every ordinary render), True with per-pixel
+    merge factors (state.PixelMis: SPPM radii; variance-aware MIS after its uniform pilot). Only
+    the renders that use it compile the per-pixel variant (mis.py)."""
+    if settings.radius_mode == "sppm":
+        return (True,)
+    return (False, True) if settings.mis == "variance" else (False,)
+
+
+def _cached(kernel, pixel=None):
+    """Is the kernel in numba's on-disk cache (pixel True / False: in that variant; None: in any)?"""
     try:  # numba's FunctionCache of the dispatcher: an index whose source stamp matches, or nothing
-        return bool(kernel._cache._cache_file._load_index())
+        index = kernel._cache._cache_file._load_index()
     except (AttributeError, OSError):
         return False
+    return any(pixel is None or _variant(key[0]) in (None, pixel) for key in index)
+
+
+def _variant(signature):
+    """True / False: a signature's sub-path state has / lacks the per-pixel coefficients (PathState.vc_b);
+    None: it has no sub-path state (the same kernel serves both variants)."""
+    from numba.core import types
+
+    for t in signature:
+        if isinstance(t, types.BaseNamedTuple) and "vc_b" in getattr(t, "fields", ()):
+            return not isinstance(t.types[t.fields.index("vc_b")], types.NoneType)
+    return None
 
 
 def compiled():
@@ -173,5 +205,5 @@ def compiled():
 
 
 __all__ = ["ALGORITHMS", "INTEGRATORS", "PARTS", "SCHEDULES", "TECHNIQUES", "FilmArrays", "compile_kernels", "compiled",
-           "missing", "parts_needed", "integrator", "layer_names", "make_params", "merges", "merging_only", "radius_at", "resolve_techniques",
+           "missing", "parts_needed", "mis_variants", "integrator", "layer_names", "make_params", "merges", "merging_only", "radius_at", "resolve_techniques",
            "sequential"]

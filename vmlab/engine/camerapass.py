@@ -26,11 +26,12 @@ from ..kernels.texture import material_of
 from .vertex import is_smooth, shading_correction
 from ..mergegrid import gather_within_radius
 from ..parallel import parallel_for, stage
-from .common import layer_index
-from .mis import camera_init, camera_vcm, pixel_vc, pixel_vm, w_connect_px, w_emission, w_merge_px, w_next_event_px
+from .common import if_present, layer_index
+from .mis import (camera_init, camera_vcm, pixel_vm, vc_of, vc_w_of, vm_of, vm_w_of, w_connect_px, w_emission,
+                  w_merge_px, w_next_event_px)
 from .mis_full import (if_full, record_hit, w_connect_full, w_emission_full, w_merge_full,
                        w_next_event_full)
-from .state import R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI, full_mis, path_state, pixel_mis
+from .state import R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI, full_mis, path_state
 from .vertex import arrive, scatter
 
 INF = 1e30
@@ -68,8 +69,13 @@ def start_camera_path(cam, prm, ps, p, dx, dy, dz):
 @nb.njit(cache=True, inline="always")
 def start_camera_path_px(cam, prm, ps, p, dx, dy, dz, pm):
     """start_camera_path with pixel p's factor on light tracing in dVCM (its t = 1 term) and the
-    affine coefficients of dVC and dVM at zero (mis.pixel_vc)."""
+    affine coefficients of dVC and dVM at zero (mis.pixel_vc); nothing more in uniform renders (pm None)."""
     start_camera_path(cam, prm, ps, p, dx, dy, dz)
+    if_present(pm, _start_pixel, (ps, p, pm), None)
+
+
+@nb.njit(cache=True, inline="always")
+def _start_pixel(ps, p, pm):
     ps.vcm[p] *= pm.lt[p]
     ps.vc_b[p], ps.vm_d[p] = 0.0, 0.0
 
@@ -125,7 +131,7 @@ def emission_full(sc, prm, ps, p, l):
 
 @nb.njit(cache=True, inline="always")
 def _add_emission(sc, prm, ps, p, l, film, pm):
-    vc = pixel_vc(ps.vc[p], ps.vc_b[p], pm.vm_w[p], prm)
+    vc = vc_of(ps, p, vm_w_of(pm, p, prm), prm)
     e = emission(sc, prm, l, ps.plen[p], ps.vcm[p], vc, ps.spec[p], ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], ps.d[p, 0],
                  ps.d[p, 1], ps.d[p, 2], ps.t[p])
     er, eg, eb, w = if_full(ps, emission_full, (sc, prm, ps, p, l), e)
@@ -187,13 +193,13 @@ def camera_merge(lo, hi, sc, prm, queue, ps, film, grid, pm):
 def merge_at(sc, prm, ps, p, film, grid, found, pm):
     """Vertex merging of camera vertex p with every light vertex within r_p, its pixel's radius
     (mergegrid.gather_within_radius; the grid's r is the largest): tech. rep. (38)-(39) with the
-    pixel's constants pm (state.PixelMis), normalised by 1 / (pi r_p^2 N). At the pixel's first
+    pixel's constants pm (state.PixelMis; None: the iteration's), normalised by 1 / (pi r_p^2 N). At the pixel's first
     merging vertex the count within r_p goes to pm.found (SPPM radii's photon statistics). The
     grid's rows are the light vertices' merge records (state.R_*). Returns the number of rows
     within r_p; if that is more than found.shape[0], nothing was added: call again with a buffer
     at least that large."""
     px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
-    n = gather_within_radius(grid, px, py, pz, pm.radius2[p], found)
+    n = gather_within_radius(grid, px, py, pz, if_present(pm, _radius2_at, (pm, p), prm.radius * prm.radius), found)
     if n == 0 or n > found.shape[0]:
         return n
     first = ps.spec[p]  # every earlier vertex was specular: this is the pixel's visible point
@@ -204,8 +210,9 @@ def merge_at(sc, prm, ps, p, film, grid, found, pm):
     tr, tg, tb = ps.thr[p, 0], ps.thr[p, 1], ps.thr[p, 2]
     smooth = is_smooth(ps.n, ps.ns, p)
     pd, pp, cont_cam = lobes_at(sc, ps, p)
-    vcm_m, vm = camera_vcm(ps.vcm[p], plen, prm), pixel_vm(ps.vm[p], ps.vm_d[p], pm.vc_w[p], prm)
-    vc_w_p, vm_norm_p = pm.vc_w[p], pm.vm_norm[p]
+    vc_w_p = vc_w_of(pm, p, prm)
+    vm_norm_p = if_present(pm, _vm_norm_at, (pm, p), prm.vm_norm)
+    vcm_m, vm = camera_vcm(ps.vcm[p], plen, prm), vm_of(ps, p, vc_w_p, prm)
     counted = 0
     data = grid.data
     for j in range(n):
@@ -227,14 +234,42 @@ def merge_at(sc, prm, ps, p, film, grid, found, pm):
         pdf_f *= cont_cam
         # the reverse pdf continues the light path, so its roulette is the light vertex's
         pdf_r *= rec[R_CONT]
-        w = w_merge_px(rec[R_VCM], pixel_vm(rec[R_VM], rec[R_VM_D], vc_w_p, prm), pdf_f, vcm_m, vm, pdf_r, vc_w_p, prm)
-        w = if_full(ps, w_merge_full, (ps, p, int(rec[R_PATH]), int(rec[R_PLEN]), pdf_f, pdf_r, prm), w)
+        w = w_merge_px(rec[R_VCM], if_present(pm, _record_vm, (rec, vc_w_p, prm), rec[R_VM]), pdf_f, vcm_m, vm, pdf_r,
+                       vc_w_p, prm)
+        w = if_full(ps, _w_merge_record, (ps, p, rec, pdf_f, pdf_r, prm), w)
         s = w * vm_norm_p
         add(film, prm, p, k, k + plen, w, s * tr * fr * rec[R_THR], s * tg * fg * rec[R_THR + 1],
             s * tb * fb * rec[R_THR + 2])
     if first:
-        pm.found[p] += counted
+        if_present(pm, _count_found, (pm, p, counted), None)
     return n
+
+
+@nb.njit(cache=True, inline="always")
+def _radius2_at(pm, p):
+    return pm.radius2[p]
+
+
+@nb.njit(cache=True, inline="always")
+def _vm_norm_at(pm, p):
+    return pm.vm_norm[p]
+
+
+@nb.njit(cache=True, inline="always")
+def _record_vm(rec, vc_w_p, prm):
+    """dVM of a merge record for a pixel whose vc_w is vc_w_p (records have R_VM_D with per-pixel factors)."""
+    return pixel_vm(rec[R_VM], rec[R_VM_D], vc_w_p, prm)
+
+
+@nb.njit(cache=True, inline="always")
+def _w_merge_record(ps, p, rec, pdf_f, pdf_r, prm):
+    """mis_full.w_merge_full of a merge record (records have R_PATH with the non-recursive MIS only)."""
+    return w_merge_full(ps, p, int(rec[R_PATH]), int(rec[R_PLEN]), pdf_f, pdf_r, prm)
+
+
+@nb.njit(cache=True, inline="always")
+def _count_found(pm, p, counted):
+    pm.found[p] += counted
 
 
 @stage
@@ -294,8 +329,8 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
             return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
     pdf_r *= cont
-    vm_w_p = pm.vm_w[p]
-    w = w_next_event_px(camera_vcm(ps.vcm[p], plen, prm), pixel_vc(ps.vc[p], ps.vc_b[p], vm_w_p, prm), pdf_f, pdf_r,
+    vm_w_p = vm_w_of(pm, p, prm)
+    w = w_next_event_px(camera_vcm(ps.vcm[p], plen, prm), vc_of(ps, p, vm_w_p, prm), pdf_f, pdf_r,
                         pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, vm_w_p, prm)
     w = if_full(ps, w_next_event_full, (ps, p, pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, dist,
                                         dist < INF, prm), w)
@@ -361,10 +396,9 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
         geom *= corr
     cpdf_a = cpdf_f * cos_l_g / dist2
     lpdf_a = lpdf_f * cos_cam_g / dist2
-    vm_w_p = pm.vm_w[p]
-    w = w_connect_px(lv.vcm[q], pixel_vc(lv.vc[q], lv.vc_b[q], vm_w_p, prm), lpdf_r, cpdf_a,
-                     camera_vcm(ps.vcm[p], ps.plen[p], prm), pixel_vc(ps.vc[p], ps.vc_b[p], vm_w_p, prm), cpdf_r,
-                     lpdf_a, vm_w_p, prm)
+    vm_w_p = vm_w_of(pm, p, prm)
+    w = w_connect_px(lv.vcm[q], vc_of(lv, q, vm_w_p, prm), lpdf_r, cpdf_a, camera_vcm(ps.vcm[p], ps.plen[p], prm),
+                     vc_of(ps, p, vm_w_p, prm), cpdf_r, lpdf_a, vm_w_p, prm)
     w = if_full(ps, w_connect_full, (ps, p, lv.path[q], lv.plen[q], lpdf_a, cpdf_a, lpdf_r, cpdf_r, prm), w)
     g = w * geom
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, dx, dy, dz)
@@ -389,8 +423,7 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
     sppm: an SppmState (engine/sppm.py) whose visible points gather instead of merging.
     pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own)."""
     n = prm.n_pixels
-    pm = pixel_mis(prm, n) if pm is None else pm
-    ps = path_state(n, sc.mat_tex.shape[0] > 0)
+    ps = path_state(n, sc.mat_tex.shape[0] > 0, pm is not None)
     if prm.mis_mode > 0:  # the non-recursive MIS keeps every vertex's densities (mis_full.py)
         ps = ps._replace(mis=full_mis(n, prm.max_len, lv.pdfs))
     parallel_for(camera_generate, n, cam, prm, ps, pm)

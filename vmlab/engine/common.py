@@ -2,6 +2,22 @@
 import math
 
 import numba as nb
+from numba.core import types
+from numba.extending import overload
+
+
+def if_present(x, fn, args, otherwise):
+    """fn(*args) where x is there, `otherwise` where x is None: decided by x's type when a kernel is
+    compiled, so a kernel compiled for None never compiles fn (uniform renders skip the per-pixel
+    MIS code this way: mis.py; mis_full.if_full does the same for the non-recursive MIS)."""
+    return otherwise if x is None else fn(*args)
+
+
+@overload(if_present)
+def _if_present(x, fn, args, otherwise):
+    if isinstance(x, types.NoneType):
+        return lambda x, fn, args, otherwise: otherwise
+    return lambda x, fn, args, otherwise: fn(*args)
 
 
 @nb.njit(cache=True, inline="always")

@@ -27,10 +27,10 @@ from .vertex import is_smooth, shading_correction
 from ..mergegrid import build_grid_with
 from ..parallel import parallel_for, stage
 from ..scene.scene import L_AREA, L_E1, L_N, L_P, L_SPHERE, L_TYPE
-from .common import layer_index, mis
-from .mis import light_init, pixel_vc, w_light_trace_px
+from .common import if_present, layer_index, mis
+from .mis import light_init, lt_of, vc_of, vm_w_of, w_light_trace_px
 from .mis_full import if_full, record_emit, record_hit, w_light_trace_full
-from .state import (MERGE_RECORD, camera_splats, full_mis, grow, light_vertices, merge_records, path_state, pixel_mis,
+from .state import (camera_splats, full_mis, grow, light_vertices, merge_records, path_state, record_width,
                     sort_by_path, store_vertices)
 from .vertex import arrive, scatter
 
@@ -72,6 +72,11 @@ def start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4):
     ps.finite[i] = lights.is_finite_light(sc.lights, l)
     ps.vcm[i], ps.vc[i], ps.vm[i] = light_init(pdf_e, pdf_d, cos_l, lights.is_delta_light(sc.lights, l),
                                                ps.finite[i], prm)
+    if_present(ps.vc_b, _start_affine, (ps, i), None)
+
+
+@nb.njit(cache=True, inline="always")
+def _start_affine(ps, i):
     ps.vc_b[i], ps.vm_d[i] = 0.0, ps.vc[i]  # dVM = dVC vc_w: D = dVC, and no vm_w in dVC yet
 
 
@@ -120,7 +125,7 @@ def sphere_first_hit(sc, prm, ps, i):
 @nb.njit(cache=True, inline="always")
 def light_trace(sc, cam, prm, ax, ps, i, pm):
     """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): weight against every
-    technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis). Returns the
+    technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis, None: uniform). Returns the
     shadow ray (origin, direction, length), the weighted and unweighted contribution, the pixel
     (-1: none) and the layer row (-1: none)."""
     px, py, pz = ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2]
@@ -153,8 +158,8 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     r_img = cam[C_F] / cos_cam
     image_to_surface = r_img * r_img / cos_cam * cos_to_cam_g / dist2
     pix = pixel_at(cam, x, y)
-    w = w_light_trace_px(ps.vcm[i], pixel_vc(ps.vc[i], ps.vc_b[i], pm.vm_w[pix], prm), pdf_r, image_to_surface,
-                         pm.vm_w[pix], pm.lt[pix], prm)
+    vm_w_p = vm_w_of(pm, pix, prm)
+    w = w_light_trace_px(ps.vcm[i], vc_of(ps, i, vm_w_p, prm), pdf_r, image_to_surface, vm_w_p, lt_of(pm, pix), prm)
     w = if_full(ps, w_light_trace_full, (ps, i, pdf_r, image_to_surface, dist, prm), w)
     s = image_to_surface / prm.n_light
     if corr != 1.0 or cos_to_cam_g != cos_to_cam:
@@ -189,14 +194,13 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
     State stays at the path's row; stored vertices are appended bounce by bounce (storage grows
     with the vertices made, not with paths times maximum length) and finally sorted by path."""
     n = prm.n_light
-    pm = pixel_mis(prm, prm.n_pixels) if pm is None else pm
-    textured = sc.mat_tex.shape[0] > 0
-    ps = path_state(n, textured)
+    textured, pixel = sc.mat_tex.shape[0] > 0, pm is not None
+    ps = path_state(n, textured, pixel)
     if prm.mis_mode > 0:  # the non-recursive MIS keeps every vertex's densities (mis_full.py)
         ps = ps._replace(mis=full_mis(n, prm.max_len))
     parallel_for(emit, n, sc, prm, ps)
     storing = prm.en_conn > 0 or prm.en_merge > 0
-    stored = light_vertices(n if storing else 0, n, textured)
+    stored = light_vertices(n if storing else 0, n, textured, pixel)
     count = 0
     active = np.arange(n, dtype=np.int64)
     while len(active):
@@ -220,4 +224,4 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
 
 def build_merge_grid(sc, lv, radius):
     """The merge grid of radius r over light vertices lv: its rows are their merge records (state.R_*)."""
-    return build_grid_with(lv.pos, radius, MERGE_RECORD, merge_records, sc, lv)
+    return build_grid_with(lv.pos, radius, record_width(lv), merge_records, sc, lv)

@@ -19,7 +19,7 @@ import math
 
 import numba as nb
 
-from .common import mis
+from .common import if_present, mis
 
 
 def constants(radius, n_light, beta, merging):
@@ -138,6 +138,55 @@ def w_merge(light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, cam
 # global (vm_w, vc_w); a technique evaluated for pixel p reads dVC + B (vm_w[p] - vm_w) and
 # dVM + D (vc_w[p] - vc_w), which are exactly the quantities the recursion would have built with
 # pixel p's values (and bit for bit today's when they are equal: the correction is 0.0).
+# Uniform renders (every ordinary one) pay for none of it: they pass pm None and build their
+# sub-path states without the coefficients (PathState.vc_b None), and common.if_present selects
+# by those types, when a kernel is compiled, the code that reads the iteration's Params instead
+# (the same values: pixel p's constants are the iteration's, and the correction is 0.0).
+
+@nb.njit(cache=True, inline="always")
+def _vm_w_at(pm, p):
+    return pm.vm_w[p]
+
+
+@nb.njit(cache=True, inline="always")
+def _vc_w_at(pm, p):
+    return pm.vc_w[p]
+
+
+@nb.njit(cache=True, inline="always")
+def _vc_at(st, i, vm_w_p, prm):
+    return pixel_vc(st.vc[i], st.vc_b[i], vm_w_p, prm)
+
+
+@nb.njit(cache=True, inline="always")
+def _vm_at(st, i, vc_w_p, prm):
+    return pixel_vm(st.vm[i], st.vm_d[i], vc_w_p, prm)
+
+
+@nb.njit(cache=True, inline="always")
+def vm_w_of(pm, p, prm):
+    """Pixel p's vm_w (pm: state.PixelMis, or None: the iteration's)."""
+    return if_present(pm, _vm_w_at, (pm, p), prm.vm_w)
+
+
+@nb.njit(cache=True, inline="always")
+def vc_w_of(pm, p, prm):
+    """Pixel p's vc_w (pm: state.PixelMis, or None: the iteration's)."""
+    return if_present(pm, _vc_w_at, (pm, p), prm.vc_w)
+
+
+@nb.njit(cache=True, inline="always")
+def vc_of(st, i, vm_w_p, prm):
+    """dVC of row i of sub-path state st (a PathState or LightVertices) for a pixel whose vm_w is
+    vm_w_p: pixel_vc where st carries the coefficients, st.vc[i] where it does not (uniform)."""
+    return if_present(st.vc_b, _vc_at, (st, i, vm_w_p, prm), st.vc[i])
+
+
+@nb.njit(cache=True, inline="always")
+def vm_of(st, i, vc_w_p, prm):
+    """dVM of row i of st for a pixel whose vc_w is vc_w_p (as vc_of)."""
+    return if_present(st.vm_d, _vm_at, (st, i, vc_w_p, prm), st.vm[i])
+
 
 @nb.njit(cache=True, inline="always")
 def pixel_vc(vc, vc_b, vm_w_p, prm):
@@ -149,6 +198,17 @@ def pixel_vc(vc, vc_b, vm_w_p, prm):
 def pixel_vm(vm, vm_d, vc_w_p, prm):
     """dVM of a sub-path as pixel p's vc_w would have made it."""
     return vm + vm_d * (vc_w_p - prm.vc_w)
+
+
+@nb.njit(cache=True, inline="always")
+def lt_of(pm, p):
+    """Pixel p's factor on light tracing (1 without per-pixel factors)."""
+    return if_present(pm, _lt_at, (pm, p), 1.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _lt_at(pm, p):
+    return pm.lt[p]
 
 
 @nb.njit(cache=True, inline="always")

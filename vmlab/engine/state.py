@@ -19,6 +19,7 @@ from ..kernels import bsdf
 from ..parallel import parallel_for, stage
 from ..kernels.texture import material_of
 from ..scene.scene import MATERIAL_WIDTH
+from .common import if_present
 from .mis_full import mis_scratch
 
 PathState = namedtuple("PathState", [
@@ -36,25 +37,27 @@ PathState = namedtuple("PathState", [
     "ns",                # (n, 3) the vertex hit: unit shading normal, on the side of n
     "row",               # (n, MATERIAL_WIDTH) the vertex's material row if textured (kernels/texture.py
                          # resolve); (0, 0) in scenes without textures
-    "vc_b", "vm_d",      # (n,) dVC's coefficient of vm_w and dVM's of vc_w (mis.pixel_vc, per-pixel merge factors)
+    "vc_b", "vm_d",      # (n,) dVC's coefficient of vm_w and dVM's of vc_w (mis.pixel_vc, per-pixel merge factors);
+                         # None in uniform renders (kernels then compile without them: mis.vc_of)
     "mis",               # FullMis (below): the non-recursive MIS's densities; empty with the recursive weights
-], defaults=(None,))
+], defaults=(None, None, None))
 
 
 def _rows(n, textured):
     return np.empty((n, MATERIAL_WIDTH)) if textured else np.empty((0, 0))
 
 
-def path_state(n, textured=False):
+def path_state(n, textured=False, pixel=False):
     """State for n sub-paths (plen 1, spec True; the rest is written before it is read); textured:
-    the scene has textured materials (room for each vertex's resolved material row)."""
+    the scene has textured materials (room for each vertex's resolved material row); pixel: the
+    render has per-pixel merge factors (room for the affine coefficients vc_b, vm_d)."""
     f3, f1 = (lambda: np.empty((n, 3))), (lambda: np.empty(n))
     flags = (lambda: np.zeros(n, np.bool_))
     return PathState(o=f3(), d=f3(), thr=f3(), vcm=f1(), vc=f1(), vm=f1(), plen=np.ones(n, np.int32),
                      alive=flags(), spec=np.ones(n, np.bool_), finite=flags(), t=f1(),
                      prim=np.empty(n, np.int32), u=f1(), v=f1(), pos=f3(), n=f3(), mat=np.zeros(n, np.int32),
                      nonspec=flags(), uv=np.empty((n, 2)), ns=f3(), row=_rows(n, textured),
-                     vc_b=f1(), vm_d=f1())
+                     vc_b=f1() if pixel else None, vm_d=f1() if pixel else None)
 
 
 LightVertices = namedtuple("LightVertices", [
@@ -66,28 +69,29 @@ LightVertices = namedtuple("LightVertices", [
     "start",              # (n_light + 1,) int64 rows of path p: start[p] .. start[p + 1] - 1 (after sorting)
     "uv", "ns",           # (m, 2), (m, 3) texture coordinates, unit shading normal (PathState's)
     "row",                # (m, MATERIAL_WIDTH) resolved material row if textured; (0, 0) without textures
-    "vc_b", "vm_d",       # (m,) the affine coefficients of dVC and dVM (PathState, mis.pixel_vc)
+    "vc_b", "vm_d",       # (m,) the affine coefficients of dVC and dVM (PathState, mis.pixel_vc); None if uniform
     "pdfs",               # SubPathPdfs of the light paths (per path, not per vertex: grow and sort leave it alone);
                           # empty with the recursive weights
-], defaults=(None,))
+], defaults=(None, None, None))
 
 
-def light_vertices(m, n_light, textured=False):
-    """Room for m light vertices of n_light paths (start all zero)."""
+def light_vertices(m, n_light, textured=False, pixel=False):
+    """Room for m light vertices of n_light paths (start all zero); pixel: with vc_b, vm_d (path_state)."""
     return LightVertices(pos=np.empty((m, 3)), n=np.empty((m, 3)), wi=np.empty((m, 3)), mat=np.empty(m, np.int32),
                          plen=np.empty(m, np.int32), thr=np.empty((m, 3)), vcm=np.empty(m), vc=np.empty(m),
                          vm=np.empty(m), path=np.empty(m, np.int64), start=np.zeros(n_light + 1, np.int64),
                          uv=np.empty((m, 2)), ns=np.empty((m, 3)), row=_rows(m, textured),
-                         vc_b=np.empty(m), vm_d=np.empty(m))
+                         vc_b=np.empty(m) if pixel else None, vm_d=np.empty(m) if pixel else None)
 
 
 def grow(lv, count, need):
     """lv with room for `need` vertices (capacity doubles; the first `count` rows are kept)."""
     if need <= len(lv.path):
         return lv
-    bigger = light_vertices(max(need, 2 * len(lv.path)), len(lv.start) - 1, lv.row.shape[1] > 0)
+    bigger = light_vertices(max(need, 2 * len(lv.path)), len(lv.start) - 1, lv.row.shape[1] > 0,
+                            lv.vc_b is not None)
     for name in LightVertices._fields:
-        if name not in ("start", "pdfs"):  # the per-path fields
+        if name not in ("start", "pdfs") and getattr(lv, name) is not None:  # the per-vertex fields
             getattr(bigger, name)[:count] = getattr(lv, name)[:count]
     return bigger
 
@@ -104,7 +108,7 @@ def store_vertices(lo, hi, rows, at, ps, out):
             out.thr[j, c] = ps.thr[i, c]
         out.mat[j], out.plen[j], out.vcm[j], out.vc[j], out.vm[j] = ps.mat[i], ps.plen[i], ps.vcm[i], ps.vc[i], ps.vm[i]
         out.path[j] = i
-        out.vc_b[j], out.vm_d[j] = ps.vc_b[i], ps.vm_d[i]
+        if_present(out.vc_b, _copy_affine, (ps, i, out, j), None)
         _copy_shading(ps, i, out, j)
 
 
@@ -135,8 +139,14 @@ def _gather_vertices(lo, hi, order, src, dst):
             dst.thr[j, c] = src.thr[q, c]
         dst.mat[j], dst.plen[j], dst.path[j] = src.mat[q], src.plen[q], src.path[q]
         dst.vcm[j], dst.vc[j], dst.vm[j] = src.vcm[q], src.vc[q], src.vm[q]
-        dst.vc_b[j], dst.vm_d[j] = src.vc_b[q], src.vm_d[q]
+        if_present(dst.vc_b, _copy_affine, (src, q, dst, j), None)
         _copy_shading(src, q, dst, j)
+
+
+@nb.njit(cache=True, inline="always")
+def _copy_affine(src, i, dst, j):
+    """The affine coefficients of vertex i of src into row j of dst (per-pixel merge factors only)."""
+    dst.vc_b[j], dst.vm_d[j] = src.vc_b[i], src.vm_d[i]
 
 
 @nb.njit(cache=True, inline="always")
@@ -152,7 +162,7 @@ def _copy_shading(src, i, dst, j):
 
 def sort_by_path(stored, count):
     """The first `count` vertices of `stored`, sorted by path in linear time, with `start` filled."""
-    lv = light_vertices(count, len(stored.start) - 1, stored.row.shape[1] > 0)
+    lv = light_vertices(count, len(stored.start) - 1, stored.row.shape[1] > 0, stored.vc_b is not None)
     order = _path_order(stored.path[:count], len(stored.start) - 1, lv.start)
     parallel_for(_gather_vertices, count, order, stored, lv)
     return lv
@@ -164,7 +174,15 @@ def sort_by_path(stored, count):
 R_POS, R_WI, R_THR, R_VCM, R_VM, R_PLEN, R_CONT = 0, 3, 6, 9, 10, 11, 12
 R_PATH = 13  # the light path (its row of SubPathPdfs, for the non-recursive MIS of mis_full.py)
 R_VM_D = 14  # dVM's coefficient of vc_w (per-pixel merge factors)
-MERGE_RECORD = 15
+MERGE_RECORD = 15  # the widest record; a render's records end after the last column it reads (record_width)
+
+
+def record_width(lv):
+    """The merge record's width for light vertices lv: R_VM_D only with per-pixel merge factors
+    (lv.vc_b), R_PATH only with the non-recursive MIS (lv.pdfs), neither in an ordinary render."""
+    if lv.vc_b is not None:
+        return R_VM_D + 1
+    return R_PATH + 1 if lv.pdfs is not None else R_PATH
 
 
 @stage
@@ -178,11 +196,21 @@ def merge_records(lo, hi, sc, lv, slot, out):
             out[q, R_WI + c] = lv.wi[j, c]
             out[q, R_THR + c] = lv.thr[j, c]
         out[q, R_VCM], out[q, R_VM], out[q, R_PLEN] = lv.vcm[j], lv.vm[j], lv.plen[j]
-        out[q, R_PATH] = lv.path[j]
-        out[q, R_VM_D] = lv.vm_d[j]
+        if_present(lv.pdfs, _record_path, (lv, j, out, q), None)
+        if_present(lv.vm_d, _record_vm_d, (lv, j, out, q), None)
         mt, mi = material_of(sc.mats, sc.mat_tex, lv.row, j, lv.mat[j])
         out[q, R_CONT] = bsdf.continuation(mt, mi, lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lv.wi[j, 0],
                                            lv.wi[j, 1], lv.wi[j, 2])
+
+
+@nb.njit(cache=True, inline="always")
+def _record_path(lv, j, out, q):
+    out[q, R_PATH] = lv.path[j]
+
+
+@nb.njit(cache=True, inline="always")
+def _record_vm_d(lv, j, out, q):
+    out[q, R_VM_D] = lv.vm_d[j]
 
 
 # Per queue row of a light pass bounce: the light-tracing contribution (t = 1) it makes, if any.
@@ -258,7 +286,7 @@ def full_mis(n, max_len, light=None):
                    scratch=mis_scratch(n, max_len))
 
 
-# the fields' defaults: None, the recursive weights; kernels then compile without the non-recursive
-# code (mis_full.if_full decides by the field's type)
-PathState.__new__.__defaults__ = (None,)
-LightVertices.__new__.__defaults__ = (None,)
+# the fields' defaults: None, uniform merge factors and the recursive weights; kernels then compile
+# without the per-pixel and the non-recursive code (common.if_present, mis_full.if_full decide by type)
+PathState.__new__.__defaults__ = (None, None, None)
+LightVertices.__new__.__defaults__ = (None, None, None)

@@ -19,7 +19,7 @@ from ..kernels.texture import is_textured, material_of, resolve
 from ..scene.scene import M_IOR
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
 from ..parallel import stage
-from .common import surface
+from .common import if_present, surface
 from .mis_full import if_full, record_scatter
 from .mis import affine_on_hit, affine_on_scatter, camera_on_scatter, camera_vcm, light_on_scatter, on_hit
 
@@ -36,7 +36,7 @@ def arrive(sc, prm, ps, i, in_solid_angle):
     cos_hit = abs(nx * dx + ny * dy + nz * dz)
     ps.vcm[i], ps.vc[i], ps.vm[i] = on_hit(ps.vcm[i], ps.vc[i], ps.vm[i], ps.t[i] * ps.t[i], cos_hit, in_solid_angle,
                                            prm)
-    ps.vc_b[i], ps.vm_d[i] = affine_on_hit(ps.vc_b[i], ps.vm_d[i], cos_hit, prm)
+    if_present(ps.vc_b, _affine_hit, (ps, i, cos_hit, prm), None)
     m = bsdf.facing_material(sc.mats, m, nx, ny, nz, -dx, -dy, -dz)
     gx, gy, gz = nx, ny, nz
     nx, ny, nz = bsdf.orient_normal(sc.mats, m, nx, ny, nz, -dx, -dy, -dz)
@@ -139,8 +139,7 @@ def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, c
     pdf *= cont
     pdf_rev *= cont
     vcm_masked = ps.vcm[i] if from_light else camera_vcm(ps.vcm[i], ps.plen[i], prm)
-    ps.vc_b[i], ps.vm_d[i] = affine_on_scatter(vcm_masked, ps.vc_b[i], ps.vm_d[i], pdf, pdf_rev, cos_out_g,
-                                               specular, prm)
+    if_present(ps.vc_b, _affine_scatter, (ps, i, vcm_masked, pdf, pdf_rev, cos_out_g, specular, prm), None)
     if from_light:
         ps.vcm[i], ps.vc[i], ps.vm[i] = light_on_scatter(ps.vcm[i], ps.vc[i], ps.vm[i], pdf, pdf_rev, cos_out_g,
                                                          specular, prm)
@@ -159,6 +158,19 @@ def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, c
                                                wx, wy, wz)
     ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = wx, wy, wz
     ps.plen[i] += 1
+
+
+@nb.njit(cache=True, inline="always")
+def _affine_hit(ps, i, cos_hit, prm):
+    """The per-pixel merge factors' coefficients through the hit (mis.affine_on_hit)."""
+    ps.vc_b[i], ps.vm_d[i] = affine_on_hit(ps.vc_b[i], ps.vm_d[i], cos_hit, prm)
+
+
+@nb.njit(cache=True, inline="always")
+def _affine_scatter(ps, i, vcm_masked, pdf, pdf_rev, cos_out, specular, prm):
+    """... and through the scattering (mis.affine_on_scatter)."""
+    ps.vc_b[i], ps.vm_d[i] = affine_on_scatter(vcm_masked, ps.vc_b[i], ps.vm_d[i], pdf, pdf_rev, cos_out, specular,
+                                               prm)
 
 
 # --- shading normals (issue 13): ns differs from the geometric n ----------------------------------
