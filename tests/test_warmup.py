@@ -60,11 +60,13 @@ class Listener(event.Listener):
 
 
 event.register("numba:compile", Listener())
-alg = sys.argv[1]
-_warmup.ensure(RenderSettings(algorithm=alg))
+alg, options = sys.argv[1], json.loads(sys.argv[2])
+_warmup.ensure(RenderSettings(algorithm=alg, **options))
 warm_up = list(names)
-vmlab.render("cbox-spheres-ceiling", alg, iterations=1, resolution=8, seed=1)
-print(json.dumps([warm_up, names[len(warm_up):]]))
+vmlab.render("cbox-spheres-ceiling", alg, iterations=3, resolution=8, seed=1, **options)
+from vmlab.engine import missing, parts_needed
+# the render's parts of which the cache holds no per-pixel variant
+print(json.dumps([warm_up, names[len(warm_up):], missing(parts_needed(alg), (True,))]))
 """
 
 # the stage kernels of each compilation unit (engine.PARTS) that are compiled nowhere else
@@ -74,11 +76,13 @@ UNIT_KERNELS = {"light": {"emit", "light_hit", "store_vertices", "merge_records"
                 "scatter": {"scatter"}}
 
 
-def _warm_then_render(tmp_path, algorithm):
+def _warm_then_render(tmp_path, algorithm, options=None):
+    import json
+
     env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("VMLAB_NO_WARMUP", None)
-    out = subprocess.run([sys.executable, "-c", WARM_THEN_RENDER, algorithm], env=env, capture_output=True,
-                         text=True, timeout=600, check=True)
+    out = subprocess.run([sys.executable, "-c", WARM_THEN_RENDER, algorithm, json.dumps(options or {})], env=env,
+                         capture_output=True, text=True, timeout=600, check=True)
     import json
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -94,7 +98,7 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
     this process compiles none of the stage kernels it left to the helper process."""
     from vmlab.engine import parts_needed
 
-    warm_up, render = _warm_then_render(tmp_path, algorithm)
+    warm_up, render, no_per_pixel = _warm_then_render(tmp_path, algorithm)
     assert render == []
     helper, mine = _warmup.split(parts_needed(algorithm))
     assert helper and mine
@@ -102,6 +106,18 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
         assert not UNIT_KERNELS[part] & set(warm_up), (part, warm_up)
     for part in mine:
         assert UNIT_KERNELS[part] & set(warm_up), (part, warm_up)
+    # a uniform render compiles no per-pixel variant (engine/mis.py); only the ray query serves both
+    assert set(no_per_pixel) == set(parts_needed(algorithm)) - {"trace"}, no_per_pixel
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("options", [{"radius_mode": "sppm"}, {"mis": "variance", "mis_pilot": 1}])
+def test_cold_warm_up_compiles_the_per_pixel_variant_where_a_render_uses_it(tmp_path, options):
+    """SPPM radii render with per-pixel merge factors only; variance-aware MIS with both variants (its
+    pilot is uniform): the warm-up compiles what the render uses, so the render compiles nothing."""
+    warm_up, render, no_per_pixel = _warm_then_render(tmp_path, "vcm", options)
+    assert render == [] and "camera_hit" in warm_up
+    assert no_per_pixel == []
 
 
 def test_split_gives_each_process_a_share_and_covers_every_part():

@@ -31,7 +31,7 @@ from .errors import VmlabError
 
 FILM_BYTES = 2 * 24         # per pixel
 LAYER_BYTES = 2 * 2 * 24    # per pixel and technique layer
-PATH_STATE_BYTES = 26 * 8 + 3 * 4 + 4 + 8  # a PathState row (uv, ns included; textured rows are not) and its queue index
+PATH_STATE_BYTES = 26 * 8 + 3 * 4 + 4 + 8  # a PathState row (uv, ns; textured rows not counted), queue index
 LIGHT_PATH_BYTES = PATH_STATE_BYTES + 6 * 8 + 2 * 8
 STORED_VERTEX_BYTES = 20 * 8 + 2 * 4 + 8
 CAMERA_PATH_BYTES = PATH_STATE_BYTES

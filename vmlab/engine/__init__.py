@@ -205,5 +205,5 @@ def compiled():
 
 
 __all__ = ["ALGORITHMS", "INTEGRATORS", "PARTS", "SCHEDULES", "TECHNIQUES", "FilmArrays", "compile_kernels", "compiled",
-           "missing", "parts_needed", "mis_variants", "integrator", "layer_names", "make_params", "merges", "merging_only", "radius_at", "resolve_techniques",
-           "sequential"]
+           "missing", "mis_variants", "parts_needed", "integrator", "layer_names", "make_params", "merges",
+           "merging_only", "radius_at", "resolve_techniques", "sequential"]

@@ -199,7 +199,8 @@ def merge_at(sc, prm, ps, p, film, grid, found, pm):
     within r_p; if that is more than found.shape[0], nothing was added: call again with a buffer
     at least that large."""
     px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
-    n = gather_within_radius(grid, px, py, pz, if_present(pm, _radius2_at, (pm, p), prm.radius * prm.radius), found)
+    r2 = if_present(pm, _radius2_at, (pm, p), prm.radius * prm.radius)
+    n = gather_within_radius(grid, px, py, pz, r2, found)
     if n == 0 or n > found.shape[0]:
         return n
     first = ps.spec[p]  # every earlier vertex was specular: this is the pixel's visible point
