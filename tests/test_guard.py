@@ -83,6 +83,27 @@ def test_memory_estimate_is_a_lower_bound_of_the_real_use(algorithm):
     assert peak / 3 < est < peak, (est, peak)
 
 
+def test_byte_counts_follow_what_the_engine_allocates():
+    """resources.py's rows are the engine's own: a PathState row (plus its queue index), a stored light
+    vertex and a merge record, uniform and with per-pixel merge factors (vc_b, vm_d, R_VM_D) or the
+    non-recursive MIS (R_PATH), as engine/state.py allocates them."""
+    from vmlab.engine.state import light_vertices, path_state, record_width, sub_path_pdfs
+
+    def per_row(t, n, skip=()):
+        return sum(a.nbytes for f, a in t._asdict().items() if isinstance(a, np.ndarray) and f not in skip) / n
+
+    for pixel in (False, True):
+        affine = resources.AFFINE_BYTES if pixel else 0
+        assert per_row(path_state(10, pixel=pixel), 10) + 8 == resources.PATH_STATE_BYTES + affine
+        lv = light_vertices(10, 10, pixel=pixel)
+        assert per_row(lv, 10, skip=("start",)) == resources.STORED_VERTEX_BYTES + affine
+        assert 8 * record_width(lv) == resources.MERGE_RECORD_BYTES + (16 if pixel else 0)
+    lv = light_vertices(10, 10)._replace(pdfs=sub_path_pdfs(10, 4))
+    assert 8 * record_width(lv) == resources.MERGE_RECORD_BYTES + 8
+    plain = resources.render_bytes(64, 64, 4096)
+    assert plain < resources.render_bytes(64, 64, 4096, full=True) < resources.render_bytes(64, 64, 4096, pixel=True)
+
+
 def test_seeds_in_the_api():
     for bad in (2 ** 63, -1, 1e23, 1.0, True):
         with pytest.raises(VmlabError, match="--seed"):
