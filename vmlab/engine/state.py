@@ -97,10 +97,13 @@ def grow(lv, count, need):
 
 
 @stage
-def store_vertices(lo, hi, rows, at, ps, out):
-    """Append the vertices just hit by the sub-paths `rows` of state ps to out, from row `at` on."""
+def store_vertices(lo, hi, queue, slots, ps, out):
+    """Store the vertex just hit by each sub-path queue[k] of state ps that can connect and merge
+    (ps.nonspec) in row slots[k] of out."""
     for k in range(lo, hi):
-        i, j = rows[k], at + k
+        i, j = queue[k], slots[k]
+        if not ps.nonspec[i]:
+            continue
         for c in range(3):
             out.pos[j, c] = ps.pos[i, c]
             out.n[j, c] = ps.n[i, c]
@@ -158,6 +161,13 @@ def _copy_shading(src, i, dst, j):
     if dst.row.shape[0] > 0:
         for c in range(dst.row.shape[1]):
             dst.row[j, c] = src.row[i, c]
+
+
+def first_rows(stored, count):
+    """The first `count` vertices of `stored` as they were appended (views, not copies), `start` left
+    unfilled: for merging, which never asks for a path's vertices."""
+    return LightVertices(*[v if v is None or name in ("start", "pdfs") else v[:count]
+                           for name, v in zip(LightVertices._fields, stored)])
 
 
 def sort_by_path(stored, count):
