@@ -111,7 +111,7 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("options", [{"radius_mode": "sppm"}, {"mis": "variance", "mis_pilot": 1}])
+@pytest.mark.parametrize("options", [{"radius_mode": "sppm"}, {"mis": "variance", "mis_pilot": 2}])
 def test_cold_warm_up_compiles_the_per_pixel_variant_where_a_render_uses_it(tmp_path, options):
     """SPPM radii render with per-pixel merge factors only; variance-aware MIS with both variants (its
     pilot is uniform): the warm-up compiles what the render uses, so the render compiles nothing."""

@@ -129,7 +129,7 @@ def _compile(parts, pixel):
 
     from ..accel import _closest
     from .camerapass import camera_connect, camera_generate, camera_hit, camera_merge
-    from .sppm import gather, sppm_state, update
+    from .sppm import gather, sppm_state, update, update_radii
     from .state import path_state, pixel_mis
     from .vertex import scatter
 
@@ -143,7 +143,9 @@ def _compile(parts, pixel):
         "camera_generate": [(camera_generate, cam, prm, ps, pm)],
         "trace": [(_closest, ax, rows, ps.o, ps.d, ps.t, ps.prim, ps.u, ps.v)],
         "camera_hit": [(camera_hit, sc, prm, rows, ps, film, pm)],
-        "camera_merge": [(camera_merge, sc, prm, rows, ps, film, grid, pm)],
+        # the per-pixel variant's merges: SPPM radii update the radii from pm.found (variance-aware MIS does not)
+        "camera_merge": [(camera_merge, sc, prm, rows, ps, film, grid, pm)] + (
+            [(update_radii, sppm_state(16, 1.0), 0.7, pm.found)] if pixel else []),
         "gather": [(gather, sc, prm, rows, ps, sppm_state(16, 1.0), grid),
                    (update, sppm_state(16, 1.0), 0.7, 1.0 / 16, film.sum)],
         "camera_connect": [(camera_connect, sc, prm, ax, rows, ps, lv, film, pm)],

@@ -31,7 +31,9 @@ the pilot again into a scratch film (not into the image) to get the same factors
 import numpy as np
 
 from ..kernels.camera import C_H, C_W
-from .common import layer_index, layer_names
+from .common import layer_index as _layer_index, layer_names
+
+layer_index = _layer_index.py_func  # called from Python here: no compilation for it
 from .state import FilmArrays, PixelMis, pixel_mis
 
 FILTER_RADIUS = 3
