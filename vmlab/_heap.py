@@ -5,7 +5,7 @@ An iteration allocates its path states, stored light vertices and merge records 
 fresh mmap() and unmaps it on free, so every iteration page-faults its whole working set in again
 and the kernel zeroes it; with two threads touching new pages at once the faults also contend in
 the kernel. Serving large blocks from the heap and never trimming it back makes the pages of one
-iteration the next one's: docs/performance.md ("Heap retention") measures what it saves. The cost is
+iteration the next one's: docs/performance.md ("Fourth round") measures what it saves. The cost is
 that a process's resident memory stays at its peak once a render has reached it.
 
 Only glibc has these knobs (mallopt(3)); elsewhere, or with VMLAB_SYSTEM_MALLOC=1, nothing changes.

@@ -70,7 +70,7 @@ def parallel_stages(n, *stages):
     stages wrote for row k (a bounce of the camera pass: closest hit, hit, merge, connect, scatter):
     the same rows in the same order as stage-by-stage parallel_for calls, so the results are the same,
     while a chunk's path state is read by one core, still in its cache, and a bounce pays one thread
-    wake-up instead of one per stage (about 50 us each here; docs/performance.md, "Fused bounces").
+    wake-up instead of one per stage (about 50 us each here; docs/performance.md, "Fourth round").
     kernel_seconds gets each kernel's time summed over chunks, divided by the threads (its share of the
     call's wall time); returns {kernel name: that time} for this call."""
     nt = threads()
