@@ -29,7 +29,7 @@ from ..parallel import parallel_for, parallel_stages, stage
 from .common import if_present, layer_index
 from .mis import (camera_init, camera_vcm, pixel_vm, vc_of, vc_w_of, vm_of, vm_w_of, w_connect_px, w_emission,
                   w_merge_px, w_next_event_px)
-from .mis_full import (if_full, record_hit, w_connect_full, w_emission_full, w_merge_full,
+from .mis_full import (record_hit, w_connect_full, w_emission_full, w_merge_full,
                        w_next_event_full)
 from .state import R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI, full_mis, path_state
 from .vertex import arrive, scatter
@@ -44,7 +44,7 @@ def camera_generate(lo, hi, cam, prm, ps, pm):
     for p in range(lo, hi):
         dx, dy, dz = pixel_ray(cam, prm.seed, prm.iteration, p)
         start_camera_path_px(cam, prm, ps, p, dx, dy, dz, pm)
-        if_full(ps, record_camera_start, (cam, ps, p, dx, dy, dz), None)
+        if_present(ps.mis, record_camera_start, (cam, ps, p, dx, dy, dz), None)
 
 
 @nb.njit(cache=True)
@@ -134,7 +134,7 @@ def _add_emission(sc, prm, ps, p, l, film, pm):
     vc = vc_of(ps, p, vm_w_of(pm, p, prm), prm)
     e = emission(sc, prm, l, ps.plen[p], ps.vcm[p], vc, ps.spec[p], ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], ps.d[p, 0],
                  ps.d[p, 1], ps.d[p, 2], ps.t[p])
-    er, eg, eb, w = if_full(ps, emission_full, (sc, prm, ps, p, l), e)
+    er, eg, eb, w = if_present(ps.mis, emission_full, (sc, prm, ps, p, l), e)
     add(film, prm, p, ps.plen[p], 0, w, ps.thr[p, 0] * er, ps.thr[p, 1] * eg, ps.thr[p, 2] * eb)
 
 
@@ -148,11 +148,11 @@ def camera_hit(lo, hi, sc, prm, queue, ps, film, pm):
         if ps.prim[p] < 0:
             ps.alive[p] = ps.nonspec[p] = False
             if sc.background[0] >= 0:
-                if_full(ps, record_escape, (ps, p), None)
+                if_present(ps.mis, record_escape, (ps, p), None)
                 _add_emission(sc, prm, ps, p, sc.background[0], film, pm)
             continue
         cos_hit, light = arrive(sc, prm, ps, p, False)
-        if_full(ps, record_hit, (sc, prm, ps, p, cos_hit, False), None)
+        if_present(ps.mis, record_hit, (sc, prm, ps, p, cos_hit, False), None)
         light = lights.hit_light(sc, ps.prim[p], light)
         if light >= 0:  # emission (s = 0); the path goes on if the emitter's material also reflects
             _add_emission(sc, prm, ps, p, light, film, pm)
@@ -238,7 +238,7 @@ def merge_at(sc, prm, ps, p, film, grid, found, pm):
         pdf_r *= rec[R_CONT]
         w = w_merge_px(rec[R_VCM], if_present(pm, _record_vm, (rec, vc_w_p, prm), rec[R_VM]), pdf_f, vcm_m, vm, pdf_r,
                        vc_w_p, prm)
-        w = if_full(ps, _w_merge_record, (ps, p, rec, pdf_f, pdf_r, prm), w)
+        w = if_present(ps.mis, _w_merge_record, (ps, p, rec, pdf_f, pdf_r, prm), w)
         s = w * vm_norm_p
         add(film, prm, p, k, k + plen, w, s * tr * fr * rec[R_THR], s * tg * fg * rec[R_THR + 1],
             s * tb * fb * rec[R_THR + 2])
@@ -334,7 +334,7 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
     vm_w_p = vm_w_of(pm, p, prm)
     w = w_next_event_px(camera_vcm(ps.vcm[p], plen, prm), vc_of(ps, p, vm_w_p, prm), pdf_f, pdf_r,
                         pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, vm_w_p, prm)
-    w = if_full(ps, w_next_event_full, (ps, p, pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, dist,
+    w = if_present(ps.mis, w_next_event_full, (ps, p, pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, dist,
                                         dist < INF, prm), w)
     g = w * cos_to / (pick * pdf_w)
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, lx, ly, lz)
@@ -401,7 +401,7 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     vm_w_p = vm_w_of(pm, p, prm)
     w = w_connect_px(lv.vcm[q], vc_of(lv, q, vm_w_p, prm), lpdf_r, cpdf_a, camera_vcm(ps.vcm[p], ps.plen[p], prm),
                      vc_of(ps, p, vm_w_p, prm), cpdf_r, lpdf_a, vm_w_p, prm)
-    w = if_full(ps, w_connect_full, (ps, p, lv.path[q], lv.plen[q], lpdf_a, cpdf_a, lpdf_r, cpdf_r, prm), w)
+    w = if_present(ps.mis, w_connect_full, (ps, p, lv.path[q], lv.plen[q], lpdf_a, cpdf_a, lpdf_r, cpdf_r, prm), w)
     g = w * geom
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, dx, dy, dz)
     # end just before the light vertex, offset (by the camera vertex's margin) to the side the connection arrives

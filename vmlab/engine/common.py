@@ -8,8 +8,10 @@ from numba.extending import overload
 
 def if_present(x, fn, args, otherwise):
     """fn(*args) where x is there, `otherwise` where x is None: decided by x's type when a kernel is
-    compiled, so a kernel compiled for None never compiles fn (uniform renders skip the per-pixel
-    MIS code this way: mis.py; mis_full.if_full does the same for the non-recursive MIS)."""
+    compiled, so a kernel compiled for None never compiles fn. Renders with the recursive weights
+    (PathState.mis None) skip the non-recursive MIS this way (`if_present(ps.mis, ...)`, mis_full.py;
+    it took a third of a cold start's compilation, docs/performance.md), and uniform renders the
+    per-pixel MIS (mis.py)."""
     return otherwise if x is None else fn(*args)
 
 

@@ -29,7 +29,7 @@ from ..parallel import parallel_for, parallel_stages, stage, threads
 from ..scene.scene import L_AREA, L_E1, L_N, L_P, L_SPHERE, L_TYPE
 from .common import if_present, layer_index, mis
 from .mis import light_init, lt_of, vc_of, vm_w_of, w_light_trace_px
-from .mis_full import if_full, record_emit, record_hit, w_light_trace_full
+from .mis_full import record_emit, record_hit, w_light_trace_full
 from .state import (camera_splats, first_rows, full_mis, grow, light_vertices, merge_records, path_state,
                     record_width, sort_by_path, store_vertices)
 from .vertex import arrive, scatter
@@ -44,7 +44,7 @@ def emit(lo, hi, sc, prm, ps):
         u1, u2 = rand(prm.seed, prm.iteration, path, D_EMIT), rand(prm.seed, prm.iteration, path, D_EMIT + 1)
         u3, u4 = rand(prm.seed, prm.iteration, path, D_EMIT + 2), rand(prm.seed, prm.iteration, path, D_EMIT + 3)
         start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4)
-        if_full(ps, record_emit, (sc, ps, i, l, sc.light_pmf[l], u1, u2, u3, u4), None)
+        if_present(ps.mis, record_emit, (sc, ps, i, l, sc.light_pmf[l], u1, u2, u3, u4), None)
 
 
 @nb.njit(cache=True, inline="always")
@@ -98,7 +98,7 @@ def light_hit(lo, hi, sc, cam, prm, ax, queue, ps, splats, pm):
         if cos_hit < EPS_COSINE:
             ps.alive[i] = ps.nonspec[i] = False
             continue
-        if_full(ps, record_hit, (sc, prm, ps, i, cos_hit, True), None)
+        if_present(ps.mis, record_hit, (sc, prm, ps, i, cos_hit, True), None)
         if ps.nonspec[i] and prm.en_lt > 0.0:
             ox, oy, oz, dx, dy, dz, dist, cr, cg, cb, cur, cug, cub, pix, layer = light_trace(sc, cam, prm, ax, ps, i,
                                                                                               pm)
@@ -161,7 +161,7 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     pix = pixel_at(cam, x, y)
     vm_w_p = vm_w_of(pm, pix, prm)
     w = w_light_trace_px(ps.vcm[i], vc_of(ps, i, vm_w_p, prm), pdf_r, image_to_surface, vm_w_p, lt_of(pm, pix), prm)
-    w = if_full(ps, w_light_trace_full, (ps, i, pdf_r, image_to_surface, dist, prm), w)
+    w = if_present(ps.mis, w_light_trace_full, (ps, i, pdf_r, image_to_surface, dist, prm), w)
     s = image_to_surface / prm.n_light
     if corr != 1.0 or cos_to_cam_g != cos_to_cam:
         s *= corr * cos_to_cam / cos_to_cam_g

@@ -49,30 +49,12 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-from numba.core import types
-from numba.extending import overload
-
 from ..kernels import lights
 from ..kernels.rng import D_LIGHT_PICK, LIGHT_STREAM, rand
 from ..scene.scene import L_SPHERE, L_TYPE
 
 HEURISTICS = ("power", "balance", "correlation")
 CORRELATION_TAN = math.tan(math.pi / 180.0)  # r_c = d_1 tan(1 degree)
-
-
-def if_full(ps, fn, args, otherwise):
-    """fn(*args) where sub-path state ps carries the full density lists (PathState.mis is a FullMis),
-    otherwise `otherwise`. Decided by ps's type when a kernel is compiled, not at run time: renders
-    with the recursive weights (PathState.mis None) never compile the non-recursive code, which
-    otherwise took a third of a cold start's compilation (docs/performance.md)."""
-    return fn(*args) if ps.mis is not None else otherwise
-
-
-@overload(if_full)
-def _if_full(ps, fn, args, otherwise):
-    if isinstance(ps.types[ps.fields.index("mis")], types.NoneType):
-        return lambda ps, fn, args, otherwise: otherwise
-    return lambda ps, fn, args, otherwise: fn(*args)
 
 
 @nb.njit(cache=True)

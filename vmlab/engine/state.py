@@ -297,6 +297,6 @@ def full_mis(n, max_len, light=None):
 
 
 # the fields' defaults: None, uniform merge factors and the recursive weights; kernels then compile
-# without the per-pixel and the non-recursive code (common.if_present, mis_full.if_full decide by type)
+# without the per-pixel and the non-recursive code (common.if_present decides by type)
 PathState.__new__.__defaults__ = (None, None, None)
 LightVertices.__new__.__defaults__ = (None, None, None)

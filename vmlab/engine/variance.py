@@ -32,9 +32,9 @@ import numpy as np
 
 from ..kernels.camera import C_H, C_W
 from .common import layer_index as _layer_index, layer_names
+from .state import FilmArrays, PixelMis, pixel_mis
 
 layer_index = _layer_index.py_func  # called from Python here: no compilation for it
-from .state import FilmArrays, PixelMis, pixel_mis
 
 FILTER_RADIUS = 3
 FACTOR_MAX = 16.0

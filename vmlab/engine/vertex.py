@@ -20,7 +20,7 @@ from ..scene.scene import M_IOR
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
 from ..parallel import stage
 from .common import if_present, surface
-from .mis_full import if_full, record_scatter
+from .mis_full import record_scatter
 from .mis import affine_on_hit, affine_on_scatter, camera_on_scatter, camera_vcm, light_on_scatter, on_hit
 
 
@@ -124,7 +124,7 @@ def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, c
     specular = event >= bsdf.EVENT_REFLECT
     pdf_rev = pdf if specular else bsdf.pdf(mt, m, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, True)
     cont = bsdf.continuation(mt, m, sx, sy, sz, wfx, wfy, wfz)
-    if_full(ps, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz), None)
+    if_present(ps.mis, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz), None)
     if u_roulette > cont:
         ps.alive[i] = False
         return
