@@ -141,12 +141,16 @@ class Sppm:
         self.alpha = float(alpha)
         self.iterations = 0
 
-    def __call__(self, accel, sc, cam, prm, film):
+    def _in_order(self, prm, what):
+        """Refuse an iteration other than the next one: each pixel's radius depends on every earlier iteration."""
         if prm.iteration != self.iterations + 1:
             raise VmlabError(
-                f"sppm renders its iterations in order (each pixel's radius depends on every earlier iteration): "
+                f"{what} renders its iterations in order (each pixel's radius depends on every earlier iteration): "
                 f"iteration {self.iterations + 1} is next, iteration {prm.iteration} was asked for; render it in one "
                 "process from its first iteration on (not in chunks on several workers)")
+
+    def __call__(self, accel, sc, cam, prm, film):
+        self._in_order(prm, "sppm")
         st = self.state
         lv = trace_light_paths(accel, sc, cam, prm, film)
         grid = build_merge_grid(sc, lv, math.sqrt(st.radius2.max()))  # cells fit the largest radius
@@ -195,11 +199,7 @@ class SppmRadii(Sppm):
         from .mis import constants, pixel_constants
         from .state import PixelMis
 
-        if prm.iteration != self.iterations + 1:
-            raise VmlabError(
-                f"--radius-mode sppm renders its iterations in order (each pixel's radius depends on every earlier "
-                f"iteration): iteration {self.iterations + 1} is next, iteration {prm.iteration} was asked for; "
-                "render it in one process from its first iteration on (not in chunks on several workers)")
+        self._in_order(prm, "--radius-mode sppm")
         st = self.state
         merging = prm.en_merge > 0
         r = math.sqrt(st.radius2.max())  # the grid's cells fit the largest radius; the globals are its
