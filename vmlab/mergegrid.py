@@ -2,9 +2,12 @@
 
 Build: cell size 2r, hash of integer cell coordinates into a table as large as the
 vertex count, counting sort (count per bucket, prefix sum, scatter): linear time,
-no Python loops. The points' rows (position first, then whatever the caller needs
-at a merge) are stored in bucket order, so a query reads contiguous memory: one
-cache miss per bucket instead of one per vertex and attribute. Query: the 2x2x2 cells nearest to the point
+no Python loops. The points' positions, and apart from them their rows (whatever the
+caller needs at a merge), are stored in bucket order, so a query reads contiguous
+memory: one cache miss per bucket instead of one per vertex and attribute. Most
+points a query scans are farther than r (the 2x2x2 cells are 16 r^2 of surface
+around a disk of pi r^2), so the scan reads positions alone, 24 bytes a point, and
+only the points within r have their row read. Query: the 2x2x2 cells nearest to the point
 (chosen by which half of its cell it lies in) hold every vertex within r; buckets
 are visited once even when two of those cells hash alike, so nothing is counted twice.
 """
@@ -18,7 +21,8 @@ from .parallel import parallel_for, stage
 Grid = namedtuple("Grid", [
     "start",     # (size + 1,) rows of bucket b: start[b] .. start[b + 1] - 1
     "index",     # (N,) the point in row q
-    "data",      # (N, k) data[q] = points[index[q]]
+    "pos",       # (N, 3) pos[q] = the position of point index[q]
+    "data",      # (N, k) the row of point index[q]
     "lo",        # (3,) the cells' origin
     "inv_cell",  # 1 / cell size; cells are 2r wide
     "radius2",   # r^2 of the range query
@@ -68,13 +72,14 @@ def _build(pos, lo, inv_cell, size):
 
 @stage
 def _scatter_rows(lo, hi, src, slot, dst):
+    """Row i of src into row slot[i] of dst."""
     for i in range(lo, hi):
         for c in range(src.shape[1]):
             dst[slot[i], c] = src[i, c]
 
 
 def build_grid(points, radius):
-    """Grid over points (N, k >= 3; columns 0-2 the position) for range queries of radius r."""
+    """Grid over points (N, k >= 3; columns 0-2 the position, and the rows as grid.data) for range queries of radius r."""
     points = np.asarray(points, np.float64)
     points = np.ascontiguousarray(points.reshape(len(points), -1) if points.size else np.zeros((0, 3)))
     return build_grid_with(points[:, :3], radius, points.shape[1], _scatter_rows, points)
@@ -82,7 +87,7 @@ def build_grid(points, radius):
 
 def empty_grid(radius, columns):
     """A grid of no points (for algorithms that never merge: nothing to sort, nothing compiled)."""
-    return Grid(start=np.zeros(2, np.int64), index=np.zeros(0, np.int64), data=np.zeros((0, columns)),
+    return Grid(start=np.zeros(2, np.int64), index=np.zeros(0, np.int64), pos=np.zeros((0, 3)), data=np.zeros((0, columns)),
                 lo=np.zeros(3), inv_cell=1.0 / (2.0 * radius), radius2=radius * radius)
 
 
@@ -94,9 +99,10 @@ def build_grid_with(pos, radius, columns, fill, *args):
     lo = _lower_corner(pos) if n else np.zeros(3)
     inv_cell = 1.0 / (2.0 * radius)
     start, index, slot = _build(pos, lo, inv_cell, max(n, 1))
-    data = np.empty((n, columns))
+    data, sorted_pos = np.empty((n, columns)), np.empty((n, 3))
+    parallel_for(_scatter_rows, n, pos, slot, sorted_pos)
     parallel_for(fill, n, *args, slot, data)
-    return Grid(start=start, index=index, data=data, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
+    return Grid(start=start, index=index, pos=sorted_pos, data=data, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
 
 
 @nb.njit(cache=True, inline="always")
@@ -132,7 +138,7 @@ def query_buckets(grid, px, py, pz):
 
 @nb.njit(cache=True, inline="always")
 def gather_within(grid, px, py, pz, found):
-    """The range query: rows q of grid.data within r of p (|data[q, :3] - p|^2 <= r^2), written
+    """The range query: rows q of grid.data within r of p (|pos[q] - p|^2 <= r^2), written
     to found[0 .. n - 1] in bucket order; returns n. If n > len(found), found was too small and
     holds only its first len(found) rows: call again with at least n."""
     return gather_within_radius(grid, px, py, pz, grid.radius2, found)
@@ -143,13 +149,14 @@ def gather_within_radius(grid, px, py, pz, radius2, found):
     """gather_within for a query radius of its own, sqrt(radius2) <= the grid's r (stochastic
     progressive photon mapping's per-pixel radii)."""
     n = 0
+    pos = grid.pos
     buckets = query_buckets(grid, px, py, pz)
     for c in range(8):
         b = buckets[c]
         if b < 0:
             continue
         for q in range(grid.start[b], grid.start[b + 1]):
-            dx, dy, dz = grid.data[q, 0] - px, grid.data[q, 1] - py, grid.data[q, 2] - pz
+            dx, dy, dz = pos[q, 0] - px, pos[q, 1] - py, pos[q, 2] - pz
             if dx * dx + dy * dy + dz * dz <= radius2:
                 if n < found.shape[0]:
                     found[n] = q

@@ -12,8 +12,8 @@ follow each other, so the peak is at least the film plus the larger of the two:
                      vertex (LightVertices row 176: 20 doubles, 2 int32, 1 int64)
     camera pass      per pixel: its PathState row 224 and queue index 8 (eye light the same);
                      plus the stored light vertices (176 each) with their merge records
-                     (13 doubles), the grid's copy of them (13 doubles) and its bucket and index
-                     (2 int64)
+                     (10 doubles), the grid's copy of their positions (3 doubles) and its index,
+                     slot and bucket start (3 int64)
 
 Renders with per-pixel merge factors (SPPM radii, variance-aware MIS) add the affine coefficients
 vc_b, vm_d (2 doubles) to every PathState row and stored vertex and R_VM_D to the merge record;
@@ -36,8 +36,8 @@ LIGHT_PATH_BYTES = PATH_STATE_BYTES + 6 * 8 + 2 * 8
 STORED_VERTEX_BYTES = 20 * 8 + 2 * 4 + 8
 CAMERA_PATH_BYTES = PATH_STATE_BYTES
 EYE_RAY_BYTES = PATH_STATE_BYTES
-MERGE_RECORD_BYTES = 13 * 8  # state.record_width of an ordinary render
-MERGE_VERTEX_BYTES = 2 * MERGE_RECORD_BYTES + 2 * 8  # the records, the grid's copy, bucket and index
+MERGE_RECORD_BYTES = 10 * 8  # state.record_width of an ordinary render
+MERGE_VERTEX_BYTES = MERGE_RECORD_BYTES + 3 * 8 + 3 * 8  # the record, the grid's position, index, slot, start
 AFFINE_BYTES = 2 * 8  # vc_b, vm_d per PathState row and stored vertex (per-pixel merge factors only)
 
 _UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
@@ -53,7 +53,7 @@ def render_bytes(width, height, light_paths=0, layers=0, stores_vertices=True, c
     record = 2 * 8 if pixel else (8 if full else 0)  # R_PATH and R_VM_D, or R_PATH alone (state.record_width)
     vertices = n_light * (STORED_VERTEX_BYTES + affine) if stores_vertices else 0
     light = n_light * (LIGHT_PATH_BYTES + affine) + vertices
-    merge = n_light * (MERGE_VERTEX_BYTES + 2 * record)
+    merge = n_light * (MERGE_VERTEX_BYTES + record)
     cam = n_pix * (camera + affine) + (vertices + merge if stores_vertices else 0) if camera else 0
     return n_pix * (FILM_BYTES + LAYER_BYTES * int(layers)) + max(light, cam)
 

@@ -181,10 +181,11 @@ def sort_by_path(stored, count):
 # A light vertex as merging reads it: one contiguous row per vertex, kept by the merge grid
 # in bucket order. The roulette of continuing the light path there (the reverse pdf's factor)
 # is evaluated once per vertex here instead of once per merge.
-R_POS, R_WI, R_THR, R_VCM, R_VM, R_PLEN, R_CONT = 0, 3, 6, 9, 10, 11, 12
-R_PATH = 13  # the light path (its row of SubPathPdfs, for the non-recursive MIS of mis_full.py)
-R_VM_D = 14  # dVM's coefficient of vc_w (per-pixel merge factors)
-MERGE_RECORD = 15  # the widest record; a render's records end after the last column it reads (record_width)
+# Its position is not in it: the grid keeps positions apart (mergegrid.Grid.pos).
+R_WI, R_THR, R_VCM, R_VM, R_PLEN, R_CONT = 0, 3, 6, 7, 8, 9
+R_PATH = 10  # the light path (its row of SubPathPdfs, for the non-recursive MIS of mis_full.py)
+R_VM_D = 11  # dVM's coefficient of vc_w (per-pixel merge factors)
+MERGE_RECORD = 12  # the widest record; a render's records end after the last column it reads (record_width)
 
 
 def record_width(lv):
@@ -202,7 +203,6 @@ def merge_records(lo, hi, sc, lv, slot, out):
     for j in range(lo, hi):
         q = slot[j]
         for c in range(3):
-            out[q, R_POS + c] = lv.pos[j, c]
             out[q, R_WI + c] = lv.wi[j, c]
             out[q, R_THR + c] = lv.thr[j, c]
         out[q, R_VCM], out[q, R_VM], out[q, R_PLEN] = lv.vcm[j], lv.vm[j], lv.plen[j]
