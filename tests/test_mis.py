@@ -52,6 +52,7 @@ from vmlab.kernels import bsdf, lights
 from vmlab.kernels.camera import C_F, C_FWD, C_POS, camera_array, primary_ray, world_to_raster
 from vmlab.kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from vmlab.kernels.sampling import frame
+from vmlab.mergegrid import gather_block
 from vmlab.scene.scene import (L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E1, L_E2, L_N, L_P, L_POINT, L_TYPE, M_IOR,
                                M_KD, M_KM, M_KS)
 
@@ -814,7 +815,11 @@ def kernel_merge(ei, prm, L, C, j, pm=None):
     r = prm.radius if pm is None else max(prm.radius, float(np.sqrt(pm.radius2[0])))
     grid = build_merge_grid(p.sc, _light_vertex(ei, j, L), r)
     film = FilmArrays(np.zeros((1, 3)), np.zeros((len(layer_names(prm.layer_max)), 2, 1, 3)))
-    assert merge_at(p.sc, prm, _camera_vertex(ei, j, C), 0, film, grid, np.empty(4, np.int64), pm) == 1
+    camera, offsets = _camera_vertex(ei, j, C), np.empty(2, np.int64)
+    found = gather_block(grid, camera.pos, np.zeros(1, np.int64), 0, 1, np.ones(1, np.bool_), np.empty((1, 16), np.int64),
+                         np.empty(4, np.int64), offsets)
+    assert offsets[1] - offsets[0] == 1
+    merge_at(p.sc, prm, camera, 0, film, grid, found, offsets[0], offsets[1], pm)
     row = np.flatnonzero(film.layers[:, 1, 0, :].sum(1))
     assert len(row) == 1
     return film.layers[row[0], 0, 0].sum() / film.layers[row[0], 1, 0].sum()

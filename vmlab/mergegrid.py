@@ -10,6 +10,8 @@ around a disk of pi r^2), so the scan reads positions alone, 24 bytes a point, a
 only the points within r have their row read. Query: the 2x2x2 cells nearest to the point
 (chosen by which half of its cell it lies in) hold every vertex within r; buckets
 are visited once even when two of those cells hash alike, so nothing is counted twice.
+A query has two phases, the table look-up (lookup) and the scan (gather_within), and a
+stage makes a block of queries at once (gather_block), so that their cache misses overlap.
 """
 from collections import namedtuple
 
@@ -108,7 +110,7 @@ def build_grid_with(pos, radius, columns, fill, *args):
 @nb.njit(cache=True, inline="always")
 def query_buckets(grid, px, py, pz):
     """The buckets of the 2x2x2 cells nearest p, which hold every point within r of p, as a
-    tuple of 8 (on the stack: queries run inside prange loops); a bucket that an earlier
+    tuple of 8 (on the stack); a bucket that an earlier
     cell also hashed to is -1, so no bucket is visited twice."""
     size = grid.start.shape[0] - 1
     fx = (px - grid.lo[0]) * grid.inv_cell
@@ -136,32 +138,69 @@ def query_buckets(grid, px, py, pz):
     return (b0, b1, b2, b3, b4, b5, b6, b7)
 
 
-@nb.njit(cache=True, inline="always")
-def gather_within(grid, px, py, pz, found):
-    """The range query: rows q of grid.data within r of p (|pos[q] - p|^2 <= r^2), written
-    to found[0 .. n - 1] in bucket order; returns n. If n > len(found), found was too small and
-    holds only its first len(found) rows: call again with at least n."""
-    return gather_within_radius(grid, px, py, pz, grid.radius2, found)
+QUERY_BLOCK = 8  # queries a stage makes together (gather_block)
 
 
 @nb.njit(cache=True, inline="always")
-def gather_within_radius(grid, px, py, pz, radius2, found):
-    """gather_within for a query radius of its own, sqrt(radius2) <= the grid's r (stochastic
-    progressive photon mapping's per-pixel radii)."""
-    n = 0
-    pos = grid.pos
+def lookup(grid, px, py, pz, ranges, a):
+    """Phase one of the range query at p: the rows of the 2x2x2 cells nearest p (query_buckets),
+    as 8 (first, end) pairs in ranges[a] (16 wide; an empty pair for a repeated bucket)."""
     buckets = query_buckets(grid, px, py, pz)
     for c in range(8):
         b = buckets[c]
-        if b < 0:
-            continue
-        for q in range(grid.start[b], grid.start[b + 1]):
+        first = grid.start[b] if b >= 0 else 0
+        ranges[a, 2 * c], ranges[a, 2 * c + 1] = first, (grid.start[b + 1] if b >= 0 else first)
+
+
+@nb.njit(cache=True, inline="always")
+def gather_within(grid, ranges, a, px, py, pz, found, first):
+    """Phase two of the range query at p, after lookup(grid, px, py, pz, ranges, a): the rows q of
+    grid.data within r of p (|pos[q] - p|^2 <= r^2), in bucket order, written to found[first],
+    found[first + 1], ... while it has room; returns how many there are."""
+    n = 0
+    pos, r2, room = grid.pos, grid.radius2, found.shape[0] - first
+    for c in range(8):
+        for q in range(ranges[a, 2 * c], ranges[a, 2 * c + 1]):
             dx, dy, dz = pos[q, 0] - px, pos[q, 1] - py, pos[q, 2] - pz
-            if dx * dx + dy * dy + dz * dz <= radius2:
-                if n < found.shape[0]:
-                    found[n] = q
+            if dx * dx + dy * dy + dz * dz <= r2:
+                if n < room:
+                    found[first + n] = q
                 n += 1
     return n
+
+
+@nb.njit(cache=True, inline="always")
+def gather_block(grid, pos, queue, k0, k1, wanted, ranges, found, offsets):
+    """The range queries of the queue rows k0 <= k < k1 whose point p = queue[k] queries
+    (wanted[p]), at pos[p]: row k's rows within r are found[offsets[k - k0] .. offsets[k - k0 + 1] - 1].
+    Returns found, or a larger array if found had too little room (callers allocate: numba's
+    reference counting). All lookups come first, then all scans, then the caller's work on the
+    rows: the table reads and row reads of different queries do not depend on each other, so
+    their cache misses overlap, where one query after another waits for its table read, then
+    for its rows, then for the caller's work (docs/performance.md, "Fifth round")."""
+    for k in range(k0, k1):
+        p = queue[k]
+        if wanted[p]:
+            lookup(grid, pos[p, 0], pos[p, 1], pos[p, 2], ranges, k - k0)
+    while True:
+        n = 0
+        for k in range(k0, k1):
+            offsets[k - k0] = n
+            p = queue[k]
+            if wanted[p]:
+                n += gather_within(grid, ranges, k - k0, pos[p, 0], pos[p, 1], pos[p, 2], found, n)
+        offsets[k1 - k0] = n
+        if n <= found.shape[0]:
+            return found
+        found = np.empty(2 * n, np.int64)
+
+
+@nb.njit(cache=True, inline="always")
+def within(grid, q, px, py, pz, radius2):
+    """Whether row q of the grid lies within sqrt(radius2) of p (a query radius of its own,
+    at most the grid's r: stochastic progressive photon mapping's per-pixel radii)."""
+    dx, dy, dz = grid.pos[q, 0] - px, grid.pos[q, 1] - py, grid.pos[q, 2] - pz
+    return dx * dx + dy * dy + dz * dz <= radius2
 
 
 @nb.njit(cache=True)
@@ -169,15 +208,15 @@ def _query_all(grid, queries):
     """For tests: (counts, flat indices) of points within r of each query point, found as the engine does."""
     counts = np.zeros(queries.shape[0], np.int64)
     found = []
-    rows = np.empty(64, np.int64)
-    for q in range(queries.shape[0]):
-        n = gather_within(grid, queries[q, 0], queries[q, 1], queries[q, 2], rows)
-        if n > rows.shape[0]:
-            rows = np.empty(2 * n, np.int64)
-            n = gather_within(grid, queries[q, 0], queries[q, 1], queries[q, 2], rows)
-        counts[q] = n
-        for j in range(n):
-            found.append(grid.index[rows[j]])
+    rows, ranges, offsets = np.empty(8, np.int64), np.empty((QUERY_BLOCK, 16), np.int64), np.empty(QUERY_BLOCK + 1, np.int64)
+    order, wanted = np.arange(queries.shape[0]), np.ones(queries.shape[0], np.bool_)
+    for k0 in range(0, queries.shape[0], QUERY_BLOCK):
+        k1 = min(k0 + QUERY_BLOCK, queries.shape[0])
+        rows = gather_block(grid, queries, order, k0, k1, wanted, ranges, rows, offsets)
+        for k in range(k0, k1):
+            counts[k] = offsets[k - k0 + 1] - offsets[k - k0]
+            for j in range(offsets[k - k0], offsets[k - k0 + 1]):
+                found.append(grid.index[rows[j]])
     return counts, np.array(found, dtype=np.int64)
 
 

@@ -24,7 +24,7 @@ from ..kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
 from .vertex import is_smooth, shading_correction
-from ..mergegrid import gather_within_radius
+from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, parallel_stages, stage
 from .common import if_present, layer_index
 from .mis import (camera_init, camera_vcm, pixel_vm, vc_of, vc_w_of, vm_of, vm_w_of, w_connect_px, w_emission,
@@ -178,33 +178,33 @@ def camera_merge(lo, hi, sc, prm, queue, ps, film, grid, pm):
     """Vertex merging at the active paths' non-specular vertices. A stage of its own, so that
     algorithms without merging neither run nor compile it. The one stage that allocates (the
     range query's row buffer), so it keeps numba's reference counting and hands each vertex to
-    merge_at, which is compiled without it (see parallel.stage)."""
-    found = np.empty(256, np.int64)  # the grid's range-query rows, grown as needed
+    merge_at, which is compiled without it (see parallel.stage). It makes the range queries of a
+    block of QUERY_BLOCK rows before it merges at any of them, so that their cache misses
+    overlap (mergegrid.gather_block)."""
+    found = np.empty(64 * QUERY_BLOCK, np.int64)  # the grid's range-query rows, grown as needed
+    ranges, offsets = np.empty((QUERY_BLOCK, 16), np.int64), np.empty(QUERY_BLOCK + 1, np.int64)
     nonspec = ps.nonspec
-    for k in range(lo, hi):
-        p = queue[k]
-        if nonspec[p]:
-            n = merge_at(sc, prm, ps, p, film, grid, found, pm)
-            if n > found.shape[0]:
-                found = np.empty(2 * n, np.int64)
-                merge_at(sc, prm, ps, p, film, grid, found, pm)
+    for k0 in range(lo, hi, QUERY_BLOCK):
+        k1 = min(k0 + QUERY_BLOCK, hi)
+        found = gather_block(grid, ps.pos, queue, k0, k1, nonspec, ranges, found, offsets)
+        for k in range(k0, k1):
+            if nonspec[queue[k]]:
+                merge_at(sc, prm, ps, queue[k], film, grid, found, offsets[k - k0], offsets[k - k0 + 1], pm)
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)
-def merge_at(sc, prm, ps, p, film, grid, found, pm):
-    """Vertex merging of camera vertex p with every light vertex within r_p, its pixel's radius
-    (mergegrid.gather_within_radius; the grid's r is the largest): tech. rep. (38)-(39) with the
-    pixel's constants pm (state.PixelMis; None: the iteration's), normalised by 1 / (pi r_p^2 N). At the pixel's first
-    merging vertex the count within r_p goes to pm.found (SPPM radii's photon statistics). The
-    grid's rows are the light vertices' merge records (state.R_*). Returns the number of rows
-    within r_p; if that is more than found.shape[0], nothing was added: call again with a buffer
-    at least that large."""
+def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
+    """Vertex merging of camera vertex p with every light vertex within r_p, its pixel's radius,
+    among the grid's rows found[first .. end - 1] (those within the grid's r, which is the largest:
+    mergegrid.gather_block): tech. rep. (38)-(39) with the pixel's constants pm (state.PixelMis;
+    None: the iteration's), normalised by 1 / (pi r_p^2 N). At the pixel's first merging vertex the
+    count within r_p goes to pm.found (SPPM radii's photon statistics). The grid's rows are the
+    light vertices' merge records (state.R_*)."""
+    if end == first:
+        return
     px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
     r2 = if_present(pm, _radius2_at, (pm, p), prm.radius * prm.radius)
-    n = gather_within_radius(grid, px, py, pz, r2, found)
-    if n == 0 or n > found.shape[0]:
-        return n
-    first = ps.spec[p]  # every earlier vertex was specular: this is the pixel's visible point
+    visible = ps.spec[p]  # every earlier vertex was specular: this is the pixel's visible point
     plen = ps.plen[p]
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
     nx, ny, nz = ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2]
@@ -217,10 +217,10 @@ def merge_at(sc, prm, ps, p, film, grid, found, pm):
     vcm_m, vm = camera_vcm(ps.vcm[p], plen, prm), vm_of(ps, p, vc_w_p, prm)
     counted = 0
     data = grid.data
-    for j in range(n):
+    for j in range(first, end):
         rec = data[found[j]]
         k = int(rec[R_PLEN]) + plen
-        if k > prm.max_len:
+        if k > prm.max_len or not within(grid, found[j], px, py, pz, r2):
             continue
         counted += 1
         fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
@@ -242,9 +242,8 @@ def merge_at(sc, prm, ps, p, film, grid, found, pm):
         s = w * vm_norm_p
         add(film, prm, p, k, k + plen, w, s * tr * fr * rec[R_THR], s * tg * fg * rec[R_THR + 1],
             s * tb * fb * rec[R_THR + 2])
-    if first:
+    if visible:
         if_present(pm, _count_found, (pm, p, counted), None)
-    return n
 
 
 @nb.njit(cache=True, inline="always")

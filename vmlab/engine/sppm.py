@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import VmlabError
 from ..kernels import bsdf
 from ..kernels.texture import material_of
-from ..mergegrid import gather_within_radius
+from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, stage
 from .camerapass import lobes_at, trace_camera_paths
 from .lightpass import build_merge_grid, trace_light_paths
@@ -54,24 +54,26 @@ def sppm_state(n_pixels, r1):
 @nb.njit(cache=True, nogil=True)
 def gather(lo, hi, sc, prm, queue, ps, st, grid):
     """The visible points among the active paths gather their photons (the camera pass's merge
-    stage for SPPM; it allocates the range query's row buffer, like camerapass.camera_merge)."""
-    found = np.empty(256, np.int64)
-    for k in range(lo, hi):
-        p = queue[k]
-        if ps.nonspec[p]:
-            n = gather_at(sc, prm, ps, p, st, grid, found)
-            if n > found.shape[0]:
-                found = np.empty(2 * n, np.int64)
-                gather_at(sc, prm, ps, p, st, grid, found)
+    stage for SPPM; it allocates the range query's row buffer and looks up a block of queries at
+    a time, like camerapass.camera_merge)."""
+    found = np.empty(64 * QUERY_BLOCK, np.int64)
+    ranges, offsets = np.empty((QUERY_BLOCK, 16), np.int64), np.empty(QUERY_BLOCK + 1, np.int64)
+    for k0 in range(lo, hi, QUERY_BLOCK):
+        k1 = min(k0 + QUERY_BLOCK, hi)
+        found = gather_block(grid, ps.pos, queue, k0, k1, ps.nonspec, ranges, found, offsets)
+        for k in range(k0, k1):
+            if ps.nonspec[queue[k]]:
+                gather_at(sc, prm, ps, queue[k], st, grid, found, offsets[k - k0], offsets[k - k0 + 1])
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)
-def gather_at(sc, prm, ps, p, st, grid, found):
-    """Add the photons within R_p of pixel p's visible point to M_p and Phi_p. Returns the number
-    of rows within R_p; if more than found.shape[0], nothing was added: call again."""
-    n = gather_within_radius(grid, ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2], st.radius2[p], found)
-    if n == 0 or n > found.shape[0]:
-        return n
+def gather_at(sc, prm, ps, p, st, grid, found, first, end):
+    """Add the photons within R_p of pixel p's visible point, among the grid's rows
+    found[first .. end - 1] (those within the grid's r, the largest R: mergegrid.gather_block),
+    to M_p and Phi_p."""
+    if end == first:
+        return
+    px, py, pz, r2 = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2], st.radius2[p]
     plen = ps.plen[p]
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
     nx, ny, nz = ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2]  # the shading frame (vertex.py)
@@ -80,10 +82,10 @@ def gather_at(sc, prm, ps, p, st, grid, found):
     pd, pp, _ = lobes_at(sc, ps, p)
     data = grid.data
     count, fr_sum, fg_sum, fb_sum = 0, 0.0, 0.0, 0.0
-    for j in range(n):
+    for j in range(first, end):
         rec = data[found[j]]
-        if int(rec[R_PLEN]) + plen > prm.max_len:
-            continue  # a path longer than max_length: not part of the estimate, not counted
+        if not within(grid, found[j], px, py, pz, r2) or int(rec[R_PLEN]) + plen > prm.max_len:
+            continue  # farther than R_p, or a path longer than max_length: not part of the estimate, not counted
         count += 1
         fr, fg, fb, cos_c, _, _ = bsdf.evaluate_lobes(mt, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
                                                       rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
@@ -99,7 +101,6 @@ def gather_at(sc, prm, ps, p, st, grid, found):
     st.flux[p, 0] += ps.thr[p, 0] * fr_sum
     st.flux[p, 1] += ps.thr[p, 1] * fg_sum
     st.flux[p, 2] += ps.thr[p, 2] * fb_sum
-    return n
 
 
 @nb.njit(cache=True, inline="always")
