@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from vmlab.accel import Accel
-from vmlab.parallel import GRAIN, STAGES_ROWS, parallel_for, parallel_stages
+from vmlab.parallel import CHUNKS_PER_THREAD, GRAIN, STAGES_ROWS, TAIL_ROWS, parallel_for, parallel_stages, stage_bounds
 from vmlab.scene import load_scene
 
 
@@ -128,3 +128,19 @@ def test_parallel_stages_run_each_stage_on_every_row_after_the_stages_before_it(
         assert np.array_equal(second, first + 1)
         assert set(seconds) == {"stage_one", "stage_two"} and min(seconds.values()) >= 0.0
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2 * GRAIN - 1, 2 * GRAIN, 3 * STAGES_ROWS + 7, 262144, 1_000_003])
+@pytest.mark.parametrize("threads", [1, 2, 3, 16])
+def test_stage_bounds_cover_the_rows_in_chunks_that_shrink_towards_the_end(n, threads):
+    """parallel_stages' chunks: every row once, none over STAGES_ROWS, and (guided) never one larger than
+    the one before it, so the last ones are small and the threads reach the barrier together."""
+    bounds = stage_bounds(n, threads)
+    sizes = np.diff(bounds)
+    assert bounds[0] == 0 and bounds[-1] == n and np.all(sizes > 0) == (n > 0)
+    if threads == 1 or n < 2 * GRAIN:
+        assert len(sizes) == 1  # one chunk: nothing to balance
+        return
+    assert sizes.max() <= STAGES_ROWS and len(sizes) >= threads * CHUNKS_PER_THREAD
+    assert np.all(sizes[1:] <= sizes[:-1])
+    assert sizes[-2] <= max(TAIL_ROWS, sizes[0] // 2)  # the tail is finer than the bulk

@@ -22,6 +22,7 @@ import numba
 GRAIN = 2048  # rows per chunk at least: a chunk's launch (~10 us) stays small beside its work
 CHUNKS_PER_THREAD = 4  # chunks are taken dynamically: a thread that finishes early takes the next
 STAGES_ROWS = 8192  # rows per chunk at most in parallel_stages: a chunk's path state stays in one core's cache
+TAIL_ROWS = 1024  # rows per chunk at least in parallel_stages' last, smaller chunks (stage_bounds)
 
 def stage(kernel):
     """Compile a stage kernel: a serial `nogil` loop over rows [lo, hi) that allocates nothing.
@@ -63,6 +64,21 @@ def parallel_for(kernel, n, *args, chunks=None):
         kernel_seconds[kernel.__name__] += time.perf_counter() - t0
 
 
+def stage_bounds(n, nt):
+    """The chunks of parallel_stages over rows [0, n) on nt threads, as their bounds: chunks of at most
+    STAGES_ROWS (at least CHUNKS_PER_THREAD a thread), and towards the end ever smaller ones (a share
+    of what is left, down to TAIL_ROWS: guided scheduling), so that the threads reach the barrier
+    together instead of one waiting out the other's last large chunk."""
+    if nt <= 1 or n < 2 * GRAIN:
+        return [0, n]
+    size = min(STAGES_ROWS, -(-n // (nt * CHUNKS_PER_THREAD)))
+    bounds = [0]
+    while bounds[-1] < n:
+        left = n - bounds[-1]
+        bounds.append(bounds[-1] + min(left, size, max(TAIL_ROWS, left // (2 * nt))))
+    return bounds
+
+
 def parallel_stages(n, *stages):
     """Run stages, each a tuple (kernel, *args), over rows [0, n): each chunk of rows runs stage 1, then
     stage 2, ... on its own rows, and a thread goes on to the next chunk without waiting for the other
@@ -74,8 +90,8 @@ def parallel_stages(n, *stages):
     kernel_seconds gets each kernel's time summed over chunks, divided by the threads (its share of the
     call's wall time); returns {kernel name: that time} for this call."""
     nt = threads()
-    chunks = 1 if nt <= 1 or n < 2 * GRAIN else max(nt * CHUNKS_PER_THREAD, -(-n // STAGES_ROWS))
-    bounds = [n * c // chunks for c in range(chunks + 1)]
+    bounds = stage_bounds(n, nt)
+    chunks = len(bounds) - 1
     next_chunk = itertools.count()
     spent = [[0.0] * len(stages) for _ in range(nt)]
 
