@@ -39,27 +39,33 @@ def _bucket(ix, iy, iz, size):
     return np.int64(h % np.uint64(size))
 
 
-@nb.njit(cache=True)
-def _lower_corner(pos):
-    """The componentwise minimum of the points (numpy's min over axis 0 of an (N, 3) array is ten times slower)."""
-    lo = pos[0].copy()
-    for i in range(1, pos.shape[0]):
-        for c in range(3):
-            lo[c] = min(lo[c], pos[i, c])
-    return lo
+@stage
+def _lower_corner(lo, hi, pos):
+    """The componentwise minimum of points lo .. hi - 1 (numpy's min over axis 0 of an (N, 3) array
+    is ten times slower)."""
+    x, y, z = np.inf, np.inf, np.inf
+    for i in range(lo, hi):
+        x, y, z = min(x, pos[i, 0]), min(y, pos[i, 1]), min(z, pos[i, 2])
+    return x, y, z
+
+
+@stage
+def _cell_buckets(lo, hi, pos, corner, inv_cell, size, bucket):
+    """The bucket of each point's cell."""
+    for i in range(lo, hi):
+        bucket[i] = _bucket(int(np.floor((pos[i, 0] - corner[0]) * inv_cell)),
+                            int(np.floor((pos[i, 1] - corner[1]) * inv_cell)),
+                            int(np.floor((pos[i, 2] - corner[2]) * inv_cell)), size)
 
 
 @nb.njit(cache=True)
-def _build(pos, lo, inv_cell, size):
-    """Counting sort of the points by bucket: (start, index), index[q] the point in slot q."""
-    n = pos.shape[0]
-    bucket = np.empty(n, np.int64)
+def _counting_sort(bucket, size):
+    """Counting sort of the points by bucket: (start, index, slot), index[q] the point in slot q
+    and slot[i] the slot of point i (serial: the buckets are random, so their counts are too)."""
+    n = bucket.shape[0]
     count = np.zeros(size + 1, np.int64)
     for i in range(n):
-        b = _bucket(int(np.floor((pos[i, 0] - lo[0]) * inv_cell)), int(np.floor((pos[i, 1] - lo[1]) * inv_cell)),
-                    int(np.floor((pos[i, 2] - lo[2]) * inv_cell)), size)
-        bucket[i] = b
-        count[b + 1] += 1
+        count[bucket[i] + 1] += 1
     for b in range(size):
         count[b + 1] += count[b]
     fill = count[:-1].copy()
@@ -98,9 +104,11 @@ def build_grid_with(pos, radius, columns, fill, *args):
     fill(lo, hi, *args, slot, data) writes: point i to data[slot[i]]. The caller writes
     the rows straight into bucket order, in one pass and without a copy in point order."""
     n = len(pos)
-    lo = _lower_corner(pos) if n else np.zeros(3)
+    lo = np.min(np.array(parallel_for(_lower_corner, n, pos)), axis=0) if n else np.zeros(3)
     inv_cell = 1.0 / (2.0 * radius)
-    start, index, slot = _build(pos, lo, inv_cell, max(n, 1))
+    bucket = np.empty(n, np.int64)
+    parallel_for(_cell_buckets, n, pos, lo, inv_cell, max(n, 1), bucket)
+    start, index, slot = _counting_sort(bucket, max(n, 1))
     data, sorted_pos = np.empty((n, columns)), np.empty((n, 3))
     parallel_for(_scatter_rows, n, pos, slot, sorted_pos)
     parallel_for(fill, n, *args, slot, data)
