@@ -180,7 +180,7 @@ def test_equal_time_checkpoints_on_dask(client, tmp_path, monkeypatch):
         resolution = 8
         repetitions = 2
         [checkpoints]
-        time = [0.02, 0.05]
+        time = [0.02, 0.2]
         [[methods]]
         algorithm = "pt"
         [reference]
@@ -196,6 +196,8 @@ def test_equal_time_checkpoints_on_dask(client, tmp_path, monkeypatch):
     for r in rows:  # CPU seconds by default (one task thread per worker: the process's CPU time is the task's)
         assert r["stop"] == "time" and r["cpu_s"] >= r["checkpoint"] and r["iterations"] >= 1
     for rep in (0, 1):
+        # the worker's process CPU clock also counts its Dask threads (heartbeats, transfers): checkpoints
+        # 0.03 s apart once met at the same iteration (799 and 799), so these lie 0.18 s apart
         a, b = [r["iterations"] for r in rows if r["repetition"] == rep]
         assert b > a
 
