@@ -30,3 +30,26 @@ def test_each_vertex_found_once_even_when_cells_collide():
     pos = np.array([[0.0, 0.0, 0.0]])
     grid = build_grid(pos, 0.1)
     assert [len(x) for x in query(grid, np.array([[0.01, 0.0, 0.0], [0.5, 0.5, 0.5]]))] == [1, 0]
+
+
+def test_build_in_parts_is_the_serial_stable_sort():
+    """Above 64k points the counting sort runs in a part per thread (at most 4); the grid must be the
+    same whatever the threads, with each bucket's points in increasing order (a stable sort)."""
+    import numba
+
+    rng = np.random.default_rng(3)
+    pos = np.round(rng.uniform(-1, 1, (3 * 65536 + 11, 3)) * 8) / 8 + rng.normal(0, 0.01, (3 * 65536 + 11, 3))
+    grids = []
+    for threads in (1, min(3, numba.config.NUMBA_NUM_THREADS)):
+        numba.set_num_threads(threads)
+        try:
+            grids.append(build_grid(pos, 0.02))
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    (one, many) = grids
+    for name in ("start", "index", "pos", "data"):
+        assert np.array_equal(getattr(one, name), getattr(many, name)), name
+    runs = np.split(one.index, one.start[1:-1])
+    assert all(np.all(np.diff(r) > 0) for r in runs)
+    q = pos[:40] + 0.005
+    assert all(np.array_equal(g, w) for g, w in zip(query(one, q), brute_force(pos, q, 0.02)))

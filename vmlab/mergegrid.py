@@ -18,7 +18,7 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-from .parallel import parallel_for, stage
+from .parallel import parallel_for, stage, threads
 
 Grid = namedtuple("Grid", [
     "start",     # (size + 1,) rows of bucket b: start[b] .. start[b + 1] - 1
@@ -50,32 +50,59 @@ def _lower_corner(lo, hi, pos):
 
 
 @stage
-def _cell_buckets(lo, hi, pos, corner, inv_cell, size, bucket):
-    """The bucket of each point's cell."""
-    for i in range(lo, hi):
-        bucket[i] = _bucket(int(np.floor((pos[i, 0] - corner[0]) * inv_cell)),
-                            int(np.floor((pos[i, 1] - corner[1]) * inv_cell)),
-                            int(np.floor((pos[i, 2] - corner[2]) * inv_cell)), size)
+def _count_parts(lo, hi, bounds, pos, corner, inv_cell, bucket, counts):
+    """Parts lo .. hi - 1 of the points (part c: points bounds[c] .. bounds[c + 1] - 1): each point's
+    bucket, and counts[c, b] the points of part c in bucket b."""
+    size = counts.shape[1]
+    for c in range(lo, hi):
+        for i in range(bounds[c], bounds[c + 1]):
+            b = _bucket(int(np.floor((pos[i, 0] - corner[0]) * inv_cell)),
+                        int(np.floor((pos[i, 1] - corner[1]) * inv_cell)),
+                        int(np.floor((pos[i, 2] - corner[2]) * inv_cell)), size)
+            bucket[i] = b
+            counts[c, b] += 1
 
 
 @nb.njit(cache=True)
-def _counting_sort(bucket, size):
-    """Counting sort of the points by bucket: (start, index, slot), index[q] the point in slot q
-    and slot[i] the slot of point i (serial: the buckets are random, so their counts are too)."""
-    n = bucket.shape[0]
-    count = np.zeros(size + 1, np.int64)
-    for i in range(n):
-        count[bucket[i] + 1] += 1
-    for b in range(size):
-        count[b + 1] += count[b]
-    fill = count[:-1].copy()
-    index = np.empty(n, np.int64)
-    slot = np.empty(n, np.int64)
-    for i in range(n):
-        index[fill[bucket[i]]] = i
-        slot[i] = fill[bucket[i]]
-        fill[bucket[i]] += 1
-    return count, index, slot
+def _part_offsets(counts, start):
+    """The prefix sum of the counting sort: start[b] the first slot of bucket b, and counts[c, b]
+    turned into the first slot of part c's points in bucket b (after those of parts 0 .. c - 1)."""
+    total = 0
+    for b in range(counts.shape[1]):
+        start[b] = total
+        for c in range(counts.shape[0]):
+            k = counts[c, b]
+            counts[c, b] = total
+            total += k
+    start[counts.shape[1]] = total
+
+
+@stage
+def _fill_parts(lo, hi, bounds, bucket, offsets, index, slot):
+    """Parts lo .. hi - 1: each point's slot, from its part's next one in its bucket (offsets)."""
+    for c in range(lo, hi):
+        for i in range(bounds[c], bounds[c + 1]):
+            q = offsets[c, bucket[i]]
+            offsets[c, bucket[i]] = q + 1
+            index[q], slot[i] = i, q
+
+
+def _counting_sort(pos, corner, inv_cell, size):
+    """Counting sort of the points by the bucket of their cell: (start, index, slot), index[q] the
+    point in slot q and slot[i] the slot of point i. Stable, and so the same whatever the threads:
+    the points are cut into a part per thread (at most 4: each has a count per bucket), each part
+    counts its points per bucket, a prefix sum over (bucket, part) places part c's points of
+    bucket b after those of parts before it, and each part fills its own slots."""
+    n = len(pos)
+    parts = max(1, min(threads(), 4, n // 65536))  # below 64k points the counts' zeroing outweighs a thread
+    bounds = np.array([n * c // parts for c in range(parts + 1)], np.int64)
+    bucket, counts = np.empty(n, np.int64), np.zeros((parts, size), np.int64)
+    parallel_for(_count_parts, parts, bounds, pos, corner, inv_cell, bucket, counts, chunks=parts)
+    start = np.empty(size + 1, np.int64)
+    _part_offsets(counts, start)
+    index, slot = np.empty(n, np.int64), np.empty(n, np.int64)
+    parallel_for(_fill_parts, parts, bounds, bucket, counts, index, slot, chunks=parts)
+    return start, index, slot
 
 
 @stage
@@ -106,9 +133,7 @@ def build_grid_with(pos, radius, columns, fill, *args):
     n = len(pos)
     lo = np.min(np.array(parallel_for(_lower_corner, n, pos)), axis=0) if n else np.zeros(3)
     inv_cell = 1.0 / (2.0 * radius)
-    bucket = np.empty(n, np.int64)
-    parallel_for(_cell_buckets, n, pos, lo, inv_cell, max(n, 1), bucket)
-    start, index, slot = _counting_sort(bucket, max(n, 1))
+    start, index, slot = _counting_sort(pos, lo, inv_cell, max(n, 1))
     data, sorted_pos = np.empty((n, columns)), np.empty((n, 3))
     parallel_for(_scatter_rows, n, pos, slot, sorted_pos)
     parallel_for(fill, n, *args, slot, data)
