@@ -220,7 +220,8 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
     for j in range(first, end):
         rec = data[found[j]]
         k = int(rec[R_PLEN]) + plen
-        if k > prm.max_len or not within(grid, found[j], px, py, pz, r2):
+        # the grid found the rows within its r; only a pixel radius of its own (pm) filters them further
+        if k > prm.max_len or not if_present(pm, within, (grid, found[j], px, py, pz, r2), True):
             continue
         counted += 1
         fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
