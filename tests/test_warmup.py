@@ -73,6 +73,7 @@ print(json.dumps([warm_up, names[len(warm_up):], missing(parts_needed(alg), (Tru
 UNIT_KERNELS = {"light": {"emit", "light_hit", "store_vertices", "merge_records"}, "camera_generate": {"camera_generate"},
                 "trace": {"_closest"}, "camera_hit": {"camera_hit"}, "camera_merge": {"camera_merge", "merge_at"},
                 "gather": {"gather", "gather_at", "update"}, "camera_connect": {"camera_connect"},
+                "camera_nee": {"camera_connect"},
                 "scatter": {"scatter"}}
 
 
@@ -136,3 +137,21 @@ def test_split_gives_each_process_a_share_and_covers_every_part():
 def test_split_of_a_partly_warm_cache_gives_the_helper_only_missing_parts():
     assert _warmup.split(("light", "camera_merge", "camera_connect")) == (("light",), ("camera_merge", "camera_connect"))
     assert _warmup.split(("camera_connect",)) == ((), ("camera_connect",))
+
+
+def test_next_event_estimation_alone_compiles_no_connections():
+    """A render without connections (pt, or a subset with nee but not conn) needs camera_connect without light
+    vertices (part camera_nee), whose kernel compiles none of the connections' code; the cache probe tells the
+    two variants apart by the light vertices in the signature."""
+    from vmlab.engine import _has_light_vertices, parts_needed
+    from vmlab.engine.state import light_vertices
+    from numba import typeof
+
+    assert "camera_nee" in parts_needed("pt") and "camera_connect" not in parts_needed("pt")
+    no_conn, no_nee = parts_needed("vcm", "s0,nee,merge"), parts_needed("vcm", "s0,merge")
+    assert "camera_nee" in no_conn and "camera_connect" not in no_conn
+    for algorithm in ("bpt", "vcm"):
+        assert "camera_connect" in parts_needed(algorithm) and "camera_nee" not in parts_needed(algorithm)
+    assert "camera_nee" not in no_nee and "camera_connect" not in no_nee
+    lv = typeof(light_vertices(0, 4))
+    assert _has_light_vertices((typeof(1), lv)) and not _has_light_vertices((typeof(1), typeof(None)))

@@ -21,11 +21,14 @@ def split(parts):
     Balanced by measured compile time (docs/performance.md): the light pass (which compiles
     `scatter` too) is about half of a bidirectional algorithm's and goes to the helper alone
     (cold vcm, CPU s of helper / render: 20.5 / 16.7 and 21.3 / 17.1 with camera_hit in the
-    helper too, 17.0 / 16.9 and 19.3 / 19.7 without); pt's camera_hit and scatter (about half
-    of pt's) go to the helper."""
+    helper too, 17.0 / 16.9 and 19.3 / 19.7 without). Without a light pass (pt) the helper takes
+    scatter with the primary and closest-hit rays, and this process camera_hit and next-event
+    estimation, which share most of their callees (the BSDF's evaluation, lights, textures), so
+    neither compiles them twice (cold pt 12.0 s against 12.5-12.9 s with camera_hit and scatter in
+    the helper, 15.7 s with camera_hit alone)."""
     if tuple(parts) == ("light",):
         return ("scatter",), ("light",)  # light tracing: the light pass's scatter beside the rest
-    helper = ("light",) if "light" in parts else ("camera_hit", "scatter")
+    helper = ("light",) if "light" in parts else ("camera_generate", "trace", "scatter")
     helper = tuple(p for p in helper if p in parts)
     mine = tuple(p for p in parts if p not in helper and not (p == "scatter" and "light" in helper))
     return helper, mine

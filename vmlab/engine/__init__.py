@@ -75,7 +75,10 @@ def sequential(algorithm):
 # The compilation units of a cold start (_warmup.py runs them in two processes): the light pass as a
 # whole (with the merge grid), traced on a tiny scene, and each camera-pass stage on its own, called with
 # an empty range and the argument types a render passes (nothing runs; tests/test_warmup.py checks the types).
-CAMERA_PARTS = ("camera_generate", "trace", "camera_hit", "camera_merge", "gather", "camera_connect", "scatter")
+# "camera_nee" is camera_connect without light vertices (next-event estimation alone: pt), which compiles
+# none of the connections' code (camerapass.camera_connect).
+CAMERA_PARTS = ("camera_generate", "trace", "camera_hit", "camera_merge", "gather", "camera_connect", "camera_nee",
+                "scatter")
 PARTS = ("light",) + CAMERA_PARTS
 
 
@@ -92,8 +95,10 @@ def parts_needed(algorithm, techniques=None):
         parts.append("light")
     if "merge" in enabled:
         parts.append("gather" if kind == "sppm" else "camera_merge")
-    if {"nee", "conn"} & set(enabled):
+    if "conn" in enabled:
         parts.append("camera_connect")
+    elif "nee" in enabled:
+        parts.append("camera_nee")
     return tuple(p for p in PARTS if p in parts)
 
 
@@ -149,6 +154,7 @@ def _compile(parts, pixel):
         "gather": [(gather, sc, prm, rows, ps, sppm_state(16, 1.0), grid),
                    (update, sppm_state(16, 1.0), 0.7, 1.0 / 16, film.sum)],
         "camera_connect": [(camera_connect, sc, prm, ax, rows, ps, lv, film, pm)],
+        "camera_nee": [(camera_connect, sc, prm, ax, rows, ps, None, film, pm)],
         "scatter": [(scatter, sc, prm, ax, rows, ps, False)],
     }
     for part in parts:
@@ -166,8 +172,14 @@ def missing(parts, variants=(False,)):
     from .vertex import scatter
 
     probe = dict(light=light_hit, camera_generate=camera_generate, trace=_closest, camera_hit=camera_hit,
-                 camera_merge=camera_merge, gather=gather, camera_connect=camera_connect, scatter=scatter)
-    return tuple(p for p in parts if not all(_cached(probe[p], pixel) for pixel in variants))
+                 camera_merge=camera_merge, gather=gather, camera_connect=camera_connect, camera_nee=camera_connect,
+                 scatter=scatter)
+    return tuple(p for p in parts
+                 if not all(_cached(probe[p], pixel, _CONNECTS.get(p)) for pixel in variants))
+
+
+# camera_connect's two compilation units: with light vertices (a LightVertices argument) or without (None)
+_CONNECTS = {"camera_connect": True, "camera_nee": False}
 
 
 def mis_variants(settings):
@@ -179,13 +191,25 @@ def mis_variants(settings):
     return (False, True) if settings.mis == "variance" else (False,)
 
 
-def _cached(kernel, pixel=None):
-    """Is the kernel in numba's on-disk cache (pixel True / False: in that variant; None: in any)?"""
+def _cached(kernel, pixel=None, connects=None):
+    """Is the kernel in numba's on-disk cache (pixel True / False: in that variant; None: in any;
+    connects True / False: compiled with / without light vertices to connect to; None: either)?"""
     try:  # numba's FunctionCache of the dispatcher: an index whose source stamp matches, or nothing
         index = kernel._cache._cache_file._load_index()
     except (AttributeError, OSError):
         return False
-    return any(pixel is None or _variant(key[0]) in (None, pixel) for key in index)
+    return any((pixel is None or _variant(key[0]) in (None, pixel))
+               and (connects is None or _has_light_vertices(key[0]) == connects) for key in index)
+
+
+def _has_light_vertices(signature):
+    """Does the signature take a light sub-paths' vertex store (state.LightVertices)?"""
+    from numba.core import types
+
+    from .state import LightVertices
+
+    return any(isinstance(t, types.BaseNamedTuple) and getattr(t, "instance_class", None) is LightVertices
+               for t in signature)
 
 
 def _variant(signature):

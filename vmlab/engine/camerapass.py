@@ -145,17 +145,20 @@ def camera_hit(lo, hi, sc, prm, queue, ps, film, pm):
     for k in range(lo, hi):
         p = queue[k]  # a camera path is its pixel
         ps.alive[p] = True
-        if ps.prim[p] < 0:
+        escaped, cos_hit = ps.prim[p] < 0, 0.0
+        if escaped:
             ps.alive[p] = ps.nonspec[p] = False
-            if sc.background[0] >= 0:
+            light = sc.background[0]
+            if light >= 0:
                 if_present(ps.mis, record_escape, (ps, p), None)
-                _add_emission(sc, prm, ps, p, sc.background[0], film, pm)
-            continue
-        cos_hit, light = arrive(sc, prm, ps, p, False)
-        if_present(ps.mis, record_hit, (sc, prm, ps, p, cos_hit, False), None)
-        light = lights.hit_light(sc, ps.prim[p], light)
-        if light >= 0:  # emission (s = 0); the path goes on if the emitter's material also reflects
+        else:
+            cos_hit, light = arrive(sc, prm, ps, p, False)
+            if_present(ps.mis, record_hit, (sc, prm, ps, p, cos_hit, False), None)
+            light = lights.hit_light(sc, ps.prim[p], light)
+        if light >= 0:  # emission (s = 0): one call site for both, so the kernel compiles it once
             _add_emission(sc, prm, ps, p, light, film, pm)
+        if escaped:
+            continue  # a hit goes on if the emitter's material also reflects
         if cos_hit < EPS_COSINE or ps.plen[p] >= prm.max_len:
             ps.alive[p] = ps.nonspec[p] = False
             continue
@@ -279,27 +282,35 @@ def camera_connect(lo, hi, sc, prm, ax, queue, ps, lv, film, pm):
     """Next-event estimation (s = 1) and connections to the vertices of one light sub-path
     (s >= 2) at each active path's non-specular vertex. Each shadow ray is traced where it
     is made (accel.occluded_one on the row's own ray slot k) and, if clear, added to the
-    path's pixel."""
+    path's pixel. lv None: a render without connections (pt), whose kernel compiles none of their
+    code (a ninth of a cold pt start, docs/performance.md)."""
     for k in range(lo, hi):
         p = queue[k]
         if not ps.nonspec[p]:
             continue
-        plen = ps.plen[p]
         lobes = lobes_at(sc, ps, p)
         if prm.en_nee > 0.0:
             ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = next_event(sc, prm, ax, ps, p, lobes, pm)
             if w > 0.0 and not occluded_one(ax, k, ox, oy, oz, dx, dy, dz, tmax):
-                add(film, prm, p, plen + 1, 1, w, cr, cg, cb)
-        if prm.en_conn == 0.0 or lv.path.shape[0] == 0:
-            continue
-        lp = p % prm.n_light
-        for q in range(lv.start[lp], lv.start[lp + 1]):
-            if lv.plen[q] + 1 + plen > prm.max_len:
-                break  # a light path's vertices are stored in increasing length
-            ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = connect(sc, prm, ax, ps, p, lobes, lv, q, pm)
-            if w > 0.0 and not occluded_one(ax, k, ox, oy, oz, dx, dy, dz, tmax):
-                s = lv.plen[q] + 1  # light vertices incl. the one on the light
-                add(film, prm, p, s + plen, s, w, cr, cg, cb)
+                add(film, prm, p, ps.plen[p] + 1, 1, w, cr, cg, cb)
+        if_present(lv, connect_light_path, (sc, prm, ax, k, ps, p, lobes, lv, film, pm), None)
+
+
+@nb.njit(cache=True, inline="always")
+def connect_light_path(sc, prm, ax, k, ps, p, lobes, lv, film, pm):
+    """The connections (s >= 2) of camera vertex p to the vertices of its light sub-path, each shadow
+    ray traced on ray slot k."""
+    if prm.en_conn == 0.0 or lv.path.shape[0] == 0:
+        return
+    plen = ps.plen[p]
+    lp = p % prm.n_light
+    for q in range(lv.start[lp], lv.start[lp + 1]):
+        if lv.plen[q] + 1 + plen > prm.max_len:
+            break  # a light path's vertices are stored in increasing length
+        ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = connect(sc, prm, ax, ps, p, lobes, lv, q, pm)
+        if w > 0.0 and not occluded_one(ax, k, ox, oy, oz, dx, dy, dz, tmax):
+            s = lv.plen[q] + 1  # light vertices incl. the one on the light
+            add(film, prm, p, s + plen, s, w, cr, cg, cb)
 
 
 @nb.njit(cache=True, inline="always")
@@ -441,7 +452,8 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
         elif prm.en_merge > 0:
             stages.append((camera_merge, sc, prm, active, ps, film, grid, pm))
         if prm.en_nee > 0 or prm.en_conn > 0:
-            stages.append((camera_connect, sc, prm, accel.query(m), active, ps, lv, film, pm))
+            stages.append((camera_connect, sc, prm, accel.query(m), active, ps, lv if prm.en_conn > 0 else None, film,
+                           pm))
         stages.append((scatter, sc, prm, accel.query(m), active, ps, False))
         accel.count_seconds(parallel_stages(m, *stages))
         active = active[ps.alive[active]]
