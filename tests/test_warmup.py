@@ -48,25 +48,28 @@ import vmlab
 from vmlab import _warmup
 from vmlab.settings import RenderSettings
 
-names = []
+names, modules = [], []
 
 
 class Listener(event.Listener):
     def on_start(self, e):
         names.append(e.data["dispatcher"].py_func.__name__)
+        modules.append(e.data["dispatcher"].py_func.__module__)
 
     def on_end(self, e):
         pass
 
 
 event.register("numba:compile", Listener())
-alg, options = sys.argv[1], json.loads(sys.argv[2])
-_warmup.ensure(RenderSettings(algorithm=alg, **options))
+alg, options, scene = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+from vmlab.engine import missing, parts_needed, scene_features
+from vmlab.scene import load_scene
+features = scene_features(load_scene(scene).arrays)
+_warmup.ensure(RenderSettings(algorithm=alg, **options), features)
 warm_up = list(names)
-vmlab.render("cbox-spheres-ceiling", alg, iterations=3, resolution=8, seed=1, **options)
-from vmlab.engine import missing, parts_needed
-# the render's parts of which the cache holds no per-pixel variant
-print(json.dumps([warm_up, names[len(warm_up):], missing(parts_needed(alg), (True,))]))
+vmlab.render(scene, alg, iterations=3, resolution=8, seed=1, **options)
+# the render's parts of which the cache holds no per-pixel variant; the modules this process compiled from
+print(json.dumps([warm_up, names[len(warm_up):], missing(parts_needed(alg), (True,), features), sorted(set(modules))]))
 """
 
 # the stage kernels of each compilation unit (engine.PARTS) that are compiled nowhere else
@@ -77,14 +80,13 @@ UNIT_KERNELS = {"light": {"emit", "light_hit", "store_vertices", "merge_records"
                 "scatter": {"scatter"}}
 
 
-def _warm_then_render(tmp_path, algorithm, options=None):
+def _warm_then_render(tmp_path, algorithm, options=None, scene="cbox-spheres-ceiling"):
     import json
 
     env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("VMLAB_NO_WARMUP", None)
-    out = subprocess.run([sys.executable, "-c", WARM_THEN_RENDER, algorithm, json.dumps(options or {})], env=env,
-                         capture_output=True, text=True, timeout=600, check=True)
-    import json
+    out = subprocess.run([sys.executable, "-c", WARM_THEN_RENDER, algorithm, json.dumps(options or {}), scene],
+                         env=env, capture_output=True, text=True, timeout=600, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -99,7 +101,7 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
     this process compiles none of the stage kernels it left to the helper process."""
     from vmlab.engine import parts_needed
 
-    warm_up, render, no_per_pixel = _warm_then_render(tmp_path, algorithm)
+    warm_up, render, no_per_pixel, modules = _warm_then_render(tmp_path, algorithm)
     assert render == []
     helper, mine = _warmup.split(parts_needed(algorithm))
     assert helper and mine
@@ -109,6 +111,17 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
         assert UNIT_KERNELS[part] & set(warm_up), (part, warm_up)
     # a uniform render compiles no per-pixel variant (engine/mis.py); only the ray query serves both
     assert set(no_per_pixel) == set(parts_needed(algorithm)) - {"trace"}, no_per_pixel
+    # a box has neither textures nor Mitsuba's BSDFs: their code is not compiled (engine.scene_features)
+    assert "vmlab.kernels.microfacet" not in modules and "vmlab.kernels.texture" not in modules, modules
+
+
+@pytest.mark.slow
+def test_cold_warm_up_compiles_a_mitsuba_scenes_variant(tmp_path):
+    """A scene with textures and Mitsuba's BSDFs (matpreview) warms up the kernels of its features: the
+    render after the warm-up compiles nothing, and this process compiled the models it uses."""
+    warm_up, render, _, modules = _warm_then_render(tmp_path, "vcm", scene="matpreview")
+    assert render == [] and "camera_hit" in warm_up
+    assert "vmlab.kernels.microfacet" in modules and "vmlab.kernels.texture" in modules, modules
 
 
 @pytest.mark.slow
@@ -116,7 +129,7 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
 def test_cold_warm_up_compiles_the_per_pixel_variant_where_a_render_uses_it(tmp_path, options):
     """SPPM radii render with per-pixel merge factors only; variance-aware MIS with both variants (its
     pilot is uniform): the warm-up compiles what the render uses, so the render compiles nothing."""
-    warm_up, render, no_per_pixel = _warm_then_render(tmp_path, "vcm", options)
+    warm_up, render, no_per_pixel, _ = _warm_then_render(tmp_path, "vcm", options)
     assert render == [] and "camera_hit" in warm_up
     assert no_per_pixel == []
 
@@ -143,9 +156,10 @@ def test_next_event_estimation_alone_compiles_no_connections():
     """A render without connections (pt, or a subset with nee but not conn) needs camera_connect without light
     vertices (part camera_nee), whose kernel compiles none of the connections' code; the cache probe tells the
     two variants apart by the light vertices in the signature."""
-    from vmlab.engine import _has_light_vertices, parts_needed
-    from vmlab.engine.state import light_vertices
     from numba import typeof
+
+    from vmlab.engine import _traits, parts_needed
+    from vmlab.engine.state import light_vertices, path_state
 
     assert "camera_nee" in parts_needed("pt") and "camera_connect" not in parts_needed("pt")
     no_conn, no_nee = parts_needed("vcm", "s0,nee,merge"), parts_needed("vcm", "s0,merge")
@@ -153,5 +167,22 @@ def test_next_event_estimation_alone_compiles_no_connections():
     for algorithm in ("bpt", "vcm"):
         assert "camera_connect" in parts_needed(algorithm) and "camera_nee" not in parts_needed(algorithm)
     assert "camera_nee" not in no_nee and "camera_connect" not in no_nee
-    lv = typeof(light_vertices(0, 4))
-    assert _has_light_vertices((typeof(1), lv)) and not _has_light_vertices((typeof(1), typeof(None)))
+    ps, lv = typeof(path_state(4)), typeof(light_vertices(0, 4))
+    assert _traits((typeof(1), ps, lv))["connects"] and not _traits((typeof(1), ps, typeof(None)))["connects"]
+
+
+def test_signature_traits_tell_the_kernel_variants_apart():
+    """The cache probe reads a cached signature's variant from its argument types: per-pixel coefficients,
+    resolved material rows (textured scenes), Mitsuba's models (SceneArrays.mitsuba_rows)."""
+    from numba import typeof
+
+    from vmlab.engine import _tiny, _traits, scene_features
+    from vmlab.engine.state import path_state
+
+    for textured in (False, True):
+        for mitsuba in (False, True):
+            sc = _tiny((textured, mitsuba))[0]
+            assert scene_features(sc) == (textured, mitsuba)
+            for pixel in (False, True):
+                t = _traits((typeof(sc), typeof(path_state(4, textured, pixel))))
+                assert t == dict(textured=textured, mitsuba=mitsuba, pixel=pixel, connects=False), t

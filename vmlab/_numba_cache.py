@@ -1,4 +1,5 @@
-"""Numba's on-disk cache, keyed on the source of every kernel module.
+"""Numba's on-disk cache, keyed on the source of every kernel module, and the two compile-time
+tools every kernel module uses: `shared` helpers and the `if_present` switch.
 
 numba's `cache=True` notices edits only to the file that defines a function, not to
 functions it inlines from other files, so a stale kernel could survive an edit of
@@ -12,6 +13,7 @@ import os
 import numba
 from numba.core import types
 from numba.core.registry import CPUDispatcher
+from numba.extending import overload
 
 # every file that defines a kernel or a constant compiled into one
 KERNEL_SOURCES = ("_numba_cache.py", "kernels", "engine", "accel.py", "embree.py", "mergegrid.py", "parallel.py",
@@ -64,3 +66,20 @@ def shared(func=None, **options):
     disp = SharedDispatcher(py_func=func, locals={}, targetoptions=dict(nopython=True, **options))
     disp.enable_caching()
     return disp
+
+
+def if_present(x, fn, args, otherwise):
+    """fn(*args) where x is there, `otherwise` where x is None: decided by x's type when a kernel is
+    compiled, so a kernel compiled for None never compiles fn. Renders with the recursive weights
+    (PathState.mis None) skip the non-recursive MIS this way (`if_present(ps.mis, ...)`, mis_full.py;
+    it took a third of a cold start's compilation, docs/performance.md), uniform renders the
+    per-pixel MIS (mis.py), scenes without textures the texture lookups (texture.material_of) and
+    scenes without Mitsuba's BSDFs their models (bsdf.py)."""
+    return otherwise if x is None else fn(*args)
+
+
+@overload(if_present)
+def _if_present(x, fn, args, otherwise):
+    if isinstance(x, types.NoneType):
+        return lambda x, fn, args, otherwise: otherwise
+    return lambda x, fn, args, otherwise: fn(*args)

@@ -1,9 +1,10 @@
 """A cold start compiles a render's kernels in two processes at once.
 
 numba compiles one function at a time per process (a global lock), and a cold render of
-pt compiles about 20 CPU seconds of kernels, vcm about 36 (docs/performance.md). On a cold
-cache the first render of a process therefore splits the compilation units it needs
-(engine.parts_needed, the ones engine.missing reports) between a helper process and itself
+pt compiles about 15 CPU seconds of kernels, vcm about 25 on a box (more on a scene with
+textures or Mitsuba's BSDFs; docs/performance.md). On a cold cache the first render of a
+process therefore splits the compilation units it needs (engine.parts_needed, for the scene's
+engine.scene_features; the ones engine.missing reports) between a helper process and itself
 (`split`), compiles its share, waits for the helper, and then loads the helper's kernels
 from the shared on-disk cache (_numba_cache.py). If the helper fails, the render compiles
 the rest itself as usual.
@@ -34,24 +35,27 @@ def split(parts):
     return helper, mine
 
 
-def ensure(settings):
+def ensure(settings, features=(False, False)):
     """Before the first render of this process: on a cold cache, compile what the render needs
-    in two processes."""
+    in two processes, for a scene with these features (engine.scene_features)."""
     from .engine import compile_kernels, missing, mis_variants, parts_needed
 
     variants = mis_variants(settings)  # uniform and / or per-pixel merge factors (engine/mis.py)
+    features = tuple(bool(f) for f in features)
     needed = parts_needed(settings.algorithm, settings.techniques)
-    if _done.issuperset((p, v) for p in needed for v in variants) or os.environ.get("VMLAB_NO_WARMUP"):
+    units = {(p, v, features) for p in needed for v in variants}
+    if _done.issuperset(units) or os.environ.get("VMLAB_NO_WARMUP"):
         return
-    _done.update((p, v) for p in needed for v in variants)
-    helper_parts, mine = split(missing(needed, variants))
+    _done.update(units)
+    helper_parts, mine = split(missing(needed, variants, features))
     if not helper_parts or not mine:
         return  # nothing to overlap: the render compiles what is missing
     helper = subprocess.Popen([sys.executable, "-c", "from vmlab.engine import compile_kernels; "
-                               f"compile_kernels(parts={helper_parts!r}, variants={variants!r})"],
+                               f"compile_kernels(parts={helper_parts!r}, variants={variants!r}, "
+                               f"features={features!r})"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ))
     try:
-        compile_kernels(parts=mine, variants=variants)
+        compile_kernels(parts=mine, variants=variants, features=features)
     finally:
         try:
             helper.wait(timeout=300)

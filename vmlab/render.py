@@ -10,7 +10,7 @@ from . import _heap, _warmup, resources
 from ._version import __version__
 from .accel import Accel
 from .engine import (ALGORITHMS, FilmArrays, integrator, layer_names, make_params, mis_variants, radius_at,
-                     sequential)
+                     scene_features, sequential)
 from .errors import VmlabError
 from .film import Film
 from .kernels.camera import camera_array
@@ -106,7 +106,7 @@ class Renderer:
         A sequential algorithm (sppm) is not pure: it renders the iterations that follow the ones it
         has rendered, and its film's increments add up to its running estimate."""
         film = Film(self.width, self.height, self.layer_names)
-        _warmup.ensure(self.settings)
+        _warmup.ensure(self.settings, scene_features(self.scene.arrays))
         if not self.layer_names:  # sums only: the kernels add straight into the film
             arrays = FilmArrays(film.sum, film.layers)
             for i in range(first, first + count):

@@ -102,33 +102,51 @@ def parts_needed(algorithm, techniques=None):
     return tuple(p for p in PARTS if p in parts)
 
 
-def _tiny():
+def scene_features(sc):
+    """The kernel types a scene's arrays ask for: (textured, mitsuba), whether some material is textured
+    (sub-path states then carry resolved material rows) and whether some uses Mitsuba's BSDF models
+    (SceneArrays.mitsuba_rows). A kernel compiled without one compiles none of its code (bsdf.py,
+    kernels/texture.py), so the boxes of the literature compile a fraction of what a Mitsuba scene does."""
+    return sc.mat_tex.shape[0] > 0, sc.mitsuba_rows is not None
+
+
+def _tiny(features=(False, False)):
+    """A tiny render's arguments (the built-in box), its types those of a scene with these features."""
     import numpy as np
 
     from ..accel import Accel
     from ..kernels.camera import camera_array
     from ..scene import load_scene
+    from ..scene.scene import N_SLOTS
 
     scene = load_scene("cbox-spheres-ceiling")
     sc, accel = scene.arrays, Accel(scene.arrays)
+    textured, mitsuba = features
+    if textured:  # a texture table in which no material is textured: the types, not the lookups
+        mat_tex = np.full((len(sc.mats), N_SLOTS + 1), -1, np.int32)
+        mat_tex[:, N_SLOTS] = 0
+        sc = sc._replace(mat_tex=mat_tex)
+    if mitsuba:
+        sc = sc._replace(mitsuba_rows=np.zeros(0, np.int64))
     cam = camera_array(scene.camera, 4, 4)
     prm = make_params(0, 1, 10, 16, 16, TECHNIQUES, False, 2.0, 0.003 * scene.bounds[3], 0)
     film = FilmArrays(np.zeros((16, 3)), np.zeros((0, 2, 16, 3)))
     return sc, accel, cam, prm, film
 
 
-def compile_kernels(light=True, camera=True, parts=None, variants=(False,)):
+def compile_kernels(light=True, camera=True, parts=None, variants=(False,), features=(False, False)):
     """Compile (or load from numba's cache) the kernels of one pass or both, or of the named PARTS,
-    in each of the variants (mis_variants: False uniform, True with per-pixel merge factors). Kernel
-    types do not depend on the scene or the resolution, so this compiles exactly what a render
-    needs (tests/test_warmup.py checks that a render afterwards compiles nothing)."""
+    in each of the variants (mis_variants: False uniform, True with per-pixel merge factors), for a
+    scene with these features (scene_features). Kernel types depend on nothing else of the scene
+    and not on the resolution, so this compiles exactly what a render needs (tests/test_warmup.py
+    checks that a render afterwards compiles nothing)."""
     if parts is None:
         parts = (("light",) if light else ()) + (CAMERA_PARTS if camera else ())
     for pixel in variants:
-        _compile(parts, pixel)
+        _compile(parts, pixel, tuple(features))
 
 
-def _compile(parts, pixel):
+def _compile(parts, pixel, features):
     """compile_kernels of one variant (pixel: with per-pixel merge factors)."""
     import numpy as np
 
@@ -138,12 +156,13 @@ def _compile(parts, pixel):
     from .state import path_state, pixel_mis
     from .vertex import scatter
 
-    sc, accel, cam, prm, film = _tiny()
+    sc, accel, cam, prm, film = _tiny(features)
+    textured = features[0]
     pm = pixel_mis(prm, 16) if pixel else None
     if "light" in parts:
         build_merge_grid(sc, trace_light_paths(accel, sc, cam, prm, film, pm), prm.radius)
-    ps, rows, ax = path_state(16, pixel=pixel), np.arange(16, dtype=np.int64), accel.query(16)
-    lv, grid = light_vertices(0, 16, pixel=pixel), empty_grid(prm.radius, MERGE_RECORD)
+    ps, rows, ax = path_state(16, textured, pixel), np.arange(16, dtype=np.int64), accel.query(16)
+    lv, grid = light_vertices(0, 16, textured, pixel), empty_grid(prm.radius, MERGE_RECORD)
     calls = {
         "camera_generate": [(camera_generate, cam, prm, ps, pm)],
         "trace": [(_closest, ax, rows, ps.o, ps.d, ps.t, ps.prim, ps.u, ps.v)],
@@ -162,9 +181,9 @@ def _compile(parts, pixel):
             kernel(0, 0, *args)  # an empty range: compiles for these types, runs nothing
 
 
-def missing(parts, variants=(False,)):
+def missing(parts, variants=(False,), features=(False, False)):
     """The parts whose kernels are not in numba's on-disk cache yet (a cold start) in one of the
-    variants (mis_variants)."""
+    variants (mis_variants) for a scene with these features (scene_features)."""
     from ..accel import _closest
     from .camerapass import camera_connect, camera_generate, camera_hit, camera_merge
     from .lightpass import light_hit
@@ -174,8 +193,10 @@ def missing(parts, variants=(False,)):
     probe = dict(light=light_hit, camera_generate=camera_generate, trace=_closest, camera_hit=camera_hit,
                  camera_merge=camera_merge, gather=gather, camera_connect=camera_connect, camera_nee=camera_connect,
                  scatter=scatter)
-    return tuple(p for p in parts
-                 if not all(_cached(probe[p], pixel, _CONNECTS.get(p)) for pixel in variants))
+    textured, mitsuba = features
+    return tuple(p for p in parts if not all(
+        _cached(probe[p], dict(pixel=pixel, textured=textured, mitsuba=mitsuba, connects=_CONNECTS.get(p)))
+        for pixel in variants))
 
 
 # camera_connect's two compilation units: with light vertices (a LightVertices argument) or without (None)
@@ -191,36 +212,44 @@ def mis_variants(settings):
     return (False, True) if settings.mis == "variance" else (False,)
 
 
-def _cached(kernel, pixel=None, connects=None):
-    """Is the kernel in numba's on-disk cache (pixel True / False: in that variant; None: in any;
-    connects True / False: compiled with / without light vertices to connect to; None: either)?"""
+def _cached(kernel, wanted=None):
+    """Is the kernel in numba's on-disk cache for the traits `wanted` ({trait: value}, see _traits;
+    a value None, or a trait the signature cannot tell, matches any)?"""
     try:  # numba's FunctionCache of the dispatcher: an index whose source stamp matches, or nothing
         index = kernel._cache._cache_file._load_index()
     except (AttributeError, OSError):
         return False
-    return any((pixel is None or _variant(key[0]) in (None, pixel))
-               and (connects is None or _has_light_vertices(key[0]) == connects) for key in index)
+    wanted = {k: v for k, v in (wanted or {}).items() if v is not None}
+    return any(all(_traits(key[0]).get(k, v) == v for k, v in wanted.items()) for key in index)
 
 
-def _has_light_vertices(signature):
-    """Does the signature take a light sub-paths' vertex store (state.LightVertices)?"""
+def _traits(signature):
+    """What a signature was compiled for, as far as its arguments tell: pixel (the sub-path state has the
+    per-pixel coefficients, PathState.vc_b), textured (it has resolved material rows), mitsuba (the scene
+    has Mitsuba's models), connects (it takes light vertices, state.LightVertices; False when it has a
+    sub-path state but none)."""
     from numba.core import types
 
-    from .state import LightVertices
+    from .state import LightVertices, PathState
 
-    return any(isinstance(t, types.BaseNamedTuple) and getattr(t, "instance_class", None) is LightVertices
-               for t in signature)
-
-
-def _variant(signature):
-    """True / False: a signature's sub-path state has / lacks the per-pixel coefficients (PathState.vc_b);
-    None: it has no sub-path state (the same kernel serves both variants)."""
-    from numba.core import types
-
+    out = {}
     for t in signature:
-        if isinstance(t, types.BaseNamedTuple) and "vc_b" in getattr(t, "fields", ()):
-            return not isinstance(t.types[t.fields.index("vc_b")], types.NoneType)
-    return None
+        if not isinstance(t, types.BaseNamedTuple):
+            continue
+        fields = dict(zip(t.fields, t.types))
+        present = {k: not isinstance(v, types.NoneType) for k, v in fields.items()}
+        if "vc_b" in fields:
+            out["pixel"] = present["vc_b"]
+        if "row" in fields:
+            out["textured"] = present["row"]
+        if "mitsuba_rows" in fields:
+            out["mitsuba"] = present["mitsuba_rows"]
+        cls = getattr(t, "instance_class", None)
+        if cls is LightVertices:
+            out["connects"] = True
+        elif cls is PathState:
+            out.setdefault("connects", False)
+    return out
 
 
 def compiled():
@@ -231,5 +260,5 @@ def compiled():
 
 
 __all__ = ["ALGORITHMS", "INTEGRATORS", "PARTS", "SCHEDULES", "TECHNIQUES", "FilmArrays", "compile_kernels", "compiled",
-           "missing", "mis_variants", "parts_needed", "integrator", "layer_names", "make_params", "merges",
-           "merging_only", "radius_at", "resolve_techniques", "sequential"]
+           "missing", "mis_variants", "parts_needed", "scene_features", "integrator", "layer_names", "make_params",
+           "merges", "merging_only", "radius_at", "resolve_techniques", "sequential"]

@@ -172,7 +172,7 @@ def lobes_at(sc, ps, p):
     every merge and connection made there."""
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
     cos_fix = -(ps.ns[p, 0] * ps.d[p, 0] + ps.ns[p, 1] * ps.d[p, 1] + ps.ns[p, 2] * ps.d[p, 2])
-    pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(mt, m, cos_fix)
+    pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(mt, m, cos_fix, sc.mitsuba_rows)
     return pd, pp, cont
 
 
@@ -228,7 +228,7 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
             continue
         counted += 1
         fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
-                                                               rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
+                                                               rec[R_WI], rec[R_WI + 1], rec[R_WI + 2], sc.mitsuba_rows)
         if fr == 0.0 and fg == 0.0 and fb == 0.0:
             continue
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| turns their cosine into the shading one
@@ -332,7 +332,8 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
         rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT + 1)))
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
-    fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz)
+    fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz,
+                                                           sc.mitsuba_rows)
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     cos_to_g = cos_to
@@ -381,7 +382,7 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, dx, dy,
-                                                              dz)
+                                                              dz, sc.mitsuba_rows)
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     cpdf_f *= cont
@@ -390,10 +391,11 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     lnx, lny, lnz = lv.n[q, 0], lv.n[q, 1], lv.n[q, 2]
     lsx, lsy, lsz = lv.ns[q, 0], lv.ns[q, 1], lv.ns[q, 2]
     lwx, lwy, lwz = lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2]
-    gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate_light(lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz)
+    gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate_light(lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz,
+                                                            sc.mitsuba_rows)
     if gr == 0.0 and gg == 0.0 and gb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
-    lcont = bsdf.continuation(lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz)
+    lcont = bsdf.continuation(lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, sc.mitsuba_rows)
     lpdf_f *= lcont
     lpdf_r *= lcont
     geom = cos_l * cos_cam / dist2

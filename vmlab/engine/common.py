@@ -2,24 +2,8 @@
 import math
 
 import numba as nb
-from numba.core import types
-from numba.extending import overload
 
-
-def if_present(x, fn, args, otherwise):
-    """fn(*args) where x is there, `otherwise` where x is None: decided by x's type when a kernel is
-    compiled, so a kernel compiled for None never compiles fn. Renders with the recursive weights
-    (PathState.mis None) skip the non-recursive MIS this way (`if_present(ps.mis, ...)`, mis_full.py;
-    it took a third of a cold start's compilation, docs/performance.md), and uniform renders the
-    per-pixel MIS (mis.py)."""
-    return otherwise if x is None else fn(*args)
-
-
-@overload(if_present)
-def _if_present(x, fn, args, otherwise):
-    if isinstance(x, types.NoneType):
-        return lambda x, fn, args, otherwise: otherwise
-    return lambda x, fn, args, otherwise: fn(*args)
+from .._numba_cache import if_present  # noqa: F401 (the stages' compile-time switch, re-exported)
 
 
 @nb.njit(cache=True, inline="always")

@@ -146,10 +146,11 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     dist = np.sqrt(dist2)
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     cos_cam /= dist
-    fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(mt, m, sx, sy, sz, wix, wiy, wiz, dx, dy, dz)
+    fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(mt, m, sx, sy, sz, wix, wiy, wiz, dx, dy, dz,
+                                                                   sc.mitsuba_rows)
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return none
-    pdf_r *= bsdf.continuation(mt, m, sx, sy, sz, wix, wiy, wiz)
+    pdf_r *= bsdf.continuation(mt, m, sx, sy, sz, wix, wiy, wiz, sc.mitsuba_rows)
     corr, cos_to_cam_g = 1.0, cos_to_cam
     if is_smooth(ps.n, ps.ns, i):  # the adjoint correction; MIS converts with the geometric cosine
         corr, cos_to_cam_g = shading_correction(nx, ny, nz, sx, sy, sz, wix, wiy, wiz, dx, dy, dz, True)

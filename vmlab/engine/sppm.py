@@ -88,7 +88,7 @@ def gather_at(sc, prm, ps, p, st, grid, found, first, end):
             continue  # farther than R_p, or a path longer than max_length: not part of the estimate, not counted
         count += 1
         fr, fg, fb, cos_c, _, _ = bsdf.evaluate_lobes(mt, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
-                                                      rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
+                                                      rec[R_WI], rec[R_WI + 1], rec[R_WI + 2], sc.mitsuba_rows)
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| (camerapass.merge_at)
             _, cos_g = shading_correction(ps.n[p, 0], ps.n[p, 1], ps.n[p, 2], nx, ny, nz, wfx, wfy, wfz,
                                           rec[R_WI], rec[R_WI + 1], rec[R_WI + 2], False)

@@ -36,7 +36,7 @@ PathState = namedtuple("PathState", [
     "uv",                # (n, 2) the vertex hit: texture coordinates (vertex.arrive)
     "ns",                # (n, 3) the vertex hit: unit shading normal, on the side of n
     "row",               # (n, MATERIAL_WIDTH) the vertex's material row if textured (kernels/texture.py
-                         # resolve); (0, 0) in scenes without textures
+                         # resolve); None in scenes without textures (kernels then compile no texture code)
     "vc_b", "vm_d",      # (n,) dVC's coefficient of vm_w and dVM's of vc_w (mis.pixel_vc, per-pixel merge factors);
                          # None in uniform renders (kernels then compile without them: mis.vc_of)
     "mis",               # FullMis (below): the non-recursive MIS's densities; empty with the recursive weights
@@ -44,7 +44,7 @@ PathState = namedtuple("PathState", [
 
 
 def _rows(n, textured):
-    return np.empty((n, MATERIAL_WIDTH)) if textured else np.empty((0, 0))
+    return np.empty((n, MATERIAL_WIDTH)) if textured else None
 
 
 def path_state(n, textured=False, pixel=False):
@@ -68,7 +68,7 @@ LightVertices = namedtuple("LightVertices", [
     "path",               # (m,) int64 the light path it belongs to
     "start",              # (n_light + 1,) int64 rows of path p: start[p] .. start[p + 1] - 1 (after sorting)
     "uv", "ns",           # (m, 2), (m, 3) texture coordinates, unit shading normal (PathState's)
-    "row",                # (m, MATERIAL_WIDTH) resolved material row if textured; (0, 0) without textures
+    "row",                # (m, MATERIAL_WIDTH) resolved material row if textured; None without textures
     "vc_b", "vm_d",       # (m,) the affine coefficients of dVC and dVM (PathState, mis.pixel_vc); None if uniform
     "pdfs",               # SubPathPdfs of the light paths (per path, not per vertex: grow and sort leave it alone);
                           # empty with the recursive weights
@@ -88,7 +88,7 @@ def grow(lv, count, need):
     """lv with room for `need` vertices (capacity doubles; the first `count` rows are kept)."""
     if need <= len(lv.path):
         return lv
-    bigger = light_vertices(max(need, 2 * len(lv.path)), len(lv.start) - 1, lv.row.shape[1] > 0,
+    bigger = light_vertices(max(need, 2 * len(lv.path)), len(lv.start) - 1, lv.row is not None,
                             lv.vc_b is not None)
     for name in LightVertices._fields:
         if name not in ("start", "pdfs") and getattr(lv, name) is not None:  # the per-vertex fields
@@ -158,9 +158,13 @@ def _copy_shading(src, i, dst, j):
     dst.uv[j, 0], dst.uv[j, 1] = src.uv[i, 0], src.uv[i, 1]
     for c in range(3):
         dst.ns[j, c] = src.ns[i, c]
-    if dst.row.shape[0] > 0:
-        for c in range(dst.row.shape[1]):
-            dst.row[j, c] = src.row[i, c]
+    if_present(dst.row, _copy_row, (src, i, dst, j), None)
+
+
+@nb.njit(cache=True, inline="always")
+def _copy_row(src, i, dst, j):
+    for c in range(dst.row.shape[1]):
+        dst.row[j, c] = src.row[i, c]
 
 
 def first_rows(stored, count):
@@ -172,7 +176,7 @@ def first_rows(stored, count):
 
 def sort_by_path(stored, count):
     """The first `count` vertices of `stored`, sorted by path in linear time, with `start` filled."""
-    lv = light_vertices(count, len(stored.start) - 1, stored.row.shape[1] > 0, stored.vc_b is not None)
+    lv = light_vertices(count, len(stored.start) - 1, stored.row is not None, stored.vc_b is not None)
     order = _path_order(stored.path[:count], len(stored.start) - 1, lv.start)
     parallel_for(_gather_vertices, count, order, stored, lv)
     return lv
@@ -210,7 +214,7 @@ def merge_records(lo, hi, sc, lv, slot, out):
         if_present(lv.vm_d, _record_vm_d, (lv, j, out, q), None)
         mt, mi = material_of(sc.mats, sc.mat_tex, lv.row, j, lv.mat[j])
         out[q, R_CONT] = bsdf.continuation(mt, mi, lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lv.wi[j, 0],
-                                           lv.wi[j, 1], lv.wi[j, 2])
+                                           lv.wi[j, 1], lv.wi[j, 2], sc.mitsuba_rows)
 
 
 @nb.njit(cache=True, inline="always")

@@ -44,11 +44,17 @@ def arrive(sc, prm, ps, i, in_solid_angle):
     ps.n[i, 0], ps.n[i, 1], ps.n[i, 2] = nx, ny, nz
     ps.mat[i] = m
     texcoords_and_shading_normal(sc, ps, i, gx * nx + gy * ny + gz * nz < 0.0, sc.mats[m, M_IOR] > 0.0)
-    if is_textured(sc.mat_tex, ps.row, m):
-        resolve(sc.mats, sc.mat_tex, sc.tex_head, sc.tex_data, m, ps.uv[i, 0], ps.uv[i, 1], ps.row[i])
+    if_present(ps.row, _resolve_row, (sc, ps, i, m), None)
     mt, mi = material_of(sc.mats, sc.mat_tex, ps.row, i, m)
-    ps.nonspec[i] = not bsdf.is_delta(mt, mi, -(nx * dx + ny * dy + nz * dz))
+    ps.nonspec[i] = not bsdf.is_delta(mt, mi, -(nx * dx + ny * dy + nz * dz), sc.mitsuba_rows)
     return cos_hit, light
+
+
+@nb.njit(cache=True, inline="always")
+def _resolve_row(sc, ps, i, m):
+    """Vertex i's resolved material row (kernels/texture.py) if its material m is textured."""
+    if is_textured(sc.mat_tex, m):
+        resolve(sc.mats, sc.mat_tex, sc.tex_head, sc.tex_data, m, ps.uv[i, 0], ps.uv[i, 1], ps.row[i])
 
 
 @nb.njit(cache=True)
@@ -105,7 +111,7 @@ def scatter(lo, hi, sc, prm, ax, queue, ps, from_light):
             mt, mi, ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2], -ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2], from_light,
             rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF)),
             rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 1)),
-            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 2)))
+            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 2)), sc.mitsuba_rows)
         continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, cos_out, event,
                       rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_ROULETTE)))
 
@@ -122,8 +128,9 @@ def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, c
     sx, sy, sz = ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]
     wfx, wfy, wfz = -ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2]
     specular = event >= bsdf.EVENT_REFLECT
-    pdf_rev = pdf if specular else bsdf.pdf(mt, m, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, True)
-    cont = bsdf.continuation(mt, m, sx, sy, sz, wfx, wfy, wfz)
+    pdf_rev = pdf if specular else bsdf.pdf(mt, m, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, True,
+                                                            sc.mitsuba_rows)
+    cont = bsdf.continuation(mt, m, sx, sy, sz, wfx, wfy, wfz, sc.mitsuba_rows)
     if_present(ps.mis, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz), None)
     if u_roulette > cont:
         ps.alive[i] = False

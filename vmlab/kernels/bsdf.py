@@ -15,12 +15,15 @@ component selection probabilities are luminance albedos (SmallVCM `GetComponentP
 
 Rows whose M_TYPE is not T_SMALLVCM are Mitsuba 3's BSDFs (kernels/microfacet.py): every function
 below hands them over after one test of that column, so the SmallVCM rows keep their arithmetic.
+Their last argument `mitsuba` is the scene's SceneArrays.mitsuba_rows: None where no material uses
+Mitsuba's models, and then a kernel compiles none of microfacet.py (a quarter of a cold start's
+compilation, docs/performance.md); anything else (the default) dispatches on M_TYPE.
 """
 import math
 
 import numba as nb
 
-from .._numba_cache import shared
+from .._numba_cache import if_present, shared
 from ..scene.scene import M_BACK, M_EXP, M_IOR, M_KD, M_KM, M_KS, M_TYPE
 from . import microfacet
 from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, power_cosine_hemisphere, power_cosine_pdf, to_world
@@ -28,6 +31,7 @@ from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, power_cosine_hemisp
 EPS_PHONG = 1e-3
 
 EVENT_NONE, EVENT_DIFFUSE, EVENT_PHONG, EVENT_REFLECT, EVENT_REFRACT = 0, 1, 2, 3, 4
+_BLACK = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # what a Mitsuba row gives where none can be (mitsuba None): nothing
 
 
 @nb.njit(cache=True, inline="always")
@@ -75,13 +79,13 @@ def orient_normal(mats, m, nx, ny, nz, wx, wy, wz):
 
 
 @shared
-def lobe_probabilities(mats, m, cos_fix):
+def lobe_probabilities(mats, m, cos_fix, mitsuba=True):
     """(p_diffuse, p_phong, p_reflect, p_refract, continuation, fresnel R) at a vertex.
 
     The continuation (Russian roulette) probability is the largest channel of the
     total reflectance, so throughput never grows (SmallVCM)."""
     if mats[m, M_TYPE] != 0.0:
-        return microfacet.lobes(mats, m, cos_fix)
+        return if_present(mitsuba, microfacet.lobes, (mats, m, cos_fix), _BLACK)
     ior = mats[m, M_IOR]
     R = fresnel_dielectric(cos_fix, ior)
     ad = _lum(mats[m, M_KD], mats[m, M_KD + 1], mats[m, M_KD + 2])
@@ -99,30 +103,31 @@ def lobe_probabilities(mats, m, cos_fix):
 
 
 @shared
-def is_delta(mats, m, cos_fix):
+def is_delta(mats, m, cos_fix, mitsuba=True):
     """True when the vertex scatters only specularly (no connection or merging possible)."""
-    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix)
+    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix, mitsuba)
     return pd == 0.0 and pp == 0.0
 
 
 @shared
-def continuation(mats, m, nx, ny, nz, wfx, wfy, wfz):
-    return lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz)[4]
+def continuation(mats, m, nx, ny, nz, wfx, wfy, wfz, mitsuba=True):
+    return lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz, mitsuba)[4]
 
 
 @shared
-def evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
+def evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba=True):
     """(f_r, f_g, f_b, |cos_gen|, pdf_forward, pdf_reverse) for the non-specular lobes."""
-    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz)
-    return evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz, mitsuba)
+    return evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
 
 
 @shared
-def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
+def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba=True):
     """evaluate() with the lobe probabilities of (m, w_fix) given: a vertex evaluated against
     many directions (merging, connections) computes them once. Camera sub-paths (radiance)."""
     if mats[m, M_TYPE] != 0.0:
-        return microfacet.evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, False)
+        return if_present(mitsuba, microfacet.evaluate,
+                          (mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, False), _BLACK)
     cos_fix = nx * wfx + ny * wfy + nz * wfz
     cos_gen = nx * wgx + ny * wgy + nz * wgz
     if cos_fix * cos_gen <= 0.0:
@@ -152,34 +157,40 @@ def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
 
 
 @shared
-def evaluate_light(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
+def evaluate_light(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba=True):
     """evaluate() at a light sub-path's vertex: the adjoint BSDF (it differs from evaluate only for
     rough refraction, whose radiance form has eta_o^2; microfacet.py)."""
     if mats[m, M_TYPE] != 0.0:
-        pd, pp, pr, pt, cont, R = microfacet.lobes(mats, m, nx * wfx + ny * wfy + nz * wfz)
-        return microfacet.evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, True)
-    return evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+        return if_present(mitsuba, _mitsuba_adjoint, (mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz), _BLACK)
+    return evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
+
+
+@nb.njit(cache=True, inline="always")
+def _mitsuba_adjoint(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
+    pd, pp, pr, pt, cont, R = microfacet.lobes(mats, m, nx * wfx + ny * wfy + nz * wfz)
+    return microfacet.evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, True)
 
 
 @shared
-def pdf(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, reverse):
+def pdf(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, reverse, mitsuba=True):
     """Solid-angle pdf of sampling w_gen from w_fix (or w_fix from w_gen if reverse), non-specular lobes."""
-    r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+    r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
     return r[5] if reverse else r[4]
 
 
 @shared
-def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
+def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=True):
     """Sample w_gen. Returns (f_r, f_g, f_b, wgx, wgy, wgz, pdf, |cos_gen|, event).
 
     f is the BSDF value (specular lobes pre-divided by |cos_gen|, so that
     f |cos| / pdf is the lobe's weight); pdf includes the lobe selection
     probability; event is EVENT_NONE when nothing was sampled."""
-    if mats[m, M_TYPE] != 0.0:
-        return microfacet.sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3)
-    cos_fix = nx * wfx + ny * wfy + nz * wfz
-    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix)
     zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EVENT_NONE)
+    if mats[m, M_TYPE] != 0.0:
+        return if_present(mitsuba, microfacet.sample, (mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3),
+                          zero)
+    cos_fix = nx * wfx + ny * wfy + nz * wfz
+    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix, mitsuba)
     if u3 < pd + pp:
         if u3 < pd:
             lx, ly, lz = cosine_hemisphere(u1, u2)
@@ -192,7 +203,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
             lx, ly, lz = power_cosine_hemisphere(u1, u2, mats[m, M_EXP])
             wgx, wgy, wgz = to_world(lx, ly, lz, rx, ry, rz)
             event = EVENT_PHONG
-        fr, fg, fb, c, pdf_f, pdf_r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz)
+        fr, fg, fb, c, pdf_f, pdf_r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
         if pdf_f <= 0.0 or c < EPS_COSINE:
             return zero
         return fr, fg, fb, wgx, wgy, wgz, pdf_f, c, event

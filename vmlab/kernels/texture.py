@@ -21,6 +21,7 @@ rules), so that bsdf.py evaluates it exactly as an untextured row of those value
 import numba as nb
 import numpy as np
 
+from .._numba_cache import if_present
 from ..scene.scene import (M_AU, M_AV, M_CONT, M_KD, M_KM, M_SPEC, M_SPW, M_TRANS, M_TYPE, N_SLOTS,
                            SLOT_COLUMN, SLOT_WIDTH, T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR,
                            T_ROUGHDIELECTRIC, T_ROUGHPLASTIC, T_THINDIELECTRIC)
@@ -82,16 +83,23 @@ def lookup(head, data, t, u, v):
 
 
 @nb.njit(cache=True, inline="always")
-def is_textured(mat_tex, rows, m):
-    """Material m is textured (rows: the state's resolved rows, (0, 0) in a scene without textures)."""
-    return rows.shape[0] > 0 and mat_tex[m, N_SLOTS] != 0
+def is_textured(mat_tex, m):
+    """Material m is textured (in a scene with textures: mat_tex has its rows)."""
+    return mat_tex[m, N_SLOTS] != 0
 
 
 @nb.njit(cache=True, inline="always")
 def material_of(mats, mat_tex, rows, i, m):
     """(table, row index) a vertex's BSDF reads: (rows, i), vertex i's resolved row (`resolve`), when
-    its material m is textured, else (mats, m)."""
-    if is_textured(mat_tex, rows, m):
+    its material m is textured, else (mats, m). rows: the sub-path state's resolved rows, None in a
+    scene without textures, whose kernels then compile no texture code (a sixth of a cold start's
+    compilation, docs/performance.md)."""
+    return if_present(rows, _textured_or_not, (mats, mat_tex, rows, i, m), (mats, np.int64(m)))
+
+
+@nb.njit(cache=True, inline="always")
+def _textured_or_not(mats, mat_tex, rows, i, m):
+    if is_textured(mat_tex, m):
         return rows, np.int64(i)
     return mats, np.int64(m)
 

@@ -79,8 +79,16 @@ SceneArrays = namedtuple(
         "tex_data",    # (D,) float64 every texture's texels (rgb, row-major from the image's top row)
         "mat_tex",     # (M, N_SLOTS + 1) int32 texture of each textured parameter slot (S_*), -1 none;
                        # column N_SLOTS: 1 if any is; (0, N_SLOTS + 1) when no material is textured
+        "mitsuba_rows",  # (K,) int64 the material rows of Mitsuba's models (M_TYPE not T_SMALLVCM); None when
+                         # there are none, so that kernels compile none of them (kernels/bsdf.py)
     ],
 )
+
+
+def mitsuba_rows(mats):
+    """SceneArrays.mitsuba_rows of a material table: the rows whose M_TYPE is one of Mitsuba's models, or None."""
+    rows = np.flatnonzero(np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH)[:, M_TYPE] != T_SMALLVCM)
+    return rows.astype(np.int64) if len(rows) else None
 
 
 def _texture_arrays(textures):
@@ -211,6 +219,7 @@ class Scene:
             tri_uv=np.zeros((0, 3, 2)) if tri_uv is None else np.ascontiguousarray(tri_uv, np.float64),
             tri_ns=np.zeros((0, 3, 3)) if tri_ns is None else np.ascontiguousarray(tri_ns, np.float64),
             **_texture_arrays(textures),
+            mitsuba_rows=mitsuba_rows(mats),
         )
 
     @staticmethod
