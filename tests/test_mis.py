@@ -769,7 +769,7 @@ def _light_vertex(ei, i, L):
                          mat=np.array([p.mat[i]], np.int32), thr=thr[None].copy(), plen=np.array([i], np.int32),
                          vcm=np.array([vcm]), vc=np.array([vc]), vm=np.array([vm]), path=np.zeros(1, np.int64),
                          start=np.array([0, 1], np.int64), uv=np.zeros((1, 2)), ns=n[None].copy(),
-                         row=np.empty((0, 0)), vc_b=None if vc_b is None else np.array([vc_b]),
+                         row=None, vc_b=None if vc_b is None else np.array([vc_b]),
                          vm_d=None if vm_d is None else np.array([vm_d]))  # flat, untextured
 
 

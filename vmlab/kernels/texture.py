@@ -84,8 +84,8 @@ def lookup(head, data, t, u, v):
 
 @nb.njit(cache=True, inline="always")
 def is_textured(mat_tex, m):
-    """Material m is textured (in a scene with textures: mat_tex has its rows)."""
-    return mat_tex[m, N_SLOTS] != 0
+    """Material m is textured (mat_tex is empty in a scene without textures)."""
+    return mat_tex.shape[0] > 0 and mat_tex[m, N_SLOTS] != 0
 
 
 @nb.njit(cache=True, inline="always")
