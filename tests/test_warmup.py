@@ -186,3 +186,20 @@ def test_signature_traits_tell_the_kernel_variants_apart():
             for pixel in (False, True):
                 t = _traits((typeof(sc), typeof(path_state(4, textured, pixel))))
                 assert t == dict(textured=textured, mitsuba=mitsuba, pixel=pixel, connects=False), t
+
+
+@pytest.mark.parametrize("algorithm", ["vcm", "pt"])
+def test_feature_switches_change_what_is_compiled_not_what_is_rendered(algorithm):
+    """A box rendered by the kernels of a scene with textures and Mitsuba's BSDFs (engine.with_features:
+    the same content, the full variant's types) gives the film of its own pruned variant, bit for bit."""
+    import copy
+
+    from vmlab.engine import scene_features, with_features
+    from vmlab.scene import load_scene
+
+    box = load_scene("cbox-spheres-ceiling")
+    full = copy.copy(box)
+    full.arrays = with_features(box.arrays, (True, True))
+    assert scene_features(box.arrays) == (False, False) and scene_features(full.arrays) == (True, True)
+    images = [vmlab.render(s, algorithm, iterations=2, resolution=8, seed=4) for s in (box, full)]
+    assert images[0].any() and np.array_equal(images[0], images[1])

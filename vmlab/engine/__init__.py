@@ -110,6 +110,23 @@ def scene_features(sc):
     return sc.mat_tex.shape[0] > 0, sc.mitsuba_rows is not None
 
 
+def with_features(sc, features):
+    """Scene arrays sc with the types of a scene that has these features (scene_features) and the same
+    content: a texture table in which no material is textured, an empty list of Mitsuba rows."""
+    import numpy as np
+
+    from ..scene.scene import N_SLOTS
+
+    textured, mitsuba = features
+    if textured and sc.mat_tex.shape[0] == 0:
+        mat_tex = np.full((len(sc.mats), N_SLOTS + 1), -1, np.int32)
+        mat_tex[:, N_SLOTS] = 0
+        sc = sc._replace(mat_tex=mat_tex)
+    if mitsuba and sc.mitsuba_rows is None:
+        sc = sc._replace(mitsuba_rows=np.zeros(0, np.int64))
+    return sc
+
+
 def _tiny(features=(False, False)):
     """A tiny render's arguments (the built-in box), its types those of a scene with these features."""
     import numpy as np
@@ -117,17 +134,9 @@ def _tiny(features=(False, False)):
     from ..accel import Accel
     from ..kernels.camera import camera_array
     from ..scene import load_scene
-    from ..scene.scene import N_SLOTS
 
     scene = load_scene("cbox-spheres-ceiling")
-    sc, accel = scene.arrays, Accel(scene.arrays)
-    textured, mitsuba = features
-    if textured:  # a texture table in which no material is textured: the types, not the lookups
-        mat_tex = np.full((len(sc.mats), N_SLOTS + 1), -1, np.int32)
-        mat_tex[:, N_SLOTS] = 0
-        sc = sc._replace(mat_tex=mat_tex)
-    if mitsuba:
-        sc = sc._replace(mitsuba_rows=np.zeros(0, np.int64))
+    sc, accel = with_features(scene.arrays, features), Accel(scene.arrays)
     cam = camera_array(scene.camera, 4, 4)
     prm = make_params(0, 1, 10, 16, 16, TECHNIQUES, False, 2.0, 0.003 * scene.bounds[3], 0)
     film = FilmArrays(np.zeros((16, 3)), np.zeros((0, 2, 16, 3)))

@@ -158,7 +158,7 @@ def camera_hit(lo, hi, sc, prm, queue, ps, film, pm):
         if light >= 0:  # emission (s = 0): one call site for both, so the kernel compiles it once
             _add_emission(sc, prm, ps, p, light, film, pm)
         if escaped:
-            continue  # a hit goes on if the emitter's material also reflects
+            continue  # (a path that hit an emitter goes on if the emitter's material also reflects)
         if cos_hit < EPS_COSINE or ps.plen[p] >= prm.max_len:
             ps.alive[p] = ps.nonspec[p] = False
             continue
