@@ -97,6 +97,8 @@ def _measured(work):
 def test_a_competing_process_on_the_core_grows_wall_time_not_cpu_time(one_core):
     work = lambda: burn(0.4)                   # noqa: E731
     alone = _measured(work)
+    if alone.wall / alone.cpu > 1.25:  # another process already shares the core: no "alone" to compare with
+        pytest.skip(f"the core is busy before the competitor starts (wall / cpu {alone.wall / alone.cpu:.2f})")
     one_core()
     shared = _measured(work)
     # sharing the core with a busy process at the same priority about halves the render's share of it
