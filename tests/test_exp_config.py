@@ -1,4 +1,5 @@
 """Experiment configs: validation errors name the key; sweeps expand to the cartesian product."""
+import os
 import textwrap
 
 import pytest
@@ -200,16 +201,24 @@ def test_method_facts_follow_the_engine_technique_sets(tmp_path):
 
 
 def test_shipped_configs_are_valid():
-    import glob
-    import os
+    from vmlab.configs import builtin_experiments, experiment_path
 
-    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "experiments")
-    files = sorted(glob.glob(os.path.join(root, "*.toml")))
-    names = {os.path.basename(f)[:-5] for f in files}
-    assert {"convergence", "alpha-sweep", "equal-time", "radius-scale", "quick"} <= names
-    for f in files:
-        cfg = load_config(f)
+    names = builtin_experiments()
+    assert {"convergence", "alpha-sweep", "equal-time", "radius-scale", "quick"} <= set(names)
+    for name in names:
+        cfg = load_config(experiment_path(name))
         assert cfg.methods and cfg.scenes
+
+
+def test_shipped_experiments_are_found_by_name_from_any_folder(tmp_path, monkeypatch):
+    from vmlab.configs import experiment_path
+
+    monkeypatch.chdir(tmp_path)
+    assert experiment_path("quick").endswith(os.path.join("experiments", "quick.toml"))
+    with pytest.raises(VmlabError, match="shipped experiments: .*quick"):
+        experiment_path("quik")
+    with pytest.raises(VmlabError, match="nope.toml: experiment config not found"):
+        experiment_path("nope.toml")
 
 
 def test_build_config_without_file_checks():

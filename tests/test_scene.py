@@ -154,8 +154,10 @@ def test_generated_scenes_are_up_to_date():
     """The committed TOML files are exactly what the generator writes from the facts."""
     import importlib.util
 
-    here = os.path.join(os.path.dirname(__file__), "..", "configs", "scenes")
-    spec = importlib.util.spec_from_file_location("gen", os.path.join(here, "generate_cornell.py"))
+    from vmlab.scene import SCENE_DIR as here
+
+    tools = os.path.join(os.path.dirname(__file__), "..", "tools")
+    spec = importlib.util.spec_from_file_location("gen", os.path.join(tools, "generate_cornell.py"))
     gen = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gen)
     for name, args in gen.SCENES.items():

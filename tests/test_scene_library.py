@@ -1,4 +1,4 @@
-"""vmlab's scene library (configs/scenes/generate_library.py): the committed XML and TOML files are
+"""vmlab's scene library (tools/generate_library.py): the committed XML and TOML files are
 what the generator writes, the TOML is the XML's translation, and vmlab agrees with Mitsuba 3 on
 them (slow: the room's light arrives after many diffuse bounces, so it takes many samples)."""
 import functools
@@ -17,7 +17,8 @@ from vmlab.scene.mitsuba_xml import load_xml
 
 
 def generator():
-    spec = importlib.util.spec_from_file_location("genlib", os.path.join(SCENE_DIR, "generate_library.py"))
+    spec = importlib.util.spec_from_file_location(
+        "genlib", os.path.join(os.path.dirname(__file__), "..", "tools", "generate_library.py"))
     gen = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gen)
     return gen

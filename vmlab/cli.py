@@ -146,10 +146,24 @@ def _scenes(args):
     return 0
 
 
+def _experiments(args):
+    from .configs import EXPERIMENT_DIR, builtin_experiments
+    from .exp.config import tomllib
+
+    for name in builtin_experiments():
+        with open(os.path.join(EXPERIMENT_DIR, name + ".toml"), "rb") as f:
+            desc = " ".join(str(tomllib.load(f).get("description", "")).split())
+        print(f"{name:16s} {desc if len(desc) <= 100 else desc[:97] + '...'}")
+    print(f"(the files are in {EXPERIMENT_DIR}; copy one to change it)", file=sys.stderr)
+    return 0
+
+
 def build_parser():
+    from . import __version__
     from .engine.params import ALGORITHMS, SCHEDULES
 
     p = argparse.ArgumentParser(prog="vmlab", description="VCM research testbed: render, dissect, measure.")
+    p.add_argument("--version", action="version", version=f"vmlab {__version__}")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error (also accepted after the "
                    "command, or set VMLAB_DEBUG=1)")
     sub = p.add_subparsers(dest="command", required=True)
@@ -219,6 +233,8 @@ def build_parser():
 
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.set_defaults(func=_scenes)
+    s = sub.add_parser("experiments", help="list the shipped experiment configs (`vmlab experiment NAME` runs one)")
+    s.set_defaults(func=_experiments)
     try:
         from .exp import cli as exp_cli
     except ImportError:

@@ -14,7 +14,8 @@ def register(subparsers):
                               description="Run every (scene, method, repetition) of an experiment config to "
                               "every checkpoint, then fit and plot. Re-running the same command resumes: "
                               "finished checkpoints are kept, never recomputed.")
-    p.add_argument("config", metavar="CONFIG", help="experiment TOML file (configs/experiments/*.toml)")
+    p.add_argument("config", metavar="CONFIG", help="experiment TOML file, or the name of a shipped "
+                   "experiment (`vmlab experiments` lists them)")
     p.add_argument("--out", metavar="DIR", help="run folder (default: runs/NAME, NAME from the config)")
     p.add_argument("--no-plots", action="store_true", help="fit but do not plot at the end")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

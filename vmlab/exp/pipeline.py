@@ -6,18 +6,20 @@ renders (fit.py, plot.py, report.py). `run_experiment` chains them, as `vmlab ex
 import os
 import sys
 
+from ..configs import experiment_path
 from . import records
 from .config import load_config
 from .layout import run_dir_paths
 
 
 def run_experiment(config_path, out_dir=None, *, analyse=True, plots=None, log=None, **run_options):
-    """Run (or resume) the experiment of `config_path` into `out_dir` (default runs/NAME), then
+    """Run (or resume) the experiment of `config_path` (a path, or a shipped experiment's name) into `out_dir` (default runs/NAME), then
     analyse it (unless analyse=False): fits, plots (plots=None: as the config says) and the report.
     run_options: those of runner.run_experiment (renderer_factory, progress, executor, scheduler,
     workers, client). Returns the run folder."""
     from .runner import run_experiment as run
 
+    config_path = experiment_path(config_path)
     out = run(config_path, out_dir, log=log, **run_options)
     if analyse:
         analyse_run(out, plots=load_config(config_path).plots.enabled if plots is None else plots, log=log)

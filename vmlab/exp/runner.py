@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from ..configs import experiment_path
 from ..errors import VmlabError
 from . import integrity, records
 from .clock import Clock
@@ -254,6 +255,7 @@ def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress
         raise VmlabError(f"--executor: unknown executor {executor!r}; allowed: {', '.join(EXECUTORS)}")
     if client is not None:
         executor = "dask"
+    config_path = experiment_path(config_path)
     cfg = load_config(config_path)
     out = os.path.abspath(out_dir or os.path.join("runs", cfg.name))
     say = log or (lambda s: print(s, file=sys.stderr))

@@ -1,20 +1,11 @@
-"""Scenes: the TOML format, the built-in scenes in configs/scenes/, and the flat arrays kernels use."""
+"""Scenes: the TOML format, the built-in scenes (vmlab/configs/scenes/), and the flat arrays kernels use."""
 import functools
 import os
 
+from ..configs import SCENE_DIR, builtin_scenes
 from ..errors import VmlabError
 from .format import build_scene, load_scene_file
 from .scene import Scene, SceneArrays
-
-SCENE_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                         "configs", "scenes")
-
-
-def builtin_scenes():
-    """Names of the built-in scenes (configs/scenes/*.toml)."""
-    if not os.path.isdir(SCENE_DIR):
-        return []
-    return sorted(f[:-5] for f in os.listdir(SCENE_DIR) if f.endswith(".toml"))
 
 
 def resolve_scene_path(scene):
