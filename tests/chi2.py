@@ -21,6 +21,7 @@ On failure `Chi2Result.assert_passed` writes the observed and expected histogram
 (.npz and, if matplotlib is available, .png) to $VMLAB_CHI2_DIR or a temporary folder and
 names the files in the assertion message.
 """
+
 import math
 import os
 import re
@@ -62,7 +63,10 @@ class SphericalDomain:
 
     def __init__(self, frame=None, z_range=(-1.0, 1.0), phi_range=(0.0, 2.0 * math.pi)):
         self.frame = np.eye(3) if frame is None else np.asarray(frame, np.float64)
-        self.bounds = ((float(z_range[0]), float(z_range[1])), (float(phi_range[0]), float(phi_range[1])))
+        self.bounds = (
+            (float(z_range[0]), float(z_range[1])),
+            (float(phi_range[0]), float(phi_range[1])),
+        )
         self.periodic_v = phi_range[0] <= 0.0 and phi_range[1] >= 2.0 * math.pi
 
     @classmethod
@@ -151,12 +155,14 @@ class DiscDomain:
 
     def to_params(self, points):
         points = np.asarray(points, np.float64)
-        s = (points[:, 0] ** 2 + points[:, 1] ** 2) / self.radius ** 2
+        s = (points[:, 0] ** 2 + points[:, 1] ** 2) / self.radius**2
         return s, np.mod(np.arctan2(points[:, 1], points[:, 0]), 2.0 * math.pi)
 
     def from_params(self, s, phi):
         r = self.radius * np.sqrt(s)
-        return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1), np.full_like(s, 0.5 * self.radius ** 2)
+        return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1), np.full_like(
+            s, 0.5 * self.radius**2
+        )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -232,7 +238,9 @@ def _neighbour_differs(gi, gj, status, n_u, n_v, periodic_v):
     return out
 
 
-def integrate_pdf(pdf, domain, res, depth=6, rtol=1e-9, extra=None, force_depth=5, max_boxes=1_000_000):
+def integrate_pdf(
+    pdf, domain, res, depth=6, rtol=1e-9, extra=None, force_depth=5, max_boxes=1_000_000
+):
     """Integral of pdf (a vectorised function of domain points) over every histogram cell.
 
     Composite Simpson (5 x 5 nodes) per cell, refined adaptively: a box is split in 2 x 2
@@ -265,7 +273,9 @@ def integrate_pdf(pdf, domain, res, depth=6, rtol=1e-9, extra=None, force_depth=
         else:
             todo = np.tile(np.abs(integral.reshape(4, -1).sum(axis=0) - parent) > tol, 4)
         nonzero = vals > 0
-        status = nonzero.any(axis=1).astype(np.int8) + nonzero.all(axis=1)  # 0 zero, 1 mixed, 2 non-zero
+        status = nonzero.any(axis=1).astype(np.int8) + nonzero.all(
+            axis=1
+        )  # 0 zero, 1 mixed, 2 non-zero
         todo |= (status == 1) | _neighbour_differs(gi, gj, status, n_u, n_v, domain.periodic_v)
         if level < force_depth:
             todo |= forced
@@ -274,7 +284,13 @@ def integrate_pdf(pdf, domain, res, depth=6, rtol=1e-9, extra=None, force_depth=
         np.add.at(total, owner[~todo], integral[~todo])
         if not todo.any():
             break
-        gi, gj, owner, forced, parent = gi[todo], gj[todo], owner[todo], forced[todo], integral[todo]
+        gi, gj, owner, forced, parent = (
+            gi[todo],
+            gj[todo],
+            owner[todo],
+            forced[todo],
+            integral[todo],
+        )
         gi = np.concatenate([2 * gi, 2 * gi + 1, 2 * gi, 2 * gi + 1])
         gj = np.concatenate([2 * gj, 2 * gj, 2 * gj + 1, 2 * gj + 1])
         owner, forced = np.tile(owner, 4), np.tile(forced, 4)
@@ -294,8 +310,14 @@ def pooled_chi2(observed, expected, min_expected=MIN_EXPECTED):
     exp = np.asarray(expected, np.float64).ravel()
     bad = (exp <= 0.0) & (obs > 0)
     if bad.any():
-        return math.inf, 0, (f"{int(obs[bad].sum())} samples in {int(bad.sum())} cells where the "
-                             "pdf integrates to zero")
+        return (
+            math.inf,
+            0,
+            (
+                f"{int(obs[bad].sum())} samples in {int(bad.sum())} cells where the "
+                "pdf integrates to zero"
+            ),
+        )
     order = np.argsort(exp, kind="stable")
     obs, exp = obs[order], exp[order]
     keep = exp > 0
@@ -341,28 +363,41 @@ class Chi2Result:
         return self.reason is None and self.p_value >= self.threshold
 
     def summary(self):
-        s = (f"{self.name}: chi2 = {self.statistic:.1f}, dof = {self.dof}, p = {self.p_value:.3g} "
-             f"(threshold {self.threshold:.3g}); N = {self.n_samples}, rest observed {self.rest_observed:.0f} "
-             f"vs expected {self.rest_expected:.1f}, pdf integral over domain {self.integral:.6f}")
+        s = (
+            f"{self.name}: chi2 = {self.statistic:.1f}, dof = {self.dof}, p = {self.p_value:.3g} "
+            f"(threshold {self.threshold:.3g}); N = {self.n_samples}, rest observed {self.rest_observed:.0f} "
+            f"vs expected {self.rest_expected:.1f}, pdf integral over domain {self.integral:.6f}"
+        )
         if self.reason:
             s += f"; FAILED: {self.reason}"
         return s
 
     def dump(self, folder=None):
-        folder = folder or os.environ.get("VMLAB_CHI2_DIR") or os.path.join(tempfile.gettempdir(), "vmlab-chi2")
+        folder = (
+            folder
+            or os.environ.get("VMLAB_CHI2_DIR")
+            or os.path.join(tempfile.gettempdir(), "vmlab-chi2")
+        )
         os.makedirs(folder, exist_ok=True)
         stem = os.path.join(folder, re.sub(r"[^A-Za-z0-9_.-]+", "_", self.name))
-        np.savez(stem + ".npz", observed=self.observed, expected=self.expected,
-                 rest=np.array([self.rest_observed, self.rest_expected]))
+        np.savez(
+            stem + ".npz",
+            observed=self.observed,
+            expected=self.expected,
+            rest=np.array([self.rest_observed, self.rest_expected]),
+        )
         paths = [stem + ".npz"]
         try:
             import matplotlib
+
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
             obs, exp = np.atleast_2d(self.observed), np.atleast_2d(self.expected)
             with np.errstate(invalid="ignore", divide="ignore"):
-                resid = np.where(exp > 0, (obs - exp) / np.sqrt(exp), np.where(obs > 0, np.inf, 0.0))
+                resid = np.where(
+                    exp > 0, (obs - exp) / np.sqrt(exp), np.where(obs > 0, np.inf, 0.0)
+                )
             fig, ax = plt.subplots(1, 3, figsize=(15, 4))
             vmax = max(obs.max(), exp.max())
             for a, img, title in ((ax[0], obs, "observed"), (ax[1], exp, "expected")):
@@ -391,7 +426,9 @@ class Chi2Result:
     def assert_rejected(self):
         """For tests of the test: a wrong pdf must be rejected."""
         if self.passed:
-            raise AssertionError("chi-square test has no power: a wrong pdf passed. " + self.summary())
+            raise AssertionError(
+                "chi-square test has no power: a wrong pdf passed. " + self.summary()
+            )
 
 
 def _finish(name, observed, expected, rest_o, rest_e, n, threshold, integral, min_expected):
@@ -404,12 +441,33 @@ def _finish(name, observed, expected, rest_o, rest_e, n, threshold, integral, mi
     if reason is None and integral > 1.0 + 1e-3:
         reason = f"the pdf integrates to {integral:.6f} > 1 over the domain"
     p = 0.0 if reason else (float(stats.chi2.sf(stat, dof)) if dof > 0 else 1.0)
-    return Chi2Result(name, stat, dof, p, threshold, n, np.asarray(observed), np.asarray(expected),
-                      rest_o, rest_e, integral, reason)
+    return Chi2Result(
+        name,
+        stat,
+        dof,
+        p,
+        threshold,
+        n,
+        np.asarray(observed),
+        np.asarray(expected),
+        rest_o,
+        rest_e,
+        integral,
+        reason,
+    )
 
 
-def chi2_test(points, pdf, domain, threshold, n_total=None, res=(32, 64), name="chi2", depth=6,
-              min_expected=MIN_EXPECTED):
+def chi2_test(
+    points,
+    pdf,
+    domain,
+    threshold,
+    n_total=None,
+    res=(32, 64),
+    name="chi2",
+    depth=6,
+    min_expected=MIN_EXPECTED,
+):
     """Chi-square test that `points` (domain space; n_total attempts, failures omitted) follow `pdf`.
 
     pdf: vectorised function of an array of domain points -> density w.r.t. the domain's
@@ -427,10 +485,14 @@ def chi2_test(points, pdf, domain, threshold, n_total=None, res=(32, 64), name="
     return _finish(name, observed, expected, rest_o, rest_e, n, threshold, integral, min_expected)
 
 
-def chi2_discrete(counts, probabilities, threshold, name="chi2-discrete", min_expected=MIN_EXPECTED):
+def chi2_discrete(
+    counts, probabilities, threshold, name="chi2-discrete", min_expected=MIN_EXPECTED
+):
     """Chi-square test of event counts against their probabilities (which should sum to one)."""
     counts = np.asarray(counts, np.float64)
     probs = np.asarray(probabilities, np.float64)
     n = int(counts.sum())
     total = float(probs.sum())
-    return _finish(name, counts, probs * n, 0.0, max(0.0, n * (1.0 - total)), n, threshold, total, min_expected)
+    return _finish(
+        name, counts, probs * n, 0.0, max(0.0, n * (1.0 - total)), n, threshold, total, min_expected
+    )

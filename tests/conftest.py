@@ -19,8 +19,11 @@ try:
 except ImportError:  # hypothesis is a test extra; the other tests do not need it
     pass
 else:
-    _common = dict(deadline=None, print_blob=True,
-                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+    _common = dict(
+        deadline=None,
+        print_blob=True,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+    )
     settings.register_profile("ci", max_examples=800, derandomize=True, **_common)
     settings.register_profile("thorough", max_examples=33334, **_common)
     settings.load_profile("ci")
@@ -32,7 +35,9 @@ def tiny_disk(tmp_path):
     not permitted."""
     mnt = tmp_path / "tiny"
     mnt.mkdir()
-    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True)
+    p = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True
+    )
     if p.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {p.stderr.decode().strip()}")
     try:

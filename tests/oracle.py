@@ -75,9 +75,9 @@ Technique classes are enabled as a set; a purely specular camera path (x_1 .. x_
 specular, including k = 1) is always counted by s = 0 whether or not "s0" is enabled,
 since nothing else can build it.
 """
+
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -97,13 +97,14 @@ class Path:
     vertices 1 <= i <= k - 1; pos[0] is the point on an area or point light (unused for
     infinite lights), nrm[0] the area light's normal; pos[k] the camera position.
     omega: for infinite lights the direction in which the light travels toward x_1."""
-    sc: object            # SceneArrays
-    cam: np.ndarray       # vmlab.kernels.camera.camera_array
-    light: int            # row of sc.lights that x_0 lies on
-    pos: np.ndarray       # (k + 1, 3)
-    nrm: np.ndarray       # (k + 1, 3)
-    mat: np.ndarray       # (k + 1,) int, -1 at the two ends
-    omega: Optional[np.ndarray] = None
+
+    sc: object  # SceneArrays
+    cam: np.ndarray  # vmlab.kernels.camera.camera_array
+    light: int  # row of sc.lights that x_0 lies on
+    pos: np.ndarray  # (k + 1, 3)
+    nrm: np.ndarray  # (k + 1, 3)
+    mat: np.ndarray  # (k + 1,) int, -1 at the two ends
+    omega: np.ndarray | None = None
 
     @property
     def k(self):
@@ -138,13 +139,25 @@ class Path:
         return bool(bsdf.is_delta(self.sc.mats, m, float(np.dot(n, self.to_camera(i)))))
 
     def describe(self):
-        kinds = {L_AREA: "area", L_POINT: "point", L_DIRECTIONAL: "directional", L_BACKGROUND: "background"}
+        kinds = {
+            L_AREA: "area",
+            L_POINT: "point",
+            L_DIRECTIONAL: "directional",
+            L_BACKGROUND: "background",
+        }
         rows = [f"k={self.k} light {self.light} ({kinds[self.light_type]}), omega={self.omega}"]
         for i in range(self.k + 1):
-            tag = "light" if i == 0 else "camera" if i == self.k else (
-                f"mat {int(self.mat[i])}{' specular' if self.specular(i) else ''}")
-            rows.append(f"  x{i} = {np.array2string(self.pos[i], precision=17)} "
-                        f"n = {np.array2string(self.nrm[i], precision=17)} {tag}")
+            tag = (
+                "light"
+                if i == 0
+                else "camera"
+                if i == self.k
+                else (f"mat {int(self.mat[i])}{' specular' if self.specular(i) else ''}")
+            )
+            rows.append(
+                f"  x{i} = {np.array2string(self.pos[i], precision=17)} "
+                f"n = {np.array2string(self.nrm[i], precision=17)} {tag}"
+            )
         return "\n".join(rows)
 
 
@@ -155,8 +168,18 @@ def unit(v):
 
 def oriented_normal(sc, m, n, w_fix):
     """The BSDF's own normal convention (two-sided materials face w_fix)."""
-    return np.array(bsdf.orient_normal(sc.mats, m, float(n[0]), float(n[1]), float(n[2]),
-                                       float(w_fix[0]), float(w_fix[1]), float(w_fix[2])))
+    return np.array(
+        bsdf.orient_normal(
+            sc.mats,
+            m,
+            float(n[0]),
+            float(n[1]),
+            float(n[2]),
+            float(w_fix[0]),
+            float(w_fix[1]),
+            float(w_fix[2]),
+        )
+    )
 
 
 def scatter_density(sc, m, n_geom, w_fix, w_gen):
@@ -172,8 +195,9 @@ def scatter_density(sc, m, n_geom, w_fix, w_gen):
         pd, pp, pr, pt, _, _ = bsdf.lobe_probabilities(sc.mats, m, cos_fix)
         reflect = cos_fix * float(np.dot(n, w_gen)) > 0.0
         return (pr if reflect else pt) * cont
-    pdf_w = bsdf.evaluate(sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2],
-                          w_gen[0], w_gen[1], w_gen[2])[4]
+    pdf_w = bsdf.evaluate(
+        sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2]
+    )[4]
     return pdf_w * cont
 
 
@@ -188,10 +212,10 @@ def area_factor(path, i_from, i_to):
 def camera_ray_density(cam, w):
     """Solid-angle density of the camera's primary ray direction w: a uniform point on a
     pixel of unit area on the image plane at distance f, seen at angle theta: f^2 / cos^3."""
-    c = float(np.dot(cam[C_FWD:C_FWD + 3], w))
+    c = float(np.dot(cam[C_FWD : C_FWD + 3], w))
     if c <= 0.0:
         return 0.0
-    return cam[C_F] ** 2 / c ** 3
+    return cam[C_F] ** 2 / c**3
 
 
 def _log(x):
@@ -200,10 +224,10 @@ def _log(x):
 
 @dataclass
 class Technique:
-    name: str        # "s=2", "merge@3", ...
-    cls: str         # one of CLASSES
-    log_np: float    # log(n_T p_T); -inf when the technique cannot build the path
-    count: float     # n_T
+    name: str  # "s=2", "merge@3", ...
+    cls: str  # one of CLASSES
+    log_np: float  # log(n_T p_T); -inf when the technique cannot build the path
+    count: float  # n_T
 
     @property
     def possible(self):
@@ -232,7 +256,7 @@ def densities(path):
     if k >= 2:
         # x_1 from the emitted ray
         if t == L_AREA:
-            n_l = sc.lights[l, L_N:L_N + 3]
+            n_l = sc.lights[l, L_N : L_N + 3]
             cos0 = float(np.dot(n_l, unit(path.pos[1] - path.pos[0])))
             p_L[1] = max(cos0, 0.0) / math.pi * area_factor(path, 0, 1)
         elif t == L_POINT:
@@ -241,20 +265,38 @@ def densities(path):
             p_L[1] = abs(float(np.dot(path.nrm[1], path.omega))) / (math.pi * R * R)
         # later light vertices
         for i in range(2, k):
-            p = scatter_density(sc, int(path.mat[i - 1]), path.nrm[i - 1], path.to_light(i - 1), path.to_camera(i - 1))
+            p = scatter_density(
+                sc,
+                int(path.mat[i - 1]),
+                path.nrm[i - 1],
+                path.to_light(i - 1),
+                path.to_camera(i - 1),
+            )
             p_L[i] = p * area_factor(path, i - 1, i)
     # the camera's first vertex
-    w = unit(path.pos[k - 1] - path.pos[k]) if (k >= 2 or path.finite_light) else -np.asarray(path.omega, float)
+    w = (
+        unit(path.pos[k - 1] - path.pos[k])
+        if (k >= 2 or path.finite_light)
+        else -np.asarray(path.omega, float)
+    )
     p_cam_w = camera_ray_density(path.cam, w)
     if k >= 2:
         p_C[k - 1] = p_cam_w * area_factor(path, k, k - 1)
         for i in range(1, k - 1):
-            p = scatter_density(sc, int(path.mat[i + 1]), path.nrm[i + 1], path.to_camera(i + 1), path.to_light(i + 1))
+            p = scatter_density(
+                sc,
+                int(path.mat[i + 1]),
+                path.nrm[i + 1],
+                path.to_camera(i + 1),
+                path.to_light(i + 1),
+            )
             p_C[i] = p * area_factor(path, i + 1, i)
         if t == L_AREA or t == L_BACKGROUND:
-            p = scatter_density(sc, int(path.mat[1]), path.nrm[1], path.to_camera(1), path.to_light(1))
+            p = scatter_density(
+                sc, int(path.mat[1]), path.nrm[1], path.to_camera(1), path.to_light(1)
+            )
             if t == L_AREA:
-                cos0 = float(np.dot(sc.lights[l, L_N:L_N + 3], unit(path.pos[1] - path.pos[0])))
+                cos0 = float(np.dot(sc.lights[l, L_N : L_N + 3], unit(path.pos[1] - path.pos[0])))
                 p_C[0] = p * area_factor(path, 1, 0) if cos0 > 0.0 else 0.0  # one-sided emitter
             else:
                 p_C[0] = p
@@ -291,7 +333,7 @@ def techniques(path, n_light, radius):
     # merging at camera vertex x_j
     eta = math.pi * radius * radius * n_light
     for j in range(1, k):
-        lp = math.log(eta) + sum(lL[:j + 1]) + sum(lC[j:]) if not spec[j] else NEG_INF
+        lp = math.log(eta) + sum(lL[: j + 1]) + sum(lC[j:]) if not spec[j] else NEG_INF
         out.append(Technique(f"merge@{j}", "merge", lp, float(n_light)))
     return out
 
@@ -308,8 +350,11 @@ def weights(path, techs, enabled, beta, factors=None):
     if purely_specular_camera_path(path):
         enabled.add("s0")
     factors = factors or {}
-    logs = {t.name: beta * t.log_np + math.log(factors.get(t.cls, 1.0)) for t in techs
-            if t.possible and t.cls in enabled}
+    logs = {
+        t.name: beta * t.log_np + math.log(factors.get(t.cls, 1.0))
+        for t in techs
+        if t.possible and t.cls in enabled
+    }
     out = {t.name: 0.0 for t in techs}
     if not logs:
         return out

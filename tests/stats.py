@@ -1,4 +1,5 @@
 """Statistical comparison of renders: block means over independent batches, Welch t-tests, Sidak correction."""
+
 import numpy as np
 from scipy import stats
 
@@ -44,7 +45,9 @@ def agreement_pvalue(a, b, block=4, mask=None):
     t = (da[keep] - db[keep]) / se
     # Welch-Satterthwaite degrees of freedom
     na, nb_ = len(ma), len(mb)
-    dof = (va[keep] + vb[keep]) ** 2 / (va[keep] ** 2 / (na - 1) + vb[keep] ** 2 / (nb_ - 1) + 1e-300)
+    dof = (va[keep] + vb[keep]) ** 2 / (
+        va[keep] ** 2 / (na - 1) + vb[keep] ** 2 / (nb_ - 1) + 1e-300
+    )
     p = 2 * stats.t.sf(np.abs(t), dof)
     p_blocks = 1 - (1 - p.min()) ** len(p)  # Sidak over the blocks: local errors
     # the whole (masked) image's mean: a small uniform error that no single block reveals
@@ -74,6 +77,6 @@ def detectable_error(a, b, block=4, mask=None, power=0.95):
     sel = mask if mask is not None else slice(None)
     ga, gb = ma[:, sel].mean(axis=1), mb[:, sel].mean(axis=1)
     va, vb = ga.var(ddof=1) / len(ga), gb.var(ddof=1) / len(gb)
-    dof = (va + vb) ** 2 / (va ** 2 / (len(ga) - 1) + vb ** 2 / (len(gb) - 1) + 1e-300)
+    dof = (va + vb) ** 2 / (va**2 / (len(ga) - 1) + vb**2 / (len(gb) - 1) + 1e-300)
     se = np.sqrt(va + vb)
     return float((stats.t.isf(ALPHA / 4, dof) + stats.t.isf(1 - power, dof)) * se / abs(ga.mean()))

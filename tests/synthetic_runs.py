@@ -1,4 +1,5 @@
 """Shared set-up of the tests that run experiments with the synthetic renderer (vmlab.exp.synthetic)."""
+
 import textwrap
 
 import pytest
@@ -29,5 +30,11 @@ def write_config(tmp_path, text, name="exp.toml"):
 def run_synthetic(cfg, out, log=None, **kw):
     """run_experiment with the synthetic renderer, quietly, without the analysis unless asked."""
     kw.setdefault("analyse", False)
-    return run_experiment(cfg, out, renderer_factory=SyntheticRenderer, progress=False, log=log or (lambda s: None),
-                          **kw)
+    return run_experiment(
+        cfg,
+        out,
+        renderer_factory=SyntheticRenderer,
+        progress=False,
+        log=log or (lambda s: None),
+        **kw,
+    )

@@ -1,11 +1,20 @@
 """Ray queries: Embree called directly from numba agrees with embreex's own queries, and the queue
 interface holds."""
+
 import numba
 import numpy as np
 import pytest
 
 from vmlab.accel import Accel
-from vmlab.parallel import CHUNKS_PER_THREAD, GRAIN, STAGES_ROWS, TAIL_ROWS, parallel_for, parallel_stages, stage_bounds
+from vmlab.parallel import (
+    CHUNKS_PER_THREAD,
+    GRAIN,
+    STAGES_ROWS,
+    TAIL_ROWS,
+    parallel_for,
+    parallel_stages,
+    stage_bounds,
+)
 from vmlab.scene import load_scene
 
 
@@ -24,11 +33,15 @@ def embreex_reference(arrays, o, d, tmax):
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene, np.ascontiguousarray(arrays.tri_v, dtype=np.float32))
     r = scene.run(o.astype(np.float32), d.astype(np.float32), output=1)
-    occ = scene.run(o.astype(np.float32), d.astype(np.float32), dists=tmax.astype(np.float32), query="OCCLUDED")
+    occ = scene.run(
+        o.astype(np.float32), d.astype(np.float32), dists=tmax.astype(np.float32), query="OCCLUDED"
+    )
     return r["tfar"], r["primID"], r["u"], r["v"], occ >= 0
 
 
-@pytest.mark.parametrize("scene", ["cbox-spheres-ceiling", "cbox-glossy-mirror-ceiling", "cbox-empty-ceiling"])
+@pytest.mark.parametrize(
+    "scene", ["cbox-spheres-ceiling", "cbox-glossy-mirror-ceiling", "cbox-empty-ceiling"]
+)
 def test_direct_embree_matches_embreex(scene):
     arrays = load_scene(scene).arrays
     tri_only = arrays._replace(sph=arrays.sph[:0])  # embreex knows no analytic spheres
@@ -107,7 +120,9 @@ def test_parallel_for_with_given_chunks_makes_that_many():
 def test_parallel_stages_run_each_stage_on_every_row_after_the_stages_before_it():
     """No barrier between stages, but a row's stages run in order: stage 2 sees stage 1's value of its row."""
     n = 3 * STAGES_ROWS + 7
-    queue = np.arange(n, dtype=np.int64)[::-1].copy()  # rows reached through a queue, as the engine does
+    queue = np.arange(n, dtype=np.int64)[
+        ::-1
+    ].copy()  # rows reached through a queue, as the engine does
     first, second = np.zeros(n, np.int64), np.zeros(n, np.int64)
 
     @numba.njit(nogil=True)
@@ -130,7 +145,9 @@ def test_parallel_stages_run_each_stage_on_every_row_after_the_stages_before_it(
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
 
 
-@pytest.mark.parametrize("n", [0, 1, 2 * GRAIN - 1, 2 * GRAIN, 3 * STAGES_ROWS + 7, 262144, 1_000_003])
+@pytest.mark.parametrize(
+    "n", [0, 1, 2 * GRAIN - 1, 2 * GRAIN, 3 * STAGES_ROWS + 7, 262144, 1_000_003]
+)
 @pytest.mark.parametrize("threads", [1, 2, 3, 16])
 def test_stage_bounds_cover_the_rows_in_chunks_that_shrink_towards_the_end(n, threads):
     """parallel_stages' chunks: every row once, none over STAGES_ROWS, and (guided) never one larger than

@@ -7,9 +7,9 @@ probability (stats.detectable_error, from the batches themselves: 12 x 8 iterati
 16^2 are few); a uniform 8 % error is rejected through the blocks that see the light
 directly, which are nearly noise-free, and a local +50 % one through its blocks. The
 stronger uniform checks are in test_light_agreement.py (10-20 %) and the analytic tests."""
+
 import numpy as np
 import pytest
-
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
 
@@ -28,11 +28,21 @@ def bpt_empty():
     return run("bpt", seed=100)
 
 
-@pytest.mark.parametrize("algorithm, techniques, beta", [
-    ("pt", None, 2.0), ("bpt", None, 1.0),
-    ("bpt", "s0", 2.0), ("bpt", "nee", 2.0), ("bpt", "lt", 2.0), ("bpt", "s0,lt", 2.0),
-    ("bpt", "nee,conn", 2.0), ("bpt", "lt,conn", 2.0), ("bpt", "s0,nee,conn", 2.0), ("vcm", "s0,nee,lt", 2.0),
-])
+@pytest.mark.parametrize(
+    "algorithm, techniques, beta",
+    [
+        ("pt", None, 2.0),
+        ("bpt", None, 1.0),
+        ("bpt", "s0", 2.0),
+        ("bpt", "nee", 2.0),
+        ("bpt", "lt", 2.0),
+        ("bpt", "s0,lt", 2.0),
+        ("bpt", "nee,conn", 2.0),
+        ("bpt", "lt,conn", 2.0),
+        ("bpt", "s0,nee,conn", 2.0),
+        ("vcm", "s0,nee,lt", 2.0),
+    ],
+)
 def test_unbiased_estimators_agree_in_a_diffuse_box(bpt_empty, algorithm, techniques, beta):
     imgs = run(algorithm, techniques=techniques, mis_beta=beta)
     p = agreement_pvalue(bpt_empty, imgs)
@@ -86,8 +96,19 @@ def test_unweighted_techniques_agree_at_each_path_length(algorithm):
     by the camera) is never sampled and stays out."""
     from test_analytic import furnace_scene
 
-    imgs, layers = batches(furnace_scene(), algorithm, 16, 12, 4, seed=2, max_length=4, technique_layers=3,
-                           layers=True, radius_factor=0.1, schedule="constant")
+    imgs, layers = batches(
+        furnace_scene(),
+        algorithm,
+        16,
+        12,
+        4,
+        seed=2,
+        max_length=4,
+        technique_layers=3,
+        layers=True,
+        radius_factor=0.1,
+        schedule="constant",
+    )
     for k in (2, 3):
         ref = layers[f"k{k}.s1t{k}.unweighted"]
         assert abs(ref.mean() - 0.5 ** (k - 1)) < 0.02 * 0.5 ** (k - 1)
@@ -95,7 +116,9 @@ def test_unweighted_techniques_agree_at_each_path_length(algorithm):
             if s == 1:
                 continue
             p = agreement_pvalue(ref, layers[f"k{k}.s{s}t{k + 1 - s}.unweighted"])
-            assert p > ALPHA, f"unweighted k{k}.s{s}t{k + 1 - s} disagrees with k{k}.s1t{k}: p = {p:.2e}"
+            assert p > ALPHA, (
+                f"unweighted k{k}.s{s}t{k + 1 - s} disagrees with k{k}.s1t{k}: p = {p:.2e}"
+            )
 
 
 @pytest.mark.parametrize("algorithm", ["vcm", "bpt", "bpm", "pt", "lt"])
@@ -105,15 +128,30 @@ def test_weighted_layers_sum_to_each_length_share(algorithm):
     from vmlab.render import Renderer
 
     K = 4
-    full = Renderer("cbox-spheres-ceiling", algorithm=algorithm, resolution=16, seed=4, max_length=K,
-                    technique_layers=K, radius_factor=0.05)
+    full = Renderer(
+        "cbox-spheres-ceiling",
+        algorithm=algorithm,
+        resolution=16,
+        seed=4,
+        max_length=K,
+        technique_layers=K,
+        radius_factor=0.05,
+    )
     full.run(iterations=3)
     layers = full.layer_images()
     total = sum(v for n, v in layers.items() if n.endswith(".weighted"))
     assert np.allclose(total, full.image(), rtol=1e-9, atol=1e-12)
-    shorter = Renderer("cbox-spheres-ceiling", algorithm=algorithm, resolution=16, seed=4, max_length=K - 1,
-                       radius_factor=0.05)
+    shorter = Renderer(
+        "cbox-spheres-ceiling",
+        algorithm=algorithm,
+        resolution=16,
+        seed=4,
+        max_length=K - 1,
+        radius_factor=0.05,
+    )
     shorter.run(iterations=3)
-    k_share = sum(v for n, v in layers.items() if n.startswith(f"k{K}.") and n.endswith(".weighted"))
+    k_share = sum(
+        v for n, v in layers.items() if n.startswith(f"k{K}.") and n.endswith(".weighted")
+    )
     # same seed: the only difference between the two renders is the paths of length K
     assert np.allclose(full.image() - shorter.image(), k_share, rtol=1e-6, atol=1e-9)

@@ -11,11 +11,12 @@ relative error of the image mean it rejects with >= 95 % probability, (4.5 + 1.6
 standard errors (+ the 2 % allowance for merging), against its stated figure: 5 % for the
 unbiased estimators, 9 % for merging (so a +10 % merging error fails).
 """
+
 import numpy as np
 import pytest
 import trimesh
-
 from stats import batches, mean_and_error
+
 from vmlab.scene import build_scene
 
 A = 0.5
@@ -26,21 +27,34 @@ CAM = {"position": [0.1, -0.2, 0.05], "forward": [0, 1, 0], "up": [0, 0, 1], "fo
 def furnace_scene():
     m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
     faces = m.faces[:, ::-1]  # inward winding: the one-sided emission faces the inside
-    return build_scene({
-        "camera": CAM,
-        "materials": {"wall": {"type": "diffuse", "albedo": A}},
-        "shapes": [{"type": "triangles", "vertices": m.vertices.tolist(), "triangles": faces.tolist(),
-                    "material": "wall", "emission": [1.0, 1.0, 1.0]}],
-    }, "furnace")
+    return build_scene(
+        {
+            "camera": CAM,
+            "materials": {"wall": {"type": "diffuse", "albedo": A}},
+            "shapes": [
+                {
+                    "type": "triangles",
+                    "vertices": m.vertices.tolist(),
+                    "triangles": faces.tolist(),
+                    "material": "wall",
+                    "emission": [1.0, 1.0, 1.0],
+                }
+            ],
+        },
+        "furnace",
+    )
 
 
 def point_in_sphere_scene():
-    return build_scene({
-        "camera": CAM,
-        "materials": {"wall": {"type": "diffuse", "albedo": A}},
-        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 2.0, "material": "wall"}],
-        "lights": [{"type": "point", "position": [0, 0, 0], "intensity": [4.0, 4.0, 4.0]}],
-    }, "point-in-sphere")
+    return build_scene(
+        {
+            "camera": CAM,
+            "materials": {"wall": {"type": "diffuse", "albedo": A}},
+            "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 2.0, "material": "wall"}],
+            "lights": [{"type": "point", "position": [0, 0, 0], "intensity": [4.0, 4.0, 4.0]}],
+        },
+        "point-in-sphere",
+    )
 
 
 ALGS = ["pt", "lt", "bpt", "vcm", "bpm", "ppm"]
@@ -67,8 +81,10 @@ def check_power(algorithm, err, truth):
 @pytest.mark.parametrize("algorithm", ALGS)
 def test_white_furnace(algorithm):
     # traditional light tracing traces no camera paths: it misses the emission seen directly
-    truth = sum(A ** j for j in range(1 if algorithm == "lt" else 0, M))
-    imgs, _ = batches(furnace_scene(), algorithm, 16, 8, PER[algorithm], max_length=M, **_opts(algorithm))
+    truth = sum(A**j for j in range(1 if algorithm == "lt" else 0, M))
+    imgs, _ = batches(
+        furnace_scene(), algorithm, 16, 8, PER[algorithm], max_length=M, **_opts(algorithm)
+    )
     mean, err = mean_and_error(imgs)
     check_power(algorithm, err, truth)
     slack = MERGE_SLACK * truth if algorithm in ("bpm", "ppm") else 1e-9
@@ -80,8 +96,10 @@ def test_white_furnace(algorithm):
 @pytest.mark.parametrize("algorithm", ALGS)
 def test_point_light_in_diffuse_sphere(algorithm):
     R, I = 2.0, 4.0
-    truth = A * I / (np.pi * R * R) * sum(A ** j for j in range(M - 1))
-    imgs, _ = batches(point_in_sphere_scene(), algorithm, 16, 8, PER[algorithm], max_length=M, **_opts(algorithm))
+    truth = A * I / (np.pi * R * R) * sum(A**j for j in range(M - 1))
+    imgs, _ = batches(
+        point_in_sphere_scene(), algorithm, 16, 8, PER[algorithm], max_length=M, **_opts(algorithm)
+    )
     mean, err = mean_and_error(imgs)
     check_power(algorithm, err, truth)
     tol = K_ACCEPT * err + (MERGE_SLACK * truth if algorithm in ("bpm", "ppm") else 1e-12)

@@ -1,6 +1,7 @@
 """`vmlab bench --baseline`: the SmallVCM side is driven through its command line. A stand-in
 script speaks that command line (scene list on -h, "done in X s", a BMP of the size it
 renders), so these tests check the parsing, the resolution check and the record, not times."""
+
 import json
 import stat
 import struct
@@ -12,7 +13,7 @@ from vmlab import bench
 from vmlab.cli import main
 from vmlab.errors import VmlabError
 
-FAKE = r'''#!{python}
+FAKE = r"""#!{python}
 import struct, sys
 args = sys.argv[1:]
 if "-h" in args:
@@ -31,7 +32,7 @@ with open(opt["-o"] + ".args", "w") as f:
     f.write(" ".join(args))
 print("Scene:   glossy large mirror sphere + ceiling (area)")
 print("Running: " + opt["-a"] + "... done in 0.25 s")
-'''
+"""
 
 
 def fake_binary(tmp_path, flag="-r"):
@@ -57,7 +58,9 @@ def test_run_passes_scene_algorithm_iterations(tmp_path):
 
 def test_resolution_not_obeyed_is_an_error(tmp_path):
     b = bench.Baseline(fake_binary(tmp_path, flag="--size"), "-r")  # ignores -r, renders 512
-    with pytest.raises(VmlabError, match=r"rendered 512x512, not 256x256 \(-r 256 was not obeyed\)"):
+    with pytest.raises(
+        VmlabError, match=r"rendered 512x512, not 256x256 \(-r 256 was not obeyed\)"
+    ):
         b.run("cbox-glossy-spheres-sun", "pt", 256, 2)
 
 
@@ -96,8 +99,17 @@ def test_interleaved_record(tmp_path, monkeypatch):
 
     def fake_spawn(scene, algorithm, resolution, iterations):
         order.append("vmlab")
-        return dict(scene=scene, algorithm=algorithm, resolution=resolution, seconds_per_iteration=next(seconds),
-                    rays_per_second=1e6, share_queries=0.1, share_kernels=0.8, share_glue=0.1, peak_rss_mb=100)
+        return dict(
+            scene=scene,
+            algorithm=algorithm,
+            resolution=resolution,
+            seconds_per_iteration=next(seconds),
+            rays_per_second=1e6,
+            share_queries=0.1,
+            share_kernels=0.8,
+            share_glue=0.1,
+            peak_rss_mb=100,
+        )
 
     b = bench.Baseline(fake_binary(tmp_path), "-r")
     real_run = b.run
@@ -109,8 +121,17 @@ def test_interleaved_record(tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "_spawn", fake_spawn)
     monkeypatch.setattr(b, "run", run)
     out = tmp_path / "bench.json"
-    rec = bench.run_bench(str(out), resolutions=[64], algorithms=["vcm"], scenes=["cbox-glossy-mirror-ceiling"],
-                          iterations=2, mesh=False, progress=False, baseline=b, compile=False)
+    rec = bench.run_bench(
+        str(out),
+        resolutions=[64],
+        algorithms=["vcm"],
+        scenes=["cbox-glossy-mirror-ceiling"],
+        iterations=2,
+        mesh=False,
+        progress=False,
+        baseline=b,
+        compile=False,
+    )
     assert order == ["vmlab", "baseline", "vmlab", "baseline"]
     x = rec["runs"][0]
     assert x["seconds_per_iteration"] == 0.20 and x["rounds_seconds"] == [0.30, 0.20]
@@ -122,8 +143,18 @@ def test_interleaved_record(tmp_path, monkeypatch):
 
 
 def test_start_up_line_gives_cpu_seconds_when_recorded():
-    new = {"pt_cold_seconds": 9.1, "pt_warm_seconds": 0.8, "pt_cold_cpu_seconds": 15.2, "pt_warm_cpu_seconds": 0.9}
-    assert "pt cold 9.1 s / warm 0.8 s (CPU 15.2 / 0.9 s)" in bench.format_table({"compile": new, "runs": [], "rounds": 2})
-    old = {"pt_cold_seconds": 9.1, "pt_warm_seconds": 0.8}  # a record from before CPU seconds were kept
+    new = {
+        "pt_cold_seconds": 9.1,
+        "pt_warm_seconds": 0.8,
+        "pt_cold_cpu_seconds": 15.2,
+        "pt_warm_cpu_seconds": 0.9,
+    }
+    assert "pt cold 9.1 s / warm 0.8 s (CPU 15.2 / 0.9 s)" in bench.format_table(
+        {"compile": new, "runs": [], "rounds": 2}
+    )
+    old = {
+        "pt_cold_seconds": 9.1,
+        "pt_warm_seconds": 0.8,
+    }  # a record from before CPU seconds were kept
     line = bench.format_table({"compile": old, "runs": [], "rounds": 2}).splitlines()[0]
     assert line.endswith("pt cold 9.1 s / warm 0.8 s")

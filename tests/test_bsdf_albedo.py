@@ -15,14 +15,21 @@ rule in azimuth, through `evaluate` only. Closed forms:
 The checks are deterministic: a lobe off by 1 % (far less than the 10 % the issue names)
 fails them.
 """
+
 import math
 
 import numpy as np
 import pytest
-
-from test_sampling import (EVENT_REFLECT, EVENT_REFRACT, _bsdf_eval_pairs, _bsdf_sample_many, direction_at,
-                           material_row, unit)
 from chi2 import frame_from_axis
+from test_sampling import (
+    EVENT_REFLECT,
+    EVENT_REFRACT,
+    _bsdf_eval_pairs,
+    _bsdf_sample_many,
+    direction_at,
+    material_row,
+    unit,
+)
 
 N = unit([0.2, -0.4, 0.9])
 
@@ -36,8 +43,10 @@ def albedo(mats, m, n, wf, axis, n_cos=200, n_phi=256):
     phi = (np.arange(n_phi) + 0.5) * 2 * math.pi / n_phi
     s, t, a = frame_from_axis(axis)
     sin = np.sqrt(np.maximum(0.0, 1.0 - c * c))
-    d = (c[:, None, None] * a + sin[:, None, None] * (np.cos(phi)[None, :, None] * s
-                                                      + np.sin(phi)[None, :, None] * t)).reshape(-1, 3)
+    d = (
+        c[:, None, None] * a
+        + sin[:, None, None] * (np.cos(phi)[None, :, None] * s + np.sin(phi)[None, :, None] * t)
+    ).reshape(-1, 3)
     wq = (wc[:, None] * np.full(n_phi, 2 * math.pi / n_phi)[None, :]).reshape(-1)
     wfs = np.ascontiguousarray(np.broadcast_to(wf, d.shape))
     e = _bsdf_eval_pairs(mats, m, n, wfs, np.ascontiguousarray(d))
@@ -120,11 +129,15 @@ def _specular_expected_weight(mats, m, n, wf, from_light):
 def test_mirror_reflects_km(theta):
     mats = np.array([material_row(km=[0.9, 0.7, 0.5])])
     wf = direction_at(N, theta, 10.0)
-    np.testing.assert_allclose(_specular_expected_weight(mats, 0, N, wf, False), [0.9, 0.7, 0.5], rtol=1e-9)
+    np.testing.assert_allclose(
+        _specular_expected_weight(mats, 0, N, wf, False), [0.9, 0.7, 0.5], rtol=1e-9
+    )
 
 
-@pytest.mark.parametrize("inside, theta", [(False, 0.0), (False, 50.0), (False, 85.0), (True, 0.0), (True, 30.0),
-                                           (True, 50.0)])
+@pytest.mark.parametrize(
+    "inside, theta",
+    [(False, 0.0), (False, 50.0), (False, 85.0), (True, 0.0), (True, 30.0), (True, 50.0)],
+)
 @pytest.mark.parametrize("from_light", [False, True])
 def test_glass_conserves_energy(inside, theta, from_light):
     """Reflection R and transmission 1 - R, radiance scaled by (eta_fix / eta_gen)^2 on camera
@@ -138,5 +151,6 @@ def test_glass_conserves_energy(inside, theta, from_light):
     if inside and theta == 0.0:
         assert R == pytest.approx(((ior - 1) / (ior + 1)) ** 2, rel=1e-12)
     got = _specular_expected_weight(mats, 0, N, wf, from_light)
-    np.testing.assert_allclose(got, R + (1 - R) * eta2, rtol=2e-4)  # lobe choice resolved to 1 / 20000
-
+    np.testing.assert_allclose(
+        got, R + (1 - R) * eta2, rtol=2e-4
+    )  # lobe choice resolved to 1 / 20000

@@ -6,6 +6,7 @@
   area, integrates over the image's solid angle to W H (Veach 1997, Sec. 10.1.1).
 - Film averages over iterations; the sRGB preview follows IEC 61966-2-1.
 """
+
 import math
 
 import numpy as np
@@ -46,7 +47,7 @@ def test_primary_ray_pdf_integrates_to_the_pixel_count():
         for x in xs[::20]:
             d = np.array(primary_ray(cam, x, y))
             c = d @ fwd
-            total += ray_pdf_w(cam, *d) * c ** 3 / f ** 2 * (W / n * 20) * (H / n)
+            total += ray_pdf_w(cam, *d) * c**3 / f**2 * (W / n * 20) * (H / n)
     assert total == pytest.approx(W * H, rel=1e-3)
 
 

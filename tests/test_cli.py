@@ -1,4 +1,5 @@
 """The `vmlab` command as a user runs it: outputs, metadata, and clear errors without tracebacks."""
+
 import os
 import subprocess
 import sys
@@ -11,54 +12,106 @@ from vmlab.film import read_exr
 
 
 def vmlab(*args):
-    p = subprocess.run([sys.executable, "-m", "vmlab.cli", *args], capture_output=True, text=True, timeout=600)
+    p = subprocess.run(
+        [sys.executable, "-m", "vmlab.cli", *args], capture_output=True, text=True, timeout=600
+    )
     return p.returncode, p.stdout, p.stderr
 
 
 def test_render_writes_exr_png_and_reports_speed(tmp_path):
     out, png = tmp_path / "pt.exr", tmp_path / "pt.png"
-    code, stdout, stderr = vmlab("render", "--scene", "cbox-spheres-ceiling", "--algorithm", "pt", "--iterations",
-                                 "2", "--resolution", "32x24", "--output", str(out), "--png", str(png), "--quiet")
+    code, stdout, stderr = vmlab(
+        "render",
+        "--scene",
+        "cbox-spheres-ceiling",
+        "--algorithm",
+        "pt",
+        "--iterations",
+        "2",
+        "--resolution",
+        "32x24",
+        "--output",
+        str(out),
+        "--png",
+        str(png),
+        "--quiet",
+    )
     assert code == 0, stderr
     assert "2 iterations in" in stdout and "samples/s" in stdout
     img, meta = read_exr(str(out))
     assert img.shape == (24, 32, 3) and np.isfinite(img).all() and img.mean() > 0
-    assert meta["scene"] == "cbox-spheres-ceiling" and meta["algorithm"] == "pt" and meta["iterations"] == "2"
+    assert (
+        meta["scene"] == "cbox-spheres-ceiling"
+        and meta["algorithm"] == "pt"
+        and meta["iterations"] == "2"
+    )
     assert meta["seed"] == "0" and "vmlab_version" in meta and "time" in meta
     assert png.stat().st_size > 0
 
 
 def test_technique_layers_exr_and_figure(tmp_path):
     out = tmp_path / "layers.exr"
-    assert main(["render", "--algorithm", "vcm", "--iterations", "1", "--resolution", "16", "--quiet",
-                 "--techniques", str(out), "--techniques-max-length", "3"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--algorithm",
+                "vcm",
+                "--iterations",
+                "1",
+                "--resolution",
+                "16",
+                "--quiet",
+                "--techniques",
+                str(out),
+                "--techniques-max-length",
+                "3",
+            ]
+        )
+        == 0
+    )
     img, meta, layers = read_exr(str(out), with_layers=True)
     assert "k2.s1t2.weighted" in layers and "k3.merge_t3.unweighted" in layers
     assert len(layers) == 2 * sum(2 * k for k in range(1, 4))
     assert os.path.getsize(tmp_path / "layers.png") > 0
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--scene", "no-such-scene"], "unknown scene 'no-such-scene'; built-in scenes: cbox"),
-    (["--algorithm", "mlt"], "--algorithm: unknown algorithm 'mlt'; allowed: el, pt, lt, ppm, sppm, bpm, bpt, vcm"),
-    (["--iterations", "0"], "--iterations: expected a positive integer, got 0"),
-    (["--iterations", "-3"], "--iterations: expected a positive integer"),
-    (["--time", "0"], "--time: expected a positive number"),
-    (["--resolution", "0"], "--resolution: width and height must be positive"),
-    (["--resolution", "axb"], "--resolution: expected W or WxH"),
-    (["--techniques-enabled", ","], "--techniques-enabled: the technique set is empty"),
-    (["--techniques-enabled", "s0,bogus"], "unknown technique(s) 'bogus'; allowed: s0, nee, conn, lt, merge"),
-    (["--algorithm", "vcm", "--radius", "0"], "--radius: must be > 0"),
-    (["--algorithm", "vcm", "--radius-factor", "-1"], "--radius-factor: must be > 0"),
-    (["--algorithm", "vcm", "--alpha", "1.5"], "--alpha: must lie in (0, 1]"),
-    (["--algorithm", "vcm", "--alpha", "0"], "--alpha: must lie in (0, 1]"),
-    (["--schedule", "fast"], "--schedule: unknown radius schedule 'fast'; allowed: closed-form"),
-    (["--max-length", "0"], "--max-length: expected a positive number"),
-    (["--light-paths", "0"], "--light-paths: expected a positive integer"),
-    (["--output", "/no/such/dir/x.exr"], "--output: directory of /no/such/dir/x.exr does not exist"),
-    (["--workers", "3"], "--scheduler and --workers need --executor dask"),
-    (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler and --workers need --executor dask"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--scene", "no-such-scene"], "unknown scene 'no-such-scene'; built-in scenes: cbox"),
+        (
+            ["--algorithm", "mlt"],
+            "--algorithm: unknown algorithm 'mlt'; allowed: el, pt, lt, ppm, sppm, bpm, bpt, vcm",
+        ),
+        (["--iterations", "0"], "--iterations: expected a positive integer, got 0"),
+        (["--iterations", "-3"], "--iterations: expected a positive integer"),
+        (["--time", "0"], "--time: expected a positive number"),
+        (["--resolution", "0"], "--resolution: width and height must be positive"),
+        (["--resolution", "axb"], "--resolution: expected W or WxH"),
+        (["--techniques-enabled", ","], "--techniques-enabled: the technique set is empty"),
+        (
+            ["--techniques-enabled", "s0,bogus"],
+            "unknown technique(s) 'bogus'; allowed: s0, nee, conn, lt, merge",
+        ),
+        (["--algorithm", "vcm", "--radius", "0"], "--radius: must be > 0"),
+        (["--algorithm", "vcm", "--radius-factor", "-1"], "--radius-factor: must be > 0"),
+        (["--algorithm", "vcm", "--alpha", "1.5"], "--alpha: must lie in (0, 1]"),
+        (["--algorithm", "vcm", "--alpha", "0"], "--alpha: must lie in (0, 1]"),
+        (
+            ["--schedule", "fast"],
+            "--schedule: unknown radius schedule 'fast'; allowed: closed-form",
+        ),
+        (["--max-length", "0"], "--max-length: expected a positive number"),
+        (["--light-paths", "0"], "--light-paths: expected a positive integer"),
+        (
+            ["--output", "/no/such/dir/x.exr"],
+            "--output: directory of /no/such/dir/x.exr does not exist",
+        ),
+        (["--workers", "3"], "--scheduler and --workers need --executor dask"),
+        (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler and --workers need --executor dask"),
+    ],
+)
 def test_bad_arguments_get_one_clear_line(args, needle, capsys):
     assert main(["render", "--quiet", "--resolution", "8", *args]) == 2
     err = capsys.readouterr().err
@@ -67,11 +120,16 @@ def test_bad_arguments_get_one_clear_line(args, needle, capsys):
 
 def test_bad_scene_file_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text('[camera]\nposition = [0, 0, 0]\nup = [0, 0, 1]\nfov = 40\nforward = [0, 1, 0]\n'
-                   '[materials.m]\ntype = "velvet"\n')
+    bad.write_text(
+        "[camera]\nposition = [0, 0, 0]\nup = [0, 0, 1]\nfov = 40\nforward = [0, 1, 0]\n"
+        '[materials.m]\ntype = "velvet"\n'
+    )
     code, _, stderr = vmlab("render", "--scene", str(bad), "--quiet")
     assert code == 2
-    assert f"{bad}: materials.m.type: got 'velvet'; allowed: diffuse, glossy, mirror, glass, black" in stderr
+    assert (
+        f"{bad}: materials.m.type: got 'velvet'; allowed: diffuse, glossy, mirror, glass, black"
+        in stderr
+    )
     assert "Traceback" not in stderr
 
 

@@ -10,9 +10,8 @@ it made s1t3 (the reference) 45 % low (p = 1e-20).
 Power: the whole-image test alone rejects a uniform error of 8 % in s2t2 and 12 % in s3t1 with
 >= 95 % probability (stats.detectable_error, asserted below; measured 4.9 % and 8.9 % at 2 m, 6.6 %
 and 7.8 % at 1 m); the per-block Welch tests (stats.agreement_pvalue) add local power."""
-import numpy as np
-import pytest
 
+import pytest
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
 
@@ -24,20 +23,55 @@ def room(h):
     from vmlab.scene import build_scene
 
     ly = h - 0.01
-    v = [[-X, 0, -X], [X, 0, -X], [X, 0, X], [-X, 0, X], [-X, h, -X], [X, h, -X], [X, h, X], [-X, h, X]]
+    v = [
+        [-X, 0, -X],
+        [X, 0, -X],
+        [X, 0, X],
+        [-X, 0, X],
+        [-X, h, -X],
+        [X, h, -X],
+        [X, h, X],
+        [-X, h, X],
+    ]
     walls = [[0, 1, 2, 3], [4, 7, 6, 5], [0, 4, 5, 1], [3, 2, 6, 7], [1, 5, 6, 2], [0, 3, 7, 4]]
-    light = {"type": "quads", "vertices": [[-S, ly, -S], [S, ly, -S], [S, ly, S], [-S, ly, S]],
-             "quads": [[0, 1, 2, 3]], "material": "white", "emission": [20, 20, 20]}
-    return build_scene({"camera": {"position": [0.0, 0.15 * h, 2.2], "look_at": [0.0, h, 0.0], "up": [0, 1, 0],
-                                   "fov": 60},
-                        "materials": {"white": {"type": "diffuse", "albedo": 0.7}},
-                        "shapes": [{"type": "quads", "vertices": v, "quads": walls, "material": "white"}, light]},
-                       f"closed room {h} m high")
+    light = {
+        "type": "quads",
+        "vertices": [[-S, ly, -S], [S, ly, -S], [S, ly, S], [-S, ly, S]],
+        "quads": [[0, 1, 2, 3]],
+        "material": "white",
+        "emission": [20, 20, 20],
+    }
+    return build_scene(
+        {
+            "camera": {
+                "position": [0.0, 0.15 * h, 2.2],
+                "look_at": [0.0, h, 0.0],
+                "up": [0, 1, 0],
+                "fov": 60,
+            },
+            "materials": {"white": {"type": "diffuse", "albedo": 0.7}},
+            "shapes": [
+                {"type": "quads", "vertices": v, "quads": walls, "material": "white"},
+                light,
+            ],
+        },
+        f"closed room {h} m high",
+    )
 
 
 @pytest.fixture(scope="module", params=[2.0, 1.0], ids=["2m", "1m"])
 def k3_layers(request):
-    return batches(room(request.param), "bpt", (16, 12), 12, 16, seed=5, max_length=3, technique_layers=3, layers=True)[1]
+    return batches(
+        room(request.param),
+        "bpt",
+        (16, 12),
+        12,
+        16,
+        seed=5,
+        max_length=3,
+        technique_layers=3,
+        layers=True,
+    )[1]
 
 
 @pytest.mark.parametrize("technique, power", [("s2t2", 0.08), ("s3t1", 0.12)])
@@ -46,4 +80,6 @@ def test_unweighted_k3_techniques_agree_in_a_closed_room(k3_layers, technique, p
     assert ref.mean() > 0 and other.mean() > 0
     assert detectable_error(ref, other) < power
     p = agreement_pvalue(ref, other)
-    assert p > ALPHA, f"unweighted k3.{technique} / k3.s1t3 = {other.mean() / ref.mean():.3f}, p = {p:.2e}"
+    assert p > ALPHA, (
+        f"unweighted k3.{technique} / k3.s1t3 = {other.mean() / ref.mean():.3f}, p = {p:.2e}"
+    )

@@ -1,4 +1,5 @@
 """Dask executor: a 2-worker LocalCluster renders the local image; a dead worker changes nothing."""
+
 import os
 import time
 
@@ -21,7 +22,9 @@ def client():
 
 @pytest.mark.parametrize("algorithm", ["pt", "vcm"])
 def test_two_workers_equal_the_local_render(client, algorithm):
-    local = Renderer("cbox-spheres-ceiling", algorithm=algorithm, resolution=16, seed=11, technique_layers=3)
+    local = Renderer(
+        "cbox-spheres-ceiling", algorithm=algorithm, resolution=16, seed=11, technique_layers=3
+    )
     local.run(iterations=6)
     film = render_distributed(client, settings_of(local), 1, 6, chunk=2)
     assert film.iterations == 6
@@ -46,9 +49,13 @@ def test_killing_a_worker_leaves_the_image_unchanged(client):
             except Exception:
                 pass  # the worker dies before it can answer
 
-    film = render_distributed(client, settings_of(local), 1, 30, chunk=1, on_chunk=kill_after_first_chunk)
+    film = render_distributed(
+        client, settings_of(local), 1, 30, chunk=1, on_chunk=kill_after_first_chunk
+    )
     assert killed and killed[0] > 0
-    assert victim not in client.scheduler_info()["workers"]  # it really died (the nanny starts a new one)
+    assert (
+        victim not in client.scheduler_info()["workers"]
+    )  # it really died (the nanny starts a new one)
     assert film.iterations == 30
     assert np.array_equal(film.sum, local.film.sum)
 
@@ -66,12 +73,16 @@ def test_worker_threads_survive_a_compile_after_the_environment_changed():
     import subprocess
     import sys
 
-    code = ("import os, numba\n"
-            "os.environ['NUMBA_NUM_THREADS'] = '1'\n"
-            "from vmlab.distributed import worker_threads\n"
-            "assert worker_threads() == 1\n"
-            "numba.njit(lambda x: x + 1)(1)\n"   # a compile: numba re-reads its environment
-            "print('ok')\n")
+    code = (
+        "import os, numba\n"
+        "os.environ['NUMBA_NUM_THREADS'] = '1'\n"
+        "from vmlab.distributed import worker_threads\n"
+        "assert worker_threads() == 1\n"
+        "numba.njit(lambda x: x + 1)(1)\n"  # a compile: numba re-reads its environment
+        "print('ok')\n"
+    )
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_NUM_THREADS"}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

@@ -1,5 +1,6 @@
 """Durable writes (issue 16, items 1, 5, 7): a full disk, a failed flush or an interrupt never leaves
 a truncated result or a temporary file that a result glob matches; the old file stays as it was."""
+
 import errno
 import fnmatch
 import os
@@ -35,7 +36,7 @@ def test_exr_and_png_on_a_full_disk_fail_and_leave_nothing(tiny_disk):
             write(str(tiny_disk / name), noise())
         msg = str(e.value)
         assert str(tiny_disk / name) in msg and "cannot write" in msg and "disk is full" in msg
-        assert os.listdir(tiny_disk) == []          # no truncated image, no temporary file
+        assert os.listdir(tiny_disk) == []  # no truncated image, no temporary file
 
 
 def test_full_disk_keeps_the_previous_file(tiny_disk):
@@ -89,9 +90,11 @@ class _FullDisk:
 def test_enospc_in_json_csv_npy_writes(tmp_path, monkeypatch):
     records.write_json(str(tmp_path / "state.json"), {"done": [1]})
     monkeypatch.setattr(durable, "_open", lambda p, mode: _FullDisk(open(p, mode), 10))
-    for write in (lambda: records.write_json(str(tmp_path / "state.json"), {"done": list(range(100))}),
-                  lambda: records.write_csv(str(tmp_path / "m.csv"), [{"a": i} for i in range(100)], ["a"]),
-                  lambda: records.write_npy(str(tmp_path / "x.npy"), np.zeros(100))):
+    for write in (
+        lambda: records.write_json(str(tmp_path / "state.json"), {"done": list(range(100))}),
+        lambda: records.write_csv(str(tmp_path / "m.csv"), [{"a": i} for i in range(100)], ["a"]),
+        lambda: records.write_npy(str(tmp_path / "x.npy"), np.zeros(100)),
+    ):
         with pytest.raises(WriteError, match="No space left on device .free some space"):
             write()
     assert records.read_json(str(tmp_path / "state.json")) == {"done": [1]}
@@ -118,14 +121,16 @@ def test_clean_stale_removes_dead_processes_files_only(tmp_path):
         p.write_bytes(b"x")
     assert durable.clean_stale(str(tmp_path)) == [str(dead)]
     assert mine.exists() and legacy.exists()
-    assert sorted(durable.clean_stale(str(tmp_path), any_pid=True)) == sorted([str(mine), str(legacy)])
+    assert sorted(durable.clean_stale(str(tmp_path), any_pid=True)) == sorted(
+        [str(mine), str(legacy)]
+    )
 
 
 def test_damaged_exr_is_named_not_a_crash(tmp_path):
     path = str(tmp_path / "ref.exr")
     film.write_exr(path, noise(16, 16))
     data = open(path, "rb").read()
-    open(path, "wb").write(data[: len(data) // 2])       # truncated
+    open(path, "wb").write(data[: len(data) // 2])  # truncated
     with pytest.raises(VmlabError, match="ref.exr: .*(truncated|corrupt|cannot read)"):
         film.read_exr(path)
 
@@ -135,7 +140,7 @@ def test_altered_exr_fails_its_checksum(tmp_path):
 
     path = str(tmp_path / "ref.exr")
     film.write_exr(path, np.full((4, 4, 3), 0.5), metadata=dict(reference_key="k"))
-    buf = oiio.ImageBuf(path)                              # another tool changes one pixel, keeps metadata
+    buf = oiio.ImageBuf(path)  # another tool changes one pixel, keeps metadata
     buf.setpixel(1, 1, (9.0, 9.0, 9.0))
     buf.write(str(tmp_path / "edited.exr"))
     with pytest.raises(VmlabError, match="does not match its checksum"):
@@ -151,7 +156,9 @@ def test_check_writable_refuses_directories_and_read_only_folders(tmp_path):
         durable.check_writable(str(tmp_path / "no" / "x.png"), "--png")
     ro = tmp_path / "ro"
     ro.mkdir()
-    p = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(ro)], capture_output=True)
+    p = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "ro,size=64k", "tmpfs", str(ro)], capture_output=True
+    )
     if p.returncode != 0:
         if os.geteuid() == 0:
             pytest.skip("root ignores permission bits and cannot mount a read-only tmpfs here")

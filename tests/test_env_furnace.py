@@ -15,20 +15,20 @@ asserts that the smallest relative error of the image mean it rejects with >= 95
 probability, (K + 1.645) standard errors (+ MERGE_BIAS), is below the figure its docstring
 states.
 """
+
 import functools
 import math
 
 import numpy as np
 import pytest
-from scipy import stats
-
 from conftest import ALPHA
+from scipy import stats
 from stats import batches, block_means
-from vmlab.kernels.camera import camera_array, primary_ray
-from vmlab.scene import build_scene
-
 from test_bsdf_albedo import albedo
 from test_sampling import material_row
+
+from vmlab.kernels.camera import camera_array, primary_ray
+from vmlab.scene import build_scene
 
 LE = np.array([1.0, 0.6, 0.3])
 DIST = 4.0
@@ -38,11 +38,15 @@ MERGE_BIAS = 0.01
 
 
 def sphere_scene(material):
-    return build_scene({
-        "camera": CAM, "materials": {"m": material},
-        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": "m"}],
-        "lights": [{"type": "background", "radiance": LE.tolist()}],
-    }, "env-furnace")
+    return build_scene(
+        {
+            "camera": CAM,
+            "materials": {"m": material},
+            "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": "m"}],
+            "lights": [{"type": "background", "radiance": LE.tolist()}],
+        },
+        "env-furnace",
+    )
 
 
 def block_truth(rho_of_cos):
@@ -82,17 +86,25 @@ def rho_table(material_row_):
 
 
 def check(imgs, truth, biased, power, name):
-    mb = block_means(imgs, BLOCK)                       # (B, blocks * 3)
+    mb = block_means(imgs, BLOCK)  # (B, blocks * 3)
     mean, se = mb.mean(axis=0), mb.std(axis=0, ddof=1) / math.sqrt(len(mb))
-    k = stats.norm.isf(ALPHA / (2 * mb.shape[1]))        # Sidak-ish (Bonferroni) over blocks and channels
+    k = stats.norm.isf(ALPHA / (2 * mb.shape[1]))  # Sidak-ish (Bonferroni) over blocks and channels
     slack = MERGE_BIAS * truth if biased else 0.0
-    assert np.all(np.abs(mean - truth) <= k * se + slack + 1e-12), (name, (mean - truth) / truth, se / truth)
+    assert np.all(np.abs(mean - truth) <= k * se + slack + 1e-12), (
+        name,
+        (mean - truth) / truth,
+        se / truth,
+    )
     # the image mean: one number per channel; its power is what the docstring states
-    g = imgs.mean(axis=(1, 2))                           # (B, 3)
+    g = imgs.mean(axis=(1, 2))  # (B, 3)
     gm, gse = g.mean(axis=0), g.std(axis=0, ddof=1) / math.sqrt(len(g))
     gt = truth.reshape(-1, 3).mean(axis=0)
     kg = stats.norm.isf(ALPHA / 6)
-    assert np.all(np.abs(gm - gt) <= kg * gse + (MERGE_BIAS * gt if biased else 0.0) + 1e-12), (name, gm, gt)
+    assert np.all(np.abs(gm - gt) <= kg * gse + (MERGE_BIAS * gt if biased else 0.0) + 1e-12), (
+        name,
+        gm,
+        gt,
+    )
     detectable = (kg + 1.645) * gse / gt + (MERGE_BIAS if biased else 0.0)
     assert np.all(detectable < power), (name, detectable)
 
@@ -117,21 +129,39 @@ def test_diffuse_sphere_in_a_constant_environment(algorithm):
     kd = 0.6
     truth = np.tile(LE * kd, (RES // BLOCK) ** 2)
     opts = MERGE_OPTS if algorithm in ("vcm", "bpm", "ppm") else {}
-    imgs, _ = batches(sphere_scene({"type": "diffuse", "albedo": kd}), algorithm, RES, 12, PER, seed=3, max_length=6,
-                      light_paths=LIGHT_PATHS, **opts)
-    check(imgs, truth, algorithm in ("vcm", "bpm", "ppm"), 0.06 if algorithm in ("vcm", "bpm", "ppm") else 0.05,
-          algorithm)
+    imgs, _ = batches(
+        sphere_scene({"type": "diffuse", "albedo": kd}),
+        algorithm,
+        RES,
+        12,
+        PER,
+        seed=3,
+        max_length=6,
+        light_paths=LIGHT_PATHS,
+        **opts,
+    )
+    check(
+        imgs,
+        truth,
+        algorithm in ("vcm", "bpm", "ppm"),
+        0.06 if algorithm in ("vcm", "bpm", "ppm") else 0.05,
+        algorithm,
+    )
 
 
 # white lobes (kd + ks = 1): what they lose is the horizon's share only
-LOBES = {"glossy": dict(diffuse=[0.0, 0.0, 0.0], specular=[1.0, 1.0, 1.0], exponent=40.0),
-         "mixed": dict(diffuse=[0.4, 0.4, 0.4], specular=[0.6, 0.6, 0.6], exponent=8.0)}
+LOBES = {
+    "glossy": dict(diffuse=[0.0, 0.0, 0.0], specular=[1.0, 1.0, 1.0], exponent=40.0),
+    "mixed": dict(diffuse=[0.4, 0.4, 0.4], specular=[0.6, 0.6, 0.6], exponent=8.0),
+}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def lobe_truth(kind):
     spec = LOBES[kind]
-    return block_truth(rho_table(material_row(kd=spec["diffuse"], ks=spec["specular"], exponent=spec["exponent"])))
+    return block_truth(
+        rho_table(material_row(kd=spec["diffuse"], ks=spec["specular"], exponent=spec["exponent"]))
+    )
 
 
 # light tracing is left out: its camera connections through a sharp lobe need far more paths
@@ -141,8 +171,16 @@ def test_glossy_and_mixed_spheres_in_a_constant_environment(algorithm, kind):
     """L = L_e rho(theta_o) with rho by quadrature; rejects a 5 % error of the image mean."""
     spec = LOBES[kind]
     truth = lobe_truth(kind)
-    imgs, _ = batches(sphere_scene({"type": "glossy", **spec}), algorithm, RES, 12, PER, seed=4, max_length=4,
-                      light_paths=LIGHT_PATHS)
+    imgs, _ = batches(
+        sphere_scene({"type": "glossy", **spec}),
+        algorithm,
+        RES,
+        12,
+        PER,
+        seed=4,
+        max_length=4,
+        light_paths=LIGHT_PATHS,
+    )
     check(imgs, truth, False, 0.05, f"{algorithm}-{kind}")
 
 
@@ -156,12 +194,22 @@ def envmap_sphere_scene(material, folder, shape=(6, 12)):
     out.open(path, oiio.ImageSpec(shape[1], shape[0], 3, "float"))
     out.write_image(img)
     out.close()
-    return build_scene({
-        "camera": CAM, "materials": {"m": material},
-        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": "m"}],
-        "lights": [{"type": "envmap", "filename": path, "scale": 0.5,
-                    "to_world": {"rotate": {"axis": [1, 1, 0], "angle": 40}}}],
-    }, str(folder / "env-furnace.toml"))
+    return build_scene(
+        {
+            "camera": CAM,
+            "materials": {"m": material},
+            "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": "m"}],
+            "lights": [
+                {
+                    "type": "envmap",
+                    "filename": path,
+                    "scale": 0.5,
+                    "to_world": {"rotate": {"axis": [1, 1, 0], "angle": 40}},
+                }
+            ],
+        },
+        str(folder / "env-furnace.toml"),
+    )
 
 
 @pytest.mark.parametrize("algorithm", ["pt", "lt", "bpt", "vcm"])
@@ -173,6 +221,17 @@ def test_diffuse_sphere_in_a_uniform_envmap(algorithm, tmp_path):
     kd = 0.5
     truth = np.tile(0.5 * LE * kd, (RES // BLOCK) ** 2)
     opts = MERGE_OPTS if algorithm == "vcm" else {}
-    imgs, _ = batches(envmap_sphere_scene({"type": "diffuse", "albedo": kd}, tmp_path), algorithm, RES, 12, PER,
-                      seed=7, max_length=6, light_paths=LIGHT_PATHS, **opts)
-    check(imgs, truth, algorithm == "vcm", 0.06 if algorithm == "vcm" else 0.05, f"envmap-{algorithm}")
+    imgs, _ = batches(
+        envmap_sphere_scene({"type": "diffuse", "albedo": kd}, tmp_path),
+        algorithm,
+        RES,
+        12,
+        PER,
+        seed=7,
+        max_length=6,
+        light_paths=LIGHT_PATHS,
+        **opts,
+    )
+    check(
+        imgs, truth, algorithm == "vcm", 0.06 if algorithm == "vcm" else 0.05, f"envmap-{algorithm}"
+    )

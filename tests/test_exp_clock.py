@@ -3,6 +3,7 @@ waits or shares its core with another process, while its wall time grows; the ru
 equal-time checkpoints on the configured clock and computes efficiency from the same one.
 
 No test asserts a time within tight bounds: they compare ratios, generously."""
+
 import json
 import os
 import subprocess
@@ -34,7 +35,7 @@ def test_sleeping_adds_wall_time_but_no_cpu_time():
         time.sleep(0.3)
     assert clock.wall >= 0.3
     assert clock.cpu >= 0.04
-    assert clock.cpu < 0.5 * clock.wall       # the sleep is not the render's work
+    assert clock.cpu < 0.5 * clock.wall  # the sleep is not the render's work
 
 
 def test_clock_adds_up_blocks_and_keeps_unknown_cpu_unknown():
@@ -45,7 +46,7 @@ def test_clock_adds_up_blocks_and_keeps_unknown_cpu_unknown():
         burn(0.02)
     assert clock.wall > 2.03 and clock.cpu > 1.03
     assert clock.seconds("wall") == clock.wall and clock.seconds("cpu") == clock.cpu
-    old = Clock(wall=2.0, cpu=None)           # a run begun before CPU time was recorded
+    old = Clock(wall=2.0, cpu=None)  # a run begun before CPU time was recorded
     with old:
         burn(0.01)
     assert old.cpu is None and old.seconds("cpu") is None and old.wall > 2.0
@@ -56,7 +57,7 @@ def _pin(cpus):
     for tid in os.listdir("/proc/self/task"):
         try:
             os.sched_setaffinity(int(tid), cpus)
-        except OSError:                          # a thread that has just ended
+        except OSError:  # a thread that has just ended
             pass
 
 
@@ -71,11 +72,17 @@ def one_core():
     procs = []
 
     def competitor():
-        p = subprocess.Popen([sys.executable, "-c", "import os, time\n"
-                              f"os.sched_setaffinity(0, {{{core}}})\n"
-                              "t = time.time()\nwhile time.time() - t < 60: pass\n"])
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                "import os, time\n"
+                f"os.sched_setaffinity(0, {{{core}}})\n"
+                "t = time.time()\nwhile time.time() - t < 60: pass\n",
+            ]
+        )
         procs.append(p)
-        time.sleep(0.2)                         # let it start spinning
+        time.sleep(0.2)  # let it start spinning
         return p
 
     try:
@@ -95,10 +102,14 @@ def _measured(work):
 
 
 def test_a_competing_process_on_the_core_grows_wall_time_not_cpu_time(one_core):
-    work = lambda: burn(0.4)                   # noqa: E731
+    work = lambda: burn(0.4)  # noqa: E731
     alone = _measured(work)
-    if alone.wall / alone.cpu > 1.25:  # another process already shares the core: no "alone" to compare with
-        pytest.skip(f"the core is busy before the competitor starts (wall / cpu {alone.wall / alone.cpu:.2f})")
+    if (
+        alone.wall / alone.cpu > 1.25
+    ):  # another process already shares the core: no "alone" to compare with
+        pytest.skip(
+            f"the core is busy before the competitor starts (wall / cpu {alone.wall / alone.cpu:.2f})"
+        )
     one_core()
     shared = _measured(work)
     # sharing the core with a busy process at the same priority about halves the render's share of it
@@ -113,9 +124,11 @@ def test_a_real_render_keeps_its_cpu_time_beside_a_competitor(one_core):
     from vmlab.render import Renderer
 
     def render():
-        Renderer(scene="cbox-spheres-ceiling", algorithm="pt", resolution=(16, 16), seed=3).run(iterations=40)
+        Renderer(scene="cbox-spheres-ceiling", algorithm="pt", resolution=(16, 16), seed=3).run(
+            iterations=40
+        )
 
-    render()                                    # compiled or loaded from numba's cache, outside the timing
+    render()  # compiled or loaded from numba's cache, outside the timing
     alone = _measured(render)
     one_core()
     shared = _measured(render)
@@ -152,8 +165,13 @@ enabled = false
 
 def _run(tmp_path, basis):
     (tmp_path / f"{basis}.toml").write_text(textwrap.dedent(CONFIG.format(basis=basis)))
-    out = run_experiment(str(tmp_path / f"{basis}.toml"), f"run-{basis}", renderer_factory=BusyRenderer,
-                         progress=False, log=lambda s: None)
+    out = run_experiment(
+        str(tmp_path / f"{basis}.toml"),
+        f"run-{basis}",
+        renderer_factory=BusyRenderer,
+        progress=False,
+        log=lambda s: None,
+    )
     return out, records.read_csv(os.path.join(out, "metrics.csv"))
 
 
@@ -164,7 +182,7 @@ def test_equal_time_checkpoints_on_cpu_time_and_wall_time(tmp_path, monkeypatch)
     _, wall_rows = _run(tmp_path, "wall")
     for r in cpu_rows:
         assert r["stop"] == "time" and r["cpu_s"] >= r["checkpoint"]
-        assert r["time_s"] > 1.5 * r["cpu_s"]            # the waits are wall time, not CPU time
+        assert r["time_s"] > 1.5 * r["cpu_s"]  # the waits are wall time, not CPU time
         assert r["efficiency"] == pytest.approx(1.0 / (r["mse"] * r["cpu_s"]), rel=1e-12)
     for r in wall_rows:
         assert r["time_s"] >= r["checkpoint"] and r["cpu_s"] < r["time_s"]
@@ -187,5 +205,10 @@ def test_changing_the_time_basis_of_a_time_run_is_refused(tmp_path, monkeypatch)
     out, _ = _run(tmp_path, "cpu")
     (tmp_path / "other.toml").write_text(textwrap.dedent(CONFIG.format(basis="wall")))
     with pytest.raises(VmlabError, match="time_basis"):
-        run_experiment(str(tmp_path / "other.toml"), out, renderer_factory=BusyRenderer, progress=False,
-                       log=lambda s: None)
+        run_experiment(
+            str(tmp_path / "other.toml"),
+            out,
+            renderer_factory=BusyRenderer,
+            progress=False,
+            log=lambda s: None,
+        )

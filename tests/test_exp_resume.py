@@ -1,5 +1,6 @@
 """Resume: re-running the same experiment keeps finished checkpoints and never recomputes them,
 after a Ctrl-C (KeyboardInterrupt inside the renderer) or a kill -9 of the process."""
+
 import json
 import os
 import signal
@@ -9,11 +10,11 @@ import time
 
 import numpy as np
 import pytest
+from synthetic_runs import clean, run_synthetic, write_config  # noqa: F401 (clean: autouse fixture)
 
 from vmlab.errors import VmlabError
 from vmlab.exp import records, synthetic
 from vmlab.exp.synthetic import SyntheticRenderer
-from synthetic_runs import clean, run_synthetic, write_config  # noqa: F401 (clean: autouse fixture)
 
 CONFIG = """
 name = "resume"
@@ -59,35 +60,35 @@ def assert_same_metrics(a, b):
 
 def test_interrupt_then_resume_recomputes_nothing(tmp_path):
     cfg = config(tmp_path)
-    run(cfg, "whole")                                      # the uninterrupted run, for comparison
+    run(cfg, "whole")  # the uninterrupted run, for comparison
     synthetic.CALLS.clear()
 
-    SyntheticRenderer.fail_at = (2, 12)                    # repetition 1 of pt, between N=8 and N=16
+    SyntheticRenderer.fail_at = (2, 12)  # repetition 1 of pt, between N=8 and N=16
     with pytest.raises(KeyboardInterrupt):
         run(cfg, "cut")
     assert records.read_json("cut/run.json")["status"] == "interrupted"
     st = records.read_json("cut/state/cbox-spheres-ceiling/pt/rep001/state.json")
     assert st["done"] == [4, 8] and st["accum"]["iterations"] == 8
     rows = metrics("cut")
-    assert len(rows) == 4 + 4 + 2             # repetition-major: pt and ppm rep 0 finished, pt rep 1 up to N=8
+    assert len(rows) == 4 + 4 + 2  # repetition-major: pt and ppm rep 0 finished, pt rep 1 up to N=8
     assert not any(c[0] == "vcm" for c in synthetic.CALLS)  # the reference came from the cache
 
     synthetic.CALLS.clear()
     SyntheticRenderer.fail_at = None
     run(cfg, "cut")
     calls = synthetic.CALLS
-    assert not any(c[1] == 1 for c in calls)                  # pt and ppm rep 0: nothing rendered again
+    assert not any(c[1] == 1 for c in calls)  # pt and ppm rep 0: nothing rendered again
     pt1 = [c for c in calls if c[0] == "pt" and c[1] == 2]
-    assert pt1[0][2] == 9                                                  # continues after iteration 8
+    assert pt1[0][2] == 9  # continues after iteration 8
     rendered = sorted(i for c in pt1 for i in range(c[2], c[2] + c[3]))
-    assert rendered == list(range(9, 33))                                  # each iteration exactly once
+    assert rendered == list(range(9, 33))  # each iteration exactly once
     run_json = records.read_json("cut/run.json")
     assert run_json["status"] == "finished" and len(run_json["sessions"]) == 2
     assert [s["status"] for s in run_json["sessions"]] == ["interrupted", "finished"]
     assert_same_metrics(metrics("cut"), metrics("whole"))
 
     synthetic.CALLS.clear()
-    run(cfg, "cut")                                                        # finished: renders nothing
+    run(cfg, "cut")  # finished: renders nothing
     assert synthetic.CALLS == []
 
 
@@ -102,11 +103,13 @@ run_experiment(sys.argv[1], sys.argv[2], renderer_factory=SyntheticRenderer, pro
 
 def test_kill_9_loses_at_most_the_checkpoint_in_progress(tmp_path):
     cfg = config(tmp_path)
-    run(cfg, "whole")                                      # also renders the reference into the cache
+    run(cfg, "whole")  # also renders the reference into the cache
     script = tmp_path / "victim.py"
     script.write_text(KILL_SCRIPT)
     env = dict(os.environ, VMLAB_NO_GIT="1")
-    proc = subprocess.Popen([sys.executable, str(script), cfg, "killed"], env=env, cwd=str(tmp_path))
+    proc = subprocess.Popen(
+        [sys.executable, str(script), cfg, "killed"], env=env, cwd=str(tmp_path)
+    )
     state = tmp_path / "killed/state/cbox-spheres-ceiling/pt/rep001/state.json"
     deadline = time.time() + 60
     while time.time() < deadline and proc.poll() is None:
@@ -116,8 +119,10 @@ def test_kill_9_loses_at_most_the_checkpoint_in_progress(tmp_path):
     assert proc.poll() is None, "the run finished before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert records.read_json(str(tmp_path / "killed/run.json"))["status"] == "running"   # no chance to say more
-    assert (tmp_path / "killed/.lock").exists()                                          # a stale lock is left
+    assert (
+        records.read_json(str(tmp_path / "killed/run.json"))["status"] == "running"
+    )  # no chance to say more
+    assert (tmp_path / "killed/.lock").exists()  # a stale lock is left
 
     done = {}
     for rep in range(3):
@@ -125,9 +130,9 @@ def test_kill_9_loses_at_most_the_checkpoint_in_progress(tmp_path):
         if p.exists():
             st = json.loads(p.read_text())
             done[rep] = st["accum"]["iterations"]
-            assert st["done"] == [4, 8, 16, 32][:len(st["done"])]
+            assert st["done"] == [4, 8, 16, 32][: len(st["done"])]
     synthetic.CALLS.clear()
-    run(cfg, "killed")                                     # takes over the stale lock and resumes
+    run(cfg, "killed")  # takes over the stale lock and resumes
     for rep, n in done.items():
         seed = 1 + rep
         calls = [c for c in synthetic.CALLS if c[0] == "pt" and c[1] == seed]
@@ -142,13 +147,16 @@ def test_kill_9_loses_at_most_the_checkpoint_in_progress(tmp_path):
 def test_changed_render_settings_are_refused(tmp_path):
     run(config(tmp_path), "out")
     synthetic.CALLS.clear()
-    cfg2 = config(tmp_path, CONFIG.replace("alpha = 0.5", "alpha = 0.6").replace("iterations = 64", "iterations = 128"),
-                  "exp2.toml")
+    cfg2 = config(
+        tmp_path,
+        CONFIG.replace("alpha = 0.5", "alpha = 0.6").replace("iterations = 64", "iterations = 128"),
+        "exp2.toml",
+    )
     with pytest.raises(VmlabError) as e:
         run(cfg2, "out")
     msg = str(e.value)
     assert "ppm" in msg and "settings.alpha: 0.5 -> 0.6" in msg and "another --out" in msg
-    assert synthetic.CALLS == []                  # refused before rendering the new reference
+    assert synthetic.CALLS == []  # refused before rendering the new reference
 
 
 def test_more_checkpoints_continue_from_the_last(tmp_path):
@@ -167,8 +175,11 @@ def test_more_checkpoints_continue_from_the_last(tmp_path):
 def test_more_repetitions_and_methods_only_render_the_new_runs(tmp_path):
     run(config(tmp_path), "out")
     synthetic.CALLS.clear()
-    cfg2 = config(tmp_path, CONFIG.replace("repetitions = 3", "repetitions = 4") +
-                  '[[methods]]\nalgorithm = "bpt"\n', "exp2.toml")
+    cfg2 = config(
+        tmp_path,
+        CONFIG.replace("repetitions = 3", "repetitions = 4") + '[[methods]]\nalgorithm = "bpt"\n',
+        "exp2.toml",
+    )
     run(cfg2, "out")
     runs = {(c[0], c[1]) for c in synthetic.CALLS}
     assert runs == {("pt", 4), ("ppm", 4), ("bpt", 1), ("bpt", 2), ("bpt", 3), ("bpt", 4)}
@@ -181,10 +192,16 @@ def test_new_mask_recomputes_metrics_from_stored_images(tmp_path):
     run(cfg2, "out")
     assert synthetic.CALLS == []
     rows = metrics("out")
-    ref = np.asarray(__import__("vmlab.film", fromlist=["read_exr"]).read_exr("out/references/cbox-spheres-ceiling.exr")[0])
+    ref = np.asarray(
+        __import__("vmlab.film", fromlist=["read_exr"]).read_exr(
+            "out/references/cbox-spheres-ceiling.exr"
+        )[0]
+    )
     img = np.load("out/state/cbox-spheres-ceiling/ppm/rep002/img-N000016.npy")
     r = rows[("cbox-spheres-ceiling", "ppm", 2, 16)]
-    assert r["mse_edge"] == pytest.approx(np.mean((img[:, 6:8].astype(float) - ref[:, 6:8]) ** 2), rel=1e-9)
+    assert r["mse_edge"] == pytest.approx(
+        np.mean((img[:, 6:8].astype(float) - ref[:, 6:8]) ** 2), rel=1e-9
+    )
     assert r["mse"] == pytest.approx(np.mean((img.astype(float) - ref) ** 2), rel=1e-9)
 
 

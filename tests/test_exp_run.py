@@ -1,4 +1,5 @@
 """A whole experiment on the synthetic renderer (known rates): run folder, fits, plots, CLI."""
+
 import csv
 import json
 import os
@@ -8,8 +9,7 @@ import textwrap
 
 import pytest
 
-from vmlab.exp import records, synthetic
-from vmlab.exp import run_experiment
+from vmlab.exp import records, run_experiment, synthetic
 from vmlab.exp.synthetic import SyntheticRenderer
 
 CONFIG = """
@@ -45,8 +45,13 @@ def run_dir(tmp_path_factory):
     os.environ["VMLAB_NO_GIT"] = "1"
     try:
         (tmp / "exp.toml").write_text(textwrap.dedent(CONFIG))
-        out = run_experiment(str(tmp / "exp.toml"), str(tmp / "run"), renderer_factory=SyntheticRenderer,
-                             progress=False, log=lambda s: None)
+        out = run_experiment(
+            str(tmp / "exp.toml"),
+            str(tmp / "run"),
+            renderer_factory=SyntheticRenderer,
+            progress=False,
+            log=lambda s: None,
+        )
     finally:
         os.chdir(old)
         os.environ.pop("VMLAB_NO_GIT", None)
@@ -54,8 +59,17 @@ def run_dir(tmp_path_factory):
 
 
 def test_run_folder_layout(run_dir):
-    for f in ("config.toml", "config.resolved.toml", "run.json", "metrics.csv", "references.json", "fits.json",
-              "ensemble.csv", "summary.md", "references/cbox-spheres-ceiling.exr"):
+    for f in (
+        "config.toml",
+        "config.resolved.toml",
+        "run.json",
+        "metrics.csv",
+        "references.json",
+        "fits.json",
+        "ensemble.csv",
+        "summary.md",
+        "references/cbox-spheres-ceiling.exr",
+    ):
         assert os.path.isfile(os.path.join(run_dir, f)), f
     run = records.read_json(os.path.join(run_dir, "run.json"))
     assert run["status"] == "finished" and run["analysis"] == "ok"
@@ -63,16 +77,31 @@ def test_run_folder_layout(run_dir):
     assert {"commit", "dirty"} <= set(run["git"]) and run["host"]["hostname"]
     assert run["start_time"] and run["end_time"] and run["sessions"][0]["status"] == "finished"
     images = os.path.join(run_dir, "images", "cbox-spheres-ceiling", "pt")
-    assert sorted(os.listdir(images)) == [f"N{2 ** e:06d}.exr" for e in range(3, 10)]
+    assert sorted(os.listdir(images)) == [f"N{2**e:06d}.exr" for e in range(3, 10)]
 
 
 def test_metrics_csv_has_one_row_per_scene_method_repetition_checkpoint(run_dir):
     with open(os.path.join(run_dir, "metrics.csv")) as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 1 * 4 * 8 * 7
-    assert len({(r["scene"], r["method"], r["repetition"], r["checkpoint"]) for r in rows}) == len(rows)
-    assert {"scene", "method", "repetition", "seed", "checkpoint", "iterations", "time_s", "mse", "relmse", "rmse",
-            "mse_corner", "relmse_corner", "rmse_corner"} <= set(rows[0])
+    assert len({(r["scene"], r["method"], r["repetition"], r["checkpoint"]) for r in rows}) == len(
+        rows
+    )
+    assert {
+        "scene",
+        "method",
+        "repetition",
+        "seed",
+        "checkpoint",
+        "iterations",
+        "time_s",
+        "mse",
+        "relmse",
+        "rmse",
+        "mse_corner",
+        "relmse_corner",
+        "rmse_corner",
+    } <= set(rows[0])
     r = rows[0]
     assert float(r["rmse"]) == pytest.approx(float(r["mse"]) ** 0.5)
 
@@ -90,7 +119,9 @@ def test_efficiency_is_one_over_mse_times_time(run_dir):
     with open(os.path.join(run_dir, "ensemble.csv")) as f:
         ens = list(csv.DictReader(f))
     for e in ens:
-        assert float(e["efficiency"]) == pytest.approx(1.0 / (float(e["mse"]) * float(e["cpu_s"])), rel=1e-12)
+        assert float(e["efficiency"]) == pytest.approx(
+            1.0 / (float(e["mse"]) * float(e["cpu_s"])), rel=1e-12
+        )
     summary = open(os.path.join(run_dir, "summary.md")).read()
     assert "## Efficiency" in summary and "Time basis: **CPU time**" in summary
     assert "efficiency 1 / (MSE x CPU time seconds)" in summary
@@ -101,14 +132,27 @@ def test_fits_recover_the_synthetic_rates(run_dir):
     fits = {r["method"]: r for r in json.load(open(os.path.join(run_dir, "fits.json")))}
     assert set(fits) == {"pt", "ppm-a0.3", "ppm-a0.5", "ppm-a0.8"}
     for rec in fits.values():
-        assert {"scene", "method", "slope", "ci", "window", "variance_slope", "variance_ci", "bias2_slope",
-                "bias2_ci"} <= set(rec)
-        assert rec["window"] == [32, 512]                       # the last four octaves
-        assert rec["ci"][0] <= rec["slope"] <= rec["ci"][1] or abs(rec["slope"] - rec["ci"][0]) < 0.05
+        assert {
+            "scene",
+            "method",
+            "slope",
+            "ci",
+            "window",
+            "variance_slope",
+            "variance_ci",
+            "bias2_slope",
+            "bias2_ci",
+        } <= set(rec)
+        assert rec["window"] == [32, 512]  # the last four octaves
+        assert (
+            rec["ci"][0] <= rec["slope"] <= rec["ci"][1] or abs(rec["slope"] - rec["ci"][0]) < 0.05
+        )
         assert set(rec["masks"]) == {"corner"}
     pt = fits["pt"]
     assert pt["slope"] == pytest.approx(-1.0, abs=0.1)
-    assert pt["trim"] == 0.01 and pt["trimmed_slope"] == pytest.approx(-1.0, abs=0.1)   # no fireflies here
+    assert pt["trim"] == 0.01 and pt["trimmed_slope"] == pytest.approx(
+        -1.0, abs=0.1
+    )  # no fireflies here
     assert pt["variance_slope"] == pytest.approx(-1.0, abs=0.1)
     assert pt["theory_slope"] == -1.0
     for a in (0.3, 0.5, 0.8):
@@ -124,7 +168,7 @@ def test_fits_recover_the_synthetic_rates(run_dir):
 def test_noise_floor_recorded(run_dir):
     refs = records.read_json(os.path.join(run_dir, "references.json"))
     floor = refs["cbox-spheres-ceiling"]["noise_floor"]
-    assert floor["all"] == pytest.approx(SyntheticRenderer.sigma ** 2 / 16384, rel=0.3)
+    assert floor["all"] == pytest.approx(SyntheticRenderer.sigma**2 / 16384, rel=0.3)
     assert "corner" in floor
     fits = json.load(open(os.path.join(run_dir, "fits.json")))
     assert all(r["noise_floor"] == pytest.approx(floor["all"]) for r in fits)
@@ -132,8 +176,13 @@ def test_noise_floor_recorded(run_dir):
 
 def test_plots_written_as_png_and_pdf(run_dir):
     plots = set(os.listdir(os.path.join(run_dir, "plots")))
-    for name in ("error-N-cbox-spheres-ceiling", "error-time-cbox-spheres-ceiling",
-                 "variance-bias-cbox-spheres-ceiling", "slope-alpha", "insets-cbox-spheres-ceiling"):
+    for name in (
+        "error-N-cbox-spheres-ceiling",
+        "error-time-cbox-spheres-ceiling",
+        "variance-bias-cbox-spheres-ceiling",
+        "slope-alpha",
+        "insets-cbox-spheres-ceiling",
+    ):
         assert f"{name}.png" in plots and f"{name}.pdf" in plots, name
 
 
@@ -143,8 +192,13 @@ def test_summary_tables(run_dir):
 
 
 def cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "vmlab", *args], capture_output=True, text=True, cwd=cwd,
-                          env=dict(os.environ, VMLAB_NO_GIT="1"))
+    return subprocess.run(
+        [sys.executable, "-m", "vmlab", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=dict(os.environ, VMLAB_NO_GIT="1"),
+    )
 
 
 def test_cli_fit_and_plot_read_the_run_folder(run_dir):
@@ -160,7 +214,9 @@ def test_cli_fit_and_plot_read_the_run_folder(run_dir):
 
 def test_cli_errors_exit_2(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text('scenes = ["cbox-spheres-ceiling"]\n[checkpoints]\niterations = [1]\n[[methods]]\nalgorithm = "x"\n')
+    bad.write_text(
+        'scenes = ["cbox-spheres-ceiling"]\n[checkpoints]\niterations = [1]\n[[methods]]\nalgorithm = "x"\n'
+    )
     out = cli("experiment", str(bad), "--out", str(tmp_path / "o"))
     assert out.returncode == 2 and "methods[0].algorithm" in out.stderr and "allowed" in out.stderr
     out = cli("fit", str(tmp_path))
@@ -186,7 +242,8 @@ def test_equal_time_checkpoints(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("VMLAB_NO_GIT", "1")
     monkeypatch.setattr(SyntheticRenderer, "delay", 0.002)
-    (tmp_path / "t.toml").write_text(textwrap.dedent("""
+    (tmp_path / "t.toml").write_text(
+        textwrap.dedent("""
         scenes = ["cbox-spheres-ceiling"]
         resolution = 8
         repetitions = 2
@@ -202,9 +259,15 @@ def test_equal_time_checkpoints(tmp_path, monkeypatch):
         chunks = 2
         [plots]
         enabled = false
-        """))
-    out = run_experiment(str(tmp_path / "t.toml"), "run", renderer_factory=SyntheticRenderer, progress=False,
-                         log=lambda s: None)
+        """)
+    )
+    out = run_experiment(
+        str(tmp_path / "t.toml"),
+        "run",
+        renderer_factory=SyntheticRenderer,
+        progress=False,
+        log=lambda s: None,
+    )
     rows = records.read_csv(os.path.join(out, "metrics.csv"))
     assert len(rows) == 2 * 2 * 3
     for r in rows:
@@ -215,7 +278,9 @@ def test_equal_time_checkpoints(tmp_path, monkeypatch):
     assert all(v == sorted(v) and v[-1] > v[0] for v in by.values())
     fits = json.load(open(os.path.join(out, "fits.json")))
     assert {r["x"] for r in fits} == {"time"}
-    assert os.path.isfile(os.path.join(out, "images", "cbox-spheres-ceiling", "pt", "t000000.050s.exr"))
+    assert os.path.isfile(
+        os.path.join(out, "images", "cbox-spheres-ceiling", "pt", "t000000.050s.exr")
+    )
 
 
 def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
@@ -223,7 +288,8 @@ def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
     plots/local-slope-SCENE; fit.estimator = median-of-means adds mom_slope beside the mean's slope."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("VMLAB_NO_GIT", "1")
-    (tmp_path / "loc.toml").write_text(textwrap.dedent("""
+    (tmp_path / "loc.toml").write_text(
+        textwrap.dedent("""
         scenes = ["cbox-spheres-ceiling"]
         resolution = 8
         repetitions = 4
@@ -248,21 +314,38 @@ def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
         local_octaves = 2
         [plots]
         formats = ["png"]
-        """))
-    out = run_experiment(str(tmp_path / "loc.toml"), "run", renderer_factory=SyntheticRenderer, progress=False,
-                         log=lambda s: None)
+        """)
+    )
+    out = run_experiment(
+        str(tmp_path / "loc.toml"),
+        "run",
+        renderer_factory=SyntheticRenderer,
+        progress=False,
+        log=lambda s: None,
+    )
     fits = {r["method"]: r for r in json.load(open(os.path.join(out, "fits.json")))}
     for rec in fits.values():
         for r in (rec, rec["masks"]["corner"]):
-            assert [(w["lo"], w["hi"]) for w in r["local"]] == [(4, 16), (8, 32), (16, 64), (32, 128)]
+            assert [(w["lo"], w["hi"]) for w in r["local"]] == [
+                (4, 16),
+                (8, 32),
+                (16, 64),
+                (32, 128),
+            ]
             assert all(w["ci"] and w["ci"][0] <= w["ci"][1] for w in r["local"])
-            assert all(w["mom_ci"] and w["mom_slope"] == pytest.approx(w["slope"], abs=0.4) for w in r["local"])
-            assert r["mom_groups"] == 2 and r["mom_ci"] is not None and r["mom_slope"] == pytest.approx(
-                r["slope"], abs=0.3)
+            assert all(
+                w["mom_ci"] and w["mom_slope"] == pytest.approx(w["slope"], abs=0.4)
+                for w in r["local"]
+            )
+            assert (
+                r["mom_groups"] == 2
+                and r["mom_ci"] is not None
+                and r["mom_slope"] == pytest.approx(r["slope"], abs=0.3)
+            )
     # the synthetic VCM is unbiased: its local slopes are -1 and its two-rate model needs no -alpha part
     assert all(w["slope"] == pytest.approx(-1.0, abs=0.25) for w in fits["vcm"]["local"])
     m = fits["vcm"]["two_rate"]
     assert m["slopes"] == [-1.0, -0.75] and m["a"] > 0 and m["b"] < 0.2 * m["a"]
-    assert "two_rate" not in fits["ppm"]                   # merging only: one rate
+    assert "two_rate" not in fits["ppm"]  # merging only: one rate
     assert os.path.isfile(os.path.join(out, "plots", "local-slope-cbox-spheres-ceiling.png"))
     assert "median-of-means MSE slope (2 groups)" in open(os.path.join(out, "summary.md")).read()

@@ -1,5 +1,6 @@
 """Failures end with one `vmlab: error: ...` line and a non-zero status, checked before any work where
 possible (issue 16, items 4-7): resources, write errors, seeds and flags, SIGTERM, Renderer misuse."""
+
 import os
 import signal
 import subprocess
@@ -8,6 +9,7 @@ import time
 
 import numpy as np
 import pytest
+from test_cli import vmlab as run_cli
 
 import vmlab
 from vmlab import resources
@@ -16,30 +18,37 @@ from vmlab.errors import VmlabError
 from vmlab.film import read_exr
 from vmlab.scene.format import build_scene
 
-from test_cli import vmlab as run_cli
-
 
 def render_args(*extra):
     return ["render", "--quiet", "--resolution", "8", "--iterations", "1", *extra]
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--seed", str(10 ** 23)], "--seed: must lie in 0 .. 2^63 - 1"),
-    (["--seed", str(2 ** 63)], "--seed: must lie in 0 .. 2^63 - 1"),
-    (["--seed", "-1"], "--seed: must lie in 0 .. 2^63 - 1"),
-    (["--executor", "dask", "--chunk", "0"], "--chunk: expected a positive integer, got 0"),
-    (["--executor", "dask", "--scheduler", "tcp://host:notaport"], "--scheduler: expected a dask scheduler address"),
-    (["--executor", "dask", "--scheduler", "http://127.0.0.1:8786"], "--scheduler: expected a dask scheduler"),
-    (["--executor", "dask", "--scheduler", "tcp://127.0.0.1:70000"], "(port 1..65535)"),
-    (["--resolution", "20000"], "needs at least"),
-    (["--max-memory", "lots"], "--max-memory: expected a size such as 512M"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--seed", str(10**23)], "--seed: must lie in 0 .. 2^63 - 1"),
+        (["--seed", str(2**63)], "--seed: must lie in 0 .. 2^63 - 1"),
+        (["--seed", "-1"], "--seed: must lie in 0 .. 2^63 - 1"),
+        (["--executor", "dask", "--chunk", "0"], "--chunk: expected a positive integer, got 0"),
+        (
+            ["--executor", "dask", "--scheduler", "tcp://host:notaport"],
+            "--scheduler: expected a dask scheduler address",
+        ),
+        (
+            ["--executor", "dask", "--scheduler", "http://127.0.0.1:8786"],
+            "--scheduler: expected a dask scheduler",
+        ),
+        (["--executor", "dask", "--scheduler", "tcp://127.0.0.1:70000"], "(port 1..65535)"),
+        (["--resolution", "20000"], "needs at least"),
+        (["--max-memory", "lots"], "--max-memory: expected a size such as 512M"),
+    ],
+)
 def test_bad_values_get_one_clear_line(args, needle, capsys):
     t = time.perf_counter()
     assert main(render_args(*args)) == 2
     err = capsys.readouterr().err
     assert err.startswith("vmlab: error: ") and needle in err and "Traceback" not in err, err
-    assert time.perf_counter() - t < 30        # refused before rendering (or starting a cluster)
+    assert time.perf_counter() - t < 30  # refused before rendering (or starting a cluster)
 
 
 def test_output_that_is_a_directory_is_refused_before_rendering(tmp_path, capsys):
@@ -54,16 +63,20 @@ def test_output_that_is_a_directory_is_refused_before_rendering(tmp_path, capsys
 
 def test_memory_estimate_refuses_up_front_and_can_be_overridden(monkeypatch):
     t = time.perf_counter()
-    with pytest.raises(VmlabError, match=r"20000x20000 .* needs at least [0-9.]+ GiB, more than .*--max-memory"):
+    with pytest.raises(
+        VmlabError, match=r"20000x20000 .* needs at least [0-9.]+ GiB, more than .*--max-memory"
+    ):
         vmlab.Renderer("cbox-spheres-ceiling", algorithm="vcm", resolution=20000)
-    assert time.perf_counter() - t < 5                    # nothing was allocated
+    assert time.perf_counter() - t < 5  # nothing was allocated
     with pytest.raises(VmlabError, match="needs at least"):
         vmlab.Renderer("cbox-spheres-ceiling", algorithm="vcm", resolution=64, max_memory="1M")
     vmlab.Renderer("cbox-spheres-ceiling", algorithm="vcm", resolution=64, max_memory="off")
     monkeypatch.setenv("VMLAB_MAX_MEMORY", "100k")
     with pytest.raises(VmlabError, match="of VMLAB_MAX_MEMORY"):
         vmlab.Renderer("cbox-spheres-ceiling", algorithm="pt", resolution=64)
-    assert resources.parse_size("1.5G") == int(1.5 * (1 << 30)) and resources.parse_size("off") is None
+    assert (
+        resources.parse_size("1.5G") == int(1.5 * (1 << 30)) and resources.parse_size("off") is None
+    )
 
 
 @pytest.mark.parametrize("algorithm", ["vcm", "pt", "lt", "el"])
@@ -72,7 +85,9 @@ def test_memory_estimate_is_a_lower_bound_of_the_real_use(algorithm):
     factor of three of, the peak of what numpy allocates (tracemalloc) for a renderer and one iteration."""
     import tracemalloc
 
-    vmlab.Renderer("cbox-spheres-ceiling", algorithm=algorithm, resolution=32).run(iterations=1)  # compile
+    vmlab.Renderer("cbox-spheres-ceiling", algorithm=algorithm, resolution=32).run(
+        iterations=1
+    )  # compile
     tracemalloc.start()
     r = vmlab.Renderer("cbox-spheres-ceiling", algorithm=algorithm, resolution=32)
     r.run(iterations=1)
@@ -90,7 +105,14 @@ def test_byte_counts_follow_what_the_engine_allocates():
     from vmlab.engine.state import light_vertices, path_state, record_width, sub_path_pdfs
 
     def per_row(t, n, skip=()):
-        return sum(a.nbytes for f, a in t._asdict().items() if isinstance(a, np.ndarray) and f not in skip) / n
+        return (
+            sum(
+                a.nbytes
+                for f, a in t._asdict().items()
+                if isinstance(a, np.ndarray) and f not in skip
+            )
+            / n
+        )
 
     for pixel in (False, True):
         affine = resources.AFFINE_BYTES if pixel else 0
@@ -101,14 +123,18 @@ def test_byte_counts_follow_what_the_engine_allocates():
     lv = light_vertices(10, 10)._replace(pdfs=sub_path_pdfs(10, 4))
     assert 8 * record_width(lv) == resources.MERGE_RECORD_BYTES + 8
     plain = resources.render_bytes(64, 64, 4096)
-    assert plain < resources.render_bytes(64, 64, 4096, full=True) < resources.render_bytes(64, 64, 4096, pixel=True)
+    assert (
+        plain
+        < resources.render_bytes(64, 64, 4096, full=True)
+        < resources.render_bytes(64, 64, 4096, pixel=True)
+    )
 
 
 def test_seeds_in_the_api():
-    for bad in (2 ** 63, -1, 1e23, 1.0, True):
+    for bad in (2**63, -1, 1e23, 1.0, True):
         with pytest.raises(VmlabError, match="--seed"):
             vmlab.Renderer("cbox-spheres-ceiling", resolution=8, seed=bad)
-    r = vmlab.Renderer("cbox-spheres-ceiling", resolution=8, seed=2 ** 63 - 1)
+    r = vmlab.Renderer("cbox-spheres-ceiling", resolution=8, seed=2**63 - 1)
     assert np.isfinite(r.run(iterations=1).image()).all()
 
 
@@ -144,7 +170,9 @@ intensity = {intensity}
 def test_scene_values_beyond_float32_are_refused():
     from vmlab.scene.format import tomllib
 
-    with pytest.raises(VmlabError, match=r"s.toml: lights\[0\].intensity: 1e\+300 is beyond the float32 range"):
+    with pytest.raises(
+        VmlabError, match=r"s.toml: lights\[0\].intensity: 1e\+300 is beyond the float32 range"
+    ):
         build_scene(tomllib.loads(SCENE.format(intensity="1e300")), "s.toml")
     build_scene(tomllib.loads(SCENE.format(intensity="1e30")), "s.toml")
 
@@ -158,15 +186,22 @@ def test_unexpected_errors_are_one_line_unless_debug(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_scenes", boom)
     assert main(["scenes"]) == 1
     err = capsys.readouterr().err
-    assert "vmlab: error: unexpected RuntimeError: kaboom (run with --debug" in err and "Traceback" not in err
+    assert (
+        "vmlab: error: unexpected RuntimeError: kaboom (run with --debug" in err
+        and "Traceback" not in err
+    )
     assert main(["scenes", "--debug"]) == 1
     err = capsys.readouterr().err
     assert "Traceback" in err and "kaboom" in err
 
 
 def test_render_output_on_a_full_disk_exits_non_zero(tiny_disk):
-    code, _, err = run_cli(*render_args("--resolution", "200", "--output", str(tiny_disk / "pt.exr")))
-    assert code == 2 and "vmlab: error: " in err and "disk is full" in err and "Traceback" not in err, err
+    code, _, err = run_cli(
+        *render_args("--resolution", "200", "--output", str(tiny_disk / "pt.exr"))
+    )
+    assert (
+        code == 2 and "vmlab: error: " in err and "disk is full" in err and "Traceback" not in err
+    ), err
     assert os.listdir(tiny_disk) == []
 
 
@@ -175,13 +210,32 @@ def test_sigterm_keeps_the_finished_iterations_of_a_render(tmp_path):
     import threading
 
     out = tmp_path / "pt.exr"
-    p = subprocess.Popen([sys.executable, "-m", "vmlab.cli", "render", "--resolution", "8", "--time", "300",
-                          "--output", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vmlab.cli",
+            "render",
+            "--resolution",
+            "8",
+            "--time",
+            "300",
+            "--output",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     err = []
-    reader = threading.Thread(target=lambda: err.extend(iter(lambda: p.stderr.read(1), "")), daemon=True)
+    reader = threading.Thread(
+        target=lambda: err.extend(iter(lambda: p.stderr.read(1), "")), daemon=True
+    )
     reader.start()
     deadline = time.time() + 240
-    while time.time() < deadline and not re.search(r"\b[1-9][0-9]*it\b", "".join(err)):  # the progress bar
+    while time.time() < deadline and not re.search(
+        r"\b[1-9][0-9]*it\b", "".join(err)
+    ):  # the progress bar
         time.sleep(0.1)
     p.send_signal(signal.SIGTERM)
     stdout = p.stdout.read()

@@ -1,4 +1,5 @@
 """Heap retention (vmlab/_heap.py): a freed iteration's pages serve the next one without page faults."""
+
 import subprocess
 import sys
 
@@ -23,7 +24,9 @@ def probe(env_extra=None):
     import os
 
     env = dict(os.environ, **(env_extra or {}))
-    out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=env, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE], capture_output=True, text=True, env=env, check=True
+    )
     applied, faults = out.stdout.split()
     return applied == "True", int(faults)
 

@@ -14,14 +14,15 @@ glossy-floor box with the ceiling area light (cbox-glossy-mirror-ceiling), treat
 Each test asserts the smallest uniform relative error it rejects with >= 95 % probability
 (stats.detectable_error) and states it in its docstring.
 """
+
 import functools
 import os
 
 import numpy as np
 import pytest
-
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
+
 from vmlab.scene import SCENE_DIR, build_scene
 
 try:
@@ -40,7 +41,8 @@ def light_box(light):
     the sky box with its constant sky replaced by the non-uniform test image of
     tests/test_mitsuba_lights.py, rotated (so the box's opening sees its bright patch)."""
     name = {"ceiling": "cbox-glossy-mirror-ceiling", "envmap": "cbox-glossy-spheres-sky"}.get(
-        light, f"cbox-glossy-spheres-{light}")
+        light, f"cbox-glossy-spheres-{light}"
+    )
     with open(os.path.join(SCENE_DIR, name + ".toml"), "rb") as f:
         doc = tomllib.load(f)
     if light == "envmap":
@@ -51,13 +53,23 @@ def light_box(light):
         path = os.path.join(tempfile.mkdtemp(prefix="vmlab-envmap-"), "env.exr")
         write_exr(path, env_image())
         assert [x["type"] for x in doc["lights"]] == ["background"]
-        doc["lights"] = [{"type": "envmap", "filename": path, "to_world": {"rotate": {"axis": [1, 0, 0], "angle": 90}}}]
+        doc["lights"] = [
+            {
+                "type": "envmap",
+                "filename": path,
+                "to_world": {"rotate": {"axis": [1, 0, 0], "angle": 90}},
+            }
+        ]
         name = "cbox-glossy-spheres-envmap"
     used = {s["material"] for s in doc["shapes"] if s["type"] == "sphere"}
     assert used <= {"mirror", "glass"}, used  # the ceiling box has one big mirror sphere
     doc["materials"]["mirror"] = {"type": "diffuse", "albedo": [0.7, 0.7, 0.7]}
-    doc["materials"]["glass"] = {"type": "glossy", "diffuse": [0.2, 0.2, 0.2], "specular": [0.5, 0.5, 0.5],
-                                 "exponent": 20.0}
+    doc["materials"]["glass"] = {
+        "type": "glossy",
+        "diffuse": [0.2, 0.2, 0.2],
+        "specular": [0.5, 0.5, 0.5],
+        "exponent": 20.0,
+    }
     doc["name"] = name + "-diffuse-spheres"
     return build_scene(doc, doc["name"])
 
@@ -65,10 +77,12 @@ def light_box(light):
 scene = functools.lru_cache(maxsize=None)(light_box)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def reference(light):
     """bpt batches and the per-block mask of what light tracing can render."""
-    imgs, layers = batches(scene(light), "bpt", RES, B, PER, seed=100, max_length=5, technique_layers=1, layers=True)
+    imgs, layers = batches(
+        scene(light), "bpt", RES, B, PER, seed=100, max_length=5, technique_layers=1, layers=True
+    )
     direct = layers["k1.s0t2.weighted"].mean(axis=(0, 3)) > 0  # pixels that see an emitter
     blocks = ~direct.reshape(RES // 4, 4, RES // 4, 4).any(axis=(1, 3))
     return imgs, np.repeat(blocks.reshape(-1), 3)
@@ -114,8 +128,17 @@ def reached(a, b, block=4):
 
 
 def check_unweighted(light, lengths, per, claims):
-    imgs, layers = batches(scene(light), "bpt", RES, B, per, seed=2, max_length=max(lengths), technique_layers=3,
-                           layers=True)
+    imgs, layers = batches(
+        scene(light),
+        "bpt",
+        RES,
+        B,
+        per,
+        seed=2,
+        max_length=max(lengths),
+        technique_layers=3,
+        layers=True,
+    )
     for k in lengths:
         ref = layers[f"k{k}.s1t{k}.unweighted"]
         assert ref.mean() > 0
@@ -135,4 +158,3 @@ def test_unweighted_techniques_agree_under_every_light(light):
     uniform error of 15 % in any one technique with >= 95 % probability (35 % for s = 0
     under the small ceiling light, which BSDF sampling rarely hits)."""
     check_unweighted(light, (2,), PER_TECHNIQUES, {2: 0.35 if light == "ceiling" else 0.15})
-

@@ -16,13 +16,14 @@
   0.2 %), so nothing but weights changed; the factors lie within their clamp and differ from 1.
 - Settings: unknown values and impossible combinations fail naming the flag and the allowed values.
 """
+
 import os
 import textwrap
 
 import numpy as np
 import pytest
-
 from test_analytic import A, M, point_in_sphere_scene
+
 from vmlab import Renderer
 from vmlab.engine.variance import FACTOR_MAX
 from vmlab.errors import VmlabError
@@ -37,16 +38,24 @@ def test_alpha_one_is_constant_radius_vcm():
     b = Renderer(SCENE, algorithm="vcm", schedule="constant", **opts).run(iterations=4)
     assert b.image().max() > 0
     np.testing.assert_allclose(a.image(), b.image(), rtol=1e-9, atol=1e-12 * b.image().max())
-    assert np.all(a.sequential_state.state.radius2 == a.r1 ** 2)
+    assert np.all(a.sequential_state.state.radius2 == a.r1**2)
 
 
 def test_point_light_in_a_sphere():
     R, I = 2.0, 4.0
-    truth = A * I / (np.pi * R * R) * sum(A ** j for j in range(M - 1))
+    truth = A * I / (np.pi * R * R) * sum(A**j for j in range(M - 1))
     means = []
     for seed in range(6):
-        r = Renderer(point_in_sphere_scene(), algorithm="vcm", radius_mode="sppm", resolution=RES, seed=seed,
-                     max_length=M, radius_factor=0.1, alpha=0.7).run(iterations=10)
+        r = Renderer(
+            point_in_sphere_scene(),
+            algorithm="vcm",
+            radius_mode="sppm",
+            resolution=RES,
+            seed=seed,
+            max_length=M,
+            radius_factor=0.1,
+            alpha=0.7,
+        ).run(iterations=10)
         means.append(r.image().mean(axis=(0, 1)))
     means = np.array(means)
     mean, err = means.mean(axis=0), means.std(axis=0, ddof=1) / np.sqrt(len(means))
@@ -55,8 +64,16 @@ def test_point_light_in_a_sphere():
 
 
 def test_radii_follow_the_update_from_the_first_merging_vertex():
-    r = Renderer(SCENE, algorithm="bpm", radius_mode="sppm", resolution=RES, seed=2, alpha=0.6, radius_factor=0.03,
-                 max_length=4)
+    r = Renderer(
+        SCENE,
+        algorithm="bpm",
+        radius_mode="sppm",
+        resolution=RES,
+        seed=2,
+        alpha=0.6,
+        radius_factor=0.03,
+        max_length=4,
+    )
     st = r.sequential_state.state
     r2, n = st.radius2.copy(), st.photons.copy()
     for _ in range(3):
@@ -66,7 +83,9 @@ def test_radii_follow_the_update_from_the_first_merging_vertex():
         assert np.all(st.radius2[grew] < r2[grew]) and np.all(st.radius2[~grew] == r2[~grew])
         # N' = N + alpha M and R'^2 = R^2 N' / (N + M): M recovered from N' must fit R'^2
         m = (st.photons - n) / 0.6
-        np.testing.assert_allclose(st.radius2[grew], r2[grew] * st.photons[grew] / (n[grew] + m[grew]), rtol=1e-12)
+        np.testing.assert_allclose(
+            st.radius2[grew], r2[grew] * st.photons[grew] / (n[grew] + m[grew]), rtol=1e-12
+        )
         r2, n = st.radius2.copy(), st.photons.copy()
     assert np.all(st.tau == 0)  # the film holds the estimate; the flux statistics stay unused
 
@@ -75,14 +94,25 @@ def test_photon_statistics_are_those_of_sppm_visible_points():
     """bpm's first merging vertex is SPPM's visible point and both trace the same light sub-paths, so
     with SPPM radii bpm's per-pixel statistics are the sppm algorithm's, iteration after iteration."""
     opts = dict(resolution=RES, seed=6, alpha=0.7, radius_factor=0.03, max_length=5)
-    a = Renderer(SCENE, algorithm="bpm", radius_mode="sppm", **opts).run(iterations=3).sequential_state.state
+    a = (
+        Renderer(SCENE, algorithm="bpm", radius_mode="sppm", **opts)
+        .run(iterations=3)
+        .sequential_state.state
+    )
     b = Renderer(SCENE, algorithm="sppm", **opts).run(iterations=3).sequential_state.state
     assert np.array_equal(a.photons, b.photons) and a.photons.any()
     assert np.array_equal(a.radius2, b.radius2)
 
 
 def test_sequential_state_resumes_bit_for_bit():
-    opts = dict(algorithm="vcm", radius_mode="sppm", resolution=RES, seed=3, radius_factor=0.03, max_length=4)
+    opts = dict(
+        algorithm="vcm",
+        radius_mode="sppm",
+        resolution=RES,
+        seed=3,
+        radius_factor=0.03,
+        max_length=4,
+    )
     whole = Renderer(SCENE, **opts).run(iterations=4)
     part = Renderer(SCENE, **opts).run(iterations=2)
     resumed = Renderer(SCENE, **opts)
@@ -90,7 +120,9 @@ def test_sequential_state_resumes_bit_for_bit():
     resumed.film.merge(part.film)
     resumed.run(iterations=2)
     assert np.array_equal(resumed.image(), whole.image())
-    with pytest.raises(VmlabError, match="--radius-mode sppm renders its iterations in order.*iteration 5 is next"):
+    with pytest.raises(
+        VmlabError, match="--radius-mode sppm renders its iterations in order.*iteration 5 is next"
+    ):
         whole.render_chunk(2, 1)
 
 
@@ -151,18 +183,30 @@ def test_experiment_resumes_exactly(tmp_path, monkeypatch):
         _run(str(cfg), str(tmp_path / "cut"))
     monkeypatch.setattr(records, "write_csv", real)
     out = _run(str(cfg), str(tmp_path / "cut"))
-    a, b = records.read_csv(os.path.join(out, "metrics.csv")), records.read_csv(os.path.join(whole, "metrics.csv"))
+    a, b = (
+        records.read_csv(os.path.join(out, "metrics.csv")),
+        records.read_csv(os.path.join(whole, "metrics.csv")),
+    )
     assert [r["checkpoint"] for r in a] == [1, 2, 4]
     for x, y in zip(a, b):
         assert x["mse"] == pytest.approx(y["mse"], rel=1e-9, abs=0), x["checkpoint"]
 
 
 def test_variance_factors_are_pure_and_clamped():
-    opts = dict(algorithm="vcm", mis="variance", mis_pilot=2, resolution=RES, seed=4, max_length=4,
-                radius_factor=0.02)
+    opts = dict(
+        algorithm="vcm",
+        mis="variance",
+        mis_pilot=2,
+        resolution=RES,
+        seed=4,
+        max_length=4,
+        radius_factor=0.02,
+    )
     seq = Renderer(SCENE, **opts).run(iterations=4)
     later = Renderer(SCENE, **opts)
-    film = later.render_chunk(3, 2)  # starts after the pilot: renders the pilot aside for its factors
+    film = later.render_chunk(
+        3, 2
+    )  # starts after the pilot: renders the pilot aside for its factors
     seq34 = Renderer(SCENE, **opts)
     seq34.run(iterations=2)
     rest = seq34.render_chunk(3, 2)
@@ -174,7 +218,9 @@ def test_variance_factors_are_pure_and_clamped():
     plain = Renderer(SCENE, **dict(opts, mis="power")).run(iterations=4)
     first2 = Renderer(SCENE, **dict(opts, mis="power")).render_chunk(1, 2)
     # the pilot is the heuristic's (each of its iterations is added to the film whole: rounding differs)
-    np.testing.assert_allclose(Renderer(SCENE, **opts).render_chunk(1, 2).sum, first2.sum, rtol=1e-13)
+    np.testing.assert_allclose(
+        Renderer(SCENE, **opts).render_chunk(1, 2).sum, first2.sum, rtol=1e-13
+    )
     assert not np.array_equal(plain.film.sum, seq.film.sum)  # after it, the weights changed
 
 
@@ -186,24 +232,54 @@ def test_variance_aware_agrees_with_bpt(algorithm):
     diff, ref = [], []
     for seed in range(8):
         b = Renderer(SCENE, algorithm="bpt", seed=seed, **opts).run(iterations=32).image().mean()
-        v = Renderer(SCENE, algorithm=algorithm, mis="variance", seed=seed, **opts).run(iterations=32).image().mean()
+        v = (
+            Renderer(SCENE, algorithm=algorithm, mis="variance", seed=seed, **opts)
+            .run(iterations=32)
+            .image()
+            .mean()
+        )
         diff.append(v - b)
         ref.append(b)
     diff, mean = np.array(diff), np.mean(ref)
     err = diff.std(ddof=1) / np.sqrt(len(diff))
     assert (4.5 + 1.645) * err < 0.01 * mean, err / mean  # it would see a 1 % bias
-    assert abs(diff.mean()) < 4.5 * err + (0.002 * mean if algorithm == "vcm" else 0.0), (diff.mean(), err, mean)
+    assert abs(diff.mean()) < 4.5 * err + (0.002 * mean if algorithm == "vcm" else 0.0), (
+        diff.mean(),
+        err,
+        mean,
+    )
 
 
-@pytest.mark.parametrize("opts,msg", [
-    (dict(algorithm="vcm", radius_mode="pixel"), "--radius-mode: unknown radius mode 'pixel'; allowed: global, sppm"),
-    (dict(algorithm="bpt", radius_mode="sppm"), "--radius-mode: sppm sets the radii of bpm's and vcm's merges"),
-    (dict(algorithm="ppm", radius_mode="sppm"), "--radius-mode: sppm .*use --algorithm sppm"),
-    (dict(algorithm="vcm", mis="optimal"), "--mis: unknown MIS weighting 'optimal'; allowed: power, balance, correlation, variance"),
-    (dict(algorithm="ppm", mis="variance"), "--mis: variance weights the techniques of pt, bpt, bpm or vcm"),
-    (dict(algorithm="vcm", mis="variance", mis_pilot=1), "--mis-pilot: expected an integer >= 2"),
-    (dict(algorithm="vcm", mis="variance", radius_mode="sppm"), "--mis: variance with --radius-mode sppm"),
-])
+@pytest.mark.parametrize(
+    "opts,msg",
+    [
+        (
+            dict(algorithm="vcm", radius_mode="pixel"),
+            "--radius-mode: unknown radius mode 'pixel'; allowed: global, sppm",
+        ),
+        (
+            dict(algorithm="bpt", radius_mode="sppm"),
+            "--radius-mode: sppm sets the radii of bpm's and vcm's merges",
+        ),
+        (dict(algorithm="ppm", radius_mode="sppm"), "--radius-mode: sppm .*use --algorithm sppm"),
+        (
+            dict(algorithm="vcm", mis="optimal"),
+            "--mis: unknown MIS weighting 'optimal'; allowed: power, balance, correlation, variance",
+        ),
+        (
+            dict(algorithm="ppm", mis="variance"),
+            "--mis: variance weights the techniques of pt, bpt, bpm or vcm",
+        ),
+        (
+            dict(algorithm="vcm", mis="variance", mis_pilot=1),
+            "--mis-pilot: expected an integer >= 2",
+        ),
+        (
+            dict(algorithm="vcm", mis="variance", radius_mode="sppm"),
+            "--mis: variance with --radius-mode sppm",
+        ),
+    ],
+)
 def test_settings_errors(opts, msg):
     from vmlab.settings import RenderSettings
 
@@ -215,10 +291,31 @@ def test_cli_and_config(tmp_path, capsys):
     from vmlab.cli import main
     from vmlab.exp.config import load_config
 
-    assert main(["render", "--scene", SCENE, "--algorithm", "bpt", "--radius-mode", "sppm", "--resolution", "8",
-                 "--iterations", "1", "--quiet"]) != 0
+    assert (
+        main(
+            [
+                "render",
+                "--scene",
+                SCENE,
+                "--algorithm",
+                "bpt",
+                "--radius-mode",
+                "sppm",
+                "--resolution",
+                "8",
+                "--iterations",
+                "1",
+                "--quiet",
+            ]
+        )
+        != 0
+    )
     assert "vmlab: error: --radius-mode: sppm sets the radii" in capsys.readouterr().err
     p = tmp_path / "bad.toml"
-    p.write_text(textwrap.dedent(EXPERIMENT).replace('radius_mode = "sppm"', 'radius_mode = "per-pixel"'))
-    with pytest.raises(VmlabError, match=r"bad.toml: methods\[0\].radius_mode: .*allowed: global, sppm"):
+    p.write_text(
+        textwrap.dedent(EXPERIMENT).replace('radius_mode = "sppm"', 'radius_mode = "per-pixel"')
+    )
+    with pytest.raises(
+        VmlabError, match=r"bad.toml: methods\[0\].radius_mode: .*allowed: global, sppm"
+    ):
         load_config(str(p))

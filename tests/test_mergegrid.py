@@ -1,6 +1,8 @@
 """The hashed merge grid returns exactly the vertices a brute-force search returns."""
+
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vmlab.mergegrid import build_grid, query
 
@@ -10,14 +12,23 @@ def brute_force(pos, q, r):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(0, 2000), st.integers(1, 50), st.floats(1e-3, 0.5), st.integers(0, 2 ** 31 - 1),
-       st.booleans())
+@given(
+    st.integers(0, 2000),
+    st.integers(1, 50),
+    st.floats(1e-3, 0.5),
+    st.integers(0, 2**31 - 1),
+    st.booleans(),
+)
 def test_grid_equals_brute_force(n, nq, r, seed, clustered):
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-1, 1, (n, 3))
     if clustered and n:  # many points in few cells, and points exactly on cell borders
         pos = np.round(pos * 4) / 4 + rng.normal(0, r / 3, (n, 3))
-    q = np.concatenate([rng.uniform(-1.2, 1.2, (nq, 3)), pos[:nq]]) if n else rng.uniform(-1, 1, (nq, 3))
+    q = (
+        np.concatenate([rng.uniform(-1.2, 1.2, (nq, 3)), pos[:nq]])
+        if n
+        else rng.uniform(-1, 1, (nq, 3))
+    )
     grid = build_grid(pos, r)
     got = query(grid, q)
     want = brute_force(pos, q, r)
@@ -38,7 +49,9 @@ def test_build_in_parts_is_the_serial_stable_sort():
     import numba
 
     rng = np.random.default_rng(3)
-    pos = np.round(rng.uniform(-1, 1, (3 * 65536 + 11, 3)) * 8) / 8 + rng.normal(0, 0.01, (3 * 65536 + 11, 3))
+    pos = np.round(rng.uniform(-1, 1, (3 * 65536 + 11, 3)) * 8) / 8 + rng.normal(
+        0, 0.01, (3 * 65536 + 11, 3)
+    )
     grids = []
     for threads in (1, min(3, numba.config.NUMBA_NUM_THREADS)):
         numba.set_num_threads(threads)

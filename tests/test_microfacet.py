@@ -14,15 +14,16 @@
 * Fresnel: the conductor formula against complex arithmetic (Born & Wolf's amplitudes); the
   plastic's internal diffuse reflectance fit against quadrature of the dielectric Fresnel term.
 """
+
 import math
 
 import numba as nb
 import numpy as np
 import pytest
-
 from chi2 import SphericalDomain, chi2_test, frame_from_axis, sidak
 from test_bsdf_albedo import albedo
 from test_sampling import _bsdf_eval_pairs, _bsdf_sample_many, direction_at, unit
+
 from vmlab.errors import VmlabError
 from vmlab.kernels import bsdf, microfacet
 from vmlab.scene.fields import Fields
@@ -31,14 +32,30 @@ from vmlab.scene.scene import M_BACK, M_TYPE, T_CONDUCTOR, T_DIELECTRIC, T_ROUGH
 
 DOC = {
     "ggx": {"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.3},
-    "ggx_nv": {"type": "roughconductor", "material": "Cu", "distribution": "ggx", "alpha": 0.2,
-               "sample_visible": False},
+    "ggx_nv": {
+        "type": "roughconductor",
+        "material": "Cu",
+        "distribution": "ggx",
+        "alpha": 0.2,
+        "sample_visible": False,
+    },
     "beck_aniso": {"type": "roughconductor", "material": "Al", "alpha_u": 0.1, "alpha_v": 0.4},
     "mirror_ggx": {"type": "roughconductor", "distribution": "ggx", "alpha": 0.1},
-    "rglass": {"type": "roughdielectric", "distribution": "ggx", "alpha": 0.3, "int_ior": 1.5, "ext_ior": 1.0},
+    "rglass": {
+        "type": "roughdielectric",
+        "distribution": "ggx",
+        "alpha": 0.3,
+        "int_ior": 1.5,
+        "ext_ior": 1.0,
+    },
     "rglass_beck": {"type": "roughdielectric", "alpha": 0.2, "int_ior": "bk7"},
     "plastic": {"type": "plastic", "diffuse_reflectance": [0.8, 0.5, 0.2]},
-    "rplastic": {"type": "roughplastic", "distribution": "ggx", "alpha": 0.2, "diffuse_reflectance": [0.8, 0.5, 0.2]},
+    "rplastic": {
+        "type": "roughplastic",
+        "distribution": "ggx",
+        "alpha": 0.2,
+        "diffuse_reflectance": [0.8, 0.5, 0.2],
+    },
     "rplastic_beck": {"type": "roughplastic", "diffuse_reflectance": 0.6, "nonlinear": True},
     "conductor": {"type": "conductor", "material": "Ag"},
     "glass": {"type": "dielectric"},
@@ -71,7 +88,9 @@ SAMPLES = 400_000
 def _eval_light_pairs(mats, m, n, WF, WG):
     out = np.empty((WG.shape[0], 6))
     for i in range(WG.shape[0]):
-        r = bsdf.evaluate_light(mats, m, n[0], n[1], n[2], WF[i, 0], WF[i, 1], WF[i, 2], WG[i, 0], WG[i, 1], WG[i, 2])
+        r = bsdf.evaluate_light(
+            mats, m, n[0], n[1], n[2], WF[i, 0], WF[i, 1], WF[i, 2], WG[i, 0], WG[i, 1], WG[i, 2]
+        )
         for j in range(6):
             out[i, j] = r[j]
     return out
@@ -82,25 +101,41 @@ def _wf(name, theta, below):
     return -w if below else w
 
 
-@pytest.mark.parametrize("name,theta,below,from_light,res", CHI2_CASES,
-                         ids=[f"{c[0]}-{c[1]:g}{'-inside' if c[2] else ''}" for c in CHI2_CASES])
+@pytest.mark.parametrize(
+    "name,theta,below,from_light,res",
+    CHI2_CASES,
+    ids=[f"{c[0]}-{c[1]:g}{'-inside' if c[2] else ''}" for c in CHI2_CASES],
+)
 def test_sampling_chi2(name, theta, below, from_light, res):
     m = IDX[name]
     wf = _wf(name, theta, below)
-    s = _bsdf_sample_many(MATS, m, N, wf, from_light, np.random.default_rng(700 + m).random((SAMPLES, 3)))
+    s = _bsdf_sample_many(
+        MATS, m, N, wf, from_light, np.random.default_rng(700 + m).random((SAMPLES, 3))
+    )
     ok = (s[:, 8] == bsdf.EVENT_DIFFUSE) | (s[:, 8] == bsdf.EVENT_PHONG)  # non-delta events only
     w = s[ok, 3:6]
     np.testing.assert_allclose(np.linalg.norm(w, axis=1), 1.0, atol=1e-9)
 
     def pdf(d):
-        return _bsdf_eval_pairs(MATS, m, N, np.ascontiguousarray(np.broadcast_to(wf, d.shape)),
-                                np.ascontiguousarray(d))[:, 4]
-    r = chi2_test(w, pdf, SphericalDomain(frame_from_axis(N)), THRESHOLD, n_total=len(s), res=res,
-                  name=f"microfacet-{name}-{theta:g}")
+        return _bsdf_eval_pairs(
+            MATS, m, N, np.ascontiguousarray(np.broadcast_to(wf, d.shape)), np.ascontiguousarray(d)
+        )[:, 4]
+
+    r = chi2_test(
+        w,
+        pdf,
+        SphericalDomain(frame_from_axis(N)),
+        THRESHOLD,
+        n_total=len(s),
+        res=res,
+        name=f"microfacet-{name}-{theta:g}",
+    )
     r.assert_passed()
 
 
-@pytest.mark.parametrize("name", ["ggx", "ggx_nv", "beck_aniso", "rglass", "rglass_beck", "plastic", "rplastic", "ts"])
+@pytest.mark.parametrize(
+    "name", ["ggx", "ggx_nv", "beck_aniso", "rglass", "rglass_beck", "plastic", "rplastic", "ts"]
+)
 @pytest.mark.parametrize("from_light", [False, True])
 def test_sample_matches_evaluate(name, from_light):
     m = IDX[name]
@@ -111,7 +146,9 @@ def test_sample_matches_evaluate(name, from_light):
         s = s[(s[:, 8] == bsdf.EVENT_DIFFUSE) | (s[:, 8] == bsdf.EVENT_PHONG)]
         assert len(s) > 1000
         WF = np.ascontiguousarray(np.broadcast_to(wf, (len(s), 3)))
-        ev = (_eval_light_pairs if from_light else _bsdf_eval_pairs)(MATS, m, N, WF, np.ascontiguousarray(s[:, 3:6]))
+        ev = (_eval_light_pairs if from_light else _bsdf_eval_pairs)(
+            MATS, m, N, WF, np.ascontiguousarray(s[:, 3:6])
+        )
         np.testing.assert_allclose(s[:, 0:3], ev[:, 0:3], rtol=1e-9)
         np.testing.assert_allclose(s[:, 6], ev[:, 4], rtol=1e-9)
         np.testing.assert_allclose(s[:, 7], np.abs(s[:, 3:6] @ N), rtol=1e-9)
@@ -130,7 +167,9 @@ def test_reverse_pdf_and_reciprocity(name):
     WG /= np.linalg.norm(WG, axis=1, keepdims=True)
     WG[: k // 2] = 2 * (WF[: k // 2] @ N)[:, None] * N - WF[: k // 2] + 0.3 * WG[: k // 2]
     WG /= np.linalg.norm(WG, axis=1, keepdims=True)
-    if name != "rglass":  # reflective materials: the side of w_fix is the front (bsdf.orient_normal)
+    if (
+        name != "rglass"
+    ):  # reflective materials: the side of w_fix is the front (bsdf.orient_normal)
         WF *= np.sign(WF @ N)[:, None]
     fwd = _bsdf_eval_pairs(MATS, m, N, WF, WG)
     rev = _bsdf_eval_pairs(MATS, m, N, WG, WF)
@@ -139,7 +178,9 @@ def test_reverse_pdf_and_reciprocity(name):
     same = (WF @ N) * (WG @ N) > 0
     np.testing.assert_allclose(fwd[same, 0:3], rev[same, 0:3], rtol=1e-7, atol=1e-12)
     assert np.count_nonzero(fwd[same, 4] > 0) > 0.3 * k
-    if name == "rglass":  # refraction: adjoint = swapped radiance BSDF; camera / light = (eta_fix / eta_gen)^2
+    if (
+        name == "rglass"
+    ):  # refraction: adjoint = swapped radiance BSDF; camera / light = (eta_fix / eta_gen)^2
         light = _eval_light_pairs(MATS, m, N, WG, WF)
         np.testing.assert_allclose(light[~same, 0:3], fwd[~same, 0:3], rtol=1e-7, atol=1e-12)
         eta_f = np.where(WF @ N < 0, 1.5, 1.0)
@@ -160,10 +201,21 @@ def _sampled_albedo(m, wf, from_light, n=400_000, seed=1):
     return w.mean(0), w.std(0) / math.sqrt(n)
 
 
-@pytest.mark.parametrize("name,theta", [("mirror_ggx", 0.0), ("mirror_ggx", 60.0), ("ggx", 30.0),
-                                        ("beck_aniso", 50.0), ("plastic", 20.0), ("plastic", 75.0),
-                                        ("rglass", 40.0), ("rglass", 160.0), ("rplastic", 10.0),
-                                        ("rplastic_beck", 65.0)])
+@pytest.mark.parametrize(
+    "name,theta",
+    [
+        ("mirror_ggx", 0.0),
+        ("mirror_ggx", 60.0),
+        ("ggx", 30.0),
+        ("beck_aniso", 50.0),
+        ("plastic", 20.0),
+        ("plastic", 75.0),
+        ("rglass", 40.0),
+        ("rglass", 160.0),
+        ("rplastic", 10.0),
+        ("rplastic_beck", 65.0),
+    ],
+)
 def test_albedo_quadrature_matches_sampler(name, theta):
     """Quadrature of f |cos| (evaluate only) equals the sampler's mean weight (delta lobes: the
     plastic's coating adds F(theta) specular_reflectance, computed here)."""
@@ -176,7 +228,9 @@ def test_albedo_quadrature_matches_sampler(name, theta):
     assert np.all(np.abs(mean - q) < 5 * se + 2e-3 * q), (mean, q, se)
     if name != "rglass":  # camera-path refraction scales radiance by (eta_fix / eta_gen)^2
         assert np.all(q <= 1.0 + 1e-6)
-    if name == "mirror_ggx":  # F = 1: only Smith's single scattering loses energy, little at alpha 0.1
+    if (
+        name == "mirror_ggx"
+    ):  # F = 1: only Smith's single scattering loses energy, little at alpha 0.1
         assert np.all(q > 0.95)
 
 
@@ -218,7 +272,9 @@ def test_fresnel_diffuse_reflectance_fit():
         f = np.array([microfacet.fresnel_dielectric(u, eta)[0] for u in mu])
         ref = (f * mu * w).sum()  # 2 * (1/2) sum
         assert fresnel_diffuse_reflectance(eta) == pytest.approx(ref, rel=6e-3), eta
-    assert fresnel_diffuse_reflectance(1 / (1.49 / 1.000277)) == pytest.approx(0.5905, abs=1e-4)  # Mitsuba's fdr_int
+    assert fresnel_diffuse_reflectance(1 / (1.49 / 1.000277)) == pytest.approx(
+        0.5905, abs=1e-4
+    )  # Mitsuba's fdr_int
 
 
 def test_roughplastic_tables_approach_the_smooth_coating():
@@ -229,7 +285,9 @@ def test_roughplastic_tables_approach_the_smooth_coating():
     r_int = microfacet.rough_tables(True, 1e-3, eta, table)
     mu = np.maximum(1e-6, np.linspace(0, 1, 64))
     smooth_t = np.array([1 - microfacet.fresnel_dielectric(u, eta)[0] for u in mu])
-    np.testing.assert_allclose(table[8:], smooth_t[8:], rtol=2e-3)  # grazing rows: the visible-normal limit
+    np.testing.assert_allclose(
+        table[8:], smooth_t[8:], rtol=2e-3
+    )  # grazing rows: the visible-normal limit
     smooth_r = 2 * np.mean([microfacet.fresnel_dielectric(u, 1 / eta)[0] * u for u in mu])
     assert r_int == pytest.approx(smooth_r, rel=5e-3)
     rough = microfacet.rough_tables(True, 0.3, eta, np.zeros(64))
@@ -260,20 +318,31 @@ def test_sides_and_parsing():
     n = (0.0, 0.0, 1.0)
     assert bsdf.facing_material(MATS, ts, *n, 0.0, 0.0, -1.0) == IDX["plastic"]
     assert bsdf.facing_material(MATS, ts, *n, 0.0, 0.0, 1.0) == ts
-    names, rows = parse_materials(Fields("t.toml"), {"a": {"type": "roughconductor", "alpha": 1e-4},
-                                                     "b": {"type": "roughdielectric", "alpha": 5e-4}})
+    names, rows = parse_materials(
+        Fields("t.toml"),
+        {
+            "a": {"type": "roughconductor", "alpha": 1e-4},
+            "b": {"type": "roughdielectric", "alpha": 5e-4},
+        },
+    )
     assert rows[0, M_TYPE] == T_CONDUCTOR and rows[1, M_TYPE] == T_DIELECTRIC  # near-delta: smooth
 
 
-@pytest.mark.parametrize("doc,key", [
-    ({"type": "conductor", "material": "Xx"}, "materials.a.material"),
-    ({"type": "roughconductor", "alpha": 0.1, "alpha_u": 0.2, "alpha_v": 0.2}, "materials.a.alpha"),
-    ({"type": "roughconductor", "distribution": "phong"}, "materials.a.distribution"),
-    ({"type": "dielectric", "int_ior": "glass"}, "materials.a.int_ior"),
-    ({"type": "plastic", "diffuse_reflectance": 1.2}, "materials.a.diffuse_reflectance"),
-    ({"type": "diffuse", "albedo": 0.5, "reflectance": 0.5}, "materials.a.reflectance"),
-    ({"type": "dielectric", "two_sided": True}, "materials.a.two_sided"),
-])
+@pytest.mark.parametrize(
+    "doc,key",
+    [
+        ({"type": "conductor", "material": "Xx"}, "materials.a.material"),
+        (
+            {"type": "roughconductor", "alpha": 0.1, "alpha_u": 0.2, "alpha_v": 0.2},
+            "materials.a.alpha",
+        ),
+        ({"type": "roughconductor", "distribution": "phong"}, "materials.a.distribution"),
+        ({"type": "dielectric", "int_ior": "glass"}, "materials.a.int_ior"),
+        ({"type": "plastic", "diffuse_reflectance": 1.2}, "materials.a.diffuse_reflectance"),
+        ({"type": "diffuse", "albedo": 0.5, "reflectance": 0.5}, "materials.a.reflectance"),
+        ({"type": "dielectric", "two_sided": True}, "materials.a.two_sided"),
+    ],
+)
 def test_bad_parameters_name_file_and_key(doc, key):
     with pytest.raises(VmlabError, match=f"t.toml: {key}"):
         parse_materials(Fields("t.toml"), {"a": doc})
@@ -281,4 +350,6 @@ def test_bad_parameters_name_file_and_key(doc, key):
 
 def test_twosided_of_a_transmissive_material_is_rejected():
     with pytest.raises(VmlabError, match="t.toml: materials.b.bsdf: 'a' transmits"):
-        parse_materials(Fields("t.toml"), {"a": {"type": "dielectric"}, "b": {"type": "twosided", "bsdf": "a"}})
+        parse_materials(
+            Fields("t.toml"), {"a": {"type": "dielectric"}, "b": {"type": "twosided", "bsdf": "a"}}
+        )

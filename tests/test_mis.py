@@ -28,21 +28,30 @@ EngineInputs for the all-subset comparison; a separate test calls the kernels' o
 connect, light_trace, merge_at and next_event on the kernel-made sub-path states and
 checks that they too return the oracle's weights.
 """
+
 import contextlib
 import functools
 import itertools
 import math
 
 import numpy as np
-import pytest
-from hypothesis import given, settings, strategies as st
-
 import oracle
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from oracle import Path, oriented_normal, unit
+
 from vmlab import load_scene
 from vmlab.accel import Accel
 from vmlab.engine import mis
-from vmlab.engine.camerapass import camera_hit, connect, lobes_at, merge_at, next_event, start_camera_path_px
+from vmlab.engine.camerapass import (
+    camera_hit,
+    connect,
+    lobes_at,
+    merge_at,
+    next_event,
+    start_camera_path_px,
+)
 from vmlab.engine.common import layer_index, layer_names
 from vmlab.engine.lightpass import build_merge_grid, light_hit, light_trace, start_light_path
 from vmlab.engine.params import TECHNIQUES, make_params
@@ -53,20 +62,54 @@ from vmlab.kernels.camera import C_F, C_FWD, C_POS, camera_array, primary_ray, w
 from vmlab.kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from vmlab.kernels.sampling import frame
 from vmlab.mergegrid import gather_block
-from vmlab.scene.scene import (L_AREA, L_BACKGROUND, L_DIRECTIONAL, L_E1, L_E2, L_N, L_P, L_POINT, L_TYPE, M_IOR,
-                               M_KD, M_KM, M_KS)
+from vmlab.scene.scene import (
+    L_AREA,
+    L_BACKGROUND,
+    L_DIRECTIONAL,
+    L_E1,
+    L_E2,
+    L_N,
+    L_P,
+    L_POINT,
+    L_TYPE,
+    M_IOR,
+    M_KD,
+    M_KM,
+    M_KS,
+)
 
 pytestmark = pytest.mark.mis
 
-SCENES = ("cbox-spheres-ceiling", "cbox-spheres-point", "cbox-glossy-spheres-sun", "cbox-glossy-spheres-sky")
-SUBSETS = [frozenset(c) for r in range(1, len(TECHNIQUES) + 1) for c in itertools.combinations(TECHNIQUES, r)]
+SCENES = (
+    "cbox-spheres-ceiling",
+    "cbox-spheres-point",
+    "cbox-glossy-spheres-sun",
+    "cbox-glossy-spheres-sky",
+)
+SUBSETS = [
+    frozenset(c)
+    for r in range(1, len(TECHNIQUES) + 1)
+    for c in itertools.combinations(TECHNIQUES, r)
+]
 W = H = 256
 REL_TOL = 1e-6
 SUM_TOL = 1e-9
 TINY = 1e-250  # weights below this may underflow in the engine's products; compared with an absolute bound
 
-STATS = dict(paths=0, subsets=0, weights=0, max_rel=0.0, max_sum_dev=0.0, worst="", by_light={}, by_k={},
-             specular_paths=0, oracle_paths=0, zero_pdf=0, kernel={})
+STATS = dict(
+    paths=0,
+    subsets=0,
+    weights=0,
+    max_rel=0.0,
+    max_sum_dev=0.0,
+    worst="",
+    by_light={},
+    by_k={},
+    specular_paths=0,
+    oracle_paths=0,
+    zero_pdf=0,
+    kernel={},
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -93,13 +136,19 @@ class SceneGeo:
         self.n_tri = len(sc.tri_v)
         self.sph = sc.sph
         mats = sc.mats
-        lobes = mats[:, M_KD:M_KD + 3].sum(1) + mats[:, M_KS:M_KS + 3].sum(1) + mats[:, M_KM:M_KM + 3].sum(1)
+        lobes = (
+            mats[:, M_KD : M_KD + 3].sum(1)
+            + mats[:, M_KS : M_KS + 3].sum(1)
+            + mats[:, M_KM : M_KM + 3].sum(1)
+        )
         scatters = (lobes > 0) | (mats[:, M_IOR] > 0)  # not "black", which absorbs everything
         self.prim_mat = np.concatenate([sc.tri_mat, sc.sph_mat]).astype(int)
-        self.prim_light = np.concatenate([sc.tri_light, -np.ones(len(self.sph), np.int32)]).astype(int)
+        self.prim_light = np.concatenate([sc.tri_light, -np.ones(len(self.sph), np.int32)]).astype(
+            int
+        )
         self.scatter_ok = scatters[self.prim_mat] & (self.prim_light < 0)
         self.lights = [l for l in range(len(sc.lights)) if sc.light_pmf[l] > 0]
-        ok_tri = np.flatnonzero(self.scatter_ok[:self.n_tri])
+        ok_tri = np.flatnonzero(self.scatter_ok[: self.n_tri])
         self.ok_tri, self.ok_tri_p = ok_tri, self.tri_area[ok_tri] / self.tri_area[ok_tri].sum()
 
     def intersect(self, o, d, tmin=1e-6):
@@ -161,7 +210,9 @@ def cosine_dir(rng, n):
     u1, u2 = rng.random(2)
     r, phi = math.sqrt(u1), 2 * math.pi * u2
     s, t = frame(n[0], n[1], n[2])
-    return unit(r * math.cos(phi) * np.array(s) + r * math.sin(phi) * np.array(t) + math.sqrt(1 - u1) * n)
+    return unit(
+        r * math.cos(phi) * np.array(s) + r * math.sin(phi) * np.array(t) + math.sqrt(1 - u1) * n
+    )
 
 
 def specular_lobe_u(sc, m, cos_fix, reflect):
@@ -184,8 +235,20 @@ def specular_step(geo, rng, m, n_geom, w_fix, from_light, reflect=None):
         reflect = choices[rng.integers(len(choices))]
     elif reflect not in choices:
         reflect = choices[0]  # a mirror, or total internal reflection: the only lobe
-    r = bsdf.sample(sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], from_light, 0.5, 0.5,
-                    specular_lobe_u(sc, m, cos_fix, reflect))
+    r = bsdf.sample(
+        sc.mats,
+        m,
+        n[0],
+        n[1],
+        n[2],
+        w_fix[0],
+        w_fix[1],
+        w_fix[2],
+        from_light,
+        0.5,
+        0.5,
+        specular_lobe_u(sc, m, cos_fix, reflect),
+    )
     if r[8] == bsdf.EVENT_NONE:
         return None
     return unit(np.array(r[3:6]))
@@ -193,7 +256,11 @@ def specular_step(geo, rng, m, n_geom, w_fix, from_light, reflect=None):
 
 def diffuse_step(geo, rng, x, n_oriented):
     for _ in range(20):
-        d = unit(geo.random_surface_point(rng) - x) if rng.random() < 0.5 else cosine_dir(rng, n_oriented)
+        d = (
+            unit(geo.random_surface_point(rng) - x)
+            if rng.random() < 0.5
+            else cosine_dir(rng, n_oriented)
+        )
         if float(np.dot(d, n_oriented)) > 1e-2:
             return d
     return cosine_dir(rng, n_oriented)
@@ -219,7 +286,9 @@ def bsdf_side_ok(sc, m, n_geom, w_fix, w_gen):
     a, b = float(np.dot(n, w_fix)), float(np.dot(n, w_gen))
     if a * b <= 0 or abs(a) < 1e-2 or abs(b) < 1e-2:
         return False
-    r = bsdf.evaluate(sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2])
+    r = bsdf.evaluate(
+        sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2]
+    )
     return r[4] > 0 and r[5] > 0
 
 
@@ -232,17 +301,21 @@ def try_connected_path(geo, rng, k, c, l):
     nrm = np.zeros((k + 1, 3))
     mat = -np.ones(k + 1, int)
     omega = None
-    pos[k] = geo.cam[C_POS:C_POS + 3]
+    pos[k] = geo.cam[C_POS : C_POS + 3]
     if t == L_AREA:  # a uniform point on the emitting triangle
         a, b = rng.random(2)
         if a + b > 1:
             a, b = 1 - a, 1 - b
-        pos[0] = sc.lights[l, L_P:L_P + 3] + a * sc.lights[l, L_E1:L_E1 + 3] + b * sc.lights[l, L_E2:L_E2 + 3]
-        nrm[0] = sc.lights[l, L_N:L_N + 3]
+        pos[0] = (
+            sc.lights[l, L_P : L_P + 3]
+            + a * sc.lights[l, L_E1 : L_E1 + 3]
+            + b * sc.lights[l, L_E2 : L_E2 + 3]
+        )
+        nrm[0] = sc.lights[l, L_N : L_N + 3]
     elif t == L_POINT:
-        pos[0] = sc.lights[l, L_P:L_P + 3]
+        pos[0] = sc.lights[l, L_P : L_P + 3]
     elif t == L_DIRECTIONAL:
-        omega = unit(sc.lights[l, L_E1:L_E1 + 3])
+        omega = unit(sc.lights[l, L_E1 : L_E1 + 3])
 
     def put(i, hit):
         pos[i], nrm[i], mat[i] = hit[0], hit[1], geo.prim_mat[hit[2]]
@@ -253,7 +326,11 @@ def try_connected_path(geo, rng, k, c, l):
             if t == L_AREA:
                 d = diffuse_step(geo, rng, pos[0], nrm[0])
             else:
-                d = unit(geo.random_surface_point(rng) - pos[0]) if rng.random() < 0.7 else unit(rng.normal(size=3))
+                d = (
+                    unit(geo.random_surface_point(rng) - pos[0])
+                    if rng.random() < 0.7
+                    else unit(rng.normal(size=3))
+                )
             hit = geo.trace(pos[0], d)
         else:
             if t == L_BACKGROUND:
@@ -264,7 +341,11 @@ def try_connected_path(geo, rng, k, c, l):
             return None
         put(1, hit)
         for i in range(1, c):
-            w_fix = -omega if (i == 1 and t in (L_DIRECTIONAL, L_BACKGROUND)) else unit(pos[i - 1] - pos[i])
+            w_fix = (
+                -omega
+                if (i == 1 and t in (L_DIRECTIONAL, L_BACKGROUND))
+                else unit(pos[i - 1] - pos[i])
+            )
             hit = step(geo, rng, pos[i], nrm[i], mat[i], w_fix, True)
             if hit is None:
                 return None
@@ -291,13 +372,16 @@ def try_connected_path(geo, rng, k, c, l):
                 return None
     path = Path(sc, geo.cam, l, pos, nrm, mat, omega)
     if c == 0:
-        if path.specular(1) or not bsdf_side_ok(sc, mat[1], nrm[1], path.to_camera(1), path.to_light(1)):
+        if path.specular(1) or not bsdf_side_ok(
+            sc, mat[1], nrm[1], path.to_camera(1), path.to_light(1)
+        ):
             return None
         if path.finite_light and np.linalg.norm(pos[1] - pos[0]) < 1e-2:
             return None
     elif c == k - 1:
-        if path.specular(k - 1) or not bsdf_side_ok(sc, mat[k - 1], nrm[k - 1], path.to_light(k - 1),
-                                                    path.to_camera(k - 1)):
+        if path.specular(k - 1) or not bsdf_side_ok(
+            sc, mat[k - 1], nrm[k - 1], path.to_light(k - 1), path.to_camera(k - 1)
+        ):
             return None
         if not world_to_raster(geo.cam, *pos[k - 1])[2]:
             return None
@@ -306,7 +390,9 @@ def try_connected_path(geo, rng, k, c, l):
             return None
         if not bsdf_side_ok(sc, mat[c], nrm[c], path.to_light(c), path.to_camera(c)):
             return None
-        if not bsdf_side_ok(sc, mat[c + 1], nrm[c + 1], path.to_camera(c + 1), path.to_light(c + 1)):
+        if not bsdf_side_ok(
+            sc, mat[c + 1], nrm[c + 1], path.to_camera(c + 1), path.to_light(c + 1)
+        ):
             return None
     return path
 
@@ -314,7 +400,7 @@ def try_connected_path(geo, rng, k, c, l):
 def _specular_chain(geo, d, lobes):
     """Follow the camera ray d through len(lobes) specular vertices (lobes[i]: reflect at the
     i-th, where glass offers a choice): ([(pos, normal, material)], last origin, last direction)."""
-    x = geo.cam[C_POS:C_POS + 3]
+    x = geo.cam[C_POS : C_POS + 3]
     verts = []
     for reflect in lobes:
         hit = geo.trace(x, d)
@@ -340,9 +426,9 @@ def _aim_at_light(geo, rng, d, lobes):
     a, b = rng.random(2)
     if a + b > 1:
         a, b = 1 - a, 1 - b
-    p0, n_l = sc.lights[l, L_P:L_P + 3], sc.lights[l, L_N:L_N + 3]
-    q = p0 + a * sc.lights[l, L_E1:L_E1 + 3] + b * sc.lights[l, L_E2:L_E2 + 3]
-    e1 = unit(sc.lights[l, L_E1:L_E1 + 3])
+    p0, n_l = sc.lights[l, L_P : L_P + 3], sc.lights[l, L_N : L_N + 3]
+    q = p0 + a * sc.lights[l, L_E1 : L_E1 + 3] + b * sc.lights[l, L_E2 : L_E2 + 3]
+    e1 = unit(sc.lights[l, L_E1 : L_E1 + 3])
     e2 = np.cross(n_l, e1)
 
     def F(xy):
@@ -359,7 +445,7 @@ def _aim_at_light(geo, rng, d, lobes):
         h = o + t * dd - q
         return np.array([np.dot(h, e1), np.dot(h, e2)])
 
-    xy = np.array(world_to_raster(geo.cam, *(geo.cam[C_POS:C_POS + 3] + d))[:2])
+    xy = np.array(world_to_raster(geo.cam, *(geo.cam[C_POS : C_POS + 3] + d))[:2])
     for _ in range(30):
         f = F(xy)
         if f is None:
@@ -387,7 +473,7 @@ def _aim_at_light(geo, rng, d, lobes):
 def try_specular_camera_path(geo, rng, k):
     """Camera -> k - 1 specular vertices -> the light (an area light or the background)."""
     sc = geo.sc
-    cam_pos = geo.cam[C_POS:C_POS + 3]
+    cam_pos = geo.cam[C_POS : C_POS + 3]
     if k >= 2 and len(geo.sph):  # aim at a point of a sphere that faces the camera
         s = geo.sph[rng.integers(len(geo.sph))]
         n = unit(rng.normal(size=3))
@@ -428,13 +514,13 @@ def try_specular_camera_path(geo, rng, k):
         return None
     l = geo.prim_light[prim]
     p, n = geo.surface(x, d, t, prim)
-    if -float(np.dot(sc.lights[l, L_N:L_N + 3], d)) < 1e-2:
+    if -float(np.dot(sc.lights[l, L_N : L_N + 3], d)) < 1e-2:
         return None
-    pos[0], nrm[0] = p, sc.lights[l, L_N:L_N + 3]
+    pos[0], nrm[0] = p, sc.lights[l, L_N : L_N + 3]
     return Path(sc, geo.cam, l, pos, nrm, mat, None)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def scene_geo(name):
     return SceneGeo(name)
 
@@ -445,8 +531,12 @@ def random_path(name, k, seed):
     rng = np.random.default_rng(seed)
     hittable = any(int(geo.sc.lights[l, L_TYPE]) in (L_AREA, L_BACKGROUND) for l in geo.lights)
     if not any(int(geo.sc.lights[l, L_TYPE]) == L_AREA for l in geo.lights):
-        k = max(k, 2)  # point and directional lights cannot be hit; no camera ray escapes the box directly
-    if hittable and (k == 1 or rng.random() < 0.25):  # a purely specular camera path, if one is found soon
+        k = max(
+            k, 2
+        )  # point and directional lights cannot be hit; no camera ray escapes the box directly
+    if hittable and (
+        k == 1 or rng.random() < 0.25
+    ):  # a purely specular camera path, if one is found soon
         for attempt in range(4000 if k == 1 else 40):
             path = try_specular_camera_path(geo, rng, k)
             if path is not None:
@@ -463,10 +553,11 @@ def random_path(name, k, seed):
 # The engine: its kernels' inputs to vmlab.engine.mis, for a fixed path
 # --------------------------------------------------------------------------------------------
 
+
 def _u_triangle(sc, l, x):
     """Random numbers (u1, u2) for which sampling.uniform_triangle lands on x."""
-    A = np.stack([sc.lights[l, L_E1:L_E1 + 3], sc.lights[l, L_E2:L_E2 + 3]], 1)
-    b1, b2 = np.linalg.lstsq(A, x - sc.lights[l, L_P:L_P + 3], rcond=None)[0]
+    A = np.stack([sc.lights[l, L_E1 : L_E1 + 3], sc.lights[l, L_E2 : L_E2 + 3]], 1)
+    b1, b2 = np.linalg.lstsq(A, x - sc.lights[l, L_P : L_P + 3], rcond=None)[0]
     u1 = (1.0 - b1) ** 2
     return u1, (b2 / (1.0 - b1) if b1 < 1.0 else 0.0)
 
@@ -480,11 +571,13 @@ def emit_for_path(path):
     """(u, lights.emit(u)): random numbers u that reproduce the path's first segment, and the result."""
     sc, l, t = path.sc, path.light, path.light_type
     if t == L_AREA:
-        n = sc.lights[l, L_N:L_N + 3]
+        n = sc.lights[l, L_N : L_N + 3]
         w = unit(path.pos[1] - path.pos[0])
         s, tt = frame(n[0], n[1], n[2])
         lx, ly = float(np.dot(w, s)), float(np.dot(w, tt))
-        u = (min(lx * lx + ly * ly, 1.0), (math.atan2(ly, lx) / (2 * math.pi)) % 1.0) + _u_triangle(sc, l, path.pos[0])
+        u = (min(lx * lx + ly * ly, 1.0), (math.atan2(ly, lx) / (2 * math.pi)) % 1.0) + _u_triangle(
+            sc, l, path.pos[0]
+        )
     elif t == L_POINT:
         u = _u_sphere(unit(path.pos[1] - path.pos[0])) + (0.5, 0.5)
     elif t == L_BACKGROUND:
@@ -521,11 +614,25 @@ def sample_toward(sc, m, n, w_fix, w_gen, from_light):
     cos_fix = float(np.dot(n, w_fix))
     if bsdf.is_delta(sc.mats, m, cos_fix):
         reflect = cos_fix * float(np.dot(n, w_gen)) > 0
-        r = bsdf.sample(sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], from_light, 0.5, 0.5,
-                        specular_lobe_u(sc, m, cos_fix, reflect))
+        r = bsdf.sample(
+            sc.mats,
+            m,
+            n[0],
+            n[1],
+            n[2],
+            w_fix[0],
+            w_fix[1],
+            w_fix[2],
+            from_light,
+            0.5,
+            0.5,
+            specular_lobe_u(sc, m, cos_fix, reflect),
+        )
         assert r[8] >= bsdf.EVENT_REFLECT and np.allclose(r[3:6], w_gen, atol=1e-8), (r, w_gen)
         return r
-    e = bsdf.evaluate(sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2])
+    e = bsdf.evaluate(
+        sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2]
+    )
     return e[0], e[1], e[2], w_gen[0], w_gen[1], w_gen[2], e[4], e[3], bsdf.EVENT_DIFFUSE
 
 
@@ -534,16 +641,25 @@ def locate(geo, x, m):
     or the sphere it lies on."""
     rel = x - geo.v0
     dist = np.abs(np.einsum("ij,ij->i", rel, geo.tri_n))
-    e11, e12, e22 = (np.einsum("ij,ij->i", a, b) for a, b in ((geo.e1, geo.e1), (geo.e1, geo.e2), (geo.e2, geo.e2)))
+    e11, e12, e22 = (
+        np.einsum("ij,ij->i", a, b)
+        for a, b in ((geo.e1, geo.e1), (geo.e1, geo.e2), (geo.e2, geo.e2))
+    )
     r1, r2 = np.einsum("ij,ij->i", rel, geo.e1), np.einsum("ij,ij->i", rel, geo.e2)
     det = e11 * e22 - e12 * e12
     u, v = (e22 * r1 - e12 * r2) / det, (e11 * r2 - e12 * r1) / det
-    ok = (dist < 1e-9) & (u > -1e-9) & (v > -1e-9) & (u + v < 1 + 1e-9) & (geo.prim_mat[:geo.n_tri] == m)
+    ok = (
+        (dist < 1e-9)
+        & (u > -1e-9)
+        & (v > -1e-9)
+        & (u + v < 1 + 1e-9)
+        & (geo.prim_mat[: geo.n_tri] == m)
+    )
     if ok.any():
         i = int(np.flatnonzero(ok)[0])
         return i, float(u[i]), float(v[i])
     off = np.abs(np.linalg.norm(x - geo.sph[:, :3], axis=1) - geo.sph[:, 3])
-    off[geo.prim_mat[geo.n_tri:] != m] = np.inf
+    off[geo.prim_mat[geo.n_tri :] != m] = np.inf
     assert len(off) and off.min() < 1e-9, f"no primitive of material {m} holds {x}"
     return geo.n_tri + int(np.argmin(off)), 0.0, 0.0
 
@@ -586,10 +702,26 @@ def engine_states(ei, prm, pm=None):
             else:
                 set_segment(ps, geo, p.pos[i - 1], p.pos[i], p.mat[i])
             light_hit(0, 1, sc, p.cam, prm, ax, queue, ps, camera_splats(1), pm)
-            L[i] = (ps.vcm[0], ps.vc[0], ps.vm[0], ps.n[0].copy(), -ps.d[0], ps.thr[0].copy()) + affine(ps)
+            L[i] = (
+                ps.vcm[0],
+                ps.vc[0],
+                ps.vm[0],
+                ps.n[0].copy(),
+                -ps.d[0],
+                ps.thr[0].copy(),
+            ) + affine(ps)
             if i <= k - 2:
                 m, n, wf = int(ps.mat[0]), ps.n[0].copy(), -ps.d[0]
-                continue_path(sc, prm, ax, ps, 0, True, *sample_toward(sc, m, n, wf, p.to_camera(i), True), 0.0)
+                continue_path(
+                    sc,
+                    prm,
+                    ax,
+                    ps,
+                    0,
+                    True,
+                    *sample_toward(sc, m, n, wf, p.to_camera(i), True),
+                    0.0,
+                )
     # camera sub-path: start_camera_path, then camera_hit / continue_path per vertex
     C = {}
     ps = path_state(1, pixel=pixel)
@@ -606,12 +738,16 @@ def engine_states(ei, prm, pm=None):
             break
         if i >= 2 or ei.hittable:
             m, n, wf = int(ps.mat[0]), ps.n[0].copy(), -ps.d[0]
-            continue_path(sc, prm, ax, ps, 0, False, *sample_toward(sc, m, n, wf, p.to_light(i), False), 0.0)
+            continue_path(
+                sc, prm, ax, ps, 0, False, *sample_toward(sc, m, n, wf, p.to_light(i), False), 0.0
+            )
     s0 = None
     if reaches_light:  # the camera ray hits the area light or escapes to the background
         if ei.finite:
             tri = int(np.flatnonzero(sc.tri_light == p.light)[0])
-            set_segment(ps, geo, p.pos[1], p.pos[0], -1, prim=(tri,) + locate_on(geo, tri, p.pos[0]))
+            set_segment(
+                ps, geo, p.pos[1], p.pos[0], -1, prim=(tri,) + locate_on(geo, tri, p.pos[0])
+            )
         else:
             ps.prim[0] = -1
         plen = int(ps.plen[0])
@@ -676,11 +812,15 @@ class EngineInputs:
             dist2 = float(np.dot(dd, dd))
             dx = dd / math.sqrt(dist2)
             n, wf, m = self.c_n[s], self.c_wf[s], int(p.mat[s])
-            e = bsdf.evaluate(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], dx[0], dx[1], dx[2])
+            e = bsdf.evaluate(
+                sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], dx[0], dx[1], dx[2]
+            )
             cont = bsdf.continuation(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2])
             cos_cam, cpdf_f, cpdf_r = e[3], e[4] * cont, e[5] * cont
             ln, lw, lm = self.l_n[s - 1], self.l_wi[s - 1], int(p.mat[s - 1])
-            g = bsdf.evaluate(sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2], -dx[0], -dx[1], -dx[2])
+            g = bsdf.evaluate(
+                sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2], -dx[0], -dx[1], -dx[2]
+            )
             lcont = bsdf.continuation(sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2])
             cos_l, lpdf_f, lpdf_r = g[3], g[4] * lcont, g[5] * lcont
             self.conn[s] = (lpdf_r, cpdf_f * cos_l / dist2, cpdf_r, lpdf_f * cos_cam / dist2)
@@ -689,14 +829,16 @@ class EngineInputs:
         if k >= 2 and not self.l_spec[k - 1]:
             cam = p.cam
             x = p.pos[k - 1]
-            dd = cam[C_POS:C_POS + 3] - x
-            cos_cam = -float(np.dot(cam[C_FWD:C_FWD + 3], dd))
+            dd = cam[C_POS : C_POS + 3] - x
+            cos_cam = -float(np.dot(cam[C_FWD : C_FWD + 3], dd))
             dist2 = float(np.dot(dd, dd))
             dist = math.sqrt(dist2)
             dx = dd / dist
             cos_cam /= dist
             ln, lw, lm = self.l_n[k - 1], self.l_wi[k - 1], int(p.mat[k - 1])
-            e = bsdf.evaluate(sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2], dx[0], dx[1], dx[2])
+            e = bsdf.evaluate(
+                sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2], dx[0], dx[1], dx[2]
+            )
             pdf_r = e[5] * bsdf.continuation(sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2])
             r_img = cam[C_F] / cos_cam
             self.lt = (pdf_r, r_img * r_img / cos_cam * e[3] / dist2)
@@ -707,7 +849,9 @@ class EngineInputs:
                 continue
             n, wf, m = self.c_n[j], self.c_wf[j], int(p.mat[j])
             lw, ln = self.l_wi[j], self.l_n[j]
-            e = bsdf.evaluate(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], lw[0], lw[1], lw[2])
+            e = bsdf.evaluate(
+                sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], lw[0], lw[1], lw[2]
+            )
             cont_cam = bsdf.continuation(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2])
             lcont = bsdf.continuation(sc.mats, m, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2])
             self.merge[j] = (e[4] * cont_cam, e[5] * lcont)
@@ -726,8 +870,15 @@ def engine_weights(ei, prm):
             if not ei.c_spec[j]:
                 if prm.en_merge > 0.0 and j in ei.merge:
                     cv = C[j]
-                    out[f"merge@{j}"] = mis.w_merge(L[j][0], L[j][2], ei.merge[j][0],
-                                                    mis.camera_vcm(cv[0], cv[3], prm), cv[2], ei.merge[j][1], prm)
+                    out[f"merge@{j}"] = mis.w_merge(
+                        L[j][0],
+                        L[j][2],
+                        ei.merge[j][0],
+                        mis.camera_vcm(cv[0], cv[3], prm),
+                        cv[2],
+                        ei.merge[j][1],
+                        prm,
+                    )
                 break
         return out
     # next event at x_1
@@ -738,8 +889,17 @@ def engine_weights(ei, prm):
     if prm.en_conn > 0.0:
         for s, (lpdf_r, cpdf_a, cpdf_r, lpdf_a) in ei.conn.items():
             lv, cv = L[s - 1], C[s]
-            out[f"s={s}"] = mis.w_connect(lv[0], lv[1], lpdf_r, cpdf_a, mis.camera_vcm(cv[0], cv[3], prm), cv[1],
-                                          cpdf_r, lpdf_a, prm)
+            out[f"s={s}"] = mis.w_connect(
+                lv[0],
+                lv[1],
+                lpdf_r,
+                cpdf_a,
+                mis.camera_vcm(cv[0], cv[3], prm),
+                cv[1],
+                cpdf_r,
+                lpdf_a,
+                prm,
+            )
     # light tracing
     if prm.en_lt > 0.0 and ei.lt is not None:
         lv = L[k - 1]
@@ -748,12 +908,16 @@ def engine_weights(ei, prm):
     if prm.en_merge > 0.0:
         for j, (pdf_f, pdf_r) in ei.merge.items():
             lv, cv = L[j], C[j]
-            out[f"merge@{j}"] = mis.w_merge(lv[0], lv[2], pdf_f, mis.camera_vcm(cv[0], cv[3], prm), cv[2], pdf_r, prm)
+            out[f"merge@{j}"] = mis.w_merge(
+                lv[0], lv[2], pdf_f, mis.camera_vcm(cv[0], cv[3], prm), cv[2], pdf_r, prm
+            )
     return out
 
 
 def params(subset, beta, radius, n_light, ppm=False, max_len=10, layer_max=0, seed=0):
-    return make_params(seed, 1, max_len, n_light, W * H, tuple(subset), ppm, beta, radius, layer_max)
+    return make_params(
+        seed, 1, max_len, n_light, W * H, tuple(subset), ppm, beta, radius, layer_max
+    )
 
 
 # The kernels' own per-technique functions, on the kernel-made sub-path states: they check that
@@ -761,16 +925,29 @@ def params(subset, beta, radius, n_light, ppm=False, max_len=10, layer_max=0, se
 # faithfully (the kernels call them inside loops over queue rows, which cannot be handed a fixed
 # path otherwise).
 
+
 def _light_vertex(ei, i, L):
     """The LightVertices row light_hit leaves for x_i (state.store_vertices)."""
     p = ei.path
     vcm, vc, vm, n, wi, thr, vc_b, vm_d = L[i]
-    return LightVertices(pos=p.pos[i][None].copy(), n=n[None].copy(), wi=wi[None].copy(),
-                         mat=np.array([p.mat[i]], np.int32), thr=thr[None].copy(), plen=np.array([i], np.int32),
-                         vcm=np.array([vcm]), vc=np.array([vc]), vm=np.array([vm]), path=np.zeros(1, np.int64),
-                         start=np.array([0, 1], np.int64), uv=np.zeros((1, 2)), ns=n[None].copy(),
-                         row=None, vc_b=None if vc_b is None else np.array([vc_b]),
-                         vm_d=None if vm_d is None else np.array([vm_d]))  # flat, untextured
+    return LightVertices(
+        pos=p.pos[i][None].copy(),
+        n=n[None].copy(),
+        wi=wi[None].copy(),
+        mat=np.array([p.mat[i]], np.int32),
+        thr=thr[None].copy(),
+        plen=np.array([i], np.int32),
+        vcm=np.array([vcm]),
+        vc=np.array([vc]),
+        vm=np.array([vm]),
+        path=np.zeros(1, np.int64),
+        start=np.array([0, 1], np.int64),
+        uv=np.zeros((1, 2)),
+        ns=n[None].copy(),
+        row=None,
+        vc_b=None if vc_b is None else np.array([vc_b]),
+        vm_d=None if vm_d is None else np.array([vm_d]),
+    )  # flat, untextured
 
 
 def _camera_vertex(ei, j, C):
@@ -789,8 +966,17 @@ def _camera_vertex(ei, j, C):
 
 def kernel_connect(ei, prm, L, C, s, pm=None):
     ps = _camera_vertex(ei, s, C)
-    r = connect(ei.path.sc, prm, ei.geo.accel.query(1), ps, 0, lobes_at(ei.path.sc, ps, 0), _light_vertex(ei, s - 1, L),
-                0, pm)
+    r = connect(
+        ei.path.sc,
+        prm,
+        ei.geo.accel.query(1),
+        ps,
+        0,
+        lobes_at(ei.path.sc, ps, 0),
+        _light_vertex(ei, s - 1, L),
+        0,
+        pm,
+    )
     return r[10]
 
 
@@ -816,8 +1002,17 @@ def kernel_merge(ei, prm, L, C, j, pm=None):
     grid = build_merge_grid(p.sc, _light_vertex(ei, j, L), r)
     film = FilmArrays(np.zeros((1, 3)), np.zeros((len(layer_names(prm.layer_max)), 2, 1, 3)))
     camera, offsets = _camera_vertex(ei, j, C), np.empty(2, np.int64)
-    found = gather_block(grid, camera.pos, np.zeros(1, np.int64), 0, 1, np.ones(1, np.bool_), np.empty((1, 16), np.int64),
-                         np.empty(4, np.int64), offsets)
+    found = gather_block(
+        grid,
+        camera.pos,
+        np.zeros(1, np.int64),
+        0,
+        1,
+        np.ones(1, np.bool_),
+        np.empty((1, 16), np.int64),
+        np.empty(4, np.int64),
+        offsets,
+    )
     assert offsets[1] - offsets[0] == 1
     merge_at(p.sc, prm, camera, 0, film, grid, found, offsets[0], offsets[1], pm)
     row = np.flatnonzero(film.layers[:, 1, 0, :].sum(1))
@@ -832,9 +1027,16 @@ def kernel_next_event(path, prm, pixel):
     sc, k = path.sc, path.k
     x1 = path.pos[1]
     plen = k - 1
-    l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_PICK)))
-    r = lights.illuminate(sc, l, *x1, rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_POINT)),
-                          rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_POINT + 1)))
+    l = lights.pick_light(
+        sc.light_cdf, rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_PICK))
+    )
+    r = lights.illuminate(
+        sc,
+        l,
+        *x1,
+        rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_POINT)),
+        rand(prm.seed, prm.iteration, pixel, vertex_dim(plen, V_NEE_POINT + 1)),
+    )
     if r[0] == 0.0 and r[1] == 0.0 and r[2] == 0.0:
         return None
     w = np.array(r[3:6])
@@ -842,11 +1044,13 @@ def kernel_next_event(path, prm, pixel):
     t = int(sc.lights[l, L_TYPE])
     if t in (L_AREA, L_POINT):
         pos[0] = x1 + r[6] * w
-        nrm[0] = sc.lights[l, L_N:L_N + 3] if t == L_AREA else 0.0
+        nrm[0] = sc.lights[l, L_N : L_N + 3] if t == L_AREA else 0.0
     else:
         omega = -w
     new = Path(sc, path.cam, l, pos, nrm, path.mat, omega)
-    if (t == L_AREA and r[9] < 1e-2) or not bsdf_side_ok(sc, int(path.mat[1]), path.nrm[1], new.to_camera(1), w):
+    if (t == L_AREA and r[9] < 1e-2) or not bsdf_side_ok(
+        sc, int(path.mat[1]), path.nrm[1], new.to_camera(1), w
+    ):
         return None
     ei = EngineInputs(new)
     _, C, _ = engine_states(ei, prm)
@@ -855,20 +1059,24 @@ def kernel_next_event(path, prm, pixel):
     # next_event draws from camera path `pixel`'s stream: the vertex goes to that row of a state
     big = path_state(pixel + 1)
     for a, b in zip(big, ps):
-        if isinstance(a, np.ndarray) and len(b):  # per-path arrays (PathState.mis and vc_b / vm_d are None in
+        if isinstance(a, np.ndarray) and len(
+            b
+        ):  # per-path arrays (PathState.mis and vc_b / vm_d are None in
             # the uniform variant, the textured-row field is empty without textures)
             a[pixel] = b[0]
-    return new, next_event(sc, prm, ei.geo.accel.query(1), big, pixel, lobes_at(sc, big, pixel), None)[10]
+    return new, next_event(
+        sc, prm, ei.geo.accel.query(1), big, pixel, lobes_at(sc, big, pixel), None
+    )[10]
 
 
 # --------------------------------------------------------------------------------------------
 # Strategies and properties
 # --------------------------------------------------------------------------------------------
 
-paths = st.tuples(st.sampled_from(SCENES), st.integers(1, 10), st.integers(0, 2 ** 63 - 1))
+paths = st.tuples(st.sampled_from(SCENES), st.integers(1, 10), st.integers(0, 2**63 - 1))
 betas = st.one_of(st.just(1.0), st.just(2.0), st.floats(0.5, 3.0))
-radii = st.floats(-4.0, -0.5).map(lambda e: 10.0 ** e)
-light_counts = st.floats(0.0, 6.0).map(lambda e: int(round(10.0 ** e)))
+radii = st.floats(-4.0, -0.5).map(lambda e: 10.0**e)
+light_counts = st.floats(0.0, 6.0).map(lambda e: int(round(10.0**e)))
 
 
 def expected_possible(path, tech):
@@ -892,14 +1100,20 @@ def report(request):
         return
     with cap.global_and_fixture_disabled() if cap is not None else contextlib.nullcontext():
         tr.write_line("")
-        tr.write_line(f"MIS oracle: {STATS['oracle_paths']} paths x {len(SUBSETS)} subsets checked for a partition "
-                      f"of unity ({STATS['zero_pdf']} zero-density techniques excluded); engine: {STATS['paths']} "
-                      f"paths ({STATS['specular_paths']} with specular vertices), {STATS['subsets']} (path, subset) "
-                      f"pairs, {STATS['weights']} weights compared; largest relative deviation "
-                      f"{STATS['max_rel']:.3e}, largest |sum - 1| {STATS['max_sum_dev']:.3e}")
-        tr.write_line(f"  engine paths by light type {STATS['by_light']}, by length {dict(sorted(STATS['by_k'].items()))}")
+        tr.write_line(
+            f"MIS oracle: {STATS['oracle_paths']} paths x {len(SUBSETS)} subsets checked for a partition "
+            f"of unity ({STATS['zero_pdf']} zero-density techniques excluded); engine: {STATS['paths']} "
+            f"paths ({STATS['specular_paths']} with specular vertices), {STATS['subsets']} (path, subset) "
+            f"pairs, {STATS['weights']} weights compared; largest relative deviation "
+            f"{STATS['max_rel']:.3e}, largest |sum - 1| {STATS['max_sum_dev']:.3e}"
+        )
+        tr.write_line(
+            f"  engine paths by light type {STATS['by_light']}, by length {dict(sorted(STATS['by_k'].items()))}"
+        )
         if STATS["kernel"]:
-            tr.write_line(f"  the kernels' own technique functions matched the oracle: {STATS['kernel']}")
+            tr.write_line(
+                f"  the kernels' own technique functions matched the oracle: {STATS['kernel']}"
+            )
         if STATS["worst"]:
             tr.write_line(f"  largest deviation at {STATS['worst'].splitlines()[0]}")
 
@@ -909,13 +1123,17 @@ def test_oracle_weights_are_a_partition_of_unity(case, beta, radius, n_light):
     path = random_path(*case)
     techs = oracle.techniques(path, n_light, radius)
     STATS["oracle_paths"] += 1
-    for t in techs:  # property 3: the zero-density techniques are exactly the ones the rules exclude
+    for (
+        t
+    ) in techs:  # property 3: the zero-density techniques are exactly the ones the rules exclude
         assert t.possible == expected_possible(path, t), (t, path.describe())
         STATS["zero_pdf"] += not t.possible
     forced = oracle.purely_specular_camera_path(path)
     for subset in SUBSETS:
         w = oracle.weights(path, techs, subset, beta)
-        enabled = [t for t in techs if t.possible and (t.cls in subset or (forced and t.cls == "s0"))]
+        enabled = [
+            t for t in techs if t.possible and (t.cls in subset or (forced and t.cls == "s0"))
+        ]
         for t in techs:
             if t not in enabled:
                 assert w[t.name] == 0.0
@@ -934,7 +1152,12 @@ def test_engine_weights_equal_the_oracle(case, beta, radius, n_light):
     techs = oracle.techniques(path, n_light, radius)
     STATS["paths"] += 1
     STATS["specular_paths"] += any(path.specular(i) for i in range(1, k))
-    kind = {L_AREA: "area", L_POINT: "point", L_DIRECTIONAL: "directional", L_BACKGROUND: "background"}[path.light_type]
+    kind = {
+        L_AREA: "area",
+        L_POINT: "point",
+        L_DIRECTIONAL: "directional",
+        L_BACKGROUND: "background",
+    }[path.light_type]
     STATS["by_light"][kind] = STATS["by_light"].get(kind, 0) + 1
     STATS["by_k"][k] = STATS["by_k"].get(k, 0) + 1
     for subset in SUBSETS:
@@ -944,7 +1167,9 @@ def test_engine_weights_equal_the_oracle(case, beta, radius, n_light):
         STATS["subsets"] += 1
         where = f"subset {sorted(subset)}, beta {beta}, r {radius}, N {n_light}\n{path.describe()}"
         # property 3 for the engine: it evaluates exactly the enabled techniques that can build the path
-        assert {t for t, v in got.items() if v > TINY} == {t for t, v in want.items() if v > TINY}, (got, want, where)
+        assert {t for t, v in got.items() if v > TINY} == {
+            t for t, v in want.items() if v > TINY
+        }, (got, want, where)
         for t, v in want.items():
             g = got.get(t, 0.0)
             if v > TINY:
@@ -953,7 +1178,9 @@ def test_engine_weights_equal_the_oracle(case, beta, radius, n_light):
                 if rel > STATS["max_rel"]:
                     STATS["max_rel"] = rel
                     STATS["worst"] = f"{t}: engine {g!r} oracle {v!r}; {where}"
-                assert rel <= REL_TOL, f"{t}: engine {g!r} oracle {v!r}\n{where}\nengine {got}\noracle {want}"
+                assert rel <= REL_TOL, (
+                    f"{t}: engine {g!r} oracle {v!r}\n{where}\nengine {got}\noracle {want}"
+                )
             else:
                 assert abs(g - v) <= 1e-200, (t, g, v, where)
         if got:
@@ -977,7 +1204,9 @@ def test_ppm_merges_once_with_weight_one(case, radius, n_light):
 
 @settings(max_examples=max(50, settings.default.max_examples // 4))
 @given(paths, betas, radii, light_counts, st.sampled_from(SUBSETS))
-def test_the_kernels_technique_functions_give_the_oracle_weights(case, beta, radius, n_light, subset):
+def test_the_kernels_technique_functions_give_the_oracle_weights(
+    case, beta, radius, n_light, subset
+):
     """connect, light_trace, merge_at and next_event, called on the
     sub-path states, return the oracle's weights: the harness's transcription is faithful."""
     path = random_path(*case)
@@ -996,8 +1225,15 @@ def test_the_kernels_technique_functions_give_the_oracle_weights(case, beta, rad
             checked[name] = kernel_connect(ei, prm, L, C, int(name[2:]))
     for name, g in checked.items():
         if g is not None and want[name] > TINY:
-            assert abs(g - want[name]) <= REL_TOL * want[name], (name, g, want[name], path.describe())
-            kind = "merge" if name.startswith("merge") else "lt" if name == f"s={path.k}" else "conn"
+            assert abs(g - want[name]) <= REL_TOL * want[name], (
+                name,
+                g,
+                want[name],
+                path.describe(),
+            )
+            kind = (
+                "merge" if name.startswith("merge") else "lt" if name == f"s={path.k}" else "conn"
+            )
             STATS["kernel"][kind] = STATS["kernel"].get(kind, 0) + 1
     if prm.en_nee > 0.0 and path.k >= 2 and not path.specular(1):
         r = kernel_next_event(path, prm, pixel)

@@ -9,15 +9,16 @@ random radii, light-path counts and exponents, and every one of the 31 technique
      heuristic (every factor c_j lies in [1 / N_light, 1]);
   3. the factor c_j on a path worked out by hand.
 """
+
 import contextlib
 import math
 
 import numpy as np
+import oracle
 import pytest
+import test_mis as tm
 from hypothesis import given, settings
 
-import oracle
-import test_mis as tm
 from vmlab.engine.mis_full import correlation_area, correlation_factor, mis_scratch, path_weights
 from vmlab.engine.params import TECHNIQUES
 
@@ -47,8 +48,18 @@ def full(path, subset, beta, radius, n_light, correl_area=0.0):
     """{name: weight} of mis_full.path_weights (0 for techniques it gives no weight)."""
     p_L, p_C, p_nee, spec = lists(path)
     enabled = [1.0 if t in subset else 0.0 for t in TECHNIQUES]
-    out = path_weights(p_L, p_C, p_nee, spec, n_light, radius, enabled, oracle.purely_specular_camera_path(path),
-                       beta, correl_area)
+    out = path_weights(
+        p_L,
+        p_C,
+        p_nee,
+        spec,
+        n_light,
+        radius,
+        enabled,
+        oracle.purely_specular_camera_path(path),
+        beta,
+        correl_area,
+    )
     return dict(zip(names(path.k), out))
 
 
@@ -56,8 +67,10 @@ def factors(p_L, p_C, spec, area, n_light):
     """c_j, j = 0 .. k-1, of mis_full.correlation_factor (c_0 unused: nan)."""
     k = len(p_L)
     ms = mis_scratch(1, k)
-    ms.pl[0, :k], ms.pc[0, :k], ms.spec[0, :k + 1] = p_L, p_C, spec
-    return np.array([np.nan] + [correlation_factor(ms, 0, k, j, area, float(n_light)) for j in range(1, k)])
+    ms.pl[0, :k], ms.pc[0, :k], ms.spec[0, : k + 1] = p_L, p_C, spec
+    return np.array(
+        [np.nan] + [correlation_factor(ms, 0, k, j, area, float(n_light)) for j in range(1, k)]
+    )
 
 
 def primary_area(path):
@@ -73,10 +86,12 @@ def report(request):
         return
     shift = np.array(STATS["merge_shift"])
     with cap.global_and_fixture_disabled() if cap is not None else contextlib.nullcontext():
-        tr.write_line(f"\nnon-recursive MIS: largest relative deviation from the oracle {STATS['max_rel_oracle']:.2e}, "
-                      f"from the recursive engine {STATS['max_rel_engine']:.2e}; correlation-aware |sum - 1| <= "
-                      f"{STATS['max_sum_dev']:.2e}; merging's total weight, balance minus correlation-aware: "
-                      f"mean {shift.mean():.3f}, max {shift.max():.3f} over {len(shift)} (path, subset) pairs")
+        tr.write_line(
+            f"\nnon-recursive MIS: largest relative deviation from the oracle {STATS['max_rel_oracle']:.2e}, "
+            f"from the recursive engine {STATS['max_rel_engine']:.2e}; correlation-aware |sum - 1| <= "
+            f"{STATS['max_sum_dev']:.2e}; merging's total weight, balance minus correlation-aware: "
+            f"mean {shift.mean():.3f}, max {shift.max():.3f} over {len(shift)} (path, subset) pairs"
+        )
 
 
 def _rel(a, b):
@@ -116,7 +131,11 @@ def test_correlation_aware_weights_are_a_partition_of_unity(case, radius, n_ligh
     for subset in tm.SUBSETS:
         w = full(path, subset, 1.0, radius, n_light, area)
         balance = full(path, subset, 1.0, radius, n_light)
-        enabled = {n for n, t in techs.items() if t.possible and (t.cls in subset or (forced and t.cls == "s0"))}
+        enabled = {
+            n
+            for n, t in techs.items()
+            if t.possible and (t.cls in subset or (forced and t.cls == "s0"))
+        }
         where = f"subset {sorted(subset)}, r {radius}, N {n_light}\n{path.describe()}"
         for n, v in w.items():
             assert 0.0 <= v <= 1.0, (n, v, where)
@@ -171,10 +190,15 @@ def test_correlation_factor_by_hand():
     r, n = 0.05, 100.0
     spec[:] = False
     c = factors(p_L, p_C, spec, 0.5, n)
-    q = {"s=0": np.prod(p_C), "s=1": 0.9 * np.prod(p_C[1:]), "s=2": np.prod(p_L[:2]) * np.prod(p_C[2:]),
-         "s=3": np.prod(p_L[:3]) * p_C[3], "s=4": n * np.prod(p_L)}
+    q = {
+        "s=0": np.prod(p_C),
+        "s=1": 0.9 * np.prod(p_C[1:]),
+        "s=2": np.prod(p_L[:2]) * np.prod(p_C[2:]),
+        "s=3": np.prod(p_L[:3]) * p_C[3],
+        "s=4": n * np.prod(p_L),
+    }
     for j in (1, 2, 3):
-        q[f"merge@{j}"] = n * math.pi * r * r * np.prod(p_L[:j + 1]) * np.prod(p_C[j:]) * c[j]
+        q[f"merge@{j}"] = n * math.pi * r * r * np.prod(p_L[: j + 1]) * np.prod(p_C[j:]) * c[j]
     out = path_weights(p_L, p_C, 0.9, spec, n, r, np.ones(5), False, 1.0, 0.5)
     z = sum(q.values())
     for name, v in zip(names(4), out):
@@ -182,4 +206,6 @@ def test_correlation_factor_by_hand():
 
 
 def test_correlation_area_is_the_primary_footprint():
-    assert correlation_area(2.0) == pytest.approx(math.pi * (2.0 * math.tan(math.pi / 180)) ** 2, rel=1e-15)
+    assert correlation_area(2.0) == pytest.approx(
+        math.pi * (2.0 * math.tan(math.pi / 180)) ** 2, rel=1e-15
+    )

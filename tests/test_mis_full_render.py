@@ -10,11 +10,12 @@
    balance heuristic's image where merging carries weight.
 3. `mis` is validated with errors that name the flag and the allowed values.
 """
+
 import numpy as np
 import pytest
-
 from conftest import ALPHA
 from stats import agreement_pvalue, batches
+
 from vmlab import load_scene
 from vmlab.accel import Accel
 from vmlab.engine import bidirectional
@@ -25,11 +26,20 @@ from vmlab.kernels.camera import camera_array
 from vmlab.scene.format import build_scene
 from vmlab.settings import RenderSettings
 
-FLOOR = {"type": "quads", "vertices": [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], "quads": [[0, 1, 2, 3]],
-         "material": "white"}
+FLOOR = {
+    "type": "quads",
+    "vertices": [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]],
+    "quads": [[0, 1, 2, 3]],
+    "material": "white",
+}
 BALL = {"type": "sphere", "center": [0, 0, 0.6], "radius": 0.6, "material": "white"}
-BASE = {"camera": {"position": [0, -5, 1.5], "look_at": [0, 0, 0.5], "up": [0, 0, 1], "fov": 50},
-        "materials": {"white": {"type": "diffuse", "albedo": 0.7}, "grey": {"type": "diffuse", "albedo": 0.4}}}
+BASE = {
+    "camera": {"position": [0, -5, 1.5], "look_at": [0, 0, 0.5], "up": [0, 0, 1], "fov": 50},
+    "materials": {
+        "white": {"type": "diffuse", "albedo": 0.7},
+        "grey": {"type": "diffuse", "albedo": 0.4},
+    },
+}
 
 
 def built(name, folder):
@@ -41,40 +51,95 @@ def built(name, folder):
         out.open(str(folder / "env.exr"), oiio.ImageSpec(16, 8, 3, "float"))
         out.write_image(img)
         out.close()
-        doc = dict(BASE, shapes=[FLOOR, BALL], lights=[{"type": "envmap", "filename": str(folder / "env.exr")}])
-    elif name == "smooth-textured":  # shading normals (adjoint factors) and a textured roughness and floor
+        doc = dict(
+            BASE,
+            shapes=[FLOOR, BALL],
+            lights=[{"type": "envmap", "filename": str(folder / "env.exr")}],
+        )
+    elif (
+        name == "smooth-textured"
+    ):  # shading normals (adjoint factors) and a textured roughness and floor
         from test_shading_normals import scene_doc
 
         doc = scene_doc(material="plastic")
-        doc["materials"]["plastic"] = {"type": "roughconductor", "distribution": "ggx", "material": "Cu",
-                                       "alpha": {"type": "checkerboard", "color0": 0.1, "color1": 0.4}}
-        doc["materials"]["floor"]["reflectance"] = {"type": "checkerboard", "color0": 0.2, "color1": 0.6,
-                                                    "to_uv": {"scale": [4, 4]}}
+        doc["materials"]["plastic"] = {
+            "type": "roughconductor",
+            "distribution": "ggx",
+            "material": "Cu",
+            "alpha": {"type": "checkerboard", "color0": 0.1, "color1": 0.4},
+        }
+        doc["materials"]["floor"]["reflectance"] = {
+            "type": "checkerboard",
+            "color0": 0.2,
+            "color1": 0.6,
+            "to_uv": {"scale": [4, 4]},
+        }
     elif name == "spot":
-        doc = dict(BASE, shapes=[FLOOR, BALL], lights=[{"type": "spot", "position": [1, -1, 3], "look_at": [0, 0, 0],
-                                                        "intensity": [10, 8, 6], "cutoff_angle": 30}])
+        doc = dict(
+            BASE,
+            shapes=[FLOOR, BALL],
+            lights=[
+                {
+                    "type": "spot",
+                    "position": [1, -1, 3],
+                    "look_at": [0, 0, 0],
+                    "intensity": [10, 8, 6],
+                    "cutoff_angle": 30,
+                }
+            ],
+        )
     else:
-        doc = dict(BASE, shapes=[FLOOR, BALL, {"type": "sphere", "center": [1.2, 0.5, 1.5], "radius": 0.3,
-                                               "material": "grey", "emission": [8, 6, 4]}])
+        doc = dict(
+            BASE,
+            shapes=[
+                FLOOR,
+                BALL,
+                {
+                    "type": "sphere",
+                    "center": [1.2, 0.5, 1.5],
+                    "radius": 0.3,
+                    "material": "grey",
+                    "emission": [8, 6, 4],
+                },
+            ],
+        )
     return build_scene(doc, str(folder / f"{name}.toml"))
 
 
 def render(scene, mode, beta, techniques, w=16, seed=3):
     sc = scene.arrays
     n = w * w
-    prm = make_params(seed, 1, 8, n, n, techniques, False, beta, 0.02 * scene.bounds[3], 0, mis_mode=mode)
+    prm = make_params(
+        seed, 1, 8, n, n, techniques, False, beta, 0.02 * scene.bounds[3], 0, mis_mode=mode
+    )
     film = FilmArrays(np.zeros((n, 3)), np.zeros((0, 2, n, 3)))
     bidirectional(Accel(sc), sc, camera_array(scene.camera, w, w), prm, film)
     return film.sum
 
 
 VCM = ("s0", "nee", "conn", "lt", "merge")
-CASES = [(VCM, 2.0), (("s0", "nee", "conn", "lt"), 1.0), (("merge",), 1.5), (("nee", "lt", "merge"), 2.0)]
+CASES = [
+    (VCM, 2.0),
+    (("s0", "nee", "conn", "lt"), 1.0),
+    (("merge",), 1.5),
+    (("nee", "lt", "merge"), 2.0),
+]
 
 
-@pytest.mark.parametrize("name", ["cbox-spheres-ceiling", "cbox-spheres-point", "cbox-glossy-spheres-sun",
-                                  "cbox-glossy-spheres-sky", "cbox-glass-ceiling", "envmap", "spot", "sphere-light",
-                                  "smooth-textured"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "cbox-spheres-ceiling",
+        "cbox-spheres-point",
+        "cbox-glossy-spheres-sun",
+        "cbox-glossy-spheres-sky",
+        "cbox-glass-ceiling",
+        "envmap",
+        "spot",
+        "sphere-light",
+        "smooth-textured",
+    ],
+)
 def test_full_lists_reproduce_the_recursive_image(name, tmp_path):
     scene = load_scene(name) if name.startswith("cbox") else built(name, tmp_path)
     for techniques, beta in CASES:
@@ -95,8 +160,18 @@ def test_correlation_aware_weights_change_the_image_where_merging_counts():
 
 def test_correlation_aware_vcm_agrees_with_bpt():
     ref = batches("cbox-empty-ceiling", "bpt", 16, 12, 8, seed=100, max_length=5)[0]
-    imgs = batches("cbox-empty-ceiling", "vcm", 16, 12, 8, seed=1, radius_factor=0.01, schedule="constant",
-                   mis="correlation", max_length=5)[0]
+    imgs = batches(
+        "cbox-empty-ceiling",
+        "vcm",
+        16,
+        12,
+        8,
+        seed=1,
+        radius_factor=0.01,
+        schedule="constant",
+        mis="correlation",
+        max_length=5,
+    )[0]
     p = agreement_pvalue(ref, imgs)
     assert p > ALPHA, f"correlation-aware vcm disagrees with bpt: p = {p:.2e}"
 
@@ -104,23 +179,43 @@ def test_correlation_aware_vcm_agrees_with_bpt():
 def test_correlation_aware_vcm_agrees_with_bpt_through_glass():
     """Caustics through the glass sphere, where merging carries most of the weight."""
     ref = batches("cbox-spheres-ceiling", "bpt", 16, 16, 16, seed=100, max_length=6)[0]
-    imgs = batches("cbox-spheres-ceiling", "vcm", 16, 16, 16, seed=1, radius_factor=0.01, schedule="constant",
-                   mis="correlation", max_length=6)[0]
+    imgs = batches(
+        "cbox-spheres-ceiling",
+        "vcm",
+        16,
+        16,
+        16,
+        seed=1,
+        radius_factor=0.01,
+        schedule="constant",
+        mis="correlation",
+        max_length=6,
+    )[0]
     p = agreement_pvalue(ref, imgs)
     assert p > ALPHA, f"correlation-aware vcm disagrees with bpt: p = {p:.2e}"
 
 
 def test_mis_setting_errors_name_the_flag_and_the_choices():
-    with pytest.raises(VmlabError, match=r"--mis: unknown MIS weighting 'balanced'; allowed: power, balance, "
-                                         r"correlation, variance"):
+    with pytest.raises(
+        VmlabError,
+        match=r"--mis: unknown MIS weighting 'balanced'; allowed: power, balance, "
+        r"correlation, variance",
+    ):
         RenderSettings(algorithm="vcm", mis="balanced", resolution=8, max_length=4)
-    with pytest.raises(VmlabError, match=r"--mis: correlation-aware weights .* allowed: pt, bpm, bpt, vcm"):
+    with pytest.raises(
+        VmlabError, match=r"--mis: correlation-aware weights .* allowed: pt, bpm, bpt, vcm"
+    ):
         RenderSettings(algorithm="ppm", mis="correlation", resolution=8, max_length=4)
-    with pytest.raises(VmlabError, match=r"--mis-beta: an exponent applies to --mis power and variance only"):
+    with pytest.raises(
+        VmlabError, match=r"--mis-beta: an exponent applies to --mis power and variance only"
+    ):
         RenderSettings(algorithm="vcm", mis="balance", mis_beta=3.0, resolution=8, max_length=4)
     s = RenderSettings(algorithm="vcm", mis="balance", resolution=8, max_length=4)
     assert s.mis_beta == 1.0 and s.mis_mode == MIS_RECURSIVE
-    assert RenderSettings(algorithm="vcm", mis="correlation", resolution=8, max_length=4).mis_mode == MIS_CORRELATION
+    assert (
+        RenderSettings(algorithm="vcm", mis="correlation", resolution=8, max_length=4).mis_mode
+        == MIS_CORRELATION
+    )
 
 
 def test_experiment_configs_take_mis_per_method(tmp_path):
@@ -130,7 +225,12 @@ def test_experiment_configs_take_mis_per_method(tmp_path):
     body = 'scenes = ["cbox-empty-ceiling"]\n[checkpoints]\niterations = [1, 2]\n[[methods]]\nalgorithm = "vcm"\n'
     cfg.write_text(body + 'mis = ["power", "correlation"]\n')
     # the default (power) is left out of a method's settings, so earlier runs keep their fingerprints
-    assert [m.settings.get("mis", "power") for m in load_config(str(cfg)).methods] == ["power", "correlation"]
+    assert [m.settings.get("mis", "power") for m in load_config(str(cfg)).methods] == [
+        "power",
+        "correlation",
+    ]
     cfg.write_text(body + 'mis = "balanced"\n')
-    with pytest.raises(VmlabError, match=r"m\.toml: methods\[0\]\.mis: .*balanced.*power, balance, correlation"):
+    with pytest.raises(
+        VmlabError, match=r"m\.toml: methods\[0\]\.mis: .*balanced.*power, balance, correlation"
+    ):
         load_config(str(cfg))

@@ -10,20 +10,28 @@ glossy floor, has no Mitsuba counterpart). Each case also states the power it ha
 uniform relative error of vmlab's image it rejects with probability 0.95 must be below CLAIM[scene]
 (measured: 6 % in the boxes lit by the small ceiling light, 1.0-1.4 % under point, sun and sky).
 """
-import pytest
 
 import mitsuba_reference
+import pytest
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
+
 from vmlab.scene import load_scene, resolve_scene_path
 from vmlab.scene.format import build_scene
 
-pytestmark = pytest.mark.skipif(not mitsuba_reference.available(),
-                                reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed")
+pytestmark = pytest.mark.skipif(
+    not mitsuba_reference.available(),
+    reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",
+)
 
 RES, B, PER, SPP, MAX_LEN, BLOCK = 32, 8, 64, 64, 6, 16
-CLAIM = {"cbox-empty-ceiling": 0.08, "cbox-spheres-ceiling": 0.08, "point-diffuse": 0.02, "sun-diffuse": 0.02,
-         "sky-diffuse": 0.02}  # rejected with probability >= 0.95
+CLAIM = {
+    "cbox-empty-ceiling": 0.08,
+    "cbox-spheres-ceiling": 0.08,
+    "point-diffuse": 0.02,
+    "sun-diffuse": 0.02,
+    "sky-diffuse": 0.02,
+}  # rejected with probability >= 0.95
 
 
 def diffuse_version(name):
@@ -52,7 +60,9 @@ _MITSUBA = {}
 def mitsuba(name, tmp_path_factory):
     if name not in _MITSUBA:
         folder = tmp_path_factory.mktemp("mitsuba")
-        _MITSUBA[name] = mitsuba_reference.mitsuba_batches(SCENES[name](), RES, RES, B, SPP, MAX_LEN, str(folder))
+        _MITSUBA[name] = mitsuba_reference.mitsuba_batches(
+            SCENES[name](), RES, RES, B, SPP, MAX_LEN, str(folder)
+        )
     return _MITSUBA[name]
 
 
@@ -84,19 +94,38 @@ def test_the_comparison_rejects_an_error_above_its_claim(scene, error, tmp_path_
 # claim as the diffuse sky box above: MAT_CLAIM is the smallest uniform error rejected with
 # probability 0.95 at these sample counts.
 MATERIAL_CASES = {
-    "roughconductor-ggx-au": ({"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.2},
-                              None),
+    "roughconductor-ggx-au": (
+        {"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.2},
+        None,
+    ),
     # on the floor only: vmlab's tangent is sampling.frame(n)'s (x on a z-facing floor); Mitsuba's is dp/du,
     # which mitsuba_reference makes x by writing (u, v) = (x, y) (a sphere's would be its parametrisation's)
-    "roughconductor-beckmann-aniso": ({"type": "roughconductor", "material": "Cu", "alpha_u": 0.05,
-                                       "alpha_v": 0.3}, "floor"),
+    "roughconductor-beckmann-aniso": (
+        {"type": "roughconductor", "material": "Cu", "alpha_u": 0.05, "alpha_v": 0.3},
+        "floor",
+    ),
     "conductor-ag": ({"type": "conductor", "material": "Ag"}, None),
     "plastic": ({"type": "plastic", "diffuse_reflectance": [0.2, 0.4, 0.7]}, None),
-    "plastic-nonlinear-onesided": ({"type": "plastic", "diffuse_reflectance": [0.7, 0.3, 0.2], "nonlinear": True,
-                                    "two_sided": False}, None),
+    "plastic-nonlinear-onesided": (
+        {
+            "type": "plastic",
+            "diffuse_reflectance": [0.7, 0.3, 0.2],
+            "nonlinear": True,
+            "two_sided": False,
+        },
+        None,
+    ),
     "roughplastic": ({"type": "roughplastic", "diffuse_reflectance": [0.2, 0.4, 0.7]}, None),
-    "roughplastic-ggx-nonlinear": ({"type": "roughplastic", "distribution": "ggx", "alpha": 0.3,
-                                    "diffuse_reflectance": [0.7, 0.5, 0.2], "nonlinear": True}, None),
+    "roughplastic-ggx-nonlinear": (
+        {
+            "type": "roughplastic",
+            "distribution": "ggx",
+            "alpha": 0.3,
+            "diffuse_reflectance": [0.7, 0.5, 0.2],
+            "nonlinear": True,
+        },
+        None,
+    ),
     "roughdielectric-ggx": (None, {"type": "roughdielectric", "distribution": "ggx", "alpha": 0.2}),
     "roughdielectric-beckmann": (None, {"type": "roughdielectric", "alpha": 0.3, "int_ior": 1.33}),
     "dielectric": (None, {"type": "dielectric", "int_ior": "bk7"}),
@@ -119,20 +148,30 @@ def material_version(case):
             doc["materials"][key] = {"type": "diffuse", "albedo": [0.803922, 0.803922, 0.803922]}
     doc["materials"]["case"] = dict(floor if floor is not None else spheres)
     for shape in doc["shapes"]:
-        if (shape["type"] == "sphere" and spheres != "floor") or (floor is not None and shape["material"] == "glossy"):
+        if (shape["type"] == "sphere" and spheres != "floor") or (
+            floor is not None and shape["material"] == "glossy"
+        ):
             shape["material"] = "case"
     doc["name"] = f"sky-{case}"
     return build_scene(doc, f"sky box ({case})")
 
 
 @pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
-@pytest.mark.parametrize("case", [pytest.param(c, marks=() if c in FAST else pytest.mark.slow)
-                                  for c in MATERIAL_CASES])
+@pytest.mark.parametrize(
+    "case", [pytest.param(c, marks=() if c in FAST else pytest.mark.slow) for c in MATERIAL_CASES]
+)
 def test_material_agrees_with_mitsuba(case, algorithm, tmp_path_factory):
     key = "material-" + case
     if key not in _MITSUBA:
-        _MITSUBA[key] = mitsuba_reference.mitsuba_batches(material_version(case), RES, RES, B, SPP, MAX_LEN,
-                                                          str(tmp_path_factory.mktemp("mitsuba")))
+        _MITSUBA[key] = mitsuba_reference.mitsuba_batches(
+            material_version(case),
+            RES,
+            RES,
+            B,
+            SPP,
+            MAX_LEN,
+            str(tmp_path_factory.mktemp("mitsuba")),
+        )
     ref = _MITSUBA[key]
     imgs = batches(material_version(case), algorithm, RES, B, PER, seed=5, max_length=MAX_LEN)[0]
     p = agreement_pvalue(ref, imgs, block=BLOCK)

@@ -11,16 +11,18 @@ pt alike, but bpt and vcm render it. asym-v06.xml (0.6 dialect) is rendered by v
 asym-mirror.xml by Mitsuba (Mitsuba 3 does not read 0.x files), with pt and vcm. The stated power
 (CLAIM: the smallest uniform relative error rejected with probability 0.95) is checked too.
 """
+
 import os
 
-import pytest
-
 import mitsuba_reference
+import pytest
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
 
-pytestmark = pytest.mark.skipif(not mitsuba_reference.available(),
-                                reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed")
+pytestmark = pytest.mark.skipif(
+    not mitsuba_reference.available(),
+    reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",
+)
 
 DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "xml")
 B, PER, SPP, BLOCK = 8, 64, 64, 16
@@ -38,7 +40,9 @@ def reference(case):
 
         mi.set_variant("scalar_rgb")
         scene = mi.load_file(os.path.join(DATA, CASES[case][1]))
-        _REF[case] = np.array([np.array(mi.render(scene, seed=b, spp=SPP), dtype=np.float64) for b in range(B)])
+        _REF[case] = np.array(
+            [np.array(mi.render(scene, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
     return _REF[case]
 
 
@@ -46,7 +50,9 @@ def reference(case):
 def test_imported_scene_agrees_with_mitsuba(case, algorithm):
     ref = reference(case)
     imgs = batches(os.path.join(DATA, CASES[case][0]), algorithm, None, B, PER, seed=5)[0]
-    assert imgs.shape == ref.shape == (B, 32, 48, 3)   # the film size (and max_depth) come from the XML
+    assert (
+        imgs.shape == ref.shape == (B, 32, 48, 3)
+    )  # the film size (and max_depth) come from the XML
     p = agreement_pvalue(ref, imgs, block=BLOCK)
     rel = imgs.mean() / ref.mean() - 1.0
     assert p > ALPHA, f"{case} {algorithm}: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"

@@ -15,16 +15,19 @@ bpt and vcm). Mutants show the comparison sees each texture: the floor's bitmap 
 (p = 2e-14, mean -2.6 %), the roughness texture replaced by a constant 0.35 (p = 4e-5), the
 checkerboard's colours swapped (p = 1e-14) are rejected; the last two move the mean by under 0.6 %.
 """
-import numpy as np
-import pytest
 
 import mitsuba_reference
+import numpy as np
+import pytest
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
+
 from vmlab.scene.format import build_scene
 
-pytestmark = pytest.mark.skipif(not mitsuba_reference.available(),
-                                reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed")
+pytestmark = pytest.mark.skipif(
+    not mitsuba_reference.available(),
+    reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",
+)
 
 RES, B, SPP, MAX_LEN, BLOCK = 32, 8, 64, 5, 16
 CLAIM = 0.01
@@ -43,32 +46,75 @@ def scene_doc(folder, flip_floor=False):
     rng = np.random.default_rng(3)
     floor = (30 + 220 * rng.random((6, 8, 3))).astype(np.uint8)  # no symmetry: a flip is visible
     floor[1, 2] = [250, 250, 250]
-    rough = np.repeat(np.linspace(20, 160, 4).astype(np.uint8)[:, None, None], 3, axis=2)  # alpha 0.08 .. 0.63
+    rough = np.repeat(
+        np.linspace(20, 160, 4).astype(np.uint8)[:, None, None], 3, axis=2
+    )  # alpha 0.08 .. 0.63
     rough = np.repeat(rough, 3, axis=1)
     write_png(folder / "floor.png", floor[::-1] if flip_floor else floor)
     write_png(folder / "rough.png", rough)
-    quad = [[0, 1], [1, 1], [1, 0], [0, 0]]  # uv with v = 0 at the far (top) edge, as an image's first row
+    quad = [
+        [0, 1],
+        [1, 1],
+        [1, 0],
+        [0, 0],
+    ]  # uv with v = 0 at the far (top) edge, as an image's first row
     return {
         "camera": {"position": [0, -5, 1.6], "look_at": [0, 0, 0.6], "up": [0, 0, 1], "fov": 45},
-        "textures": {"checks": {"type": "checkerboard", "color0": [0.7, 0.35, 0.1], "color1": 0.15,
-                                "to_uv": {"scale": [1.5, 1], "offset": [0.25, 0.1]}}},
+        "textures": {
+            "checks": {
+                "type": "checkerboard",
+                "color0": [0.7, 0.35, 0.1],
+                "color1": 0.15,
+                "to_uv": {"scale": [1.5, 1], "offset": [0.25, 0.1]},
+            }
+        },
         "materials": {
-            "floor": {"type": "diffuse", "reflectance": {"type": "bitmap", "filename": "floor.png",
-                                                         "to_uv": {"scale": [2, 1.5], "offset": [0.1, 0]}}},
+            "floor": {
+                "type": "diffuse",
+                "reflectance": {
+                    "type": "bitmap",
+                    "filename": "floor.png",
+                    "to_uv": {"scale": [2, 1.5], "offset": [0.1, 0]},
+                },
+            },
             "wall": {"type": "diffuse", "reflectance": "checks"},
-            "gold": {"type": "roughconductor", "material": "Au", "distribution": "ggx",
-                     "alpha": {"type": "bitmap", "filename": "rough.png", "raw": True, "filter_type": "nearest",
-                               "wrap_mode": "clamp"}},
+            "gold": {
+                "type": "roughconductor",
+                "material": "Au",
+                "distribution": "ggx",
+                "alpha": {
+                    "type": "bitmap",
+                    "filename": "rough.png",
+                    "raw": True,
+                    "filter_type": "nearest",
+                    "wrap_mode": "clamp",
+                },
+            },
             "lamp": {"type": "diffuse", "reflectance": 0.0},
         },
         "shapes": [
-            {"type": "quads", "vertices": [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], "quads": [[0, 1, 2, 3]],
-             "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]], "material": "floor"},
-            {"type": "quads", "vertices": [[-2, 2, 0], [2, 2, 0], [2, 2, 3], [-2, 2, 3]], "quads": [[0, 1, 2, 3]],
-             "uvs": quad, "material": "wall"},
+            {
+                "type": "quads",
+                "vertices": [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]],
+                "quads": [[0, 1, 2, 3]],
+                "uvs": [[0, 1], [1, 1], [1, 0], [0, 0]],
+                "material": "floor",
+            },
+            {
+                "type": "quads",
+                "vertices": [[-2, 2, 0], [2, 2, 0], [2, 2, 3], [-2, 2, 3]],
+                "quads": [[0, 1, 2, 3]],
+                "uvs": quad,
+                "material": "wall",
+            },
             {"type": "sphere", "center": [0.3, 0.2, 0.7], "radius": 0.7, "material": "gold"},
-            {"type": "quads", "vertices": [[-1.5, -1, 3], [-1.5, 0, 3], [-0.5, 0, 3], [-0.5, -1, 3]], "quads": [[0, 1, 2, 3]],
-             "material": "lamp", "emission": [6, 5, 4]},
+            {
+                "type": "quads",
+                "vertices": [[-1.5, -1, 3], [-1.5, 0, 3], [-0.5, 0, 3], [-0.5, -1, 3]],
+                "quads": [[0, 1, 2, 3]],
+                "material": "lamp",
+                "emission": [6, 5, 4],
+            },
         ],
         "lights": [{"type": "constant", "radiance": 0.4}],
     }
@@ -88,15 +134,24 @@ def mitsuba_scene(folder, scene):
         return mi.ScalarTransform3f([[su, 0, ou], [0, sv, ov], [0, 0, 1]])
 
     floor = {"type": "bitmap", "filename": str(folder / "floor.png"), "to_uv": uvt(2, 1.5, 0.1, 0)}
-    checks = {"type": "checkerboard", "color0": {"type": "rgb", "value": [0.7, 0.35, 0.1]},
-              "color1": {"type": "rgb", "value": [0.15, 0.15, 0.15]}, "to_uv": uvt(1.5, 1, 0.25, 0.1)}
-    alpha = {"type": "bitmap", "filename": str(folder / "rough.png"), "raw": True, "filter_type": "nearest",
-             "wrap_mode": "clamp"}
+    checks = {
+        "type": "checkerboard",
+        "color0": {"type": "rgb", "value": [0.7, 0.35, 0.1]},
+        "color1": {"type": "rgb", "value": [0.15, 0.15, 0.15]},
+        "to_uv": uvt(1.5, 1, 0.25, 0.1),
+    }
+    alpha = {
+        "type": "bitmap",
+        "filename": str(folder / "rough.png"),
+        "raw": True,
+        "filter_type": "nearest",
+        "wrap_mode": "clamp",
+    }
     names = scene.material_names
     for key, shape in d.items():
         if not key.startswith("mesh-"):
             continue
-        m, light = (int(x) for x in key[len("mesh-"):].split("-", 1))
+        m, light = (int(x) for x in key[len("mesh-") :].split("-", 1))
         rows = [i for i in range(len(sc.tri_v)) if sc.tri_mat[i] == m and sc.tri_light[i] == light]
         _write_ply_uv(shape["filename"], sc.tri_v[rows], sc.tri_uv[rows])
         if names[m] == "floor":
@@ -114,9 +169,11 @@ def mitsuba_scene(folder, scene):
 def _write_ply_uv(path, tri, uv):
     n = len(tri)
     with open(path, "w") as f:
-        f.write(f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-                f"property float z\nproperty float u\nproperty float v\nelement face {n}\n"
-                "property list uchar int vertex_indices\nend_header\n")
+        f.write(
+            f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
+            f"property float z\nproperty float u\nproperty float v\nelement face {n}\n"
+            "property list uchar int vertex_indices\nend_header\n"
+        )
         for p, t in zip(tri.reshape(-1, 3), uv.reshape(-1, 2)):
             f.write("%.17g %.17g %.17g %.17g %.17g\n" % (p[0], p[1], p[2], t[0], t[1]))
         for i in range(n):
@@ -133,13 +190,21 @@ def reference(tmp_path_factory):
         folder = tmp_path_factory.mktemp("textures")
         scene = build_scene(scene_doc(folder), str(folder / "textures.toml"))
         loaded = mitsuba_scene(folder, scene)
-        ref = np.array([np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)])
+        ref = np.array(
+            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
         _CACHE["ref"], _CACHE["scene"], _CACHE["folder"] = ref, scene, folder
     return _CACHE["ref"], _CACHE["scene"], _CACHE["folder"]
 
 
-@pytest.mark.parametrize("algorithm", ["pt", pytest.param("bpt", marks=pytest.mark.slow),
-                                       pytest.param("vcm", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "algorithm",
+    [
+        "pt",
+        pytest.param("bpt", marks=pytest.mark.slow),
+        pytest.param("vcm", marks=pytest.mark.slow),
+    ],
+)
 def test_textures_agree_with_mitsuba(algorithm, tmp_path_factory):
     ref, scene, _ = reference(tmp_path_factory)
     imgs = batches(scene, algorithm, RES, B, SPP, seed=5, max_length=MAX_LEN)[0]
@@ -152,7 +217,9 @@ def test_textures_agree_with_mitsuba(algorithm, tmp_path_factory):
 MUTANTS = {
     "bitmap upside down": lambda d: None,  # scene_doc(flip_floor=True)
     "alpha not textured": lambda d: d["materials"]["gold"].update(alpha=0.35),
-    "checkerboard colours swapped": lambda d: d["textures"]["checks"].update(color0=0.15, color1=[0.7, 0.35, 0.1]),
+    "checkerboard colours swapped": lambda d: d["textures"]["checks"].update(
+        color0=0.15, color1=[0.7, 0.35, 0.1]
+    ),
 }
 
 
@@ -164,5 +231,7 @@ def test_the_comparison_rejects_a_wrong_texture(mutant, tmp_path_factory):
     folder = tmp_path_factory.mktemp("mutant")
     doc = scene_doc(folder, flip_floor=mutant == "bitmap upside down")
     MUTANTS[mutant](doc)
-    imgs = batches(build_scene(doc, str(folder / "mutant.toml")), "pt", RES, B, SPP, seed=6, max_length=MAX_LEN)[0]
+    imgs = batches(
+        build_scene(doc, str(folder / "mutant.toml")), "pt", RES, B, SPP, seed=6, max_length=MAX_LEN
+    )[0]
     assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA

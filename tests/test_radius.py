@@ -7,17 +7,17 @@ The merging normalisation of iteration i is 1 / (pi r_i^2 N_light) and eta_VCM =
 N_light (tech. rep. (18), (20)). The slow test shows PPM's and BPM's bias falling with the
 iteration on a scene where the first radii blur the box's corners visibly.
 """
+
 import math
 
 import numpy as np
 import pytest
+from stats import batches
 
 from vmlab.engine import SCHEDULES, make_params, radius_at
 from vmlab.errors import VmlabError
 from vmlab.render import Renderer
 from vmlab.scene import load_scene
-
-from stats import batches
 
 ITERS = np.arange(1, 301)
 
@@ -47,7 +47,7 @@ def test_radius_shrinks_for_alpha_below_one(schedule):
     r = np.array([radius_at(int(i), 0.1, 0.6, schedule) for i in ITERS])
     assert r[0] == 0.1
     assert np.all(np.diff(r) < 0)
-    assert r[-1] < 0.1 * 300 ** -0.15  # at least the closed-form rate r_1 i^((alpha - 1) / 2)
+    assert r[-1] < 0.1 * 300**-0.15  # at least the closed-form rate r_1 i^((alpha - 1) / 2)
     # the sum of r_i^2 diverges (every region keeps being merged) while r_i^2 -> 0 (Knaus and Zwicker)
     assert r[-1] ** 2 * 300 > r[0] ** 2
 
@@ -68,12 +68,14 @@ def test_unknown_schedule_is_named():
 @pytest.mark.parametrize("beta", [1.0, 2.0])
 def test_merging_normalisation_and_eta(beta):
     r, n_light = 0.013, 4096
-    prm = make_params(1, 5, 10, n_light, 4096, ("s0", "nee", "conn", "lt", "merge"), False, beta, r, 0)
+    prm = make_params(
+        1, 5, 10, n_light, 4096, ("s0", "nee", "conn", "lt", "merge"), False, beta, r, 0
+    )
     eta = math.pi * r * r * n_light
     assert prm.radius == r
     assert prm.vm_norm == pytest.approx(1.0 / eta, rel=1e-15)
-    assert prm.vm_w == pytest.approx(eta ** beta, rel=1e-15)
-    assert prm.vc_w == pytest.approx(eta ** -beta, rel=1e-15)
+    assert prm.vm_w == pytest.approx(eta**beta, rel=1e-15)
+    assert prm.vc_w == pytest.approx(eta**-beta, rel=1e-15)
     off = make_params(1, 5, 10, n_light, 4096, ("s0", "nee", "conn", "lt"), False, beta, r, 0)
     assert off.vm_w == 0.0  # no merging: connections do not count it
 
@@ -87,7 +89,9 @@ def test_renderer_uses_the_radius_of_each_iteration(schedule):
         ri = radius_at(i, r.r1, 0.4, schedule)
         assert r.params(i).radius == ri
         fixed = Renderer("cbox-empty-ceiling", radius=ri, schedule="constant", **opts)
-        np.testing.assert_array_equal(r.render_chunk(i, 1).image(), fixed.render_chunk(i, 1).image())
+        np.testing.assert_array_equal(
+            r.render_chunk(i, 1).image(), fixed.render_chunk(i, 1).image()
+        )
     assert r.radius(7) < r.radius(1)
 
 
@@ -96,7 +100,6 @@ def noncentrality(a, b, block=4):
     between batch sets a and b turned into z-scores; the excess over the number of blocks
     estimates sum bias^2 / variance (a chi-square's noncentrality)."""
     from scipy import stats as st
-
     from stats import block_means
 
     t, p = st.ttest_ind(block_means(a, block), block_means(b, block), equal_var=False)
@@ -117,10 +120,18 @@ def test_merging_bias_falls_with_the_iteration(algorithm):
     ref = batches(sc, "bpt", 16, 24, 64, seed=100, max_length=5)[0]
     early, late = [], []
     for seed in range(32):
-        r = Renderer(sc, algorithm=algorithm, resolution=16, seed=seed, max_length=5, radius_factor=0.6, alpha=0.7,
-                     schedule="closed-form")
+        r = Renderer(
+            sc,
+            algorithm=algorithm,
+            resolution=16,
+            seed=seed,
+            max_length=5,
+            radius_factor=0.6,
+            alpha=0.7,
+            schedule="closed-form",
+        )
         early.append(r.render_chunk(1, 48).image())
-        late.append(r.render_chunk(10 ** 6, 48).image())
+        late.append(r.render_chunk(10**6, 48).image())
     lam_early, p_early = noncentrality(ref, np.array(early))
     lam_late, _ = noncentrality(ref, np.array(late))
     assert p_early < 1e-10, (lam_early, p_early)

@@ -1,4 +1,5 @@
 """report.html: what the page says and holds (no browser), and the viewer in headless Chromium."""
+
 import json
 import os
 import re
@@ -9,9 +10,14 @@ import textwrap
 import numpy as np
 import pytest
 
-from vmlab.exp import records
-from vmlab.exp.report import decode_image, encode_image, technique_grid, write_render_report, write_report
-from vmlab.exp import run_experiment
+from vmlab.exp import records, run_experiment
+from vmlab.exp.report import (
+    decode_image,
+    encode_image,
+    technique_grid,
+    write_render_report,
+    write_report,
+)
 from vmlab.exp.synthetic import SyntheticRenderer
 from vmlab.film import read_exr
 
@@ -58,8 +64,13 @@ def tiny_run(tmp_path_factory, config=CONFIG):
     os.environ["VMLAB_NO_GIT"] = "1"
     try:
         (tmp / "exp.toml").write_text(textwrap.dedent(config))
-        out = run_experiment(str(tmp / "exp.toml"), str(tmp / "run"), renderer_factory=SyntheticRenderer,
-                             progress=False, log=lambda s: None)
+        out = run_experiment(
+            str(tmp / "exp.toml"),
+            str(tmp / "run"),
+            renderer_factory=SyntheticRenderer,
+            progress=False,
+            log=lambda s: None,
+        )
     finally:
         os.chdir(old)
         os.environ.pop("VMLAB_NO_GIT", None)
@@ -81,15 +92,23 @@ def page_data(path):
 def test_experiment_writes_the_report_with_run_fits_and_plots(run_dir):
     path = os.path.join(run_dir, "report.html")
     text, data = page_data(path)
-    assert "<h1>tiny" in text and "&lt;for the report tests&gt; &amp; its viewer" in text  # escaped, not markup
+    assert (
+        "<h1>tiny" in text and "&lt;for the report tests&gt; &amp; its viewer" in text
+    )  # escaped, not markup
     assert "finished" in text and "VMLAB_NO_GIT set" in text
     assert "name = &quot;tiny&quot;" in text  # the config as given
     for rec in records.read_json(os.path.join(run_dir, "fits.json")):
-        assert f"<td>{rec['method']}</td>" in text and f"{rec['slope']:+.2f} [{rec['ci'][0]:+.2f}, " in text
+        assert (
+            f"<td>{rec['method']}</td>" in text
+            and f"{rec['slope']:+.2f} [{rec['ci'][0]:+.2f}, " in text
+        )
     for f in os.listdir(os.path.join(run_dir, "plots")):
         assert f'src="plots/{f}"' in text
     assert "http://" not in text and "https://" not in text  # nothing from the network
-    assert [v["id"] for v in data["viewers"]] == ["scene-cbox-spheres-ceiling", "scene-cbox-spheres-point"]
+    assert [v["id"] for v in data["viewers"]] == [
+        "scene-cbox-spheres-ceiling",
+        "scene-cbox-spheres-point",
+    ]
 
 
 def test_viewer_specs_point_at_the_run_images(run_dir):
@@ -97,13 +116,22 @@ def test_viewer_specs_point_at_the_run_images(run_dir):
     v = data["viewers"][1]
     assert (v["width"], v["height"]) == (12, 8) and v["frames"] == ["N=2", "N=4", "N=8", "N=16"]
     assert [e["key"] for e in v["entries"]] == ["reference", "pt", "ppm"] and v["reference"] == 0
-    assert v["masks"] == [{"name": "corner", "rect": [1, 2, 5, 6]}] and data["viewers"][0]["masks"] == []
+    assert (
+        v["masks"] == [{"name": "corner", "rect": [1, 2, 5, 6]}]
+        and data["viewers"][0]["masks"] == []
+    )
     metrics = records.read_csv(os.path.join(run_dir, "metrics.csv"))
     for e in v["entries"][1:]:
         for label, frame in zip(v["frames"], e["frames"]):
             n = int(label[2:])
-            row = next(r for r in metrics if r["scene"] == "cbox-spheres-point" and r["method"] == e["key"]
-                       and r["repetition"] == 0 and r["checkpoint"] == n)
+            row = next(
+                r
+                for r in metrics
+                if r["scene"] == "cbox-spheres-point"
+                and r["method"] == e["key"]
+                and r["repetition"] == 0
+                and r["checkpoint"] == n
+            )
             assert frame["src"] == f"report_files/images/cbox-spheres-point/{e['key']}/N{n:06d}.js"
             assert f"MSE {row['mse']:.3g}" in frame["note"]
     # every data file decodes to its EXR, bit for bit (float32 at this size)
@@ -137,29 +165,47 @@ def test_rewriting_keeps_fresh_data_and_drops_stale_files(run_dir, tmp_path):
 
 
 def test_report_cli_refuses_a_folder_that_is_no_run(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "vmlab.cli", "report", str(tmp_path)], capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "vmlab.cli", "report", str(tmp_path)], capture_output=True, text=True
+    )
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert f"vmlab: error: {tmp_path}: not a run folder (no config.resolved.toml)" in p.stderr
 
 
 def fake_layers(h=6, w=10, kmax=3):
     rng = np.random.default_rng(0)
-    names = [n for k, row in [(k, [f"k{k}.s{s}t{k + 1 - s}" for s in range(k + 1)] +
-                                   [f"k{k}.merge_t{t}" for t in range(2, k + 1)]) for k in range(1, kmax + 1)]
-             for n in row]
-    return {f"{n}.{kind}": rng.random((h, w, 3)) for n in names for kind in ("weighted", "unweighted")}
+    names = [
+        n
+        for k, row in [
+            (
+                k,
+                [f"k{k}.s{s}t{k + 1 - s}" for s in range(k + 1)]
+                + [f"k{k}.merge_t{t}" for t in range(2, k + 1)],
+            )
+            for k in range(1, kmax + 1)
+        ]
+        for n in row
+    ]
+    return {
+        f"{n}.{kind}": rng.random((h, w, 3)) for n in names for kind in ("weighted", "unweighted")
+    }
 
 
 def test_technique_grid_is_the_pyramid():
     grid = technique_grid(fake_layers())
-    assert grid == [(1, ["k1.s0t2", "k1.s1t1"]), (2, ["k2.s0t3", "k2.s1t2", "k2.s2t1", "k2.merge_t2"]),
-                    (3, ["k3.s0t4", "k3.s1t3", "k3.s2t2", "k3.s3t1", "k3.merge_t2", "k3.merge_t3"])]
+    assert grid == [
+        (1, ["k1.s0t2", "k1.s1t1"]),
+        (2, ["k2.s0t3", "k2.s1t2", "k2.s2t1", "k2.merge_t2"]),
+        (3, ["k3.s0t4", "k3.s1t3", "k3.s2t2", "k3.s3t1", "k3.merge_t2", "k3.merge_t3"]),
+    ]
 
 
 def test_render_report_holds_every_layer(tmp_path):
     layers = fake_layers()
     image = sum(v for k, v in layers.items() if k.endswith(".weighted"))
-    path = write_render_report(str(tmp_path / "r.html"), image, dict(scene="box", algorithm="vcm"), layers)
+    path = write_render_report(
+        str(tmp_path / "r.html"), image, dict(scene="box", algorithm="vcm"), layers
+    )
     text, data = page_data(path)
     (v,) = data["viewers"]
     assert v["frames"] == ["weighted", "unweighted"] and v["reference"] is None
@@ -176,13 +222,32 @@ def test_render_cli_writes_a_report_with_technique_layers(tmp_path):
     from vmlab.cli import main
 
     out = tmp_path / "render.html"
-    assert main(["render", "--algorithm", "vcm", "--iterations", "1", "--resolution", "16", "--quiet",
-                 "--report", str(out), "--techniques-max-length", "3"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--algorithm",
+                "vcm",
+                "--iterations",
+                "1",
+                "--resolution",
+                "16",
+                "--quiet",
+                "--report",
+                str(out),
+                "--techniques-max-length",
+                "3",
+            ]
+        )
+        == 0
+    )
     _, data = page_data(out)
     (v,) = data["viewers"]
     assert len(v["entries"]) == 1 + sum(2 * k for k in range(1, 4))
     assert all(os.path.isfile(tmp_path / f["src"]) for e in v["entries"] for f in e["frames"])
-    assert main(["render", "--quiet", "--resolution", "8", "--report", str(tmp_path / "x.txt")]) == 2
+    assert (
+        main(["render", "--quiet", "--resolution", "8", "--report", str(tmp_path / "x.txt")]) == 2
+    )
 
 
 def test_report_adds_technique_pyramids_of_layer_exrs(run_dir, tmp_path):
@@ -195,7 +260,11 @@ def test_report_adds_technique_pyramids_of_layer_exrs(run_dir, tmp_path):
     try:
         _, data = page_data(write_report(run_dir, techniques=[exr], log=lambda s: None))
         v = data["viewers"][-1]
-        assert v["id"] == "techniques-0" and [r["label"] for r in v["grid"]] == ["image", "k = 1", "k = 2"]
+        assert v["id"] == "techniques-0" and [r["label"] for r in v["grid"]] == [
+            "image",
+            "k = 1",
+            "k = 2",
+        ]
         frame = v["entries"][2]["frames"][1]  # k1.s1t1, unweighted
         got = decode_image(open(os.path.join(run_dir, frame["src"])).read())[1]
         np.testing.assert_array_equal(got, layers["k1.s1t1.unweighted"].astype(np.float32))
@@ -210,13 +279,23 @@ def test_report_adds_technique_pyramids_of_layer_exrs(run_dir, tmp_path):
 def test_an_interrupted_run_reports_what_it_finished(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("VMLAB_NO_GIT", "1")
-    monkeypatch.setattr(SyntheticRenderer, "fail_at", (1, 6))  # repetition 0 of pt, between N=4 and N=8
+    monkeypatch.setattr(
+        SyntheticRenderer, "fail_at", (1, 6)
+    )  # repetition 0 of pt, between N=4 and N=8
     (tmp_path / "exp.toml").write_text(textwrap.dedent(CONFIG))
     with pytest.raises(KeyboardInterrupt):
-        run_experiment(str(tmp_path / "exp.toml"), str(tmp_path / "run"), renderer_factory=SyntheticRenderer,
-                       progress=False, log=lambda s: None)
-    p = subprocess.run([sys.executable, "-m", "vmlab.cli", "report", str(tmp_path / "run")], capture_output=True,
-                       text=True)
+        run_experiment(
+            str(tmp_path / "exp.toml"),
+            str(tmp_path / "run"),
+            renderer_factory=SyntheticRenderer,
+            progress=False,
+            log=lambda s: None,
+        )
+    p = subprocess.run(
+        [sys.executable, "-m", "vmlab.cli", "report", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
     text, data = page_data(tmp_path / "run" / "report.html")
     assert "<span class='badge interrupted'>interrupted</span>" in text and "No fits yet" in text
@@ -227,9 +306,15 @@ def test_an_interrupted_run_reports_what_it_finished(tmp_path, monkeypatch):
 def test_a_variance_layer_is_a_third_layer_kind(tmp_path):
     layers = fake_layers(kmax=2)
     layers["k2.s1t2.variance"] = np.full((6, 10, 3), 0.25)
-    _, data = page_data(write_render_report(str(tmp_path / "r.html"), layers["k1.s0t2.weighted"], {}, layers))
+    _, data = page_data(
+        write_render_report(str(tmp_path / "r.html"), layers["k1.s0t2.weighted"], {}, layers)
+    )
     (v,) = data["viewers"]
     assert v["frames"] == ["weighted", "unweighted", "variance"]
     frames = {e["key"]: e["frames"] for e in v["entries"]}
-    assert frames["k2.s1t2"][2] is not None and frames["k2.s0t3"][2] is None  # no variance there: "no image"
-    np.testing.assert_array_equal(decode_image(open(tmp_path / frames["k2.s1t2"][2]["src"]).read())[1], 0.25)
+    assert (
+        frames["k2.s1t2"][2] is not None and frames["k2.s0t3"][2] is None
+    )  # no variance there: "no image"
+    np.testing.assert_array_equal(
+        decode_image(open(tmp_path / frames["k2.s1t2"][2]["src"]).read())[1], 0.25
+    )

@@ -1,4 +1,5 @@
 """Scene loading: the reference Cornell boxes reproduce every fact exactly; bad input gets clear errors."""
+
 import math
 import os
 
@@ -7,14 +8,46 @@ import pytest
 
 from vmlab.errors import VmlabError
 from vmlab.scene import build_scene, builtin_scenes, load_scene, load_scene_file
-from vmlab.scene.scene import L_AREA, L_AREA_COL, L_BACKGROUND, L_DIRECTIONAL, L_E, L_E1, L_N, L_P, L_POINT, L_TYPE, M_EXP, M_IOR, M_KD, M_KM, M_KS
+from vmlab.scene.scene import (
+    L_AREA,
+    L_AREA_COL,
+    L_BACKGROUND,
+    L_DIRECTIONAL,
+    L_E,
+    L_E1,
+    L_N,
+    L_P,
+    L_POINT,
+    L_TYPE,
+    M_EXP,
+    M_IOR,
+    M_KD,
+    M_KM,
+    M_KS,
+)
 
-REFERENCE = ["cbox-glossy-spheres-sun", "cbox-glossy-mirror-ceiling", "cbox-glossy-spheres-point",
-             "cbox-glossy-spheres-sky", "cbox-spheres-ceiling", "cbox-glass-ceiling", "cbox-empty-ceiling",
-             "cbox-spheres-point"]
-C = np.array([[-1.27029, 1.30455, -1.28002], [1.28975, 1.30455, -1.28002], [1.28975, 1.30455, 1.28002],
-              [-1.27029, 1.30455, 1.28002], [-1.27029, -1.25549, -1.28002], [1.28975, -1.25549, -1.28002],
-              [1.28975, -1.25549, 1.28002], [-1.27029, -1.25549, 1.28002]])
+REFERENCE = [
+    "cbox-glossy-spheres-sun",
+    "cbox-glossy-mirror-ceiling",
+    "cbox-glossy-spheres-point",
+    "cbox-glossy-spheres-sky",
+    "cbox-spheres-ceiling",
+    "cbox-glass-ceiling",
+    "cbox-empty-ceiling",
+    "cbox-spheres-point",
+]
+C = np.array(
+    [
+        [-1.27029, 1.30455, -1.28002],
+        [1.28975, 1.30455, -1.28002],
+        [1.28975, 1.30455, 1.28002],
+        [-1.27029, 1.30455, 1.28002],
+        [-1.27029, -1.25549, -1.28002],
+        [1.28975, -1.25549, -1.28002],
+        [1.28975, -1.25549, 1.28002],
+        [-1.27029, -1.25549, 1.28002],
+    ]
+)
 
 
 def test_all_reference_scenes_are_built_in():
@@ -32,22 +65,33 @@ def test_reference_facts(name):
     cam = s.camera
     assert np.array_equal(cam["position"], [-0.0439815, -4.12529, 0.222539])
     assert cam["fov"] == 45.0
-    assert np.allclose(cam["forward"], np.array([0.00688625, 0.998505, -0.0542161]) /
-                       np.linalg.norm([0.00688625, 0.998505, -0.0542161]), rtol=0, atol=1e-15)
+    assert np.allclose(
+        cam["forward"],
+        np.array([0.00688625, 0.998505, -0.0542161])
+        / np.linalg.norm([0.00688625, 0.998505, -0.0542161]),
+        rtol=0,
+        atol=1e-15,
+    )
     mats = a.mats
     glossy = "glossy" in name
     floor_mat = mats[a.tri_mat[np.all(np.isclose(a.tri_v[:, :, 2], -1.28002), axis=1)]]
     if glossy:
-        assert np.all(floor_mat[:, M_KD:M_KD + 3] == 0.1) and np.all(floor_mat[:, M_KS:M_KS + 3] == 0.7)
+        assert np.all(floor_mat[:, M_KD : M_KD + 3] == 0.1) and np.all(
+            floor_mat[:, M_KS : M_KS + 3] == 0.7
+        )
         assert np.all(floor_mat[:, M_EXP] == 90.0)
     else:
-        assert np.all(floor_mat[:, M_KD:M_KD + 3] == 0.803922) and np.all(floor_mat[:, M_KS:M_KS + 3] == 0)
+        assert np.all(floor_mat[:, M_KD : M_KD + 3] == 0.803922) and np.all(
+            floor_mat[:, M_KS : M_KS + 3] == 0
+        )
     left = mats[a.tri_mat[np.all(np.isclose(a.tri_v[:, :, 0], -1.27029), axis=1)]]
-    assert np.all(left[:, M_KD:M_KD + 3] == [0.156863, 0.803922, 0.172549])
+    assert np.all(left[:, M_KD : M_KD + 3] == [0.156863, 0.803922, 0.172549])
     right = mats[a.tri_mat[np.all(np.isclose(a.tri_v[:, :, 0], 1.28975), axis=1)]]
-    assert np.all(right[:, M_KD:M_KD + 3] == [0.803922, 0.152941, 0.152941])
+    assert np.all(right[:, M_KD : M_KD + 3] == [0.803922, 0.152941, 0.152941])
     back = mats[a.tri_mat[np.all(np.isclose(a.tri_v[:, :, 1], 1.30455), axis=1)]]
-    assert np.all(back[:, M_KD:M_KD + 3] == ([0.156863, 0.172549, 0.803922] if glossy else 0.803922))
+    assert np.all(
+        back[:, M_KD : M_KD + 3] == ([0.156863, 0.172549, 0.803922] if glossy else 0.803922)
+    )
     # spheres
     L = (C[0] + C[4]) / 2 + [0, 0, 0.5]
     R = (C[1] + C[5]) / 2 + [0, 0, 0.5]
@@ -57,7 +101,7 @@ def test_reference_facts(name):
         mirror, glass = a.sph
         assert np.array_equal(mirror[:3], L + [2 * xlen / 7, 0, 0]) and mirror[3] == 0.5
         assert np.array_equal(glass[:3], R - [2 * xlen / 7, 0, 0]) and glass[3] == 0.5
-        assert np.all(mats[a.sph_mat[0], M_KM:M_KM + 3] == 1) and mats[a.sph_mat[0], M_IOR] < 0
+        assert np.all(mats[a.sph_mat[0], M_KM : M_KM + 3] == 1) and mats[a.sph_mat[0], M_IOR] < 0
         assert mats[a.sph_mat[1], M_IOR] == 1.6
     elif "mirror" in name or "glass" in name:
         assert len(a.sph) == 1
@@ -70,49 +114,82 @@ def test_reference_facts(name):
     types = a.lights[:, L_TYPE].astype(int)
     if name.endswith("ceiling"):
         assert list(types) == [L_AREA, L_AREA]
-        assert np.all(a.lights[:, L_E:L_E + 3] == 25.03329895614464)
-        assert np.allclose(a.lights[:, L_N:L_N + 3], [0, 0, -1])
+        assert np.all(a.lights[:, L_E : L_E + 3] == 25.03329895614464)
+        assert np.allclose(a.lights[:, L_N : L_N + 3], [0, 0, -1])
         assert a.lights[:, L_AREA_COL].sum() == pytest.approx(0.25)
         assert np.all(a.lights[:, L_P + 2] == 1.26002)
     elif name.endswith("point"):
         assert list(types) == [L_POINT]
-        assert np.array_equal(a.lights[0, L_P:L_P + 3], [0, -0.5, 1.0])
-        assert np.all(a.lights[0, L_E:L_E + 3] == 70 / (4 * math.pi))
+        assert np.array_equal(a.lights[0, L_P : L_P + 3], [0, -0.5, 1.0])
+        assert np.all(a.lights[0, L_E : L_E + 3] == 70 / (4 * math.pi))
         assert len(a.tri_v) == 10  # no light box
     elif name.endswith("sun"):
         assert list(types) == [L_DIRECTIONAL]
         d = np.array([-1, 1.5, -1.0])
-        assert np.allclose(a.lights[0, L_E1:L_E1 + 3], d / np.linalg.norm(d), rtol=0, atol=1e-16)
-        assert np.array_equal(a.lights[0, L_E:L_E + 3], [10, 4, 0])
+        assert np.allclose(a.lights[0, L_E1 : L_E1 + 3], d / np.linalg.norm(d), rtol=0, atol=1e-16)
+        assert np.array_equal(a.lights[0, L_E : L_E + 3], [10, 4, 0])
     elif name.endswith("sky"):
         assert list(types) == [L_BACKGROUND]
-        assert np.array_equal(a.lights[0, L_E:L_E + 3], np.array([135, 206, 250]) / 255)
+        assert np.array_equal(a.lights[0, L_E : L_E + 3], np.array([135, 206, 250]) / 255)
     if not name.endswith("point"):
         assert len(a.tri_v) == 20  # 10 box + 8 light-box sides + 2 light-box bottom
 
 
 def _minimal(**over):
-    doc = {"camera": {"position": [0, -3, 0], "forward": [0, 1, 0], "up": [0, 0, 1], "fov": 45},
-           "materials": {"white": {"type": "diffuse", "albedo": 0.5}},
-           "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "white"}],
-           "lights": [{"type": "point", "position": [0, -2, 0], "intensity": 1}]}
+    doc = {
+        "camera": {"position": [0, -3, 0], "forward": [0, 1, 0], "up": [0, 0, 1], "fov": 45},
+        "materials": {"white": {"type": "diffuse", "albedo": 0.5}},
+        "shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "white"}],
+        "lights": [{"type": "point", "position": [0, -2, 0], "intensity": 1}],
+    }
     doc.update(over)
     return doc
 
 
-@pytest.mark.parametrize("doc, needle", [
-    (_minimal(extra=1), "extra: unknown key"),
-    (_minimal(materials={"w": {"type": "velvet"}}), "materials.w.type: got 'velvet'; allowed: diffuse"),
-    (_minimal(materials={"w": {"type": "diffuse", "albdo": 1}}), "materials.w.albdo: unknown key"),
-    (_minimal(shapes=[{"type": "sphere", "center": [0, 0, 0], "radius": -1, "material": "white"}]),
-     "shapes[0].radius: must be > 0"),
-    (_minimal(shapes=[{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "red"}]),
-     "shapes[0].material: unknown material 'red'; defined: white"),
-    (_minimal(lights=[{"type": "projector", "position": [0, 0, 0]}]), "lights[0].type: got 'projector'; allowed: point, spot"),
-    (_minimal(lights=[]), "the scene has no light"),
-    (_minimal(shapes=[{"type": "triangles", "vertices": [[0, 0, 0]], "triangles": [[0, 1, 2]],
-                       "material": "white"}]), "shapes[0].triangles[0]: expected 3 integer indices in 0..0"),
-])
+@pytest.mark.parametrize(
+    "doc, needle",
+    [
+        (_minimal(extra=1), "extra: unknown key"),
+        (
+            _minimal(materials={"w": {"type": "velvet"}}),
+            "materials.w.type: got 'velvet'; allowed: diffuse",
+        ),
+        (
+            _minimal(materials={"w": {"type": "diffuse", "albdo": 1}}),
+            "materials.w.albdo: unknown key",
+        ),
+        (
+            _minimal(
+                shapes=[{"type": "sphere", "center": [0, 0, 0], "radius": -1, "material": "white"}]
+            ),
+            "shapes[0].radius: must be > 0",
+        ),
+        (
+            _minimal(
+                shapes=[{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "red"}]
+            ),
+            "shapes[0].material: unknown material 'red'; defined: white",
+        ),
+        (
+            _minimal(lights=[{"type": "projector", "position": [0, 0, 0]}]),
+            "lights[0].type: got 'projector'; allowed: point, spot",
+        ),
+        (_minimal(lights=[]), "the scene has no light"),
+        (
+            _minimal(
+                shapes=[
+                    {
+                        "type": "triangles",
+                        "vertices": [[0, 0, 0]],
+                        "triangles": [[0, 1, 2]],
+                        "material": "white",
+                    }
+                ]
+            ),
+            "shapes[0].triangles[0]: expected 3 integer indices in 0..0",
+        ),
+    ],
+)
 def test_bad_scene_errors_name_file_and_key(doc, needle):
     with pytest.raises(VmlabError) as e:
         build_scene(doc, "bad.toml")
@@ -136,11 +213,22 @@ def test_meshes_load_through_trimesh(tmp_path):
     m = trimesh.creation.icosphere(subdivisions=1)
     for ext in ("obj", "ply", "stl", "glb"):
         m.export(tmp_path / f"ball.{ext}")
-        doc = _minimal(shapes=[{"type": "mesh", "file": f"ball.{ext}", "material": "white", "scale": 2.0,
-                                "translate": [1, 0, 0]}])
+        doc = _minimal(
+            shapes=[
+                {
+                    "type": "mesh",
+                    "file": f"ball.{ext}",
+                    "material": "white",
+                    "scale": 2.0,
+                    "translate": [1, 0, 0],
+                }
+            ]
+        )
         s = build_scene(doc, str(tmp_path / "scene.toml"))
         assert s.n_triangles == len(m.faces)
-        assert np.allclose(s.arrays.tri_v.reshape(-1, 3).max(0), 2 * m.vertices.max(0) + [1, 0, 0], atol=1e-5)
+        assert np.allclose(
+            s.arrays.tri_v.reshape(-1, 3).max(0), 2 * m.vertices.max(0) + [1, 0, 0], atol=1e-5
+        )
     (tmp_path / "junk.ply").write_bytes(b"this is not a mesh")
     doc = _minimal(shapes=[{"type": "mesh", "file": "junk.ply", "material": "white"}])
     with pytest.raises(VmlabError, match=r"scene.toml: shapes\[0\].file: trimesh cannot read"):

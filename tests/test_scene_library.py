@@ -1,16 +1,17 @@
 """vmlab's scene library (tools/generate_library.py): the committed XML and TOML files are
 what the generator writes, the TOML is the XML's translation, and vmlab agrees with Mitsuba 3 on
 them (slow: the room's light arrives after many diffuse bounces, so it takes many samples)."""
+
 import functools
 import importlib.util
 import os
 
+import mitsuba_reference
 import numpy as np
 import pytest
-
-import mitsuba_reference
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
+
 from vmlab.scene import SCENE_DIR, load_scene
 from vmlab.scene.materials import MATERIAL_KEYS
 from vmlab.scene.mitsuba_xml import load_xml
@@ -18,7 +19,8 @@ from vmlab.scene.mitsuba_xml import load_xml
 
 def generator():
     spec = importlib.util.spec_from_file_location(
-        "genlib", os.path.join(os.path.dirname(__file__), "..", "tools", "generate_library.py"))
+        "genlib", os.path.join(os.path.dirname(__file__), "..", "tools", "generate_library.py")
+    )
     gen = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gen)
     return gen
@@ -34,7 +36,10 @@ def test_library_files_are_up_to_date(tmp_path):
     # matpreview's meshes byte for byte, its environment map pixel for pixel (an EXR's header may
     # name the OpenImageIO version that wrote it)
     for rel in ("prism.ply",):
-        with open(os.path.join(SCENE_DIR, "matpreview", rel), "rb") as a, open(tmp_path / "matpreview" / rel, "rb") as b:
+        with (
+            open(os.path.join(SCENE_DIR, "matpreview", rel), "rb") as a,
+            open(tmp_path / "matpreview" / rel, "rb") as b,
+        ):
             assert a.read() == b.read(), rel
     sky = [_read_exr(os.path.join(d, "matpreview", "sky.exr")) for d in (SCENE_DIR, str(tmp_path))]
     assert np.array_equal(*sky)
@@ -52,7 +57,7 @@ def test_the_room_toml_is_the_xml():
     for k in a.arrays._fields:
         assert np.array_equal(getattr(a.arrays, k), getattr(b.arrays, k)), k
     assert a.render_defaults == b.render_defaults == {"resolution": (320, 240), "max_length": 12}
-    assert a.n_triangles < 1000   # modest: the experiments run on 2 cores
+    assert a.n_triangles < 1000  # modest: the experiments run on 2 cores
 
 
 def test_matpreview_toml_is_the_xml_and_has_every_material():
@@ -63,12 +68,21 @@ def test_matpreview_toml_is_the_xml_and_has_every_material():
     assert a.render_defaults == {"resolution": (320, 240), "max_length": 8}
     doc = read_toml(os.path.join(SCENE_DIR, "matpreview.toml"))
     types = {m["type"] for m in doc["materials"].values()}
-    assert types == {"diffuse", "plastic", "roughplastic", "conductor", "roughconductor", "glass", "roughdielectric",
-                     "thindielectric", "twosided"}, types
+    assert types == {
+        "diffuse",
+        "plastic",
+        "roughplastic",
+        "conductor",
+        "roughconductor",
+        "glass",
+        "roughdielectric",
+        "thindielectric",
+        "twosided",
+    }, types
     rough = [m for m in doc["materials"].values() if m["type"] == "roughconductor"]
-    assert {("alpha_u" in m) for m in rough} == {True, False}   # one isotropic, one anisotropic
+    assert {("alpha_u" in m) for m in rough} == {True, False}  # one isotropic, one anisotropic
     assert [x["type"] for x in doc["lights"]] == ["envmap"]
-    assert a.n_triangles < 1000   # cheap enough for every algorithm on 2 cores
+    assert a.n_triangles < 1000  # cheap enough for every algorithm on 2 cores
 
 
 def read_toml(path):
@@ -86,14 +100,25 @@ def matpreview_mean():
     (the absolute level is Mitsuba's business: test_library_scene_agrees_with_mitsuba, slow)."""
     from vmlab.render import Renderer
 
-    return Renderer(load_scene("matpreview"), algorithm="vcm", resolution=(32, 24), seed=99).render_chunk(1, 256).image().mean()
+    return (
+        Renderer(load_scene("matpreview"), algorithm="vcm", resolution=(32, 24), seed=99)
+        .render_chunk(1, 256)
+        .image()
+        .mean()
+    )
 
 
 # iterations and the allowed |mean / yardstick - 1| of each algorithm, from the spread of 8 seeds
 # at half these iterations (pt, bpt, vcm within 9 %, ppm, sppm, bpm within 19 %: the sun's caustics
 # through the glass and the pane make the density estimates heavy-tailed at 768 light paths)
-MATPREVIEW_RUNS = {"pt": (64, 0.15), "bpt": (64, 0.15), "vcm": (64, 0.15),
-                   "ppm": (256, 0.35), "sppm": (256, 0.35), "bpm": (256, 0.35)}
+MATPREVIEW_RUNS = {
+    "pt": (64, 0.15),
+    "bpt": (64, 0.15),
+    "vcm": (64, 0.15),
+    "ppm": (256, 0.35),
+    "sppm": (256, 0.35),
+    "bpm": (256, 0.35),
+}
 
 
 @pytest.mark.parametrize("algorithm", ["el", "pt", "lt", "ppm", "sppm", "bpm", "bpt", "vcm"])
@@ -101,10 +126,16 @@ def test_matpreview_renders_with_every_algorithm(algorithm, matpreview_mean):
     from vmlab.render import Renderer
 
     n = MATPREVIEW_RUNS.get(algorithm, (64,))[0]
-    img = Renderer(load_scene("matpreview"), algorithm=algorithm, resolution=(32, 24), seed=3).render_chunk(1, n).image()
+    img = (
+        Renderer(load_scene("matpreview"), algorithm=algorithm, resolution=(32, 24), seed=3)
+        .render_chunk(1, n)
+        .image()
+    )
     assert img.shape == (24, 32, 3) and np.isfinite(img).all() and img.min() >= 0
     ratio = img.mean() / matpreview_mean
-    if algorithm == "el":  # |cos| x albedo at the first hit: a preview, not an estimate of the image
+    if (
+        algorithm == "el"
+    ):  # |cos| x albedo at the first hit: a preview, not an estimate of the image
         assert 0.1 < img.mean() <= 1.0
     elif algorithm == "lt":
         # light tracing cannot render the sky seen directly nor anything seen through a delta
@@ -117,38 +148,50 @@ def test_matpreview_renders_with_every_algorithm(algorithm, matpreview_mean):
 RES, B, BLOCK = (64, 48), 8, 16
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _mitsuba(name, spp):
     import mitsuba as mi
 
     mi.set_variant("scalar_rgb")
-    scene = mi.load_file(os.path.join(SCENE_DIR, "xml", name + ".xml"), width=str(RES[0]), height=str(RES[1]))
-    return np.array([np.array(mi.render(scene, seed=b, spp=spp), dtype=np.float64) for b in range(B)])
+    scene = mi.load_file(
+        os.path.join(SCENE_DIR, "xml", name + ".xml"), width=str(RES[0]), height=str(RES[1])
+    )
+    return np.array(
+        [np.array(mi.render(scene, seed=b, spp=spp), dtype=np.float64) for b in range(B)]
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not mitsuba_reference.available(), reason="Mitsuba 3 is not installed")
-@pytest.mark.parametrize("name, algorithm, per, spp, claim", [
-    ("vcm-room", "pt", 256, 256, 0.03),
-    ("vcm-room", "bpt", 64, 256, 0.04),
-    ("vcm-room", "vcm", 64, 256, 0.04),
-    # veach-mis: its smallest lights are sub-pixel and 600x brighter than the largest, so at 64
-    # samples a pixel the block noise lets the test see only about a 31 % error (measured): a
-    # check of the scene's meaning, not a precision test (tests/test_mitsuba.py and
-    # test_mitsuba_lights.py pin rough conductors and sphere lights to 1-4 %)
-    ("veach-mis", "pt", 64, 64, 0.35),
-    ("veach-mis", "vcm", 64, 64, 0.35),
-    # matpreview: every material under the envmap's sun; measured 2.0 % (pt), 2.4 % (vcm), 2.9 % (bpt)
-    ("matpreview", "pt", 256, 256, 0.03),
-    ("matpreview", "vcm", 64, 256, 0.035),
-    ("matpreview", "bpt", 64, 256, 0.04)])
+@pytest.mark.parametrize(
+    "name, algorithm, per, spp, claim",
+    [
+        ("vcm-room", "pt", 256, 256, 0.03),
+        ("vcm-room", "bpt", 64, 256, 0.04),
+        ("vcm-room", "vcm", 64, 256, 0.04),
+        # veach-mis: its smallest lights are sub-pixel and 600x brighter than the largest, so at 64
+        # samples a pixel the block noise lets the test see only about a 31 % error (measured): a
+        # check of the scene's meaning, not a precision test (tests/test_mitsuba.py and
+        # test_mitsuba_lights.py pin rough conductors and sphere lights to 1-4 %)
+        ("veach-mis", "pt", 64, 64, 0.35),
+        ("veach-mis", "vcm", 64, 64, 0.35),
+        # matpreview: every material under the envmap's sun; measured 2.0 % (pt), 2.4 % (vcm), 2.9 % (bpt)
+        ("matpreview", "pt", 256, 256, 0.03),
+        ("matpreview", "vcm", 64, 256, 0.035),
+        ("matpreview", "bpt", 64, 256, 0.04),
+    ],
+)
 def test_library_scene_agrees_with_mitsuba(name, algorithm, per, spp, claim):
     """The library scenes, against Mitsuba's path tracer (bpt and vcm on vcm-room were 3 % low before
     the connection's shadow-ray fix: docs/scene-library.md)."""
     if name == "veach-mis" and ("roughconductor" not in MATERIAL_KEYS):
-        pytest.skip("needs issue 13: material type roughconductor (and emission on spheres) is not in this vmlab")
+        pytest.skip(
+            "needs issue 13: material type roughconductor (and emission on spheres) is not in this vmlab"
+        )
     ref = _mitsuba(name, spp)
-    imgs = batches(os.path.join(SCENE_DIR, "xml", name + ".xml"), algorithm, RES, B, per, seed=11)[0]
+    imgs = batches(os.path.join(SCENE_DIR, "xml", name + ".xml"), algorithm, RES, B, per, seed=11)[
+        0
+    ]
     p = agreement_pvalue(ref, imgs, block=BLOCK)
     rel = imgs.mean() / ref.mean() - 1.0
     assert p > ALPHA, f"{name} {algorithm}: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"
@@ -165,10 +208,26 @@ def test_connections_agree_with_pt_in_a_closed_room():
     from vmlab.scene.mitsuba_xml import read_xml
 
     doc = read_xml(os.path.join(SCENE_DIR, "xml", "vcm-room.xml"))[0]
-    light = {"type": "rectangle", "material": "white", "emission": [5, 5, 5],
-             "to_world": [{"scale": 0.3}, {"rotate": {"axis": [1, 0, 0], "angle": 90}}, {"translate": [0, 2.59, 0]}]}
-    scene = build_scene({"camera": doc["camera"], "materials": {"white": {"type": "diffuse", "albedo": 0.7}},
-                         "shapes": [dict(w, material="white") for w in doc["shapes"][:6]] + [light]}, "closed room")
+    light = {
+        "type": "rectangle",
+        "material": "white",
+        "emission": [5, 5, 5],
+        "to_world": [
+            {"scale": 0.3},
+            {"rotate": {"axis": [1, 0, 0], "angle": 90}},
+            {"translate": [0, 2.59, 0]},
+        ],
+    }
+    scene = build_scene(
+        {
+            "camera": doc["camera"],
+            "materials": {"white": {"type": "diffuse", "albedo": 0.7}},
+            "shapes": [dict(w, material="white") for w in doc["shapes"][:6]] + [light],
+        },
+        "closed room",
+    )
     ref = batches(scene, "pt", (32, 24), B, 1024, seed=1, max_length=3)[0]
     imgs = batches(scene, "bpt", (32, 24), B, 128, seed=2, max_length=3, techniques="nee,conn")[0]
-    assert agreement_pvalue(ref, imgs, block=8) > ALPHA, f"bpt / pt - 1 = {imgs.mean() / ref.mean() - 1:+.4f}"
+    assert agreement_pvalue(ref, imgs, block=8) > ALPHA, (
+        f"bpt / pt - 1 = {imgs.mean() / ref.mean() - 1:+.4f}"
+    )

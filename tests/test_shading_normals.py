@@ -14,28 +14,62 @@ if light sub-paths scatter with the adjoint BSDF, whose shading-normal factor
 (tools/mutants.py: shading-adjoint) lt is rejected.
 Measured (stated in the asserts' messages): see docs/testing.md.
 """
-import numpy as np
-import pytest
 
 import mitsuba_reference
+import numpy as np
+import pytest
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
+
 from vmlab.scene.format import build_scene
 
 RES, B, SPP, MAX_LEN, BLOCK = 32, 8, 64, 5, 8
 CLAIM = 0.015
-needs_mitsuba = pytest.mark.skipif(not mitsuba_reference.available(),
-                                   reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed")
+needs_mitsuba = pytest.mark.skipif(
+    not mitsuba_reference.available(),
+    reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",
+)
 
 
 def icosphere(subdivisions=1):
     """Vertices on the unit sphere and faces (outward winding) of a subdivided icosahedron."""
-    t = (1 + 5 ** 0.5) / 2
-    v = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
-         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
-    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6],
-         [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
-         [8, 6, 7], [9, 8, 1]]
+    t = (1 + 5**0.5) / 2
+    v = [
+        [-1, t, 0],
+        [1, t, 0],
+        [-1, -t, 0],
+        [1, -t, 0],
+        [0, -1, t],
+        [0, 1, t],
+        [0, -1, -t],
+        [0, 1, -t],
+        [t, 0, -1],
+        [t, 0, 1],
+        [-t, 0, -1],
+        [-t, 0, 1],
+    ]
+    f = [
+        [0, 11, 5],
+        [0, 5, 1],
+        [0, 1, 7],
+        [0, 7, 10],
+        [0, 10, 11],
+        [1, 5, 9],
+        [5, 11, 4],
+        [11, 10, 2],
+        [10, 7, 6],
+        [7, 1, 8],
+        [3, 9, 4],
+        [3, 4, 2],
+        [3, 2, 6],
+        [3, 6, 8],
+        [3, 8, 9],
+        [4, 9, 5],
+        [2, 4, 11],
+        [6, 2, 10],
+        [8, 6, 7],
+        [9, 8, 1],
+    ]
     v = [list(np.array(p) / np.linalg.norm(p)) for p in v]
     for _ in range(subdivisions):
         mid, nf = {}, []
@@ -47,6 +81,7 @@ def icosphere(subdivisions=1):
                 v.append(list(p / np.linalg.norm(p)))
                 mid[k] = len(v) - 1
             return mid[k]
+
         for a, b, c in f:
             ab, bc, ca = m(a, b), m(b, c), m(c, a)
             nf += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
@@ -57,21 +92,47 @@ def icosphere(subdivisions=1):
 def scene_doc(flat=False, material="white"):
     v, f = icosphere(1)
     centre, r = np.array([0.0, 0.0, 0.75]), 0.75
-    ball = {"type": "triangles", "vertices": (centre + r * v).tolist(), "triangles": f.tolist(), "material": material}
+    ball = {
+        "type": "triangles",
+        "vertices": (centre + r * v).tolist(),
+        "triangles": f.tolist(),
+        "material": material,
+    }
     if not flat:
         ball["normals"] = v.tolist()
     return {
         "camera": {"position": [0, -4, 1.4], "look_at": [0, 0, 0.6], "up": [0, 0, 1], "fov": 40},
-        "materials": {"white": {"type": "diffuse", "reflectance": 0.75},
-                      "plastic": {"type": "roughplastic", "diffuse_reflectance": [0.6, 0.3, 0.2], "alpha": 0.2,
-                                  "distribution": "ggx"},
-                      "floor": {"type": "diffuse", "reflectance": 0.4}, "lamp": {"type": "diffuse", "reflectance": 0}},
+        "materials": {
+            "white": {"type": "diffuse", "reflectance": 0.75},
+            "plastic": {
+                "type": "roughplastic",
+                "diffuse_reflectance": [0.6, 0.3, 0.2],
+                "alpha": 0.2,
+                "distribution": "ggx",
+            },
+            "floor": {"type": "diffuse", "reflectance": 0.4},
+            "lamp": {"type": "diffuse", "reflectance": 0},
+        },
         "shapes": [
-            {"type": "quads", "vertices": [[-3, -3, 0], [3, -3, 0], [3, 3, 0], [-3, 3, 0]], "quads": [[0, 1, 2, 3]],
-             "material": "floor"},
+            {
+                "type": "quads",
+                "vertices": [[-3, -3, 0], [3, -3, 0], [3, 3, 0], [-3, 3, 0]],
+                "quads": [[0, 1, 2, 3]],
+                "material": "floor",
+            },
             ball,
-            {"type": "quads", "vertices": [[0.5, -1.5, 2.5], [0.5, -0.5, 2.5], [1.5, -0.5, 2.5], [1.5, -1.5, 2.5]],
-             "quads": [[0, 1, 2, 3]], "material": "lamp", "emission": [7, 6, 5]},
+            {
+                "type": "quads",
+                "vertices": [
+                    [0.5, -1.5, 2.5],
+                    [0.5, -0.5, 2.5],
+                    [1.5, -0.5, 2.5],
+                    [1.5, -1.5, 2.5],
+                ],
+                "quads": [[0, 1, 2, 3]],
+                "material": "lamp",
+                "emission": [7, 6, 5],
+            },
         ],
     }
 
@@ -79,9 +140,11 @@ def scene_doc(flat=False, material="white"):
 def _write_ply_normals(path, tri, ns):
     n = len(tri)
     with open(path, "w") as f:
-        f.write(f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-                f"property float z\nproperty float nx\nproperty float ny\nproperty float nz\nelement face {n}\n"
-                "property list uchar int vertex_indices\nend_header\n")
+        f.write(
+            f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
+            f"property float z\nproperty float nx\nproperty float ny\nproperty float nz\nelement face {n}\n"
+            "property list uchar int vertex_indices\nend_header\n"
+        )
         for p, q in zip(tri.reshape(-1, 3), ns.reshape(-1, 3)):
             f.write("%.17g %.17g %.17g %.17g %.17g %.17g\n" % (*p, *q))
         for i in range(n):
@@ -104,21 +167,33 @@ def reference(material, tmp_path_factory):
         d = mitsuba_reference.mitsuba_dict(scene, RES, RES, SPP, MAX_LEN, str(folder))
         for key, shape in d.items():
             if key.startswith("mesh-"):
-                m, light = (int(x) for x in key[len("mesh-"):].split("-", 1))
-                rows = [i for i in range(len(sc.tri_v)) if sc.tri_mat[i] == m and sc.tri_light[i] == light]
+                m, light = (int(x) for x in key[len("mesh-") :].split("-", 1))
+                rows = [
+                    i
+                    for i in range(len(sc.tri_v))
+                    if sc.tri_mat[i] == m and sc.tri_light[i] == light
+                ]
                 _write_ply_normals(shape["filename"], sc.tri_v[rows], sc.tri_ns[rows])
                 shape["face_normals"] = False
         loaded = mi.load_dict(d)
-        ref = np.array([np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)])
+        ref = np.array(
+            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
         _CACHE[material] = ref, scene
     return _CACHE[material]
 
 
 @needs_mitsuba
-@pytest.mark.parametrize("material,algorithm", [
-    ("white", "pt"), pytest.param("white", "bpt", marks=pytest.mark.slow),
-    pytest.param("white", "vcm", marks=pytest.mark.slow), pytest.param("plastic", "pt", marks=pytest.mark.slow),
-    pytest.param("plastic", "vcm", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "material,algorithm",
+    [
+        ("white", "pt"),
+        pytest.param("white", "bpt", marks=pytest.mark.slow),
+        pytest.param("white", "vcm", marks=pytest.mark.slow),
+        pytest.param("plastic", "pt", marks=pytest.mark.slow),
+        pytest.param("plastic", "vcm", marks=pytest.mark.slow),
+    ],
+)
 def test_smooth_sphere_agrees_with_mitsuba(material, algorithm, tmp_path_factory):
     ref, scene = reference(material, tmp_path_factory)
     imgs = batches(scene, algorithm, RES, B, SPP, seed=5, max_length=MAX_LEN)[0]
@@ -132,8 +207,15 @@ def test_smooth_sphere_agrees_with_mitsuba(material, algorithm, tmp_path_factory
 def test_the_comparison_rejects_face_normals(tmp_path_factory):
     ref, _ = reference("white", tmp_path_factory)
     folder = tmp_path_factory.mktemp("flat")
-    imgs = batches(build_scene(scene_doc(flat=True), str(folder / "f.toml")), "pt", RES, B, SPP, seed=6,
-                   max_length=MAX_LEN)[0]
+    imgs = batches(
+        build_scene(scene_doc(flat=True), str(folder / "f.toml")),
+        "pt",
+        RES,
+        B,
+        SPP,
+        seed=6,
+        max_length=MAX_LEN,
+    )[0]
     assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA
 
 

@@ -12,10 +12,11 @@
 - The state is sequential: out-of-order iterations are refused; snapshot/restore continues a render
   bit for bit; with_seed starts afresh.
 """
+
 import numpy as np
 import pytest
-
 from test_analytic import A, M, point_in_sphere_scene
+
 from vmlab import Renderer
 from vmlab.errors import VmlabError
 
@@ -25,21 +26,30 @@ RES = 16
 def test_alpha_one_is_constant_radius_ppm():
     opts = dict(resolution=RES, seed=5, radius_factor=0.02, max_length=6)
     sppm = Renderer("cbox-spheres-ceiling", algorithm="sppm", alpha=1.0, **opts).run(iterations=6)
-    ppm = Renderer("cbox-spheres-ceiling", algorithm="ppm", schedule="constant", **opts).run(iterations=6)
+    ppm = Renderer("cbox-spheres-ceiling", algorithm="ppm", schedule="constant", **opts).run(
+        iterations=6
+    )
     a, b = sppm.image(), ppm.image()
     assert b.max() > 0
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * b.max())
     st = sppm.sequential_state.state
-    assert np.all(st.radius2 == sppm.r1 ** 2)  # alpha = 1: no radius ever shrinks
+    assert np.all(st.radius2 == sppm.r1**2)  # alpha = 1: no radius ever shrinks
 
 
 def test_point_light_in_a_sphere():
     R, I = 2.0, 4.0
-    truth = A * I / (np.pi * R * R) * sum(A ** j for j in range(M - 1))
+    truth = A * I / (np.pi * R * R) * sum(A**j for j in range(M - 1))
     means = []
     for seed in range(8):
-        r = Renderer(point_in_sphere_scene(), algorithm="sppm", resolution=RES, seed=seed, max_length=M,
-                     radius_factor=0.1, alpha=0.7).run(iterations=24)
+        r = Renderer(
+            point_in_sphere_scene(),
+            algorithm="sppm",
+            resolution=RES,
+            seed=seed,
+            max_length=M,
+            radius_factor=0.1,
+            alpha=0.7,
+        ).run(iterations=24)
         means.append(r.image().mean(axis=(0, 1)))
     means = np.array(means)
     mean, err = means.mean(axis=0), means.std(axis=0, ddof=1) / np.sqrt(len(means))
@@ -48,7 +58,14 @@ def test_point_light_in_a_sphere():
 
 
 def test_statistics_follow_the_update():
-    r = Renderer("cbox-spheres-ceiling", algorithm="sppm", resolution=RES, seed=2, alpha=0.6, radius_factor=0.02)
+    r = Renderer(
+        "cbox-spheres-ceiling",
+        algorithm="sppm",
+        resolution=RES,
+        seed=2,
+        alpha=0.6,
+        radius_factor=0.02,
+    )
     st = r.sequential_state.state
     r2, n = st.radius2.copy(), st.photons.copy()
     for _ in range(4):
@@ -73,7 +90,9 @@ def test_sequential_state():
     resumed.film.merge(film)
     resumed.run(iterations=2)
     assert np.array_equal(resumed.image(), whole.image())
-    with pytest.raises(VmlabError, match="sppm renders its iterations in order.*iteration 6 is next, iteration 2"):
+    with pytest.raises(
+        VmlabError, match="sppm renders its iterations in order.*iteration 6 is next, iteration 2"
+    ):
         whole.render_chunk(2, 1)
     fresh = whole.with_seed(3)
     assert fresh.sequential_state is not whole.sequential_state
@@ -81,5 +100,7 @@ def test_sequential_state():
 
 
 def test_no_technique_layers():
-    with pytest.raises(VmlabError, match="--techniques-max-length: sppm has no per-technique layers"):
+    with pytest.raises(
+        VmlabError, match="--techniques-max-length: sppm has no per-technique layers"
+    ):
         Renderer("cbox-spheres-ceiling", algorithm="sppm", technique_layers=2)

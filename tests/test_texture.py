@@ -8,10 +8,11 @@ Against Mitsuba (`mi.load_dict` of the same bitmap file / checkerboard, `eval` a
 [-2, 3]^2 with a to_uv transform): every filter and wrap mode, and the checkerboard's pattern and
 orientation, to 2e-6 (Mitsuba evaluates in float32).
 """
+
+import mitsuba_reference
 import numpy as np
 import pytest
 
-import mitsuba_reference
 from vmlab.errors import VmlabError
 from vmlab.kernels.texture import WRAPS, TextureTable, lookup, resolve
 from vmlab.scene.fields import Fields
@@ -44,21 +45,34 @@ def table(tmp_path, **tex):
     return head, data, k
 
 
-@pytest.mark.parametrize("wrap,expect", [
-    # u = -1.1, -0.6, -0.1, 0.1, 0.6, 1.1, 1.6 -> u W = -4.4, -2.4, -0.4, 0.4, 2.4, 4.4, 6.4
-    ("repeat", [3, 1, 3, 0, 2, 0, 2]),
-    ("mirror", [3, 2, 0, 0, 2, 3, 1]),
-    ("clamp", [0, 0, 0, 0, 2, 3, 3]),
-])
+@pytest.mark.parametrize(
+    "wrap,expect",
+    [
+        # u = -1.1, -0.6, -0.1, 0.1, 0.6, 1.1, 1.6 -> u W = -4.4, -2.4, -0.4, 0.4, 2.4, 4.4, 6.4
+        ("repeat", [3, 1, 3, 0, 2, 0, 2]),
+        ("mirror", [3, 2, 0, 0, 2, 3, 1]),
+        ("clamp", [0, 0, 0, 0, 2, 3, 3]),
+    ],
+)
 def test_nearest_lookup_wraps(tmp_path, wrap, expect):
-    head, data, k = table(tmp_path, type="bitmap", filename=str(ramp(tmp_path)), raw=True, filter_type="nearest",
-                          wrap_mode=wrap)
+    head, data, k = table(
+        tmp_path,
+        type="bitmap",
+        filename=str(ramp(tmp_path)),
+        raw=True,
+        filter_type="nearest",
+        wrap_mode=wrap,
+    )
     got = [lookup(head, data, k, u, 0.7) for u in (-1.1, -0.6, -0.1, 0.1, 0.6, 1.1, 1.6)]
-    assert np.allclose(np.array(got) * 255, [[x, 1, 7] for x in expect])  # v = 0.7: row 1 (the second)
+    assert np.allclose(
+        np.array(got) * 255, [[x, 1, 7] for x in expect]
+    )  # v = 0.7: row 1 (the second)
 
 
 def test_bilinear_weights(tmp_path):
-    head, data, k = table(tmp_path, type="bitmap", filename=str(ramp(tmp_path)), raw=True, wrap_mode="clamp")
+    head, data, k = table(
+        tmp_path, type="bitmap", filename=str(ramp(tmp_path)), raw=True, wrap_mode="clamp"
+    )
     # (u, v) = (0.3, 0.3): x = 0.3 * 4 - 0.5 = 0.7 between texels 0 and 1; y = 0.3 * 2 - 0.5 = 0.1 between rows 0, 1
     r, g, b = lookup(head, data, k, 0.3, 0.3)
     assert np.allclose([r * 255, g * 255, b * 255], [0.3 * 0 + 0.7 * 1, 0.9 * 0 + 0.1 * 1, 7])
@@ -77,15 +91,22 @@ def test_srgb_decoding_and_raw(tmp_path):
 
 
 def test_checkerboard_to_uv_by_hand(tmp_path):
-    head, data, k = table(tmp_path, type="checkerboard", color0=[1, 0, 0], color1=[0, 0, 1],
-                          to_uv={"scale": [2, 1], "offset": [0.5, 0]})
+    head, data, k = table(
+        tmp_path,
+        type="checkerboard",
+        color0=[1, 0, 0],
+        color1=[0, 0, 1],
+        to_uv={"scale": [2, 1], "offset": [0.5, 0]},
+    )
     # u' = 2 u + 0.5: u = 0.1 -> 0.7 (> 1/2), v = 0.2 (<= 1/2): different halves -> color1
     assert lookup(head, data, k, 0.1, 0.2) == (0.0, 0.0, 1.0)
     assert lookup(head, data, k, 0.1, 0.7) == (1.0, 0.0, 0.0)
     assert lookup(head, data, k, 0.0, 0.5) == (1.0, 0.0, 0.0)  # u' = 0.5, v = 0.5: both <= 1/2
 
 
-needs_mitsuba = pytest.mark.skipif(not mitsuba_reference.available(), reason="Mitsuba 3 is not installed")
+needs_mitsuba = pytest.mark.skipif(
+    not mitsuba_reference.available(), reason="Mitsuba 3 is not installed"
+)
 
 
 def _mitsuba_eval(plugin, uv):
@@ -109,12 +130,25 @@ def test_bitmap_equals_mitsuba_eval(tmp_path, filt, wrap):
 
     rng = np.random.default_rng(1)
     write_png(tmp_path / "noise.png", (255 * rng.random((5, 7, 3))).astype(np.uint8))
-    head, data, k = table(tmp_path, type="bitmap", filename=str(tmp_path / "noise.png"), filter_type=filt,
-                          wrap_mode=wrap, to_uv={"scale": [1.3, 0.8], "offset": [0.2, -0.1]})
+    head, data, k = table(
+        tmp_path,
+        type="bitmap",
+        filename=str(tmp_path / "noise.png"),
+        filter_type=filt,
+        wrap_mode=wrap,
+        to_uv={"scale": [1.3, 0.8], "offset": [0.2, -0.1]},
+    )
     uv = rng.uniform(-2, 3, (200, 2))
-    ref = _mitsuba_eval({"type": "bitmap", "filename": str(tmp_path / "noise.png"), "filter_type": filt,
-                         "wrap_mode": wrap, "to_uv": mi.ScalarTransform3f([[1.3, 0, 0.2], [0, 0.8, -0.1], [0, 0, 1]])},
-                        uv)
+    ref = _mitsuba_eval(
+        {
+            "type": "bitmap",
+            "filename": str(tmp_path / "noise.png"),
+            "filter_type": filt,
+            "wrap_mode": wrap,
+            "to_uv": mi.ScalarTransform3f([[1.3, 0, 0.2], [0, 0.8, -0.1], [0, 0, 1]]),
+        },
+        uv,
+    )
     got = np.array([lookup(head, data, k, u, v) for u, v in uv])
     assert np.allclose(got, ref, atol=2e-6, rtol=0)
 
@@ -125,45 +159,85 @@ def test_checkerboard_equals_mitsuba_eval(tmp_path):
 
     rng = np.random.default_rng(2)
     uv = np.concatenate([rng.uniform(-2, 3, (200, 2)), [[0.5, 0.5], [0.0, 0.0], [1.0, 0.5]]])
-    head, data, k = table(tmp_path, type="checkerboard", to_uv={"scale": [3, 2], "offset": [0.25, 0.1]})
-    ref = _mitsuba_eval({"type": "checkerboard",
-                         "to_uv": mi.ScalarTransform3f([[3, 0, 0.25], [0, 2, 0.1], [0, 0, 1]])}, uv)
+    head, data, k = table(
+        tmp_path, type="checkerboard", to_uv={"scale": [3, 2], "offset": [0.25, 0.1]}
+    )
+    ref = _mitsuba_eval(
+        {
+            "type": "checkerboard",
+            "to_uv": mi.ScalarTransform3f([[3, 0, 0.25], [0, 2, 0.1], [0, 0, 1]]),
+        },
+        uv,
+    )
     got = np.array([lookup(head, data, k, u, v) for u, v in uv])
     assert np.allclose(got, ref, atol=2e-6, rtol=0)  # Mitsuba's defaults: color0 0.4, color1 0.2
 
 
 CAM = {"position": [0, -3, 1], "look_at": [0, 0, 0], "up": [0, 0, 1], "fov": 40}
-QUAD = {"type": "quads", "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], "quads": [[0, 1, 2, 3]],
-        "material": "a"}
+QUAD = {
+    "type": "quads",
+    "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]],
+    "quads": [[0, 1, 2, 3]],
+    "material": "a",
+}
 
 
 def doc(material, **shape):
-    return {"camera": CAM, "materials": {"a": material}, "shapes": [dict(QUAD, **shape)],
-            "lights": [{"type": "constant", "radiance": 1.0}]}
+    return {
+        "camera": CAM,
+        "materials": {"a": material},
+        "shapes": [dict(QUAD, **shape)],
+        "lights": [{"type": "constant", "radiance": 1.0}],
+    }
 
 
 def test_resolve_puts_the_lookup_into_the_row(tmp_path):
-    s = build_scene(doc({"type": "diffuse", "reflectance": {"type": "checkerboard", "color0": [0.9, 0.5, 0.1]}}),
-                    str(tmp_path / "s.toml"))
+    s = build_scene(
+        doc(
+            {"type": "diffuse", "reflectance": {"type": "checkerboard", "color0": [0.9, 0.5, 0.1]}}
+        ),
+        str(tmp_path / "s.toml"),
+    )
     sc = s.arrays
     out = np.empty(sc.mats.shape[1])
     resolve(sc.mats, sc.mat_tex, sc.tex_head, sc.tex_data, 0, 0.25, 0.25, out)
-    assert np.allclose(out[M_KD:M_KD + 3], [0.9, 0.5, 0.1])
+    assert np.allclose(out[M_KD : M_KD + 3], [0.9, 0.5, 0.1])
     resolve(sc.mats, sc.mat_tex, sc.tex_head, sc.tex_data, 0, 0.75, 0.25, out)
-    assert np.allclose(out[M_KD:M_KD + 3], 0.2)
-    untextured = build_scene(doc({"type": "diffuse", "reflectance": 0.5}), str(tmp_path / "s.toml")).arrays
-    assert untextured.mat_tex.shape[0] == 0 and untextured.tri_uv.shape[0] == 0 and untextured.tri_ns.shape[0] == 0
+    assert np.allclose(out[M_KD : M_KD + 3], 0.2)
+    untextured = build_scene(
+        doc({"type": "diffuse", "reflectance": 0.5}), str(tmp_path / "s.toml")
+    ).arrays
+    assert (
+        untextured.mat_tex.shape[0] == 0
+        and untextured.tri_uv.shape[0] == 0
+        and untextured.tri_ns.shape[0] == 0
+    )
 
 
-@pytest.mark.parametrize("material,message", [
-    ({"type": "diffuse", "reflectance": "nope"}, "unknown texture 'nope'"),
-    ({"type": "diffuse", "reflectance": {"type": "bitmap", "filename": "missing.png"}}, "missing.png"),
-    ({"type": "diffuse", "reflectance": {"type": "checkerboard", "color0": 1.5}}, "reflectance above 1"),
-    ({"type": "diffuse", "reflectance": {"type": "wood"}}, "allowed: bitmap, checkerboard"),
-    ({"type": "diffuse", "reflectance": {"type": "checkerboard", "to_uv": {"scale": [1, 2, 3]}}}, "to_uv.scale"),
-    ({"type": "glass", "ior": {"type": "checkerboard"}}, "materials.a.ior"),
-    ({"type": "roughplastic", "alpha": {"type": "checkerboard"}}, "materials.a.alpha"),
-])
+@pytest.mark.parametrize(
+    "material,message",
+    [
+        ({"type": "diffuse", "reflectance": "nope"}, "unknown texture 'nope'"),
+        (
+            {"type": "diffuse", "reflectance": {"type": "bitmap", "filename": "missing.png"}},
+            "missing.png",
+        ),
+        (
+            {"type": "diffuse", "reflectance": {"type": "checkerboard", "color0": 1.5}},
+            "reflectance above 1",
+        ),
+        ({"type": "diffuse", "reflectance": {"type": "wood"}}, "allowed: bitmap, checkerboard"),
+        (
+            {
+                "type": "diffuse",
+                "reflectance": {"type": "checkerboard", "to_uv": {"scale": [1, 2, 3]}},
+            },
+            "to_uv.scale",
+        ),
+        ({"type": "glass", "ior": {"type": "checkerboard"}}, "materials.a.ior"),
+        ({"type": "roughplastic", "alpha": {"type": "checkerboard"}}, "materials.a.alpha"),
+    ],
+)
 def test_bad_textures_name_the_key(tmp_path, material, message):
     with pytest.raises(VmlabError, match=message):
         build_scene(doc(material), str(tmp_path / "s.toml"))
@@ -171,18 +245,37 @@ def test_bad_textures_name_the_key(tmp_path, material, message):
 
 def test_bad_wrap_mode_lists_the_allowed(tmp_path):
     write_png(tmp_path / "a.png", np.zeros((2, 2, 3), np.uint8))
-    with pytest.raises(VmlabError, match=r"materials\.a\.reflectance\.wrap_mode.*allowed: repeat, mirror, clamp"):
-        build_scene(doc({"type": "diffuse", "reflectance": {"type": "bitmap", "filename": "a.png",
-                                                            "wrap_mode": "tile"}}), str(tmp_path / "s.toml"))
+    with pytest.raises(
+        VmlabError, match=r"materials\.a\.reflectance\.wrap_mode.*allowed: repeat, mirror, clamp"
+    ):
+        build_scene(
+            doc(
+                {
+                    "type": "diffuse",
+                    "reflectance": {"type": "bitmap", "filename": "a.png", "wrap_mode": "tile"},
+                }
+            ),
+            str(tmp_path / "s.toml"),
+        )
 
 
 def test_quads_uvs_and_normals_per_corner(tmp_path):
-    s = build_scene(doc({"type": "diffuse"}, uvs=[[0, 0], [1, 0], [1, 1], [0, 1]],
-                        normals=[[0, 0, 2], [0, 1, 1], [0, 0, 1], [1, 0, 1]]), str(tmp_path / "s.toml")).arrays
+    s = build_scene(
+        doc(
+            {"type": "diffuse"},
+            uvs=[[0, 0], [1, 0], [1, 1], [0, 1]],
+            normals=[[0, 0, 2], [0, 1, 1], [0, 0, 1], [1, 0, 1]],
+        ),
+        str(tmp_path / "s.toml"),
+    ).arrays
     assert np.allclose(s.tri_uv, [[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]])
     h = np.sqrt(0.5)
-    assert np.allclose(s.tri_ns, [[[0, 0, 1], [0, h, h], [0, 0, 1]], [[0, 0, 1], [0, 0, 1], [h, 0, h]]])
-    with pytest.raises(VmlabError, match=r"shapes\[0\]\.uvs: expected one \[u, v\] per vertex \(4\)"):
+    assert np.allclose(
+        s.tri_ns, [[[0, 0, 1], [0, h, h], [0, 0, 1]], [[0, 0, 1], [0, 0, 1], [h, 0, h]]]
+    )
+    with pytest.raises(
+        VmlabError, match=r"shapes\[0\]\.uvs: expected one \[u, v\] per vertex \(4\)"
+    ):
         build_scene(doc({"type": "diffuse"}, uvs=[[0, 0]]), str(tmp_path / "s.toml"))
 
 
@@ -199,18 +292,23 @@ f 1/1/1 2/2/2 3/3/3
 """
 
 
-@pytest.mark.parametrize("keys,uv_v0,ns", [
-    ({}, 0.75, [0, 0.6, 0.8]),                         # Mitsuba's OBJ default: flip_tex_coords = true
-    ({"flip_tex_coords": False}, 0.25, [0, 0.6, 0.8]),
-    ({"face_normals": True}, 0.75, None),
-    ({"flip_normals": True}, 0.75, [0, -0.6, -0.8]),
-])
+@pytest.mark.parametrize(
+    "keys,uv_v0,ns",
+    [
+        ({}, 0.75, [0, 0.6, 0.8]),  # Mitsuba's OBJ default: flip_tex_coords = true
+        ({"flip_tex_coords": False}, 0.25, [0, 0.6, 0.8]),
+        ({"face_normals": True}, 0.75, None),
+        ({"flip_normals": True}, 0.75, [0, -0.6, -0.8]),
+    ],
+)
 def test_mesh_reads_uvs_and_normals(tmp_path, keys, uv_v0, ns):
     (tmp_path / "m.obj").write_text(OBJ)
     d = doc({"type": "diffuse"})
     d["shapes"] = [dict({"type": "mesh", "file": "m.obj", "material": "a"}, **keys)]
     s = build_scene(d, str(tmp_path / "s.toml")).arrays
-    c = int(np.argmin(np.abs(s.tri_v[0]).sum(axis=1)))  # the corner at the file's vertex 1, (0, 0, 0)
+    c = int(
+        np.argmin(np.abs(s.tri_v[0]).sum(axis=1))
+    )  # the corner at the file's vertex 1, (0, 0, 0)
     assert np.isclose(s.tri_uv[0, c, 1], uv_v0)
     if ns is None:
         assert s.tri_ns.shape[0] == 0
@@ -226,7 +324,8 @@ def test_ply_mesh_keeps_its_tex_coords(tmp_path):
         "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
         "property float nx\nproperty float ny\nproperty float nz\nproperty float u\nproperty float v\n"
         "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
-        "0 0 0 0 0.6 0.8 0 0.25\n1 0 0 0 0 1 1 0\n0 1 0 0 0 1 0 1\n3 0 1 2\n")
+        "0 0 0 0 0.6 0.8 0 0.25\n1 0 0 0 0 1 1 0\n0 1 0 0 0 1 0 1\n3 0 1 2\n"
+    )
     d = doc({"type": "diffuse"})
     d["shapes"] = [{"type": "mesh", "file": "m.ply", "material": "a"}]
     s = build_scene(d, str(tmp_path / "s.toml")).arrays

@@ -10,15 +10,14 @@ plus any bias allowance, is below 2 %, asserts that it is, and checks the mean:
 - the closed white furnace and the point light in a diffuse sphere (tests/test_analytic.py)
   for the unbiased estimators (merging has a radius bias there).
 """
+
 import math
 
 import numpy as np
 import pytest
-from scipy import stats
-
 from conftest import ALPHA
+from scipy import stats
 from stats import batches, mean_and_error
-
 from test_analytic import A, M, furnace_scene, point_in_sphere_scene
 from test_env_furnace import LE, LIGHT_PATHS, RES, sphere_scene
 
@@ -31,7 +30,9 @@ def powered(scene, algorithm, truth, resolution, slack=0.0, **opts):
     pilot, _ = batches(scene, algorithm, resolution, B, PILOT, seed=11, **opts)
     _, err = mean_and_error(pilot)
     room = POWER - slack
-    need = ((K + 1.645) * err / (room * truth)).max() ** 2 * PILOT * 2.0  # 2: the pilot's error is itself noisy
+    need = (
+        ((K + 1.645) * err / (room * truth)).max() ** 2 * PILOT * 2.0
+    )  # 2: the pilot's error is itself noisy
     per, seed = int(min(MAX_PER, max(4, math.ceil(need)))), 12
     while True:  # the stopping rule looks at the error only, never at the mean
         imgs, _ = batches(scene, algorithm, resolution, B, per, seed=seed, **opts)
@@ -41,8 +42,12 @@ def powered(scene, algorithm, truth, resolution, slack=0.0, **opts):
             break
         per, seed = min(MAX_PER, 2 * per), seed + 1
     assert np.all(detectable < POWER), (algorithm, per, detectable)
-    assert np.all(np.abs(mean - truth) < K * err + slack * truth), (algorithm, per, (mean - truth) / truth,
-                                                                     err / truth)
+    assert np.all(np.abs(mean - truth) < K * err + slack * truth), (
+        algorithm,
+        per,
+        (mean - truth) / truth,
+        err / truth,
+    )
 
 
 # merging here is biased only by the normals' mismatch within r (tests/test_env_furnace.py):
@@ -54,14 +59,22 @@ THOROUGH_MERGE = dict(radius_factor=0.02, schedule="constant")
 @pytest.mark.parametrize("algorithm", ["pt", "lt", "bpt", "vcm", "bpm", "ppm"])
 def test_constant_environment_to_two_percent(algorithm):
     merging = algorithm in ("vcm", "bpm", "ppm")
-    powered(sphere_scene({"type": "diffuse", "albedo": 0.6}), algorithm, LE * 0.6, RES, slack=0.005 if merging else 0.0,
-            max_length=6, light_paths=LIGHT_PATHS, **(THOROUGH_MERGE if merging else {}))
+    powered(
+        sphere_scene({"type": "diffuse", "albedo": 0.6}),
+        algorithm,
+        LE * 0.6,
+        RES,
+        slack=0.005 if merging else 0.0,
+        max_length=6,
+        light_paths=LIGHT_PATHS,
+        **(THOROUGH_MERGE if merging else {}),
+    )
 
 
 @pytest.mark.thorough
 @pytest.mark.parametrize("algorithm", ["pt", "lt", "bpt"])
 def test_white_furnace_to_two_percent(algorithm):
-    truth = sum(A ** j for j in range(1 if algorithm == "lt" else 0, M))
+    truth = sum(A**j for j in range(1 if algorithm == "lt" else 0, M))
     powered(furnace_scene(), algorithm, np.full(3, truth), 16, max_length=M)
 
 
@@ -69,5 +82,5 @@ def test_white_furnace_to_two_percent(algorithm):
 @pytest.mark.parametrize("algorithm", ["pt", "lt", "bpt"])
 def test_point_light_in_a_sphere_to_two_percent(algorithm):
     R, I = 2.0, 4.0
-    truth = A * I / (np.pi * R * R) * sum(A ** j for j in range(M - 1))
+    truth = A * I / (np.pi * R * R) * sum(A**j for j in range(M - 1))
     powered(point_in_sphere_scene(), algorithm, np.full(3, truth), 16, max_length=M)

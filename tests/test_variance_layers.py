@@ -1,5 +1,6 @@
 """Per-technique variance layers: the sample variance over iterations of each technique's weighted
 contribution, checked against a naive twin (every iteration rendered on its own, numpy's var)."""
+
 import numpy as np
 import pytest
 
@@ -23,7 +24,9 @@ def test_variance_layers_are_the_sample_variance_over_iterations(naive):
     for li, name in enumerate(r.layer_names):
         per = np.array([f.layers[li, 0].reshape(shape) for f in naive])
         want = per.var(axis=0, ddof=1)
-        np.testing.assert_allclose(got[name + ".variance"], want, rtol=1e-9, atol=1e-12 * max(1.0, want.max()))
+        np.testing.assert_allclose(
+            got[name + ".variance"], want, rtol=1e-9, atol=1e-12 * max(1.0, want.max())
+        )
     pixel = np.array([f.sum.reshape(shape) for f in naive]).var(axis=0, ddof=1)
     np.testing.assert_allclose(got["pixel.variance"], pixel, rtol=1e-9, atol=1e-12 * pixel.max())
     techniques = sum(got[n + ".variance"] for n in r.layer_names)
@@ -52,8 +55,25 @@ def test_techniques_figure_has_a_deviation_block(tmp_path):
     from vmlab.cli import main
 
     out = tmp_path / "layers.exr"
-    assert main(["render", "--algorithm", "bpt", "--resolution", "8", "--iterations", "3", "--quiet",
-                 "--techniques", str(out), "--techniques-max-length", "2"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                "--algorithm",
+                "bpt",
+                "--resolution",
+                "8",
+                "--iterations",
+                "3",
+                "--quiet",
+                "--techniques",
+                str(out),
+                "--techniques-max-length",
+                "2",
+            ]
+        )
+        == 0
+    )
     from vmlab.film import read_exr
 
     _, meta, layers = read_exr(str(out), with_layers=True)
@@ -64,10 +84,21 @@ def test_techniques_figure_has_a_deviation_block(tmp_path):
 def test_pixel_variance_is_the_techniques_sum_where_one_technique_contributes():
     """With next-event estimation alone and paths of at most 2 segments, a pixel that never sees the
     light gets only k2.s1t2: there the pixel's variance is that technique's (no covariance)."""
-    r = Renderer("cbox-spheres-ceiling", algorithm="pt", techniques="nee", resolution=8, seed=2, max_length=2,
-                 technique_layers=2).run(iterations=8)
+    r = Renderer(
+        "cbox-spheres-ceiling",
+        algorithm="pt",
+        techniques="nee",
+        resolution=8,
+        seed=2,
+        max_length=2,
+        technique_layers=2,
+    ).run(iterations=8)
     got = r.layer_images()
     only_nee = (got["k1.s0t2.weighted"] == 0).all(axis=2)
     assert only_nee.sum() > 40 and got["pixel.variance"][only_nee].max() > 0
-    np.testing.assert_allclose(got["pixel.variance"][only_nee], got["techniques.variance"][only_nee], rtol=1e-9)
-    np.testing.assert_allclose(got["pixel.variance"][only_nee], got["k2.s1t2.variance"][only_nee], rtol=1e-9)
+    np.testing.assert_allclose(
+        got["pixel.variance"][only_nee], got["techniques.variance"][only_nee], rtol=1e-9
+    )
+    np.testing.assert_allclose(
+        got["pixel.variance"][only_nee], got["k2.s1t2.variance"][only_nee], rtol=1e-9
+    )

@@ -1,4 +1,5 @@
 """The cold-start warm-up compiles without changing what is rendered."""
+
 import os
 import subprocess
 import sys
@@ -11,8 +12,10 @@ from vmlab import _warmup
 from vmlab.engine import compiled
 from vmlab.settings import RenderSettings
 
-RENDER = ("import sys, numpy as np, vmlab; "
-          "np.save(sys.argv[1], vmlab.render('cbox-spheres-ceiling', 'vcm', iterations=2, resolution=8, seed=3))")
+RENDER = (
+    "import sys, numpy as np, vmlab; "
+    "np.save(sys.argv[1], vmlab.render('cbox-spheres-ceiling', 'vcm', iterations=2, resolution=8, seed=3))"
+)
 
 
 def test_warm_cache_is_detected_and_ensure_does_nothing():
@@ -24,8 +27,14 @@ def test_warm_cache_is_detected_and_ensure_does_nothing():
 def test_a_cold_cache_is_detected(tmp_path):
     """engine.compiled() asks numba's own cache index: False in a process with an empty cache."""
     env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
-    out = subprocess.run([sys.executable, "-c", "from vmlab.engine import compiled; print(compiled())"], env=env,
-                         capture_output=True, text=True, timeout=120, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", "from vmlab.engine import compiled; print(compiled())"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
     assert out.stdout.strip() == "False"
 
 
@@ -34,10 +43,14 @@ def test_cold_start_renders_the_same_image(tmp_path):
     """A render on an empty numba cache (helper process compiling the light pass) equals a warm one."""
     env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
     for name in ("cold", "warm"):
-        subprocess.run([sys.executable, "-c", RENDER, str(tmp_path / name)], check=True, env=env, timeout=600)
+        subprocess.run(
+            [sys.executable, "-c", RENDER, str(tmp_path / name)], check=True, env=env, timeout=600
+        )
     assert np.array_equal(np.load(tmp_path / "cold.npy"), np.load(tmp_path / "warm.npy"))
-    assert np.array_equal(np.load(tmp_path / "warm.npy"),
-                          vmlab.render("cbox-spheres-ceiling", "vcm", iterations=2, resolution=8, seed=3))
+    assert np.array_equal(
+        np.load(tmp_path / "warm.npy"),
+        vmlab.render("cbox-spheres-ceiling", "vcm", iterations=2, resolution=8, seed=3),
+    )
 
 
 # In a fresh process on an empty cache: warm up, then render; print what each step compiled.
@@ -73,11 +86,17 @@ print(json.dumps([warm_up, names[len(warm_up):], missing(parts_needed(alg), (Tru
 """
 
 # the stage kernels of each compilation unit (engine.PARTS) that are compiled nowhere else
-UNIT_KERNELS = {"light": {"emit", "light_hit", "store_vertices", "merge_records"}, "camera_generate": {"camera_generate"},
-                "trace": {"_closest"}, "camera_hit": {"camera_hit"}, "camera_merge": {"camera_merge", "merge_at"},
-                "gather": {"gather", "gather_at", "update"}, "camera_connect": {"camera_connect"},
-                "camera_nee": {"camera_connect"},
-                "scatter": {"scatter"}}
+UNIT_KERNELS = {
+    "light": {"emit", "light_hit", "store_vertices", "merge_records"},
+    "camera_generate": {"camera_generate"},
+    "trace": {"_closest"},
+    "camera_hit": {"camera_hit"},
+    "camera_merge": {"camera_merge", "merge_at"},
+    "gather": {"gather", "gather_at", "update"},
+    "camera_connect": {"camera_connect"},
+    "camera_nee": {"camera_connect"},
+    "scatter": {"scatter"},
+}
 
 
 def _warm_then_render(tmp_path, algorithm, options=None, scene="cbox-spheres-ceiling"):
@@ -85,16 +104,28 @@ def _warm_then_render(tmp_path, algorithm, options=None, scene="cbox-spheres-cei
 
     env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
     env.pop("VMLAB_NO_WARMUP", None)
-    out = subprocess.run([sys.executable, "-c", WARM_THEN_RENDER, algorithm, json.dumps(options or {}), scene],
-                         env=env, capture_output=True, text=True, timeout=600, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", WARM_THEN_RENDER, algorithm, json.dumps(options or {}), scene],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("algorithm", ["vcm", pytest.param("pt", marks=pytest.mark.slow),
-                                       pytest.param("lt", marks=pytest.mark.slow),
-                                       pytest.param("ppm", marks=pytest.mark.slow),
-                                       pytest.param("sppm", marks=pytest.mark.slow),
-                                       pytest.param("bpt", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "algorithm",
+    [
+        "vcm",
+        pytest.param("pt", marks=pytest.mark.slow),
+        pytest.param("lt", marks=pytest.mark.slow),
+        pytest.param("ppm", marks=pytest.mark.slow),
+        pytest.param("sppm", marks=pytest.mark.slow),
+        pytest.param("bpt", marks=pytest.mark.slow),
+    ],
+)
 def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(tmp_path, algorithm):
     """On an empty cache the warm-up compiles every kernel the render needs (the render after it
     compiles nothing: engine.compile_kernels calls them with the render's argument types), and
@@ -112,7 +143,9 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
     # a uniform render compiles no per-pixel variant (engine/mis.py); only the ray query serves both
     assert set(no_per_pixel) == set(parts_needed(algorithm)) - {"trace"}, no_per_pixel
     # a box has neither textures nor Mitsuba's BSDFs: their code is not compiled (engine.scene_features)
-    assert "vmlab.kernels.microfacet" not in modules and "vmlab.kernels.texture" not in modules, modules
+    assert "vmlab.kernels.microfacet" not in modules and "vmlab.kernels.texture" not in modules, (
+        modules
+    )
 
 
 @pytest.mark.slow
@@ -148,7 +181,10 @@ def test_split_gives_each_process_a_share_and_covers_every_part():
 
 
 def test_split_of_a_partly_warm_cache_gives_the_helper_only_missing_parts():
-    assert _warmup.split(("light", "camera_merge", "camera_connect")) == (("light",), ("camera_merge", "camera_connect"))
+    assert _warmup.split(("light", "camera_merge", "camera_connect")) == (
+        ("light",),
+        ("camera_merge", "camera_connect"),
+    )
     assert _warmup.split(("camera_connect",)) == ((), ("camera_connect",))
 
 
@@ -165,10 +201,15 @@ def test_next_event_estimation_alone_compiles_no_connections():
     no_conn, no_nee = parts_needed("vcm", "s0,nee,merge"), parts_needed("vcm", "s0,merge")
     assert "camera_nee" in no_conn and "camera_connect" not in no_conn
     for algorithm in ("bpt", "vcm"):
-        assert "camera_connect" in parts_needed(algorithm) and "camera_nee" not in parts_needed(algorithm)
+        assert "camera_connect" in parts_needed(algorithm) and "camera_nee" not in parts_needed(
+            algorithm
+        )
     assert "camera_nee" not in no_nee and "camera_connect" not in no_nee
     ps, lv = typeof(path_state(4)), typeof(light_vertices(0, 4))
-    assert _traits((typeof(1), ps, lv))["connects"] and not _traits((typeof(1), ps, typeof(None)))["connects"]
+    assert (
+        _traits((typeof(1), ps, lv))["connects"]
+        and not _traits((typeof(1), ps, typeof(None)))["connects"]
+    )
 
 
 def test_signature_traits_tell_the_kernel_variants_apart():
@@ -200,6 +241,9 @@ def test_feature_switches_change_what_is_compiled_not_what_is_rendered(algorithm
     box = load_scene("cbox-spheres-ceiling")
     full = copy.copy(box)
     full.arrays = with_features(box.arrays, (True, True))
-    assert scene_features(box.arrays) == (False, False) and scene_features(full.arrays) == (True, True)
+    assert scene_features(box.arrays) == (False, False) and scene_features(full.arrays) == (
+        True,
+        True,
+    )
     images = [vmlab.render(s, algorithm, iterations=2, resolution=8, seed=4) for s in (box, full)]
     assert images[0].any() and np.array_equal(images[0], images[1])

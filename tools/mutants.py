@@ -21,6 +21,7 @@ numba's per-file index stays valid between mutants.
 
 When code moves, re-point the snippets of its mutants (the tool says which no longer match).
 """
+
 import argparse
 import os
 import re
@@ -39,10 +40,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MUTANTS = [
     # --- BSDFs -------------------------------------------------------------------------------
     Mutant("phong-norm", "bsdf: lobe normalisation", "vmlab/kernels/bsdf.py",
-           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r ** e", "lobe = (e + 1.0) * 0.5 * INV_PI * dot_r ** e",
+           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r**e", "lobe = (e + 1.0) * 0.5 * INV_PI * dot_r**e",
            ["tests/test_bsdf_albedo.py"]),
     Mutant("phong-scale", "bsdf: lobe value", "vmlab/kernels/bsdf.py",
-           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r ** e", "lobe = 1.5 * (e + 2.0) * 0.5 * INV_PI * dot_r ** e",
+           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r**e", "lobe = 1.5 * (e + 2.0) * 0.5 * INV_PI * dot_r**e",
            ["tests/test_bsdf_albedo.py"]),
     Mutant("lambert-10pct", "bsdf: lobe value", "vmlab/kernels/bsdf.py",
            "fr += mats[m, M_KD] * INV_PI\n", "fr += mats[m, M_KD] * INV_PI * 1.1\n",
@@ -75,15 +76,17 @@ MUTANTS = [
            ["tests/test_mitsuba.py", "-m", "", "-k", "material and plastic and pt and not rough and not nonlinear"]),
     # --- lights ------------------------------------------------------------------------------
     Mutant("sun-10pct", "lights: directional power", "vmlab/kernels/lights.py",
-           "return (er, eg, eb, -lights[l, L_E1]", "return (1.1 * er, 1.1 * eg, 1.1 * eb, -lights[l, L_E1]",
+           "er,\n            eg,\n            eb,\n            -lights[l, L_E1],",
+           "1.1 * er,\n            1.1 * eg,\n            1.1 * eb,\n            -lights[l, L_E1],",
            ["tests/test_light_power.py"]),
     Mutant("infinite-emit-10pct", "lights: directional/background power", "vmlab/kernels/lights.py",
            "return er, eg, eb, ox, oy, oz, dx, dy, dz, pdf_w * pos_pdf, pdf_w, 1.0",
            "return 1.1 * er, 1.1 * eg, 1.1 * eb, ox, oy, oz, dx, dy, dz, pdf_w * pos_pdf, pdf_w, 1.0",
            ["tests/test_light_power.py"]),
     Mutant("sky-radiance-10pct", "lights: background power", "vmlab/kernels/lights.py",
-           "return (lights[l, L_E], lights[l, L_E + 1], lights[l, L_E + 2], UNIFORM_SPHERE_PDF,",
-           "return (1.1 * lights[l, L_E], 1.1 * lights[l, L_E + 1], 1.1 * lights[l, L_E + 2], UNIFORM_SPHERE_PDF,",
+           "lights[l, L_E],\n            lights[l, L_E + 1],\n            lights[l, L_E + 2],\n            UNIFORM_SPHERE_PDF,",
+           "1.1 * lights[l, L_E],\n            1.1 * lights[l, L_E + 1],\n            1.1 * lights[l, L_E + 2],\n"
+           "            UNIFORM_SPHERE_PDF,",
            ["tests/test_light_power.py", "-k", "background"]),
     Mutant("point-falloff", "lights: point irradiance", "vmlab/kernels/lights.py",
            "return er, eg, eb, dx / d, dy / d, dz / d, d, d2, UNIFORM_SPHERE_PDF, 1.0",
@@ -93,8 +96,8 @@ MUTANTS = [
            "inv_area * d2 / cos_l, inv_area * cos_l * INV_PI, cos_l", "inv_area * d2, inv_area * cos_l * INV_PI, cos_l",
            ["tests/test_light_power.py", "-k", "area"]),
     Mutant("area-emit-10pct", "lights: area emission (light paths only)", "vmlab/kernels/lights.py",
-           "return er * lz, eg * lz, eb * lz, ox, oy, oz",
-           "return 1.1 * er * lz, 1.1 * eg * lz, 1.1 * eb * lz, ox, oy, oz",
+           "er * lz,\n            eg * lz,\n            eb * lz,\n            ox,",
+           "1.1 * er * lz,\n            1.1 * eg * lz,\n            1.1 * eb * lz,\n            ox,",
            ["tests/test_light_agreement.py", "-k", "lt-ceiling"]),
     Mutant("envmap-no-sin", "lights: envmap pdf (no solid-angle conversion)", "vmlab/kernels/envmap.py",
            "pdf = (pmf.reshape(h - 1, w) / omega[:, None]).reshape(-1)",
@@ -104,13 +107,13 @@ MUTANTS = [
            "u = math.atan2(x, -z) / TWO_PI - 0.5 / w", "u = math.atan2(-x, -z) / TWO_PI - 0.5 / w",
            ["tests/test_mitsuba_lights.py", "-k", "eval"]),
     Mutant("sphere-cone-pdf", "lights: sphere light solid-angle pdf", "vmlab/kernels/lights.py",
-           "dx, dy, dz, d, 0.5 * INV_PI / one_minus_cos,", "dx, dy, dz, d, 0.55 * INV_PI / one_minus_cos,",
+           "0.5 * INV_PI / one_minus_cos,\n        inv_area", "0.55 * INV_PI / one_minus_cos,\n        inv_area",
            ["tests/test_light_sampling.py", "-k", "sphere"]),
     # (sphere-shadow-end, which dropped lights.shadow_tmax, is gone: next_event's shadow ray now aims at the
     # light point from its offset origin, so the sphere's entry is that point but in a band O(offset) wide)
     Mutant("connect-shadow-end", "connection: shadow ray end", "vmlab/engine/camerapass.py",
-           "return (ox, oy, oz, sx / tmax, sy / tmax, sz / tmax, tmax, ",
-           "return (ox, oy, oz, dx, dy, dz, (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz, ",
+           "sx / tmax,\n        sy / tmax,\n        sz / tmax,\n        tmax,\n",
+           "dx,\n        dy,\n        dz,\n        (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz,\n",
            ["tests/test_connection.py", "-k", "2m"]),
     Mutant("nee-shadow-end", "next event: shadow ray end", "vmlab/engine/camerapass.py",
            "tmax = to_q - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)",
@@ -291,8 +294,14 @@ def pytest_configure(config):
 def copy_repo(dst):
     if os.path.exists(dst):
         shutil.rmtree(dst)
-    shutil.copytree(ROOT, dst, symlinks=True, ignore=shutil.ignore_patterns(
-        ".git", ".venv", "__pycache__", ".pytest_cache", "runs", "*.egg-info", ".hypothesis"))
+    shutil.copytree(
+        ROOT,
+        dst,
+        symlinks=True,
+        ignore=shutil.ignore_patterns(
+            ".git", ".venv", "__pycache__", ".pytest_cache", "runs", "*.egg-info", ".hypothesis"
+        ),
+    )
     with open(os.path.join(dst, "_mutant_guard.py"), "w") as f:
         f.write(GUARD)
 
@@ -303,17 +312,25 @@ def apply(copy, m):
         text = f.read()
     n = text.count(m.old)
     if n != 1:
-        raise SystemExit(f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} (must be once); "
-                         "re-point it in tools/mutants.py")
+        raise SystemExit(
+            f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} (must be once); "
+            "re-point it in tools/mutants.py"
+        )
     with open(path, "w") as f:
         f.write(text.replace(m.old, m.new))
 
 
 def run_tests(copy, tests, cache, timeout):
-    env = dict(os.environ, PYTHONPATH=copy + os.pathsep + os.environ.get("PYTHONPATH", ""), VMLAB_CACHE_DIR=cache,
-               VMLAB_MUTANT_ROOT=copy, PYTHONDONTWRITEBYTECODE="1")
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-rf", "-p", "no:cacheprovider", "-p", "_mutant_guard",
-           *tests]
+    env = dict(
+        os.environ,
+        PYTHONPATH=copy + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        VMLAB_CACHE_DIR=cache,
+        VMLAB_MUTANT_ROOT=copy,
+        PYTHONDONTWRITEBYTECODE="1",
+    )
+    # the full tier (every test the default run and CI run); a mutant's own -m comes later and wins
+    pytest_args = ["-x", "-q", "-rf", "-p", "no:cacheprovider", "-p", "_mutant_guard"]
+    cmd = [sys.executable, "-m", "pytest", *pytest_args, "-m", "not slow and not thorough", *tests]
     t0 = time.perf_counter()
     try:
         r = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout)
@@ -328,9 +345,14 @@ def run_tests(copy, tests, cache, timeout):
 
 
 def table(rows):
-    lines = ["| mutant | class | file | result | killed by | time (s) |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| mutant | class | file | result | killed by | time (s) |",
+        "|---|---|---|---|---|---|",
+    ]
     for m, status, killer, dt in rows:
-        lines.append(f"| {m.id} | {m.cls} | {m.file} | {status} | {killer.replace('|', '/') or '-'} | {dt:.0f} |")
+        lines.append(
+            f"| {m.id} | {m.cls} | {m.file} | {status} | {killer.replace('|', '/') or '-'} | {dt:.0f} |"
+        )
     killed = sum(1 for r in rows if r[1] == "killed")
     lines.append("")
     lines.append(f"{killed} of {len(rows)} mutants killed.")
@@ -342,19 +364,29 @@ def main(argv=None):
     ap.add_argument("--only", help="comma-separated mutant ids (default: all)")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
     ap.add_argument("--out", help="also write the markdown table to this file")
-    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per mutant's test run (default 900)")
-    ap.add_argument("--baseline", action="store_true",
-                    help="first run every distinct selection on the unmutated copy: it must pass")
-    ap.add_argument("--workdir", default=os.path.join(tempfile.gettempdir(), f"vmlab-mutants-{os.getuid()}"),
-                    help="fixed scratch folder for the copy and its numba cache")
+    ap.add_argument(
+        "--timeout", type=float, default=900.0, help="seconds per mutant's test run (default 900)"
+    )
+    ap.add_argument(
+        "--baseline",
+        action="store_true",
+        help="first run every distinct selection on the unmutated copy: it must pass",
+    )
+    ap.add_argument(
+        "--workdir",
+        default=os.path.join(tempfile.gettempdir(), f"vmlab-mutants-{os.getuid()}"),
+        help="fixed scratch folder for the copy and its numba cache",
+    )
     args = ap.parse_args(argv)
     mutants = MUTANTS
     if args.only:
         want = args.only.split(",")
         unknown = sorted(set(want) - {m.id for m in MUTANTS})
         if unknown:
-            raise SystemExit(f"vmlab: error: --only: unknown mutant(s) {', '.join(unknown)}; "
-                             f"allowed: {', '.join(m.id for m in MUTANTS)}")
+            raise SystemExit(
+                f"vmlab: error: --only: unknown mutant(s) {', '.join(unknown)}; "
+                f"allowed: {', '.join(m.id for m in MUTANTS)}"
+            )
         mutants = [m for m in MUTANTS if m.id in want]
     if args.list:
         for m in mutants:
@@ -368,7 +400,9 @@ def main(argv=None):
         with open(os.path.join(ROOT, m.file)) as f:
             n = f.read().count(m.old)
         if n != 1:
-            raise SystemExit(f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} (must be once)")
+            raise SystemExit(
+                f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} (must be once)"
+            )
     if args.baseline:
         copy_repo(copy)
         for tests in sorted({tuple(m.tests) for m in mutants}):
@@ -376,7 +410,9 @@ def main(argv=None):
             result = "passes" if status == "survived" else status
             print(f"baseline {' '.join(tests)}: {result} ({dt:.0f} s)", flush=True)
             if status != "survived":
-                raise SystemExit(f"vmlab: error: the unmutated code fails {' '.join(tests)} ({killer}); fix that first")
+                raise SystemExit(
+                    f"vmlab: error: the unmutated code fails {' '.join(tests)} ({killer}); fix that first"
+                )
     rows = []
     for m in mutants:
         copy_repo(copy)

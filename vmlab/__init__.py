@@ -1,7 +1,7 @@
 """vmlab: a research testbed for vertex connection and merging (Georgiev et al. 2012)."""
-from ._version import __version__  # noqa: E402
 
 from ._numba_cache import configure as _configure_numba_cache  # noqa: E402
+from ._version import __version__  # noqa: E402
 
 NUMBA_CACHE = _configure_numba_cache()  # before any kernel module is imported
 

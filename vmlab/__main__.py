@@ -1,4 +1,5 @@
 """`python -m vmlab ARGS` is `vmlab ARGS`."""
+
 import sys
 
 from .cli import main

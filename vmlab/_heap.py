@@ -10,13 +10,14 @@ that a process's resident memory stays at its peak once a render has reached it.
 
 Only glibc has these knobs (mallopt(3)); elsewhere, or with VMLAB_SYSTEM_MALLOC=1, nothing changes.
 """
+
 import ctypes
 import os
 import sys
 
 M_TRIM_THRESHOLD = -1  # mallopt(3): free memory kept at the top of the heap before it is given back
-M_MMAP_MAX = -4        # mallopt(3): how many blocks may be served by mmap; 0: none, all from the heap
-TRIM_THRESHOLD = 2 ** 31 - 1  # mallopt takes an int: give back nothing below 2 GiB of free heap top
+M_MMAP_MAX = -4  # mallopt(3): how many blocks may be served by mmap; 0: none, all from the heap
+TRIM_THRESHOLD = 2**31 - 1  # mallopt takes an int: give back nothing below 2 GiB of free heap top
 
 _applied = None
 
@@ -27,11 +28,16 @@ def keep_freed_memory():
     global _applied
     if _applied is None:
         _applied = False
-        if sys.platform.startswith("linux") and os.environ.get("VMLAB_SYSTEM_MALLOC", "") in ("", "0"):
+        if sys.platform.startswith("linux") and os.environ.get("VMLAB_SYSTEM_MALLOC", "") in (
+            "",
+            "0",
+        ):
             try:
                 mallopt = ctypes.CDLL(None).mallopt
             except (OSError, AttributeError):  # not glibc (musl has no mallopt)
                 return False
             mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-            _applied = bool(mallopt(M_MMAP_MAX, 0)) and bool(mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD))
+            _applied = bool(mallopt(M_MMAP_MAX, 0)) and bool(
+                mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD)
+            )
     return _applied

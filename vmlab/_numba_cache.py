@@ -7,6 +7,7 @@ bsdf.py. Putting the cache under a hash of all of vmlab's sources makes any edit
 start a fresh cache, and lets every process (threads, Dask workers) share the same
 compiled kernels.
 """
+
 import hashlib
 import os
 
@@ -16,8 +17,16 @@ from numba.core.registry import CPUDispatcher
 from numba.extending import overload
 
 # every file that defines a kernel or a constant compiled into one
-KERNEL_SOURCES = ("_numba_cache.py", "kernels", "engine", "accel.py", "embree.py", "mergegrid.py", "parallel.py",
-                  os.path.join("scene", "scene.py"))
+KERNEL_SOURCES = (
+    "_numba_cache.py",
+    "kernels",
+    "engine",
+    "accel.py",
+    "embree.py",
+    "mergegrid.py",
+    "parallel.py",
+    os.path.join("scene", "scene.py"),
+)
 
 
 def configure():
@@ -25,13 +34,18 @@ def configure():
     h = hashlib.sha1(numba.__version__.encode())
     for rel in KERNEL_SOURCES:
         path = os.path.join(root, rel)
-        files = [path] if path.endswith(".py") else sorted(
-            os.path.join(path, f) for f in os.listdir(path) if f.endswith(".py"))
+        files = (
+            [path]
+            if path.endswith(".py")
+            else sorted(os.path.join(path, f) for f in os.listdir(path) if f.endswith(".py"))
+        )
         for f in files:
             with open(f, "rb") as fh:
-                h.update(f[len(root):].encode() + fh.read())
+                h.update(f[len(root) :].encode() + fh.read())
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
-        os.environ.get("VMLAB_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "vmlab")), "numba")
+        os.environ.get("VMLAB_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "vmlab")),
+        "numba",
+    )
     numba.config.CACHE_DIR = os.path.join(base, h.hexdigest()[:16])
     return numba.config.CACHE_DIR
 
@@ -45,8 +59,9 @@ class SharedDispatcher(CPUDispatcher):
     """Types every call with _canonical argument types (see shared)."""
 
     def get_call_template(self, args, kws):
-        return super().get_call_template(tuple(_canonical(a) for a in args),
-                                         {k: _canonical(v) for k, v in kws.items()})
+        return super().get_call_template(
+            tuple(_canonical(a) for a in args), {k: _canonical(v) for k, v in kws.items()}
+        )
 
 
 def shared(func=None, **options):

@@ -9,6 +9,7 @@ engine.scene_features; the ones engine.missing reports) between a helper process
 from the shared on-disk cache (_numba_cache.py). If the helper fails, the render compiles
 the rest itself as usual.
 """
+
 import os
 import subprocess
 import sys
@@ -38,7 +39,7 @@ def split(parts):
 def ensure(settings, features=(False, False)):
     """Before the first render of this process: on a cold cache, compile what the render needs
     in two processes, for a scene with these features (engine.scene_features)."""
-    from .engine import compile_kernels, missing, mis_variants, parts_needed
+    from .engine import compile_kernels, mis_variants, missing, parts_needed
 
     variants = mis_variants(settings)  # uniform and / or per-pixel merge factors (engine/mis.py)
     features = tuple(bool(f) for f in features)
@@ -50,10 +51,18 @@ def ensure(settings, features=(False, False)):
     helper_parts, mine = split(missing(needed, variants, features))
     if not helper_parts or not mine:
         return  # nothing to overlap: the render compiles what is missing
-    helper = subprocess.Popen([sys.executable, "-c", "from vmlab.engine import compile_kernels; "
-                               f"compile_kernels(parts={helper_parts!r}, variants={variants!r}, "
-                               f"features={features!r})"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ))
+    helper = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from vmlab.engine import compile_kernels; "
+            f"compile_kernels(parts={helper_parts!r}, variants={variants!r}, "
+            f"features={features!r})",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ),
+    )
     try:
         compile_kernels(parts=mine, variants=variants, features=features)
     finally:

@@ -16,6 +16,7 @@ two points aims from its offset origin at its (offset) end and is that long: end
 end's projection onto the unshifted direction instead can pass the end's surface (between
 facing parallel surfaces at oblique angles) and occlude the ray on that surface itself.
 """
+
 import math
 import threading
 import time
@@ -27,20 +28,23 @@ import numpy as np
 from . import embree
 from .parallel import parallel_for, stage
 
-OFFSET_REL = 2.0 ** -16
+OFFSET_REL = 2.0**-16
 NO_HIT = -1
 
 
-RayQuery = namedtuple("RayQuery", [
-    "scene",    # RTCScene pointer (0: no triangles)
-    "rays",     # (n, embree.STRIDE) float32 RTCRayHit rows; a stage kernel uses row `slot` = its queue row
-    "bits",     # the same rows as uint32 (ids, flags)
-    "address",  # their address, for Embree
-    "sph",      # (S, 4) analytic spheres: centre, radius
-    "n_tri",    # primitives 0 .. n_tri - 1 are triangles, then the spheres
-    "eps",      # (n_tri + S,) spawn offset of each primitive (see the module docstring)
-    "traced",   # (n,) int64 rays traced per slot (each slot is written by one thread only)
-])
+RayQuery = namedtuple(
+    "RayQuery",
+    [
+        "scene",  # RTCScene pointer (0: no triangles)
+        "rays",  # (n, embree.STRIDE) float32 RTCRayHit rows; a stage kernel uses row `slot` = its queue row
+        "bits",  # the same rows as uint32 (ids, flags)
+        "address",  # their address, for Embree
+        "sph",  # (S, 4) analytic spheres: centre, radius
+        "n_tri",  # primitives 0 .. n_tri - 1 are triangles, then the spheres
+        "eps",  # (n_tri + S,) spawn offset of each primitive (see the module docstring)
+        "traced",  # (n,) int64 rays traced per slot (each slot is written by one thread only)
+    ],
+)
 
 
 class Accel:
@@ -50,13 +54,19 @@ class Accel:
         self.n_tri = len(arrays.tri_v)
         self.sph = np.ascontiguousarray(arrays.sph)
         self.scene = embree.EmbreeScene(arrays.tri_v) if self.n_tri else None  # owns the RTCScene
-        self.handle = self.scene.handle if self.scene is not None else 0  # what kernels take (0: no triangles)
-        self._local = threading.local()  # ray rows per Python thread (Dask workers may share an Accel)
+        self.handle = (
+            self.scene.handle if self.scene is not None else 0
+        )  # what kernels take (0: no triangles)
+        self._local = (
+            threading.local()
+        )  # ray rows per Python thread (Dask workers may share an Accel)
         self._lock = threading.Lock()
         self._counters = []  # every thread's `traced` array, summed by rays_traced
-        self._folded = 0     # rays counted in counters since reset
+        self._folded = 0  # rays counted in counters since reset
         tri_scale = np.abs(arrays.tri_v).max(axis=(1, 2)) if self.n_tri else np.zeros(0)
-        sph_scale = (np.abs(self.sph[:, :3]).max(axis=1) + self.sph[:, 3]) if len(self.sph) else np.zeros(0)
+        sph_scale = (
+            (np.abs(self.sph[:, :3]).max(axis=1) + self.sph[:, 3]) if len(self.sph) else np.zeros(0)
+        )
         self.prim_eps = np.concatenate([tri_scale, sph_scale]) * OFFSET_REL + 1e-30
         self.seconds = 0.0  # wall time inside the batched queries, spheres included (for profiling)
 
@@ -73,8 +83,16 @@ class Accel:
                 loc.rays = np.zeros((size, embree.STRIDE), np.float32)
                 loc.traced = np.zeros(size, np.int64)
                 self._counters.append(loc.traced)
-        return RayQuery(self.handle, loc.rays, loc.rays.view(np.uint32), loc.rays.ctypes.data, self.sph, self.n_tri,
-                        self.prim_eps, loc.traced)
+        return RayQuery(
+            self.handle,
+            loc.rays,
+            loc.rays.view(np.uint32),
+            loc.rays.ctypes.data,
+            self.sph,
+            self.n_tri,
+            self.prim_eps,
+            loc.traced,
+        )
 
     @property
     def rays_traced(self):
@@ -144,7 +162,6 @@ def _sphere_t(ox, oy, oz, dx, dy, dz, s, tmax):
     return -1.0
 
 
-
 @nb.njit(cache=True, inline="always")
 def offset(px, py, pz, nx, ny, nz, eps, wx, wy, wz):
     """p moved by eps along the normal n, to the side direction w leaves toward."""
@@ -186,8 +203,12 @@ def closest_one(q, slot, ox, oy, oz, dx, dy, dz):
         embree.set_ray(q.rays, q.bits, slot, ox, oy, oz, dx, dy, dz, np.inf)
         embree.intersect(q.scene, q.address, slot)
         if q.bits[slot, 18] != embree.INVALID:
-            t, prim, u, v = np.float64(q.rays[slot, 8]), np.int64(q.bits[slot, 17]), np.float64(q.rays[slot, 15]), \
-                np.float64(q.rays[slot, 16])
+            t, prim, u, v = (
+                np.float64(q.rays[slot, 8]),
+                np.int64(q.bits[slot, 17]),
+                np.float64(q.rays[slot, 15]),
+                np.float64(q.rays[slot, 16]),
+            )
     for s in range(q.sph.shape[0]):
         ts = _sphere_t(ox, oy, oz, dx, dy, dz, q.sph[s], t)
         if ts > 0.0:
@@ -201,7 +222,9 @@ def _closest(lo, hi, q, rows, o, d, t, prim, u, v):
     """Closest hits of rays rows[lo:hi], written at their rows."""
     for k in range(lo, hi):
         i = rows[k]
-        t[i], prim[i], u[i], v[i] = closest_one(q, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2])
+        t[i], prim[i], u[i], v[i] = closest_one(
+            q, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2]
+        )
 
 
 @stage
@@ -209,4 +232,6 @@ def _occluded(lo, hi, q, o, d, tmax, occ):
     """occ[i] = occluded_one(ray i) for lo <= i < hi with tmax[i] > 0."""
     for i in range(lo, hi):
         if tmax[i] > 0.0:
-            occ[i] = occluded_one(q, i, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], tmax[i])
+            occ[i] = occluded_one(
+                q, i, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], tmax[i]
+            )

@@ -12,6 +12,7 @@ and iteration count interleaved with vmlab's runs (vmlab, SmallVCM, vmlab, Small
 each side keeps its best round and the ratio vmlab / SmallVCM (below 1 is faster) is of
 times measured in this run only.
 """
+
 import json
 import os
 import platform
@@ -62,8 +63,10 @@ def mesh_scene_path(cache_dir, subdivisions=8):
         base = f.read()
     path = os.path.join(cache_dir, f"{MESH_SCENE}.toml")
     with open(path, "w") as f:
-        f.write(base.replace('name = "cbox-empty-ceiling"', f'name = "{MESH_SCENE}"') +
-                f'\n[[shapes]]\ntype = "mesh"\nfile = "{os.path.basename(ply)}"\nmaterial = "white"\n')
+        f.write(
+            base.replace('name = "cbox-empty-ceiling"', f'name = "{MESH_SCENE}"')
+            + f'\n[[shapes]]\ntype = "mesh"\nfile = "{os.path.basename(ply)}"\nmaterial = "white"\n'
+        )
     return path
 
 
@@ -92,13 +95,25 @@ def measure(scene, algorithm, resolution, iterations):
     kernels -= queries  # the ray-query kernels run through parallel_for too
     total = sum(times)
     split = {k: (v - per_kernel.get(k, 0.0)) / total for k, v in parallel.kernel_seconds.items()}
-    return dict(scene=r.scene.name, algorithm=algorithm, resolution=resolution, iterations=iterations,
-                triangles=r.accel.n_tri, seconds_per_iteration=statistics.median(times), seconds_min=min(times),
-                rays_per_second=rays / total, rays_per_iteration=rays / iterations,
-                share_queries=queries / total, share_kernels=max(0.0, kernels / total),
-                share_glue=max(0.0, 1 - (queries + kernels) / total), first_iteration_seconds=first,
-                light_vertices=r.light_vertices, kernel_shares=dict(sorted(split.items(), key=lambda kv: -kv[1])),
-                peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, threads=parallel.threads())
+    return dict(
+        scene=r.scene.name,
+        algorithm=algorithm,
+        resolution=resolution,
+        iterations=iterations,
+        triangles=r.accel.n_tri,
+        seconds_per_iteration=statistics.median(times),
+        seconds_min=min(times),
+        rays_per_second=rays / total,
+        rays_per_iteration=rays / iterations,
+        share_queries=queries / total,
+        share_kernels=max(0.0, kernels / total),
+        share_glue=max(0.0, 1 - (queries + kernels) / total),
+        first_iteration_seconds=first,
+        light_vertices=r.light_vertices,
+        kernel_shares=dict(sorted(split.items(), key=lambda kv: -kv[1])),
+        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        threads=parallel.threads(),
+    )
 
 
 def _child(args):
@@ -106,9 +121,13 @@ def _child(args):
 
 
 def _spawn(scene, algorithm, resolution, iterations, env=None):
-    code = ("import sys, vmlab.bench as b; b._child((sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))")
-    p = subprocess.run([sys.executable, "-c", code, scene, algorithm, str(resolution), str(iterations)],
-                       capture_output=True, text=True, env=env)
+    code = "import sys, vmlab.bench as b; b._child((sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))"
+    p = subprocess.run(
+        [sys.executable, "-c", code, scene, algorithm, str(resolution), str(iterations)],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     if p.returncode != 0:
         raise RuntimeError(f"benchmark of {algorithm} on {scene} failed:\n{p.stderr[-2000:]}")
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -132,7 +151,9 @@ def compile_times(algorithms=("pt", "vcm")):
             for label in ("cold", "warm"):
                 t, c = time.perf_counter(), cpu()
                 code = f"import vmlab; vmlab.render('cbox-spheres-ceiling', '{a}', iterations=1, resolution=16)"
-                subprocess.run([sys.executable, "-c", code], check=True, env=env, capture_output=True)
+                subprocess.run(
+                    [sys.executable, "-c", code], check=True, env=env, capture_output=True
+                )
                 out[f"{a}_{label}_seconds"] = time.perf_counter() - t
                 out[f"{a}_{label}_cpu_seconds"] = cpu() - c
     return out
@@ -179,7 +200,17 @@ class Baseline:
         """One timed run: dict(seconds_per_iteration, cpu_seconds, resolution, iterations)."""
         with tempfile.TemporaryDirectory() as tmp:
             image = os.path.join(tmp, "baseline.bmp")
-            cmd = [self.path, "-s", str(self.scenes[scene]), "-a", algorithm, "-i", str(iterations), "-o", image]
+            cmd = [
+                self.path,
+                "-s",
+                str(self.scenes[scene]),
+                "-a",
+                algorithm,
+                "-i",
+                str(iterations),
+                "-o",
+                image,
+            ]
             if self.resolution_flag:
                 cmd += [self.resolution_flag, str(resolution)]
             t = time.perf_counter()
@@ -187,16 +218,27 @@ class Baseline:
             wall = time.perf_counter() - t
             done = re.search(r"done in ([0-9.]+) s", p.stdout)
             if p.returncode != 0 or not done or not os.path.exists(image):
-                raise VmlabError(f"--baseline: `{' '.join(cmd)}` failed (exit {p.returncode}):\n"
-                                 f"{(p.stdout + p.stderr)[-1000:]}")
+                raise VmlabError(
+                    f"--baseline: `{' '.join(cmd)}` failed (exit {p.returncode}):\n"
+                    f"{(p.stdout + p.stderr)[-1000:]}"
+                )
             rendered = bmp_size(image)
         if rendered != (resolution, resolution):
-            how = (f"{self.resolution_flag} {resolution} was not obeyed" if self.resolution_flag
-                   else "an unmodified SmallVCM renders 512x512; give --baseline-resolution-flag for a patched one")
-            raise VmlabError(f"--baseline: {self.path} rendered {rendered[0]}x{rendered[1]}, "
-                             f"not {resolution}x{resolution} ({how})")
-        return dict(seconds_per_iteration=wall / iterations, cpu_seconds=float(done.group(1)),
-                    resolution=resolution, iterations=iterations)
+            how = (
+                f"{self.resolution_flag} {resolution} was not obeyed"
+                if self.resolution_flag
+                else "an unmodified SmallVCM renders 512x512; give --baseline-resolution-flag for a patched one"
+            )
+            raise VmlabError(
+                f"--baseline: {self.path} rendered {rendered[0]}x{rendered[1]}, "
+                f"not {resolution}x{resolution} ({how})"
+            )
+        return dict(
+            seconds_per_iteration=wall / iterations,
+            cpu_seconds=float(done.group(1)),
+            resolution=resolution,
+            iterations=iterations,
+        )
 
 
 def bmp_size(path):
@@ -216,8 +258,18 @@ def load_average():
         return None
 
 
-def run_bench(out_path=None, resolutions=(256, 512), algorithms=ALGORITHMS, scenes=None, iterations=6,
-              mesh=True, progress=True, baseline=None, rounds=None, compile=True):
+def run_bench(
+    out_path=None,
+    resolutions=(256, 512),
+    algorithms=ALGORITHMS,
+    scenes=None,
+    iterations=6,
+    mesh=True,
+    progress=True,
+    baseline=None,
+    rounds=None,
+    compile=True,
+):
     """Benchmark every (scene, resolution, algorithm); with a `Baseline`, interleave its runs
     with vmlab's for `rounds` rounds (default 2) and keep each side's best. The record is
     rewritten after every configuration, so an interrupted run keeps what it finished."""
@@ -227,14 +279,29 @@ def run_bench(out_path=None, resolutions=(256, 512), algorithms=ALGORITHMS, scen
 
     scenes = list(scenes or ["cbox-spheres-ceiling", "cbox-glossy-mirror-ceiling"])
     if mesh:
-        scenes.append(mesh_scene_path(os.path.join(os.path.expanduser("~"), ".cache", "vmlab", "bench")))
+        scenes.append(
+            mesh_scene_path(os.path.join(os.path.expanduser("~"), ".cache", "vmlab", "bench"))
+        )
     rounds = rounds or (2 if baseline else 1)
     jobs = [(s, a, r) for s in scenes for r in resolutions for a in algorithms]
-    record = dict(vmlab_version=__version__, host=platform.node(), cpus=os.cpu_count(), python=platform.python_version(),
-                  started=time.strftime("%Y-%m-%dT%H:%M:%S%z"), load_average_start=load_average(), rounds=rounds,
-                  baseline=None if baseline is None else dict(
-                      path=baseline.path, resolution_flag=baseline.resolution_flag, scenes=baseline.scenes,
-                      resolutions=baseline.resolutions(resolutions)), runs=[])
+    record = dict(
+        vmlab_version=__version__,
+        host=platform.node(),
+        cpus=os.cpu_count(),
+        python=platform.python_version(),
+        started=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        load_average_start=load_average(),
+        rounds=rounds,
+        baseline=None
+        if baseline is None
+        else dict(
+            path=baseline.path,
+            resolution_flag=baseline.resolution_flag,
+            scenes=baseline.scenes,
+            resolutions=baseline.resolutions(resolutions),
+        ),
+        runs=[],
+    )
 
     def save():  # after every run: an interrupted benchmark keeps what it measured
         if out_path:
@@ -245,7 +312,11 @@ def run_bench(out_path=None, resolutions=(256, 512), algorithms=ALGORITHMS, scen
         save()
     for s, a, r in tqdm(jobs, desc="bench", disable=not progress):
         name = os.path.splitext(os.path.basename(s))[0] if s.endswith(".toml") else s
-        base = baseline is not None and name in baseline.scenes and r in baseline.resolutions(resolutions)
+        base = (
+            baseline is not None
+            and name in baseline.scenes
+            and r in baseline.resolutions(resolutions)
+        )
         ours, theirs = [], []
         for _ in range(rounds):
             ours.append(_spawn(s, a, r, iterations))
@@ -273,26 +344,44 @@ def format_table(record):
     lines = []
     c = record.get("compile")
     if c:
-        lines.append("first render, process start to finish: " + ", ".join(
-            f"{a} cold {c[f'{a}_cold_seconds']:.1f} s / warm {c[f'{a}_warm_seconds']:.1f} s"
-            + (f" (CPU {c[f'{a}_cold_cpu_seconds']:.1f} / {c[f'{a}_warm_cpu_seconds']:.1f} s)"
-               if f"{a}_cold_cpu_seconds" in c else "")
-            for a in sorted({k.split('_')[0] for k in c})))
+        lines.append(
+            "first render, process start to finish: "
+            + ", ".join(
+                f"{a} cold {c[f'{a}_cold_seconds']:.1f} s / warm {c[f'{a}_warm_seconds']:.1f} s"
+                + (
+                    f" (CPU {c[f'{a}_cold_cpu_seconds']:.1f} / {c[f'{a}_warm_cpu_seconds']:.1f} s)"
+                    if f"{a}_cold_cpu_seconds" in c
+                    else ""
+                )
+                for a in sorted({k.split("_")[0] for k in c})
+            )
+        )
     b = record.get("baseline")
     if b:
-        how = (f"resolution set with {b['resolution_flag']}" if b["resolution_flag"]
-               else f"an unmodified binary renders {SMALLVCM_RESOLUTION}^2 only: other resolutions have no baseline")
-        lines.append(f"baseline: {b['path']} ({how}); best of {record['rounds']} interleaved rounds each; "
-                     f"scenes it lists: {', '.join(b['scenes']) or 'none of these'}")
+        how = (
+            f"resolution set with {b['resolution_flag']}"
+            if b["resolution_flag"]
+            else f"an unmodified binary renders {SMALLVCM_RESOLUTION}^2 only: other resolutions have no baseline"
+        )
+        lines.append(
+            f"baseline: {b['path']} ({how}); best of {record['rounds']} interleaved rounds each; "
+            f"scenes it lists: {', '.join(b['scenes']) or 'none of these'}"
+        )
     load = [x for x in (record.get("load_average_start"), record.get("load_average_end")) if x]
     if load:
-        lines.append("load average (1 min) at start / end: " + " / ".join(f"{x[0]:.2f}" for x in load))
-    lines.append(f"{'scene':28s} {'res':>4s} {'alg':4s} {'s/it':>8s} {'base':>7s} {'ratio':>6s} {'Mray/s':>7s} "
-                 f"{'rays':>6s} {'kernel':>6s} {'glue':>5s} {'MB':>6s}")
+        lines.append(
+            "load average (1 min) at start / end: " + " / ".join(f"{x[0]:.2f}" for x in load)
+        )
+    lines.append(
+        f"{'scene':28s} {'res':>4s} {'alg':4s} {'s/it':>8s} {'base':>7s} {'ratio':>6s} {'Mray/s':>7s} "
+        f"{'rays':>6s} {'kernel':>6s} {'glue':>5s} {'MB':>6s}"
+    )
     for x in record["runs"]:
         ref = f"{x['baseline_seconds']:.3f}" if x.get("baseline_seconds") else "-"
         ratio = f"{x['ratio_to_baseline']:.2f}" if x.get("ratio_to_baseline") else "-"
-        lines.append(f"{x['scene']:28s} {x['resolution']:4d} {x['algorithm']:4s} {x['seconds_per_iteration']:8.3f} "
-                     f"{ref:>7s} {ratio:>6s} {x['rays_per_second'] / 1e6:7.2f} {x['share_queries']:6.0%} "
-                     f"{x['share_kernels']:6.0%} {x['share_glue']:5.0%} {x['peak_rss_mb']:6.0f}")
+        lines.append(
+            f"{x['scene']:28s} {x['resolution']:4d} {x['algorithm']:4s} {x['seconds_per_iteration']:8.3f} "
+            f"{ref:>7s} {ratio:>6s} {x['rays_per_second'] / 1e6:7.2f} {x['share_queries']:6.0%} "
+            f"{x['share_kernels']:6.0%} {x['share_glue']:5.0%} {x['peak_rss_mb']:6.0f}"
+        )
     return "\n".join(lines)

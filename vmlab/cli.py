@@ -1,4 +1,5 @@
 """The `vmlab` command: render, scenes, and (from vmlab.exp) experiment, fit, plot, compare."""
+
 import argparse
 import os
 import sys
@@ -14,12 +15,24 @@ def render_settings(args):
     from .scene.mitsuba_cli import scene_argument
     from .settings import RenderSettings
 
-    return RenderSettings(scene=scene_argument(args), algorithm=args.algorithm, resolution=args.resolution, seed=args.seed,
-                          max_length=args.max_length, light_paths=args.light_paths, radius_factor=args.radius_factor,
-                          radius=args.radius, alpha=args.alpha, schedule=args.schedule,
-                          techniques=args.techniques_enabled, mis_beta=args.mis_beta,
-                          radius_mode=args.radius_mode, mis=args.mis, mis_pilot=args.mis_pilot,
-                          technique_layers=args.techniques_max_length if args.techniques or args.report else 0)
+    return RenderSettings(
+        scene=scene_argument(args),
+        algorithm=args.algorithm,
+        resolution=args.resolution,
+        seed=args.seed,
+        max_length=args.max_length,
+        light_paths=args.light_paths,
+        radius_factor=args.radius_factor,
+        radius=args.radius,
+        alpha=args.alpha,
+        schedule=args.schedule,
+        techniques=args.techniques_enabled,
+        mis_beta=args.mis_beta,
+        radius_mode=args.radius_mode,
+        mis=args.mis,
+        mis_pilot=args.mis_pilot,
+        technique_layers=args.techniques_max_length if args.techniques or args.report else 0,
+    )
 
 
 def _render(args):
@@ -37,8 +50,11 @@ def _render(args):
         raise VmlabError(f"--report: expected an .html path, got {args.report}")
     t0 = time.perf_counter()
     r = Renderer(settings, max_memory=args.max_memory)
-    print(f"{r.scene.name}: {r.scene.describe()}; {args.algorithm} [{','.join(r.techniques) or 'eye light'}] "
-          f"at {r.width}x{r.height}", file=sys.stderr)
+    print(
+        f"{r.scene.name}: {r.scene.describe()}; {args.algorithm} [{','.join(r.techniques) or 'eye light'}] "
+        f"at {r.width}x{r.height}",
+        file=sys.stderr,
+    )
     interrupted = False
     try:
         if args.executor == "dask":
@@ -58,8 +74,11 @@ def _render(args):
             r.run(iterations=args.iterations, time=args.time, progress=not args.quiet)
     except KeyboardInterrupt as e:
         interrupted = exit_status(e)
-        print(f"{'interrupted' if not isinstance(e, Terminated) else e}: keeping the {r.iterations} finished "
-              "iterations", file=sys.stderr)
+        print(
+            f"{'interrupted' if not isinstance(e, Terminated) else e}: keeping the {r.iterations} finished "
+            "iterations",
+            file=sys.stderr,
+        )
     if r.iterations == 0:
         raise VmlabError("no iteration finished; nothing written")
     meta = r.metadata()
@@ -72,23 +91,41 @@ def _render(args):
         from .techfig import technique_figure
 
         layers = r.layer_images()
-        what = ("per-technique: NAME.weighted / NAME.unweighted / NAME.variance (over iterations); "
-                "pixel.variance, techniques.variance")
+        what = (
+            "per-technique: NAME.weighted / NAME.unweighted / NAME.variance (over iterations); "
+            "pixel.variance, techniques.variance"
+        )
         write_exr(args.techniques, r.image(), dict(meta, layers=what), layers=layers)
         fig = os.path.splitext(args.techniques)[0] + ".png"
-        technique_figure(fig, layers, layer_max, args.exposure,
-                         title=f"{r.scene.name}, {args.algorithm}, {r.iterations} iterations")
-        print(f"technique layers: {args.techniques} ({len(layers)} layers), figure {fig}", file=sys.stderr)
+        technique_figure(
+            fig,
+            layers,
+            layer_max,
+            args.exposure,
+            title=f"{r.scene.name}, {args.algorithm}, {r.iterations} iterations",
+        )
+        print(
+            f"technique layers: {args.techniques} ({len(layers)} layers), figure {fig}",
+            file=sys.stderr,
+        )
     if args.report:
         from .exp.report import write_render_report
 
-        write_render_report(args.report, r.image(), meta, r.layer_images(), args.exposure,
-                            title=f"{r.scene.name}, {args.algorithm}, {r.iterations} iterations")
+        write_render_report(
+            args.report,
+            r.image(),
+            meta,
+            r.layer_images(),
+            args.exposure,
+            title=f"{r.scene.name}, {args.algorithm}, {r.iterations} iterations",
+        )
         print(f"report: {args.report}", file=sys.stderr)
     n = r.iterations
     sps = n * r.width * r.height / max(r.elapsed, 1e-9)
-    print(f"{n} iterations in {r.elapsed:.2f} s ({r.elapsed / n:.4f} s/iteration, {sps:,.0f} samples/s; "
-          f"{time.perf_counter() - t0:.2f} s with set-up)" + (" [interrupted]" if interrupted else ""))
+    print(
+        f"{n} iterations in {r.elapsed:.2f} s ({r.elapsed / n:.4f} s/iteration, {sps:,.0f} samples/s; "
+        f"{time.perf_counter() - t0:.2f} s with set-up)" + (" [interrupted]" if interrupted else "")
+    )
     return interrupted or 0
 
 
@@ -97,8 +134,12 @@ def _check_render_args(args):
     from .durable import check_writable
     from .validate import positive_int, scheduler_address
 
-    for flag, path in (("--output", args.output), ("--png", args.png), ("--techniques", args.techniques),
-                       ("--report", args.report)):
+    for flag, path in (
+        ("--output", args.output),
+        ("--png", args.png),
+        ("--techniques", args.techniques),
+        ("--report", args.report),
+    ):
         if path:
             check_writable(path, flag)
     positive_int(args.chunk, "--chunk")
@@ -111,12 +152,16 @@ def _bench(args):
     algs = args.algorithms.split(",") if args.algorithms else list(ALGORITHMS)
     bad = [a for a in algs if a not in ALGORITHMS]
     if bad:
-        raise VmlabError(f"--algorithms: unknown {', '.join(bad)}; allowed: {', '.join(ALGORITHMS)}")
+        raise VmlabError(
+            f"--algorithms: unknown {', '.join(bad)}; allowed: {', '.join(ALGORITHMS)}"
+        )
     try:
         res = [int(x) for x in args.resolutions.split(",")]
     except ValueError:
-        raise VmlabError(f"--resolutions: expected comma-separated integers such as 256,512, got "
-                         f"{args.resolutions!r}") from None
+        raise VmlabError(
+            f"--resolutions: expected comma-separated integers such as 256,512, got "
+            f"{args.resolutions!r}"
+        ) from None
     if args.iterations < 1 or (args.rounds or 1) < 1 or min(res) < 1:
         raise VmlabError("--iterations, --rounds and --resolutions must be positive")
     baseline = Baseline(args.baseline, args.baseline_resolution_flag) if args.baseline else None
@@ -126,8 +171,16 @@ def _bench(args):
         from .durable import check_writable
 
         check_writable(args.out, "--out")
-    rec = run_bench(args.out, resolutions=res, algorithms=algs, iterations=args.iterations, mesh=not args.no_mesh,
-                    baseline=baseline, rounds=args.rounds, compile=not args.no_startup)
+    rec = run_bench(
+        args.out,
+        resolutions=res,
+        algorithms=algs,
+        iterations=args.iterations,
+        mesh=not args.no_mesh,
+        baseline=baseline,
+        rounds=args.rounds,
+        compile=not args.no_startup,
+    )
     print(format_table(rec))
     if args.out:
         print(f"record: {args.out}")
@@ -162,78 +215,163 @@ def build_parser():
     from . import __version__
     from .engine.params import ALGORITHMS, SCHEDULES
 
-    p = argparse.ArgumentParser(prog="vmlab", description="VCM research testbed: render, dissect, measure.")
+    p = argparse.ArgumentParser(
+        prog="vmlab", description="VCM research testbed: render, dissect, measure."
+    )
     p.add_argument("--version", action="version", version=f"vmlab {__version__}")
-    p.add_argument("--debug", action="store_true", help="show the traceback of an error (also accepted after the "
-                   "command, or set VMLAB_DEBUG=1)")
+    p.add_argument(
+        "--debug",
+        action="store_true",
+        help="show the traceback of an error (also accepted after the "
+        "command, or set VMLAB_DEBUG=1)",
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("render", help="render a scene with one algorithm",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    r.add_argument("--scene", default="cbox-spheres-ceiling", help="built-in scene name (see `vmlab scenes`) or the path of a .toml or Mitsuba .xml scene")
-    r.add_argument("--algorithm", default="pt", help="one of: " + ", ".join(f"{k}" for k in ALGORITHMS))
+    r = sub.add_parser(
+        "render",
+        help="render a scene with one algorithm",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    r.add_argument(
+        "--scene",
+        default="cbox-spheres-ceiling",
+        help="built-in scene name (see `vmlab scenes`) or the path of a .toml or Mitsuba .xml scene",
+    )
+    r.add_argument(
+        "--algorithm", default="pt", help="one of: " + ", ".join(f"{k}" for k in ALGORITHMS)
+    )
     g = r.add_mutually_exclusive_group()
-    g.add_argument("--iterations", type=int, help="iterations (one sample per pixel each); default 16")
+    g.add_argument(
+        "--iterations", type=int, help="iterations (one sample per pixel each); default 16"
+    )
     g.add_argument("--time", type=float, help="render for this many seconds instead")
     r.add_argument("--resolution", help="W or WxH (default: the scene's film size, else 256)")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--max-length", type=int, help="maximum path length in segments (default: the scene's "
-                   "max_depth, else 10)")
+    r.add_argument(
+        "--max-length",
+        type=int,
+        help="maximum path length in segments (default: the scene's max_depth, else 10)",
+    )
     r.add_argument("--output", help="EXR of the mean radiance")
     r.add_argument("--png", help="sRGB PNG preview")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
-    r.add_argument("--light-paths", type=int, help="light sub-paths per iteration (default: one per pixel)")
-    r.add_argument("--radius-factor", type=float, default=0.003, help="r_1 as a fraction of the scene's radius")
+    r.add_argument(
+        "--light-paths", type=int, help="light sub-paths per iteration (default: one per pixel)"
+    )
+    r.add_argument(
+        "--radius-factor", type=float, default=0.003, help="r_1 as a fraction of the scene's radius"
+    )
     r.add_argument("--radius", type=float, help="absolute r_1 (overrides --radius-factor)")
     r.add_argument("--alpha", type=float, default=0.75, help="radius reduction parameter in (0, 1]")
-    r.add_argument("--schedule", default="closed-form", help="radius schedule: " + ", ".join(SCHEDULES))
+    r.add_argument(
+        "--schedule", default="closed-form", help="radius schedule: " + ", ".join(SCHEDULES)
+    )
     r.add_argument("--techniques-enabled", help="comma-separated subset of s0,nee,conn,lt,merge")
-    r.add_argument("--mis-beta", type=float, default=2.0, help="MIS exponent: 2 power, 1 balance heuristic")
-    r.add_argument("--mis", default="power", help="MIS weights: power (the power heuristic of exponent --mis-beta), "
-                   "balance, correlation (correlation-aware balance heuristic for merging, Grittmann et al. 2021; "
-                   "pt, bpm, bpt, vcm; slower: the weights come from every vertex's densities) or variance "
-                   "(variance-aware, Grittmann et al. 2019: per-pixel factors on light tracing and merging from pilot "
-                   "iterations, on the --mis-beta heuristic)")
-    r.add_argument("--mis-pilot", type=int, default=4, help="--mis variance: pilot iterations (>= 2)")
-    r.add_argument("--radius-mode", default="global", help="merge radius of bpm and vcm: global (--schedule) or "
-                   "sppm (per pixel, from SPPM's photon statistics; iterations run in order)")
-    r.add_argument("--techniques", help="EXR of per-technique layers (weighted, unweighted, and the variance over "
-                   "iterations of each weighted contribution); a PNG figure beside")
-    r.add_argument("--techniques-max-length", type=int, default=4, help="path lengths in --techniques and --report")
-    r.add_argument("--report", help="HTML page of the image and its technique layers (a viewer; files beside it)")
+    r.add_argument(
+        "--mis-beta", type=float, default=2.0, help="MIS exponent: 2 power, 1 balance heuristic"
+    )
+    r.add_argument(
+        "--mis",
+        default="power",
+        help="MIS weights: power (the power heuristic of exponent --mis-beta), "
+        "balance, correlation (correlation-aware balance heuristic for merging, Grittmann et al. 2021; "
+        "pt, bpm, bpt, vcm; slower: the weights come from every vertex's densities) or variance "
+        "(variance-aware, Grittmann et al. 2019: per-pixel factors on light tracing and merging from pilot "
+        "iterations, on the --mis-beta heuristic)",
+    )
+    r.add_argument(
+        "--mis-pilot", type=int, default=4, help="--mis variance: pilot iterations (>= 2)"
+    )
+    r.add_argument(
+        "--radius-mode",
+        default="global",
+        help="merge radius of bpm and vcm: global (--schedule) or "
+        "sppm (per pixel, from SPPM's photon statistics; iterations run in order)",
+    )
+    r.add_argument(
+        "--techniques",
+        help="EXR of per-technique layers (weighted, unweighted, and the variance over "
+        "iterations of each weighted contribution); a PNG figure beside",
+    )
+    r.add_argument(
+        "--techniques-max-length",
+        type=int,
+        default=4,
+        help="path lengths in --techniques and --report",
+    )
+    r.add_argument(
+        "--report",
+        help="HTML page of the image and its technique layers (a viewer; files beside it)",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    r.add_argument("--executor", default="local", choices=("local", "dask"),
-                   help="local: this process, all cores; dask: chunks of iterations on a dask cluster")
-    r.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786); default: a LocalCluster")
-    r.add_argument("--workers", type=int, default=None, help="LocalCluster worker processes (default 2)")
-    r.add_argument("--chunk", type=int, help="iterations per dask task (default: a quarter per worker)")
-    r.add_argument("--max-memory", metavar="SIZE", help="memory a render may need (e.g. 64G, or off); default: "
-                   "the memory available now (renders that cannot fit are refused before they start)")
+    r.add_argument(
+        "--executor",
+        default="local",
+        choices=("local", "dask"),
+        help="local: this process, all cores; dask: chunks of iterations on a dask cluster",
+    )
+    r.add_argument(
+        "--scheduler", help="dask scheduler address (tcp://host:8786); default: a LocalCluster"
+    )
+    r.add_argument(
+        "--workers", type=int, default=None, help="LocalCluster worker processes (default 2)"
+    )
+    r.add_argument(
+        "--chunk", type=int, help="iterations per dask task (default: a quarter per worker)"
+    )
+    r.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="memory a render may need (e.g. 64G, or off); default: "
+        "the memory available now (renders that cannot fit are refused before they start)",
+    )
     r.set_defaults(func=_render)
     from .scene import mitsuba_cli
 
     mitsuba_cli.add_xml_flags(r)
     mitsuba_cli.register(sub)
 
-    b = sub.add_parser("bench", help="benchmark every algorithm (seconds per iteration, rays/s, profile, memory)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    b = sub.add_parser(
+        "bench",
+        help="benchmark every algorithm (seconds per iteration, rays/s, profile, memory)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     b.add_argument("--out", default="bench.json", help="JSON record of the run")
     b.add_argument("--resolutions", default="256,512")
     b.add_argument("--algorithms", help="comma-separated subset of pt,lt,ppm,bpm,bpt,vcm")
-    b.add_argument("--iterations", type=int, default=6,
-                   help="timed iterations per configuration (vmlab: median; baseline: wall time / iterations)")
+    b.add_argument(
+        "--iterations",
+        type=int,
+        default=6,
+        help="timed iterations per configuration (vmlab: median; baseline: wall time / iterations)",
+    )
     b.add_argument("--no-mesh", action="store_true", help="skip the 1.3M-triangle mesh scene")
-    b.add_argument("--baseline", metavar="PATH", help="a SmallVCM binary you built: run side by side, interleaved")
-    b.add_argument("--baseline-resolution-flag", metavar="FLAG",
-                   help="option of a patched baseline that sets the resolution (FLAG N); write it as =FLAG, "
-                        "e.g. --baseline-resolution-flag=-r; without it the baseline runs at 512 only")
-    b.add_argument("--rounds", type=int, help="rounds per configuration, best kept (default 2 with --baseline, else 1)")
-    b.add_argument("--no-startup", action="store_true", help="skip the cold/warm start-up measurement")
+    b.add_argument(
+        "--baseline",
+        metavar="PATH",
+        help="a SmallVCM binary you built: run side by side, interleaved",
+    )
+    b.add_argument(
+        "--baseline-resolution-flag",
+        metavar="FLAG",
+        help="option of a patched baseline that sets the resolution (FLAG N); write it as =FLAG, "
+        "e.g. --baseline-resolution-flag=-r; without it the baseline runs at 512 only",
+    )
+    b.add_argument(
+        "--rounds",
+        type=int,
+        help="rounds per configuration, best kept (default 2 with --baseline, else 1)",
+    )
+    b.add_argument(
+        "--no-startup", action="store_true", help="skip the cold/warm start-up measurement"
+    )
     b.set_defaults(func=_bench)
 
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.set_defaults(func=_scenes)
-    s = sub.add_parser("experiments", help="list the shipped experiment configs (`vmlab experiment NAME` runs one)")
+    s = sub.add_parser(
+        "experiments", help="list the shipped experiment configs (`vmlab experiment NAME` runs one)"
+    )
     s.set_defaults(func=_experiments)
     try:
         from .exp import cli as exp_cli

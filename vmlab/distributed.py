@@ -10,6 +10,7 @@ Each worker process builds a scene's Renderer (and its Embree structures) once a
 it for later chunks (render.cached_renderer); kernels load from the on-disk numba cache
 (see _numba_cache.py), so a new worker does not recompile what another process already compiled.
 """
+
 import os
 import time
 
@@ -17,6 +18,7 @@ from .engine import sequential
 from .errors import VmlabError
 from .film import Film
 from .validate import positive_int, scheduler_address
+
 
 def worker_threads():
     """Numba threads for this task: NUMBA_NUM_THREADS as connect() gives it to the worker.
@@ -55,18 +57,28 @@ def connect(scheduler=None, workers=2, timeout=10.0):
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
-        raise VmlabError("--executor dask: dask.distributed is not installed; pip install -e '.[dask]'") from None
+        raise VmlabError(
+            "--executor dask: dask.distributed is not installed; pip install -e '.[dask]'"
+        ) from None
     if scheduler:
         scheduler_address(scheduler)  # a malformed address is refused here, not deep inside dask
         try:
             return Client(scheduler, timeout=timeout)
         except (OSError, TimeoutError) as e:
-            raise VmlabError(f"--scheduler: cannot reach {scheduler} within {timeout:g} s ({e})") from None
+            raise VmlabError(
+                f"--scheduler: cannot reach {scheduler} within {timeout:g} s ({e})"
+            ) from None
     if workers < 1:
         raise VmlabError(f"--workers: expected a positive integer, got {workers}")
     threads = max(1, (os.cpu_count() or 1) // workers)
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address="127.0.0.1:0", env={"NUMBA_NUM_THREADS": str(threads)})
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        env={"NUMBA_NUM_THREADS": str(threads)},
+    )
     return Client(cluster)
 
 
@@ -75,7 +87,9 @@ def close(client):
     import logging
 
     cluster = getattr(client, "cluster", None)
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)  # workers' farewell heartbeats are noise
+    logging.getLogger("distributed").setLevel(
+        logging.CRITICAL
+    )  # workers' farewell heartbeats are noise
     if cluster is not None:
         cluster.close()
     client.close()
@@ -98,15 +112,19 @@ def render_distributed(client, settings, first, count, chunk=None, progress=Fals
 
     positive_int(chunk, "--chunk")
     if sequential(settings):
-        raise VmlabError(f"--executor dask: {settings.algorithm} renders its iterations in order (each depends on "
-                         "the ones before), so they cannot run as chunks on several workers; use --executor local")
+        raise VmlabError(
+            f"--executor dask: {settings.algorithm} renders its iterations in order (each depends on "
+            "the ones before), so they cannot run as chunks on several workers; use --executor local"
+        )
     if chunk is None:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         chunk = max(1, count // (4 * n_workers))
     probe = Renderer(settings)  # loads the scene here, with a clear error, before any task runs
     starts = list(range(first, first + count, chunk))
-    futures = [client.submit(render_chunk_task, settings, s, min(chunk, first + count - s), pure=False)
-               for s in starts]
+    futures = [
+        client.submit(render_chunk_task, settings, s, min(chunk, first + count - s), pure=False)
+        for s in starts
+    ]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -131,13 +149,17 @@ def settings_of(renderer):
     """The RenderSettings that rebuild a renderer on a worker: the scene as its file's path where
     there is one (workers need the same path), else the loaded Scene."""
     s = renderer.scene
-    return renderer.settings.replace(scene=s.source if s.source and os.path.isfile(str(s.source)) else s)
+    return renderer.settings.replace(
+        scene=s.source if s.source and os.path.isfile(str(s.source)) else s
+    )
 
 
 def run_on_dask(renderer, client, iterations, chunk=None, progress=False):
     """Render `iterations` more iterations of `renderer` on the cluster and add them to its film."""
     t = time.perf_counter()
-    film = render_distributed(client, settings_of(renderer), renderer.iterations + 1, iterations, chunk, progress)
+    film = render_distributed(
+        client, settings_of(renderer), renderer.iterations + 1, iterations, chunk, progress
+    )
     renderer.add(film)
     renderer.elapsed += time.perf_counter() - t
     return renderer

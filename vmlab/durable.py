@@ -9,6 +9,7 @@ the old target is left as it was, and a `WriteError` names the file and the reas
 
 `clean_stale` removes temporary files that an interrupted process left behind.
 """
+
 import errno
 import os
 import re
@@ -82,15 +83,21 @@ def write_with(path, produce, verify=None):
         produce(tmp)
         fd = os.open(tmp, os.O_RDONLY)
         try:
-            os.fsync(fd)  # a delayed write error (NFS, a full disk) surfaces here, before the rename
+            os.fsync(
+                fd
+            )  # a delayed write error (NFS, a full disk) surfaces here, before the rename
         finally:
             os.close(fd)
         if verify is not None:
             verify(tmp)
         os.replace(tmp, path)
     except BaseException as e:  # also KeyboardInterrupt: never leave the temporary file behind
-        ours = isinstance(e, (OSError, ValueError)) or (isinstance(e, VmlabError) and not isinstance(e, WriteError))
-        reason = _reason(e, os.path.dirname(tmp)).replace(tmp, path) if ours else None  # free space before cleanup
+        ours = isinstance(e, (OSError, ValueError)) or (
+            isinstance(e, VmlabError) and not isinstance(e, WriteError)
+        )
+        reason = (
+            _reason(e, os.path.dirname(tmp)).replace(tmp, path) if ours else None
+        )  # free space before cleanup
         try:
             os.remove(tmp)
         except OSError:

@@ -13,6 +13,7 @@ RTCRayHit structs (Embree 4, rtcore_ray.h) live in a (n, 32) float32 array, one
 
 `occluded` uses the RTCRay part only; Embree sets tfar to -inf on a hit.
 """
+
 import ctypes
 import glob
 import os
@@ -37,8 +38,10 @@ def library_path():
     import embreex
 
     site = os.path.dirname(os.path.dirname(os.path.abspath(embreex.__file__)))
-    found = sorted(glob.glob(os.path.join(site, "embreex.libs", "libembree4*")) +
-                   glob.glob(os.path.join(os.path.dirname(embreex.__file__), ".dylibs", "libembree4*")))
+    found = sorted(
+        glob.glob(os.path.join(site, "embreex.libs", "libembree4*"))
+        + glob.glob(os.path.join(os.path.dirname(embreex.__file__), ".dylibs", "libembree4*"))
+    )
     if not found:
         raise ImportError(f"no libembree4 shipped with embreex in {site}")
     return found[0]
@@ -51,17 +54,37 @@ def load():
         import llvmlite.binding as llvm
 
         path = library_path()
-        llvm.load_library_permanently(path)  # resolves rtcIntersect1 / rtcOccluded1 in compiled kernels
+        llvm.load_library_permanently(
+            path
+        )  # resolves rtcIntersect1 / rtcOccluded1 in compiled kernels
         lib = ctypes.CDLL(path)
         P = ctypes.c_void_p
         for name, res, args in [
-                ("rtcNewDevice", P, [ctypes.c_char_p]), ("rtcNewScene", P, [P]),
-                ("rtcNewGeometry", P, [P, ctypes.c_int]), ("rtcCommitGeometry", None, [P]),
-                ("rtcSetSharedGeometryBuffer", None, [P, ctypes.c_int, ctypes.c_uint, ctypes.c_int, P,
-                                                      ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t]),
-                ("rtcAttachGeometry", ctypes.c_uint, [P, P]), ("rtcReleaseGeometry", None, [P]),
-                ("rtcCommitScene", None, [P]), ("rtcReleaseScene", None, [P]), ("rtcReleaseDevice", None, [P]),
-                ("rtcGetDeviceError", ctypes.c_int, [P])]:
+            ("rtcNewDevice", P, [ctypes.c_char_p]),
+            ("rtcNewScene", P, [P]),
+            ("rtcNewGeometry", P, [P, ctypes.c_int]),
+            ("rtcCommitGeometry", None, [P]),
+            (
+                "rtcSetSharedGeometryBuffer",
+                None,
+                [
+                    P,
+                    ctypes.c_int,
+                    ctypes.c_uint,
+                    ctypes.c_int,
+                    P,
+                    ctypes.c_size_t,
+                    ctypes.c_size_t,
+                    ctypes.c_size_t,
+                ],
+            ),
+            ("rtcAttachGeometry", ctypes.c_uint, [P, P]),
+            ("rtcReleaseGeometry", None, [P]),
+            ("rtcCommitScene", None, [P]),
+            ("rtcReleaseScene", None, [P]),
+            ("rtcReleaseDevice", None, [P]),
+            ("rtcGetDeviceError", ctypes.c_int, [P]),
+        ]:
             f = getattr(lib, name)
             f.restype, f.argtypes = res, args
         _lib = lib
@@ -76,21 +99,26 @@ class EmbreeScene:
         n = len(tri_v)
         # Embree reads vertex buffers with 16-byte loads: pad the end (rtcSetSharedGeometryBuffer docs)
         self._vertices = np.zeros(n * 9 + 4, np.float32)
-        self._vertices[:n * 9] = np.asarray(tri_v, np.float32).reshape(-1)
+        self._vertices[: n * 9] = np.asarray(tri_v, np.float32).reshape(-1)
         self._indices = np.arange(n * 3, dtype=np.uint32)
         self._device = lib.rtcNewDevice(None)
         self._scene = lib.rtcNewScene(self._device)
         geom = lib.rtcNewGeometry(self._device, _GEOMETRY_TRIANGLE)
-        lib.rtcSetSharedGeometryBuffer(geom, _BUFFER_VERTEX, 0, _FORMAT_FLOAT3, self._vertices.ctypes.data, 0, 12,
-                                       n * 3)
-        lib.rtcSetSharedGeometryBuffer(geom, _BUFFER_INDEX, 0, _FORMAT_UINT3, self._indices.ctypes.data, 0, 12, n)
+        lib.rtcSetSharedGeometryBuffer(
+            geom, _BUFFER_VERTEX, 0, _FORMAT_FLOAT3, self._vertices.ctypes.data, 0, 12, n * 3
+        )
+        lib.rtcSetSharedGeometryBuffer(
+            geom, _BUFFER_INDEX, 0, _FORMAT_UINT3, self._indices.ctypes.data, 0, 12, n
+        )
         lib.rtcCommitGeometry(geom)
         lib.rtcAttachGeometry(self._scene, geom)
         lib.rtcReleaseGeometry(geom)
         lib.rtcCommitScene(self._scene)
         err = lib.rtcGetDeviceError(self._device)
         if err:
-            raise RuntimeError(f"Embree could not build the scene of {n} triangles (RTCError {err})")
+            raise RuntimeError(
+                f"Embree could not build the scene of {n} triangles (RTCError {err})"
+            )
         self.handle = self._scene
 
     def __del__(self):
@@ -101,8 +129,12 @@ class EmbreeScene:
 
 
 load()
-_intersect1 = types.ExternalFunction("rtcIntersect1", types.void(types.uintp, types.uintp, types.uintp))
-_occluded1 = types.ExternalFunction("rtcOccluded1", types.void(types.uintp, types.uintp, types.uintp))
+_intersect1 = types.ExternalFunction(
+    "rtcIntersect1", types.void(types.uintp, types.uintp, types.uintp)
+)
+_occluded1 = types.ExternalFunction(
+    "rtcOccluded1", types.void(types.uintp, types.uintp, types.uintp)
+)
 
 
 @nb.njit(cache=True, inline="always")

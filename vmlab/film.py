@@ -3,6 +3,7 @@
 A `Film` holds sums over a range of iterations, so films from chunks rendered
 anywhere add up (`Film.merge`) to the film of the whole range.
 """
+
 import os
 
 import numpy as np
@@ -37,7 +38,10 @@ class Film:
         self.iterations += 1
 
     def merge(self, other):
-        if (other.width, other.height) != (self.width, self.height) or other.layer_names != self.layer_names:
+        if (other.width, other.height) != (
+            self.width,
+            self.height,
+        ) or other.layer_names != self.layer_names:
             raise ValueError("cannot merge films of different shapes or layers")
         self.sum += other.sum
         if self.layer_names:
@@ -106,7 +110,9 @@ def pixel_digest(data, names):
 def _oiio_write(tmp, spec, data, kind):
     """Write `data` to `tmp` with OpenImageIO; raises unless the output object reports success."""
     oiio = _oiio()
-    out = oiio.ImageOutput.create(kind.lower())  # by format: the temporary name has no image extension
+    out = oiio.ImageOutput.create(
+        kind.lower()
+    )  # by format: the temporary name has no image extension
     if out is None:
         raise VmlabError(f"no {kind} writer: {oiio.geterror() or 'unknown format'}")
     if not out.open(tmp, spec):
@@ -132,8 +138,10 @@ def _read_pixels(path):
         raise VmlabError(f"{path}: image is truncated or corrupt ({err or 'no pixel data'})")
     data = np.asarray(data, np.float32)
     if data.size != spec.height * spec.width * spec.nchannels:
-        raise VmlabError(f"{path}: image is truncated or corrupt ({data.size} values for "
-                         f"{spec.width}x{spec.height}x{spec.nchannels})")
+        raise VmlabError(
+            f"{path}: image is truncated or corrupt ({data.size} values for "
+            f"{spec.width}x{spec.height}x{spec.nchannels})"
+        )
     return spec, data.reshape(spec.height, spec.width, spec.nchannels)
 
 
@@ -163,7 +171,11 @@ def write_exr(path, image, metadata=None, layers=None):
     def verify(tmp):
         spec_back, back = _read_pixels(tmp)
         want, got = _by_name(data, names), _by_name(back, list(spec_back.channelnames))
-        if want[0] != got[0] or want[1].shape != got[1].shape or not np.array_equal(want[1], got[1], equal_nan=True):
+        if (
+            want[0] != got[0]
+            or want[1].shape != got[1].shape
+            or not np.array_equal(want[1], got[1], equal_nan=True)
+        ):
             raise VmlabError("the file read back differs from the image written")
 
     write_with(path, lambda tmp: _oiio_write(tmp, spec, data, "EXR"), verify)
@@ -178,12 +190,16 @@ def read_exr(path, with_layers=False, require_checksum=False):
         raise VmlabError(f"{path}: image not found")
     spec, data = _read_pixels(path)
     names = list(spec.channelnames)
-    meta = {a.name[len("vmlab:"):]: a.value for a in spec.extra_attribs if a.name.startswith("vmlab:")}
+    meta = {
+        a.name[len("vmlab:") :]: a.value for a in spec.extra_attribs if a.name.startswith("vmlab:")
+    }
     stored = meta.pop(CHECKSUM, None)
     if stored is not None and stored != pixel_digest(data, names):
         raise VmlabError(f"{path}: image does not match its checksum (damaged or altered)")
     if stored is None and require_checksum:
-        raise VmlabError(f"{path}: image carries no vmlab checksum (not written by vmlab, or by an old version)")
+        raise VmlabError(
+            f"{path}: image carries no vmlab checksum (not written by vmlab, or by an old version)"
+        )
     data = data.astype(np.float64)
 
     def rgb(prefix):
@@ -208,7 +224,7 @@ def read_exr(path, with_layers=False, require_checksum=False):
 
 def to_srgb8(image, exposure=0.0):
     """8-bit sRGB preview of linear radiance scaled by 2^exposure."""
-    x = np.clip(np.asarray(image, np.float64) * 2.0 ** exposure, 0.0, 1.0)
+    x = np.clip(np.asarray(image, np.float64) * 2.0**exposure, 0.0, 1.0)
     x = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
     return (x * 255.0 + 0.5).astype(np.uint8)
 
@@ -226,4 +242,6 @@ def write_png(path, image, exposure=0.0):
         if back.shape != img.shape or not np.array_equal(np.rint(back * 255.0), img):
             raise VmlabError("the file read back differs from the image written")
 
-    write_with(path, lambda tmp: _oiio_write(tmp, oiio.ImageSpec(w, h, 3, "uint8"), img, "PNG"), verify)
+    write_with(
+        path, lambda tmp: _oiio_write(tmp, oiio.ImageSpec(w, h, 3, "uint8"), img, "PNG"), verify
+    )

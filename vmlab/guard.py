@@ -1,6 +1,7 @@
 """How the `vmlab` command ends: a clear `vmlab: error: ...` and a non-zero status, never a traceback
 (`--debug` or VMLAB_DEBUG=1 shows it), and SIGTERM treated as Ctrl-C, so batch schedulers that stop
 a job get its finished work saved and its run record updated."""
+
 import contextlib
 import errno
 import signal
@@ -26,13 +27,16 @@ def exit_status(interrupt):
 @contextlib.contextmanager
 def signals_as_interrupt():
     """Within: SIGTERM and SIGHUP raise Terminated (a KeyboardInterrupt), in the main thread only."""
+
     def handler(signum, frame):
         raise Terminated(signum)
 
     old = {}
     try:
         for s in (signal.SIGTERM, signal.SIGHUP):
-            if signal.getsignal(s) is signal.SIG_IGN:  # nohup: the caller asked for it to be ignored
+            if (
+                signal.getsignal(s) is signal.SIG_IGN
+            ):  # nohup: the caller asked for it to be ignored
                 continue
             old[s] = signal.signal(s, handler)
     except ValueError:  # not the main thread: leave signals alone
@@ -53,6 +57,7 @@ def _os_message(e):
 
 def run(func, args, debug=False):
     """func(args) -> exit status, with every failure turned into one line on stderr."""
+
     def fail(message, status):
         if debug:
             traceback.print_exc()
@@ -75,4 +80,7 @@ def run(func, args, debug=False):
     except MemoryError:
         return fail("out of memory (lower --resolution or --light-paths)", 1)
     except Exception as e:  # a bug: say what, and how to see where
-        return fail(f"unexpected {type(e).__name__}: {e} (run with --debug for the traceback; please report it)", 1)
+        return fail(
+            f"unexpected {type(e).__name__}: {e} (run with --debug for the traceback; please report it)",
+            1,
+        )

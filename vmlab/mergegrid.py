@@ -13,6 +13,7 @@ are visited once even when two of those cells hash alike, so nothing is counted 
 A query has two phases, the table look-up (lookup) and the scan (gather_within), and a
 stage makes a block of queries at once (gather_block), so that their cache misses overlap.
 """
+
 from collections import namedtuple
 
 import numba as nb
@@ -20,22 +21,29 @@ import numpy as np
 
 from .parallel import parallel_for, stage, threads
 
-Grid = namedtuple("Grid", [
-    "start",     # (size + 1,) rows of bucket b: start[b] .. start[b + 1] - 1
-    "index",     # (N,) the point in row q
-    "pos",       # (N, 3) pos[q] = the position of point index[q]
-    "data",      # (N, k) the row of point index[q]
-    "lo",        # (3,) the cells' origin
-    "inv_cell",  # 1 / cell size; cells are 2r wide
-    "radius2",   # r^2 of the range query
-])
+Grid = namedtuple(
+    "Grid",
+    [
+        "start",  # (size + 1,) rows of bucket b: start[b] .. start[b + 1] - 1
+        "index",  # (N,) the point in row q
+        "pos",  # (N, 3) pos[q] = the position of point index[q]
+        "data",  # (N, k) the row of point index[q]
+        "lo",  # (3,) the cells' origin
+        "inv_cell",  # 1 / cell size; cells are 2r wide
+        "radius2",  # r^2 of the range query
+    ],
+)
 
 _P1, _P2, _P3 = np.uint64(73856093), np.uint64(19349663), np.uint64(83492791)
 
 
 @nb.njit(cache=True, inline="always")
 def _bucket(ix, iy, iz, size):
-    h = (np.uint64(np.int64(ix)) * _P1) ^ (np.uint64(np.int64(iy)) * _P2) ^ (np.uint64(np.int64(iz)) * _P3)
+    h = (
+        (np.uint64(np.int64(ix)) * _P1)
+        ^ (np.uint64(np.int64(iy)) * _P2)
+        ^ (np.uint64(np.int64(iz)) * _P3)
+    )
     return np.int64(h % np.uint64(size))
 
 
@@ -56,9 +64,12 @@ def _count_parts(lo, hi, bounds, pos, corner, inv_cell, bucket, counts):
     size = counts.shape[1]
     for c in range(lo, hi):
         for i in range(bounds[c], bounds[c + 1]):
-            b = _bucket(int(np.floor((pos[i, 0] - corner[0]) * inv_cell)),
-                        int(np.floor((pos[i, 1] - corner[1]) * inv_cell)),
-                        int(np.floor((pos[i, 2] - corner[2]) * inv_cell)), size)
+            b = _bucket(
+                int(np.floor((pos[i, 0] - corner[0]) * inv_cell)),
+                int(np.floor((pos[i, 1] - corner[1]) * inv_cell)),
+                int(np.floor((pos[i, 2] - corner[2]) * inv_cell)),
+                size,
+            )
             bucket[i] = b
             counts[c, b] += 1
 
@@ -94,7 +105,9 @@ def _counting_sort(pos, corner, inv_cell, size):
     counts its points per bucket, a prefix sum over (bucket, part) places part c's points of
     bucket b after those of parts before it, and each part fills its own slots."""
     n = len(pos)
-    parts = max(1, min(threads(), 4, n // 65536))  # below 64k points the counts' zeroing outweighs a thread
+    parts = max(
+        1, min(threads(), 4, n // 65536)
+    )  # below 64k points the counts' zeroing outweighs a thread
     bounds = np.array([n * c // parts for c in range(parts + 1)], np.int64)
     bucket, counts = np.empty(n, np.int64), np.zeros((parts, size), np.int64)
     parallel_for(_count_parts, parts, bounds, pos, corner, inv_cell, bucket, counts, chunks=parts)
@@ -116,14 +129,23 @@ def _scatter_rows(lo, hi, src, slot, dst):
 def build_grid(points, radius):
     """Grid over points (N, k >= 3; columns 0-2 the position, and the rows as grid.data) for range queries of radius r."""
     points = np.asarray(points, np.float64)
-    points = np.ascontiguousarray(points.reshape(len(points), -1) if points.size else np.zeros((0, 3)))
+    points = np.ascontiguousarray(
+        points.reshape(len(points), -1) if points.size else np.zeros((0, 3))
+    )
     return build_grid_with(points[:, :3], radius, points.shape[1], _scatter_rows, points)
 
 
 def empty_grid(radius, columns):
     """A grid of no points (for algorithms that never merge: nothing to sort, nothing compiled)."""
-    return Grid(start=np.zeros(2, np.int64), index=np.zeros(0, np.int64), pos=np.zeros((0, 3)), data=np.zeros((0, columns)),
-                lo=np.zeros(3), inv_cell=1.0 / (2.0 * radius), radius2=radius * radius)
+    return Grid(
+        start=np.zeros(2, np.int64),
+        index=np.zeros(0, np.int64),
+        pos=np.zeros((0, 3)),
+        data=np.zeros((0, columns)),
+        lo=np.zeros(3),
+        inv_cell=1.0 / (2.0 * radius),
+        radius2=radius * radius,
+    )
 
 
 def build_grid_with(pos, radius, columns, fill, *args):
@@ -137,7 +159,15 @@ def build_grid_with(pos, radius, columns, fill, *args):
     data, sorted_pos = np.empty((n, columns)), np.empty((n, 3))
     parallel_for(_scatter_rows, n, pos, slot, sorted_pos)
     parallel_for(fill, n, *args, slot, data)
-    return Grid(start=start, index=index, pos=sorted_pos, data=data, lo=lo, inv_cell=inv_cell, radius2=radius * radius)
+    return Grid(
+        start=start,
+        index=index,
+        pos=sorted_pos,
+        data=data,
+        lo=lo,
+        inv_cell=inv_cell,
+        radius2=radius * radius,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -167,7 +197,11 @@ def query_buckets(grid, px, py, pz):
     b4 = -1 if b4 == b0 or b4 == b1 or b4 == b2 or b4 == b3 else b4
     b5 = -1 if b5 == b0 or b5 == b1 or b5 == b2 or b5 == b3 or b5 == b4 else b5
     b6 = -1 if b6 == b0 or b6 == b1 or b6 == b2 or b6 == b3 or b6 == b4 or b6 == b5 else b6
-    b7 = -1 if b7 == b0 or b7 == b1 or b7 == b2 or b7 == b3 or b7 == b4 or b7 == b5 or b7 == b6 else b7
+    b7 = (
+        -1
+        if b7 == b0 or b7 == b1 or b7 == b2 or b7 == b3 or b7 == b4 or b7 == b5 or b7 == b6
+        else b7
+    )
     return (b0, b1, b2, b3, b4, b5, b6, b7)
 
 
@@ -241,7 +275,11 @@ def _query_all(grid, queries):
     """For tests: (counts, flat indices) of points within r of each query point, found as the engine does."""
     counts = np.zeros(queries.shape[0], np.int64)
     found = []
-    rows, ranges, offsets = np.empty(8, np.int64), np.empty((QUERY_BLOCK, 16), np.int64), np.empty(QUERY_BLOCK + 1, np.int64)
+    rows, ranges, offsets = (
+        np.empty(8, np.int64),
+        np.empty((QUERY_BLOCK, 16), np.int64),
+        np.empty(QUERY_BLOCK + 1, np.int64),
+    )
     order, wanted = np.arange(queries.shape[0]), np.ones(queries.shape[0], np.bool_)
     for k0 in range(0, queries.shape[0], QUERY_BLOCK):
         k1 = min(k0 + QUERY_BLOCK, queries.shape[0])

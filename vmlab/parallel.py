@@ -11,6 +11,7 @@ The thread count is numba's (`NUMBA_NUM_THREADS`, `numba.set_num_threads`), so o
 setting governs all parallelism. Rows are independent and each is written by exactly one
 chunk, so results never depend on the thread count or on the chunking.
 """
+
 import itertools
 import threading
 import time
@@ -23,6 +24,7 @@ GRAIN = 2048  # rows per chunk at least: a chunk's launch (~10 us) stays small b
 CHUNKS_PER_THREAD = 4  # chunks are taken dynamically: a thread that finishes early takes the next
 STAGES_ROWS = 8192  # rows per chunk at most in parallel_stages: a chunk's path state stays in one core's cache
 TAIL_ROWS = 1024  # rows per chunk at least in parallel_stages' last, smaller chunks (stage_bounds)
+
 
 def stage(kernel):
     """Compile a stage kernel: a serial `nogil` loop over rows [lo, hi) that allocates nothing.
@@ -37,7 +39,9 @@ def stage(kernel):
 _pool = None
 _pool_size = 0
 _lock = threading.Lock()
-kernel_seconds = defaultdict(float)  # wall time per kernel name, for `vmlab bench` (always on: ~1 us a call)
+kernel_seconds = defaultdict(
+    float
+)  # wall time per kernel name, for `vmlab bench` (always on: ~1 us a call)
 
 
 def threads():
@@ -112,7 +116,9 @@ def parallel_stages(n, *stages):
         h.result()
     out = {}
     for j, (kernel, *_) in enumerate(stages):
-        out[kernel.__name__] = out.get(kernel.__name__, 0.0) + sum(s[j] for s in spent) / min(nt, chunks)
+        out[kernel.__name__] = out.get(kernel.__name__, 0.0) + sum(s[j] for s in spent) / min(
+            nt, chunks
+        )
     for name, seconds in out.items():
         kernel_seconds[name] += seconds
     return out

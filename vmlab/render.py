@@ -1,5 +1,6 @@
 """The public rendering API: `Renderer` (incremental, chunkable), `render` (one call), and
 `cached_renderer`, the one cache of scene structures every executor shares."""
+
 import copy
 import threading
 from collections import OrderedDict
@@ -9,8 +10,17 @@ import numpy as np
 from . import _heap, _warmup, resources
 from ._version import __version__
 from .accel import Accel
-from .engine import (ALGORITHMS, FilmArrays, integrator, layer_names, make_params, mis_variants, radius_at,
-                     scene_features, sequential)
+from .engine import (
+    ALGORITHMS,
+    FilmArrays,
+    integrator,
+    layer_names,
+    make_params,
+    mis_variants,
+    radius_at,
+    scene_features,
+    sequential,
+)
 from .errors import VmlabError
 from .film import Film
 from .kernels.camera import camera_array
@@ -34,22 +44,40 @@ class Renderer:
     def __init__(self, scene=None, max_memory=None, **options):
         if isinstance(scene, RenderSettings):
             if options:
-                raise TypeError("Renderer(settings) takes no other arguments; use settings.replace(...)")
+                raise TypeError(
+                    "Renderer(settings) takes no other arguments; use settings.replace(...)"
+                )
             settings = scene
         else:
             settings = RenderSettings(**({} if scene is None else {"scene": scene}), **options)
-        self.scene = settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
+        self.scene = (
+            settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
+        )
         if not len(self.scene.arrays.lights) or self.scene.light_power.sum() <= 0:
             raise VmlabError(f"{self.scene.source}: the scene emits no light")
         self.settings = settings
         self.techniques, self.ppm, self.light_only = settings.enabled
-        self.r1 = settings.radius if settings.radius is not None else settings.radius_factor * float(self.scene.bounds[3])
+        self.r1 = (
+            settings.radius
+            if settings.radius is not None
+            else settings.radius_factor * float(self.scene.bounds[3])
+        )
         self._iterate = self._integrator()
         self.layer_names = layer_names(settings.technique_layers)
-        light, stores, camera = resources.light_load(settings.algorithm, self.techniques, settings.n_light)
-        resources.check_memory(self.width, self.height, light, len(self.layer_names), stores, camera,
-                               max_memory, pixel=True in mis_variants(settings),
-                               full=settings.mis_mode > 0)  # before any allocation; max_memory is no render setting
+        light, stores, camera = resources.light_load(
+            settings.algorithm, self.techniques, settings.n_light
+        )
+        resources.check_memory(
+            self.width,
+            self.height,
+            light,
+            len(self.layer_names),
+            stores,
+            camera,
+            max_memory,
+            pixel=True in mis_variants(settings),
+            full=settings.mis_mode > 0,
+        )  # before any allocation; max_memory is no render setting
         self.cam = camera_array(self.scene.camera, self.width, self.height)
         self.accel = Accel(self.scene.arrays)
         self.film = Film(self.width, self.height, self.layer_names)
@@ -75,8 +103,16 @@ class Renderer:
     def _integrator(self):
         """The algorithm's iteration function; a sequential one (sppm) is an object holding this render's state."""
         s = self.settings
-        return integrator(self.algorithm, self.width * self.height, self.r1, self.alpha, s.radius_mode, s.mis,
-                          s.mis_pilot, self.params)
+        return integrator(
+            self.algorithm,
+            self.width * self.height,
+            self.r1,
+            self.alpha,
+            s.radius_mode,
+            s.mis,
+            s.mis_pilot,
+            self.params,
+        )
 
     @property
     def sequential_state(self):
@@ -87,9 +123,19 @@ class Renderer:
         return radius_at(iteration, self.r1, self.alpha, self.schedule)
 
     def params(self, iteration):
-        return make_params(self.seed, iteration, self.max_length, self.light_paths, self.width * self.height,
-                           self.techniques, self.ppm, self.mis_beta, self.radius(iteration), self.technique_layers,
-                           self.settings.mis_mode)
+        return make_params(
+            self.seed,
+            iteration,
+            self.max_length,
+            self.light_paths,
+            self.width * self.height,
+            self.techniques,
+            self.ppm,
+            self.mis_beta,
+            self.radius(iteration),
+            self.technique_layers,
+            self.settings.mis_mode,
+        )
 
     def with_seed(self, seed):
         """A renderer of the same scene and settings but another seed and an empty film: it shares
@@ -110,7 +156,9 @@ class Renderer:
         if not self.layer_names:  # sums only: the kernels add straight into the film
             arrays = FilmArrays(film.sum, film.layers)
             for i in range(first, first + count):
-                self.light_vertices = self._iterate(self.accel, self.scene.arrays, self.cam, self.params(i), arrays)
+                self.light_vertices = self._iterate(
+                    self.accel, self.scene.arrays, self.cam, self.params(i), arrays
+                )
                 film.iterations += 1
             return film
         # technique layers: each iteration into a scratch film, so its second moments can be kept
@@ -118,7 +166,9 @@ class Renderer:
         for i in range(first, first + count):
             one.sum.fill(0.0)
             one.layers.fill(0.0)
-            self.light_vertices = self._iterate(self.accel, self.scene.arrays, self.cam, self.params(i), one)
+            self.light_vertices = self._iterate(
+                self.accel, self.scene.arrays, self.cam, self.params(i), one
+            )
             film.add_iteration(one.sum, one.layers)
         return film
 
@@ -133,7 +183,9 @@ class Renderer:
             raise VmlabError("give --iterations N or --time SECONDS")
         if iterations is not None and time is not None:
             raise VmlabError("give --iterations N or --time SECONDS, not both")
-        if iterations is not None and (not isinstance(iterations, (int, np.integer)) or iterations < 1):
+        if iterations is not None and (
+            not isinstance(iterations, (int, np.integer)) or iterations < 1
+        ):
             raise VmlabError(f"--iterations: expected a positive integer, got {iterations!r}")
         if time is not None and not time > 0:
             raise VmlabError(f"--time: expected a positive number of seconds, got {time!r}")
@@ -141,8 +193,13 @@ class Renderer:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=iterations if iterations is not None else None, unit="it", leave=False,
-                       desc=f"{self.algorithm} {self.scene.name}", dynamic_ncols=True)
+            bar = tqdm(
+                total=iterations if iterations is not None else None,
+                unit="it",
+                leave=False,
+                desc=f"{self.algorithm} {self.scene.name}",
+                dynamic_ncols=True,
+            )
         t0 = _time.perf_counter()
         done = 0
         try:
@@ -175,16 +232,29 @@ class Renderer:
         return self.film.layer_images()
 
     def metadata(self):
-        return dict(scene=self.scene.name, scene_file=self.scene.source, algorithm=self.algorithm,
-                    techniques=",".join(self.techniques), iterations=self.iterations, seed=self.seed,
-                    resolution=f"{self.width}x{self.height}", max_length=self.max_length,
-                    light_paths=self.light_paths, r1=self.r1, alpha=self.alpha, schedule=self.schedule,
-                    mis_beta=self.mis_beta, mis=self.settings.mis, vmlab_version=__version__, render_seconds=round(self.elapsed, 3))
+        return dict(
+            scene=self.scene.name,
+            scene_file=self.scene.source,
+            algorithm=self.algorithm,
+            techniques=",".join(self.techniques),
+            iterations=self.iterations,
+            seed=self.seed,
+            resolution=f"{self.width}x{self.height}",
+            max_length=self.max_length,
+            light_paths=self.light_paths,
+            r1=self.r1,
+            alpha=self.alpha,
+            schedule=self.schedule,
+            mis_beta=self.mis_beta,
+            mis=self.settings.mis,
+            vmlab_version=__version__,
+            render_seconds=round(self.elapsed, 3),
+        )
 
 
 _CACHE = OrderedDict()  # settings key (seed aside) -> Renderer, the most recent last
 _CACHE_LOCK = threading.Lock()
-MAX_CACHED = 8          # scenes' Embree structures kept per process
+MAX_CACHED = 8  # scenes' Embree structures kept per process
 
 
 def cached_renderer(settings, scene_key=None, warmup=False):
@@ -209,7 +279,16 @@ def cached_renderer(settings, scene_key=None, warmup=False):
     return base.with_seed(settings.seed)
 
 
-def render(scene, algorithm="pt", iterations=None, time=None, resolution=None, seed=0, progress=False, **options):
+def render(
+    scene,
+    algorithm="pt",
+    iterations=None,
+    time=None,
+    resolution=None,
+    seed=0,
+    progress=False,
+    **options,
+):
     """Render and return the (H, W, 3) float64 mean radiance image (resolution None: the scene's film, else 256)."""
     if iterations is None and time is None:
         iterations = 16

@@ -24,33 +24,50 @@ Paths store about two vertices each in a closed box, so a render refused here co
 fitted. The limit is the memory available now (MemAvailable, within a cgroup's limit);
 `--max-memory SIZE` or VMLAB_MAX_MEMORY (e.g. 64G, or off) replaces it.
 """
+
 import os
 import re
 
 from .errors import VmlabError
 
-FILM_BYTES = 2 * 24         # per pixel
-LAYER_BYTES = 2 * 2 * 24    # per pixel and technique layer
-PATH_STATE_BYTES = 26 * 8 + 3 * 4 + 4 + 8  # a PathState row (uv, ns; textured rows not counted), queue index
+FILM_BYTES = 2 * 24  # per pixel
+LAYER_BYTES = 2 * 2 * 24  # per pixel and technique layer
+PATH_STATE_BYTES = (
+    26 * 8 + 3 * 4 + 4 + 8
+)  # a PathState row (uv, ns; textured rows not counted), queue index
 LIGHT_PATH_BYTES = PATH_STATE_BYTES + 6 * 8 + 2 * 8
 STORED_VERTEX_BYTES = 20 * 8 + 2 * 4 + 8
 CAMERA_PATH_BYTES = PATH_STATE_BYTES
 EYE_RAY_BYTES = PATH_STATE_BYTES
 MERGE_RECORD_BYTES = 10 * 8  # state.record_width of an ordinary render
-MERGE_VERTEX_BYTES = MERGE_RECORD_BYTES + 3 * 8 + 3 * 8  # the record, the grid's position, index, slot, start
-AFFINE_BYTES = 2 * 8  # vc_b, vm_d per PathState row and stored vertex (per-pixel merge factors only)
+MERGE_VERTEX_BYTES = (
+    MERGE_RECORD_BYTES + 3 * 8 + 3 * 8
+)  # the record, the grid's position, index, slot, start
+AFFINE_BYTES = (
+    2 * 8
+)  # vc_b, vm_d per PathState row and stored vertex (per-pixel merge factors only)
 
 _UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
 
 
-def render_bytes(width, height, light_paths=0, layers=0, stores_vertices=True, camera=CAMERA_PATH_BYTES, pixel=False,
-                 full=False):
+def render_bytes(
+    width,
+    height,
+    light_paths=0,
+    layers=0,
+    stores_vertices=True,
+    camera=CAMERA_PATH_BYTES,
+    pixel=False,
+    full=False,
+):
     """Lower bound on the bytes one iteration holds (see the module docstring); `camera` is the
     camera pass's bytes per pixel (0: light tracing only); pixel: per-pixel merge factors; full:
     the non-recursive MIS."""
     n_pix, n_light = int(width) * int(height), int(light_paths)
     affine = AFFINE_BYTES if pixel else 0
-    record = 2 * 8 if pixel else (8 if full else 0)  # R_PATH and R_VM_D, or R_PATH alone (state.record_width)
+    record = (
+        2 * 8 if pixel else (8 if full else 0)
+    )  # R_PATH and R_VM_D, or R_PATH alone (state.record_width)
     vertices = n_light * (STORED_VERTEX_BYTES + affine) if stores_vertices else 0
     light = n_light * (LIGHT_PATH_BYTES + affine) + vertices
     merge = n_light * (MERGE_VERTEX_BYTES + record)
@@ -89,9 +106,13 @@ def available_bytes():
             avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
         except (ValueError, OSError, AttributeError):
             return None
-    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
-                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
-                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+    for limit_file, usage_file in (
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+        (
+            "/sys/fs/cgroup/memory/memory.limit_in_bytes",
+            "/sys/fs/cgroup/memory/memory.usage_in_bytes",
+        ),
+    ):
         try:
             with open(limit_file) as f:
                 limit = f.read().strip()
@@ -131,17 +152,30 @@ def light_load(algorithm, techniques, light_paths):
     return traced, bool(t & {"conn", "merge"}), 0 if kind == "light_tracing" else CAMERA_PATH_BYTES
 
 
-def check_memory(width, height, light_paths, layers=0, stores_vertices=True, camera=CAMERA_PATH_BYTES,
-                 max_memory=None, what="a render", flag="--resolution", pixel=False, full=False):
+def check_memory(
+    width,
+    height,
+    light_paths,
+    layers=0,
+    stores_vertices=True,
+    camera=CAMERA_PATH_BYTES,
+    max_memory=None,
+    what="a render",
+    flag="--resolution",
+    pixel=False,
+    full=False,
+):
     """Refuse, naming the flags to change, a render whose lower-bound memory exceeds the limit
     (pixel, full: render_bytes)."""
     need = render_bytes(width, height, light_paths, layers, stores_vertices, camera, pixel, full)
     limit, source = memory_limit(max_memory)
     if limit is not None and need > limit:
         paths = f" with {light_paths} light paths per iteration" if light_paths else ""
-        raise VmlabError(f"{flag}: {what} at {width}x{height}{paths} needs at least {_gib(need)}, more than "
-                         f"the {_gib(limit)} of {source}; lower the resolution{' or the light paths' if paths else ''}"
-                         ", or raise the limit with --max-memory SIZE (or VMLAB_MAX_MEMORY)")
+        raise VmlabError(
+            f"{flag}: {what} at {width}x{height}{paths} needs at least {_gib(need)}, more than "
+            f"the {_gib(limit)} of {source}; lower the resolution{' or the light paths' if paths else ''}"
+            ", or raise the limit with --max-memory SIZE (or VMLAB_MAX_MEMORY)"
+        )
     return need
 
 
@@ -153,5 +187,15 @@ def check_experiment_memory(cfg):
     runs = [(f"methods {m.name}", m) for m in cfg.methods] + [("the reference", cfg.reference)]
     for name, m in runs:
         techniques = resolve_techniques(m.algorithm, m.settings.get("techniques"))[0]
-        light, stores, camera = light_load(m.algorithm, techniques, m.settings.get("light_paths") or w * h)
-        check_memory(w, h, light, stores_vertices=stores, camera=camera, what=name, flag=f"{cfg.file}: resolution")
+        light, stores, camera = light_load(
+            m.algorithm, techniques, m.settings.get("light_paths") or w * h
+        )
+        check_memory(
+            w,
+            h,
+            light,
+            stores_vertices=stores,
+            camera=camera,
+            what=name,
+            flag=f"{cfg.file}: resolution",
+        )

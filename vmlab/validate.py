@@ -1,10 +1,11 @@
 """Checks of single values that several entry points share (CLI, Python API, configs)."""
+
 import numbers
 import re
 
 from .errors import VmlabError
 
-SEED_LIMIT = 2 ** 63  # seeds are hashed as int64 in the kernels (kernels/rng.py)
+SEED_LIMIT = 2**63  # seeds are hashed as int64 in the kernels (kernels/rng.py)
 
 
 def seed(value, name="--seed", offset=0):
@@ -35,6 +36,8 @@ def scheduler_address(address, name="--scheduler"):
         return None
     m = re.fullmatch(rf"(?:(tcp|tls|inproc|ucx|ws|wss)://)?{_HOST}:(\d+)/?", str(address).strip())
     if not m or not 0 < int(m.group(3)) < 65536:
-        raise VmlabError(f"{name}: expected a dask scheduler address tcp://HOST:PORT (port 1..65535), "
-                         f"got {address!r}")
+        raise VmlabError(
+            f"{name}: expected a dask scheduler address tcp://HOST:PORT (port 1..65535), "
+            f"got {address!r}"
+        )
     return str(address).strip()

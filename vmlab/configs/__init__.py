@@ -3,6 +3,7 @@ installed vmlab finds them wherever it runs from.
 
 `tools/generate_cornell.py` and `tools/generate_library.py` write the generated scene files here.
 """
+
 import os
 from importlib.resources import files
 
@@ -40,5 +41,7 @@ def experiment_path(config):
         return candidate
     if config.endswith(".toml") or os.sep in config or "/" in config:
         raise VmlabError(f"{config}: experiment config not found")
-    raise VmlabError(f"{config}: no such file and no shipped experiment of that name; shipped experiments: "
-                     f"{', '.join(builtin_experiments())} (`vmlab experiments` lists them)")
+    raise VmlabError(
+        f"{config}: no such file and no shipped experiment of that name; shipped experiments: "
+        f"{', '.join(builtin_experiments())} (`vmlab experiments` lists them)"
+    )

@@ -5,18 +5,27 @@ techniques (see params.py); the stages themselves never branch on the algorithm'
 Each algorithm of params.ALGORITHMS names its integrator here: `bidirectional` (every
 technique subset), `light_tracing` (the light pass alone) and `eye_light` (a preview).
 """
+
 import numpy as np
 
+from ..mergegrid import empty_grid
 from .camerapass import trace_camera_paths
 from .common import layer_names
 from .eyelight import trace_eye_light
 from .lightpass import build_merge_grid, trace_light_paths
-from .params import (ALGORITHMS, SCHEDULES, TECHNIQUES, make_params, merges, merging_only, radius_at,
-                     resolve_techniques)
-from ..mergegrid import empty_grid
+from .params import (
+    ALGORITHMS,
+    SCHEDULES,
+    TECHNIQUES,
+    make_params,
+    merges,
+    merging_only,
+    radius_at,
+    resolve_techniques,
+)
 from .sppm import Sppm, SppmRadii
-from .variance import VarianceAware
 from .state import MERGE_RECORD, FilmArrays, light_vertices
+from .variance import VarianceAware
 
 
 def bidirectional(accel, sc, cam, prm, film, pm=None):
@@ -24,8 +33,11 @@ def bidirectional(accel, sc, cam, prm, film, pm=None):
     pm: per-pixel MIS constants and radii (state.PixelMis; None: uniform). The grid's cells fit
     the largest radius; each camera vertex filters by its pixel's."""
     needs_light = prm.en_lt > 0 or prm.en_conn > 0 or prm.en_merge > 0
-    lv = (trace_light_paths(accel, sc, cam, prm, film, pm) if needs_light else
-          light_vertices(0, prm.n_light, pixel=pm is not None))
+    lv = (
+        trace_light_paths(accel, sc, cam, prm, film, pm)
+        if needs_light
+        else light_vertices(0, prm.n_light, pixel=pm is not None)
+    )
     r = prm.radius if pm is None else max(prm.radius, float(np.sqrt(pm.radius2.max())))
     grid = build_merge_grid(sc, lv, r) if prm.en_merge > 0 else empty_grid(prm.radius, MERGE_RECORD)
     trace_camera_paths(accel, sc, cam, prm, film, lv, grid, pm=pm)
@@ -42,11 +54,24 @@ def eye_light(accel, sc, cam, prm, film):
     return 0
 
 
-INTEGRATORS = {"bidirectional": bidirectional, "light_tracing": light_tracing, "eye_light": eye_light, "sppm": Sppm}
+INTEGRATORS = {
+    "bidirectional": bidirectional,
+    "light_tracing": light_tracing,
+    "eye_light": eye_light,
+    "sppm": Sppm,
+}
 
 
-def integrator(algorithm, n_pixels=None, r1=None, alpha=None, radius_mode="global", mis="power", pilot=4,
-               params=None):
+def integrator(
+    algorithm,
+    n_pixels=None,
+    r1=None,
+    alpha=None,
+    radius_mode="global",
+    mis="power",
+    pilot=4,
+    params=None,
+):
     """The iteration function of an algorithm: f(accel, sc, cam, prm, film) -> light vertices stored.
     A sequential algorithm (ALGORITHMS[...]["sequential"], e.g. sppm, or bpm/vcm with radius_mode
     "sppm") gets an integrator object of its own that holds the render's state: n_pixels, r1 and
@@ -77,8 +102,16 @@ def sequential(algorithm):
 # an empty range and the argument types a render passes (nothing runs; tests/test_warmup.py checks the types).
 # "camera_nee" is camera_connect without light vertices (next-event estimation alone: pt), which compiles
 # none of the connections' code (camerapass.camera_connect).
-CAMERA_PARTS = ("camera_generate", "trace", "camera_hit", "camera_merge", "gather", "camera_connect", "camera_nee",
-                "scatter")
+CAMERA_PARTS = (
+    "camera_generate",
+    "trace",
+    "camera_hit",
+    "camera_merge",
+    "gather",
+    "camera_connect",
+    "camera_nee",
+    "scatter",
+)
 PARTS = ("light",) + CAMERA_PARTS
 
 
@@ -143,7 +176,9 @@ def _tiny(features=(False, False)):
     return sc, accel, cam, prm, film
 
 
-def compile_kernels(light=True, camera=True, parts=None, variants=(False,), features=(False, False)):
+def compile_kernels(
+    light=True, camera=True, parts=None, variants=(False,), features=(False, False)
+):
     """Compile (or load from numba's cache) the kernels of one pass or both, or of the named PARTS,
     in each of the variants (mis_variants: False uniform, True with per-pixel merge factors), for a
     scene with these features (scene_features). Kernel types depend on nothing else of the scene
@@ -177,10 +212,12 @@ def _compile(parts, pixel, features):
         "trace": [(_closest, ax, rows, ps.o, ps.d, ps.t, ps.prim, ps.u, ps.v)],
         "camera_hit": [(camera_hit, sc, prm, rows, ps, film, pm)],
         # the per-pixel variant's merges: SPPM radii update the radii from pm.found (variance-aware MIS does not)
-        "camera_merge": [(camera_merge, sc, prm, rows, ps, film, grid, pm)] + (
-            [(update_radii, sppm_state(16, 1.0), 0.7, pm.found)] if pixel else []),
-        "gather": [(gather, sc, prm, rows, ps, sppm_state(16, 1.0), grid),
-                   (update, sppm_state(16, 1.0), 0.7, 1.0 / 16, film.sum)],
+        "camera_merge": [(camera_merge, sc, prm, rows, ps, film, grid, pm)]
+        + ([(update_radii, sppm_state(16, 1.0), 0.7, pm.found)] if pixel else []),
+        "gather": [
+            (gather, sc, prm, rows, ps, sppm_state(16, 1.0), grid),
+            (update, sppm_state(16, 1.0), 0.7, 1.0 / 16, film.sum),
+        ],
         "camera_connect": [(camera_connect, sc, prm, ax, rows, ps, lv, film, pm)],
         "camera_nee": [(camera_connect, sc, prm, ax, rows, ps, None, film, pm)],
         "scatter": [(scatter, sc, prm, ax, rows, ps, False)],
@@ -199,13 +236,29 @@ def missing(parts, variants=(False,), features=(False, False)):
     from .sppm import gather
     from .vertex import scatter
 
-    probe = dict(light=light_hit, camera_generate=camera_generate, trace=_closest, camera_hit=camera_hit,
-                 camera_merge=camera_merge, gather=gather, camera_connect=camera_connect, camera_nee=camera_connect,
-                 scatter=scatter)
+    probe = dict(
+        light=light_hit,
+        camera_generate=camera_generate,
+        trace=_closest,
+        camera_hit=camera_hit,
+        camera_merge=camera_merge,
+        gather=gather,
+        camera_connect=camera_connect,
+        camera_nee=camera_connect,
+        scatter=scatter,
+    )
     textured, mitsuba = features
-    return tuple(p for p in parts if not all(
-        _cached(probe[p], dict(pixel=pixel, textured=textured, mitsuba=mitsuba, connects=_CONNECTS.get(p)))
-        for pixel in variants))
+    return tuple(
+        p
+        for p in parts
+        if not all(
+            _cached(
+                probe[p],
+                dict(pixel=pixel, textured=textured, mitsuba=mitsuba, connects=_CONNECTS.get(p)),
+            )
+            for pixel in variants
+        )
+    )
 
 
 # camera_connect's two compilation units: with light vertices (a LightVertices argument) or without (None)
@@ -268,6 +321,25 @@ def compiled():
     return _cached(camera_hit)
 
 
-__all__ = ["ALGORITHMS", "INTEGRATORS", "PARTS", "SCHEDULES", "TECHNIQUES", "FilmArrays", "compile_kernels", "compiled",
-           "missing", "mis_variants", "parts_needed", "scene_features", "integrator", "layer_names", "make_params",
-           "merges", "merging_only", "radius_at", "resolve_techniques", "sequential"]
+__all__ = [
+    "ALGORITHMS",
+    "INTEGRATORS",
+    "PARTS",
+    "SCHEDULES",
+    "TECHNIQUES",
+    "FilmArrays",
+    "compile_kernels",
+    "compiled",
+    "missing",
+    "mis_variants",
+    "parts_needed",
+    "scene_features",
+    "integrator",
+    "layer_names",
+    "make_params",
+    "merges",
+    "merging_only",
+    "radius_at",
+    "resolve_techniques",
+    "sequential",
+]

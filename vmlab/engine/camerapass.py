@@ -14,6 +14,7 @@ s = 0 (42)-(43), next-event (44)-(45), connection (40)-(41), merging (38)-(39),
 full weight (37). dVCM at the first camera vertex stands for light tracing (t = 1),
 later ones for connections; the s = 1 term of an emission hit reuses it unmasked.
 """
+
 import numba as nb
 import numpy as np
 
@@ -23,16 +24,25 @@ from ..kernels.camera import C_POS, pixel_ray, ray_pdf_w
 from ..kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
-from .vertex import is_smooth, shading_correction
 from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, parallel_stages, stage
 from .common import if_present, layer_index
-from .mis import (camera_init, camera_vcm, pixel_vm, vc_of, vc_w_of, vm_of, vm_w_of, w_connect_px, w_emission,
-                  w_merge_px, w_next_event_px)
-from .mis_full import (record_hit, w_connect_full, w_emission_full, w_merge_full,
-                       w_next_event_full)
+from .mis import (
+    camera_init,
+    camera_vcm,
+    pixel_vm,
+    vc_of,
+    vc_w_of,
+    vm_of,
+    vm_w_of,
+    w_connect_px,
+    w_emission,
+    w_merge_px,
+    w_next_event_px,
+)
+from .mis_full import record_hit, w_connect_full, w_emission_full, w_merge_full, w_next_event_full
 from .state import R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI, full_mis, path_state
-from .vertex import arrive, scatter
+from .vertex import arrive, is_smooth, scatter, shading_correction
 
 INF = 1e30
 
@@ -54,7 +64,9 @@ def record_camera_start(cam, ps, p, dx, dy, dz):
 
 @nb.njit(cache=True)
 def record_escape(ps, p):
-    ps.mis.own.fwd[p, ps.plen[p]] = ps.mis.own.pend[p]  # the escaping direction's density, in solid angle
+    ps.mis.own.fwd[p, ps.plen[p]] = ps.mis.own.pend[
+        p
+    ]  # the escaping direction's density, in solid angle
 
 
 @nb.njit(cache=True, inline="always")
@@ -116,8 +128,9 @@ def emission(sc, prm, l, plen, vcm, vc, specular, ox, oy, oz, dx, dy, dz, dist):
 def emission_full(sc, prm, ps, p, l):
     """emission with the non-recursive weight (mis_full.w_emission_full)."""
     dist = ps.t[p]
-    er, eg, eb, pdf_a, pdf_e = lights.radiance(sc, l, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], ps.d[p, 0], ps.d[p, 1],
-                                               ps.d[p, 2], dist)
+    er, eg, eb, pdf_a, pdf_e = lights.radiance(
+        sc, l, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], ps.d[p, 0], ps.d[p, 1], ps.d[p, 2], dist
+    )
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     if ps.plen[p] == 1:
@@ -132,8 +145,22 @@ def emission_full(sc, prm, ps, p, l):
 @nb.njit(cache=True, inline="always")
 def _add_emission(sc, prm, ps, p, l, film, pm):
     vc = vc_of(ps, p, vm_w_of(pm, p, prm), prm)
-    e = emission(sc, prm, l, ps.plen[p], ps.vcm[p], vc, ps.spec[p], ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], ps.d[p, 0],
-                 ps.d[p, 1], ps.d[p, 2], ps.t[p])
+    e = emission(
+        sc,
+        prm,
+        l,
+        ps.plen[p],
+        ps.vcm[p],
+        vc,
+        ps.spec[p],
+        ps.o[p, 0],
+        ps.o[p, 1],
+        ps.o[p, 2],
+        ps.d[p, 0],
+        ps.d[p, 1],
+        ps.d[p, 2],
+        ps.t[p],
+    )
     er, eg, eb, w = if_present(ps.mis, emission_full, (sc, prm, ps, p, l), e)
     add(film, prm, p, ps.plen[p], 0, w, ps.thr[p, 0] * er, ps.thr[p, 1] * eg, ps.thr[p, 2] * eb)
 
@@ -192,7 +219,18 @@ def camera_merge(lo, hi, sc, prm, queue, ps, film, grid, pm):
         found = gather_block(grid, ps.pos, queue, k0, k1, nonspec, ranges, found, offsets)
         for k in range(k0, k1):
             if nonspec[queue[k]]:
-                merge_at(sc, prm, ps, queue[k], film, grid, found, offsets[k - k0], offsets[k - k0 + 1], pm)
+                merge_at(
+                    sc,
+                    prm,
+                    ps,
+                    queue[k],
+                    film,
+                    grid,
+                    found,
+                    offsets[k - k0],
+                    offsets[k - k0 + 1],
+                    pm,
+                )
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)
@@ -227,25 +265,69 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
         if k > prm.max_len or not if_present(pm, within, (grid, found[j], px, py, pz, r2), True):
             continue
         counted += 1
-        fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
-                                                               rec[R_WI], rec[R_WI + 1], rec[R_WI + 2], sc.mitsuba_rows)
+        fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(
+            mt,
+            m,
+            pd,
+            pp,
+            nx,
+            ny,
+            nz,
+            wfx,
+            wfy,
+            wfz,
+            rec[R_WI],
+            rec[R_WI + 1],
+            rec[R_WI + 2],
+            sc.mitsuba_rows,
+        )
         if fr == 0.0 and fg == 0.0 and fb == 0.0:
             continue
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| turns their cosine into the shading one
-            corr, cos_g = shading_correction(ps.n[p, 0], ps.n[p, 1], ps.n[p, 2], nx, ny, nz, wfx, wfy, wfz,
-                                             rec[R_WI], rec[R_WI + 1], rec[R_WI + 2], False)
+            corr, cos_g = shading_correction(
+                ps.n[p, 0],
+                ps.n[p, 1],
+                ps.n[p, 2],
+                nx,
+                ny,
+                nz,
+                wfx,
+                wfy,
+                wfz,
+                rec[R_WI],
+                rec[R_WI + 1],
+                rec[R_WI + 2],
+                False,
+            )
             if cos_g == 0.0:
                 continue
             fr, fg, fb = fr * cos_c / cos_g, fg * cos_c / cos_g, fb * cos_c / cos_g
         pdf_f *= cont_cam
         # the reverse pdf continues the light path, so its roulette is the light vertex's
         pdf_r *= rec[R_CONT]
-        w = w_merge_px(rec[R_VCM], if_present(pm, _record_vm, (rec, vc_w_p, prm), rec[R_VM]), pdf_f, vcm_m, vm, pdf_r,
-                       vc_w_p, prm)
+        w = w_merge_px(
+            rec[R_VCM],
+            if_present(pm, _record_vm, (rec, vc_w_p, prm), rec[R_VM]),
+            pdf_f,
+            vcm_m,
+            vm,
+            pdf_r,
+            vc_w_p,
+            prm,
+        )
         w = if_present(ps.mis, _w_merge_record, (ps, p, rec, pdf_f, pdf_r, prm), w)
         s = w * vm_norm_p
-        add(film, prm, p, k, k + plen, w, s * tr * fr * rec[R_THR], s * tg * fg * rec[R_THR + 1],
-            s * tb * fb * rec[R_THR + 2])
+        add(
+            film,
+            prm,
+            p,
+            k,
+            k + plen,
+            w,
+            s * tr * fr * rec[R_THR],
+            s * tg * fg * rec[R_THR + 1],
+            s * tb * fb * rec[R_THR + 2],
+        )
     if visible:
         if_present(pm, _count_found, (pm, p, counted), None)
 
@@ -325,29 +407,57 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
     nx, ny, nz = ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]
     sx, sy, sz = ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2]
     wfx, wfy, wfz = -ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2]
-    l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_PICK)))
+    l = lights.pick_light(
+        sc.light_cdf, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_PICK))
+    )
     pick = sc.light_pmf[l]
     er, eg, eb, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = lights.illuminate(
-        sc, l, px, py, pz, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT)),
-        rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT + 1)))
+        sc,
+        l,
+        px,
+        py,
+        pz,
+        rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT)),
+        rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT + 1)),
+    )
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
-    fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz,
-                                                           sc.mitsuba_rows)
+    fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(
+        mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz, sc.mitsuba_rows
+    )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     cos_to_g = cos_to
-    if is_smooth(ps.n, ps.ns, p):  # the contribution takes the shading cosine, MIS the geometric one
-        corr, cos_to_g = shading_correction(nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz, False)
+    if is_smooth(
+        ps.n, ps.ns, p
+    ):  # the contribution takes the shading cosine, MIS the geometric one
+        corr, cos_to_g = shading_correction(
+            nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz, False
+        )
         if corr == 0.0:
             return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
     pdf_r *= cont
     vm_w_p = vm_w_of(pm, p, prm)
-    w = w_next_event_px(camera_vcm(ps.vcm[p], plen, prm), vc_of(ps, p, vm_w_p, prm), pdf_f, pdf_r,
-                        pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, vm_w_p, prm)
-    w = if_present(ps.mis, w_next_event_full, (ps, p, pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, dist,
-                                        dist < INF, prm), w)
+    w = w_next_event_px(
+        camera_vcm(ps.vcm[p], plen, prm),
+        vc_of(ps, p, vm_w_p, prm),
+        pdf_f,
+        pdf_r,
+        pick * pdf_w,
+        pdf_e,
+        cos_to_g,
+        pdf_w,
+        cos_l,
+        vm_w_p,
+        prm,
+    )
+    w = if_present(
+        ps.mis,
+        w_next_event_full,
+        (ps, p, pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, dist, dist < INF, prm),
+        w,
+    )
     g = w * cos_to / (pick * pdf_w)
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, lx, ly, lz)
     sx, sy, sz, tmax = lx, ly, lz, INF
@@ -361,8 +471,19 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
         sx, sy, sz = sx / to_q, sy / to_q, sz / to_q
         tmax = to_q - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)
         tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, sx, sy, sz, tmax)
-    return (ox, oy, oz, sx, sy, sz, tmax, g * er * fr * ps.thr[p, 0], g * eg * fg * ps.thr[p, 1],
-            g * eb * fb * ps.thr[p, 2], w)
+    return (
+        ox,
+        oy,
+        oz,
+        sx,
+        sy,
+        sz,
+        tmax,
+        g * er * fr * ps.thr[p, 0],
+        g * eg * fg * ps.thr[p, 1],
+        g * eb * fb * ps.thr[p, 2],
+        w,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -381,8 +502,9 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     if dist == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     dx, dy, dz = dx / dist, dy / dist, dz / dist
-    fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate_lobes(mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, dx, dy,
-                                                              dz, sc.mitsuba_rows)
+    fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate_lobes(
+        mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, dx, dy, dz, sc.mitsuba_rows
+    )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     cpdf_f *= cont
@@ -391,8 +513,9 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     lnx, lny, lnz = lv.n[q, 0], lv.n[q, 1], lv.n[q, 2]
     lsx, lsy, lsz = lv.ns[q, 0], lv.ns[q, 1], lv.ns[q, 2]
     lwx, lwy, lwz = lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2]
-    gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate_light(lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz,
-                                                            sc.mitsuba_rows)
+    gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate_light(
+        lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz, sc.mitsuba_rows
+    )
     if gr == 0.0 and gg == 0.0 and gb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     lcont = bsdf.continuation(lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, sc.mitsuba_rows)
@@ -401,20 +524,39 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     geom = cos_l * cos_cam / dist2
     cos_cam_g, cos_l_g = cos_cam, cos_l
     if is_smooth(ps.n, ps.ns, p):  # shading cosines in the contribution, geometric ones in MIS
-        corr, cos_cam_g = shading_correction(nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, dx, dy, dz, False)
+        corr, cos_cam_g = shading_correction(
+            nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, dx, dy, dz, False
+        )
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     if is_smooth(lv.n, lv.ns, q):  # and the light vertex's adjoint correction
-        corr, cos_l_g = shading_correction(lnx, lny, lnz, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz, True)
+        corr, cos_l_g = shading_correction(
+            lnx, lny, lnz, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz, True
+        )
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
         geom *= corr
     cpdf_a = cpdf_f * cos_l_g / dist2
     lpdf_a = lpdf_f * cos_cam_g / dist2
     vm_w_p = vm_w_of(pm, p, prm)
-    w = w_connect_px(lv.vcm[q], vc_of(lv, q, vm_w_p, prm), lpdf_r, cpdf_a, camera_vcm(ps.vcm[p], ps.plen[p], prm),
-                     vc_of(ps, p, vm_w_p, prm), cpdf_r, lpdf_a, vm_w_p, prm)
-    w = if_present(ps.mis, w_connect_full, (ps, p, lv.path[q], lv.plen[q], lpdf_a, cpdf_a, lpdf_r, cpdf_r, prm), w)
+    w = w_connect_px(
+        lv.vcm[q],
+        vc_of(lv, q, vm_w_p, prm),
+        lpdf_r,
+        cpdf_a,
+        camera_vcm(ps.vcm[p], ps.plen[p], prm),
+        vc_of(ps, p, vm_w_p, prm),
+        cpdf_r,
+        lpdf_a,
+        vm_w_p,
+        prm,
+    )
+    w = if_present(
+        ps.mis,
+        w_connect_full,
+        (ps, p, lv.path[q], lv.plen[q], lpdf_a, cpdf_a, lpdf_r, cpdf_r, prm),
+        w,
+    )
     g = w * geom
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, dx, dy, dz)
     # end just before the light vertex, offset (by the camera vertex's margin) to the side the connection arrives
@@ -426,8 +568,19 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     tmax = np.sqrt(sx * sx + sy * sy + sz * sz)
     if tmax == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
-    return (ox, oy, oz, sx / tmax, sy / tmax, sz / tmax, tmax, g * fr * gr * ps.thr[p, 0] * lv.thr[q, 0],
-            g * fg * gg * ps.thr[p, 1] * lv.thr[q, 1], g * fb * gb * ps.thr[p, 2] * lv.thr[q, 2], w)
+    return (
+        ox,
+        oy,
+        oz,
+        sx / tmax,
+        sy / tmax,
+        sz / tmax,
+        tmax,
+        g * fr * gr * ps.thr[p, 0] * lv.thr[q, 0],
+        g * fg * gg * ps.thr[p, 1] * lv.thr[q, 1],
+        g * fb * gb * ps.thr[p, 2] * lv.thr[q, 2],
+        w,
+    )
 
 
 def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
@@ -454,8 +607,19 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
         elif prm.en_merge > 0:
             stages.append((camera_merge, sc, prm, active, ps, film, grid, pm))
         if prm.en_nee > 0 or prm.en_conn > 0:
-            stages.append((camera_connect, sc, prm, accel.query(m), active, ps, lv if prm.en_conn > 0 else None, film,
-                           pm))
+            stages.append(
+                (
+                    camera_connect,
+                    sc,
+                    prm,
+                    accel.query(m),
+                    active,
+                    ps,
+                    lv if prm.en_conn > 0 else None,
+                    film,
+                    pm,
+                )
+            )
         stages.append((scatter, sc, prm, accel.query(m), active, ps, False))
         accel.count_seconds(parallel_stages(m, *stages))
         active = active[ps.alive[active]]

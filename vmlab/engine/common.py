@@ -1,4 +1,5 @@
 """Pieces every stage shares: the MIS power, surface reconstruction, layer indices."""
+
 import math
 
 import numba as nb
@@ -13,7 +14,7 @@ def mis(x, beta):
         return x * x
     if beta == 1.0:
         return x
-    return x ** beta
+    return x**beta
 
 
 @nb.njit(cache=True)

@@ -2,6 +2,7 @@
 
 An integrator of its own: one primary ray per pixel (the camera pass's kernels.camera.pixel_ray),
 one batch of closest hits, one shading stage; no light paths, no MIS."""
+
 import numpy as np
 
 from ..kernels import lights
@@ -26,23 +27,40 @@ def eye_shade(lo, hi, sc, ps, film):
         if ps.prim[p] < 0:
             bg = sc.background[0]
             if bg >= 0:
-                r, g, b, _, _ = lights.radiance(sc, bg, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p])
+                r, g, b, _, _ = lights.radiance(
+                    sc, bg, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p]
+                )
                 film.sum[p, 0] += r
                 film.sum[p, 1] += g
                 film.sum[p, 2] += b
             continue
-        px, py, pz, nx, ny, nz, m, light = surface(sc, ps.prim[p], ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz,
-                                                   ps.t[p], ps.u[p], ps.v[p])
+        px, py, pz, nx, ny, nz, m, light = surface(
+            sc,
+            ps.prim[p],
+            ps.o[p, 0],
+            ps.o[p, 1],
+            ps.o[p, 2],
+            dx,
+            dy,
+            dz,
+            ps.t[p],
+            ps.u[p],
+            ps.v[p],
+        )
         light = lights.hit_light(sc, ps.prim[p], light)
         if light >= 0:
-            r, g, b, _, _ = lights.radiance(sc, light, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p])
+            r, g, b, _, _ = lights.radiance(
+                sc, light, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p]
+            )
             film.sum[p, 0] += r
             film.sum[p, 1] += g
             film.sum[p, 2] += b
             continue
         c = abs(nx * dx + ny * dy + nz * dz)
         for k in range(3):
-            film.sum[p, k] += c * (sc.mats[m, M_KD + k] + sc.mats[m, M_KS + k] + sc.mats[m, M_KM + k])
+            film.sum[p, k] += c * (
+                sc.mats[m, M_KD + k] + sc.mats[m, M_KS + k] + sc.mats[m, M_KM + k]
+            )
 
 
 def trace_eye_light(accel, sc, cam, prm, film):

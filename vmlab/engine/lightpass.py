@@ -14,6 +14,7 @@ eqs. (31)-(33), update on hit and scattering eqs. (34)-(36), specular scattering
 stands for next-event estimation (s = 1), later ones for connections (s >= 2); dVC's
 initial term stands for s = 0.
 """
+
 import numba as nb
 import numpy as np
 
@@ -23,16 +24,25 @@ from ..kernels.camera import C_F, C_FWD, C_POS, pixel_at, world_to_raster
 from ..kernels.rng import D_EMIT, D_LIGHT_PICK, LIGHT_STREAM, rand
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
-from .vertex import is_smooth, shading_correction
 from ..mergegrid import build_grid_with
 from ..parallel import parallel_for, parallel_stages, stage, threads
 from ..scene.scene import L_AREA, L_E1, L_N, L_P, L_SPHERE, L_TYPE
 from .common import if_present, layer_index, mis
 from .mis import light_init, lt_of, vc_of, vm_w_of, w_light_trace_px
 from .mis_full import record_emit, record_hit, w_light_trace_full
-from .state import (camera_splats, first_rows, full_mis, grow, light_vertices, merge_records, path_state,
-                    record_width, sort_by_path, store_vertices)
-from .vertex import arrive, scatter
+from .state import (
+    camera_splats,
+    first_rows,
+    full_mis,
+    grow,
+    light_vertices,
+    merge_records,
+    path_state,
+    record_width,
+    sort_by_path,
+    store_vertices,
+)
+from .vertex import arrive, is_smooth, scatter, shading_correction
 
 
 @stage
@@ -41,8 +51,14 @@ def emit(lo, hi, sc, prm, ps):
     for i in range(lo, hi):
         path = LIGHT_STREAM + i
         l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, path, D_LIGHT_PICK))
-        u1, u2 = rand(prm.seed, prm.iteration, path, D_EMIT), rand(prm.seed, prm.iteration, path, D_EMIT + 1)
-        u3, u4 = rand(prm.seed, prm.iteration, path, D_EMIT + 2), rand(prm.seed, prm.iteration, path, D_EMIT + 3)
+        u1, u2 = (
+            rand(prm.seed, prm.iteration, path, D_EMIT),
+            rand(prm.seed, prm.iteration, path, D_EMIT + 1),
+        )
+        u3, u4 = (
+            rand(prm.seed, prm.iteration, path, D_EMIT + 2),
+            rand(prm.seed, prm.iteration, path, D_EMIT + 3),
+        )
         start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4)
         if_present(ps.mis, record_emit, (sc, ps, i, l, sc.light_pmf[l], u1, u2, u3, u4), None)
 
@@ -70,8 +86,9 @@ def start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4):
     ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = dx, dy, dz
     ps.thr[i, 0], ps.thr[i, 1], ps.thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
     ps.finite[i] = lights.is_finite_light(sc.lights, l)
-    ps.vcm[i], ps.vc[i], ps.vm[i] = light_init(pdf_e, pdf_d, cos_l, lights.is_delta_light(sc.lights, l),
-                                               ps.finite[i], prm)
+    ps.vcm[i], ps.vc[i], ps.vm[i] = light_init(
+        pdf_e, pdf_d, cos_l, lights.is_delta_light(sc.lights, l), ps.finite[i], prm
+    )
     if_present(ps.vc_b, _start_affine, (ps, i), None)
 
 
@@ -100,8 +117,9 @@ def light_hit(lo, hi, sc, cam, prm, ax, queue, ps, splats, pm):
             continue
         if_present(ps.mis, record_hit, (sc, prm, ps, i, cos_hit, True), None)
         if ps.nonspec[i] and prm.en_lt > 0.0:
-            ox, oy, oz, dx, dy, dz, dist, cr, cg, cb, cur, cug, cub, pix, layer = light_trace(sc, cam, prm, ax, ps, i,
-                                                                                              pm)
+            ox, oy, oz, dx, dy, dz, dist, cr, cg, cb, cur, cug, cub, pix, layer = light_trace(
+                sc, cam, prm, ax, ps, i, pm
+            )
             if pix >= 0 and not occluded_one(ax, k, ox, oy, oz, dx, dy, dz, dist):
                 splats.c[k, 0], splats.c[k, 1], splats.c[k, 2] = cr, cg, cb
                 splats.cu[k, 0], splats.cu[k, 1], splats.cu[k, 2] = cur, cug, cub
@@ -116,7 +134,9 @@ def sphere_first_hit(sc, prm, ps, i):
     the cone's solid-angle pdf seen from the hit over the squared distance (lights.emit put cosAtLight
     in directPdfA's place, as the pdf depends on this point). The light is drawn again from the path's
     numbers, as emit drew it."""
-    l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK))
+    l = lights.pick_light(
+        sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK)
+    )
     if int(sc.lights[l, L_TYPE]) != L_SPHERE:
         return 1.0
     pdf_w = lights.sphere_direct_pdf(sc.lights, l, ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2])
@@ -146,14 +166,17 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     dist = np.sqrt(dist2)
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     cos_cam /= dist
-    fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(mt, m, sx, sy, sz, wix, wiy, wiz, dx, dy, dz,
-                                                                   sc.mitsuba_rows)
+    fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(
+        mt, m, sx, sy, sz, wix, wiy, wiz, dx, dy, dz, sc.mitsuba_rows
+    )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return none
     pdf_r *= bsdf.continuation(mt, m, sx, sy, sz, wix, wiy, wiz, sc.mitsuba_rows)
     corr, cos_to_cam_g = 1.0, cos_to_cam
     if is_smooth(ps.n, ps.ns, i):  # the adjoint correction; MIS converts with the geometric cosine
-        corr, cos_to_cam_g = shading_correction(nx, ny, nz, sx, sy, sz, wix, wiy, wiz, dx, dy, dz, True)
+        corr, cos_to_cam_g = shading_correction(
+            nx, ny, nz, sx, sy, sz, wix, wiy, wiz, dx, dy, dz, True
+        )
         if corr == 0.0:
             return none
     # image-plane (unit pixel area) density -> surface area density at the vertex
@@ -161,7 +184,9 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     image_to_surface = r_img * r_img / cos_cam * cos_to_cam_g / dist2
     pix = pixel_at(cam, x, y)
     vm_w_p = vm_w_of(pm, pix, prm)
-    w = w_light_trace_px(ps.vcm[i], vc_of(ps, i, vm_w_p, prm), pdf_r, image_to_surface, vm_w_p, lt_of(pm, pix), prm)
+    w = w_light_trace_px(
+        ps.vcm[i], vc_of(ps, i, vm_w_p, prm), pdf_r, image_to_surface, vm_w_p, lt_of(pm, pix), prm
+    )
     w = if_present(ps.mis, w_light_trace_full, (ps, i, pdf_r, image_to_surface, dist, prm), w)
     s = image_to_surface / prm.n_light
     if corr != 1.0 or cos_to_cam_g != cos_to_cam:
@@ -170,7 +195,23 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     ox, oy, oz = spawn(ax, ps.prim[i], px, py, pz, nx, ny, nz, dx, dy, dz)
     k_len = ps.plen[i] + 1
     layer = layer_index(k_len, k_len) if k_len <= prm.layer_max else -1
-    return (ox, oy, oz, dx, dy, dz, dist, w * cu_r, w * cu_g, w * cu_b, cu_r, cu_g, cu_b, pix, layer)
+    return (
+        ox,
+        oy,
+        oz,
+        dx,
+        dy,
+        dz,
+        dist,
+        w * cu_r,
+        w * cu_g,
+        w * cu_b,
+        cu_r,
+        cu_g,
+        cu_b,
+        pix,
+        layer,
+    )
 
 
 @stage
@@ -212,13 +253,18 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
     while len(active):
         m = len(active)
         splats = camera_splats(m)
-        stages = [accel.trace_stage(active, ps), (light_hit, sc, cam, prm, accel.query(m), active, ps, splats, pm)]
+        stages = [
+            accel.trace_stage(active, ps),
+            (light_hit, sc, cam, prm, accel.query(m), active, ps, splats, pm),
+        ]
         moving = (scatter, sc, prm, accel.query(m), active, ps, True)
         if not storing:  # light tracing alone: nothing between the hit and the next ray
             stages.append(moving)
         accel.count_seconds(parallel_stages(m, *stages))
         if prm.en_lt > 0:
-            parallel_for(splat, prm.n_pixels, film, splats, chunks=threads())  # one band per thread: one scan each
+            parallel_for(
+                splat, prm.n_pixels, film, splats, chunks=threads()
+            )  # one band per thread: one scan each
         if storing:  # the vertices that can connect and merge, in queue order, from row `count` on
             keep = ps.nonspec[active]
             slots = np.cumsum(keep) + (count - 1)
@@ -226,7 +272,9 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
             stages = [moving]
             if new:
                 stored = grow(stored, count, count + new)
-                stages.insert(0, (store_vertices, active, slots, ps, stored))  # before scatter moves the path on
+                stages.insert(
+                    0, (store_vertices, active, slots, ps, stored)
+                )  # before scatter moves the path on
                 count += new
             parallel_stages(m, *stages)
         active = active[ps.alive[active]]

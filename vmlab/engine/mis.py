@@ -15,6 +15,7 @@ light dVCM is next-event (s = 1) at the first vertex and connection (s >= 2) lat
 light dVC starts as s = 0; camera dVCM is light tracing (t = 1) at the first vertex and
 connection later, except in an emission hit where it stands for next-event.
 """
+
 import math
 
 import numba as nb
@@ -102,20 +103,61 @@ def w_emission(vcm, vc, pdf_direct_a, pdf_emit_w, prm):
 # The weights with the iteration's own constants: the per-pixel ones below with every pixel's
 # constants the iteration's (bit for bit the same: the light-tracing factor 1 divides exactly).
 
+
 @nb.njit(cache=True, inline="always")
-def w_next_event(vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, pick_direct_w, emit_w, cos_to_light, direct_w,
-                 cos_at_light, prm):
+def w_next_event(
+    vcm_masked,
+    vc,
+    bsdf_fwd_w,
+    bsdf_rev_w,
+    pick_direct_w,
+    emit_w,
+    cos_to_light,
+    direct_w,
+    cos_at_light,
+    prm,
+):
     """s = 1: tech. rep. (44)-(45), (37). bsdf_fwd_w is 0 for delta lights; pdfs include roulette."""
-    return w_next_event_px(vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, pick_direct_w, emit_w, cos_to_light, direct_w,
-                           cos_at_light, prm.vm_w, prm)
+    return w_next_event_px(
+        vcm_masked,
+        vc,
+        bsdf_fwd_w,
+        bsdf_rev_w,
+        pick_direct_w,
+        emit_w,
+        cos_to_light,
+        direct_w,
+        cos_at_light,
+        prm.vm_w,
+        prm,
+    )
 
 
 @nb.njit(cache=True, inline="always")
-def w_connect(light_vcm, light_vc, light_rev_w, camera_fwd_a, camera_vcm_masked, camera_vc, camera_rev_w,
-              light_fwd_a, prm):
+def w_connect(
+    light_vcm,
+    light_vc,
+    light_rev_w,
+    camera_fwd_a,
+    camera_vcm_masked,
+    camera_vc,
+    camera_rev_w,
+    light_fwd_a,
+    prm,
+):
     """s >= 2, t >= 2: tech. rep. (40)-(41), (37)."""
-    return w_connect_px(light_vcm, light_vc, light_rev_w, camera_fwd_a, camera_vcm_masked, camera_vc, camera_rev_w,
-                        light_fwd_a, prm.vm_w, prm)
+    return w_connect_px(
+        light_vcm,
+        light_vc,
+        light_rev_w,
+        camera_fwd_a,
+        camera_vcm_masked,
+        camera_vc,
+        camera_rev_w,
+        light_fwd_a,
+        prm.vm_w,
+        prm,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -127,7 +169,9 @@ def w_light_trace(light_vcm, light_vc, light_rev_w, camera_pdf_a, prm):
 @nb.njit(cache=True, inline="always")
 def w_merge(light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, camera_rev_w, prm):
     """Vertex merging: tech. rep. (38)-(39), (37). PPM uses no MIS (weight 1)."""
-    return w_merge_px(light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, camera_rev_w, prm.vc_w, prm)
+    return w_merge_px(
+        light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, camera_rev_w, prm.vc_w, prm
+    )
 
 
 # Per-pixel merge factors. With a radius r_p of its own per pixel (SPPM radii) or a factor f on
@@ -142,6 +186,7 @@ def w_merge(light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, cam
 # sub-path states without the coefficients (PathState.vc_b None), and common.if_present selects
 # by those types, when a kernel is compiled, the code that reads the iteration's Params instead
 # (the same values: pixel p's constants are the iteration's, and the correction is 0.0).
+
 
 @nb.njit(cache=True, inline="always")
 def _vm_w_at(pm, p):
@@ -230,21 +275,47 @@ def affine_on_scatter(vcm_masked, vc_b, vm_d, pdf_fwd, pdf_rev, cos_out, specula
 
 
 @nb.njit(cache=True, inline="always")
-def w_next_event_px(vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, pick_direct_w, emit_w, cos_to_light, direct_w,
-                    cos_at_light, vm_w_p, prm):
+def w_next_event_px(
+    vcm_masked,
+    vc,
+    bsdf_fwd_w,
+    bsdf_rev_w,
+    pick_direct_w,
+    emit_w,
+    cos_to_light,
+    direct_w,
+    cos_at_light,
+    vm_w_p,
+    prm,
+):
     """s = 1 for pixel p (vm_w_p its vm_w; vc already pixel_vc): tech. rep. (44)-(45), (37)."""
     w_light = mis(bsdf_fwd_w / pick_direct_w, prm.beta) * prm.en_s0
     w_camera = mis(emit_w * cos_to_light / (direct_w * cos_at_light), prm.beta) * (
-        vm_w_p + vcm_masked + vc * mis(bsdf_rev_w, prm.beta))
+        vm_w_p + vcm_masked + vc * mis(bsdf_rev_w, prm.beta)
+    )
     return 1.0 / (w_light + 1.0 + w_camera)
 
 
 @nb.njit(cache=True, inline="always")
-def w_connect_px(light_vcm, light_vc, light_rev_w, camera_fwd_a, camera_vcm_masked, camera_vc, camera_rev_w,
-                 light_fwd_a, vm_w_p, prm):
+def w_connect_px(
+    light_vcm,
+    light_vc,
+    light_rev_w,
+    camera_fwd_a,
+    camera_vcm_masked,
+    camera_vc,
+    camera_rev_w,
+    light_fwd_a,
+    vm_w_p,
+    prm,
+):
     """s >= 2, t >= 2 for pixel p (both dVC already pixel_vc): tech. rep. (40)-(41), (37)."""
-    w_light = mis(camera_fwd_a, prm.beta) * (vm_w_p + light_vcm + light_vc * mis(light_rev_w, prm.beta))
-    w_camera = mis(light_fwd_a, prm.beta) * (vm_w_p + camera_vcm_masked + camera_vc * mis(camera_rev_w, prm.beta))
+    w_light = mis(camera_fwd_a, prm.beta) * (
+        vm_w_p + light_vcm + light_vc * mis(light_rev_w, prm.beta)
+    )
+    w_camera = mis(light_fwd_a, prm.beta) * (
+        vm_w_p + camera_vcm_masked + camera_vc * mis(camera_rev_w, prm.beta)
+    )
     return 1.0 / (w_light + 1.0 + w_camera)
 
 
@@ -252,13 +323,16 @@ def w_connect_px(light_vcm, light_vc, light_rev_w, camera_fwd_a, camera_vcm_mask
 def w_light_trace_px(light_vcm, light_vc, light_rev_w, camera_pdf_a, vm_w_p, lt_p, prm):
     """t = 1 for pixel p, tech. rep. (46)-(47), (37): its vm_w, and lt_p, the factor on light tracing
     (the other techniques' terms are relative to it, so they are divided by it)."""
-    w_light = mis(camera_pdf_a / prm.n_light, prm.beta) * (vm_w_p + light_vcm + light_vc * mis(light_rev_w,
-                                                                                               prm.beta))
+    w_light = mis(camera_pdf_a / prm.n_light, prm.beta) * (
+        vm_w_p + light_vcm + light_vc * mis(light_rev_w, prm.beta)
+    )
     return 1.0 / (1.0 + w_light / lt_p)
 
 
 @nb.njit(cache=True, inline="always")
-def w_merge_px(light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, camera_rev_w, vc_w_p, prm):
+def w_merge_px(
+    light_vcm, light_vm, camera_fwd_w, camera_vcm_masked, camera_vm, camera_rev_w, vc_w_p, prm
+):
     """Vertex merging for pixel p (both dVM already pixel_vm): tech. rep. (38)-(39), (37)."""
     if prm.ppm:
         return 1.0
@@ -273,7 +347,7 @@ def pixel_constants(radius2, n_light, beta, merging, merge_factor=1.0):
     import numpy as np
 
     def power(x):  # common.mis on arrays
-        return x * x if beta == 2.0 else (x if beta == 1.0 else x ** beta)
+        return x * x if beta == 2.0 else (x if beta == 1.0 else x**beta)
 
     eta = np.pi * np.asarray(radius2, np.float64) * n_light
     f = np.broadcast_to(np.asarray(merge_factor, np.float64), eta.shape)

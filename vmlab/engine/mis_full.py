@@ -43,6 +43,7 @@ in, marked as provisional there). Every c_j > 0, and the weights are normalised 
 same corrected densities, so they remain a partition of unity over the enabled techniques
 and the estimator stays unbiased.
 """
+
 import math
 from collections import namedtuple
 
@@ -66,19 +67,30 @@ def correlation_area(primary_distance):
 
 # The kernels call row_weights on rows of per-queue-row scratch arrays (MisScratch): stage kernels
 # allocate nothing. path_weights is the one-path form the tests call.
-MisScratch = namedtuple("MisScratch", [
-    "pl", "pc",      # (m, w) the path's p_light and p_camera, i = 0 .. k-1
-    "spec",          # (m, w) bool spec[i], i = 0 .. k
-    "lsum", "csum",  # (m, w) prefix sums of log p_light, suffix sums of log p_camera; csum also holds cam of c_j
-    "out",           # (m, w) log(n_T p_T), then the weights (order of row_weights)
-])
+MisScratch = namedtuple(
+    "MisScratch",
+    [
+        "pl",
+        "pc",  # (m, w) the path's p_light and p_camera, i = 0 .. k-1
+        "spec",  # (m, w) bool spec[i], i = 0 .. k
+        "lsum",
+        "csum",  # (m, w) prefix sums of log p_light, suffix sums of log p_camera; csum also holds cam of c_j
+        "out",  # (m, w) log(n_T p_T), then the weights (order of row_weights)
+    ],
+)
 
 
 def mis_scratch(m, max_len):
     """Scratch for m queue rows and paths of up to max_len segments (every row holds one path at a time)."""
     w = 2 * max_len + 4
-    return MisScratch(pl=np.zeros((m, w)), pc=np.zeros((m, w)), spec=np.zeros((m, w), np.bool_), lsum=np.zeros((m, w)),
-                      csum=np.zeros((m, w)), out=np.zeros((m, w)))
+    return MisScratch(
+        pl=np.zeros((m, w)),
+        pc=np.zeros((m, w)),
+        spec=np.zeros((m, w), np.bool_),
+        lsum=np.zeros((m, w)),
+        csum=np.zeros((m, w)),
+        out=np.zeros((m, w)),
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -103,8 +115,22 @@ def correlation_factor(ms, r, k, j, area, n_light):
 
 
 @nb.njit(cache=True)
-def row_weights(ms, r, k, p_nee, n_light, radius, en_s0, en_nee, en_conn, en_lt, en_merge, forced_s0, beta,
-                correl_area):
+def row_weights(
+    ms,
+    r,
+    k,
+    p_nee,
+    n_light,
+    radius,
+    en_s0,
+    en_nee,
+    en_conn,
+    en_lt,
+    en_merge,
+    forced_s0,
+    beta,
+    correl_area,
+):
     """Every technique's weight for the path in row r of ms (pl, pc, spec filled for i < k) into ms.out[r]:
     s = 0 .. k at out[r, s], the merge at x_j at out[r, k + j] (j = 1 .. k-1). The power heuristic of
     exponent beta over the enabled techniques (en_* 1.0 / 0.0, as Params) that can build the path, with
@@ -139,7 +165,9 @@ def row_weights(ms, r, k, p_nee, n_light, radius, en_s0, en_nee, en_conn, en_lt,
                 if not spec[r, j]:
                     out[r, k + j] = log_eta + lsum[r, j + 1] + csum[r, j]
                     if correl_area > 0.0:
-                        out[r, k + j] += math.log(correlation_factor(ms, r, k, j, correl_area, n_light))
+                        out[r, k + j] += math.log(
+                            correlation_factor(ms, r, k, j, correl_area, n_light)
+                        )
     top = -math.inf
     for t in range(2 * k):
         out[r, t] *= beta
@@ -156,15 +184,27 @@ def row_weights(ms, r, k, p_nee, n_light, radius, en_s0, en_nee, en_conn, en_lt,
         out[r, t] /= z
 
 
-def path_weights(p_light, p_camera, p_nee, spec, n_light, radius, enabled, forced_s0, beta, correl_area=0.0):
+def path_weights(
+    p_light, p_camera, p_nee, spec, n_light, radius, enabled, forced_s0, beta, correl_area=0.0
+):
     """row_weights of one path given as lists (the oracle's densities): its 2k weights, in row_weights' order.
     enabled: the five technique switches (s0, nee, conn, lt, merge) as numbers."""
     k = len(p_light)
     ms = mis_scratch(1, k)
-    ms.pl[0, :k], ms.pc[0, :k], ms.spec[0, :k + 1] = p_light, p_camera, spec
-    row_weights(ms, 0, k, float(p_nee), float(n_light), float(radius), *map(float, enabled), bool(forced_s0),
-                float(beta), float(correl_area))
-    return ms.out[0, :2 * k].copy()
+    ms.pl[0, :k], ms.pc[0, :k], ms.spec[0, : k + 1] = p_light, p_camera, spec
+    row_weights(
+        ms,
+        0,
+        k,
+        float(p_nee),
+        float(n_light),
+        float(radius),
+        *map(float, enabled),
+        bool(forced_s0),
+        float(beta),
+        float(correl_area),
+    )
+    return ms.out[0, : 2 * k].copy()
 
 
 # --------------------------------------------------------------------------------------------
@@ -172,6 +212,7 @@ def path_weights(p_light, p_camera, p_nee, spec, n_light, radius, enabled, force
 # (state.py; vertex v of a light sub-path is x_v, depth d of a camera sub-path is x_{k-d})
 # plus the densities only the technique itself knows (those at its junction), then weighed.
 # --------------------------------------------------------------------------------------------
+
 
 @nb.njit(cache=True, inline="always")
 def fill_light(ms, r, lh, lp, a):
@@ -198,8 +239,22 @@ def fill_camera(ms, r, ch, p, k, j0):
 def _weigh(ms, r, k, t, p_nee, prm, forced_s0, dist1):
     """Weight of technique t (row_weights' order) of the path in row r, under prm.mis_mode."""
     correl = prm.mis_mode == 2
-    row_weights(ms, r, k, p_nee, prm.n_light, prm.radius, prm.en_s0, prm.en_nee, prm.en_conn, prm.en_lt,
-                prm.en_merge, forced_s0, 1.0 if correl else prm.beta, correlation_area(dist1) if correl else 0.0)
+    row_weights(
+        ms,
+        r,
+        k,
+        p_nee,
+        prm.n_light,
+        prm.radius,
+        prm.en_s0,
+        prm.en_nee,
+        prm.en_conn,
+        prm.en_lt,
+        prm.en_merge,
+        forced_s0,
+        1.0 if correl else prm.beta,
+        correlation_area(dist1) if correl else 0.0,
+    )
     return ms.out[r, t]
 
 
@@ -237,8 +292,20 @@ def w_merge_full(ps, p, lp, a, camera_fwd_w, camera_rev_w, prm):
 
 
 @nb.njit(cache=True, inline="always")
-def w_next_event_full(ps, p, bsdf_fwd_w, bsdf_rev_w, pick_direct_w, emit_w, cos_to_light, direct_w, cos_at_light,
-                      dist, finite, prm):
+def w_next_event_full(
+    ps,
+    p,
+    bsdf_fwd_w,
+    bsdf_rev_w,
+    pick_direct_w,
+    emit_w,
+    cos_to_light,
+    direct_w,
+    cos_at_light,
+    dist,
+    finite,
+    prm,
+):
     """s = 1 at camera path p's vertex (depth plen), the arguments of mis.w_next_event: the light point's
     nee density p_nee = pick direct_w cos_at_light / dist^2 (area; solid angle for infinite lights), its
     emission density of the camera vertex, and the BSDF's pdfs toward the light (x_0) and back."""
@@ -264,8 +331,11 @@ def w_emission_full(ps, p, pdf_direct_a, pdf_emit_w, dist, finite, prm):
     k = ps.plen[p]
     fill_camera(ms, p, ch, p, k, 0)
     ms.pl[p, 0] = pdf_direct_a
-    ms.pl[p, 1] = pdf_emit_w / pdf_direct_a * (ps.mis.own.cos_out[p] / (dist * dist) if finite else
-                                               ps.mis.own.cos_out[p])
+    ms.pl[p, 1] = (
+        pdf_emit_w
+        / pdf_direct_a
+        * (ps.mis.own.cos_out[p] / (dist * dist) if finite else ps.mis.own.cos_out[p])
+    )
     return _weigh(ms, p, k, 0, pdf_direct_a, prm, ps.spec[p], ch.dist1[p])
 
 
@@ -287,6 +357,7 @@ def w_light_trace_full(ps, i, light_rev_w, camera_pdf_a, dist, prm):
 # folds (tech. rep. (31)-(36), (53)-(55)), kept per vertex in ps.mis.own (state.SubPathPdfs).
 # --------------------------------------------------------------------------------------------
 
+
 @nb.njit(cache=True, inline="always")
 def record_emit(sc, ps, i, l, pick, u1, u2, u3, u4):
     """Light path i left light l (drawn with probability pick) from lights.emit(u1 .. u4), as
@@ -306,16 +377,24 @@ def record_hit(sc, prm, ps, i, cos_hit, from_light):
     v, t = ps.plen[i], ps.t[i]
     d2 = t * t
     if v == 1 and from_light:
-        l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK))
+        l = lights.pick_light(
+            sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK)
+        )
         if ps.finite[i]:
-            if int(sc.lights[l, L_TYPE]) == L_SPHERE:  # emit gave cosAtLight for directPdfA: the cone's pdf at x_1
-                h.fwd[i, 0] *= lights.sphere_direct_pdf(sc.lights, l, ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2]) / d2
+            if (
+                int(sc.lights[l, L_TYPE]) == L_SPHERE
+            ):  # emit gave cosAtLight for directPdfA: the cone's pdf at x_1
+                h.fwd[i, 0] *= (
+                    lights.sphere_direct_pdf(sc.lights, l, ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2])
+                    / d2
+                )
             h.fwd[i, 1] = h.pend[i] * cos_hit / (d2 * h.fwd[i, 0])
             g = h.cos_out[i] / d2
         else:  # the first segment of an infinite light is in solid angle already (tech. rep. Sec. 5.1)
             h.fwd[i, 1] = h.pend[i] * cos_hit / h.fwd[i, 0]
             g = 1.0
-        h.g[i, 1] = 0.0 if lights.is_delta_light(sc.lights, l) else g  # no camera ray hits a delta light
+        # no camera ray hits a delta light
+        h.g[i, 1] = 0.0 if lights.is_delta_light(sc.lights, l) else g
     else:
         h.fwd[i, v] = h.pend[i] * cos_hit / d2
         h.g[i, v] = h.cos_out[i] / d2

@@ -15,6 +15,7 @@ paths that reach a light are counted by s0 even when s0 is disabled, since no ot
 technique can build them; only the `lt` preset, traditional light tracing as in the
 reference implementation, traces no camera paths at all.
 """
+
 import math
 from collections import namedtuple
 
@@ -24,18 +25,37 @@ from .mis import constants
 TECHNIQUES = ("s0", "nee", "conn", "lt", "merge")
 
 ALGORITHMS = {
-    "el": dict(techniques=(), integrator="eye_light",
-               description="eye light: |cos| times albedo at the first hit (preview)"),
-    "pt": dict(techniques=("s0", "nee"), description="path tracing with next-event estimation and MIS"),
-    "lt": dict(techniques=("lt",), integrator="light_tracing",
-               description="traditional light tracing: light paths splatted to the camera, no camera paths "
-                           "(as SmallVCM: lights seen directly or through specular surfaces stay black)"),
-    "ppm": dict(techniques=("merge",), ppm=True,
-                description="progressive photon mapping: merge at the first non-specular camera vertex, no MIS"),
-    "sppm": dict(techniques=("merge",), ppm=True, integrator="sppm", sequential=True,
-                 description="stochastic progressive photon mapping (Hachisuka and Jensen 2009): PPM with a radius "
-                             "and photon statistics per pixel; its iterations run in order"),
-    "bpm": dict(techniques=("merge",), description="bidirectional photon mapping: merging at every camera vertex, MIS"),
+    "el": dict(
+        techniques=(),
+        integrator="eye_light",
+        description="eye light: |cos| times albedo at the first hit (preview)",
+    ),
+    "pt": dict(
+        techniques=("s0", "nee"), description="path tracing with next-event estimation and MIS"
+    ),
+    "lt": dict(
+        techniques=("lt",),
+        integrator="light_tracing",
+        description="traditional light tracing: light paths splatted to the camera, no camera paths "
+        "(as SmallVCM: lights seen directly or through specular surfaces stay black)",
+    ),
+    "ppm": dict(
+        techniques=("merge",),
+        ppm=True,
+        description="progressive photon mapping: merge at the first non-specular camera vertex, no MIS",
+    ),
+    "sppm": dict(
+        techniques=("merge",),
+        ppm=True,
+        integrator="sppm",
+        sequential=True,
+        description="stochastic progressive photon mapping (Hachisuka and Jensen 2009): PPM with a radius "
+        "and photon statistics per pixel; its iterations run in order",
+    ),
+    "bpm": dict(
+        techniques=("merge",),
+        description="bidirectional photon mapping: merging at every camera vertex, MIS",
+    ),
     "bpt": dict(techniques=("s0", "nee", "conn", "lt"), description="bidirectional path tracing"),
     "vcm": dict(techniques=TECHNIQUES, description="vertex connection and merging"),
 }
@@ -52,6 +72,7 @@ def merging_only(algorithm, techniques=None):
     """Is every path it renders a merge (so the progressive-radius rate of Knaus and Zwicker applies)?"""
     return resolve_techniques(algorithm, techniques)[0] == ("merge",)
 
+
 SCHEDULES = ("closed-form", "knaus-zwicker", "constant")
 # where the merge radius comes from: "global", the schedule's r_i for every pixel; "sppm", a radius per
 # pixel from stochastic progressive photon mapping's photon statistics (engine/sppm.py SppmRadii)
@@ -62,19 +83,30 @@ RADIUS_MODES = ("global", "sppm")
 # factors on light tracing and merging from pilot iterations (Grittmann et al. 2019; engine/variance.py)
 MIS_MODES = ("power", "balance", "correlation", "variance")
 
-Params = namedtuple("Params", [
-    "seed", "iteration", "max_len", "n_light", "n_pixels",
-    "en_s0", "en_nee", "en_conn", "en_lt", "en_merge",  # 1.0 or 0.0
-    "ppm",            # 1: merge only at the first non-specular camera vertex, weight 1
-    "beta",           # MIS exponent: 2 power heuristic, 1 balance heuristic
-    "vm_w",           # Mis(eta_VCM) if merging is enabled else 0   (mis.constants)
-    "vc_w",           # Mis(1 / eta_VCM)
-    "radius",         # merge radius r of this iteration (the merge grid squares it)
-    "vm_norm",        # 1 / (pi r^2 n_light): the merging estimator's normalisation (tech. rep. (18))
-    "layer_max",      # per-technique layers for path lengths 1..layer_max (0: off)
-    "mis_mode",       # MIS_RECURSIVE: dVCM / dVC / dVM (mis.py); MIS_FULL: the full density lists (mis_full.py),
-                      # the power heuristic of exponent beta; MIS_CORRELATION: those lists, correlation-aware
-])
+Params = namedtuple(
+    "Params",
+    [
+        "seed",
+        "iteration",
+        "max_len",
+        "n_light",
+        "n_pixels",
+        "en_s0",
+        "en_nee",
+        "en_conn",
+        "en_lt",
+        "en_merge",  # 1.0 or 0.0
+        "ppm",  # 1: merge only at the first non-specular camera vertex, weight 1
+        "beta",  # MIS exponent: 2 power heuristic, 1 balance heuristic
+        "vm_w",  # Mis(eta_VCM) if merging is enabled else 0   (mis.constants)
+        "vc_w",  # Mis(1 / eta_VCM)
+        "radius",  # merge radius r of this iteration (the merge grid squares it)
+        "vm_norm",  # 1 / (pi r^2 n_light): the merging estimator's normalisation (tech. rep. (18))
+        "layer_max",  # per-technique layers for path lengths 1..layer_max (0: off)
+        "mis_mode",  # MIS_RECURSIVE: dVCM / dVC / dVM (mis.py); MIS_FULL: the full density lists (mis_full.py),
+        # the power heuristic of exponent beta; MIS_CORRELATION: those lists, correlation-aware
+    ],
+)
 
 MIS_RECURSIVE, MIS_FULL, MIS_CORRELATION = 0, 1, 2
 
@@ -82,7 +114,9 @@ MIS_RECURSIVE, MIS_FULL, MIS_CORRELATION = 0, 1, 2
 def resolve_techniques(algorithm, techniques=None):
     """(enabled technique tuple, ppm flag, light-only flag) for an algorithm and an optional subset."""
     if algorithm not in ALGORITHMS:
-        raise VmlabError(f"--algorithm: unknown algorithm {algorithm!r}; allowed: {', '.join(ALGORITHMS)}")
+        raise VmlabError(
+            f"--algorithm: unknown algorithm {algorithm!r}; allowed: {', '.join(ALGORITHMS)}"
+        )
     spec = ALGORITHMS[algorithm]
     ppm = bool(spec.get("ppm", False))
     light_only = spec["integrator"] == "light_tracing"
@@ -93,14 +127,22 @@ def resolve_techniques(algorithm, techniques=None):
     techniques = tuple(techniques)
     bad = [t for t in techniques if t not in TECHNIQUES]
     if bad:
-        raise VmlabError(f"--techniques-enabled: unknown technique(s) {', '.join(map(repr, bad))}; "
-                         f"allowed: {', '.join(TECHNIQUES)}")
+        raise VmlabError(
+            f"--techniques-enabled: unknown technique(s) {', '.join(map(repr, bad))}; "
+            f"allowed: {', '.join(TECHNIQUES)}"
+        )
     if not techniques:
-        raise VmlabError(f"--techniques-enabled: the technique set is empty; choose from {', '.join(TECHNIQUES)}")
+        raise VmlabError(
+            f"--techniques-enabled: the technique set is empty; choose from {', '.join(TECHNIQUES)}"
+        )
     if ppm and set(techniques) != {"merge"}:
-        raise VmlabError(f"--techniques-enabled: {algorithm} is merging only; use bpm or vcm for other technique sets")
+        raise VmlabError(
+            f"--techniques-enabled: {algorithm} is merging only; use bpm or vcm for other technique sets"
+        )
     if light_only and set(techniques) != {"lt"}:
-        raise VmlabError("--techniques-enabled: lt is light tracing only; use bpt or vcm for other technique sets")
+        raise VmlabError(
+            "--techniques-enabled: lt is light tracing only; use bpt or vcm for other technique sets"
+        )
     return tuple(t for t in TECHNIQUES if t in techniques), ppm, light_only
 
 
@@ -118,18 +160,47 @@ def radius_at(iteration, r1, alpha, schedule):
         return r1 * iteration ** ((alpha - 1.0) / 2.0)
     if schedule == "knaus-zwicker":
         # r_i^2 = r_1^2 prod_{j=1}^{i-1} (j + alpha) / (j + 1) = r_1^2 Gamma(i + alpha) / (Gamma(1 + alpha) Gamma(i + 1))
-        log_ratio = math.lgamma(iteration + alpha) - math.lgamma(1.0 + alpha) - math.lgamma(iteration + 1.0)
+        log_ratio = (
+            math.lgamma(iteration + alpha) - math.lgamma(1.0 + alpha) - math.lgamma(iteration + 1.0)
+        )
         return r1 * math.exp(0.5 * log_ratio)
-    raise VmlabError(f"--schedule: unknown radius schedule {schedule!r}; allowed: {', '.join(SCHEDULES)}")
+    raise VmlabError(
+        f"--schedule: unknown radius schedule {schedule!r}; allowed: {', '.join(SCHEDULES)}"
+    )
 
 
-def make_params(seed, iteration, max_len, n_light, n_pixels, techniques, ppm, beta, radius, layer_max,
-                mis_mode=MIS_RECURSIVE):
+def make_params(
+    seed,
+    iteration,
+    max_len,
+    n_light,
+    n_pixels,
+    techniques,
+    ppm,
+    beta,
+    radius,
+    layer_max,
+    mis_mode=MIS_RECURSIVE,
+):
     en = {t: (1.0 if t in techniques else 0.0) for t in TECHNIQUES}
     vm_w, vc_w, vm_norm = constants(float(radius), int(n_light), float(beta), "merge" in techniques)
     return Params(
-        seed=int(seed), iteration=int(iteration), max_len=int(max_len), n_light=int(n_light),
-        n_pixels=int(n_pixels), en_s0=en["s0"], en_nee=en["nee"], en_conn=en["conn"], en_lt=en["lt"],
-        en_merge=en["merge"], ppm=1 if ppm else 0, beta=float(beta), vm_w=vm_w, vc_w=vc_w,
-        radius=float(radius), vm_norm=vm_norm, layer_max=int(layer_max), mis_mode=int(mis_mode),
+        seed=int(seed),
+        iteration=int(iteration),
+        max_len=int(max_len),
+        n_light=int(n_light),
+        n_pixels=int(n_pixels),
+        en_s0=en["s0"],
+        en_nee=en["nee"],
+        en_conn=en["conn"],
+        en_lt=en["lt"],
+        en_merge=en["merge"],
+        ppm=1 if ppm else 0,
+        beta=float(beta),
+        vm_w=vm_w,
+        vc_w=vc_w,
+        radius=float(radius),
+        vm_norm=vm_norm,
+        layer_max=int(layer_max),
+        mis_mode=int(mis_mode),
     )

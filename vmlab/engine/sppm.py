@@ -20,6 +20,7 @@ the update adds E_p(i) - E_p(i - 1) to pixel p's sum, with E_p(i) = i L_p(i) = t
 (pi R_p^2 n), so film.sum / i = emission mean + L_p(i) at every i, and chunks, checkpoints
 and `Film.merge` keep working.
 """
+
 import math
 from collections import namedtuple
 
@@ -36,19 +37,27 @@ from .lightpass import build_merge_grid, trace_light_paths
 from .state import R_PLEN, R_THR, R_WI
 from .vertex import is_smooth, shading_correction
 
-SppmState = namedtuple("SppmState", [
-    "radius2",   # (n_pixels,) R_p^2
-    "photons",   # (n_pixels,) N_p, the accumulated (fractional) photon count
-    "tau",       # (n_pixels, 3) accumulated flux, unnormalised (divide by pi R^2 n i)
-    "found",     # (n_pixels,) M_p of the iteration being rendered
-    "flux",      # (n_pixels, 3) Phi_p of the iteration being rendered
-])
+SppmState = namedtuple(
+    "SppmState",
+    [
+        "radius2",  # (n_pixels,) R_p^2
+        "photons",  # (n_pixels,) N_p, the accumulated (fractional) photon count
+        "tau",  # (n_pixels, 3) accumulated flux, unnormalised (divide by pi R^2 n i)
+        "found",  # (n_pixels,) M_p of the iteration being rendered
+        "flux",  # (n_pixels, 3) Phi_p of the iteration being rendered
+    ],
+)
 
 
 def sppm_state(n_pixels, r1):
     """Every pixel starts at radius r1 with no photons."""
-    return SppmState(radius2=np.full(n_pixels, float(r1) ** 2), photons=np.zeros(n_pixels),
-                     tau=np.zeros((n_pixels, 3)), found=np.zeros(n_pixels), flux=np.zeros((n_pixels, 3)))
+    return SppmState(
+        radius2=np.full(n_pixels, float(r1) ** 2),
+        photons=np.zeros(n_pixels),
+        tau=np.zeros((n_pixels, 3)),
+        found=np.zeros(n_pixels),
+        flux=np.zeros((n_pixels, 3)),
+    )
 
 
 @nb.njit(cache=True, nogil=True)
@@ -63,7 +72,9 @@ def gather(lo, hi, sc, prm, queue, ps, st, grid):
         found = gather_block(grid, ps.pos, queue, k0, k1, ps.nonspec, ranges, found, offsets)
         for k in range(k0, k1):
             if ps.nonspec[queue[k]]:
-                gather_at(sc, prm, ps, queue[k], st, grid, found, offsets[k - k0], offsets[k - k0 + 1])
+                gather_at(
+                    sc, prm, ps, queue[k], st, grid, found, offsets[k - k0], offsets[k - k0 + 1]
+                )
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)
@@ -87,11 +98,38 @@ def gather_at(sc, prm, ps, p, st, grid, found, first, end):
         if not within(grid, found[j], px, py, pz, r2) or int(rec[R_PLEN]) + plen > prm.max_len:
             continue  # farther than R_p, or a path longer than max_length: not part of the estimate, not counted
         count += 1
-        fr, fg, fb, cos_c, _, _ = bsdf.evaluate_lobes(mt, m, pd, pp, nx, ny, nz, wfx, wfy, wfz,
-                                                      rec[R_WI], rec[R_WI + 1], rec[R_WI + 2], sc.mitsuba_rows)
+        fr, fg, fb, cos_c, _, _ = bsdf.evaluate_lobes(
+            mt,
+            m,
+            pd,
+            pp,
+            nx,
+            ny,
+            nz,
+            wfx,
+            wfy,
+            wfz,
+            rec[R_WI],
+            rec[R_WI + 1],
+            rec[R_WI + 2],
+            sc.mitsuba_rows,
+        )
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| (camerapass.merge_at)
-            _, cos_g = shading_correction(ps.n[p, 0], ps.n[p, 1], ps.n[p, 2], nx, ny, nz, wfx, wfy, wfz,
-                                          rec[R_WI], rec[R_WI + 1], rec[R_WI + 2], False)
+            _, cos_g = shading_correction(
+                ps.n[p, 0],
+                ps.n[p, 1],
+                ps.n[p, 2],
+                nx,
+                ny,
+                nz,
+                wfx,
+                wfy,
+                wfz,
+                rec[R_WI],
+                rec[R_WI + 1],
+                rec[R_WI + 2],
+                False,
+            )
             k = cos_c / cos_g if cos_g > 0.0 else 0.0
             fr, fg, fb = fr * k, fg * k, fb * k
         fr_sum += fr * rec[R_THR]
@@ -148,7 +186,8 @@ class Sppm:
             raise VmlabError(
                 f"{what} renders its iterations in order (each pixel's radius depends on every earlier iteration): "
                 f"iteration {self.iterations + 1} is next, iteration {prm.iteration} was asked for; render it in one "
-                "process from its first iteration on (not in chunks on several workers)")
+                "process from its first iteration on (not in chunks on several workers)"
+            )
 
     def __call__(self, accel, sc, cam, prm, film):
         self._in_order(prm, "sppm")
@@ -162,7 +201,11 @@ class Sppm:
 
     def snapshot(self):
         """The state as a dict of arrays (with the iteration count), for checkpoints."""
-        out = {k: v.copy() for k, v in self.state._asdict().items() if k in ("radius2", "photons", "tau")}
+        out = {
+            k: v.copy()
+            for k, v in self.state._asdict().items()
+            if k in ("radius2", "photons", "tau")
+        }
         out["iterations"] = np.array(self.iterations)
         return out
 
@@ -171,8 +214,10 @@ class Sppm:
         for k in ("radius2", "photons", "tau"):
             a = np.asarray(snapshot[k], np.float64)
             if a.shape != getattr(self.state, k).shape:
-                raise VmlabError(f"sppm state: {k} has shape {a.shape}, this render needs "
-                                 f"{getattr(self.state, k).shape}")
+                raise VmlabError(
+                    f"sppm state: {k} has shape {a.shape}, this render needs "
+                    f"{getattr(self.state, k).shape}"
+                )
             getattr(self.state, k)[...] = a
         self.iterations = int(snapshot["iterations"])
 
@@ -183,6 +228,7 @@ class Sppm:
 # an ordinary estimate with merging's kernel bias at r_p, and the film averages the iterations as
 # for a global radius. Only the radii follow Hachisuka and Jensen's update (eqs. 6-8 above), with
 # M_p the photons within r_p of the pixel's first merging vertex (its visible point): docs/engine.md.
+
 
 @stage
 def update_radii(lo, hi, st, alpha, found):
@@ -203,12 +249,20 @@ class SppmRadii(Sppm):
         self._in_order(prm, "--radius-mode sppm")
         st = self.state
         merging = prm.en_merge > 0
-        r = math.sqrt(st.radius2.max())  # the grid's cells fit the largest radius; the globals are its
+        r = math.sqrt(
+            st.radius2.max()
+        )  # the grid's cells fit the largest radius; the globals are its
         vm_w, vc_w, vm_norm = constants(r, prm.n_light, prm.beta, merging)
         prm = prm._replace(radius=r, vm_w=vm_w, vc_w=vc_w, vm_norm=vm_norm)
         vm_w_p, vc_w_p, vm_norm_p = pixel_constants(st.radius2, prm.n_light, prm.beta, merging)
-        pm = PixelMis(vm_w=vm_w_p, vc_w=vc_w_p, vm_norm=vm_norm_p, radius2=st.radius2.copy(),
-                      lt=np.ones(prm.n_pixels), found=np.zeros(prm.n_pixels))
+        pm = PixelMis(
+            vm_w=vm_w_p,
+            vc_w=vc_w_p,
+            vm_norm=vm_norm_p,
+            radius2=st.radius2.copy(),
+            lt=np.ones(prm.n_pixels),
+            found=np.zeros(prm.n_pixels),
+        )
         stored = bidirectional(accel, sc, cam, prm, film, pm)
         parallel_for(update_radii, prm.n_pixels, st, self.alpha, pm.found)
         self.iterations += 1

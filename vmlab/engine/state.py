@@ -10,37 +10,51 @@ between bounces; the queue of active rows shrinks instead. Stored light vertices
 appended as they are made and then sorted by path (`sort_by_path`), so a camera path
 finds the vertices of its light path at rows start[p] .. start[p + 1] - 1 in bounce order.
 """
+
 from collections import namedtuple
 
 import numba as nb
 import numpy as np
 
 from ..kernels import bsdf
-from ..parallel import parallel_for, stage
 from ..kernels.texture import material_of
+from ..parallel import parallel_for, stage
 from ..scene.scene import MATERIAL_WIDTH
 from .common import if_present
 from .mis_full import mis_scratch
 
-PathState = namedtuple("PathState", [
-    "o", "d",            # (n, 3) ray origin and unit direction of the segment being traced
-    "thr",               # (n, 3) throughput of the sub-path (radiance or importance over pdf)
-    "vcm", "vc", "vm",   # MIS quantities dVCM, dVC, dVM (tech. rep. Sec. 4), see mis.py
-    "plen",              # (n,) int32 segments traced so far (the vertex about to be hit is vertex plen)
-    "alive",             # (n,) bool the path goes on after this bounce
-    "spec",              # (n,) bool camera sub-path: every vertex so far was specular
-    "finite",            # (n,) bool light sub-path: emitted by a finite (area or point) light
-    "t", "prim", "u", "v",  # the closest hit of the segment: distance, primitive (-1 none), barycentrics
-    "pos", "n", "mat",   # (n, 3), (n, 3), (n,) the vertex hit: position, shading-side unit normal, material
-    "nonspec",           # (n,) bool the vertex hit can connect and merge (not purely specular)
-    "uv",                # (n, 2) the vertex hit: texture coordinates (vertex.arrive)
-    "ns",                # (n, 3) the vertex hit: unit shading normal, on the side of n
-    "row",               # (n, MATERIAL_WIDTH) the vertex's material row if textured (kernels/texture.py
-                         # resolve); None in scenes without textures (kernels then compile no texture code)
-    "vc_b", "vm_d",      # (n,) dVC's coefficient of vm_w and dVM's of vc_w (mis.pixel_vc, per-pixel merge factors);
-                         # None in uniform renders (kernels then compile without them: mis.vc_of)
-    "mis",               # FullMis (below): the non-recursive MIS's densities; empty with the recursive weights
-], defaults=(None, None, None))
+PathState = namedtuple(
+    "PathState",
+    [
+        "o",
+        "d",  # (n, 3) ray origin and unit direction of the segment being traced
+        "thr",  # (n, 3) throughput of the sub-path (radiance or importance over pdf)
+        "vcm",
+        "vc",
+        "vm",  # MIS quantities dVCM, dVC, dVM (tech. rep. Sec. 4), see mis.py
+        "plen",  # (n,) int32 segments traced so far (the vertex about to be hit is vertex plen)
+        "alive",  # (n,) bool the path goes on after this bounce
+        "spec",  # (n,) bool camera sub-path: every vertex so far was specular
+        "finite",  # (n,) bool light sub-path: emitted by a finite (area or point) light
+        "t",
+        "prim",
+        "u",
+        "v",  # the closest hit of the segment: distance, primitive (-1 none), barycentrics
+        "pos",
+        "n",
+        "mat",  # (n, 3), (n, 3), (n,) the vertex hit: position, shading-side unit normal, material
+        "nonspec",  # (n,) bool the vertex hit can connect and merge (not purely specular)
+        "uv",  # (n, 2) the vertex hit: texture coordinates (vertex.arrive)
+        "ns",  # (n, 3) the vertex hit: unit shading normal, on the side of n
+        "row",  # (n, MATERIAL_WIDTH) the vertex's material row if textured (kernels/texture.py
+        # resolve); None in scenes without textures (kernels then compile no texture code)
+        "vc_b",
+        "vm_d",  # (n,) dVC's coefficient of vm_w and dVM's of vc_w (mis.pixel_vc, per-pixel merge factors);
+        # None in uniform renders (kernels then compile without them: mis.vc_of)
+        "mis",  # FullMis (below): the non-recursive MIS's densities; empty with the recursive weights
+    ],
+    defaults=(None, None, None),
+)
 
 
 def _rows(n, textured):
@@ -52,44 +66,89 @@ def path_state(n, textured=False, pixel=False):
     the scene has textured materials (room for each vertex's resolved material row); pixel: the
     render has per-pixel merge factors (room for the affine coefficients vc_b, vm_d)."""
     f3, f1 = (lambda: np.empty((n, 3))), (lambda: np.empty(n))
-    flags = (lambda: np.zeros(n, np.bool_))
-    return PathState(o=f3(), d=f3(), thr=f3(), vcm=f1(), vc=f1(), vm=f1(), plen=np.ones(n, np.int32),
-                     alive=flags(), spec=np.ones(n, np.bool_), finite=flags(), t=f1(),
-                     prim=np.empty(n, np.int32), u=f1(), v=f1(), pos=f3(), n=f3(), mat=np.zeros(n, np.int32),
-                     nonspec=flags(), uv=np.empty((n, 2)), ns=f3(), row=_rows(n, textured),
-                     vc_b=f1() if pixel else None, vm_d=f1() if pixel else None)
+    flags = lambda: np.zeros(n, np.bool_)
+    return PathState(
+        o=f3(),
+        d=f3(),
+        thr=f3(),
+        vcm=f1(),
+        vc=f1(),
+        vm=f1(),
+        plen=np.ones(n, np.int32),
+        alive=flags(),
+        spec=np.ones(n, np.bool_),
+        finite=flags(),
+        t=f1(),
+        prim=np.empty(n, np.int32),
+        u=f1(),
+        v=f1(),
+        pos=f3(),
+        n=f3(),
+        mat=np.zeros(n, np.int32),
+        nonspec=flags(),
+        uv=np.empty((n, 2)),
+        ns=f3(),
+        row=_rows(n, textured),
+        vc_b=f1() if pixel else None,
+        vm_d=f1() if pixel else None,
+    )
 
 
-LightVertices = namedtuple("LightVertices", [
-    "pos", "n", "wi",     # (m, 3) position, shading-side normal, unit direction back along the light path
-    "mat", "plen",        # (m,) int32 material; segments from the light (a vertex at plen has s = plen + 1)
-    "thr",                # (m, 3) light sub-path throughput at the vertex
-    "vcm", "vc", "vm",    # (m,) the MIS quantities after the hit (tech. rep. (34)-(36))
-    "path",               # (m,) int64 the light path it belongs to
-    "start",              # (n_light + 1,) int64 rows of path p: start[p] .. start[p + 1] - 1 (after sorting)
-    "uv", "ns",           # (m, 2), (m, 3) texture coordinates, unit shading normal (PathState's)
-    "row",                # (m, MATERIAL_WIDTH) resolved material row if textured; None without textures
-    "vc_b", "vm_d",       # (m,) the affine coefficients of dVC and dVM (PathState, mis.pixel_vc); None if uniform
-    "pdfs",               # SubPathPdfs of the light paths (per path, not per vertex: grow and sort leave it alone);
-                          # empty with the recursive weights
-], defaults=(None, None, None))
+LightVertices = namedtuple(
+    "LightVertices",
+    [
+        "pos",
+        "n",
+        "wi",  # (m, 3) position, shading-side normal, unit direction back along the light path
+        "mat",
+        "plen",  # (m,) int32 material; segments from the light (a vertex at plen has s = plen + 1)
+        "thr",  # (m, 3) light sub-path throughput at the vertex
+        "vcm",
+        "vc",
+        "vm",  # (m,) the MIS quantities after the hit (tech. rep. (34)-(36))
+        "path",  # (m,) int64 the light path it belongs to
+        "start",  # (n_light + 1,) int64 rows of path p: start[p] .. start[p + 1] - 1 (after sorting)
+        "uv",
+        "ns",  # (m, 2), (m, 3) texture coordinates, unit shading normal (PathState's)
+        "row",  # (m, MATERIAL_WIDTH) resolved material row if textured; None without textures
+        "vc_b",
+        "vm_d",  # (m,) the affine coefficients of dVC and dVM (PathState, mis.pixel_vc); None if uniform
+        "pdfs",  # SubPathPdfs of the light paths (per path, not per vertex: grow and sort leave it alone);
+        # empty with the recursive weights
+    ],
+    defaults=(None, None, None),
+)
 
 
 def light_vertices(m, n_light, textured=False, pixel=False):
     """Room for m light vertices of n_light paths (start all zero); pixel: with vc_b, vm_d (path_state)."""
-    return LightVertices(pos=np.empty((m, 3)), n=np.empty((m, 3)), wi=np.empty((m, 3)), mat=np.empty(m, np.int32),
-                         plen=np.empty(m, np.int32), thr=np.empty((m, 3)), vcm=np.empty(m), vc=np.empty(m),
-                         vm=np.empty(m), path=np.empty(m, np.int64), start=np.zeros(n_light + 1, np.int64),
-                         uv=np.empty((m, 2)), ns=np.empty((m, 3)), row=_rows(m, textured),
-                         vc_b=np.empty(m) if pixel else None, vm_d=np.empty(m) if pixel else None)
+    return LightVertices(
+        pos=np.empty((m, 3)),
+        n=np.empty((m, 3)),
+        wi=np.empty((m, 3)),
+        mat=np.empty(m, np.int32),
+        plen=np.empty(m, np.int32),
+        thr=np.empty((m, 3)),
+        vcm=np.empty(m),
+        vc=np.empty(m),
+        vm=np.empty(m),
+        path=np.empty(m, np.int64),
+        start=np.zeros(n_light + 1, np.int64),
+        uv=np.empty((m, 2)),
+        ns=np.empty((m, 3)),
+        row=_rows(m, textured),
+        vc_b=np.empty(m) if pixel else None,
+        vm_d=np.empty(m) if pixel else None,
+    )
 
 
 def grow(lv, count, need):
     """lv with room for `need` vertices (capacity doubles; the first `count` rows are kept)."""
     if need <= len(lv.path):
         return lv
-    bigger = light_vertices(max(need, 2 * len(lv.path)), len(lv.start) - 1, lv.row is not None,
-                            lv.vc_b is not None)
+    bigger = light_vertices(
+        max(need, 2 * len(lv.path)), len(lv.start) - 1, lv.row is not None, lv.vc_b is not None
+    )
     for name in LightVertices._fields:
         if name not in ("start", "pdfs") and getattr(lv, name) is not None:  # the per-vertex fields
             getattr(bigger, name)[:count] = getattr(lv, name)[:count]
@@ -109,7 +168,13 @@ def store_vertices(lo, hi, queue, slots, ps, out):
             out.n[j, c] = ps.n[i, c]
             out.wi[j, c] = -ps.d[i, c]
             out.thr[j, c] = ps.thr[i, c]
-        out.mat[j], out.plen[j], out.vcm[j], out.vc[j], out.vm[j] = ps.mat[i], ps.plen[i], ps.vcm[i], ps.vc[i], ps.vm[i]
+        out.mat[j], out.plen[j], out.vcm[j], out.vc[j], out.vm[j] = (
+            ps.mat[i],
+            ps.plen[i],
+            ps.vcm[i],
+            ps.vc[i],
+            ps.vm[i],
+        )
         out.path[j] = i
         if_present(out.vc_b, _copy_affine, (ps, i, out, j), None)
         _copy_shading(ps, i, out, j)
@@ -170,13 +235,19 @@ def _copy_row(src, i, dst, j):
 def first_rows(stored, count):
     """The first `count` vertices of `stored` as they were appended (views, not copies), `start` left
     unfilled: for merging, which never asks for a path's vertices."""
-    return LightVertices(*[v if v is None or name in ("start", "pdfs") else v[:count]
-                           for name, v in zip(LightVertices._fields, stored)])
+    return LightVertices(
+        *[
+            v if v is None or name in ("start", "pdfs") else v[:count]
+            for name, v in zip(LightVertices._fields, stored)
+        ]
+    )
 
 
 def sort_by_path(stored, count):
     """The first `count` vertices of `stored`, sorted by path in linear time, with `start` filled."""
-    lv = light_vertices(count, len(stored.start) - 1, stored.row is not None, stored.vc_b is not None)
+    lv = light_vertices(
+        count, len(stored.start) - 1, stored.row is not None, stored.vc_b is not None
+    )
     order = _path_order(stored.path[:count], len(stored.start) - 1, lv.start)
     parallel_for(_gather_vertices, count, order, stored, lv)
     return lv
@@ -189,7 +260,9 @@ def sort_by_path(stored, count):
 R_WI, R_THR, R_VCM, R_VM, R_PLEN, R_CONT = 0, 3, 6, 7, 8, 9
 R_PATH = 10  # the light path (its row of SubPathPdfs, for the non-recursive MIS of mis_full.py)
 R_VM_D = 11  # dVM's coefficient of vc_w (per-pixel merge factors)
-MERGE_RECORD = 12  # the widest record; a render's records end after the last column it reads (record_width)
+MERGE_RECORD = (
+    12  # the widest record; a render's records end after the last column it reads (record_width)
+)
 
 
 def record_width(lv):
@@ -213,8 +286,17 @@ def merge_records(lo, hi, sc, lv, slot, out):
         if_present(lv.pdfs, _record_path, (lv, j, out, q), None)
         if_present(lv.vm_d, _record_vm_d, (lv, j, out, q), None)
         mt, mi = material_of(sc.mats, sc.mat_tex, lv.row, j, lv.mat[j])
-        out[q, R_CONT] = bsdf.continuation(mt, mi, lv.n[j, 0], lv.n[j, 1], lv.n[j, 2], lv.wi[j, 0],
-                                           lv.wi[j, 1], lv.wi[j, 2], sc.mitsuba_rows)
+        out[q, R_CONT] = bsdf.continuation(
+            mt,
+            mi,
+            lv.n[j, 0],
+            lv.n[j, 1],
+            lv.n[j, 2],
+            lv.wi[j, 0],
+            lv.wi[j, 1],
+            lv.wi[j, 2],
+            sc.mitsuba_rows,
+        )
 
 
 @nb.njit(cache=True, inline="always")
@@ -228,65 +310,94 @@ def _record_vm_d(lv, j, out, q):
 
 
 # Per queue row of a light pass bounce: the light-tracing contribution (t = 1) it makes, if any.
-CameraSplats = namedtuple("CameraSplats", [
-    "c", "cu",      # (m, 3) weighted and unweighted contribution
-    "pix",          # (m,) int64 pixel, -1: none (off the film, zero, or occluded)
-    "layer",        # (m,) int64 per-technique layer row, -1: none
-])
+CameraSplats = namedtuple(
+    "CameraSplats",
+    [
+        "c",
+        "cu",  # (m, 3) weighted and unweighted contribution
+        "pix",  # (m,) int64 pixel, -1: none (off the film, zero, or occluded)
+        "layer",  # (m,) int64 per-technique layer row, -1: none
+    ],
+)
 
 
 def camera_splats(m):
-    return CameraSplats(c=np.empty((m, 3)), cu=np.empty((m, 3)), pix=np.empty(m, np.int64),
-                        layer=np.empty(m, np.int64))
+    return CameraSplats(
+        c=np.empty((m, 3)),
+        cu=np.empty((m, 3)),
+        pix=np.empty(m, np.int64),
+        layer=np.empty(m, np.int64),
+    )
 
 
-FilmArrays = namedtuple("FilmArrays", [
-    "sum",      # (n_pixels, 3) sums of every contribution
-    "layers",   # (n_layers, 2, n_pixels, 3) per-technique sums: [:, 0] weighted, [:, 1] unweighted
-])
-
-
+FilmArrays = namedtuple(
+    "FilmArrays",
+    [
+        "sum",  # (n_pixels, 3) sums of every contribution
+        "layers",  # (n_layers, 2, n_pixels, 3) per-technique sums: [:, 0] weighted, [:, 1] unweighted
+    ],
+)
 
 
 # Per pixel of the film: what the MIS weights and merging read for that pixel's paths (mis.py,
 # "per-pixel merge factors"). Uniform (every pixel the iteration's Params) unless a render sets
 # SPPM radii or variance-aware factors.
-PixelMis = namedtuple("PixelMis", [
-    "vm_w", "vc_w",   # (n_pixels,) pixel p's Mis(eta_p) f_merge (0 without merging) and Mis(1 / eta_p) / f_merge
-    "vm_norm",        # (n_pixels,) 1 / (pi r_p^2 N_light), the merging estimator's normalisation
-    "radius2",        # (n_pixels,) r_p^2, the merge radius of pixel p's camera vertices
-    "lt",             # (n_pixels,) the factor on light tracing (t = 1) of paths through pixel p
-    "found",          # (n_pixels,) out: light vertices within r_p of the pixel's first merging vertex (SPPM)
-])
+PixelMis = namedtuple(
+    "PixelMis",
+    [
+        "vm_w",
+        "vc_w",  # (n_pixels,) pixel p's Mis(eta_p) f_merge (0 without merging) and Mis(1 / eta_p) / f_merge
+        "vm_norm",  # (n_pixels,) 1 / (pi r_p^2 N_light), the merging estimator's normalisation
+        "radius2",  # (n_pixels,) r_p^2, the merge radius of pixel p's camera vertices
+        "lt",  # (n_pixels,) the factor on light tracing (t = 1) of paths through pixel p
+        "found",  # (n_pixels,) out: light vertices within r_p of the pixel's first merging vertex (SPPM)
+    ],
+)
 
 
 def pixel_mis(prm, n_pixels):
     """Every pixel the iteration's own constants: the weights are then bit for bit the uniform ones."""
     full = lambda v: np.full(n_pixels, float(v))  # noqa: E731
-    return PixelMis(vm_w=full(prm.vm_w), vc_w=full(prm.vc_w), vm_norm=full(prm.vm_norm),
-                    radius2=full(prm.radius * prm.radius), lt=full(1.0), found=np.zeros(n_pixels))
+    return PixelMis(
+        vm_w=full(prm.vm_w),
+        vc_w=full(prm.vc_w),
+        vm_norm=full(prm.vm_norm),
+        radius2=full(prm.radius * prm.radius),
+        lt=full(1.0),
+        found=np.zeros(n_pixels),
+    )
 
 
 # The non-recursive MIS (mis_full.py, Params.mis_mode > 0) needs every sub-path's densities in the
 # convention of tests/oracle.py, vertex by vertex. Row i is light path i or camera path (pixel) i;
 # column v is the sub-path's vertex v (light: x_v, v = 0 on the light; camera: depth v, v = 1 the
 # primary hit). Empty (0 rows) when the recursive weights are used.
-SubPathPdfs = namedtuple("SubPathPdfs", [
-    "fwd",      # (n, L + 2) density with which the sub-path makes vertex v (area; solid angle where the oracle says)
-    "rev",      # (n, L + 2) density with which the other side would make vertex v from v + 1 (given v + 2)
-    "g",        # (n, L + 2) |cos at v - 1| / distance^2 of segment (v - 1, v): a reverse pdf at v -> area at v - 1
-    "spec",     # (n, L + 2) bool the scattering at vertex v was specular
-    "pend",     # (n,) pdf (solid angle, with roulette) of the direction just sampled; at v = 0 see lightpass
-    "cos_out",  # (n,) |cos| of that direction at the vertex it leaves
-    "dist1",    # (n,) camera paths: distance of the primary hit (correlation-aware MIS's disc)
-])
+SubPathPdfs = namedtuple(
+    "SubPathPdfs",
+    [
+        "fwd",  # (n, L + 2) density with which the sub-path makes vertex v (area; solid angle where the oracle says)
+        "rev",  # (n, L + 2) density with which the other side would make vertex v from v + 1 (given v + 2)
+        "g",  # (n, L + 2) |cos at v - 1| / distance^2 of segment (v - 1, v): a reverse pdf at v -> area at v - 1
+        "spec",  # (n, L + 2) bool the scattering at vertex v was specular
+        "pend",  # (n,) pdf (solid angle, with roulette) of the direction just sampled; at v = 0 see lightpass
+        "cos_out",  # (n,) |cos| of that direction at the vertex it leaves
+        "dist1",  # (n,) camera paths: distance of the primary hit (correlation-aware MIS's disc)
+    ],
+)
 
 
 def sub_path_pdfs(n, max_len):
     """SubPathPdfs for n sub-paths of up to max_len segments."""
     w = max_len + 2
-    return SubPathPdfs(fwd=np.zeros((n, w)), rev=np.zeros((n, w)), g=np.zeros((n, w)), spec=np.zeros((n, w), np.bool_),
-                       pend=np.zeros(n), cos_out=np.zeros(n), dist1=np.zeros(n))
+    return SubPathPdfs(
+        fwd=np.zeros((n, w)),
+        rev=np.zeros((n, w)),
+        g=np.zeros((n, w)),
+        spec=np.zeros((n, w), np.bool_),
+        pend=np.zeros(n),
+        cos_out=np.zeros(n),
+        dist1=np.zeros(n),
+    )
 
 
 # Everything a pass's kernels read for the non-recursive MIS, as one PathState field: its own sub-paths'
@@ -296,8 +407,11 @@ FullMis = namedtuple("FullMis", ["own", "light", "scratch"])
 
 def full_mis(n, max_len, light=None):
     """FullMis for n sub-paths of up to max_len segments; light: the light pass's SubPathPdfs."""
-    return FullMis(own=sub_path_pdfs(n, max_len), light=light if light is not None else sub_path_pdfs(0, 0),
-                   scratch=mis_scratch(n, max_len))
+    return FullMis(
+        own=sub_path_pdfs(n, max_len),
+        light=light if light is not None else sub_path_pdfs(0, 0),
+        scratch=mis_scratch(n, max_len),
+    )
 
 
 # the fields' defaults: None, uniform merge factors and the recursive weights; kernels then compile

@@ -28,17 +28,21 @@ The factors are a pure function of the settings (the pilot's iterations 1 .. P),
 i depends only on (settings, i): a chunk or a resumed run that starts after the pilot renders
 the pilot again into a scratch film (not into the image) to get the same factors.
 """
+
 import numpy as np
 
 from ..kernels.camera import C_H, C_W
-from .common import layer_index as _layer_index, layer_names
+from .common import layer_index as _layer_index
+from .common import layer_names
 from .state import FilmArrays, PixelMis, pixel_mis
 
 layer_index = _layer_index.py_func  # called from Python here: no compilation for it
 
 FILTER_RADIUS = 3
 FACTOR_MAX = 16.0
-PILOT_LENGTHS = 6  # path lengths whose technique layers the pilot keeps (memory: 2 L (L + 1) images)
+PILOT_LENGTHS = (
+    6  # path lengths whose technique layers the pilot keeps (memory: 2 L (L + 1) images)
+)
 CAMERA, LT, MERGE = 0, 1, 2
 
 
@@ -95,7 +99,7 @@ class VarianceAware:
     def __init__(self, n_pixels, pilot, params):
         self.n_pixels, self.pilot = int(n_pixels), int(pilot)
         self.params = params  # params(i): the Params the render gives iteration i
-        self.values = {}      # pilot iteration -> its class_values
+        self.values = {}  # pilot iteration -> its class_values
         self.f_lt = self.f_merge = None
 
     def _pilot_iteration(self, accel, sc, cam, prm, film):
@@ -109,8 +113,10 @@ class VarianceAware:
         stored = bidirectional(accel, sc, cam, prm._replace(layer_max=lengths), one)
         if film is not None:
             film.sum[...] += one.sum
-            if film.layers.shape[0]:  # the render's own layers are the first rows (common.layer_index)
-                film.layers[...] += one.layers[:film.layers.shape[0]]
+            if film.layers.shape[
+                0
+            ]:  # the render's own layers are the first rows (common.layer_index)
+                film.layers[...] += one.layers[: film.layers.shape[0]]
         self.values.setdefault(prm.iteration, class_values(one.layers, technique_classes(lengths)))
         return stored
 
@@ -118,14 +124,25 @@ class VarianceAware:
         """The per-pixel constants of an iteration after the pilot (renders what the pilot lacks)."""
         if self.f_lt is None:
             for i in range(1, self.pilot + 1):
-                if i not in self.values:  # with iteration i's own parameters (its radius), as the render's
+                if (
+                    i not in self.values
+                ):  # with iteration i's own parameters (its radius), as the render's
                     self._pilot_iteration(accel, sc, cam, self.params(i), None)
-            x = np.array([self.values[i] for i in range(1, self.pilot + 1)])  # summed in order: pure
-            self.f_lt, self.f_merge = factors(x.sum(axis=0), (x * x).sum(axis=0), self.pilot, int(cam[C_W]),
-                                              int(cam[C_H]))
+            x = np.array(
+                [self.values[i] for i in range(1, self.pilot + 1)]
+            )  # summed in order: pure
+            self.f_lt, self.f_merge = factors(
+                x.sum(axis=0), (x * x).sum(axis=0), self.pilot, int(cam[C_W]), int(cam[C_H])
+            )
         pm = pixel_mis(prm, self.n_pixels)
-        return PixelMis(vm_w=pm.vm_w * self.f_merge, vc_w=pm.vc_w / self.f_merge, vm_norm=pm.vm_norm,
-                        radius2=pm.radius2, lt=self.f_lt.copy(), found=pm.found)
+        return PixelMis(
+            vm_w=pm.vm_w * self.f_merge,
+            vc_w=pm.vc_w / self.f_merge,
+            vm_norm=pm.vm_norm,
+            radius2=pm.radius2,
+            lt=self.f_lt.copy(),
+            found=pm.found,
+        )
 
     def __call__(self, accel, sc, cam, prm, film):
         from . import bidirectional

@@ -9,19 +9,27 @@ reverse pdf, Russian roulette, the MIS update before the next segment (tech. rep
 The two directions differ only in the adjoint BSDF (`from_light`), the random-number
 stream, and how dVCM is masked (mis.light_on_scatter / mis.camera_on_scatter).
 """
+
 import math
 
 import numba as nb
 
 from ..accel import spawn
 from ..kernels import bsdf
-from ..kernels.texture import is_textured, material_of, resolve
-from ..scene.scene import M_IOR
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
+from ..kernels.texture import is_textured, material_of, resolve
 from ..parallel import stage
+from ..scene.scene import M_IOR
 from .common import if_present, surface
+from .mis import (
+    affine_on_hit,
+    affine_on_scatter,
+    camera_on_scatter,
+    camera_vcm,
+    light_on_scatter,
+    on_hit,
+)
 from .mis_full import record_scatter
-from .mis import affine_on_hit, affine_on_scatter, camera_on_scatter, camera_vcm, light_on_scatter, on_hit
 
 
 @nb.njit(cache=True, inline="always")
@@ -31,11 +39,13 @@ def arrive(sc, prm, ps, i, in_solid_angle):
     quantities. `in_solid_angle`: the segment is an infinite light's first, whose density is in
     solid angle already (tech. rep. Sec. 5.1). Returns (|cos| at the hit, the light it lies on or -1)."""
     dx, dy, dz = ps.d[i, 0], ps.d[i, 1], ps.d[i, 2]
-    px, py, pz, nx, ny, nz, m, light = surface(sc, ps.prim[i], ps.o[i, 0], ps.o[i, 1], ps.o[i, 2], dx, dy, dz,
-                                               ps.t[i], ps.u[i], ps.v[i])
+    px, py, pz, nx, ny, nz, m, light = surface(
+        sc, ps.prim[i], ps.o[i, 0], ps.o[i, 1], ps.o[i, 2], dx, dy, dz, ps.t[i], ps.u[i], ps.v[i]
+    )
     cos_hit = abs(nx * dx + ny * dy + nz * dz)
-    ps.vcm[i], ps.vc[i], ps.vm[i] = on_hit(ps.vcm[i], ps.vc[i], ps.vm[i], ps.t[i] * ps.t[i], cos_hit, in_solid_angle,
-                                           prm)
+    ps.vcm[i], ps.vc[i], ps.vm[i] = on_hit(
+        ps.vcm[i], ps.vc[i], ps.vm[i], ps.t[i] * ps.t[i], cos_hit, in_solid_angle, prm
+    )
     if_present(ps.vc_b, _affine_hit, (ps, i, cos_hit, prm), None)
     m = bsdf.facing_material(sc.mats, m, nx, ny, nz, -dx, -dy, -dz)
     gx, gy, gz = nx, ny, nz
@@ -43,7 +53,9 @@ def arrive(sc, prm, ps, i, in_solid_angle):
     ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2] = px, py, pz
     ps.n[i, 0], ps.n[i, 1], ps.n[i, 2] = nx, ny, nz
     ps.mat[i] = m
-    texcoords_and_shading_normal(sc, ps, i, gx * nx + gy * ny + gz * nz < 0.0, sc.mats[m, M_IOR] > 0.0)
+    texcoords_and_shading_normal(
+        sc, ps, i, gx * nx + gy * ny + gz * nz < 0.0, sc.mats[m, M_IOR] > 0.0
+    )
     if_present(ps.row, _resolve_row, (sc, ps, i, m), None)
     mt, mi = material_of(sc.mats, sc.mat_tex, ps.row, i, m)
     ps.nonspec[i] = not bsdf.is_delta(mt, mi, -(nx * dx + ny * dy + nz * dz), sc.mitsuba_rows)
@@ -54,7 +66,9 @@ def arrive(sc, prm, ps, i, in_solid_angle):
 def _resolve_row(sc, ps, i, m):
     """Vertex i's resolved material row (kernels/texture.py) if its material m is textured."""
     if is_textured(sc.mat_tex, m):
-        resolve(sc.mats, sc.mat_tex, sc.tex_head, sc.tex_data, m, ps.uv[i, 0], ps.uv[i, 1], ps.row[i])
+        resolve(
+            sc.mats, sc.mat_tex, sc.tex_head, sc.tex_data, m, ps.uv[i, 0], ps.uv[i, 1], ps.row[i]
+        )
 
 
 @nb.njit(cache=True)
@@ -108,16 +122,44 @@ def scatter(lo, hi, sc, prm, ax, queue, ps, from_light):
         path, plen = stream + i, ps.plen[i]
         mt, mi = material_of(sc.mats, sc.mat_tex, ps.row, i, ps.mat[i])
         fr, fg, fb, wx, wy, wz, pdf, cos_out, event = bsdf.sample(
-            mt, mi, ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2], -ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2], from_light,
+            mt,
+            mi,
+            ps.ns[i, 0],
+            ps.ns[i, 1],
+            ps.ns[i, 2],
+            -ps.d[i, 0],
+            -ps.d[i, 1],
+            -ps.d[i, 2],
+            from_light,
             rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF)),
             rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 1)),
-            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 2)), sc.mitsuba_rows)
-        continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, cos_out, event,
-                      rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_ROULETTE)))
+            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 2)),
+            sc.mitsuba_rows,
+        )
+        continue_path(
+            sc,
+            prm,
+            ax,
+            ps,
+            i,
+            from_light,
+            fr,
+            fg,
+            fb,
+            wx,
+            wy,
+            wz,
+            pdf,
+            cos_out,
+            event,
+            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_ROULETTE)),
+        )
 
 
 @nb.njit(cache=True, inline="always")
-def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, cos_out, event, u_roulette):
+def continue_path(
+    sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, cos_out, event, u_roulette
+):
     """Sub-path i goes on in the direction w that bsdf.sample returned (f, pdf, |cos|, event), if
     Russian roulette (u_roulette against the continuation probability) lets it."""
     if event == bsdf.EVENT_NONE:
@@ -128,16 +170,25 @@ def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, c
     sx, sy, sz = ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]
     wfx, wfy, wfz = -ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2]
     specular = event >= bsdf.EVENT_REFLECT
-    pdf_rev = pdf if specular else bsdf.pdf(mt, m, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, True,
-                                                            sc.mitsuba_rows)
+    pdf_rev = (
+        pdf
+        if specular
+        else bsdf.pdf(mt, m, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, True, sc.mitsuba_rows)
+    )
     cont = bsdf.continuation(mt, m, sx, sy, sz, wfx, wfy, wfz, sc.mitsuba_rows)
-    if_present(ps.mis, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz), None)
+    if_present(
+        ps.mis, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz), None
+    )
     if u_roulette > cont:
         ps.alive[i] = False
         return
     corr = 1.0
-    if is_smooth(ps.n, ps.ns, i):  # cos_out is the shading cosine; MIS converts with the geometric one
-        corr, cos_out_g = shading_correction(nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, from_light)
+    if is_smooth(
+        ps.n, ps.ns, i
+    ):  # cos_out is the shading cosine; MIS converts with the geometric one
+        corr, cos_out_g = shading_correction(
+            nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, from_light
+        )
         if corr == 0.0:
             ps.alive[i] = False
             return
@@ -146,13 +197,17 @@ def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, c
     pdf *= cont
     pdf_rev *= cont
     vcm_masked = ps.vcm[i] if from_light else camera_vcm(ps.vcm[i], ps.plen[i], prm)
-    if_present(ps.vc_b, _affine_scatter, (ps, i, vcm_masked, pdf, pdf_rev, cos_out_g, specular, prm), None)
+    if_present(
+        ps.vc_b, _affine_scatter, (ps, i, vcm_masked, pdf, pdf_rev, cos_out_g, specular, prm), None
+    )
     if from_light:
-        ps.vcm[i], ps.vc[i], ps.vm[i] = light_on_scatter(ps.vcm[i], ps.vc[i], ps.vm[i], pdf, pdf_rev, cos_out_g,
-                                                         specular, prm)
+        ps.vcm[i], ps.vc[i], ps.vm[i] = light_on_scatter(
+            ps.vcm[i], ps.vc[i], ps.vm[i], pdf, pdf_rev, cos_out_g, specular, prm
+        )
     else:  # dVCM stays unmasked: its class depends on the technique that will use it (mis.camera_vcm)
-        ps.vcm[i], ps.vc[i], ps.vm[i] = camera_on_scatter(ps.vcm[i], ps.vc[i], ps.vm[i], ps.plen[i], pdf, pdf_rev,
-                                                          cos_out_g, specular, prm)
+        ps.vcm[i], ps.vc[i], ps.vm[i] = camera_on_scatter(
+            ps.vcm[i], ps.vc[i], ps.vm[i], ps.plen[i], pdf, pdf_rev, cos_out_g, specular, prm
+        )
     if not specular:
         ps.spec[i] = False
     f = cos_out / pdf
@@ -161,8 +216,9 @@ def continue_path(sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, c
     ps.thr[i, 0] *= fr * f
     ps.thr[i, 1] *= fg * f
     ps.thr[i, 2] *= fb * f
-    ps.o[i, 0], ps.o[i, 1], ps.o[i, 2] = spawn(ax, ps.prim[i], ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2], nx, ny, nz,
-                                               wx, wy, wz)
+    ps.o[i, 0], ps.o[i, 1], ps.o[i, 2] = spawn(
+        ax, ps.prim[i], ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2], nx, ny, nz, wx, wy, wz
+    )
     ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = wx, wy, wz
     ps.plen[i] += 1
 
@@ -176,8 +232,9 @@ def _affine_hit(ps, i, cos_hit, prm):
 @nb.njit(cache=True, inline="always")
 def _affine_scatter(ps, i, vcm_masked, pdf, pdf_rev, cos_out, specular, prm):
     """... and through the scattering (mis.affine_on_scatter)."""
-    ps.vc_b[i], ps.vm_d[i] = affine_on_scatter(vcm_masked, ps.vc_b[i], ps.vm_d[i], pdf, pdf_rev, cos_out, specular,
-                                               prm)
+    ps.vc_b[i], ps.vm_d[i] = affine_on_scatter(
+        vcm_masked, ps.vc_b[i], ps.vm_d[i], pdf, pdf_rev, cos_out, specular, prm
+    )
 
 
 # --- shading normals (issue 13): ns differs from the geometric n ----------------------------------
@@ -185,6 +242,7 @@ def _affine_scatter(ps, i, vcm_masked, pdf, pdf_rev, cos_out, specular, prm):
 # use n; MIS converts densities with the geometric cosines (pbrt-v3's ConvertDensity; SmallVCM has
 # no shading normals). Light sub-paths carry importance, whose adjoint BSDF with shading normals is
 # f*(w_fix, w_gen) = f(w_gen, w_fix) |w_fix.ns| |w_gen.n| / (|w_fix.n| |w_gen.ns|) (Veach 1997, ch. 5.3).
+
 
 @nb.njit(cache=True, inline="always")
 def is_smooth(n, ns, i):

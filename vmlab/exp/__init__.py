@@ -7,6 +7,7 @@
 
 docs/experiments.md is the config reference; experiments/README.md lists the shipped experiments.
 """
+
 from .config import load_config
 from .metrics import compare
 

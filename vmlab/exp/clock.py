@@ -21,10 +21,11 @@ local runner does; so does a Dask worker with one task thread (vmlab.distributed
 so). On a worker with several task threads concurrent tasks share the process's CPU time: there it
 is not recorded (None) and CPU-time checkpoints are refused (cluster.py).
 """
+
 import time
 
 BASES = ("cpu", "wall")
-COLUMNS = dict(cpu="cpu_s", wall="time_s")   # metrics.csv / ensemble.csv column of each basis
+COLUMNS = dict(cpu="cpu_s", wall="time_s")  # metrics.csv / ensemble.csv column of each basis
 LABELS = dict(cpu="CPU time", wall="wall time")
 
 

@@ -24,7 +24,9 @@ docs/distributed.md set up, is the efficient way.)
 
 import numpy as np
 
-SCATTER_BYTES = 1 << 16  # a resumed run's saved sum larger than this goes to the cluster once, not in the task
+SCATTER_BYTES = (
+    1 << 16
+)  # a resumed run's saved sum larger than this goes to the cluster once, not in the task
 
 
 def task_renderer(factory, scene, scene_id, settings, seed, warmup):
@@ -46,7 +48,9 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
     from ..render import cached_renderer
     from ..settings import RenderSettings
 
-    return cached_renderer(RenderSettings(scene=scene, seed=int(seed), **settings), scene_key=scene_id, warmup=warmup)
+    return cached_renderer(
+        RenderSettings(scene=scene, seed=int(seed), **settings), scene_key=scene_id, warmup=warmup
+    )
 
 
 def _shared_worker():
@@ -57,10 +61,14 @@ def _shared_worker():
         w = get_worker()
     except (ImportError, ValueError):  # not on a worker: this process is the render's
         return False
-    return int(getattr(getattr(w, "state", None), "nthreads", None) or getattr(w, "nthreads", 1)) > 1
+    return (
+        int(getattr(getattr(w, "state", None), "nthreads", None) or getattr(w, "nthreads", 1)) > 1
+    )
 
 
-def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kind, target, basis="wall"):
+def checkpoint_task(
+    factory, scene, scene_id, settings, seed, warmup, state, kind, target, basis="wall"
+):
     """Dask task: the run's state at checkpoint `target` from its `state` at the previous one.
 
     state: dict(sum=(H, W, 3) float64 running sum (None: zeros), shape=(H, W, 3), iterations, elapsed,
@@ -74,17 +82,19 @@ def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kin
     if state.get("sequential") is not None:  # sppm: its per-pixel state at the previous checkpoint
         r.sequential_state.restore(state["sequential"])
     shape = tuple(state["shape"])
-    if state["sum"] is None:                                     # a fresh run
+    if state["sum"] is None:  # a fresh run
         total = np.zeros((int(np.prod(shape)) // 3, 3))
     else:
-        total = np.array(state["sum"], np.float64).reshape(-1, 3)   # a copy, laid out as film.sum
+        total = np.array(state["sum"], np.float64).reshape(-1, 3)  # a copy, laid out as film.sum
     n, fresh = int(state["iterations"]), bool(state["fresh"])
     cpu = state.get("cpu")
     if _shared_worker():
         if kind == "time" and basis == "cpu":
-            raise VmlabError("CPU-time checkpoints need Dask workers with one task thread each (this one runs "
-                             "several, whose CPU time the process shares): start them with --nthreads 1, or set "
-                             "time_basis = \"wall\"")
+            raise VmlabError(
+                "CPU-time checkpoints need Dask workers with one task thread each (this one runs "
+                "several, whose CPU time the process shares): start them with --nthreads 1, or set "
+                'time_basis = "wall"'
+            )
         cpu = None
     clock = Clock(state["elapsed"], cpu)
 
@@ -95,15 +105,17 @@ def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kin
 
     if kind == "iterations":
         if fresh:
-            for i in range(n + 1, int(target) + 1):   # one iteration at a time, as Renderer.run
+            for i in range(n + 1, int(target) + 1):  # one iteration at a time, as Renderer.run
                 add(i, 1)
         elif n < target:
             add(n + 1, int(target) - n)
         n = max(n, int(target))
     elif clock.seconds(basis) is None:
-        raise VmlabError("this run was begun before its CPU time was recorded: it cannot stop at CPU-time "
-                         "checkpoints (use another --out, or time_basis = \"wall\")")
-    else:                                              # render seconds on `basis`, at least one iteration
+        raise VmlabError(
+            "this run was begun before its CPU time was recorded: it cannot stop at CPU-time "
+            'checkpoints (use another --out, or time_basis = "wall")'
+        )
+    else:  # render seconds on `basis`, at least one iteration
         spent = clock.seconds(basis)
         if spent < target:
             if fresh:
@@ -120,8 +132,15 @@ def checkpoint_task(factory, scene, scene_id, settings, seed, warmup, state, kin
                     add(n + 1, c)
                     n += c
     seq = getattr(r, "sequential_state", None)
-    return dict(sum=total.reshape(shape), shape=shape, iterations=n, elapsed=clock.wall, cpu=clock.cpu, fresh=fresh,
-                sequential=None if seq is None else seq.snapshot())
+    return dict(
+        sum=total.reshape(shape),
+        shape=shape,
+        iterations=n,
+        elapsed=clock.wall,
+        cpu=clock.cpu,
+        fresh=fresh,
+        sequential=None if seq is None else seq.snapshot(),
+    )
 
 
 def reference_chunk_task(factory, scene, scene_id, settings, seed, first, size, shape):
@@ -137,7 +156,7 @@ class Cluster:
 
     def __init__(self, client, factory=None):
         self.client = client
-        self.factory = factory        # None: vmlab.render.Renderer on the workers
+        self.factory = factory  # None: vmlab.render.Renderer on the workers
         self._scenes = {}
 
     def n_workers(self):
@@ -158,7 +177,10 @@ class Cluster:
                 obj = self.client.scatter(load_scene(entry.spec), broadcast=True, hash=False)
             else:
                 obj = entry.spec
-            self._scenes[entry.key] = (obj, f"{entry.key}:{scene_digest(entry.path) if entry.path else entry.spec}")
+            self._scenes[entry.key] = (
+                obj,
+                f"{entry.key}:{scene_digest(entry.path) if entry.path else entry.spec}",
+            )
         return self._scenes[entry.key]
 
     def describe(self):
@@ -169,7 +191,9 @@ class Cluster:
             address = None
         return dict(kind="dask", scheduler=address, workers=self.n_workers())
 
-    def submit_run(self, entry, settings, seed, warmup, start, kind, targets, priority=0, basis="wall"):
+    def submit_run(
+        self, entry, settings, seed, warmup, start, kind, targets, priority=0, basis="wall"
+    ):
         """Futures of the run's checkpoints `targets` (in order), each depending on the one before."""
         obj, sid = self.scene(entry)
         prev = start
@@ -177,8 +201,21 @@ class Cluster:
             prev = dict(start, sum=self.client.scatter(start["sum"], hash=False))
         futures = []
         for v in targets:
-            prev = self.client.submit(checkpoint_task, self.factory, obj, sid, settings, seed, warmup, prev, kind, v,
-                                      basis, pure=False, priority=priority)
+            prev = self.client.submit(
+                checkpoint_task,
+                self.factory,
+                obj,
+                sid,
+                settings,
+                seed,
+                warmup,
+                prev,
+                kind,
+                v,
+                basis,
+                pure=False,
+                priority=priority,
+            )
             futures.append(prev)
         return futures
 
@@ -192,8 +229,21 @@ class Cluster:
 
         def pool(entry, jobs):
             obj, sid = self.scene(entry)
-            futures = {self.client.submit(reference_chunk_task, self.factory, obj, sid, settings, r.seed, first, size,
-                                          (h, w, 3), pure=False): i for i, first, size in jobs}
+            futures = {
+                self.client.submit(
+                    reference_chunk_task,
+                    self.factory,
+                    obj,
+                    sid,
+                    settings,
+                    r.seed,
+                    first,
+                    size,
+                    (h, w, 3),
+                    pure=False,
+                ): i
+                for i, first, size in jobs
+            }
             try:
                 for f in as_completed(futures):
                     yield futures[f], f.result()

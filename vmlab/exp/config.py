@@ -17,14 +17,22 @@ Any method setting given as a list is a sweep: the method expands into the carte
 product of its lists (for `techniques`, a list of lists is a sweep, a list of names a subset).
 Every error is a `VmlabError` naming the file and the key.
 """
+
 import itertools
 import math
 import os
 import re
 from dataclasses import dataclass, field
 
-from ..engine.params import (ALGORITHMS as _ENGINE_ALGORITHMS, MIS_MODES, RADIUS_MODES, SCHEDULES, TECHNIQUES, merges,
-                             merging_only)
+from ..engine.params import ALGORITHMS as _ENGINE_ALGORITHMS
+from ..engine.params import (
+    MIS_MODES,
+    RADIUS_MODES,
+    SCHEDULES,
+    TECHNIQUES,
+    merges,
+    merging_only,
+)
 from ..errors import VmlabError
 from .clock import BASES as TIME_BASES
 
@@ -36,31 +44,100 @@ except ModuleNotFoundError:  # Python 3.10
 ALGORITHMS = tuple(_ENGINE_ALGORITHMS)  # the engine's table decides what each method is (params.py)
 CHECKPOINT_KINDS = ("iterations", "powers_of_two", "time")
 PLOT_FORMATS = ("png", "pdf", "svg")
-ESTIMATORS = ("mean", "median-of-means")  # fit.estimator: how the per-repetition MSEs make the fitted MSE
+ESTIMATORS = (
+    "mean",
+    "median-of-means",
+)  # fit.estimator: how the per-repetition MSEs make the fitted MSE
 
 # Renderer settings of a method, in the order they are written and swept.
-METHOD_SETTINGS = ("algorithm", "techniques", "schedule", "radius_factor", "radius", "alpha", "mis_beta",
-                   "light_paths", "max_length", "radius_mode", "mis", "mis_pilot")
+METHOD_SETTINGS = (
+    "algorithm",
+    "techniques",
+    "schedule",
+    "radius_factor",
+    "radius",
+    "alpha",
+    "mis_beta",
+    "light_paths",
+    "max_length",
+    "radius_mode",
+    "mis",
+    "mis_pilot",
+)
 METHOD_KEYS = ("name", "label", "checkpoints") + METHOD_SETTINGS
-RENDER_DEFAULTS = dict(techniques=None, schedule="closed-form", radius_factor=0.003, radius=None, alpha=0.75,
-                       mis_beta=2.0, light_paths=None)
+RENDER_DEFAULTS = dict(
+    techniques=None,
+    schedule="closed-form",
+    radius_factor=0.003,
+    radius=None,
+    alpha=0.75,
+    mis_beta=2.0,
+    light_paths=None,
+)
 # settings kept in a method's (and the reference's) settings only where they differ from these
 # defaults, so runs and references made before the settings existed keep their fingerprints
 OPTIONAL_DEFAULTS = dict(radius_mode="global", mis="power", mis_pilot=4)
 
 
 def _drop_defaults(settings):
-    return {k: v for k, v in settings.items() if k not in OPTIONAL_DEFAULTS or v != OPTIONAL_DEFAULTS[k]}
+    return {
+        k: v for k, v in settings.items() if k not in OPTIONAL_DEFAULTS or v != OPTIONAL_DEFAULTS[k]
+    }
 
-TOP_KEYS = ("name", "description", "scenes", "resolution", "max_length", "repetitions", "seed", "warmup",
-            "time_basis", "checkpoints", "methods", "reference", "masks", "metrics", "fit", "plots", "technique_images")
-REFERENCE_KEYS = ("algorithm", "iterations", "seed", "chunks", "cache", "file", "files", "noise_floor",
-                  "techniques", "schedule", "radius_factor", "radius", "alpha", "mis_beta", "light_paths",
-                  "max_length", "radius_mode", "mis", "mis_pilot")
+
+TOP_KEYS = (
+    "name",
+    "description",
+    "scenes",
+    "resolution",
+    "max_length",
+    "repetitions",
+    "seed",
+    "warmup",
+    "time_basis",
+    "checkpoints",
+    "methods",
+    "reference",
+    "masks",
+    "metrics",
+    "fit",
+    "plots",
+    "technique_images",
+)
+REFERENCE_KEYS = (
+    "algorithm",
+    "iterations",
+    "seed",
+    "chunks",
+    "cache",
+    "file",
+    "files",
+    "noise_floor",
+    "techniques",
+    "schedule",
+    "radius_factor",
+    "radius",
+    "alpha",
+    "mis_beta",
+    "light_paths",
+    "max_length",
+    "radius_mode",
+    "mis",
+    "mis_pilot",
+)
 MASK_KEYS = ("rect", "rect_fraction", "scenes")
 METRICS_KEYS = ("rel_epsilon", "floor_factor", "trim")
-FIT_KEYS = ("octaves", "window", "bootstrap", "confidence", "seed", "exclude_near_floor", "estimator", "groups",
-            "local_octaves")
+FIT_KEYS = (
+    "octaves",
+    "window",
+    "bootstrap",
+    "confidence",
+    "seed",
+    "exclude_near_floor",
+    "estimator",
+    "groups",
+    "local_octaves",
+)
 PLOTS_KEYS = ("enabled", "formats", "exposure", "inset")
 TECHNIQUE_IMAGES_KEYS = ("iterations", "max_length")
 MAX_TECHNIQUE_LAYERS = 12  # as settings.MAX_TECHNIQUE_LAYERS (each path length k adds 2k layers)
@@ -74,10 +151,11 @@ MASK_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
 # ----------------------------------------------------------------------------------------------
 # resolved config objects
 
+
 @dataclass(frozen=True)
 class Checkpoints:
-    kind: str            # "iterations" or "time"
-    values: tuple        # strictly increasing ints (iterations) or floats (seconds)
+    kind: str  # "iterations" or "time"
+    values: tuple  # strictly increasing ints (iterations) or floats (seconds)
 
     def label(self, v):
         return f"N={v}" if self.kind == "iterations" else f"t={v:g}s"
@@ -87,9 +165,9 @@ class Checkpoints:
 class Method:
     name: str
     label: str
-    settings: dict       # METHOD_SETTINGS -> value (None: the renderer's default; OPTIONAL_DEFAULTS only where set)
+    settings: dict  # METHOD_SETTINGS -> value (None: the renderer's default; OPTIONAL_DEFAULTS only where set)
     checkpoints: Checkpoints
-    swept: tuple = ()    # names of the settings that came from a sweep
+    swept: tuple = ()  # names of the settings that came from a sweep
 
     @property
     def algorithm(self):
@@ -112,15 +190,15 @@ class Method:
 @dataclass(frozen=True)
 class Mask:
     name: str
-    rect: tuple          # (x0, y0, x1, y1) pixels, x1/y1 exclusive, row 0 = top
-    scenes: tuple = ()   # empty: every scene
+    rect: tuple  # (x0, y0, x1, y1) pixels, x1/y1 exclusive, row 0 = top
+    scenes: tuple = ()  # empty: every scene
 
 
 @dataclass(frozen=True)
 class SceneEntry:
-    key: str             # short name used in folders, tables and plots
-    spec: str            # built-in name or absolute path, as given to the renderer
-    path: str            # path of the scene TOML (None when not checked)
+    key: str  # short name used in folders, tables and plots
+    spec: str  # built-in name or absolute path, as given to the renderer
+    path: str  # path of the scene TOML (None when not checked)
 
 
 @dataclass
@@ -130,8 +208,8 @@ class ReferenceConfig:
     seed: int = DEFAULT_REFERENCE_SEED
     chunks: int = 8
     cache: str = DEFAULT_CACHE
-    files: dict = field(default_factory=dict)   # scene key -> EXR path
-    noise_floor: float = None                   # for given files without a variance layer
+    files: dict = field(default_factory=dict)  # scene key -> EXR path
+    noise_floor: float = None  # for given files without a variance layer
     settings: dict = field(default_factory=dict)  # METHOD_SETTINGS except algorithm -> value
 
 
@@ -144,8 +222,10 @@ class FitConfig:
     seed: int = 0
     exclude_near_floor: bool = False
     estimator: str = "mean"
-    groups: int = 8      # median-of-means: groups of repetitions
-    local_octaves: float = None  # local slopes over sliding windows this many octaves wide (None: none)
+    groups: int = 8  # median-of-means: groups of repetitions
+    local_octaves: float = (
+        None  # local slopes over sliding windows this many octaves wide (None: none)
+    )
 
 
 @dataclass
@@ -160,6 +240,7 @@ class PlotConfig:
 class TechniqueImages:
     """[technique_images]: after the sweep, one render of each (scene, method) with per-technique
     layers (weighted, unweighted and their variance over iterations; `vmlab render --techniques`)."""
+
     iterations: int
     max_length: int = 4
 
@@ -184,7 +265,9 @@ class ExperimentConfig:
     trim: float = 0.01
     fit: FitConfig = field(default_factory=FitConfig)
     plots: PlotConfig = field(default_factory=PlotConfig)
-    time_basis: str = "cpu"   # clock of time checkpoints, efficiency and error-against-time (clock.py)
+    time_basis: str = (
+        "cpu"  # clock of time checkpoints, efficiency and error-against-time (clock.py)
+    )
     technique_images: TechniqueImages = None
 
     def scene(self, key):
@@ -208,6 +291,7 @@ class ExperimentConfig:
 
 # ----------------------------------------------------------------------------------------------
 # validation helpers
+
 
 class _Ctx:
     def __init__(self, file):
@@ -270,7 +354,9 @@ def _check_seed(c, seed, key, repetitions_after=0):
 
 
 def _tname(v):
-    return {dict: "a table", list: "an array", str: "a string", bool: "a boolean"}.get(type(v), repr(v))
+    return {dict: "a table", list: "an array", str: "a string", bool: "a boolean"}.get(
+        type(v), repr(v)
+    )
 
 
 def _join(key, sub):
@@ -279,6 +365,7 @@ def _join(key, sub):
 
 # ----------------------------------------------------------------------------------------------
 # method settings
+
 
 def _setting(c, name, v, key):
     """Validate one (non-sweep) value of a method setting; returns the normalized value."""
@@ -342,7 +429,7 @@ def _checkpoints(c, v, key):
         lo, hi = (c.integer(x, k, lo=0) for x in arr)
         if hi < lo or hi > 40:
             c.fail(k, f"expected 0 <= lowest <= highest <= 40, got {arr!r}")
-        return Checkpoints("iterations", tuple(2 ** e for e in range(lo, hi + 1)))
+        return Checkpoints("iterations", tuple(2**e for e in range(lo, hi + 1)))
     arr = c.array(v[kind], k)
     if kind == "iterations":
         vals = tuple(c.integer(x, f"{k}[{i}]", lo=1) for i, x in enumerate(arr))
@@ -350,7 +437,9 @@ def _checkpoints(c, v, key):
         vals = tuple(c.number(x, f"{k}[{i}]", lo=0, lo_open=True) for i, x in enumerate(arr))
     for i in range(1, len(vals)):
         if vals[i] <= vals[i - 1]:
-            c.fail(f"{k}[{i}]", f"checkpoints must increase strictly, got {vals[i - 1]} then {vals[i]}")
+            c.fail(
+                f"{k}[{i}]", f"checkpoints must increase strictly, got {vals[i - 1]} then {vals[i]}"
+            )
     return Checkpoints(kind, vals)
 
 
@@ -359,8 +448,11 @@ def _expand_method(c, m, i, default_checkpoints):
     c.table(m, key, METHOD_KEYS)
     if "algorithm" not in m:
         c.fail(_join(key, "algorithm"), f"missing required key; allowed: {', '.join(ALGORITHMS)}")
-    checkpoints = _checkpoints(c, m["checkpoints"], _join(key, "checkpoints")) if "checkpoints" in m \
+    checkpoints = (
+        _checkpoints(c, m["checkpoints"], _join(key, "checkpoints"))
+        if "checkpoints" in m
         else default_checkpoints
+    )
     axes = []  # (setting, [values]) in file order
     fixed = {}
     for name in m:
@@ -394,26 +486,37 @@ def _expand_method(c, m, i, default_checkpoints):
             swept[n] = v
         full = {k: settings.get(k, OPTIONAL_DEFAULTS.get(k)) for k in METHOD_SETTINGS}
         settings = _drop_defaults(full)
-        fmt = {k: _fmt_value(v) for k, v in full.items() if v is not None}  # {mis} names the default too
+        fmt = {
+            k: _fmt_value(v) for k, v in full.items() if v is not None
+        }  # {mis} names the default too
 
         def render(template, what):
             try:
                 return template.format(**fmt)
             except (KeyError, IndexError, ValueError) as e:
-                c.fail(_join(key, what), f"bad placeholder {e} in {template!r}; allowed: "
-                       + ", ".join("{" + k + "}" for k in fmt))
+                c.fail(
+                    _join(key, what),
+                    f"bad placeholder {e} in {template!r}; allowed: "
+                    + ", ".join("{" + k + "}" for k in fmt),
+                )
 
         if name_t is None:
             name = settings["algorithm"] if "algorithm" not in swept else ""
-            suffix = "-".join(f"{n}{_fmt_value(v)}" if n != "algorithm" else str(v) for n, v in swept.items())
+            suffix = "-".join(
+                f"{n}{_fmt_value(v)}" if n != "algorithm" else str(v) for n, v in swept.items()
+            )
             name = "-".join(p for p in (name, suffix) if p)
         elif "{" in name_t:
             name = render(name_t, "name")
         else:
-            name = name_t + "".join(f"-{n}{_fmt_value(v)}" if n != "algorithm" else f"-{v}"
-                                    for n, v in swept.items())
+            name = name_t + "".join(
+                f"-{n}{_fmt_value(v)}" if n != "algorithm" else f"-{v}" for n, v in swept.items()
+            )
         if not NAME_RE.match(name):
-            c.fail(_join(key, "name"), f"method name {name!r} may hold only letters, digits and . _ + = -")
+            c.fail(
+                _join(key, "name"),
+                f"method name {name!r} may hold only letters, digits and . _ + = -",
+            )
         label = render(label_t, "label") if label_t is not None else name
         out.append(Method(name, label, settings, checkpoints, tuple(swept)))
     return out
@@ -421,6 +524,7 @@ def _expand_method(c, m, i, default_checkpoints):
 
 # ----------------------------------------------------------------------------------------------
 # the whole file
+
 
 def _scene_entries(c, v, check_files):
     if isinstance(v, str):
@@ -466,7 +570,9 @@ def _reference(c, v, scenes, max_length, check_files):
     if "chunks" in v:
         r.chunks = c.integer(v["chunks"], "reference.chunks", lo=2)
     if r.chunks > r.iterations:
-        c.fail("reference.chunks", f"must be <= reference.iterations ({r.iterations}), got {r.chunks}")
+        c.fail(
+            "reference.chunks", f"must be <= reference.iterations ({r.iterations}), got {r.chunks}"
+        )
     if "cache" in v:
         r.cache = c.string(v["cache"], "reference.cache")
     if "noise_floor" in v:
@@ -476,8 +582,11 @@ def _reference(c, v, scenes, max_length, check_files):
         c.fail("reference", "give 'file' (one scene) or 'files' (a table scene = path), not both")
     if "file" in v:
         if len(scenes) != 1:
-            c.fail("reference.file", f"one file for {len(scenes)} scenes; use [reference.files] with keys "
-                   + ", ".join(keys))
+            c.fail(
+                "reference.file",
+                f"one file for {len(scenes)} scenes; use [reference.files] with keys "
+                + ", ".join(keys),
+            )
         r.files = {keys[0]: c.string(v["file"], "reference.file")}
     if "files" in v:
         c.table(v["files"], "reference.files", keys)
@@ -485,7 +594,10 @@ def _reference(c, v, scenes, max_length, check_files):
     for k, p in list(r.files.items()):
         if check_files:
             if not os.path.isfile(p):
-                c.fail(f"reference.files.{k}" if "files" in v else "reference.file", f"{p}: file not found")
+                c.fail(
+                    f"reference.files.{k}" if "files" in v else "reference.file",
+                    f"{p}: file not found",
+                )
             r.files[k] = os.path.abspath(p)
     for name in REFERENCE_KEYS:
         if name in METHOD_SETTINGS and name != "algorithm" and name in v:
@@ -496,7 +608,9 @@ def _reference(c, v, scenes, max_length, check_files):
     s = dict(RENDER_DEFAULTS)
     s.update(r.settings)
     s["max_length"] = r.settings.get("max_length", max_length)
-    r.settings = _drop_defaults({k: s.get(k, OPTIONAL_DEFAULTS.get(k)) for k in METHOD_SETTINGS if k != "algorithm"})
+    r.settings = _drop_defaults(
+        {k: s.get(k, OPTIONAL_DEFAULTS.get(k)) for k in METHOD_SETTINGS if k != "algorithm"}
+    )
     return r
 
 
@@ -510,19 +624,28 @@ def _masks(c, v, scenes, resolution):
     for name, m in v.items():
         key = f"masks.{name}"
         if not MASK_RE.match(name) or name == "all":
-            c.fail(key, "mask names start with a letter and hold only letters, digits and _ ('all' is the "
-                   "whole image)")
+            c.fail(
+                key,
+                "mask names start with a letter and hold only letters, digits and _ ('all' is the "
+                "whole image)",
+            )
         c.table(m, key, MASK_KEYS)
         if ("rect" in m) == ("rect_fraction" in m):
-            c.fail(key, "give exactly one of 'rect' (pixels) or 'rect_fraction' (fractions of the image)")
+            c.fail(
+                key,
+                "give exactly one of 'rect' (pixels) or 'rect_fraction' (fractions of the image)",
+            )
         if "rect" in m:
             arr = c.array(m["rect"], f"{key}.rect")
             if len(arr) != 4:
                 c.fail(f"{key}.rect", f"expected [x0, y0, x1, y1], got {arr!r}")
             x0, y0, x1, y1 = (c.integer(x, f"{key}.rect", lo=0) for x in arr)
             if not (x0 < x1 <= w and y0 < y1 <= h):
-                c.fail(f"{key}.rect", f"need 0 <= x0 < x1 <= {w} and 0 <= y0 < y1 <= {h} (x1, y1 exclusive), "
-                       f"got {arr!r}")
+                c.fail(
+                    f"{key}.rect",
+                    f"need 0 <= x0 < x1 <= {w} and 0 <= y0 < y1 <= {h} (x1, y1 exclusive), "
+                    f"got {arr!r}",
+                )
         else:
             arr = c.array(m["rect_fraction"], f"{key}.rect_fraction")
             if len(arr) != 4:
@@ -595,8 +718,11 @@ def build_config(doc, file="<config>", check_files=True):
             if meth.settings["light_paths"] is None:
                 meth.settings["light_paths"] = resolution[0] * resolution[1]
             if any(o.name == meth.name for o in methods):
-                c.fail(f"methods[{i}].name", f"two methods are named {meth.name!r}; give distinct names "
-                       "(placeholders like {alpha} name swept values)")
+                c.fail(
+                    f"methods[{i}].name",
+                    f"two methods are named {meth.name!r}; give distinct names "
+                    "(placeholders like {alpha} name swept values)",
+                )
             methods.append(meth)
 
     reference = _reference(c, doc.get("reference"), scenes, max_length, check_files)
@@ -605,8 +731,11 @@ def build_config(doc, file="<config>", check_files=True):
     seeds = set(range(seed, seed + repetitions))
     rendered = [s.key for s in scenes if s.key not in reference.files]
     if rendered and reference.seed in seeds:
-        c.fail("reference.seed", f"{reference.seed} is also a repetition seed ({seed}..{seed + repetitions - 1}); "
-               "the reference must be independent of the runs it measures")
+        c.fail(
+            "reference.seed",
+            f"{reference.seed} is also a repetition seed ({seed}..{seed + repetitions - 1}); "
+            "the reference must be independent of the runs it measures",
+        )
     masks = _masks(c, doc.get("masks"), scenes, resolution)
 
     metrics = c.table(doc.get("metrics", {}), "metrics", METRICS_KEYS)
@@ -629,7 +758,9 @@ def build_config(doc, file="<config>", check_files=True):
     if "bootstrap" in fd:
         fit.bootstrap = c.integer(fd["bootstrap"], "fit.bootstrap", lo=0)
     if "confidence" in fd:
-        fit.confidence = c.number(fd["confidence"], "fit.confidence", lo=0, hi=1, lo_open=True, hi_open=True)
+        fit.confidence = c.number(
+            fd["confidence"], "fit.confidence", lo=0, hi=1, lo_open=True, hi_open=True
+        )
     if "seed" in fd:
         fit.seed = c.integer(fd["seed"], "fit.seed", lo=0)
     if "exclude_near_floor" in fd:
@@ -643,9 +774,11 @@ def build_config(doc, file="<config>", check_files=True):
     if "local_octaves" in fd:
         fit.local_octaves = c.number(fd["local_octaves"], "fit.local_octaves", lo=0, lo_open=True)
     if fit.estimator == "median-of-means" and repetitions < 2 * fit.groups:
-        c.fail("fit.groups" if "groups" in fd else "fit.estimator",
-               f"median-of-means with {fit.groups} groups needs at least {2 * fit.groups} repetitions "
-               f"(two per group), got {repetitions}")
+        c.fail(
+            "fit.groups" if "groups" in fd else "fit.estimator",
+            f"median-of-means with {fit.groups} groups needs at least {2 * fit.groups} repetitions "
+            f"(two per group), got {repetitions}",
+        )
 
     pd = c.table(doc.get("plots", {}), "plots", PLOTS_KEYS)
     plots = PlotConfig()
@@ -659,30 +792,57 @@ def build_config(doc, file="<config>", check_files=True):
     if "inset" in pd:  # one mask name, or a list of them (one inset row each)
         names = [m.name for m in masks]
         v = pd["inset"]
-        plots.inset = ((c.string(v, "plots.inset", names),) if isinstance(v, str) else
-                       tuple(c.string(x, "plots.inset", names) for x in c.array(v, "plots.inset")))
+        plots.inset = (
+            (c.string(v, "plots.inset", names),)
+            if isinstance(v, str)
+            else tuple(c.string(x, "plots.inset", names) for x in c.array(v, "plots.inset"))
+        )
 
     technique_images = None
     if "technique_images" in doc:
         td = c.table(doc["technique_images"], "technique_images", TECHNIQUE_IMAGES_KEYS)
         if "iterations" not in td:
-            c.fail("technique_images.iterations", "missing (iterations of each per-technique render)")
+            c.fail(
+                "technique_images.iterations", "missing (iterations of each per-technique render)"
+            )
         technique_images = TechniqueImages(
             iterations=c.integer(td["iterations"], "technique_images.iterations", lo=1),
-            max_length=c.integer(td.get("max_length", 4), "technique_images.max_length", lo=1))
+            max_length=c.integer(td.get("max_length", 4), "technique_images.max_length", lo=1),
+        )
         if technique_images.max_length > MAX_TECHNIQUE_LAYERS:
-            c.fail("technique_images.max_length", f"at most {MAX_TECHNIQUE_LAYERS} (each path length k adds 2k "
-                   f"layers), got {technique_images.max_length}")
+            c.fail(
+                "technique_images.max_length",
+                f"at most {MAX_TECHNIQUE_LAYERS} (each path length k adds 2k "
+                f"layers), got {technique_images.max_length}",
+            )
 
-    return ExperimentConfig(file=file, name=name, description=description, scenes=scenes,
-                            resolution=resolution, max_length=max_length, repetitions=repetitions, seed=seed,
-                            warmup=warmup, checkpoints=checkpoints, methods=methods, reference=reference,
-                            masks=masks, rel_epsilon=rel_eps, floor_factor=floor_factor, trim=trim, fit=fit,
-                            plots=plots, time_basis=time_basis, technique_images=technique_images)
+    return ExperimentConfig(
+        file=file,
+        name=name,
+        description=description,
+        scenes=scenes,
+        resolution=resolution,
+        max_length=max_length,
+        repetitions=repetitions,
+        seed=seed,
+        warmup=warmup,
+        checkpoints=checkpoints,
+        methods=methods,
+        reference=reference,
+        masks=masks,
+        rel_epsilon=rel_eps,
+        floor_factor=floor_factor,
+        trim=trim,
+        fit=fit,
+        plots=plots,
+        time_basis=time_basis,
+        technique_images=technique_images,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # writing the resolved config back as TOML (it is itself a valid config with the same meaning)
+
 
 def _toml_value(v):
     if isinstance(v, bool):
@@ -709,33 +869,63 @@ def _checkpoints_doc(cp):
 
 def resolved_doc(cfg):
     """The config as a plain dict with every default filled in and every sweep expanded."""
-    doc = dict(name=cfg.name, description=cfg.description, scenes=[s.spec for s in cfg.scenes],
-               resolution=list(cfg.resolution), max_length=cfg.max_length, repetitions=cfg.repetitions,
-               seed=cfg.seed, warmup=cfg.warmup, time_basis=cfg.time_basis,
-               checkpoints=_checkpoints_doc(cfg.checkpoints))
+    doc = dict(
+        name=cfg.name,
+        description=cfg.description,
+        scenes=[s.spec for s in cfg.scenes],
+        resolution=list(cfg.resolution),
+        max_length=cfg.max_length,
+        repetitions=cfg.repetitions,
+        seed=cfg.seed,
+        warmup=cfg.warmup,
+        time_basis=cfg.time_basis,
+        checkpoints=_checkpoints_doc(cfg.checkpoints),
+    )
     methods = []
     for m in cfg.methods:
         md = dict(name=m.name, label=m.label)
-        md.update({k: (list(v) if isinstance(v, tuple) else v) for k, v in m.settings.items() if v is not None})
+        md.update(
+            {
+                k: (list(v) if isinstance(v, tuple) else v)
+                for k, v in m.settings.items()
+                if v is not None
+            }
+        )
         if m.checkpoints != cfg.checkpoints:
             md["checkpoints"] = _checkpoints_doc(m.checkpoints)
         methods.append(md)
     doc["methods"] = methods
     r = cfg.reference
-    rd = dict(algorithm=r.algorithm, iterations=r.iterations, seed=r.seed, chunks=r.chunks, cache=r.cache)
-    rd.update({k: (list(v) if isinstance(v, tuple) else v) for k, v in r.settings.items() if v is not None})
+    rd = dict(
+        algorithm=r.algorithm, iterations=r.iterations, seed=r.seed, chunks=r.chunks, cache=r.cache
+    )
+    rd.update(
+        {
+            k: (list(v) if isinstance(v, tuple) else v)
+            for k, v in r.settings.items()
+            if v is not None
+        }
+    )
     if r.noise_floor is not None:
         rd["noise_floor"] = r.noise_floor
     if r.files:
         rd["files"] = dict(r.files)
     doc["reference"] = rd
     if cfg.masks:
-        doc["masks"] = {m.name: dict(rect=list(m.rect), **({"scenes": list(m.scenes)} if m.scenes else {}))
-                        for m in cfg.masks}
+        doc["masks"] = {
+            m.name: dict(rect=list(m.rect), **({"scenes": list(m.scenes)} if m.scenes else {}))
+            for m in cfg.masks
+        }
     doc["metrics"] = dict(rel_epsilon=cfg.rel_epsilon, floor_factor=cfg.floor_factor, trim=cfg.trim)
     f = cfg.fit
-    fd = dict(octaves=f.octaves, bootstrap=f.bootstrap, confidence=f.confidence, seed=f.seed,
-              exclude_near_floor=f.exclude_near_floor, estimator=f.estimator)
+    fd = dict(
+        octaves=f.octaves,
+        bootstrap=f.bootstrap,
+        confidence=f.confidence,
+        seed=f.seed,
+        exclude_near_floor=f.exclude_near_floor,
+        estimator=f.estimator,
+    )
     if f.estimator == "median-of-means":
         fd["groups"] = f.groups
     if f.local_octaves is not None:
@@ -749,8 +939,9 @@ def resolved_doc(cfg):
         pd["inset"] = list(p.inset)
     doc["plots"] = pd
     if cfg.technique_images is not None:
-        doc["technique_images"] = dict(iterations=cfg.technique_images.iterations,
-                                       max_length=cfg.technique_images.max_length)
+        doc["technique_images"] = dict(
+            iterations=cfg.technique_images.iterations, max_length=cfg.technique_images.max_length
+        )
     return doc
 
 
@@ -760,7 +951,9 @@ def dumps_toml(doc, header=""):
 
     def scalars(d):
         for k, v in d.items():
-            if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict)):
+            if not isinstance(v, dict) and not (
+                isinstance(v, list) and v and isinstance(v[0], dict)
+            ):
                 lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
 
     def tables(d, prefix):
@@ -784,5 +977,8 @@ def dumps_toml(doc, header=""):
 
 
 def resolved_toml(cfg):
-    return dumps_toml(resolved_doc(cfg), header="# Fully resolved experiment config, written by vmlab "
-                      "(every default filled in, every sweep expanded).\n")
+    return dumps_toml(
+        resolved_doc(cfg),
+        header="# Fully resolved experiment config, written by vmlab "
+        "(every default filled in, every sweep expanded).\n",
+    )

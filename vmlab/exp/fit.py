@@ -22,6 +22,7 @@ fit.estimator = "median-of-means" adds a fit of a lighter-tailed MSE statistic (
 "Median of means"): the repetitions split into G groups, the MSE at each N the median over groups
 of the group's mean per-repetition MSE (Nemirovsky and Yudin 1983; Lugosi and Mendelson 2019).
 """
+
 import math
 import os
 
@@ -30,18 +31,36 @@ import numpy as np
 from ..engine.params import merges, merging_only
 from ..errors import VmlabError
 from . import integrity, records
+from .clock import column as time_column
 from .config import load_config
 from .layout import checkpoint_array, state_dir
-from .clock import column as time_column
 from .metrics import column, crop, efficiency
 
-ENSEMBLE_COLUMNS = ("scene", "method", "mask", "checkpoint", "repetitions", "iterations", "time_s", "cpu_s", "mse",
-                    "mse_stderr", "rmse", "relmse", "efficiency", "variance", "bias2", "mse_trim", "noise_floor",
-                    "near_floor")
+ENSEMBLE_COLUMNS = (
+    "scene",
+    "method",
+    "mask",
+    "checkpoint",
+    "repetitions",
+    "iterations",
+    "time_s",
+    "cpu_s",
+    "mse",
+    "mse_stderr",
+    "rmse",
+    "relmse",
+    "efficiency",
+    "variance",
+    "bias2",
+    "mse_trim",
+    "noise_floor",
+    "near_floor",
+)
 
 
 # ----------------------------------------------------------------------------------------------
 # the statistics
+
 
 def loglog_fit(x, y, min_points=2):
     """(slope, intercept) of log y = intercept + slope log x over the points with y > 0."""
@@ -77,7 +96,7 @@ def window_index(x, window=None, octaves=4.0):
         lo, hi = window
     else:
         hi = float(x.max())
-        lo = hi / 2.0 ** octaves
+        lo = hi / 2.0**octaves
     idx = np.nonzero((x >= lo * (1 - 1e-9)) & (x <= hi * (1 + 1e-9)))[0]
     return idx
 
@@ -88,7 +107,9 @@ def bootstrap_weights(R, B, seed):
     return rng.multinomial(R, np.full(R, 1.0 / R), size=B).astype(np.float64)
 
 
-def fit_statistic(x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boot_stat=None, min_reps=2):
+def fit_statistic(
+    x, stat, R, B=2000, confidence=0.95, seed=0, min_points=2, boot_stat=None, min_reps=2
+):
     """Fit log stat(w) against log x: stat(W) maps (n, R) repetition weights to (n, K) values.
     Points <= 0 are left out; with fewer than `min_points` left there is no fit. `boot_stat`
     (default `stat`) is used on the bootstrap resamplings, for statistics that need a correction there.
@@ -144,15 +165,20 @@ def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0, groups=None):
     M = np.asarray(M, np.float64)
     out = []
     for i in range(len(x)):
-        hi = x[i] * 2.0 ** octaves
+        hi = x[i] * 2.0**octaves
         if hi > x[-1] * (1 + 1e-9):
             break
         idx = np.nonzero((x >= x[i]) & (x <= hi * (1 + 1e-9)))[0]
         if len(idx) < 2:
             continue
         f = fit_statistic(x[idx], mse_stat(M[:, idx]), M.shape[0], B, confidence, seed)
-        w = dict(lo=float(x[idx[0]]), hi=float(x[idx[-1]]), centre=float(np.sqrt(x[idx[0]] * x[idx[-1]])),
-                 slope=f["slope"], ci=f["ci"])
+        w = dict(
+            lo=float(x[idx[0]]),
+            hi=float(x[idx[-1]]),
+            centre=float(np.sqrt(x[idx[0]] * x[idx[-1]])),
+            slope=f["slope"],
+            ci=f["ci"],
+        )
         if groups and M.shape[0] >= 2 * groups:
             fm = fit_median_of_means(x[idx], M[:, idx], groups, B, confidence, seed)
             w.update(mom_slope=fm["slope"], mom_ci=fm["ci"])
@@ -171,20 +197,25 @@ def two_rate_model(x, y, slopes):
     ok = (y > 0) & np.isfinite(y)
     x, y = x[ok], y[ok]
     s1, s2 = slopes
-    A = np.stack([x ** s1 / y, x ** s2 / y], axis=1)
+    A = np.stack([x**s1 / y, x**s2 / y], axis=1)
     (a, b), _ = nnls(A, np.ones(len(x)))
-    a, b = (v if v > 1e-9 * max(a, b) else 0.0 for v in (a, b))   # round-off of a term nnls set to 0
-    model = a * x ** s1 + b * x ** s2
+    a, b = (v if v > 1e-9 * max(a, b) else 0.0 for v in (a, b))  # round-off of a term nnls set to 0
+    model = a * x**s1 + b * x**s2
     cross = (a / b) ** (1.0 / (s2 - s1)) if a > 0 and b > 0 and s1 != s2 else None
-    return dict(a=float(a), b=float(b), slopes=[float(s1), float(s2)], crossover=None if cross is None else float(cross),
-                residual=float(np.sqrt(np.mean(np.log(model / y) ** 2))) if np.all(model > 0) else None)
+    return dict(
+        a=float(a),
+        b=float(b),
+        slopes=[float(s1), float(s2)],
+        crossover=None if cross is None else float(cross),
+        residual=float(np.sqrt(np.mean(np.log(model / y) ** 2))) if np.all(model > 0) else None,
+    )
 
 
 def two_rate_local(model, x):
     """The local slope of a two_rate_model at x: the terms' slopes weighted by their shares."""
     x = np.asarray(x, np.float64)
     (s1, s2), a, b = model["slopes"], model["a"], model["b"]
-    t1, t2 = a * x ** s1, b * x ** s2
+    t1, t2 = a * x**s1, b * x**s2
     return (s1 * t1 + s2 * t2) / (t1 + t2)
 
 
@@ -222,7 +253,7 @@ class Gram:
 
     def bias2(self, W):
         R = self.R
-        mean_sq = self._quad(W) / R ** 2 - 2.0 / R * (W @ self.g.T) + self.c[None, :]
+        mean_sq = self._quad(W) / R**2 - 2.0 / R * (W @ self.g.T) + self.c[None, :]
         return mean_sq - self.variance(W) / R
 
     def bias2_bootstrap(self, W):
@@ -234,19 +265,21 @@ class Gram:
         variance / R under resampling, which shifts percentile intervals off the estimate when the
         squared bias is small.)"""
         R = self.R
-        mean_sq = self._quad(W) / R ** 2 - 2.0 / R * (W @ self.g.T) + self.c[None, :]
+        mean_sq = self._quad(W) / R**2 - 2.0 / R * (W @ self.g.T) + self.c[None, :]
         return mean_sq - self.variance(W) * (2 * R - 1) / (R * (R - 1))
 
     def mse(self, W):
         diag = np.einsum("krr->kr", self.G)
-        per_rep = diag - 2 * self.g + self.c[:, None]   # (K, R)
+        per_rep = diag - 2 * self.g + self.c[:, None]  # (K, R)
         return W @ per_rep.T / self.R
 
 
 def trimmed_mse(images, reference, trim):
     """Per-image MSE after dropping the fraction `trim` of pixels with the largest squared error
     (mean over RGB): images (..., H, W, 3) -> (...). Shows how much of the MSE is fireflies."""
-    err = np.mean((np.asarray(images, np.float64) - np.asarray(reference, np.float64)) ** 2, axis=-1)
+    err = np.mean(
+        (np.asarray(images, np.float64) - np.asarray(reference, np.float64)) ** 2, axis=-1
+    )
     err = err.reshape(err.shape[:-2] + (-1,))
     P = err.shape[-1]
     keep = P - int(math.ceil(trim * P)) if trim > 0 else P
@@ -261,22 +294,37 @@ def theory(method_settings):
     a = s.get("alpha")
     only = merging_only(s["algorithm"], s.get("techniques"))
     if not merges(s["algorithm"], s.get("techniques")):
-        return dict(theory_slope=-1.0, theory_variance_slope=-1.0, theory_bias2_slope=None,
-                    theory_note="unbiased: MSE = variance ~ 1/N")
+        return dict(
+            theory_slope=-1.0,
+            theory_variance_slope=-1.0,
+            theory_bias2_slope=None,
+            theory_note="unbiased: MSE = variance ~ 1/N",
+        )
     if s.get("schedule") == "constant":
-        return dict(theory_slope=None, theory_note="constant radius: variance ~ 1/N but the bias does not "
-                    "vanish, so the MSE levels off")
+        return dict(
+            theory_slope=None,
+            theory_note="constant radius: variance ~ 1/N but the bias does not "
+            "vanish, so the MSE levels off",
+        )
     kz = dict(theory_variance_slope=-a, theory_bias2_slope=-2 * (1 - a))
     if only:
-        return dict(theory_slope=-min(a, 2 * (1 - a)), theory_note="-min(alpha, 2(1-alpha)), Knaus and "
-                    "Zwicker 2011", **kz)
-    return dict(theory_slope=None, theory_slope_merging=-min(a, 2 * (1 - a)),
-                theory_note="paths reachable by connections converge at -1, paths reachable only by merging "
-                "at -min(alpha, 2(1-alpha))", **kz)
+        return dict(
+            theory_slope=-min(a, 2 * (1 - a)),
+            theory_note="-min(alpha, 2(1-alpha)), Knaus and Zwicker 2011",
+            **kz,
+        )
+    return dict(
+        theory_slope=None,
+        theory_slope_merging=-min(a, 2 * (1 - a)),
+        theory_note="paths reachable by connections converge at -1, paths reachable only by merging "
+        "at -min(alpha, 2(1-alpha))",
+        **kz,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # a run folder
+
 
 def _image_loader(run_dir, scene, method, kind):
     """load(v, rep) -> float32 image of a finished checkpoint, or None; memoized."""
@@ -319,13 +367,25 @@ def _local(fitc, method, by_rep, x_all, mname):
     reps = sorted(rep for rep, d in by_rep.items() if all(v in d for v in x_all))
     if len(reps) < 2 or len(x_all) < 2:
         return {}
-    M = np.array([[by_rep[rep][v][column("mse", mname)] for v in x_all] for rep in reps], np.float64)
+    M = np.array(
+        [[by_rep[rep][v][column("mse", mname)] for v in x_all] for rep in reps], np.float64
+    )
     groups = fitc.groups if fitc.estimator == "median-of-means" else None
-    out = dict(local=local_slopes(x_all, M, fitc.local_octaves, fitc.bootstrap, fitc.confidence, fitc.seed, groups),
-               local_octaves=fitc.local_octaves, local_repetitions=len(reps))
+    out = dict(
+        local=local_slopes(
+            x_all, M, fitc.local_octaves, fitc.bootstrap, fitc.confidence, fitc.seed, groups
+        ),
+        local_octaves=fitc.local_octaves,
+        local_repetitions=len(reps),
+    )
     a = method.settings.get("alpha")
-    if method.uses_merging and not method.merging_only and a is not None and a < 1 and \
-            method.settings.get("schedule") != "constant":
+    if (
+        method.uses_merging
+        and not method.merging_only
+        and a is not None
+        and a < 1
+        and method.settings.get("schedule") != "constant"
+    ):
         out["two_rate"] = two_rate_model(x_all, M.mean(axis=0), (-1.0, -float(a)))
     return out
 
@@ -344,11 +404,20 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
     xs = [x_all[i] for i in widx]
     reps = sorted(rep for rep, d in by_rep.items() if all(v in d for v in xs))
     load = _image_loader(run_dir, scene.key, method.name, method.checkpoints.kind)
-    rec = dict(scene=scene.key, method=method.name, label=method.label, algorithm=method.algorithm,
-               alpha=method.settings.get("alpha"), radius_factor=method.settings.get("radius_factor"),
-               settings=method.render_kwargs(), x=method.checkpoints.kind,
-               window=[xs[0], xs[-1]] if len(xs) >= 2 else None, points=len(xs), repetitions=len(reps),
-               time_basis=cfg.time_basis)
+    rec = dict(
+        scene=scene.key,
+        method=method.name,
+        label=method.label,
+        algorithm=method.algorithm,
+        alpha=method.settings.get("alpha"),
+        radius_factor=method.settings.get("radius_factor"),
+        settings=method.render_kwargs(),
+        x=method.checkpoints.kind,
+        window=[xs[0], xs[-1]] if len(xs) >= 2 else None,
+        points=len(xs),
+        repetitions=len(reps),
+        time_basis=cfg.time_basis,
+    )
     rec.update(theory(method.settings))
     warnings, ensemble = [], []
 
@@ -359,18 +428,29 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
         if reference is not None and len(have) >= 2:
             got = [load(v, rep) for rep in have]
             if all(g is not None for g in got):
-                imgs = np.asarray(got)[None]           # (1, R, H, W, 3)
+                imgs = np.asarray(got)[None]  # (1, R, H, W, 3)
         for mname, rect in masks:
             vals = np.array([by_rep[rep][v][column("mse", mname)] for rep in have], np.float64)
             rel = np.array([by_rep[rep][v][column("relmse", mname)] for rep in have], np.float64)
             floor = floors.get(mname)
-            e = dict(scene=scene.key, method=method.name, mask=mname, checkpoint=v, repetitions=len(have),
-                     iterations=float(np.mean([by_rep[rep][v]["iterations"] for rep in have])),
-                     time_s=float(np.mean([by_rep[rep][v]["time_s"] for rep in have])),
-                     cpu_s=_mean_or_none([by_rep[rep][v].get("cpu_s") for rep in have]),
-                     mse=float(vals.mean()), rmse=float(math.sqrt(vals.mean())), relmse=float(rel.mean()),
-                     mse_stderr=float(vals.std(ddof=1) / math.sqrt(len(vals))) if len(vals) > 1 else None,
-                     noise_floor=floor, near_floor=int(bool(floor and vals.mean() < cfg.floor_factor * floor)))
+            e = dict(
+                scene=scene.key,
+                method=method.name,
+                mask=mname,
+                checkpoint=v,
+                repetitions=len(have),
+                iterations=float(np.mean([by_rep[rep][v]["iterations"] for rep in have])),
+                time_s=float(np.mean([by_rep[rep][v]["time_s"] for rep in have])),
+                cpu_s=_mean_or_none([by_rep[rep][v].get("cpu_s") for rep in have]),
+                mse=float(vals.mean()),
+                rmse=float(math.sqrt(vals.mean())),
+                relmse=float(rel.mean()),
+                mse_stderr=float(vals.std(ddof=1) / math.sqrt(len(vals)))
+                if len(vals) > 1
+                else None,
+                noise_floor=floor,
+                near_floor=int(bool(floor and vals.mean() < cfg.floor_factor * floor)),
+            )
             # of the mean error at the mean time, on the config's clock
             e["efficiency"] = efficiency(e["mse"], e[time_column(cfg.time_basis)])
             if imgs is not None:
@@ -379,8 +459,11 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
                 e["variance"] = float(g.variance(W)[0, 0])
                 e["bias2"] = float(g.bias2(W)[0, 0])
                 if cfg.trim > 0:
-                    e["mse_trim"] = float(np.mean(trimmed_mse(crop_stack(imgs, rect), crop(reference, rect),
-                                                              cfg.trim)))
+                    e["mse_trim"] = float(
+                        np.mean(
+                            trimmed_mse(crop_stack(imgs, rect), crop(reference, rect), cfg.trim)
+                        )
+                    )
             ensemble.append(e)
 
     if len(xs) < 2 or not reps:
@@ -391,10 +474,12 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
     if reference is not None and len(reps) >= 2:
         got = [[load(v, rep) for rep in reps] for v in xs]
         if all(g is not None for row in got for g in row):
-            window_imgs = np.asarray(got)                # (K, R, H, W, 3)
+            window_imgs = np.asarray(got)  # (K, R, H, W, 3)
     per_mask = {}
     for mname, rect in masks:
-        M = np.array([[by_rep[rep][v][column("mse", mname)] for v in xs] for rep in reps], np.float64)
+        M = np.array(
+            [[by_rep[rep][v][column("mse", mname)] for v in xs] for rep in reps], np.float64
+        )
         floor = floors.get(mname)
         f = fit_statistic(xs, mse_stat(M), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
         near = [v for v, y in zip(xs, f["values"]) if floor and y < cfg.floor_factor * floor]
@@ -403,54 +488,110 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             use = np.array([v not in near for v in xs])
             if use.sum() >= 2:
                 xs_u = [v for v, u in zip(xs, use) if u]
-                f = fit_statistic(xs_u, mse_stat(M[:, use]), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
+                f = fit_statistic(
+                    xs_u, mse_stat(M[:, use]), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed
+                )
                 res["excluded_near_floor"] = near
         res.update(slope=f["slope"], intercept=f["intercept"], ci=f["ci"])
         if fitc.estimator == "median-of-means" and len(reps) >= 2 * fitc.groups:
             use = [v in res.get("excluded_near_floor", ()) for v in xs]
             keep = ~np.array(use, bool)
-            fm = fit_median_of_means([v for v, k in zip(xs, keep) if k], M[:, keep], fitc.groups, fitc.bootstrap,
-                                     fitc.confidence, fitc.seed)
-            res.update(mom_slope=fm["slope"], mom_intercept=fm["intercept"], mom_ci=fm["ci"], mom_groups=fm["groups"])
+            fm = fit_median_of_means(
+                [v for v, k in zip(xs, keep) if k],
+                M[:, keep],
+                fitc.groups,
+                fitc.bootstrap,
+                fitc.confidence,
+                fitc.seed,
+            )
+            res.update(
+                mom_slope=fm["slope"],
+                mom_intercept=fm["intercept"],
+                mom_ci=fm["ci"],
+                mom_groups=fm["groups"],
+            )
         elif fitc.estimator == "median-of-means":
             res.setdefault("warnings", []).append(
                 f"median of means: {len(reps)} repetitions finished the window, fewer than two per group "
-                f"({fitc.groups} groups): no median-of-means fit")
-        res.update(variance_slope=None, variance_intercept=None, variance_ci=None,
-                   bias2_slope=None, bias2_intercept=None, bias2_ci=None)
+                f"({fitc.groups} groups): no median-of-means fit"
+            )
+        res.update(
+            variance_slope=None,
+            variance_intercept=None,
+            variance_ci=None,
+            bias2_slope=None,
+            bias2_intercept=None,
+            bias2_ci=None,
+        )
         if window_imgs is not None and cfg.trim > 0:
-            T = trimmed_mse(crop_stack(window_imgs, rect), crop(reference, rect), cfg.trim).T   # (R, K)
-            ft = fit_statistic(xs, mse_stat(T), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed)
+            T = trimmed_mse(
+                crop_stack(window_imgs, rect), crop(reference, rect), cfg.trim
+            ).T  # (R, K)
+            ft = fit_statistic(
+                xs, mse_stat(T), len(reps), fitc.bootstrap, fitc.confidence, fitc.seed
+            )
             res.update(trim=cfg.trim, trimmed_slope=ft["slope"], trimmed_ci=ft["ci"])
         if window_imgs is not None:
             gram = Gram.from_images(crop_stack(window_imgs, rect), crop(reference, rect))
             # resamplings of two repetitions are too few to say anything about a spread across them
-            fv = fit_statistic(xs, gram.variance, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed, min_reps=3)
-            fb = fit_statistic(xs, gram.bias2, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed,
-                               min_points=min(3, len(xs)), boot_stat=gram.bias2_bootstrap, min_reps=3)
-            res.update(variance_slope=fv["slope"], variance_intercept=fv["intercept"], variance_ci=fv["ci"],
-                       bias2_slope=fb["slope"], bias2_intercept=fb["intercept"], bias2_ci=fb["ci"])
+            fv = fit_statistic(
+                xs, gram.variance, len(reps), fitc.bootstrap, fitc.confidence, fitc.seed, min_reps=3
+            )
+            fb = fit_statistic(
+                xs,
+                gram.bias2,
+                len(reps),
+                fitc.bootstrap,
+                fitc.confidence,
+                fitc.seed,
+                min_points=min(3, len(xs)),
+                boot_stat=gram.bias2_bootstrap,
+                min_reps=3,
+            )
+            res.update(
+                variance_slope=fv["slope"],
+                variance_intercept=fv["intercept"],
+                variance_ci=fv["ci"],
+                bias2_slope=fb["slope"],
+                bias2_intercept=fb["intercept"],
+                bias2_ci=fb["ci"],
+            )
             nonpos = [v for v, y in zip(xs, fb["values"]) if not y > 0]
             if nonpos:
                 res.setdefault("warnings", []).append(
                     f"bias^2 estimate <= 0 (below its own noise) at {', '.join(map(str, nonpos))}: left out of "
-                    "the bias2 fit" + ("" if math.isfinite(fb["slope"]) else "; too few points left: no bias2 fit"))
+                    "the bias2 fit"
+                    + ("" if math.isfinite(fb["slope"]) else "; too few points left: no bias2 fit")
+                )
             res["bias2_points"] = fb["points"]
-            if math.isfinite(fb["slope"]) and fb["ci"] is None and len(reps) >= 3 and fitc.bootstrap > 0:
+            if (
+                math.isfinite(fb["slope"])
+                and fb["ci"] is None
+                and len(reps) >= 3
+                and fitc.bootstrap > 0
+            ):
                 res.setdefault("warnings", []).append(
                     f"bias^2 is within its own noise: only {fb.get('bootstrap_ok', 0)} of {fitc.bootstrap} "
-                    "resamplings of the repetitions give a bias2 fit, so its slope is not resolved (no interval)")
-            bnear = [v for v, y in zip(xs, fb["values"]) if floor and 0 < y < cfg.floor_factor * floor]
+                    "resamplings of the repetitions give a bias2 fit, so its slope is not resolved (no interval)"
+                )
+            bnear = [
+                v for v, y in zip(xs, fb["values"]) if floor and 0 < y < cfg.floor_factor * floor
+            ]
             if bnear:
                 res.setdefault("warnings", []).append(
                     f"bias^2 within {cfg.floor_factor:g}x of the reference noise floor at "
-                    f"{', '.join(map(str, bnear))}: it measures the reference there")
+                    f"{', '.join(map(str, bnear))}: it measures the reference there"
+                )
         elif len(reps) < 2:
-            res.setdefault("warnings", []).append("one repetition: no variance, bias^2 or confidence interval")
+            res.setdefault("warnings", []).append(
+                "one repetition: no variance, bias^2 or confidence interval"
+            )
         res.update(noise_floor=floor, near_floor=near)
         if near:
-            msg = (f"{scene.key} {method.name} {mname}: MSE within {cfg.floor_factor:g}x of the reference noise "
-                   f"floor {floor:.3g} at {method.checkpoints.kind} {', '.join(map(str, near))}")
+            msg = (
+                f"{scene.key} {method.name} {mname}: MSE within {cfg.floor_factor:g}x of the reference noise "
+                f"floor {floor:.3g} at {method.checkpoints.kind} {', '.join(map(str, near))}"
+            )
             res.setdefault("warnings", []).append(msg)
             warnings.append(msg)
         if floor is None:
@@ -487,7 +628,9 @@ def fit_run(run_dir, window=None, log=print, write=True):
     ensemble, fits, warnings = [], [], []
     for scene in cfg.scenes:
         info = ref_info.get(scene.key, {})
-        ref_path = os.path.join(run_dir, info.get("file", os.path.join("references", f"{scene.key}.exr")))
+        ref_path = os.path.join(
+            run_dir, info.get("file", os.path.join("references", f"{scene.key}.exr"))
+        )
         try:
             reference = read_exr(ref_path)[0] if os.path.isfile(ref_path) else None
         except VmlabError as e:
@@ -497,7 +640,9 @@ def fit_run(run_dir, window=None, log=print, write=True):
             mrows = [r for r in rows if r["scene"] == scene.key and r["method"] == method.name]
             if not mrows:
                 continue
-            rec, ens, warn = _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window)
+            rec, ens, warn = _fit_method(
+                run_dir, cfg, scene, method, mrows, reference, floors, window
+            )
             fits.append(rec)
             ensemble += ens
             warnings += warn

@@ -9,6 +9,7 @@ A damaged file is named with the way to recover: metrics.csv is rebuilt from the
 hold every row), a damaged state names the run folder to delete (that run is rendered again, the
 others are kept), derived files are rewritten by a rerun.
 """
+
 import hashlib
 import io
 import json
@@ -35,8 +36,10 @@ def write_state(path, st):
 
 
 def rerun_hint(run_dir):
-    return (f"run `vmlab experiment {os.path.join(run_dir, 'config.toml')} --out {run_dir}` to write it again "
-            "(finished work is kept)")
+    return (
+        f"run `vmlab experiment {os.path.join(run_dir, 'config.toml')} --out {run_dir}` to write it again "
+        "(finished work is kept)"
+    )
 
 
 def state_hint(sd):
@@ -52,10 +55,16 @@ def read_state(path):
         raise IntegrityError(f"{e}; {state_hint(sd)}") from None
     if st is None:
         return None
-    if not isinstance(st, dict) or any(k not in st for k in STATE_KEYS) or not isinstance(st["accum"], dict):
+    if (
+        not isinstance(st, dict)
+        or any(k not in st for k in STATE_KEYS)
+        or not isinstance(st["accum"], dict)
+    ):
         raise IntegrityError(f"{path}: not a vmlab run state (keys missing); {state_hint(sd)}")
     if "checksum" in st and st["checksum"] != state_checksum(st):
-        raise IntegrityError(f"{path}: does not match its checksum (damaged or edited); {state_hint(sd)}")
+        raise IntegrityError(
+            f"{path}: does not match its checksum (damaged or edited); {state_hint(sd)}"
+        )
     return st
 
 
@@ -67,18 +76,23 @@ def load_npy(sd, name, st, size=None):
         with open(path, "rb") as f:
             data = f.read()
     except FileNotFoundError:
-        raise IntegrityError(f"{path}: missing, but {os.path.join(sd, 'state.json')} names it; "
-                             f"{state_hint(sd)}") from None
+        raise IntegrityError(
+            f"{path}: missing, but {os.path.join(sd, 'state.json')} names it; {state_hint(sd)}"
+        ) from None
     want = (st.get("files") or {}).get(name)
     if want is not None and hashlib.sha256(data).hexdigest() != want:
-        raise IntegrityError(f"{path}: does not match the checksum in state.json (damaged or replaced); "
-                             f"{state_hint(sd)}")
+        raise IntegrityError(
+            f"{path}: does not match the checksum in state.json (damaged or replaced); "
+            f"{state_hint(sd)}"
+        )
     try:
         arr = np.load(io.BytesIO(data), allow_pickle=False)
     except (ValueError, OSError, EOFError) as e:
         raise IntegrityError(f"{path}: damaged .npy ({e}); {state_hint(sd)}") from None
     if size is not None and arr.size != size:
-        raise IntegrityError(f"{path}: holds {arr.size} values, the run's image has {size}; {state_hint(sd)}")
+        raise IntegrityError(
+            f"{path}: holds {arr.size} values, the run's image has {size}; {state_hint(sd)}"
+        )
     return arr
 
 
@@ -130,8 +144,10 @@ def metrics_rows(run_dir, cfg, log=print, write=True):
     if not rows and not os.path.isfile(path):
         return []  # nothing finished yet
     if not rows:
-        raise IntegrityError(f"{problem}; there are no state files to rebuild it from: run the experiment "
-                             f"again into {run_dir}")
+        raise IntegrityError(
+            f"{problem}; there are no state files to rebuild it from: run the experiment "
+            f"again into {run_dir}"
+        )
     if write:
         records.write_csv(path, rows, metric_columns(cfg))
         log(f"vmlab: warning: {problem}; rebuilt it from the state files ({len(rows)} rows)")

@@ -7,6 +7,7 @@ fit, plot and report, so none of them needs another's code to find a file.
     RUN/state/SCENE/METHOD/repNNN/                  resumable state: running sums, img-TAG.npy
     TAG = N000256 (iterations) or t0000032.000s (seconds of render time)
 """
+
 import os
 
 from .metrics import METRICS, column
@@ -15,7 +16,17 @@ TIMED = ("efficiency",)  # metrics.csv columns derived from the render time as w
 
 # metrics.csv: one row per finished checkpoint, these columns (then METRICS per mask, finished_at);
 # time_s is wall seconds, cpu_s process CPU seconds of the render (clock.py)
-BASE_COLUMNS = ("scene", "method", "repetition", "seed", "checkpoint", "stop", "iterations", "time_s", "cpu_s")
+BASE_COLUMNS = (
+    "scene",
+    "method",
+    "repetition",
+    "seed",
+    "checkpoint",
+    "stop",
+    "iterations",
+    "time_s",
+    "cpu_s",
+)
 
 
 def ckpt_tag(kind, value):
@@ -24,9 +35,14 @@ def ckpt_tag(kind, value):
 
 
 def run_dir_paths(out):
-    return dict(run=os.path.join(out, "run.json"), metrics=os.path.join(out, "metrics.csv"),
-                refs=os.path.join(out, "references.json"), state=os.path.join(out, "state"),
-                images=os.path.join(out, "images"), references=os.path.join(out, "references"))
+    return dict(
+        run=os.path.join(out, "run.json"),
+        metrics=os.path.join(out, "metrics.csv"),
+        refs=os.path.join(out, "references.json"),
+        state=os.path.join(out, "state"),
+        images=os.path.join(out, "images"),
+        references=os.path.join(out, "references"),
+    )
 
 
 def state_dir(out, scene, method, rep):

@@ -8,6 +8,7 @@ mask and the three channels:
     RMSE   = sqrt(MSE)
     mean difference = mean (I - R)               (signed: > 0 means I is brighter)
 """
+
 import math
 
 import numpy as np
@@ -31,14 +32,20 @@ def errors(image, reference, rect=None, rel_epsilon=0.01):
     a = np.asarray(image, np.float64)
     b = np.asarray(reference, np.float64)
     if a.shape != b.shape:
-        raise VmlabError(f"images differ in size: {a.shape[1]}x{a.shape[0]} against {b.shape[1]}x{b.shape[0]}")
+        raise VmlabError(
+            f"images differ in size: {a.shape[1]}x{a.shape[0]} against {b.shape[1]}x{b.shape[0]}"
+        )
     a, b = crop(a, rect), crop(b, rect)
     if a.size == 0:
         raise VmlabError(f"mask {rect} holds no pixels")
     d = a - b
     mse = float(np.mean(d * d))
-    return dict(mse=mse, relmse=float(np.mean(d * d / (b * b + rel_epsilon))), rmse=math.sqrt(mse),
-                mean_difference=float(np.mean(d)))
+    return dict(
+        mse=mse,
+        relmse=float(np.mean(d * d / (b * b + rel_epsilon))),
+        rmse=math.sqrt(mse),
+        mean_difference=float(np.mean(d)),
+    )
 
 
 def image_metrics(image, reference, masks=(), rel_epsilon=0.01):
@@ -89,8 +96,10 @@ def parse_rect(text, what="--mask"):
     except ValueError:
         vals = ()
     if len(vals) != 4 or vals[0] >= vals[2] or vals[1] >= vals[3] or min(vals) < 0:
-        raise VmlabError(f"{what}: expected x0,y0,x1,y1 in pixels with x0 < x1 and y0 < y1 (x1, y1 exclusive), "
-                         f"got {text!r}")
+        raise VmlabError(
+            f"{what}: expected x0,y0,x1,y1 in pixels with x0 < x1 and y0 < y1 (x1, y1 exclusive), "
+            f"got {text!r}"
+        )
     return vals
 
 

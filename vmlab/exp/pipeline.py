@@ -3,6 +3,7 @@
 The runner renders and measures (runner.py); the analysis reads the run folder and never
 renders (fit.py, plot.py, report.py). `run_experiment` chains them, as `vmlab experiment` does.
 """
+
 import os
 import sys
 
@@ -22,7 +23,9 @@ def run_experiment(config_path, out_dir=None, *, analyse=True, plots=None, log=N
     config_path = experiment_path(config_path)
     out = run(config_path, out_dir, log=log, **run_options)
     if analyse:
-        analyse_run(out, plots=load_config(config_path).plots.enabled if plots is None else plots, log=log)
+        analyse_run(
+            out, plots=load_config(config_path).plots.enabled if plots is None else plots, log=log
+        )
     return out
 
 

@@ -16,6 +16,7 @@
 
 Reads only the run folder (metrics.csv, ensemble.csv, fits.json, images/, references/).
 """
+
 import math
 import os
 
@@ -23,7 +24,8 @@ import numpy as np
 
 from ..errors import VmlabError
 from . import integrity, records
-from .clock import column as time_column, label as time_label
+from .clock import column as time_column
+from .clock import label as time_label
 from .config import load_config
 from .layout import checkpoint_image, reference_image
 
@@ -72,8 +74,15 @@ def _ref_slopes(ax, xs, ys):
     y0 = max(ys)
     xx = np.array([x0, x1])
     for s, ls in ((-1.0, "--"), (-2.0 / 3.0, (0, (5, 2, 1, 2)))):
-        ax.plot(xx, y0 * (xx / x0) ** s, color="0.45", lw=1.0, ls=ls, zorder=1,
-                label=f"slope {'-1' if s == -1 else '-2/3'}")
+        ax.plot(
+            xx,
+            y0 * (xx / x0) ** s,
+            color="0.45",
+            lw=1.0,
+            ls=ls,
+            zorder=1,
+            label=f"slope {'-1' if s == -1 else '-2/3'}",
+        )
 
 
 def _grid(n):
@@ -94,7 +103,9 @@ def _mask_names(cfg, scene):
 
 
 def _ens(ensemble, scene, method, mask):
-    es = [e for e in ensemble if e["scene"] == scene and e["method"] == method and e["mask"] == mask]
+    es = [
+        e for e in ensemble if e["scene"] == scene and e["method"] == method and e["mask"] == mask
+    ]
     return sorted(es, key=lambda e: e["checkpoint"])
 
 
@@ -129,21 +140,49 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                 y = np.array([e["mse"] for e in es], float)
                 err = np.array([e["mse_stderr"] or 0.0 for e in es], float)
                 floor = es[0].get("noise_floor") or floor
-                ax.errorbar(x, y, yerr=err, color=colors[m.name], marker="o", ms=3, lw=1.2, capsize=2,
-                            label=m.label)
+                ax.errorbar(
+                    x,
+                    y,
+                    yerr=err,
+                    color=colors[m.name],
+                    marker="o",
+                    ms=3,
+                    lw=1.2,
+                    capsize=2,
+                    label=m.label,
+                )
                 allx += list(x)
                 ally += list(y)
                 f = _fit_of(fits, scene.key, m.name, mname)
                 rec = _rec(fits, scene.key, m.name)
-                if f and rec and rec.get("window") and f.get("slope") is not None and math.isfinite(f["slope"]):
+                if (
+                    f
+                    and rec
+                    and rec.get("window")
+                    and f.get("slope") is not None
+                    and math.isfinite(f["slope"])
+                ):
                     lo, hi = rec["window"]
-                    sel = [(xi, yi, e) for xi, yi, e in zip(x, y, es) if lo <= e["checkpoint"] <= hi]
+                    sel = [
+                        (xi, yi, e) for xi, yi, e in zip(x, y, es) if lo <= e["checkpoint"] <= hi
+                    ]
                     if against == "N":
                         xx = np.array([lo, hi], float)
-                        ax.plot(xx, math.exp(f["intercept"]) * xx ** f["slope"], color=colors[m.name], lw=2.2,
-                                alpha=0.45)
-                        ax.annotate(f"{f['slope']:+.2f}", (hi, math.exp(f["intercept"]) * hi ** f["slope"]),
-                                    color=colors[m.name], fontsize=8, xytext=(3, 0), textcoords="offset points")
+                        ax.plot(
+                            xx,
+                            math.exp(f["intercept"]) * xx ** f["slope"],
+                            color=colors[m.name],
+                            lw=2.2,
+                            alpha=0.45,
+                        )
+                        ax.annotate(
+                            f"{f['slope']:+.2f}",
+                            (hi, math.exp(f["intercept"]) * hi ** f["slope"]),
+                            color=colors[m.name],
+                            fontsize=8,
+                            xytext=(3, 0),
+                            textcoords="offset points",
+                        )
                     elif len(sel) >= 2:
                         from .fit import loglog_fit
 
@@ -151,9 +190,17 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                         s, c = loglog_fit(sx, [s[1] for s in sel])
                         if math.isfinite(s):
                             xx = np.array([sx.min(), sx.max()])
-                            ax.plot(xx, math.exp(c) * xx ** s, color=colors[m.name], lw=2.2, alpha=0.45)
-                            ax.annotate(f"{s:+.2f}", (xx[1], math.exp(c) * xx[1] ** s), color=colors[m.name],
-                                        fontsize=8, xytext=(3, 0), textcoords="offset points")
+                            ax.plot(
+                                xx, math.exp(c) * xx**s, color=colors[m.name], lw=2.2, alpha=0.45
+                            )
+                            ax.annotate(
+                                f"{s:+.2f}",
+                                (xx[1], math.exp(c) * xx[1] ** s),
+                                color=colors[m.name],
+                                fontsize=8,
+                                xytext=(3, 0),
+                                textcoords="offset points",
+                            )
             if not allx:
                 ax.set_visible(False)
                 continue
@@ -161,11 +208,27 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
             if floor:
                 ax.axhline(floor, color="k", lw=0.8, ls=":", label="reference noise floor")
                 ax.axhline(cfg.floor_factor * floor, color="k", lw=0.5, ls=":", alpha=0.4)
-            _style_loglog(ax, scene, mname, "iterations N" if against == "N" and cfg.checkpoints.kind == "iterations"
-                          else (f"checkpoint, {time_label(cfg.time_basis)} (s)" if against == "N" else tlabel),
-                          "MSE", 7)
-        _finish(fig, axes, len(masks), plot_dir, f"error-{'N' if against == 'N' else 'time'}-{scene.key}", cfg,
-                written)
+            _style_loglog(
+                ax,
+                scene,
+                mname,
+                "iterations N"
+                if against == "N" and cfg.checkpoints.kind == "iterations"
+                else (
+                    f"checkpoint, {time_label(cfg.time_basis)} (s)" if against == "N" else tlabel
+                ),
+                "MSE",
+                7,
+            )
+        _finish(
+            fig,
+            axes,
+            len(masks),
+            plot_dir,
+            f"error-{'N' if against == 'N' else 'time'}-{scene.key}",
+            cfg,
+            written,
+        )
 
 
 def plot_efficiency(cfg, ensemble, plot_dir, written):
@@ -179,15 +242,33 @@ def plot_efficiency(cfg, ensemble, plot_dir, written):
         for ax, mname in zip(axes.flat, masks):
             drawn = False
             for m in cfg.methods:
-                es = [e for e in _ens(ensemble, scene.key, m.name, mname) if e.get("efficiency") and e.get(tcol)]
+                es = [
+                    e
+                    for e in _ens(ensemble, scene.key, m.name, mname)
+                    if e.get("efficiency") and e.get(tcol)
+                ]
                 if es:
-                    ax.plot([e[tcol] for e in es], [e["efficiency"] for e in es], color=colors[m.name],
-                            marker="o", ms=3, lw=1.2, label=m.label)
+                    ax.plot(
+                        [e[tcol] for e in es],
+                        [e["efficiency"] for e in es],
+                        color=colors[m.name],
+                        marker="o",
+                        ms=3,
+                        lw=1.2,
+                        label=m.label,
+                    )
                     drawn = True
             if not drawn:
                 ax.set_visible(False)
                 continue
-            _style_loglog(ax, scene, mname, tlabel, f"efficiency 1 / (MSE x {time_label(cfg.time_basis)} s)", 7)
+            _style_loglog(
+                ax,
+                scene,
+                mname,
+                tlabel,
+                f"efficiency 1 / (MSE x {time_label(cfg.time_basis)} s)",
+                7,
+            )
         _finish(fig, axes, len(masks), plot_dir, f"efficiency-{scene.key}", cfg, written)
 
 
@@ -221,7 +302,11 @@ def plot_variance_bias(cfg, ensemble, fits, plot_dir, written):
             allx, ally = [], []
             floor = None
             for m in cfg.methods:
-                es = [e for e in _ens(ensemble, scene.key, m.name, mname) if e.get("variance") is not None]
+                es = [
+                    e
+                    for e in _ens(ensemble, scene.key, m.name, mname)
+                    if e.get("variance") is not None
+                ]
                 if not es:
                     continue
                 x = np.array([e["checkpoint"] for e in es], float)
@@ -230,11 +315,26 @@ def plot_variance_bias(cfg, ensemble, fits, plot_dir, written):
                 floor = es[0].get("noise_floor") or floor
                 f = _fit_of(fits, scene.key, m.name, mname) or {}
                 vs, bs = f.get("variance_slope"), f.get("bias2_slope")
-                ax.plot(x, v, color=colors[m.name], marker="o", ms=3, lw=1.2,
-                        label=f"{m.label} variance" + (f" ({vs:+.2f})" if vs is not None else ""))
+                ax.plot(
+                    x,
+                    v,
+                    color=colors[m.name],
+                    marker="o",
+                    ms=3,
+                    lw=1.2,
+                    label=f"{m.label} variance" + (f" ({vs:+.2f})" if vs is not None else ""),
+                )
                 pos = b > 0
-                ax.plot(x[pos], b[pos], color=colors[m.name], marker="s", ms=3, lw=1.2, ls="--",
-                        label=f"{m.label} bias²" + (f" ({bs:+.2f})" if bs is not None else ""))
+                ax.plot(
+                    x[pos],
+                    b[pos],
+                    color=colors[m.name],
+                    marker="s",
+                    ms=3,
+                    lw=1.2,
+                    ls="--",
+                    label=f"{m.label} bias²" + (f" ({bs:+.2f})" if bs is not None else ""),
+                )
                 allx += list(x)
                 ally += list(v)
             if not allx:
@@ -253,11 +353,15 @@ def _sweep_groups(cfg, param):
     for m in cfg.methods:
         if m.settings.get(param) is None:
             continue
-        key = tuple((k, str(v)) for k, v in sorted(m.settings.items()) if k != param) + \
-            (("checkpoints", str(m.checkpoints)),)
+        key = tuple((k, str(v)) for k, v in sorted(m.settings.items()) if k != param) + (
+            ("checkpoints", str(m.checkpoints)),
+        )
         groups.setdefault(key, []).append(m)
-    return [sorted(g, key=lambda m: m.settings[param]) for g in groups.values()
-            if len({m.settings[param] for m in g}) >= 3]
+    return [
+        sorted(g, key=lambda m: m.settings[param])
+        for g in groups.values()
+        if len({m.settings[param] for m in g}) >= 3
+    ]
 
 
 def plot_slope_alpha(cfg, fits, plot_dir, written):
@@ -270,12 +374,17 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
     fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.2 * rows), squeeze=False)
     a = np.linspace(0.02, 0.98, 200)
     for ax, (scene, mname) in zip(axes.flat, panels):
-        ax.plot(a, -np.minimum(a, 2 * (1 - a)), color="k", lw=1.5, label="theory MSE: -min(α, 2(1-α))")
+        ax.plot(
+            a, -np.minimum(a, 2 * (1 - a)), color="k", lw=1.5, label="theory MSE: -min(α, 2(1-α))"
+        )
         ax.plot(a, -a, color="C0", lw=0.8, ls="--", label="theory variance: -α")
         ax.plot(a, -2 * (1 - a), color="C3", lw=0.8, ls="--", label="theory bias²: -2(1-α)")
         for gi, g in enumerate(groups):
-            for key, color, marker, lab in (("", "k", "o", "MSE"), ("variance_", "C0", "^", "variance"),
-                                           ("bias2_", "C3", "v", "bias²")):
+            for key, color, marker, lab in (
+                ("", "k", "o", "MSE"),
+                ("variance_", "C0", "^", "variance"),
+                ("bias2_", "C3", "v", "bias²"),
+            ):
                 xs, ys, lo, hi, open_x, open_y = [], [], [], [], [], []
                 for m in g:
                     f = _fit_of(fits, scene, m.name, mname)
@@ -283,7 +392,7 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
                         continue
                     s = f[key + "slope"]
                     ci = f.get(key + "ci")
-                    if not ci:                      # no interval: the statistic is within its noise
+                    if not ci:  # no interval: the statistic is within its noise
                         open_x.append(m.settings["alpha"])
                         open_y.append(s)
                         continue
@@ -294,22 +403,50 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
                 off = {"": 0.0, "variance_": -0.006, "bias2_": 0.006}[key]
                 suffix = f" ({g[0].algorithm})" if len(groups) > 1 else ""
                 if xs:
-                    ax.errorbar(np.array(xs) + off, ys, yerr=[lo, hi], color=color, marker=marker, ls="none",
-                                capsize=3, ms=5, label=f"measured {lab}" + suffix)
+                    ax.errorbar(
+                        np.array(xs) + off,
+                        ys,
+                        yerr=[lo, hi],
+                        color=color,
+                        marker=marker,
+                        ls="none",
+                        capsize=3,
+                        ms=5,
+                        label=f"measured {lab}" + suffix,
+                    )
                 if open_x:
-                    ax.plot(np.array(open_x) + off, open_y, color=color, marker=marker, ls="none", ms=5, mfc="none",
-                            label=f"{lab}, not resolved (no interval)" + suffix)
+                    ax.plot(
+                        np.array(open_x) + off,
+                        open_y,
+                        color=color,
+                        marker=marker,
+                        ls="none",
+                        ms=5,
+                        mfc="none",
+                        label=f"{lab}, not resolved (no interval)" + suffix,
+                    )
         ax.set_xlabel("α")
         ax.set_ylabel("slope of log error against log N")
         ax.set_xlim(0, 1)
         # the measured slopes are over a finite window: say which, as the theory is asymptotic
-        wins = {tuple(r["window"]) for g in groups for m in g for r in [_rec(fits, scene, m.name)]
-                if r and r.get("window")}
-        win = f", fit over N = {min(w[0] for w in wins):g}..{max(w[1] for w in wins):g}" if wins else ""
-        ax.set_title(f"{scene}: {'whole image' if mname == 'all' else 'mask ' + mname}{win}", fontsize=9)
+        wins = {
+            tuple(r["window"])
+            for g in groups
+            for m in g
+            for r in [_rec(fits, scene, m.name)]
+            if r and r.get("window")
+        }
+        win = (
+            f", fit over N = {min(w[0] for w in wins):g}..{max(w[1] for w in wins):g}"
+            if wins
+            else ""
+        )
+        ax.set_title(
+            f"{scene}: {'whole image' if mname == 'all' else 'mask ' + mname}{win}", fontsize=9
+        )
         ax.grid(True, alpha=0.2)
         ax.legend(fontsize=6)
-    for ax in list(axes.flat)[len(panels):]:
+    for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     fig.tight_layout()
     _save(fig, plot_dir, "slope-alpha", cfg.plots.formats, written)
@@ -330,23 +467,57 @@ def plot_local_slopes(cfg, fits, plot_dir, written):
             drawn, alphas = False, set()
             for m in cfg.methods:
                 f = _fit_of(fits, scene.key, m.name, mname)
-                loc = [w for w in (f or {}).get("local", []) if w["slope"] is not None and math.isfinite(w["slope"])]
+                loc = [
+                    w
+                    for w in (f or {}).get("local", [])
+                    if w["slope"] is not None and math.isfinite(w["slope"])
+                ]
                 if not loc:
                     continue
                 c = np.array([w["centre"] for w in loc])
                 y = np.array([w["slope"] for w in loc])
                 lo = [max(0.0, w["slope"] - w["ci"][0]) if w["ci"] else 0.0 for w in loc]
                 hi = [max(0.0, w["ci"][1] - w["slope"]) if w["ci"] else 0.0 for w in loc]
-                ax.errorbar(c, y, yerr=[lo, hi], color=colors[m.name], marker="o", ms=4, lw=1.2, capsize=3,
-                            label=m.label)
-                mom = [w for w in loc if w.get("mom_slope") is not None and math.isfinite(w["mom_slope"])]
-                if mom:                             # beside the mean's points, a little to the right
+                ax.errorbar(
+                    c,
+                    y,
+                    yerr=[lo, hi],
+                    color=colors[m.name],
+                    marker="o",
+                    ms=4,
+                    lw=1.2,
+                    capsize=3,
+                    label=m.label,
+                )
+                mom = [
+                    w
+                    for w in loc
+                    if w.get("mom_slope") is not None and math.isfinite(w["mom_slope"])
+                ]
+                if mom:  # beside the mean's points, a little to the right
                     ym = np.array([w["mom_slope"] for w in mom])
-                    ax.errorbar(np.array([w["centre"] for w in mom]) * 1.08, ym,
-                                yerr=[[max(0.0, w["mom_slope"] - w["mom_ci"][0]) if w["mom_ci"] else 0.0 for w in mom],
-                                      [max(0.0, w["mom_ci"][1] - w["mom_slope"]) if w["mom_ci"] else 0.0 for w in mom]],
-                                color=colors[m.name], marker="s", ms=3.5, mfc="none", lw=0.8, ls=":", capsize=2,
-                                label=f"{m.label}, median of means")
+                    ax.errorbar(
+                        np.array([w["centre"] for w in mom]) * 1.08,
+                        ym,
+                        yerr=[
+                            [
+                                max(0.0, w["mom_slope"] - w["mom_ci"][0]) if w["mom_ci"] else 0.0
+                                for w in mom
+                            ],
+                            [
+                                max(0.0, w["mom_ci"][1] - w["mom_slope"]) if w["mom_ci"] else 0.0
+                                for w in mom
+                            ],
+                        ],
+                        color=colors[m.name],
+                        marker="s",
+                        ms=3.5,
+                        mfc="none",
+                        lw=0.8,
+                        ls=":",
+                        capsize=2,
+                        label=f"{m.label}, median of means",
+                    )
                 drawn = True
                 if m.uses_merging and m.settings.get("alpha"):
                     alphas.add(m.settings["alpha"])
@@ -355,24 +526,47 @@ def plot_local_slopes(cfg, fits, plot_dir, written):
                     from .fit import two_rate_local
 
                     xx = np.geomspace(loc[0]["lo"], loc[-1]["hi"], 100)
-                    ax.plot(xx, two_rate_local(model, xx), color=colors[m.name], lw=2.0, alpha=0.4,
-                            label=f"{m.label}: {model['slopes'][0]:g} and {model['slopes'][1]:g} parts fitted")
-                    if model.get("crossover") and loc[0]["lo"] <= model["crossover"] <= loc[-1]["hi"]:
-                        ax.axvline(model["crossover"], color=colors[m.name], lw=0.8, ls=":",
-                                   label=f"crossover N = {model['crossover']:.3g}")
+                    ax.plot(
+                        xx,
+                        two_rate_local(model, xx),
+                        color=colors[m.name],
+                        lw=2.0,
+                        alpha=0.4,
+                        label=f"{m.label}: {model['slopes'][0]:g} and {model['slopes'][1]:g} parts fitted",
+                    )
+                    if (
+                        model.get("crossover")
+                        and loc[0]["lo"] <= model["crossover"] <= loc[-1]["hi"]
+                    ):
+                        ax.axvline(
+                            model["crossover"],
+                            color=colors[m.name],
+                            lw=0.8,
+                            ls=":",
+                            label=f"crossover N = {model['crossover']:.3g}",
+                        )
             if not drawn:
                 ax.set_visible(False)
                 continue
             used += 1
             ax.axhline(-1.0, color="0.3", lw=1.0, ls="--", label="-1 (connections)")
             for a in sorted(alphas):
-                ax.axhline(-a, color="0.5", lw=1.0, ls="-.", label=f"-α = {-a:g} (merging variance)")
-                ax.axhline(-min(a, 2 * (1 - a)), color="0.6", lw=0.8, ls=":",
-                           label=f"-min(α, 2(1-α)) = {-min(a, 2 * (1 - a)):.2f} (merging, asymptotic)")
+                ax.axhline(
+                    -a, color="0.5", lw=1.0, ls="-.", label=f"-α = {-a:g} (merging variance)"
+                )
+                ax.axhline(
+                    -min(a, 2 * (1 - a)),
+                    color="0.6",
+                    lw=0.8,
+                    ls=":",
+                    label=f"-min(α, 2(1-α)) = {-min(a, 2 * (1 - a)):.2f} (merging, asymptotic)",
+                )
             ax.set_xscale("log")
             ax.set_xlabel(f"iterations N (window centre, {cfg.fit.local_octaves:g} octaves wide)")
             ax.set_ylabel("local MSE slope")
-            ax.set_title(f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9)
+            ax.set_title(
+                f"{scene.key}: {'whole image' if mname == 'all' else 'mask ' + mname}", fontsize=9
+            )
             ax.grid(True, which="both", alpha=0.2)
             ax.legend(fontsize=6)
         if used:
@@ -411,7 +605,9 @@ def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
                         continue
                     lab = f"{g[0].algorithm} {mname}"
                     axes[0].plot(xs, final, marker="o", color=f"C{mi}", label=lab)
-                    axes[1].errorbar(xs, sl, yerr=[lo, hi], marker="o", color=f"C{mi}", capsize=3, label=lab)
+                    axes[1].errorbar(
+                        xs, sl, yerr=[lo, hi], marker="o", color=f"C{mi}", capsize=3, label=lab
+                    )
             for ax in axes:
                 if param in ("radius_factor", "radius"):
                     ax.set_xscale("log")
@@ -461,8 +657,11 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
             raise VmlabError(f"{e}; {integrity.rerun_hint(run_dir)}") from None
         cols = [("reference", ref, None)]
         for m in cfg.methods:
-            done = [e["checkpoint"] for e in ensemble if e["scene"] == scene.key and e["method"] == m.name
-                    and e["mask"] == "all"]
+            done = [
+                e["checkpoint"]
+                for e in ensemble
+                if e["scene"] == scene.key and e["method"] == m.name and e["mask"] == "all"
+            ]
             for v in sorted(done, reverse=True):
                 p = checkpoint_image(run_dir, scene.key, m.name, m.checkpoints.kind, v)
                 if os.path.isfile(p):
@@ -476,50 +675,77 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
         chosen = [mk for name in (cfg.plots.inset or ()) for mk in scene_masks if mk.name == name]
         if not chosen and scene_masks:
             chosen = [scene_masks[0]]
-        insets = [(mk.name, mk.rect) for mk in chosen] or [("centre", (w // 4, h // 4, 3 * w // 4, 3 * h // 4))]
+        insets = [(mk.name, mk.rect) for mk in chosen] or [
+            ("centre", (w // 4, h // 4, 3 * w // 4, 3 * h // 4))
+        ]
         from matplotlib.colors import LogNorm
 
         errs = [np.mean((img - ref) ** 2, axis=2) for _, img, _ in cols[1:]]
         flat = np.concatenate([e.ravel() for e in errs])
         vmax = float(np.quantile(flat, 0.995)) if np.any(flat > 0) else 1.0
         vmax = vmax if vmax > 0 else 1.0
-        norm = LogNorm(vmin=vmax * 1e-4, vmax=vmax, clip=True)   # one scale for all: orders of magnitude
+        norm = LogNorm(
+            vmin=vmax * 1e-4, vmax=vmax, clip=True
+        )  # one scale for all: orders of magnitude
         n, k = len(cols), len(insets)
         err_row = 1 + k
         fig, axes = plt.subplots(2 + k, n, figsize=(2.4 * n, 2.5 * (2 + k)), squeeze=False)
         for j, (label, img, extra) in enumerate(cols):
             ax = axes[0, j]
             ax.imshow(to_srgb8(img, cfg.plots.exposure), interpolation="nearest")
-            for (name, (x0, y0, x1, y1)), colour in zip(insets, ("yellow", "cyan", "magenta", "lime")):
-                ax.add_patch(patches.Rectangle((x0 - 0.5, y0 - 0.5), x1 - x0, y1 - y0, fill=False, ec=colour, lw=1))
+            for (name, (x0, y0, x1, y1)), colour in zip(
+                insets, ("yellow", "cyan", "magenta", "lime")
+            ):
+                ax.add_patch(
+                    patches.Rectangle(
+                        (x0 - 0.5, y0 - 0.5), x1 - x0, y1 - y0, fill=False, ec=colour, lw=1
+                    )
+                )
             if extra is None:
                 ax.set_title("reference", fontsize=8)
             else:
                 v, meta, m = extra
                 mse = float(np.mean((img - ref) ** 2))
-                ax.set_title(f"{label}\n{m.checkpoints.label(v)}, {meta.get('iterations', '?')} it\n"
-                             f"RMSE {math.sqrt(mse):.3g}", fontsize=7)
+                ax.set_title(
+                    f"{label}\n{m.checkpoints.label(v)}, {meta.get('iterations', '?')} it\n"
+                    f"RMSE {math.sqrt(mse):.3g}",
+                    fontsize=7,
+                )
             for i, (name, (x0, y0, x1, y1)) in enumerate(insets, 1):
-                axes[i, j].imshow(to_srgb8(img[y0:y1, x0:x1], cfg.plots.exposure), interpolation="nearest")
+                axes[i, j].imshow(
+                    to_srgb8(img[y0:y1, x0:x1], cfg.plots.exposure), interpolation="nearest"
+                )
                 if extra is not None:
-                    axes[i, j].set_title(f"RMSE {math.sqrt(float(np.mean((img - ref)[y0:y1, x0:x1] ** 2))):.3g}",
-                                         fontsize=7)
+                    axes[i, j].set_title(
+                        f"RMSE {math.sqrt(float(np.mean((img - ref)[y0:y1, x0:x1] ** 2))):.3g}",
+                        fontsize=7,
+                    )
             if extra is None:
                 var = layers.get("variance")
                 if var is not None:
-                    axes[err_row, j].imshow(np.maximum(np.mean(var, axis=2), vmax * 1e-4), cmap="magma", norm=norm,
-                                            interpolation="nearest")
+                    axes[err_row, j].imshow(
+                        np.maximum(np.mean(var, axis=2), vmax * 1e-4),
+                        cmap="magma",
+                        norm=norm,
+                        interpolation="nearest",
+                    )
                     axes[err_row, j].set_title("reference variance", fontsize=7)
             else:
-                im = axes[err_row, j].imshow(np.maximum(errs[j - 1], vmax * 1e-4), cmap="magma", norm=norm,
-                                             interpolation="nearest")
+                im = axes[err_row, j].imshow(
+                    np.maximum(errs[j - 1], vmax * 1e-4),
+                    cmap="magma",
+                    norm=norm,
+                    interpolation="nearest",
+                )
                 axes[err_row, j].set_title("squared error", fontsize=7)
             for i in range(2 + k):
                 axes[i, j].set_xticks([])
                 axes[i, j].set_yticks([])
         for i, (name, _) in enumerate(insets, 1):
             axes[i, 0].set_ylabel(f"inset {name}", fontsize=8)
-        fig.colorbar(im, ax=axes[err_row, :].tolist(), shrink=0.8, label="squared error (mean over RGB)")
+        fig.colorbar(
+            im, ax=axes[err_row, :].tolist(), shrink=0.8, label="squared error (mean over RGB)"
+        )
         fig.suptitle(scene.key, fontsize=10)
         _save(fig, plot_dir, f"insets-{scene.key}", cfg.plots.formats, written, tight=True)
 

@@ -1,5 +1,6 @@
 """Run records: durable file writes, run.json (code version, library versions, host, times, status),
 metrics.csv, and a lock so two processes never write the same run folder."""
+
 import csv
 import hashlib
 import io
@@ -27,6 +28,7 @@ def now():
 # ----------------------------------------------------------------------------------------------
 # durable writes (vmlab/durable.py): a hidden temporary file, checked, fsynced, renamed over the
 # target, so a reader or a resumed run sees the old file or the new one, never half of one
+
 
 def write_text(path, text):
     durable.write_text(path, text)
@@ -80,7 +82,9 @@ def write_csv(path, rows, columns):
         w.writerow({k: _csv_value(r.get(k)) for k in columns})
     data = buf.getvalue().encode("utf-8")
     durable.write_bytes(path, data)
-    durable.write_text(path + ".sha256", f"{hashlib.sha256(data).hexdigest()}  {os.path.basename(path)}\n")
+    durable.write_text(
+        path + ".sha256", f"{hashlib.sha256(data).hexdigest()}  {os.path.basename(path)}\n"
+    )
 
 
 def _csv_value(v):
@@ -107,8 +111,10 @@ def read_csv(path, verify=False):
             with open(side, encoding="utf-8", errors="replace") as f:
                 want = f.read().split()[:1]
             if want != [hashlib.sha256(data).hexdigest()]:
-                raise IntegrityError(f"{path}: does not match its checksum {os.path.basename(side)} "
-                                     "(truncated, damaged or edited)")
+                raise IntegrityError(
+                    f"{path}: does not match its checksum {os.path.basename(side)} "
+                    "(truncated, damaged or edited)"
+                )
         if data and not data.endswith(b"\n"):
             raise IntegrityError(f"{path}: the last line is cut off (truncated file)")
     try:
@@ -122,7 +128,9 @@ def read_csv(path, verify=False):
     if verify:
         bad = [i + 2 for i, r in enumerate(body) if len(r) != len(header)]
         if bad:
-            raise IntegrityError(f"{path}: line {bad[0]} has the wrong number of cells (truncated or damaged)")
+            raise IntegrityError(
+                f"{path}: line {bad[0]} has the wrong number of cells (truncated or damaged)"
+            )
     return [{k: _parse(v) for k, v in zip(header, r)} for r in body]
 
 
@@ -142,18 +150,35 @@ def _parse(v):
 # ----------------------------------------------------------------------------------------------
 # provenance
 
+
 def git_info(directory=PACKAGE_DIR):
     """{'commit': sha or None, 'dirty': bool or None} of the git checkout holding `directory`.
     Read-only: `--no-optional-locks` keeps `git status` from touching the index."""
     if os.environ.get("VMLAB_NO_GIT"):
         return dict(commit=None, dirty=None, note="VMLAB_NO_GIT set")
     try:
-        commit = subprocess.run(["git", "--no-optional-locks", "-C", directory, "rev-parse", "HEAD"],
-                                capture_output=True, text=True, timeout=10)
+        commit = subprocess.run(
+            ["git", "--no-optional-locks", "-C", directory, "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
         if commit.returncode != 0:
             return dict(commit=None, dirty=None, note="not a git checkout")
-        status = subprocess.run(["git", "--no-optional-locks", "-C", directory, "status", "--porcelain",
-                                 "--untracked-files=no"], capture_output=True, text=True, timeout=20)
+        status = subprocess.run(
+            [
+                "git",
+                "--no-optional-locks",
+                "-C",
+                directory,
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=20,
+        )
         dirty = bool(status.stdout.strip()) if status.returncode == 0 else None
         return dict(commit=commit.stdout.strip(), dirty=dirty)
     except (OSError, subprocess.SubprocessError):
@@ -173,12 +198,18 @@ def versions():
 
 
 def host_info():
-    return dict(hostname=socket.gethostname(), platform=platform.platform(), machine=platform.machine(),
-                cpus=os.cpu_count(), numba_threads=os.environ.get("NUMBA_NUM_THREADS"))
+    return dict(
+        hostname=socket.gethostname(),
+        platform=platform.platform(),
+        machine=platform.machine(),
+        cpus=os.cpu_count(),
+        numba_threads=os.environ.get("NUMBA_NUM_THREADS"),
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # the lock
+
 
 class LockFile:
     """An O_EXCL lock file holding its owner's pid, host and start time; a lock left by a dead
@@ -197,8 +228,13 @@ class LockFile:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
             except FileExistsError:
                 self.holder = _lock_holder(self.path)
-                if not self.holder or (self.holder.get("host") == me["host"] and not durable.process_alive(self.holder.get("pid"))):
-                    _remove(self.path)  # stale (its process is gone), or gone / half-written: try again
+                if not self.holder or (
+                    self.holder.get("host") == me["host"]
+                    and not durable.process_alive(self.holder.get("pid"))
+                ):
+                    _remove(
+                        self.path
+                    )  # stale (its process is gone), or gone / half-written: try again
                     continue
                 return False
             with os.fdopen(fd, "w") as f:
@@ -224,9 +260,11 @@ class RunLock:
             return self
         other = self.lock.holder
         if other:
-            raise VmlabError(f"{os.path.dirname(self.lock.path)}: run folder is in use by process "
-                             f"{other.get('pid')} on {other.get('host')} since {other.get('since')} "
-                             f"(delete {self.lock.path} if that process is gone)")
+            raise VmlabError(
+                f"{os.path.dirname(self.lock.path)}: run folder is in use by process "
+                f"{other.get('pid')} on {other.get('host')} since {other.get('since')} "
+                f"(delete {self.lock.path} if that process is gone)"
+            )
         raise VmlabError(f"{self.lock.path}: cannot take the run lock")
 
     def __exit__(self, *exc):

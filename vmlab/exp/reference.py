@@ -11,6 +11,7 @@ stored as the EXR layer `variance`. Its mean over a mask is the reference's nois
 that a perfect image would still show against this reference. (With a progressive radius the
 chunks also differ by their shrinking bias, which makes the estimate conservative.)
 """
+
 import hashlib
 import json
 import os
@@ -19,8 +20,8 @@ import time
 
 import numpy as np
 
-from ..errors import VmlabError
 from .. import durable
+from ..errors import VmlabError
 from . import records
 
 KEY_VERSION = 2  # bump when the meaning of a cached reference changes (2: the connection and
@@ -61,9 +62,17 @@ def key_material(cfg, scene):
     """Everything that determines a rendered reference image, as a JSON-able dict."""
     r = cfg.reference
     settings = {k: (list(v) if isinstance(v, tuple) else v) for k, v in sorted(r.settings.items())}
-    return dict(key_version=KEY_VERSION, scene=scene.key, scene_sha256=scene_digest(scene.path),
-                resolution=list(cfg.resolution), algorithm=r.algorithm, iterations=r.iterations,
-                seed=r.seed, chunks=r.chunks, settings=settings)
+    return dict(
+        key_version=KEY_VERSION,
+        scene=scene.key,
+        scene_sha256=scene_digest(scene.path),
+        resolution=list(cfg.resolution),
+        algorithm=r.algorithm,
+        iterations=r.iterations,
+        seed=r.seed,
+        chunks=r.chunks,
+        settings=settings,
+    )
 
 
 def cache_key(material):
@@ -91,16 +100,26 @@ class Reference:
         return self.given_floor
 
 
-def load_reference_exr(path, resolution=None, what="reference", noise_floor=None, require_checksum=False):
+def load_reference_exr(
+    path, resolution=None, what="reference", noise_floor=None, require_checksum=False
+):
     from ..film import read_exr
 
     image, meta, layers = read_exr(path, with_layers=True, require_checksum=require_checksum)
     if resolution is not None and (image.shape[1], image.shape[0]) != tuple(resolution):
-        raise VmlabError(f"{what}: {path} is {image.shape[1]}x{image.shape[0]}, the experiment renders "
-                         f"{resolution[0]}x{resolution[1]}")
+        raise VmlabError(
+            f"{what}: {path} is {image.shape[1]}x{image.shape[0]}, the experiment renders "
+            f"{resolution[0]}x{resolution[1]}"
+        )
     variance = layers.get("variance")
-    return Reference(image, variance, source=os.path.abspath(path), key=meta.get("reference_key"),
-                     noise_floor=noise_floor, meta=meta)
+    return Reference(
+        image,
+        variance,
+        source=os.path.abspath(path),
+        key=meta.get("reference_key"),
+        noise_floor=noise_floor,
+        meta=meta,
+    )
 
 
 def _cached(exr, key, cfg, log=None):
@@ -109,7 +128,9 @@ def _cached(exr, key, cfg, log=None):
     if not os.path.isfile(exr):
         return None
     try:
-        ref = load_reference_exr(exr, cfg.resolution, f"reference cache {exr}", require_checksum=True)
+        ref = load_reference_exr(
+            exr, cfg.resolution, f"reference cache {exr}", require_checksum=True
+        )
     except VmlabError as e:
         if log:
             log(f"vmlab: warning: {e}; rendering the reference again")
@@ -137,7 +158,9 @@ def _load_chunk(path, shape):
     except (ValueError, EOFError, OSError) as e:
         raise VmlabError(f"{path}: damaged reference chunk ({e})") from None
     if mean.shape != shape or not np.all(np.isfinite(mean)):
-        raise VmlabError(f"{path}: damaged reference chunk (shape {mean.shape}, expected {shape}, or not finite)")
+        raise VmlabError(
+            f"{path}: damaged reference chunk (shape {mean.shape}, expected {shape}, or not finite)"
+        )
     return mean
 
 
@@ -150,8 +173,11 @@ def cache_paths(cfg, scene, key):
     cache = os.path.abspath(cfg.reference.cache)
     w, h = cfg.resolution
     stem = f"{scene.key}-{cfg.reference.algorithm}-{w}x{h}-{cfg.reference.iterations}-{key[:16]}"
-    return os.path.join(cache, stem + ".exr"), os.path.join(cache, stem + ".json"), \
-        os.path.join(cache, stem + ".partial")
+    return (
+        os.path.join(cache, stem + ".exr"),
+        os.path.join(cache, stem + ".json"),
+        os.path.join(cache, stem + ".partial"),
+    )
 
 
 def chunk_mean(renderer, first, size, shape, on_progress=None):
@@ -180,7 +206,9 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
 
     if scene.key in cfg.reference.files:
         path = cfg.reference.files[scene.key]
-        ref = load_reference_exr(path, cfg.resolution, f"reference.files.{scene.key}", cfg.reference.noise_floor)
+        ref = load_reference_exr(
+            path, cfg.resolution, f"reference.files.{scene.key}", cfg.reference.noise_floor
+        )
         ref.key = "file:" + file_digest(path)
         return ref
     material = key_material(cfg, scene)
@@ -190,7 +218,9 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
         ref = _cached(exr, key, cfg, log)
         if ref is not None:
             return ref
-    for stale in durable.clean_stale(os.path.dirname(exr)):  # of dead processes only: the cache is shared
+    for stale in durable.clean_stale(
+        os.path.dirname(exr)
+    ):  # of dead processes only: the cache is shared
         log(f"vmlab: removed {stale}, left by an interrupted write")
 
     r = cfg.reference
@@ -214,20 +244,20 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
         pending = list(range(k))
         while pending:
             done_elsewhere = _cached(exr, key, cfg)
-            if done_elsewhere is not None:        # another experiment finished this reference
+            if done_elsewhere is not None:  # another experiment finished this reference
                 return done_elsewhere
             waiting = []
-            grabbed = {}                           # chunk -> (lock, path): this process renders it on `pool`
+            grabbed = {}  # chunk -> (lock, path): this process renders it on `pool`
             for i in pending:
                 first, size = int(firsts[i]), int(sizes[i])
                 chunk_path = os.path.join(partial, f"chunk{i:03d}.npy")
                 if os.path.isfile(chunk_path):
                     try:
                         means[i] = _load_chunk(chunk_path, (h, w, 3))
-                    except FileNotFoundError:      # the partial folder is gone: finished elsewhere
+                    except FileNotFoundError:  # the partial folder is gone: finished elsewhere
                         waiting.append(i)
                         continue
-                    except VmlabError as e:        # damaged: rendered again below
+                    except VmlabError as e:  # damaged: rendered again below
                         log(f"vmlab: warning: {e}; rendering that chunk again")
                         os.remove(chunk_path)
                         waiting.append(i)
@@ -239,23 +269,28 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
                 lock = records.LockFile(chunk_path + ".lock")
                 try:
                     got = lock.acquire()
-                except FileNotFoundError:           # the partial folder is gone: finished elsewhere
+                except FileNotFoundError:  # the partial folder is gone: finished elsewhere
                     waiting.append(i)
                     continue
                 if not got:
                     waiting.append(i)
                     continue
                 held.append(lock)
-                if os.path.isfile(chunk_path):     # finished while we looked
+                if os.path.isfile(chunk_path):  # finished while we looked
                     lock.release()
                     waiting.append(i)
                     continue
-                if pool is not None:               # rendered below, all of them at once
+                if pool is not None:  # rendered below, all of them at once
                     grabbed[i] = (lock, chunk_path)
                     continue
                 if renderer is None:
-                    renderer = factory(scene.spec, algorithm=r.algorithm, resolution=cfg.resolution, seed=r.seed,
-                                       **r.settings)
+                    renderer = factory(
+                        scene.spec,
+                        algorithm=r.algorithm,
+                        resolution=cfg.resolution,
+                        seed=r.seed,
+                        **r.settings,
+                    )
                 mean = chunk_mean(renderer, first, size, (h, w, 3), bar.update if bar else None)
                 _write_chunk(chunk_path, mean)
                 lock.release()
@@ -270,7 +305,7 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
                     if bar:
                         bar.update(int(sizes[i]))
             if waiting and len(waiting) == len(pending):
-                time.sleep(1.0)                    # all that is left is being rendered elsewhere
+                time.sleep(1.0)  # all that is left is being rendered elsewhere
             pending = waiting
     finally:
         for lock in held:
@@ -285,11 +320,27 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
     mean = np.sum(nk * m, axis=0) / n
     variance = np.sum(nk * (m - mean) ** 2, axis=0) / ((k - 1) * n)
     floor = float(np.mean(variance))
-    meta = dict(reference_key=key, scene=scene.key, algorithm=r.algorithm, iterations=n, seed=r.seed,
-                chunks=k, noise_floor=f"{floor:.6g}", settings=json.dumps(material["settings"], sort_keys=True))
+    meta = dict(
+        reference_key=key,
+        scene=scene.key,
+        algorithm=r.algorithm,
+        iterations=n,
+        seed=r.seed,
+        chunks=k,
+        noise_floor=f"{floor:.6g}",
+        settings=json.dumps(material["settings"], sort_keys=True),
+    )
     write_exr(exr, mean, metadata=meta, layers={"variance": variance})
-    records.write_json(meta_path, dict(key=key, material=material, noise_floor=floor, exr=os.path.basename(exr),
-                                       created=records.now()))
+    records.write_json(
+        meta_path,
+        dict(
+            key=key,
+            material=material,
+            noise_floor=floor,
+            exr=os.path.basename(exr),
+            created=records.now(),
+        ),
+    )
     shutil.rmtree(partial, ignore_errors=True)
     # return what was written (float32-rounded), so a later run reading the cache sees the same numbers
     return load_reference_exr(exr, cfg.resolution, f"reference cache {exr}")

@@ -22,6 +22,7 @@ Executors: "local" renders in this process; "dask" (vmlab/exp/cluster.py) render
 and reference chunk as a Dask task, and this process commits the results with the same code, so
 the run folder is the same (timing columns aside) and either executor resumes the other's.
 """
+
 import hashlib
 import json
 import os
@@ -35,10 +36,17 @@ from ..errors import VmlabError
 from . import integrity, records
 from .clock import Clock
 from .config import load_config, resolved_toml
+from .layout import (
+    checkpoint_image,
+    ckpt_tag,
+    metric_columns,
+    reference_image,
+    run_dir_paths,
+    state_dir,
+)
 from .metrics import METRICS, add_efficiency, column, image_metrics
-from .layout import checkpoint_image, ckpt_tag, metric_columns, reference_image, run_dir_paths, state_dir
-from .reference import obtain as obtain_reference, scene_digest
-
+from .reference import obtain as obtain_reference
+from .reference import scene_digest
 
 
 def default_factory():
@@ -47,7 +55,9 @@ def default_factory():
     try:
         from ..render import cached_renderer
     except ImportError as e:
-        raise VmlabError(f"vmlab.render is not available ({e}); the experiment layer needs the renderer") from None
+        raise VmlabError(
+            f"vmlab.render is not available ({e}); the experiment layer needs the renderer"
+        ) from None
     from ..scene import load_scene
     from ..settings import RenderSettings
 
@@ -73,8 +83,15 @@ class _Progress:
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=initial, unit=unit, desc=desc, dynamic_ncols=True,
-                            smoothing=0.05, file=sys.stderr)
+            self.bar = tqdm(
+                total=total,
+                initial=initial,
+                unit=unit,
+                desc=desc,
+                dynamic_ncols=True,
+                smoothing=0.05,
+                file=sys.stderr,
+            )
 
     def update(self, n):
         if self.bar:
@@ -104,7 +121,9 @@ class _Accumulator:
         self.r = renderer
         self.shape = shape
         self.fresh = iterations == 0
-        self.total = np.zeros(shape) if total is None else np.asarray(total, np.float64).reshape(shape)
+        self.total = (
+            np.zeros(shape) if total is None else np.asarray(total, np.float64).reshape(shape)
+        )
         self.iterations = int(iterations)
         self.clock = Clock(elapsed, cpu)
 
@@ -141,8 +160,10 @@ class _Accumulator:
         """Run until the run's render time on `basis` ('wall' or 'cpu') reaches `target` seconds (at
         least one iteration if short)."""
         if self.clock.seconds(basis) is None:
-            raise VmlabError("this run was begun before its CPU time was recorded: it cannot stop at CPU-time "
-                             "checkpoints (use another --out, or time_basis = \"wall\")")
+            raise VmlabError(
+                "this run was begun before its CPU time was recorded: it cannot stop at CPU-time "
+                'checkpoints (use another --out, or time_basis = "wall")'
+            )
         before = self.clock.seconds(basis)
         if target - before <= 0:
             return
@@ -172,9 +193,14 @@ class _Accumulator:
 
 
 def _render_fingerprint(cfg, scene, method, rep):
-    fp = dict(scene=scene.key, scene_sha256=scene_digest(scene.path), resolution=list(cfg.resolution),
-              seed=cfg.seed + rep, stop=method.checkpoints.kind,
-              settings={k: (list(v) if isinstance(v, tuple) else v) for k, v in method.settings.items()})
+    fp = dict(
+        scene=scene.key,
+        scene_sha256=scene_digest(scene.path),
+        resolution=list(cfg.resolution),
+        seed=cfg.seed + rep,
+        stop=method.checkpoints.kind,
+        settings={k: (list(v) if isinstance(v, tuple) else v) for k, v in method.settings.items()},
+    )
     if method.checkpoints.kind == "time":  # the clock decides where a time checkpoint falls
         fp["time_basis"] = cfg.time_basis
     return fp
@@ -196,7 +222,9 @@ def _write_reference_copy(out, scene, ref):
 
     path = reference_image(out, scene.key)
     layers = {"variance": ref.variance} if ref.variance is not None else None
-    write_exr(path, ref.image, metadata=dict(reference_key=ref.key, source=ref.source), layers=layers)
+    write_exr(
+        path, ref.image, metadata=dict(reference_key=ref.key, source=ref.source), layers=layers
+    )
     return path
 
 
@@ -238,8 +266,18 @@ def _startup_checks(cfg, out, say, remote=False):
 EXECUTORS = ("local", "dask")
 
 
-def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress=True, log=None, executor="local",
-                   scheduler=None, workers=2, client=None):
+def run_experiment(
+    config_path,
+    out_dir=None,
+    *,
+    renderer_factory=None,
+    progress=True,
+    log=None,
+    executor="local",
+    scheduler=None,
+    workers=2,
+    client=None,
+):
     """Run (or resume) the renders of the experiment of `config_path` into `out_dir` (default
     runs/NAME); the analysis is pipeline.analyse_run's (pipeline.run_experiment does both).
 
@@ -252,7 +290,9 @@ def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress
     workers with the scene's spec; None builds vmlab.render.Renderer from the loaded scene.
     """
     if executor not in EXECUTORS:
-        raise VmlabError(f"--executor: unknown executor {executor!r}; allowed: {', '.join(EXECUTORS)}")
+        raise VmlabError(
+            f"--executor: unknown executor {executor!r}; allowed: {', '.join(EXECUTORS)}"
+        )
     if client is not None:
         executor = "dask"
     config_path = experiment_path(config_path)
@@ -266,8 +306,15 @@ def run_experiment(config_path, out_dir=None, *, renderer_factory=None, progress
 
         client = own_client = connect(scheduler, workers)
     try:
-        return _run_experiment(cfg, config_path, out, factory, progress, say,
-                               _cluster(client, renderer_factory, say) if executor == "dask" else None)
+        return _run_experiment(
+            cfg,
+            config_path,
+            out,
+            factory,
+            progress,
+            say,
+            _cluster(client, renderer_factory, say) if executor == "dask" else None,
+        )
     finally:
         if own_client is not None:
             from ..distributed import close
@@ -294,12 +341,31 @@ def _run_experiment(cfg, config_path, out, factory, progress, say, cluster):
                 records.write_text(os.path.join(out, "config.toml"), f.read())
         records.write_text(os.path.join(out, "config.resolved.toml"), resolved_toml(cfg))
         # before run.json says "running": a damaged state leaves it as it was
-        _startup_checks(cfg, out, say, remote=cluster is not None and getattr(cluster.client, "cluster", None) is None)
-        run = _read_run_record(paths["run"], say) or dict(name=cfg.name, created=records.now(), sessions=[])
-        session = dict(start=records.now(), pid=os.getpid(), command=records.command_line(), status="running",
-                       executor="local" if cluster is None else cluster.describe())
-        run.update(name=cfg.name, description=cfg.description, config=os.path.abspath(config_path),
-                   status="running", git=records.git_info(), versions=records.versions(), host=records.host_info())
+        _startup_checks(
+            cfg,
+            out,
+            say,
+            remote=cluster is not None and getattr(cluster.client, "cluster", None) is None,
+        )
+        run = _read_run_record(paths["run"], say) or dict(
+            name=cfg.name, created=records.now(), sessions=[]
+        )
+        session = dict(
+            start=records.now(),
+            pid=os.getpid(),
+            command=records.command_line(),
+            status="running",
+            executor="local" if cluster is None else cluster.describe(),
+        )
+        run.update(
+            name=cfg.name,
+            description=cfg.description,
+            config=os.path.abspath(config_path),
+            status="running",
+            git=records.git_info(),
+            versions=records.versions(),
+            host=records.host_info(),
+        )
         run.setdefault("start_time", session["start"])
         run["sessions"] = run.get("sessions", []) + [session]
         records.write_json(paths["run"], run)
@@ -316,10 +382,14 @@ def _run_experiment(cfg, config_path, out, factory, progress, say, cluster):
         try:
             _run_all(cfg, out, factory, progress, say, run, cluster)
         except KeyboardInterrupt:
-            finish("interrupted", quiet=True)  # on a full disk run.json may not take it: the state files did
+            finish(
+                "interrupted", quiet=True
+            )  # on a full disk run.json may not take it: the state files did
             raise
         except BaseException as e:
-            finish("failed", quiet=True, error=f"{type(e).__name__}: {e}")  # the original error is the news
+            finish(
+                "failed", quiet=True, error=f"{type(e).__name__}: {e}"
+            )  # the original error is the news
             raise
         run.pop("error", None)
         finish("finished")
@@ -378,9 +448,14 @@ def _technique_images(cfg, out, factory, say):
             if _intact_exr(path):
                 continue
             try:
-                r = factory(s.spec, algorithm=m.algorithm, resolution=cfg.resolution, seed=cfg.seed,
-                            technique_layers=ti.max_length,
-                            **{k: v for k, v in m.render_kwargs().items() if k != "algorithm"})
+                r = factory(
+                    s.spec,
+                    algorithm=m.algorithm,
+                    resolution=cfg.resolution,
+                    seed=cfg.seed,
+                    technique_layers=ti.max_length,
+                    **{k: v for k, v in m.render_kwargs().items() if k != "algorithm"},
+                )
             except VmlabError as e:  # e.g. sequential algorithms keep no per-technique layers
                 say(f"technique images: {s.key} {m.name}: skipped ({e})")
                 continue
@@ -388,11 +463,23 @@ def _technique_images(cfg, out, factory, say):
             r.run(iterations=ti.iterations, progress=False)
             layers = r.layer_images()
             os.makedirs(os.path.dirname(path), exist_ok=True)
-            write_exr(path, r.image(), dict(r.metadata(), layers="per-technique: NAME.weighted / NAME.unweighted / "
-                                            "NAME.variance (over iterations); pixel.variance, techniques.variance"),
-                      layers=layers)
-            technique_figure(os.path.splitext(path)[0] + ".png", layers, ti.max_length, cfg.plots.exposure,
-                             title=f"{s.key}, {m.name}, {ti.iterations} iterations")
+            write_exr(
+                path,
+                r.image(),
+                dict(
+                    r.metadata(),
+                    layers="per-technique: NAME.weighted / NAME.unweighted / "
+                    "NAME.variance (over iterations); pixel.variance, techniques.variance",
+                ),
+                layers=layers,
+            )
+            technique_figure(
+                os.path.splitext(path)[0] + ".png",
+                layers,
+                ti.max_length,
+                cfg.plots.exposure,
+                title=f"{s.key}, {m.name}, {ti.iterations} iterations",
+            )
 
 
 def _references(cfg, out, factory, progress, say, cluster):
@@ -401,21 +488,34 @@ def _references(cfg, out, factory, progress, say, cluster):
     paths = run_dir_paths(out)
     refs, ref_info = {}, _read_run_record(paths["refs"], say) or {}
     for scene in cfg.scenes:
-        ref = obtain_reference(cfg, scene, factory, progress=_tqdm_factory(progress), log=say,
-                               pool=cluster.reference_pool(cfg) if cluster is not None else None)
+        ref = obtain_reference(
+            cfg,
+            scene,
+            factory,
+            progress=_tqdm_factory(progress),
+            log=say,
+            pool=cluster.reference_pool(cfg) if cluster is not None else None,
+        )
         refs[scene.key] = ref
         copy = reference_image(out, scene.key)
         if ref_info.get(scene.key, {}).get("key") != ref.key or not _intact_exr(copy):
             _write_reference_copy(out, scene, ref)
         floors = {"all": ref.floor()}
         floors.update({m.name: ref.floor(m.rect) for m in cfg.masks_for(scene.key)})
-        ref_info[scene.key] = dict(key=ref.key, source=ref.source, file=os.path.relpath(copy, out),
-                                   algorithm=ref.meta.get("algorithm"), iterations=ref.meta.get("iterations"),
-                                   noise_floor=floors, noise_floor_known=ref.variance is not None
-                                   or ref.given_floor is not None)
+        ref_info[scene.key] = dict(
+            key=ref.key,
+            source=ref.source,
+            file=os.path.relpath(copy, out),
+            algorithm=ref.meta.get("algorithm"),
+            iterations=ref.meta.get("iterations"),
+            noise_floor=floors,
+            noise_floor_known=ref.variance is not None or ref.given_floor is not None,
+        )
         if ref.floor() is None:
-            say(f"vmlab: warning: the noise floor of the reference of {scene.key} is unknown "
-                "(give reference.noise_floor or an EXR with a 'variance' layer)")
+            say(
+                f"vmlab: warning: the noise floor of the reference of {scene.key} is unknown "
+                "(give reference.noise_floor or an EXR with a 'variance' layer)"
+            )
     records.write_json(paths["refs"], ref_info)
     return refs
 
@@ -433,7 +533,12 @@ def _progress_bar(cfg, runs, states, progress):
             initial += len(set(st["done"]) & set(m.checkpoints.values))
         else:
             total += last
-            initial += min(last, st["accum"]["iterations"] if unit == "it" else _seconds(st["accum"], cfg.time_basis))
+            initial += min(
+                last,
+                st["accum"]["iterations"]
+                if unit == "it"
+                else _seconds(st["accum"], cfg.time_basis),
+            )
     return _Progress(progress, total=total, initial=initial, unit=unit, desc=cfg.name), unit
 
 
@@ -448,8 +553,17 @@ class _Committer:
     metrics.csv. sequential: a sequential algorithm's state (sppm: Sppm.snapshot()), or None."""
 
     def __init__(self, cfg, out, runs, states, refs, run, bar):
-        self.cfg, self.out, self.states, self.refs, self.run, self.bar = cfg, out, states, refs, run, bar
-        self.by_name = sorted(runs, key=lambda t: (cfg.scenes.index(t[0]), cfg.methods.index(t[1]), t[2]))
+        self.cfg, self.out, self.states, self.refs, self.run, self.bar = (
+            cfg,
+            out,
+            states,
+            refs,
+            run,
+            bar,
+        )
+        self.by_name = sorted(
+            runs, key=lambda t: (cfg.scenes.index(t[0]), cfg.methods.index(t[1]), t[2])
+        )
         self.columns = metric_columns(cfg)
         self.warned = set()
         self.done = sum(len(st["done"]) for st in states.values())
@@ -472,27 +586,54 @@ class _Committer:
         ref = self.refs[s.key]
         masks = cfg.masks_for(s.key)
         tag = ckpt_tag(m.checkpoints.kind, v)
-        row = dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r, checkpoint=v,
-                   stop=m.checkpoints.kind, iterations=iterations, time_s=elapsed, cpu_s=cpu)
+        row = dict(
+            scene=s.key,
+            method=m.name,
+            repetition=r,
+            seed=cfg.seed + r,
+            checkpoint=v,
+            stop=m.checkpoints.kind,
+            iterations=iterations,
+            time_s=elapsed,
+            cpu_s=cpu,
+        )
         row.update(image_metrics(img, ref.image, masks, cfg.rel_epsilon))
         add_efficiency(row, [mk.name for mk in masks], cfg.time_basis)
         row["finished_at"] = records.now()
         # 1. the data files, 2. state.json (the commit point), 3. the derived metrics.csv
-        integrity.record_file(st, f"img-{tag}.npy", records.write_npy(os.path.join(sd, f"img-{tag}.npy"), img))
+        integrity.record_file(
+            st, f"img-{tag}.npy", records.write_npy(os.path.join(sd, f"img-{tag}.npy"), img)
+        )
         sum_file = f"sum-{tag}.npy"
-        integrity.record_file(st, sum_file, records.write_npy(os.path.join(sd, sum_file), running_sum))
+        integrity.record_file(
+            st, sum_file, records.write_npy(os.path.join(sd, sum_file), running_sum)
+        )
         if r == 0:
             from ..film import write_exr
 
-            write_exr(checkpoint_image(out, s.key, m.name, m.checkpoints.kind, v), img,
-                      metadata=dict(scene=s.key, method=m.name, repetition=r, seed=cfg.seed + r,
-                                    checkpoint=v, iterations=iterations, time_s=f"{elapsed:.6g}",
-                                    cpu_s="" if cpu is None else f"{cpu:.6g}",
-                                    settings=json.dumps(m.render_kwargs(), sort_keys=True)))
+            write_exr(
+                checkpoint_image(out, s.key, m.name, m.checkpoints.kind, v),
+                img,
+                metadata=dict(
+                    scene=s.key,
+                    method=m.name,
+                    repetition=r,
+                    seed=cfg.seed + r,
+                    checkpoint=v,
+                    iterations=iterations,
+                    time_s=f"{elapsed:.6g}",
+                    cpu_s="" if cpu is None else f"{cpu:.6g}",
+                    settings=json.dumps(m.render_kwargs(), sort_keys=True),
+                ),
+            )
         seq_files = {}
-        for key, array in (sequential or {}).items():  # what a resumed sequential run continues from
+        for key, array in (
+            sequential or {}
+        ).items():  # what a resumed sequential run continues from
             seq_files[key] = f"seq-{key}-{tag}.npy"
-            integrity.record_file(st, seq_files[key], records.write_npy(os.path.join(sd, seq_files[key]), array))
+            integrity.record_file(
+                st, seq_files[key], records.write_npy(os.path.join(sd, seq_files[key]), array)
+            )
         old = [st["accum"].get("file")] + list((st["accum"].get("sequential") or {}).values())
         old = [f for f in old if f and f != sum_file and f not in seq_files.values()]
         st["done"].append(v)
@@ -523,8 +664,13 @@ def _run_locally(cfg, out, factory, runs, states, shape, unit, bar, commit):
         if not todo:
             continue
         bar.note(f"{s.key} {m.name} rep {r}")
-        renderer = factory(s.spec, algorithm=m.algorithm, resolution=cfg.resolution, seed=cfg.seed + r,
-                           **{k: v for k, v in m.render_kwargs().items() if k != "algorithm"})
+        renderer = factory(
+            s.spec,
+            algorithm=m.algorithm,
+            resolution=cfg.resolution,
+            seed=cfg.seed + r,
+            **{k: v for k, v in m.render_kwargs().items() if k != "algorithm"},
+        )
         if cfg.warmup:
             warm_up(renderer)
         acc = _resume_accumulator(out, st, renderer, shape)
@@ -535,8 +681,18 @@ def _run_locally(cfg, out, factory, runs, states, shape, unit, bar, commit):
                 acc.to_time(v, lambda dt: bar.update(dt if unit == "s" else 0), cfg.time_basis)
             if unit == "checkpoint":
                 bar.update(1)
-            commit(s, m, r, v, acc.image().astype(np.float32), acc.running_sum(), acc.iterations, acc.elapsed,
-                   acc.cpu, snapshot(renderer))
+            commit(
+                s,
+                m,
+                r,
+                v,
+                acc.image().astype(np.float32),
+                acc.running_sum(),
+                acc.iterations,
+                acc.elapsed,
+                acc.cpu,
+                snapshot(renderer),
+            )
         del renderer
 
 
@@ -545,25 +701,44 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
     from dask.distributed import as_completed
 
     pending = {}  # future -> (run index, position in its chain)
-    chains = {}   # run index -> [run, checkpoints, state after the last commit, next position]
+    chains = {}  # run index -> [run, checkpoints, state after the last commit, next position]
     for idx, (s, m, r) in enumerate(runs):
         st = states[(s.key, m.name, r)]
         todo = [v for v in m.checkpoints.values if v not in st["done"]]
         if not todo:
             continue
         a = st["accum"]
-        if a.get("file") and a["iterations"] > 0:  # continue from the saved sum, as _resume_accumulator
-            total = integrity.load_npy(state_dir(out, s.key, m.name, r), a["file"], st, size=int(np.prod(shape)))
-            start = dict(sequential=load_sequential(out, st),
-                         sum=np.asarray(total, np.float64).reshape(shape), shape=shape, iterations=a["iterations"],
-                         elapsed=a["elapsed"], cpu=a.get("cpu"), fresh=False)
+        if (
+            a.get("file") and a["iterations"] > 0
+        ):  # continue from the saved sum, as _resume_accumulator
+            total = integrity.load_npy(
+                state_dir(out, s.key, m.name, r), a["file"], st, size=int(np.prod(shape))
+            )
+            start = dict(
+                sequential=load_sequential(out, st),
+                sum=np.asarray(total, np.float64).reshape(shape),
+                shape=shape,
+                iterations=a["iterations"],
+                elapsed=a["elapsed"],
+                cpu=a.get("cpu"),
+                fresh=False,
+            )
         else:
             start = dict(sum=None, shape=shape, iterations=0, elapsed=0.0, cpu=0.0, fresh=True)
         settings = dict(m.render_kwargs(), resolution=tuple(cfg.resolution))
         # earlier runs first, and a run's next checkpoint before later runs: an interrupted sweep keeps
         # whole runs in the local runner's repetition-major order
-        futures = cluster.submit_run(s, settings, cfg.seed + r, cfg.warmup, start, m.checkpoints.kind, todo,
-                                     priority=-idx, basis=cfg.time_basis)
+        futures = cluster.submit_run(
+            s,
+            settings,
+            cfg.seed + r,
+            cfg.warmup,
+            start,
+            m.checkpoints.kind,
+            todo,
+            priority=-idx,
+            basis=cfg.time_basis,
+        )
         chains[idx] = [(s, m, r), todo, start, 0]
         for pos, f in enumerate(futures):
             pending[f] = (idx, pos)
@@ -573,7 +748,9 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
     workers = [cluster.n_workers(), time.monotonic()]
 
     def note():
-        if time.monotonic() - workers[1] > 5.0:      # the worker count is a scheduler call: not every task
+        if (
+            time.monotonic() - workers[1] > 5.0
+        ):  # the worker count is a scheduler call: not every task
             workers[:] = [cluster.n_workers(), time.monotonic()]
         bar.note(f"{n_finished}/{n_tasks} tasks, {workers[0]} dask workers")
 
@@ -584,23 +761,33 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
             idx, pos = pending[f]
             arrived[(idx, pos)] = f
             chain = chains[idx]
-            while (idx, chain[3]) in arrived:          # commit in checkpoint order
+            while (idx, chain[3]) in arrived:  # commit in checkpoint order
                 g = arrived.pop((idx, chain[3]))
-                res = g.result()                       # a task's error is raised here
+                res = g.result()  # a task's error is raised here
                 del pending[g]
                 (s, m, r), todo, before = chain[0], chain[1], chain[2]
                 v = todo[chain[3]]
                 if unit == "it":
                     bar.update(res["iterations"] - before["iterations"])
                 elif unit == "s":
-                    bar.update((_seconds(res, cfg.time_basis) - _seconds(before, cfg.time_basis)))
+                    bar.update(_seconds(res, cfg.time_basis) - _seconds(before, cfg.time_basis))
                 else:
                     bar.update(1)
                 total, n = res["sum"], res["iterations"]
-                image = total / max(n, 1)              # as _Accumulator.image and .running_sum
+                image = total / max(n, 1)  # as _Accumulator.image and .running_sum
                 running_sum = image * n if res["fresh"] else total
-                commit(s, m, r, v, image.astype(np.float32), running_sum, n, res["elapsed"], res.get("cpu"),
-                       res.get("sequential"))
+                commit(
+                    s,
+                    m,
+                    r,
+                    v,
+                    image.astype(np.float32),
+                    running_sum,
+                    n,
+                    res["elapsed"],
+                    res.get("cpu"),
+                    res.get("sequential"),
+                )
                 chain[2] = dict(iterations=n, elapsed=res["elapsed"], cpu=res.get("cpu"))
                 chain[3] += 1
                 n_finished += 1
@@ -617,9 +804,11 @@ def _floor_warning(cfg, scene, method, row, ref, masks, warned, bar):
         key = (scene.key, method.name, name)
         if floor and mse < cfg.floor_factor * floor and key not in warned:
             warned.add(key)
-            bar.write(f"vmlab: warning: {scene.key} {method.name} {name}: MSE {mse:.3g} at "
-                      f"{method.checkpoints.label(row['checkpoint'])} is within {cfg.floor_factor:g}x of the "
-                      f"reference's noise floor {floor:.3g}; the measured error there is the reference's")
+            bar.write(
+                f"vmlab: warning: {scene.key} {method.name} {name}: MSE {mse:.3g} at "
+                f"{method.checkpoints.label(row['checkpoint'])} is within {cfg.floor_factor:g}x of the "
+                f"reference's noise floor {floor:.3g}; the measured error there is the reference's"
+            )
 
 
 def _check_state(cfg, out, scene, method, rep):
@@ -632,16 +821,20 @@ def _check_state(cfg, out, scene, method, rep):
         return None, fp
     diff = _diff(st["render"], fp)
     if diff:
-        raise VmlabError(f"{out}: holds {scene.key} / {method.name} / repetition {rep} rendered with other "
-                         f"settings ({'; '.join(diff)}); finished work is never overwritten: use another --out "
-                         f"or delete {sd}")
+        raise VmlabError(
+            f"{out}: holds {scene.key} / {method.name} / repetition {rep} rendered with other "
+            f"settings ({'; '.join(diff)}); finished work is never overwritten: use another --out "
+            f"or delete {sd}"
+        )
     if st["done"]:
         last = max(st["done"])
         early = [v for v in method.checkpoints.values if v < last and v not in st["done"]]
         if early:
-            raise VmlabError(f"{cfg.file}: checkpoints: {scene.key} / {method.name} / repetition {rep} in {out} "
-                             f"has already run past {method.checkpoints.label(last)}; it cannot go back to "
-                             f"{', '.join(method.checkpoints.label(v) for v in early)} (use another --out)")
+            raise VmlabError(
+                f"{cfg.file}: checkpoints: {scene.key} / {method.name} / repetition {rep} in {out} "
+                f"has already run past {method.checkpoints.label(last)}; it cannot go back to "
+                f"{', '.join(method.checkpoints.label(v) for v in early)} (use another --out)"
+            )
     return st, fp
 
 
@@ -650,16 +843,31 @@ def _load_state(cfg, out, scene, method, rep, ref):
     st, fp = _check_state(cfg, out, scene, method, rep)
     sd = state_dir(out, scene.key, method.name, rep)
     path = os.path.join(sd, "state.json")
-    metric_key = _digest(dict(reference=ref.key, masks=[(m.name, m.rect) for m in cfg.masks_for(scene.key)],
-                              rel_epsilon=cfg.rel_epsilon))
+    metric_key = _digest(
+        dict(
+            reference=ref.key,
+            masks=[(m.name, m.rect) for m in cfg.masks_for(scene.key)],
+            rel_epsilon=cfg.rel_epsilon,
+        )
+    )
     if st is None:
-        return dict(scene=scene.key, method=method.name, repetition=rep, seed=cfg.seed + rep, render=fp,
-                    metric_key=metric_key, done=[], rows=[],
-                    accum=dict(file=None, iterations=0, elapsed=0.0, cpu=0.0))
+        return dict(
+            scene=scene.key,
+            method=method.name,
+            repetition=rep,
+            seed=cfg.seed + rep,
+            render=fp,
+            metric_key=metric_key,
+            done=[],
+            rows=[],
+            accum=dict(file=None, iterations=0, elapsed=0.0, cpu=0.0),
+        )
     if st.get("metric_key") != metric_key and st["rows"]:
         masks = cfg.masks_for(scene.key)
         for row in st["rows"]:
-            img = integrity.load_npy(sd, f"img-{ckpt_tag(method.checkpoints.kind, row['checkpoint'])}.npy", st)
+            img = integrity.load_npy(
+                sd, f"img-{ckpt_tag(method.checkpoints.kind, row['checkpoint'])}.npy", st
+            )
             for k in list(row):
                 if k.split("_")[0] in METRICS:
                     del row[k]
@@ -668,7 +876,9 @@ def _load_state(cfg, out, scene, method, rep, ref):
         st["metric_key"] = metric_key
         integrity.write_state(path, st)
     st["metric_key"] = metric_key
-    for row in st["rows"]:  # on the config's time basis; runs from before CPU time was recorded have none
+    for row in st[
+        "rows"
+    ]:  # on the config's time basis; runs from before CPU time was recorded have none
         row.setdefault("cpu_s", None)
         add_efficiency(row, [mk.name for mk in cfg.masks_for(scene.key)], cfg.time_basis)
     return st
@@ -705,5 +915,11 @@ def _resume_accumulator(out, st, renderer, shape):
     if seq is not None:
         renderer.sequential_state.restore(seq)
     total = integrity.load_npy(sd, a["file"], st, size=int(np.prod(shape)))
-    return _Accumulator(renderer, shape, total=total, iterations=a["iterations"], elapsed=a["elapsed"],
-                        cpu=a.get("cpu"))
+    return _Accumulator(
+        renderer,
+        shape,
+        total=total,
+        iterations=a["iterations"],
+        elapsed=a["elapsed"],
+        cpu=a.get("cpu"),
+    )

@@ -1,4 +1,5 @@
 """Up-front checks of `vmlab experiment` and the wording of its write failures."""
+
 import contextlib
 import os
 
@@ -26,8 +27,10 @@ def prepare_experiment(args):
     scheduler_address(args.scheduler)
     positive_int(args.workers, "--workers")
     if args.max_memory is not None:
-        parse_size(args.max_memory)                        # refused here if malformed
-        os.environ["VMLAB_MAX_MEMORY"] = args.max_memory  # read by every Renderer, LocalCluster workers too
+        parse_size(args.max_memory)  # refused here if malformed
+        os.environ["VMLAB_MAX_MEMORY"] = (
+            args.max_memory
+        )  # read by every Renderer, LocalCluster workers too
     check_out(args.out)
 
 
@@ -37,5 +40,7 @@ def experiment_errors():
     try:
         yield
     except WriteError as e:
-        raise VmlabError(f"{e}. The checkpoints finished before it are kept: run the same command again "
-                         "to resume") from None
+        raise VmlabError(
+            f"{e}. The checkpoints finished before it are kept: run the same command again "
+            "to resume"
+        ) from None

@@ -1,4 +1,5 @@
 """summary.md of a run folder: the fitted slopes and the RMSE tables, in Markdown."""
+
 import os
 
 from ..errors import VmlabError
@@ -22,12 +23,21 @@ def _slope(v, ci):
 def fit_table(fits, with_masks=True):
     """Markdown table of fit records (with a median-of-means column where the fits have one)."""
     mom = any("mom_slope" in r for rec in fits for r in [rec] + list(rec.get("masks", {}).values()))
-    groups = next((r.get("mom_groups") for rec in fits for r in [rec] + list(rec.get("masks", {}).values())
-                   if r.get("mom_groups")), None)
-    lines = ["| scene | method | mask | MSE slope [95% CI] | "
-             + (f"median-of-means MSE slope ({groups} groups) | " if mom else "")
-             + "variance slope | bias² slope | trimmed MSE slope | theory | window | reps |",
-             "|---|---|---|---|" + ("---|" if mom else "") + "---|---|---|---|---|---|"]
+    groups = next(
+        (
+            r.get("mom_groups")
+            for rec in fits
+            for r in [rec] + list(rec.get("masks", {}).values())
+            if r.get("mom_groups")
+        ),
+        None,
+    )
+    lines = [
+        "| scene | method | mask | MSE slope [95% CI] | "
+        + (f"median-of-means MSE slope ({groups} groups) | " if mom else "")
+        + "variance slope | bias² slope | trimmed MSE slope | theory | window | reps |",
+        "|---|---|---|---|" + ("---|" if mom else "") + "---|---|---|---|---|---|",
+    ]
     for rec in fits:
         parts = [("all", rec)] + (sorted(rec.get("masks", {}).items()) if with_masks else [])
         for mname, r in parts:
@@ -37,12 +47,14 @@ def fit_table(fits, with_masks=True):
             else:
                 th_s = _f(th, "{:+.2f}")
             win = rec.get("window")
-            lines.append(f"| {rec['scene']} | {rec['method']} | {mname} | {_slope(r.get('slope'), r.get('ci'))} | "
-                         + (f"{_slope(r.get('mom_slope'), r.get('mom_ci'))} | " if mom else "")
-                         + f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
-                         f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | "
-                         f"{_slope(r.get('trimmed_slope'), r.get('trimmed_ci'))} | {th_s} | "
-                         f"{'–' if not win else f'{win[0]:g}–{win[1]:g}'} | {rec.get('repetitions')} |")
+            lines.append(
+                f"| {rec['scene']} | {rec['method']} | {mname} | {_slope(r.get('slope'), r.get('ci'))} | "
+                + (f"{_slope(r.get('mom_slope'), r.get('mom_ci'))} | " if mom else "")
+                + f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
+                f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | "
+                f"{_slope(r.get('trimmed_slope'), r.get('trimmed_ci'))} | {th_s} | "
+                f"{'–' if not win else f'{win[0]:g}–{win[1]:g}'} | {rec.get('repetitions')} |"
+            )
     return "\n".join(lines)
 
 
@@ -53,15 +65,21 @@ def local_tables(cfg, fits):
         for mname in ["all"] + [m.name for m in cfg.masks_for(scene.key)]:
             recs = []
             for m in cfg.methods:
-                rec = next((r for r in fits if r["scene"] == scene.key and r["method"] == m.name), None)
+                rec = next(
+                    (r for r in fits if r["scene"] == scene.key and r["method"] == m.name), None
+                )
                 r = rec if rec is None or mname == "all" else rec.get("masks", {}).get(mname)
                 if r and r.get("local"):
                     recs.append((m.name, r))
             if not recs:
                 continue
             wins = sorted({(w["lo"], w["hi"]) for _, r in recs for w in r["local"]})
-            out += [f"#### {scene.key}, {'whole image' if mname == 'all' else 'mask ' + mname}", "",
-                    "| window N | " + " | ".join(n for n, _ in recs) + " |", "|---|" + "---|" * len(recs)]
+            out += [
+                f"#### {scene.key}, {'whole image' if mname == 'all' else 'mask ' + mname}",
+                "",
+                "| window N | " + " | ".join(n for n, _ in recs) + " |",
+                "|---|" + "---|" * len(recs),
+            ]
             for lo, hi in wins:
                 cells = []
                 for _, r in recs:
@@ -74,11 +92,17 @@ def local_tables(cfg, fits):
             for name, r in recs:
                 t = r.get("two_rate")
                 if t:
-                    cross = "none (one part is 0)" if t["crossover"] is None else f"N = {t['crossover']:.3g}"
+                    cross = (
+                        "none (one part is 0)"
+                        if t["crossover"] is None
+                        else f"N = {t['crossover']:.3g}"
+                    )
                     out.append("")
-                    out.append(f"{name}: two-rate model a = {t['a']:.3g} (slope {t['slopes'][0]:g}), b = {t['b']:.3g} "
-                               f"(slope {t['slopes'][1]:g}), crossover {cross}, rms log residual "
-                               f"{_f(t['residual'], '{:.3f}')}")
+                    out.append(
+                        f"{name}: two-rate model a = {t['a']:.3g} (slope {t['slopes'][0]:g}), b = {t['b']:.3g} "
+                        f"(slope {t['slopes'][1]:g}), crossover {cross}, rms log residual "
+                        f"{_f(t['residual'], '{:.3f}')}"
+                    )
             out.append("")
     return "\n".join(out)
 
@@ -95,8 +119,10 @@ def error_tables(cfg, ensemble, metric="rmse", what=None):
             methods = [m.name for m in cfg.methods if any(e["method"] == m.name for e in es)]
             cps = sorted({e["checkpoint"] for e in es})
             kind = "iterations" if all(isinstance(c, int) for c in cps) else "seconds"
-            out.append(f"#### {scene.key}, {'whole image' if mname == 'all' else 'mask ' + mname}: "
-                       + (what or f"mean {metric.upper()} over repetitions"))
+            out.append(
+                f"#### {scene.key}, {'whole image' if mname == 'all' else 'mask ' + mname}: "
+                + (what or f"mean {metric.upper()} over repetitions")
+            )
             out.append("")
             out.append(f"| {kind} | " + " | ".join(methods) + " |")
             out.append("|---|" + "---|" * len(methods))
@@ -123,35 +149,76 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
     lines = [f"# {cfg.name}", ""]
     if cfg.description:
         lines += [cfg.description.strip(), ""]
-    lines += [f"status: {run.get('status', '?')}; started {run.get('start_time', '?')}, "
-              f"ended {run.get('end_time', '?')}; commit {run.get('git', {}).get('commit')} "
-              f"(dirty: {run.get('git', {}).get('dirty')})", ""]
-    lines += ["## References", "", "| scene | source | noise floor (MSE), whole image | masks |", "|---|---|---|---|"]
+    lines += [
+        f"status: {run.get('status', '?')}; started {run.get('start_time', '?')}, "
+        f"ended {run.get('end_time', '?')}; commit {run.get('git', {}).get('commit')} "
+        f"(dirty: {run.get('git', {}).get('dirty')})",
+        "",
+    ]
+    lines += [
+        "## References",
+        "",
+        "| scene | source | noise floor (MSE), whole image | masks |",
+        "|---|---|---|---|",
+    ]
     for scene in cfg.scenes:
         info = ref_info.get(scene.key, {})
         fl = info.get("noise_floor", {})
         masks = ", ".join(f"{k}: {_f(v)}" for k, v in fl.items() if k != "all") or "–"
-        lines.append(f"| {scene.key} | {os.path.basename(str(info.get('source')))} | {_f(fl.get('all'))} | {masks} |")
-    lines += ["", "## Fitted slopes", "", "log MSE = c + s log N by least squares over the window; 95 % CI by "
-              f"bootstrap over repetitions. Trimmed MSE: the worst {100 * cfg.trim:g} % of pixel errors dropped.",
-              "", fit_table(fits), ""]
+        lines.append(
+            f"| {scene.key} | {os.path.basename(str(info.get('source')))} | {_f(fl.get('all'))} | {masks} |"
+        )
+    lines += [
+        "",
+        "## Fitted slopes",
+        "",
+        "log MSE = c + s log N by least squares over the window; 95 % CI by "
+        f"bootstrap over repetitions. Trimmed MSE: the worst {100 * cfg.trim:g} % of pixel errors dropped.",
+        "",
+        fit_table(fits),
+        "",
+    ]
     timed = any(m.checkpoints.kind == "time" for m in cfg.methods)
     if cfg.fit.local_octaves:
-        lines += ["## Local slopes", "", f"MSE slope over windows [N, N x 2^{cfg.fit.local_octaves:g}] (95 % bootstrap "
-                  "CI over repetitions). Two-rate model: MSE = a N^-1 + b N^-alpha fitted to the mean MSE over every "
-                  "checkpoint (non-negative least squares on the relative error); its crossover is where the two "
-                  "parts are equal.", "", local_tables(cfg, fits), ""]
-    lines += ["## Errors", ""] + ([f"Time checkpoints are seconds of render {time_label(cfg.time_basis)}.", ""]
-                                  if timed else []) + [error_tables(cfg, ensemble), ""]
+        lines += [
+            "## Local slopes",
+            "",
+            f"MSE slope over windows [N, N x 2^{cfg.fit.local_octaves:g}] (95 % bootstrap "
+            "CI over repetitions). Two-rate model: MSE = a N^-1 + b N^-alpha fitted to the mean MSE over every "
+            "checkpoint (non-negative least squares on the relative error); its crossover is where the two "
+            "parts are equal.",
+            "",
+            local_tables(cfg, fits),
+            "",
+        ]
+    lines += (
+        ["## Errors", ""]
+        + (
+            [f"Time checkpoints are seconds of render {time_label(cfg.time_basis)}.", ""]
+            if timed
+            else []
+        )
+        + [error_tables(cfg, ensemble), ""]
+    )
     basis = time_label(cfg.time_basis)
-    lines += ["## Efficiency", "", f"Time basis: **{basis}** (`time_basis = \"{cfg.time_basis}\"`"
-              + (": the render process's CPU seconds, summed over its threads, which other work on the machine "
-                 "does not inflate" if cfg.time_basis == "cpu" else ": seconds on the wall clock, which grow with "
-                 "whatever else runs on the machine") + "). Relative efficiency 1 / (MSE x render seconds) of the "
-              "mean MSE at the mean render time over repetitions, both on that basis: higher is better; at equal "
-              "time it ranks the methods as the MSE does, and across checkpoints it shows which method buys error "
-              "most cheaply.", "",
-              error_tables(cfg, ensemble, "efficiency", f"efficiency 1 / (MSE x {basis} seconds)"), ""]
+    lines += [
+        "## Efficiency",
+        "",
+        f'Time basis: **{basis}** (`time_basis = "{cfg.time_basis}"`'
+        + (
+            ": the render process's CPU seconds, summed over its threads, which other work on the machine "
+            "does not inflate"
+            if cfg.time_basis == "cpu"
+            else ": seconds on the wall clock, which grow with whatever else runs on the machine"
+        )
+        + "). Relative efficiency 1 / (MSE x render seconds) of the "
+        "mean MSE at the mean render time over repetitions, both on that basis: higher is better; at equal "
+        "time it ranks the methods as the MSE does, and across checkpoints it shows which method buys error "
+        "most cheaply.",
+        "",
+        error_tables(cfg, ensemble, "efficiency", f"efficiency 1 / (MSE x {basis} seconds)"),
+        "",
+    ]
     warns = fit_warnings(fits)
     if warns:
         lines += ["## Warnings", ""] + [f"- {w}" for w in warns] + [""]
@@ -164,5 +231,9 @@ def fit_warnings(fits):
     for rec in fits:
         for m, r in [("all", rec)] + list(rec.get("masks", {}).items()):
             for w in r.get("warnings", []):
-                warns.append(w if w.startswith(rec["scene"] + " ") else f"{rec['scene']} {rec['method']} {m}: {w}")
+                warns.append(
+                    w
+                    if w.startswith(rec["scene"] + " ")
+                    else f"{rec['scene']} {rec['method']} {m}: {w}"
+                )
     return warns

@@ -12,6 +12,7 @@ Knaus and Zwicker 2011. With schedule = "constant" r_i = 1. Every other algorith
 (b = 0, g_i = 1): MSE slope -1. eps depends only on (seed, i), so iteration i is a pure function
 of (seed, i), as the real renderer promises.
 """
+
 import time
 
 import numpy as np
@@ -34,12 +35,26 @@ class SyntheticRenderer:
 
     sigma = 0.3
     bias = 0.5
-    delay = 0.0          # seconds of sleep per iteration (to make runs interruptible in tests)
-    fail_at = None       # (seed, iteration): raise KeyboardInterrupt when asked to render it
+    delay = 0.0  # seconds of sleep per iteration (to make runs interruptible in tests)
+    fail_at = None  # (seed, iteration): raise KeyboardInterrupt when asked to render it
 
-    def __init__(self, scene, algorithm="vcm", resolution=(16, 16), seed=0, max_length=10, light_paths=None,
-                 radius_factor=0.003, radius=None, alpha=0.75, schedule="closed-form", techniques=None,
-                 mis_beta=2.0, technique_layers=0, mis="power"):
+    def __init__(
+        self,
+        scene,
+        algorithm="vcm",
+        resolution=(16, 16),
+        seed=0,
+        max_length=10,
+        light_paths=None,
+        radius_factor=0.003,
+        radius=None,
+        alpha=0.75,
+        schedule="closed-form",
+        techniques=None,
+        mis_beta=2.0,
+        technique_layers=0,
+        mis="power",
+    ):
         if isinstance(resolution, int):
             resolution = (resolution, resolution)
         self.scene = scene
@@ -48,16 +63,30 @@ class SyntheticRenderer:
         self.seed = seed
         self.alpha = alpha
         self.schedule = schedule
-        self.settings = dict(algorithm=algorithm, resolution=list(resolution), seed=seed, max_length=max_length,
-                             light_paths=light_paths, radius_factor=radius_factor, radius=radius, alpha=alpha,
-                             schedule=schedule, techniques=techniques, mis_beta=mis_beta, mis=mis)
-        merging = algorithm in ("ppm", "bpm") or (techniques is not None and list(techniques) == ["merge"])
+        self.settings = dict(
+            algorithm=algorithm,
+            resolution=list(resolution),
+            seed=seed,
+            max_length=max_length,
+            light_paths=light_paths,
+            radius_factor=radius_factor,
+            radius=radius,
+            alpha=alpha,
+            schedule=schedule,
+            techniques=techniques,
+            mis_beta=mis_beta,
+            mis=mis,
+        )
+        merging = algorithm in ("ppm", "bpm") or (
+            techniques is not None and list(techniques) == ["merge"]
+        )
         self.progressive = merging and schedule != "constant"
         self.biased = merging
         self.T = truth(self.width, self.height)
-        y, x = np.mgrid[0:self.height, 0:self.width]
-        self.B = (np.cos(6.0 * (x + 0.5) / self.width) * np.sin(5.0 * (y + 0.5) / self.height))[..., None] \
-            * np.ones(3)
+        y, x = np.mgrid[0 : self.height, 0 : self.width]
+        self.B = (np.cos(6.0 * (x + 0.5) / self.width) * np.sin(5.0 * (y + 0.5) / self.height))[
+            ..., None
+        ] * np.ones(3)
         self._film = Film(self.width, self.height)
         self.elapsed = 0.0
 

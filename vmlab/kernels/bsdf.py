@@ -19,6 +19,7 @@ Their last argument `mitsuba` is the scene's SceneArrays.mitsuba_rows: None wher
 Mitsuba's models, and then a kernel compiles none of microfacet.py (a quarter of a cold start's
 compilation, docs/performance.md); anything else (the default) dispatches on M_TYPE.
 """
+
 import math
 
 import numba as nb
@@ -26,12 +27,26 @@ import numba as nb
 from .._numba_cache import if_present, shared
 from ..scene.scene import M_BACK, M_EXP, M_IOR, M_KD, M_KM, M_KS, M_TYPE
 from . import microfacet
-from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, power_cosine_hemisphere, power_cosine_pdf, to_world
+from .sampling import (
+    EPS_COSINE,
+    INV_PI,
+    cosine_hemisphere,
+    power_cosine_hemisphere,
+    power_cosine_pdf,
+    to_world,
+)
 
 EPS_PHONG = 1e-3
 
 EVENT_NONE, EVENT_DIFFUSE, EVENT_PHONG, EVENT_REFLECT, EVENT_REFRACT = 0, 1, 2, 3, 4
-_BLACK = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # what a Mitsuba row gives where none can be (mitsuba None): nothing
+_BLACK = (
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+    0.0,
+)  # what a Mitsuba row gives where none can be (mitsuba None): nothing
 
 
 @nb.njit(cache=True, inline="always")
@@ -126,8 +141,12 @@ def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mi
     """evaluate() with the lobe probabilities of (m, w_fix) given: a vertex evaluated against
     many directions (merging, connections) computes them once. Camera sub-paths (radiance)."""
     if mats[m, M_TYPE] != 0.0:
-        return if_present(mitsuba, microfacet.evaluate,
-                          (mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, False), _BLACK)
+        return if_present(
+            mitsuba,
+            microfacet.evaluate,
+            (mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, False),
+            _BLACK,
+        )
     cos_fix = nx * wfx + ny * wfy + nz * wfz
     cos_gen = nx * wgx + ny * wgy + nz * wgz
     if cos_fix * cos_gen <= 0.0:
@@ -146,7 +165,7 @@ def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mi
         dot_r = rx * wgx + ry * wgy + rz * wgz
         if dot_r > EPS_PHONG:
             e = mats[m, M_EXP]
-            lobe = (e + 2.0) * 0.5 * INV_PI * dot_r ** e
+            lobe = (e + 2.0) * 0.5 * INV_PI * dot_r**e
             fr += mats[m, M_KS] * lobe
             fg += mats[m, M_KS + 1] * lobe
             fb += mats[m, M_KS + 2] * lobe
@@ -161,7 +180,9 @@ def evaluate_light(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba=Tr
     """evaluate() at a light sub-path's vertex: the adjoint BSDF (it differs from evaluate only for
     rough refraction, whose radiance form has eta_o^2; microfacet.py)."""
     if mats[m, M_TYPE] != 0.0:
-        return if_present(mitsuba, _mitsuba_adjoint, (mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz), _BLACK)
+        return if_present(
+            mitsuba, _mitsuba_adjoint, (mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz), _BLACK
+        )
     return evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
 
 
@@ -187,8 +208,12 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=T
     probability; event is EVENT_NONE when nothing was sampled."""
     zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EVENT_NONE)
     if mats[m, M_TYPE] != 0.0:
-        return if_present(mitsuba, microfacet.sample, (mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3),
-                          zero)
+        return if_present(
+            mitsuba,
+            microfacet.sample,
+            (mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3),
+            zero,
+        )
     cos_fix = nx * wfx + ny * wfy + nz * wfz
     pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix, mitsuba)
     if u3 < pd + pp:
@@ -199,11 +224,17 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=T
             wgx, wgy, wgz = to_world(lx, ly, lz, nx, ny, nz)
             event = EVENT_DIFFUSE
         else:
-            rx, ry, rz = 2.0 * cos_fix * nx - wfx, 2.0 * cos_fix * ny - wfy, 2.0 * cos_fix * nz - wfz
+            rx, ry, rz = (
+                2.0 * cos_fix * nx - wfx,
+                2.0 * cos_fix * ny - wfy,
+                2.0 * cos_fix * nz - wfz,
+            )
             lx, ly, lz = power_cosine_hemisphere(u1, u2, mats[m, M_EXP])
             wgx, wgy, wgz = to_world(lx, ly, lz, rx, ry, rz)
             event = EVENT_PHONG
-        fr, fg, fb, c, pdf_f, pdf_r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
+        fr, fg, fb, c, pdf_f, pdf_r = evaluate(
+            mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba
+        )
         if pdf_f <= 0.0 or c < EPS_COSINE:
             return zero
         return fr, fg, fb, wgx, wgy, wgz, pdf_f, c, event
@@ -213,8 +244,17 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=T
         if c < EPS_COSINE:
             return zero
         k = R / c
-        return (k * mats[m, M_KM], k * mats[m, M_KM + 1], k * mats[m, M_KM + 2], wgx, wgy, wgz, pr, c,
-                EVENT_REFLECT)
+        return (
+            k * mats[m, M_KM],
+            k * mats[m, M_KM + 1],
+            k * mats[m, M_KM + 2],
+            wgx,
+            wgy,
+            wgz,
+            pr,
+            c,
+            EVENT_REFLECT,
+        )
     if pt <= 0.0:
         return zero
     ior = mats[m, M_IOR]

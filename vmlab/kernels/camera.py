@@ -5,6 +5,7 @@ the image plane where one pixel has unit area, so the image-plane pdf of a pixel
 sample is 1 and the solid-angle pdf of a ray is f^2 / cos^3 (SmallVCM Camera).
 Row 0 of the image is its top.
 """
+
 import math
 
 import numba as nb
@@ -30,8 +31,13 @@ def camera_array(camera, width, height):
         right = np.cross(fwd, np.asarray(camera["up"], np.float64))
         right /= np.linalg.norm(right)
         up = np.cross(right, fwd)
-    extent = {"x": width, "y": height, "diagonal": math.hypot(width, height), "smaller": min(width, height),
-              "larger": max(width, height)}[camera.get("fov_axis", "x")]
+    extent = {
+        "x": width,
+        "y": height,
+        "diagonal": math.hypot(width, height),
+        "smaller": min(width, height),
+        "larger": max(width, height),
+    }[camera.get("fov_axis", "x")]
     f = extent / (2.0 * math.tan(math.radians(camera["fov"]) / 2.0))
     return np.concatenate([pos, fwd, right, up, [f, width, height]])
 

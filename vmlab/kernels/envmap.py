@@ -15,6 +15,7 @@ the radiance is) times its solid angle, and a direction is drawn uniformly in so
 the cell (phi uniform, cos(theta) uniform): the density is that probability over the cell's solid
 angle, bounded at the poles. Cells are flattened row-major into one cdf.
 """
+
 import math
 
 import numba as nb
@@ -55,9 +56,11 @@ def empty():
 def _local(rot, l, o, lx, ly, lz):
     """World direction -> the map's frame; the world-to-local rotation is rot[l, o:o + 9] (a light
     row's columns), row-major, read in place (no slice: stage kernels do not allocate)."""
-    return (rot[l, o] * lx + rot[l, o + 1] * ly + rot[l, o + 2] * lz,
-            rot[l, o + 3] * lx + rot[l, o + 4] * ly + rot[l, o + 5] * lz,
-            rot[l, o + 6] * lx + rot[l, o + 7] * ly + rot[l, o + 8] * lz)
+    return (
+        rot[l, o] * lx + rot[l, o + 1] * ly + rot[l, o + 2] * lz,
+        rot[l, o + 3] * lx + rot[l, o + 4] * ly + rot[l, o + 5] * lz,
+        rot[l, o + 6] * lx + rot[l, o + 7] * ly + rot[l, o + 8] * lz,
+    )
 
 
 @shared
@@ -78,9 +81,24 @@ def lookup(rgb, pdf, rot, l, o, dx, dy, dz):
     """(r, g, b, solid-angle pdf) of the map seen along world direction d (Mitsuba's bilinear eval)."""
     r, c, fx, fy = cell_of(rgb, rot, l, o, dx, dy, dz)
     w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
-    cr = w00 * rgb[r, c, 0] + w01 * rgb[r, c + 1, 0] + w10 * rgb[r + 1, c, 0] + w11 * rgb[r + 1, c + 1, 0]
-    cg = w00 * rgb[r, c, 1] + w01 * rgb[r, c + 1, 1] + w10 * rgb[r + 1, c, 1] + w11 * rgb[r + 1, c + 1, 1]
-    cb = w00 * rgb[r, c, 2] + w01 * rgb[r, c + 1, 2] + w10 * rgb[r + 1, c, 2] + w11 * rgb[r + 1, c + 1, 2]
+    cr = (
+        w00 * rgb[r, c, 0]
+        + w01 * rgb[r, c + 1, 0]
+        + w10 * rgb[r + 1, c, 0]
+        + w11 * rgb[r + 1, c + 1, 0]
+    )
+    cg = (
+        w00 * rgb[r, c, 1]
+        + w01 * rgb[r, c + 1, 1]
+        + w10 * rgb[r + 1, c, 1]
+        + w11 * rgb[r + 1, c + 1, 1]
+    )
+    cb = (
+        w00 * rgb[r, c, 2]
+        + w01 * rgb[r, c + 1, 2]
+        + w10 * rgb[r + 1, c, 2]
+        + w11 * rgb[r + 1, c + 1, 2]
+    )
     return cr, cg, cb, pdf[r * (rgb.shape[1] - 1) + c]
 
 
@@ -105,6 +123,9 @@ def sample(rgb, cdf, pdf, rot, l, o, u1, u2):
     st = math.sqrt(max(0.0, 1.0 - y * y))
     x, z = st * math.sin(phi), -st * math.cos(phi)
     # local -> world: the transpose of rot
-    return (rot[l, o] * x + rot[l, o + 3] * y + rot[l, o + 6] * z,
-            rot[l, o + 1] * x + rot[l, o + 4] * y + rot[l, o + 7] * z,
-            rot[l, o + 2] * x + rot[l, o + 5] * y + rot[l, o + 8] * z, pdf[k])
+    return (
+        rot[l, o] * x + rot[l, o + 3] * y + rot[l, o + 6] * z,
+        rot[l, o + 1] * x + rot[l, o + 4] * y + rot[l, o + 7] * z,
+        rot[l, o + 2] * x + rot[l, o + 5] * y + rot[l, o + 8] * z,
+        pdf[k],
+    )

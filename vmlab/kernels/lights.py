@@ -20,16 +20,41 @@ directPdfA depends on the receiver: `radiance` takes the ray's origin for it, an
 returns the cosine at the light in its place, the light pass multiplying in the cone's pdf
 over the squared distance at the first hit (`sphere_direct_pdf`).
 """
+
 import math
 
 import numba as nb
 
 from .._numba_cache import shared
-from ..scene.scene import (L_AREA, L_AREA_COL, L_BACKGROUND, L_DIRECTIONAL, L_E, L_E1, L_E2, L_ENVMAP, L_N, L_P,
-                           L_POINT, L_ROT, L_SPHERE, L_SPOT, L_TYPE)
+from ..scene.scene import (
+    L_AREA,
+    L_AREA_COL,
+    L_BACKGROUND,
+    L_DIRECTIONAL,
+    L_E,
+    L_E1,
+    L_E2,
+    L_ENVMAP,
+    L_N,
+    L_P,
+    L_POINT,
+    L_ROT,
+    L_SPHERE,
+    L_SPOT,
+    L_TYPE,
+)
 from . import envmap
-from .sampling import (EPS_COSINE, INV_PI, UNIFORM_SPHERE_PDF, concentric_disc, cosine_hemisphere, frame,
-                       to_world, uniform_sphere, uniform_triangle)
+from .sampling import (
+    EPS_COSINE,
+    INV_PI,
+    UNIFORM_SPHERE_PDF,
+    concentric_disc,
+    cosine_hemisphere,
+    frame,
+    to_world,
+    uniform_sphere,
+    uniform_triangle,
+)
 
 INFINITY = 1e30
 
@@ -108,7 +133,7 @@ def shadow_tmax(lights, l, ox, oy, oz, dx, dy, dz, tmax):
     if disc < 0.0:
         return tmax  # it passes by: nothing of the light blocks it
     t = -b - math.sqrt(disc)
-    return min(tmax, t * (1.0 - 2.0 ** -16)) if t > 0.0 else tmax
+    return min(tmax, t * (1.0 - 2.0**-16)) if t > 0.0 else tmax
 
 
 @shared
@@ -152,8 +177,18 @@ def illuminate(sc, l, px, py, pz, u1, u2):
         d = math.sqrt(d2)
         return er, eg, eb, dx / d, dy / d, dz / d, d, d2, UNIFORM_SPHERE_PDF, 1.0
     if t == L_DIRECTIONAL:
-        return (er, eg, eb, -lights[l, L_E1], -lights[l, L_E1 + 1], -lights[l, L_E1 + 2], INFINITY, 1.0,
-                INV_PI * inv_r2, 1.0)
+        return (
+            er,
+            eg,
+            eb,
+            -lights[l, L_E1],
+            -lights[l, L_E1 + 1],
+            -lights[l, L_E1 + 2],
+            INFINITY,
+            1.0,
+            INV_PI * inv_r2,
+            1.0,
+        )
     if t == L_SPOT:
         dx, dy, dz = lights[l, L_P] - px, lights[l, L_P + 1] - py, lights[l, L_P + 2] - pz
         d2 = dx * dx + dy * dy + dz * dz
@@ -166,14 +201,27 @@ def illuminate(sc, l, px, py, pz, u1, u2):
     if t == L_SPHERE:
         return _illuminate_sphere(lights, l, px, py, pz, u1, u2)
     if t == L_ENVMAP:
-        dx, dy, dz, pdf_w = envmap.sample(sc.env_rgb, sc.env_cdf, sc.env_pdf, lights, l, L_ROT, u1, u2)
+        dx, dy, dz, pdf_w = envmap.sample(
+            sc.env_rgb, sc.env_cdf, sc.env_pdf, lights, l, L_ROT, u1, u2
+        )
         cr, cg, cb, _ = envmap.lookup(sc.env_rgb, sc.env_pdf, lights, l, L_ROT, dx, dy, dz)
         if pdf_w <= 0.0:
             return 0.0, 0.0, 0.0, dx, dy, dz, INFINITY, 0.0, 0.0, 0.0
         return er * cr, eg * cg, eb * cb, dx, dy, dz, INFINITY, pdf_w, pdf_w * INV_PI * inv_r2, 1.0
     # background: uniform directions over the sphere
     dx, dy, dz = uniform_sphere(u1, u2)
-    return er, eg, eb, dx, dy, dz, INFINITY, UNIFORM_SPHERE_PDF, UNIFORM_SPHERE_PDF * INV_PI * inv_r2, 1.0
+    return (
+        er,
+        eg,
+        eb,
+        dx,
+        dy,
+        dz,
+        INFINITY,
+        UNIFORM_SPHERE_PDF,
+        UNIFORM_SPHERE_PDF * INV_PI * inv_r2,
+        1.0,
+    )
 
 
 @shared
@@ -182,7 +230,11 @@ def _illuminate_sphere(lights, l, px, py, pz, u1, u2):
     one_minus_cos, dc = sphere_cone(lights, l, px, py, pz)
     if one_minus_cos == 0.0:  # p inside: the outward-emitting surface is not seen
         return 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0
-    ax, ay, az = (lights[l, L_P] - px) / dc, (lights[l, L_P + 1] - py) / dc, (lights[l, L_P + 2] - pz) / dc
+    ax, ay, az = (
+        (lights[l, L_P] - px) / dc,
+        (lights[l, L_P + 1] - py) / dc,
+        (lights[l, L_P + 2] - pz) / dc,
+    )
     r = lights[l, L_E1]
     cos_t = 1.0 - u1 * one_minus_cos
     sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
@@ -190,13 +242,27 @@ def _illuminate_sphere(lights, l, px, py, pz, u1, u2):
     dx, dy, dz = to_world(sin_t * math.cos(phi), sin_t * math.sin(phi), cos_t, ax, ay, az)
     # the nearer intersection of the ray with the sphere
     d = dc * cos_t - math.sqrt(max(0.0, r * r - dc * dc * sin_t * sin_t))
-    qx, qy, qz = px + d * dx - lights[l, L_P], py + d * dy - lights[l, L_P + 1], pz + d * dz - lights[l, L_P + 2]
+    qx, qy, qz = (
+        px + d * dx - lights[l, L_P],
+        py + d * dy - lights[l, L_P + 1],
+        pz + d * dz - lights[l, L_P + 2],
+    )
     cos_l = -(qx * dx + qy * dy + qz * dz) / r
     if cos_l < EPS_COSINE:
         return 0.0, 0.0, 0.0, dx, dy, dz, d, 0.0, 0.0, 0.0
     inv_area = 1.0 / lights[l, L_AREA_COL]
-    return (lights[l, L_E], lights[l, L_E + 1], lights[l, L_E + 2], dx, dy, dz, d, 0.5 * INV_PI / one_minus_cos,
-            inv_area * cos_l * INV_PI, cos_l)
+    return (
+        lights[l, L_E],
+        lights[l, L_E + 1],
+        lights[l, L_E + 2],
+        dx,
+        dy,
+        dz,
+        d,
+        0.5 * INV_PI / one_minus_cos,
+        inv_area * cos_l * INV_PI,
+        cos_l,
+    )
 
 
 @shared
@@ -219,34 +285,96 @@ def emit(sc, l, u1, u2, u3, u4):
         lz = max(lz, EPS_COSINE)
         dx, dy, dz = to_world(lx, ly, lz, lights[l, L_N], lights[l, L_N + 1], lights[l, L_N + 2])
         inv_area = 1.0 / lights[l, L_AREA_COL]
-        return er * lz, eg * lz, eb * lz, ox, oy, oz, dx, dy, dz, lz * INV_PI * inv_area, inv_area, lz
+        return (
+            er * lz,
+            eg * lz,
+            eb * lz,
+            ox,
+            oy,
+            oz,
+            dx,
+            dy,
+            dz,
+            lz * INV_PI * inv_area,
+            inv_area,
+            lz,
+        )
     if t == L_POINT:
         dx, dy, dz = uniform_sphere(u1, u2)
-        return (er, eg, eb, lights[l, L_P], lights[l, L_P + 1], lights[l, L_P + 2], dx, dy, dz,
-                UNIFORM_SPHERE_PDF, 1.0, 1.0)
+        return (
+            er,
+            eg,
+            eb,
+            lights[l, L_P],
+            lights[l, L_P + 1],
+            lights[l, L_P + 2],
+            dx,
+            dy,
+            dz,
+            UNIFORM_SPHERE_PDF,
+            1.0,
+            1.0,
+        )
     if t == L_SPOT:  # uniform within the cutoff cone
         cos_t = 1.0 - u1 * (1.0 - lights[l, L_E2])
         sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
         phi = 2.0 * math.pi * u2
-        dx, dy, dz = to_world(sin_t * math.cos(phi), sin_t * math.sin(phi), cos_t, lights[l, L_E1],
-                              lights[l, L_E1 + 1], lights[l, L_E1 + 2])
+        dx, dy, dz = to_world(
+            sin_t * math.cos(phi),
+            sin_t * math.sin(phi),
+            cos_t,
+            lights[l, L_E1],
+            lights[l, L_E1 + 1],
+            lights[l, L_E1 + 2],
+        )
         f = spot_falloff(lights, l, dx, dy, dz)
-        return (er * f, eg * f, eb * f, lights[l, L_P], lights[l, L_P + 1], lights[l, L_P + 2], dx, dy, dz,
-                cone_pdf(lights, l), 1.0, 1.0)
+        return (
+            er * f,
+            eg * f,
+            eb * f,
+            lights[l, L_P],
+            lights[l, L_P + 1],
+            lights[l, L_P + 2],
+            dx,
+            dy,
+            dz,
+            cone_pdf(lights, l),
+            1.0,
+            1.0,
+        )
     if t == L_SPHERE:  # uniform on the surface, cosine-weighted about the outward normal
         nx, ny, nz = uniform_sphere(u3, u4)
         r = lights[l, L_E1]
-        ox, oy, oz = lights[l, L_P] + r * nx, lights[l, L_P + 1] + r * ny, lights[l, L_P + 2] + r * nz
+        ox, oy, oz = (
+            lights[l, L_P] + r * nx,
+            lights[l, L_P + 1] + r * ny,
+            lights[l, L_P + 2] + r * nz,
+        )
         lx, ly, cos_l = cosine_hemisphere(u1, u2)
         cos_l = max(cos_l, EPS_COSINE)
         dx, dy, dz = to_world(lx, ly, cos_l, nx, ny, nz)
         inv_area = 1.0 / lights[l, L_AREA_COL]
-        return er * cos_l, eg * cos_l, eb * cos_l, ox, oy, oz, dx, dy, dz, cos_l * INV_PI * inv_area, cos_l, cos_l
+        return (
+            er * cos_l,
+            eg * cos_l,
+            eb * cos_l,
+            ox,
+            oy,
+            oz,
+            dx,
+            dy,
+            dz,
+            cos_l * INV_PI * inv_area,
+            cos_l,
+            cos_l,
+        )
     if t == L_DIRECTIONAL:
         dx, dy, dz = lights[l, L_E1], lights[l, L_E1 + 1], lights[l, L_E1 + 2]
         pdf_w = 1.0
     elif t == L_ENVMAP:  # toward the map's sampled direction, travelling the other way
-        wx, wy, wz, pdf_w = envmap.sample(sc.env_rgb, sc.env_cdf, sc.env_pdf, lights, l, L_ROT, u1, u2)
+        wx, wy, wz, pdf_w = envmap.sample(
+            sc.env_rgb, sc.env_cdf, sc.env_pdf, lights, l, L_ROT, u1, u2
+        )
         cr, cg, cb, _ = envmap.lookup(sc.env_rgb, sc.env_pdf, lights, l, L_ROT, wx, wy, wz)
         er, eg, eb = er * cr, eg * cg, eb * cb
         dx, dy, dz = -wx, -wy, -wz
@@ -276,22 +404,49 @@ def radiance(sc, l, ox, oy, oz, dx, dy, dz, dist):
         if cos_l <= 0.0:
             return 0.0, 0.0, 0.0, 0.0, 0.0
         inv_area = 1.0 / lights[l, L_AREA_COL]
-        return lights[l, L_E], lights[l, L_E + 1], lights[l, L_E + 2], inv_area, cos_l * INV_PI * inv_area
+        return (
+            lights[l, L_E],
+            lights[l, L_E + 1],
+            lights[l, L_E + 2],
+            inv_area,
+            cos_l * INV_PI * inv_area,
+        )
     if t == L_BACKGROUND:
         R = bounds[3]
-        return (lights[l, L_E], lights[l, L_E + 1], lights[l, L_E + 2], UNIFORM_SPHERE_PDF,
-                UNIFORM_SPHERE_PDF * INV_PI / (R * R))
+        return (
+            lights[l, L_E],
+            lights[l, L_E + 1],
+            lights[l, L_E + 2],
+            UNIFORM_SPHERE_PDF,
+            UNIFORM_SPHERE_PDF * INV_PI / (R * R),
+        )
     if t == L_ENVMAP:
         R = bounds[3]
         cr, cg, cb, pdf_w = envmap.lookup(sc.env_rgb, sc.env_pdf, lights, l, L_ROT, dx, dy, dz)
-        return lights[l, L_E] * cr, lights[l, L_E + 1] * cg, lights[l, L_E + 2] * cb, pdf_w, pdf_w * INV_PI / (R * R)
+        return (
+            lights[l, L_E] * cr,
+            lights[l, L_E + 1] * cg,
+            lights[l, L_E + 2] * cb,
+            pdf_w,
+            pdf_w * INV_PI / (R * R),
+        )
     if t == L_SPHERE:
         r = lights[l, L_E1]
-        qx, qy, qz = ox + dist * dx - lights[l, L_P], oy + dist * dy - lights[l, L_P + 1], oz + dist * dz - lights[l, L_P + 2]
+        qx, qy, qz = (
+            ox + dist * dx - lights[l, L_P],
+            oy + dist * dy - lights[l, L_P + 1],
+            oz + dist * dz - lights[l, L_P + 2],
+        )
         cos_l = -(qx * dx + qy * dy + qz * dz) / r
         if cos_l <= 0.0:
             return 0.0, 0.0, 0.0, 0.0, 0.0
         inv_area = 1.0 / lights[l, L_AREA_COL]
         pdf_a = sphere_direct_pdf(lights, l, ox, oy, oz) * cos_l / (dist * dist)
-        return lights[l, L_E], lights[l, L_E + 1], lights[l, L_E + 2], pdf_a, cos_l * INV_PI * inv_area
+        return (
+            lights[l, L_E],
+            lights[l, L_E + 1],
+            lights[l, L_E + 2],
+            pdf_a,
+            cos_l * INV_PI * inv_area,
+        )
     return 0.0, 0.0, 0.0, 0.0, 0.0

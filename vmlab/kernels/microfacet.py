@@ -33,15 +33,37 @@ rough dielectric interface transmits at incidence mu (single scattering: the exp
 normals of (1 - F) G1 of the refracted direction) and R_int = 2 mean_k(R(mu_k) mu_k) over the 64
 table points, R(mu) the reflectance of the interface seen from inside (rough_tables computes both).
 """
+
 import math
 
 import numba as nb
 import numpy as np
 
 from .._numba_cache import shared
-from ..scene.scene import (M_AU, M_AV, M_CONT, M_DIST, M_ETA, M_FDR, M_K, M_NONLIN, M_SPEC, M_SPW, M_TRANS,
-                           M_TEXT, M_TYPE, M_VIS, T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR,
-                           T_ROUGHDIELECTRIC, T_ROUGHPLASTIC, T_THINDIELECTRIC, TEXT_RES)
+from ..scene.scene import (
+    M_AU,
+    M_AV,
+    M_CONT,
+    M_DIST,
+    M_ETA,
+    M_FDR,
+    M_K,
+    M_NONLIN,
+    M_SPEC,
+    M_SPW,
+    M_TEXT,
+    M_TRANS,
+    M_TYPE,
+    M_VIS,
+    T_CONDUCTOR,
+    T_DIELECTRIC,
+    T_PLASTIC,
+    T_ROUGHCONDUCTOR,
+    T_ROUGHDIELECTRIC,
+    T_ROUGHPLASTIC,
+    T_THINDIELECTRIC,
+    TEXT_RES,
+)
 from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, frame
 
 ALPHA_MIN = 1e-4
@@ -147,7 +169,9 @@ def sample_normal(ggx, visible, au, av, vx, vy, vz, u1, u2):
         nz = p1 * t1z + p2 * t2z + p3 * sz
         hx, hy, hz = au * nx, av * ny, max(0.0, nz)
     else:
-        r2 = u1 / (1.0 - u1) if ggx else -math.log(1.0 - u1)  # squared slope of the unit distribution
+        r2 = (
+            u1 / (1.0 - u1) if ggx else -math.log(1.0 - u1)
+        )  # squared slope of the unit distribution
         r = math.sqrt(max(0.0, r2))
         phi = 2.0 * math.pi * u2
         hx, hy, hz = -au * r * math.cos(phi), -av * r * math.sin(phi), 1.0
@@ -160,7 +184,12 @@ def normal_pdf(ggx, visible, au, av, vx, vy, vz, hx, hy, hz):
     """Density of sample_normal's h for v (both local, z > 0), per solid angle of h."""
     d = ndf(ggx, au, av, hx, hy, hz)
     if ggx and visible:
-        return smith_g1(ggx, au, av, vx, vy, vz, hx, hy, hz) * abs(vx * hx + vy * hy + vz * hz) * d / vz
+        return (
+            smith_g1(ggx, au, av, vx, vy, vz, hx, hy, hz)
+            * abs(vx * hx + vy * hy + vz * hz)
+            * d
+            / vz
+        )
     return d * hz
 
 
@@ -185,7 +214,11 @@ def rough_tables(ggx, alpha, eta, out):
                 c = vx * hx + vz * hz
                 wgt = 0.25 * weights[i] * weights[j]
                 if not ggx:  # D cos samples reweighted to the visible-normal density
-                    wgt *= smith_g1(ggx, alpha, alpha, vx, 0.0, vz, hx, hy, hz) * max(c, 0.0) / (vz * hz)
+                    wgt *= (
+                        smith_g1(ggx, alpha, alpha, vx, 0.0, vz, hx, hy, hz)
+                        * max(c, 0.0)
+                        / (vz * hz)
+                    )
                 if c <= 0.0 or wgt == 0.0:
                     continue
                 # transmission into the coating (eta) and reflection inside it (1 / eta)
@@ -235,7 +268,11 @@ def _transmittance(mats, m, mu):
 
 @nb.njit(cache=True, inline="always")
 def _local(wx, wy, wz, s, t, nx, ny, nz):
-    return (wx * s[0] + wy * s[1] + wz * s[2], wx * t[0] + wy * t[1] + wz * t[2], wx * nx + wy * ny + wz * nz)
+    return (
+        wx * s[0] + wy * s[1] + wz * s[2],
+        wx * t[0] + wy * t[1] + wz * t[2],
+        wx * nx + wy * ny + wz * nz,
+    )
 
 
 @shared
@@ -259,7 +296,9 @@ def lobes(mats, m, cos_fix):
         ps = f * w / (f * w + (1.0 - f) * (1.0 - w))  # Mitsuba's steering of samples to the coating
         return 1.0 - ps, 0.0, ps, 0.0, cont, f
     if t == T_DIELECTRIC or t == T_THINDIELECTRIC:
-        if t == T_THINDIELECTRIC:  # a slab: the same from both sides, every internal reflection summed
+        if (
+            t == T_THINDIELECTRIC
+        ):  # a slab: the same from both sides, every internal reflection summed
             f = fresnel_dielectric(abs(cos_fix), mats[m, M_ETA])[0]
             f = 2.0 * f / (1.0 + f)
         else:
@@ -298,9 +337,14 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
         f_f = fresnel_dielectric(abs(cos_f), eta)[0]
         f_g = fresnel_dielectric(abs(cos_g), eta)[0]
         pd_rev = lobes(mats, m, cos_g)[0]
-        return (_plastic_diffuse(mats, m, 0, f_f, f_g), _plastic_diffuse(mats, m, 1, f_f, f_g),
-                _plastic_diffuse(mats, m, 2, f_f, f_g), abs(cos_g), pd * abs(cos_g) * INV_PI,
-                pd_rev * abs(cos_f) * INV_PI)
+        return (
+            _plastic_diffuse(mats, m, 0, f_f, f_g),
+            _plastic_diffuse(mats, m, 1, f_f, f_g),
+            _plastic_diffuse(mats, m, 2, f_f, f_g),
+            abs(cos_g),
+            pd * abs(cos_g) * INV_PI,
+            pd_rev * abs(cos_f) * INV_PI,
+        )
     s, tt = frame(nx, ny, nz)
     fx, fy, fz = _local(wfx, wfy, wfz, s, tt, nx, ny, nz)
     gx, gy, gz = _local(wgx, wgy, wgz, s, tt, nx, ny, nz)
@@ -326,7 +370,12 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
         if t == T_ROUGHPLASTIC:
             f = fresnel_dielectric(c_fh, mats[m, M_ETA])[0] * common
             eta = mats[m, M_ETA]
-            k = _transmittance(mats, m, abs(fz)) * _transmittance(mats, m, abs(gz)) * INV_PI / (eta * eta)
+            k = (
+                _transmittance(mats, m, abs(fz))
+                * _transmittance(mats, m, abs(gz))
+                * INV_PI
+                / (eta * eta)
+            )
             rho_r, rho_g, rho_b = mats[m, M_TRANS], mats[m, M_TRANS + 1], mats[m, M_TRANS + 2]
             nl = mats[m, M_NONLIN] > 0.0
             fdr = mats[m, M_FDR]
@@ -334,18 +383,38 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
             dg = rho_g / (1.0 - fdr * (rho_g if nl else 1.0))
             db = rho_b / (1.0 - fdr * (rho_b if nl else 1.0))
             pd_r, pp_r = lobes(mats, m, gz)[:2]
-            return (f * mats[m, M_SPEC] + k * dr, f * mats[m, M_SPEC + 1] + k * dg, f * mats[m, M_SPEC + 2] + k * db,
-                    abs(gz), pp * pf + pd * abs(gz) * INV_PI, pp_r * pr + pd_r * abs(fz) * INV_PI)
+            return (
+                f * mats[m, M_SPEC] + k * dr,
+                f * mats[m, M_SPEC + 1] + k * dg,
+                f * mats[m, M_SPEC + 2] + k * db,
+                abs(gz),
+                pp * pf + pd * abs(gz) * INV_PI,
+                pp_r * pr + pd_r * abs(fz) * INV_PI,
+            )
         if t == T_ROUGHCONDUCTOR:
             fr = common * mats[m, M_SPEC] * fresnel_conductor(c_fh, mats[m, M_ETA], mats[m, M_K])
-            fg = common * mats[m, M_SPEC + 1] * fresnel_conductor(c_fh, mats[m, M_ETA + 1], mats[m, M_K + 1])
-            fb = common * mats[m, M_SPEC + 2] * fresnel_conductor(c_fh, mats[m, M_ETA + 2], mats[m, M_K + 2])
+            fg = (
+                common
+                * mats[m, M_SPEC + 1]
+                * fresnel_conductor(c_fh, mats[m, M_ETA + 1], mats[m, M_K + 1])
+            )
+            fb = (
+                common
+                * mats[m, M_SPEC + 2]
+                * fresnel_conductor(c_fh, mats[m, M_ETA + 2], mats[m, M_K + 2])
+            )
             return fr, fg, fb, abs(gz), pp * pf, pp * pr
         # rough dielectric: reflection chosen with probability F at the sampled normal
         f = fresnel_dielectric(fx * hx + fy * hy + fz * hz, mats[m, M_ETA])[0]
         k = common * f
-        return (k * mats[m, M_SPEC], k * mats[m, M_SPEC + 1], k * mats[m, M_SPEC + 2], abs(gz), pp * f * pf,
-                pp * f * pr)
+        return (
+            k * mats[m, M_SPEC],
+            k * mats[m, M_SPEC + 1],
+            k * mats[m, M_SPEC + 2],
+            abs(gz),
+            pp * f * pf,
+            pp * f * pr,
+        )
     if t != T_ROUGHDIELECTRIC or fz == 0.0 or gz == 0.0:
         return zero
     eta = mats[m, M_ETA]
@@ -371,10 +440,28 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
     core = abs(c_fh) * abs(c_gh) * (1.0 - f) * d * g1f * g1g / (abs(fz) * abs(gz) * den2)
     k = core * (eta_g * eta_g if from_light else eta_f * eta_f)
     sf, sg = (1.0 if fz > 0.0 else -1.0), (1.0 if gz > 0.0 else -1.0)
-    pf = normal_pdf(ggx, visible, au, av, sf * fx, sf * fy, sf * fz, hx, hy, hz) * eta_g * eta_g * abs(c_gh) / den2
-    pr = normal_pdf(ggx, visible, au, av, sg * gx, sg * gy, sg * gz, hx, hy, hz) * eta_f * eta_f * abs(c_fh) / den2
-    return (k * mats[m, M_TRANS], k * mats[m, M_TRANS + 1], k * mats[m, M_TRANS + 2], abs(gz), pp * (1.0 - f) * pf,
-            pp * (1.0 - f) * pr)
+    pf = (
+        normal_pdf(ggx, visible, au, av, sf * fx, sf * fy, sf * fz, hx, hy, hz)
+        * eta_g
+        * eta_g
+        * abs(c_gh)
+        / den2
+    )
+    pr = (
+        normal_pdf(ggx, visible, au, av, sg * gx, sg * gy, sg * gz, hx, hy, hz)
+        * eta_f
+        * eta_f
+        * abs(c_fh)
+        / den2
+    )
+    return (
+        k * mats[m, M_TRANS],
+        k * mats[m, M_TRANS + 1],
+        k * mats[m, M_TRANS + 2],
+        abs(gz),
+        pp * (1.0 - f) * pf,
+        pp * (1.0 - f) * pr,
+    )
 
 
 @shared
@@ -398,7 +485,9 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
             fx, fy, fz = _local(wfx, wfy, wfz, s, tt, nx, ny, nz)
             fx, fy, fz = sign * fx, sign * fy, sign * fz  # above the surface
             au, av = _alphas(mats, m)
-            hx, hy, hz = sample_normal(mats[m, M_DIST] > 0.0, mats[m, M_VIS] > 0.0, au, av, fx, fy, fz, u1, u2)
+            hx, hy, hz = sample_normal(
+                mats[m, M_DIST] > 0.0, mats[m, M_VIS] > 0.0, au, av, fx, fy, fz, u1, u2
+            )
             c_fh = fx * hx + fy * hy + fz * hz
             if c_fh <= 0.0:
                 return zero
@@ -415,12 +504,16 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
             else:
                 lx, ly, lz = 2.0 * c_fh * hx - fx, 2.0 * c_fh * hy - fy, 2.0 * c_fh * hz - fz
             if (lz < 0.0) != refract:
-                return zero  # a reflection below the surface or a refraction above it: not this event
+                return (
+                    zero  # a reflection below the surface or a refraction above it: not this event
+                )
             lx, ly, lz = sign * lx, sign * ly, sign * lz
         wgx = lx * s[0] + ly * tt[0] + lz * nx
         wgy = lx * s[1] + ly * tt[1] + lz * ny
         wgz = lx * s[2] + ly * tt[2] + lz * nz
-        fr, fg, fb, cg, pdf_f, _ = evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_light)
+        fr, fg, fb, cg, pdf_f, _ = evaluate(
+            mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_light
+        )
         if pdf_f <= 0.0 or cg < EPS_COSINE:
             return zero
         return fr, fg, fb, wgx, wgy, wgz, pdf_f, cg, event
@@ -428,19 +521,48 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
         wgx, wgy, wgz = 2.0 * cos_f * nx - wfx, 2.0 * cos_f * ny - wfy, 2.0 * cos_f * nz - wfz
         if t == T_CONDUCTOR:
             k = 1.0 / c
-            return (k * mats[m, M_SPEC] * fresnel_conductor(c, mats[m, M_ETA], mats[m, M_K]),
-                    k * mats[m, M_SPEC + 1] * fresnel_conductor(c, mats[m, M_ETA + 1], mats[m, M_K + 1]),
-                    k * mats[m, M_SPEC + 2] * fresnel_conductor(c, mats[m, M_ETA + 2], mats[m, M_K + 2]),
-                    wgx, wgy, wgz, pr, c, EV_REFLECT)
+            return (
+                k * mats[m, M_SPEC] * fresnel_conductor(c, mats[m, M_ETA], mats[m, M_K]),
+                k
+                * mats[m, M_SPEC + 1]
+                * fresnel_conductor(c, mats[m, M_ETA + 1], mats[m, M_K + 1]),
+                k
+                * mats[m, M_SPEC + 2]
+                * fresnel_conductor(c, mats[m, M_ETA + 2], mats[m, M_K + 2]),
+                wgx,
+                wgy,
+                wgz,
+                pr,
+                c,
+                EV_REFLECT,
+            )
         k = f / c
-        return (k * mats[m, M_SPEC], k * mats[m, M_SPEC + 1], k * mats[m, M_SPEC + 2], wgx, wgy, wgz, pr, c,
-                EV_REFLECT)
+        return (
+            k * mats[m, M_SPEC],
+            k * mats[m, M_SPEC + 1],
+            k * mats[m, M_SPEC + 2],
+            wgx,
+            wgy,
+            wgz,
+            pr,
+            c,
+            EV_REFLECT,
+        )
     if pt <= 0.0:
         return zero
     if t == T_THINDIELECTRIC:  # straight through the slab
         k = (1.0 - f) / c
-        return (k * mats[m, M_TRANS], k * mats[m, M_TRANS + 1], k * mats[m, M_TRANS + 2], -wfx, -wfy, -wfz, pt, c,
-                EV_REFRACT)
+        return (
+            k * mats[m, M_TRANS],
+            k * mats[m, M_TRANS + 1],
+            k * mats[m, M_TRANS + 2],
+            -wfx,
+            -wfy,
+            -wfz,
+            pt,
+            c,
+            EV_REFRACT,
+        )
     eta = mats[m, M_ETA]
     e = eta if cos_f < 0.0 else 1.0 / eta  # eta_fix / eta_gen
     ct = fresnel_dielectric(cos_f, eta)[1]
@@ -452,5 +574,14 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
     k = (1.0 - f) / ct
     if not from_light:
         k *= e * e  # radiance compresses entering a denser medium (bsdf.sample's rule)
-    return (k * mats[m, M_TRANS], k * mats[m, M_TRANS + 1], k * mats[m, M_TRANS + 2], wgx, wgy, wgz, pt, ct,
-            EV_REFRACT)
+    return (
+        k * mats[m, M_TRANS],
+        k * mats[m, M_TRANS + 1],
+        k * mats[m, M_TRANS + 2],
+        wgx,
+        wgy,
+        wgz,
+        pt,
+        ct,
+        EV_REFRACT,
+    )

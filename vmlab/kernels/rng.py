@@ -4,6 +4,7 @@ A sample depends only on those four integers, never on which thread or process
 draws it, so images are identical for any thread, chunk or worker count.
 The hash is two rounds of the splitmix64 finaliser (Steele et al. 2014).
 """
+
 import numba as nb
 import numpy as np
 
@@ -14,14 +15,14 @@ LIGHT_STREAM = 1 << 40  # light sub-path p draws from stream LIGHT_STREAM + p; c
 # The dimension layout of one stream. A sub-path's start uses dimensions 0 .. DIMS_PER_VERTEX - 1;
 # the vertex at path length plen (plen segments from the sub-path's origin, plen >= 1) owns
 # vertex_dim(plen, slot) for slot < DIMS_PER_VERTEX, so a bounce's numbers never depend on another's.
-D_PIXEL = 0          # camera path: jitter of the raster position, x then y (2)
-D_LIGHT_PICK = 0     # light path: the emitting light (1)
-D_EMIT = 1           # light path: emission direction (2), then position on the light (2)
+D_PIXEL = 0  # camera path: jitter of the raster position, x then y (2)
+D_LIGHT_PICK = 0  # light path: the emitting light (1)
+D_EMIT = 1  # light path: emission direction (2), then position on the light (2)
 DIMS_PER_VERTEX = 8
-V_NEE_PICK = 0       # camera vertex: the light chosen for next-event estimation (1)
-V_NEE_POINT = 1      # camera vertex: the point on that light (2)
-V_BSDF = 3           # the next direction: two for the direction, one for the lobe (3)
-V_ROULETTE = 6       # Russian roulette (1)
+V_NEE_PICK = 0  # camera vertex: the light chosen for next-event estimation (1)
+V_NEE_POINT = 1  # camera vertex: the point on that light (2)
+V_BSDF = 3  # the next direction: two for the direction, one for the lobe (3)
+V_ROULETTE = 6  # Russian roulette (1)
 
 _K1 = np.uint64(0x9E3779B97F4A7C15)
 _K2 = np.uint64(0xD1B54A32D192ED03)

@@ -1,4 +1,5 @@
 """Sampling warps and their pdfs (solid angle unless said otherwise), and orthonormal frames."""
+
 import math
 
 import numba as nb
@@ -19,7 +20,11 @@ def frame(nx, ny, nz):
 @nb.njit(cache=True, inline="always")
 def to_world(lx, ly, lz, nx, ny, nz):
     s, t = frame(nx, ny, nz)
-    return (lx * s[0] + ly * t[0] + lz * nx, lx * s[1] + ly * t[1] + lz * ny, lx * s[2] + ly * t[2] + lz * nz)
+    return (
+        lx * s[0] + ly * t[0] + lz * nx,
+        lx * s[1] + ly * t[1] + lz * ny,
+        lx * s[2] + ly * t[2] + lz * nz,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -43,7 +48,7 @@ def power_cosine_hemisphere(u1, u2, exponent):
 def power_cosine_pdf(cos_t, exponent):
     if cos_t <= 0.0:
         return 0.0
-    return (exponent + 1.0) * 0.5 * INV_PI * cos_t ** exponent
+    return (exponent + 1.0) * 0.5 * INV_PI * cos_t**exponent
 
 
 @nb.njit(cache=True, inline="always")

@@ -18,13 +18,32 @@ luminance (Mitsuba's eval_1).
 parameter replaced by its lookup and the columns derived from them recomputed (materials.py's
 rules), so that bsdf.py evaluates it exactly as an untextured row of those values.
 """
+
 import numba as nb
 import numpy as np
 
 from .._numba_cache import if_present
-from ..scene.scene import (M_AU, M_AV, M_CONT, M_KD, M_KM, M_SPEC, M_SPW, M_TRANS, M_TYPE, N_SLOTS,
-                           SLOT_COLUMN, SLOT_WIDTH, T_CONDUCTOR, T_DIELECTRIC, T_PLASTIC, T_ROUGHCONDUCTOR,
-                           T_ROUGHDIELECTRIC, T_ROUGHPLASTIC, T_THINDIELECTRIC)
+from ..scene.scene import (
+    M_AU,
+    M_AV,
+    M_CONT,
+    M_KD,
+    M_KM,
+    M_SPEC,
+    M_SPW,
+    M_TRANS,
+    M_TYPE,
+    N_SLOTS,
+    SLOT_COLUMN,
+    SLOT_WIDTH,
+    T_CONDUCTOR,
+    T_DIELECTRIC,
+    T_PLASTIC,
+    T_ROUGHCONDUCTOR,
+    T_ROUGHDIELECTRIC,
+    T_ROUGHPLASTIC,
+    T_THINDIELECTRIC,
+)
 from .microfacet import ALPHA_DELTA
 
 H_TYPE, H_OFF, H_W, H_H, H_FILTER, H_WRAP, H_SU, H_SV, H_OU, H_OV = range(10)
@@ -127,20 +146,40 @@ def resolve(mats, mat_tex, head, data, m, u, v, out):
         for c in range(3):
             out[M_KM + c] = out[M_SPEC + c]
     elif kind == T_DIELECTRIC or kind == T_THINDIELECTRIC or kind == T_ROUGHDIELECTRIC:
-        out[M_CONT] = min(1.0, max(out[M_SPEC], out[M_SPEC + 1], out[M_SPEC + 2], out[M_TRANS], out[M_TRANS + 1],
-                                   out[M_TRANS + 2]))
+        out[M_CONT] = min(
+            1.0,
+            max(
+                out[M_SPEC],
+                out[M_SPEC + 1],
+                out[M_SPEC + 2],
+                out[M_TRANS],
+                out[M_TRANS + 1],
+                out[M_TRANS + 2],
+            ),
+        )
         for c in range(3):
             out[M_KM + c] = out[M_SPEC + c]
     elif kind == T_PLASTIC or kind == T_ROUGHPLASTIC:
         d = (out[M_TRANS] + out[M_TRANS + 1] + out[M_TRANS + 2]) / 3.0
         sp = (out[M_SPEC] + out[M_SPEC + 1] + out[M_SPEC + 2]) / 3.0
         out[M_SPW] = sp / (d + sp) if d + sp > 0.0 else 0.5
-        out[M_CONT] = min(1.0, max(out[M_TRANS], out[M_TRANS + 1], out[M_TRANS + 2], out[M_SPEC], out[M_SPEC + 1],
-                                   out[M_SPEC + 2]))
+        out[M_CONT] = min(
+            1.0,
+            max(
+                out[M_TRANS],
+                out[M_TRANS + 1],
+                out[M_TRANS + 2],
+                out[M_SPEC],
+                out[M_SPEC + 1],
+                out[M_SPEC + 2],
+            ),
+        )
         for c in range(3):
             out[M_KD + c] = out[M_TRANS + c]
     # a rough lobe textured below the delta threshold is its smooth counterpart there (materials.py)
-    if (kind == T_ROUGHCONDUCTOR or kind == T_ROUGHDIELECTRIC) and max(out[M_AU], out[M_AV]) < ALPHA_DELTA:
+    if (kind == T_ROUGHCONDUCTOR or kind == T_ROUGHDIELECTRIC) and max(
+        out[M_AU], out[M_AV]
+    ) < ALPHA_DELTA:
         out[M_TYPE] = T_CONDUCTOR if kind == T_ROUGHCONDUCTOR else T_DIELECTRIC
 
 
@@ -150,7 +189,18 @@ TEXTURE_KEYS = {
     "bitmap": {"filename", "raw", "filter_type", "wrap_mode", "to_uv"},
     "checkerboard": {"color0", "color1", "to_uv"},
 }
-IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".exr", ".hdr", ".tga", ".bmp", ".tif", ".tiff", ".pfm")
+IMAGE_EXTENSIONS = (
+    ".png",
+    ".jpg",
+    ".jpeg",
+    ".exr",
+    ".hdr",
+    ".tga",
+    ".bmp",
+    ".tif",
+    ".tiff",
+    ".pfm",
+)
 
 
 def srgb_to_linear(x):
@@ -204,7 +254,9 @@ class TextureTable:
         and its largest texel value (for the caller's reflectance bound)."""
         if isinstance(value, str):
             if value not in self.named:
-                self.c.fail(key, f"unknown texture {value!r}; defined: {', '.join(self.named) or 'none'}")
+                self.c.fail(
+                    key, f"unknown texture {value!r}; defined: {', '.join(self.named) or 'none'}"
+                )
             if value not in self.by_name:
                 self.by_name[value] = self._add(self.named[value], f"textures.{value}")
             t = self.by_name[value]
@@ -217,10 +269,14 @@ class TextureTable:
         kind = c.choice(tex, key, list(TEXTURE_KEYS))
         c.check_keys(tex, TEXTURE_KEYS[kind], key)
         row = np.zeros(TEX_HEAD)
-        row[H_SU:H_SV + 1], row[H_OU:H_OV + 1] = self._to_uv(tex.get("to_uv"), f"{key}.to_uv")
+        row[H_SU : H_SV + 1], row[H_OU : H_OV + 1] = self._to_uv(tex.get("to_uv"), f"{key}.to_uv")
         if kind == "checkerboard":
-            texels = np.concatenate([c.vec3(tex.get("color0", 0.4), f"{key}.color0", nonneg=True),
-                                     c.vec3(tex.get("color1", 0.2), f"{key}.color1", nonneg=True)])
+            texels = np.concatenate(
+                [
+                    c.vec3(tex.get("color0", 0.4), f"{key}.color0", nonneg=True),
+                    c.vec3(tex.get("color1", 0.2), f"{key}.color1", nonneg=True),
+                ]
+            )
             row[H_TYPE] = TX_CHECKERBOARD
         else:
             if "filename" not in tex:
@@ -229,7 +285,10 @@ class TextureTable:
             import os
 
             if os.path.splitext(path)[1].lower() not in IMAGE_EXTENSIONS:
-                c.fail(f"{key}.filename", f"unsupported image format; allowed: {', '.join(IMAGE_EXTENSIONS)}")
+                c.fail(
+                    f"{key}.filename",
+                    f"unsupported image format; allowed: {', '.join(IMAGE_EXTENSIONS)}",
+                )
             raw = tex.get("raw", False)
             if not isinstance(raw, bool):
                 c.fail(f"{key}.raw", f"expected true or false, got {raw!r}")

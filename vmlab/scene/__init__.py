@@ -1,4 +1,5 @@
 """Scenes: the TOML format, the built-in scenes (vmlab/configs/scenes/), and the flat arrays kernels use."""
+
 import functools
 import os
 
@@ -18,8 +19,10 @@ def resolve_scene_path(scene):
         return candidate
     if scene.endswith((".toml", ".xml")) or os.sep in scene:
         raise VmlabError(f"{scene}: scene file not found")
-    raise VmlabError(f"--scene: unknown scene {scene!r}; built-in scenes: {', '.join(builtin_scenes())} "
-                     "(or give a path to a .toml or Mitsuba .xml scene file)")
+    raise VmlabError(
+        f"--scene: unknown scene {scene!r}; built-in scenes: {', '.join(builtin_scenes())} "
+        "(or give a path to a .toml or Mitsuba .xml scene file)"
+    )
 
 
 def load_scene(scene, defines=None, strict=False):
@@ -68,12 +71,25 @@ def _file_defaults(path, mtime, size):
             return ()
     out = {}
     film, integ = doc.get("film"), doc.get("integrator")
-    if isinstance(film, dict) and isinstance(film.get("width"), int) and isinstance(film.get("height"), int):
+    if (
+        isinstance(film, dict)
+        and isinstance(film.get("width"), int)
+        and isinstance(film.get("height"), int)
+    ):
         out["resolution"] = (film["width"], film["height"])
     if isinstance(integ, dict) and isinstance(integ.get("max_depth"), int):
         out["max_length"] = integ["max_depth"]
     return tuple(out.items())
 
 
-__all__ = ["Scene", "SceneArrays", "build_scene", "builtin_scenes", "load_scene", "load_scene_file",
-           "resolve_scene_path", "scene_render_defaults", "SCENE_DIR"]
+__all__ = [
+    "Scene",
+    "SceneArrays",
+    "build_scene",
+    "builtin_scenes",
+    "load_scene",
+    "load_scene_file",
+    "resolve_scene_path",
+    "scene_render_defaults",
+    "SCENE_DIR",
+]

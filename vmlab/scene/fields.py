@@ -1,4 +1,5 @@
 """Reading values out of a parsed scene file, with errors that name the file and the key."""
+
 import math
 import os
 
@@ -25,7 +26,10 @@ class Fields:
             self.fail(key, f"expected a table, got {type(table).__name__}")
         for k in table:
             if k not in allowed and k != "type":
-                self.fail(f"{key}.{k}" if key else k, f"unknown key; allowed: {', '.join(sorted(allowed))}")
+                self.fail(
+                    f"{key}.{k}" if key else k,
+                    f"unknown key; allowed: {', '.join(sorted(allowed))}",
+                )
         for k in required:
             if k not in table:
                 self.fail(f"{key}.{k}" if key else k, "missing required key")
@@ -34,7 +38,10 @@ class Fields:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             self.fail(key, f"expected a finite number, got {v!r}")
         if abs(v) > FLOAT32_MAX:
-            self.fail(key, f"{v!r} is beyond the float32 range (|x| <= {FLOAT32_MAX:.4g}) that rendering uses")
+            self.fail(
+                key,
+                f"{v!r} is beyond the float32 range (|x| <= {FLOAT32_MAX:.4g}) that rendering uses",
+            )
         if lo is not None and (v < lo or (lo_open and v == lo)):
             self.fail(key, f"must be {'>' if lo_open else '>='} {lo}, got {v}")
         if hi is not None and v > hi:
@@ -61,7 +68,9 @@ class Fields:
         """The path of a file the scene names (relative to the scene file), which must exist."""
         if not isinstance(v, str):
             self.fail(key, "expected a path string")
-        path = v if os.path.isabs(v) else os.path.join(os.path.dirname(os.path.abspath(scene_file)), v)
+        path = (
+            v if os.path.isabs(v) else os.path.join(os.path.dirname(os.path.abspath(scene_file)), v)
+        )
         if not os.path.isfile(path):
             self.fail(key, f"{what} file not found: {path}")
         return path

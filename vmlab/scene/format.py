@@ -9,6 +9,7 @@
 docs/scene-format.md is the full reference. Every error names the file and key. One module per
 section: materials.py, shapes.py, emitters.py; fields.py reads and checks values.
 """
+
 import os
 
 import numpy as np
@@ -26,7 +27,17 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-TOP_KEYS = {"name", "description", "camera", "materials", "shapes", "lights", "film", "integrator", "textures"}
+TOP_KEYS = {
+    "name",
+    "description",
+    "camera",
+    "materials",
+    "shapes",
+    "lights",
+    "film",
+    "integrator",
+    "textures",
+}
 CAMERA_KEYS = {"position", "forward", "look_at", "up", "fov", "fov_axis", "to_world"}
 FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
 
@@ -59,17 +70,44 @@ def build_scene(doc, file="<scene>"):
             c.fail(key, f"unknown material {v!r}; defined: {', '.join(names)}")
         return mat_index[v]
 
-    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, tri_uv, tri_ns = parse_shapes(c, doc, file, material)
+    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, tri_uv, tri_ns = parse_shapes(
+        c, doc, file, material
+    )
     point, directional, background, others = parse_lights(c, doc, file)
-    if (not any(e is not None and np.any(e > 0) for e in list(tri_em) + list(sph_em)) and not point and not directional
-            and background is None and not others):
-        c.fail("lights", "the scene has no light: add [[lights]] or an emissive shape (emission = [r, g, b])")
+    if (
+        not any(e is not None and np.any(e > 0) for e in list(tri_em) + list(sph_em))
+        and not point
+        and not directional
+        and background is None
+        and not others
+    ):
+        c.fail(
+            "lights",
+            "the scene has no light: add [[lights]] or an emissive shape (emission = [r, g, b])",
+        )
     if not len(tri_v) and not len(sph):
         c.fail("shapes", "the scene has no geometry")
 
-    scene = Scene(name, file, camera, names, rows, tri_v, tri_mat, tri_em,
-                  sph, sph_mat, point, directional, background, sph_emission=sph_em, lights=others,
-                  tri_uv=tri_uv, tri_ns=tri_ns, textures=textures)
+    scene = Scene(
+        name,
+        file,
+        camera,
+        names,
+        rows,
+        tri_v,
+        tri_mat,
+        tri_em,
+        sph,
+        sph_mat,
+        point,
+        directional,
+        background,
+        sph_emission=sph_em,
+        lights=others,
+        tri_uv=tri_uv,
+        tri_ns=tri_ns,
+        textures=textures,
+    )
     scene.render_defaults = dict(film, **integrator)
     return scene
 
@@ -96,7 +134,12 @@ def _count(c, v, key, lo):
 
 def _camera(c, cam):
     """position, unit forward, up, fov, fov_axis, and (from to_world) the image's right vector."""
-    c.check_keys(cam, CAMERA_KEYS, "camera", required=("fov",) if "to_world" in cam else ("position", "up", "fov"))
+    c.check_keys(
+        cam,
+        CAMERA_KEYS,
+        "camera",
+        required=("fov",) if "to_world" in cam else ("position", "up", "fov"),
+    )
     fov = c.number(cam["fov"], "camera.fov", lo=0, hi=179, lo_open=True)
     fov_axis = cam.get("fov_axis", "x")
     if fov_axis not in FOV_AXES:
@@ -104,22 +147,43 @@ def _camera(c, cam):
     if "to_world" in cam:
         for k in ("position", "forward", "look_at", "up"):
             if k in cam:
-                c.fail(f"camera.{k}", "give either to_world or position/forward/look_at/up, not both")
+                c.fail(
+                    f"camera.{k}", "give either to_world or position/forward/look_at/up, not both"
+                )
         m = parse_transform(c, cam["to_world"], "camera.to_world")
         # Mitsuba's perspective sensor looks along local +z with +y up; the image's x axis runs
         # along local -x (its sample space mirrors x), so a mirroring matrix mirrors the image
         cols = [m[:3, j] / np.linalg.norm(m[:3, j]) for j in range(3)]
         if max(abs(np.dot(cols[i], cols[j])) for i, j in ((0, 1), (0, 2), (1, 2))) > 1e-6:
-            c.fail("camera.to_world", "the camera's transform must not shear (its axes must stay orthogonal)")
-        return dict(position=m[:3, 3].copy(), forward=cols[2], up=cols[1], right=-cols[0], fov=fov, fov_axis=fov_axis)
+            c.fail(
+                "camera.to_world",
+                "the camera's transform must not shear (its axes must stay orthogonal)",
+            )
+        return dict(
+            position=m[:3, 3].copy(),
+            forward=cols[2],
+            up=cols[1],
+            right=-cols[0],
+            fov=fov,
+            fov_axis=fov_axis,
+        )
     position = c.vec3(cam["position"], "camera.position")
     if ("forward" in cam) == ("look_at" in cam):
         c.fail("camera", "give exactly one of 'forward' or 'look_at'")
-    forward = (c.vec3(cam["forward"], "camera.forward", nonzero=True) if "forward" in cam
-               else c.vec3(cam["look_at"], "camera.look_at") - position)
+    forward = (
+        c.vec3(cam["forward"], "camera.forward", nonzero=True)
+        if "forward" in cam
+        else c.vec3(cam["look_at"], "camera.look_at") - position
+    )
     if not np.any(forward):
         c.fail("camera.look_at", "must differ from camera.position")
     up = c.vec3(cam["up"], "camera.up", nonzero=True)
     if np.linalg.norm(np.cross(forward, up)) < 1e-9 * np.linalg.norm(forward) * np.linalg.norm(up):
         c.fail("camera.up", "must not be parallel to the viewing direction")
-    return dict(position=position, forward=forward / np.linalg.norm(forward), up=up, fov=fov, fov_axis=fov_axis)
+    return dict(
+        position=position,
+        forward=forward / np.linalg.norm(forward),
+        up=up,
+        fov=fov,
+        fov_axis=fov_axis,
+    )

@@ -4,13 +4,50 @@ vmlab's own types (diffuse, glossy, mirror, glass, black) are SmallVCM-style row
 Mitsuba 3's plugins of the same names, with its parameter names and defaults
 (docs/scene-format.md, docs/mitsuba3-conventions.md), evaluated by kernels/microfacet.py.
 """
+
 import numpy as np
 
 from ..kernels.microfacet import ALPHA_DELTA, ALPHA_MIN, rough_tables
 from ..kernels.texture import TextureTable
-from .scene import (N_SLOTS, S_AU, S_AV, S_KD, S_KM, S_KS, S_SPEC, S_TRANS, MATERIAL_WIDTH, M_AU, M_AV, M_BACK, M_CONT, M_DIST, M_ETA, M_EXP, M_FDR, M_IOR, M_K, M_KD, M_KM,
-                    M_KS, M_NONLIN, M_SPEC, M_SPW, M_TEXT, M_TRANS, M_TYPE, M_VIS, T_CONDUCTOR, T_DIELECTRIC,
-                    T_PLASTIC, T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC, T_ROUGHPLASTIC, T_THINDIELECTRIC, TEXT_RES)
+from .scene import (
+    M_AU,
+    M_AV,
+    M_BACK,
+    M_CONT,
+    M_DIST,
+    M_ETA,
+    M_EXP,
+    M_FDR,
+    M_IOR,
+    M_K,
+    M_KD,
+    M_KM,
+    M_KS,
+    M_NONLIN,
+    M_SPEC,
+    M_SPW,
+    M_TEXT,
+    M_TRANS,
+    M_TYPE,
+    M_VIS,
+    MATERIAL_WIDTH,
+    N_SLOTS,
+    S_AU,
+    S_AV,
+    S_KD,
+    S_KM,
+    S_KS,
+    S_SPEC,
+    S_TRANS,
+    T_CONDUCTOR,
+    T_DIELECTRIC,
+    T_PLASTIC,
+    T_ROUGHCONDUCTOR,
+    T_ROUGHDIELECTRIC,
+    T_ROUGHPLASTIC,
+    T_THINDIELECTRIC,
+    TEXT_RES,
+)
 
 ROUGH = {"distribution", "alpha", "alpha_u", "alpha_v", "sample_visible"}
 MATERIAL_KEYS = {
@@ -23,10 +60,27 @@ MATERIAL_KEYS = {
     "roughconductor": {"eta", "k", "material", "specular_reflectance", "two_sided"} | ROUGH,
     "dielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"},
     "thindielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"},
-    "roughdielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"} | ROUGH,
-    "plastic": {"diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear", "two_sided"},
-    "roughplastic": {"diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear", "two_sided",
-                     "distribution", "alpha", "sample_visible"},
+    "roughdielectric": {"int_ior", "ext_ior", "specular_reflectance", "specular_transmittance"}
+    | ROUGH,
+    "plastic": {
+        "diffuse_reflectance",
+        "specular_reflectance",
+        "int_ior",
+        "ext_ior",
+        "nonlinear",
+        "two_sided",
+    },
+    "roughplastic": {
+        "diffuse_reflectance",
+        "specular_reflectance",
+        "int_ior",
+        "ext_ior",
+        "nonlinear",
+        "two_sided",
+        "distribution",
+        "alpha",
+        "sample_visible",
+    },
     "twosided": {"bsdf", "back"},
 }
 
@@ -58,11 +112,29 @@ METALS = {
 }
 # Mitsuba 3's named indices of refraction (its ior.h table).
 IORS = {
-    "vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
-    "water": 1.3330, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461, "glycerol": 1.4729,
-    "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458,
-    "pyrex": 1.470, "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
-    "amber": 1.55, "pet": 1.5750, "diamond": 2.419,
+    "vacuum": 1.0,
+    "helium": 1.000036,
+    "hydrogen": 1.000132,
+    "air": 1.000277,
+    "carbon dioxide": 1.00045,
+    "water": 1.3330,
+    "acetone": 1.36,
+    "ethanol": 1.361,
+    "carbon tetrachloride": 1.461,
+    "glycerol": 1.4729,
+    "benzene": 1.501,
+    "silicone oil": 1.52045,
+    "bromine": 1.661,
+    "water ice": 1.31,
+    "fused quartz": 1.458,
+    "pyrex": 1.470,
+    "acrylic glass": 1.49,
+    "polypropylene": 1.49,
+    "bk7": 1.5046,
+    "sodium chloride": 1.544,
+    "amber": 1.55,
+    "pet": 1.5750,
+    "diamond": 2.419,
 }
 
 
@@ -94,7 +166,10 @@ def _bool(c, m, key, name, default):
 def _reflectance(c, m, key, name, default):
     v = c.vec3(m.get(name, default), f"{key}.{name}", nonneg=True)
     if np.any(v > 1.0):
-        c.fail(f"{key}.{name}", f"reflectance above 1 per channel would create energy (got {v.tolist()})")
+        c.fail(
+            f"{key}.{name}",
+            f"reflectance above 1 per channel would create energy (got {v.tolist()})",
+        )
     return v
 
 
@@ -106,7 +181,9 @@ def _rough(c, m, key, row):
         c.fail(f"{key}.distribution", f"got {d!r}; allowed: beckmann, ggx")
     if "alpha" in m and ("alpha_u" in m or "alpha_v" in m):
         c.fail(f"{key}.alpha", "give alpha, or alpha_u and alpha_v, not both")
-    if ("alpha_u" in m) != ("alpha_v" in m):  # (roughplastic: isotropic only, as Mitsuba; its keys say so)
+    if ("alpha_u" in m) != (
+        "alpha_v" in m
+    ):  # (roughplastic: isotropic only, as Mitsuba; its keys say so)
         c.fail(f"{key}.alpha_u", "alpha_u and alpha_v go together")
     au = c.number(m.get("alpha_u", m.get("alpha", 0.1)), f"{key}.alpha", lo=0)
     av = c.number(m.get("alpha_v", m.get("alpha", 0.1)), f"{key}.alpha", lo=0)
@@ -123,11 +200,11 @@ def _conductor(c, m, key, row):
     if name not in METALS:
         c.fail(f"{key}.material", f"unknown metal {name!r}; named: {', '.join(METALS)}")
     eta, k = METALS[name]
-    row[M_ETA:M_ETA + 3] = c.vec3(m.get("eta", list(eta)), f"{key}.eta", nonneg=True)
-    row[M_K:M_K + 3] = c.vec3(m.get("k", list(k)), f"{key}.k", nonneg=True)
-    row[M_SPEC:M_SPEC + 3] = _reflectance(c, m, key, "specular_reflectance", 1.0)
-    row[M_CONT] = min(1.0, row[M_SPEC:M_SPEC + 3].max())
-    row[M_KM:M_KM + 3] = row[M_SPEC:M_SPEC + 3]  # the eye light's albedo only
+    row[M_ETA : M_ETA + 3] = c.vec3(m.get("eta", list(eta)), f"{key}.eta", nonneg=True)
+    row[M_K : M_K + 3] = c.vec3(m.get("k", list(k)), f"{key}.k", nonneg=True)
+    row[M_SPEC : M_SPEC + 3] = _reflectance(c, m, key, "specular_reflectance", 1.0)
+    row[M_CONT] = min(1.0, row[M_SPEC : M_SPEC + 3].max())
+    row[M_KM : M_KM + 3] = row[M_SPEC : M_SPEC + 3]  # the eye light's albedo only
 
 
 def _dielectric(c, m, key, row):
@@ -136,10 +213,10 @@ def _dielectric(c, m, key, row):
     if int_ior == ext_ior:
         c.fail(f"{key}.int_ior", f"must differ from ext_ior (both {int_ior})")
     row[M_ETA] = row[M_IOR] = int_ior / ext_ior
-    row[M_SPEC:M_SPEC + 3] = _reflectance(c, m, key, "specular_reflectance", 1.0)
-    row[M_TRANS:M_TRANS + 3] = _reflectance(c, m, key, "specular_transmittance", 1.0)
-    row[M_CONT] = min(1.0, max(row[M_SPEC:M_SPEC + 3].max(), row[M_TRANS:M_TRANS + 3].max()))
-    row[M_KM:M_KM + 3] = row[M_SPEC:M_SPEC + 3]
+    row[M_SPEC : M_SPEC + 3] = _reflectance(c, m, key, "specular_reflectance", 1.0)
+    row[M_TRANS : M_TRANS + 3] = _reflectance(c, m, key, "specular_transmittance", 1.0)
+    row[M_CONT] = min(1.0, max(row[M_SPEC : M_SPEC + 3].max(), row[M_TRANS : M_TRANS + 3].max()))
+    row[M_KM : M_KM + 3] = row[M_SPEC : M_SPEC + 3]
 
 
 def _plastic(c, m, key, row):
@@ -151,12 +228,14 @@ def _plastic(c, m, key, row):
     row[M_ETA] = eta
     d = _reflectance(c, m, key, "diffuse_reflectance", 0.5)
     s = _reflectance(c, m, key, "specular_reflectance", 1.0)
-    row[M_TRANS:M_TRANS + 3], row[M_SPEC:M_SPEC + 3] = d, s
+    row[M_TRANS : M_TRANS + 3], row[M_SPEC : M_SPEC + 3] = d, s
     row[M_FDR] = fresnel_diffuse_reflectance(1.0 / eta)
     row[M_NONLIN] = 1.0 if _bool(c, m, key, "nonlinear", False) else 0.0
-    row[M_SPW] = s.mean() / (d.mean() + s.mean()) if d.mean() + s.mean() > 0 else 0.5  # Mitsuba's weight
+    row[M_SPW] = (
+        s.mean() / (d.mean() + s.mean()) if d.mean() + s.mean() > 0 else 0.5
+    )  # Mitsuba's weight
     row[M_CONT] = min(1.0, max(d.max(), s.max()))
-    row[M_KD:M_KD + 3] = d  # the eye light's albedo only
+    row[M_KD : M_KD + 3] = d  # the eye light's albedo only
 
 
 # The parameters a texture may give, per type: key -> the slots (scene.S_*) it drives. Mitsuba 3's
@@ -170,8 +249,12 @@ TEXTURED = {
     "plastic": {"diffuse_reflectance": (S_TRANS,), "specular_reflectance": (S_SPEC,)},
 }
 _ALPHAS = {"alpha": (S_AU, S_AV), "alpha_u": (S_AU,), "alpha_v": (S_AV,)}
-TEXTURED.update(roughconductor=dict(TEXTURED["conductor"], **_ALPHAS), thindielectric=TEXTURED["dielectric"],
-                roughdielectric=dict(TEXTURED["dielectric"], **_ALPHAS), roughplastic=TEXTURED["plastic"])
+TEXTURED.update(
+    roughconductor=dict(TEXTURED["conductor"], **_ALPHAS),
+    thindielectric=TEXTURED["dielectric"],
+    roughdielectric=dict(TEXTURED["dielectric"], **_ALPHAS),
+    roughplastic=TEXTURED["plastic"],
+)
 
 
 def _textures(c, m, key, t, table, slots):
@@ -218,22 +301,30 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
             if "albedo" in m and "reflectance" in m:
                 c.fail(f"{key}.reflectance", "give reflectance (or its alias albedo), not both")
             k = "reflectance" if "reflectance" in m else "albedo"
-            row[M_KD:M_KD + 3] = c.vec3(m.get(k, 0.8), f"{key}.{k}", nonneg=True)
+            row[M_KD : M_KD + 3] = c.vec3(m.get(k, 0.8), f"{key}.{k}", nonneg=True)
         elif t == "glossy":
-            row[M_KD:M_KD + 3] = c.vec3(m.get("diffuse", 0.0), f"{key}.diffuse", nonneg=True)
-            row[M_KS:M_KS + 3] = c.vec3(m.get("specular", 0.5), f"{key}.specular", nonneg=True)
+            row[M_KD : M_KD + 3] = c.vec3(m.get("diffuse", 0.0), f"{key}.diffuse", nonneg=True)
+            row[M_KS : M_KS + 3] = c.vec3(m.get("specular", 0.5), f"{key}.specular", nonneg=True)
             row[M_EXP] = c.number(m.get("exponent", 50), f"{key}.exponent", lo=0, lo_open=True)
         elif t == "mirror":
-            row[M_KM:M_KM + 3] = c.vec3(m.get("reflectance", 1.0), f"{key}.reflectance", nonneg=True)
+            row[M_KM : M_KM + 3] = c.vec3(
+                m.get("reflectance", 1.0), f"{key}.reflectance", nonneg=True
+            )
         elif t == "glass":
-            row[M_KM:M_KM + 3] = 1.0
+            row[M_KM : M_KM + 3] = 1.0
             row[M_IOR] = c.number(m.get("ior", 1.5), f"{key}.ior", lo=0, lo_open=True)
         elif t in ("conductor", "roughconductor"):
             _conductor(c, m, key, row)
-            row[M_TYPE] = T_ROUGHCONDUCTOR if t == "roughconductor" and _rough(c, m, key, row) else T_CONDUCTOR
+            row[M_TYPE] = (
+                T_ROUGHCONDUCTOR
+                if t == "roughconductor" and _rough(c, m, key, row)
+                else T_CONDUCTOR
+            )
         elif t in ("dielectric", "thindielectric", "roughdielectric"):
             _dielectric(c, m, key, row)
-            row[M_TYPE] = {"dielectric": T_DIELECTRIC, "thindielectric": T_THINDIELECTRIC}.get(t, T_DIELECTRIC)
+            row[M_TYPE] = {"dielectric": T_DIELECTRIC, "thindielectric": T_THINDIELECTRIC}.get(
+                t, T_DIELECTRIC
+            )
             if t == "roughdielectric" and _rough(c, m, key, row):
                 row[M_TYPE] = T_ROUGHDIELECTRIC
         elif t in ("plastic", "roughplastic"):
@@ -242,11 +333,15 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
             if t == "roughplastic" and _rough(c, m, key, row):
                 row[M_TYPE] = T_ROUGHPLASTIC
                 tables = np.zeros(TEXT_RES)
-                row[M_FDR] = rough_tables(bool(row[M_DIST] > 0), max(row[M_AU], ALPHA_MIN), row[M_ETA], tables)
-                row[M_TEXT:M_TEXT + TEXT_RES] = tables
-        albedo = row[M_KD:M_KD + 3] + row[M_KS:M_KS + 3]
-        if np.any(albedo > 1.0) or np.any(row[M_KM:M_KM + 3] > 1.0):
-            c.fail(key, f"reflectance above 1 per channel would create energy (got {albedo.tolist()})")
+                row[M_FDR] = rough_tables(
+                    bool(row[M_DIST] > 0), max(row[M_AU], ALPHA_MIN), row[M_ETA], tables
+                )
+                row[M_TEXT : M_TEXT + TEXT_RES] = tables
+        albedo = row[M_KD : M_KD + 3] + row[M_KS : M_KS + 3]
+        if np.any(albedo > 1.0) or np.any(row[M_KM : M_KM + 3] > 1.0):
+            c.fail(
+                key, f"reflectance above 1 per channel would create energy (got {albedo.tolist()})"
+            )
         if "two_sided" in m and not _bool(c, m, key, "two_sided", True):
             one_sided.append(i)
         if row[M_TYPE] not in (T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC):
@@ -279,7 +374,9 @@ def _named(c, m, key, name, names, rows, mats_types):
     v = m[name]
     plain = [n for n in names if mats_types[n] != "twosided"]
     if not isinstance(v, str) or v not in plain:
-        c.fail(f"{key}.{name}", f"unknown material {v!r}; defined (not twosided): {', '.join(plain)}")
+        c.fail(
+            f"{key}.{name}", f"unknown material {v!r}; defined (not twosided): {', '.join(plain)}"
+        )
     j = names.index(v)
     if rows[j][M_IOR] > 0:
         c.fail(f"{key}.{name}", f"{v!r} transmits light: twosided takes reflective materials only")

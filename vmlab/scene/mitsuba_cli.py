@@ -1,14 +1,25 @@
 """`vmlab convert` and the Mitsuba XML flags of `vmlab render` (--strict, -D NAME=VALUE)."""
+
 import sys
 
 from ..errors import VmlabError
 
 
 def add_xml_flags(p):
-    p.add_argument("--strict", action="store_true", help="Mitsuba XML: every warning (an unsupported plugin or "
-                   "parameter substituted or dropped) is an error")
-    p.add_argument("-D", dest="define", action="append", default=[], metavar="NAME=VALUE",
-                   help="Mitsuba XML: set the scene's parameter $NAME (overrides its <default>); repeatable")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="Mitsuba XML: every warning (an unsupported plugin or "
+        "parameter substituted or dropped) is an error",
+    )
+    p.add_argument(
+        "-D",
+        dest="define",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="Mitsuba XML: set the scene's parameter $NAME (overrides its <default>); repeatable",
+    )
 
 
 def defines(args):
@@ -54,10 +65,16 @@ def _convert(args):
 
 
 def register(sub):
-    c = sub.add_parser("convert", help="write a Mitsuba XML scene as the equivalent vmlab TOML scene")
+    c = sub.add_parser(
+        "convert", help="write a Mitsuba XML scene as the equivalent vmlab TOML scene"
+    )
     c.add_argument("scene", metavar="SCENE.xml")
-    c.add_argument("--out", required=True, metavar="SCENE.toml",
-                   help="the TOML file (a serialized mesh is written beside it as a PLY file)")
+    c.add_argument(
+        "--out",
+        required=True,
+        metavar="SCENE.toml",
+        help="the TOML file (a serialized mesh is written beside it as a PLY file)",
+    )
     add_xml_flags(c)
     c.set_defaults(func=_convert)
 

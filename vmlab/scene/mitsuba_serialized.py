@@ -6,6 +6,7 @@ Zlib stream: uint32 flags, (version 4) a NUL-terminated UTF-8 name, uint64 verte
 uint64 triangle count, positions, [normals], [uvs], [colours] (float32, or float64 with flag
 0x2000), then 3 indices per triangle (uint32, or uint64 beyond 2^32 vertices). Little endian.
 """
+
 import struct
 import zlib
 
@@ -27,15 +28,19 @@ def read_serialized(path, index=0):
         raise SerializedError("file too short")
     magic, version = struct.unpack_from("<HH", data, 0)
     if magic != MAGIC or version not in (3, 4):
-        raise SerializedError(f"not a Mitsuba serialized mesh (header {magic:#06x}, version {version}; expected "
-                              f"{MAGIC:#06x}, version 3 or 4)")
+        raise SerializedError(
+            f"not a Mitsuba serialized mesh (header {magic:#06x}, version {version}; expected "
+            f"{MAGIC:#06x}, version 3 or 4)"
+        )
     count = struct.unpack_from("<I", data, len(data) - 4)[0]
     width = 8 if version == 4 else 4
     table = len(data) - 4 - width * count
     if count == 0 or table < 4:
         raise SerializedError(f"damaged offset table ({count} meshes)")
     if not 0 <= index < count:
-        raise SerializedError(f"shape_index {index} out of range: the file holds {count} meshes (0..{count - 1})")
+        raise SerializedError(
+            f"shape_index {index} out of range: the file holds {count} meshes (0..{count - 1})"
+        )
     offsets = struct.unpack_from(f"<{count}{'Q' if version == 4 else 'I'}", data, table)
     start = offsets[index]
     end = offsets[index + 1] if index + 1 < count else table
@@ -45,7 +50,7 @@ def read_serialized(path, index=0):
     if magic != MAGIC:
         raise SerializedError(f"mesh {index}: bad header {magic:#06x}")
     try:
-        raw = zlib.decompressobj().decompress(data[start + 4:end])
+        raw = zlib.decompressobj().decompress(data[start + 4 : end])
     except zlib.error as e:
         raise SerializedError(f"mesh {index}: zlib: {e}") from None
     try:
@@ -80,8 +85,15 @@ def _decode(raw, version):
     faces = take(3 * nt, np.dtype("<u8") if nv > 0xFFFFFFFF else np.dtype("<u4")).reshape(nt, 3)
     if nt and faces.max() >= nv:
         raise ValueError(f"a face index {int(faces.max())} is beyond the {nv} vertices")
-    return dict(vertices=verts, faces=faces.astype(np.int64), normals=normals, uvs=uvs,
-                face_normals=bool(flags & F_FACE_NORMALS), name=name, double=bool(flags & F_DOUBLE))
+    return dict(
+        vertices=verts,
+        faces=faces.astype(np.int64),
+        normals=normals,
+        uvs=uvs,
+        face_normals=bool(flags & F_FACE_NORMALS),
+        name=name,
+        double=bool(flags & F_DOUBLE),
+    )
 
 
 def write_serialized(path, meshes, version=4):
@@ -90,8 +102,12 @@ def write_serialized(path, meshes, version=4):
     blobs = []
     for m in meshes:
         dt = "<f8" if m.get("double") else "<f4"
-        flags = (F_DOUBLE if m.get("double") else F_SINGLE) | (F_NORMALS if m.get("normals") is not None else 0) \
-            | (F_UVS if m.get("uvs") is not None else 0) | (F_FACE_NORMALS if m.get("face_normals") else 0)
+        flags = (
+            (F_DOUBLE if m.get("double") else F_SINGLE)
+            | (F_NORMALS if m.get("normals") is not None else 0)
+            | (F_UVS if m.get("uvs") is not None else 0)
+            | (F_FACE_NORMALS if m.get("face_normals") else 0)
+        )
         body = struct.pack("<I", flags)
         if version == 4:
             body += m.get("name", "").encode() + b"\0"
@@ -106,7 +122,9 @@ def write_serialized(path, meshes, version=4):
     for b in blobs:
         offsets.append(len(out))
         out += b
-    out += struct.pack(f"<{len(offsets)}{'Q' if version == 4 else 'I'}", *offsets) + struct.pack("<I", len(offsets))
+    out += struct.pack(f"<{len(offsets)}{'Q' if version == 4 else 'I'}", *offsets) + struct.pack(
+        "<I", len(offsets)
+    )
     with open(path, "wb") as f:
         f.write(out)
 
@@ -127,9 +145,12 @@ def write_ply(path, mesh):
         cols.append(np.asarray(mesh["uvs"]))
         props += ["s", "t"]
     faces = np.asarray(mesh["faces"])
-    head = "ply\nformat binary_little_endian 1.0\n" + f"element vertex {len(v)}\n" + \
-        "".join(f"property {t} {p}\n" for p in props) + \
-        f"element face {len(faces)}\nproperty list uchar uint vertex_indices\nend_header\n"
+    head = (
+        "ply\nformat binary_little_endian 1.0\n"
+        + f"element vertex {len(v)}\n"
+        + "".join(f"property {t} {p}\n" for p in props)
+        + f"element face {len(faces)}\nproperty list uchar uint vertex_indices\nend_header\n"
+    )
     face_rec = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<u4", 3)])
     face_rec["n"], face_rec["i"] = 3, faces
     tmp = f"{path}.tmp{os.getpid()}"

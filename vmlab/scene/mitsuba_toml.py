@@ -4,6 +4,7 @@ The TOML holds exactly the document the importer hands build_scene (floats writt
 they read back bit for bit); mesh files are referenced relative to the TOML, and a serialized
 mesh is written beside it as a PLY file. Loading the TOML renders what loading the XML renders.
 """
+
 import math
 import os
 import re
@@ -39,19 +40,27 @@ def dumps(doc, header=()):
     """TOML text of a scene document: scalars, [tables], [[arrays of tables]], inline tables below."""
     lines = [f"# {h}" for h in header]
     for k, v in doc.items():
-        if not isinstance(v, (dict, list)) or (isinstance(v, list) and not all(isinstance(x, dict) for x in v)):
+        if not isinstance(v, (dict, list)) or (
+            isinstance(v, list) and not all(isinstance(x, dict) for x in v)
+        ):
             lines.append(f"{_key(k)} = {_value(v)}")
     for k, v in doc.items():
         if isinstance(v, dict):
             flat = {a: b for a, b in v.items() if not _is_table_of_tables(b)}
             if flat or not v:
-                lines += ["", f"[{_key(k)}]"] + [f"{_key(a)} = {_value(b)}" for a, b in flat.items()]
+                lines += ["", f"[{_key(k)}]"] + [
+                    f"{_key(a)} = {_value(b)}" for a, b in flat.items()
+                ]
             for a, b in v.items():
                 if _is_table_of_tables(b):
-                    lines += ["", f"[{_key(k)}.{_key(a)}]"] + [f"{_key(x)} = {_value(y)}" for x, y in b.items()]
+                    lines += ["", f"[{_key(k)}.{_key(a)}]"] + [
+                        f"{_key(x)} = {_value(y)}" for x, y in b.items()
+                    ]
         elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
             for item in v:
-                lines += ["", f"[[{_key(k)}]]"] + [f"{_key(a)} = {_value(b)}" for a, b in item.items()]
+                lines += ["", f"[[{_key(k)}]]"] + [
+                    f"{_key(a)} = {_value(b)}" for a, b in item.items()
+                ]
     return "\n".join(lines) + "\n"
 
 
@@ -61,13 +70,21 @@ def _is_table_of_tables(v):
 
 def _relative(doc, folder):
     """Absolute file paths (meshes, textures, envmaps) -> relative to the TOML's folder."""
+
     def walk(v):
         if isinstance(v, dict):
-            return {k: (os.path.relpath(x, folder) if k in ("file", "filename") and isinstance(x, str)
-                        and os.path.isabs(x) else walk(x)) for k, x in v.items()}
+            return {
+                k: (
+                    os.path.relpath(x, folder)
+                    if k in ("file", "filename") and isinstance(x, str) and os.path.isabs(x)
+                    else walk(x)
+                )
+                for k, x in v.items()
+            }
         if isinstance(v, list):
             return [walk(x) for x in v]
         return v
+
     return walk(doc)
 
 
@@ -82,7 +99,9 @@ def convert(xml_path, out, defines=None, strict=False):
     doc, warnings, imp = read_xml(xml_path, defines, strict, mesh_dir=folder)
     for path, mesh in imp.serialized:
         write_ply(path, mesh)
-    header = [f"converted by `vmlab convert` from {os.path.relpath(os.path.abspath(xml_path), folder)}"]
+    header = [
+        f"converted by `vmlab convert` from {os.path.relpath(os.path.abspath(xml_path), folder)}"
+    ]
     if defines:
         header.append("with " + " ".join(f"-D {k}={v}" for k, v in sorted(defines.items())))
     header += [f"warning: {w}" for w in warnings]

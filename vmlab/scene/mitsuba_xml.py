@@ -7,6 +7,7 @@ names to snake_case, <lookAt> to <lookat>). Every plugin reads its parameters fr
 whatever is left is reported: nothing is dropped silently; strict=True makes each warning an
 error. Errors name the file, line, element and attribute.
 """
+
 import hashlib
 import math
 import os
@@ -19,13 +20,45 @@ from ..errors import VmlabError
 from . import mitsuba_serialized as ser
 
 # Mitsuba 3's named indices of refraction (its dielectric documentation's table)
-IOR = {"vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
-       "water": 1.333, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461, "glycerol": 1.4729,
-       "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458,
-       "pyrex": 1.47, "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
-       "amber": 1.55, "pet": 1.575, "diamond": 2.419}
-VALUE_TAGS = {"float", "integer", "boolean", "string", "rgb", "srgb", "spectrum", "point", "vector", "transform",
-              "texture", "blackbody"}
+IOR = {
+    "vacuum": 1.0,
+    "helium": 1.000036,
+    "hydrogen": 1.000132,
+    "air": 1.000277,
+    "carbon dioxide": 1.00045,
+    "water": 1.333,
+    "acetone": 1.36,
+    "ethanol": 1.361,
+    "carbon tetrachloride": 1.461,
+    "glycerol": 1.4729,
+    "benzene": 1.501,
+    "silicone oil": 1.52045,
+    "bromine": 1.661,
+    "water ice": 1.31,
+    "fused quartz": 1.458,
+    "pyrex": 1.47,
+    "acrylic glass": 1.49,
+    "polypropylene": 1.49,
+    "bk7": 1.5046,
+    "sodium chloride": 1.544,
+    "amber": 1.55,
+    "pet": 1.575,
+    "diamond": 2.419,
+}
+VALUE_TAGS = {
+    "float",
+    "integer",
+    "boolean",
+    "string",
+    "rgb",
+    "srgb",
+    "spectrum",
+    "point",
+    "vector",
+    "transform",
+    "texture",
+    "blackbody",
+}
 COLOR_TAGS = {"rgb", "srgb", "spectrum", "float", "integer"}
 
 
@@ -33,10 +66,18 @@ class Node:
     __slots__ = ("tag", "attrib", "children", "file", "line")
 
     def __init__(self, tag, attrib, file, line):
-        self.tag, self.attrib, self.children, self.file, self.line = tag, dict(attrib), [], file, line
+        self.tag, self.attrib, self.children, self.file, self.line = (
+            tag,
+            dict(attrib),
+            [],
+            file,
+            line,
+        )
 
     def where(self):
-        what = " ".join(f'{k}="{self.attrib[k]}"' for k in ("type", "name", "id") if k in self.attrib)
+        what = " ".join(
+            f'{k}="{self.attrib[k]}"' for k in ("type", "name", "id") if k in self.attrib
+        )
         return f"{self.file}:{self.line}: <{self.tag}{' ' + what if what else ''}>"
 
 
@@ -58,8 +99,10 @@ def parse_file(path):
         with open(path, "rb") as f:
             p.ParseFile(f)
     except xml.parsers.expat.ExpatError as e:
-        raise VmlabError(f"{path}:{e.lineno}: malformed XML: {xml.parsers.expat.ErrorString(e.code)} "
-                         f"(column {e.offset + 1})") from None
+        raise VmlabError(
+            f"{path}:{e.lineno}: malformed XML: {xml.parsers.expat.ErrorString(e.code)} "
+            f"(column {e.offset + 1})"
+        ) from None
     return root[0]
 
 
@@ -73,7 +116,9 @@ def _version(node):
     try:
         return tuple(int(x) for x in v.split("."))
     except ValueError:
-        raise VmlabError(f"{node.where()}: attribute 'version': expected MAJOR.MINOR.PATCH, got {v!r}") from None
+        raise VmlabError(
+            f"{node.where()}: attribute 'version': expected MAJOR.MINOR.PATCH, got {v!r}"
+        ) from None
 
 
 def _upgrade(node):
@@ -92,12 +137,12 @@ class Importer:
         self.defines = {k: str(v) for k, v in (defines or {}).items()}
         self.used = set()
         self.strict = strict
-        self.mesh_dir = mesh_dir        # where serialized meshes become PLY files (None: the cache)
+        self.mesh_dir = mesh_dir  # where serialized meshes become PLY files (None: the cache)
         self.warnings = []
         self.ids = {}
         self.materials, self.textures, self.shapes, self.lights = {}, {}, [], []
-        self._bsdf_names = {}           # id(node) -> material name
-        self.serialized = []            # (PLY path, decoded mesh): written by convert beside the TOML
+        self._bsdf_names = {}  # id(node) -> material name
+        self.serialized = []  # (PLY path, decoded mesh): written by convert beside the TOML
 
     # ---- reporting
     def warn(self, node, msg):
@@ -114,8 +159,10 @@ class Importer:
         root = self._expand_file(self.path, [])
         for k in self.defines:
             if k not in self.used:
-                raise VmlabError(f"-D {k}: the scene {self.path} has no parameter ${k} "
-                                 f"(defined: {', '.join(sorted(self.used)) or 'none'})")
+                raise VmlabError(
+                    f"-D {k}: the scene {self.path} has no parameter ${k} "
+                    f"(defined: {', '.join(sorted(self.used)) or 'none'})"
+                )
         self._collect_ids(root)
         return root
 
@@ -152,13 +199,19 @@ class Importer:
     def _substitute(self, node, params):
         for k, v in node.attrib.items():
             if "$" in v:
+
                 def sub(m):
                     name = m.group(1)
                     if name not in params:
-                        self.fail(node, f"${name} is not defined (add <default name=\"{name}\" value=\"...\"/> "
-                                  f"or -D {name}=VALUE)", k)
+                        self.fail(
+                            node,
+                            f'${name} is not defined (add <default name="{name}" value="..."/> '
+                            f"or -D {name}=VALUE)",
+                            k,
+                        )
                     self.used.add(name)
                     return params[name]
+
                 node.attrib[k] = re.sub(r"\$([A-Za-z_][A-Za-z0-9_]*)", sub, v)
         for c in node.children:
             if c.tag != "default":
@@ -168,8 +221,11 @@ class Importer:
         for c in node.children:
             if "id" in c.attrib and c.tag != "ref":
                 if c.attrib["id"] in self.ids:
-                    self.fail(c, f"id {c.attrib['id']!r} defined twice (first at {self.ids[c.attrib['id']].where()})",
-                              "id")
+                    self.fail(
+                        c,
+                        f"id {c.attrib['id']!r} defined twice (first at {self.ids[c.attrib['id']].where()})",
+                        "id",
+                    )
                 self.ids[c.attrib["id"]] = c
             if c.tag == "alias":
                 self.ids[c.attrib.get("as", "")] = self._ref(c, c.attrib.get("id"))
@@ -177,7 +233,11 @@ class Importer:
 
     def _ref(self, node, rid, tags=None):
         if rid not in self.ids:
-            self.fail(node, f"undefined reference {rid!r}; defined ids: {', '.join(sorted(self.ids)) or 'none'}", "id")
+            self.fail(
+                node,
+                f"undefined reference {rid!r}; defined ids: {', '.join(sorted(self.ids)) or 'none'}",
+                "id",
+            )
         target = self.ids[rid]
         if tags and target.tag not in tags:
             self.fail(node, f"id {rid!r} is a <{target.tag}>, expected {' or '.join(tags)}", "id")
@@ -214,10 +274,16 @@ class Importer:
         for k, c in p.items():
             if k.startswith("#"):
                 for n in c:
-                    self.warn(n, f"not supported inside <{node.tag} type=\"{node.attrib.get('type')}\">: {what}")
+                    self.warn(
+                        n,
+                        f'not supported inside <{node.tag} type="{node.attrib.get("type")}">: {what}',
+                    )
             else:
-                self.warn(c, f"parameter {k!r} of <{node.tag} type=\"{node.attrib.get('type')}\"> is not "
-                          f"supported: {what}")
+                self.warn(
+                    c,
+                    f'parameter {k!r} of <{node.tag} type="{node.attrib.get("type")}"> is not '
+                    f"supported: {what}",
+                )
 
     def value(self, c, kind=None):
         """A scalar, vector, colour or transform property as a Python value."""
@@ -252,7 +318,10 @@ class Importer:
                 v = a["value"]
                 if ":" in v:
                     vals = [float(p.split(":")[1]) for p in v.replace(",", " ").split()]
-                    self.warn(c, "a sampled spectrum is rendered as its mean (grey); give <rgb> for colour")
+                    self.warn(
+                        c,
+                        "a sampled spectrum is rendered as its mean (grey); give <rgb> for colour",
+                    )
                     return sum(vals) / len(vals)
                 return float(v)
             if tag == "transform":
@@ -278,7 +347,11 @@ class Importer:
             a = c.attrib
             try:
                 if c.tag == "translate":
-                    v = self._numbers(c, a["value"], 3) if "value" in a else [float(a.get(k, 0)) for k in "xyz"]
+                    v = (
+                        self._numbers(c, a["value"], 3)
+                        if "value" in a
+                        else [float(a.get(k, 0)) for k in "xyz"]
+                    )
                     ops.append({"translate": v})
                 elif c.tag == "scale":
                     if "value" in a:
@@ -288,7 +361,11 @@ class Importer:
                         v = [float(a.get(k, 1)) for k in "xyz"]
                     ops.append({"scale": v})
                 elif c.tag == "rotate":
-                    axis = self._numbers(c, a["value"], 3) if "value" in a else [float(a.get(k, 0)) for k in "xyz"]
+                    axis = (
+                        self._numbers(c, a["value"], 3)
+                        if "value" in a
+                        else [float(a.get(k, 0)) for k in "xyz"]
+                    )
                     ops.append({"rotate": {"axis": axis, "angle": float(a["angle"])}})
                 elif c.tag == "matrix":
                     m = self._numbers(c, a["value"], (9, 16))
@@ -296,11 +373,20 @@ class Importer:
                         m = m[:3] + [0] + m[3:6] + [0] + m[6:] + [0, 0, 0, 0, 1]
                     ops.append({"matrix": [m[0:4], m[4:8], m[8:12], m[12:16]]})
                 elif c.tag == "lookat":
-                    ops.append({"lookat": {"origin": self._numbers(c, a["origin"], 3),
-                                           "target": self._numbers(c, a["target"], 3),
-                                           "up": self._numbers(c, a.get("up", "0, 1, 0"), 3)}})
+                    ops.append(
+                        {
+                            "lookat": {
+                                "origin": self._numbers(c, a["origin"], 3),
+                                "target": self._numbers(c, a["target"], 3),
+                                "up": self._numbers(c, a.get("up", "0, 1, 0"), 3),
+                            }
+                        }
+                    )
                 else:
-                    self.fail(c, "unknown transform operation; allowed: translate, scale, rotate, matrix, lookat")
+                    self.fail(
+                        c,
+                        "unknown transform operation; allowed: translate, scale, rotate, matrix, lookat",
+                    )
             except KeyError as e:
                 self.fail(c, "missing", e.args[0])
             except ValueError:
@@ -341,8 +427,11 @@ class Importer:
             mean = _image_mean(spec["filename"], bool(spec.get("raw", False)))
         mean = [round(float(x), 6) for x in np.broadcast_to(mean, 3)]
         mean = mean[0] if len(set(mean)) == 1 else mean
-        self.warn(node, f"vmlab's materials take no textures yet: this {spec['type']} texture is replaced by its "
-                        f"mean colour {mean}")
+        self.warn(
+            node,
+            f"vmlab's materials take no textures yet: this {spec['type']} texture is replaced by its "
+            f"mean colour {mean}",
+        )
         return mean
 
     def texture(self, node):
@@ -354,7 +443,7 @@ class Importer:
         if t == "bitmap":
             fn = p.pop("filename", None)
             if fn is None:
-                self.fail(node, "missing <string name=\"filename\">")
+                self.fail(node, 'missing <string name="filename">')
             out["filename"] = self._resolve(fn, self.value(fn, ("string",)), "value")
             raw = self.number(p, "raw", None, ("boolean",))
             gamma = self.number(p, "gamma", None)  # 0.x: -1 sRGB, 1 linear
@@ -374,7 +463,10 @@ class Importer:
             if wm is not None:
                 wm = {"zero": "clamp", "one": "clamp"}.get(wm, wm)
                 if wm not in ("repeat", "mirror", "clamp"):
-                    self.fail(p.get("wrap_mode", node), f"wrap_mode {wm!r}; allowed: repeat, mirror, clamp")
+                    self.fail(
+                        p.get("wrap_mode", node),
+                        f"wrap_mode {wm!r}; allowed: repeat, mirror, clamp",
+                    )
                 out["wrap_mode"] = wm
         elif t == "checkerboard":
             for k in ("color0", "color1"):
@@ -382,7 +474,10 @@ class Importer:
                 if v is not None:
                     out[k] = v
         else:
-            self.warn(node, f"texture type {t!r} is not supported: a grey 0.5 used; allowed: bitmap, checkerboard")
+            self.warn(
+                node,
+                f"texture type {t!r} is not supported: a grey 0.5 used; allowed: bitmap, checkerboard",
+            )
             return 0.5
         uv = self._to_uv(node, p)
         if uv:
@@ -394,19 +489,24 @@ class Importer:
         return out
 
     def _to_uv(self, node, p):
-        su, sv, ou, ov = (self.number(p, k, d) for k, d in (("uscale", 1.0), ("vscale", 1.0), ("uoffset", 0.0),
-                                                                  ("voffset", 0.0)))
+        su, sv, ou, ov = (
+            self.number(p, k, d)
+            for k, d in (("uscale", 1.0), ("vscale", 1.0), ("uoffset", 0.0), ("voffset", 0.0))
+        )
         tr = p.pop("to_uv", None)
         if tr is not None:
             for op in self.value(tr, ("transform",)):
-                (k, v), = op.items()
+                ((k, v),) = op.items()
                 if k == "scale":
                     v = [v, v, v] if not isinstance(v, list) else v
                     su, sv, ou, ov = su * v[0], sv * v[1], ou * v[0], ov * v[1]
                 elif k == "translate":
                     ou, ov = ou + v[0], ov + v[1]
                 else:
-                    self.warn(tr, f"to_uv operation {k!r} is not supported (only scale and translate): dropped")
+                    self.warn(
+                        tr,
+                        f"to_uv operation {k!r} is not supported (only scale and translate): dropped",
+                    )
         if (su, sv, ou, ov) == (1.0, 1.0, 0.0, 0.0):
             return None
         return {"scale": [su, sv], "offset": [ou, ov]}
@@ -450,9 +550,14 @@ class Importer:
             inner = p.get("#bsdf", [])
             if not inner:
                 self.fail(node, f"{t} without a nested <bsdf>")
-            what = {"mask": "its opacity ignored (opaque)", "bumpmap": "the bump map ignored",
-                    "normalmap": "the normal map ignored", "blendbsdf": "rendered as its first nested BSDF",
-                    "coating": "the coating layer dropped", "roughcoating": "the coating layer dropped"}[t]
+            what = {
+                "mask": "its opacity ignored (opaque)",
+                "bumpmap": "the bump map ignored",
+                "normalmap": "the normal map ignored",
+                "blendbsdf": "rendered as its first nested BSDF",
+                "coating": "the coating layer dropped",
+                "roughcoating": "the coating layer dropped",
+            }[t]
             self.warn(node, f"bsdf {t!r} is not supported: {what}")
             return self.bsdf(inner[0], two_sided)
         if t == "null":
@@ -466,11 +571,16 @@ class Importer:
         transmissive = out["type"] in ("glass", "dielectric", "thindielectric", "roughdielectric")
         if not two_sided and not transmissive and out["type"] != "twosided":
             keys = MATERIAL_KEYS.get(out["type"])
-            if keys is None or "two_sided" in keys:  # the spec's key (issue 13); types not merged yet use it too
+            if (
+                keys is None or "two_sided" in keys
+            ):  # the spec's key (issue 13); types not merged yet use it too
                 out["two_sided"] = False
             else:
-                self.warn(node, "one-sided in Mitsuba, rendered two-sided (this vmlab has no two_sided key): "
-                          "back faces reflect; wrap it in <bsdf type=\"twosided\"> to match")
+                self.warn(
+                    node,
+                    "one-sided in Mitsuba, rendered two-sided (this vmlab has no two_sided key): "
+                    'back faces reflect; wrap it in <bsdf type="twosided"> to match',
+                )
         return out
 
     def _ior(self, p, name, default):
@@ -503,14 +613,21 @@ class Importer:
     def _bsdf_params(self, node, t, p):
         if t in ("diffuse", "roughdiffuse"):
             if t == "roughdiffuse":
-                self.warn(node, "roughdiffuse (Oren-Nayar) is not supported: Lambertian diffuse used")
+                self.warn(
+                    node, "roughdiffuse (Oren-Nayar) is not supported: Lambertian diffuse used"
+                )
                 p.pop("alpha", None)
                 p.pop("use_fast_approx", None)
             return {"type": "diffuse", "albedo": self.color(p, "reflectance", 0.5)}
-        if t == "phong":  # Mitsuba 0.x: the normalised modified Phong model, vmlab's `glossy` exactly
-            return {"type": "glossy", "diffuse": self.color(p, "diffuse_reflectance", 0.5),
-                    "specular": self.color(p, "specular_reflectance", 0.2),
-                    "exponent": self.number(p, "exponent", 30.0)}
+        if (
+            t == "phong"
+        ):  # Mitsuba 0.x: the normalised modified Phong model, vmlab's `glossy` exactly
+            return {
+                "type": "glossy",
+                "diffuse": self.color(p, "diffuse_reflectance", 0.5),
+                "specular": self.color(p, "specular_reflectance", 0.2),
+                "exponent": self.number(p, "exponent", 30.0),
+            }
         if t in ("conductor", "roughconductor"):
             out = {"type": t}
             mat = self.number(p, "material", None, ("string",))
@@ -530,7 +647,10 @@ class Importer:
             int_ior, ext_ior = self._ior(p, "int_ior", 1.5046), self._ior(p, "ext_ior", 1.000277)
             sr, st = self.color(p, "specular_reflectance"), self.color(p, "specular_transmittance")
             if t == "dielectric" and sr in (None, 1.0) and st in (None, 1.0):
-                return {"type": "glass", "ior": int_ior / ext_ior}  # only the ratio matters at the interface
+                return {
+                    "type": "glass",
+                    "ior": int_ior / ext_ior,
+                }  # only the ratio matters at the interface
             out = {"type": t, "int_ior": int_ior, "ext_ior": ext_ior}
             for key, v in (("specular_reflectance", sr), ("specular_transmittance", st)):
                 if v is not None:
@@ -563,15 +683,19 @@ class Importer:
         name = node.attrib.get("id") or f"shape{index}"
         for k in ("interior", "exterior"):
             if k in p or any(r.attrib.get("name") == k for r in node.children if r.tag == "ref"):
-                raise VmlabError(f"{node.where()}: participating media ({k}) are not supported by vmlab "
-                                 "(surfaces only); remove the medium to render the surfaces")
+                raise VmlabError(
+                    f"{node.where()}: participating media ({k}) are not supported by vmlab "
+                    "(surfaces only); remove the medium to render the surfaces"
+                )
         if "#medium" in p:
-            raise VmlabError(f"{p['#medium'][0].where()}: participating media are not supported by vmlab "
-                             "(surfaces only)")
+            raise VmlabError(
+                f"{p['#medium'][0].where()}: participating media are not supported by vmlab "
+                "(surfaces only)"
+            )
         if t == "instance":
             groups = p.pop("#shapegroup", [])
             if len(groups) != 1:
-                self.fail(node, "an instance needs exactly one <ref id=\"...\"/> to a shapegroup")
+                self.fail(node, 'an instance needs exactly one <ref id="..."/> to a shapegroup')
             ops = self._pop_transform(p) + (instance_ops or [])
             self.leftover(node, p)
             for j, s in enumerate(c for c in groups[0].children if c.tag == "shape"):
@@ -579,11 +703,11 @@ class Importer:
             return
         out = {}
         if t in ("obj", "ply"):
-            fn = p.pop("filename", None) or self.fail(node, "missing <string name=\"filename\">")
+            fn = p.pop("filename", None) or self.fail(node, 'missing <string name="filename">')
             out = {"type": "mesh", "file": self._resolve(fn, self.value(fn, ("string",)), "value")}
             self._mesh_flags(node, p, out)
         elif t == "serialized":
-            fn = p.pop("filename", None) or self.fail(node, "missing <string name=\"filename\">")
+            fn = p.pop("filename", None) or self.fail(node, 'missing <string name="filename">')
             path = self._resolve(fn, self.value(fn, ("string",)), "value")
             k = self.number(p, "shape_index", 0, ("integer",))
             out = {"type": "mesh", "file": self._serialized(node, path, k)}
@@ -607,8 +731,11 @@ class Importer:
         elif t == "shapegroup":
             return
         else:
-            self.warn(node, f"shape type {t!r} is not supported: dropped; allowed: obj, ply, serialized, rectangle, "
-                      "cube, sphere, disk, cylinder, instance")
+            self.warn(
+                node,
+                f"shape type {t!r} is not supported: dropped; allowed: obj, ply, serialized, rectangle, "
+                "cube, sphere, disk, cylinder, instance",
+            )
             return
         if t in ("rectangle", "cube", "disk", "cylinder"):
             fl = self.number(p, "flip_normals", None, ("boolean",))
@@ -640,7 +767,7 @@ class Importer:
             ep = self.props(e)
             rad = self.color(ep, "radiance", 1.0)
             if isinstance(rad, (str, dict)):
-                self.fail(e, "textured area emission is not supported; give <rgb name=\"radiance\">")
+                self.fail(e, 'textured area emission is not supported; give <rgb name="radiance">')
             s = self.number(ep, "scale", 1.0)
             self.leftover(e, ep)
             out["emission"] = [x * s for x in (rad if isinstance(rad, list) else [rad] * 3)]
@@ -656,8 +783,14 @@ class Importer:
         if "default-diffuse" not in self.materials:
             # the warning (if any) points at the first shape without a BSDF
             self.materials["default-diffuse"] = self.bsdf(
-                Node("bsdf", {"type": "diffuse", "id": "(the default of a shape without a bsdf)"}, node.file,
-                     node.line), two_sided=False)
+                Node(
+                    "bsdf",
+                    {"type": "diffuse", "id": "(the default of a shape without a bsdf)"},
+                    node.file,
+                    node.line,
+                ),
+                two_sided=False,
+            )
         return "default-diffuse"
 
     def _pop_transform(self, p):
@@ -673,8 +806,14 @@ class Importer:
                 continue
             if k in SHAPE_KEYS["mesh"]:
                 out[k] = v
-            elif (k, v) != ("face_normals", True):  # vmlab without issue 13 shades with face normals
-                self.warn(p.get(k) or node, f"{k} = {str(v).lower()} is not supported by this vmlab: dropped")
+            elif (k, v) != (
+                "face_normals",
+                True,
+            ):  # vmlab without issue 13 shades with face normals
+                self.warn(
+                    p.get(k) or node,
+                    f"{k} = {str(v).lower()} is not supported by this vmlab: dropped",
+                )
 
     def _serialized(self, node, path, k):
         """The mesh `k` of a serialized file as a PLY file (in mesh_dir or the cache)."""
@@ -690,7 +829,9 @@ class Importer:
         else:
             st = os.stat(path)
             h = hashlib.sha1(f"{path}|{k}|{st.st_mtime_ns}|{st.st_size}".encode()).hexdigest()[:16]
-            base = os.environ.get("VMLAB_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "vmlab"))
+            base = os.environ.get(
+                "VMLAB_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "vmlab")
+            )
             os.makedirs(os.path.join(base, "serialized"), exist_ok=True)
             out = os.path.join(base, "serialized", f"{h}.ply")
         if mesh["face_normals"]:
@@ -731,7 +872,9 @@ class Importer:
             else:
                 from .transform import apply_vectors
 
-                out["direction"] = [float(x) for x in apply_vectors(self._matrix(node, ops), [0.0, 0.0, 1.0])]
+                out["direction"] = [
+                    float(x) for x in apply_vectors(self._matrix(node, ops), [0.0, 0.0, 1.0])
+                ]
         elif t == "constant":
             out = {"type": "background", "radiance": scaled(self.color(p, "radiance", 1.0))}
         elif t == "spot":
@@ -746,8 +889,11 @@ class Importer:
                 self.warn(p["texture"], "a projected spot texture is not supported: dropped")
                 p.pop("texture")
         elif t == "envmap":
-            fn = p.pop("filename", None) or self.fail(node, "missing <string name=\"filename\">")
-            out = {"type": "envmap", "filename": self._resolve(fn, self.value(fn, ("string",)), "value")}
+            fn = p.pop("filename", None) or self.fail(node, 'missing <string name="filename">')
+            out = {
+                "type": "envmap",
+                "filename": self._resolve(fn, self.value(fn, ("string",)), "value"),
+            }
             if scale != 1.0:
                 out["scale"] = scale
             if ops:
@@ -755,8 +901,11 @@ class Importer:
         elif t == "area":
             self.fail(node, "an area emitter must be nested in a <shape>")
         else:
-            self.warn(node, f"emitter type {t!r} is not supported: dropped; allowed: area, point, spot, directional, "
-                      "constant, envmap")
+            self.warn(
+                node,
+                f"emitter type {t!r} is not supported: dropped; allowed: area, point, spot, directional, "
+                "constant, envmap",
+            )
             return
         self.leftover(node, p)
         self.lights.append(out)
@@ -772,8 +921,11 @@ class Importer:
     def sensor(self, node):
         t = node.attrib.get("type")
         if t not in ("perspective", "thinlens"):
-            self.fail(node, f"sensor type {t!r} is not supported; allowed: perspective (thinlens as a pinhole)",
-                      "type")
+            self.fail(
+                node,
+                f"sensor type {t!r} is not supported; allowed: perspective (thinlens as a pinhole)",
+                "type",
+            )
         p = self.props(node)
         if t == "thinlens":
             p.pop("aperture_radius", None)
@@ -785,11 +937,16 @@ class Importer:
         axis = self.number(p, "fov_axis", None, ("string",))
         if fov is not None and fl is not None:
             self.fail(node, "give fov or focal_length, not both")
-        if fl is not None:  # 35 mm film equivalent: the diagonal field of view (Mitsuba's parse_fov)
+        if (
+            fl is not None
+        ):  # 35 mm film equivalent: the diagonal field of view (Mitsuba's parse_fov)
             mm = float(str(fl).replace("mm", ""))
             fov, axis = math.degrees(2 * math.atan(math.hypot(36, 24) / (2 * mm))), "diagonal"
         if fov is None:
-            fov, axis = math.degrees(2 * math.atan(math.hypot(36, 24) / 100)), "diagonal"  # Mitsuba: 50 mm
+            fov, axis = (
+                math.degrees(2 * math.atan(math.hypot(36, 24) / 100)),
+                "diagonal",
+            )  # Mitsuba: 50 mm
         cam["fov"] = fov
         if axis is not None and axis != "x":
             cam["fov_axis"] = axis
@@ -797,21 +954,40 @@ class Importer:
         cam["to_world"] = ops or [{"scale": 1.0}]
         for k in ("near_clip", "far_clip"):
             v = self.number(p, k)
-            if v is not None and not (k == "near_clip" and v <= 0.01) and not (k == "far_clip" and v >= 1e4):
+            if (
+                v is not None
+                and not (k == "near_clip" and v <= 0.01)
+                and not (k == "far_clip" and v >= 1e4)
+            ):
                 self.warn(p.get(k) or node, f"{k} = {v} ignored (vmlab has no clipping planes)")
         p.pop("#sampler", None)  # sample counts are --iterations / --time in vmlab
         film = {}
         for f in p.pop("#film", []):
             fp = self.props(f)
-            film = {"width": self.number(fp, "width", 768, ("integer",)),
-                    "height": self.number(fp, "height", 576, ("integer",))}
+            film = {
+                "width": self.number(fp, "width", 768, ("integer",)),
+                "height": self.number(fp, "height", 576, ("integer",)),
+            }
             filters = fp.pop("#rfilter", [])
             ftype = filters[0].attrib.get("type") if filters else None
             if ftype != "box":
-                self.warn(f, f"reconstruction filter {ftype or 'gaussian (the default)'}: vmlab renders with a "
-                          "box filter one pixel wide")
-            for k in ("pixel_format", "component_format", "file_format", "banner", "high_quality_edges",
-                      "tonemap_method", "gamma", "exposure", "attach_log", "sample_border"):
+                self.warn(
+                    f,
+                    f"reconstruction filter {ftype or 'gaussian (the default)'}: vmlab renders with a "
+                    "box filter one pixel wide",
+                )
+            for k in (
+                "pixel_format",
+                "component_format",
+                "file_format",
+                "banner",
+                "high_quality_edges",
+                "tonemap_method",
+                "gamma",
+                "exposure",
+                "attach_log",
+                "sample_border",
+            ):
                 fp.pop(k, None)  # output encodings: vmlab writes EXR/PNG of its own choice
             self.leftover(f, fp)
         self.leftover(node, p)
@@ -819,18 +995,27 @@ class Importer:
 
     def integrator(self, node):
         p = self.props(node)
-        for inner in p.pop("#integrator", []):  # 0.x wrappers (adaptive, irrcache) around the real one
-            self.warn(node, f"integrator {node.attrib.get('type')!r} wraps another: its inner one read")
+        for inner in p.pop(
+            "#integrator", []
+        ):  # 0.x wrappers (adaptive, irrcache) around the real one
+            self.warn(
+                node, f"integrator {node.attrib.get('type')!r} wraps another: its inner one read"
+            )
             return self.integrator(inner)
         depth = self.number(p, "max_depth", -1, ("integer",))
         hide = self.number(p, "hide_emitters", False, ("boolean",))
         if hide:
-            self.warn(node, "hide_emitters = true is not supported: emitters seen directly are rendered")
+            self.warn(
+                node, "hide_emitters = true is not supported: emitters seen directly are rendered"
+            )
         for k in ("rr_depth", "strict_normals", "samples_per_pass", "light_image", "max_rr_depth"):
             p.pop(k, None)  # the estimator's own choices, not the scene's
         self.leftover(node, p)
         if depth < 0:
-            self.warn(node, "max_depth -1 (unlimited) is not available: vmlab's --max-length default applies")
+            self.warn(
+                node,
+                "max_depth -1 (unlimited) is not available: vmlab's --max-length default applies",
+            )
             return {}
         if depth == 0:
             self.fail(node, "max_depth 0 renders nothing; give a depth >= 1", "max_depth")
@@ -858,11 +1043,15 @@ class Importer:
             elif c.tag in ("bsdf", "texture", "shapegroup", "alias"):
                 pass  # translated where referenced
             elif c.tag in ("medium", "phase"):
-                raise VmlabError(f"{c.where()}: participating media are not supported by vmlab (surfaces only)")
+                raise VmlabError(
+                    f"{c.where()}: participating media are not supported by vmlab (surfaces only)"
+                )
             else:
                 self.warn(c, f"element <{c.tag}> is not supported: dropped")
         if camera is None:
-            raise VmlabError(f"{self.path}: the scene has no <sensor type=\"perspective\">; vmlab needs a camera")
+            raise VmlabError(
+                f'{self.path}: the scene has no <sensor type="perspective">; vmlab needs a camera'
+            )
         if integrator is None:
             integrator = self.integrator(Node("integrator", {"type": "path"}, self.path, 0))
         doc["camera"] = camera
@@ -909,7 +1098,7 @@ def _hex(v):
     v = v.lstrip("#")
     if len(v) != 6:
         raise ValueError
-    return [int(v[i:i + 2], 16) / 255.0 for i in (0, 2, 4)]
+    return [int(v[i : i + 2], 16) / 255.0 for i in (0, 2, 4)]
 
 
 def _srgb_to_linear(x):

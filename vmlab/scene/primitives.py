@@ -11,6 +11,7 @@ area light keeps its power exactly; the silhouette deviates from the true circle
 1 - cos(pi / segments) ~ 0.12 % of the radius at 64 segments (inside between vertices, outside
 at them).
 """
+
 import math
 
 import numpy as np
@@ -60,8 +61,12 @@ def disk(segments=DEFAULT_SEGMENTS):
     rim = np.stack([R * c, R * s, np.zeros_like(c)], axis=1)
     v = np.concatenate([centre, rim])
     f = np.array([[i, segments + i, segments + i + 1] for i in range(segments)])
-    uv = np.concatenate([np.stack([np.zeros(segments), (np.arange(segments) + 0.5) / segments], 1),
-                         np.stack([np.ones(segments + 1), phi / (2 * math.pi)], 1)])
+    uv = np.concatenate(
+        [
+            np.stack([np.zeros(segments), (np.arange(segments) + 0.5) / segments], 1),
+            np.stack([np.ones(segments + 1), phi / (2 * math.pi)], 1),
+        ]
+    )
     return v, f, np.tile([0.0, 0.0, 1.0], (len(v), 1)), uv
 
 
@@ -83,8 +88,16 @@ def cylinder(p0=(0, 0, 0), p1=(0, 0, 1), radius=1.0, segments=DEFAULT_SEGMENTS):
     n = segments + 1
     f = []
     for i in range(segments):
-        f += [[i, i + 1, n + i + 1], [i, n + i + 1, n + i]]  # cross points outward (u x w ... checked in tests)
-    uv = np.concatenate([np.stack([phi / (2 * math.pi), np.zeros(n)], 1), np.stack([phi / (2 * math.pi), np.ones(n)], 1)])
+        f += [
+            [i, i + 1, n + i + 1],
+            [i, n + i + 1, n + i],
+        ]  # cross points outward (u x w ... checked in tests)
+    uv = np.concatenate(
+        [
+            np.stack([phi / (2 * math.pi), np.zeros(n)], 1),
+            np.stack([phi / (2 * math.pi), np.ones(n)], 1),
+        ]
+    )
     return v, np.array(f), np.concatenate([dirs, dirs]), uv
 
 

@@ -3,6 +3,7 @@
 Kernels receive a `SceneArrays` named tuple of numpy arrays (numba types it as
 a tuple, so it can be cached); they never see a Python object.
 """
+
 import math
 from collections import namedtuple
 
@@ -23,12 +24,34 @@ M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
 # M_AU, M_AV roughness | M_DIST 0 beckmann, 1 ggx | M_VIS sample visible normals | M_FDR plastic's
 # internal diffuse reflectance | M_NONLIN plastic nonlinear | M_SPW plastic's specular sampling
 # weight | M_CONT Russian roulette continuation (a constant per material).
-M_TYPE, M_BACK, M_SPEC, M_TRANS, M_ETA, M_K, M_AU, M_AV, M_DIST, M_VIS, M_FDR, M_NONLIN, M_SPW, M_CONT = (
-    11, 12, 13, 16, 19, 22, 25, 26, 27, 28, 29, 30, 31, 32)
+(
+    M_TYPE,
+    M_BACK,
+    M_SPEC,
+    M_TRANS,
+    M_ETA,
+    M_K,
+    M_AU,
+    M_AV,
+    M_DIST,
+    M_VIS,
+    M_FDR,
+    M_NONLIN,
+    M_SPW,
+    M_CONT,
+) = (11, 12, 13, 16, 19, 22, 25, 26, 27, 28, 29, 30, 31, 32)
 # M_TEXT: roughplastic's table of the coating's transmittance at cos theta = 0, 1/63, .., 1
 # (TEXT_RES entries, Mitsuba's resolution; kernels/microfacet.py rough_tables).
-T_SMALLVCM, T_CONDUCTOR, T_ROUGHCONDUCTOR, T_DIELECTRIC, T_THINDIELECTRIC, T_ROUGHDIELECTRIC, T_PLASTIC, \
-    T_ROUGHPLASTIC = range(8)
+(
+    T_SMALLVCM,
+    T_CONDUCTOR,
+    T_ROUGHCONDUCTOR,
+    T_DIELECTRIC,
+    T_THINDIELECTRIC,
+    T_ROUGHDIELECTRIC,
+    T_PLASTIC,
+    T_ROUGHPLASTIC,
+) = range(8)
 M_TEXT, TEXT_RES = 33, 64
 MATERIAL_WIDTH = M_TEXT + TEXT_RES
 # Material parameters a texture may drive (mat_tex's columns): the first column of each in the row,
@@ -41,8 +64,15 @@ N_SLOTS = 7
 
 # Light types and columns (one row per light; an area light is one triangle or one sphere).
 L_AREA, L_POINT, L_DIRECTIONAL, L_BACKGROUND, L_ENVMAP, L_SPOT, L_SPHERE = 0, 1, 2, 3, 4, 5, 6
-LIGHT_TYPE_NAMES = {L_AREA: "area", L_POINT: "point", L_DIRECTIONAL: "directional", L_BACKGROUND: "background",
-                    L_ENVMAP: "envmap", L_SPOT: "spot", L_SPHERE: "sphere area"}
+LIGHT_TYPE_NAMES = {
+    L_AREA: "area",
+    L_POINT: "point",
+    L_DIRECTIONAL: "directional",
+    L_BACKGROUND: "background",
+    L_ENVMAP: "envmap",
+    L_SPOT: "spot",
+    L_SPHERE: "sphere area",
+}
 # 0 type | 1-3 radiance (area, sphere, background), intensity (point, spot), irradiance (directional),
 #   scale (envmap: times the image)
 # 4-6 p0 (area), position (point, spot), centre (sphere) | 7-9 e1 (area), travel direction
@@ -57,37 +87,39 @@ LIGHT_WIDTH = 17
 SceneArrays = namedtuple(
     "SceneArrays",
     [
-        "tri_v",       # (T, 3, 3) float64 triangle corners
-        "tri_mat",     # (T,) int32 material row
-        "tri_light",   # (T,) int32 light row, -1 if the triangle does not emit
-        "sph",         # (S, 4) float64 centre xyz, radius
-        "sph_mat",     # (S,) int32
-        "mats",        # (M, MATERIAL_WIDTH) float64
-        "lights",      # (L, LIGHT_WIDTH) float64
-        "light_pmf",   # (L,) float64 selection probability (proportional to power)
-        "light_cdf",   # (L,) float64
-        "bounds",      # (4,) float64 bounding-sphere centre xyz, radius
+        "tri_v",  # (T, 3, 3) float64 triangle corners
+        "tri_mat",  # (T,) int32 material row
+        "tri_light",  # (T,) int32 light row, -1 if the triangle does not emit
+        "sph",  # (S, 4) float64 centre xyz, radius
+        "sph_mat",  # (S,) int32
+        "mats",  # (M, MATERIAL_WIDTH) float64
+        "lights",  # (L, LIGHT_WIDTH) float64
+        "light_pmf",  # (L,) float64 selection probability (proportional to power)
+        "light_cdf",  # (L,) float64
+        "bounds",  # (4,) float64 bounding-sphere centre xyz, radius
         "background",  # (1,) int32 light row of the background light (constant or envmap), -1 if none
-        "sph_light",   # (S,) int32 light row of each sphere, -1 if it does not emit; empty if no sphere emits
-        "env_rgb",     # (H, W + 1, 3) float64 envmap texels, column W repeating column 0 (kernels/envmap.py)
-        "env_cdf",     # (C,) float64 cdf over the envmap's (H - 1) W bilinear cells
-        "env_pdf",     # (C,) float64 solid-angle density of each cell
+        "sph_light",  # (S,) int32 light row of each sphere, -1 if it does not emit; empty if no sphere emits
+        "env_rgb",  # (H, W + 1, 3) float64 envmap texels, column W repeating column 0 (kernels/envmap.py)
+        "env_cdf",  # (C,) float64 cdf over the envmap's (H - 1) W bilinear cells
+        "env_pdf",  # (C,) float64 solid-angle density of each cell
         # --- textures, UVs and shading normals (issue 13, materials; kernels/texture.py) -------------
-        "tri_uv",      # (T, 3, 2) float64 texture coordinates at the corners; (0, 3, 2): uv = barycentrics
-        "tri_ns",      # (T, 3, 3) float64 unit shading normals at the corners; (0, 3, 3): flat shading
-        "tex_head",    # (K, TEX_HEAD) float64 one row per texture (kernels/texture.py's H_* columns)
-        "tex_data",    # (D,) float64 every texture's texels (rgb, row-major from the image's top row)
-        "mat_tex",     # (M, N_SLOTS + 1) int32 texture of each textured parameter slot (S_*), -1 none;
-                       # column N_SLOTS: 1 if any is; (0, N_SLOTS + 1) when no material is textured
+        "tri_uv",  # (T, 3, 2) float64 texture coordinates at the corners; (0, 3, 2): uv = barycentrics
+        "tri_ns",  # (T, 3, 3) float64 unit shading normals at the corners; (0, 3, 3): flat shading
+        "tex_head",  # (K, TEX_HEAD) float64 one row per texture (kernels/texture.py's H_* columns)
+        "tex_data",  # (D,) float64 every texture's texels (rgb, row-major from the image's top row)
+        "mat_tex",  # (M, N_SLOTS + 1) int32 texture of each textured parameter slot (S_*), -1 none;
+        # column N_SLOTS: 1 if any is; (0, N_SLOTS + 1) when no material is textured
         "mitsuba_rows",  # (K,) int64 the material rows of Mitsuba's models (M_TYPE not T_SMALLVCM); None when
-                         # there are none, so that kernels compile none of them (kernels/bsdf.py)
+        # there are none, so that kernels compile none of them (kernels/bsdf.py)
     ],
 )
 
 
 def mitsuba_rows(mats):
     """SceneArrays.mitsuba_rows of a material table: the rows whose M_TYPE is one of Mitsuba's models, or None."""
-    rows = np.flatnonzero(np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH)[:, M_TYPE] != T_SMALLVCM)
+    rows = np.flatnonzero(
+        np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH)[:, M_TYPE] != T_SMALLVCM
+    )
     return rows.astype(np.int64) if len(rows) else None
 
 
@@ -95,10 +127,17 @@ def _texture_arrays(textures):
     from ..kernels.texture import TEX_HEAD
 
     if textures is None:
-        return dict(tex_head=np.zeros((0, TEX_HEAD)), tex_data=np.zeros(0), mat_tex=np.zeros((0, N_SLOTS + 1), np.int32))
+        return dict(
+            tex_head=np.zeros((0, TEX_HEAD)),
+            tex_data=np.zeros(0),
+            mat_tex=np.zeros((0, N_SLOTS + 1), np.int32),
+        )
     head, data, mat_tex = textures
-    return dict(tex_head=np.asarray(head, np.float64).reshape(-1, TEX_HEAD), tex_data=np.asarray(data, np.float64),
-                mat_tex=np.asarray(mat_tex, np.int32).reshape(-1, N_SLOTS + 1))
+    return dict(
+        tex_head=np.asarray(head, np.float64).reshape(-1, TEX_HEAD),
+        tex_data=np.asarray(data, np.float64),
+        mat_tex=np.asarray(mat_tex, np.int32).reshape(-1, N_SLOTS + 1),
+    )
 
 
 def spot_row(light):
@@ -106,8 +145,12 @@ def spot_row(light):
     row = np.zeros(LIGHT_WIDTH)
     cut, beam = math.radians(light["cutoff_angle"]), math.radians(light["beam_width"])
     axis = np.asarray(light["axis"], np.float64)
-    row[L_TYPE], row[L_E:L_E + 3], row[L_P:L_P + 3] = L_SPOT, light["intensity"], light["position"]
-    row[L_E1:L_E1 + 3] = axis / np.linalg.norm(axis)
+    row[L_TYPE], row[L_E : L_E + 3], row[L_P : L_P + 3] = (
+        L_SPOT,
+        light["intensity"],
+        light["position"],
+    )
+    row[L_E1 : L_E1 + 3] = axis / np.linalg.norm(axis)
     row[L_E2], row[L_E2 + 1], row[L_E2 + 2] = math.cos(cut), math.cos(beam), cut
     row[L_N] = 1.0 / (cut - beam) if cut > beam else 0.0
     return row
@@ -130,21 +173,42 @@ def luminance(rgb):
 class Scene:
     """A loaded scene: geometry, materials, lights and camera, plus the arrays kernels use."""
 
-    def __init__(self, name, source, camera, material_names, mats, tri_v, tri_mat, tri_emission,
-                 sph, sph_mat, point_lights, directional_lights, background, sph_emission=None, lights=(),
-                 tri_uv=None, tri_ns=None, textures=None):
+    def __init__(
+        self,
+        name,
+        source,
+        camera,
+        material_names,
+        mats,
+        tri_v,
+        tri_mat,
+        tri_emission,
+        sph,
+        sph_mat,
+        point_lights,
+        directional_lights,
+        background,
+        sph_emission=None,
+        lights=(),
+        tri_uv=None,
+        tri_ns=None,
+        textures=None,
+    ):
         """background: a constant radiance (rgb) or None; sph_emission: per sphere rgb or None;
         lights: further [[lights]] as dicts (emitters.py): spot and envmap. tri_uv (T, 3, 2), tri_ns
         (T, 3, 3): per-corner texture coordinates and shading normals, or None (barycentrics, flat);
         textures: (tex_head, tex_data, mat_tex) of kernels/texture.py, or None."""
         self.name = name
-        self.source = source              # the file it was loaded from (or None)
-        self.camera = camera              # dict: position, forward, up, fov (degrees, horizontal)
+        self.source = source  # the file it was loaded from (or None)
+        self.camera = camera  # dict: position, forward, up, fov (degrees, horizontal)
         self.material_names = list(material_names)
         tri_v = np.asarray(tri_v, np.float64).reshape(-1, 3, 3)
         sph = np.asarray(sph, np.float64).reshape(-1, 4)
-        self.bounds = self._bounding_sphere(tri_v, sph, [p for p, _ in point_lights]
-                                            + [s["position"] for s in lights if s["type"] == "spot"])
+        self.bounds = self._bounding_sphere(
+            tri_v,
+            sph,
+            [p for p, _ in point_lights] + [s["position"] for s in lights if s["type"] == "spot"],
+        )
 
         rows, tri_light = [], np.full(len(tri_v), -1, np.int32)
         for i, e in enumerate(tri_emission):
@@ -158,9 +222,9 @@ class Scene:
                 continue
             row = np.zeros(LIGHT_WIDTH)
             row[L_TYPE] = L_AREA
-            row[L_E:L_E + 3], row[L_P:L_P + 3] = e, p0
-            row[L_E1:L_E1 + 3], row[L_E2:L_E2 + 3] = e1, e2
-            row[L_N:L_N + 3], row[L_AREA_COL] = c / np.linalg.norm(c), area
+            row[L_E : L_E + 3], row[L_P : L_P + 3] = e, p0
+            row[L_E1 : L_E1 + 3], row[L_E2 : L_E2 + 3] = e1, e2
+            row[L_N : L_N + 3], row[L_AREA_COL] = c / np.linalg.norm(c), area
             tri_light[i] = len(rows)
             rows.append(row)
         sph_light = np.full(len(sph), -1, np.int32)
@@ -168,20 +232,26 @@ class Scene:
             if e is None:
                 continue
             row = np.zeros(LIGHT_WIDTH)
-            row[L_TYPE], row[L_E:L_E + 3], row[L_P:L_P + 3] = L_SPHERE, e, sph[k, :3]
+            row[L_TYPE], row[L_E : L_E + 3], row[L_P : L_P + 3] = L_SPHERE, e, sph[k, :3]
             row[L_E1], row[L_AREA_COL] = sph[k, 3], 4 * np.pi * sph[k, 3] ** 2
             sph_light[k] = len(rows)
             rows.append(row)
         if not np.any(sph_light >= 0):
-            sph_light = sph_light[:0]  # no sphere emits: the light pass's first-hit correction is skipped
+            sph_light = sph_light[
+                :0
+            ]  # no sphere emits: the light pass's first-hit correction is skipped
         for pos, intensity in point_lights:
             row = np.zeros(LIGHT_WIDTH)
-            row[L_TYPE], row[L_E:L_E + 3], row[L_P:L_P + 3] = L_POINT, intensity, pos
+            row[L_TYPE], row[L_E : L_E + 3], row[L_P : L_P + 3] = L_POINT, intensity, pos
             rows.append(row)
         for direction, irradiance in directional_lights:
             row = np.zeros(LIGHT_WIDTH)
             d = np.asarray(direction, np.float64)
-            row[L_TYPE], row[L_E:L_E + 3], row[L_E1:L_E1 + 3] = L_DIRECTIONAL, irradiance, d / np.linalg.norm(d)
+            row[L_TYPE], row[L_E : L_E + 3], row[L_E1 : L_E1 + 3] = (
+                L_DIRECTIONAL,
+                irradiance,
+                d / np.linalg.norm(d),
+            )
             rows.append(row)
         for light in lights:
             if light["type"] == "spot":
@@ -190,18 +260,20 @@ class Scene:
         env = envmap.empty()
         if background is not None:
             row = np.zeros(LIGHT_WIDTH)
-            row[L_TYPE], row[L_E:L_E + 3] = L_BACKGROUND, background
+            row[L_TYPE], row[L_E : L_E + 3] = L_BACKGROUND, background
             bg = len(rows)
             rows.append(row)
         for light in lights:
             if light["type"] == "envmap":
                 row = np.zeros(LIGHT_WIDTH)
-                row[L_TYPE], row[L_E:L_E + 3] = L_ENVMAP, light["scale"]
-                row[L_ROT:L_ROT + 9] = np.asarray(light["to_local"], np.float64).reshape(9)
+                row[L_TYPE], row[L_E : L_E + 3] = L_ENVMAP, light["scale"]
+                row[L_ROT : L_ROT + 9] = np.asarray(light["to_local"], np.float64).reshape(9)
                 env = envmap.build(light["image"])
                 bg = len(rows)
                 rows.append(row)
-        self.env_integral = env[3]  # integral of the image's luminance over the sphere (before scale)
+        self.env_integral = env[
+            3
+        ]  # integral of the image's luminance over the sphere (before scale)
         lights = np.array(rows, np.float64).reshape(-1, LIGHT_WIDTH)
         power = np.array([self._power(r) for r in lights])
         if len(lights) and power.sum() > 0:
@@ -210,14 +282,27 @@ class Scene:
             pmf = np.zeros(len(lights))
         self.light_power = power
         self.arrays = SceneArrays(
-            tri_v=tri_v, tri_mat=np.asarray(tri_mat, np.int32).reshape(-1), tri_light=tri_light,
-            sph=sph, sph_mat=np.asarray(sph_mat, np.int32).reshape(-1),
+            tri_v=tri_v,
+            tri_mat=np.asarray(tri_mat, np.int32).reshape(-1),
+            tri_light=tri_light,
+            sph=sph,
+            sph_mat=np.asarray(sph_mat, np.int32).reshape(-1),
             mats=np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH),
-            lights=lights, light_pmf=pmf, light_cdf=np.cumsum(pmf),
-            bounds=self.bounds, background=np.array([bg], np.int32),
-            sph_light=sph_light, env_rgb=env[0], env_cdf=env[1], env_pdf=env[2],
-            tri_uv=np.zeros((0, 3, 2)) if tri_uv is None else np.ascontiguousarray(tri_uv, np.float64),
-            tri_ns=np.zeros((0, 3, 3)) if tri_ns is None else np.ascontiguousarray(tri_ns, np.float64),
+            lights=lights,
+            light_pmf=pmf,
+            light_cdf=np.cumsum(pmf),
+            bounds=self.bounds,
+            background=np.array([bg], np.int32),
+            sph_light=sph_light,
+            env_rgb=env[0],
+            env_cdf=env[1],
+            env_pdf=env[2],
+            tri_uv=np.zeros((0, 3, 2))
+            if tri_uv is None
+            else np.ascontiguousarray(tri_uv, np.float64),
+            tri_ns=np.zeros((0, 3, 3))
+            if tri_ns is None
+            else np.ascontiguousarray(tri_ns, np.float64),
             **_texture_arrays(textures),
             mitsuba_rows=mitsuba_rows(mats),
         )
@@ -240,7 +325,7 @@ class Scene:
         directional: E * pi R^2 (the flux through the scene's bounding disc);
         background: pi L * 4 pi R^2 (the flux a constant environment sends into the bounding sphere).
         """
-        lum = luminance(row[L_E:L_E + 3])
+        lum = luminance(row[L_E : L_E + 3])
         R = self.bounds[3]
         t = int(row[L_TYPE])
         if t == L_AREA or t == L_SPHERE:
@@ -251,7 +336,9 @@ class Scene:
             return spot_solid_angle(row) * lum
         if t == L_DIRECTIONAL:
             return np.pi * R * R * lum
-        if t == L_ENVMAP:  # pi R^2 times the integral of L over the sphere, as for the constant case
+        if (
+            t == L_ENVMAP
+        ):  # pi R^2 times the integral of L over the sphere, as for the constant case
             return np.pi * R * R * lum * self.env_integral
         return 4 * np.pi * np.pi * R * R * lum
 

@@ -4,6 +4,7 @@ Triangles may carry per-corner texture coordinates and shading normals (meshes t
 `triangles`/`quads` given `uvs`/`normals`, the primitives): SceneArrays' tri_uv and tri_ns. Where
 some shape has them and another does not, the other gets what Mitsuba uses for a mesh without
 them: uv = the barycentrics (corners (0, 0), (1, 0), (0, 1)) and the face normal (flat)."""
+
 import os
 
 import numpy as np
@@ -15,8 +16,17 @@ from .transform import apply_normals, apply_points, parse_transform
 SHAPE_KEYS = {
     "triangles": {"vertices", "triangles", "material", "emission", "normals", "uvs"},
     "quads": {"vertices", "quads", "material", "emission", "normals", "uvs"},
-    "mesh": {"file", "material", "materials", "emission", "scale", "translate", "face_normals", "flip_normals",
-             "flip_tex_coords"},
+    "mesh": {
+        "file",
+        "material",
+        "materials",
+        "emission",
+        "scale",
+        "translate",
+        "face_normals",
+        "flip_normals",
+        "flip_tex_coords",
+    },
     "sphere": {"center", "radius", "material", "emission"},
     # Mitsuba 3's primitives (primitives.py), tessellated
     "rectangle": {"material", "emission", "flip_normals"},
@@ -38,15 +48,23 @@ def parse_shapes(c, doc, file, material):
     for i, s in enumerate(shapes):
         key = f"shapes[{i}]"
         t = c.choice(s, key, list(SHAPE_KEYS))
-        required = {"triangles": ("vertices", "triangles", "material"), "quads": ("vertices", "quads", "material"),
-                    "mesh": ("file",), "sphere": ("material",)}.get(t, ("material",))
+        required = {
+            "triangles": ("vertices", "triangles", "material"),
+            "quads": ("vertices", "quads", "material"),
+            "mesh": ("file",),
+            "sphere": ("material",),
+        }.get(t, ("material",))
         c.check_keys(s, SHAPE_KEYS[t], key, required=required)
-        emission = c.vec3(s["emission"], f"{key}.emission", nonneg=True) if "emission" in s else None
+        emission = (
+            c.vec3(s["emission"], f"{key}.emission", nonneg=True) if "emission" in s else None
+        )
         to_world = parse_transform(c, s["to_world"], f"{key}.to_world") if "to_world" in s else None
         if t == "sphere":
             sph.append(_sphere(c, s, key, to_world))
             sph_mat.append(material(s["material"], f"{key}.material"))
-            sph_em.append(emission if emission is not None and np.any(emission > 0) else None)  # outward radiance
+            sph_em.append(
+                emission if emission is not None and np.any(emission > 0) else None
+            )  # outward radiance
             continue
         uv = ns = None
         if t in primitives.BUILDERS:
@@ -64,9 +82,18 @@ def parse_shapes(c, doc, file, material):
                 c.fail(f"{key}.{idx_key}", f"expected a non-empty list of {n} vertex indices each")
             tris = []
             for j, f in enumerate(faces):
-                if (not isinstance(f, list) or len(f) != n
-                        or not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x < len(verts) for x in f)):
-                    c.fail(f"{key}.{idx_key}[{j}]", f"expected {n} integer indices in 0..{len(verts) - 1}, got {f!r}")
+                if (
+                    not isinstance(f, list)
+                    or len(f) != n
+                    or not all(
+                        isinstance(x, int) and not isinstance(x, bool) and 0 <= x < len(verts)
+                        for x in f
+                    )
+                ):
+                    c.fail(
+                        f"{key}.{idx_key}[{j}]",
+                        f"expected {n} integer indices in 0..{len(verts) - 1}, got {f!r}",
+                    )
                 tris += [f] if n == 3 else [[f[0], f[1], f[2]], [f[0], f[2], f[3]]]
             m = material(s["material"], f"{key}.material")
             tri = verts[np.array(tris)]
@@ -92,14 +119,31 @@ def parse_shapes(c, doc, file, material):
     tri_uv = tri_ns = None
     if any(u is not None for u in uvs):
         bary = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
-        tri_uv = np.concatenate([u if u is not None else np.broadcast_to(bary, (len(t), 3, 2))
-                                 for u, t in zip(uvs, tri_v)])
+        tri_uv = np.concatenate(
+            [
+                u if u is not None else np.broadcast_to(bary, (len(t), 3, 2))
+                for u, t in zip(uvs, tri_v)
+            ]
+        )
     if any(n is not None for n in normals):
-        tri_ns = np.concatenate([n if n is not None else np.repeat(_face_normals(t)[:, None], 3, axis=1)
-                                 for n, t in zip(normals, tri_v)])
+        tri_ns = np.concatenate(
+            [
+                n if n is not None else np.repeat(_face_normals(t)[:, None], 3, axis=1)
+                for n, t in zip(normals, tri_v)
+            ]
+        )
     tri_v = np.concatenate(tri_v) if tri_v else np.zeros((0, 3, 3))
     tri_mat = np.concatenate(tri_mat) if tri_mat else np.zeros(0, np.int32)
-    return tri_v, tri_mat, tri_em, np.array(sph).reshape(-1, 4), np.array(sph_mat, np.int32), sph_em, tri_uv, tri_ns
+    return (
+        tri_v,
+        tri_mat,
+        tri_em,
+        np.array(sph).reshape(-1, 4),
+        np.array(sph_mat, np.int32),
+        sph_em,
+        tri_uv,
+        tri_ns,
+    )
 
 
 def _face_normals(tri):
@@ -112,8 +156,11 @@ def _per_vertex(c, s, key, name, n_vertices, width):
     """`normals` ([x, y, z], unit length after normalising) or `uvs` ([u, v]) per vertex of a shape."""
     v = s[name]
     if not isinstance(v, list) or len(v) != n_vertices:
-        c.fail(f"{key}.{name}", f"expected one {'[x, y, z]' if width == 3 else '[u, v]'} per vertex "
-               f"({n_vertices}), got {len(v) if isinstance(v, list) else type(v).__name__}")
+        c.fail(
+            f"{key}.{name}",
+            f"expected one {'[x, y, z]' if width == 3 else '[u, v]'} per vertex "
+            f"({n_vertices}), got {len(v) if isinstance(v, list) else type(v).__name__}",
+        )
     out = []
     for j, x in enumerate(v):
         if not isinstance(x, list) or len(x) != width:
@@ -139,9 +186,14 @@ def _sphere(c, s, key, to_world):
         return np.concatenate([center, [radius]])
     m = to_world[:3, :3]
     k = abs(np.linalg.det(m)) ** (1 / 3)
-    if not np.allclose(m.T @ m, k * k * np.eye(3), rtol=0, atol=1e-9 * max(k * k, 1)) or np.any(to_world[3] != [0, 0, 0, 1]):
-        c.fail(f"{key}.to_world", "a sphere's transform must be a rotation, uniform scale and translation "
-               "(vmlab's spheres are analytic)")
+    if not np.allclose(m.T @ m, k * k * np.eye(3), rtol=0, atol=1e-9 * max(k * k, 1)) or np.any(
+        to_world[3] != [0, 0, 0, 1]
+    ):
+        c.fail(
+            f"{key}.to_world",
+            "a sphere's transform must be a rotation, uniform scale and translation "
+            "(vmlab's spheres are analytic)",
+        )
     return np.concatenate([apply_points(to_world, center), [radius * k]])
 
 
@@ -174,10 +226,16 @@ def _load_mesh(c, s, key, scene_file, material):
     path = c.path(s["file"], f"{key}.file", scene_file, "mesh")
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".obj", ".ply", ".glb", ".gltf", ".stl", ".off"):
-        c.fail(f"{key}.file", f"unsupported mesh format {ext!r}; allowed: .obj, .ply, .glb, .gltf, .stl, .off")
+        c.fail(
+            f"{key}.file",
+            f"unsupported mesh format {ext!r}; allowed: .obj, .ply, .glb, .gltf, .stl, .off",
+        )
     try:
-        loaded = trimesh.load(path, force=None, process=False, group_material=False) if ext == ".obj" \
+        loaded = (
+            trimesh.load(path, force=None, process=False, group_material=False)
+            if ext == ".obj"
             else trimesh.load(path, process=False)
+        )
     except Exception as e:  # trimesh raises many kinds
         c.fail(f"{key}.file", f"trimesh cannot read {path}: {e}")
     if isinstance(loaded, trimesh.Scene):
@@ -195,10 +253,18 @@ def _load_mesh(c, s, key, scene_file, material):
     if groups is None and "material" not in s:
         c.fail(f"{key}", "give 'material' (one for the mesh) or 'materials' (per face group)")
     scale = s.get("scale", 1.0)
-    scale = c.vec3(scale, f"{key}.scale") if isinstance(scale, list) else np.full(3, c.number(scale, f"{key}.scale", lo=0, lo_open=True))
+    scale = (
+        c.vec3(scale, f"{key}.scale")
+        if isinstance(scale, list)
+        else np.full(3, c.number(scale, f"{key}.scale", lo=0, lo_open=True))
+    )
     translate = c.vec3(s.get("translate", [0, 0, 0]), f"{key}.translate")
     flags = {}
-    for name, default in (("face_normals", False), ("flip_normals", False), ("flip_tex_coords", ext == ".obj")):
+    for name, default in (
+        ("face_normals", False),
+        ("flip_normals", False),
+        ("flip_tex_coords", ext == ".obj"),
+    ):
         flags[name] = s.get(name, default)  # Mitsuba's defaults (flip_tex_coords: its OBJ reader's)
         if not isinstance(flags[name], bool):
             c.fail(f"{key}.{name}", f"expected true or false, got {flags[name]!r}")
@@ -211,12 +277,18 @@ def _load_mesh(c, s, key, scene_file, material):
         elif "material" in s:
             m = material(s["material"], f"{key}.material")
         else:
-            c.fail(f"{key}.materials", f"no material for face group {name!r}; groups in the file: "
-                   f"{', '.join(str(n) for n, _ in parts)}")
+            c.fail(
+                f"{key}.materials",
+                f"no material for face group {name!r}; groups in the file: "
+                f"{', '.join(str(n) for n, _ in parts)}",
+            )
         v = np.asarray(g.vertices, np.float64) * scale + translate
         if not np.all(np.abs(v) <= FLOAT32_MAX):  # nan, inf, or scaled beyond float32
-            c.fail(f"{key}.file", f"{path}: vertex coordinates (after scale and translate) must be finite "
-                   f"and within the float32 range (|x| <= {FLOAT32_MAX:.4g})")
+            c.fail(
+                f"{key}.file",
+                f"{path}: vertex coordinates (after scale and translate) must be finite "
+                f"and within the float32 range (|x| <= {FLOAT32_MAX:.4g})",
+            )
         faces = np.asarray(g.faces)
         if flags["flip_normals"]:
             faces = faces[:, ::-1]
@@ -225,7 +297,9 @@ def _load_mesh(c, s, key, scene_file, material):
         # normals the file gives (trimesh caches them on load; otherwise it would compute them)
         vn = None
         if not flags["face_normals"] and "vertex_normals" in g._cache.cache:
-            vn = np.asarray(g.vertex_normals, np.float64) / scale  # the inverse transpose of the scale
+            vn = (
+                np.asarray(g.vertex_normals, np.float64) / scale
+            )  # the inverse transpose of the scale
             ln = np.linalg.norm(vn, axis=1, keepdims=True)
             if not np.all(np.isfinite(vn)) or np.any(ln == 0):
                 c.fail(f"{key}.file", f"{path}: vertex normals must be finite and non-zero")
@@ -249,6 +323,13 @@ def _join(parts, tris, width):
     uv corners, the face normal)."""
     if all(p is None for p in parts):
         return None
-    fill = (lambda t: np.repeat(_face_normals(t)[:, None], 3, axis=1)) if width == 3 else \
-        (lambda t: np.broadcast_to(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), (len(t), 3, 2)))
+    fill = (
+        (lambda t: np.repeat(_face_normals(t)[:, None], 3, axis=1))
+        if width == 3
+        else (
+            lambda t: np.broadcast_to(
+                np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), (len(t), 3, 2)
+            )
+        )
+    )
     return np.concatenate([p if p is not None else fill(t) for p, t in zip(parts, tris)])

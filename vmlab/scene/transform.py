@@ -12,6 +12,7 @@ as Mitsuba's `<transform>` children compose):
 
 Points map by M @ [p, 1]; normals by the inverse transpose of M's upper 3x3.
 """
+
 import math
 
 import numpy as np
@@ -36,9 +37,11 @@ def rotate(axis, degrees):
     c, s = math.cos(t), math.sin(t)
     x, y, z = a
     m = np.eye(4)
-    m[:3, :3] = [[c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
-                 [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
-                 [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)]]
+    m[:3, :3] = [
+        [c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
+        [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
+        [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)],
+    ]
     return m
 
 
@@ -80,7 +83,10 @@ def parse_transform(c, v, key):
     for i, op in enumerate(ops):
         k = f"{key}[{i}]" if isinstance(v, list) else key
         if not isinstance(op, dict) or len(op) != 1 or next(iter(op)) not in OPERATIONS:
-            c.fail(k, f"expected a 4x4 matrix or a table with one of {', '.join(OPERATIONS)}, got {op!r}")
+            c.fail(
+                k,
+                f"expected a 4x4 matrix or a table with one of {', '.join(OPERATIONS)}, got {op!r}",
+            )
         name, arg = next(iter(op.items()))
         if name == "translate":
             step = translate(c.vec3(arg, f"{k}.translate"))
@@ -91,17 +97,26 @@ def parse_transform(c, v, key):
             step = scale(s)
         elif name == "rotate":
             c.check_keys(arg, {"axis", "angle"}, f"{k}.rotate", required=("axis", "angle"))
-            step = rotate(c.vec3(arg["axis"], f"{k}.rotate.axis", nonzero=True),
-                          c.number(arg["angle"], f"{k}.rotate.angle"))
+            step = rotate(
+                c.vec3(arg["axis"], f"{k}.rotate.axis", nonzero=True),
+                c.number(arg["angle"], f"{k}.rotate.angle"),
+            )
         elif name == "matrix":
             step = _matrix(c, arg, f"{k}.matrix")
         else:
-            c.check_keys(arg, {"origin", "target", "up"}, f"{k}.lookat", required=("origin", "target", "up"))
-            o, t = c.vec3(arg["origin"], f"{k}.lookat.origin"), c.vec3(arg["target"], f"{k}.lookat.target")
+            c.check_keys(
+                arg, {"origin", "target", "up"}, f"{k}.lookat", required=("origin", "target", "up")
+            )
+            o, t = (
+                c.vec3(arg["origin"], f"{k}.lookat.origin"),
+                c.vec3(arg["target"], f"{k}.lookat.target"),
+            )
             u = c.vec3(arg["up"], f"{k}.lookat.up", nonzero=True)
             if not np.any(t - o):
                 c.fail(f"{k}.lookat.target", "must differ from origin")
-            if np.linalg.norm(np.cross(t - o, u)) < 1e-9 * np.linalg.norm(t - o) * np.linalg.norm(u):
+            if np.linalg.norm(np.cross(t - o, u)) < 1e-9 * np.linalg.norm(t - o) * np.linalg.norm(
+                u
+            ):
                 c.fail(f"{k}.lookat.up", "must not be parallel to target - origin")
             step = look_at(o, t, u)
         m = step @ m
@@ -109,7 +124,11 @@ def parse_transform(c, v, key):
 
 
 def _matrix(c, v, key):
-    if not isinstance(v, list) or len(v) != 4 or not all(isinstance(r, list) and len(r) == 4 for r in v):
+    if (
+        not isinstance(v, list)
+        or len(v) != 4
+        or not all(isinstance(r, list) and len(r) == 4 for r in v)
+    ):
         c.fail(key, f"expected a 4x4 matrix (4 rows of 4 numbers), got {v!r}")
     m = np.array([[c.number(x, key) for x in r] for r in v])
     if abs(np.linalg.det(m[:3, :3])) < 1e-12:
