@@ -1,5 +1,6 @@
 """tools/mutants.py plants each bug by replacing an exact snippet of source: every snippet must
 still occur exactly once, or the mutation check stops (code moved, a formatter rewrapped it)."""
+
 import importlib.util
 import os
 
@@ -9,7 +10,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _mutants():
-    spec = importlib.util.spec_from_file_location("mutants", os.path.join(ROOT, "tools", "mutants.py"))
+    spec = importlib.util.spec_from_file_location(
+        "mutants", os.path.join(ROOT, "tools", "mutants.py")
+    )
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.MUTANTS
