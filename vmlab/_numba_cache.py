@@ -86,10 +86,10 @@ def shared(func=None, **options):
 def if_present(x, fn, args, otherwise):
     """fn(*args) where x is there, `otherwise` where x is None: decided by x's type when a kernel is
     compiled, so a kernel compiled for None never compiles fn. Renders with the recursive weights
-    (PathState.mis None) skip the non-recursive MIS this way (`if_present(ps.mis, ...)`, mis_full.py;
-    it took a third of a cold start's compilation, docs/performance.md), uniform renders the
-    per-pixel MIS (mis.py), scenes without textures the texture lookups (texture.material_of) and
-    scenes without Mitsuba's BSDFs their models (bsdf.py)."""
+    (PathState.mis None) skip the non-recursive MIS this way (`if_present(ps.mis, ...)`,
+    mis_full.py; it took a third of a cold start's compilation, docs/performance.md), uniform
+    renders the per-pixel MIS (mis.py), scenes without textures the texture lookups
+    (texture.material_of) and scenes without Mitsuba's BSDFs their models (bsdf.py)."""
     return otherwise if x is None else fn(*args)
 
 

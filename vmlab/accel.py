@@ -36,7 +36,8 @@ RayQuery = namedtuple(
     "RayQuery",
     [
         "scene",  # RTCScene pointer (0: no triangles)
-        "rays",  # (n, embree.STRIDE) float32 RTCRayHit rows; a stage kernel uses row `slot` = its queue row
+        "rays",  # (n, embree.STRIDE) float32 RTCRayHit rows; a stage kernel uses
+        # row `slot` = its queue row
         "bits",  # the same rows as uint32 (ids, flags)
         "address",  # their address, for Embree
         "sph",  # (S, 4) analytic spheres: centre, radius
@@ -101,14 +102,16 @@ class Accel:
             return self._folded + sum(int(c.sum()) for c in self._counters)
 
     def closest_hit(self, o, d):
-        """t (inf on a miss), primitive (triangles first, then spheres; -1 on a miss), u, v barycentrics."""
+        """t (inf on a miss), primitive (triangles first, then spheres; -1 on a miss), u, v
+        barycentrics."""
         n = len(o)
         t, prim, u, v = np.empty(n), np.empty(n, np.int32), np.empty(n), np.empty(n)
         self.intersect(o, d, np.arange(n, dtype=np.int64), t, prim, u, v)
         return t, prim, u, v
 
     def intersect(self, o, d, rows, t, prim, u, v):
-        """closest_hit of the rays o[i], d[i] for i in rows, written to t[i], prim[i], u[i], v[i]."""
+        """closest_hit of the rays o[i], d[i] for i in rows, written to t[i],
+        prim[i], u[i], v[i]."""
         t0 = time.perf_counter()
         n = len(rows)
         if n:
@@ -116,15 +119,18 @@ class Accel:
         self.seconds += time.perf_counter() - t0
 
     def trace_stage(self, rows, ps):
-        """trace() as a stage for parallel.parallel_stages: (kernel, *args); count_seconds adds its time."""
+        """trace() as a stage for parallel.parallel_stages: (kernel, *args); count_seconds adds its
+        time."""
         return (_closest, self.query(len(rows)), rows, ps.o, ps.d, ps.t, ps.prim, ps.u, ps.v)
 
     def count_seconds(self, kernel_seconds):
-        """Add the batched queries' share of a parallel_stages call ({kernel: seconds}) to self.seconds."""
+        """Add the batched queries' share of a parallel_stages call ({kernel: seconds}) to
+        self.seconds."""
         self.seconds += kernel_seconds.get(_closest.__name__, 0.0)
 
     def trace(self, rows, ps):
-        """The closest hits of the sub-paths `rows` of PathState ps (its o, d), into its t, prim, u, v."""
+        """The closest hits of the sub-paths `rows` of PathState ps (its o, d), into its
+        t, prim, u, v."""
         self.intersect(ps.o, ps.d, rows, ps.t, ps.prim, ps.u, ps.v)
 
     def occluded(self, o, d, tmax):

@@ -121,7 +121,10 @@ def _child(args):
 
 
 def _spawn(scene, algorithm, resolution, iterations, env=None):
-    code = "import sys, vmlab.bench as b; b._child((sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))"
+    code = (
+        "import sys, vmlab.bench as b; "
+        "b._child((sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])))"
+    )
     p = subprocess.run(
         [sys.executable, "-c", code, scene, algorithm, str(resolution), str(iterations)],
         capture_output=True,
@@ -150,7 +153,10 @@ def compile_times(algorithms=("pt", "vcm")):
             env = dict(os.environ, VMLAB_CACHE_DIR=cache)
             for label in ("cold", "warm"):
                 t, c = time.perf_counter(), cpu()
-                code = f"import vmlab; vmlab.render('cbox-spheres-ceiling', '{a}', iterations=1, resolution=16)"
+                code = (
+                    f"import vmlab; vmlab.render('cbox-spheres-ceiling', '{a}', "
+                    "iterations=1, resolution=16)"
+                )
                 subprocess.run(
                     [sys.executable, "-c", code], check=True, env=env, capture_output=True
                 )
@@ -227,7 +233,8 @@ class Baseline:
             how = (
                 f"{self.resolution_flag} {resolution} was not obeyed"
                 if self.resolution_flag
-                else "an unmodified SmallVCM renders 512x512; give --baseline-resolution-flag for a patched one"
+                else "an unmodified SmallVCM renders 512x512; "
+                "give --baseline-resolution-flag for a patched one"
             )
             raise VmlabError(
                 f"--baseline: {self.path} rendered {rendered[0]}x{rendered[1]}, "
@@ -361,7 +368,8 @@ def format_table(record):
         how = (
             f"resolution set with {b['resolution_flag']}"
             if b["resolution_flag"]
-            else f"an unmodified binary renders {SMALLVCM_RESOLUTION}^2 only: other resolutions have no baseline"
+            else f"an unmodified binary renders {SMALLVCM_RESOLUTION}^2 only: "
+            "other resolutions have no baseline"
         )
         lines.append(
             f"baseline: {b['path']} ({how}); best of {record['rounds']} interleaved rounds each; "
@@ -373,14 +381,15 @@ def format_table(record):
             "load average (1 min) at start / end: " + " / ".join(f"{x[0]:.2f}" for x in load)
         )
     lines.append(
-        f"{'scene':28s} {'res':>4s} {'alg':4s} {'s/it':>8s} {'base':>7s} {'ratio':>6s} {'Mray/s':>7s} "
-        f"{'rays':>6s} {'kernel':>6s} {'glue':>5s} {'MB':>6s}"
+        f"{'scene':28s} {'res':>4s} {'alg':4s} {'s/it':>8s} {'base':>7s} {'ratio':>6s} "
+        f"{'Mray/s':>7s} {'rays':>6s} {'kernel':>6s} {'glue':>5s} {'MB':>6s}"
     )
     for x in record["runs"]:
         ref = f"{x['baseline_seconds']:.3f}" if x.get("baseline_seconds") else "-"
         ratio = f"{x['ratio_to_baseline']:.2f}" if x.get("ratio_to_baseline") else "-"
         lines.append(
-            f"{x['scene']:28s} {x['resolution']:4d} {x['algorithm']:4s} {x['seconds_per_iteration']:8.3f} "
+            f"{x['scene']:28s} {x['resolution']:4d} {x['algorithm']:4s} "
+            f"{x['seconds_per_iteration']:8.3f} "
             f"{ref:>7s} {ratio:>6s} {x['rays_per_second'] / 1e6:7.2f} {x['share_queries']:6.0%} "
             f"{x['share_kernels']:6.0%} {x['share_glue']:5.0%} {x['peak_rss_mb']:6.0f}"
         )

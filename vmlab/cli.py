@@ -51,7 +51,8 @@ def _render(args):
     t0 = time.perf_counter()
     r = Renderer(settings, max_memory=args.max_memory)
     print(
-        f"{r.scene.name}: {r.scene.describe()}; {args.algorithm} [{','.join(r.techniques) or 'eye light'}] "
+        f"{r.scene.name}: {r.scene.describe()}; {args.algorithm} "
+        f"[{','.join(r.techniques) or 'eye light'}] "
         f"at {r.width}x{r.height}",
         file=sys.stderr,
     )
@@ -75,8 +76,8 @@ def _render(args):
     except KeyboardInterrupt as e:
         interrupted = exit_status(e)
         print(
-            f"{'interrupted' if not isinstance(e, Terminated) else e}: keeping the {r.iterations} finished "
-            "iterations",
+            f"{'interrupted' if not isinstance(e, Terminated) else e}: keeping the "
+            f"{r.iterations} finished iterations",
             file=sys.stderr,
         )
     if r.iterations == 0:
@@ -123,7 +124,8 @@ def _render(args):
     n = r.iterations
     sps = n * r.width * r.height / max(r.elapsed, 1e-9)
     print(
-        f"{n} iterations in {r.elapsed:.2f} s ({r.elapsed / n:.4f} s/iteration, {sps:,.0f} samples/s; "
+        f"{n} iterations in {r.elapsed:.2f} s ({r.elapsed / n:.4f} s/iteration, "
+        f"{sps:,.0f} samples/s; "
         f"{time.perf_counter() - t0:.2f} s with set-up)" + (" [interrupted]" if interrupted else "")
     )
     return interrupted or 0
@@ -235,7 +237,8 @@ def build_parser():
     r.add_argument(
         "--scene",
         default="cbox-spheres-ceiling",
-        help="built-in scene name (see `vmlab scenes`) or the path of a .toml or Mitsuba .xml scene",
+        help="built-in scene name (see `vmlab scenes`) "
+        "or the path of a .toml or Mitsuba .xml scene",
     )
     r.add_argument(
         "--algorithm", default="pt", help="one of: " + ", ".join(f"{k}" for k in ALGORITHMS)
@@ -274,10 +277,10 @@ def build_parser():
         "--mis",
         default="power",
         help="MIS weights: power (the power heuristic of exponent --mis-beta), "
-        "balance, correlation (correlation-aware balance heuristic for merging, Grittmann et al. 2021; "
-        "pt, bpm, bpt, vcm; slower: the weights come from every vertex's densities) or variance "
-        "(variance-aware, Grittmann et al. 2019: per-pixel factors on light tracing and merging from pilot "
-        "iterations, on the --mis-beta heuristic)",
+        "balance, correlation (correlation-aware balance heuristic for merging, "
+        "Grittmann et al. 2021; pt, bpm, bpt, vcm; slower: the weights come from every vertex's "
+        "densities) or variance (variance-aware, Grittmann et al. 2019: per-pixel factors on light "
+        "tracing and merging from pilot iterations, on the --mis-beta heuristic)",
     )
     r.add_argument(
         "--mis-pilot", type=int, default=4, help="--mis variance: pilot iterations (>= 2)"

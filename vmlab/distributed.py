@@ -53,7 +53,8 @@ def render_chunk_task(settings, first, count):
 
 
 def connect(scheduler=None, workers=2, timeout=10.0):
-    """A dask.distributed Client: to `scheduler` (tcp://host:port), or to a new LocalCluster on 127.0.0.1."""
+    """A dask.distributed Client: to `scheduler` (tcp://host:port), or to a new LocalCluster on
+    127.0.0.1."""
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -113,8 +114,9 @@ def render_distributed(client, settings, first, count, chunk=None, progress=Fals
     positive_int(chunk, "--chunk")
     if sequential(settings):
         raise VmlabError(
-            f"--executor dask: {settings.algorithm} renders its iterations in order (each depends on "
-            "the ones before), so they cannot run as chunks on several workers; use --executor local"
+            f"--executor dask: {settings.algorithm} renders its iterations in order "
+            "(each depends on the ones before), so they cannot run as chunks on several workers; "
+            "use --executor local"
         )
     if chunk is None:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))

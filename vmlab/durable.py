@@ -23,7 +23,8 @@ _LEGACY = re.compile(r"^.+(\.tmp\.exr|\.tmp\d+|\.tmp\d+\.npy)$")
 
 
 class WriteError(VmlabError):
-    """A result file could not be written; the previous version of the file, if any, is untouched."""
+    """A result file could not be written; the previous version of the file, if any, is
+    untouched."""
 
 
 def temp_path(path):
@@ -49,7 +50,10 @@ def _reason(e, folder=None):
     except OSError:
         free = None
     if free is not None and free < (16 << 20):  # libraries that report a short write but no errno
-        text += f" (the disk is full: {free} bytes free; free some space and run the same command again)"
+        text += (
+            f" (the disk is full: {free} bytes free; "
+            "free some space and run the same command again)"
+        )
     return text
 
 
@@ -177,7 +181,8 @@ def process_alive(pid):
 
 def clean_stale(folder, any_pid=False):
     """Remove temporary files under `folder` left by interrupted writes: those of dead processes,
-    or all of them with `any_pid` (the caller holds the folder's lock). Returns the paths removed."""
+    or all of them with `any_pid` (the caller holds the folder's lock). Returns the paths
+    removed."""
     removed = []
     for root, _, files in os.walk(folder):
         for name in files:

@@ -48,7 +48,8 @@ def library_path():
 
 
 def load():
-    """Load libembree4 once: ctypes for building scenes, and its symbols for numba-compiled calls."""
+    """Load libembree4 once: ctypes for building scenes, and its symbols for numba-compiled
+    calls."""
     global _lib
     if _lib is None:
         import llvmlite.binding as llvm
@@ -92,12 +93,14 @@ def load():
 
 
 class EmbreeScene:
-    """One triangle geometry (primID = row of tri_v); `handle` is the RTCScene pointer kernels take."""
+    """One triangle geometry (primID = row of tri_v); `handle` is the RTCScene pointer kernels
+    take."""
 
     def __init__(self, tri_v):
         lib = load()
         n = len(tri_v)
-        # Embree reads vertex buffers with 16-byte loads: pad the end (rtcSetSharedGeometryBuffer docs)
+        # Embree reads vertex buffers with 16-byte loads: pad the end
+        # (rtcSetSharedGeometryBuffer docs)
         self._vertices = np.zeros(n * 9 + 4, np.float32)
         self._vertices[: n * 9] = np.asarray(tri_v, np.float32).reshape(-1)
         self._indices = np.arange(n * 3, dtype=np.uint32)

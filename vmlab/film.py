@@ -23,13 +23,15 @@ class Film:
         n_layers, pixels = len(self.layer_names), height * width
         # (layers, 2 [weighted, unweighted], pixels, 3)
         self.layers = np.zeros((n_layers, 2, pixels, 3)) if n_layers else np.zeros((0, 2, 1, 3))
-        # sum over iterations of (that iteration's value)^2: pixel, and each layer's weighted contribution
+        # sum over iterations of (that iteration's value)^2: pixel, and each layer's weighted
+        # contribution
         self.sum2 = np.zeros((pixels, 3)) if n_layers else None
         self.layers2 = np.zeros((n_layers, pixels, 3)) if n_layers else None
         self.iterations = 0
 
     def add_iteration(self, values, layers):
-        """Add one iteration's per-pixel sums `values` (pixels, 3) and technique layers, and their squares."""
+        """Add one iteration's per-pixel sums `values` (pixels, 3) and technique layers, and their
+        squares."""
         self.sum += values
         if self.layer_names:
             self.layers += layers
@@ -57,16 +59,18 @@ class Film:
         return (self.sum / n).reshape(self.height, self.width, 3)
 
     def _variance(self, s, s2):
-        """Per-pixel sample variance over the iterations of a quantity with sum s and sum of squares s2."""
+        """Per-pixel sample variance over the iterations of a quantity with sum s and
+        sum of squares s2."""
         n = self.iterations
         return np.maximum((s2 - s * s / n) / (n - 1), 0.0).reshape(self.height, self.width, 3)
 
     def layer_images(self):
-        """{name: (H, W, 3)} per-technique images: 'NAME.weighted' and 'NAME.unweighted' (means over the
-        iterations), and from two iterations on 'NAME.variance', the sample variance over iterations of
-        the technique's weighted contribution, with 'pixel.variance', that of the pixel's value, and
-        'techniques.variance', the sum of the layers' variances: the pixel's variance is that sum plus
-        twice the covariances between techniques (and the variance of path lengths without layers)."""
+        """{name: (H, W, 3)} per-technique images: 'NAME.weighted' and 'NAME.unweighted' (means over
+        the iterations), and from two iterations on 'NAME.variance', the sample variance over
+        iterations of the technique's weighted contribution, with 'pixel.variance', that of the
+        pixel's value, and 'techniques.variance', the sum of the layers' variances: the pixel's
+        variance is that sum plus twice the covariances between techniques (and the variance of path
+        lengths without layers)."""
         n = max(self.iterations, 1)
         out = {}
         for i, name in enumerate(self.layer_names):
@@ -98,7 +102,8 @@ def _by_name(data, names):
 
 
 def pixel_digest(data, names):
-    """sha256 over the channel names and the float32 pixels, channels by name: what read_exr checks."""
+    """sha256 over the channel names and the float32 pixels, channels by name: what read_exr
+    checks."""
     import hashlib
 
     names, data = _by_name(data, list(names))
@@ -146,7 +151,8 @@ def _read_pixels(path):
 
 
 def write_exr(path, image, metadata=None, layers=None):
-    """Write linear RGB (float32) with string metadata; `layers` {name: (H, W, 3)} become extra channels.
+    """Write linear RGB (float32) with string metadata; `layers` {name: (H, W, 3)} become extra
+    channels.
 
     Durable (vmlab/durable.py): the file is read back and compared before it replaces `path`, so a
     full disk or a failed flush can never leave a truncated image; its pixels carry a checksum."""
@@ -230,7 +236,8 @@ def to_srgb8(image, exposure=0.0):
 
 
 def write_png(path, image, exposure=0.0):
-    """8-bit sRGB preview, written durably like write_exr (read back and compared before the rename)."""
+    """8-bit sRGB preview, written durably like write_exr (read back and compared before the
+    rename)."""
     from .durable import write_with
 
     oiio = _oiio()

@@ -1,6 +1,6 @@
-"""How the `vmlab` command ends: a clear `vmlab: error: ...` and a non-zero status, never a traceback
-(`--debug` or VMLAB_DEBUG=1 shows it), and SIGTERM treated as Ctrl-C, so batch schedulers that stop
-a job get its finished work saved and its run record updated."""
+"""How the `vmlab` command ends: a clear `vmlab: error: ...` and a non-zero status, never a
+traceback (`--debug` or VMLAB_DEBUG=1 shows it), and SIGTERM treated as Ctrl-C, so batch schedulers
+that stop a job get its finished work saved and its run record updated."""
 
 import contextlib
 import errno
@@ -12,7 +12,8 @@ from .errors import VmlabError
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM (or SIGHUP), raised where the main thread is, like the KeyboardInterrupt of Ctrl-C."""
+    """SIGTERM (or SIGHUP), raised where the main thread is, like the KeyboardInterrupt of
+    Ctrl-C."""
 
     def __init__(self, signum):
         super().__init__(f"terminated by {signal.Signals(signum).name}")
@@ -26,7 +27,8 @@ def exit_status(interrupt):
 
 @contextlib.contextmanager
 def signals_as_interrupt():
-    """Within: SIGTERM and SIGHUP raise Terminated (a KeyboardInterrupt), in the main thread only."""
+    """Within: SIGTERM and SIGHUP raise Terminated (a KeyboardInterrupt), in the main thread
+    only."""
 
     def handler(signum, frame):
         raise Terminated(signum)
@@ -81,6 +83,7 @@ def run(func, args, debug=False):
         return fail("out of memory (lower --resolution or --light-paths)", 1)
     except Exception as e:  # a bug: say what, and how to see where
         return fail(
-            f"unexpected {type(e).__name__}: {e} (run with --debug for the traceback; please report it)",
+            f"unexpected {type(e).__name__}: {e} "
+            "(run with --debug for the traceback; please report it)",
             1,
         )

@@ -59,8 +59,8 @@ def _lower_corner(lo, hi, pos):
 
 @stage
 def _count_parts(lo, hi, bounds, pos, corner, inv_cell, bucket, counts):
-    """Parts lo .. hi - 1 of the points (part c: points bounds[c] .. bounds[c + 1] - 1): each point's
-    bucket, and counts[c, b] the points of part c in bucket b."""
+    """Parts lo .. hi - 1 of the points (part c: points bounds[c] .. bounds[c + 1] - 1): each
+    point's bucket, and counts[c, b] the points of part c in bucket b."""
     size = counts.shape[1]
     for c in range(lo, hi):
         for i in range(bounds[c], bounds[c + 1]):
@@ -127,7 +127,8 @@ def _scatter_rows(lo, hi, src, slot, dst):
 
 
 def build_grid(points, radius):
-    """Grid over points (N, k >= 3; columns 0-2 the position, and the rows as grid.data) for range queries of radius r."""
+    """Grid over points (N, k >= 3; columns 0-2 the position, and the rows as grid.data) for range
+    queries of radius r."""
     points = np.asarray(points, np.float64)
     points = np.ascontiguousarray(
         points.reshape(len(points), -1) if points.size else np.zeros((0, 3))
@@ -239,12 +240,13 @@ def gather_within(grid, ranges, a, px, py, pz, found, first):
 @nb.njit(cache=True, inline="always")
 def gather_block(grid, pos, queue, k0, k1, wanted, ranges, found, offsets):
     """The range queries of the queue rows k0 <= k < k1 whose point p = queue[k] queries
-    (wanted[p]), at pos[p]: row k's rows within r are found[offsets[k - k0] .. offsets[k - k0 + 1] - 1].
-    Returns found, or a larger array if found had too little room (callers allocate: numba's
-    reference counting). All lookups come first, then all scans, then the caller's work on the
-    rows: the table reads and row reads of different queries do not depend on each other, so
-    their cache misses overlap, where one query after another waits for its table read, then
-    for its rows, then for the caller's work (docs/performance.md, "Fifth round")."""
+    (wanted[p]), at pos[p]: row k's rows within r are
+    found[offsets[k - k0] .. offsets[k - k0 + 1] - 1]. Returns found, or a larger array if found had
+    too little room (callers allocate: numba's reference counting). All lookups come first, then all
+    scans, then the caller's work on the rows: the table reads and row reads of different queries do
+    not depend on each other, so their cache misses overlap, where one query after another waits for
+    its table read, then for its rows, then for the caller's work (docs/performance.md,
+    "Fifth round")."""
     for k in range(k0, k1):
         p = queue[k]
         if wanted[p]:
@@ -272,7 +274,8 @@ def within(grid, q, px, py, pz, radius2):
 
 @nb.njit(cache=True)
 def _query_all(grid, queries):
-    """For tests: (counts, flat indices) of points within r of each query point, found as the engine does."""
+    """For tests: (counts, flat indices) of points within r of each query point, found as the engine
+    does."""
     counts = np.zeros(queries.shape[0], np.int64)
     found = []
     rows, ranges, offsets = (

@@ -22,7 +22,8 @@ import numba
 
 GRAIN = 2048  # rows per chunk at least: a chunk's launch (~10 us) stays small beside its work
 CHUNKS_PER_THREAD = 4  # chunks are taken dynamically: a thread that finishes early takes the next
-STAGES_ROWS = 8192  # rows per chunk at most in parallel_stages: a chunk's path state stays in one core's cache
+STAGES_ROWS = 8192  # rows per chunk at most in parallel_stages: a chunk's path state stays in
+# one core's cache
 TAIL_ROWS = 1024  # rows per chunk at least in parallel_stages' last, smaller chunks (stage_bounds)
 
 
@@ -32,7 +33,8 @@ def stage(kernel):
     It is compiled without numba's reference counting (`_nrt=False`): kernels read their
     state's arrays through named tuples (`ps.vcm[i]`), and with reference counting every such
     read inside the row loop is an atomic incref/decref pair that LLVM cannot remove (camera_hit
-    ran 4x slower). A stage kernel that allocates fails to compile, so the flag cannot hide a leak."""
+    ran 4x slower). A stage kernel that allocates fails to compile, so the flag cannot hide a
+    leak."""
     return numba.njit(cache=True, nogil=True, _nrt=False)(kernel)
 
 
@@ -60,7 +62,8 @@ def _executor(n):
 def parallel_for(kernel, n, *args, chunks=None):
     """Run kernel(lo, hi, *args) over rows [0, n) in chunks on threads() threads (the caller's
     among them); return the chunks' results in row order. chunks: exactly that many equal chunks
-    (for kernels whose every call has a cost of its own), else as many as GRAIN and the threads make."""
+    (for kernels whose every call has a cost of its own), else as many as GRAIN and the threads
+    make."""
     t0 = time.perf_counter()
     try:
         return _run(kernel, n, args, chunks)
@@ -69,10 +72,10 @@ def parallel_for(kernel, n, *args, chunks=None):
 
 
 def stage_bounds(n, nt):
-    """The chunks of parallel_stages over rows [0, n) on nt threads, as their bounds: chunks of at most
-    STAGES_ROWS (at least CHUNKS_PER_THREAD a thread), and towards the end ever smaller ones (a share
-    of what is left, down to TAIL_ROWS: guided scheduling), so that the threads reach the barrier
-    together instead of one waiting out the other's last large chunk."""
+    """The chunks of parallel_stages over rows [0, n) on nt threads, as their bounds: chunks of at
+    most STAGES_ROWS (at least CHUNKS_PER_THREAD a thread), and towards the end ever smaller ones (a
+    share of what is left, down to TAIL_ROWS: guided scheduling), so that the threads reach the
+    barrier together instead of one waiting out the other's last large chunk."""
     if nt <= 1 or n < 2 * GRAIN:
         return [0, n]
     size = min(STAGES_ROWS, -(-n // (nt * CHUNKS_PER_THREAD)))
@@ -84,15 +87,16 @@ def stage_bounds(n, nt):
 
 
 def parallel_stages(n, *stages):
-    """Run stages, each a tuple (kernel, *args), over rows [0, n): each chunk of rows runs stage 1, then
-    stage 2, ... on its own rows, and a thread goes on to the next chunk without waiting for the other
-    chunks (one barrier at the end, not one per stage). For stages whose row k reads only what earlier
-    stages wrote for row k (a bounce of the camera pass: closest hit, hit, merge, connect, scatter):
-    the same rows in the same order as stage-by-stage parallel_for calls, so the results are the same,
-    while a chunk's path state is read by one core, still in its cache, and a bounce pays one thread
-    wake-up instead of one per stage (about 50 us each here; docs/performance.md, "Fourth round").
-    kernel_seconds gets each kernel's time summed over chunks, divided by the threads (its share of the
-    call's wall time); returns {kernel name: that time} for this call."""
+    """Run stages, each a tuple (kernel, *args), over rows [0, n): each chunk of rows runs stage 1,
+    then stage 2, ... on its own rows, and a thread goes on to the next chunk without waiting for
+    the other chunks (one barrier at the end, not one per stage). For stages whose row k reads only
+    what earlier stages wrote for row k (a bounce of the camera pass: closest hit, hit, merge,
+    connect, scatter): the same rows in the same order as stage-by-stage parallel_for calls, so the
+    results are the same, while a chunk's path state is read by one core, still in its cache, and a
+    bounce pays one thread wake-up instead of one per stage (about 50 us each here;
+    docs/performance.md, "Fourth round"). kernel_seconds gets each kernel's time summed over chunks,
+    divided by the threads (its share of the call's wall time); returns {kernel name: that time} for
+    this call."""
     nt = threads()
     bounds = stage_bounds(n, nt)
     chunks = len(bounds) - 1

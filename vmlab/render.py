@@ -32,12 +32,13 @@ _heap.keep_freed_memory()  # before the first render allocates (vmlab/_heap.py)
 
 
 class Renderer:
-    """Renders a scene with one algorithm; iterations accumulate and can also be rendered as pure chunks.
+    """Renders a scene with one algorithm; iterations accumulate and can also be rendered as pure
+    chunks.
 
-    Renderer(settings) with a RenderSettings, or Renderer(scene, algorithm=..., ...) with its fields.
-    max_memory (e.g. "64G", "off"; default VMLAB_MAX_MEMORY or the memory available now) refuses,
-    before any allocation, a render whose lower-bound memory (vmlab/resources.py) exceeds it.
-    Iteration i (1-based) depends only on (settings, i): its random numbers are hashed from
+    Renderer(settings) with a RenderSettings, or Renderer(scene, algorithm=..., ...) with its
+    fields. max_memory (e.g. "64G", "off"; default VMLAB_MAX_MEMORY or the memory available now)
+    refuses, before any allocation, a render whose lower-bound memory (vmlab/resources.py) exceeds
+    it. Iteration i (1-based) depends only on (settings, i): its random numbers are hashed from
     (seed, i, path, dimension) and its merge radius is r_i of the schedule.
     """
 
@@ -101,7 +102,8 @@ class Renderer:
         return self.film.iterations
 
     def _integrator(self):
-        """The algorithm's iteration function; a sequential one (sppm) is an object holding this render's state."""
+        """The algorithm's iteration function; a sequential one (sppm) is an object holding this
+        render's state."""
         s = self.settings
         return integrator(
             self.algorithm,
@@ -148,9 +150,9 @@ class Renderer:
         return r
 
     def render_chunk(self, first, count):
-        """A Film holding the sums of iterations first .. first + count - 1 (pure: same input, same film).
-        A sequential algorithm (sppm) is not pure: it renders the iterations that follow the ones it
-        has rendered, and its film's increments add up to its running estimate."""
+        """A Film holding the sums of iterations first .. first + count - 1 (pure: same input, same
+        film). A sequential algorithm (sppm) is not pure: it renders the iterations that follow the
+        ones it has rendered, and its film's increments add up to its running estimate."""
         film = Film(self.width, self.height, self.layer_names)
         _warmup.ensure(self.settings, scene_features(self.scene.arrays))
         if not self.layer_names:  # sums only: the kernels add straight into the film
@@ -176,7 +178,8 @@ class Renderer:
         self.film.merge(film)
 
     def run(self, iterations=None, time=None, progress=False, callback=None):
-        """Render `iterations` more iterations, or until `time` seconds have passed (at least one)."""
+        """Render `iterations` more iterations, or until `time` seconds have passed (at least
+        one)."""
         import time as _time
 
         if iterations is None and time is None:
@@ -289,7 +292,8 @@ def render(
     progress=False,
     **options,
 ):
-    """Render and return the (H, W, 3) float64 mean radiance image (resolution None: the scene's film, else 256)."""
+    """Render and return the (H, W, 3) float64 mean radiance image (resolution None: the scene's
+    film, else 256)."""
     if iterations is None and time is None:
         iterations = 16
     r = Renderer(scene, algorithm=algorithm, resolution=resolution, seed=seed, **options)

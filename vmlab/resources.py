@@ -173,14 +173,16 @@ def check_memory(
         paths = f" with {light_paths} light paths per iteration" if light_paths else ""
         raise VmlabError(
             f"{flag}: {what} at {width}x{height}{paths} needs at least {_gib(need)}, more than "
-            f"the {_gib(limit)} of {source}; lower the resolution{' or the light paths' if paths else ''}"
+            f"the {_gib(limit)} of {source}; "
+            f"lower the resolution{' or the light paths' if paths else ''}"
             ", or raise the limit with --max-memory SIZE (or VMLAB_MAX_MEMORY)"
         )
     return need
 
 
 def check_experiment_memory(cfg):
-    """Every method's and the reference's renders at the experiment's resolution, before any work."""
+    """Every method's and the reference's renders at the experiment's resolution, before any
+    work."""
     from .engine import resolve_techniques
 
     w, h = cfg.resolution

@@ -22,7 +22,8 @@ from .engine.params import (
 from .errors import VmlabError
 
 MAX_TECHNIQUE_LAYERS = 12
-# algorithms whose weights the non-recursive MIS evaluates: MIS over the bidirectional integrator's techniques
+# algorithms whose weights the non-recursive MIS evaluates: MIS over the bidirectional integrator's
+# techniques
 CORRELATION_ALGORITHMS = {
     a: spec["integrator"] == "bidirectional" and not spec.get("ppm")
     for a, spec in ALGORITHMS.items()
@@ -61,8 +62,9 @@ def _integer(value):
 class RenderSettings:
     """scene: a built-in name, a scene file's path or a loaded vmlab.scene.Scene.
     resolution, max_length None: the scene's [film] / [integrator] (a Mitsuba scene's film and
-    max_depth), else 256x256 and 10. light_paths None: one per pixel. radius None: r_1 = radius_factor * the scene's radius.
-    techniques None: the algorithm's own; otherwise any subset of TECHNIQUES (MIS renormalised)."""
+    max_depth), else 256x256 and 10. light_paths None: one per pixel. radius None:
+    r_1 = radius_factor * the scene's radius. techniques None: the algorithm's own; otherwise any
+    subset of TECHNIQUES (MIS renormalised)."""
 
     scene: object = "cbox-spheres-ceiling"
     algorithm: str = "pt"
@@ -94,7 +96,8 @@ class RenderSettings:
         set_("resolution", parse_resolution(self.resolution))
         if self.algorithm not in ALGORITHMS:
             raise VmlabError(
-                f"--algorithm: unknown algorithm {self.algorithm!r}; allowed: {', '.join(ALGORITHMS)}"
+                f"--algorithm: unknown algorithm {self.algorithm!r}; "
+                f"allowed: {', '.join(ALGORITHMS)}"
             )
         if self.techniques is not None:
             t = self.techniques
@@ -110,7 +113,8 @@ class RenderSettings:
         validate.seed(self.seed)  # an integer in 0 .. 2^63 - 1
         if not _integer(self.max_length) or self.max_length < 1:
             raise VmlabError(
-                f"--max-length: expected a positive number of path segments, got {self.max_length!r}"
+                "--max-length: expected a positive number of path segments, "
+                f"got {self.max_length!r}"
             )
         if self.light_paths is not None and (
             not _integer(self.light_paths) or self.light_paths < 1
@@ -122,7 +126,8 @@ class RenderSettings:
             raise VmlabError(f"--alpha: must lie in (0, 1], got {self.alpha}")
         if self.schedule not in SCHEDULES:
             raise VmlabError(
-                f"--schedule: unknown radius schedule {self.schedule!r}; allowed: {', '.join(SCHEDULES)}"
+                f"--schedule: unknown radius schedule {self.schedule!r}; "
+                f"allowed: {', '.join(SCHEDULES)}"
             )
         if self.radius is not None and not self.radius > 0:
             raise VmlabError(f"--radius: must be > 0, got {self.radius}")
@@ -139,28 +144,32 @@ class RenderSettings:
         if self.mis in ("balance", "correlation"):
             if self.mis_beta not in (1.0, 2.0):  # 2: the flag's default
                 raise VmlabError(
-                    f"--mis-beta: an exponent applies to --mis power and variance only (got --mis {self.mis} "
-                    f"--mis-beta {self.mis_beta})"
+                    "--mis-beta: an exponent applies to --mis power and variance only "
+                    f"(got --mis {self.mis} --mis-beta {self.mis_beta})"
                 )
             set_("mis_beta", 1.0)  # balance and correlation-aware weights are balance heuristics
         if self.mis == "correlation" and not CORRELATION_ALGORITHMS.get(self.algorithm):
             raise VmlabError(
                 f"--mis: correlation-aware weights need an algorithm with MIS over bidirectional "
-                f"techniques; allowed: {', '.join(a for a, ok in CORRELATION_ALGORITHMS.items() if ok)} "
+                "techniques; allowed: "
+                f"{', '.join(a for a, ok in CORRELATION_ALGORITHMS.items() if ok)} "
                 f"(got --algorithm {self.algorithm})"
             )
         if not _integer(self.technique_layers) or self.technique_layers < 0:
             raise VmlabError(
-                f"--techniques-max-length: expected a non-negative integer, got {self.technique_layers!r}"
+                "--techniques-max-length: expected a non-negative integer, "
+                f"got {self.technique_layers!r}"
             )
         if self.technique_layers > MAX_TECHNIQUE_LAYERS:
             raise VmlabError(
-                f"--techniques-max-length: at most {MAX_TECHNIQUE_LAYERS} (each length k adds 2k layers)"
+                f"--techniques-max-length: at most {MAX_TECHNIQUE_LAYERS} "
+                "(each length k adds 2k layers)"
             )
         if ALGORITHMS[self.algorithm].get("sequential") and self.technique_layers:
             raise VmlabError(
-                f"--techniques-max-length: {self.algorithm} has no per-technique layers (its pixels "
-                "are photon-density estimates accumulated over iterations); use ppm for them"
+                f"--techniques-max-length: {self.algorithm} has no per-technique layers "
+                "(its pixels are photon-density estimates accumulated over iterations); "
+                "use ppm for them"
             )
         self._check_merge_factors()
         for k in ("seed", "max_length", "technique_layers", "mis_pilot"):
@@ -188,8 +197,9 @@ class RenderSettings:
         bidirectional = ALGORITHMS[self.algorithm]["integrator"] == "bidirectional" and not ppm
         if self.radius_mode == "sppm" and not (bidirectional and "merge" in techniques):
             raise VmlabError(
-                f"--radius-mode: sppm sets the radii of bpm's and vcm's merges (with merge enabled); "
-                f"{self.algorithm} has none (for photon mapping with SPPM radii use --algorithm sppm)"
+                "--radius-mode: sppm sets the radii of bpm's and vcm's merges "
+                f"(with merge enabled); {self.algorithm} has none "
+                "(for photon mapping with SPPM radii use --algorithm sppm)"
             )
         if self.mis == "variance" and not bidirectional:
             raise VmlabError(
@@ -198,18 +208,19 @@ class RenderSettings:
             )
         if self.mis == "variance" and self.radius_mode == "sppm":
             raise VmlabError(
-                "--mis: variance with --radius-mode sppm is not supported (the pilot's factors would "
-                "have to follow the radii); choose one"
+                "--mis: variance with --radius-mode sppm is not supported "
+                "(the pilot's factors would have to follow the radii); choose one"
             )
         if self.mis == "correlation" and self.radius_mode == "sppm":
             raise VmlabError(
-                "--mis: correlation with --radius-mode sppm is not supported (the non-recursive weights "
-                "take one radius for all pixels); choose one"
+                "--mis: correlation with --radius-mode sppm is not supported "
+                "(the non-recursive weights take one radius for all pixels); choose one"
             )
 
     @property
     def mis_mode(self):
-        """Params.mis_mode: the recursive weights (power, balance) or the full lists (correlation)."""
+        """Params.mis_mode: the recursive weights (power, balance) or the full lists
+        (correlation)."""
         return MIS_CORRELATION if self.mis == "correlation" else MIS_RECURSIVE
 
     @property

@@ -1,10 +1,12 @@
-"""The per-technique pyramid figure: rows are path lengths k, columns the techniques that build them."""
+"""The per-technique pyramid figure: rows are path lengths k, columns the techniques that build
+them."""
 
 
 def technique_figure(path, layers, layer_max, exposure=0.0, title=None):
-    """PNG of the weighted (left block) and unweighted (middle block) technique images, and where the
-    layers have variances, a right block of each weighted contribution's standard deviation over the
-    iterations (the square root of NAME.variance, so it reads in the images' units and exposure).
+    """PNG of the weighted (left block) and unweighted (middle block) technique images, and where
+    the layers have variances, a right block of each weighted contribution's standard deviation over
+    the iterations (the square root of NAME.variance, so it reads in the images' units and
+    exposure).
 
     Row k holds, left to right, s = 0..k (t = k + 1 - s) and then merges at camera vertex t = 2..k.
     """

@@ -72,11 +72,12 @@ def integrator(
     pilot=4,
     params=None,
 ):
-    """The iteration function of an algorithm: f(accel, sc, cam, prm, film) -> light vertices stored.
-    A sequential algorithm (ALGORITHMS[...]["sequential"], e.g. sppm, or bpm/vcm with radius_mode
-    "sppm") gets an integrator object of its own that holds the render's state: n_pixels, r1 and
-    alpha set it up. mis "variance": an object that keeps its pilot's per-pixel factors; params(i)
-    gives the render's Params of iteration i (its pilot may render iterations aside)."""
+    """The iteration function of an algorithm: f(accel, sc, cam, prm, film) -> light vertices
+    stored. A sequential algorithm (ALGORITHMS[...]["sequential"], e.g. sppm, or bpm/vcm with
+    radius_mode "sppm") gets an integrator object of its own that holds the render's state:
+    n_pixels, r1 and alpha set it up. mis "variance": an object that keeps its pilot's per-pixel
+    factors; params(i) gives the render's Params of iteration i (its pilot may render iterations
+    aside)."""
     if radius_mode == "sppm":
         return SppmRadii(n_pixels, r1, alpha)
     if mis == "variance":
@@ -88,8 +89,9 @@ def integrator(
 
 
 def sequential(algorithm):
-    """Does iteration i of the algorithm depend on iterations 1 .. i - 1 (so no chunk can run elsewhere)?
-    algorithm: its name, or RenderSettings (whose radius_mode "sppm" makes bpm and vcm sequential)."""
+    """Does iteration i of the algorithm depend on iterations 1 .. i - 1 (so no chunk can run
+    elsewhere)? algorithm: its name, or RenderSettings (whose radius_mode "sppm" makes bpm and vcm
+    sequential)."""
     if not isinstance(algorithm, str):
         if getattr(algorithm, "radius_mode", "global") == "sppm":
             return True
@@ -98,10 +100,10 @@ def sequential(algorithm):
 
 
 # The compilation units of a cold start (_warmup.py runs them in two processes): the light pass as a
-# whole (with the merge grid), traced on a tiny scene, and each camera-pass stage on its own, called with
-# an empty range and the argument types a render passes (nothing runs; tests/test_warmup.py checks the types).
-# "camera_nee" is camera_connect without light vertices (next-event estimation alone: pt), which compiles
-# none of the connections' code (camerapass.camera_connect).
+# whole (with the merge grid), traced on a tiny scene, and each camera-pass stage on its own, called
+# with an empty range and the argument types a render passes (nothing runs; tests/test_warmup.py
+# checks the types). "camera_nee" is camera_connect without light vertices (next-event estimation
+# alone: pt), which compiles none of the connections' code (camerapass.camera_connect).
 CAMERA_PARTS = (
     "camera_generate",
     "trace",
@@ -116,7 +118,8 @@ PARTS = ("light",) + CAMERA_PARTS
 
 
 def parts_needed(algorithm, techniques=None):
-    """The compilation units a render of the algorithm needs (PARTS; none for the eye-light preview)."""
+    """The compilation units a render of the algorithm needs (PARTS; none for the eye-light
+    preview)."""
     kind = ALGORITHMS[algorithm]["integrator"]
     enabled, _, _ = resolve_techniques(algorithm, techniques)
     if kind == "eye_light":
@@ -136,16 +139,18 @@ def parts_needed(algorithm, techniques=None):
 
 
 def scene_features(sc):
-    """The kernel types a scene's arrays ask for: (textured, mitsuba), whether some material is textured
-    (sub-path states then carry resolved material rows) and whether some uses Mitsuba's BSDF models
-    (SceneArrays.mitsuba_rows). A kernel compiled without one compiles none of its code (bsdf.py,
-    kernels/texture.py), so the boxes of the literature compile a fraction of what a Mitsuba scene does."""
+    """The kernel types a scene's arrays ask for: (textured, mitsuba), whether some material is
+    textured (sub-path states then carry resolved material rows) and whether some uses Mitsuba's
+    BSDF models (SceneArrays.mitsuba_rows). A kernel compiled without one compiles none of its code
+    (bsdf.py, kernels/texture.py), so the boxes of the literature compile a fraction of what a
+    Mitsuba scene does."""
     return sc.mat_tex.shape[0] > 0, sc.mitsuba_rows is not None
 
 
 def with_features(sc, features):
-    """Scene arrays sc with the types of a scene that has these features (scene_features) and the same
-    content: a texture table in which no material is textured, an empty list of Mitsuba rows."""
+    """Scene arrays sc with the types of a scene that has these features (scene_features) and the
+    same content: a texture table in which no material is textured, an empty list of Mitsuba
+    rows."""
     import numpy as np
 
     from ..scene.scene import N_SLOTS
@@ -161,7 +166,8 @@ def with_features(sc, features):
 
 
 def _tiny(features=(False, False)):
-    """A tiny render's arguments (the built-in box), its types those of a scene with these features."""
+    """A tiny render's arguments (the built-in box), its types those of a scene with these
+    features."""
     import numpy as np
 
     from ..accel import Accel
@@ -211,7 +217,8 @@ def _compile(parts, pixel, features):
         "camera_generate": [(camera_generate, cam, prm, ps, pm)],
         "trace": [(_closest, ax, rows, ps.o, ps.d, ps.t, ps.prim, ps.u, ps.v)],
         "camera_hit": [(camera_hit, sc, prm, rows, ps, film, pm)],
-        # the per-pixel variant's merges: SPPM radii update the radii from pm.found (variance-aware MIS does not)
+        # the per-pixel variant's merges: SPPM radii update the radii from pm.found
+        # (variance-aware MIS does not)
         "camera_merge": [(camera_merge, sc, prm, rows, ps, film, grid, pm)]
         + ([(update_radii, sppm_state(16, 1.0), 0.7, pm.found)] if pixel else []),
         "gather": [
@@ -261,7 +268,8 @@ def missing(parts, variants=(False,), features=(False, False)):
     )
 
 
-# camera_connect's two compilation units: with light vertices (a LightVertices argument) or without (None)
+# camera_connect's two compilation units: with light vertices (a LightVertices argument) or
+# without (None)
 _CONNECTS = {"camera_connect": True, "camera_nee": False}
 
 
@@ -286,10 +294,10 @@ def _cached(kernel, wanted=None):
 
 
 def _traits(signature):
-    """What a signature was compiled for, as far as its arguments tell: pixel (the sub-path state has the
-    per-pixel coefficients, PathState.vc_b), textured (it has resolved material rows), mitsuba (the scene
-    has Mitsuba's models), connects (it takes light vertices, state.LightVertices; False when it has a
-    sub-path state but none)."""
+    """What a signature was compiled for, as far as its arguments tell: pixel (the sub-path state
+    has the per-pixel coefficients, PathState.vc_b), textured (it has resolved material rows),
+    mitsuba (the scene has Mitsuba's models), connects (it takes light vertices,
+    state.LightVertices; False when it has a sub-path state but none)."""
     from numba.core import types
 
     from .state import LightVertices, PathState

@@ -81,7 +81,8 @@ def start_camera_path(cam, prm, ps, p, dx, dy, dz):
 @nb.njit(cache=True, inline="always")
 def start_camera_path_px(cam, prm, ps, p, dx, dy, dz, pm):
     """start_camera_path with pixel p's factor on light tracing in dVCM (its t = 1 term) and the
-    affine coefficients of dVC and dVM at zero (mis.pixel_vc); nothing more in uniform renders (pm None)."""
+    affine coefficients of dVC and dVM at zero (mis.pixel_vc); nothing more in uniform renders
+    (pm None)."""
     start_camera_path(cam, prm, ps, p, dx, dy, dz)
     if_present(pm, _start_pixel, (ps, p, pm), None)
 
@@ -94,7 +95,8 @@ def _start_pixel(ps, p, pm):
 
 @nb.njit(cache=True, inline="always")
 def add(film, prm, p, k, column, w, cr, cg, cb):
-    """Add a contribution of weight w (cr, cg, cb already weighted) to pixel p and its technique layer."""
+    """Add a contribution of weight w (cr, cg, cb already weighted) to pixel p and its technique
+    layer."""
     film.sum[p, 0] += cr
     film.sum[p, 1] += cg
     film.sum[p, 2] += cb
@@ -261,7 +263,8 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
     for j in range(first, end):
         rec = data[found[j]]
         k = int(rec[R_PLEN]) + plen
-        # the grid found the rows within its r; only a pixel radius of its own (pm) filters them further
+        # the grid found the rows within its r; only a pixel radius of its own (pm)
+        # filters them further
         if k > prm.max_len or not if_present(pm, within, (grid, found[j], px, py, pz, r2), True):
             continue
         counted += 1
@@ -283,7 +286,9 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
         )
         if fr == 0.0 and fg == 0.0 and fb == 0.0:
             continue
-        if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| turns their cosine into the shading one
+        if smooth:
+            # photons arrive per geometric area: |w.ns| / |w.n| turns their cosine into
+            # the shading one
             corr, cos_g = shading_correction(
                 ps.n[p, 0],
                 ps.n[p, 1],
@@ -344,13 +349,15 @@ def _vm_norm_at(pm, p):
 
 @nb.njit(cache=True, inline="always")
 def _record_vm(rec, vc_w_p, prm):
-    """dVM of a merge record for a pixel whose vc_w is vc_w_p (records have R_VM_D with per-pixel factors)."""
+    """dVM of a merge record for a pixel whose vc_w is vc_w_p (records have R_VM_D with per-pixel
+    factors)."""
     return pixel_vm(rec[R_VM], rec[R_VM_D], vc_w_p, prm)
 
 
 @nb.njit(cache=True, inline="always")
 def _w_merge_record(ps, p, rec, pdf_f, pdf_r, prm):
-    """mis_full.w_merge_full of a merge record (records have R_PATH with the non-recursive MIS only)."""
+    """mis_full.w_merge_full of a merge record (records have R_PATH with the non-recursive MIS
+    only)."""
     return w_merge_full(ps, p, int(rec[R_PATH]), int(rec[R_PLEN]), pdf_f, pdf_r, prm)
 
 
@@ -380,8 +387,8 @@ def camera_connect(lo, hi, sc, prm, ax, queue, ps, lv, film, pm):
 
 @nb.njit(cache=True, inline="always")
 def connect_light_path(sc, prm, ax, k, ps, p, lobes, lv, film, pm):
-    """The connections (s >= 2) of camera vertex p to the vertices of its light sub-path, each shadow
-    ray traced on ray slot k."""
+    """The connections (s >= 2) of camera vertex p to the vertices of its light sub-path, each
+    shadow ray traced on ray slot k."""
     if prm.en_conn == 0.0 or lv.path.shape[0] == 0:
         return
     plen = ps.plen[p]
@@ -462,9 +469,10 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, lx, ly, lz)
     sx, sy, sz, tmax = lx, ly, lz, INF
     if dist < INF:
-        # aimed from the offset origin at the light point, stopping short of it by the spawn offset's
-        # relative margin: along l itself the end's projection can lie past the light's surface (a light
-        # parallel to the receiver, cos < 0.77 in a room 1 m high), which then occludes the light's own point
+        # aimed from the offset origin at the light point, stopping short of it by the spawn
+        # offset's relative margin: along l itself the end's projection can lie past the light's
+        # surface (a light parallel to the receiver, cos < 0.77 in a room 1 m high), which then
+        # occludes the light's own point
         qx, qy, qz = px + dist * lx, py + dist * ly, pz + dist * lz
         sx, sy, sz = qx - ox, qy - oy, qz - oz
         to_q = np.sqrt(sx * sx + sy * sy + sz * sz)
@@ -489,7 +497,8 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
 @nb.njit(cache=True, inline="always")
 def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     """Connect camera vertex p to light vertex q: tech. rep. (40)-(41). lobes = lobes_at(sc, ps, p).
-    Returns the shadow ray (origin, direction, tmax), its contribution and weight (weight 0: no ray)."""
+    Returns the shadow ray (origin, direction, tmax), its contribution and weight (weight 0:
+    no ray)."""
     pd, pp, cont = lobes
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
     px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
@@ -559,9 +568,10 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     )
     g = w * geom
     ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, dx, dy, dz)
-    # end just before the light vertex, offset (by the camera vertex's margin) to the side the connection arrives
-    # from, and aim at that point: along d itself, the end's projection onto d can lie past the light vertex's
-    # surface (between facing parallel walls whenever cos < 1 / sqrt(2)), which then occludes the connection
+    # end just before the light vertex, offset (by the camera vertex's margin) to the side the
+    # connection arrives from, and aim at that point: along d itself, the end's projection onto d
+    # can lie past the light vertex's surface (between facing parallel walls whenever
+    # cos < 1 / sqrt(2)), which then occludes the connection
     eps = ax.eps[ps.prim[p]]
     tx, ty, tz = offset(lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2], lnx, lny, lnz, eps, -dx, -dy, -dz)
     sx, sy, sz = tx - ox, ty - oy, tz - oz
@@ -598,7 +608,8 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
     active = np.arange(n, dtype=np.int64)
     while len(active):
         m = len(active)
-        # every stage of a bounce touches only its own path's row (and pixel): one fused pass of chunks
+        # every stage of a bounce touches only its own path's row (and pixel): one
+        # fused pass of chunks
         stages = [accel.trace_stage(active, ps), (camera_hit, sc, prm, active, ps, film, pm)]
         if prm.en_merge > 0 and sppm is not None:
             from .sppm import gather  # sppm.py builds on this module

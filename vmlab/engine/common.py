@@ -43,7 +43,8 @@ def surface(sc, prim, ox, oy, oz, dx, dy, dz, t, u, v):
 @nb.njit(cache=True, inline="always")
 def layer_index(k, column):
     """Row of the per-technique layer for path length k: columns 0..k are s = 0..k (t = k + 1 - s),
-    columns k + 1 .. 2k - 1 are merges at camera vertex t = 2..k; lengths 1..k-1 take k(k-1) rows."""
+    columns k + 1 .. 2k - 1 are merges at camera vertex t = 2..k; lengths 1..k-1 take
+    k(k-1) rows."""
     return k * (k - 1) + column
 
 

@@ -1,4 +1,5 @@
-"""Eye light (`el`): a fast preview, |cos| times the total albedo at the first hit; lights show their radiance.
+"""Eye light (`el`): a fast preview, |cos| times the total albedo at the first hit; lights show
+their radiance.
 
 An integrator of its own: one primary ray per pixel (the camera pass's kernels.camera.pixel_ray),
 one batch of closest hits, one shading stage; no light paths, no MIS."""

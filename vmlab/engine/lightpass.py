@@ -66,7 +66,8 @@ def emit(lo, hi, sc, prm, ps):
 @nb.njit(cache=True, inline="always")
 def start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4):
     """Light sub-path i leaves light l along the ray lights.emit samples from (u1 .. u4), with its
-    MIS quantities initialised (tech. rep. (31)-(33); the light's selection folded into both pdfs)."""
+    MIS quantities initialised (tech. rep. (31)-(33); the light's selection folded into both
+    pdfs)."""
     pick = sc.light_pmf[l]
     r, g, b, ox, oy, oz, dx, dy, dz, pdf_e, pdf_d, cos_l = lights.emit(sc, l, u1, u2, u3, u4)
     pdf_e *= pick
@@ -130,10 +131,10 @@ def light_hit(lo, hi, sc, cam, prm, ax, queue, ps, splats, pm):
 
 @nb.njit(cache=True, inline="always")
 def sphere_first_hit(sc, prm, ps, i):
-    """Mis(directPdfA / cosAtLight) of light path i's first vertex if it left a sphere light, else 1:
-    the cone's solid-angle pdf seen from the hit over the squared distance (lights.emit put cosAtLight
-    in directPdfA's place, as the pdf depends on this point). The light is drawn again from the path's
-    numbers, as emit drew it."""
+    """Mis(directPdfA / cosAtLight) of light path i's first vertex if it left a sphere light,
+    else 1: the cone's solid-angle pdf seen from the hit over the squared distance (lights.emit put
+    cosAtLight in directPdfA's place, as the pdf depends on this point). The light is drawn again
+    from the path's numbers, as emit drew it."""
     l = lights.pick_light(
         sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK)
     )
@@ -145,10 +146,10 @@ def sphere_first_hit(sc, prm, ps, i):
 
 @nb.njit(cache=True, inline="always")
 def light_trace(sc, cam, prm, ax, ps, i, pm):
-    """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): weight against every
-    technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis, None: uniform). Returns the
-    shadow ray (origin, direction, length), the weighted and unweighted contribution, the pixel
-    (-1: none) and the layer row (-1: none)."""
+    """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): weight against
+    every technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis,
+    None: uniform). Returns the shadow ray (origin, direction, length), the weighted and unweighted
+    contribution, the pixel (-1: none) and the layer row (-1: none)."""
     px, py, pz = ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2]
     nx, ny, nz = ps.n[i, 0], ps.n[i, 1], ps.n[i, 2]
     sx, sy, sz = ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]
@@ -216,9 +217,10 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
 
 @stage
 def splat(lo, hi, film, splats):
-    """Add the visible light-tracing contributions that land on pixels lo .. hi - 1. Many paths may land
-    on one pixel, so each call owns a band of pixels and scans every splat: a pixel's contributions are
-    added in queue order, whatever the number of bands, so the sums do not depend on the threads."""
+    """Add the visible light-tracing contributions that land on pixels lo .. hi - 1. Many paths may
+    land on one pixel, so each call owns a band of pixels and scans every splat: a pixel's
+    contributions are added in queue order, whatever the number of bands, so the sums do not depend
+    on the threads."""
     for k in range(splats.pix.shape[0]):
         p = splats.pix[k]
         if p < lo or p >= hi:
@@ -233,8 +235,9 @@ def splat(lo, hi, film, splats):
 
 
 def trace_light_paths(accel, sc, cam, prm, film, pm=None):
-    """Trace prm.n_light light sub-paths; splat light tracing into film; return the stored LightVertices.
-    pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own).
+    """Trace prm.n_light light sub-paths; splat light tracing into film; return the stored
+    LightVertices. pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's
+    own).
 
     State stays at the path's row; stored vertices are appended bounce by bounce (storage grows
     with the vertices made, not with paths times maximum length) and finally sorted by path."""
@@ -245,8 +248,8 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
         ps = ps._replace(mis=full_mis(n, prm.max_len))
     parallel_for(emit, n, sc, prm, ps)
     storing = prm.en_conn > 0 or prm.en_merge > 0
-    # a light path stores at most one vertex a bounce, about two in a closed box (resources.py): room for
-    # three saves the copies of growing (state.grow) in most scenes
+    # a light path stores at most one vertex a bounce, about two in a closed box (resources.py):
+    # room for three saves the copies of growing (state.grow) in most scenes
     stored = light_vertices(n * min(3, prm.max_len) if storing else 0, n, textured, pixel)
     count = 0
     active = np.arange(n, dtype=np.int64)
@@ -278,12 +281,14 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
                 count += new
             parallel_stages(m, *stages)
         active = active[ps.alive[active]]
-    # connections read a light path's vertices at start[p] .. start[p + 1] - 1; merging reads only the merge
-    # grid's records (whose bucket order is its own), so without connections the sort is skipped
+    # connections read a light path's vertices at start[p] .. start[p + 1] - 1; merging reads only
+    # the merge grid's records (whose bucket order is its own), so without connections the sort is
+    # skipped
     lv = sort_by_path(stored, count) if prm.en_conn > 0 else first_rows(stored, count)
     return lv._replace(pdfs=ps.mis.own) if prm.mis_mode > 0 else lv
 
 
 def build_merge_grid(sc, lv, radius):
-    """The merge grid of radius r over light vertices lv: its rows are their merge records (state.R_*)."""
+    """The merge grid of radius r over light vertices lv: its rows are their merge records
+    (state.R_*)."""
     return build_grid_with(lv.pos, radius, record_width(lv), merge_records, sc, lv)

@@ -27,7 +27,8 @@ def constants(radius, n_light, beta, merging):
     """(vm_w, vc_w, vm_norm) of an iteration with merge radius r and n_light light paths:
     eta_VCM = pi r^2 N_light (tech. rep. (20)); vm_w = Mis(eta_VCM) weighs merging into the
     connection quantities and is 0 without merging, vc_w = Mis(1 / eta_VCM) the reverse
-    (tech. rep. (38)-(47)); vm_norm = 1 / eta_VCM normalises the merging estimator (tech. rep. (18))."""
+    (tech. rep. (38)-(47)); vm_norm = 1 / eta_VCM normalises the merging estimator
+    (tech. rep. (18))."""
     eta = math.pi * radius * radius * n_light
     return (mis(eta, beta) if merging else 0.0), mis(1.0 / eta, beta), 1.0 / eta
 
@@ -61,7 +62,8 @@ def on_hit(vcm, vc, vm, dist2, cos_hit, in_solid_angle, prm):
 
 @nb.njit(cache=True, inline="always")
 def camera_vcm(vcm, plen, prm):
-    """Camera dVCM with its technique class switched: light tracing at the first vertex, then connection."""
+    """Camera dVCM with its technique class switched: light tracing at the first vertex, then
+    connection."""
     return vcm if plen == 1 else vcm * prm.en_conn
 
 
@@ -117,7 +119,8 @@ def w_next_event(
     cos_at_light,
     prm,
 ):
-    """s = 1: tech. rep. (44)-(45), (37). bsdf_fwd_w is 0 for delta lights; pdfs include roulette."""
+    """s = 1: tech. rep. (44)-(45), (37). bsdf_fwd_w is 0 for delta lights; pdfs include
+    roulette."""
     return w_next_event_px(
         vcm_masked,
         vc,
@@ -321,8 +324,8 @@ def w_connect_px(
 
 @nb.njit(cache=True, inline="always")
 def w_light_trace_px(light_vcm, light_vc, light_rev_w, camera_pdf_a, vm_w_p, lt_p, prm):
-    """t = 1 for pixel p, tech. rep. (46)-(47), (37): its vm_w, and lt_p, the factor on light tracing
-    (the other techniques' terms are relative to it, so they are divided by it)."""
+    """t = 1 for pixel p, tech. rep. (46)-(47), (37): its vm_w, and lt_p, the factor on light
+    tracing (the other techniques' terms are relative to it, so they are divided by it)."""
     w_light = mis(camera_pdf_a / prm.n_light, prm.beta) * (
         vm_w_p + light_vcm + light_vc * mis(light_rev_w, prm.beta)
     )

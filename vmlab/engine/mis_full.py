@@ -74,14 +74,16 @@ MisScratch = namedtuple(
         "pc",  # (m, w) the path's p_light and p_camera, i = 0 .. k-1
         "spec",  # (m, w) bool spec[i], i = 0 .. k
         "lsum",
-        "csum",  # (m, w) prefix sums of log p_light, suffix sums of log p_camera; csum also holds cam of c_j
+        "csum",  # (m, w) prefix sums of log p_light, suffix sums of log p_camera; csum also
+        # holds cam of c_j
         "out",  # (m, w) log(n_T p_T), then the weights (order of row_weights)
     ],
 )
 
 
 def mis_scratch(m, max_len):
-    """Scratch for m queue rows and paths of up to max_len segments (every row holds one path at a time)."""
+    """Scratch for m queue rows and paths of up to max_len segments (every row holds one path at a
+    time)."""
     w = 2 * max_len + 4
     return MisScratch(
         pl=np.zeros((m, w)),
@@ -100,7 +102,8 @@ def _log(x):
 
 @nb.njit(cache=True)
 def correlation_factor(ms, r, k, j, area, n_light):
-    """c_j of the module docstring for the path in row r of ms: cam over x_j .. x_{k-1}, light over x_1 .. x_j."""
+    """c_j of the module docstring for the path in row r of ms: cam over x_j .. x_{k-1}, light over
+    x_1 .. x_j."""
     if j == k - 1:
         return 1.0
     cam = 1.0
@@ -131,12 +134,13 @@ def row_weights(
     beta,
     correl_area,
 ):
-    """Every technique's weight for the path in row r of ms (pl, pc, spec filled for i < k) into ms.out[r]:
-    s = 0 .. k at out[r, s], the merge at x_j at out[r, k + j] (j = 1 .. k-1). The power heuristic of
-    exponent beta over the enabled techniques (en_* 1.0 / 0.0, as Params) that can build the path, with
-    the merges corrected for correlation when correl_area > 0 (A of the module docstring; the paper's
-    heuristic takes beta = 1). forced_s0: a purely specular camera path, which only s = 0 can build,
-    counts it whatever the set. Disabled and impossible techniques get 0."""
+    """Every technique's weight for the path in row r of ms (pl, pc, spec filled for i < k) into
+    ms.out[r]: s = 0 .. k at out[r, s], the merge at x_j at out[r, k + j] (j = 1 .. k-1). The power
+    heuristic of exponent beta over the enabled techniques (en_* 1.0 / 0.0, as Params) that can
+    build the path, with the merges corrected for correlation when correl_area > 0 (A of the module
+    docstring; the paper's heuristic takes beta = 1). forced_s0: a purely specular camera path,
+    which only s = 0 can build, counts it whatever the set. Disabled and impossible techniques
+    get 0."""
     pl, pc, spec, lsum, csum, out = ms.pl, ms.pc, ms.spec, ms.lsum, ms.csum, ms.out
     spec[r, 0] = spec[r, k] = False  # the light's and the camera's own vertices
     lsum[r, 0] = 0.0
@@ -187,8 +191,9 @@ def row_weights(
 def path_weights(
     p_light, p_camera, p_nee, spec, n_light, radius, enabled, forced_s0, beta, correl_area=0.0
 ):
-    """row_weights of one path given as lists (the oracle's densities): its 2k weights, in row_weights' order.
-    enabled: the five technique switches (s0, nee, conn, lt, merge) as numbers."""
+    """row_weights of one path given as lists (the oracle's densities): its 2k weights, in
+    row_weights' order. enabled: the five technique switches (s0, nee, conn, lt, merge) as
+    numbers."""
     k = len(p_light)
     ms = mis_scratch(1, k)
     ms.pl[0, :k], ms.pc[0, :k], ms.spec[0, : k + 1] = p_light, p_camera, spec
@@ -216,7 +221,8 @@ def path_weights(
 
 @nb.njit(cache=True, inline="always")
 def fill_light(ms, r, lh, lp, a):
-    """x_0 .. x_a from light sub-path lp: p_light of each, p_camera of x_0 .. x_{a-2}, and specularity."""
+    """x_0 .. x_a from light sub-path lp: p_light of each, p_camera of x_0 .. x_{a-2}, and
+    specularity."""
     for i in range(a + 1):
         ms.pl[r, i] = lh.fwd[lp, i]
         ms.spec[r, i] = lh.spec[lp, i] if 0 < i < a else False
@@ -260,9 +266,9 @@ def _weigh(ms, r, k, t, p_nee, prm, forced_s0, dist1):
 
 @nb.njit(cache=True, inline="always")
 def w_connect_full(ps, p, lp, a, light_fwd_a, camera_fwd_a, light_rev_w, camera_rev_w, prm):
-    """s = a + 1 >= 2: light vertex x_a of light path lp connected to camera path p's vertex (depth plen).
-    light_fwd_a: p_light of the camera vertex (area), camera_fwd_a: p_camera of x_a; the reverse pdfs
-    (solid angle) give x_{a-1} and the camera vertex before it."""
+    """s = a + 1 >= 2: light vertex x_a of light path lp connected to camera path p's vertex
+    (depth plen). light_fwd_a: p_light of the camera vertex (area), camera_fwd_a: p_camera of x_a;
+    the reverse pdfs (solid angle) give x_{a-1} and the camera vertex before it."""
     ms, lh, ch = ps.mis.scratch, ps.mis.light, ps.mis.own
     b = ps.plen[p]
     k = a + 1 + b
@@ -278,8 +284,9 @@ def w_connect_full(ps, p, lp, a, light_fwd_a, camera_fwd_a, light_rev_w, camera_
 
 @nb.njit(cache=True, inline="always")
 def w_merge_full(ps, p, lp, a, camera_fwd_w, camera_rev_w, prm):
-    """Merge of light vertex x_a (light path lp) at camera path p's vertex (depth plen): the camera's
-    BSDF pdfs toward the light vertex's direction (fwd, giving x_{a-1}) and back (rev, the vertex before)."""
+    """Merge of light vertex x_a (light path lp) at camera path p's vertex (depth plen): the
+    camera's BSDF pdfs toward the light vertex's direction (fwd, giving x_{a-1}) and back (rev, the
+    vertex before)."""
     ms, lh, ch = ps.mis.scratch, ps.mis.light, ps.mis.own
     b = ps.plen[p]
     k = a + b
@@ -306,9 +313,10 @@ def w_next_event_full(
     finite,
     prm,
 ):
-    """s = 1 at camera path p's vertex (depth plen), the arguments of mis.w_next_event: the light point's
-    nee density p_nee = pick direct_w cos_at_light / dist^2 (area; solid angle for infinite lights), its
-    emission density of the camera vertex, and the BSDF's pdfs toward the light (x_0) and back."""
+    """s = 1 at camera path p's vertex (depth plen), the arguments of mis.w_next_event: the light
+    point's nee density p_nee = pick direct_w cos_at_light / dist^2 (area; solid angle for infinite
+    lights), its emission density of the camera vertex, and the BSDF's pdfs toward the light (x_0)
+    and back."""
     ms, ch = ps.mis.scratch, ps.mis.own
     b = ps.plen[p]
     k = 1 + b
@@ -325,8 +333,9 @@ def w_next_event_full(
 @nb.njit(cache=True, inline="always")
 def w_emission_full(ps, p, pdf_direct_a, pdf_emit_w, dist, finite, prm):
     """s = 0: camera path p reaches a light (at depth plen, distance dist from the last vertex);
-    pdf_direct_a: next event's density of the point (area, solid angle for infinite lights), pdf_emit_w:
-    the emission density of the ray (both with the light's selection), as mis.w_emission takes them."""
+    pdf_direct_a: next event's density of the point (area, solid angle for infinite lights),
+    pdf_emit_w: the emission density of the ray (both with the light's selection), as mis.w_emission
+    takes them."""
     ms, ch = ps.mis.scratch, ps.mis.own
     k = ps.plen[p]
     fill_camera(ms, p, ch, p, k, 0)
@@ -341,8 +350,9 @@ def w_emission_full(ps, p, pdf_direct_a, pdf_emit_w, dist, finite, prm):
 
 @nb.njit(cache=True, inline="always")
 def w_light_trace_full(ps, i, light_rev_w, camera_pdf_a, dist, prm):
-    """t = 1 from light path i's vertex (x_a, a = plen): camera_pdf_a, the camera's area density of it;
-    light_rev_w, the reverse pdf that gives x_{a-1}. The correlation disc's distance is the camera's."""
+    """t = 1 from light path i's vertex (x_a, a = plen): camera_pdf_a, the camera's area density of
+    it; light_rev_w, the reverse pdf that gives x_{a-1}. The correlation disc's distance is the
+    camera's."""
     ms, lh = ps.mis.scratch, ps.mis.own
     a = ps.plen[i]
     k = a + 1
@@ -362,7 +372,8 @@ def w_light_trace_full(ps, i, light_rev_w, camera_pdf_a, dist, prm):
 def record_emit(sc, ps, i, l, pick, u1, u2, u3, u4):
     """Light path i left light l (drawn with probability pick) from lights.emit(u1 .. u4), as
     lightpass.start_light_path did: fwd[0] = directPdfA (next event's density of x_0; for a sphere
-    light completed at the first hit), pend = emissionPdfW (position and direction), cos_out = cosAtLight."""
+    light completed at the first hit), pend = emissionPdfW (position and direction),
+    cos_out = cosAtLight."""
     h = ps.mis.own
     r = lights.emit(sc, l, u1, u2, u3, u4)
     h.fwd[i, 0], h.pend[i], h.cos_out[i] = r[10] * pick, r[9] * pick, r[11]
@@ -371,8 +382,9 @@ def record_emit(sc, ps, i, l, pick, u1, u2, u3, u4):
 
 @nb.njit(cache=True, inline="always")
 def record_hit(sc, prm, ps, i, cos_hit, from_light):
-    """Sub-path i has reached vertex v = plen (vertex.arrive): its density (the direction's pdf times
-    |cos| / d^2) and the factor g that turns a reverse pdf at v into the area density of v - 1."""
+    """Sub-path i has reached vertex v = plen (vertex.arrive): its density (the direction's pdf
+    times |cos| / d^2) and the factor g that turns a reverse pdf at v into the area density of
+    v - 1."""
     h = ps.mis.own
     v, t = ps.plen[i], ps.t[i]
     d2 = t * t
@@ -390,7 +402,8 @@ def record_hit(sc, prm, ps, i, cos_hit, from_light):
                 )
             h.fwd[i, 1] = h.pend[i] * cos_hit / (d2 * h.fwd[i, 0])
             g = h.cos_out[i] / d2
-        else:  # the first segment of an infinite light is in solid angle already (tech. rep. Sec. 5.1)
+        else:
+            # the first segment of an infinite light is in solid angle already (tech. rep. Sec. 5.1)
             h.fwd[i, 1] = h.pend[i] * cos_hit / h.fwd[i, 0]
             g = 1.0
         # no camera ray hits a delta light
@@ -404,11 +417,12 @@ def record_hit(sc, prm, ps, i, cos_hit, from_light):
 
 @nb.njit(cache=True)
 def record_scatter(ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz):
-    """vertex.continue_path, at sub-path i's vertex v, before roulette: the sampled direction w's pdf
-    and the reverse pdf (both with roulette); the reverse pdf gives vertex v - 1's density from the
-    other side, so it is kept even if roulette ends the path here. A specular scattering keeps 1 for
-    both: its lobe probability cancels in every weight (the recursion drops it too, mis.on_scatter).
-    Densities convert with the geometric cosine (cos_out is the shading one where ns != n)."""
+    """vertex.continue_path, at sub-path i's vertex v, before roulette: the sampled direction w's
+    pdf and the reverse pdf (both with roulette); the reverse pdf gives vertex v - 1's density from
+    the other side, so it is kept even if roulette ends the path here. A specular scattering keeps 1
+    for both: its lobe probability cancels in every weight (the recursion drops it too,
+    mis.on_scatter). Densities convert with the geometric cosine (cos_out is the shading one where
+    ns != n)."""
     h, v = ps.mis.own, ps.plen[i]
     if ps.ns[i, 0] != ps.n[i, 0] or ps.ns[i, 1] != ps.n[i, 1] or ps.ns[i, 2] != ps.n[i, 2]:
         cos_out = abs(ps.n[i, 0] * wx + ps.n[i, 1] * wy + ps.n[i, 2] * wz)

@@ -36,21 +36,23 @@ ALGORITHMS = {
     "lt": dict(
         techniques=("lt",),
         integrator="light_tracing",
-        description="traditional light tracing: light paths splatted to the camera, no camera paths "
-        "(as SmallVCM: lights seen directly or through specular surfaces stay black)",
+        description="traditional light tracing: light paths splatted to the camera, "
+        "no camera paths (as SmallVCM: lights seen directly or through specular surfaces stay "
+        "black)",
     ),
     "ppm": dict(
         techniques=("merge",),
         ppm=True,
-        description="progressive photon mapping: merge at the first non-specular camera vertex, no MIS",
+        description="progressive photon mapping: merge at the first non-specular camera vertex, "
+        "no MIS",
     ),
     "sppm": dict(
         techniques=("merge",),
         ppm=True,
         integrator="sppm",
         sequential=True,
-        description="stochastic progressive photon mapping (Hachisuka and Jensen 2009): PPM with a radius "
-        "and photon statistics per pixel; its iterations run in order",
+        description="stochastic progressive photon mapping (Hachisuka and Jensen 2009): "
+        "PPM with a radius and photon statistics per pixel; its iterations run in order",
     ),
     "bpm": dict(
         techniques=("merge",),
@@ -69,18 +71,21 @@ def merges(algorithm, techniques=None):
 
 
 def merging_only(algorithm, techniques=None):
-    """Is every path it renders a merge (so the progressive-radius rate of Knaus and Zwicker applies)?"""
+    """Is every path it renders a merge (so the progressive-radius rate of Knaus and Zwicker
+    applies)?"""
     return resolve_techniques(algorithm, techniques)[0] == ("merge",)
 
 
 SCHEDULES = ("closed-form", "knaus-zwicker", "constant")
-# where the merge radius comes from: "global", the schedule's r_i for every pixel; "sppm", a radius per
-# pixel from stochastic progressive photon mapping's photon statistics (engine/sppm.py SppmRadii)
+# where the merge radius comes from: "global", the schedule's r_i for every pixel; "sppm", a radius
+# per pixel from stochastic progressive photon mapping's photon statistics
+# (engine/sppm.py SppmRadii)
 RADIUS_MODES = ("global", "sppm")
 # the MIS weights: "power", Mis(p) = p^beta (beta = --mis-beta, 2 by default); "balance", beta = 1;
 # "correlation", the balance heuristic with merging's densities corrected for correlation
 # (Grittmann et al. 2021; engine/mis_full.py); "variance", the --mis-beta heuristic with per-pixel
-# factors on light tracing and merging from pilot iterations (Grittmann et al. 2019; engine/variance.py)
+# factors on light tracing and merging from pilot iterations (Grittmann et al. 2019;
+# engine/variance.py)
 MIS_MODES = ("power", "balance", "correlation", "variance")
 
 Params = namedtuple(
@@ -103,8 +108,9 @@ Params = namedtuple(
         "radius",  # merge radius r of this iteration (the merge grid squares it)
         "vm_norm",  # 1 / (pi r^2 n_light): the merging estimator's normalisation (tech. rep. (18))
         "layer_max",  # per-technique layers for path lengths 1..layer_max (0: off)
-        "mis_mode",  # MIS_RECURSIVE: dVCM / dVC / dVM (mis.py); MIS_FULL: the full density lists (mis_full.py),
-        # the power heuristic of exponent beta; MIS_CORRELATION: those lists, correlation-aware
+        "mis_mode",  # MIS_RECURSIVE: dVCM / dVC / dVM (mis.py); MIS_FULL: the full density lists
+        # (mis_full.py), the power heuristic of exponent beta; MIS_CORRELATION: those lists,
+        # correlation-aware
     ],
 )
 
@@ -112,7 +118,8 @@ MIS_RECURSIVE, MIS_FULL, MIS_CORRELATION = 0, 1, 2
 
 
 def resolve_techniques(algorithm, techniques=None):
-    """(enabled technique tuple, ppm flag, light-only flag) for an algorithm and an optional subset."""
+    """(enabled technique tuple, ppm flag, light-only flag) for an algorithm and an optional
+    subset."""
     if algorithm not in ALGORITHMS:
         raise VmlabError(
             f"--algorithm: unknown algorithm {algorithm!r}; allowed: {', '.join(ALGORITHMS)}"
@@ -137,11 +144,13 @@ def resolve_techniques(algorithm, techniques=None):
         )
     if ppm and set(techniques) != {"merge"}:
         raise VmlabError(
-            f"--techniques-enabled: {algorithm} is merging only; use bpm or vcm for other technique sets"
+            f"--techniques-enabled: {algorithm} is merging only; "
+            "use bpm or vcm for other technique sets"
         )
     if light_only and set(techniques) != {"lt"}:
         raise VmlabError(
-            "--techniques-enabled: lt is light tracing only; use bpt or vcm for other technique sets"
+            "--techniques-enabled: lt is light tracing only; "
+            "use bpt or vcm for other technique sets"
         )
     return tuple(t for t in TECHNIQUES if t in techniques), ppm, light_only
 
@@ -159,7 +168,8 @@ def radius_at(iteration, r1, alpha, schedule):
     if schedule == "closed-form":
         return r1 * iteration ** ((alpha - 1.0) / 2.0)
     if schedule == "knaus-zwicker":
-        # r_i^2 = r_1^2 prod_{j=1}^{i-1} (j + alpha) / (j + 1) = r_1^2 Gamma(i + alpha) / (Gamma(1 + alpha) Gamma(i + 1))
+        # r_i^2 = r_1^2 prod_{j=1}^{i-1} (j + alpha) / (j + 1)
+        #       = r_1^2 Gamma(i + alpha) / (Gamma(1 + alpha) Gamma(i + 1))
         log_ratio = (
             math.lgamma(iteration + alpha) - math.lgamma(1.0 + alpha) - math.lgamma(iteration + 1.0)
         )

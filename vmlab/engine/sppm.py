@@ -96,7 +96,9 @@ def gather_at(sc, prm, ps, p, st, grid, found, first, end):
     for j in range(first, end):
         rec = data[found[j]]
         if not within(grid, found[j], px, py, pz, r2) or int(rec[R_PLEN]) + plen > prm.max_len:
-            continue  # farther than R_p, or a path longer than max_length: not part of the estimate, not counted
+            # farther than R_p, or a path longer than max_length: not part of the estimate,
+            # not counted
+            continue
         count += 1
         fr, fg, fb, cos_c, _, _ = bsdf.evaluate_lobes(
             mt,
@@ -181,12 +183,16 @@ class Sppm:
         self.iterations = 0
 
     def _in_order(self, prm, what):
-        """Refuse an iteration other than the next one: each pixel's radius depends on every earlier iteration."""
+        """Refuse an iteration other than the next one: each pixel's radius depends on every earlier
+        iteration."""
         if prm.iteration != self.iterations + 1:
             raise VmlabError(
-                f"{what} renders its iterations in order (each pixel's radius depends on every earlier iteration): "
-                f"iteration {self.iterations + 1} is next, iteration {prm.iteration} was asked for; render it in one "
-                "process from its first iteration on (not in chunks on several workers)"
+                f"{what} renders its iterations in order "
+                "(each pixel's radius depends on every earlier iteration): "
+                f"iteration {self.iterations + 1} is next, "
+                f"iteration {prm.iteration} was asked for; "
+                "render it in one process from its first iteration on "
+                "(not in chunks on several workers)"
             )
 
     def __call__(self, accel, sc, cam, prm, film):
@@ -227,7 +233,8 @@ class Sppm:
 # are a partition of unity for those radii (mis.py, per-pixel merge factors), so the iteration is
 # an ordinary estimate with merging's kernel bias at r_p, and the film averages the iterations as
 # for a global radius. Only the radii follow Hachisuka and Jensen's update (eqs. 6-8 above), with
-# M_p the photons within r_p of the pixel's first merging vertex (its visible point): docs/engine.md.
+# M_p the photons within r_p of the pixel's first merging vertex (its visible point):
+# docs/engine.md.
 
 
 @stage

@@ -49,9 +49,10 @@ PathState = namedtuple(
         "row",  # (n, MATERIAL_WIDTH) the vertex's material row if textured (kernels/texture.py
         # resolve); None in scenes without textures (kernels then compile no texture code)
         "vc_b",
-        "vm_d",  # (n,) dVC's coefficient of vm_w and dVM's of vc_w (mis.pixel_vc, per-pixel merge factors);
-        # None in uniform renders (kernels then compile without them: mis.vc_of)
-        "mis",  # FullMis (below): the non-recursive MIS's densities; empty with the recursive weights
+        "vm_d",  # (n,) dVC's coefficient of vm_w and dVM's of vc_w (mis.pixel_vc, per-pixel merge
+        # factors); None in uniform renders (kernels then compile without them: mis.vc_of)
+        "mis",  # FullMis (below): the non-recursive MIS's densities; empty with the
+        # recursive weights
     ],
     defaults=(None, None, None),
 )
@@ -66,7 +67,10 @@ def path_state(n, textured=False, pixel=False):
     the scene has textured materials (room for each vertex's resolved material row); pixel: the
     render has per-pixel merge factors (room for the affine coefficients vc_b, vm_d)."""
     f3, f1 = (lambda: np.empty((n, 3))), (lambda: np.empty(n))
-    flags = lambda: np.zeros(n, np.bool_)
+
+    def flags():
+        return np.zeros(n, np.bool_)
+
     return PathState(
         o=f3(),
         d=f3(),
@@ -107,21 +111,24 @@ LightVertices = namedtuple(
         "vc",
         "vm",  # (m,) the MIS quantities after the hit (tech. rep. (34)-(36))
         "path",  # (m,) int64 the light path it belongs to
-        "start",  # (n_light + 1,) int64 rows of path p: start[p] .. start[p + 1] - 1 (after sorting)
+        "start",  # (n_light + 1,) int64 rows of path p: start[p] .. start[p + 1] - 1
+        # (after sorting)
         "uv",
         "ns",  # (m, 2), (m, 3) texture coordinates, unit shading normal (PathState's)
         "row",  # (m, MATERIAL_WIDTH) resolved material row if textured; None without textures
         "vc_b",
-        "vm_d",  # (m,) the affine coefficients of dVC and dVM (PathState, mis.pixel_vc); None if uniform
-        "pdfs",  # SubPathPdfs of the light paths (per path, not per vertex: grow and sort leave it alone);
-        # empty with the recursive weights
+        "vm_d",  # (m,) the affine coefficients of dVC and dVM (PathState, mis.pixel_vc);
+        # None if uniform
+        "pdfs",  # SubPathPdfs of the light paths (per path, not per vertex: grow and sort leave it
+        # alone); empty with the recursive weights
     ],
     defaults=(None, None, None),
 )
 
 
 def light_vertices(m, n_light, textured=False, pixel=False):
-    """Room for m light vertices of n_light paths (start all zero); pixel: with vc_b, vm_d (path_state)."""
+    """Room for m light vertices of n_light paths (start all zero); pixel: with vc_b, vm_d
+    (path_state)."""
     return LightVertices(
         pos=np.empty((m, 3)),
         n=np.empty((m, 3)),
@@ -213,7 +220,8 @@ def _gather_vertices(lo, hi, order, src, dst):
 
 @nb.njit(cache=True, inline="always")
 def _copy_affine(src, i, dst, j):
-    """The affine coefficients of vertex i of src into row j of dst (per-pixel merge factors only)."""
+    """The affine coefficients of vertex i of src into row j of dst (per-pixel merge factors
+    only)."""
     dst.vc_b[j], dst.vm_d[j] = src.vc_b[i], src.vm_d[i]
 
 
@@ -233,8 +241,8 @@ def _copy_row(src, i, dst, j):
 
 
 def first_rows(stored, count):
-    """The first `count` vertices of `stored` as they were appended (views, not copies), `start` left
-    unfilled: for merging, which never asks for a path's vertices."""
+    """The first `count` vertices of `stored` as they were appended (views, not copies), `start`
+    left unfilled: for merging, which never asks for a path's vertices."""
     return LightVertices(
         *[
             v if v is None or name in ("start", "pdfs") else v[:count]
@@ -244,7 +252,8 @@ def first_rows(stored, count):
 
 
 def sort_by_path(stored, count):
-    """The first `count` vertices of `stored`, sorted by path in linear time, with `start` filled."""
+    """The first `count` vertices of `stored`, sorted by path in linear time, with `start`
+    filled."""
     lv = light_vertices(
         count, len(stored.start) - 1, stored.row is not None, stored.vc_b is not None
     )
@@ -334,7 +343,8 @@ FilmArrays = namedtuple(
     "FilmArrays",
     [
         "sum",  # (n_pixels, 3) sums of every contribution
-        "layers",  # (n_layers, 2, n_pixels, 3) per-technique sums: [:, 0] weighted, [:, 1] unweighted
+        "layers",  # (n_layers, 2, n_pixels, 3) per-technique sums: [:, 0] weighted,
+        # [:, 1] unweighted
     ],
 )
 
@@ -346,17 +356,20 @@ PixelMis = namedtuple(
     "PixelMis",
     [
         "vm_w",
-        "vc_w",  # (n_pixels,) pixel p's Mis(eta_p) f_merge (0 without merging) and Mis(1 / eta_p) / f_merge
+        "vc_w",  # (n_pixels,) pixel p's Mis(eta_p) f_merge (0 without merging) and
+        # Mis(1 / eta_p) / f_merge
         "vm_norm",  # (n_pixels,) 1 / (pi r_p^2 N_light), the merging estimator's normalisation
         "radius2",  # (n_pixels,) r_p^2, the merge radius of pixel p's camera vertices
         "lt",  # (n_pixels,) the factor on light tracing (t = 1) of paths through pixel p
-        "found",  # (n_pixels,) out: light vertices within r_p of the pixel's first merging vertex (SPPM)
+        "found",  # (n_pixels,) out: light vertices within r_p of the pixel's first
+        # merging vertex (SPPM)
     ],
 )
 
 
 def pixel_mis(prm, n_pixels):
-    """Every pixel the iteration's own constants: the weights are then bit for bit the uniform ones."""
+    """Every pixel the iteration's own constants: the weights are then bit for bit the uniform
+    ones."""
     full = lambda v: np.full(n_pixels, float(v))  # noqa: E731
     return PixelMis(
         vm_w=full(prm.vm_w),
@@ -375,11 +388,15 @@ def pixel_mis(prm, n_pixels):
 SubPathPdfs = namedtuple(
     "SubPathPdfs",
     [
-        "fwd",  # (n, L + 2) density with which the sub-path makes vertex v (area; solid angle where the oracle says)
-        "rev",  # (n, L + 2) density with which the other side would make vertex v from v + 1 (given v + 2)
-        "g",  # (n, L + 2) |cos at v - 1| / distance^2 of segment (v - 1, v): a reverse pdf at v -> area at v - 1
+        "fwd",  # (n, L + 2) density with which the sub-path makes vertex v (area; solid angle where
+        # the oracle says)
+        "rev",  # (n, L + 2) density with which the other side would make vertex v from v + 1
+        # (given v + 2)
+        "g",  # (n, L + 2) |cos at v - 1| / distance^2 of segment (v - 1, v): a reverse pdf at v ->
+        # area at v - 1
         "spec",  # (n, L + 2) bool the scattering at vertex v was specular
-        "pend",  # (n,) pdf (solid angle, with roulette) of the direction just sampled; at v = 0 see lightpass
+        "pend",  # (n,) pdf (solid angle, with roulette) of the direction just sampled; at v = 0
+        # see lightpass
         "cos_out",  # (n,) |cos| of that direction at the vertex it leaves
         "dist1",  # (n,) camera paths: distance of the primary hit (correlation-aware MIS's disc)
     ],
@@ -400,8 +417,9 @@ def sub_path_pdfs(n, max_len):
     )
 
 
-# Everything a pass's kernels read for the non-recursive MIS, as one PathState field: its own sub-paths'
-# densities, the light sub-paths' (the camera pass; empty in the light pass) and per-path scratch.
+# Everything a pass's kernels read for the non-recursive MIS, as one PathState field: its own
+# sub-paths' densities, the light sub-paths' (the camera pass; empty in the light pass) and per-path
+# scratch.
 FullMis = namedtuple("FullMis", ["own", "light", "scratch"])
 
 

@@ -23,10 +23,10 @@ the pilot iterations (the film's per-technique layers), M and V box-filtered ove
 factor is clamped to [1 / FACTOR_MAX, FACTOR_MAX]. Pixels without data keep 1.
 
 Any positive factors fixed before an iteration keep its weights a partition of unity, so every
-iteration stays unbiased; the pilot iterations (the plain --mis-beta heuristic's weights) are part of the image.
-The factors are a pure function of the settings (the pilot's iterations 1 .. P), so iteration
-i depends only on (settings, i): a chunk or a resumed run that starts after the pilot renders
-the pilot again into a scratch film (not into the image) to get the same factors.
+iteration stays unbiased; the pilot iterations (the plain --mis-beta heuristic's weights) are part
+of the image. The factors are a pure function of the settings (the pilot's iterations 1 .. P), so
+iteration i depends only on (settings, i): a chunk or a resumed run that starts after the pilot
+renders the pilot again into a scratch film (not into the image) to get the same factors.
 """
 
 import numpy as np
@@ -121,7 +121,8 @@ class VarianceAware:
         return stored
 
     def pixel_mis(self, accel, sc, cam, prm):
-        """The per-pixel constants of an iteration after the pilot (renders what the pilot lacks)."""
+        """The per-pixel constants of an iteration after the pilot (renders what the pilot
+        lacks)."""
         if self.f_lt is None:
             for i in range(1, self.pilot + 1):
                 if (

@@ -37,7 +37,8 @@ def arrive(sc, prm, ps, i, in_solid_angle):
     """Complete sub-path i's vertex at its hit (ps.prim[i] >= 0): writes ps.pos, ps.n (on the side
     the path arrives from, or outward for refractive materials), ps.mat, ps.nonspec and the MIS
     quantities. `in_solid_angle`: the segment is an infinite light's first, whose density is in
-    solid angle already (tech. rep. Sec. 5.1). Returns (|cos| at the hit, the light it lies on or -1)."""
+    solid angle already (tech. rep. Sec. 5.1). Returns (|cos| at the hit, the light it lies on
+    or -1)."""
     dx, dy, dz = ps.d[i, 0], ps.d[i, 1], ps.d[i, 2]
     px, py, pz, nx, ny, nz, m, light = surface(
         sc, ps.prim[i], ps.o[i, 0], ps.o[i, 1], ps.o[i, 2], dx, dy, dz, ps.t[i], ps.u[i], ps.v[i]
@@ -204,7 +205,8 @@ def continue_path(
         ps.vcm[i], ps.vc[i], ps.vm[i] = light_on_scatter(
             ps.vcm[i], ps.vc[i], ps.vm[i], pdf, pdf_rev, cos_out_g, specular, prm
         )
-    else:  # dVCM stays unmasked: its class depends on the technique that will use it (mis.camera_vcm)
+    else:
+        # dVCM stays unmasked: its class depends on the technique that will use it (mis.camera_vcm)
         ps.vcm[i], ps.vc[i], ps.vm[i] = camera_on_scatter(
             ps.vcm[i], ps.vc[i], ps.vm[i], ps.plen[i], pdf, pdf_rev, cos_out_g, specular, prm
         )
@@ -237,11 +239,12 @@ def _affine_scatter(ps, i, vcm_masked, pdf, pdf_rev, cos_out, specular, prm):
     )
 
 
-# --- shading normals (issue 13): ns differs from the geometric n ----------------------------------
+# --- shading normals (per-corner normals, docs/engine.md): ns differs from the geometric n --------
 # BSDFs are evaluated in the shading frame (about ns); spawn offsets, visibility and the side test
 # use n; MIS converts densities with the geometric cosines (pbrt-v3's ConvertDensity; SmallVCM has
 # no shading normals). Light sub-paths carry importance, whose adjoint BSDF with shading normals is
-# f*(w_fix, w_gen) = f(w_gen, w_fix) |w_fix.ns| |w_gen.n| / (|w_fix.n| |w_gen.ns|) (Veach 1997, ch. 5.3).
+# f*(w_fix, w_gen) = f(w_gen, w_fix) |w_fix.ns| |w_gen.n| / (|w_fix.n| |w_gen.ns|)
+# (Veach 1997, ch. 5.3).
 
 
 @nb.njit(cache=True, inline="always")

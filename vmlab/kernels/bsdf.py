@@ -194,7 +194,8 @@ def _mitsuba_adjoint(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
 
 @shared
 def pdf(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, reverse, mitsuba=True):
-    """Solid-angle pdf of sampling w_gen from w_fix (or w_fix from w_gen if reverse), non-specular lobes."""
+    """Solid-angle pdf of sampling w_gen from w_fix (or w_fix from w_gen if reverse), non-specular
+    lobes."""
     r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
     return r[5] if reverse else r[4]
 

@@ -78,7 +78,8 @@ def cell_of(rgb, rot, l, o, dx, dy, dz):
 
 @shared
 def lookup(rgb, pdf, rot, l, o, dx, dy, dz):
-    """(r, g, b, solid-angle pdf) of the map seen along world direction d (Mitsuba's bilinear eval)."""
+    """(r, g, b, solid-angle pdf) of the map seen along world direction d (Mitsuba's bilinear
+    eval)."""
     r, c, fx, fy = cell_of(rgb, rot, l, o, dx, dy, dz)
     w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
     cr = (

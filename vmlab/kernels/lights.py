@@ -73,7 +73,8 @@ def is_finite_light(lights, l):
 
 @nb.njit(cache=True, inline="always")
 def hit_light(sc, prim, light):
-    """The light a hit on primitive prim lies on: `light` (the triangle's, from common.surface), or the sphere's."""
+    """The light a hit on primitive prim lies on: `light` (the triangle's, from common.surface), or
+    the sphere's."""
     k = prim - sc.tri_v.shape[0]
     if k >= 0 and k < sc.sph_light.shape[0]:
         return sc.sph_light[k]
@@ -113,7 +114,8 @@ def sphere_cone(lights, l, px, py, pz):
 
 @shared
 def sphere_direct_pdf(lights, l, px, py, pz):
-    """Solid-angle pdf with which `illuminate` picks a direction toward sphere light l from p (0 inside)."""
+    """Solid-angle pdf with which `illuminate` picks a direction toward sphere light l from p
+    (0 inside)."""
     one_minus_cos, _ = sphere_cone(lights, l, px, py, pz)
     if one_minus_cos == 0.0:
         return 0.0
@@ -123,8 +125,9 @@ def sphere_direct_pdf(lights, l, px, py, pz):
 @nb.njit(cache=True, inline="always")
 def shadow_tmax(lights, l, ox, oy, oz, dx, dy, dz, tmax):
     """The shadow ray o + t d toward a point of light l ends at tmax; for a sphere light it ends
-    instead just before the ray's own entry into the sphere: the ray starts off the receiver, and near
-    the silhouette a shift that small moves the entry point by far more than the end's margin."""
+    instead just before the ray's own entry into the sphere: the ray starts off the receiver, and
+    near the silhouette a shift that small moves the entry point by far more than the end's
+    margin."""
     if int(lights[l, L_TYPE]) != L_SPHERE:
         return tmax
     lx, ly, lz = ox - lights[l, L_P], oy - lights[l, L_P + 1], oz - lights[l, L_P + 2]
@@ -152,7 +155,8 @@ def pick_light(light_cdf, u):
 
 @shared
 def illuminate(sc, l, px, py, pz, u1, u2):
-    """(r, g, b, dx, dy, dz, distance, directPdfW, emissionPdfW, cosAtLight); r = g = b = 0 if none."""
+    """(r, g, b, dx, dy, dz, distance, directPdfW, emissionPdfW, cosAtLight);
+    r = g = b = 0 if none."""
     lights, bounds = sc.lights, sc.bounds
     t = int(lights[l, L_TYPE])
     er, eg, eb = lights[l, L_E], lights[l, L_E + 1], lights[l, L_E + 2]
@@ -396,7 +400,8 @@ def radiance(sc, l, ox, oy, oz, dx, dy, dz, dist):
     """(r, g, b, directPdfA, emissionPdfW) seen along the ray o + t d that hits light l at t = dist
     (or escapes to it: dist unused).
 
-    Point, spot and directional lights cannot be hit; area lights are one-sided (spheres emit outward)."""
+    Point, spot and directional lights cannot be hit; area lights are one-sided (spheres emit
+    outward)."""
     lights, bounds = sc.lights, sc.bounds
     t = int(lights[l, L_TYPE])
     if t == L_AREA:

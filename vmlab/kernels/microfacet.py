@@ -1,5 +1,5 @@
-"""Mitsuba 3's BSDFs (conductor, roughconductor, dielectric, thindielectric, roughdielectric, plastic,
-roughplastic):
+"""Mitsuba 3's BSDFs (conductor, roughconductor, dielectric, thindielectric, roughdielectric,
+plastic, roughplastic):
 the material rows whose M_TYPE column is not T_SMALLVCM. bsdf.py dispatches here on that column.
 
 Conventions are bsdf.py's: w_fix points to the previous vertex of the sub-path, w_gen is evaluated
@@ -12,26 +12,30 @@ continuation probability is a per-material constant (M_CONT), so that the camera
 pdfs may use the one computed with w_fix (camerapass.connect).
 
 Microfacet theory (Walter et al. 2007, "Microfacet models for refraction through rough surfaces"):
-    reflection    f = F(w_fix.h) D(h) G(w_fix, w_gen) / (4 |cos_fix| |cos_gen|),  h = normalise(w_fix + w_gen)
-    transmission  f = |w_fix.h| |w_gen.h| (1 - F) D G eta_o^2 / (|cos_fix| |cos_gen| (eta_fix w_fix.h + eta_gen w_gen.h)^2)
+    reflection    f = F(w_fix.h) D(h) G(w_fix, w_gen) / (4 |cos_fix| |cos_gen|),
+                  h = normalise(w_fix + w_gen)
+    transmission  f = |w_fix.h| |w_gen.h| (1 - F) D G eta_o^2
+                      / (|cos_fix| |cos_gen| (eta_fix w_fix.h + eta_gen w_gen.h)^2)
 with eta_o the IOR on the side radiance leaves to (Walter eq. 21): w_fix on camera paths; light
-paths use the adjoint, eta_o = eta_gen (Veach 1997, Sec. 5.2; bsdf.py's eta^2 rule for smooth glass).
-D: anisotropic Beckmann or GGX (Walter eq. 25, 33, stretched by alpha_u, alpha_v along the frame's
-tangents, sampling.frame). G = G1(w_fix) G1(w_gen), Smith's separable form as Mitsuba 3 uses it: GGX
-exact (Walter eq. 34), Beckmann by Walter's rational approximation (eq. 27, < 0.35 % error).
+paths use the adjoint, eta_o = eta_gen (Veach 1997, Sec. 5.2; bsdf.py's eta^2 rule for smooth
+glass). D: anisotropic Beckmann or GGX (Walter eq. 25, 33, stretched by alpha_u, alpha_v along the
+frame's tangents, sampling.frame). G = G1(w_fix) G1(w_gen), Smith's separable form as Mitsuba 3 uses
+it: GGX exact (Walter eq. 34), Beckmann by Walter's rational approximation (eq. 27, < 0.35 % error).
 Sampling: GGX by visible normals (Heitz 2018, "Sampling the GGX distribution of visible normals"),
 pdf(h) = G1(w_fix) |w_fix.h| D(h) / |cos_fix|; Beckmann (and GGX with sample_visible = false) by
-D(h) cos(h) through the slope distribution (Walter eq. 28, 35). Reflection: pdf(w) = pdf(h) / (4 |w.h|);
-transmission: pdf(w) = pdf(h) eta_gen^2 |w_gen.h| / (eta_fix w_fix.h + eta_gen w_gen.h)^2 (Walter eq. 17).
-Roughness is clamped to ALPHA_MIN (as Mitsuba 3 clamps it) so pdfs stay finite; materials.py makes
-a rough material with alpha < ALPHA_DELTA its smooth counterpart (a delta lobe: no connection or
+D(h) cos(h) through the slope distribution (Walter eq. 28, 35). Reflection:
+pdf(w) = pdf(h) / (4 |w.h|); transmission:
+pdf(w) = pdf(h) eta_gen^2 |w_gen.h| / (eta_fix w_fix.h + eta_gen w_gen.h)^2 (Walter eq. 17).
+Roughness is clamped to ALPHA_MIN (as Mitsuba 3 clamps it) so pdfs stay finite; materials.py makes a
+rough material with alpha < ALPHA_DELTA its smooth counterpart (a delta lobe: no connection or
 merging against a near-delta lobe whose pdfs reach 1 / alpha^2).
 
 roughplastic (Mitsuba's model): f = F(w_fix.h) D G / (4 |cos_fix| |cos_gen|) specular_reflectance
 + rho / (1 - R_int rho^[nonlinear]) T(cos_fix) T(cos_gen) / (pi eta^2), where T(mu) is the energy a
-rough dielectric interface transmits at incidence mu (single scattering: the expectation over visible
-normals of (1 - F) G1 of the refracted direction) and R_int = 2 mean_k(R(mu_k) mu_k) over the 64
-table points, R(mu) the reflectance of the interface seen from inside (rough_tables computes both).
+rough dielectric interface transmits at incidence mu (single scattering: the expectation over
+visible normals of (1 - F) G1 of the refracted direction) and R_int = 2 mean_k(R(mu_k) mu_k) over
+the 64 table points, R(mu) the reflectance of the interface seen from inside (rough_tables computes
+both).
 """
 
 import math
@@ -79,7 +83,8 @@ def _lum(r, g, b):
 @shared
 def fresnel_dielectric(cos_i, eta):
     """(F, cos_t) of unpolarised light meeting an interface of relative IOR eta (inside / outside);
-    cos_i < 0: arriving from inside. cos_t >= 0, and 0 with F = 1 under total internal reflection."""
+    cos_i < 0: arriving from inside. cos_t >= 0, and 0 with F = 1 under total internal
+    reflection."""
     e = eta
     if cos_i < 0.0:
         cos_i, e = -cos_i, 1.0 / eta
@@ -94,7 +99,8 @@ def fresnel_dielectric(cos_i, eta):
 
 @shared
 def fresnel_conductor(cos_i, eta, k):
-    """Unpolarised Fresnel reflectance of a conductor of complex IOR eta + i k (exact; Born & Wolf)."""
+    """Unpolarised Fresnel reflectance of a conductor of complex IOR eta + i k (exact;
+    Born & Wolf)."""
     c2 = min(1.0, cos_i * cos_i)
     s2 = 1.0 - c2
     t0 = eta * eta - k * k - s2
@@ -116,7 +122,8 @@ def _alphas(mats, m):
 
 @shared
 def ndf(ggx, au, av, hx, hy, hz):
-    """D(h) in the local frame (hz = cos theta_h > 0), normalised: integral of D cos over the hemisphere is 1."""
+    """D(h) in the local frame (hz = cos theta_h > 0), normalised: integral of D cos over the
+    hemisphere is 1."""
     if hz <= 0.0:
         return 0.0
     x, y, z2 = hx / au, hy / av, hz * hz
@@ -195,11 +202,12 @@ def normal_pdf(ggx, visible, au, av, vx, vy, vz, hx, hy, hz):
 
 @nb.njit(cache=True)
 def rough_tables(ggx, alpha, eta, out):
-    """out[k] = T(mu_k), mu_k = max(1e-6, k / (len(out) - 1)): the energy transmitted through a rough
-    interface of relative IOR eta at incidence mu_k; returns R_int = 2 mean_k(R(mu_k) mu_k) with R the
-    reflectance of the interface from inside (relative IOR 1 / eta). Expectations over the visible
-    normals of w_i by a 48 x 48 Gauss-Legendre rule in the sampler's (u1, u2): GGX through the
-    visible-normal sampler, Beckmann through D cos sampling weighted by G1(w_i) |w_i.h| / (cos_i cos_h)."""
+    """out[k] = T(mu_k), mu_k = max(1e-6, k / (len(out) - 1)): the energy transmitted through a
+    rough interface of relative IOR eta at incidence mu_k; returns R_int = 2 mean_k(R(mu_k) mu_k)
+    with R the reflectance of the interface from inside (relative IOR 1 / eta). Expectations over
+    the visible normals of w_i by a 48 x 48 Gauss-Legendre rule in the sampler's (u1, u2): GGX
+    through the visible-normal sampler, Beckmann through D cos sampling weighted by
+    G1(w_i) |w_i.h| / (cos_i cos_h)."""
     nodes, weights = _gl48()
     n = out.shape[0]
     r_int = 0.0
@@ -277,7 +285,8 @@ def _local(wx, wy, wz, s, t, nx, ny, nz):
 
 @shared
 def lobes(mats, m, cos_fix):
-    """bsdf.lobe_probabilities for these types: (p_diffuse, p_glossy, p_reflect, p_refract, continuation, F)."""
+    """bsdf.lobe_probabilities for these types: (p_diffuse, p_glossy, p_reflect, p_refract,
+    continuation, F)."""
     t = int(mats[m, M_TYPE])
     cont = mats[m, M_CONT]
     if t == T_CONDUCTOR:
@@ -313,7 +322,8 @@ def lobes(mats, m, cos_fix):
 
 @shared
 def _plastic_diffuse(mats, m, c, f_fix, f_gen):
-    """Mitsuba's plastic substrate term: rho / (1 - F_dr rho^[nonlinear]) (1 - F_i)(1 - F_o) / (pi eta^2)."""
+    """Mitsuba's plastic substrate term: rho / (1 - F_dr rho^[nonlinear])
+    (1 - F_i)(1 - F_o) / (pi eta^2)."""
     rho = mats[m, M_TRANS + c]
     fdr = mats[m, M_FDR] * (rho if mats[m, M_NONLIN] > 0.0 else 1.0)
     eta = mats[m, M_ETA]

@@ -14,7 +14,8 @@ LIGHT_STREAM = 1 << 40  # light sub-path p draws from stream LIGHT_STREAM + p; c
 
 # The dimension layout of one stream. A sub-path's start uses dimensions 0 .. DIMS_PER_VERTEX - 1;
 # the vertex at path length plen (plen segments from the sub-path's origin, plen >= 1) owns
-# vertex_dim(plen, slot) for slot < DIMS_PER_VERTEX, so a bounce's numbers never depend on another's.
+# vertex_dim(plen, slot) for slot < DIMS_PER_VERTEX, so a bounce's numbers never depend on
+# another's.
 D_PIXEL = 0  # camera path: jitter of the raster position, x then y (2)
 D_LIGHT_PICK = 0  # light path: the emitting light (1)
 D_EMIT = 1  # light path: emission direction (2), then position on the light (2)

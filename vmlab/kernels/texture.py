@@ -6,9 +6,9 @@ a checkerboard's two colours. The uv mapping is Mitsuba's (probed with Mitsuba 3
 u' = su u + ou, v' = sv v + ov (`to_uv`); v' = 0 is the image's top row; texel (x, y) covers
 [x, x + 1) / width. Lookups (Mitsuba's bitmap.cpp):
     nearest   texel floor(u' W), floor(v' H)
-    bilinear  x = u' W - 1/2, y = v' H - 1/2; the four texels around (x, y) weighted by the fractions
+    bilinear  x = u' W - 1/2, y = v' H - 1/2; the four texels around (x, y) weighted by fractions
 and wrap modes repeat (x mod W), mirror (x mod 2W, reflected past W) and clamp (0 .. W - 1). No mip
-mapping: plain bilinear (the issue allows it), so a texture minified far below one texel per pixel
+mapping: plain bilinear, so a texture minified far below one texel per pixel
 aliases instead of blurring, as Mitsuba's bitmap does with filter_type = "bilinear" too.
 Checkerboard: color0 where the fractional parts of u' and v' are both > 1/2 or both <= 1/2, color1
 elsewhere (Mitsuba's checkerboard.cpp). A scalar parameter (roughness) reads the texture's
@@ -109,10 +109,10 @@ def is_textured(mat_tex, m):
 
 @nb.njit(cache=True, inline="always")
 def material_of(mats, mat_tex, rows, i, m):
-    """(table, row index) a vertex's BSDF reads: (rows, i), vertex i's resolved row (`resolve`), when
-    its material m is textured, else (mats, m). rows: the sub-path state's resolved rows, None in a
-    scene without textures, whose kernels then compile no texture code (a sixth of a cold start's
-    compilation, docs/performance.md)."""
+    """(table, row index) a vertex's BSDF reads: (rows, i), vertex i's resolved row (`resolve`),
+    when its material m is textured, else (mats, m). rows: the sub-path state's resolved rows, None
+    in a scene without textures, whose kernels then compile no texture code (a sixth of a cold
+    start's compilation, docs/performance.md)."""
     return if_present(rows, _textured_or_not, (mats, mat_tex, rows, i, m), (mats, np.int64(m)))
 
 
@@ -125,7 +125,8 @@ def _textured_or_not(mats, mat_tex, rows, i, m):
 
 @nb.njit(cache=True)
 def resolve(mats, mat_tex, head, data, m, u, v, out):
-    """out = material m's row at texture coordinates (u, v) (m is textured: some mat_tex[m] >= 0)."""
+    """out = material m's row at texture coordinates (u, v) (m is textured: some
+    mat_tex[m] >= 0)."""
     row = mats[m]
     for c in range(row.shape[0]):
         out[c] = row[c]
@@ -183,7 +184,7 @@ def resolve(mats, mat_tex, head, data, m, u, v, out):
         out[M_TYPE] = T_CONDUCTOR if kind == T_ROUGHCONDUCTOR else T_DIELECTRIC
 
 
-# --- loading (Python): [textures.NAME] and inline texture tables -> rows of tex_head / tex_data ---------
+# --- loading (Python): [textures.NAME] and inline texture tables -> rows of tex_head / tex_data ---
 
 TEXTURE_KEYS = {
     "bitmap": {"filename", "raw", "filter_type", "wrap_mode", "to_uv"},
@@ -204,7 +205,8 @@ IMAGE_EXTENSIONS = (
 
 
 def srgb_to_linear(x):
-    """The sRGB transfer function's inverse (IEC 61966-2-1), as Mitsuba decodes 8- and 16-bit images."""
+    """The sRGB transfer function's inverse (IEC 61966-2-1), as Mitsuba decodes 8- and 16-bit
+    images."""
     x = np.asarray(x, np.float64)
     return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
@@ -241,7 +243,8 @@ def read_bitmap(c, path, key, raw):
 
 
 class TextureTable:
-    """The textures of one scene as they are parsed; `arrays(mat_tex)` gives SceneArrays' textures."""
+    """The textures of one scene as they are parsed; `arrays(mat_tex)` gives SceneArrays'
+    textures."""
 
     def __init__(self, c, scene_file, named):
         self.c, self.file, self.named = c, scene_file, named if named is not None else {}
