@@ -1,7 +1,8 @@
 """Writes the eight reference Cornell-box scenes (facts: docs/reference-scenes.md).
 
 Run from anywhere: python tools/generate_cornell.py. The .toml files it writes into
-vmlab/configs/scenes/ are committed (package data); this script documents where every number comes from.
+vmlab/configs/scenes/ are committed (package data); this script documents where every number
+comes from.
 """
 
 import math

@@ -2,7 +2,8 @@
 and as the vmlab TOML the importer makes of it (vmlab/configs/scenes/NAME.toml, `vmlab convert`).
 
 Run from anywhere: python tools/generate_library.py. Both files are committed (they are package
-data, so an installed vmlab has them); this script is where every number comes from (docs/scene-library.md says why each is what it is).
+data, so an installed vmlab has them); this script is where every number comes from
+(docs/scene-library.md says why each is what it is).
 
     veach-mis   four plates of decreasing roughness lit by four spherical lights of decreasing
                 size and increasing radiance (equal power): Veach's multiple importance
@@ -135,8 +136,8 @@ VEACH_PLATE_HALF = (4.0, 0.5)
 
 def veach_mis():
     x = Xml(
-        "veach-mis: four plates of decreasing roughness, four spherical lights of decreasing size and "
-        "increasing radiance (equal power), after Veach 1997, section 9.2.3"
+        "veach-mis: four plates of decreasing roughness, four spherical lights of decreasing size "
+        "and increasing radiance (equal power), after Veach 1997, section 9.2.3"
     )
     cam = VEACH_CAMERA
     x.sensor(cam["origin"], cam["target"], cam["up"], cam["fov"], 384, 256, 8)
@@ -202,9 +203,9 @@ ROOM_CAMERA = dict(origin=[0.9, 1.25, 2.35], target=[-0.7, 0.8, -1.3], up=[0, 1,
 
 def vcm_room():
     x = Xml(
-        "vcm-room: a lamp shade sends its light to the ceiling (diffuse interreflection), a glass ball "
-        "under a downlight casts a caustic seen in a mirror (SDS); in the spirit of Georgiev et al. 2012, "
-        "Figure 1"
+        "vcm-room: a lamp shade sends its light to the ceiling (diffuse interreflection), a glass "
+        "ball under a downlight casts a caustic seen in a mirror (SDS); in the spirit of Georgiev "
+        "et al. 2012, Figure 1"
     )
     cam = ROOM_CAMERA
     x.sensor(cam["origin"], cam["target"], cam["up"], cam["fov"], 320, 240, 12)
@@ -225,13 +226,13 @@ def vcm_room():
     x.shape(
         "rectangle",
         "floor",
-        ['<scale x="%s" y="%s"/>' % (_f(w), _f(d)), '<rotate x="1" angle="-90"/>'],
+        [f'<scale x="{_f(w)}" y="{_f(d)}"/>', '<rotate x="1" angle="-90"/>'],
     )
     x.shape(
         "rectangle",
         "white",
         [
-            '<scale x="%s" y="%s"/>' % (_f(w), _f(d)),
+            f'<scale x="{_f(w)}" y="{_f(d)}"/>',
             '<rotate x="1" angle="90"/>',
             f'<translate y="{_f(h)}"/>',
         ],
@@ -240,7 +241,7 @@ def vcm_room():
         "rectangle",
         "white",
         [
-            '<scale x="%s" y="%s"/>' % (_f(w), _f(h / 2)),
+            f'<scale x="{_f(w)}" y="{_f(h / 2)}"/>',
             f'<translate y="{_f(h / 2)}" z="{_f(-d)}"/>',
         ],
     )
@@ -248,7 +249,7 @@ def vcm_room():
         "rectangle",
         "white",
         [
-            '<scale x="%s" y="%s"/>' % (_f(w), _f(h / 2)),
+            f'<scale x="{_f(w)}" y="{_f(h / 2)}"/>',
             '<rotate y="1" angle="180"/>',
             f'<translate y="{_f(h / 2)}" z="{_f(d)}"/>',
         ],
@@ -257,7 +258,7 @@ def vcm_room():
         "rectangle",
         "blue",
         [
-            '<scale x="%s" y="%s"/>' % (_f(d), _f(h / 2)),
+            f'<scale x="{_f(d)}" y="{_f(h / 2)}"/>',
             '<rotate y="1" angle="-90"/>',
             f'<translate x="{_f(w)}" y="{_f(h / 2)}"/>',
         ],
@@ -266,7 +267,7 @@ def vcm_room():
         "rectangle",
         "white",
         [
-            '<scale x="%s" y="%s"/>' % (_f(d), _f(h / 2)),
+            f'<scale x="{_f(d)}" y="{_f(h / 2)}"/>',
             '<rotate y="1" angle="90"/>',
             f'<translate x="{_f(-w)}" y="{_f(h / 2)}"/>',
         ],
@@ -277,8 +278,7 @@ def vcm_room():
         "rectangle",
         "mirror",
         [
-            '<scale x="%s" y="%s"/>'
-            % (_f((m["z"][1] - m["z"][0]) / 2), _f((m["y"][1] - m["y"][0]) / 2)),
+            f'<scale x="{_f((m["z"][1] - m["z"][0]) / 2)}" y="{_f((m["y"][1] - m["y"][0]) / 2)}"/>',
             '<rotate y="1" angle="90"/>',
             f'<translate x="{_f(m["x"])}" y="{_f(sum(m["y"]) / 2)}" z="{_f(sum(m["z"]) / 2)}"/>',
         ],
@@ -298,7 +298,8 @@ def vcm_room():
         "cylinder",
         "dark",
         params=f'<point name="p0" x="{_f(cx)}" y="{_f(cy - dl["can_depth"])}" z="{_f(cz)}"/>\n'
-        f'<point name="p1" x="{_f(cx)}" y="{_f(cy)}" z="{_f(cz)}"/>\n<float name="radius" value="{_f(dl["can_radius"])}"/>',
+        f'<point name="p1" x="{_f(cx)}" y="{_f(cy)}" z="{_f(cz)}"/>\n'
+        f'<float name="radius" value="{_f(dl["can_radius"])}"/>',
     )
     L = dl["radiance"]
     x.shape(
@@ -318,7 +319,8 @@ def vcm_room():
         "cylinder",
         "dark",
         params=f'<point name="p0" x="{_f(lx)}" y="0" z="{_f(lz)}"/>\n'
-        f'<point name="p1" x="{_f(lx)}" y="{_f(lp["bottom"])}" z="{_f(lz)}"/>\n<float name="radius" value="0.03"/>',
+        f'<point name="p1" x="{_f(lx)}" y="{_f(lp["bottom"])}" z="{_f(lz)}"/>\n'
+        '<float name="radius" value="0.03"/>',
     )
     x.shape(
         "cylinder",
@@ -572,7 +574,8 @@ def matpreview():
         "cylinder",
         "two-coloured",
         params=f'<point name="p0" {_xyz([ci - 0.3 * ai for ci, ai in zip(c, a)])}/>\n'
-        f'<point name="p1" {_xyz([ci + 0.3 * ai for ci, ai in zip(c, a)])}/>\n<float name="radius" value="0.25"/>',
+        f'<point name="p1" {_xyz([ci + 0.3 * ai for ci, ai in zip(c, a)])}/>\n'
+        '<float name="radius" value="0.25"/>',
     )
     x.add("""<emitter type="envmap">
     <string name="filename" value="../matpreview/sky.exr"/>

@@ -40,16 +40,19 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MUTANTS = [
     # --- BSDFs -------------------------------------------------------------------------------
     Mutant("phong-norm", "bsdf: lobe normalisation", "vmlab/kernels/bsdf.py",
-           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r**e", "lobe = (e + 1.0) * 0.5 * INV_PI * dot_r**e",
+           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r**e",
+           "lobe = (e + 1.0) * 0.5 * INV_PI * dot_r**e",
            ["tests/test_bsdf_albedo.py"]),
     Mutant("phong-scale", "bsdf: lobe value", "vmlab/kernels/bsdf.py",
-           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r**e", "lobe = 1.5 * (e + 2.0) * 0.5 * INV_PI * dot_r**e",
+           "lobe = (e + 2.0) * 0.5 * INV_PI * dot_r**e",
+           "lobe = 1.5 * (e + 2.0) * 0.5 * INV_PI * dot_r**e",
            ["tests/test_bsdf_albedo.py"]),
     Mutant("lambert-10pct", "bsdf: lobe value", "vmlab/kernels/bsdf.py",
            "fr += mats[m, M_KD] * INV_PI\n", "fr += mats[m, M_KD] * INV_PI * 1.1\n",
            ["tests/test_bsdf_albedo.py"]),
     Mutant("fresnel-10pct", "bsdf: Fresnel", "vmlab/kernels/bsdf.py",
-           "return 0.5 * (r_par * r_par + r_perp * r_perp)", "return 0.55 * (r_par * r_par + r_perp * r_perp)",
+           "return 0.5 * (r_par * r_par + r_perp * r_perp)",
+           "return 0.55 * (r_par * r_par + r_perp * r_perp)",
            ["tests/test_bsdf_albedo.py", "-k", "glass"]),
     Mutant("refraction-eta", "bsdf: radiance scaling", "vmlab/kernels/bsdf.py",
            "k *= eta * eta  # radiance", "k *= eta  # radiance",
@@ -66,14 +69,18 @@ MUTANTS = [
            "        return fr, fg, fb, wgx, wgy, wgz, pdf_f * 1.1, cg, event\n",
            ["tests/test_microfacet_agreement.py"]),
     Mutant("rough-refraction-adjoint", "microfacet: adjoint eta^2", "vmlab/kernels/microfacet.py",
-           "k = core * (eta_g * eta_g if from_light else eta_f * eta_f)", "k = core * eta_f * eta_f",
+           "k = core * (eta_g * eta_g if from_light else eta_f * eta_f)",
+           "k = core * eta_f * eta_f",
            ["tests/test_microfacet.py", "-k", "reciprocity or furnace"]),
     Mutant("conductor-fresnel-k", "microfacet: conductor Fresnel", "vmlab/kernels/microfacet.py",
-           "a2b2 = math.sqrt(t0 * t0 + 4.0 * eta * eta * k * k)", "a2b2 = math.sqrt(t0 * t0 + 4.0 * eta * k * k)",
+           "a2b2 = math.sqrt(t0 * t0 + 4.0 * eta * eta * k * k)",
+           "a2b2 = math.sqrt(t0 * t0 + 4.0 * eta * k * k)",
            ["tests/test_microfacet.py", "-k", "fresnel"]),
     Mutant("plastic-fdr", "microfacet: plastic internal reflectance", "vmlab/kernels/microfacet.py",
-           "return rho / (1.0 - fdr) * (1.0 - f_fix)", "return rho / (1.0 - 0.9 * fdr) * (1.0 - f_fix)",
-           ["tests/test_mitsuba.py", "-m", "", "-k", "material and plastic and pt and not rough and not nonlinear"]),
+           "return rho / (1.0 - fdr) * (1.0 - f_fix)",
+           "return rho / (1.0 - 0.9 * fdr) * (1.0 - f_fix)",
+           ["tests/test_mitsuba.py", "-m", "",
+            "-k", "material and plastic and pt and not rough and not nonlinear"]),
     # --- lights ------------------------------------------------------------------------------
     Mutant("sun-10pct", "lights: directional power", "vmlab/kernels/lights.py",
            "er,\n            eg,\n            eb,\n            -lights[l, L_E1],",
@@ -81,11 +88,17 @@ MUTANTS = [
            ["tests/test_light_power.py"]),
     Mutant("infinite-emit-10pct", "lights: directional/background power", "vmlab/kernels/lights.py",
            "return er, eg, eb, ox, oy, oz, dx, dy, dz, pdf_w * pos_pdf, pdf_w, 1.0",
-           "return 1.1 * er, 1.1 * eg, 1.1 * eb, ox, oy, oz, dx, dy, dz, pdf_w * pos_pdf, pdf_w, 1.0",
+           "return 1.1 * er, 1.1 * eg, 1.1 * eb, "
+           "ox, oy, oz, dx, dy, dz, pdf_w * pos_pdf, pdf_w, 1.0",
            ["tests/test_light_power.py"]),
     Mutant("sky-radiance-10pct", "lights: background power", "vmlab/kernels/lights.py",
-           "lights[l, L_E],\n            lights[l, L_E + 1],\n            lights[l, L_E + 2],\n            UNIFORM_SPHERE_PDF,",
-           "1.1 * lights[l, L_E],\n            1.1 * lights[l, L_E + 1],\n            1.1 * lights[l, L_E + 2],\n"
+           "lights[l, L_E],\n"
+           "            lights[l, L_E + 1],\n"
+           "            lights[l, L_E + 2],\n"
+           "            UNIFORM_SPHERE_PDF,",
+           "1.1 * lights[l, L_E],\n"
+           "            1.1 * lights[l, L_E + 1],\n"
+           "            1.1 * lights[l, L_E + 2],\n"
            "            UNIFORM_SPHERE_PDF,",
            ["tests/test_light_power.py", "-k", "background"]),
     Mutant("point-falloff", "lights: point irradiance", "vmlab/kernels/lights.py",
@@ -93,13 +106,16 @@ MUTANTS = [
            "return er, eg, eb, dx / d, dy / d, dz / d, d, d2 * 1.1, UNIFORM_SPHERE_PDF, 1.0",
            ["tests/test_light_power.py", "-k", "point"]),
     Mutant("area-direct-pdf", "lights: area pdf", "vmlab/kernels/lights.py",
-           "inv_area * d2 / cos_l, inv_area * cos_l * INV_PI, cos_l", "inv_area * d2, inv_area * cos_l * INV_PI, cos_l",
+           "inv_area * d2 / cos_l, inv_area * cos_l * INV_PI, cos_l",
+           "inv_area * d2, inv_area * cos_l * INV_PI, cos_l",
            ["tests/test_light_power.py", "-k", "area"]),
     Mutant("area-emit-10pct", "lights: area emission (light paths only)", "vmlab/kernels/lights.py",
            "er * lz,\n            eg * lz,\n            eb * lz,\n            ox,",
-           "1.1 * er * lz,\n            1.1 * eg * lz,\n            1.1 * eb * lz,\n            ox,",
+           "1.1 * er * lz,\n            1.1 * eg * lz,\n"
+           "            1.1 * eb * lz,\n            ox,",
            ["tests/test_light_agreement.py", "-k", "lt-ceiling"]),
-    Mutant("envmap-no-sin", "lights: envmap pdf (no solid-angle conversion)", "vmlab/kernels/envmap.py",
+    Mutant("envmap-no-sin", "lights: envmap pdf (no solid-angle conversion)",
+           "vmlab/kernels/envmap.py",
            "pdf = (pmf.reshape(h - 1, w) / omega[:, None]).reshape(-1)",
            "pdf = (pmf.reshape(h - 1, w) / omega.mean()).reshape(-1)",
            ["tests/test_light_sampling.py", "-k", "envmap"]),
@@ -107,20 +123,25 @@ MUTANTS = [
            "u = math.atan2(x, -z) / TWO_PI - 0.5 / w", "u = math.atan2(-x, -z) / TWO_PI - 0.5 / w",
            ["tests/test_mitsuba_lights.py", "-k", "eval"]),
     Mutant("sphere-cone-pdf", "lights: sphere light solid-angle pdf", "vmlab/kernels/lights.py",
-           "0.5 * INV_PI / one_minus_cos,\n        inv_area", "0.55 * INV_PI / one_minus_cos,\n        inv_area",
+           "0.5 * INV_PI / one_minus_cos,\n        inv_area",
+           "0.55 * INV_PI / one_minus_cos,\n        inv_area",
            ["tests/test_light_sampling.py", "-k", "sphere"]),
-    # (sphere-shadow-end, which dropped lights.shadow_tmax, is gone: next_event's shadow ray now aims at the
-    # light point from its offset origin, so the sphere's entry is that point but in a band O(offset) wide)
+    # (sphere-shadow-end, which dropped lights.shadow_tmax, is gone: next_event's shadow ray now
+    # aims at the light point from its offset origin, so the sphere's entry is that point but in a
+    # band O(offset) wide)
     Mutant("connect-shadow-end", "connection: shadow ray end", "vmlab/engine/camerapass.py",
            "sx / tmax,\n        sy / tmax,\n        sz / tmax,\n        tmax,\n",
-           "dx,\n        dy,\n        dz,\n        (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz,\n",
+           "dx,\n        dy,\n        dz,\n"
+           "        (tx - ox) * dx + (ty - oy) * dy + (tz - oz) * dz,\n",
            ["tests/test_connection.py", "-k", "2m"]),
     Mutant("nee-shadow-end", "next event: shadow ray end", "vmlab/engine/camerapass.py",
            "tmax = to_q - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)",
-           "sx, sy, sz = lx, ly, lz\n        tmax = (qx - ox) * lx + (qy - oy) * ly + (qz - oz) * lz"
+           "sx, sy, sz = lx, ly, lz\n"
+           "        tmax = (qx - ox) * lx + (qy - oy) * ly + (qz - oz) * lz"
            " - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)",
            ["tests/test_connection.py"]),
-    Mutant("sphere-first-hit", "MIS: sphere light directPdfA on light paths", "vmlab/engine/lightpass.py",
+    Mutant("sphere-first-hit", "MIS: sphere light directPdfA on light paths",
+           "vmlab/engine/lightpass.py",
            "return mis(pdf_w / (ps.t[i] * ps.t[i]), prm.beta)", "return 1.0",
            ["tests/test_mitsuba_lights.py", "-k", "bpt-sphere"]),
     Mutant("spot-cosine-ramp", "lights: spot falloff", "vmlab/kernels/lights.py",
@@ -129,7 +150,8 @@ MUTANTS = [
            ["tests/test_light_sampling.py", "-k", "spot"]),
     # --- radius schedules --------------------------------------------------------------------
     Mutant("radius-grows", "radius schedule", "vmlab/engine/params.py",
-           "return r1 * iteration ** ((alpha - 1.0) / 2.0)", "return r1 * iteration ** ((1.0 - alpha) / 2.0)",
+           "return r1 * iteration ** ((alpha - 1.0) / 2.0)",
+           "return r1 * iteration ** ((1.0 - alpha) / 2.0)",
            ["tests/test_radius.py"]),
     Mutant("kz-off-by-one", "radius schedule", "vmlab/engine/params.py",
            "math.lgamma(iteration + alpha) - math.lgamma(1.0 + alpha)",
@@ -154,7 +176,8 @@ MUTANTS = [
            "inv_cell = 1.0 / (2.0 * radius)", "inv_cell = 1.0 / (0.5 * radius)",
            ["tests/test_mergegrid.py"]),
     Mutant("sppm-flux-unscaled", "merging: SPPM", "vmlab/engine/sppm.py",
-           "st.tau[p, c] = (st.tau[p, c] + st.flux[p, c]) * shrink", "st.tau[p, c] = st.tau[p, c] + st.flux[p, c]",
+           "st.tau[p, c] = (st.tau[p, c] + st.flux[p, c]) * shrink",
+           "st.tau[p, c] = st.tau[p, c] + st.flux[p, c]",
            ["tests/test_sppm.py", "-k", "point_light"]),
     Mutant("sppm-alpha-ignored", "merging: SPPM", "vmlab/engine/sppm.py",
            "n_new = st.photons[p] + alpha * m", "n_new = st.photons[p] + m",
@@ -164,41 +187,54 @@ MUTANTS = [
            ["tests/test_analytic.py", "-k", "ppm"]),
     # --- MIS ---------------------------------------------------------------------------------
     Mutant("light-rr-reverse", "MIS: roulette dropped from a reverse pdf", "vmlab/engine/vertex.py",
-           "    pdf *= cont\n    pdf_rev *= cont\n", "    pdf *= cont\n    pdf_rev *= 1.0 if from_light else cont\n",
+           "    pdf *= cont\n    pdf_rev *= cont\n",
+           "    pdf *= cont\n    pdf_rev *= 1.0 if from_light else cont\n",
            ["-m", "mis"]),
-    Mutant("camera-rr-reverse", "MIS: roulette dropped from a reverse pdf", "vmlab/engine/vertex.py",
-           "    pdf *= cont\n    pdf_rev *= cont\n", "    pdf *= cont\n    pdf_rev *= 1.0 if not from_light else cont\n",
+    Mutant("camera-rr-reverse", "MIS: roulette dropped from a reverse pdf",
+           "vmlab/engine/vertex.py",
+           "    pdf *= cont\n    pdf_rev *= cont\n",
+           "    pdf *= cont\n    pdf_rev *= 1.0 if not from_light else cont\n",
            ["-m", "mis"]),
     # the same two bugs against the estimators: weights that no longer sum to one bias the
     # white furnace (roulette 0.5 at every vertex)
-    Mutant("light-rr-reverse-furnace", "MIS: roulette dropped from a reverse pdf", "vmlab/engine/vertex.py",
-           "    pdf *= cont\n    pdf_rev *= cont\n", "    pdf *= cont\n    pdf_rev *= 1.0 if from_light else cont\n",
+    Mutant("light-rr-reverse-furnace", "MIS: roulette dropped from a reverse pdf",
+           "vmlab/engine/vertex.py",
+           "    pdf *= cont\n    pdf_rev *= cont\n",
+           "    pdf *= cont\n    pdf_rev *= 1.0 if from_light else cont\n",
            ["tests/test_analytic.py", "-k", "white_furnace and (bpt or vcm)"]),
-    Mutant("camera-rr-reverse-furnace", "MIS: roulette dropped from a reverse pdf", "vmlab/engine/vertex.py",
-           "    pdf *= cont\n    pdf_rev *= cont\n", "    pdf *= cont\n    pdf_rev *= 1.0 if not from_light else cont\n",
+    Mutant("camera-rr-reverse-furnace", "MIS: roulette dropped from a reverse pdf",
+           "vmlab/engine/vertex.py",
+           "    pdf *= cont\n    pdf_rev *= cont\n",
+           "    pdf *= cont\n    pdf_rev *= 1.0 if not from_light else cont\n",
            ["tests/test_analytic.py", "-k", "white_furnace and (bpt or vcm)"]),
     Mutant("connect-weight", "MIS: weight", "vmlab/engine/mis.py",
-           "return 1.0 / (w_light + 1.0 + w_camera)\n\n\n@nb.njit(cache=True, inline=\"always\")\ndef w_light_trace",
-           "return 1.0 / (w_light + 1.0)\n\n\n@nb.njit(cache=True, inline=\"always\")\ndef w_light_trace",
+           "return 1.0 / (w_light + 1.0 + w_camera)\n\n\n@nb.njit(cache=True, inline=\"always\")\n"
+           "def w_light_trace",
+           "return 1.0 / (w_light + 1.0)\n\n\n@nb.njit(cache=True, inline=\"always\")\n"
+           "def w_light_trace",
            ["tests/test_agreement.py", "-k", "diffuse_box"]),
+    # emitters everywhere: s = 0 weighs much
     Mutant("nee-weight-s0", "MIS: weight", "vmlab/engine/mis.py",
            "w_light = mis(bsdf_fwd_w / pick_direct_w, prm.beta) * prm.en_s0",
            "w_light = mis(bsdf_fwd_w / pick_direct_w, prm.beta) * 0.0",
-           ["tests/test_analytic.py", "-k", "white_furnace"]),  # emitters everywhere: s = 0 weighs much
+           ["tests/test_analytic.py", "-k", "white_furnace"]),
+    # 320 emitting triangles: pick = 1/320
     Mutant("emission-pick", "MIS: light selection", "vmlab/engine/camerapass.py",
            "w = w_emission(vcm, vc, pdf_a * pick, pdf_e * pick, prm)",
            "w = w_emission(vcm, vc, pdf_a, pdf_e * pick, prm)",
-           ["tests/test_analytic.py", "-k", "white_furnace"]),  # 320 emitting triangles: pick = 1/320
+           ["tests/test_analytic.py", "-k", "white_furnace"]),
+    # roulette 0.5 and a large radius
     Mutant("merge-rr-reverse", "MIS: merging roulette", "vmlab/engine/camerapass.py",
            "pdf_r *= rec[R_CONT]\n", "pass\n",
-           ["tests/test_analytic.py", "-k", "white_furnace and vcm"]),  # roulette 0.5 and a large radius
+           ["tests/test_analytic.py", "-k", "white_furnace and vcm"]),
     # correlation-aware MIS (engine/mis_full.py): the factor c_j of a merge
     Mutant("correl-union", "MIS: correlation factor", "vmlab/engine/mis_full.py",
            "return max(cam / (cam + light - cam * light), 1.0 / n_light)",
            "return max(cam / (cam + light), 1.0 / n_light)",
            ["tests/test_mis_correlation.py", "-k", "by_hand"]),
     Mutant("correl-floor", "MIS: correlation factor", "vmlab/engine/mis_full.py",
-           "return max(cam / (cam + light - cam * light), 1.0 / n_light)", "return cam / (cam + light - cam * light)",
+           "return max(cam / (cam + light - cam * light), 1.0 / n_light)",
+           "return cam / (cam + light - cam * light)",
            ["tests/test_mis_correlation.py", "-k", "by_hand or between"]),
     # the non-recursive MIS in the renderer (Params.mis_mode): what the sub-paths record
     Mutant("full-delta-light-rev", "MIS: full density lists", "vmlab/engine/mis_full.py",
@@ -209,7 +245,8 @@ MUTANTS = [
            ["tests/test_mis_full_render.py", "-k", "reproduce"]),
     # --- camera ------------------------------------------------------------------------------
     Mutant("fov-full-angle", "camera: projection", "vmlab/kernels/camera.py",
-           "math.tan(math.radians(camera[\"fov\"]) / 2.0)", "math.tan(math.radians(camera[\"fov\"]))",
+           "math.tan(math.radians(camera[\"fov\"]) / 2.0)",
+           "math.tan(math.radians(camera[\"fov\"]))",
            ["tests/test_camera_film.py"]),
     Mutant("camera-pdf", "camera: pdf", "vmlab/kernels/camera.py",
            "return r * r / c\n", "return r * r\n",
@@ -224,14 +261,16 @@ MUTANTS = [
            "        n = max(self.iterations, 1)\n        return (self.sum / (n + 1))",
            ["tests/test_camera_film.py"]),
     Mutant("film-merge-iterations", "film: accumulation", "vmlab/film.py",
-           "self.iterations += other.iterations\n", "self.iterations = max(self.iterations, other.iterations)\n",
+           "self.iterations += other.iterations\n",
+           "self.iterations = max(self.iterations, other.iterations)\n",
            ["tests/test_camera_film.py"]),
     Mutant("srgb-slope", "film: sRGB", "vmlab/film.py",
            "np.where(x <= 0.0031308, 12.92 * x,", "np.where(x <= 0.0031308, 12.5 * x,",
            ["tests/test_camera_film.py"]),
     # --- experiment fits ---------------------------------------------------------------------
     Mutant("fit-slope-sign", "fits: log-log slope", "vmlab/exp/fit.py",
-           "s, c = np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)", "c, s = np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)",
+           "s, c = np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)",
+           "c, s = np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)",
            ["tests/test_exp_fit.py"]),
     Mutant("fit-bias2", "fits: bias^2", "vmlab/exp/fit.py",
            "return mean_sq - self.variance(W) / R\n", "return mean_sq\n",
@@ -242,36 +281,44 @@ MUTANTS = [
            ["tests/test_exp_fit.py"]),
     # --- variance anatomy ----------------------------------------------------------------------
     Mutant("variance-ddof", "film: technique variance", "vmlab/film.py",
-           "return np.maximum((s2 - s * s / n) / (n - 1), 0.0)", "return np.maximum((s2 - s * s / n) / n, 0.0)",
+           "return np.maximum((s2 - s * s / n) / (n - 1), 0.0)",
+           "return np.maximum((s2 - s * s / n) / n, 0.0)",
            ["tests/test_variance_layers.py"]),
     Mutant("variance-unweighted", "film: technique variance", "vmlab/film.py",
-           "self.layers2 += layers[:, 0] * layers[:, 0]", "self.layers2 += layers[:, 1] * layers[:, 1]",
+           "self.layers2 += layers[:, 0] * layers[:, 0]",
+           "self.layers2 += layers[:, 1] * layers[:, 1]",
            ["tests/test_variance_layers.py"]),
-    # --- textures and shading normals (issue 13) ---------------------------------------------------
+    # --- textures and shading normals (docs/scene-format.md) ---------------------------------
     Mutant("shading-adjoint", "engine: shading-normal adjoint", "vmlab/engine/vertex.py",
-           "return abs(sx * wfx + sy * wfy + sz * wfz) * abs(cgg) / den, abs(cgg)", "return 1.0, abs(cgg)",
+           "return abs(sx * wfx + sy * wfy + sz * wfz) * abs(cgg) / den, abs(cgg)",
+           "return 1.0, abs(cgg)",
            ["tests/test_shading_normals.py", "-k", "light_tracing"]),
     Mutant("texture-v-flip", "textures: image orientation", "vmlab/kernels/texture.py",
-           "u, v = h[H_SU] * u + h[H_OU], h[H_SV] * v + h[H_OV]", "u, v = h[H_SU] * u + h[H_OU], 1.0 - (h[H_SV] * v + h[H_OV])",
+           "u, v = h[H_SU] * u + h[H_OU], h[H_SV] * v + h[H_OV]",
+           "u, v = h[H_SU] * u + h[H_OU], 1.0 - (h[H_SV] * v + h[H_OV])",
            ["tests/test_texture.py"]),
     Mutant("efficiency-time", "experiments: efficiency", "vmlab/exp/metrics.py",
            "return 1.0 / (mse * seconds)", "return 1.0 / mse",
            ["tests/test_exp_run.py", "-k", "efficiency"]),
     # --- per-pixel merge factors: SPPM radii, variance-aware MIS ----------------------------------
     Mutant("affine-vm-d", "mis: per-pixel merge factors", "vmlab/engine/mis.py",
-           "return g * (vc_b * r + 1.0), g * (vm_d * r + vcm_masked)", "return g * (vc_b * r + 1.0), g * vm_d * r",
+           "return g * (vc_b * r + 1.0), g * (vm_d * r + vcm_masked)",
+           "return g * (vc_b * r + 1.0), g * vm_d * r",
            ["tests/test_pixel_mis.py", "-k", "oracle"]),
     Mutant("lt-factor-splat", "mis: variance-aware light tracing", "vmlab/engine/mis.py",
            "return 1.0 / (1.0 + w_light / lt_p)", "return 1.0 / (1.0 + w_light)",
            ["tests/test_pixel_mis.py", "-k", "oracle"]),
     Mutant("merge-pixel-radius", "merging: per-pixel radius", "vmlab/engine/camerapass.py",
-           "r2 = if_present(pm, _radius2_at, (pm, p), prm.radius * prm.radius)", "r2 = grid.radius2",
+           "r2 = if_present(pm, _radius2_at, (pm, p), prm.radius * prm.radius)",
+           "r2 = grid.radius2",
            ["tests/test_merge_factors.py", "-k", "sphere or alpha_one"]),
     Mutant("sppm-radii-all-vertices", "sppm radii: photon statistics", "vmlab/engine/camerapass.py",
-           "    if visible:\n        if_present(pm, _count_found", "    if True:\n        if_present(pm, _count_found",
+           "    if visible:\n        if_present(pm, _count_found",
+           "    if True:\n        if_present(pm, _count_found",
            ["tests/test_merge_factors.py", "-k", "photon_statistics"]),
     Mutant("variance-factor-inverse", "variance-aware: factor", "vmlab/engine/variance.py",
-           "c[k, ok] = np.clip(m[ok] / v[ok], 1.0, cap)", "c[k, ok] = np.clip(v[ok] / m[ok], 1.0, cap)",
+           "c[k, ok] = np.clip(m[ok] / v[ok], 1.0, cap)",
+           "c[k, ok] = np.clip(v[ok] / m[ok], 1.0, cap)",
            ["tests/test_merge_factors.py", "-k", "pure_and_clamped"]),
 ]
 # fmt: on
@@ -287,7 +334,8 @@ def pytest_configure(config):
 
     root = os.path.realpath(os.environ["VMLAB_MUTANT_ROOT"])
     if not os.path.realpath(vmlab.__file__).startswith(root + os.sep):
-        pytest.exit(f"mutant guard: vmlab imported from {vmlab.__file__}, not from {root}", returncode=7)
+        pytest.exit(f"mutant guard: vmlab imported from {vmlab.__file__}, not from {root}", \
+returncode=7)
 '''
 
 
@@ -313,8 +361,8 @@ def apply(copy, m):
     n = text.count(m.old)
     if n != 1:
         raise SystemExit(
-            f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} (must be once); "
-            "re-point it in tools/mutants.py"
+            f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} "
+            "(must be once); re-point it in tools/mutants.py"
         )
     with open(path, "w") as f:
         f.write(text.replace(m.old, m.new))
@@ -351,7 +399,8 @@ def table(rows):
     ]
     for m, status, killer, dt in rows:
         lines.append(
-            f"| {m.id} | {m.cls} | {m.file} | {status} | {killer.replace('|', '/') or '-'} | {dt:.0f} |"
+            f"| {m.id} | {m.cls} | {m.file} | {status} | "
+            f"{killer.replace('|', '/') or '-'} | {dt:.0f} |"
         )
     killed = sum(1 for r in rows if r[1] == "killed")
     lines.append("")
@@ -401,7 +450,8 @@ def main(argv=None):
             n = f.read().count(m.old)
         if n != 1:
             raise SystemExit(
-                f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} (must be once)"
+                f"vmlab: error: mutant {m.id}: its snippet occurs {n} times in {m.file} "
+                "(must be once)"
             )
     if args.baseline:
         copy_repo(copy)
@@ -411,7 +461,8 @@ def main(argv=None):
             print(f"baseline {' '.join(tests)}: {result} ({dt:.0f} s)", flush=True)
             if status != "survived":
                 raise SystemExit(
-                    f"vmlab: error: the unmutated code fails {' '.join(tests)} ({killer}); fix that first"
+                    f"vmlab: error: the unmutated code fails {' '.join(tests)} ({killer}); "
+                    "fix that first"
                 )
     rows = []
     for m in mutants:

@@ -1,6 +1,8 @@
-"""The experiment layer: config-driven sweeps, references, error metrics, convergence-rate fits and plots.
+"""The experiment layer: config-driven sweeps, references, error metrics, convergence-rate fits
+and plots.
 
-    run_experiment(config_path, out_dir)   run or resume an experiment into a run folder, then analyse it
+    run_experiment(config_path, out_dir)   run or resume an experiment into a run folder, then
+                                           analyse it
     fit_run(run_dir), plot_run(run_dir)    analyse a run folder (never renders)
     compare(a, b, mask=None)               MSE, relMSE, RMSE and mean difference of two images
     load_config(path)                      parse and validate an experiment TOML file

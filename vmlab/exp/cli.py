@@ -87,7 +87,8 @@ def register(subparsers):
         metavar="EXR",
         action="append",
         default=[],
-        help="also show the technique pyramid of this EXR (from vmlab render --techniques); repeatable",
+        help="also show the technique pyramid of this EXR (from vmlab render --techniques); "
+        "repeatable",
     )
     p.set_defaults(func=cmd_report)
 
@@ -114,7 +115,8 @@ def cmd_experiment(args):
         raise VmlabError("--scheduler and --workers need --executor dask")
     if args.scheduler and args.workers is not None:
         raise VmlabError(
-            "--workers: starts a LocalCluster; with --scheduler the cluster's own workers run the tasks"
+            "--workers: starts a LocalCluster; with --scheduler the cluster's own workers run "
+            "the tasks"
         )
     from .safety import experiment_errors, prepare_experiment
 

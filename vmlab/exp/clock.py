@@ -39,8 +39,9 @@ def label(basis):
 
 
 class Clock:
-    """Seconds spent inside `with clock:` blocks, on the wall clock and in process CPU time, added up.
-    cpu None: not known (a run begun before CPU time was recorded, or a shared worker); it stays None."""
+    """Seconds spent inside `with clock:` blocks, on the wall clock and in process CPU time, added
+    up. cpu None: not known (a run begun before CPU time was recorded, or a shared worker); it stays
+    None."""
 
     def __init__(self, wall=0.0, cpu=0.0):
         self.wall = float(wall)

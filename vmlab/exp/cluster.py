@@ -71,8 +71,9 @@ def checkpoint_task(
 ):
     """Dask task: the run's state at checkpoint `target` from its `state` at the previous one.
 
-    state: dict(sum=(H, W, 3) float64 running sum (None: zeros), shape=(H, W, 3), iterations, elapsed,
-    cpu, fresh, sequential: a sequential algorithm's state, Sppm.snapshot(), or None); elapsed and cpu are the render's wall and process CPU seconds (clock.py; cpu None
+    state: dict(sum=(H, W, 3) float64 running sum (None: zeros), shape=(H, W, 3), iterations,
+    elapsed, cpu, fresh, sequential: a sequential algorithm's state, Sppm.snapshot(), or None);
+    elapsed and cpu are the render's wall and process CPU seconds (clock.py; cpu None
     where unknown). Time checkpoints count seconds on `basis`. Returns a new dict of the same form;
     the input is never modified (Dask may hand the same object to a retry)."""
     from ..errors import VmlabError
@@ -144,7 +145,8 @@ def checkpoint_task(
 
 
 def reference_chunk_task(factory, scene, scene_id, settings, seed, first, size, shape):
-    """Dask task: the mean of reference iterations first .. first + size - 1 (reference.chunk_mean)."""
+    """Dask task: the mean of reference iterations first .. first + size - 1
+    (reference.chunk_mean)."""
     from .reference import chunk_mean
 
     r = task_renderer(factory, scene, scene_id, settings, seed, warmup=False)
@@ -152,7 +154,8 @@ def reference_chunk_task(factory, scene, scene_id, settings, seed, first, size, 
 
 
 class Cluster:
-    """The driver's side: scenes shipped once to the workers, tasks submitted, results in completion order."""
+    """The driver's side: scenes shipped once to the workers, tasks submitted, results in
+    completion order."""
 
     def __init__(self, client, factory=None):
         self.client = client
@@ -194,7 +197,8 @@ class Cluster:
     def submit_run(
         self, entry, settings, seed, warmup, start, kind, targets, priority=0, basis="wall"
     ):
-        """Futures of the run's checkpoints `targets` (in order), each depending on the one before."""
+        """Futures of the run's checkpoints `targets` (in order), each depending on the one
+        before."""
         obj, sid = self.scene(entry)
         prev = start
         if start["sum"] is not None and start["sum"].nbytes > SCATTER_BYTES:

@@ -6,11 +6,12 @@ docs/experiments.md is the reference for every key. In short:
     [checkpoints]   iterations = [...] | powers_of_two = [lo, hi] | time = [seconds, ...]
     [[methods]]     name, label, algorithm, techniques, schedule, radius_factor, radius,
                     alpha, mis_beta, mis, light_paths, max_length, checkpoints
-    [reference]     algorithm, iterations, seed, chunks, cache, file, files, noise_floor, + method settings
+    [reference]     algorithm, iterations, seed, chunks, cache, file, files, noise_floor,
+                    + method settings
     [masks.NAME]    rect = [x0, y0, x1, y1] (pixels) | rect_fraction = [...]; scenes = [...]
     [metrics]       rel_epsilon, floor_factor, trim
-    [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor, estimator, groups,
-                    local_octaves
+    [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor, estimator,
+                    groups, local_octaves
     [plots]         enabled, formats, exposure, inset
 
 Any method setting given as a list is a sweep: the method expands into the cartesian
@@ -165,7 +166,8 @@ class Checkpoints:
 class Method:
     name: str
     label: str
-    settings: dict  # METHOD_SETTINGS -> value (None: the renderer's default; OPTIONAL_DEFAULTS only where set)
+    # METHOD_SETTINGS -> value (None: the renderer's default; OPTIONAL_DEFAULTS only where set)
+    settings: dict
     checkpoints: Checkpoints
     swept: tuple = ()  # names of the settings that came from a sweep
 
@@ -239,7 +241,8 @@ class PlotConfig:
 @dataclass
 class TechniqueImages:
     """[technique_images]: after the sweep, one render of each (scene, method) with per-technique
-    layers (weighted, unweighted and their variance over iterations; `vmlab render --techniques`)."""
+    layers (weighted, unweighted and their variance over iterations; `vmlab render
+    --techniques`)."""
 
     iterations: int
     max_length: int = 4
@@ -490,7 +493,7 @@ def _expand_method(c, m, i, default_checkpoints):
             k: _fmt_value(v) for k, v in full.items() if v is not None
         }  # {mis} names the default too
 
-        def render(template, what):
+        def render(template, what, fmt=fmt):
             try:
                 return template.format(**fmt)
             except (KeyError, IndexError, ValueError) as e:

@@ -11,8 +11,9 @@ R repetitions that finished the whole fit window:
 
 and E[MSE] = variance + bias2 exactly. Each of the three is fitted as log y = c + s log N by least
 squares over the window (default: the last `fit.octaves` = 4 octaves of checkpoints, N_max / 16
-to N_max), and the 95 % confidence interval of s is the percentile interval of s over `fit.bootstrap`
-resamplings of the repetitions with replacement. Points with y <= 0 are left out of a fit.
+to N_max), and the 95 % confidence interval of s is the percentile interval of s over
+`fit.bootstrap` resamplings of the repetitions with replacement. Points with y <= 0 are left out
+of a fit.
 
 Variance and bias for a resampling with counts w_r follow from the per-checkpoint Gram matrix
 G_rs = mean_p I_r(p) I_s(p), g_r = mean_p I_r(p) Ref(p), c = mean_p Ref(p)^2, so the bootstrap
@@ -90,7 +91,8 @@ def slopes(x, Y, min_points=2):
 
 
 def window_index(x, window=None, octaves=4.0):
-    """Indices of the checkpoints in the fit window: [lo, hi] if given, else the last `octaves` octaves."""
+    """Indices of the checkpoints in the fit window: [lo, hi] if given, else the last `octaves`
+    octaves."""
     x = np.asarray(x, np.float64)
     if window is not None:
         lo, hi = window
@@ -102,7 +104,8 @@ def window_index(x, window=None, octaves=4.0):
 
 
 def bootstrap_weights(R, B, seed):
-    """(B, R) multinomial counts (each row sums to R): resamplings of R repetitions with replacement."""
+    """(B, R) multinomial counts (each row sums to R): resamplings of R repetitions with
+    replacement."""
     rng = np.random.default_rng(seed)
     return rng.multinomial(R, np.full(R, 1.0 / R), size=B).astype(np.float64)
 
@@ -112,8 +115,8 @@ def fit_statistic(
 ):
     """Fit log stat(w) against log x: stat(W) maps (n, R) repetition weights to (n, K) values.
     Points <= 0 are left out; with fewer than `min_points` left there is no fit. `boot_stat`
-    (default `stat`) is used on the bootstrap resamplings, for statistics that need a correction there.
-    Returns dict(slope, intercept, ci, values, points, bootstrap_ok)."""
+    (default `stat`) is used on the bootstrap resamplings, for statistics that need a correction
+    there. Returns dict(slope, intercept, ci, values, points, bootstrap_ok)."""
     ones = np.ones((1, R))
     values = stat(ones)[0]
     s, c = loglog_fit(x, values, min_points)
@@ -140,7 +143,8 @@ def median_of_means(M, groups):
 def fit_median_of_means(x, M, groups, B=2000, confidence=0.95, seed=0):
     """Log-log fit of the median of means of per-repetition values M (R, K) against x (K), with the
     percentile interval over B resamplings of the repetitions with replacement (each resampling is
-    grouped in its drawn order, so its groups are random). Returns dict(slope, intercept, ci, values)."""
+    grouped in its drawn order, so its groups are random). Returns dict(slope, intercept, ci,
+    values)."""
     M = np.asarray(M, np.float64)
     R = M.shape[0]
     values = median_of_means(M, groups)
@@ -157,10 +161,10 @@ def fit_median_of_means(x, M, groups, B=2000, confidence=0.95, seed=0):
 
 
 def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0, groups=None):
-    """MSE slopes over sliding windows [x_i, x_i 2^octaves] of the checkpoints x (K) of per-repetition
-    values M (R, K), each with its bootstrap interval: [dict(lo, hi, centre, slope, ci)], with
-    groups: also the median-of-means slope (mom_slope, mom_ci). A window needs two checkpoints;
-    windows that would reach past the last checkpoint are left out."""
+    """MSE slopes over sliding windows [x_i, x_i 2^octaves] of the checkpoints x (K) of
+    per-repetition values M (R, K), each with its bootstrap interval: [dict(lo, hi, centre, slope,
+    ci)], with groups: also the median-of-means slope (mom_slope, mom_ci). A window needs two
+    checkpoints; windows that would reach past the last checkpoint are left out."""
     x = np.asarray(x, np.float64)
     M = np.asarray(M, np.float64)
     out = []
@@ -187,10 +191,11 @@ def local_slopes(x, M, octaves, B=2000, confidence=0.95, seed=0, groups=None):
 
 
 def two_rate_model(x, y, slopes):
-    """The MSE as a sum of two power laws with given slopes: y ~ a x^s1 + b x^s2, a, b >= 0, fitted by
-    non-negative least squares on the relative error. Returns dict(a, b, slopes, crossover, residual,
-    local): crossover is the x where the two terms are equal (None if one term is 0), residual the rms
-    of log(model / y), local(x) the model's local slope d log y / d log x."""
+    """The MSE as a sum of two power laws with given slopes: y ~ a x^s1 + b x^s2, a, b >= 0,
+    fitted by non-negative least squares on the relative error. Returns dict(a, b, slopes,
+    crossover, residual, local): crossover is the x where the two terms are equal (None if one term
+    is 0), residual the rms of log(model / y), local(x) the model's local slope
+    d log y / d log x."""
     from scipy.optimize import nnls
 
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
@@ -316,8 +321,8 @@ def theory(method_settings):
     return dict(
         theory_slope=None,
         theory_slope_merging=-min(a, 2 * (1 - a)),
-        theory_note="paths reachable by connections converge at -1, paths reachable only by merging "
-        "at -min(alpha, 2(1-alpha))",
+        theory_note="paths reachable by connections converge at -1, paths reachable only by "
+        "merging at -min(alpha, 2(1-alpha))",
         **kz,
     )
 
@@ -360,10 +365,10 @@ def _mean_or_none(vals):
 
 
 def _local(fitc, method, by_rep, x_all, mname):
-    """Local slopes over every checkpoint (fit.local_octaves), from the repetitions that finished all
-    of them; for a method that merges and connects (VCM) also the two-rate model: the MSE as a part
-    converging at -1 (paths connections reach) plus a part at -alpha (paths only merging reaches; the
-    variance rate, which leads while the squared bias -2(1 - alpha) is below it)."""
+    """Local slopes over every checkpoint (fit.local_octaves), from the repetitions that finished
+    all of them; for a method that merges and connects (VCM) also the two-rate model: the MSE as a
+    part converging at -1 (paths connections reach) plus a part at -alpha (paths only merging
+    reaches; the variance rate, which leads while the squared bias -2(1 - alpha) is below it)."""
     reps = sorted(rep for rep, d in by_rep.items() if all(v in d for v in x_all))
     if len(reps) < 2 or len(x_all) < 2:
         return {}
@@ -512,8 +517,8 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             )
         elif fitc.estimator == "median-of-means":
             res.setdefault("warnings", []).append(
-                f"median of means: {len(reps)} repetitions finished the window, fewer than two per group "
-                f"({fitc.groups} groups): no median-of-means fit"
+                f"median of means: {len(reps)} repetitions finished the window, fewer than two "
+                f"per group ({fitc.groups} groups): no median-of-means fit"
             )
         res.update(
             variance_slope=None,
@@ -559,7 +564,8 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
             nonpos = [v for v, y in zip(xs, fb["values"]) if not y > 0]
             if nonpos:
                 res.setdefault("warnings", []).append(
-                    f"bias^2 estimate <= 0 (below its own noise) at {', '.join(map(str, nonpos))}: left out of "
+                    "bias^2 estimate <= 0 (below its own noise) at "
+                    f"{', '.join(map(str, nonpos))}: left out of "
                     "the bias2 fit"
                     + ("" if math.isfinite(fb["slope"]) else "; too few points left: no bias2 fit")
                 )
@@ -571,8 +577,10 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
                 and fitc.bootstrap > 0
             ):
                 res.setdefault("warnings", []).append(
-                    f"bias^2 is within its own noise: only {fb.get('bootstrap_ok', 0)} of {fitc.bootstrap} "
-                    "resamplings of the repetitions give a bias2 fit, so its slope is not resolved (no interval)"
+                    "bias^2 is within its own noise: only "
+                    f"{fb.get('bootstrap_ok', 0)} of {fitc.bootstrap} "
+                    "resamplings of the repetitions give a bias2 fit, so its slope is not resolved "
+                    "(no interval)"
                 )
             bnear = [
                 v for v, y in zip(xs, fb["values"]) if floor and 0 < y < cfg.floor_factor * floor
@@ -589,8 +597,9 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
         res.update(noise_floor=floor, near_floor=near)
         if near:
             msg = (
-                f"{scene.key} {method.name} {mname}: MSE within {cfg.floor_factor:g}x of the reference noise "
-                f"floor {floor:.3g} at {method.checkpoints.kind} {', '.join(map(str, near))}"
+                f"{scene.key} {method.name} {mname}: MSE within {cfg.floor_factor:g}x of the "
+                f"reference noise floor {floor:.3g} at {method.checkpoints.kind} "
+                f"{', '.join(map(str, near))}"
             )
             res.setdefault("warnings", []).append(msg)
             warnings.append(msg)

@@ -37,13 +37,16 @@ def write_state(path, st):
 
 def rerun_hint(run_dir):
     return (
-        f"run `vmlab experiment {os.path.join(run_dir, 'config.toml')} --out {run_dir}` to write it again "
-        "(finished work is kept)"
+        f"run `vmlab experiment {os.path.join(run_dir, 'config.toml')} --out {run_dir}` to write "
+        "it again (finished work is kept)"
     )
 
 
 def state_hint(sd):
-    return f"delete {sd} and run the experiment again to render that run anew (the other runs are kept)"
+    return (
+        f"delete {sd} and run the experiment again to render that run anew "
+        "(the other runs are kept)"
+    )
 
 
 def read_state(path):
@@ -105,7 +108,8 @@ def forget_file(st, name):
 
 
 def all_states(run_dir, cfg):
-    """{(scene, method, repetition): state} of every run of `cfg` that has a state file (each checked)."""
+    """{(scene, method, repetition): state} of every run of `cfg` that has a state file (each
+    checked)."""
     out = {}
     for s in cfg.scenes:
         for m in cfg.methods:

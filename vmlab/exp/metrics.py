@@ -63,9 +63,9 @@ def column(metric, mask="all"):
 
 
 def efficiency(mse, seconds):
-    """Relative efficiency 1 / (MSE x render time) (Veach 1997, Sec. 2.5: 1 / (variance x time), with
-    the MSE for a consistent estimator's variance): higher is better, and at equal time its ranking
-    is the MSE's. None where it is undefined (no error or no time measured)."""
+    """Relative efficiency 1 / (MSE x render time) (Veach 1997, Sec. 2.5: 1 / (variance x time),
+    with the MSE for a consistent estimator's variance): higher is better, and at equal time its
+    ranking is the MSE's. None where it is undefined (no error or no time measured)."""
     if mse is None or seconds is None or not (mse > 0 and seconds > 0):
         return None
     return 1.0 / (mse * seconds)
@@ -83,7 +83,8 @@ def add_efficiency(row, mask_names=(), basis="cpu"):
 
 
 def noise_floor(variance, rect=None):
-    """Expected MSE contributed by the reference's own noise: the mean per-pixel variance of its mean."""
+    """Expected MSE contributed by the reference's own noise: the mean per-pixel variance of its
+    mean."""
     if variance is None:
         return None
     return float(np.mean(crop(np.asarray(variance, np.float64), rect)))

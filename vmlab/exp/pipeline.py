@@ -14,10 +14,10 @@ from .layout import run_dir_paths
 
 
 def run_experiment(config_path, out_dir=None, *, analyse=True, plots=None, log=None, **run_options):
-    """Run (or resume) the experiment of `config_path` (a path, or a shipped experiment's name) into `out_dir` (default runs/NAME), then
-    analyse it (unless analyse=False): fits, plots (plots=None: as the config says) and the report.
-    run_options: those of runner.run_experiment (renderer_factory, progress, executor, scheduler,
-    workers, client). Returns the run folder."""
+    """Run (or resume) the experiment of `config_path` (a path, or a shipped experiment's name)
+    into `out_dir` (default runs/NAME), then analyse it (unless analyse=False): fits, plots
+    (plots=None: as the config says) and the report. run_options: those of runner.run_experiment
+    (renderer_factory, progress, executor, scheduler, workers, client). Returns the run folder."""
     from .runner import run_experiment as run
 
     config_path = experiment_path(config_path)

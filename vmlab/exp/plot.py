@@ -1,18 +1,21 @@
 """Plots of a run folder (matplotlib, Agg; every plot as PNG and PDF, or plots.formats):
 
-    error-N-SCENE          log-log MSE against N per method, one panel per mask, fitted lines over the
-                           fit window, dashed reference slopes -1 and -2/3, the reference's noise floor
+    error-N-SCENE          log-log MSE against N per method, one panel per mask, fitted lines over
+                           the fit window, dashed reference slopes -1 and -2/3, the reference's
+                           noise floor
     error-time-SCENE       the same against render time (fitted lines over the same window)
     efficiency-SCENE       relative efficiency 1 / (MSE x time) against render time
-                           (render time on the config's time_basis, CPU or wall seconds, named on the axes)
+                           (render time on the config's time_basis, CPU or wall seconds, named on
+                           the axes)
     variance-bias-SCENE    variance (solid) and squared bias (dashed) against N
     slope-alpha            measured MSE, variance and bias^2 slopes against alpha, with the theory
                            -min(alpha, 2(1 - alpha)), -alpha and -2(1 - alpha) (when alpha is swept)
     local-slope-SCENE      MSE slope over sliding windows of fit.local_octaves against N, with the
-                           rates -1 and -alpha and VCM's two-rate model (when fit.local_octaves is set)
+                           rates -1 and -alpha and VCM's two-rate model (when fit.local_octaves is
+                           set)
     sweep-PARAM-SCENE      final MSE and slope against any other swept numeric setting
-    insets-SCENE           reference, each method at its last checkpoint (repetition 0), an inset and
-                           the per-pixel error, like Figure 1 of Georgiev et al. 2012
+    insets-SCENE           reference, each method at its last checkpoint (repetition 0), an inset
+                           and the per-pixel error, like Figure 1 of Georgiev et al. 2012
 
 Reads only the run folder (metrics.csv, ensemble.csv, fits.json, images/, references/).
 """
@@ -91,7 +94,8 @@ def _grid(n):
 
 
 def _mask_panels(plt, cfg, scene):
-    """(figure, axes, mask names): one log-log panel per mask of the scene ("all" first), three a row."""
+    """(figure, axes, mask names): one log-log panel per mask of the scene ("all" first), three a
+    row."""
     masks = _mask_names(cfg, scene)
     rows, cols = _grid(len(masks))
     fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.2 * rows), squeeze=False)
@@ -232,8 +236,8 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
 
 
 def plot_efficiency(cfg, ensemble, plot_dir, written):
-    """efficiency-SCENE: relative efficiency 1 / (MSE x time) against render time, one line per method,
-    so an equal-time comparison reads as one number per method (higher is better)."""
+    """efficiency-SCENE: relative efficiency 1 / (MSE x time) against render time, one line per
+    method, so an equal-time comparison reads as one number per method (higher is better)."""
     plt = _plt()
     colors = _colors(cfg)
     tcol, tlabel = time_column(cfg.time_basis), f"render {time_label(cfg.time_basis)} (s)"
@@ -379,7 +383,7 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
         )
         ax.plot(a, -a, color="C0", lw=0.8, ls="--", label="theory variance: -α")
         ax.plot(a, -2 * (1 - a), color="C3", lw=0.8, ls="--", label="theory bias²: -2(1-α)")
-        for gi, g in enumerate(groups):
+        for g in groups:
             for key, color, marker, lab in (
                 ("", "k", "o", "MSE"),
                 ("variance_", "C0", "^", "variance"),
@@ -453,9 +457,9 @@ def plot_slope_alpha(cfg, fits, plot_dir, written):
 
 
 def plot_local_slopes(cfg, fits, plot_dir, written):
-    """local-slope-SCENE: the MSE slope over sliding windows of fit.local_octaves octaves against the
-    window's centre N, with 95 % intervals, one panel per mask; the rates -1 and -alpha, and for VCM
-    the local slope of its two-rate model (fit.py), whose crossover N is marked."""
+    """local-slope-SCENE: the MSE slope over sliding windows of fit.local_octaves octaves against
+    the window's centre N, with 95 % intervals, one panel per mask; the rates -1 and -alpha, and for
+    VCM the local slope of its two-rate model (fit.py), whose crossover N is marked."""
     if not cfg.fit.local_octaves:
         return
     plt = _plt()
@@ -532,7 +536,8 @@ def plot_local_slopes(cfg, fits, plot_dir, written):
                         color=colors[m.name],
                         lw=2.0,
                         alpha=0.4,
-                        label=f"{m.label}: {model['slopes'][0]:g} and {model['slopes'][1]:g} parts fitted",
+                        label=f"{m.label}: {model['slopes'][0]:g} and {model['slopes'][1]:g} "
+                        "parts fitted",
                     )
                     if (
                         model.get("crossover")
@@ -586,7 +591,7 @@ def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
         for scene in cfg.scenes:
             masks = _mask_names(cfg, scene.key)
             fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-            for gi, g in enumerate(groups):
+            for g in groups:
                 for mi, mname in enumerate(masks):
                     xs, final, sl, lo, hi = [], [], [], [], []
                     for m in g:
@@ -625,7 +630,8 @@ def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
 
 
 def _checkpoint_image(run_dir, path, scene, method, v, log):
-    """images/SCENE/METHOD/TAG.exr, or when it is damaged the same float32 image from the state files."""
+    """images/SCENE/METHOD/TAG.exr, or when it is damaged the same float32 image from the state
+    files."""
     from ..film import read_exr
     from .runner import ckpt_tag, state_dir
 
@@ -693,7 +699,7 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
         for j, (label, img, extra) in enumerate(cols):
             ax = axes[0, j]
             ax.imshow(to_srgb8(img, cfg.plots.exposure), interpolation="nearest")
-            for (name, (x0, y0, x1, y1)), colour in zip(
+            for (_name, (x0, y0, x1, y1)), colour in zip(
                 insets, ("yellow", "cyan", "magenta", "lime")
             ):
                 ax.add_patch(
@@ -711,7 +717,7 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
                     f"RMSE {math.sqrt(mse):.3g}",
                     fontsize=7,
                 )
-            for i, (name, (x0, y0, x1, y1)) in enumerate(insets, 1):
+            for i, (_name, (x0, y0, x1, y1)) in enumerate(insets, 1):
                 axes[i, j].imshow(
                     to_srgb8(img[y0:y1, x0:x1], cfg.plots.exposure), interpolation="nearest"
                 )
@@ -751,7 +757,8 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
 
 
 def _analysis(run_dir, log):
-    """fits.json and ensemble.csv, checked; written (again) by `vmlab fit` when missing or damaged."""
+    """fits.json and ensemble.csv, checked; written (again) by `vmlab fit` when missing or
+    damaged."""
     fits_path, ens_path = os.path.join(run_dir, "fits.json"), os.path.join(run_dir, "ensemble.csv")
     if os.path.isfile(fits_path) and os.path.isfile(ens_path):
         try:

@@ -54,7 +54,8 @@ def write_json(path, obj):
 
 
 def read_json(path, default=None):
-    """The JSON at `path` (`default` if there is none); IntegrityError naming it if it does not parse."""
+    """The JSON at `path` (`default` if there is none); IntegrityError naming it if it does not
+    parse."""
     if not os.path.isfile(path):
         return default
     try:

@@ -1,4 +1,4 @@
-"""References: rendered on demand and cached by a key of everything that affects them, or given as EXR.
+"""References: rendered on demand and cached by a key of all that affects them, or given as EXR.
 
 A rendered reference is the mean of `reference.iterations` iterations split into `chunks`
 consecutive chunks (iterations 1..N of one seed; iteration i is a pure function of (seed, i), so
@@ -25,7 +25,8 @@ from ..errors import VmlabError
 from . import records
 
 KEY_VERSION = 2  # bump when the meaning of a cached reference changes (2: the connection and
-#                 next-event shadow rays fixed, camerapass.connect/next_event: bpt and vcm images changed)
+#                 next-event shadow rays fixed, camerapass.connect/next_event: bpt and vcm images
+#                 changed)
 
 
 def file_digest(path):
@@ -141,7 +142,8 @@ def _cached(exr, key, cfg, log=None):
 
 
 def _load_chunk(path, shape):
-    """A finished chunk's mean image; VmlabError if the file is damaged (FileNotFoundError passes)."""
+    """A finished chunk's mean image; VmlabError if the file is damaged (FileNotFoundError
+    passes)."""
     import io
 
     with open(path, "rb") as f:
@@ -150,7 +152,8 @@ def _load_chunk(path, shape):
         with open(path + ".sha256", encoding="utf-8") as f:
             want = f.read().split()[:1]
     except FileNotFoundError:
-        want = None  # written by a process stopped between the two files: the chunk itself was complete
+        # written by a process stopped between the two files: the chunk itself was complete
+        want = None
     if want is not None and want != [hashlib.sha256(data).hexdigest()]:
         raise VmlabError(f"{path}: damaged reference chunk (does not match its checksum)")
     try:
@@ -181,7 +184,8 @@ def cache_paths(cfg, scene, key):
 
 
 def chunk_mean(renderer, first, size, shape, on_progress=None):
-    """The mean of iterations first .. first + size - 1, rendered in eight steps (one per progress update)."""
+    """The mean of iterations first .. first + size - 1, rendered in eight steps (one per progress
+    update)."""
     h, w, _ = shape
     total = np.zeros((h * w, 3))
     done = 0
@@ -197,7 +201,8 @@ def chunk_mean(renderer, first, size, shape, on_progress=None):
 
 
 def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
-    """The reference of `scene`: the given EXR, else the cached render, else render it now (resumably).
+    """The reference of `scene`: the given EXR, else the cached render, else rendered now
+    (resumably).
 
     `pool(scene, [(chunk, first, size), ...])`, if given, renders the chunks this process has
     locked elsewhere (on a Dask cluster: vmlab.exp.cluster) and yields (chunk, mean) as they finish,
@@ -265,7 +270,8 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
                     if bar:
                         bar.update(size)
                     continue
-                # another experiment rendering the same reference holds this chunk: do the others first
+                # another experiment rendering the same reference holds this chunk: do the others
+                # first
                 lock = records.LockFile(chunk_path + ".lock")
                 try:
                     got = lock.acquire()
@@ -342,5 +348,6 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
         ),
     )
     shutil.rmtree(partial, ignore_errors=True)
-    # return what was written (float32-rounded), so a later run reading the cache sees the same numbers
+    # return what was written (float32-rounded), so a later run reading the cache sees the same
+    # numbers
     return load_reference_exr(exr, cfg.resolution, f"reference cache {exr}")

@@ -31,7 +31,8 @@ ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "report_assets
 F16_ABOVE = 128 * 128
 
 PLOT_CAPTIONS = {
-    "error-N": "MSE against iterations N (error bars: standard error over repetitions; fitted line over the window)",
+    "error-N": "MSE against iterations N (error bars: standard error over repetitions; fitted line "
+    "over the window)",
     "error-time": "MSE against render time",
     "variance-bias": "variance (solid) and squared bias (dashed) against N",
     "insets": "reference, each method's last checkpoint, the inset and the squared error",
@@ -45,7 +46,8 @@ PLOT_CAPTIONS = {
 
 
 class ImageFiles:
-    """Writes images as script files under `folder` (named like their sources) and forgets stale ones."""
+    """Writes images as script files under `folder` (named like their sources) and forgets stale
+    ones."""
 
     def __init__(self, page_path):
         self.page_dir = os.path.dirname(os.path.abspath(page_path))
@@ -134,26 +136,28 @@ def _script_json(obj):
 
 
 KEYS = (
-    "<p class=keys>Keys act on the viewer under the pointer: <kbd>←</kbd> <kbd>→</kbd> <kbd>1</kbd>–<kbd>9</kbd> "
-    "flip images, <kbd>r</kbd> flip to the reference and back, <kbd>↑</kbd> <kbd>↓</kbd> checkpoint (or layer "
-    "kind), <kbd>e</kbd> <kbd>E</kbd> exposure −/+ half a stop, <kbd>m</kbd> image / relative error / difference, "
-    "<kbd>+</kbd> <kbd>-</kbd> or the wheel zoom, drag pans, <kbd>z</kbd> or double-click fits, <kbd>o</kbd> "
-    "masks.</p>"
+    "<p class=keys>Keys act on the viewer under the pointer: <kbd>←</kbd> <kbd>→</kbd> "
+    "<kbd>1</kbd>–<kbd>9</kbd> flip images, <kbd>r</kbd> flip to the reference and back, "
+    "<kbd>↑</kbd> <kbd>↓</kbd> checkpoint (or layer kind), <kbd>e</kbd> <kbd>E</kbd> exposure −/+ "
+    "half a stop, <kbd>m</kbd> image / relative error / difference, <kbd>+</kbd> <kbd>-</kbd> or "
+    "the wheel zoom, drag pans, <kbd>z</kbd> or double-click fits, <kbd>o</kbd> masks.</p>"
 )
 
 
 def page(title, header, sections, viewers, rel_epsilon=0.01):
-    """The HTML text: `sections` [(anchor, heading, html)], `viewers` the viewers' specs for viewer.js."""
+    """The HTML text: `sections` [(anchor, heading, html)], `viewers` the viewers' specs for
+    viewer.js."""
     nav = "".join(f'<a href="#{_e(a)}">{_e(h)}</a>' for a, h, _ in sections)
     nav += (
-        "<span class=spacer></span><label class=vm-ctl><input type=checkbox id=vm-link checked> link zoom and pan "
-        "of same-size images</label>"
+        "<span class=spacer></span><label class=vm-ctl><input type=checkbox id=vm-link checked> "
+        "link zoom and pan of same-size images</label>"
     )
     body = "".join(f'<section id="{_e(a)}"><h2>{_e(h)}</h2>{s}</section>' for a, h, s in sections)
     data = _script_json(dict(viewers=viewers, rel_epsilon=rel_epsilon))
     return (
         f"<!DOCTYPE html>\n<html lang=en><head><meta charset=utf-8>"
-        f"<meta name=viewport content='width=device-width, initial-scale=1'><link rel=icon href='data:,'>"
+        f"<meta name=viewport content='width=device-width, initial-scale=1'>"
+        "<link rel=icon href='data:,'>"
         f"<title>{_e(title)}</title><style>{_asset('report.css')}</style></head>\n"
         f"<body><header>{header}</header><nav>{nav}</nav><main>{body}</main>\n"
         f"<script id=vmlab-data type=application/json>{data}</script>\n"
@@ -180,8 +184,9 @@ def _slope(v, ci):
 
 
 def technique_grid(layer_names):
-    """Rows [(k, [base names])] of the technique pyramid present in `layer_names` (NAME.weighted ...):
-    row k holds s = 0..k light vertices (t = k + 1 - s camera vertices), then merging at camera vertex t = 2..k."""
+    """Rows [(k, [base names])] of the technique pyramid present in `layer_names` (NAME.weighted
+    ...): row k holds s = 0..k light vertices (t = k + 1 - s camera vertices), then merging at
+    camera vertex t = 2..k."""
     bases = {n.rsplit(".", 1)[0] for n in layer_names if "." in n}
     ks = sorted({int(m.group(1)) for b in bases for m in [re.match(r"k(\d+)\.", b)] if m})
     rows = []
@@ -209,7 +214,8 @@ def _technique_title(name):
 
 
 def pyramid_viewer(vid, files, prefix, image, layers, exposure=0.0):
-    """Viewer spec of a render and its technique layers ({NAME.weighted: img, NAME.unweighted: img, ...})."""
+    """Viewer spec of a render and its technique layers ({NAME.weighted: img, NAME.unweighted: img,
+    ...})."""
     kinds = [
         k
         for k in ("weighted", "unweighted", "variance")
@@ -256,11 +262,12 @@ def pyramid_viewer(vid, files, prefix, image, layers, exposure=0.0):
 
 def _pyramid_note(kinds):
     return (
-        "<p class=note>Row k holds the paths of k segments, by technique: s light and t camera vertices "
-        "(s + t = k + 1; s = 0: the camera path hits the light, t = 1: light tracing), then merging at camera "
-        "vertex t. <b>weighted</b>: the technique's MIS-weighted contribution (the row sums to the image's "
-        "length-k part); <b>unweighted</b>: the technique's own estimate of all length-k light it can sample "
-        f"(weight 1). Layer kinds here: {', '.join(kinds)}. <kbd>↑</kbd> <kbd>↓</kbd> switch kinds at the same "
+        "<p class=note>Row k holds the paths of k segments, by technique: s light and t camera "
+        "vertices (s + t = k + 1; s = 0: the camera path hits the light, t = 1: light tracing), "
+        "then merging at camera vertex t. <b>weighted</b>: the technique's MIS-weighted "
+        "contribution (the row sums to the image's length-k part); <b>unweighted</b>: the "
+        "technique's own estimate of all length-k light it can sample (weight 1). Layer kinds "
+        f"here: {', '.join(kinds)}. <kbd>↑</kbd> <kbd>↓</kbd> switch kinds at the same "
         "technique, zoom and exposure.</p>"
     )
 
@@ -358,7 +365,10 @@ def _run_section(run_dir, run, cfg):
         p = os.path.join(run_dir, name)
         if os.path.isfile(p):
             with open(p, encoding="utf-8") as f:
-                out += f"<details><summary>{_e(label)}: {_e(name)}</summary><pre>{_e(f.read())}</pre></details>"
+                out += (
+                    f"<details><summary>{_e(label)}: {_e(name)}</summary>"
+                    f"<pre>{_e(f.read())}</pre></details>"
+                )
     return out
 
 
@@ -378,7 +388,8 @@ def _fits_section(fits, cfg):
                 cls = "agree" if ci[0] <= th <= ci[1] else "disagree"
             win = rec.get("window")
             rows.append(
-                f"<tr class='{'mask' if mask != 'all' else ''}'><td>{_e(rec['scene'])}</td><td>{_e(rec['method'])}</td>"
+                f"<tr class='{'mask' if mask != 'all' else ''}'><td>{_e(rec['scene'])}</td>"
+                f"<td>{_e(rec['method'])}</td>"
                 f"<td>{_e(mask)}</td><td class='num {cls}'>{_e(_slope(r.get('slope'), ci))}</td>"
                 f"<td class=num>{_e(_num(th, '{:+.2f}') + th_note)}</td>"
                 f"<td class=num>{_e(_slope(r.get('variance_slope'), r.get('variance_ci')))}</td>"
@@ -391,9 +402,11 @@ def _fits_section(fits, cfg):
     out = (
         "<p class=note>log y = c + s log N by least squares over the window; intervals: "
         + level
-        + " bootstrap over repetitions. Green: theory inside the MSE interval, amber: outside. Trimmed: the worst "
-        f"{100 * cfg.trim:g} % of pixel errors dropped.</p><div class=scroll><table><thead><tr><th>scene</th><th>method</th>"
-        f"<th>mask</th><th>MSE slope [{level}]</th><th>theory</th><th>variance slope</th><th>bias² slope</th>"
+        + " bootstrap over repetitions. Green: theory inside the MSE interval, amber: outside. "
+        f"Trimmed: the worst {100 * cfg.trim:g} % of pixel errors dropped.</p>"
+        "<div class=scroll><table><thead><tr><th>scene</th><th>method</th>"
+        f"<th>mask</th><th>MSE slope [{level}]</th><th>theory</th><th>variance slope</th>"
+        "<th>bias² slope</th>"
         "<th>trimmed MSE slope</th><th>window</th><th>reps</th></tr></thead><tbody>"
         + "".join(rows)
         + "</tbody></table></div>"
@@ -401,7 +414,8 @@ def _fits_section(fits, cfg):
     warns = fit_warnings(fits)
     if warns:
         out += (
-            f"<details><summary>{len(warns)} warning{'s' if len(warns) > 1 else ''} of the fit</summary>"
+            f"<details><summary>{len(warns)} warning{'s' if len(warns) > 1 else ''} of the fit"
+            "</summary>"
             "<ul class=warnings>" + "".join(f"<li>{_e(w)}</li>" for w in warns) + "</ul></details>"
         )
     return out
@@ -432,9 +446,11 @@ def _errors_section(ensemble, cfg):
     if not rows:
         return "<p class=note>No checkpoint finished yet.</p>"
     return (
-        "<p class=note>Means over repetitions at each method's last checkpoint (ensemble.csv); the noise floor "
-        "is the MSE a perfect image would show against this reference.</p><table><thead><tr><th>scene</th>"
-        "<th>method</th><th>mask</th><th>checkpoint</th><th>MSE</th><th>± std. err.</th><th>relMSE</th>"
+        "<p class=note>Means over repetitions at each method's last checkpoint (ensemble.csv); the "
+        "noise floor is the MSE a perfect image would show against this reference.</p>"
+        "<table><thead><tr><th>scene</th>"
+        "<th>method</th><th>mask</th><th>checkpoint</th><th>MSE</th><th>± std. err.</th>"
+        "<th>relMSE</th>"
         "<th>variance</th><th>bias²</th><th>noise floor</th></tr></thead><tbody>"
         + "".join(rows)
         + "</tbody></table>"
@@ -511,7 +527,8 @@ def _scene_viewer(run_dir, cfg, scene, files, metrics, ref_info):
             note = None
             if row:
                 note = (
-                    f"repetition 0: {row.get('iterations')} iterations, {_num(row.get('time_s'))} s, "
+                    f"repetition 0: {row.get('iterations')} iterations, "
+                    f"{_num(row.get('time_s'))} s, "
                     f"MSE {_num(row.get('mse'))}, relMSE {_num(row.get('relmse'))}"
                 )
             frames.append(
@@ -548,7 +565,8 @@ def write_report(run_dir, techniques=(), log=print):
     """Write RUN_DIR/report.html from whatever the run folder holds now; returns its path.
 
     `techniques`: EXR files with technique layers (`vmlab render --techniques`) shown as pyramids,
-    after the run's own (RUN_DIR/techniques/SCENE/METHOD.exr, from the config's [technique_images])."""
+    after the run's own (RUN_DIR/techniques/SCENE/METHOD.exr, from the config's
+    [technique_images])."""
     import glob
 
     from ..film import read_exr
@@ -587,9 +605,10 @@ def write_report(run_dir, techniques=(), log=print):
     else:
         images = (
             (
-                "<p class=note>Repetition 0 of each method at the chosen checkpoint, against the reference. "
-                "Relative error: per pixel sqrt(mean over RGB of (I − R)² / (R² + ε)), ε = "
-                f"{cfg.rel_epsilon:g} (the relMSE of docs/experiments.md), false colour on a log scale. "
+                "<p class=note>Repetition 0 of each method at the chosen checkpoint, against the "
+                "reference. Relative error: per pixel sqrt(mean over RGB of (I − R)² / (R² + ε)), "
+                f"ε = {cfg.rel_epsilon:g} (the relMSE of docs/experiments.md), false colour on a "
+                "log scale. "
                 "Difference: I − R, red brighter, blue darker.</p>"
             )
             + images
@@ -608,7 +627,8 @@ def write_report(run_dir, techniques=(), log=print):
         image, meta, layers = read_exr(t, with_layers=True)
         if not technique_grid(layers):
             raise VmlabError(
-                f"--techniques: {t} has no technique layers (write them with vmlab render --techniques)"
+                f"--techniques: {t} has no technique layers "
+                "(write them with vmlab render --techniques)"
             )
         spec = pyramid_viewer(
             f"techniques-{i}", files, f"techniques/{i}", image, layers, cfg.plots.exposure

@@ -2,7 +2,8 @@
 
 Run folder (docs/experiments.md has the full description):
 
-    config.toml            the config as given          config.resolved.toml   every default filled in
+    config.toml            the config as given
+    config.resolved.toml   every default filled in
     run.json               code version, library versions, host, times, status
     metrics.csv            one row per scene, method, repetition, checkpoint
     references.json        where each scene's reference came from, its noise floor per mask
@@ -11,7 +12,8 @@ Run folder (docs/experiments.md has the full description):
     state/SCENE/METHOD/repNNN/        per-run state: state.json (the commit point), the float64
                                       running sum at the last checkpoint, the float32 image at every
                                       checkpoint (for variance and bias across repetitions)
-    ensemble.csv, fits.json, summary.md, plots/, report.html    written by the analysis (fit, plot, report)
+    ensemble.csv, fits.json, summary.md, plots/, report.html
+                           written by the analysis (fit, plot, report)
 
 Resume: each checkpoint writes its image, its running sum and then state.json, each by an atomic
 rename; state.json names the sum file it goes with. A rerun reads state.json, keeps every finished
@@ -173,7 +175,8 @@ class _Accumulator:
                 self.r.run(time=target - before)
             self.iterations += self.r.iterations - n0
         else:
-            # pieces of half the time left at the rate so far: a checkpoint overshoots by about one iteration
+            # pieces of half the time left at the rate so far: a checkpoint overshoots by about one
+            # iteration
             while self.clock.seconds(basis) < target:
                 spent = self.clock.seconds(basis)
                 rate = spent / self.iterations if self.iterations else 0.0
@@ -250,7 +253,8 @@ def _read_run_record(path, say):
 def _startup_checks(cfg, out, say, remote=False):
     """Leftover temporary files of interrupted writes are removed (this process holds the lock),
     every state file is checked, the disk must take new files, and the renders must fit in this
-    machine's memory (on a remote cluster each worker's renderer checks its own), before any work."""
+    machine's memory (on a remote cluster each worker's renderer checks its own), before any
+    work."""
     from .. import durable
     from ..resources import check_experiment_memory
 
@@ -405,7 +409,8 @@ def _tqdm_factory(enabled):
 
 
 def _run_all(cfg, out, factory, progress, say, run, cluster=None):
-    """Render every checkpoint still to do, locally or on the cluster, committing each as it finishes."""
+    """Render every checkpoint still to do, locally or on the cluster, committing each as it
+    finishes."""
     w, h = cfg.resolution
     shape = (h, w, 3)
     # repetition-major order: an experiment stopped early has every (scene, method) with fewer
@@ -521,7 +526,8 @@ def _references(cfg, out, factory, progress, say, cluster):
 
 
 def _progress_bar(cfg, runs, states, progress):
-    """One bar over every run, in iterations or seconds when every method counts the same, else in checkpoints."""
+    """One bar over every run, in iterations or seconds when every method counts the same, else in
+    checkpoints."""
     kinds = {m.checkpoints.kind for m in cfg.methods}
     unit = ("it" if kinds == {"iterations"} else "s") if len(kinds) == 1 else "checkpoint"
     total = initial = 0.0
@@ -657,7 +663,8 @@ class _Committer:
 
 
 def _run_locally(cfg, out, factory, runs, states, shape, unit, bar, commit):
-    """The runs one after another in this process, each from its saved state to its last checkpoint."""
+    """The runs one after another in this process, each from its saved state to its last
+    checkpoint."""
     for s, m, r in runs:
         st = states[(s.key, m.name, r)]
         todo = [v for v in m.checkpoints.values if v not in st["done"]]
@@ -697,7 +704,8 @@ def _run_locally(cfg, out, factory, runs, states, shape, unit, bar, commit):
 
 
 def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
-    """Every checkpoint still to do as a Dask task (a chain per run); commits in each run's order."""
+    """Every checkpoint still to do as a Dask task (a chain per run); commits in each run's
+    order."""
     from dask.distributed import as_completed
 
     pending = {}  # future -> (run index, position in its chain)
@@ -726,8 +734,8 @@ def _run_on_cluster(cfg, out, cluster, runs, states, shape, unit, bar, commit):
         else:
             start = dict(sum=None, shape=shape, iterations=0, elapsed=0.0, cpu=0.0, fresh=True)
         settings = dict(m.render_kwargs(), resolution=tuple(cfg.resolution))
-        # earlier runs first, and a run's next checkpoint before later runs: an interrupted sweep keeps
-        # whole runs in the local runner's repetition-major order
+        # earlier runs first, and a run's next checkpoint before later runs: an interrupted sweep
+        # keeps whole runs in the local runner's repetition-major order
         futures = cluster.submit_run(
             s,
             settings,
@@ -806,8 +814,9 @@ def _floor_warning(cfg, scene, method, row, ref, masks, warned, bar):
             warned.add(key)
             bar.write(
                 f"vmlab: warning: {scene.key} {method.name} {name}: MSE {mse:.3g} at "
-                f"{method.checkpoints.label(row['checkpoint'])} is within {cfg.floor_factor:g}x of the "
-                f"reference's noise floor {floor:.3g}; the measured error there is the reference's"
+                f"{method.checkpoints.label(row['checkpoint'])} is within {cfg.floor_factor:g}x of "
+                f"the reference's noise floor {floor:.3g}; the measured error there is the "
+                "reference's"
             )
 
 

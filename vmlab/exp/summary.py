@@ -48,7 +48,8 @@ def fit_table(fits, with_masks=True):
                 th_s = _f(th, "{:+.2f}")
             win = rec.get("window")
             lines.append(
-                f"| {rec['scene']} | {rec['method']} | {mname} | {_slope(r.get('slope'), r.get('ci'))} | "
+                f"| {rec['scene']} | {rec['method']} | {mname} | "
+                f"{_slope(r.get('slope'), r.get('ci'))} | "
                 + (f"{_slope(r.get('mom_slope'), r.get('mom_ci'))} | " if mom else "")
                 + f"{_slope(r.get('variance_slope'), r.get('variance_ci'))} | "
                 f"{_slope(r.get('bias2_slope'), r.get('bias2_ci'))} | "
@@ -99,17 +100,17 @@ def local_tables(cfg, fits):
                     )
                     out.append("")
                     out.append(
-                        f"{name}: two-rate model a = {t['a']:.3g} (slope {t['slopes'][0]:g}), b = {t['b']:.3g} "
-                        f"(slope {t['slopes'][1]:g}), crossover {cross}, rms log residual "
-                        f"{_f(t['residual'], '{:.3f}')}"
+                        f"{name}: two-rate model a = {t['a']:.3g} (slope {t['slopes'][0]:g}), "
+                        f"b = {t['b']:.3g} (slope {t['slopes'][1]:g}), crossover {cross}, "
+                        f"rms log residual {_f(t['residual'], '{:.3f}')}"
                     )
             out.append("")
     return "\n".join(out)
 
 
 def error_tables(cfg, ensemble, metric="rmse", what=None):
-    """One Markdown table per (scene, mask): checkpoints down, methods across, the ensemble's `metric`
-    (`what` says what it is; default: its mean over repetitions)."""
+    """One Markdown table per (scene, mask): checkpoints down, methods across, the ensemble's
+    `metric` (`what` says what it is; default: its mean over repetitions)."""
     out = []
     for scene in cfg.scenes:
         for mname in ["all"] + [m.name for m in cfg.masks_for(scene.key)]:
@@ -166,14 +167,16 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
         fl = info.get("noise_floor", {})
         masks = ", ".join(f"{k}: {_f(v)}" for k, v in fl.items() if k != "all") or "–"
         lines.append(
-            f"| {scene.key} | {os.path.basename(str(info.get('source')))} | {_f(fl.get('all'))} | {masks} |"
+            f"| {scene.key} | {os.path.basename(str(info.get('source')))} | "
+            f"{_f(fl.get('all'))} | {masks} |"
         )
     lines += [
         "",
         "## Fitted slopes",
         "",
         "log MSE = c + s log N by least squares over the window; 95 % CI by "
-        f"bootstrap over repetitions. Trimmed MSE: the worst {100 * cfg.trim:g} % of pixel errors dropped.",
+        "bootstrap over repetitions. Trimmed MSE: the worst "
+        f"{100 * cfg.trim:g} % of pixel errors dropped.",
         "",
         fit_table(fits),
         "",
@@ -184,9 +187,9 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
             "## Local slopes",
             "",
             f"MSE slope over windows [N, N x 2^{cfg.fit.local_octaves:g}] (95 % bootstrap "
-            "CI over repetitions). Two-rate model: MSE = a N^-1 + b N^-alpha fitted to the mean MSE over every "
-            "checkpoint (non-negative least squares on the relative error); its crossover is where the two "
-            "parts are equal.",
+            "CI over repetitions). Two-rate model: MSE = a N^-1 + b N^-alpha fitted to the mean "
+            "MSE over every checkpoint (non-negative least squares on the relative error); its "
+            "crossover is where the two parts are equal.",
             "",
             local_tables(cfg, fits),
             "",
@@ -206,15 +209,15 @@ def write_summary(run_dir, cfg, fits, ensemble, ref_info):
         "",
         f'Time basis: **{basis}** (`time_basis = "{cfg.time_basis}"`'
         + (
-            ": the render process's CPU seconds, summed over its threads, which other work on the machine "
-            "does not inflate"
+            ": the render process's CPU seconds, summed over its threads, which other work on the "
+            "machine does not inflate"
             if cfg.time_basis == "cpu"
             else ": seconds on the wall clock, which grow with whatever else runs on the machine"
         )
         + "). Relative efficiency 1 / (MSE x render seconds) of the "
-        "mean MSE at the mean render time over repetitions, both on that basis: higher is better; at equal "
-        "time it ranks the methods as the MSE does, and across checkpoints it shows which method buys error "
-        "most cheaply.",
+        "mean MSE at the mean render time over repetitions, both on that basis: higher is better; "
+        "at equal time it ranks the methods as the MSE does, and across checkpoints it shows which "
+        "method buys error most cheaply.",
         "",
         error_tables(cfg, ensemble, "efficiency", f"efficiency 1 / (MSE x {basis} seconds)"),
         "",

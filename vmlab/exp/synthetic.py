@@ -19,7 +19,9 @@ import numpy as np
 
 from ..film import Film
 
-CALLS = []  # (algorithm, seed, first, count) of every chunk rendered, for tests that check nothing is recomputed
+# (algorithm, seed, first, count) of every chunk rendered, for tests that check nothing is
+# recomputed
+CALLS = []
 
 
 def truth(width, height):

@@ -1,4 +1,5 @@
-"""Scenes: the TOML format, the built-in scenes (vmlab/configs/scenes/), and the flat arrays kernels use."""
+"""Scenes: the TOML format, the built-in scenes (vmlab/configs/scenes/), and the flat arrays
+kernels use."""
 
 import functools
 import os

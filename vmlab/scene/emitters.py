@@ -96,7 +96,8 @@ def parse_lights(c, doc, file="<scene>"):
 
 
 def _spot(c, light, key, m, scale):
-    """Mitsuba 3's spot: local +z is the beam axis, cutoff_angle 20 degrees, beam_width 3/4 of it."""
+    """Mitsuba 3's spot: local +z is the beam axis, cutoff_angle 20 degrees, beam_width 3/4 of
+    it."""
     if m is not None and ("position" in light or "direction" in light or "look_at" in light):
         c.fail(key, "give 'to_world' or 'position' with 'direction' / 'look_at', not both")
     if m is not None:

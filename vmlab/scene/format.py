@@ -1,7 +1,9 @@
 """The TOML scene format: parse, validate, and build a `Scene`.
 
-    [camera]    position, forward (or look_at), up, or to_world (Mitsuba's sensor frame); fov, fov_axis
-    [film]      width, height: the default resolution;  [integrator] max_depth: the default max length
+    [camera]    position, forward (or look_at), up, or to_world (Mitsuba's sensor frame); fov,
+                fov_axis
+    [film]      width, height: the default resolution
+    [integrator]  max_depth: the default max length
     [materials.NAME]  type = diffuse | glossy | mirror | glass | black
     [[shapes]]  type = triangles | quads | mesh | sphere  (+ material, optional emission)
     [[lights]]  type = point | spot | directional | background (constant) | envmap

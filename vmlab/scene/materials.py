@@ -174,8 +174,8 @@ def _reflectance(c, m, key, name, default):
 
 
 def _rough(c, m, key, row):
-    """distribution, alpha or alpha_u + alpha_v, sample_visible into row; False when the roughness is
-    below ALPHA_DELTA in both directions (the caller then makes the smooth counterpart)."""
+    """distribution, alpha or alpha_u + alpha_v, sample_visible into row; False when the roughness
+    is below ALPHA_DELTA in both directions (the caller then makes the smooth counterpart)."""
     d = m.get("distribution", "beckmann")
     if d not in ("beckmann", "ggx"):
         c.fail(f"{key}.distribution", f"got {d!r}; allowed: beckmann, ggx")
@@ -258,8 +258,8 @@ TEXTURED.update(
 
 
 def _textures(c, m, key, t, table, slots):
-    """m with each texture (inline table or [textures.NAME] name) replaced by its largest texel (so the
-    reflectance and roughness checks below bound every texel); the texture index into slots."""
+    """m with each texture (inline table or [textures.NAME] name) replaced by its largest texel (so
+    the reflectance and roughness checks below bound every texel); the texture index into slots."""
     m = dict(m)
     for name, drives in TEXTURED.get(t, {}).items():
         v = m.get(name)
@@ -370,7 +370,8 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
 
 
 def _named(c, m, key, name, names, rows, mats_types):
-    """Row index of the material twosided's `bsdf` or `back` names (not transmissive, not twosided)."""
+    """Row index of the material twosided's `bsdf` or `back` names (not transmissive, not
+    twosided)."""
     v = m[name]
     plain = [n for n in names if mats_types[n] != "twosided"]
     if not isinstance(v, str) or v not in plain:

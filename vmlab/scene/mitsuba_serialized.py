@@ -21,7 +21,8 @@ class SerializedError(ValueError):
 
 
 def read_serialized(path, index=0):
-    """dict(vertices, faces, normals or None, uvs or None, face_normals, name, double) of mesh `index`."""
+    """dict(vertices, faces, normals or None, uvs or None, face_normals, name, double) of mesh
+    `index`."""
     with open(path, "rb") as f:
         data = f.read()
     if len(data) < 8:
@@ -98,7 +99,8 @@ def _decode(raw, version):
 
 def write_serialized(path, meshes, version=4):
     """Write meshes (dicts of vertices, faces, optional normals, uvs, name, double) in the layout
-    read_serialized reads (the tests' fixture writer; vmlab never writes serialized files itself)."""
+    read_serialized reads (the tests' fixture writer; vmlab never writes serialized files
+    itself)."""
     blobs = []
     for m in meshes:
         dt = "<f8" if m.get("double") else "<f4"

@@ -37,7 +37,8 @@ def _value(v):
 
 
 def dumps(doc, header=()):
-    """TOML text of a scene document: scalars, [tables], [[arrays of tables]], inline tables below."""
+    """TOML text of a scene document: scalars, [tables], [[arrays of tables]], inline tables
+    below."""
     lines = [f"# {h}" for h in header]
     for k, v in doc.items():
         if not isinstance(v, (dict, list)) or (

@@ -1,11 +1,11 @@
 """Mitsuba scene XML (0.5/0.6 and 3.x) -> vmlab's TOML scene document.
 
-`read_xml(path)` returns (doc, warnings): doc is the dict `format.build_scene` takes, with Mitsuba 3's
-plugin and parameter names (docs/mitsuba-import.md lists every plugin and parameter: translated,
-warned or refused). Version 0.x files are upgraded to 3.x names as Mitsuba 3 does (camelCase
-names to snake_case, <lookAt> to <lookat>). Every plugin reads its parameters from a table and
-whatever is left is reported: nothing is dropped silently; strict=True makes each warning an
-error. Errors name the file, line, element and attribute.
+`read_xml(path)` returns (doc, warnings): doc is the dict `format.build_scene` takes, with Mitsuba
+3's plugin and parameter names (docs/mitsuba-import.md lists every plugin and parameter:
+translated, warned or refused). Version 0.x files are upgraded to 3.x names as Mitsuba 3 does
+(camelCase names to snake_case, <lookAt> to <lookat>). Every plugin reads its parameters from a
+table and whatever is left is reported: nothing is dropped silently; strict=True makes each
+warning an error. Errors name the file, line, element and attribute.
 """
 
 import hashlib
@@ -107,7 +107,8 @@ def parse_file(path):
 
 
 def _snake(name):
-    """Mitsuba 3's upgrade of 0.x names: camelCase -> snake_case (intIOR -> int_ior, toWorld -> to_world)."""
+    """Mitsuba 3's upgrade of 0.x names: camelCase -> snake_case (intIOR -> int_ior, toWorld ->
+    to_world)."""
     return re.sub(r"([a-z0-9])([A-Z])", r"\1_\2", name).lower()
 
 
@@ -200,7 +201,7 @@ class Importer:
         for k, v in node.attrib.items():
             if "$" in v:
 
-                def sub(m):
+                def sub(m, k=k):
                     name = m.group(1)
                     if name not in params:
                         self.fail(
@@ -223,7 +224,8 @@ class Importer:
                 if c.attrib["id"] in self.ids:
                     self.fail(
                         c,
-                        f"id {c.attrib['id']!r} defined twice (first at {self.ids[c.attrib['id']].where()})",
+                        f"id {c.attrib['id']!r} defined twice "
+                        f"(first at {self.ids[c.attrib['id']].where()})",
                         "id",
                     )
                 self.ids[c.attrib["id"]] = c
@@ -235,7 +237,8 @@ class Importer:
         if rid not in self.ids:
             self.fail(
                 node,
-                f"undefined reference {rid!r}; defined ids: {', '.join(sorted(self.ids)) or 'none'}",
+                f"undefined reference {rid!r}; defined ids: "
+                f"{', '.join(sorted(self.ids)) or 'none'}",
                 "id",
             )
         target = self.ids[rid]
@@ -276,7 +279,8 @@ class Importer:
                 for n in c:
                     self.warn(
                         n,
-                        f'not supported inside <{node.tag} type="{node.attrib.get("type")}">: {what}',
+                        f'not supported inside <{node.tag} type="{node.attrib.get("type")}">: '
+                        f"{what}",
                     )
             else:
                 self.warn(
@@ -341,7 +345,8 @@ class Importer:
         return vals
 
     def transform(self, node):
-        """<transform> children -> the TOML operation list of transform.py (same composition order)."""
+        """<transform> children -> the TOML operation list of transform.py (same composition
+        order)."""
         ops = []
         for c in node.children:
             a = c.attrib
@@ -385,7 +390,8 @@ class Importer:
                 else:
                     self.fail(
                         c,
-                        "unknown transform operation; allowed: translate, scale, rotate, matrix, lookat",
+                        "unknown transform operation; allowed: translate, scale, rotate, matrix, "
+                        "lookat",
                     )
             except KeyError as e:
                 self.fail(c, "missing", e.args[0])
@@ -414,7 +420,9 @@ class Importer:
 
     # ---- textures
     def _texture_mean(self, node, tex):
-        """Until vmlab's materials take textures (issue 13): the texture's mean colour, with a warning."""
+        """The texture's mean colour, with a warning: the stand-in for a texture where the scene
+        format has no `textures` key (textures_supported() false). vmlab's format takes textures
+        (docs/scene-format.md), so `color` does not call this now."""
         spec = self.textures.get(tex) if isinstance(tex, str) else tex
         if not isinstance(spec, dict):
             return tex  # an unsupported type: already replaced (and warned about)
@@ -429,8 +437,8 @@ class Importer:
         mean = mean[0] if len(set(mean)) == 1 else mean
         self.warn(
             node,
-            f"vmlab's materials take no textures yet: this {spec['type']} texture is replaced by its "
-            f"mean colour {mean}",
+            f"vmlab's materials take no textures yet: this {spec['type']} texture is replaced by "
+            f"its mean colour {mean}",
         )
         return mean
 
@@ -476,7 +484,8 @@ class Importer:
         else:
             self.warn(
                 node,
-                f"texture type {t!r} is not supported: a grey 0.5 used; allowed: bitmap, checkerboard",
+                f"texture type {t!r} is not supported: a grey 0.5 used; allowed: bitmap, "
+                "checkerboard",
             )
             return 0.5
         uv = self._to_uv(node, p)
@@ -505,7 +514,8 @@ class Importer:
                 else:
                     self.warn(
                         tr,
-                        f"to_uv operation {k!r} is not supported (only scale and translate): dropped",
+                        f"to_uv operation {k!r} is not supported (only scale and translate): "
+                        "dropped",
                     )
         if (su, sv, ou, ov) == (1.0, 1.0, 0.0, 0.0):
             return None
@@ -571,9 +581,9 @@ class Importer:
         transmissive = out["type"] in ("glass", "dielectric", "thindielectric", "roughdielectric")
         if not two_sided and not transmissive and out["type"] != "twosided":
             keys = MATERIAL_KEYS.get(out["type"])
-            if (
-                keys is None or "two_sided" in keys
-            ):  # the spec's key (issue 13); types not merged yet use it too
+            # the scene format's two_sided key (docs/scene-format.md); a type without a key table
+            # gets it too
+            if keys is None or "two_sided" in keys:
                 out["two_sided"] = False
             else:
                 self.warn(
@@ -733,8 +743,8 @@ class Importer:
         else:
             self.warn(
                 node,
-                f"shape type {t!r} is not supported: dropped; allowed: obj, ply, serialized, rectangle, "
-                "cube, sphere, disk, cylinder, instance",
+                f"shape type {t!r} is not supported: dropped; allowed: obj, ply, serialized, "
+                "rectangle, cube, sphere, disk, cylinder, instance",
             )
             return
         if t in ("rectangle", "cube", "disk", "cylinder"):
@@ -798,22 +808,11 @@ class Importer:
         return self.value(c, ("transform",)) if c is not None else []
 
     def _mesh_flags(self, node, p, out):
-        from .shapes import SHAPE_KEYS
-
+        # the mesh keys of the scene format (shapes.SHAPE_KEYS["mesh"], docs/scene-format.md)
         for k in ("face_normals", "flip_normals", "flip_tex_coords"):
             v = self.number(p, k, None, ("boolean",))
-            if v is None:
-                continue
-            if k in SHAPE_KEYS["mesh"]:
+            if v is not None:
                 out[k] = v
-            elif (k, v) != (
-                "face_normals",
-                True,
-            ):  # vmlab without issue 13 shades with face normals
-                self.warn(
-                    p.get(k) or node,
-                    f"{k} = {str(v).lower()} is not supported by this vmlab: dropped",
-                )
 
     def _serialized(self, node, path, k):
         """The mesh `k` of a serialized file as a PLY file (in mesh_dir or the cache)."""
@@ -903,8 +902,8 @@ class Importer:
         else:
             self.warn(
                 node,
-                f"emitter type {t!r} is not supported: dropped; allowed: area, point, spot, directional, "
-                "constant, envmap",
+                f"emitter type {t!r} is not supported: dropped; allowed: area, point, spot, "
+                "directional, constant, envmap",
             )
             return
         self.leftover(node, p)
@@ -973,8 +972,8 @@ class Importer:
             if ftype != "box":
                 self.warn(
                     f,
-                    f"reconstruction filter {ftype or 'gaussian (the default)'}: vmlab renders with a "
-                    "box filter one pixel wide",
+                    f"reconstruction filter {ftype or 'gaussian (the default)'}: vmlab renders "
+                    "with a box filter one pixel wide",
                 )
             for k in (
                 "pixel_format",

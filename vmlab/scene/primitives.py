@@ -27,7 +27,8 @@ def rectangle():
 
 
 def cube():
-    """[-1, 1]^3 with outward faces, four vertices per face (flat normals), uv in [0, 1]^2 per face."""
+    """[-1, 1]^3 with outward faces, four vertices per face (flat normals), uv in [0, 1]^2 per
+    face."""
     verts, faces, normals, uvs = [], [], [], []
     for axis in range(3):
         for sign in (-1.0, 1.0):

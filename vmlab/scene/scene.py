@@ -15,7 +15,7 @@ from ..kernels import envmap
 # combination of lobes: diffuse + Phong + mirror, and refraction when ior > 0.
 M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
 
-# --- Mitsuba 3's BSDFs (kernels/microfacet.py; issue 13, materials) --------------------------
+# --- Mitsuba 3's BSDFs (kernels/microfacet.py; docs/scene-format.md, materials) ----------------
 # M_TYPE selects the model: T_SMALLVCM rows (all of the above, every existing scene) keep their
 # exact arithmetic; the others read the columns below. M_BACK is 1 + the row used when a path
 # arrives from behind the geometric normal (0: none; one-sided materials point it at a black row).
@@ -73,8 +73,8 @@ LIGHT_TYPE_NAMES = {
     L_SPOT: "spot",
     L_SPHERE: "sphere area",
 }
-# 0 type | 1-3 radiance (area, sphere, background), intensity (point, spot), irradiance (directional),
-#   scale (envmap: times the image)
+# 0 type | 1-3 radiance (area, sphere, background), intensity (point, spot), irradiance
+#   (directional), scale (envmap: times the image)
 # 4-6 p0 (area), position (point, spot), centre (sphere) | 7-9 e1 (area), travel direction
 #   (directional), beam axis (spot), radius (sphere, col 7) | 10-12 e2 (area), cos cutoff,
 #   cos beam width, cutoff angle in radians (spot) | 13-15 unit normal (area), 1 / (cutoff - beam
@@ -97,26 +97,32 @@ SceneArrays = namedtuple(
         "light_pmf",  # (L,) float64 selection probability (proportional to power)
         "light_cdf",  # (L,) float64
         "bounds",  # (4,) float64 bounding-sphere centre xyz, radius
-        "background",  # (1,) int32 light row of the background light (constant or envmap), -1 if none
-        "sph_light",  # (S,) int32 light row of each sphere, -1 if it does not emit; empty if no sphere emits
-        "env_rgb",  # (H, W + 1, 3) float64 envmap texels, column W repeating column 0 (kernels/envmap.py)
+        "background",  # (1,) int32 light row of the background light (constant or envmap),
+        # -1 if none
+        "sph_light",  # (S,) int32 light row of each sphere, -1 if it does not emit; empty if no
+        # sphere emits
+        "env_rgb",  # (H, W + 1, 3) float64 envmap texels, column W repeating column 0
+        # (kernels/envmap.py)
         "env_cdf",  # (C,) float64 cdf over the envmap's (H - 1) W bilinear cells
         "env_pdf",  # (C,) float64 solid-angle density of each cell
-        # --- textures, UVs and shading normals (issue 13, materials; kernels/texture.py) -------------
-        "tri_uv",  # (T, 3, 2) float64 texture coordinates at the corners; (0, 3, 2): uv = barycentrics
+        # --- textures, UVs and shading normals (docs/scene-format.md; kernels/texture.py) ------
+        "tri_uv",  # (T, 3, 2) float64 texture coordinates at the corners; (0, 3, 2): uv =
+        # barycentrics
         "tri_ns",  # (T, 3, 3) float64 unit shading normals at the corners; (0, 3, 3): flat shading
         "tex_head",  # (K, TEX_HEAD) float64 one row per texture (kernels/texture.py's H_* columns)
         "tex_data",  # (D,) float64 every texture's texels (rgb, row-major from the image's top row)
         "mat_tex",  # (M, N_SLOTS + 1) int32 texture of each textured parameter slot (S_*), -1 none;
         # column N_SLOTS: 1 if any is; (0, N_SLOTS + 1) when no material is textured
-        "mitsuba_rows",  # (K,) int64 the material rows of Mitsuba's models (M_TYPE not T_SMALLVCM); None when
-        # there are none, so that kernels compile none of them (kernels/bsdf.py)
+        "mitsuba_rows",  # (K,) int64 the material rows of Mitsuba's models (M_TYPE not
+        # T_SMALLVCM); None when there are none, so that kernels compile none of them
+        # (kernels/bsdf.py)
     ],
 )
 
 
 def mitsuba_rows(mats):
-    """SceneArrays.mitsuba_rows of a material table: the rows whose M_TYPE is one of Mitsuba's models, or None."""
+    """SceneArrays.mitsuba_rows of a material table: the rows whose M_TYPE is one of Mitsuba's
+    models, or None."""
     rows = np.flatnonzero(
         np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH)[:, M_TYPE] != T_SMALLVCM
     )
@@ -141,7 +147,8 @@ def _texture_arrays(textures):
 
 
 def spot_row(light):
-    """The light row of a spot (emitters.py's dict: position, axis, intensity, cutoff and beam width in degrees)."""
+    """The light row of a spot (emitters.py's dict: position, axis, intensity, cutoff and beam
+    width in degrees)."""
     row = np.zeros(LIGHT_WIDTH)
     cut, beam = math.radians(light["cutoff_angle"]), math.radians(light["beam_width"])
     axis = np.asarray(light["axis"], np.float64)
@@ -157,7 +164,8 @@ def spot_row(light):
 
 
 def spot_solid_angle(row):
-    """Integral of Mitsuba's spot falloff over the sphere: 2 pi (1 - cos b) + the linear ramp from b to c."""
+    """Integral of Mitsuba's spot falloff over the sphere: 2 pi (1 - cos b) + the linear ramp from
+    b to c."""
     c, b = row[L_E2 + 2], math.acos(min(1.0, row[L_E2 + 1]))
     total = 2 * math.pi * (1 - math.cos(b))
     if c > b:  # integral of (c - t) / (c - b) sin t dt from b to c, in closed form
@@ -309,7 +317,8 @@ class Scene:
 
     @staticmethod
     def _bounding_sphere(tri_v, sph, point_lights):
-        """Centre and radius of the sphere around the bounding box of all geometry (SmallVCM's scene sphere)."""
+        """Centre and radius of the sphere around the bounding box of all geometry (SmallVCM's
+        scene sphere)."""
         pts = [tri_v.reshape(-1, 3)]
         if len(sph):
             pts += [sph[:, :3] - sph[:, 3:4], sph[:, :3] + sph[:, 3:4]]
@@ -323,7 +332,8 @@ class Scene:
 
         area: pi * A * L (one-sided Lambertian emitter); point: 4 pi I;
         directional: E * pi R^2 (the flux through the scene's bounding disc);
-        background: pi L * 4 pi R^2 (the flux a constant environment sends into the bounding sphere).
+        background: pi L * 4 pi R^2 (the flux a constant environment sends into the bounding
+        sphere).
         """
         lum = luminance(row[L_E : L_E + 3])
         R = self.bounds[3]

@@ -39,8 +39,9 @@ for _keys in SHAPE_KEYS.values():
 
 
 def parse_shapes(c, doc, file, material):
-    """(tri_v, tri_mat, tri_emission, sph, sph_mat, sph_emission, tri_uv, tri_ns); material(name, key) ->
-    material row; tri_uv (T, 3, 2) and tri_ns (T, 3, 3) are None when no shape has them."""
+    """(tri_v, tri_mat, tri_emission, sph, sph_mat, sph_emission, tri_uv, tri_ns);
+    material(name, key) -> material row; tri_uv (T, 3, 2) and tri_ns (T, 3, 3) are None when no
+    shape has them."""
     tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, uvs, normals = [], [], [], [], [], [], [], []
     shapes = doc.get("shapes", [])
     if not isinstance(shapes, list):
@@ -153,7 +154,8 @@ def _face_normals(tri):
 
 
 def _per_vertex(c, s, key, name, n_vertices, width):
-    """`normals` ([x, y, z], unit length after normalising) or `uvs` ([u, v]) per vertex of a shape."""
+    """`normals` ([x, y, z], unit length after normalising) or `uvs` ([u, v]) per vertex of a
+    shape."""
     v = s[name]
     if not isinstance(v, list) or len(v) != n_vertices:
         c.fail(
@@ -176,7 +178,8 @@ def _per_vertex(c, s, key, name, n_vertices, width):
 
 
 def _sphere(c, s, key, to_world):
-    """centre, radius; Mitsuba's sphere: to_world applied after center and radius (defaults 0 and 1)."""
+    """centre, radius; Mitsuba's sphere: to_world applied after center and radius (defaults 0 and
+    1)."""
     center = c.vec3(s.get("center", [0, 0, 0]), f"{key}.center")
     radius = c.number(s.get("radius", 1.0), f"{key}.radius", lo=0, lo_open=True)
     if to_world is None:
@@ -198,7 +201,8 @@ def _sphere(c, s, key, to_world):
 
 
 def _primitive(c, s, key, t):
-    """(triangles, corner normals, corner uvs) of a rectangle, cube, disk or cylinder in its local frame."""
+    """(triangles, corner normals, corner uvs) of a rectangle, cube, disk or cylinder in its local
+    frame."""
     args = {}
     if "segments" in s:
         n = s["segments"]

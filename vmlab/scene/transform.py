@@ -8,7 +8,7 @@ as Mitsuba's `<transform>` children compose):
     { scale = s }  or  { scale = [sx, sy, sz] }
     { rotate = { axis = [x, y, z], angle = degrees } }
     { matrix = [[...4x4...]] }
-    { lookat = { origin = [..], target = [..], up = [..] } }   # camera-style frame, +z toward target
+    { lookat = { origin = [..], target = [..], up = [..] } }   # a camera's frame, +z toward target
 
 Points map by M @ [p, 1]; normals by the inverse transpose of M's upper 3x3.
 """
@@ -31,7 +31,8 @@ def scale(s):
 
 
 def rotate(axis, degrees):
-    """Rotation by `degrees` about `axis`, counter-clockwise looking down the axis (right-handed)."""
+    """Rotation by `degrees` about `axis`, counter-clockwise looking down the axis
+    (right-handed)."""
     a = np.asarray(axis, np.float64) / np.linalg.norm(axis)
     t = math.radians(degrees)
     c, s = math.cos(t), math.sin(t)
