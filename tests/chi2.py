@@ -35,12 +35,14 @@ MIN_EXPECTED = 5.0  # pool cells whose expected count is below this (Mitsuba, Co
 
 
 def sidak(alpha, n_tests):
-    """Per-test significance level so that n_tests independent tests fail together with probability alpha."""
+    """Per-test significance level so that n_tests independent tests fail together with probability
+    alpha."""
     return 1.0 - (1.0 - alpha) ** (1.0 / n_tests)
 
 
 def frame_from_axis(axis):
-    """Rows (s, t, n) of a right-handed orthonormal frame with n along axis (independent of the kernels)."""
+    """Rows (s, t, n) of a right-handed orthonormal frame with n along axis (independent of the
+    kernels)."""
     n = np.asarray(axis, np.float64)
     n = n / np.linalg.norm(n)
     helper = np.eye(3)[np.argmin(np.abs(n))]
@@ -365,7 +367,8 @@ class Chi2Result:
     def summary(self):
         s = (
             f"{self.name}: chi2 = {self.statistic:.1f}, dof = {self.dof}, p = {self.p_value:.3g} "
-            f"(threshold {self.threshold:.3g}); N = {self.n_samples}, rest observed {self.rest_observed:.0f} "
+            f"(threshold {self.threshold:.3g}); N = {self.n_samples}, "
+            f"rest observed {self.rest_observed:.0f} "
             f"vs expected {self.rest_expected:.1f}, pdf integral over domain {self.integral:.6f}"
         )
         if self.reason:
@@ -468,7 +471,8 @@ def chi2_test(
     depth=6,
     min_expected=MIN_EXPECTED,
 ):
-    """Chi-square test that `points` (domain space; n_total attempts, failures omitted) follow `pdf`.
+    """Chi-square test that `points` (domain space; n_total attempts, failures omitted) follow
+    `pdf`.
 
     pdf: vectorised function of an array of domain points -> density w.r.t. the domain's
     measure (solid angle for SphericalDomain, area otherwise). It may integrate to less

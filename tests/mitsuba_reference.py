@@ -69,7 +69,7 @@ def _rgb(v):
     return {"type": "rgb", "value": [float(x) for x in v]}
 
 
-# --- Mitsuba 3's BSDFs (issue 13, materials): vmlab rows of M_TYPE != T_SMALLVCM -------------------
+# --- Mitsuba 3's BSDFs (materials): vmlab rows of M_TYPE != T_SMALLVCM ---------------------------
 def _plugin(row):
     """The Mitsuba plugin of a microfacet.py row, without sidedness."""
     t = int(row[M_TYPE])
@@ -122,8 +122,8 @@ def _plugin(row):
 
 
 def _sided(mats, m, front):
-    """front (a Mitsuba BSDF of row m) with row m's sidedness: vmlab's two-sided default, a black back
-    (one-sided: Mitsuba's bare BSDF) or another row's back (twosided with two BSDFs)."""
+    """front (a Mitsuba BSDF of row m) with row m's sidedness: vmlab's two-sided default, a black
+    back (one-sided: Mitsuba's bare BSDF) or another row's back (twosided with two BSDFs)."""
     back = int(mats[m, M_BACK]) - 1
     if back < 0:
         return {"type": "twosided", "bsdf": front}
@@ -133,7 +133,7 @@ def _sided(mats, m, front):
     return {"type": "twosided", "front": front, "back": b["bsdf"] if b["type"] == "twosided" else b}
 
 
-# --- end of the materials block --------------------------------------------------------------------
+# --- end of the materials block ------------------------------------------------------------------
 
 
 def _bsdf(mats, m):
@@ -164,13 +164,14 @@ def _write_ply(path, tri, uv_xy=False):
     with open(path, "w") as f:
         f.write(
             f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-            f"property float z\n{uv}element face {n}\nproperty list uchar int vertex_indices\nend_header\n"
+            f"property float z\n{uv}element face {n}\n"
+            "property list uchar int vertex_indices\nend_header\n"
         )
         for v in tri.reshape(-1, 3):
             f.write(
-                ("%.17g %.17g %.17g %.17g %.17g\n" % (v[0], v[1], v[2], v[0], v[1]))
+                f"{v[0]:.17g} {v[1]:.17g} {v[2]:.17g} {v[0]:.17g} {v[1]:.17g}\n"
                 if uv_xy
-                else ("%.17g %.17g %.17g\n" % (v[0], v[1], v[2]))
+                else f"{v[0]:.17g} {v[1]:.17g} {v[2]:.17g}\n"
             )
         for i in range(n):
             f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
@@ -213,7 +214,8 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
             normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
             if np.any(np.abs(normal[:, :2]) > 1e-9 * np.abs(normal[:, 2:])):
                 raise ValueError(
-                    f"material row {m}: anisotropic roughness is converted on z-facing triangles only"
+                    f"material row {m}: anisotropic roughness is converted on z-facing "
+                    "triangles only"
                 )
         _write_ply(path, tri, uv_xy=aniso)
         shape = {"type": "ply", "filename": path, "face_normals": True, "bsdf": _bsdf(sc.mats, m)}
@@ -276,7 +278,8 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
 
 
 def mitsuba_batches(scene, width, height, n_batches, spp, max_length, folder):
-    """(B, H, W, 3) independent batch images of Mitsuba's path tracer (seeds 0 .. B-1), row 0 at the top."""
+    """(B, H, W, 3) independent batch images of Mitsuba's path tracer (seeds 0 .. B-1), row 0 at the
+    top."""
     import mitsuba as mi
 
     mi.set_variant("scalar_rgb")

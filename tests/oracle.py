@@ -12,13 +12,14 @@ document, and all of the path-space bookkeeping is done here from first principl
 
 Techniques (Veach's s light vertices and t camera vertices, s + t = k + 1)
 --------------------------------------------------------------------------
-  s = 0          the camera sub-path samples x_{k-1}, ..., x_1 and then hits x_0 on the light   ("s0")
-  s = 1          next-event estimation: x_0 is picked by the light's `illuminate`              ("nee")
-  2 <= s <= k-1  a light sub-path x_0..x_{s-1} (started by `emit`) connected to a camera
-                 sub-path x_k..x_s                                                              ("conn")
-  s = k          light tracing (t = 1): x_{k-1} connected to the camera; N_light samples        ("lt")
-  merge at j     1 <= j <= k-1: the light sub-path samples x_0..x_j, the camera sub-path
-                 x_k..x_j, and the two x_j are merged; N_light pi r^2 samples                  ("merge")
+  ("s0")     s = 0: the camera sub-path samples x_{k-1}, ..., x_1 and then hits x_0 on the
+             light
+  ("nee")    s = 1: next-event estimation: x_0 is picked by the light's `illuminate`
+  ("conn")   2 <= s <= k-1: a light sub-path x_0..x_{s-1} (started by `emit`) connected to a
+             camera sub-path x_k..x_s
+  ("lt")     s = k: light tracing (t = 1): x_{k-1} connected to the camera; N_light samples
+  ("merge")  merge at j, 1 <= j <= k-1: the light sub-path samples x_0..x_j, the camera
+             sub-path x_k..x_j, and the two x_j are merged; N_light pi r^2 samples
 A path of length k = 1 (the light seen directly) can only be built by s = 0: the engine
 never connects the light's own vertex to the camera.
 
@@ -123,7 +124,8 @@ class Path:
         return self.light_type in (L_POINT, L_DIRECTIONAL)
 
     def to_light(self, i):
-        """Unit direction from x_i toward x_{i-1} (toward the light, for an infinite light at i = 1)."""
+        """Unit direction from x_i toward x_{i-1} (toward the light, for an infinite light at
+        i = 1)."""
         if i == 1 and not self.finite_light:
             return -np.asarray(self.omega, float)
         return unit(self.pos[i - 1] - self.pos[i])
@@ -250,7 +252,8 @@ def densities(path):
     elif t == L_BACKGROUND:
         p_L[0] = pick / (4.0 * math.pi)
         p_nee = pick / (4.0 * math.pi)
-    else:  # point and directional: a delta in position or direction, the same for emit and illuminate
+    else:  # point and directional: a delta in position or direction, the same for emit and
+        # illuminate
         p_L[0] = pick
         p_nee = pick
     if k >= 2:

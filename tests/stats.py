@@ -1,4 +1,5 @@
-"""Statistical comparison of renders: block means over independent batches, Welch t-tests, Sidak correction."""
+"""Statistical comparison of renders: block means over independent batches, Welch t-tests, Sidak
+correction."""
 
 import numpy as np
 from scipy import stats
@@ -32,7 +33,8 @@ def agreement_pvalue(a, b, block=4, mask=None):
     """Smallest Sidak-corrected p-value of per-block Welch t-tests between batch sets a and b.
 
     Blocks where both estimates have zero variance and equal means are skipped (e.g. black
-    regions); `mask` (boolean over blocks) restricts the test to blocks where both pdfs are non-zero."""
+    regions); `mask` (boolean over blocks) restricts the test to blocks where both pdfs are
+    non-zero."""
     ma, mb = block_means(a, block), block_means(b, block)
     va, vb = ma.var(axis=0, ddof=1) / len(ma), mb.var(axis=0, ddof=1) / len(mb)
     da, db = ma.mean(axis=0), mb.mean(axis=0)

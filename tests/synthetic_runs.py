@@ -1,4 +1,5 @@
-"""Shared set-up of the tests that run experiments with the synthetic renderer (vmlab.exp.synthetic)."""
+"""Shared set-up of the tests that run experiments with the synthetic renderer
+(vmlab.exp.synthetic)."""
 
 import textwrap
 

@@ -118,7 +118,8 @@ def test_parallel_for_with_given_chunks_makes_that_many():
 
 
 def test_parallel_stages_run_each_stage_on_every_row_after_the_stages_before_it():
-    """No barrier between stages, but a row's stages run in order: stage 2 sees stage 1's value of its row."""
+    """No barrier between stages, but a row's stages run in order: stage 2 sees stage 1's value of
+    its row."""
     n = 3 * STAGES_ROWS + 7
     queue = np.arange(n, dtype=np.int64)[
         ::-1
@@ -150,8 +151,9 @@ def test_parallel_stages_run_each_stage_on_every_row_after_the_stages_before_it(
 )
 @pytest.mark.parametrize("threads", [1, 2, 3, 16])
 def test_stage_bounds_cover_the_rows_in_chunks_that_shrink_towards_the_end(n, threads):
-    """parallel_stages' chunks: every row once, none over STAGES_ROWS, and (guided) never one larger than
-    the one before it, so the last ones are small and the threads reach the barrier together."""
+    """parallel_stages' chunks: every row once, none over STAGES_ROWS, and (guided) never one larger
+    than the one before it, so the last ones are small and the threads reach the barrier
+    together."""
     bounds = stage_bounds(n, threads)
     sizes = np.diff(bounds)
     assert bounds[0] == 0 and bounds[-1] == n and np.all(sizes > 0) == (n > 0)

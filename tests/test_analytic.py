@@ -67,7 +67,8 @@ def _opts(algorithm):
     return MERGE_OPTS if algorithm in ("vcm", "bpm", "ppm") else {}
 
 
-# iterations per batch: light tracing and merging are cheap per iteration and need more of them for their power
+# iterations per batch: light tracing and merging are cheap per iteration and need more of them for
+# their power
 PER = dict(pt=4, lt=48, bpt=4, vcm=12, bpm=32, ppm=32)
 K_ACCEPT, MERGE_SLACK = 4.5, 0.02
 

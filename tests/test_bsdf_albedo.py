@@ -12,8 +12,8 @@ rule in azimuth, through `evaluate` only. Closed forms:
 - Specular lobes (mirror, glass): the expected weight f |cos| / pdf over the lobe choice is
   R km + (1 - R) (eta^2 on camera paths), with R the unpolarised Fresnel reflectance
   computed here from the s- and p-amplitudes (Born and Wolf).
-The checks are deterministic: a lobe off by 1 % (far less than the 10 % the issue names)
-fails them.
+The checks are deterministic: a lobe off by 1 % (far less than the 10 % errors they are meant
+to catch) fails them.
 """
 
 import math
@@ -105,7 +105,8 @@ def test_mixed_white_material_never_exceeds_one():
 
 
 def _fresnel_amplitudes(cos_i, n1, n2):
-    """Unpolarised reflectance from the s- and p-amplitude coefficients; 1 beyond the critical angle."""
+    """Unpolarised reflectance from the s- and p-amplitude coefficients; 1 beyond the critical
+    angle."""
     sin_t = n1 / n2 * math.sqrt(max(0.0, 1.0 - cos_i * cos_i))
     if sin_t >= 1.0:
         return 1.0
@@ -116,7 +117,8 @@ def _fresnel_amplitudes(cos_i, n1, n2):
 
 
 def _specular_expected_weight(mats, m, n, wf, from_light):
-    """E[f |cos| / pdf] over the lobe choice u3 (Gauss-Legendre is exact: the weight is piecewise constant)."""
+    """E[f |cos| / pdf] over the lobe choice u3 (Gauss-Legendre is exact: the weight is piecewise
+    constant)."""
     u3 = (np.arange(20_000) + 0.5) / 20_000
     U = np.stack([np.full_like(u3, 0.3), np.full_like(u3, 0.7), u3], axis=1)
     s = _bsdf_sample_many(mats, m, n, wf, from_light, U)

@@ -1,5 +1,5 @@
-"""Durable writes (issue 16, items 1, 5, 7): a full disk, a failed flush or an interrupt never leaves
-a truncated result or a temporary file that a result glob matches; the old file stays as it was."""
+"""Durable writes: a full disk, a failed flush or an interrupt never leaves a truncated result or
+a temporary file that a result glob matches; the old file stays as it was."""
 
 import errno
 import fnmatch

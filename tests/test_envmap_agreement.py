@@ -1,4 +1,5 @@
-"""Every technique estimates the same path-length images on glossy surfaces under an environment map.
+"""Every technique estimates the same path-length images on glossy surfaces under an environment
+map.
 
 A rough-plastic floor and back wall (GGX alpha 0.3, diffuse base 0.7) and a rough-copper ball (GGX
 alpha 0.3) lit by a lat-long map the test writes: a sky gradient and a bright patch (1.6 % of the
@@ -25,8 +26,8 @@ from vmlab.scene.format import build_scene
 
 
 def env_image(h=16, w=32):
-    """A sky brighter toward the horizon and a patch of 3 x 2 texels ten times brighter, 30-42 degrees
-    high behind the camera's right shoulder (lighting the floor, the wall and the ball)."""
+    """A sky brighter toward the horizon and a patch of 3 x 2 texels ten times brighter, 30-42
+    degrees high behind the camera's right shoulder (lighting the floor, the wall and the ball)."""
     v = (np.arange(h)[:, None] + 0.5) / h
     u = (np.arange(w)[None, :] + 0.5) / w
     img = np.stack([0.3 + 0.4 * v + 0 * u, 0.35 + 0.3 * v + 0.1 * u, 0.6 + 0.1 * v + 0 * u], -1)

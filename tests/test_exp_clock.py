@@ -20,7 +20,8 @@ from vmlab.exp.synthetic import SyntheticRenderer
 
 
 def burn(seconds):
-    """Spin until this thread has used `seconds` of CPU: a fixed amount of work, however long it waits."""
+    """Spin until this thread has used `seconds` of CPU: a fixed amount of work, however long it
+    waits."""
     t0 = time.thread_time()
     x = 0
     while time.thread_time() - t0 < seconds:
@@ -53,7 +54,8 @@ def test_clock_adds_up_blocks_and_keeps_unknown_cpu_unknown():
 
 
 def _pin(cpus):
-    """Every thread of this process (a render's pool threads too; affinity is per thread) onto `cpus`."""
+    """Every thread of this process (a render's pool threads too; affinity is per thread) onto
+    `cpus`."""
     for tid in os.listdir("/proc/self/task"):
         try:
             os.sched_setaffinity(int(tid), cpus)
@@ -63,7 +65,8 @@ def _pin(cpus):
 
 @pytest.fixture
 def one_core():
-    """This process pinned to one core (restored afterwards), and a way to start a busy process on it."""
+    """This process pinned to one core (restored afterwards), and a way to start a busy process on
+    it."""
     if not hasattr(os, "sched_setaffinity") or not os.path.isdir("/proc/self/task"):
         pytest.skip("needs os.sched_setaffinity and /proc (Linux)")
     before = os.sched_getaffinity(0)
@@ -108,11 +111,13 @@ def test_a_competing_process_on_the_core_grows_wall_time_not_cpu_time(one_core):
         alone.wall / alone.cpu > 1.25
     ):  # another process already shares the core: no "alone" to compare with
         pytest.skip(
-            f"the core is busy before the competitor starts (wall / cpu {alone.wall / alone.cpu:.2f})"
+            "the core is busy before the competitor starts "
+            f"(wall / cpu {alone.wall / alone.cpu:.2f})"
         )
     one_core()
     shared = _measured(work)
-    # sharing the core with a busy process at the same priority about halves the render's share of it
+    # sharing the core with a busy process at the same priority about halves the render's share of
+    # it
     assert shared.wall / shared.cpu > 1.4
     assert shared.wall / shared.cpu > alone.wall / alone.cpu
     assert 0.6 < shared.cpu / alone.cpu < 1.6

@@ -256,7 +256,8 @@ def test_method_checkpoints_override_and_masks(tmp_path):
 def test_resolved_config_round_trips(tmp_path):
     text = (
         BASE.replace('algorithm = "pt"', 'name = "p{alpha}"\nalgorithm = "ppm"\nalpha = [0.5, 0.8]')
-        + '[[methods]]\nname = "t"\nalgorithm = "vcm"\ntechniques = ["nee", "merge"]\ncheckpoints = { time = [0.5, 1.0] }\n'
+        + '[[methods]]\nname = "t"\nalgorithm = "vcm"\ntechniques = ["nee", "merge"]\n'
+        "checkpoints = { time = [0.5, 1.0] }\n"
         '[masks.corner]\nrect_fraction = [0.0, 0.0, 0.5, 0.25]\nscenes = ["cbox-spheres-ceiling"]\n'
         "[reference]\niterations = 64\nradius_factor = 0.01\n[fit]\nwindow = [4, 16]\n"
     )

@@ -1,8 +1,9 @@
-"""`vmlab experiment --executor dask`: a 2-worker LocalCluster (127.0.0.1) writes the local run folder.
+"""`vmlab experiment --executor dask`: a 2-worker LocalCluster (127.0.0.1) writes the local run
+folder.
 
 Fresh runs form their sums exactly as the local runner does, so metrics.csv is compared exactly
-(every column but time_s, cpu_s and finished_at, as text), and so are the state files and the reference.
-A run resumed from a saved sum adds the rest as chunks on either executor; those sums are
+(every column but time_s, cpu_s and finished_at, as text), and so are the state files and the
+reference. A run resumed from a saved sum adds the rest as chunks on either executor; those sums are
 reassociated, so resumed runs are compared to the uninterrupted one to relative 1e-12.
 """
 
@@ -49,7 +50,8 @@ TIMING = ("time_s", "cpu_s", "finished_at")
 
 
 def timed(column):
-    """Columns that depend on how long the renders took: time_s, cpu_s, finished_at, efficiency[_MASK]."""
+    """Columns that depend on how long the renders took: time_s, cpu_s, finished_at,
+    efficiency[_MASK]."""
     return column in TIMING or column.split("_")[0] == "efficiency"
 
 
@@ -150,7 +152,8 @@ def test_dask_run_folder_equals_the_local_one(local_run, client, tmp_path, monke
 
 
 def interrupt_after(monkeypatch, commits):
-    """Ctrl-C in the driver after `commits` checkpoints were committed (metrics.csv is written after each)."""
+    """Ctrl-C in the driver after `commits` checkpoints were committed (metrics.csv is written after
+    each)."""
     real = records.write_csv
     calls = []
 
@@ -226,8 +229,9 @@ def test_equal_time_checkpoints_on_dask(client, tmp_path, monkeypatch):
     ):  # CPU seconds by default (one task thread per worker: the process's CPU time is the task's)
         assert r["stop"] == "time" and r["cpu_s"] >= r["checkpoint"] and r["iterations"] >= 1
     for rep in (0, 1):
-        # the worker's process CPU clock also counts its Dask threads (heartbeats, transfers): checkpoints
-        # 0.03 s apart once met at the same iteration (799 and 799), so these lie 0.18 s apart
+        # the worker's process CPU clock also counts its Dask threads (heartbeats, transfers):
+        # checkpoints 0.03 s apart once met at the same iteration (799 and 799), so these lie 0.18 s
+        # apart
         a, b = [r["iterations"] for r in rows if r["repetition"] == rep]
         assert b > a
 
@@ -280,8 +284,9 @@ def test_workers_run_the_numba_threads_connect_gives_them(client):
 
 
 def test_cpu_time_on_a_worker_with_several_task_threads(tmp_path, monkeypatch):
-    """Two task threads share one worker process, so its CPU time is no task's: cpu_s is left empty for
-    iteration checkpoints and CPU-time checkpoints are refused with a message that says what to do."""
+    """Two task threads share one worker process, so its CPU time is no task's: cpu_s is left empty
+    for iteration checkpoints and CPU-time checkpoints are refused with a message that says what to
+    do."""
     from dask.distributed import Client, LocalCluster
 
     from vmlab.errors import VmlabError

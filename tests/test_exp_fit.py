@@ -68,7 +68,8 @@ def test_fit_recovers_known_slope(true):
 
 
 def test_confidence_interval_coverage():
-    """Over many synthetic experiments, the 95 % interval holds the true slope about 95 % of the time."""
+    """Over many synthetic experiments, the 95 % interval holds the true slope about 95 % of the
+    time."""
     rng = np.random.default_rng(11)
     x = 2.0 ** np.arange(7, 12)
     true, trials, hits = -0.8, 200, 0
@@ -195,7 +196,8 @@ def test_median_of_means_groups_in_order():
             [9.0, 1.0],
         ]
     )
-    # groups of 3, 2, 2 rows (array_split): means [3, 10], [53.5, 10], [104.5, 5.5] -> medians 53.5, 10
+    # groups of 3, 2, 2 rows (array_split): means [3, 10], [53.5, 10], [104.5, 5.5]
+    # -> medians 53.5, 10
     assert median_of_means(M, 3) == pytest.approx([53.5, 10.0])
     assert median_of_means(M, 1) == pytest.approx(M.mean(axis=0))
     # on a stack of resamplings (B, R, K) it works row by row
@@ -204,9 +206,9 @@ def test_median_of_means_groups_in_order():
 
 
 def test_median_of_means_slope_is_consistent_and_tighter_under_heavy_tails():
-    """Per-repetition MSE = c N^s times a heavy-tailed factor (Pareto, tail index 1.2: a finite mean, no
-    variance) whose law does not depend on N: the slope of the median of means is the true one, and its
-    interval is narrower than the mean's, which the rare huge factors set."""
+    """Per-repetition MSE = c N^s times a heavy-tailed factor (Pareto, tail index 1.2: a finite
+    mean, no variance) whose law does not depend on N: the slope of the median of means is the true
+    one, and its interval is narrower than the mean's, which the rare huge factors set."""
     from vmlab.exp.fit import fit_median_of_means
 
     x = 2.0 ** np.arange(7, 12)
@@ -227,8 +229,9 @@ def test_median_of_means_slope_is_consistent_and_tighter_under_heavy_tails():
 
 
 def test_local_slopes_follow_a_sum_of_two_power_laws():
-    """MSE = a/N + b/N^0.75 (VCM inside a mask with connection and merging-only paths): the local slope
-    over two-octave windows goes from about -1 to about -0.75, through the crossover a/N = b/N^0.75."""
+    """MSE = a/N + b/N^0.75 (VCM inside a mask with connection and merging-only paths): the local
+    slope over two-octave windows goes from about -1 to about -0.75, through the crossover
+    a/N = b/N^0.75."""
     from vmlab.exp.fit import local_slopes, two_rate_local, two_rate_model
 
     x = 2.0 ** np.arange(0, 19)

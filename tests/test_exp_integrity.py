@@ -1,6 +1,7 @@
-"""Integrity of run folders (issue 16): truncated, corrupted or altered stored files are named with the
-way to recover, or rebuilt, never used silently; a full disk and SIGTERM mid-run lose nothing finished;
-leftovers of interrupted writes are cleaned on resume; bad seeds, --out and sizes are refused up front."""
+"""Integrity of run folders: truncated, corrupted or altered stored files are named with the way to
+recover, or rebuilt, never used silently; a full disk and SIGTERM mid-run lose nothing finished;
+leftovers of interrupted writes are cleaned on resume; bad seeds, --out and sizes are refused up
+front."""
 
 import errno
 import glob

@@ -1,4 +1,5 @@
-"""References: cache keys of everything that affects them, reuse, resumable rendering, noise floor."""
+"""References: cache keys of everything that affects them, reuse, resumable rendering, noise
+floor."""
 
 import os
 import shutil
@@ -156,7 +157,8 @@ def test_given_exr_reference(tmp_path):
 
 
 def test_chunk_held_by_another_live_process_is_waited_for(tmp_path):
-    """Two experiments sharing a reference: a chunk locked by a live process is not rendered twice."""
+    """Two experiments sharing a reference: a chunk locked by a live process is not rendered
+    twice."""
     import json
     import socket
     import threading

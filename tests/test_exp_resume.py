@@ -97,7 +97,9 @@ import sys
 from vmlab.exp import run_experiment
 from vmlab.exp.synthetic import SyntheticRenderer
 SyntheticRenderer.delay = 0.01
-run_experiment(sys.argv[1], sys.argv[2], renderer_factory=SyntheticRenderer, progress=False, analyse=False)
+run_experiment(
+    sys.argv[1], sys.argv[2], renderer_factory=SyntheticRenderer, progress=False, analyse=False
+)
 """
 
 

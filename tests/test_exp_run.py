@@ -107,8 +107,9 @@ def test_metrics_csv_has_one_row_per_scene_method_repetition_checkpoint(run_dir)
 
 
 def test_efficiency_is_one_over_mse_times_time(run_dir):
-    """metrics.csv, ensemble.csv, summary.md and the plots carry the relative efficiency 1 / (MSE x seconds),
-    on the default time basis: the render's CPU seconds (cpu_s), recorded beside its wall seconds (time_s)."""
+    """metrics.csv, ensemble.csv, summary.md and the plots carry the relative efficiency 1 / (MSE x
+    seconds), on the default time basis: the render's CPU seconds (cpu_s), recorded beside its wall
+    seconds (time_s)."""
     with open(os.path.join(run_dir, "metrics.csv")) as f:
         rows = list(csv.DictReader(f))
     for r in rows:
@@ -215,7 +216,8 @@ def test_cli_fit_and_plot_read_the_run_folder(run_dir):
 def test_cli_errors_exit_2(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(
-        'scenes = ["cbox-spheres-ceiling"]\n[checkpoints]\niterations = [1]\n[[methods]]\nalgorithm = "x"\n'
+        'scenes = ["cbox-spheres-ceiling"]\n[checkpoints]\niterations = [1]\n'
+        '[[methods]]\nalgorithm = "x"\n'
     )
     out = cli("experiment", str(bad), "--out", str(tmp_path / "o"))
     assert out.returncode == 2 and "methods[0].algorithm" in out.stderr and "allowed" in out.stderr
@@ -284,8 +286,9 @@ def test_equal_time_checkpoints(tmp_path, monkeypatch):
 
 
 def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
-    """fit.local_octaves gives every (method, mask) its local slopes and VCM its two-rate model, drawn in
-    plots/local-slope-SCENE; fit.estimator = median-of-means adds mom_slope beside the mean's slope."""
+    """fit.local_octaves gives every (method, mask) its local slopes and VCM its two-rate model,
+    drawn in plots/local-slope-SCENE; fit.estimator = median-of-means adds mom_slope beside the
+    mean's slope."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("VMLAB_NO_GIT", "1")
     (tmp_path / "loc.toml").write_text(
@@ -342,7 +345,8 @@ def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
                 and r["mom_ci"] is not None
                 and r["mom_slope"] == pytest.approx(r["slope"], abs=0.3)
             )
-    # the synthetic VCM is unbiased: its local slopes are -1 and its two-rate model needs no -alpha part
+    # the synthetic VCM is unbiased: its local slopes are -1 and its two-rate model needs no -alpha
+    # part
     assert all(w["slope"] == pytest.approx(-1.0, abs=0.25) for w in fits["vcm"]["local"])
     m = fits["vcm"]["two_rate"]
     assert m["slopes"] == [-1.0, -0.75] and m["a"] > 0 and m["b"] < 0.2 * m["a"]

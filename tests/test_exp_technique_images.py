@@ -1,5 +1,5 @@
-"""[technique_images]: an experiment renders each (scene, method) once more with per-technique layers
-and its report shows them (the MIS-variants comparison's per-technique variance images)."""
+"""[technique_images]: an experiment renders each (scene, method) once more with per-technique
+layers and its report shows them (the MIS-variants comparison's per-technique variance images)."""
 
 import os
 import textwrap

@@ -1,5 +1,5 @@
-"""Failures end with one `vmlab: error: ...` line and a non-zero status, checked before any work where
-possible (issue 16, items 4-7): resources, write errors, seeds and flags, SIGTERM, Renderer misuse."""
+"""Failures end with one `vmlab: error: ...` line and a non-zero status, checked before any work
+where possible: resources, write errors, seeds and flags, SIGTERM, Renderer misuse."""
 
 import os
 import signal
@@ -82,7 +82,8 @@ def test_memory_estimate_refuses_up_front_and_can_be_overridden(monkeypatch):
 @pytest.mark.parametrize("algorithm", ["vcm", "pt", "lt", "el"])
 def test_memory_estimate_is_a_lower_bound_of_the_real_use(algorithm):
     """The estimate counts only arrays an iteration surely holds: it stays below, and within a
-    factor of three of, the peak of what numpy allocates (tracemalloc) for a renderer and one iteration."""
+    factor of three of, the peak of what numpy allocates (tracemalloc) for a renderer and one
+    iteration."""
     import tracemalloc
 
     vmlab.Renderer("cbox-spheres-ceiling", algorithm=algorithm, resolution=32).run(
@@ -99,9 +100,9 @@ def test_memory_estimate_is_a_lower_bound_of_the_real_use(algorithm):
 
 
 def test_byte_counts_follow_what_the_engine_allocates():
-    """resources.py's rows are the engine's own: a PathState row (plus its queue index), a stored light
-    vertex and a merge record, uniform and with per-pixel merge factors (vc_b, vm_d, R_VM_D) or the
-    non-recursive MIS (R_PATH), as engine/state.py allocates them."""
+    """resources.py's rows are the engine's own: a PathState row (plus its queue index), a stored
+    light vertex and a merge record, uniform and with per-pixel merge factors (vc_b, vm_d, R_VM_D)
+    or the non-recursive MIS (R_PATH), as engine/state.py allocates them."""
     from vmlab.engine.state import light_vertices, path_state, record_width, sub_path_pdfs
 
     def per_row(t, n, skip=()):

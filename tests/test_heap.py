@@ -1,4 +1,5 @@
-"""Heap retention (vmlab/_heap.py): a freed iteration's pages serve the next one without page faults."""
+"""Heap retention (vmlab/_heap.py): a freed iteration's pages serve the next one without page
+faults."""
 
 import subprocess
 import sys
@@ -36,7 +37,8 @@ def test_a_freed_array_is_reused_without_page_faults():
     applied, faults = probe()
     if not applied:
         pytest.skip("not glibc")
-    # fresh memory faults at least once per page: 16384 pages of 4 kB, or 32 transparent huge pages of 2 MB
+    # fresh memory faults at least once per page: 16384 pages of 4 kB, or 32 transparent huge pages
+    # of 2 MB
     assert faults < 32, f"{faults} page faults re-allocating a freed 64 MB array"
 
 

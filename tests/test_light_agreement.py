@@ -37,8 +37,8 @@ CLAIM = dict(sun=0.20, sky=0.15, point=0.10, ceiling=0.20, envmap=0.15)
 
 
 def light_box(light):
-    """The glossy reference box lit by `light`, its specular spheres made white and glossy. `envmap`:
-    the sky box with its constant sky replaced by the non-uniform test image of
+    """The glossy reference box lit by `light`, its specular spheres made white and glossy.
+    `envmap`: the sky box with its constant sky replaced by the non-uniform test image of
     tests/test_mitsuba_lights.py, rotated (so the box's opening sees its bright patch)."""
     name = {"ceiling": "cbox-glossy-mirror-ceiling", "envmap": "cbox-glossy-spheres-sky"}.get(
         light, f"cbox-glossy-spheres-{light}"

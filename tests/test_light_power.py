@@ -12,7 +12,7 @@ Two independent routes per light, both against the scene file's numbers:
   (background).
 Monte Carlo checks accept |estimate - truth| < 5 standard errors; each test asserts that
 the error it rejects with >= 95 % probability, (5 + 1.645) standard errors, is below 3 %
-of the truth, so a 10 % error in any light's emission (the issue's bug class) fails them.
+of the truth, so a 10 % error in any light's emission (the class of bug they target) fails them.
 """
 
 import math
@@ -60,7 +60,8 @@ def light_of(name, kind):
 
 
 def polygon_irradiance(corners, p, n):
-    """Irradiance at p (normal n) from a uniform unit-radiance polygon (Lambert; Arvo 1995, eq. 4)."""
+    """Irradiance at p (normal n) from a uniform unit-radiance polygon (Lambert; Arvo 1995,
+    eq. 4)."""
     v = [unit(c - p) for c in corners]
     total = 0.0
     for i in range(len(v)):

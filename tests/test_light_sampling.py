@@ -1,10 +1,12 @@
-"""Sampling of the new lights against their pdfs, with pdfs written here independently of the kernels.
+"""Sampling of the new lights against their pdfs, with pdfs written here independently of the
+kernels.
 
 - envmap: the pdf `radiance` reports equals the one recomputed here from the image (luminance of
   the bilinear cell times its solid angle) and integrates to 1 over the sphere (quadrature);
   `illuminate`'s directions follow it: chi-square of the counts per cell against the cells'
-  probabilities (exact: no quadrature across the density's jumps) and uniform within the cells; `emit` travels against the same density, starts on
-  the bounding disc, and both report the infinite-light pdfs of tech. rep. Sec. 5.1.
+  probabilities (exact: no quadrature across the density's jumps) and uniform within the cells;
+  `emit` travels against the same density, starts on the bounding disc, and both report the
+  infinite-light pdfs of tech. rep. Sec. 5.1.
 - sphere light: `illuminate`'s directions chi-square against the uniform density on the cone the
   sphere subtends (1 / (2 pi (1 - cos theta_max)), written here); the sampled point lies on the
   sphere's near side and `radiance` of the same ray reports the same pdfs; `emit` is uniform over
@@ -77,9 +79,9 @@ def env(tmp_path_factory):
 
 
 def _env_cells(sc, w):
-    """(cell, fraction in phi, fraction in cos theta, pmf, solid angle per cell) of world directions w,
-    recomputed from the image (kernels/envmap.py's docstring): cell (r, c) of the bilinear grid has
-    probability ~ mean corner luminance x solid angle."""
+    """(cell, fraction in phi, fraction in cos theta, pmf, solid angle per cell) of world directions
+    w, recomputed from the image (kernels/envmap.py's docstring): cell (r, c) of the bilinear grid
+    has probability ~ mean corner luminance x solid angle."""
     a = sc.arrays
     l = int(a.background[0])
     img = a.env_rgb[:, :-1]
@@ -108,7 +110,8 @@ def _env_pdf_here(sc, w):
 
 def check_env_samples(sc, w, name):
     """Directions w drawn from the envmap's density: chi-square of the counts per cell against the
-    cells' probabilities, and within the cells uniform in phi and in cos theta (Kolmogorov-Smirnov)."""
+    cells' probabilities, and within the cells uniform in phi and in cos theta
+    (Kolmogorov-Smirnov)."""
     k, fu, fz, pmf, _ = _env_cells(sc, w)
     chi2_discrete(np.bincount(k, minlength=len(pmf)), pmf, THRESHOLD, name=name).assert_passed()
     assert stats.kstest(fu, "uniform").pvalue > THRESHOLD
@@ -379,7 +382,8 @@ def test_light_power_is_the_emitted_flux(env, ball):
 
 
 def test_scale_multiplies_every_light(tmp_path):
-    """`scale` (Mitsuba's emitter scale) multiplies what each [[lights]] entry emits, and nothing else."""
+    """`scale` (Mitsuba's emitter scale) multiplies what each [[lights]] entry emits, and nothing
+    else."""
     write_exr(tmp_path / "e.exr", env_image())
     entries = [
         {"type": "point", "position": [0, 0, 2], "intensity": [1, 2, 3]},
@@ -486,8 +490,8 @@ def test_two_environments_are_refused(tmp_path):
 
 
 def test_to_world_places_point_spot_and_directional():
-    """Mitsuba's frames: a point at to_world's origin, a spot along its local +z, a directional light
-    travelling along its local +z."""
+    """Mitsuba's frames: a point at to_world's origin, a spot along its local +z, a directional
+    light travelling along its local +z."""
     lookat = {"lookat": {"origin": [1, 2, 3], "target": [1, 2, 0], "up": [0, 1, 0]}}
     a = scene_with(
         [

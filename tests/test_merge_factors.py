@@ -91,8 +91,9 @@ def test_radii_follow_the_update_from_the_first_merging_vertex():
 
 
 def test_photon_statistics_are_those_of_sppm_visible_points():
-    """bpm's first merging vertex is SPPM's visible point and both trace the same light sub-paths, so
-    with SPPM radii bpm's per-pixel statistics are the sppm algorithm's, iteration after iteration."""
+    """bpm's first merging vertex is SPPM's visible point and both trace the same light sub-paths,
+    so with SPPM radii bpm's per-pixel statistics are the sppm algorithm's, iteration after
+    iteration."""
     opts = dict(resolution=RES, seed=6, alpha=0.7, radius_factor=0.03, max_length=5)
     a = (
         Renderer(SCENE, algorithm="bpm", radius_mode="sppm", **opts)
@@ -217,7 +218,8 @@ def test_variance_factors_are_pure_and_clamped():
     np.testing.assert_array_equal(later._iterate.f_lt, it.f_lt)
     plain = Renderer(SCENE, **dict(opts, mis="power")).run(iterations=4)
     first2 = Renderer(SCENE, **dict(opts, mis="power")).render_chunk(1, 2)
-    # the pilot is the heuristic's (each of its iterations is added to the film whole: rounding differs)
+    # the pilot is the heuristic's (each of its iterations is added to the film whole: rounding
+    # differs)
     np.testing.assert_allclose(
         Renderer(SCENE, **opts).render_chunk(1, 2).sum, first2.sum, rtol=1e-13
     )
@@ -226,8 +228,8 @@ def test_variance_factors_are_pure_and_clamped():
 
 @pytest.mark.parametrize("algorithm", ["bpt", "vcm"])
 def test_variance_aware_agrees_with_bpt(algorithm):
-    """Paired by seed (the same camera rays: the light seen directly, most of the image's variance at
-    this size, cancels), variance-aware bpt / vcm minus plain bpt has mean zero."""
+    """Paired by seed (the same camera rays: the light seen directly, most of the image's variance
+    at this size, cancels), variance-aware bpt / vcm minus plain bpt has mean zero."""
     opts = dict(resolution=RES, max_length=5, radius_factor=0.005)
     diff, ref = [], []
     for seed in range(8):
@@ -264,7 +266,8 @@ def test_variance_aware_agrees_with_bpt(algorithm):
         (dict(algorithm="ppm", radius_mode="sppm"), "--radius-mode: sppm .*use --algorithm sppm"),
         (
             dict(algorithm="vcm", mis="optimal"),
-            "--mis: unknown MIS weighting 'optimal'; allowed: power, balance, correlation, variance",
+            "--mis: unknown MIS weighting 'optimal'; "
+            "allowed: power, balance, correlation, variance",
         ),
         (
             dict(algorithm="ppm", mis="variance"),

@@ -44,8 +44,8 @@ def test_each_vertex_found_once_even_when_cells_collide():
 
 
 def test_build_in_parts_is_the_serial_stable_sort():
-    """Above 64k points the counting sort runs in a part per thread (at most 4); the grid must be the
-    same whatever the threads, with each bucket's points in increasing order (a stable sort)."""
+    """Above 64k points the counting sort runs in a part per thread (at most 4); the grid must be
+    the same whatever the threads, with each bucket's points in increasing order (a stable sort)."""
     import numba
 
     rng = np.random.default_rng(3)

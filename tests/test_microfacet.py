@@ -236,8 +236,9 @@ def test_albedo_quadrature_matches_sampler(name, theta):
 
 @pytest.mark.parametrize("inside", [False, True])
 def test_rough_dielectric_furnace(inside):
-    """Light paths carry power: reflection + transmission <= 1, and lose only a few per cent at alpha 0.3.
-    Camera paths carry radiance: the transmitted part is scaled by (eta_fix / eta_gen)^2."""
+    """Light paths carry power: reflection + transmission <= 1, and lose only a few per cent at
+    alpha 0.3. Camera paths carry radiance: the transmitted part is scaled by
+    (eta_fix / eta_gen)^2."""
     m = IDX["rglass"]
     wf = _wf("rglass", 40.0 if not inside else 20.0, inside)
     light, se = _sampled_albedo(m, wf, True, seed=3)
@@ -279,7 +280,8 @@ def test_fresnel_diffuse_reflectance_fit():
 
 def test_roughplastic_tables_approach_the_smooth_coating():
     """At alpha 1e-3 the coating's transmittance table is 1 - F(mu) and its internal reflectance the
-    smooth F_dr (Mitsuba's 64-point mean of 2 R(mu) mu, compared with the same sum of the exact F)."""
+    smooth F_dr (Mitsuba's 64-point mean of 2 R(mu) mu, compared with the same sum of the exact
+    F)."""
     table = np.zeros(64)
     eta = 1.49 / 1.000277
     r_int = microfacet.rough_tables(True, 1e-3, eta, table)

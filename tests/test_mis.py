@@ -1,4 +1,5 @@
-"""MIS property tests: the engine's recursive weights against the brute-force oracle (tests/oracle.py).
+"""MIS property tests: the engine's recursive weights against the brute-force oracle
+(tests/oracle.py).
 
 Random valid paths x_0 (light) ... x_k (camera), k = 1..10, in the reference scenes of
 every light type (area, point, directional, background), with diffuse, glossy and
@@ -94,7 +95,8 @@ SUBSETS = [
 W = H = 256
 REL_TOL = 1e-6
 SUM_TOL = 1e-9
-TINY = 1e-250  # weights below this may underflow in the engine's products; compared with an absolute bound
+# weights below this may underflow in the engine's products; compared with an absolute bound
+TINY = 1e-250
 
 STATS = dict(
     paths=0,
@@ -537,11 +539,11 @@ def random_path(name, k, seed):
     if hittable and (
         k == 1 or rng.random() < 0.25
     ):  # a purely specular camera path, if one is found soon
-        for attempt in range(4000 if k == 1 else 40):
+        for _attempt in range(4000 if k == 1 else 40):
             path = try_specular_camera_path(geo, rng, k)
             if path is not None:
                 return path
-    for attempt in range(4000):
+    for _attempt in range(4000):
         l = geo.lights[rng.integers(len(geo.lights))]
         path = try_connected_path(geo, rng, k, int(rng.integers(0, k)), l)
         if path is not None:
@@ -568,7 +570,8 @@ def _u_sphere(w):
 
 
 def emit_for_path(path):
-    """(u, lights.emit(u)): random numbers u that reproduce the path's first segment, and the result."""
+    """(u, lights.emit(u)): random numbers u that reproduce the path's first segment, and the
+    result."""
     sc, l, t = path.sc, path.light, path.light_type
     if t == L_AREA:
         n = sc.lights[l, L_N : L_N + 3]
@@ -637,8 +640,8 @@ def sample_toward(sc, m, n, w_fix, w_gen, from_light):
 
 
 def locate(geo, x, m):
-    """(primitive, u, v) of a surface point x of material m: the triangle that holds it (barycentrics)
-    or the sphere it lies on."""
+    """(primitive, u, v) of a surface point x of material m: the triangle that holds it
+    (barycentrics) or the sphere it lies on."""
     rel = x - geo.v0
     dist = np.abs(np.einsum("ij,ij->i", rel, geo.tri_n))
     e11, e12, e22 = (
@@ -682,9 +685,10 @@ def engine_states(ei, prm, pm=None):
     and the stored-vertex fields (normal, direction back) of the light sub-path after light_hit at
     x_i; C[i] = (dVCM, dVC, dVM, path length) of the camera sub-path after camera_hit at x_i; and
     the weight camera_hit gives s = 0 where the camera sub-path reaches the light (None where it
-    cannot, 0.0 where it reaches it with the technique off). pm: the per-pixel constants (state.PixelMis;
-    None: uniform, the kernels' uniform variant); L[i] and C[i] end with the affine coefficients (vc_b, vm_d)
-    of mis.pixel_vc (None in the uniform variant, whose states do not carry them)."""
+    cannot, 0.0 where it reaches it with the technique off). pm: the per-pixel constants
+    (state.PixelMis; None: uniform, the kernels' uniform variant); L[i] and C[i] end with the affine
+    coefficients (vc_b, vm_d) of mis.pixel_vc (None in the uniform variant, whose states do not
+    carry them)."""
     p, k, sc, geo = ei.path, ei.path.k, ei.path.sc, ei.geo
     prm = prm._replace(layer_max=k)
     pixel = pm is not None
@@ -765,7 +769,8 @@ def locate_on(geo, tri, x):
 
 
 class EngineInputs:
-    """Everything the kernels pass to vmlab.engine.mis for this path that does not depend on Params."""
+    """Everything the kernels pass to vmlab.engine.mis for this path that does not depend on
+    Params."""
 
     def __init__(self, path):
         self.path = p = path
@@ -1021,8 +1026,8 @@ def kernel_merge(ei, prm, L, C, j, pm=None):
 
 
 def kernel_next_event(path, prm, pixel):
-    """camera_connect's next event (next_event) at x_1 of camera path `pixel`: it picks the light and the
-    point with its own random numbers, so the path's x_0 is replaced by that point.
+    """camera_connect's next event (next_event) at x_1 of camera path `pixel`: it picks the light
+    and the point with its own random numbers, so the path's x_0 is replaced by that point.
     Returns (the new path, the kernel's weight) or None when that sample cannot be used."""
     sc, k = path.sc, path.k
     x1 = path.pos[1]
@@ -1101,14 +1106,16 @@ def report(request):
     with cap.global_and_fixture_disabled() if cap is not None else contextlib.nullcontext():
         tr.write_line("")
         tr.write_line(
-            f"MIS oracle: {STATS['oracle_paths']} paths x {len(SUBSETS)} subsets checked for a partition "
-            f"of unity ({STATS['zero_pdf']} zero-density techniques excluded); engine: {STATS['paths']} "
-            f"paths ({STATS['specular_paths']} with specular vertices), {STATS['subsets']} (path, subset) "
+            f"MIS oracle: {STATS['oracle_paths']} paths x {len(SUBSETS)} subsets checked for a "
+            f"partition of unity ({STATS['zero_pdf']} zero-density techniques excluded); "
+            f"engine: {STATS['paths']} paths ({STATS['specular_paths']} with specular vertices), "
+            f"{STATS['subsets']} (path, subset) "
             f"pairs, {STATS['weights']} weights compared; largest relative deviation "
             f"{STATS['max_rel']:.3e}, largest |sum - 1| {STATS['max_sum_dev']:.3e}"
         )
         tr.write_line(
-            f"  engine paths by light type {STATS['by_light']}, by length {dict(sorted(STATS['by_k'].items()))}"
+            f"  engine paths by light type {STATS['by_light']}, "
+            f"by length {dict(sorted(STATS['by_k'].items()))}"
         )
         if STATS["kernel"]:
             tr.write_line(
@@ -1166,7 +1173,8 @@ def test_engine_weights_equal_the_oracle(case, beta, radius, n_light):
         got = engine_weights(ei, prm)
         STATS["subsets"] += 1
         where = f"subset {sorted(subset)}, beta {beta}, r {radius}, N {n_light}\n{path.describe()}"
-        # property 3 for the engine: it evaluates exactly the enabled techniques that can build the path
+        # property 3 for the engine: it evaluates exactly the enabled techniques that can build the
+        # path
         assert {t for t, v in got.items() if v > TINY} == {
             t for t, v in want.items() if v > TINY
         }, (got, want, where)

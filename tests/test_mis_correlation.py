@@ -37,7 +37,8 @@ def names(k):
 
 
 def lists(path):
-    """(p_light, p_camera, p_nee, spec) of a path: the oracle's densities, as mis_full takes them."""
+    """(p_light, p_camera, p_nee, spec) of a path: the oracle's densities, as mis_full takes
+    them."""
     p_L, p_C, p_nee = oracle.densities(path)
     k = path.k
     spec = np.array([False] + [path.specular(i) for i in range(1, k)] + [False])
@@ -87,8 +88,10 @@ def report(request):
     shift = np.array(STATS["merge_shift"])
     with cap.global_and_fixture_disabled() if cap is not None else contextlib.nullcontext():
         tr.write_line(
-            f"\nnon-recursive MIS: largest relative deviation from the oracle {STATS['max_rel_oracle']:.2e}, "
-            f"from the recursive engine {STATS['max_rel_engine']:.2e}; correlation-aware |sum - 1| <= "
+            "\nnon-recursive MIS: largest relative deviation from the oracle "
+            f"{STATS['max_rel_oracle']:.2e}, "
+            f"from the recursive engine {STATS['max_rel_engine']:.2e}; "
+            "correlation-aware |sum - 1| <= "
             f"{STATS['max_sum_dev']:.2e}; merging's total weight, balance minus correlation-aware: "
             f"mean {shift.mean():.3f}, max {shift.max():.3f} over {len(shift)} (path, subset) pairs"
         )
@@ -186,7 +189,8 @@ def test_correlation_factor_by_hand():
     # never below one sample's worth
     c = factors(p_L, np.array([0.7, 1e-9, 0.8, 6.0]), np.zeros(5, np.bool_), 0.5, 100)
     assert c[1] == 1.0 / 100.0
-    # the weights of this path: merge at x_j has n p = N pi r^2 prod p_L[0..j] prod p_C[j..3], scaled by c_j
+    # the weights of this path: merge at x_j has n p = N pi r^2 prod p_L[0..j] prod p_C[j..3],
+    # scaled by c_j
     r, n = 0.05, 100.0
     spec[:] = False
     c = factors(p_L, p_C, spec, 0.5, n)

@@ -222,9 +222,13 @@ def test_experiment_configs_take_mis_per_method(tmp_path):
     from vmlab.exp.config import load_config
 
     cfg = tmp_path / "m.toml"
-    body = 'scenes = ["cbox-empty-ceiling"]\n[checkpoints]\niterations = [1, 2]\n[[methods]]\nalgorithm = "vcm"\n'
+    body = (
+        'scenes = ["cbox-empty-ceiling"]\n[checkpoints]\niterations = [1, 2]\n'
+        '[[methods]]\nalgorithm = "vcm"\n'
+    )
     cfg.write_text(body + 'mis = ["power", "correlation"]\n')
-    # the default (power) is left out of a method's settings, so earlier runs keep their fingerprints
+    # the default (power) is left out of a method's settings, so earlier runs keep their
+    # fingerprints
     assert [m.settings.get("mis", "power") for m in load_config(str(cfg)).methods] == [
         "power",
         "correlation",

@@ -86,7 +86,7 @@ def test_the_comparison_rejects_an_error_above_its_claim(scene, error, tmp_path_
     assert agreement_pvalue(ref, imgs * error, block=BLOCK) < ALPHA
 
 
-# --- Mitsuba 3's BSDFs (issue 13, materials) -----------------------------------------------------
+# --- Mitsuba 3's BSDFs (materials) ---------------------------------------------------------------
 # Each new material on the floor and both spheres of the sky box (every other surface diffuse), the
 # scene written once as TOML tables and converted for Mitsuba by mitsuba_reference. A constant sky
 # lights every lobe from every direction, so a wrong f, Fresnel term or IOR anywhere on the lobe
@@ -98,8 +98,9 @@ MATERIAL_CASES = {
         {"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.2},
         None,
     ),
-    # on the floor only: vmlab's tangent is sampling.frame(n)'s (x on a z-facing floor); Mitsuba's is dp/du,
-    # which mitsuba_reference makes x by writing (u, v) = (x, y) (a sphere's would be its parametrisation's)
+    # on the floor only: vmlab's tangent is sampling.frame(n)'s (x on a z-facing floor); Mitsuba's
+    # is dp/du, which mitsuba_reference makes x by writing (u, v) = (x, y) (a sphere's would be its
+    # parametrisation's)
     "roughconductor-beckmann-aniso": (
         {"type": "roughconductor", "material": "Cu", "alpha_u": 0.05, "alpha_v": 0.3},
         "floor",

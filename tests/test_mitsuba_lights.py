@@ -39,7 +39,8 @@ pytestmark = pytest.mark.skipif(
 
 RES, B, PER, MAX_LEN, BLOCK = 32, 8, 64, 5, 16
 CLAIM = {"envmap": 0.015, "spot": 0.025, "sphere-light": 0.04}
-# samples per pixel and batch (both renderers): the small bright sphere seen directly is the noisiest block
+# samples per pixel and batch (both renderers): the small bright sphere seen directly is the
+# noisiest block
 SAMPLES = {"envmap": 64, "spot": 64, "sphere-light": 256}
 ENV_TO_WORLD = [
     {"rotate": {"axis": [1, 0, 0], "angle": 90}},
@@ -197,9 +198,9 @@ def test_envmap_lookup_equals_mitsuba_eval(tmp_path):
 
 
 def test_spot_intensity_equals_mitsuba(tmp_path):
-    """Radiant intensity of the spot toward 500 receivers spread over and beyond its cone (and on the
-    beam-width and cutoff boundaries' neighbourhoods) equals Mitsuba's `sample_direction` weight times
-    the squared distance."""
+    """Radiant intensity of the spot toward 500 receivers spread over and beyond its cone (and on
+    the beam-width and cutoff boundaries' neighbourhoods) equals Mitsuba's `sample_direction` weight
+    times the squared distance."""
     import mitsuba as mi
     from test_sampling import _illuminate_many
 
@@ -231,7 +232,8 @@ def test_spot_intensity_equals_mitsuba(tmp_path):
         it = mi.Interaction3f()
         it.p = mi.Point3f(p)
         _, weight = emitter.sample_direction(it, mi.Point2f(0.5, 0.5))
-        # the falloff to 5e-6 absolute: Mitsuba's float32 acos near the cutoff, where the ramp is small
+        # the falloff to 5e-6 absolute: Mitsuba's float32 acos near the cutoff, where the ramp is
+        # small
         np.testing.assert_allclose(
             ours[:3] / row[1:4],
             np.array(weight) * 4.0 / row[1:4],

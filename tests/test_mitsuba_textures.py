@@ -1,4 +1,5 @@
-"""Textures against Mitsuba 3 (`scalar_rgb`): bitmap, checkerboard and a roughness texture, rendered.
+"""Textures against Mitsuba 3 (`scalar_rgb`): bitmap, checkerboard and a roughness texture,
+rendered.
 
 One scene, written once as vmlab TOML and given to Mitsuba with the same textures (Mitsuba reads
 the PNG files itself, so its sRGB decoding, texel convention, filtering, wrapping and `to_uv` are
@@ -175,7 +176,7 @@ def _write_ply_uv(path, tri, uv):
             "property list uchar int vertex_indices\nend_header\n"
         )
         for p, t in zip(tri.reshape(-1, 3), uv.reshape(-1, 2)):
-            f.write("%.17g %.17g %.17g %.17g %.17g\n" % (p[0], p[1], p[2], t[0], t[1]))
+            f.write(f"{p[0]:.17g} {p[1]:.17g} {p[2]:.17g} {t[0]:.17g} {t[1]:.17g}\n")
         for i in range(n):
             f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
 

@@ -22,11 +22,15 @@ SENSOR = (
     '<sensor type="perspective"><float name="fov" value="40"/><transform name="to_world">'
     '<lookat origin="0, -4, 1" target="0, 0, 1" up="0, 0, 1"/></transform>'
     '<film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/>'
-    '<rfilter type="box"/></film></sensor>\n<integrator type="path"><integer name="max_depth" value="4"/>'
+    '<rfilter type="box"/></film></sensor>\n'
+    '<integrator type="path"><integer name="max_depth" value="4"/>'
     "</integrator>\n"
 )
 FLOOR = '<shape type="rectangle"><bsdf type="twosided"><bsdf type="diffuse"/></bsdf></shape>\n'
-LIGHT = '<emitter type="point"><point name="position" x="0" y="0" z="2"/><rgb name="intensity" value="1"/></emitter>\n'
+LIGHT = (
+    '<emitter type="point"><point name="position" x="0" y="0" z="2"/>'
+    '<rgb name="intensity" value="1"/></emitter>\n'
+)
 
 
 def scene_file(tmp_path, body, name="s.xml", head=HEAD, sensor=SENSOR):
@@ -36,7 +40,8 @@ def scene_file(tmp_path, body, name="s.xml", head=HEAD, sensor=SENSOR):
 
 
 def test_the_0x_dialect_is_upgraded_to_the_3x_names():
-    """asym-v06.xml (camelCase, <lookAt>, <srgb>, <spectrum>) and its Mitsuba 3 twin give one scene."""
+    """asym-v06.xml (camelCase, <lookAt>, <srgb>, <spectrum>) and its Mitsuba 3 twin give one
+    scene."""
     a, wa, _ = read_xml(os.path.join(DATA, "asym-v06.xml"))
     b, wb, _ = read_xml(os.path.join(DATA, "asym-mirror.xml"))
     assert wa == wb == []
@@ -83,7 +88,8 @@ def test_defaults_and_D_overrides(tmp_path):
 def test_include_and_ref(tmp_path):
     (tmp_path / "parts").mkdir()
     (tmp_path / "parts" / "materials.xml").write_text(
-        '<scene version="0.6.0"><bsdf type="diffuse" id="wall"><spectrum name="reflectance" value="0.25"/></bsdf>'
+        '<scene version="0.6.0"><bsdf type="diffuse" id="wall">'
+        '<spectrum name="reflectance" value="0.25"/></bsdf>'
         '<bsdf type="twosided" id="both"><ref id="wall"/></bsdf></scene>'
     )
     f = scene_file(
@@ -114,19 +120,23 @@ def test_include_and_ref(tmp_path):
         ),
         (
             '<shape type="sphere"><float name="radius" value="large"/>' + "</shape>",
-            r"s.xml:5: <float name=\"radius\">: attribute 'value': expected a float value, got 'large'",
+            r"s.xml:5: <float name=\"radius\">: attribute 'value': "
+            r"expected a float value, got 'large'",
         ),
         (
-            '<shape type="rectangle"><bsdf type="diffuse"><texture type="bitmap" name="reflectance">'
+            '<shape type="rectangle"><bsdf type="diffuse">'
+            '<texture type="bitmap" name="reflectance">'
             '<string name="filename" value="wood.png"/></texture></bsdf></shape>',
             r"<string name=\"filename\">: attribute 'value': file not found: wood.png",
         ),
         (
-            '<shape type="sphere"><bsdf type="diffuse"><rgb name="reflectance" value="0.1, 0.2"/></bsdf></shape>',
+            '<shape type="sphere"><bsdf type="diffuse">'
+            '<rgb name="reflectance" value="0.1, 0.2"/></bsdf></shape>',
             r"<rgb name=\"reflectance\">: attribute 'value': expected a rgb value, got '0.1, 0.2'",
         ),
         (
-            '<shape type="cube"><ref name="interior" id="fog"/></shape><medium type="homogeneous" id="fog"/>',
+            '<shape type="cube"><ref name="interior" id="fog"/></shape>'
+            '<medium type="homogeneous" id="fog"/>',
             r"participating media \(interior\) are not supported by vmlab",
         ),
         ('<medium type="homogeneous" id="fog"/>', "participating media are not supported"),
@@ -151,7 +161,8 @@ def test_unsupported_features_warn_once_each_and_strict_makes_them_errors(tmp_pa
     body = (
         '<shape type="rectangle"><bsdf type="bumpmap"><texture type="checkerboard"/>'
         '<bsdf type="twosided"><bsdf type="diffuse"/></bsdf></bsdf></shape>'
-        '<shape type="rectangle"><bsdf type="twosided"><bsdf type="diffuse"><float name="sheen" value="1"/>'
+        '<shape type="rectangle"><bsdf type="twosided"><bsdf type="diffuse">'
+        '<float name="sheen" value="1"/>'
         '</bsdf></bsdf></shape><shape type="hair"/>' + LIGHT
     )
     f = scene_file(tmp_path, body, sensor=sensor)
@@ -168,7 +179,7 @@ def test_unsupported_features_warn_once_each_and_strict_makes_them_errors(tmp_pa
 
 def test_bare_bsdfs_are_one_sided():
     """Mitsuba's reflective BSDFs are black from the back: `two_sided = false` where vmlab has the
-    key (issue 13), a warning where it has not."""
+    key, a warning where it has not (docs/mitsuba-import.md)."""
     from vmlab.scene.materials import MATERIAL_KEYS
 
     doc, warnings, _ = read_xml(os.path.join(DATA, "spec-plugins.xml"))
@@ -186,7 +197,8 @@ def test_every_plugin_of_the_spec_translates():
     from vmlab.scene.fields import Fields
     from vmlab.scene.mitsuba_xml import textures_supported
 
-    """spec-plugins.xml holds each BSDF, texture and emitter of the format (docs/mitsuba-import.md)."""
+    """spec-plugins.xml holds each BSDF, texture and emitter of the format
+    (docs/mitsuba-import.md)."""
     doc, warnings, _ = read_xml(os.path.join(DATA, "spec-plugins.xml"))
     m = doc["materials"]
     tex = os.path.join(DATA, "checker.png")
@@ -290,9 +302,11 @@ def test_every_plugin_of_the_spec_translates():
 
 def test_instances_are_flattened_with_composed_transforms(tmp_path):
     body = (
-        '<shapegroup id="pair"><shape type="cube"><transform name="to_world"><translate x="2"/></transform>'
+        '<shapegroup id="pair"><shape type="cube">'
+        '<transform name="to_world"><translate x="2"/></transform>'
         '<bsdf type="twosided" id="w"><bsdf type="diffuse"/></bsdf></shape></shapegroup>'
-        '<shape type="instance"><ref id="pair"/><transform name="to_world"><scale value="0.5"/></transform>'
+        '<shape type="instance"><ref id="pair"/>'
+        '<transform name="to_world"><scale value="0.5"/></transform>'
         "</shape>" + LIGHT
     )
     doc = read_xml(scene_file(tmp_path, body))[0]
@@ -372,19 +386,24 @@ def _roundtrip_scene(tmp_path):
     write_serialized(str(tmp_path / "meshes.serialized"), [quad, tet])
     shutil.copy(os.path.join(DATA, "tri.ply"), tmp_path / "tri.ply")
     body = (
-        '<bsdf type="twosided" id="w"><bsdf type="diffuse"><rgb name="reflectance" value="0.6, 0.5, 0.4"/>'
+        '<bsdf type="twosided" id="w"><bsdf type="diffuse">'
+        '<rgb name="reflectance" value="0.6, 0.5, 0.4"/>'
         '</bsdf></bsdf><bsdf type="dielectric" id="g"><float name="int_ior" value="1.45"/></bsdf>'
-        '<shape type="rectangle"><transform name="to_world"><scale value="3"/></transform><ref id="w"/></shape>'
+        '<shape type="rectangle"><transform name="to_world"><scale value="3"/></transform>'
+        '<ref id="w"/></shape>'
         '<shape type="serialized"><string name="filename" value="meshes.serialized"/>'
         '<integer name="shape_index" value="1"/><ref id="w"/></shape>'
         '<shape type="ply"><string name="filename" value="tri.ply"/><transform name="to_world">'
         '<translate x="-1.5"/></transform><ref id="w"/></shape>'
-        '<shape type="cylinder"><float name="radius" value="0.3"/><point name="p0" x="1" y="0" z="0"/>'
+        '<shape type="cylinder"><float name="radius" value="0.3"/>'
+        '<point name="p0" x="1" y="0" z="0"/>'
         '<point name="p1" x="1" y="0" z="1"/><ref id="w"/></shape>'
-        '<shape type="sphere"><point name="center" x="0" y="-1" z="0.5"/><float name="radius" value="0.4"/>'
+        '<shape type="sphere"><point name="center" x="0" y="-1" z="0.5"/>'
+        '<float name="radius" value="0.4"/>'
         '<ref id="g"/></shape>'
-        '<shape type="disk"><transform name="to_world"><scale value="0.5"/><rotate x="1" angle="180"/>'
-        '<translate z="2.5"/></transform><ref id="w"/><emitter type="area"><rgb name="radiance" value="9"/>'
+        '<shape type="disk"><transform name="to_world"><scale value="0.5"/>'
+        '<rotate x="1" angle="180"/><translate z="2.5"/></transform><ref id="w"/>'
+        '<emitter type="area"><rgb name="radiance" value="9"/>'
         "</emitter></shape>" + LIGHT
     )
     return scene_file(tmp_path, body)
@@ -497,7 +516,8 @@ def test_primitives_keep_mitsubas_area_and_face_outward(segments):
 
 
 def test_primitive_areas_agree_with_mitsuba():
-    """Each primitive under one general to_world (rotation, non-uniform scale) has Mitsuba 3's area."""
+    """Each primitive under one general to_world (rotation, non-uniform scale) has Mitsuba 3's
+    area."""
     import mitsuba_reference
 
     if not mitsuba_reference.available():

@@ -1,12 +1,12 @@
 """Per-pixel merge factors (mis.py): the MIS oracle with a pixel's own radius and technique factors.
 
 A pixel p with radius r_p and variance-aware factors f_lt (light tracing) and f_merge (merging)
-must get the weights w_T = c_T (n_T p_T)^beta / sum_U c_U (n_U p_U)^beta of the oracle (tests/oracle.py)
-at radius r_p, with c = f_lt, f_merge and 1 for the camera techniques, while its sub-paths were
-traced with the iteration's global constants (another radius): the affine coefficients (vc_b, vm_d)
-must carry the difference exactly. Checked on the random paths of tests/test_mis.py for every
-technique subset, through the kernels' own state updates and technique functions. With uniform
-constants the per-pixel functions give today's weights bit for bit.
+must get the weights w_T = c_T (n_T p_T)^beta / sum_U c_U (n_U p_U)^beta of the oracle
+(tests/oracle.py) at radius r_p, with c = f_lt, f_merge and 1 for the camera techniques, while its
+sub-paths were traced with the iteration's global constants (another radius): the affine
+coefficients (vc_b, vm_d) must carry the difference exactly. Checked on the random paths of
+tests/test_mis.py for every technique subset, through the kernels' own state updates and technique
+functions. With uniform constants the per-pixel functions give today's weights bit for bit.
 """
 
 import pathlib
@@ -45,9 +45,10 @@ from vmlab.engine.state import FilmArrays, PixelMis, pixel_mis
 from vmlab.kernels.camera import camera_array
 
 factors = st.floats(-1.2, 1.2).map(lambda e: 10.0**e)  # variance.FACTOR_MAX = 16
-# r_p / r: SPPM's radii only shrink from the global r_1 (the base SppmRadii traces with is the largest
-# radius). The correction dVC + B (vm_w_p - vm_w) cancels digits when vm_w >> vm_w_p: its relative
-# rounding error is about eps (vm_w / vm_w_p), so the ratio is bounded here as in use (docs/engine.md).
+# r_p / r: SPPM's radii only shrink from the global r_1 (the base SppmRadii traces with is the
+# largest radius). The correction dVC + B (vm_w_p - vm_w) cancels digits when vm_w >> vm_w_p: its
+# relative rounding error is about eps (vm_w / vm_w_p), so the ratio is bounded here as in use
+# (docs/engine.md).
 shrink = st.floats(-0.5, 0.0).map(lambda e: 10.0**e)
 
 
@@ -139,7 +140,8 @@ def test_per_pixel_radius_and_factors_give_the_oracle_weights(
             assert abs(sum(want.values()) - 1.0) <= SUM_TOL
         got = engine_weights_px(ei, prm, uniform(prm, r_p, f_lt, f_merge))
         where = (
-            f"subset {sorted(subset)}, beta {beta}, r {radius} r_p {r_p}, N {n_light}, f {f_lt} {f_merge}\n"
+            f"subset {sorted(subset)}, beta {beta}, r {radius} r_p {r_p}, N {n_light}, "
+            f"f {f_lt} {f_merge}\n"
             f"{path.describe()}"
         )
         assert {t for t, v in got.items() if v > TINY} == {
@@ -157,7 +159,8 @@ def test_per_pixel_radius_and_factors_give_the_oracle_weights(
 def test_the_kernels_technique_functions_follow_the_pixel(
     case, beta, radius, shrink, n_light, f_lt, f_merge, subset
 ):
-    """connect, light_trace and merge_at read the pixel's constants and radius (not the iteration's)."""
+    """connect, light_trace and merge_at read the pixel's constants and radius (not the
+    iteration's)."""
     path = random_path(*case)
     r_p = radius * shrink
     prm = params(subset, beta, radius, n_light, layer_max=path.k)

@@ -48,7 +48,8 @@ def test_radius_shrinks_for_alpha_below_one(schedule):
     assert r[0] == 0.1
     assert np.all(np.diff(r) < 0)
     assert r[-1] < 0.1 * 300**-0.15  # at least the closed-form rate r_1 i^((alpha - 1) / 2)
-    # the sum of r_i^2 diverges (every region keeps being merged) while r_i^2 -> 0 (Knaus and Zwicker)
+    # the sum of r_i^2 diverges (every region keeps being merged) while r_i^2 -> 0 (Knaus and
+    # Zwicker)
     assert r[-1] ** 2 * 300 > r[0] ** 2
 
 
@@ -82,7 +83,8 @@ def test_merging_normalisation_and_eta(beta):
 
 @pytest.mark.parametrize("schedule", ["closed-form", "knaus-zwicker"])
 def test_renderer_uses_the_radius_of_each_iteration(schedule):
-    """Iteration i with a schedule renders exactly what a constant radius r_i renders at iteration i."""
+    """Iteration i with a schedule renders exactly what a constant radius r_i renders at iteration
+    i."""
     opts = dict(algorithm="bpm", resolution=8, seed=3, max_length=4)
     r = Renderer("cbox-empty-ceiling", radius_factor=0.2, alpha=0.4, schedule=schedule, **opts)
     for i in (1, 7):

@@ -122,7 +122,8 @@ SHOWN = (
 const v = window.vmlabViewers[arguments[0]], c = v.canvas, s = v.spec, w = v.view(), out = [];
 const d = readback(c);
 for (let y = 0; y < s.height; y++) for (let x = 0; x < s.width; x++) {
-  const i = 4 * (Math.floor(w.oy + (y + 0.5) * w.scale) * c.width + Math.floor(w.ox + (x + 0.5) * w.scale));
+  const i = 4 * (Math.floor(w.oy + (y + 0.5) * w.scale) * c.width
+                 + Math.floor(w.ox + (x + 0.5) * w.scale));
   out.push(d[i], d[i + 1], d[i + 2]);
 }
 return out;"""
@@ -224,9 +225,10 @@ def test_error_view_is_zero_on_the_reference_and_not_on_a_method(browser, run_di
 
 def test_zoom_is_nearest_neighbour_linked_and_the_readout_reads_the_float_pixel(browser, run_dir):
     open_page(browser, f"file://{run_dir}/report.html")
-    scale = lambda i: browser.execute_script(
-        "return window.vmlabViewers[arguments[0]].view().scale", i
-    )  # noqa: E731
+
+    def scale(i):
+        return browser.execute_script("return window.vmlabViewers[arguments[0]].view().scale", i)
+
     fit = scale(0)
     keys(browser, 0, "2", "+", "+")  # pt, zoomed 4x about the centre
     assert scale(0) == pytest.approx(4 * fit) and scale(1) == pytest.approx(
@@ -250,7 +252,8 @@ def test_zoom_is_nearest_neighbour_linked_and_the_readout_reads_the_float_pixel(
     got = np.array([float(v) for v in r.get_attribute("data-rgb").split(",")], np.float32)
     np.testing.assert_array_equal(got, img[4, 6])
     m = re.fullmatch(
-        r"\(6, 4\)  RGB (\S+) (\S+) (\S+)\nreference (\S+) (\S+) (\S+)   rel\. error (\S+)  zoom (\S+)×",
+        r"\(6, 4\)  RGB (\S+) (\S+) (\S+)\n"
+        r"reference (\S+) (\S+) (\S+)   rel\. error (\S+)  zoom (\S+)×",
         r.text,
     )
     assert m, r.text
@@ -284,8 +287,8 @@ def test_technique_pyramid_flips_between_layers(browser, tmp_path):
     open_page(browser, f"file://{path}")
     assert state(browser, 0)[0] == "image"
     lit = (
-        READBACK
-        + "return [...document.querySelectorAll('.vm-thumb')].map(c => readback(c).some((v, i) => i % 4 < 3 && v > 0))"
+        READBACK + "return [...document.querySelectorAll('.vm-thumb')]"
+        ".map(c => readback(c).some((v, i) => i % 4 < 3 && v > 0))"
     )
     for _ in range(200):  # every button of the pyramid gets a thumbnail of its layer
         thumbs = browser.execute_script(lit)

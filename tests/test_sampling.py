@@ -175,8 +175,8 @@ def _emit_many(sc, l, U):
 
 @nb.njit(cache=True)
 def _radiance_many(sc, l, D):
-    """Rows: rgb, directPdfA, emissionPdfW for camera-ray directions D (lights whose radiance and pdfs
-    depend on the direction only: triangles, background, envmap)."""
+    """Rows: rgb, directPdfA, emissionPdfW for camera-ray directions D (lights whose radiance and
+    pdfs depend on the direction only: triangles, background, envmap)."""
     out = np.empty((D.shape[0], 5))
     for i in range(D.shape[0]):
         r = radiance(sc, l, 0.0, 0.0, 0.0, D[i, 0], D[i, 1], D[i, 2], 1.0)
@@ -576,7 +576,8 @@ def test_bsdf_chi2(name, m, n, theta, back, from_light, res):
 @pytest.mark.parametrize("m", [DIFFUSE, GLOSSY90, GLOSSY5])
 @pytest.mark.parametrize("from_light", [False, True])
 def test_bsdf_sample_matches_evaluate(m, from_light):
-    """sample()'s f, |cos|, pdf and weight f |cos| / pdf equal evaluate()'s at the sampled direction."""
+    """sample()'s f, |cos|, pdf and weight f |cos| / pdf equal evaluate()'s at the sampled
+    direction."""
     rng = np.random.default_rng(400 + m)
     for k in range(4):
         n = unit(rng.normal(size=3))
@@ -612,7 +613,8 @@ def test_bsdf_sample_matches_evaluate(m, from_light):
 
 @pytest.mark.parametrize("m", [DIFFUSE, GLOSSY90, GLOSSY5])
 def test_bsdf_pdf_reverse_and_reciprocity(m):
-    """pdf_rev(w_fix -> w_gen) == pdf_fwd(w_gen -> w_fix), f is symmetric, the other side is black."""
+    """pdf_rev(w_fix -> w_gen) == pdf_fwd(w_gen -> w_fix), f is symmetric, the other side is
+    black."""
     rng = np.random.default_rng(500 + m)
     k = 50_000
     n = unit([0.2, 0.9, -0.4])
@@ -767,8 +769,8 @@ def test_glass_specular(name, inside, theta, from_light):
         MATS, GLASS, n, np.ascontiguousarray(np.broadcast_to(wf, w.shape)), np.ascontiguousarray(w)
     )
     assert np.all(e[:, [0, 1, 2, 4, 5]] == 0.0)  # glass has no non-specular lobe
-    # radiance scaling: camera sub-paths carry radiance, (eta_fix / eta_gen)^2; light sub-paths carry
-    # importance/flux, no scaling (Veach 1997, Sec. 5.2)
+    # radiance scaling: camera sub-paths carry radiance, (eta_fix / eta_gen)^2; light sub-paths
+    # carry importance/flux, no scaling (Veach 1997, Sec. 5.2)
     scale = 1.0 if from_light else (eta_fix / eta_gen) ** 2
     np.testing.assert_allclose(refr[:, 0:3] * (refr[:, 7] / refr[:, 6])[:, None], scale, rtol=1e-12)
     # the refracted ray traced backwards is refracted into w_fix again
@@ -811,7 +813,8 @@ def _triangle(row):
 
 
 def _area_light_direct_pdf(row, p):
-    """Solid-angle pdf at receiver p of uniform area sampling of the triangle, from geometry alone."""
+    """Solid-angle pdf at receiver p of uniform area sampling of the triangle, from geometry
+    alone."""
     p0, e1, e2, normal, area = _triangle(row)
 
     def pdf(d):
@@ -875,7 +878,7 @@ GRAZING_RECEIVER = (1.2, 1.1, 0.9)
 def test_power_rejects_solid_angle_for_area_sampling(ceiling):
     """Area sampling of the light checked against uniform solid-angle sampling of the same
     spherical triangle (a measure mix-up), seen from a grazing receiver."""
-    lights, bounds = ceiling.lights, ceiling.bounds
+    lights = ceiling.lights
     row, p = lights[1], np.array(GRAZING_RECEIVER)
     domain = _light_patch(row, p)
     s = _illuminate_many(ceiling, 1, p, uniforms(200_000, 2, 890))
@@ -896,7 +899,7 @@ def test_power_rejects_solid_angle_for_area_sampling(ceiling):
     "l,receiver", [(0, (0.1, -0.2, -1.28)), (1, GRAZING_RECEIVER)], ids=["floor", "grazing"]
 )
 def test_area_illuminate_chi2(ceiling, l, receiver):
-    lights, bounds = ceiling.lights, ceiling.bounds
+    lights = ceiling.lights
     row, p = lights[l], np.array(receiver, np.float64)
     p0, e1, e2, normal, area = _triangle(row)
     domain = _light_patch(row, p)
@@ -937,7 +940,6 @@ def test_area_illuminate_chi2(ceiling, l, receiver):
 
 
 def test_area_light_is_one_sided(ceiling):
-    lights, bounds = ceiling.lights, ceiling.bounds
     s = _illuminate_many(ceiling, 0, np.array([0.0, 0.0, 1.27]), uniforms(10_000, 2, 810))
     assert np.all(s[:, 0:3] == 0) and np.all(s[:, 7:10] == 0)
     up = _warp_samples(W_COSINE, uniforms(1000, 2, 811), 0.0, np.array([0.0, 0.0, 1.0]))
@@ -946,7 +948,7 @@ def test_area_light_is_one_sided(ceiling):
 
 
 def test_area_emit_direction_chi2(ceiling):
-    lights, bounds = ceiling.lights, ceiling.bounds
+    lights = ceiling.lights
     l = 0
     row = lights[l]
     p0, e1, e2, normal, area = _triangle(row)
@@ -978,7 +980,7 @@ def test_area_emit_direction_chi2(ceiling):
 
 
 def test_area_emit_position_chi2(ceiling):
-    lights, bounds = ceiling.lights, ceiling.bounds
+    lights = ceiling.lights
     l = 1
     row = lights[l]
     s = _emit_many(ceiling, l, uniforms(LIGHT_SAMPLES, 4, 830))
@@ -1067,7 +1069,6 @@ def test_background_illuminate_chi2(sky):
 
 
 def test_background_emit_direction_chi2(sky):
-    lights, bounds = sky.lights, sky.bounds
     l = int(sky.background[0])
     s = _emit_many(sky, l, uniforms(LIGHT_SAMPLES, 4, 850))
     d = s[:, 6:9]
@@ -1087,14 +1088,14 @@ def test_background_emit_direction_chi2(sky):
 
 
 def test_background_emit_position_chi2(sky):
-    lights, bounds = sky.lights, sky.bounds
+    bounds = sky.bounds
     l = int(sky.background[0])
     s = _emit_many(sky, l, uniforms(LIGHT_SAMPLES, 4, 860))
     _check_bounding_disc(s, bounds, "emit-background-position")
 
 
 def test_point_light(point):
-    lights, bounds = point.lights, point.bounds
+    lights = point.lights
     l = 0
     assert int(lights[l, L_TYPE]) == L_POINT
     pos = lights[l, L_P : L_P + 3]

@@ -1,4 +1,5 @@
-"""Scene loading: the reference Cornell boxes reproduce every fact exactly; bad input gets clear errors."""
+"""Scene loading: the reference Cornell boxes reproduce every fact exactly; bad input gets clear
+errors."""
 
 import math
 import os

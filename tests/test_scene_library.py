@@ -175,18 +175,19 @@ def _mitsuba(name, spp):
         # test_mitsuba_lights.py pin rough conductors and sphere lights to 1-4 %)
         ("veach-mis", "pt", 64, 64, 0.35),
         ("veach-mis", "vcm", 64, 64, 0.35),
-        # matpreview: every material under the envmap's sun; measured 2.0 % (pt), 2.4 % (vcm), 2.9 % (bpt)
+        # matpreview: every material under the envmap's sun; measured 2.0 % (pt), 2.4 % (vcm), 2.9 %
+        # (bpt)
         ("matpreview", "pt", 256, 256, 0.03),
         ("matpreview", "vcm", 64, 256, 0.035),
         ("matpreview", "bpt", 64, 256, 0.04),
     ],
 )
 def test_library_scene_agrees_with_mitsuba(name, algorithm, per, spp, claim):
-    """The library scenes, against Mitsuba's path tracer (bpt and vcm on vcm-room were 3 % low before
-    the connection's shadow-ray fix: docs/scene-library.md)."""
+    """The library scenes, against Mitsuba's path tracer (bpt and vcm on vcm-room were 3 % low
+    before the connection's shadow-ray fix: docs/scene-library.md)."""
     if name == "veach-mis" and ("roughconductor" not in MATERIAL_KEYS):
         pytest.skip(
-            "needs issue 13: material type roughconductor (and emission on spheres) is not in this vmlab"
+            "needs material type roughconductor (and emission on spheres), which this vmlab lacks"
         )
     ref = _mitsuba(name, spp)
     imgs = batches(os.path.join(SCENE_DIR, "xml", name + ".xml"), algorithm, RES, B, per, seed=11)[
@@ -200,10 +201,10 @@ def test_library_scene_agrees_with_mitsuba(name, algorithm, per, spp, claim):
 
 @pytest.mark.slow
 def test_connections_agree_with_pt_in_a_closed_room():
-    """The room's six walls (2 triangles each, diffuse 0.7) and a small ceiling light, camera inside:
-    bpt restricted to nee and conn against pt, max length 3. It found the connection's shadow ray
-    ending past the light vertex (camerapass.connect; tests/test_connection.py pins it): -0.51 %
-    +- 0.02 % before the fix."""
+    """The room's six walls (2 triangles each, diffuse 0.7) and a small ceiling light, camera
+    inside: bpt restricted to nee and conn against pt, max length 3. It found the connection's
+    shadow ray ending past the light vertex (camerapass.connect; tests/test_connection.py pins it):
+    -0.51 % +- 0.02 % before the fix."""
     from vmlab.scene.format import build_scene
     from vmlab.scene.mitsuba_xml import read_xml
 

@@ -1,5 +1,5 @@
-"""Shading normals: a smooth-shaded low-poly sphere (per-vertex normals) against Mitsuba 3, and light
-tracing against path tracing (the adjoint correction, Veach 1997, ch. 5.3).
+"""Shading normals: a smooth-shaded low-poly sphere (per-vertex normals) against Mitsuba 3, and
+light tracing against path tracing (the adjoint correction, Veach 1997, ch. 5.3).
 
 The scene: a floor and an icosphere of 80 faces (the normals at its corners are the exact sphere
 normals, so it shades like a sphere but its silhouette and shadow are polygons), diffuse and
@@ -74,7 +74,7 @@ def icosphere(subdivisions=1):
     for _ in range(subdivisions):
         mid, nf = {}, []
 
-        def m(a, b):
+        def m(a, b, mid=mid):
             k = (min(a, b), max(a, b))
             if k not in mid:
                 p = (np.array(v[a]) + np.array(v[b])) / 2
@@ -142,11 +142,12 @@ def _write_ply_normals(path, tri, ns):
     with open(path, "w") as f:
         f.write(
             f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-            f"property float z\nproperty float nx\nproperty float ny\nproperty float nz\nelement face {n}\n"
+            "property float z\nproperty float nx\nproperty float ny\nproperty float nz\n"
+            f"element face {n}\n"
             "property list uchar int vertex_indices\nend_header\n"
         )
         for p, q in zip(tri.reshape(-1, 3), ns.reshape(-1, 3)):
-            f.write("%.17g %.17g %.17g %.17g %.17g %.17g\n" % (*p, *q))
+            f.write(" ".join(f"{x:.17g}" for x in (*p, *q)) + "\n")
         for i in range(n):
             f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
 
@@ -155,8 +156,8 @@ _CACHE = {}
 
 
 def reference(material, tmp_path_factory):
-    """Mitsuba's batches of the smooth scene: mitsuba_reference's dict with each group's PLY rewritten
-    with its per-corner normals (Mitsuba then interpolates them: face_normals = false)."""
+    """Mitsuba's batches of the smooth scene: mitsuba_reference's dict with each group's PLY
+    rewritten with its per-corner normals (Mitsuba then interpolates them: face_normals = false)."""
     if material not in _CACHE:
         import mitsuba as mi
 

@@ -73,10 +73,12 @@ def test_bilinear_weights(tmp_path):
     head, data, k = table(
         tmp_path, type="bitmap", filename=str(ramp(tmp_path)), raw=True, wrap_mode="clamp"
     )
-    # (u, v) = (0.3, 0.3): x = 0.3 * 4 - 0.5 = 0.7 between texels 0 and 1; y = 0.3 * 2 - 0.5 = 0.1 between rows 0, 1
+    # (u, v) = (0.3, 0.3): x = 0.3 * 4 - 0.5 = 0.7 between texels 0 and 1; y = 0.3 * 2 - 0.5 = 0.1
+    # between rows 0, 1
     r, g, b = lookup(head, data, k, 0.3, 0.3)
     assert np.allclose([r * 255, g * 255, b * 255], [0.3 * 0 + 0.7 * 1, 0.9 * 0 + 0.1 * 1, 7])
-    # repeat wraps the left neighbour of texel 0 to texel 3: u = 0.05 -> x = -0.3, weights 0.3 (texel 3), 0.7 (texel 0)
+    # repeat wraps the left neighbour of texel 0 to texel 3: u = 0.05 -> x = -0.3, weights 0.3
+    # (texel 3), 0.7 (texel 0)
     head, data, k = table(tmp_path, type="bitmap", filename=str(ramp(tmp_path)), raw=True)
     r, _, _ = lookup(head, data, k, 0.05, 0.25)
     assert np.isclose(r * 255, 0.3 * 3 + 0.7 * 0)
@@ -321,8 +323,10 @@ def test_mesh_reads_uvs_and_normals(tmp_path, keys, uv_v0, ns):
 def test_ply_mesh_keeps_its_tex_coords(tmp_path):
     """PLY: vertex normals and uvs read, v not flipped (Mitsuba flips OBJ's only)."""
     (tmp_path / "m.ply").write_text(
-        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-        "property float nx\nproperty float ny\nproperty float nz\nproperty float u\nproperty float v\n"
+        "ply\nformat ascii 1.0\nelement vertex 3\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        "property float nx\nproperty float ny\nproperty float nz\n"
+        "property float u\nproperty float v\n"
         "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
         "0 0 0 0 0.6 0.8 0 0.25\n1 0 0 0 0 1 1 0\n0 1 0 0 0 1 0 1\n3 0 1 2\n"
     )

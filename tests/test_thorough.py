@@ -1,4 +1,5 @@
-"""The thorough tier: every algorithm against an analytic answer with the power to reject a 2 % error.
+"""The thorough tier: every algorithm against an analytic answer with the power to reject a 2 %
+error.
 
 `pytest -m thorough` (docs/testing.md has its runtime). Each test first renders a pilot
 of B batches to measure its standard error, then sizes the real run (fresh seed; doubled

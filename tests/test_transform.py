@@ -1,4 +1,5 @@
-"""`to_world` transforms: analytic cases, composition order, errors, and Mitsuba 3's own matrices."""
+"""`to_world` transforms: analytic cases, composition order, errors, and Mitsuba 3's own
+matrices."""
 
 import mitsuba_reference
 import numpy as np

@@ -13,7 +13,8 @@ N = 6
 
 @pytest.fixture(scope="module")
 def naive():
-    """Each iteration's film on its own, from fresh renderers (what the variance layers summarise)."""
+    """Each iteration's film on its own, from fresh renderers (what the variance layers
+    summarise)."""
     return [Renderer("cbox-spheres-ceiling", **OPTS).render_chunk(i, 1) for i in range(1, N + 1)]
 
 
@@ -35,7 +36,8 @@ def test_variance_layers_are_the_sample_variance_over_iterations(naive):
 
 
 def test_chunks_and_merges_keep_the_second_moments(naive):
-    """A chunk of iterations, and films merged from chunks (as the Dask executor does), give the same variances."""
+    """A chunk of iterations, and films merged from chunks (as the Dask executor does), give the
+    same variances."""
     r = Renderer("cbox-spheres-ceiling", **OPTS)
     whole = r.render_chunk(1, N)
     merged = Film(8, 8, r.layer_names)

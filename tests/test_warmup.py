@@ -14,7 +14,8 @@ from vmlab.settings import RenderSettings
 
 RENDER = (
     "import sys, numpy as np, vmlab; "
-    "np.save(sys.argv[1], vmlab.render('cbox-spheres-ceiling', 'vcm', iterations=2, resolution=8, seed=3))"
+    "np.save(sys.argv[1], "
+    "vmlab.render('cbox-spheres-ceiling', 'vcm', iterations=2, resolution=8, seed=3))"
 )
 
 
@@ -40,7 +41,8 @@ def test_a_cold_cache_is_detected(tmp_path):
 
 @pytest.mark.slow
 def test_cold_start_renders_the_same_image(tmp_path):
-    """A render on an empty numba cache (helper process compiling the light pass) equals a warm one."""
+    """A render on an empty numba cache (helper process compiling the light pass) equals a warm
+    one."""
     env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
     for name in ("cold", "warm"):
         subprocess.run(
@@ -81,8 +83,10 @@ features = scene_features(load_scene(scene).arrays)
 _warmup.ensure(RenderSettings(algorithm=alg, **options), features)
 warm_up = list(names)
 vmlab.render(scene, alg, iterations=3, resolution=8, seed=1, **options)
-# the render's parts of which the cache holds no per-pixel variant; the modules this process compiled from
-print(json.dumps([warm_up, names[len(warm_up):], missing(parts_needed(alg), (True,), features), sorted(set(modules))]))
+# the render's parts of which the cache holds no per-pixel variant; the modules this process
+# compiled from
+missing_parts = missing(parts_needed(alg), (True,), features)
+print(json.dumps([warm_up, names[len(warm_up):], missing_parts, sorted(set(modules))]))
 """
 
 # the stage kernels of each compilation unit (engine.PARTS) that are compiled nowhere else
@@ -142,7 +146,8 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
         assert UNIT_KERNELS[part] & set(warm_up), (part, warm_up)
     # a uniform render compiles no per-pixel variant (engine/mis.py); only the ray query serves both
     assert set(no_per_pixel) == set(parts_needed(algorithm)) - {"trace"}, no_per_pixel
-    # a box has neither textures nor Mitsuba's BSDFs: their code is not compiled (engine.scene_features)
+    # a box has neither textures nor Mitsuba's BSDFs: their code is not compiled
+    # (engine.scene_features)
     assert "vmlab.kernels.microfacet" not in modules and "vmlab.kernels.texture" not in modules, (
         modules
     )
@@ -150,8 +155,8 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
 
 @pytest.mark.slow
 def test_cold_warm_up_compiles_a_mitsuba_scenes_variant(tmp_path):
-    """A scene with textures and Mitsuba's BSDFs (matpreview) warms up the kernels of its features: the
-    render after the warm-up compiles nothing, and this process compiled the models it uses."""
+    """A scene with textures and Mitsuba's BSDFs (matpreview) warms up the kernels of its features:
+    the render after the warm-up compiles nothing, and this process compiled the models it uses."""
     warm_up, render, _, modules = _warm_then_render(tmp_path, "vcm", scene="matpreview")
     assert render == [] and "camera_hit" in warm_up
     assert "vmlab.kernels.microfacet" in modules and "vmlab.kernels.texture" in modules, modules
@@ -160,8 +165,9 @@ def test_cold_warm_up_compiles_a_mitsuba_scenes_variant(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("options", [{"radius_mode": "sppm"}, {"mis": "variance", "mis_pilot": 2}])
 def test_cold_warm_up_compiles_the_per_pixel_variant_where_a_render_uses_it(tmp_path, options):
-    """SPPM radii render with per-pixel merge factors only; variance-aware MIS with both variants (its
-    pilot is uniform): the warm-up compiles what the render uses, so the render compiles nothing."""
+    """SPPM radii render with per-pixel merge factors only; variance-aware MIS with both variants
+    (its pilot is uniform): the warm-up compiles what the render uses, so the render compiles
+    nothing."""
     warm_up, render, no_per_pixel, _ = _warm_then_render(tmp_path, "vcm", options)
     assert render == [] and "camera_hit" in warm_up
     assert no_per_pixel == []
@@ -189,9 +195,9 @@ def test_split_of_a_partly_warm_cache_gives_the_helper_only_missing_parts():
 
 
 def test_next_event_estimation_alone_compiles_no_connections():
-    """A render without connections (pt, or a subset with nee but not conn) needs camera_connect without light
-    vertices (part camera_nee), whose kernel compiles none of the connections' code; the cache probe tells the
-    two variants apart by the light vertices in the signature."""
+    """A render without connections (pt, or a subset with nee but not conn) needs camera_connect
+    without light vertices (part camera_nee), whose kernel compiles none of the connections' code;
+    the cache probe tells the two variants apart by the light vertices in the signature."""
     from numba import typeof
 
     from vmlab.engine import _traits, parts_needed
@@ -213,8 +219,9 @@ def test_next_event_estimation_alone_compiles_no_connections():
 
 
 def test_signature_traits_tell_the_kernel_variants_apart():
-    """The cache probe reads a cached signature's variant from its argument types: per-pixel coefficients,
-    resolved material rows (textured scenes), Mitsuba's models (SceneArrays.mitsuba_rows)."""
+    """The cache probe reads a cached signature's variant from its argument types: per-pixel
+    coefficients, resolved material rows (textured scenes), Mitsuba's models
+    (SceneArrays.mitsuba_rows)."""
     from numba import typeof
 
     from vmlab.engine import _tiny, _traits, scene_features
@@ -231,8 +238,9 @@ def test_signature_traits_tell_the_kernel_variants_apart():
 
 @pytest.mark.parametrize("algorithm", ["vcm", "pt"])
 def test_feature_switches_change_what_is_compiled_not_what_is_rendered(algorithm):
-    """A box rendered by the kernels of a scene with textures and Mitsuba's BSDFs (engine.with_features:
-    the same content, the full variant's types) gives the film of its own pruned variant, bit for bit."""
+    """A box rendered by the kernels of a scene with textures and Mitsuba's BSDFs
+    (engine.with_features: the same content, the full variant's types) gives the film of its own
+    pruned variant, bit for bit."""
     import copy
 
     from vmlab.engine import scene_features, with_features

@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
-<!-- One of each BSDF, texture and emitter of vmlab's scene format (issue 13's types), for the
-     translation tests: tests/test_mitsuba_xml.py checks the TOML each becomes. -->
+<!-- One of each BSDF, texture and emitter of vmlab's scene format, for the translation tests:
+     tests/test_mitsuba_xml.py checks the TOML each becomes. -->
 <scene version="3.0.0">
     <integrator type="path">
         <integer name="max_depth" value="8"/>
