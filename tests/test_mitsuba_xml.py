@@ -178,25 +178,16 @@ def test_unsupported_features_warn_once_each_and_strict_makes_them_errors(tmp_pa
 
 
 def test_bare_bsdfs_are_one_sided():
-    """Mitsuba's reflective BSDFs are black from the back: `two_sided = false` where vmlab has the
-    key, a warning where it has not (docs/mitsuba-import.md)."""
-    from vmlab.scene.materials import MATERIAL_KEYS
-
-    doc, warnings, _ = read_xml(os.path.join(DATA, "spec-plugins.xml"))
+    """Mitsuba's reflective BSDFs are black from the back: the scene format's `two_sided = false`
+    (docs/mitsuba-import.md); a twosided wrapper's BSDF keeps the default."""
+    doc, _, _ = read_xml(os.path.join(DATA, "spec-plugins.xml"))
     bare = doc["materials"]["bare"]
-    if "two_sided" in MATERIAL_KEYS["diffuse"]:
-        assert bare["two_sided"] is False
-    else:
-        assert "two_sided" not in bare and any("one-sided in Mitsuba" in w for w in warnings)
+    assert bare["two_sided"] is False
     assert doc["materials"]["rough-metal"]["two_sided"] is False  # a type of the spec: its key
     assert "two_sided" not in doc["materials"]["both"]
 
 
 def test_every_plugin_of_the_spec_translates():
-    from vmlab.scene.emitters import read_latlong
-    from vmlab.scene.fields import Fields
-    from vmlab.scene.mitsuba_xml import textures_supported
-
     """spec-plugins.xml holds each BSDF, texture and emitter of the format
     (docs/mitsuba-import.md)."""
     doc, warnings, _ = read_xml(os.path.join(DATA, "spec-plugins.xml"))
@@ -244,33 +235,23 @@ def test_every_plugin_of_the_spec_translates():
         "bsdf": "two-faced-front",
         "back": "two-faced-back",
     }
-    if textures_supported():
-        assert m["both"] == {
-            "type": "diffuse",
-            "albedo": {
-                "type": "bitmap",
-                "filename": tex,
-                "raw": False,
-                "filter_type": "nearest",
-                "to_uv": {"scale": [4.0, 2.0], "offset": [0.0, 0.0]},
-            },
-        }
-        assert m["two-faced-back"]["albedo"] == "checks"
-        assert doc["textures"]["checks"] == {
-            "type": "checkerboard",
-            "color0": 0.9,
-            "color1": [0.1, 0.1, 0.3],
-            "to_uv": {"scale": [8.0, 8.0], "offset": [0.5, 0.0]},
-        }
-    else:  # until the materials take textures: each replaced by its mean colour, with a warning
-        assert m["two-faced-back"]["albedo"] == [0.5, 0.5, 0.6]  # (color0 + color1) / 2
-        img = read_latlong(Fields("t"), tex, "k")  # the png decoded from sRGB
-        assert m["both"]["albedo"] == pytest.approx(float(img.mean()), abs=1e-6) or m["both"][
-            "albedo"
-        ] == pytest.approx(img.mean(axis=(0, 1)).tolist(), abs=1e-6)
-        assert "textures" not in doc
-        assert sum("take no textures yet" in w for w in warnings) == 2
-        warnings = [w for w in warnings if "take no textures yet" not in w]
+    assert m["both"] == {
+        "type": "diffuse",
+        "albedo": {
+            "type": "bitmap",
+            "filename": tex,
+            "raw": False,
+            "filter_type": "nearest",
+            "to_uv": {"scale": [4.0, 2.0], "offset": [0.0, 0.0]},
+        },
+    }
+    assert m["two-faced-back"]["albedo"] == "checks"
+    assert doc["textures"]["checks"] == {
+        "type": "checkerboard",
+        "color0": 0.9,
+        "color1": [0.1, 0.1, 0.3],
+        "to_uv": {"scale": [8.0, 8.0], "offset": [0.5, 0.0]},
+    }
     lights = {l["type"]: l for l in doc["lights"]}
     assert lights["spot"] == {
         "type": "spot",
@@ -297,7 +278,7 @@ def test_every_plugin_of_the_spec_translates():
     }
     assert lights["point"]["position"] == [1.0, 2.0, 3.0]  # to_world's origin
     assert doc["shapes"][0]["emission"] == [3.0, 3.0, 3.0] and doc["shapes"][0]["type"] == "sphere"
-    assert not [w for w in warnings if "one-sided" not in w], warnings
+    assert not warnings, warnings
 
 
 def test_instances_are_flattened_with_composed_transforms(tmp_path):

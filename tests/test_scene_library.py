@@ -13,7 +13,6 @@ from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
 
 from vmlab.scene import SCENE_DIR, load_scene
-from vmlab.scene.materials import MATERIAL_KEYS
 from vmlab.scene.mitsuba_xml import load_xml
 
 
@@ -185,10 +184,6 @@ def _mitsuba(name, spp):
 def test_library_scene_agrees_with_mitsuba(name, algorithm, per, spp, claim):
     """The library scenes, against Mitsuba's path tracer (bpt and vcm on vcm-room were 3 % low
     before the connection's shadow-ray fix: docs/scene-library.md)."""
-    if name == "veach-mis" and ("roughconductor" not in MATERIAL_KEYS):
-        pytest.skip(
-            "needs material type roughconductor (and emission on spheres), which this vmlab lacks"
-        )
     ref = _mitsuba(name, spp)
     imgs = batches(os.path.join(SCENE_DIR, "xml", name + ".xml"), algorithm, RES, B, per, seed=11)[
         0

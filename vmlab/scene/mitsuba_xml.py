@@ -14,8 +14,6 @@ import os
 import re
 import xml.parsers.expat
 
-import numpy as np
-
 from ..errors import VmlabError
 from . import mitsuba_serialized as ser
 
@@ -407,8 +405,7 @@ class Importer:
         if c.tag == "ref":
             c = self._ref(c, c.attrib.get("id"), ("texture",))
         if c.tag == "texture":
-            tex = self.texture(c)
-            return tex if textures_supported() else self._texture_mean(c, tex)
+            return self.texture(c)
         v = self.value(c, COLOR_TAGS)
         if isinstance(v, list) and len(set(v)) == 1:
             return v[0]
@@ -419,29 +416,6 @@ class Importer:
         return default if c is None else self.value(c, kind)
 
     # ---- textures
-    def _texture_mean(self, node, tex):
-        """The texture's mean colour, with a warning: the stand-in for a texture where the scene
-        format has no `textures` key (textures_supported() false). vmlab's format takes textures
-        (docs/scene-format.md), so `color` does not call this now."""
-        spec = self.textures.get(tex) if isinstance(tex, str) else tex
-        if not isinstance(spec, dict):
-            return tex  # an unsupported type: already replaced (and warned about)
-        if spec["type"] == "checkerboard":
-            a, b = spec.get("color0", 0.4), spec.get("color1", 0.2)
-            if isinstance(a, (dict, str)) or isinstance(b, (dict, str)):
-                a = b = 0.5  # nested textures: no mean to take
-            mean = (np.asarray(a, np.float64) + np.asarray(b, np.float64)) / 2
-        else:
-            mean = _image_mean(spec["filename"], bool(spec.get("raw", False)))
-        mean = [round(float(x), 6) for x in np.broadcast_to(mean, 3)]
-        mean = mean[0] if len(set(mean)) == 1 else mean
-        self.warn(
-            node,
-            f"vmlab's materials take no textures yet: this {spec['type']} texture is replaced by "
-            f"its mean colour {mean}",
-        )
-        return mean
-
     def texture(self, node):
         t = node.attrib.get("type")
         if "id" in node.attrib and node.attrib["id"] in self.textures:
@@ -541,7 +515,6 @@ class Importer:
         return self._bsdf_names[key]
 
     def bsdf(self, node, two_sided):
-        from .materials import MATERIAL_KEYS
 
         t = node.attrib.get("type")
         p = self.props(node)
@@ -580,17 +553,7 @@ class Importer:
         self.leftover(node, p)
         transmissive = out["type"] in ("glass", "dielectric", "thindielectric", "roughdielectric")
         if not two_sided and not transmissive and out["type"] != "twosided":
-            keys = MATERIAL_KEYS.get(out["type"])
-            # the scene format's two_sided key (docs/scene-format.md); a type without a key table
-            # gets it too
-            if keys is None or "two_sided" in keys:
-                out["two_sided"] = False
-            else:
-                self.warn(
-                    node,
-                    "one-sided in Mitsuba, rendered two-sided (this vmlab has no two_sided key): "
-                    'back faces reflect; wrap it in <bsdf type="twosided"> to match',
-                )
+            out["two_sided"] = False  # the scene format's two_sided key (docs/scene-format.md)
         return out
 
     def _ior(self, p, name, default):
@@ -1058,39 +1021,13 @@ class Importer:
             doc["film"] = film
         if integrator:
             doc["integrator"] = integrator
-        if self.textures and textures_supported():
+        if self.textures:
             doc["textures"] = self.textures
         doc["materials"] = self.materials
         doc["shapes"] = self.shapes
         if self.lights:
             doc["lights"] = self.lights
         return doc
-
-
-def textures_supported():
-    """Does vmlab's scene format take textures ([textures.NAME], texture tables as parameters)?"""
-    from .format import TOP_KEYS
-
-    return "textures" in TOP_KEYS
-
-
-def _image_mean(path, raw):
-    """Mean linear RGB of an image file (8- and 16-bit files decoded from sRGB unless raw)."""
-    import OpenImageIO as oiio
-
-    inp = oiio.ImageInput.open(path)
-    if inp is None:
-        raise VmlabError(f"{path}: OpenImageIO cannot read it: {oiio.geterror()}")
-    try:
-        spec = inp.spec()
-        img = np.asarray(inp.read_image(0, 0, 0, spec.nchannels, "float"), np.float64)
-    finally:
-        inp.close()
-    img = img.reshape(spec.height, spec.width, spec.nchannels)
-    img = np.repeat(img[..., :1], 3, axis=2) if spec.nchannels < 3 else img[..., :3]
-    if spec.format.basetype in (oiio.UINT8, oiio.UINT16) and not raw:
-        img = np.where(img <= 0.04045, img / 12.92, ((img + 0.055) / 1.055) ** 2.4)
-    return img.mean(axis=(0, 1))
 
 
 def _hex(v):
