@@ -17,16 +17,58 @@ ALPHA = 1e-3
 try:
     from hypothesis import HealthCheck, settings
 except ImportError:  # hypothesis is a test extra; the other tests do not need it
-    pass
+    settings = None
 else:
     _common = dict(
         deadline=None,
         print_blob=True,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
     )
+    settings.register_profile("quick", max_examples=50, derandomize=True, **_common)
     settings.register_profile("ci", max_examples=800, derandomize=True, **_common)
     settings.register_profile("thorough", max_examples=33334, **_common)
     settings.load_profile("ci")
+
+# Test tiers (docs/testing.md). A test's marker names the smallest tier that runs it; unmarked
+# tests are in every tier. `pytest` alone runs the quick tier, CI the full one (README.md).
+TIERS = {
+    "quick": "not full and not slow and not thorough",  # every area, in a few minutes
+    "full": "not slow and not thorough",  # what CI runs: quick + the tests marked full
+    "slow": "slow",  # the long statistical tests
+    "thorough": "thorough",  # every algorithm with the power to reject a 2 % error
+}
+
+
+def full_except(values, *quick):
+    """Parametrize values of which only those in `quick` run in the quick tier: the others are
+    marked full (a tuple value is one parameter set)."""
+    return [
+        v if v in quick else pytest.param(*(v if isinstance(v, tuple) else (v,)), marks=FULL)
+        for v in values
+    ]
+
+
+FULL = pytest.mark.full
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--tier",
+        choices=sorted(TIERS),
+        help="test tier: quick (the default without -m), full (CI), slow, thorough; "
+        "combined with -m when both are given",
+    )
+
+
+def pytest_configure(config):
+    tier, expr = config.getoption("--tier"), config.option.markexpr
+    if tier is None and expr:
+        return  # -m alone selects as it always has
+    tier = tier or "quick"
+    config.option.markexpr = f"({TIERS[tier]}) and ({expr})" if expr else TIERS[tier]
+    if tier == "quick" and not config.getoption("hypothesis_profile", None):
+        if settings is not None:  # the same MIS property tests on about 175 random paths, not 2650
+            settings.load_profile("quick")
 
 
 @pytest.fixture

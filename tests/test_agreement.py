@@ -28,6 +28,7 @@ def bpt_empty():
     return run("bpt", seed=100)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize(
     "algorithm, techniques, beta",
     [
@@ -69,6 +70,7 @@ def test_the_agreement_test_has_power(bpt_empty):
     assert agreement_pvalue(bpt_empty, local) < ALPHA
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm, techniques", [("pt", None), ("bpt", "s0,nee,conn")])
 def test_unbiased_estimators_agree_with_specular_spheres(algorithm, techniques):
     cfg = dict(scene="cbox-spheres-ceiling", resolution=16, max_length=5)

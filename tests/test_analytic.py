@@ -79,6 +79,7 @@ def check_power(algorithm, err, truth):
     assert np.all(detectable < (0.09 if merging else 0.05)), (algorithm, detectable)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ALGS)
 def test_white_furnace(algorithm):
     # traditional light tracing traces no camera paths: it misses the emission seen directly
@@ -94,6 +95,7 @@ def test_white_furnace(algorithm):
         assert np.all(np.abs(mean - truth) < 0.02 * truth)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ALGS)
 def test_point_light_in_diffuse_sphere(algorithm):
     R, I = 2.0, 4.0

@@ -76,6 +76,7 @@ def test_mixed_albedo_at_normal_incidence_is_kd_plus_ks():
     np.testing.assert_allclose(albedo(mats, 0, N, N, N), 0.9, rtol=1e-6)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("exponent", [1.0, 5.0, 90.0])
 def test_phong_albedo_is_bounded_and_falls_towards_grazing(exponent):
     """A white lobe (ks = 1): rho <= 1 and it falls with the incidence angle. Unclipped, the

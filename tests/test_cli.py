@@ -18,6 +18,7 @@ def vmlab(*args):
     return p.returncode, p.stdout, p.stderr
 
 
+@pytest.mark.full
 def test_render_writes_exr_png_and_reports_speed(tmp_path):
     out, png = tmp_path / "pt.exr", tmp_path / "pt.png"
     code, stdout, stderr = vmlab(
@@ -49,6 +50,7 @@ def test_render_writes_exr_png_and_reports_speed(tmp_path):
     assert png.stat().st_size > 0
 
 
+@pytest.mark.full
 def test_technique_layers_exr_and_figure(tmp_path):
     out = tmp_path / "layers.exr"
     assert (

@@ -20,6 +20,7 @@ def client():
     close(c)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ["pt", "vcm"])
 def test_two_workers_equal_the_local_render(client, algorithm):
     local = Renderer(
@@ -35,6 +36,7 @@ def test_two_workers_equal_the_local_render(client, algorithm):
     assert np.array_equal(exact.sum, local.film.sum)  # one iteration per chunk: bit-identical
 
 
+@pytest.mark.full
 def test_killing_a_worker_leaves_the_image_unchanged(client):
     local = Renderer("cbox-spheres-ceiling", algorithm="pt", resolution=32, seed=5)
     local.run(iterations=30)
@@ -67,6 +69,7 @@ def test_unreachable_scheduler_fails_clearly_within_the_timeout():
     assert time.perf_counter() - t < 20
 
 
+@pytest.mark.full
 def test_worker_threads_survive_a_compile_after_the_environment_changed():
     """A Nanny sets NUMBA_NUM_THREADS only after numba was imported with the machine's count; the
     first compile in a task (a cold cache) must not then fail on numba's launched-pool check."""

@@ -122,6 +122,7 @@ LIGHT_PATHS = 16384
 PER = 4
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ALGS)
 def test_diffuse_sphere_in_a_constant_environment(algorithm):
     """L = L_e kd at every pixel; rejects a 5 % error of the image mean (merging: 6 %, with
@@ -165,6 +166,7 @@ def lobe_truth(kind):
 
 
 # light tracing is left out: its camera connections through a sharp lobe need far more paths
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
 @pytest.mark.parametrize("kind", ["glossy", "mixed"])
 def test_glossy_and_mixed_spheres_in_a_constant_environment(algorithm, kind):

@@ -104,6 +104,7 @@ CLAIM = {2: 0.06, 3: 0.12}
 CLAIM_WIDE = {"k2.merge_t2": 0.10, "k3.s2t2": 0.25, "k3.merge_t2": 0.20, "k3.merge_t3": 0.25}
 
 
+@pytest.mark.full
 def test_unweighted_techniques_agree_under_an_envmap(scene):
     """vcm only: its unweighted s-t images are bpt's bit for bit at the same seed (measured), and it
     adds merging."""

@@ -104,6 +104,7 @@ def _measured(work):
     return clock
 
 
+@pytest.mark.full
 def test_a_competing_process_on_the_core_grows_wall_time_not_cpu_time(one_core):
     work = lambda: burn(0.4)  # noqa: E731
     alone = _measured(work)
@@ -123,6 +124,7 @@ def test_a_competing_process_on_the_core_grows_wall_time_not_cpu_time(one_core):
     assert 0.6 < shared.cpu / alone.cpu < 1.6
 
 
+@pytest.mark.full
 def test_a_real_render_keeps_its_cpu_time_beside_a_competitor(one_core):
     """The renderer's own threads (vmlab.parallel's pool) are threads of this process: its CPU time
     counts them, and a competing process does not change it much."""

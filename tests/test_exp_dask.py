@@ -120,6 +120,7 @@ def local_run(tmp_path_factory):
         os.environ.pop("VMLAB_NO_GIT", None)
 
 
+@pytest.mark.full
 def test_dask_run_folder_equals_the_local_one(local_run, client, tmp_path, monkeypatch):
     monkeypatch.setenv("VMLAB_NO_GIT", "1")
     local, cfg = local_run
@@ -167,6 +168,7 @@ def interrupt_after(monkeypatch, commits):
     return lambda: monkeypatch.setattr(records, "write_csv", real)
 
 
+@pytest.mark.full
 def test_interrupted_dask_run_resumes_locally_and_back(local_run, client, tmp_path, monkeypatch):
     monkeypatch.setenv("VMLAB_NO_GIT", "1")
     local, cfg = local_run
@@ -283,6 +285,7 @@ def test_workers_run_the_numba_threads_connect_gives_them(client):
     assert client.gather(client.map(lambda i: worker_threads(), range(4), pure=False)) == [want] * 4
 
 
+@pytest.mark.full
 def test_cpu_time_on_a_worker_with_several_task_threads(tmp_path, monkeypatch):
     """Two task threads share one worker process, so its CPU time is no task's: cpu_s is left empty
     for iteration checkpoints and CPU-time checkpoints are refused with a message that says what to
@@ -361,6 +364,7 @@ enabled = false
 """
 
 
+@pytest.mark.full
 def test_sppm_resumes_exactly_on_either_executor(client, tmp_path, monkeypatch):
     """sppm's per-pixel radii and photon statistics are part of the committed state: runs cut after
     a checkpoint and resumed (locally, or as Dask tasks) equal the uninterrupted run; the warm-up

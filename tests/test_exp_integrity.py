@@ -164,6 +164,7 @@ def test_altered_state_json_fails_its_checksum(tmp_path):
         run(config(tmp_path), "out")
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("damage", ["replace", "truncate"])
 def test_altered_or_truncated_state_arrays_are_refused(tmp_path, damage):
     cfg = config(tmp_path)
@@ -191,6 +192,7 @@ def cached_reference():
     return exr
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("damage", ["truncate", "replace"])
 def test_damaged_reference_cache_is_rendered_again(tmp_path, damage):
     import OpenImageIO as oiio
@@ -228,6 +230,7 @@ def test_damaged_reference_copy_is_named_by_fit_and_rewritten_by_a_rerun(tmp_pat
     fit_run("out", log=lambda s: None)
 
 
+@pytest.mark.full
 def test_plot_fits_again_and_falls_back_to_the_state_image(tmp_path):
     from vmlab.exp.plot import plot_run
 
@@ -265,6 +268,7 @@ def test_damaged_reference_chunk_is_rendered_again(tmp_path, monkeypatch):
 # --- items 1, 6: a full disk during an experiment ------------------------------------------------
 
 
+@pytest.mark.full
 def test_full_disk_mid_experiment_is_one_line_and_resumes(tmp_path, monkeypatch, capsys):
     cfg = config(tmp_path)
     run(cfg, "whole")
@@ -308,6 +312,7 @@ sys.exit(main(["experiment", sys.argv[1], "--out", sys.argv[2], "--no-progress",
 """
 
 
+@pytest.mark.full
 def test_sigterm_mid_experiment_saves_state_and_run_json(tmp_path):
     cfg = config(tmp_path)
     run(cfg, "whole")

@@ -111,6 +111,7 @@ def test_compare_exr_files(tmp_path):
         compare(str(tmp_path / "missing.exr"), b)
 
 
+@pytest.mark.full
 def test_compare_cli(tmp_path):
     from vmlab.film import write_exr
 

@@ -156,6 +156,7 @@ def test_given_exr_reference(tmp_path):
         reference.obtain(cfg, cfg.scenes[0], SyntheticRenderer)
 
 
+@pytest.mark.full
 def test_chunk_held_by_another_live_process_is_waited_for(tmp_path):
     """Two experiments sharing a reference: a chunk locked by a live process is not rendered
     twice."""
@@ -202,6 +203,7 @@ def test_stale_chunk_lock_is_taken_over(tmp_path):
     assert sum(c[3] for c in synthetic.CALLS) == 512
 
 
+@pytest.mark.full
 def test_reference_finished_by_another_process_while_waiting(tmp_path):
     import json
     import socket

@@ -103,6 +103,7 @@ run_experiment(
 """
 
 
+@pytest.mark.full
 def test_kill_9_loses_at_most_the_checkpoint_in_progress(tmp_path):
     cfg = config(tmp_path)
     run(cfg, "whole")  # also renders the reference into the cache

@@ -58,6 +58,7 @@ def run_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.full
 def test_run_folder_layout(run_dir):
     for f in (
         "config.toml",
@@ -80,6 +81,7 @@ def test_run_folder_layout(run_dir):
     assert sorted(os.listdir(images)) == [f"N{2**e:06d}.exr" for e in range(3, 10)]
 
 
+@pytest.mark.full
 def test_metrics_csv_has_one_row_per_scene_method_repetition_checkpoint(run_dir):
     with open(os.path.join(run_dir, "metrics.csv")) as f:
         rows = list(csv.DictReader(f))
@@ -106,6 +108,7 @@ def test_metrics_csv_has_one_row_per_scene_method_repetition_checkpoint(run_dir)
     assert float(r["rmse"]) == pytest.approx(float(r["mse"]) ** 0.5)
 
 
+@pytest.mark.full
 def test_efficiency_is_one_over_mse_times_time(run_dir):
     """metrics.csv, ensemble.csv, summary.md and the plots carry the relative efficiency 1 / (MSE x
     seconds), on the default time basis: the render's CPU seconds (cpu_s), recorded beside its wall
@@ -129,6 +132,7 @@ def test_efficiency_is_one_over_mse_times_time(run_dir):
     assert os.path.isfile(os.path.join(run_dir, "plots", "efficiency-cbox-spheres-ceiling.png"))
 
 
+@pytest.mark.full
 def test_fits_recover_the_synthetic_rates(run_dir):
     fits = {r["method"]: r for r in json.load(open(os.path.join(run_dir, "fits.json")))}
     assert set(fits) == {"pt", "ppm-a0.3", "ppm-a0.5", "ppm-a0.8"}
@@ -166,6 +170,7 @@ def test_fits_recover_the_synthetic_rates(run_dir):
     assert fits["ppm-a0.8"]["bias2_slope"] == pytest.approx(-0.4, abs=0.1)
 
 
+@pytest.mark.full
 def test_noise_floor_recorded(run_dir):
     refs = records.read_json(os.path.join(run_dir, "references.json"))
     floor = refs["cbox-spheres-ceiling"]["noise_floor"]
@@ -175,6 +180,7 @@ def test_noise_floor_recorded(run_dir):
     assert all(r["noise_floor"] == pytest.approx(floor["all"]) for r in fits)
 
 
+@pytest.mark.full
 def test_plots_written_as_png_and_pdf(run_dir):
     plots = set(os.listdir(os.path.join(run_dir, "plots")))
     for name in (
@@ -187,6 +193,7 @@ def test_plots_written_as_png_and_pdf(run_dir):
         assert f"{name}.png" in plots and f"{name}.pdf" in plots, name
 
 
+@pytest.mark.full
 def test_summary_tables(run_dir):
     text = open(os.path.join(run_dir, "summary.md")).read()
     assert "| cbox-spheres-ceiling | pt | all |" in text and "mean RMSE" in text
@@ -202,6 +209,7 @@ def cli(*args, cwd=None):
     )
 
 
+@pytest.mark.full
 def test_cli_fit_and_plot_read_the_run_folder(run_dir):
     synthetic.CALLS.clear()
     out = cli("fit", run_dir, "--window", "64,256", "--json")
@@ -213,6 +221,7 @@ def test_cli_fit_and_plot_read_the_run_folder(run_dir):
     assert synthetic.CALLS == []
 
 
+@pytest.mark.full
 def test_cli_errors_exit_2(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(
@@ -285,6 +294,7 @@ def test_equal_time_checkpoints(tmp_path, monkeypatch):
     )
 
 
+@pytest.mark.full
 def test_local_slopes_and_median_of_means_in_a_run(tmp_path, monkeypatch):
     """fit.local_octaves gives every (method, mask) its local slopes and VCM its two-rate model,
     drawn in plots/local-slope-SCENE; fit.estimator = median-of-means adds mom_slope beside the

@@ -31,6 +31,7 @@ CONFIG = """
     """
 
 
+@pytest.mark.full
 def test_technique_images_are_rendered_kept_and_reported(tmp_path, monkeypatch):
     from vmlab.exp import run_experiment
     from vmlab.film import read_exr

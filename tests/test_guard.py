@@ -196,6 +196,7 @@ def test_unexpected_errors_are_one_line_unless_debug(monkeypatch, capsys):
     assert "Traceback" in err and "kaboom" in err
 
 
+@pytest.mark.full
 def test_render_output_on_a_full_disk_exits_non_zero(tiny_disk):
     code, _, err = run_cli(
         *render_args("--resolution", "200", "--output", str(tiny_disk / "pt.exr"))
@@ -206,6 +207,7 @@ def test_render_output_on_a_full_disk_exits_non_zero(tiny_disk):
     assert os.listdir(tiny_disk) == []
 
 
+@pytest.mark.full
 def test_sigterm_keeps_the_finished_iterations_of_a_render(tmp_path):
     import re
     import threading

@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 import pytest
-from conftest import ALPHA
+from conftest import ALPHA, full_except
 from stats import agreement_pvalue, batches, detectable_error
 
 from vmlab.scene import SCENE_DIR, build_scene
@@ -88,6 +88,7 @@ def reference(light):
     return imgs, np.repeat(blocks.reshape(-1), 3)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("light", LIGHTS)
 @pytest.mark.parametrize("algorithm", ["pt", "lt", "vcm"])
 def test_estimators_agree_with_bpt_under_every_light(light, algorithm):
@@ -152,7 +153,7 @@ def check_unweighted(light, lengths, per, claims):
             assert detectable_error(ref, layers[name], mask=mask) < claims[k], (light, name)
 
 
-@pytest.mark.parametrize("light", LIGHTS)
+@pytest.mark.parametrize("light", full_except(LIGHTS, "point"))
 def test_unweighted_techniques_agree_under_every_light(light):
     """Each usable technique of length 2 against the next-event one (s = 1); rejects a
     uniform error of 15 % in any one technique with >= 95 % probability (35 % for s = 0

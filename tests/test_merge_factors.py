@@ -226,6 +226,7 @@ def test_variance_factors_are_pure_and_clamped():
     assert not np.array_equal(plain.film.sum, seq.film.sum)  # after it, the weights changed
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ["bpt", "vcm"])
 def test_variance_aware_agrees_with_bpt(algorithm):
     """Paired by seed (the same camera rays: the light seen directly, most of the image's variance

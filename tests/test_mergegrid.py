@@ -1,6 +1,7 @@
 """The hashed merge grid returns exactly the vertices a brute-force search returns."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -43,6 +44,7 @@ def test_each_vertex_found_once_even_when_cells_collide():
     assert [len(x) for x in query(grid, np.array([[0.01, 0.0, 0.0], [0.5, 0.5, 0.5]]))] == [1, 0]
 
 
+@pytest.mark.full
 def test_build_in_parts_is_the_serial_stable_sort():
     """Above 64k points the counting sort runs in a part per thread (at most 4); the grid must be
     the same whatever the threads, with each bucket's points in increasing order (a stable sort)."""

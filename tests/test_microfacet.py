@@ -101,6 +101,7 @@ def _wf(name, theta, below):
     return -w if below else w
 
 
+@pytest.mark.full
 @pytest.mark.parametrize(
     "name,theta,below,from_light,res",
     CHI2_CASES,
@@ -133,6 +134,7 @@ def test_sampling_chi2(name, theta, below, from_light, res):
     r.assert_passed()
 
 
+@pytest.mark.full
 @pytest.mark.parametrize(
     "name", ["ggx", "ggx_nv", "beck_aniso", "rglass", "rglass_beck", "plastic", "rplastic", "ts"]
 )
@@ -201,6 +203,7 @@ def _sampled_albedo(m, wf, from_light, n=400_000, seed=1):
     return w.mean(0), w.std(0) / math.sqrt(n)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize(
     "name,theta",
     [
@@ -234,6 +237,7 @@ def test_albedo_quadrature_matches_sampler(name, theta):
         assert np.all(q > 0.95)
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("inside", [False, True])
 def test_rough_dielectric_furnace(inside):
     """Light paths carry power: reflection + transmission <= 1, and lose only a few per cent at

@@ -101,6 +101,7 @@ def _rel(a, b):
     return abs(a - b) / b
 
 
+@pytest.mark.full
 @FEW
 @given(tm.paths, tm.betas, tm.radii, tm.light_counts)
 def test_full_weights_equal_the_oracle_and_the_recursive_engine(case, beta, radius, n_light):
@@ -124,6 +125,7 @@ def test_full_weights_equal_the_oracle_and_the_recursive_engine(case, beta, radi
                 assert _rel(got[t], v) <= REL_TOL, (t, got[t], v, where)
 
 
+@pytest.mark.full
 @FEW
 @given(tm.paths, tm.radii, tm.light_counts)
 def test_correlation_aware_weights_are_a_partition_of_unity(case, radius, n_light):

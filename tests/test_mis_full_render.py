@@ -158,6 +158,7 @@ def test_correlation_aware_weights_change_the_image_where_merging_counts():
     assert abs(correl.mean() / balance.mean() - 1.0) < 0.05  # the same estimand, other weights
 
 
+@pytest.mark.full
 def test_correlation_aware_vcm_agrees_with_bpt():
     ref = batches("cbox-empty-ceiling", "bpt", 16, 12, 8, seed=100, max_length=5)[0]
     imgs = batches(
@@ -176,6 +177,7 @@ def test_correlation_aware_vcm_agrees_with_bpt():
     assert p > ALPHA, f"correlation-aware vcm disagrees with bpt: p = {p:.2e}"
 
 
+@pytest.mark.full
 def test_correlation_aware_vcm_agrees_with_bpt_through_glass():
     """Caustics through the glass sphere, where merging carries most of the weight."""
     ref = batches("cbox-spheres-ceiling", "bpt", 16, 16, 16, seed=100, max_length=6)[0]

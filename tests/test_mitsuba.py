@@ -13,7 +13,7 @@ uniform relative error of vmlab's image it rejects with probability 0.95 must be
 
 import mitsuba_reference
 import pytest
-from conftest import ALPHA
+from conftest import ALPHA, full_except
 from stats import agreement_pvalue, batches, detectable_error
 
 from vmlab.scene import load_scene, resolve_scene_path
@@ -66,6 +66,7 @@ def mitsuba(name, tmp_path_factory):
     return _MITSUBA[name]
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("scene", list(SCENES))
 @pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
 def test_vmlab_agrees_with_mitsuba(scene, algorithm, tmp_path_factory):
@@ -77,7 +78,12 @@ def test_vmlab_agrees_with_mitsuba(scene, algorithm, tmp_path_factory):
     assert detectable_error(ref, imgs, block=BLOCK) < CLAIM[scene]
 
 
-@pytest.mark.parametrize("scene, error", [("sun-diffuse", 1.03), ("cbox-spheres-ceiling", 1.12)])
+@pytest.mark.parametrize(
+    "scene, error",
+    full_except(
+        [("sun-diffuse", 1.03), ("cbox-spheres-ceiling", 1.12)], ("cbox-spheres-ceiling", 1.12)
+    ),
+)
 def test_the_comparison_rejects_an_error_above_its_claim(scene, error, tmp_path_factory):
     """The same test, fed vmlab's image scaled by more than the stated power, rejects it."""
     ref = mitsuba(scene, tmp_path_factory)
@@ -157,6 +163,7 @@ def material_version(case):
     return build_scene(doc, f"sky box ({case})")
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
 @pytest.mark.parametrize(
     "case", [pytest.param(c, marks=() if c in FAST else pytest.mark.slow) for c in MATERIAL_CASES]

@@ -46,6 +46,7 @@ def reference(case):
     return _REF[case]
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("case, algorithm", [(c, a) for c, v in CASES.items() for a in v[2]])
 def test_imported_scene_agrees_with_mitsuba(case, algorithm):
     ref = reference(case)

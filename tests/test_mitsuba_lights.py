@@ -144,6 +144,7 @@ def mitsuba(name, tmp_path_factory):
     return _MITSUBA[name]
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("name", list(CLAIM))
 @pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
 def test_lights_agree_with_mitsuba(name, algorithm, tmp_path_factory):

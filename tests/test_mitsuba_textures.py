@@ -224,6 +224,7 @@ MUTANTS = {
 }
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("mutant", list(MUTANTS))
 def test_the_comparison_rejects_a_wrong_texture(mutant, tmp_path_factory):
     """The same comparison sees each texture: the floor's bitmap flipped, the roughness texture

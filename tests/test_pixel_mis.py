@@ -14,6 +14,7 @@ import tempfile
 
 import numpy as np
 import oracle
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_mis import (
@@ -121,6 +122,7 @@ def engine_weights_px(ei, prm, pm):
     return out
 
 
+@pytest.mark.full
 @settings(max_examples=60, deadline=None)
 @given(paths, betas, radii, shrink, light_counts, factors, factors)
 def test_per_pixel_radius_and_factors_give_the_oracle_weights(
@@ -154,6 +156,7 @@ def test_per_pixel_radius_and_factors_give_the_oracle_weights(
                 )
 
 
+@pytest.mark.full
 @settings(max_examples=30, deadline=None)
 @given(paths, betas, radii, shrink, light_counts, factors, factors, st.sampled_from(SUBSETS))
 def test_the_kernels_technique_functions_follow_the_pixel(
@@ -188,6 +191,7 @@ def test_the_kernels_technique_functions_follow_the_pixel(
             )
 
 
+@pytest.mark.full
 @settings(max_examples=40, deadline=None)
 @given(paths, betas, radii, light_counts)
 def test_uniform_constants_are_todays_weights_bit_for_bit(case, beta, radius, n_light):

@@ -89,6 +89,7 @@ def page_data(path):
     return text, json.loads(m.group(1))
 
 
+@pytest.mark.full
 def test_experiment_writes_the_report_with_run_fits_and_plots(run_dir):
     path = os.path.join(run_dir, "report.html")
     text, data = page_data(path)
@@ -111,6 +112,7 @@ def test_experiment_writes_the_report_with_run_fits_and_plots(run_dir):
     ]
 
 
+@pytest.mark.full
 def test_viewer_specs_point_at_the_run_images(run_dir):
     _, data = page_data(os.path.join(run_dir, "report.html"))
     v = data["viewers"][1]
@@ -153,6 +155,7 @@ def test_large_images_are_float16_within_its_precision():
     assert encode_image(img[:100, :100])[0] == "f32"
 
 
+@pytest.mark.full
 def test_rewriting_keeps_fresh_data_and_drops_stale_files(run_dir, tmp_path):
     stale = os.path.join(run_dir, "report_files", "images", "gone", "N000001.js")
     os.makedirs(os.path.dirname(stale))
@@ -250,6 +253,7 @@ def test_render_cli_writes_a_report_with_technique_layers(tmp_path):
     )
 
 
+@pytest.mark.full
 def test_report_adds_technique_pyramids_of_layer_exrs(run_dir, tmp_path):
     from vmlab.errors import VmlabError
     from vmlab.film import write_exr

@@ -382,6 +382,7 @@ def test_power_rejects_samples_where_pdf_is_zero():
     assert "pdf integrates to zero" in r.reason
 
 
+@pytest.mark.full
 def test_power_rejects_wrong_phong_exponent():
     """Phong exponent 90 sampled, exponent 80 claimed (same albedos), at BSDF-test resolution."""
     n, wf = N_TILT, direction_at(N_TILT, 30.0)
@@ -474,6 +475,7 @@ def test_power_cosine_pdf_formula():
         )
 
 
+@pytest.mark.full
 @pytest.mark.parametrize(
     "name,kind,exponent,normal,count,res", WARP_CASES, ids=[c[0] for c in WARP_CASES]
 )
@@ -542,6 +544,7 @@ def test_material_rows_match_scene_format():
     assert rows["white"][M_IOR] == -1.0
 
 
+@pytest.mark.full
 @pytest.mark.parametrize(
     "name,m,n,theta,back,from_light,res", BSDF_CASES, ids=[c[0] for c in BSDF_CASES]
 )
@@ -875,6 +878,7 @@ def _light_patch(row, p):
 GRAZING_RECEIVER = (1.2, 1.1, 0.9)
 
 
+@pytest.mark.full
 def test_power_rejects_solid_angle_for_area_sampling(ceiling):
     """Area sampling of the light checked against uniform solid-angle sampling of the same
     spherical triangle (a measure mix-up), seen from a grazing receiver."""

@@ -120,6 +120,7 @@ MATPREVIEW_RUNS = {
 }
 
 
+@pytest.mark.full
 @pytest.mark.parametrize("algorithm", ["el", "pt", "lt", "ppm", "sppm", "bpm", "bpt", "vcm"])
 def test_matpreview_renders_with_every_algorithm(algorithm, matpreview_mean):
     from vmlab.render import Renderer

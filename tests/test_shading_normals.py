@@ -220,6 +220,7 @@ def test_the_comparison_rejects_face_normals(tmp_path_factory):
     assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA
 
 
+@pytest.mark.full
 def test_light_tracing_agrees_with_path_tracing(tmp_path):
     """lt and pt of the smooth scene (the lamp is out of the frame, so no pixel sees an emitter
     directly, which lt cannot): the same image within the per-block tests.

@@ -53,6 +53,7 @@ def test_one_iteration_has_no_variance_layers():
     assert not any(n.endswith(".variance") for n in r.layer_images())
 
 
+@pytest.mark.full
 def test_techniques_figure_has_a_deviation_block(tmp_path):
     from vmlab.cli import main
 

@@ -119,6 +119,7 @@ def _warm_then_render(tmp_path, algorithm, options=None, scene="cbox-spheres-cei
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.full
 @pytest.mark.parametrize(
     "algorithm",
     [
