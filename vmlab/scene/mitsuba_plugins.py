@@ -1,0 +1,779 @@
+"""Mitsuba plugins -> vmlab's scene: one small function per plugin family and the table
+(`TABLE`) naming, for each, the Mitsuba types it translates, what they become and the parameters
+it reads. The table is the single source of docs/mitsuba-import.md's plugin tables
+(tools/generate_mitsuba_docs.py writes them; a test checks the committed file is current, and
+another that each plugin reads exactly the parameters its entry lists).
+
+A function gets the Translator (mitsuba_translate.py: warnings, values, colours and textures,
+the materials made so far), the element and its parameters (`Document.props`), and what its
+family's dispatcher passes on; it pops the parameters it reads, and the dispatcher reports the
+rest.
+"""
+
+import hashlib
+import math
+import os
+from dataclasses import dataclass
+
+from . import mitsuba_serialized as ser
+from .fields import Fields
+from .transform import apply_vectors, parse_transform
+
+# Mitsuba 3's named indices of refraction (its dielectric documentation's table)
+IOR = {
+    "vacuum": 1.0,
+    "helium": 1.000036,
+    "hydrogen": 1.000132,
+    "air": 1.000277,
+    "carbon dioxide": 1.00045,
+    "water": 1.333,
+    "acetone": 1.36,
+    "ethanol": 1.361,
+    "carbon tetrachloride": 1.461,
+    "glycerol": 1.4729,
+    "benzene": 1.501,
+    "silicone oil": 1.52045,
+    "bromine": 1.661,
+    "water ice": 1.31,
+    "fused quartz": 1.458,
+    "pyrex": 1.47,
+    "acrylic glass": 1.49,
+    "polypropylene": 1.49,
+    "bk7": 1.5046,
+    "sodium chloride": 1.544,
+    "amber": 1.55,
+    "pet": 1.575,
+    "diamond": 2.419,
+}
+ANY = "*"  # a table entry for every type of its family
+
+
+@dataclass(frozen=True)
+class Plugin:
+    """One row of the translation table."""
+
+    family: str  # the element: shape, bsdf, texture, emitter, sensor, film, integrator
+    types: tuple  # Mitsuba's type names (ANY: every type)
+    translate: object  # the function (its arguments: the family's dispatcher below)
+    becomes: str  # what it becomes in vmlab's scene (docs/mitsuba-import.md)
+    params: tuple = ()  # the parameters it translates
+    ignored: tuple = ()  # parameters it reads and deliberately ignores
+    wrapper: bool = False  # translates the whole element itself (nested plugins, leftovers)
+
+
+def lookup(family, t):
+    """The table's entry for a plugin type; None where it has none."""
+    return _BY_TYPE.get((family, t)) or _BY_TYPE.get((family, ANY))
+
+
+# ---- textures: (x, node, props) -> the texture's keys after `type`
+
+UV = ("uscale", "vscale", "uoffset", "voffset", "to_uv")  # every texture's (Translator.to_uv)
+
+
+def _bitmap(x, node, p):
+    out = {"filename": x.file(node, p)}
+    raw = x.number(p, "raw", None, ("boolean",))
+    gamma = x.number(p, "gamma", None)  # 0.x: -1 sRGB, 1 linear
+    if gamma is not None:
+        raw = gamma == 1.0
+        if gamma not in (-1.0, 1.0, 2.2):
+            x.warn(node, f"gamma {gamma}: decoded as sRGB")
+    if raw is not None:
+        out["raw"] = raw
+    ft = x.number(p, "filter_type", None, ("string",))
+    if ft is not None:
+        if ft not in ("bilinear", "nearest"):
+            x.warn(node, f"filter_type {ft!r}: bilinear used")
+            ft = "bilinear"
+        out["filter_type"] = ft
+    wm = x.number(p, "wrap_mode", None, ("string",))
+    if wm is not None:
+        wm = {"zero": "clamp", "one": "clamp"}.get(wm, wm)
+        if wm not in ("repeat", "mirror", "clamp"):
+            x.fail(p.get("wrap_mode", node), f"wrap_mode {wm!r}; allowed: repeat, mirror, clamp")
+        out["wrap_mode"] = wm
+    return out
+
+
+def _checkerboard(x, node, p):
+    out = {}
+    for k in ("color0", "color1"):
+        v = x.color(p, k)
+        if v is not None:
+            out[k] = v
+    return out
+
+
+# ---- BSDFs: (x, node, props) -> the material (None: null); wrappers get two_sided too
+
+WRAPPED = {
+    "mask": "its opacity ignored (opaque)",
+    "bumpmap": "the bump map ignored",
+    "normalmap": "the normal map ignored",
+    "blendbsdf": "rendered as its first nested BSDF",
+    "coating": "the coating layer dropped",
+    "roughcoating": "the coating layer dropped",
+}
+ROUGH = ("distribution", "alpha", "alpha_u", "alpha_v", "sample_visible")
+
+
+def _twosided(x, node, p, two_sided):
+    inner = p.pop("#bsdf", []) + p.pop("#ref", [])
+    x.leftover(node, p)
+    if len(inner) == 1:
+        return x.bsdf(inner[0], two_sided=True)
+    if len(inner) == 2:
+        # each side is one face of the twosided pair: no sidedness of its own
+        front = x.material(inner[0], f"{node.attrib.get('id', 'twosided')}-front", True)
+        back = x.material(inner[1], f"{node.attrib.get('id', 'twosided')}-back", True)
+        return {"type": "twosided", "bsdf": front, "back": back}
+    x.fail(node, f"twosided takes one or two nested <bsdf>, got {len(inner)}")
+
+
+def _wrapped(x, node, p, two_sided):
+    t = node.attrib.get("type")
+    inner = p.get("#bsdf", [])
+    if not inner:
+        x.fail(node, f"{t} without a nested <bsdf>")
+    x.warn(node, f"bsdf {t!r} is not supported: {WRAPPED[t]}")
+    return x.bsdf(inner[0], two_sided)
+
+
+def _null(x, node, p):
+    return None
+
+
+def _diffuse(x, node, p):
+    return {"type": "diffuse", "albedo": x.color(p, "reflectance", 0.5)}
+
+
+def _roughdiffuse(x, node, p):
+    x.warn(node, "roughdiffuse (Oren-Nayar) is not supported: Lambertian diffuse used")
+    p.pop("alpha", None)
+    p.pop("use_fast_approx", None)
+    return _diffuse(x, node, p)
+
+
+def _phong(x, node, p):
+    # Mitsuba 0.x: the normalised modified Phong model, vmlab's `glossy` exactly
+    return {
+        "type": "glossy",
+        "diffuse": x.color(p, "diffuse_reflectance", 0.5),
+        "specular": x.color(p, "specular_reflectance", 0.2),
+        "exponent": x.number(p, "exponent", 30.0),
+    }
+
+
+def _ior(x, p, name, default):
+    c = p.pop(name, None)
+    if c is None:
+        return default
+    if c.tag == "string":
+        v = c.attrib.get("value", "").lower()
+        if v not in IOR:
+            x.fail(c, f"unknown named IOR {v!r}; allowed: {', '.join(IOR)}", "value")
+        return IOR[v]
+    return x.value(c, ("float", "integer"))
+
+
+def _rough(x, p, out):
+    node = p.get("distribution")
+    d = x.number(p, "distribution", None, ("string",))
+    if d is not None:
+        if d not in ("beckmann", "ggx"):
+            x.warn(node, f"distribution {d!r} is not supported: beckmann used")
+            d = "beckmann"
+        out["distribution"] = d
+    for k in ("alpha", "alpha_u", "alpha_v"):
+        v = x.color(p, k)
+        if v is not None:
+            out[k] = v
+    sv = x.number(p, "sample_visible", None, ("boolean",))
+    if sv is not None:
+        out["sample_visible"] = sv
+
+
+def _conductor(x, node, p):
+    t = node.attrib.get("type")
+    out = {"type": t}
+    mat = x.number(p, "material", None, ("string",))
+    eta, k = x.color(p, "eta"), x.color(p, "k")
+    sr = x.color(p, "specular_reflectance")
+    if t == "conductor" and mat in (None, "none") and eta is None and k is None:
+        return {"type": "mirror", "reflectance": 1.0 if sr is None else sr}
+    if mat is not None:
+        out["material"] = mat
+    for key, v in (("eta", eta), ("k", k), ("specular_reflectance", sr)):
+        if v is not None:
+            out[key] = v
+    if t == "roughconductor":
+        _rough(x, p, out)
+    return out
+
+
+def _dielectric(x, node, p):
+    t = node.attrib.get("type")
+    int_ior, ext_ior = _ior(x, p, "int_ior", 1.5046), _ior(x, p, "ext_ior", 1.000277)
+    sr, st = x.color(p, "specular_reflectance"), x.color(p, "specular_transmittance")
+    if t == "dielectric" and sr in (None, 1.0) and st in (None, 1.0):
+        return {
+            "type": "glass",
+            "ior": int_ior / ext_ior,
+        }  # only the ratio matters at the interface
+    out = {"type": t, "int_ior": int_ior, "ext_ior": ext_ior}
+    for key, v in (("specular_reflectance", sr), ("specular_transmittance", st)):
+        if v is not None:
+            out[key] = v
+    if t == "roughdielectric":
+        _rough(x, p, out)
+    return out
+
+
+def _plastic(x, node, p):
+    t = node.attrib.get("type")
+    out = {"type": t, "diffuse_reflectance": x.color(p, "diffuse_reflectance", 0.5)}
+    v = x.color(p, "specular_reflectance")
+    if v is not None:
+        out["specular_reflectance"] = v
+    for key in ("int_ior", "ext_ior"):
+        v = _ior(x, p, key, None)
+        if v is not None:
+            out[key] = v
+    nl = x.number(p, "nonlinear", None, ("boolean",))
+    if nl is not None:
+        out["nonlinear"] = nl
+    if t == "roughplastic":
+        _rough(x, p, out)
+    return out
+
+
+DIELECTRIC = ("int_ior", "ext_ior", "specular_reflectance", "specular_transmittance")
+CONDUCTOR = ("material", "eta", "k", "specular_reflectance")
+PLASTIC = ("diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear")
+
+
+# ---- shapes: (x, node, props) -> the shape before its to_world, material and emission;
+# wrappers get the shape's index and the instance's transform too
+
+
+def _mesh(x, node, p):
+    out = {"type": "mesh", "file": x.file(node, p)}
+    _mesh_flags(x, p, out)
+    return out
+
+
+def _serialized(x, node, p):
+    path = x.file(node, p)
+    k = x.number(p, "shape_index", 0, ("integer",))
+    out = {"type": "mesh", "file": _serialized_mesh(x, node, path, k)}
+    _mesh_flags(x, p, out)
+    return out
+
+
+def _serialized_mesh(x, node, path, k):
+    """The mesh `k` of a serialized file as a PLY file (in mesh_dir or the cache)."""
+    try:
+        mesh = ser.read_serialized(path, k)
+    except (ser.SerializedError, OSError) as e:
+        x.fail(node, f"{path}: {e}", "filename")
+    if not len(mesh["faces"]):
+        x.fail(node, f"{path}: mesh {k} holds no triangles", "filename")
+    if x.mesh_dir is not None:
+        stem = os.path.splitext(os.path.basename(path))[0]
+        out = os.path.join(x.mesh_dir, f"{stem}-{k}.ply")
+    else:
+        st = os.stat(path)
+        h = hashlib.sha1(f"{path}|{k}|{st.st_mtime_ns}|{st.st_size}".encode()).hexdigest()[:16]
+        base = os.environ.get(
+            "VMLAB_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "vmlab")
+        )
+        os.makedirs(os.path.join(base, "serialized"), exist_ok=True)
+        out = os.path.join(base, "serialized", f"{h}.ply")
+    if mesh["face_normals"]:
+        mesh = dict(mesh, normals=None)  # Mitsuba ignores the stored normals then
+    x.serialized.append((out, mesh))
+    if x.mesh_dir is None and not os.path.isfile(out):
+        ser.write_ply(out, mesh)
+    return out
+
+
+MESH_FLAGS = ("face_normals", "flip_normals", "flip_tex_coords")
+
+
+def _mesh_flags(x, p, out):
+    # the mesh keys of the scene format (shapes.SHAPE_KEYS["mesh"], docs/scene-format.md)
+    for k in MESH_FLAGS:
+        v = x.number(p, k, None, ("boolean",))
+        if v is not None:
+            out[k] = v
+
+
+def _flip_normals(x, p, out):
+    if x.number(p, "flip_normals", None, ("boolean",)):
+        out["flip_normals"] = True
+
+
+def _primitive(x, node, p):
+    out = {"type": node.attrib.get("type")}
+    _flip_normals(x, p, out)
+    return out
+
+
+def _cylinder(x, node, p):
+    out = {"type": "cylinder"}
+    for k in ("p0", "p1"):
+        v = p.pop(k, None)
+        if v is not None:
+            out[k] = x.value(v, ("point", "vector"))
+    r = x.number(p, "radius")
+    if r is not None:
+        out["radius"] = r
+    _flip_normals(x, p, out)
+    return out
+
+
+def _sphere(x, node, p):
+    out = {"type": "sphere"}
+    c = p.pop("center", None)
+    out["center"] = x.value(c, ("point", "vector")) if c is not None else [0.0, 0.0, 0.0]
+    out["radius"] = x.number(p, "radius", 1.0)
+    if x.number(p, "flip_normals", None, ("boolean",)):
+        x.warn(node, "flip_normals on a sphere is not supported: dropped")
+    return out
+
+
+def _instance(x, node, p, index, instance_ops):
+    groups = p.pop("#shapegroup", [])
+    if len(groups) != 1:
+        x.fail(node, 'an instance needs exactly one <ref id="..."/> to a shapegroup')
+    ops = x.pop_transform(p) + (instance_ops or [])
+    x.leftover(node, p)
+    for j, s in enumerate(c for c in groups[0].children if c.tag == "shape"):
+        x.shape(s, f"{index}-{groups[0].attrib.get('id', 'group')}-{j}", ops)
+
+
+def _shapegroup(x, node, p, index, instance_ops):
+    pass  # its shapes are translated through each instance
+
+
+def area_emission(x, node):
+    """A shape's nested area emitter -> its `emission`."""
+    p = x.props(node)
+    rad = x.color(p, "radiance", 1.0)
+    if isinstance(rad, (str, dict)):
+        x.fail(node, 'textured area emission is not supported; give <rgb name="radiance">')
+    s = x.number(p, "scale", 1.0)
+    x.leftover(node, p)
+    return [c * s for c in (rad if isinstance(rad, list) else [rad] * 3)]
+
+
+# ---- emitters: (x, node, props, scale, to_world operations) -> the light
+
+
+def _matrix(node, ops):
+    return parse_transform(Fields(node.where()), ops, "to_world")
+
+
+def _scaled(x, node, v, scale):
+    if isinstance(v, (str, dict)):
+        x.fail(node, f"a textured {node.attrib.get('type')} emitter is not supported; give <rgb>")
+    return [c * scale for c in (v if isinstance(v, list) else [v] * 3)]
+
+
+def _point(x, node, p, scale, ops):
+    out = {"type": "point", "intensity": _scaled(x, node, x.color(p, "intensity", 1.0), scale)}
+    c = p.pop("position", None)
+    if c is not None:
+        out["position"] = x.value(c, ("point", "vector"))
+        if ops:
+            out["to_world"] = ops
+    elif ops:  # Mitsuba's point light sits at to_world's origin
+        out["position"] = [float(v) for v in _matrix(node, ops)[:3, 3]]
+    else:
+        out["position"] = [0.0, 0.0, 0.0]
+    return out
+
+
+def _directional(x, node, p, scale, ops):
+    irradiance = _scaled(x, node, x.color(p, "irradiance", 1.0), scale)
+    out = {"type": "directional", "irradiance": irradiance}
+    c = p.pop("direction", None)
+    if c is not None:
+        out["direction"] = x.value(c, ("vector", "point"))
+    else:
+        out["direction"] = [float(v) for v in apply_vectors(_matrix(node, ops), [0.0, 0.0, 1.0])]
+    return out
+
+
+def _constant(x, node, p, scale, ops):
+    return {"type": "background", "radiance": _scaled(x, node, x.color(p, "radiance", 1.0), scale)}
+
+
+def _spot(x, node, p, scale, ops):
+    out = {"type": "spot", "intensity": _scaled(x, node, x.color(p, "intensity", 1.0), scale)}
+    for k in ("cutoff_angle", "beam_width"):
+        v = x.number(p, k)
+        if v is not None:
+            out[k] = v
+    if ops:
+        out["to_world"] = ops
+    texture = p.pop("texture", None)
+    if texture is not None:
+        x.warn(texture, "a projected spot texture is not supported: dropped")
+    return out
+
+
+def _envmap(x, node, p, scale, ops):
+    out = {"type": "envmap", "filename": x.file(node, p)}
+    if scale != 1.0:
+        out["scale"] = scale
+    if ops:
+        out["to_world"] = ops
+    return out
+
+
+# ---- sensors: (x, node, props) -> (camera, film); the film: (x, node, props) -> [film]
+
+FILM_ENCODINGS = (
+    "pixel_format",
+    "component_format",
+    "file_format",
+    "banner",
+    "high_quality_edges",
+    "tonemap_method",
+    "gamma",
+    "exposure",
+    "attach_log",
+    "sample_border",
+)
+
+
+def _perspective(x, node, p):
+    cam = {}
+    fov = x.number(p, "fov")
+    fl = x.number(p, "focal_length", None, ("string", "float"))
+    axis = x.number(p, "fov_axis", None, ("string",))
+    if fov is not None and fl is not None:
+        x.fail(node, "give fov or focal_length, not both")
+    if fl is not None:  # 35 mm film equivalent: the diagonal field of view (Mitsuba's parse_fov)
+        mm = float(str(fl).replace("mm", ""))
+        fov, axis = math.degrees(2 * math.atan(math.hypot(36, 24) / (2 * mm))), "diagonal"
+    if fov is None:  # Mitsuba: 50 mm
+        fov, axis = math.degrees(2 * math.atan(math.hypot(36, 24) / 100)), "diagonal"
+    cam["fov"] = fov
+    if axis is not None and axis != "x":
+        cam["fov_axis"] = axis
+    ops = x.pop_transform(p)
+    cam["to_world"] = ops or [{"scale": 1.0}]
+    for k in ("near_clip", "far_clip"):
+        v = x.number(p, k)
+        if (
+            v is not None
+            and not (k == "near_clip" and v <= 0.01)
+            and not (k == "far_clip" and v >= 1e4)
+        ):
+            x.warn(p.get(k) or node, f"{k} = {v} ignored (vmlab has no clipping planes)")
+    p.pop("#sampler", None)  # sample counts are --iterations / --time in vmlab
+    film = {}
+    for f in p.pop("#film", []):
+        film = x.film(f)
+    return cam, film
+
+
+def _thinlens(x, node, p):
+    p.pop("aperture_radius", None)
+    p.pop("focus_distance", None)
+    x.warn(node, "thinlens: rendered as a pinhole (no depth of field)")
+    return _perspective(x, node, p)
+
+
+def _film(x, node, p):
+    out = {
+        "width": x.number(p, "width", 768, ("integer",)),
+        "height": x.number(p, "height", 576, ("integer",)),
+    }
+    filters = p.pop("#rfilter", [])
+    ftype = filters[0].attrib.get("type") if filters else None
+    if ftype != "box":
+        x.warn(
+            node,
+            f"reconstruction filter {ftype or 'gaussian (the default)'}: vmlab renders "
+            "with a box filter one pixel wide",
+        )
+    for k in FILM_ENCODINGS:
+        p.pop(k, None)  # output encodings: vmlab writes EXR/PNG of its own choice
+    return out
+
+
+# ---- integrators: (x, node, props) -> [integrator] (its leftovers its own)
+
+ESTIMATOR_CHOICES = (
+    "rr_depth",
+    "strict_normals",
+    "samples_per_pass",
+    "light_image",
+    "max_rr_depth",
+)
+
+
+def _integrator(x, node, p):
+    depth = x.number(p, "max_depth", -1, ("integer",))
+    hide = x.number(p, "hide_emitters", False, ("boolean",))
+    if hide:
+        x.warn(node, "hide_emitters = true is not supported: emitters seen directly are rendered")
+    for k in ESTIMATOR_CHOICES:
+        p.pop(k, None)  # the estimator's own choices, not the scene's
+    x.leftover(node, p)
+    if depth < 0:
+        x.warn(
+            node, "max_depth -1 (unlimited) is not available: vmlab's --max-length default applies"
+        )
+        return {}
+    if depth == 0:
+        x.fail(node, "max_depth 0 renders nothing; give a depth >= 1", "max_depth")
+    return {"max_depth": depth}
+
+
+# The translation table, in docs/mitsuba-import.md's order. `becomes` is that file's text.
+TABLE = (
+    Plugin(
+        "shape",
+        ("obj", "ply"),
+        _mesh,
+        "`mesh` (file path); `face_normals`, `flip_normals`, `flip_tex_coords` passed on (the "
+        "mesh's keys: vertex normals shade, UVs drive textures)",
+        ("filename", *MESH_FLAGS, "to_world"),
+    ),
+    Plugin(
+        "shape",
+        ("serialized",),
+        _serialized,
+        "`mesh` of a PLY file, read from Mitsuba's published layout (below); `vmlab convert` "
+        "writes the PLY beside the TOML, a direct load into the cache folder",
+        ("filename", "shape_index", *MESH_FLAGS, "to_world"),
+    ),
+    Plugin(
+        "shape",
+        ("rectangle", "cube", "disk"),
+        _primitive,
+        "the same primitive",
+        ("flip_normals", "to_world"),
+    ),
+    Plugin(
+        "shape",
+        ("cylinder",),
+        _cylinder,
+        "`cylinder`",
+        ("p0", "p1", "radius", "flip_normals", "to_world"),
+    ),
+    Plugin(
+        "shape",
+        ("sphere",),
+        _sphere,
+        "vmlab's analytic sphere; `to_world` a similarity (rotation, uniform scale, "
+        "translation); `flip_normals` warned",
+        ("center", "radius", "to_world"),
+        ignored=("flip_normals",),
+    ),
+    Plugin(
+        "shape",
+        ("instance",),
+        _instance,
+        "flattened: each shape of its `shapegroup` (a nested `<ref>`) with `to_world` = "
+        "the instance's after its own",
+        ("to_world",),
+        wrapper=True,
+    ),
+    Plugin(
+        "shape",
+        ("shapegroup",),
+        _shapegroup,
+        "nothing by itself: its shapes come through each `instance`",
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
+        ("diffuse",),
+        _diffuse,
+        "`diffuse`, `albedo = reflectance` (default 0.5)",
+        ("reflectance",),
+    ),
+    Plugin(
+        "bsdf",
+        ("roughdiffuse",),
+        _roughdiffuse,
+        "warned: Lambertian `diffuse` (Oren-Nayar's roughness dropped)",
+        ("reflectance",),
+        ignored=("alpha", "use_fast_approx"),
+    ),
+    Plugin(
+        "bsdf",
+        ("conductor",),
+        _conductor,
+        "with no `eta`/`k` and `material` none (the default): `mirror`, `reflectance = "
+        "specular_reflectance`; otherwise `conductor`",
+        CONDUCTOR,
+    ),
+    Plugin(
+        "bsdf",
+        ("roughconductor",),
+        _conductor,
+        "`roughconductor` (`distribution` beckmann or ggx; another is warned, beckmann)",
+        CONDUCTOR + ROUGH,
+    ),
+    Plugin(
+        "bsdf",
+        ("dielectric",),
+        _dielectric,
+        "with unit specular reflectance and transmittance: `glass`, `ior = int_ior / ext_ior` "
+        "(only the ratio matters at the interface); otherwise `dielectric`. IORs are numbers or "
+        "Mitsuba's named IORs (vacuum, air, water, bk7, diamond, ... the 23 of its table)",
+        DIELECTRIC,
+    ),
+    Plugin("bsdf", ("thindielectric",), _dielectric, "`thindielectric`", DIELECTRIC),
+    Plugin("bsdf", ("roughdielectric",), _dielectric, "`roughdielectric`", DIELECTRIC + ROUGH),
+    Plugin("bsdf", ("plastic",), _plastic, "`plastic`", PLASTIC),
+    Plugin("bsdf", ("roughplastic",), _plastic, "`roughplastic`", PLASTIC + ROUGH),
+    Plugin(
+        "bsdf",
+        ("phong",),
+        _phong,
+        "(0.x) `glossy`: vmlab's normalised modified Phong is the same model (0.x defaults "
+        "0.5, 0.2, 30)",
+        ("diffuse_reflectance", "specular_reflectance", "exponent"),
+    ),
+    Plugin(
+        "bsdf",
+        ("twosided",),
+        _twosided,
+        "of one BSDF: that BSDF, two-sided; of two: `twosided`, `bsdf` = front, `back` = back",
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
+        tuple(WRAPPED),
+        _wrapped,
+        "warned: the nested BSDF, the wrapper's own parameters dropped with it (opacity, bump "
+        "and normal maps, coating; blend: its first BSDF)",
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
+        ("null",),
+        _null,
+        "no material: the shape is dropped (invisible); with an emitter a `black` surface that "
+        "emits",
+    ),
+    Plugin(
+        "texture",
+        ("bitmap",),
+        _bitmap,
+        "`bitmap`: `filter_type` bilinear or nearest (others warned as bilinear), `wrap_mode` "
+        "repeat, mirror, clamp; 0.x `gamma` and `uscale`/`vscale`/`uoffset`/`voffset`; `to_uv` "
+        "its scale and translate (another operation is warned)",
+        ("filename", "raw", "gamma", "filter_type", "wrap_mode", *UV),
+    ),
+    Plugin(
+        "texture",
+        ("checkerboard",),
+        _checkerboard,
+        "`checkerboard`",
+        ("color0", "color1", *UV),
+    ),
+    Plugin(
+        "emitter",
+        ("area",),
+        area_emission,
+        "(in a shape) the shape's `emission` (radiance times scale); textured radiance: error",
+        ("radiance", "scale"),
+    ),
+    Plugin(
+        "emitter",
+        ("point",),
+        _point,
+        "`point`: `position` (or `to_world`'s origin), `intensity` times scale",
+        ("intensity", "position", "scale", "to_world"),
+    ),
+    Plugin(
+        "emitter",
+        ("spot",),
+        _spot,
+        "`spot`, `intensity` times scale; a projected `texture` warned",
+        ("intensity", "cutoff_angle", "beam_width", "scale", "to_world"),
+        ignored=("texture",),
+    ),
+    Plugin(
+        "emitter",
+        ("directional",),
+        _directional,
+        "`directional`: `direction` (or `to_world`'s +z), `irradiance` times scale",
+        ("irradiance", "direction", "scale", "to_world"),
+    ),
+    Plugin(
+        "emitter",
+        ("constant",),
+        _constant,
+        "`background`, `radiance` times scale",
+        ("radiance", "scale"),
+        ignored=("to_world",),
+    ),
+    Plugin("emitter", ("envmap",), _envmap, "`envmap`", ("filename", "scale", "to_world")),
+    Plugin(
+        "sensor",
+        ("perspective",),
+        _perspective,
+        "`[camera]`: `fov_axis` x, y, diagonal, smaller, larger; `focal_length` (35 mm "
+        "equivalent) as the diagonal fov 2 atan(43.27 mm / 2f); neither: Mitsuba's 50 mm; "
+        "`near_clip`, `far_clip` beyond Mitsuba's defaults warned; `<sampler>` ignored "
+        "(samples are `--iterations`/`--time`)",
+        ("fov", "focal_length", "fov_axis", "to_world"),
+        ignored=("near_clip", "far_clip"),
+    ),
+    Plugin(
+        "sensor",
+        ("thinlens",),
+        _thinlens,
+        "warned: a pinhole, as `perspective`",
+        ("fov", "focal_length", "fov_axis", "to_world"),
+        ignored=("aperture_radius", "focus_distance", "near_clip", "far_clip"),
+    ),
+    Plugin(
+        "film",
+        (ANY,),
+        _film,
+        "`[film]`: the render's resolution when `--resolution` is not given; an `<rfilter>` "
+        "other than `box` (or none: Mitsuba's gaussian) warned: vmlab's box filter one pixel "
+        "wide; the output encodings ignored: vmlab writes its own EXR/PNG",
+        ("width", "height"),
+        ignored=FILM_ENCODINGS,
+    ),
+    Plugin(
+        "integrator",
+        (ANY,),
+        _integrator,
+        "`[integrator] max_depth`: `--max-length` when not given (both count path segments); "
+        "-1 (unlimited; Mitsuba's default) warned: vmlab's default 10; `hide_emitters = true` "
+        "warned, ignored; the estimator's own choices (`rr_depth` and the like) ignored; a "
+        "nested integrator (0.x `adaptive`, `irrcache`) warned: the inner one read",
+        ("max_depth", "hide_emitters"),
+        ignored=ESTIMATOR_CHOICES,
+    ),
+)
+_BY_TYPE = {(e.family, t): e for e in TABLE for t in e.types}
+
+# docs/mitsuba-import.md's rows after a family's plugins: (what, becomes)
+NOTES = {
+    "shape": (
+        (
+            "nested `<bsdf>` or `<ref>`",
+            "`material`; no BSDF: Mitsuba's default, a one-sided grey diffuse (0.5)",
+        ),
+        ('nested `<emitter type="area">`', "`emission`: the area emitter's (below)"),
+        ("others (`hair`, `heightfield`, curves, ...)", "warned, dropped"),
+    ),
+    "bsdf": (("others (`principled`, `hair`, `measured`, ...)", "warned: a grey diffuse (0.5)"),),
+    "texture": (("others", "warned: 0.5"),),
+    "emitter": (("others (`sun`, `sky`, `sunsky`, `projector`, ...)", "warned, dropped"),),
+    "sensor": (("others", "error"),),
+}

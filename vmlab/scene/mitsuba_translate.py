@@ -1,0 +1,311 @@
+"""Mitsuba scene XML -> vmlab's scene document: the Translator walks a loaded Document
+(mitsuba_document.py) and hands each plugin to the function the translation table names
+(mitsuba_plugins.py). Each family's dispatcher (`shape`, `bsdf`, `texture`, `emitter`, `sensor`,
+`film`, `integrator`) does what every type of the family shares (a shape's transform, material
+and emission, an emitter's scale, a texture's to_uv, a BSDF's sidedness), and reports whatever
+parameter is left (`Document.leftover`): nothing is dropped silently.
+"""
+
+import os
+
+from ..errors import VmlabError
+from .mitsuba_document import COLOR_TAGS, Node
+from .mitsuba_plugins import area_emission, lookup
+
+
+class Translator:
+    """The vmlab scene document of a loaded Document; `serialized` lists the (PLY path, mesh) of
+    each serialized mesh, written beside the TOML by `vmlab convert`."""
+
+    def __init__(self, doc, mesh_dir=None):
+        self.doc = doc
+        self.warn, self.fail, self.value, self.number = doc.warn, doc.fail, doc.value, doc.number
+        self.props, self.leftover, self.resolve, self.ref = (
+            doc.props,
+            doc.leftover,
+            doc.resolve,
+            doc.ref,
+        )
+        self.warnings = doc.warnings
+        self.mesh_dir = mesh_dir  # where serialized meshes become PLY files (None: the cache)
+        self.materials, self.textures, self.shapes, self.lights = {}, {}, [], []
+        self._bsdf_names = {}  # id(node) -> material name
+        self.serialized = []  # (PLY path, decoded mesh): written by convert beside the TOML
+
+    # ---- parameters
+    def color(self, p, name, default=None):
+        """A colour/number parameter, or a texture table (inline or the name of [textures.NAME])."""
+        c = p.pop(name, None)
+        if c is None:
+            return default
+        if c.tag == "ref":
+            c = self.ref(c, c.attrib.get("id"), ("texture",))
+        if c.tag == "texture":
+            return self.texture(c)
+        v = self.value(c, COLOR_TAGS)
+        if isinstance(v, list) and len(set(v)) == 1:
+            return v[0]
+        return v
+
+    def pop_transform(self, p):
+        c = p.pop("to_world", None)
+        return self.value(c, ("transform",)) if c is not None else []
+
+    def file(self, node, p):
+        """The path of the plugin's `filename` (required)."""
+        fn = p.pop("filename", None) or self.fail(node, 'missing <string name="filename">')
+        return self.resolve(fn, self.value(fn, ("string",)), "value")
+
+    # ---- textures
+    def texture(self, node):
+        t = node.attrib.get("type")
+        if "id" in node.attrib and node.attrib["id"] in self.textures:
+            return node.attrib["id"]
+        p = self.props(node)
+        entry = lookup("texture", t)
+        if entry is None:
+            self.warn(
+                node,
+                f"texture type {t!r} is not supported: a grey 0.5 used; allowed: bitmap, "
+                "checkerboard",
+            )
+            return 0.5
+        out = {"type": t, **entry.translate(self, node, p)}
+        uv = self.to_uv(p)
+        if uv:
+            out["to_uv"] = uv
+        self.leftover(node, p)
+        if "id" in node.attrib:
+            self.textures[node.attrib["id"]] = out
+            return node.attrib["id"]
+        return out
+
+    def to_uv(self, p):
+        """Every texture's to_uv (and 0.x uscale, vscale, uoffset, voffset) -> {scale, offset}."""
+        su, sv, ou, ov = (
+            self.number(p, k, d)
+            for k, d in (("uscale", 1.0), ("vscale", 1.0), ("uoffset", 0.0), ("voffset", 0.0))
+        )
+        tr = p.pop("to_uv", None)
+        if tr is not None:
+            for op in self.value(tr, ("transform",)):
+                ((k, v),) = op.items()
+                if k == "scale":
+                    v = [v, v, v] if not isinstance(v, list) else v
+                    su, sv, ou, ov = su * v[0], sv * v[1], ou * v[0], ov * v[1]
+                elif k == "translate":
+                    ou, ov = ou + v[0], ov + v[1]
+                else:
+                    self.warn(
+                        tr,
+                        f"to_uv operation {k!r} is not supported (only scale and translate): "
+                        "dropped",
+                    )
+        if (su, sv, ou, ov) == (1.0, 1.0, 0.0, 0.0):
+            return None
+        return {"scale": [su, sv], "offset": [ou, ov]}
+
+    # ---- BSDFs
+    def material(self, node, hint, two_sided=False):
+        """The name of the [materials.NAME] a <bsdf> (or ref) becomes; None for a null BSDF."""
+        if node.tag == "ref":
+            node = self.ref(node, node.attrib.get("id"), ("bsdf",))
+        key = id(node)
+        if key not in self._bsdf_names:
+            name = node.attrib.get("id") or hint
+            base, i = name, 2
+            while name in self.materials:
+                name, i = f"{base}-{i}", i + 1
+            m = self.bsdf(node, two_sided)
+            if m is None:
+                self._bsdf_names[key] = None
+                return None
+            self.materials[name] = m
+            self._bsdf_names[key] = name
+        return self._bsdf_names[key]
+
+    def bsdf(self, node, two_sided):
+        t = node.attrib.get("type")
+        p = self.props(node)
+        entry = lookup("bsdf", t)
+        if entry is not None and entry.wrapper:
+            return entry.translate(self, node, p, two_sided)
+        if entry is None:
+            self.warn(node, f"bsdf type {t!r} is not supported: a grey diffuse (0.5) used")
+            out, p = {"type": "diffuse", "albedo": 0.5}, {}
+        else:
+            out = entry.translate(self, node, p)
+        self.leftover(node, p)
+        if out is None:  # null
+            return None
+        transmissive = out["type"] in ("glass", "dielectric", "thindielectric", "roughdielectric")
+        if not two_sided and not transmissive:
+            out["two_sided"] = False  # the scene format's two_sided key (docs/scene-format.md)
+        return out
+
+    # ---- shapes
+    def shape(self, node, index, instance_ops=None):
+        t = node.attrib.get("type")
+        p = self.props(node)
+        name = node.attrib.get("id") or f"shape{index}"
+        for k in ("interior", "exterior"):
+            if k in p or any(r.attrib.get("name") == k for r in node.children if r.tag == "ref"):
+                raise VmlabError(
+                    f"{node.where()}: participating media ({k}) are not supported by vmlab "
+                    "(surfaces only); remove the medium to render the surfaces"
+                )
+        if "#medium" in p:
+            raise VmlabError(
+                f"{p['#medium'][0].where()}: participating media are not supported by vmlab "
+                "(surfaces only)"
+            )
+        entry = lookup("shape", t)
+        if entry is None:
+            self.warn(
+                node,
+                f"shape type {t!r} is not supported: dropped; allowed: obj, ply, serialized, "
+                "rectangle, cube, sphere, disk, cylinder, instance",
+            )
+            return
+        if entry.wrapper:
+            entry.translate(self, node, p, index, instance_ops)
+            return
+        out = entry.translate(self, node, p)
+        ops = self.pop_transform(p) + (instance_ops or [])
+        if ops:
+            out["to_world"] = ops
+        bsdfs = p.pop("#bsdf", []) + p.pop("#ref", [])
+        if len(bsdfs) > 1:
+            self.fail(node, f"a shape takes one <bsdf>, got {len(bsdfs)}")
+        if bsdfs:
+            mat = self.material(bsdfs[0], f"{name}-bsdf")
+            if mat is None:
+                if not p.get("#emitter"):
+                    self.leftover(node, p)
+                    return  # a null BSDF without emission is invisible to vmlab's surfaces
+                mat = self._black()
+        else:
+            mat = self._default_material(node)
+        out["material"] = mat
+        for e in p.pop("#emitter", []):
+            if e.attrib.get("type") != "area":
+                self.fail(e, "a shape's emitter must be of type area")
+            out["emission"] = area_emission(self, e)
+        self.leftover(node, p)
+        self.shapes.append(out)
+
+    def _black(self):
+        self.materials.setdefault("null-black", {"type": "black"})
+        return "null-black"
+
+    def _default_material(self, node):
+        """Mitsuba gives a shape without a BSDF a one-sided grey diffuse (0.5)."""
+        if "default-diffuse" not in self.materials:
+            # the warning (if any) points at the first shape without a BSDF
+            self.materials["default-diffuse"] = self.bsdf(
+                Node(
+                    "bsdf",
+                    {"type": "diffuse", "id": "(the default of a shape without a bsdf)"},
+                    node.file,
+                    node.line,
+                ),
+                two_sided=False,
+            )
+        return "default-diffuse"
+
+    # ---- emitters
+    def emitter(self, node):
+        t = node.attrib.get("type")
+        p = self.props(node)
+        scale = self.number(p, "scale", 1.0)
+        ops = self.pop_transform(p)
+        if t == "area":
+            self.fail(node, "an area emitter must be nested in a <shape>")
+        entry = lookup("emitter", t)
+        if entry is None:
+            self.warn(
+                node,
+                f"emitter type {t!r} is not supported: dropped; allowed: area, point, spot, "
+                "directional, constant, envmap",
+            )
+            return
+        out = entry.translate(self, node, p, scale, ops)
+        self.leftover(node, p)
+        self.lights.append(out)
+
+    # ---- sensor, film, integrator
+    def sensor(self, node):
+        t = node.attrib.get("type")
+        entry = lookup("sensor", t)
+        if entry is None:
+            self.fail(
+                node,
+                f"sensor type {t!r} is not supported; allowed: perspective (thinlens as a pinhole)",
+                "type",
+            )
+        p = self.props(node)
+        cam, film = entry.translate(self, node, p)
+        self.leftover(node, p)
+        return cam, film
+
+    def film(self, node):
+        p = self.props(node)
+        out = lookup("film", node.attrib.get("type")).translate(self, node, p)
+        self.leftover(node, p)
+        return out
+
+    def integrator(self, node):
+        p = self.props(node)
+        for inner in p.pop("#integrator", []):  # 0.x wrappers (adaptive, irrcache)
+            self.warn(
+                node, f"integrator {node.attrib.get('type')!r} wraps another: its inner one read"
+            )
+            return self.integrator(inner)
+        return lookup("integrator", node.attrib.get("type")).translate(self, node, p)
+
+    # ---- the scene
+    def scene(self, root):
+        """The document of the <scene> element (Document.load's root)."""
+        doc = {"name": os.path.splitext(os.path.basename(self.doc.path))[0]}
+        camera = film = integrator = None
+        for i, c in enumerate(root.children):
+            if c.tag == "sensor":
+                if camera is not None:
+                    self.warn(c, "a second sensor: ignored (the first is used)")
+                    continue
+                camera, film = self.sensor(c)
+            elif c.tag == "integrator":
+                integrator = self.integrator(c)
+            elif c.tag == "shape":
+                self.shape(c, i)
+            elif c.tag == "emitter":
+                if c.attrib.get("type") == "area" and "id" in c.attrib:
+                    continue  # referenced from a shape
+                self.emitter(c)
+            elif c.tag in ("bsdf", "texture", "shapegroup", "alias"):
+                pass  # translated where referenced
+            elif c.tag in ("medium", "phase"):
+                raise VmlabError(
+                    f"{c.where()}: participating media are not supported by vmlab (surfaces only)"
+                )
+            else:
+                self.warn(c, f"element <{c.tag}> is not supported: dropped")
+        if camera is None:
+            raise VmlabError(
+                f'{self.doc.path}: the scene has no <sensor type="perspective">; '
+                "vmlab needs a camera"
+            )
+        if integrator is None:
+            integrator = self.integrator(Node("integrator", {"type": "path"}, self.doc.path, 0))
+        doc["camera"] = camera
+        if film:
+            doc["film"] = film
+        if integrator:
+            doc["integrator"] = integrator
+        if self.textures:
+            doc["textures"] = self.textures
+        doc["materials"] = self.materials
+        doc["shapes"] = self.shapes
+        if self.lights:
+            doc["lights"] = self.lights
+        return doc
