@@ -1,5 +1,6 @@
 """Mitsuba scene XML import (vmlab/scene/mitsuba_xml.py): translation of both dialects, defaults
-and -D, include, ref, serialized meshes, warnings and --strict, errors, `vmlab convert`."""
+and -D, include, ref, serialized meshes, warnings and --strict, errors, `vmlab convert`; the
+translation table against what the plugins read and against docs/mitsuba-import.md."""
 
 import math
 import os
@@ -12,11 +13,15 @@ from vmlab.cli import main
 from vmlab.errors import VmlabError
 from vmlab.scene import primitives
 from vmlab.scene.format import build_scene, tomllib
+from vmlab.scene.mitsuba_plugins import ANY, TABLE, lookup
 from vmlab.scene.mitsuba_serialized import read_serialized, write_serialized
 from vmlab.scene.mitsuba_toml import dumps
 from vmlab.scene.mitsuba_xml import read_xml
 
 DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "xml")
+SCENE_XML = os.path.join(
+    os.path.dirname(os.path.abspath(__file__)), "..", "vmlab", "configs", "scenes", "xml"
+)
 HEAD = '<scene version="3.0.0">\n'
 SENSOR = (
     '<sensor type="perspective"><float name="fov" value="40"/><transform name="to_world">'
@@ -543,3 +548,106 @@ def test_primitive_areas_agree_with_mitsuba():
         a = mi.load_dict(dict(type=kind, to_world=m_k, **extra)).surface_area()
         ref = float(a[0] if hasattr(a, "__len__") else a)
         assert _area(scene.arrays.tri_v) == pytest.approx(ref, rel=1e-6), kind  # Mitsuba: float32
+
+
+# ---- the translation table (vmlab/scene/mitsuba_plugins.py) and docs/mitsuba-import.md
+
+
+def _docs_tool():
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "tools", "generate_mitsuba_docs.py")
+    spec = importlib.util.spec_from_file_location("generate_mitsuba_docs", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_docs_plugin_tables_are_the_translation_table():
+    """docs/mitsuba-import.md's plugin tables are what tools/generate_mitsuba_docs.py writes from
+    the table: each documented plugin and parameter is a translated one, and each translated one
+    is documented."""
+    tool = _docs_tool()
+    with open(tool.DOC, encoding="utf-8") as f:
+        text = f.read()
+    assert tool.render(text) == text, "run python tools/generate_mitsuba_docs.py"
+
+
+# every plugin type of the table not in the project's XML files (spec-plugins.xml, the library)
+EVERY_OTHER_PLUGIN = """
+<bsdf type="roughdiffuse" id="rd"><float name="alpha" value="0.3"/></bsdf>
+<bsdf type="phong" id="ph"><float name="exponent" value="20"/></bsdf>
+<bsdf type="mask" id="m1"><ref id="rd"/></bsdf>
+<bsdf type="bumpmap" id="m2"><ref id="ph"/></bsdf>
+<bsdf type="normalmap" id="m3"><ref id="rd"/></bsdf>
+<bsdf type="blendbsdf" id="m4"><ref id="rd"/></bsdf>
+<bsdf type="coating" id="m5"><ref id="rd"/></bsdf>
+<bsdf type="roughcoating" id="m6"><ref id="rd"/></bsdf>
+<shape type="obj"><string name="filename" value="quad.obj"/><ref id="m1"/></shape>
+<shape type="obj"><string name="filename" value="quad.obj"/><ref id="m2"/></shape>
+<shape type="obj"><string name="filename" value="quad.obj"/><ref id="m3"/></shape>
+<shape type="serialized"><string name="filename" value="m.serialized"/><ref id="m4"/></shape>
+<shape type="rectangle"><ref id="m5"/></shape>
+<shape type="cube"><ref id="m6"/></shape>
+<shape type="rectangle"><bsdf type="null"/></shape>
+<shapegroup id="g"><shape type="disk"/></shapegroup>
+<shape type="instance"><ref id="g"/></shape>
+<shape type="shapegroup"/>
+<integrator type="adaptive"><integrator type="path"/></integrator>
+"""
+
+
+def test_each_plugin_reads_the_parameters_its_table_entry_lists(tmp_path, monkeypatch):
+    """Every parameter a plugin's function asks for is in its table entry (`params` or
+    `ignored`), and every listed one is asked for: the docs' parameter lists are the code's. Each
+    plugin type of the table is met at least once."""
+    from vmlab.scene import mitsuba_document
+
+    reads, seen = {}, set()
+
+    class Props(dict):
+        def pop(self, name, *default):
+            if not name.startswith("#"):  # nested plugins, not parameters
+                reads.setdefault(self.key, set()).add(name)
+            return super().pop(name, *default)
+
+    props = mitsuba_document.Document.props
+
+    def recording(self, node):
+        out = Props(props(self, node))
+        out.key = (node.tag, node.attrib.get("type"))
+        seen.add(out.key)
+        return out
+
+    monkeypatch.setattr(mitsuba_document.Document, "props", recording)
+    quad, _ = _serialized_meshes()
+    write_serialized(str(tmp_path / "m.serialized"), [quad])
+    (tmp_path / "quad.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n")
+    thinlens = SENSOR.replace('"perspective"', '"thinlens"')
+    files = [os.path.join(DATA, "spec-plugins.xml"), os.path.join(DATA, "asym-v06.xml")]
+    files += [os.path.join(SCENE_XML, f) for f in sorted(os.listdir(SCENE_XML))]
+    files.append(scene_file(tmp_path, EVERY_OTHER_PLUGIN + LIGHT, sensor=thinlens))
+    for f in files:
+        read_xml(f, mesh_dir=str(tmp_path))  # serialized meshes listed, not written
+    for e in TABLE:
+        met = [(e.family, t) for t in e.types if (e.family, t) in seen]
+        if e.types == (ANY,):  # every type the corpus has (an integrator wrapping another: its own)
+            met = [k for k in reads if k[0] == e.family and lookup(*k) is e]
+        assert len(met) >= (1 if e.types == (ANY,) else len(e.types)), (e.family, e.types)
+        for key in met:
+            assert reads.get(key, set()) == set(e.params + e.ignored), key
+
+
+@pytest.mark.parametrize("family", ["shape", "texture", "emitter"])
+def test_an_unsupported_type_is_told_the_table_types(tmp_path, family):
+    """The warning for a type the table lacks lists exactly the table's types of its family."""
+    body = {
+        "shape": '<shape type="hair"/>',
+        "texture": '<shape type="cube"><bsdf type="diffuse"><texture type="noise" '
+        'name="reflectance"/></bsdf></shape>',
+        "emitter": '<emitter type="sun"/>',
+    }[family]
+    (w,) = read_xml(scene_file(tmp_path, body + LIGHT))[1]
+    allowed = set(w.split("allowed: ")[1].split(", "))
+    structural = {"shapegroup"}  # a shapegroup is reached through an instance
+    assert allowed == {t for e in TABLE if e.family == family for t in e.types} - structural
