@@ -124,6 +124,8 @@ class Document:
 
     # ---- tree: includes, defaults, $substitution, ids
     def load(self):
+        """The <scene> element: includes expanded, $names substituted, ids collected; a -D the
+        scene does not use is an error (so a typo is caught)."""
         root = self._expand_file(self.path, [])
         for k in self.defines:
             if k not in self.used:

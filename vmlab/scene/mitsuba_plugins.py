@@ -19,32 +19,6 @@ from . import mitsuba_serialized as ser
 from .fields import Fields
 from .transform import apply_vectors, parse_transform
 
-# Mitsuba 3's named indices of refraction (its dielectric documentation's table)
-IOR = {
-    "vacuum": 1.0,
-    "helium": 1.000036,
-    "hydrogen": 1.000132,
-    "air": 1.000277,
-    "carbon dioxide": 1.00045,
-    "water": 1.333,
-    "acetone": 1.36,
-    "ethanol": 1.361,
-    "carbon tetrachloride": 1.461,
-    "glycerol": 1.4729,
-    "benzene": 1.501,
-    "silicone oil": 1.52045,
-    "bromine": 1.661,
-    "water ice": 1.31,
-    "fused quartz": 1.458,
-    "pyrex": 1.47,
-    "acrylic glass": 1.49,
-    "polypropylene": 1.49,
-    "bk7": 1.5046,
-    "sodium chloride": 1.544,
-    "amber": 1.55,
-    "pet": 1.575,
-    "diamond": 2.419,
-}
 ANY = "*"  # a table entry for every type of its family
 
 
@@ -54,7 +28,7 @@ class Plugin:
 
     family: str  # the element: shape, bsdf, texture, emitter, sensor, film, integrator
     types: tuple  # Mitsuba's type names (ANY: every type)
-    translate: object  # the function (its arguments: the family's dispatcher below)
+    translate: object  # the function (its arguments: its family's dispatcher, Translator)
     becomes: str  # what it becomes in vmlab's scene (docs/mitsuba-import.md)
     params: tuple = ()  # the parameters it translates
     ignored: tuple = ()  # parameters it reads and deliberately ignores
@@ -115,7 +89,11 @@ WRAPPED = {
     "coating": "the coating layer dropped",
     "roughcoating": "the coating layer dropped",
 }
+# the parameters of the plugins that share a function
 ROUGH = ("distribution", "alpha", "alpha_u", "alpha_v", "sample_visible")
+DIELECTRIC = ("int_ior", "ext_ior", "specular_reflectance", "specular_transmittance")
+CONDUCTOR = ("material", "eta", "k", "specular_reflectance")
+PLASTIC = ("diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear")
 
 
 def _twosided(x, node, p, two_sided):
@@ -163,6 +141,34 @@ def _phong(x, node, p):
         "specular": x.color(p, "specular_reflectance", 0.2),
         "exponent": x.number(p, "exponent", 30.0),
     }
+
+
+# Mitsuba 3's named indices of refraction (its dielectric documentation's table)
+IOR = {
+    "vacuum": 1.0,
+    "helium": 1.000036,
+    "hydrogen": 1.000132,
+    "air": 1.000277,
+    "carbon dioxide": 1.00045,
+    "water": 1.333,
+    "acetone": 1.36,
+    "ethanol": 1.361,
+    "carbon tetrachloride": 1.461,
+    "glycerol": 1.4729,
+    "benzene": 1.501,
+    "silicone oil": 1.52045,
+    "bromine": 1.661,
+    "water ice": 1.31,
+    "fused quartz": 1.458,
+    "pyrex": 1.47,
+    "acrylic glass": 1.49,
+    "polypropylene": 1.49,
+    "bk7": 1.5046,
+    "sodium chloride": 1.544,
+    "amber": 1.55,
+    "pet": 1.575,
+    "diamond": 2.419,
+}
 
 
 def _ior(x, p, name, default):
@@ -217,10 +223,7 @@ def _dielectric(x, node, p):
     int_ior, ext_ior = _ior(x, p, "int_ior", 1.5046), _ior(x, p, "ext_ior", 1.000277)
     sr, st = x.color(p, "specular_reflectance"), x.color(p, "specular_transmittance")
     if t == "dielectric" and sr in (None, 1.0) and st in (None, 1.0):
-        return {
-            "type": "glass",
-            "ior": int_ior / ext_ior,
-        }  # only the ratio matters at the interface
+        return {"type": "glass", "ior": int_ior / ext_ior}  # only the ratio matters: the interface
     out = {"type": t, "int_ior": int_ior, "ext_ior": ext_ior}
     for key, v in (("specular_reflectance", sr), ("specular_transmittance", st)):
         if v is not None:
@@ -246,11 +249,6 @@ def _plastic(x, node, p):
     if t == "roughplastic":
         _rough(x, p, out)
     return out
-
-
-DIELECTRIC = ("int_ior", "ext_ior", "specular_reflectance", "specular_transmittance")
-CONDUCTOR = ("material", "eta", "k", "specular_reflectance")
-PLASTIC = ("diffuse_reflectance", "specular_reflectance", "int_ior", "ext_ior", "nonlinear")
 
 
 # ---- shapes: (x, node, props) -> the shape before its to_world, material and emission;

@@ -19,14 +19,11 @@ class Translator:
 
     def __init__(self, doc, mesh_dir=None):
         self.doc = doc
-        self.warn, self.fail, self.value, self.number = doc.warn, doc.fail, doc.value, doc.number
-        self.props, self.leftover, self.resolve, self.ref = (
-            doc.props,
-            doc.leftover,
-            doc.resolve,
-            doc.ref,
-        )
-        self.warnings = doc.warnings
+        # the document's reporting, parameters and references, as the plugin functions use them
+        self.warn, self.fail, self.warnings = doc.warn, doc.fail, doc.warnings
+        self.props, self.leftover = doc.props, doc.leftover
+        self.value, self.number = doc.value, doc.number
+        self.resolve, self.ref = doc.resolve, doc.ref
         self.mesh_dir = mesh_dir  # where serialized meshes become PLY files (None: the cache)
         self.materials, self.textures, self.shapes, self.lights = {}, {}, [], []
         self._bsdf_names = {}  # id(node) -> material name
