@@ -12,13 +12,15 @@ element and attribute.
 import os
 import sys
 
+from .format import build_scene
 from .mitsuba_document import Document
 from .mitsuba_translate import Translator
 
 
 def read_xml(path, defines=None, strict=False, mesh_dir=None):
-    """(doc, warnings, translator) of a Mitsuba scene file; serialized meshes become PLY files in
-    mesh_dir (None: the cache), listed in translator.serialized."""
+    """(doc, warnings, translator) of a Mitsuba scene file. Serialized meshes become PLY files in
+    the cache, or with mesh_dir PLY paths there that translator.serialized lists with their meshes
+    for the caller to write (`vmlab convert`)."""
     document = Document(path, defines, strict)
     root = document.load()
     tr = Translator(document, mesh_dir)
@@ -27,8 +29,6 @@ def read_xml(path, defines=None, strict=False, mesh_dir=None):
 
 def load_xml(path, defines=None, strict=False, report=None):
     """A Scene from a Mitsuba XML file; warnings go to report (default: stderr, one line each)."""
-    from .format import build_scene
-
     doc, warnings, _ = read_xml(path, defines, strict)
     for w in warnings:
         if report is not None:
