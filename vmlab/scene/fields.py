@@ -1,6 +1,9 @@
-"""Reading values out of a parsed scene file, with errors that name the file and the key."""
+"""`Fields`, the one validating reader of user-given values: a scene file's, an experiment
+config's and a render setting's. Every failure names the file (where there is one) and the key or
+flag."""
 
 import math
+import numbers
 import os
 
 import numpy as np
@@ -12,30 +15,57 @@ from ..errors import VmlabError
 FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
-class Fields:
-    """Validating readers for one scene file's values: every failure names the file and the key."""
+def subkey(key, sub):
+    """The key of `sub` inside the table at `key` ("methods[0]", "alpha" -> "methods[0].alpha")."""
+    return f"{key}.{sub}" if key else str(sub)
 
-    def __init__(self, file):
+
+def type_name(v):
+    return {dict: "a table", list: "an array", str: "a string", bool: "a boolean"}.get(
+        type(v), repr(v)
+    )
+
+
+class Fields:
+    """Validating readers for the values of one file (file None: command-line flags, the key the
+    flag): each returns the value normalised, or raises a VmlabError naming the file and the key."""
+
+    def __init__(self, file=None):
         self.file = file
 
     def fail(self, key, msg):
-        raise VmlabError(f"{self.file}: {key}: {msg}")
+        raise VmlabError(": ".join(str(p) for p in (self.file, key, msg) if p))
+
+    def table(self, v, key, allowed, required=()):
+        """A table whose keys are all in `allowed` (an error lists them in that order)."""
+        if not isinstance(v, dict):
+            self.fail(key, f"expected a table, got {type_name(v)}")
+        for k in v:
+            if k not in allowed:
+                self.fail(subkey(key, k), f"unknown key; allowed: {', '.join(allowed)}")
+        for k in required:
+            if k not in v:
+                self.fail(subkey(key, k), "missing required key")
+        return v
 
     def check_keys(self, table, allowed, key, required=()):
-        if not isinstance(table, dict):
-            self.fail(key, f"expected a table, got {type(table).__name__}")
-        for k in table:
-            if k not in allowed and k != "type":
-                self.fail(
-                    f"{key}.{k}" if key else k,
-                    f"unknown key; allowed: {', '.join(sorted(allowed))}",
-                )
-        for k in required:
-            if k not in table:
-                self.fail(f"{key}.{k}" if key else k, "missing required key")
+        """A scene file's table: `table` with a `type` key besides the allowed ones (listed
+        sorted)."""
+        if isinstance(table, dict):
+            table = {k: v for k, v in table.items() if k != "type"}
+        self.table(table, key, sorted(allowed), required)
 
-    def number(self, v, key, lo=None, hi=None, lo_open=False):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    def integer(self, v, key, lo=None, hi=None):
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+            self.fail(key, f"expected an integer, got {v!r}")
+        if hi is not None and not lo <= v <= hi:
+            self.fail(key, f"expected an integer in {lo} .. {hi}, got {v}")
+        if lo is not None and v < lo:
+            self.fail(key, f"expected an integer >= {lo}, got {v}")
+        return int(v)
+
+    def number(self, v, key, lo=None, hi=None, lo_open=False, hi_open=False):
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
             self.fail(key, f"expected a finite number, got {v!r}")
         if abs(v) > FLOAT32_MAX:
             self.fail(
@@ -44,9 +74,30 @@ class Fields:
             )
         if lo is not None and (v < lo or (lo_open and v == lo)):
             self.fail(key, f"must be {'>' if lo_open else '>='} {lo}, got {v}")
-        if hi is not None and v > hi:
-            self.fail(key, f"must be <= {hi}, got {v}")
+        if hi is not None and (v > hi or (hi_open and v == hi)):
+            self.fail(key, f"must be {'<' if hi_open else '<='} {hi}, got {v}")
         return float(v)
+
+    def string(self, v, key, choices=None, what=None):
+        """A string, one of `choices` where given (`what` names such a value in the error)."""
+        if not isinstance(v, str):
+            self.fail(key, f"expected a string, got {v!r}")
+        if choices is not None and v not in choices:
+            got = f"unknown {what} {v!r}" if what else f"got {v!r}"
+            self.fail(key, f"{got}; allowed: {', '.join(choices)}")
+        return v
+
+    def boolean(self, v, key):
+        if not isinstance(v, bool):
+            self.fail(key, f"expected true or false, got {v!r}")
+        return v
+
+    def array(self, v, key, nonempty=True):
+        if not isinstance(v, list):
+            self.fail(key, f"expected an array, got {type_name(v)}")
+        if nonempty and not v:
+            self.fail(key, "must not be empty")
+        return v
 
     def vec3(self, v, key, nonneg=False, nonzero=False):
         if isinstance(v, (int, float)) and not isinstance(v, bool):
