@@ -98,14 +98,14 @@ def test_technique_layers_exr_and_figure(tmp_path):
         ),
         (["--algorithm", "vcm", "--radius", "0"], "--radius: must be > 0"),
         (["--algorithm", "vcm", "--radius-factor", "-1"], "--radius-factor: must be > 0"),
-        (["--algorithm", "vcm", "--alpha", "1.5"], "--alpha: must lie in (0, 1]"),
-        (["--algorithm", "vcm", "--alpha", "0"], "--alpha: must lie in (0, 1]"),
+        (["--algorithm", "vcm", "--alpha", "1.5"], "--alpha: must be <= 1, got 1.5"),
+        (["--algorithm", "vcm", "--alpha", "0"], "--alpha: must be > 0, got 0"),
         (
             ["--schedule", "fast"],
             "--schedule: unknown radius schedule 'fast'; allowed: closed-form",
         ),
-        (["--max-length", "0"], "--max-length: expected a positive number"),
-        (["--light-paths", "0"], "--light-paths: expected a positive integer"),
+        (["--max-length", "0"], "--max-length: expected an integer >= 1, got 0"),
+        (["--light-paths", "0"], "--light-paths: expected an integer >= 1, got 0"),
         (
             ["--output", "/no/such/dir/x.exr"],
             "--output: directory of /no/such/dir/x.exr does not exist",

@@ -12,27 +12,31 @@ from .guard import Terminated, exit_status
 
 def render_settings(args):
     """The RenderSettings of `vmlab render`'s flags (validated there)."""
-    from .scene.mitsuba_cli import scene_argument
-    from .settings import RenderSettings
+    from .settings import SETTINGS, RenderSettings
 
-    return RenderSettings(
-        scene=scene_argument(args),
-        algorithm=args.algorithm,
-        resolution=args.resolution,
-        seed=args.seed,
-        max_length=args.max_length,
-        light_paths=args.light_paths,
-        radius_factor=args.radius_factor,
-        radius=args.radius,
-        alpha=args.alpha,
-        schedule=args.schedule,
-        techniques=args.techniques_enabled,
-        mis_beta=args.mis_beta,
-        radius_mode=args.radius_mode,
-        mis=args.mis,
-        mis_pilot=args.mis_pilot,
-        technique_layers=args.techniques_max_length if args.techniques or args.report else 0,
-    )
+    values = {s.name: getattr(args, s.dest) for s in SETTINGS}
+    values["scene"] = scene_ref(args)
+    if not (args.techniques or args.report):  # the flag sets the lengths of those layers only
+        values["technique_layers"] = 0
+    return RenderSettings(**values)
+
+
+def scene_ref(args):
+    """--scene with its -D parameters and --strict."""
+    from .settings import SceneRef
+
+    return SceneRef(args.scene, defines(args), args.strict)
+
+
+def defines(args):
+    """-D NAME=VALUE flags -> {NAME: VALUE}."""
+    out = {}
+    for d in args.define or []:
+        name, eq, value = d.partition("=")
+        if not eq or not name.strip():
+            raise VmlabError(f"-D: expected NAME=VALUE, got {d!r}")
+        out[name.strip()] = value
+    return out
 
 
 def _render(args):
@@ -213,9 +217,61 @@ def _experiments(args):
     return 0
 
 
+class _DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows the default of a flag that has one (what a None default means its help says)."""
+
+    def _get_help_string(self, action):
+        return action.help if action.default is None else super()._get_help_string(action)
+
+
+def add_setting_flags(p):
+    """A flag for each render setting, from its description (settings.SETTINGS)."""
+    from .settings import SETTINGS
+
+    g = p.add_argument_group("render settings (the fields of vmlab.settings.RenderSettings)")
+    for s in SETTINGS:
+        unset = f" (default: {s.unset})" if s.default is None and s.unset else ""
+        g.add_argument(
+            s.flag,
+            type=s.type if s.type in (int, float) else None,
+            default=s.default if s.flag_default is None else s.flag_default,
+            help=s.describe(lambda o: o.flag) + unset,
+        )
+
+
+def add_xml_flags(p):
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="Mitsuba XML: every warning (an unsupported plugin or "
+        "parameter substituted or dropped) is an error",
+    )
+    p.add_argument(
+        "-D",
+        dest="define",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="Mitsuba XML: set the scene's parameter $NAME (overrides its <default>); repeatable",
+    )
+
+
+def _convert(args):
+    from .scene.mitsuba_toml import convert
+
+    if not args.scene.lower().endswith(".xml"):
+        raise VmlabError(f"convert: expected a Mitsuba .xml scene, got {args.scene}")
+    if not args.out.lower().endswith(".toml"):
+        raise VmlabError(f"--out: expected a .toml path, got {args.out}")
+    warnings = convert(args.scene, args.out, defines(args), args.strict)
+    for w in warnings:
+        print(f"vmlab: warning: {w}", file=sys.stderr)
+    print(f"{args.out}: written ({len(warnings)} warnings)")
+    return 0
+
+
 def build_parser():
     from . import __version__
-    from .engine.params import ALGORITHMS, SCHEDULES
 
     p = argparse.ArgumentParser(
         prog="vmlab", description="VCM research testbed: render, dissect, measure."
@@ -232,75 +288,21 @@ def build_parser():
     r = sub.add_parser(
         "render",
         help="render a scene with one algorithm",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelp,
     )
-    r.add_argument(
-        "--scene",
-        default="cbox-spheres-ceiling",
-        help="built-in scene name (see `vmlab scenes`) "
-        "or the path of a .toml or Mitsuba .xml scene",
-    )
-    r.add_argument(
-        "--algorithm", default="pt", help="one of: " + ", ".join(f"{k}" for k in ALGORITHMS)
-    )
+    add_setting_flags(r)
     g = r.add_mutually_exclusive_group()
     g.add_argument(
         "--iterations", type=int, help="iterations (one sample per pixel each); default 16"
     )
     g.add_argument("--time", type=float, help="render for this many seconds instead")
-    r.add_argument("--resolution", help="W or WxH (default: the scene's film size, else 256)")
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument(
-        "--max-length",
-        type=int,
-        help="maximum path length in segments (default: the scene's max_depth, else 10)",
-    )
     r.add_argument("--output", help="EXR of the mean radiance")
     r.add_argument("--png", help="sRGB PNG preview")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument(
-        "--light-paths", type=int, help="light sub-paths per iteration (default: one per pixel)"
-    )
-    r.add_argument(
-        "--radius-factor", type=float, default=0.003, help="r_1 as a fraction of the scene's radius"
-    )
-    r.add_argument("--radius", type=float, help="absolute r_1 (overrides --radius-factor)")
-    r.add_argument("--alpha", type=float, default=0.75, help="radius reduction parameter in (0, 1]")
-    r.add_argument(
-        "--schedule", default="closed-form", help="radius schedule: " + ", ".join(SCHEDULES)
-    )
-    r.add_argument("--techniques-enabled", help="comma-separated subset of s0,nee,conn,lt,merge")
-    r.add_argument(
-        "--mis-beta", type=float, default=2.0, help="MIS exponent: 2 power, 1 balance heuristic"
-    )
-    r.add_argument(
-        "--mis",
-        default="power",
-        help="MIS weights: power (the power heuristic of exponent --mis-beta), "
-        "balance, correlation (correlation-aware balance heuristic for merging, "
-        "Grittmann et al. 2021; pt, bpm, bpt, vcm; slower: the weights come from every vertex's "
-        "densities) or variance (variance-aware, Grittmann et al. 2019: per-pixel factors on light "
-        "tracing and merging from pilot iterations, on the --mis-beta heuristic)",
-    )
-    r.add_argument(
-        "--mis-pilot", type=int, default=4, help="--mis variance: pilot iterations (>= 2)"
-    )
-    r.add_argument(
-        "--radius-mode",
-        default="global",
-        help="merge radius of bpm and vcm: global (--schedule) or "
-        "sppm (per pixel, from SPPM's photon statistics; iterations run in order)",
-    )
-    r.add_argument(
         "--techniques",
         help="EXR of per-technique layers (weighted, unweighted, and the variance over "
         "iterations of each weighted contribution); a PNG figure beside",
-    )
-    r.add_argument(
-        "--techniques-max-length",
-        type=int,
-        default=4,
-        help="path lengths in --techniques and --report",
     )
     r.add_argument(
         "--report",
@@ -329,15 +331,24 @@ def build_parser():
         "the memory available now (renders that cannot fit are refused before they start)",
     )
     r.set_defaults(func=_render)
-    from .scene import mitsuba_cli
-
-    mitsuba_cli.add_xml_flags(r)
-    mitsuba_cli.register(sub)
+    add_xml_flags(r)
+    c = sub.add_parser(
+        "convert", help="write a Mitsuba XML scene as the equivalent vmlab TOML scene"
+    )
+    c.add_argument("scene", metavar="SCENE.xml")
+    c.add_argument(
+        "--out",
+        required=True,
+        metavar="SCENE.toml",
+        help="the TOML file (a serialized mesh is written beside it as a PLY file)",
+    )
+    add_xml_flags(c)
+    c.set_defaults(func=_convert)
 
     b = sub.add_parser(
         "bench",
         help="benchmark every algorithm (seconds per iteration, rays/s, profile, memory)",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelp,
     )
     b.add_argument("--out", default="bench.json", help="JSON record of the run")
     b.add_argument("--resolutions", default="256,512")

@@ -24,7 +24,6 @@ from .engine import (
 from .errors import VmlabError
 from .film import Film
 from .kernels.camera import camera_array
-from .scene import Scene, load_scene
 from .settings import RenderSettings
 
 ALGORITHM_NAMES = tuple(ALGORITHMS)
@@ -51,9 +50,7 @@ class Renderer:
             settings = scene
         else:
             settings = RenderSettings(**({} if scene is None else {"scene": scene}), **options)
-        self.scene = (
-            settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
-        )
+        self.scene = settings.load_scene()  # the Scene the settings read their defaults from
         if not len(self.scene.arrays.lights) or self.scene.light_power.sum() <= 0:
             raise VmlabError(f"{self.scene.source}: the scene emits no light")
         self.settings = settings

@@ -1,11 +1,18 @@
-"""`RenderSettings`: everything that determines a render, validated once.
+"""`RenderSettings`: everything that determines a render, declared and validated once.
+
+Each field is declared once, with its type, default, range and help text (`setting`); `SETTINGS`
+describes them, and from it come the `vmlab render` flags (cli.py), the experiment config's method
+and reference keys (exp/config.py), the key table of docs/experiments.md
+(tools/experiment_keys.py) and the checks below, whose errors name the flag.
 
 A frozen value: the Renderer takes one and exposes it, the CLI, the Dask render executor
 and the experiment layer build one, and `render.cached_renderer` keys its cache on it.
 Iteration i of a render depends only on (settings, i).
 """
 
-from dataclasses import dataclass, fields, replace
+import functools
+import os
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -17,21 +24,82 @@ from .engine.params import (
     MIS_RECURSIVE,
     RADIUS_MODES,
     SCHEDULES,
+    TECHNIQUES,
     resolve_techniques,
 )
 from .errors import VmlabError
+from .scene.fields import Fields
 
-MAX_TECHNIQUE_LAYERS = 12
+MAX_TECHNIQUE_LAYERS = 12  # each path length k adds 2k layers
 # algorithms whose weights the non-recursive MIS evaluates: MIS over the bidirectional integrator's
 # techniques
 CORRELATION_ALGORITHMS = {
     a: spec["integrator"] == "bidirectional" and not spec.get("ppm")
     for a, spec in ALGORITHMS.items()
 }
-DEFAULT_RESOLUTION, DEFAULT_MAX_LENGTH = (
-    (256, 256),
-    10,
-)  # when neither the user nor the scene says  # each path length k adds 2k layers
+# when neither the user nor the scene says
+DEFAULT_RESOLUTION, DEFAULT_MAX_LENGTH = (256, 256), 10
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One render setting as it appears everywhere: the RenderSettings field `name` of `type`
+    (int, float, str; else a kind of its own) and `default`, the `vmlab render` flag `flag`, the
+    experiment method and reference key `name` where `key`. Values lie in [lo, hi] ((lo, ... with
+    lo_open) or are one of `choices` (`what` names one in errors). `help` may name other settings
+    as {name} and hold {choices} and {range}. `unset` says what None means (`key_unset`: in an
+    experiment config). `flag_default`: the flag's default where it differs from the field's.
+    `optional`: kept in an experiment's settings only where it differs from the default, so that
+    runs and references made before it existed keep their fingerprints."""
+
+    name: str
+    type: object
+    default: object
+    help: str
+    flag: str
+    key: bool
+    choices: tuple = None
+    what: str = None
+    lo: float = None
+    hi: float = None
+    lo_open: bool = False
+    unset: str = None
+    key_unset: str = None
+    flag_default: object = None
+    optional: bool = False
+
+    @property
+    def dest(self):
+        """The attribute of argparse's namespace that holds the flag's value."""
+        return self.flag.lstrip("-").replace("-", "_")
+
+    def check(self, c, v, key):
+        """v validated by the Fields reader c, normalised (int, float or str); errors name key."""
+        if self.choices is not None:
+            return c.string(v, key, self.choices, self.what)
+        if self.type is int:
+            return c.integer(v, key, lo=self.lo, hi=self.hi)
+        if self.type is float:
+            return c.number(v, key, lo=self.lo, hi=self.hi, lo_open=self.lo_open)
+        raise AssertionError(f"{self.name} has a check of its own")
+
+    def range_text(self):
+        if self.hi is None:
+            return f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}]"
+
+    def describe(self, name_of, choices_text=", ".join):
+        """The help text with the other settings as name_of(setting) names them (a flag, a key)."""
+        names = {s.name: name_of(s) for s in SETTINGS}
+        choices = choices_text(self.choices) if self.choices else None
+        range_ = self.range_text() if self.lo is not None else None
+        return self.help.format(**names, choices=choices, range=range_)
+
+
+def setting(default, help, *, flag=None, key=True, **spec):
+    """A RenderSettings field: its default, and the rest of its `Setting` as the field's
+    metadata."""
+    return field(default=default, metadata=dict(help=help, flag=flag, key=key, **spec))
 
 
 def parse_resolution(resolution):
@@ -54,116 +122,190 @@ def parse_resolution(resolution):
     return int(resolution[0]), int(resolution[1])
 
 
-def _integer(value):
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+@dataclass(frozen=True)
+class SceneRef:
+    """A scene by a built-in name or a file's path, with a Mitsuba file's -D parameters (sorted
+    (name, value) pairs) and --strict. The file is read once, by the first load(): RenderSettings
+    takes its film size and path length from the loaded scene, and the Renderer renders that same
+    Scene. Pickled (for a Dask worker) without it: the worker loads the file itself."""
+
+    spec: str
+    defines: tuple = ()
+    strict: bool = False
+    _scene: object = field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "spec", os.fspath(self.spec))
+        object.__setattr__(self, "defines", tuple(sorted(dict(self.defines).items())))
+
+    def __reduce__(self):
+        return SceneRef, (self.spec, self.defines, self.strict)
+
+    @functools.cached_property
+    def path(self):
+        from .scene import resolve_scene_path
+
+        return resolve_scene_path(self.spec)
+
+    @property
+    def key(self):
+        """The scene's identity in RenderSettings.key: the name or path, with its parameters."""
+        return (self.spec, self.defines, self.strict) if self.defines or self.strict else self.spec
+
+    def load(self):
+        if self._scene is None:
+            from .scene import load_scene
+
+            if (self.defines or self.strict) and not self.path.lower().endswith(".xml"):
+                raise VmlabError(
+                    f"-D / --strict: for Mitsuba XML scenes; {self.path} is a TOML scene"
+                )
+            scene = load_scene(self.path, defines=dict(self.defines), strict=self.strict)
+            if self.defines:  # the source names the parameters (metadata, the Dask executor)
+                scene.source = f"{self.path} " + " ".join(f"-D {k}={v}" for k, v in self.defines)
+            object.__setattr__(self, "_scene", scene)
+        return self._scene
 
 
 @dataclass(frozen=True)
 class RenderSettings:
-    """scene: a built-in name, a scene file's path or a loaded vmlab.scene.Scene.
+    """scene: a built-in name, a scene file's path, a SceneRef or a loaded vmlab.scene.Scene.
     resolution, max_length None: the scene's [film] / [integrator] (a Mitsuba scene's film and
     max_depth), else 256x256 and 10. light_paths None: one per pixel. radius None:
     r_1 = radius_factor * the scene's radius. techniques None: the algorithm's own; otherwise any
-    subset of TECHNIQUES (MIS renormalised)."""
+    subset of TECHNIQUES (MIS renormalised). Field order: the experiment keys' (written, swept)."""
 
-    scene: object = "cbox-spheres-ceiling"
-    algorithm: str = "pt"
-    resolution: tuple = None
-    seed: int = 0
-    max_length: int = None
-    light_paths: object = None
-    radius_factor: float = 0.003
-    radius: object = None
-    alpha: float = 0.75
-    schedule: str = "closed-form"
-    techniques: object = None
-    mis_beta: float = 2.0
-    technique_layers: int = 0
-    radius_mode: str = "global"
-    mis: str = "power"
-    mis_pilot: int = 4
+    scene: object = setting(
+        "cbox-spheres-ceiling",
+        "built-in scene name (see `vmlab scenes`) or the path of a .toml or Mitsuba .xml scene",
+        key=False,
+    )
+    algorithm: str = setting("pt", "one of: {choices}", choices=tuple(ALGORITHMS), what="algorithm")
+    resolution: tuple = setting(
+        None, "W or WxH", key=False, unset="the scene's film size, else 256"
+    )
+    seed: int = setting(0, "random seed: iteration i depends only on (seed, i)", key=False)
+    techniques: tuple = setting(
+        None,
+        "subset of {choices} (MIS renormalised)",
+        flag="--techniques-enabled",
+        choices=TECHNIQUES,
+        unset="the algorithm's",
+    )
+    schedule: str = setting(
+        "closed-form", "merge radius schedule: {choices}", choices=SCHEDULES, what="radius schedule"
+    )
+    radius_factor: float = setting(
+        0.003, "r_1 as a fraction of the scene's bounding-sphere radius", lo=0, lo_open=True
+    )
+    radius: float = setting(
+        None, "r_1 in scene units (overrides {radius_factor})", lo=0, lo_open=True, unset="none"
+    )
+    alpha: float = setting(
+        0.75,
+        "radius reduction: r_i = r_1 i^((alpha - 1) / 2), alpha in {range}",
+        lo=0,
+        hi=1,
+        lo_open=True,
+    )
+    mis_beta: float = setting(
+        2.0, "MIS exponent (2 power heuristic, 1 balance)", lo=0, lo_open=True
+    )
+    light_paths: int = setting(None, "light sub-paths per iteration", lo=1, unset="one per pixel")
+    max_length: int = setting(
+        None,
+        "maximum path length in segments",
+        lo=1,
+        unset=f"the scene's max_depth, else {DEFAULT_MAX_LENGTH}",
+        key_unset="top level",
+    )
+    radius_mode: str = setting(
+        "global",
+        "merge radius of bpm and vcm: global ({schedule}) or sppm (a radius per pixel from SPPM's "
+        "photon statistics; its iterations run in order)",
+        choices=RADIUS_MODES,
+        what="radius mode",
+        optional=True,
+    )
+    mis: str = setting(
+        "power",
+        "MIS weights: power (the power heuristic of exponent {mis_beta}), balance, correlation "
+        "(correlation-aware balance heuristic for merging, Grittmann et al. 2021; pt, bpm, bpt, "
+        "vcm; slower: the weights come from every vertex's densities; docs/engine.md, "
+        '"Non-recursive MIS") or variance (variance-aware, Grittmann et al. 2019: per-pixel '
+        "factors on light tracing and merging from pilot iterations, on the {mis_beta} heuristic; "
+        'docs/engine.md, "Per-pixel merge factors")',
+        choices=MIS_MODES,
+        what="MIS weighting",
+        optional=True,
+    )
+    mis_pilot: int = setting(
+        4,
+        "{mis} variance: pilot iterations that estimate the factors ({range})",
+        lo=2,
+        optional=True,
+    )
+    technique_layers: int = setting(
+        0,
+        "path lengths in --techniques and --report (each length k adds 2k layers)",
+        flag="--techniques-max-length",
+        key=False,
+        lo=0,
+        hi=MAX_TECHNIQUE_LAYERS,
+        flag_default=4,
+    )
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen: normalise once, here)
+        c = Fields()  # errors name the flag
+        for s in SETTINGS:  # every value given, checked before any scene file is read
+            v = getattr(self, s.name)
+            if v is not None:
+                set_(s.name, self._normalise(s, c, v))
         if self.resolution is None or self.max_length is None:
-            from .scene import scene_render_defaults
+            scene = self.scene if isinstance(self.scene, SceneRef) else None
+            d = getattr(scene.load() if scene else self.scene, "render_defaults", {})
+            for name, default in (
+                ("resolution", DEFAULT_RESOLUTION),
+                ("max_length", DEFAULT_MAX_LENGTH),
+            ):
+                if getattr(self, name) is None:
+                    set_(name, self._normalise(SETTING[name], c, d.get(name, default)))
+        self._check_combinations()
 
-            d = scene_render_defaults(self.scene)
-            if self.resolution is None:
-                set_("resolution", d.get("resolution", DEFAULT_RESOLUTION))
-            if self.max_length is None:
-                set_("max_length", d.get("max_length", DEFAULT_MAX_LENGTH))
-        set_("resolution", parse_resolution(self.resolution))
-        if self.algorithm not in ALGORITHMS:
-            raise VmlabError(
-                f"--algorithm: unknown algorithm {self.algorithm!r}; "
-                f"allowed: {', '.join(ALGORITHMS)}"
+    def _normalise(self, s, c, v):
+        """One setting's value as the fields hold it (the kinds beyond int, float and str here)."""
+        if s.name == "scene":
+            return SceneRef(v) if isinstance(v, (str, os.PathLike)) else v
+        if s.name == "resolution":
+            return parse_resolution(v)
+        if s.name == "seed":
+            return validate.seed(v, s.flag)  # an integer in 0 .. 2^63 - 1
+        if s.name == "techniques":  # its checks: resolve_techniques, with the algorithm's
+            return (
+                tuple(x.strip() for x in v.split(",") if x.strip())
+                if isinstance(v, str)
+                else tuple(v)
             )
-        if self.techniques is not None:
-            t = self.techniques
-            set_(
-                "techniques",
-                tuple(x.strip() for x in t.split(",") if x.strip())
-                if isinstance(t, str)
-                else tuple(t),
-            )
-        resolve_techniques(
-            self.algorithm, self.techniques
-        )  # raises on an unknown or impossible subset
-        validate.seed(self.seed)  # an integer in 0 .. 2^63 - 1
-        if not _integer(self.max_length) or self.max_length < 1:
-            raise VmlabError(
-                "--max-length: expected a positive number of path segments, "
-                f"got {self.max_length!r}"
-            )
-        if self.light_paths is not None and (
-            not _integer(self.light_paths) or self.light_paths < 1
-        ):
-            raise VmlabError(
-                f"--light-paths: expected a positive integer, got {self.light_paths!r}"
-            )
-        if not (0.0 < self.alpha <= 1.0):
-            raise VmlabError(f"--alpha: must lie in (0, 1], got {self.alpha}")
-        if self.schedule not in SCHEDULES:
-            raise VmlabError(
-                f"--schedule: unknown radius schedule {self.schedule!r}; "
-                f"allowed: {', '.join(SCHEDULES)}"
-            )
-        if self.radius is not None and not self.radius > 0:
-            raise VmlabError(f"--radius: must be > 0, got {self.radius}")
-        if self.radius is None and not self.radius_factor > 0:
-            raise VmlabError(f"--radius-factor: must be > 0, got {self.radius_factor}")
-        if not self.mis_beta > 0:
-            raise VmlabError(
-                f"--mis-beta: must be > 0 (2 power heuristic, 1 balance), got {self.mis_beta}"
-            )
-        if self.mis not in MIS_MODES:
-            raise VmlabError(
-                f"--mis: unknown MIS weighting {self.mis!r}; allowed: {', '.join(MIS_MODES)}"
-            )
+        return s.check(c, v, s.flag)
+
+    def _check_combinations(self):
+        """What one setting allows of another."""
+        resolve_techniques(self.algorithm, self.techniques)  # raises on an impossible subset
         if self.mis in ("balance", "correlation"):
             if self.mis_beta not in (1.0, 2.0):  # 2: the flag's default
                 raise VmlabError(
                     "--mis-beta: an exponent applies to --mis power and variance only "
                     f"(got --mis {self.mis} --mis-beta {self.mis_beta})"
                 )
-            set_("mis_beta", 1.0)  # balance and correlation-aware weights are balance heuristics
+            # balance and correlation-aware weights are balance heuristics
+            object.__setattr__(self, "mis_beta", 1.0)
         if self.mis == "correlation" and not CORRELATION_ALGORITHMS.get(self.algorithm):
             raise VmlabError(
                 f"--mis: correlation-aware weights need an algorithm with MIS over bidirectional "
                 "techniques; allowed: "
                 f"{', '.join(a for a, ok in CORRELATION_ALGORITHMS.items() if ok)} "
                 f"(got --algorithm {self.algorithm})"
-            )
-        if not _integer(self.technique_layers) or self.technique_layers < 0:
-            raise VmlabError(
-                "--techniques-max-length: expected a non-negative integer, "
-                f"got {self.technique_layers!r}"
-            )
-        if self.technique_layers > MAX_TECHNIQUE_LAYERS:
-            raise VmlabError(
-                f"--techniques-max-length: at most {MAX_TECHNIQUE_LAYERS} "
-                "(each length k adds 2k layers)"
             )
         if ALGORITHMS[self.algorithm].get("sequential") and self.technique_layers:
             raise VmlabError(
@@ -172,27 +314,9 @@ class RenderSettings:
                 "use ppm for them"
             )
         self._check_merge_factors()
-        for k in ("seed", "max_length", "technique_layers", "mis_pilot"):
-            set_(k, int(getattr(self, k)))
-        if self.light_paths is not None:
-            set_("light_paths", int(self.light_paths))
-        for k in ("alpha", "mis_beta", "radius_factor"):
-            set_(k, float(getattr(self, k)))
-        if self.radius is not None:
-            set_("radius", float(self.radius))
 
     def _check_merge_factors(self):
-        """radius_mode and mis: their values, and the algorithms they apply to."""
-        if self.radius_mode not in RADIUS_MODES:
-            raise VmlabError(
-                f"--radius-mode: unknown radius mode {self.radius_mode!r}; "
-                f"allowed: {', '.join(RADIUS_MODES)}"
-            )
-        if not _integer(self.mis_pilot) or self.mis_pilot < 2:
-            raise VmlabError(
-                f"--mis-pilot: expected an integer >= 2 (pilot iterations give each pixel's "
-                f"variances), got {self.mis_pilot!r}"
-            )
+        """radius_mode and mis: the algorithms they apply to."""
         techniques, ppm, _ = resolve_techniques(self.algorithm, self.techniques)
         bidirectional = ALGORITHMS[self.algorithm]["integrator"] == "bidirectional" and not ppm
         if self.radius_mode == "sppm" and not (bidirectional and "merge" in techniques):
@@ -216,6 +340,10 @@ class RenderSettings:
                 "--mis: correlation with --radius-mode sppm is not supported "
                 "(the non-recursive weights take one radius for all pixels); choose one"
             )
+
+    def load_scene(self):
+        """The Scene to render (a SceneRef's, loaded once)."""
+        return self.scene.load() if isinstance(self.scene, SceneRef) else self.scene
 
     @property
     def mis_mode(self):
@@ -248,19 +376,32 @@ class RenderSettings:
         return replace(self, **changes)
 
     def as_dict(self):
-        """The fields as keyword arguments (scene as given)."""
+        """The fields as keyword arguments."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def key(self, scene_key=None):
-        """A hashable identity: scene_key (default: the scene's name or path, or the loaded Scene's
-        identity in this process) and every other field."""
+        """A hashable identity: scene_key (default: the scene's name or path with its parameters,
+        or the loaded Scene's identity in this process) and every other field."""
         if scene_key is None:
             scene_key = (
-                self.scene if isinstance(self.scene, str) else ("scene object", id(self.scene))
+                self.scene.key
+                if isinstance(self.scene, SceneRef)
+                else ("scene object", id(self.scene))
             )
         return (scene_key,) + tuple(
             getattr(self, f.name) for f in fields(self) if f.name != "scene"
         )
 
 
-__all__ = ["RenderSettings", "parse_resolution"]
+SETTINGS = tuple(
+    Setting(
+        name=f.name,
+        type=f.type,
+        default=f.default,
+        **dict(f.metadata, flag=f.metadata["flag"] or "--" + f.name.replace("_", "-")),
+    )
+    for f in fields(RenderSettings)
+)
+SETTING = {s.name: s for s in SETTINGS}
+
+__all__ = ["SETTING", "SETTINGS", "RenderSettings", "SceneRef", "Setting", "parse_resolution"]

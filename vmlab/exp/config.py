@@ -4,10 +4,9 @@ docs/experiments.md is the reference for every key. In short:
 
     name, description, scenes, resolution, max_length, repetitions, seed, warmup, time_basis
     [checkpoints]   iterations = [...] | powers_of_two = [lo, hi] | time = [seconds, ...]
-    [[methods]]     name, label, algorithm, techniques, schedule, radius_factor, radius,
-                    alpha, mis_beta, mis, light_paths, max_length, checkpoints
+    [[methods]]     name, label, checkpoints, + the render settings (settings.SETTINGS)
     [reference]     algorithm, iterations, seed, chunks, cache, file, files, noise_floor,
-                    + method settings
+                    + the render settings
     [masks.NAME]    rect = [x0, y0, x1, y1] (pixels) | rect_fraction = [...]; scenes = [...]
     [metrics]       rel_epsilon, floor_factor, trim
     [fit]           octaves, window, bootstrap, confidence, seed, exclude_near_floor, estimator,
@@ -25,16 +24,10 @@ import os
 import re
 from dataclasses import dataclass, field
 
-from ..engine.params import ALGORITHMS as _ENGINE_ALGORITHMS
-from ..engine.params import (
-    MIS_MODES,
-    RADIUS_MODES,
-    SCHEDULES,
-    TECHNIQUES,
-    merges,
-    merging_only,
-)
+from ..engine.params import TECHNIQUES, merges, merging_only
 from ..errors import VmlabError
+from ..scene.fields import Fields, subkey
+from ..settings import DEFAULT_MAX_LENGTH, MAX_TECHNIQUE_LAYERS, SETTING, SETTINGS
 from .clock import BASES as TIME_BASES
 
 try:
@@ -42,7 +35,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-ALGORITHMS = tuple(_ENGINE_ALGORITHMS)  # the engine's table decides what each method is (params.py)
+ALGORITHMS = SETTING["algorithm"].choices  # the engine's table decides what each method is
 CHECKPOINT_KINDS = ("iterations", "powers_of_two", "time")
 PLOT_FORMATS = ("png", "pdf", "svg")
 ESTIMATORS = (
@@ -50,34 +43,13 @@ ESTIMATORS = (
     "median-of-means",
 )  # fit.estimator: how the per-repetition MSEs make the fitted MSE
 
-# Renderer settings of a method, in the order they are written and swept.
-METHOD_SETTINGS = (
-    "algorithm",
-    "techniques",
-    "schedule",
-    "radius_factor",
-    "radius",
-    "alpha",
-    "mis_beta",
-    "light_paths",
-    "max_length",
-    "radius_mode",
-    "mis",
-    "mis_pilot",
-)
+# The render settings a method sets, in the order they are written and swept (settings.py).
+METHOD_SETTINGS = tuple(s.name for s in SETTINGS if s.key)
 METHOD_KEYS = ("name", "label", "checkpoints") + METHOD_SETTINGS
-RENDER_DEFAULTS = dict(
-    techniques=None,
-    schedule="closed-form",
-    radius_factor=0.003,
-    radius=None,
-    alpha=0.75,
-    mis_beta=2.0,
-    light_paths=None,
-)
+METHOD_DEFAULTS = {s.name: s.default for s in SETTINGS if s.key}  # None: the renderer's default
 # settings kept in a method's (and the reference's) settings only where they differ from these
 # defaults, so runs and references made before the settings existed keep their fingerprints
-OPTIONAL_DEFAULTS = dict(radius_mode="global", mis="power", mis_pilot=4)
+OPTIONAL_DEFAULTS = {s.name: s.default for s in SETTINGS if s.key and s.optional}
 
 
 def _drop_defaults(settings):
@@ -105,27 +77,8 @@ TOP_KEYS = (
     "plots",
     "technique_images",
 )
-REFERENCE_KEYS = (
-    "algorithm",
-    "iterations",
-    "seed",
-    "chunks",
-    "cache",
-    "file",
-    "files",
-    "noise_floor",
-    "techniques",
-    "schedule",
-    "radius_factor",
-    "radius",
-    "alpha",
-    "mis_beta",
-    "light_paths",
-    "max_length",
-    "radius_mode",
-    "mis",
-    "mis_pilot",
-)
+REFERENCE_KEYS = ("algorithm", "iterations", "seed", "chunks", "cache", "file", "files")
+REFERENCE_KEYS += ("noise_floor",) + tuple(k for k in METHOD_SETTINGS if k != "algorithm")
 MASK_KEYS = ("rect", "rect_fraction", "scenes")
 METRICS_KEYS = ("rel_epsilon", "floor_factor", "trim")
 FIT_KEYS = (
@@ -141,7 +94,6 @@ FIT_KEYS = (
 )
 PLOTS_KEYS = ("enabled", "formats", "exposure", "inset")
 TECHNIQUE_IMAGES_KEYS = ("iterations", "max_length")
-MAX_TECHNIQUE_LAYERS = 12  # as settings.MAX_TECHNIQUE_LAYERS (each path length k adds 2k layers)
 
 DEFAULT_REFERENCE_SEED = 1_000_003  # far from the repetition seeds 1, 2, ...
 DEFAULT_CACHE = os.path.join("runs", ".references")
@@ -245,7 +197,7 @@ class TechniqueImages:
     --techniques`)."""
 
     iterations: int
-    max_length: int = 4
+    max_length: int = SETTING["technique_layers"].flag_default  # as `vmlab render`'s
 
 
 @dataclass
@@ -296,57 +248,6 @@ class ExperimentConfig:
 # validation helpers
 
 
-class _Ctx:
-    def __init__(self, file):
-        self.file = file
-
-    def fail(self, key, msg):
-        raise VmlabError(f"{self.file}: {key}: {msg}" if key else f"{self.file}: {msg}")
-
-    def table(self, v, key, allowed):
-        if not isinstance(v, dict):
-            self.fail(key, f"expected a table, got {_tname(v)}")
-        for k in v:
-            if k not in allowed:
-                self.fail(_join(key, k), f"unknown key; allowed: {', '.join(allowed)}")
-        return v
-
-    def integer(self, v, key, lo=None):
-        if isinstance(v, bool) or not isinstance(v, int):
-            self.fail(key, f"expected an integer, got {v!r}")
-        if lo is not None and v < lo:
-            self.fail(key, f"must be >= {lo}, got {v}")
-        return int(v)
-
-    def number(self, v, key, lo=None, hi=None, lo_open=False, hi_open=False):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            self.fail(key, f"expected a finite number, got {v!r}")
-        if lo is not None and (v < lo or (lo_open and v == lo)):
-            self.fail(key, f"must be {'>' if lo_open else '>='} {lo}, got {v}")
-        if hi is not None and (v > hi or (hi_open and v == hi)):
-            self.fail(key, f"must be {'<' if hi_open else '<='} {hi}, got {v}")
-        return float(v)
-
-    def string(self, v, key, choices=None):
-        if not isinstance(v, str):
-            self.fail(key, f"expected a string, got {v!r}")
-        if choices is not None and v not in choices:
-            self.fail(key, f"got {v!r}; allowed: {', '.join(choices)}")
-        return v
-
-    def boolean(self, v, key):
-        if not isinstance(v, bool):
-            self.fail(key, f"expected true or false, got {v!r}")
-        return v
-
-    def array(self, v, key, nonempty=True):
-        if not isinstance(v, list):
-            self.fail(key, f"expected an array, got {_tname(v)}")
-        if nonempty and not v:
-            self.fail(key, "must not be empty")
-        return v
-
-
 def _check_seed(c, seed, key, repetitions_after=0):
     from ..validate import seed as check
 
@@ -356,25 +257,13 @@ def _check_seed(c, seed, key, repetitions_after=0):
         c.fail(key, str(e).split(": ", 1)[1])
 
 
-def _tname(v):
-    return {dict: "a table", list: "an array", str: "a string", bool: "a boolean"}.get(
-        type(v), repr(v)
-    )
-
-
-def _join(key, sub):
-    return f"{key}.{sub}" if key else str(sub)
-
-
 # ----------------------------------------------------------------------------------------------
 # method settings
 
 
 def _setting(c, name, v, key):
     """Validate one (non-sweep) value of a method setting; returns the normalized value."""
-    if name == "algorithm":
-        return c.string(v, key, ALGORITHMS)
-    if name == "techniques":
+    if name == "techniques":  # an array of names here, where the flag takes "nee,merge"
         c.array(v, key)
         seen = []
         for i, t in enumerate(v):
@@ -383,23 +272,7 @@ def _setting(c, name, v, key):
                 c.fail(f"{key}[{i}]", f"technique {t!r} listed twice")
             seen.append(t)
         return tuple(t for t in TECHNIQUES if t in seen)
-    if name == "schedule":
-        return c.string(v, key, SCHEDULES)
-    if name in ("radius_factor", "radius"):
-        return c.number(v, key, lo=0, lo_open=True)
-    if name == "alpha":
-        return c.number(v, key, lo=0, hi=1, lo_open=True)
-    if name == "mis_beta":
-        return c.number(v, key, lo=0, lo_open=True)
-    if name in ("light_paths", "max_length"):
-        return c.integer(v, key, lo=1)
-    if name == "radius_mode":
-        return c.string(v, key, RADIUS_MODES)
-    if name == "mis":
-        return c.string(v, key, MIS_MODES)
-    if name == "mis_pilot":
-        return c.integer(v, key, lo=2)
-    raise AssertionError(name)
+    return SETTING[name].check(c, v, key)
 
 
 def _is_sweep(name, v):
@@ -424,7 +297,7 @@ def _checkpoints(c, v, key):
     if len(given) != 1:
         c.fail(key, "give exactly one of " + ", ".join(CHECKPOINT_KINDS))
     kind = given[0]
-    k = _join(key, kind)
+    k = subkey(key, kind)
     if kind == "powers_of_two":
         arr = c.array(v[kind], k)
         if len(arr) != 2:
@@ -450,9 +323,9 @@ def _expand_method(c, m, i, default_checkpoints):
     key = f"methods[{i}]"
     c.table(m, key, METHOD_KEYS)
     if "algorithm" not in m:
-        c.fail(_join(key, "algorithm"), f"missing required key; allowed: {', '.join(ALGORITHMS)}")
+        c.fail(subkey(key, "algorithm"), f"missing required key; allowed: {', '.join(ALGORITHMS)}")
     checkpoints = (
-        _checkpoints(c, m["checkpoints"], _join(key, "checkpoints"))
+        _checkpoints(c, m["checkpoints"], subkey(key, "checkpoints"))
         if "checkpoints" in m
         else default_checkpoints
     )
@@ -462,7 +335,7 @@ def _expand_method(c, m, i, default_checkpoints):
         if name not in METHOD_SETTINGS:
             continue
         v = m[name]
-        k = _join(key, name)
+        k = subkey(key, name)
         if _is_sweep(name, v):
             c.array(v, k)
             vals = [_setting(c, name, x, f"{k}[{j}]") for j, x in enumerate(v)]
@@ -474,20 +347,14 @@ def _expand_method(c, m, i, default_checkpoints):
             fixed[name] = _setting(c, name, v, k)
     name_t = m.get("name")
     if name_t is not None:
-        c.string(name_t, _join(key, "name"))
+        c.string(name_t, subkey(key, "name"))
     label_t = m.get("label")
     if label_t is not None:
-        c.string(label_t, _join(key, "label"))
+        c.string(label_t, subkey(key, "label"))
     out = []
     for combo in itertools.product(*[vals for _, vals in axes]):
-        settings = dict(RENDER_DEFAULTS)
-        settings["max_length"] = None
-        settings.update(fixed)
-        swept = {}
-        for (n, _), v in zip(axes, combo):
-            settings[n] = v
-            swept[n] = v
-        full = {k: settings.get(k, OPTIONAL_DEFAULTS.get(k)) for k in METHOD_SETTINGS}
+        swept = dict(zip((n for n, _ in axes), combo))
+        full = {k: swept.get(k, fixed.get(k, METHOD_DEFAULTS[k])) for k in METHOD_SETTINGS}
         settings = _drop_defaults(full)
         fmt = {
             k: _fmt_value(v) for k, v in full.items() if v is not None
@@ -498,7 +365,7 @@ def _expand_method(c, m, i, default_checkpoints):
                 return template.format(**fmt)
             except (KeyError, IndexError, ValueError) as e:
                 c.fail(
-                    _join(key, what),
+                    subkey(key, what),
                     f"bad placeholder {e} in {template!r}; allowed: "
                     + ", ".join("{" + k + "}" for k in fmt),
                 )
@@ -517,7 +384,7 @@ def _expand_method(c, m, i, default_checkpoints):
             )
         if not NAME_RE.match(name):
             c.fail(
-                _join(key, "name"),
+                subkey(key, "name"),
                 f"method name {name!r} may hold only letters, digits and . _ + = -",
             )
         label = render(label_t, "label") if label_t is not None else name
@@ -564,7 +431,7 @@ def _reference(c, v, scenes, max_length, check_files):
         v = {}
     c.table(v, "reference", REFERENCE_KEYS)
     if "algorithm" in v:
-        r.algorithm = c.string(v["algorithm"], "reference.algorithm", ALGORITHMS)
+        r.algorithm = _setting(c, "algorithm", v["algorithm"], "reference.algorithm")
     if "iterations" in v:
         r.iterations = c.integer(v["iterations"], "reference.iterations", lo=2)
     if "seed" in v:
@@ -608,12 +475,8 @@ def _reference(c, v, scenes, max_length, check_files):
             if _is_sweep(name, val):
                 c.fail(f"reference.{name}", "a reference cannot be swept; give one value")
             r.settings[name] = _setting(c, name, val, f"reference.{name}")
-    s = dict(RENDER_DEFAULTS)
-    s.update(r.settings)
-    s["max_length"] = r.settings.get("max_length", max_length)
-    r.settings = _drop_defaults(
-        {k: s.get(k, OPTIONAL_DEFAULTS.get(k)) for k in METHOD_SETTINGS if k != "algorithm"}
-    )
+    s = {**METHOD_DEFAULTS, "max_length": max_length, **r.settings}
+    r.settings = _drop_defaults({k: s[k] for k in METHOD_SETTINGS if k != "algorithm"})
     return r
 
 
@@ -682,7 +545,7 @@ def load_config(path, check_files=True):
 
 
 def build_config(doc, file="<config>", check_files=True):
-    c = _Ctx(file)
+    c = Fields(file)
     c.table(doc, "", TOP_KEYS)
     for req in ("scenes", "checkpoints", "methods"):
         if req not in doc:
@@ -701,7 +564,7 @@ def build_config(doc, file="<config>", check_files=True):
     else:
         n = c.integer(res, "resolution", lo=1)
         resolution = (n, n)
-    max_length = c.integer(doc.get("max_length", 10), "max_length", lo=1)
+    max_length = c.integer(doc.get("max_length", DEFAULT_MAX_LENGTH), "max_length", lo=1)
     repetitions = c.integer(doc.get("repetitions", 4), "repetitions", lo=1)
     seed = c.integer(doc.get("seed", 1), "seed", lo=0)
     _check_seed(c, seed, "seed", repetitions - 1)
@@ -810,7 +673,11 @@ def build_config(doc, file="<config>", check_files=True):
             )
         technique_images = TechniqueImages(
             iterations=c.integer(td["iterations"], "technique_images.iterations", lo=1),
-            max_length=c.integer(td.get("max_length", 4), "technique_images.max_length", lo=1),
+            max_length=c.integer(
+                td.get("max_length", TechniqueImages.max_length),
+                "technique_images.max_length",
+                lo=1,
+            ),
         )
         if technique_images.max_length > MAX_TECHNIQUE_LAYERS:
             c.fail(
