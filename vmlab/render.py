@@ -24,7 +24,7 @@ from .engine import (
 from .errors import VmlabError
 from .film import Film
 from .kernels.camera import camera_array
-from .settings import RenderSettings
+from .settings import SETTING, RenderSettings
 
 ALGORITHM_NAMES = tuple(ALGORITHMS)
 _heap.keep_freed_memory()  # before the first render allocates (vmlab/_heap.py)
@@ -281,18 +281,16 @@ def cached_renderer(settings, scene_key=None, warmup=False):
 
 def render(
     scene,
-    algorithm="pt",
+    algorithm=SETTING["algorithm"].default,
     iterations=None,
     time=None,
-    resolution=None,
-    seed=0,
     progress=False,
     **options,
 ):
-    """Render and return the (H, W, 3) float64 mean radiance image (resolution None: the scene's
-    film, else 256)."""
+    """Render and return the (H, W, 3) float64 mean radiance image; options: the other
+    RenderSettings fields (resolution None: the scene's film, else 256)."""
     if iterations is None and time is None:
         iterations = 16
-    r = Renderer(scene, algorithm=algorithm, resolution=resolution, seed=seed, **options)
+    r = Renderer(scene, algorithm=algorithm, **options)
     r.run(iterations=iterations, time=time, progress=progress)
     return r.image()

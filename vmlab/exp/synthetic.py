@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from ..film import Film
+from ..settings import DEFAULT_MAX_LENGTH, SETTING
 
 # (algorithm, seed, first, count) of every chunk rendered, for tests that check nothing is
 # recomputed
@@ -40,49 +41,43 @@ class SyntheticRenderer:
     delay = 0.0  # seconds of sleep per iteration (to make runs interruptible in tests)
     fail_at = None  # (seed, iteration): raise KeyboardInterrupt when asked to render it
 
+    # the render settings the model takes (and reports in its metadata), besides those below
+    OPTIONS = (
+        "max_length",
+        "light_paths",
+        "radius_factor",
+        "radius",
+        "alpha",
+        "schedule",
+        "techniques",
+        "mis_beta",
+        "mis",
+    )
+
     def __init__(
-        self,
-        scene,
-        algorithm="vcm",
-        resolution=(16, 16),
-        seed=0,
-        max_length=10,
-        light_paths=None,
-        radius_factor=0.003,
-        radius=None,
-        alpha=0.75,
-        schedule="closed-form",
-        techniques=None,
-        mis_beta=2.0,
-        technique_layers=0,
-        mis="power",
+        self, scene, algorithm="vcm", resolution=(16, 16), seed=0, technique_layers=0, **options
     ):
+        unknown = sorted(set(options) - set(self.OPTIONS))
+        if unknown:
+            raise TypeError(f"SyntheticRenderer: unexpected settings {', '.join(unknown)}")
+        # unset: RenderSettings' defaults (max_length: the one for a scene that names none)
+        o = {k: options.get(k, SETTING[k].default) for k in self.OPTIONS}
+        if o["max_length"] is None:
+            o["max_length"] = DEFAULT_MAX_LENGTH
         if isinstance(resolution, int):
             resolution = (resolution, resolution)
         self.scene = scene
         self.algorithm = algorithm
         self.width, self.height = resolution
         self.seed = seed
-        self.alpha = alpha
-        self.schedule = schedule
-        self.settings = dict(
-            algorithm=algorithm,
-            resolution=list(resolution),
-            seed=seed,
-            max_length=max_length,
-            light_paths=light_paths,
-            radius_factor=radius_factor,
-            radius=radius,
-            alpha=alpha,
-            schedule=schedule,
-            techniques=techniques,
-            mis_beta=mis_beta,
-            mis=mis,
-        )
+        self.alpha = o["alpha"]
+        self.schedule = o["schedule"]
+        self.settings = dict(algorithm=algorithm, resolution=list(resolution), seed=seed, **o)
+        techniques = o["techniques"]
         merging = algorithm in ("ppm", "bpm") or (
             techniques is not None and list(techniques) == ["merge"]
         )
-        self.progressive = merging and schedule != "constant"
+        self.progressive = merging and self.schedule != "constant"
         self.biased = merging
         self.T = truth(self.width, self.height)
         y, x = np.mgrid[0 : self.height, 0 : self.width]
