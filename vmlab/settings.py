@@ -171,9 +171,10 @@ class SceneRef:
 class RenderSettings:
     """scene: a built-in name, a scene file's path, a SceneRef or a loaded vmlab.scene.Scene.
     resolution, max_length None: the scene's [film] / [integrator] (a Mitsuba scene's film and
-    max_depth), else 256x256 and 10. light_paths None: one per pixel. radius None:
-    r_1 = radius_factor * the scene's radius. techniques None: the algorithm's own; otherwise any
-    subset of TECHNIQUES (MIS renormalised). Field order: the experiment keys' (written, swept)."""
+    max_depth), else DEFAULT_RESOLUTION and DEFAULT_MAX_LENGTH. light_paths None: one per pixel.
+    radius None: r_1 = radius_factor * the scene's radius. techniques None: the algorithm's own;
+    otherwise any subset of TECHNIQUES (MIS renormalised). The fields are in the order of the
+    experiment keys (the order a method's settings are written and swept)."""
 
     scene: object = setting(
         "cbox-spheres-ceiling",
@@ -182,7 +183,10 @@ class RenderSettings:
     )
     algorithm: str = setting("pt", "one of: {choices}", choices=tuple(ALGORITHMS), what="algorithm")
     resolution: tuple = setting(
-        None, "W or WxH", key=False, unset="the scene's film size, else 256"
+        None,
+        "W or WxH",
+        key=False,
+        unset="the scene's film size, else {}x{}".format(*DEFAULT_RESOLUTION),
     )
     seed: int = setting(0, "random seed: iteration i depends only on (seed, i)", key=False)
     techniques: tuple = setting(
