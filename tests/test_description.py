@@ -8,7 +8,7 @@ import runpy
 
 import pytest
 
-import vmlab.scene
+import vmlab.settings
 from vmlab.cli import build_parser
 from vmlab.errors import VmlabError
 from vmlab.exp.config import METHOD_SETTINGS, REFERENCE_KEYS, build_config
@@ -83,8 +83,10 @@ def test_technique_layers_range_is_the_declared_one():
 
 def test_the_scene_file_is_read_once(monkeypatch):
     loads = []
-    real = vmlab.scene.load_scene
-    monkeypatch.setattr(vmlab.scene, "load_scene", lambda *a, **k: loads.append(a) or real(*a, **k))
+    real = vmlab.settings.load_scene
+    monkeypatch.setattr(
+        vmlab.settings, "load_scene", lambda *a, **k: loads.append(a) or real(*a, **k)
+    )
     s = RenderSettings("cbox-spheres-ceiling")  # resolution and path length from the file
     assert s.resolution and s.max_length and len(loads) == 1
     scene = s.load_scene()

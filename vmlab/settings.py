@@ -28,6 +28,7 @@ from .engine.params import (
     resolve_techniques,
 )
 from .errors import VmlabError
+from .scene import load_scene, resolve_scene_path
 from .scene.fields import Fields
 
 MAX_TECHNIQUE_LAYERS = 12  # each path length k adds 2k layers
@@ -143,8 +144,6 @@ class SceneRef:
 
     @functools.cached_property
     def path(self):
-        from .scene import resolve_scene_path
-
         return resolve_scene_path(self.spec)
 
     @property
@@ -154,8 +153,6 @@ class SceneRef:
 
     def load(self):
         if self._scene is None:
-            from .scene import load_scene
-
             if (self.defines or self.strict) and not self.path.lower().endswith(".xml"):
                 raise VmlabError(
                     f"-D / --strict: for Mitsuba XML scenes; {self.path} is a TOML scene"
