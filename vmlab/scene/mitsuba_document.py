@@ -12,6 +12,7 @@ import re
 import xml.parsers.expat
 
 from ..errors import VmlabError
+from . import mitsuba_spectra as spectra
 
 VALUE_TAGS = {
     "float",
@@ -286,26 +287,73 @@ class Document:
                 rgb = rgb * 3 if len(rgb) == 1 else rgb
                 return [_srgb_to_linear(x) for x in rgb] if tag == "srgb" else rgb
             if tag == "spectrum":
-                if "filename" in a:
-                    self.fail(c, "spectra from files are not supported; give <rgb>", "filename")
-                v = a["value"]
-                if ":" in v:
-                    vals = [float(p.split(":")[1]) for p in v.replace(",", " ").split()]
-                    self.warn(
-                        c,
-                        "a sampled spectrum is rendered as its mean (grey); give <rgb> for colour",
-                    )
-                    return sum(vals) / len(vals)
-                return float(v)
+                return self.spectrum(c)
             if tag == "transform":
                 return self.transform(c)
             if tag == "blackbody":
-                self.fail(c, "blackbody spectra are not supported; give <rgb>")
+                self.fail(
+                    c,
+                    "<blackbody> is Mitsuba 0.x syntax that Mitsuba 3 does not read; write "
+                    '<spectrum type="blackbody" name="..."><float name="temperature" '
+                    'value="..."/></spectrum>',
+                )
         except KeyError as e:
             self.fail(c, "missing", e.args[0])
         except (ValueError, IndexError):
             self.fail(c, f"expected a {tag} value, got {a.get('value')!r}", "value")
         self.fail(c, f"<{tag}> is not a value")
+
+    def spectrum(self, c, emitter=False, unbounded=False):
+        """A <spectrum> as the colour Mitsuba 3's RGB variants give it (mitsuba_spectra.py): on an
+        emitter's radiance, intensity or irradiance (emitter=True) a uniform spectrum is the
+        equal-energy illuminant's sRGB colour and a sampled one is not D65-weighted; unbounded
+        (a conductor's eta, k): not clamped at 1. A number for a grey, else [r, g, b]."""
+        a = c.attrib
+        if "type" in a:
+            if a["type"] != "blackbody":
+                self.fail(
+                    c,
+                    f"spectrum type {a['type']!r} is not supported; allowed: blackbody, "
+                    "or the value / filename attributes",
+                    "type",
+                )
+            p = self.props(c)
+            t = self.number(p, "temperature")
+            if t is None or t <= 0:
+                self.fail(c, 'needs <float name="temperature"> > 0 (kelvin)')
+            lo = self.number(p, "wavelength_min", spectra.CIE_MIN)
+            hi = self.number(p, "wavelength_max", spectra.CIE_MAX)
+            self.leftover(c, p)
+            rgb, clamped = spectra.blackbody_rgb(t, lo, hi)
+        else:
+            if ("value" in a) == ("filename" in a):
+                self.fail(c, "needs a value or a filename attribute (not both)")
+            try:
+                if "filename" in a:
+                    wl, vals = spectra.read_spd(self.resolve(c, a["filename"], "filename"))
+                else:
+                    tokens = a["value"].replace(",", " ").split()
+                    if len(tokens) == 1 and ":" not in tokens[0]:
+                        v = float(tokens[0])
+                        return spectra.uniform_emitter_rgb(v) if emitter else v
+                    pairs = [t.split(":") for t in tokens]
+                    if any(len(q) != 2 for q in pairs):
+                        raise ValueError("expected wavelength:value pairs")
+                    wl, vals = [float(q[0]) for q in pairs], [float(q[1]) for q in pairs]
+                spectra.check_sampled(wl, vals)
+            except ValueError as e:
+                attr = "filename" if "filename" in a else "value"
+                self.fail(c, f"{e} ({a[attr]!r})", attr)
+            rgb, clamped = spectra.sampled_rgb(wl, vals, emitter, unbounded)
+        if clamped:
+            bound = "0" if emitter or unbounded else "[0, 1]"
+            shown = ", ".join(f"{v:.4g}" for v in rgb)
+            self.warn(
+                c,
+                f"the spectrum's sRGB colour is out of gamut: clamped to {bound} as Mitsuba 3 "
+                f"clamps it, ({shown})",
+            )
+        return rgb
 
     def _numbers(self, c, text, n):
         vals = [float(x) for x in text.replace(",", " ").split()]

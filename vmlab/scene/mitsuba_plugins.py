@@ -204,7 +204,7 @@ def _conductor(x, node, p):
     t = node.attrib.get("type")
     out = {"type": t}
     mat = x.number(p, "material", None, ("string",))
-    eta, k = x.color(p, "eta"), x.color(p, "k")
+    eta, k = x.color(p, "eta", unbounded=True), x.color(p, "k", unbounded=True)
     sr = x.color(p, "specular_reflectance")
     if t == "conductor" and mat in (None, "none") and eta is None and k is None:
         return {"type": "mirror", "reflectance": 1.0 if sr is None else sr}
@@ -358,7 +358,7 @@ def _shapegroup(x, node, p, index, instance_ops):
 def area_emission(x, node):
     """A shape's nested area emitter -> its `emission`."""
     p = x.props(node)
-    rad = x.color(p, "radiance", 1.0)
+    rad = x.color(p, "radiance", 1.0, emitter=True)
     if isinstance(rad, (str, dict)):
         x.fail(node, 'textured area emission is not supported; give <rgb name="radiance">')
     s = x.number(p, "scale", 1.0)
@@ -380,7 +380,10 @@ def _scaled(x, node, v, scale):
 
 
 def _point(x, node, p, scale, ops):
-    out = {"type": "point", "intensity": _scaled(x, node, x.color(p, "intensity", 1.0), scale)}
+    out = {
+        "type": "point",
+        "intensity": _scaled(x, node, x.color(p, "intensity", 1.0, emitter=True), scale),
+    }
     c = p.pop("position", None)
     if c is not None:
         out["position"] = x.value(c, ("point", "vector"))
@@ -394,7 +397,7 @@ def _point(x, node, p, scale, ops):
 
 
 def _directional(x, node, p, scale, ops):
-    irradiance = _scaled(x, node, x.color(p, "irradiance", 1.0), scale)
+    irradiance = _scaled(x, node, x.color(p, "irradiance", 1.0, emitter=True), scale)
     out = {"type": "directional", "irradiance": irradiance}
     c = p.pop("direction", None)
     if c is not None:
@@ -405,11 +408,17 @@ def _directional(x, node, p, scale, ops):
 
 
 def _constant(x, node, p, scale, ops):
-    return {"type": "background", "radiance": _scaled(x, node, x.color(p, "radiance", 1.0), scale)}
+    return {
+        "type": "background",
+        "radiance": _scaled(x, node, x.color(p, "radiance", 1.0, emitter=True), scale),
+    }
 
 
 def _spot(x, node, p, scale, ops):
-    out = {"type": "spot", "intensity": _scaled(x, node, x.color(p, "intensity", 1.0), scale)}
+    out = {
+        "type": "spot",
+        "intensity": _scaled(x, node, x.color(p, "intensity", 1.0, emitter=True), scale),
+    }
     for k in ("cutoff_angle", "beam_width"):
         v = x.number(p, k)
         if v is not None:

@@ -30,8 +30,11 @@ class Translator:
         self.serialized = []  # (PLY path, decoded mesh): written by convert beside the TOML
 
     # ---- parameters
-    def color(self, p, name, default=None):
-        """A colour/number parameter, or a texture table (inline or the name of [textures.NAME])."""
+    def color(self, p, name, default=None, emitter=False, unbounded=False):
+        """A colour/number parameter, or a texture table (inline or the name of [textures.NAME]).
+        emitter: an emitter's radiance, intensity or irradiance; unbounded: a parameter beyond 1
+        (a conductor's eta, k); both change how a <spectrum> becomes a colour, as in Mitsuba 3
+        (Document.spectrum)."""
         c = p.pop(name, None)
         if c is None:
             return default
@@ -39,7 +42,10 @@ class Translator:
             c = self.ref(c, c.attrib.get("id"), ("texture",))
         if c.tag == "texture":
             return self.texture(c)
-        v = self.value(c, COLOR_TAGS)
+        if c.tag == "spectrum":
+            v = self.doc.spectrum(c, emitter, unbounded)
+        else:
+            v = self.value(c, COLOR_TAGS)
         if isinstance(v, list) and len(set(v)) == 1:
             return v[0]
         return v

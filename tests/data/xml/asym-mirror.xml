@@ -67,7 +67,7 @@
         </transform>
         <ref id="grey"/>
         <emitter type="area">
-            <rgb name="radiance" value="8"/>
+            <spectrum name="radiance" value="8"/>
         </emitter>
     </shape>
     <emitter type="constant">
