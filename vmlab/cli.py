@@ -270,6 +270,12 @@ def _convert(args):
     return 0
 
 
+def _check_import(args):
+    from .scene.mitsuba_check import main as check_import
+
+    return check_import(args)
+
+
 def build_parser():
     from . import __version__
 
@@ -344,6 +350,19 @@ def build_parser():
     )
     add_xml_flags(c)
     c.set_defaults(func=_convert)
+    k = sub.add_parser(
+        "check-import",
+        help="compare vmlab's import of a Mitsuba XML scene with Mitsuba 3's own loader, "
+        "value by value (exit status 1 on a disagreement)",
+    )
+    k.add_argument("scene", metavar="SCENE.xml")
+    k.add_argument(
+        "--reference",
+        metavar="MITSUBA3.xml",
+        help="the file Mitsuba 3 loads (default: SCENE.xml; for a 0.x scene, its 3.x twin)",
+    )
+    add_xml_flags(k)
+    k.set_defaults(func=_check_import)
 
     b = sub.add_parser(
         "bench",

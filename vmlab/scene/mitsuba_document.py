@@ -112,6 +112,7 @@ class Document:
         self.strict = strict
         self.warnings = []
         self.ids = {}
+        self.search = []  # folders of <path value> elements, searched after the usual two
 
     # ---- reporting
     def warn(self, node, msg):
@@ -157,6 +158,10 @@ class Document:
         out = []
         for c in root.children:
             if c.tag == "default":
+                continue
+            if c.tag == "path":  # Mitsuba 3: a folder added to its file resolver
+                rel = c.attrib.get("value") or self.fail(c, "missing", "value")
+                self.search.append(os.path.normpath(os.path.join(os.path.dirname(path), rel)))
                 continue
             if c.tag == "include":
                 rel = c.attrib.get("filename") or self.fail(c, "missing", "filename")
@@ -217,8 +222,9 @@ class Document:
         return target
 
     def resolve(self, node, rel, attr, base=None):
-        """A file named in the scene: relative to the file that names it, then to the main scene."""
-        for d in (os.path.dirname(base or node.file), os.path.dirname(self.path)):
+        """A file named in the scene: relative to the file that names it, then to the main scene,
+        then to each <path> folder."""
+        for d in (os.path.dirname(base or node.file), os.path.dirname(self.path), *self.search):
             p = rel if os.path.isabs(rel) else os.path.join(d, rel)
             if os.path.isfile(p):
                 return os.path.abspath(p)

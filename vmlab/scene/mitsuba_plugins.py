@@ -423,8 +423,7 @@ def _spot(x, node, p, scale, ops):
         v = x.number(p, k)
         if v is not None:
             out[k] = v
-    if ops:
-        out["to_world"] = ops
+    out["to_world"] = ops or [{"scale": 1.0}]  # Mitsuba's default: at the origin, along +z
     texture = p.pop("texture", None)
     if texture is not None:
         x.warn(texture, "a projected spot texture is not supported: dropped")
@@ -774,7 +773,8 @@ NOTES = {
     "shape": (
         (
             "nested `<bsdf>` or `<ref>`",
-            "`material`; no BSDF: Mitsuba's default, a one-sided grey diffuse (0.5)",
+            "`material`; no BSDF: Mitsuba's default, a one-sided grey diffuse (0.5), black "
+            "on a shape that emits",
         ),
         ('nested `<emitter type="area">`', "`emission`: the area emitter's (below)"),
         ("others (`hair`, `heightfield`, curves, ...)", "warned, dropped"),

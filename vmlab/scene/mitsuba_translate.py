@@ -28,6 +28,10 @@ class Translator:
         self.materials, self.textures, self.shapes, self.lights = {}, {}, [], []
         self._bsdf_names = {}  # id(node) -> material name
         self.serialized = []  # (PLY path, decoded mesh): written by convert beside the TOML
+        # each <shape> and <emitter> translated, in file order, with the index of the entry it
+        # became in shapes or lights (None: dropped) and, for shapes, whether an instance holds
+        # it: check-import matches them with Mitsuba's
+        self.shape_nodes, self.light_nodes = [], []
 
     # ---- parameters
     def color(self, p, name, default=None, emitter=False, unbounded=False):
@@ -98,11 +102,15 @@ class Translator:
                     su, sv, ou, ov = su * v[0], sv * v[1], ou * v[0], ov * v[1]
                 elif k == "translate":
                     ou, ov = ou + v[0], ov + v[1]
+                elif k == "matrix" and _axis_aligned_uv(v):
+                    # u' = m00 u + m03, v' = m11 v + m13 (Mitsuba takes the 2D part of a 4x4)
+                    su, sv = su * v[0][0], sv * v[1][1]
+                    ou, ov = ou * v[0][0] + v[0][3], ov * v[1][1] + v[1][3]
                 else:
                     self.warn(
                         tr,
-                        f"to_uv operation {k!r} is not supported (only scale and translate): "
-                        "dropped",
+                        f"to_uv operation {k!r} is not supported (only scale, translate and a "
+                        "matrix that scales and translates u and v apart): dropped",
                     )
         if (su, sv, ou, ov) == (1.0, 1.0, 0.0, 0.0):
             return None
@@ -169,6 +177,7 @@ class Translator:
                 f"shape type {t!r} is not supported: dropped; allowed: obj, ply, serialized, "
                 "rectangle, cube, sphere, disk, cylinder, instance",
             )
+            self.shape_nodes.append((node, None, instance_ops is not None))
             return
         if entry.wrapper:
             entry.translate(self, node, p, index, instance_ops)
@@ -185,10 +194,12 @@ class Translator:
             if mat is None:
                 if not p.get("#emitter"):
                     self.leftover(node, p)
+                    self.shape_nodes.append((node, None, instance_ops is not None))
                     return  # a null BSDF without emission is invisible to vmlab's surfaces
                 mat = self._black()
         else:
-            mat = self._default_material(node)
+            # Mitsuba's default BSDF: black for a shape that emits (src/render/shape.cpp)
+            mat = self._black() if p.get("#emitter") else self._default_material(node)
         out["material"] = mat
         for e in p.pop("#emitter", []):
             if e.attrib.get("type") != "area":
@@ -196,13 +207,15 @@ class Translator:
             out["emission"] = area_emission(self, e)
         self.leftover(node, p)
         self.shapes.append(out)
+        self.shape_nodes.append((node, len(self.shapes) - 1, instance_ops is not None))
 
     def _black(self):
         self.materials.setdefault("null-black", {"type": "black"})
         return "null-black"
 
     def _default_material(self, node):
-        """Mitsuba gives a shape without a BSDF a one-sided grey diffuse (0.5)."""
+        """Mitsuba gives a shape without a BSDF (and without an emitter) a one-sided grey diffuse
+        (0.5)."""
         if "default-diffuse" not in self.materials:
             # the warning (if any) points at the first shape without a BSDF
             self.materials["default-diffuse"] = self.bsdf(
@@ -231,10 +244,12 @@ class Translator:
                 f"emitter type {t!r} is not supported: dropped; allowed: area, point, spot, "
                 "directional, constant, envmap",
             )
+            self.light_nodes.append((node, None))
             return
         out = entry.translate(self, node, p, scale, ops)
         self.leftover(node, p)
         self.lights.append(out)
+        self.light_nodes.append((node, len(self.lights) - 1))
 
     # ---- sensor, film, integrator
     def sensor(self, node):
@@ -312,3 +327,9 @@ class Translator:
         if self.lights:
             doc["lights"] = self.lights
         return doc
+
+
+def _axis_aligned_uv(m):
+    """A 4x4 to_uv matrix that scales and translates u and v separately (no rotation, no
+    shear, z not mixed in)."""
+    return m[0][1] == m[1][0] == m[0][2] == m[1][2] == 0 and m[3] == [0, 0, 0, 1]

@@ -1,0 +1,390 @@
+"""`vmlab check-import SCENE.xml`: the scene as vmlab's importer reads it against the scene as
+Mitsuba 3 itself loads it (`mi.load_file` and `mi.traverse`, variant scalar_rgb), value by value.
+
+Compared, each within float32's precision (relative 1e-4; geometry 1e-3 of the scene's size,
+vmlab tessellating curved primitives with their area kept):
+
+- the sensor: position and viewing frame (to_world's columns), the horizontal field of view
+  (Mitsuba's x_fov) after fov_axis, the film size;
+- each shape, matched in file order: its surface area and bounding box (so its transform), the
+  triangle count of a mesh, its area emitter's radiance, and its BSDF as vmlab's material row
+  holds it: sidedness, colours (reflectance, specular, transmittance), the IOR ratio as Mitsuba
+  resolves named IORs, conductor eta and k, roughness and the microfacet distribution; a bitmap
+  or checkerboard on a diffuse reflectance at sample uvs;
+- each other emitter: point and spot intensity and position, directional irradiance and
+  direction, constant radiance, envmap scale.
+
+Each disagreement is one line naming the element (its file and line, as vmlab's warnings do)
+and the parameter, with both values. Mitsuba 3 must be installed (`pip install mitsuba`); a file
+Mitsuba 3 refuses cannot be compared (a 0.x file: give its 3.x twin with --reference).
+"""
+
+import math
+import os
+
+import numpy as np
+
+from ..errors import VmlabError
+from .fields import Fields
+from .format import build_scene
+from .mitsuba_xml import read_xml
+from .scene import M_AU, M_AV, M_DIST, M_ETA, M_IOR, M_K, M_KD, M_KM, M_SPEC, M_TRANS
+
+RTOL, GEOM = 1e-4, 1e-3
+UVS = [(0.1, 0.2), (0.37, 0.81), (0.5, 0.5), (0.93, 0.06), (0.71, 0.44)]
+
+
+def _mitsuba():
+    try:
+        import mitsuba as mi
+    except ImportError:
+        raise VmlabError(
+            "check-import needs Mitsuba 3 (pip install mitsuba): it compares with Mitsuba's loader"
+        ) from None
+    mi.set_variant("scalar_rgb")
+    return mi
+
+
+def _kind(obj):
+    """Mitsuba's plugin class name (SmoothDiffuse, TwoSided, ...) from its description."""
+    return str(obj).split("[", 1)[0].strip()
+
+
+def _vec(v):
+    if isinstance(v, (int, float)):
+        return np.array([float(v)])
+    return np.array([float(x) for x in v], dtype=float).ravel()
+
+
+class Report:
+    """The comparison's findings: `disagreements` (element, parameter, vmlab, Mitsuba) and
+    `compared` (how many values agreed or not)."""
+
+    def __init__(self):
+        self.disagreements, self.notes, self.compared = [], [], 0
+
+    def value(self, where, param, ours, theirs, rtol=RTOL, atol=1e-6):
+        a, b = _vec(ours), _vec(theirs)
+        if a.size == 1 and b.size == 3:
+            a = np.repeat(a, 3)
+        if b.size == 1 and a.size == 3:
+            b = np.repeat(b, 3)
+        self.compared += 1
+        if a.shape != b.shape or not np.allclose(a, b, rtol=rtol, atol=atol):
+            self.disagreements.append(f"{where}: {param}: vmlab {_show(a)}, Mitsuba 3 {_show(b)}")
+
+    def same(self, where, param, ours, theirs):
+        self.compared += 1
+        if ours != theirs:
+            self.disagreements.append(f"{where}: {param}: vmlab {ours}, Mitsuba 3 {theirs}")
+
+    def lines(self):
+        return self.disagreements + [f"note: {n}" for n in self.notes]
+
+
+def _show(a):
+    return "(" + ", ".join(f"{x:.6g}" for x in a) + ")" if a.size > 1 else f"{a[0]:.6g}"
+
+
+def check(path, defines=None, reference=None):
+    """The Report of comparing vmlab's import of `path` with Mitsuba 3's load of `reference`
+    (default: the same file)."""
+    mi = _mitsuba()
+    defines = {k: str(v) for k, v in (defines or {}).items()}
+    doc, warnings, tr = read_xml(path, defines)
+    scene = build_scene(doc, os.fspath(path))
+    try:
+        # unoptimised: Mitsuba would merge the meshes that share a BSDF, and shapes are matched
+        # one to one; serial: in file order
+        ms = mi.load_file(os.fspath(reference or path), parallel=False, optimize=False, **defines)
+    except Exception as e:  # Mitsuba raises RuntimeError with its parser's message
+        raise VmlabError(f"{reference or path}: Mitsuba 3 does not load it: {e}") from None
+    rep = Report()
+    rep.notes += [f"vmlab warned: {w}" for w in warnings]
+    _sensor(rep, mi, ms, doc, scene, path)
+    _shapes(rep, mi, ms, doc, tr, scene, path)
+    _emitters(rep, mi, ms, doc, tr, path)
+    return rep
+
+
+# ---- sensor
+
+
+def _sensor(rep, mi, ms, doc, scene, path):
+    from ..kernels.camera import C_F, camera_array
+
+    sensors = ms.sensors()
+    if not sensors:
+        return
+    p = mi.traverse(sensors[0])
+    where = f"{path}: <sensor>"
+    w, h = (int(v) for v in p["film.size"])
+    film = doc.get("film", {})
+    rep.same(where, "film size", (film.get("width", w), film.get("height", h)), (w, h))
+    cam = scene.camera
+    f = camera_array(cam, w, h)[C_F]
+    rep.value(where, "x_fov (after fov_axis)", math.degrees(2 * math.atan(w / (2 * f))), p["x_fov"])
+    m = np.array(p["to_world"].matrix, dtype=float)
+    rep.value(where, "to_world position", cam["position"], m[:3, 3], atol=1e-5)
+    rep.value(where, "to_world forward (+z)", cam["forward"], m[:3, 2] / np.linalg.norm(m[:3, 2]))
+    up = m[:3, 1] / np.linalg.norm(m[:3, 1])
+    ours_up = np.asarray(cam["up"], float)
+    rep.value(where, "to_world up (+y)", ours_up / np.linalg.norm(ours_up), up, atol=1e-5)
+    if "right" in cam:  # Mitsuba's image x runs along local -x
+        rep.value(
+            where, "to_world image x (-x)", cam["right"], -m[:3, 0] / np.linalg.norm(m[:3, 0])
+        )
+
+
+# ---- shapes
+
+
+def _shapes(rep, mi, ms, doc, tr, scene, path):
+    theirs = [s for s in ms.shapes() if _kind(s) != "Instance"]
+    ours = [(node, i) for node, i, instanced in tr.shape_nodes if not instanced]
+    if len(ours) != len(theirs):
+        rep.same(f"{path}", "shape count (instances aside)", len(ours), len(theirs))
+        return
+    size = max(float(np.ptp(scene.arrays.tri_v.reshape(-1, 3), axis=0).max(initial=0)), 1e-9)
+    names = scene.material_names
+    for (node, i), m in zip(ours, theirs):
+        if i is None:
+            rep.notes.append(f"{node.where()}: dropped by vmlab (warned), not compared")
+            continue
+        s = doc["shapes"][i]
+        where = node.where()
+        tri, sph = _geometry(s, path)
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        area = area.sum() + sum(4 * math.pi * r * r for r in sph[:, 3])
+        rep.value(where, "surface area", area, m.surface_area(), rtol=GEOM)
+        lo, hi = _bbox(tri, sph)
+        if m.is_mesh() and s["type"] == "mesh":  # primitives: tessellated by vmlab
+            rep.same(where, "triangle count", len(tri), int(m.face_count()))
+        b = m.bbox()
+        mlo, mhi = np.array(b.min, dtype=float), np.array(b.max, dtype=float)
+        rep.value(where, "bounding box min (to_world)", lo, mlo, rtol=0, atol=GEOM * size)
+        rep.value(where, "bounding box max (to_world)", hi, mhi, rtol=0, atol=GEOM * size)
+        e = m.emitter()
+        if e is not None or "emission" in s:
+            theirs_e = _param(mi, e, "radiance") if e is not None else 0.0
+            rep.value(where, "emitter radiance", s.get("emission", 0.0), theirs_e)
+        mat = s.get("material")
+        if m.bsdf() is not None and mat is not None and _kind(m.bsdf()) != "Null":
+            i = names.index(mat)
+            _bsdf(
+                rep,
+                mi,
+                f"{where} (bsdf {mat!r})",
+                doc["materials"],
+                doc["materials"][mat],
+                scene,
+                i,
+                m,
+            )
+
+
+def _geometry(s, path):
+    from .shapes import parse_shapes
+
+    tri, _, _, sph, *_ = parse_shapes(
+        Fields(path), {"shapes": [dict(s, material="m")]}, path, lambda v, k: 0
+    )
+    return np.asarray(tri, float).reshape(-1, 3, 3), np.asarray(sph, float).reshape(-1, 4)
+
+
+def _bbox(tri, sph):
+    pts = [tri.reshape(-1, 3)] + [np.array([c[:3] - c[3], c[:3] + c[3]]) for c in sph]
+    pts = np.vstack(pts)
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def _param(mi, obj, name):
+    """A texture-valued parameter's value (name.value) from mi.traverse."""
+    p = mi.traverse(obj)
+    for k in (f"{name}.value", name):
+        if k in p.keys():
+            return p[k]
+    return None
+
+
+TRANSMISSIVE = ("glass", "dielectric", "thindielectric", "roughdielectric")
+
+
+WRAPPERS = ("Mask", "BumpMap", "NormalMap", "BlendBSDF")  # vmlab warns, reads the inner BSDF
+
+
+def _bsdf(rep, mi, where, mats, mdoc, scene, i, shape):
+    bsdf = shape.bsdf()
+    kind = _kind(bsdf)
+    if kind in WRAPPERS:
+        rep.notes.append(f"{where}: Mitsuba's {kind} is not translated (warned), not compared")
+        return
+    p = mi.traverse(bsdf)
+    two_sided = kind == "TwoSided"
+    t = mdoc["type"]
+    if t == "twosided":
+        names = scene.material_names
+        for name, prefix in (
+            (mdoc["bsdf"], "brdf_0."),
+            (mdoc.get("back", mdoc["bsdf"]), "brdf_1."),
+        ):
+            j = names.index(name)
+            inner = mats[name]
+            _params(rep, mi, f"{where} {prefix[:-1]}", inner, scene, j, shape, p, prefix, bsdf)
+        return
+    if t not in TRANSMISSIVE + ("black",):  # nor to one that transmits or reflects nothing
+        rep.same(where, "two-sided", mdoc.get("two_sided", True), two_sided)
+    _params(rep, mi, where, mdoc, scene, i, shape, p, "brdf_0." if two_sided else "", bsdf)
+
+
+def _params(rep, mi, where, mdoc, scene, i, shape, p, prefix, bsdf):
+    keys = set(p.keys())
+    row = scene.arrays.mats[i]
+    t = mdoc["type"]
+
+    def get(k):
+        for key in (f"{prefix}{k}.value", f"{prefix}{k}"):
+            if key in keys:
+                return p[key]
+        return None
+
+    def cmp(param, ours, mkey, default=None):
+        if _textured(mdoc, param):
+            return
+        theirs = get(mkey)
+        if theirs is None:
+            theirs = default  # a parameter Mitsuba leaves out of traverse when not given
+        if theirs is None:
+            rep.notes.append(f"{where}: {mkey}: not in Mitsuba's parameters, not compared")
+            return
+        rep.value(where, mkey, ours, theirs)
+
+    if t == "diffuse":
+        cmp("albedo", row[M_KD : M_KD + 3], "reflectance")
+        _texture_lookups(rep, mi, where, scene, i, shape, M_KD, back=prefix == "brdf_1.")
+    elif t == "black":  # Mitsuba: a black diffuse
+        cmp("albedo", 0.0, "reflectance")
+    elif t == "mirror":
+        cmp("reflectance", row[M_KM : M_KM + 3], "specular_reflectance", 1.0)
+        cmp("eta", 0.0, "eta")
+        cmp("k", 1.0, "k")
+    elif t in ("conductor", "roughconductor"):
+        cmp("eta", row[M_ETA : M_ETA + 3], "eta")
+        cmp("k", row[M_K : M_K + 3], "k")
+        cmp("specular_reflectance", row[M_SPEC : M_SPEC + 3], "specular_reflectance", 1.0)
+    elif t == "glass":
+        cmp("ior", row[M_IOR], "eta")
+        cmp("specular_reflectance", 1.0, "specular_reflectance", 1.0)
+        cmp("specular_transmittance", 1.0, "specular_transmittance", 1.0)
+    elif t in ("dielectric", "thindielectric", "roughdielectric"):
+        cmp("int_ior", row[M_ETA], "eta")
+        cmp("specular_reflectance", row[M_SPEC : M_SPEC + 3], "specular_reflectance", 1.0)
+        cmp(
+            "specular_transmittance",
+            row[M_TRANS : M_TRANS + 3],
+            "specular_transmittance",
+            1.0,
+        )
+    elif t in ("plastic", "roughplastic"):
+        cmp("diffuse_reflectance", row[M_TRANS : M_TRANS + 3], "diffuse_reflectance")
+        cmp("specular_reflectance", row[M_SPEC : M_SPEC + 3], "specular_reflectance", 1.0)
+        cmp("int_ior", row[M_ETA], "eta")
+    else:
+        rep.notes.append(f"{where}: vmlab material {t!r} against {_kind(bsdf)}: not compared")
+    if t.startswith("rough"):
+        if get("alpha") is not None:
+            cmp("alpha", row[M_AU], "alpha")
+        else:
+            cmp("alpha_u", row[M_AU], "alpha_u")
+            cmp("alpha_v", row[M_AV], "alpha_v")
+        dist = "ggx" if row[M_DIST] > 0 else "beckmann"
+        text = str(bsdf).lower()
+        theirs = "ggx" if "ggx" in text else "beckmann" if "beckmann" in text else None
+        if theirs is not None:
+            rep.same(where, "distribution", dist, theirs)
+
+
+def _textured(mdoc, param):
+    v = mdoc.get(param)
+    return isinstance(v, (str, dict))
+
+
+def _texture_lookups(rep, mi, where, scene, i, shape, col, back=False):
+    """A textured diffuse reflectance: vmlab's resolved row against Mitsuba's BSDF at sample
+    uvs (seen from the back for a twosided BSDF's back face)."""
+    from ..kernels import texture as tk
+
+    a = scene.arrays
+    if not tk.is_textured(a.mat_tex, i):
+        return
+    out = np.zeros(a.mats.shape[1])
+    si = mi.SurfaceInteraction3f()
+    si.wi = mi.Vector3f(0.0, 0.0, -1.0 if back else 1.0)
+    for u, v in UVS:
+        tk.resolve(a.mats, a.mat_tex, a.tex_head, a.tex_data, i, u, v, out)
+        si.uv = mi.Point2f(u, v)
+        theirs = shape.bsdf().eval_diffuse_reflectance(si)
+        rep.value(
+            where,
+            f"reflectance texture at uv ({u}, {v})",
+            out[col : col + 3],
+            theirs,
+            rtol=1e-3,
+            atol=1e-4,
+        )
+
+
+# ---- emitters
+
+
+def _emitters(rep, mi, ms, doc, tr, path):
+    theirs = [e for e in ms.emitters() if not mi.has_flag(e.flags(), mi.EmitterFlags.Surface)]
+    ours = tr.light_nodes
+    if len(ours) != len(theirs):
+        rep.same(f"{path}", "emitter count (area emitters aside)", len(ours), len(theirs))
+        return
+    for (node, i), e in zip(ours, theirs):
+        where = node.where()
+        if i is None:
+            rep.notes.append(f"{where}: dropped by vmlab (warned), not compared")
+            continue
+        light = doc["lights"][i]
+        p = mi.traverse(e)
+        t = light["type"]
+        if t in ("point", "spot"):
+            rep.value(where, "intensity", light["intensity"], _param(mi, e, "intensity"))
+        if t == "point":
+            pos = light["position"]
+            if "to_world" in light:
+                from .transform import parse_transform
+
+                m = parse_transform(Fields(path), light["to_world"], "to_world")
+                pos = (m @ np.r_[pos, 1.0])[:3]
+            rep.value(where, "position", pos, p["position"], atol=1e-5)
+        elif t == "directional":
+            rep.value(where, "irradiance", light["irradiance"], _param(mi, e, "irradiance"))
+            m = np.array(p["to_world"].matrix, dtype=float)
+            d = np.asarray(light["direction"], float)
+            z = m[:3, 2] / np.linalg.norm(m[:3, 2])
+            rep.value(where, "direction", d / np.linalg.norm(d), z, atol=1e-5)
+        elif t == "background":
+            rep.value(where, "radiance", light["radiance"], _param(mi, e, "radiance"))
+        elif t == "envmap":
+            rep.value(
+                where, "scale", light.get("scale", 1.0), p["scale"] if "scale" in p.keys() else 1.0
+            )
+
+
+def main(args):
+    """The CLI command: prints each disagreement; exit status 1 if any, 0 if none."""
+    from ..cli import defines
+
+    rep = check(args.scene, defines(args), args.reference)
+    for line in rep.lines():
+        print(line)
+    n = len(rep.disagreements)
+    print(
+        f"{args.scene}: {rep.compared} values compared with Mitsuba 3's loader, "
+        f"{n} disagreement{'s' if n != 1 else ''}"
+    )
+    return 1 if n else 0
