@@ -320,6 +320,17 @@ MUTANTS = [
            "c[k, ok] = np.clip(m[ok] / v[ok], 1.0, cap)",
            "c[k, ok] = np.clip(v[ok] / m[ok], 1.0, cap)",
            ["tests/test_merge_factors.py", "-k", "pure_and_clamped"]),
+    # --- Mitsuba import: spectra as Mitsuba 3's RGB variants read them ------------------------
+    Mutant("spectrum-mean", "import: spectrum conversion skipped (grey mean)",
+           "vmlab/scene/mitsuba_document.py",
+           "rgb, clamped = spectra.sampled_rgb(wl, vals, emitter, unbounded)",
+           "rgb, clamped = sum(vals) / len(vals), False",
+           ["tests/test_mitsuba_spectra.py"]),
+    Mutant("spectrum-emitter-as-reflectance", "import: reflectance conversion on emitters",
+           "vmlab/scene/mitsuba_translate.py",
+           "v = self.doc.spectrum(c, emitter, unbounded)",
+           "v = self.doc.spectrum(c, False, unbounded)",
+           ["tests/test_mitsuba_spectra.py"]),
 ]
 # fmt: on
 

@@ -7,6 +7,7 @@ plugin. Version 0.x files are upgraded to 3.x names as Mitsuba 3 does (camelCase
 snake_case, <lookAt> to <lookat>).
 """
 
+import math
 import os
 import re
 import xml.parsers.expat
@@ -394,7 +395,7 @@ class Document:
                         if "value" in a
                         else [float(a.get(k, 0)) for k in "xyz"]
                     )
-                    ops.append({"rotate": {"axis": axis, "angle": float(a["angle"])}})
+                    ops.append(_rotate(axis, float(a["angle"])))
                 elif c.tag == "matrix":
                     m = self._numbers(c, a["value"], (9, 16))
                     if len(m) == 9:
@@ -436,3 +437,23 @@ def _hex(v):
 
 def _srgb_to_linear(x):
     return x / 12.92 if x <= 0.04045 else ((x + 0.055) / 1.055) ** 2.4
+
+
+def _rotate(axis, angle):
+    """Mitsuba 3's <rotate>: Rodrigues' matrix of the axis as written (drjit's rotate does not
+    normalise it, so an axis like (0, 1, 1) also scales); a unit axis stays a rotate operation."""
+    n = math.sqrt(sum(v * v for v in axis))
+    if n == 0:
+        raise ValueError
+    if abs(n - 1.0) < 1e-12:
+        return {"rotate": {"axis": axis, "angle": angle}}
+    x, y, z = axis
+    t = math.radians(angle)
+    c, s, cm = math.cos(t), math.sin(t), 1.0 - math.cos(t)
+    m = [
+        [c + x * x * cm, x * y * cm - z * s, x * z * cm + y * s, 0.0],
+        [x * y * cm + z * s, c + y * y * cm, y * z * cm - x * s, 0.0],
+        [x * z * cm - y * s, y * z * cm + x * s, c + z * z * cm, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+    return {"matrix": m}

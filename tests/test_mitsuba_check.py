@@ -1,0 +1,157 @@
+"""`vmlab check-import` (vmlab/scene/mitsuba_check.py): vmlab's import of a Mitsuba XML file
+against Mitsuba 3's own loader, value by value. Every XML file of the project agrees; a planted
+difference is reported naming the element and the parameter, with exit status 1; published
+scenes (a checkout of github.com/mitsuba-renderer/mitsuba-data named by VMLAB_MITSUBA_DATA,
+which carries no licence to copy its files here) are checked when present."""
+
+import glob
+import os
+import re
+
+import mitsuba_reference
+import pytest
+
+from vmlab.cli import main
+from vmlab.errors import VmlabError
+from vmlab.scene.mitsuba_check import check
+
+pytestmark = pytest.mark.skipif(
+    not mitsuba_reference.available(),
+    reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",
+)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DATA = os.path.join(ROOT, "tests", "data", "xml")
+LIBRARY = os.path.join(ROOT, "vmlab", "configs", "scenes", "xml")
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["asym.xml", "asym-mirror.xml", "matpreview.xml", "vcm-room.xml", "veach-mis.xml"],
+)
+def test_project_scenes_agree_with_mitsuba(name):
+    path = os.path.join(DATA if name.startswith("asym") else LIBRARY, name)
+    rep = check(path)
+    assert rep.disagreements == [], "\n".join(rep.disagreements)
+    assert rep.compared >= 30
+
+
+def test_every_project_xml_is_checked():
+    """The list above (with the two below) is every XML file the project holds."""
+    files = {os.path.basename(p) for p in glob.glob(os.path.join(DATA, "*.xml"))}
+    files |= {os.path.basename(p) for p in glob.glob(os.path.join(LIBRARY, "*.xml"))}
+    assert files == {
+        "asym.xml",
+        "asym-mirror.xml",
+        "asym-v06.xml",
+        "spec-plugins.xml",
+        "matpreview.xml",
+        "vcm-room.xml",
+        "veach-mis.xml",
+    }
+
+
+def test_a_0x_scene_against_its_3x_twin():
+    rep = check(os.path.join(DATA, "asym-v06.xml"), reference=os.path.join(DATA, "asym-mirror.xml"))
+    assert rep.disagreements == []
+    with pytest.raises(VmlabError, match="Mitsuba 3 does not load it"):
+        check(os.path.join(DATA, "asym-v06.xml"))  # Mitsuba 3 reads no 0.x files
+
+
+def test_spec_plugins_agree_once_the_0x_emitter_scales_are_gone(tmp_path):
+    """spec-plugins.xml gives area and directional emitters a `scale`, which vmlab reads (Mitsuba
+    0.x had it) and Mitsuba 3 refuses (only its envmap has one): without them they agree."""
+    with pytest.raises(VmlabError, match='(?s)unreferenced property .*"scale"'):
+        check(os.path.join(DATA, "spec-plugins.xml"))
+    text = open(os.path.join(DATA, "spec-plugins.xml")).read()
+    text = re.sub(r'\n\s*<float name="scale" value="2"/>', "", text)
+    for f in os.listdir(DATA):
+        if not f.endswith(".xml"):
+            os.symlink(os.path.join(DATA, f), tmp_path / f)
+    (tmp_path / "spec-plugins.xml").write_text(text)
+    rep = check(str(tmp_path / "spec-plugins.xml"))
+    assert rep.disagreements == [], "\n".join(rep.disagreements)
+    assert rep.compared >= 80
+
+
+def test_a_difference_is_reported_naming_element_and_parameter(tmp_path, capsys):
+    """A to_uv rotation vmlab drops (warned) changes the checkerboard's lookups: each differing
+    uv is one line naming the shape, its BSDF and the parameter; exit status 1."""
+    (tmp_path / "s.xml").write_text(
+        """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="3"/></integrator>
+    <sensor type="perspective"><float name="fov" value="45"/>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="8"/>
+        </film></sensor>
+    <texture type="checkerboard" id="tex">
+        <transform name="to_uv"><rotate z="1" angle="30"/><scale value="4"/></transform>
+    </texture>
+    <shape type="rectangle" id="floor">
+        <bsdf type="diffuse" id="floor-bsdf"><ref name="reflectance" id="tex"/></bsdf>
+        <emitter type="area"><rgb name="radiance" value="1"/></emitter>
+    </shape>
+</scene>
+"""
+    )
+    rc = main(["check-import", str(tmp_path / "s.xml")])
+    out = capsys.readouterr().out
+    assert rc == 1
+    bad = [line for line in out.splitlines() if "reflectance texture at uv" in line]
+    assert bad and all('s.xml:9: <shape type="rectangle" id="floor">' in b for b in bad)
+    assert "(bsdf 'floor-bsdf')" in bad[0] and "Mitsuba 3" in bad[0]
+    assert "note: vmlab warned" in out and "to_uv operation 'rotate'" in out
+    assert re.search(r"s\.xml: \d+ values compared with Mitsuba 3's loader, \d+ disagreements", out)
+
+
+def test_a_rotation_about_an_axis_as_written(tmp_path):
+    """Mitsuba 3 does not normalise a <rotate> axis (drjit's rotate): (0, 1, 1) also scales,
+    and vmlab's import follows it (its surface area and bounding box agree)."""
+    (tmp_path / "s.xml").write_text(
+        """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="3"/></integrator>
+    <sensor type="perspective"><float name="fov" value="45"/></sensor>
+    <shape type="cube">
+        <transform name="to_world"><rotate x="0" y="1" z="1" angle="15"/></transform>
+        <emitter type="area"><rgb name="radiance" value="1"/></emitter>
+    </shape>
+</scene>
+"""
+    )
+    rep = check(str(tmp_path / "s.xml"))
+    assert rep.disagreements == [] and rep.compared >= 8
+
+
+def test_agreement_exits_0(capsys):
+    assert main(["check-import", os.path.join(DATA, "asym.xml")]) == 0
+    assert ", 0 disagreements" in capsys.readouterr().out
+
+
+MITSUBA_DATA = os.environ.get("VMLAB_MITSUBA_DATA", "")
+# the published scenes the check was run on (docs/mitsuba-import.md lists what it found); each
+# agrees with Mitsuba 3's loader in every value vmlab translates
+PUBLISHED = [
+    "scenes/cbox/cbox.xml",
+    "scenes/hello.xml",
+    "scenes/matpreview/matpreview.xml",
+    "docs/scenes/bsdf_diffuse_plain.xml",
+    "docs/scenes/bsdf_diffuse_textured.xml",
+    "docs/scenes/bsdf_dielectric_glass.xml",
+    "docs/scenes/bsdf_roughplastic_ggx.xml",
+    "docs/scenes/bsdf_roughconductor_copper.xml",
+    "docs/scenes/emitter_spot_no_texture.xml",
+    "docs/scenes/shape_cylinder_onesided.xml",
+    "docs/scenes/shape_sphere_light_mesh.xml",
+    "docs/scenes/texture_checkerboard.xml",
+    "tests/scenes/bsdf_spheres/test_arealight_path.xml",
+]
+
+
+@pytest.mark.full
+@pytest.mark.skipif(
+    not os.path.isdir(MITSUBA_DATA),
+    reason="set VMLAB_MITSUBA_DATA to a checkout of github.com/mitsuba-renderer/mitsuba-data",
+)
+@pytest.mark.parametrize("rel", PUBLISHED)
+def test_published_scenes_agree_with_mitsuba(rel):
+    rep = check(os.path.join(MITSUBA_DATA, rel))
+    assert rep.disagreements == [], "\n".join(rep.disagreements)
