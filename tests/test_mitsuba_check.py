@@ -27,10 +27,17 @@ LIBRARY = os.path.join(ROOT, "vmlab", "configs", "scenes", "xml")
 
 @pytest.mark.parametrize(
     "name",
-    ["asym.xml", "asym-mirror.xml", "matpreview.xml", "vcm-room.xml", "veach-mis.xml"],
+    [
+        "asym.xml",
+        "asym-mirror.xml",
+        "cbox-spectral.xml",
+        "matpreview.xml",
+        "vcm-room.xml",
+        "veach-mis.xml",
+    ],
 )
 def test_project_scenes_agree_with_mitsuba(name):
-    path = os.path.join(DATA if name.startswith("asym") else LIBRARY, name)
+    path = os.path.join(DATA if os.path.isfile(os.path.join(DATA, name)) else LIBRARY, name)
     rep = check(path)
     assert rep.disagreements == [], "\n".join(rep.disagreements)
     assert rep.compared >= 30
@@ -44,6 +51,7 @@ def test_every_project_xml_is_checked():
         "asym.xml",
         "asym-mirror.xml",
         "asym-v06.xml",
+        "cbox-spectral.xml",
         "spec-plugins.xml",
         "matpreview.xml",
         "vcm-room.xml",

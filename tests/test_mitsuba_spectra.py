@@ -11,6 +11,8 @@ import os
 import mitsuba_reference
 import numpy as np
 import pytest
+from conftest import ALPHA
+from stats import agreement_pvalue, batches, detectable_error
 
 from vmlab.errors import VmlabError
 from vmlab.scene import mitsuba_spectra as spectra
@@ -224,3 +226,35 @@ def test_the_cie_tables_ship_as_package_data():
         assert '"vmlab.scene" = ["data/*.csv"]' in f.read()
     xyz = spectra.cie_xyz(np.array([360.0, 555.0, 830.0, 900.0]))
     assert xyz.shape == (4, 3) and xyz[3].sum() == 0 and abs(xyz[1, 1] - 1.0) < 1e-2
+
+
+CBOX = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "xml", "cbox-spectral.xml")
+B, PER, BLOCK = 8, 256, 16
+
+
+@pytest.mark.full
+@pytest.mark.parametrize("light", ["sampled", "uniform"])
+def test_spectral_cornell_box_renders_like_mitsuba(tmp_path, light):
+    """The Cornell box of measured spectra (tests/data/xml/cbox-spectral.xml), its luminaire
+    sampled or uniform (12: the equal-energy white, pink in sRGB), rendered by vmlab's pt and by
+    Mitsuba 3's path tracer from the same file: 8 batches x 256 spp at 32x32, 16x16 blocks and the
+    image mean (tests/stats.py); the stated power (detectable error) is asserted below 3 %."""
+    import mitsuba as mi
+
+    path = CBOX
+    if light == "uniform":
+        text = open(CBOX).read().replace('value="400:0, 500:8, 600:15.6, 700:18.4"', 'value="12"')
+        path = str(tmp_path / "cbox-uniform.xml")
+        with open(path, "w") as f:
+            f.write(text)
+    mi.set_variant("scalar_rgb")
+    scene = mi.load_file(path)
+    ref = np.array([np.array(mi.render(scene, seed=b, spp=PER), dtype=float) for b in range(B)])
+    imgs = batches(path, "pt", None, B, PER, seed=5)[0]
+    assert imgs.shape == ref.shape == (B, 32, 32, 3)
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    rel = imgs.mean(axis=(0, 1, 2)) / ref.mean(axis=(0, 1, 2)) - 1.0
+    det = detectable_error(ref, imgs, block=BLOCK)
+    print(f"{light}: mean - 1 per channel {rel}, p = {p:.3g}, detectable {det:.4f}")
+    assert p > ALPHA, f"{light}: vmlab / Mitsuba mean - 1 per channel = {rel}, p = {p:.2e}"
+    assert det < 0.03

@@ -677,21 +677,23 @@ TABLE = (
         _bitmap,
         "`bitmap`: `filter_type` bilinear or nearest (others warned as bilinear), `wrap_mode` "
         "repeat, mirror, clamp; 0.x `gamma` and `uscale`/`vscale`/`uoffset`/`voffset`; `to_uv` "
-        "its scale and translate (another operation is warned)",
+        "its scale, translate and a `matrix` that scales and translates u and v apart (another "
+        "operation is warned)",
         ("filename", "raw", "gamma", "filter_type", "wrap_mode", *UV),
     ),
     Plugin(
         "texture",
         ("checkerboard",),
         _checkerboard,
-        "`checkerboard`",
+        "`checkerboard`; `color0`, `color1` colours as reflectances (spectra: below)",
         ("color0", "color1", *UV),
     ),
     Plugin(
         "emitter",
         ("area",),
         area_emission,
-        "(in a shape) the shape's `emission` (radiance times scale); textured radiance: error",
+        "(in a shape) the shape's `emission` (radiance times scale; a `<spectrum>` as an "
+        "emitter's, below); textured radiance: error",
         ("radiance", "scale"),
     ),
     Plugin(
@@ -705,7 +707,8 @@ TABLE = (
         "emitter",
         ("spot",),
         _spot,
-        "`spot`, `intensity` times scale; a projected `texture` warned",
+        "`spot`, `intensity` times scale; no `to_world`: at the origin along +z (Mitsuba's "
+        "default); a projected `texture` warned",
         ("intensity", "cutoff_angle", "beam_width", "scale", "to_world"),
         ignored=("texture",),
     ),
@@ -781,6 +784,12 @@ NOTES = {
     ),
     "bsdf": (("others (`principled`, `hair`, `measured`, ...)", "warned: a grey diffuse (0.5)"),),
     "texture": (("others", "warned: 0.5"),),
-    "emitter": (("others (`sun`, `sky`, `sunsky`, `projector`, ...)", "warned, dropped"),),
+    "emitter": (
+        ("others (`sun`, `sky`, `sunsky`, `projector`, ...)", "warned, dropped"),
+        (
+            "`scale` on any but `envmap`",
+            "read (Mitsuba 0.x has it); Mitsuba 3 refuses the file (an unreferenced property)",
+        ),
+    ),
     "sensor": (("others", "error"),),
 }
