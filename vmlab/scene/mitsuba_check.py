@@ -86,12 +86,12 @@ def _show(a):
     return "(" + ", ".join(f"{x:.6g}" for x in a) + ")" if a.size > 1 else f"{a[0]:.6g}"
 
 
-def check(path, defines=None, reference=None):
+def check(path, defines=None, reference=None, strict=False):
     """The Report of comparing vmlab's import of `path` with Mitsuba 3's load of `reference`
-    (default: the same file)."""
+    (default: the same file); strict: vmlab's warnings are errors."""
     mi = _mitsuba()
     defines = {k: str(v) for k, v in (defines or {}).items()}
-    doc, warnings, tr = read_xml(path, defines)
+    doc, warnings, tr = read_xml(path, defines, strict)
     scene = build_scene(doc, os.fspath(path))
     try:
         # unoptimised: Mitsuba would merge the meshes that share a BSDF, and shapes are matched
@@ -379,7 +379,7 @@ def main(args):
     """The CLI command: prints each disagreement; exit status 1 if any, 0 if none."""
     from ..cli import defines
 
-    rep = check(args.scene, defines(args), args.reference)
+    rep = check(args.scene, defines(args), args.reference, args.strict)
     for line in rep.lines():
         print(line)
     n = len(rep.disagreements)
