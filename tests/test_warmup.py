@@ -9,7 +9,7 @@ import pytest
 
 import vmlab
 from vmlab import _warmup
-from vmlab.engine import compiled
+from vmlab.engine.compile import compiled
 from vmlab.settings import RenderSettings
 
 RENDER = (
@@ -26,10 +26,11 @@ def test_warm_cache_is_detected_and_ensure_does_nothing():
 
 
 def test_a_cold_cache_is_detected(tmp_path):
-    """engine.compiled() asks numba's own cache index: False in a process with an empty cache."""
+    """engine.compile.compiled() asks numba's own cache index: False in a process with an empty
+    cache."""
     env = dict(os.environ, VMLAB_CACHE_DIR=str(tmp_path / "cache"))
     out = subprocess.run(
-        [sys.executable, "-c", "from vmlab.engine import compiled; print(compiled())"],
+        [sys.executable, "-c", "from vmlab.engine.compile import compiled; print(compiled())"],
         env=env,
         capture_output=True,
         text=True,
@@ -58,38 +59,27 @@ def test_cold_start_renders_the_same_image(tmp_path):
 # In a fresh process on an empty cache: warm up, then render; print what each step compiled.
 WARM_THEN_RENDER = """
 import json, sys
-from numba.core import event
 import vmlab
 from vmlab import _warmup
+from vmlab._numba_internals import compilations
+from vmlab.engine.compile import missing, parts_needed, scene_features
+from vmlab.scene import load_scene
 from vmlab.settings import RenderSettings
 
-names, modules = [], []
-
-
-class Listener(event.Listener):
-    def on_start(self, e):
-        names.append(e.data["dispatcher"].py_func.__name__)
-        modules.append(e.data["dispatcher"].py_func.__module__)
-
-    def on_end(self, e):
-        pass
-
-
-event.register("numba:compile", Listener())
 alg, options, scene = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
-from vmlab.engine import missing, parts_needed, scene_features
-from vmlab.scene import load_scene
 features = scene_features(load_scene(scene).arrays)
-_warmup.ensure(RenderSettings(algorithm=alg, **options), features)
-warm_up = list(names)
-vmlab.render(scene, alg, iterations=3, resolution=8, seed=1, **options)
+with compilations() as compiled:
+    _warmup.ensure(RenderSettings(algorithm=alg, **options), features)
+    warm_up = [f.__name__ for f in compiled]
+    vmlab.render(scene, alg, iterations=3, resolution=8, seed=1, **options)
+names, modules = [f.__name__ for f in compiled], sorted({f.__module__ for f in compiled})
 # the render's parts of which the cache holds no per-pixel variant; the modules this process
 # compiled from
 missing_parts = missing(parts_needed(alg), (True,), features)
-print(json.dumps([warm_up, names[len(warm_up):], missing_parts, sorted(set(modules))]))
+print(json.dumps([warm_up, names[len(warm_up):], missing_parts, modules]))
 """
 
-# the stage kernels of each compilation unit (engine.PARTS) that are compiled nowhere else
+# the stage kernels of each compilation unit (engine.compile.PARTS) that are compiled nowhere else
 UNIT_KERNELS = {
     "light": {"emit", "light_hit", "store_vertices", "merge_records"},
     "camera_generate": {"camera_generate"},
@@ -133,9 +123,9 @@ def _warm_then_render(tmp_path, algorithm, options=None, scene="cbox-spheres-cei
 )
 def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(tmp_path, algorithm):
     """On an empty cache the warm-up compiles every kernel the render needs (the render after it
-    compiles nothing: engine.compile_kernels calls them with the render's argument types), and
+    compiles nothing: compile.compile_kernels calls them with the render's argument types), and
     this process compiles none of the stage kernels it left to the helper process."""
-    from vmlab.engine import parts_needed
+    from vmlab.engine.compile import parts_needed
 
     warm_up, render, no_per_pixel, modules = _warm_then_render(tmp_path, algorithm)
     assert render == []
@@ -148,7 +138,7 @@ def test_cold_warm_up_splits_the_work_and_leaves_the_render_nothing_to_compile(t
     # a uniform render compiles no per-pixel variant (engine/mis.py); only the ray query serves both
     assert set(no_per_pixel) == set(parts_needed(algorithm)) - {"trace"}, no_per_pixel
     # a box has neither textures nor Mitsuba's BSDFs: their code is not compiled
-    # (engine.scene_features)
+    # (compile.scene_features)
     assert "vmlab.kernels.microfacet" not in modules and "vmlab.kernels.texture" not in modules, (
         modules
     )
@@ -175,7 +165,8 @@ def test_cold_warm_up_compiles_the_per_pixel_variant_where_a_render_uses_it(tmp_
 
 
 def test_split_gives_each_process_a_share_and_covers_every_part():
-    from vmlab.engine import ALGORITHMS, parts_needed
+    from vmlab.engine import ALGORITHMS
+    from vmlab.engine.compile import parts_needed
 
     for algorithm in ALGORITHMS:
         parts = parts_needed(algorithm)
@@ -201,7 +192,7 @@ def test_next_event_estimation_alone_compiles_no_connections():
     the cache probe tells the two variants apart by the light vertices in the signature."""
     from numba import typeof
 
-    from vmlab.engine import _traits, parts_needed
+    from vmlab.engine.compile import _traits, parts_needed
     from vmlab.engine.state import light_vertices, path_state
 
     assert "camera_nee" in parts_needed("pt") and "camera_connect" not in parts_needed("pt")
@@ -225,7 +216,7 @@ def test_signature_traits_tell_the_kernel_variants_apart():
     (SceneArrays.mitsuba_rows)."""
     from numba import typeof
 
-    from vmlab.engine import _tiny, _traits, scene_features
+    from vmlab.engine.compile import _tiny, _traits, scene_features
     from vmlab.engine.state import path_state
 
     for textured in (False, True):
@@ -240,11 +231,11 @@ def test_signature_traits_tell_the_kernel_variants_apart():
 @pytest.mark.parametrize("algorithm", ["vcm", "pt"])
 def test_feature_switches_change_what_is_compiled_not_what_is_rendered(algorithm):
     """A box rendered by the kernels of a scene with textures and Mitsuba's BSDFs
-    (engine.with_features: the same content, the full variant's types) gives the film of its own
+    (compile.with_features: the same content, the full variant's types) gives the film of its own
     pruned variant, bit for bit."""
     import copy
 
-    from vmlab.engine import scene_features, with_features
+    from vmlab.engine.compile import scene_features, with_features
     from vmlab.scene import load_scene
 
     box = load_scene("cbox-spheres-ceiling")

@@ -1,24 +1,29 @@
-"""Numba's on-disk cache, keyed on the source of every kernel module, and the two compile-time
-tools every kernel module uses: `shared` helpers and the `if_present` switch.
+"""Numba's on-disk cache, keyed on the source of every kernel module and healed when damaged, and
+the two compile-time tools every kernel module uses: `shared` helpers and the `if_present` switch.
 
 numba's `cache=True` notices edits only to the file that defines a function, not to
 functions it inlines from other files, so a stale kernel could survive an edit of
 bsdf.py. Putting the cache under a hash of all of vmlab's sources makes any edit
 start a fresh cache, and lets every process (threads, Dask workers) share the same
-compiled kernels.
+compiled kernels. A cache file that cannot be read (a truncated or overwritten index or data
+file) is set aside and its kernel compiled again, said once per process (_report_damage).
+numba's internals are reached through _numba_internals.py only.
 """
 
 import hashlib
 import os
+import sys
 
 import numba
-from numba.core import types
-from numba.core.registry import CPUDispatcher
+from numba import types
 from numba.extending import overload
+
+from ._numba_internals import guard_cache, set_cache_dir, shared_dispatcher
 
 # every file that defines a kernel or a constant compiled into one
 KERNEL_SOURCES = (
     "_numba_cache.py",
+    "_numba_internals.py",
     "kernels",
     "engine",
     "accel.py",
@@ -46,21 +51,26 @@ def configure():
         os.environ.get("VMLAB_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "vmlab")),
         "numba",
     )
-    numba.config.CACHE_DIR = os.path.join(base, h.hexdigest()[:16])
-    return numba.config.CACHE_DIR
+    path = os.path.join(base, h.hexdigest()[:16])
+    set_cache_dir(path)
+    guard_cache(_report_damage)
+    return path
 
 
-def _canonical(t):
-    t = types.unliteral(t)
-    return types.int64 if isinstance(t, types.Integer) and t.signed else t
+_damage_reported = False
 
 
-class SharedDispatcher(CPUDispatcher):
-    """Types every call with _canonical argument types (see shared)."""
-
-    def get_call_template(self, args, kws):
-        return super().get_call_template(
-            tuple(_canonical(a) for a in args), {k: _canonical(v) for k, v in kws.items()}
+def _report_damage(path, error):
+    """One line on stderr for the first damaged cache file of a process (the rest are set aside
+    silently: one damaged file usually comes with others, and each costs only a compilation)."""
+    global _damage_reported
+    if not _damage_reported:
+        _damage_reported = True
+        print(
+            f"vmlab: the numba cache file {path} could not be read ({type(error).__name__}: "
+            f"{error}); set it aside as {os.path.basename(path)}.damaged and compiling its "
+            "kernel again",
+            file=sys.stderr,
         )
 
 
@@ -78,9 +88,7 @@ def shared(func=None, **options):
         return lambda f: shared(f, **options)
     if numba.config.DISABLE_JIT:
         return func
-    disp = SharedDispatcher(py_func=func, locals={}, targetoptions=dict(nopython=True, **options))
-    disp.enable_caching()
-    return disp
+    return shared_dispatcher(func, **options)
 
 
 def if_present(x, fn, args, otherwise):

@@ -32,10 +32,11 @@ def worker_threads():
     compile in a task: "Cannot set NUMBA_NUM_THREADS ... once the threads have been launched").
     Returns the count in effect."""
     import numba
-    from numba.np.ufunc import parallel
 
-    if not parallel._is_initialized:
-        numba.core.config.reload_config()
+    from ._numba_internals import reload_config, threads_launched
+
+    if not threads_launched():
+        reload_config()
     want = os.environ.get("NUMBA_NUM_THREADS")
     if want and want.isdigit() and int(want) >= 1:
         numba.set_num_threads(min(int(want), numba.config.NUMBA_NUM_THREADS))

@@ -20,6 +20,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numba
 
+from ._numba_internals import jit_without_refcounts
+
 GRAIN = 2048  # rows per chunk at least: a chunk's launch (~10 us) stays small beside its work
 CHUNKS_PER_THREAD = 4  # chunks are taken dynamically: a thread that finishes early takes the next
 STAGES_ROWS = 8192  # rows per chunk at most in parallel_stages: a chunk's path state stays in
@@ -35,7 +37,7 @@ def stage(kernel):
     read inside the row loop is an atomic incref/decref pair that LLVM cannot remove (camera_hit
     ran 4x slower). A stage kernel that allocates fails to compile, so the flag cannot hide a
     leak."""
-    return numba.njit(cache=True, nogil=True, _nrt=False)(kernel)
+    return jit_without_refcounts(kernel, cache=True, nogil=True)
 
 
 _pool = None

@@ -235,7 +235,7 @@ def camera_merge(lo, hi, sc, prm, queue, ps, film, grid, pm):
                 )
 
 
-@nb.njit(cache=True, nogil=True, _nrt=False)
+@stage  # not a stage, but compiled as one: without reference counting (see camera_merge)
 def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
     """Vertex merging of camera vertex p with every light vertex within r_p, its pixel's radius,
     among the grid's rows found[first .. end - 1] (those within the grid's r, which is the largest:

@@ -77,7 +77,7 @@ def gather(lo, hi, sc, prm, queue, ps, st, grid):
                 )
 
 
-@nb.njit(cache=True, nogil=True, _nrt=False)
+@stage  # not a stage, but compiled as one: without reference counting (see gather)
 def gather_at(sc, prm, ps, p, st, grid, found, first, end):
     """Add the photons within R_p of pixel p's visible point, among the grid's rows
     found[first .. end - 1] (those within the grid's r, the largest R: mergegrid.gather_block),
