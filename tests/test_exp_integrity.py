@@ -19,7 +19,7 @@ from synthetic_runs import clean, run_synthetic, write_config  # noqa: F401 (cle
 from vmlab import durable
 from vmlab.cli import main
 from vmlab.errors import IntegrityError, VmlabError
-from vmlab.exp import records, runner, synthetic
+from vmlab.exp import records, renderers, synthetic
 from vmlab.exp.fit import fit_run
 from vmlab.exp.synthetic import SyntheticRenderer
 from vmlab.film import read_exr
@@ -272,7 +272,7 @@ def test_damaged_reference_chunk_is_rendered_again(tmp_path, monkeypatch):
 def test_full_disk_mid_experiment_is_one_line_and_resumes(tmp_path, monkeypatch, capsys):
     cfg = config(tmp_path)
     run(cfg, "whole")
-    monkeypatch.setattr(runner, "default_factory", lambda: SyntheticRenderer)
+    monkeypatch.setattr(renderers, "default_factory", lambda: SyntheticRenderer)
     real, calls = durable._open, [0]
 
     def filling(p, mode):
@@ -304,10 +304,10 @@ def test_full_disk_mid_experiment_is_one_line_and_resumes(tmp_path, monkeypatch,
 TERM_SCRIPT = """
 import sys
 from vmlab.cli import main
-from vmlab.exp import runner
+from vmlab.exp import renderers
 from vmlab.exp.synthetic import SyntheticRenderer
 SyntheticRenderer.delay = 0.01
-runner.default_factory = lambda: SyntheticRenderer
+renderers.default_factory = lambda: SyntheticRenderer
 sys.exit(main(["experiment", sys.argv[1], "--out", sys.argv[2], "--no-progress", "--no-plots"]))
 """
 

@@ -2,7 +2,7 @@
 and plots.
 
     run_experiment(config_path, out_dir)   run or resume an experiment into a run folder, then
-                                           analyse it
+                                           analyse it (pipeline.py: the steps in order)
     fit_run(run_dir), plot_run(run_dir)    analyse a run folder (never renders)
     compare(a, b, mask=None)               MSE, relMSE, RMSE and mean difference of two images
     load_config(path)                      parse and validate an experiment TOML file
@@ -11,25 +11,9 @@ docs/experiments.md is the config reference; experiments/README.md lists the shi
 """
 
 from .config import load_config
+from .fit import fit_run
 from .metrics import compare
-
-
-def run_experiment(config_path, out_dir=None, **kwargs):
-    from .pipeline import run_experiment as _run
-
-    return _run(config_path, out_dir, **kwargs)
-
-
-def fit_run(run_dir, **kwargs):
-    from .fit import fit_run as _fit
-
-    return _fit(run_dir, **kwargs)
-
-
-def plot_run(run_dir, **kwargs):
-    from .plot import plot_run as _plot
-
-    return _plot(run_dir, **kwargs)
-
+from .pipeline import run_experiment
+from .plot import plot_run
 
 __all__ = ["compare", "fit_run", "load_config", "plot_run", "run_experiment"]

@@ -5,9 +5,18 @@ Every handler raises VmlabError for bad input; the caller prints it and exits 2.
 """
 
 import json
+import os
 import sys
 
 from ..errors import VmlabError
+from . import records
+from .fit import fit_run
+from .metrics import compare
+from .pipeline import run_experiment
+from .plot import plot_run
+from .report import write_report
+from .safety import experiment_errors, prepare_experiment
+from .summary import fit_table
 
 
 def register(subparsers):
@@ -109,8 +118,6 @@ def register(subparsers):
 
 
 def cmd_experiment(args):
-    from .pipeline import run_experiment
-
     if args.executor == "local" and (args.scheduler or args.workers is not None):
         raise VmlabError("--scheduler and --workers need --executor dask")
     if args.scheduler and args.workers is not None:
@@ -118,8 +125,6 @@ def cmd_experiment(args):
             "--workers: starts a LocalCluster; with --scheduler the cluster's own workers run "
             "the tasks"
         )
-    from .safety import experiment_errors, prepare_experiment
-
     prepare_experiment(args)
     with experiment_errors():
         out = run_experiment(
@@ -137,20 +142,12 @@ def cmd_experiment(args):
 
 
 def _print_fits(run_dir):
-    import os
-
-    from . import records
-    from .summary import fit_table
-
     fits = records.read_json(os.path.join(run_dir, "fits.json"), default=None)
     if fits:
         print(fit_table(fits))
 
 
 def cmd_fit(args):
-    from .fit import fit_run
-    from .summary import fit_table
-
     window = None
     if args.window:
         try:
@@ -168,22 +165,16 @@ def cmd_fit(args):
 
 
 def cmd_plot(args):
-    from .plot import plot_run
-
     plot_run(args.run_dir, log=lambda s: print(s, file=sys.stderr))
     return 0
 
 
 def cmd_report(args):
-    from .report import write_report
-
     write_report(args.run_dir, techniques=args.techniques, log=lambda s: print(s, file=sys.stderr))
     return 0
 
 
 def cmd_compare(args):
-    from .metrics import compare
-
     res = compare(args.a, args.b, mask=args.mask)
     if args.json:
         print(json.dumps(res, indent=2))

@@ -5,7 +5,8 @@ takes the run's state after checkpoint k-1 (its float64 running sum, iterations,
 and returns the state at checkpoint k. A task is pure: its result depends only on its arguments
 (iteration i is a function of (seed, i)), so Dask may rerun it anywhere. The driver, the process
 running `vmlab experiment`, commits each checkpoint as its task finishes, with the same code and the
-same files as the local runner (vmlab/exp/runner.py), so a run folder resumes with either executor.
+same files as the local runner (vmlab/exp/renders.py), so a run folder resumes with either
+executor.
 
 The sums are formed as the local runner forms them: a fresh run adds one iteration's film at a
 time (as Renderer.run does), a run resumed from a saved sum adds one `render_chunk` per checkpoint
@@ -22,7 +23,20 @@ task per worker with numba's threads inside it, as vmlab.distributed.connect and
 docs/distributed.md set up, is the efficient way.)
 """
 
+import contextlib
+
 import numpy as np
+
+from .. import distributed
+from ..errors import VmlabError
+from ..render import cached_renderer
+from ..scene import load_scene
+from ..settings import RenderSettings
+from .clock import Clock
+from .reference import chunk_mean, scene_digest
+from .renderers import warm_up
+
+EXECUTORS = ("local", "dask")
 
 SCATTER_BYTES = (
     1 << 16
@@ -35,19 +49,12 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
     factory None: vmlab.render.cached_renderer, which builds the scene's structures once per
     (scene, settings) on this worker. Otherwise `factory(scene, seed=seed, **settings)` (a
     picklable class or function), built each time."""
-    from ..distributed import worker_threads
-
-    worker_threads()
+    distributed.worker_threads()
     if factory is not None:
-        from .runner import warm_up
-
         r = factory(scene, seed=seed, **settings)
         if warmup:
             warm_up(r)
         return r
-    from ..render import cached_renderer
-    from ..settings import RenderSettings
-
     return cached_renderer(
         RenderSettings(scene=scene, seed=int(seed), **settings), scene_key=scene_id, warmup=warmup
     )
@@ -56,7 +63,7 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
 def _shared_worker():
     """True on a Dask worker running more than one task thread: its process CPU time mixes tasks."""
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # dask is optional: only its workers call this
 
         w = get_worker()
     except (ImportError, ValueError):  # not on a worker: this process is the render's
@@ -76,9 +83,6 @@ def checkpoint_task(
     elapsed and cpu are the render's wall and process CPU seconds (clock.py; cpu None
     where unknown). Time checkpoints count seconds on `basis`. Returns a new dict of the same form;
     the input is never modified (Dask may hand the same object to a retry)."""
-    from ..errors import VmlabError
-    from .clock import Clock
-
     r = task_renderer(factory, scene, scene_id, settings, seed, warmup)
     if state.get("sequential") is not None:  # sppm: its per-pixel state at the previous checkpoint
         r.sequential_state.restore(state["sequential"])
@@ -147,8 +151,6 @@ def checkpoint_task(
 def reference_chunk_task(factory, scene, scene_id, settings, seed, first, size, shape):
     """Dask task: the mean of reference iterations first .. first + size - 1
     (reference.chunk_mean)."""
-    from .reference import chunk_mean
-
     r = task_renderer(factory, scene, scene_id, settings, seed, warmup=False)
     return chunk_mean(r, first, size, tuple(shape))
 
@@ -171,12 +173,8 @@ class Cluster:
     def scene(self, entry):
         """(what the workers build the renderer from, its cache id) for a config SceneEntry."""
         if entry.key not in self._scenes:
-            from .reference import scene_digest
-
             if self.factory is None:
                 # the loaded scene goes to the workers once: they need no copy of the scene files
-                from ..scene import load_scene
-
                 obj = self.client.scatter(load_scene(entry.spec), broadcast=True, hash=False)
             else:
                 obj = entry.spec
@@ -185,6 +183,12 @@ class Cluster:
                 f"{entry.key}:{scene_digest(entry.path) if entry.path else entry.spec}",
             )
         return self._scenes[entry.key]
+
+    @property
+    def remote(self):
+        """True when the workers are elsewhere (a client without a local cluster object): each
+        worker's renderer checks its own memory."""
+        return getattr(self.client, "cluster", None) is None
 
     def describe(self):
         """For run.json: the scheduler's address and the number of workers."""
@@ -225,7 +229,7 @@ class Cluster:
 
     def reference_pool(self, cfg):
         """A `pool` for reference.obtain: its chunks rendered as tasks on the cluster."""
-        from dask.distributed import as_completed
+        from dask.distributed import as_completed  # dask is optional: only the cluster needs it
 
         r = cfg.reference
         w, h = cfg.resolution
@@ -255,3 +259,32 @@ class Cluster:
                 self.client.cancel(list(futures))
 
         return pool
+
+
+def check_executor(executor):
+    if executor not in EXECUTORS:
+        raise VmlabError(
+            f"--executor: unknown executor {executor!r}; allowed: {', '.join(EXECUTORS)}"
+        )
+
+
+@contextlib.contextmanager
+def open_cluster(executor="local", client=None, scheduler=None, workers=2, factory=None, say=print):
+    """The Cluster to render on, or None to render locally. executor "dask": on `client` (a
+    dask.distributed Client, kept open), else on one from vmlab.distributed.connect(scheduler,
+    workers), closed at the end. A client given means "dask"."""
+    check_executor(executor)
+    if client is None and executor == "local":
+        yield None
+        return
+    own = None
+    if client is None:
+        client = own = distributed.connect(scheduler, workers)
+    try:
+        link = distributed.dashboard(client)
+        if link:
+            say(f"dask dashboard: {link}")
+        yield Cluster(client, factory)
+    finally:
+        if own is not None:
+            distributed.close(own)

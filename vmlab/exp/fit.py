@@ -31,11 +31,14 @@ import numpy as np
 
 from ..engine.params import merges, merging_only
 from ..errors import VmlabError
-from . import integrity, records
+from ..film import read_exr
+from . import records, states
 from .clock import column as time_column
 from .config import load_config
-from .layout import checkpoint_array, state_dir
+from .layout import checkpoint_array, rerun_hint, state_dir
+from .measure import read_rows
 from .metrics import column, crop, efficiency
+from .summary import write_summary
 
 ENSEMBLE_COLUMNS = (
     "scene",
@@ -334,16 +337,16 @@ def theory(method_settings):
 def _image_loader(run_dir, scene, method, kind):
     """load(v, rep) -> float32 image of a finished checkpoint, or None; memoized."""
 
-    memo, states = {}, {}
+    memo, saved = {}, {}
 
     def load(v, rep):
         if (v, rep) not in memo:
             sd = state_dir(run_dir, scene, method, rep)
             name = os.path.basename(checkpoint_array(run_dir, scene, method, rep, kind, v))
-            if rep not in states:
-                states[rep] = integrity.read_state(os.path.join(sd, "state.json"))
-            ok = states[rep] is not None and os.path.isfile(os.path.join(sd, name))
-            memo[(v, rep)] = integrity.load_npy(sd, name, states[rep]) if ok else None
+            if rep not in saved:
+                saved[rep] = states.read_state(os.path.join(sd, "state.json"))
+            ok = saved[rep] is not None and os.path.isfile(os.path.join(sd, name))
+            memo[(v, rep)] = states.load_npy(sd, name, saved[rep]) if ok else None
         return memo[(v, rep)]
 
     return load
@@ -617,14 +620,12 @@ def _fit_method(run_dir, cfg, scene, method, mrows, reference, floors, window):
 def fit_run(run_dir, window=None, log=print, write=True):
     """Fit every (scene, method) of a run folder; writes ensemble.csv, fits.json and summary.md.
     Returns the list of fit records (the content of fits.json)."""
-    from ..film import read_exr
-
     run_dir = os.path.abspath(run_dir)
     cfg_path = os.path.join(run_dir, "config.resolved.toml")
     if not os.path.isfile(cfg_path):
         raise VmlabError(f"{run_dir}: not a run folder (no config.resolved.toml)")
     cfg = load_config(cfg_path, check_files=False)
-    rows = integrity.metrics_rows(run_dir, cfg, log, write)
+    rows = read_rows(run_dir, cfg, log, write)
     if not rows:
         raise VmlabError(f"{run_dir}: metrics.csv holds no finished checkpoints yet")
     for r in rows:  # names that look like numbers come back from the CSV as numbers
@@ -632,7 +633,7 @@ def fit_run(run_dir, window=None, log=print, write=True):
     try:
         ref_info = records.read_json(os.path.join(run_dir, "references.json"), default={})
     except VmlabError as e:
-        raise VmlabError(f"{e}; {integrity.rerun_hint(run_dir)}") from None
+        raise VmlabError(f"{e}; {rerun_hint(run_dir)}") from None
     window = window if window is not None else cfg.fit.window
     ensemble, fits, warnings = [], [], []
     for scene in cfg.scenes:
@@ -643,7 +644,7 @@ def fit_run(run_dir, window=None, log=print, write=True):
         try:
             reference = read_exr(ref_path)[0] if os.path.isfile(ref_path) else None
         except VmlabError as e:
-            raise VmlabError(f"{e}; {integrity.rerun_hint(run_dir)}") from None
+            raise VmlabError(f"{e}; {rerun_hint(run_dir)}") from None
         floors = info.get("noise_floor", {})
         for method in cfg.methods:
             mrows = [r for r in rows if r["scene"] == scene.key and r["method"] == method.name]
@@ -658,8 +659,6 @@ def fit_run(run_dir, window=None, log=print, write=True):
     if write:
         records.write_csv(os.path.join(run_dir, "ensemble.csv"), ensemble, list(ENSEMBLE_COLUMNS))
         records.write_json(os.path.join(run_dir, "fits.json"), fits)
-        from .summary import write_summary
-
         write_summary(run_dir, cfg, fits, ensemble, ref_info)
     for w in warnings:
         log(f"vmlab: warning: {w}")

@@ -1,10 +1,11 @@
-"""The layout of a run folder: where each stored file lives. Written by the runner, read by
-fit, plot and report, so none of them needs another's code to find a file.
+"""The layout of a run folder: where each stored file lives. Written by the steps of the pipeline
+(pipeline.py), read by the later ones, so none of them needs another's code to find a file.
 
     RUN/config.toml, config.resolved.toml, run.json, metrics.csv, references.json
     RUN/references/SCENE.exr                        the reference image (and its variance layer)
     RUN/images/SCENE/METHOD/TAG.exr                 the mean image at each checkpoint
     RUN/state/SCENE/METHOD/repNNN/                  resumable state: running sums, img-TAG.npy
+    RUN/techniques/SCENE/METHOD.exr                 technique layers ([technique_images])
     TAG = N000256 (iterations) or t0000032.000s (seconds of render time)
 """
 
@@ -60,6 +61,19 @@ def checkpoint_image(out, scene, method, kind, value):
 def checkpoint_array(out, scene, method, rep, kind, value):
     """The per-repetition image saved at a checkpoint (state/.../img-TAG.npy)."""
     return os.path.join(state_dir(out, scene, method, rep), f"img-{ckpt_tag(kind, value)}.npy")
+
+
+def technique_image(out, scene, method):
+    return os.path.join(out, "techniques", scene, f"{method}.exr")
+
+
+def rerun_hint(run_dir):
+    """How to have a damaged file of the run folder written again: a rerun of the experiment, whose
+    steps rewrite their files and keep the finished checkpoints."""
+    return (
+        f"run `vmlab experiment {os.path.join(run_dir, 'config.toml')} --out {run_dir}` to write "
+        "it again (finished work is kept)"
+    )
 
 
 def metric_columns(cfg):

@@ -14,6 +14,8 @@ import math
 import numpy as np
 
 from ..errors import VmlabError
+from ..film import read_exr
+from .clock import column as time_column
 
 METRICS = ("mse", "relmse", "rmse")
 
@@ -74,8 +76,6 @@ def efficiency(mse, seconds):
 def add_efficiency(row, mask_names=(), basis="cpu"):
     """Set row's efficiency columns (whole image and each mask) from its MSE columns and its render
     seconds on `basis` (cpu_s or time_s, clock.py)."""
-    from .clock import column as time_column
-
     seconds = row.get(time_column(basis))
     for name in ["all"] + list(mask_names):
         row[column("efficiency", name)] = efficiency(row.get(column("mse", name)), seconds)
@@ -110,8 +110,6 @@ def compare(a, b, mask=None, rel_epsilon=0.01):
     `a` and `b` are EXR paths or (H, W, 3) arrays; `mask` is None, (x0, y0, x1, y1) in pixels
     (x1, y1 exclusive) or the string 'x0,y0,x1,y1'. relMSE divides by b^2 + rel_epsilon.
     """
-    from ..film import read_exr
-
     imgs = []
     for x in (a, b):
         if isinstance(x, np.ndarray):

@@ -20,17 +20,21 @@
 Reads only the run folder (metrics.csv, ensemble.csv, fits.json, images/, references/).
 """
 
+import io
 import math
 import os
 
 import numpy as np
 
+from ..durable import write_bytes
 from ..errors import VmlabError
-from . import integrity, records
+from ..film import read_exr, to_srgb8
+from . import records, states
 from .clock import column as time_column
 from .clock import label as time_label
 from .config import load_config
-from .layout import checkpoint_image, reference_image
+from .fit import fit_run, loglog_fit, two_rate_local
+from .layout import checkpoint_image, ckpt_tag, reference_image, rerun_hint, state_dir
 
 SWEEP_PARAMS = ("alpha", "radius_factor", "radius", "mis_beta", "light_paths", "max_length")
 
@@ -45,10 +49,6 @@ def _plt():
 
 
 def _save(fig, plot_dir, name, formats, written, tight=False):
-    import io
-
-    from ..durable import write_bytes
-
     try:
         for fmt in formats:
             path = os.path.join(plot_dir, f"{name}.{fmt}")
@@ -188,8 +188,6 @@ def plot_error_curves(cfg, ensemble, fits, plot_dir, written, against="N"):
                             textcoords="offset points",
                         )
                     elif len(sel) >= 2:
-                        from .fit import loglog_fit
-
                         sx = np.array([s[0] for s in sel])
                         s, c = loglog_fit(sx, [s[1] for s in sel])
                         if math.isfinite(s):
@@ -527,8 +525,6 @@ def plot_local_slopes(cfg, fits, plot_dir, written):
                     alphas.add(m.settings["alpha"])
                 model = f.get("two_rate")
                 if model and model.get("residual") is not None:
-                    from .fit import two_rate_local
-
                     xx = np.geomspace(loc[0]["lo"], loc[-1]["hi"], 100)
                     ax.plot(
                         xx,
@@ -632,24 +628,19 @@ def plot_sweeps(cfg, ensemble, fits, plot_dir, written):
 def _checkpoint_image(run_dir, path, scene, method, v, log):
     """images/SCENE/METHOD/TAG.exr, or when it is damaged the same float32 image from the state
     files."""
-    from ..film import read_exr
-    from .runner import ckpt_tag, state_dir
-
     try:
         return read_exr(path)
     except VmlabError as e:
         sd = state_dir(run_dir, scene, method.name, 0)
-        st = integrity.read_state(os.path.join(sd, "state.json"))
+        st = states.read_state(os.path.join(sd, "state.json"))
         if st is None:
-            raise VmlabError(f"{e}; {integrity.rerun_hint(run_dir)}") from None
+            raise VmlabError(f"{e}; {rerun_hint(run_dir)}") from None
         log(f"vmlab: warning: {e}; using the checkpoint's image from {sd}")
-        img = integrity.load_npy(sd, f"img-{ckpt_tag(method.checkpoints.kind, v)}.npy", st)
+        img = states.load_npy(sd, f"img-{ckpt_tag(method.checkpoints.kind, v)}.npy", st)
         return np.asarray(img, np.float64), {}
 
 
 def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
-    from ..film import read_exr, to_srgb8
-
     plt = _plt()
     import matplotlib.patches as patches
 
@@ -660,7 +651,7 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
         try:
             ref, _, layers = read_exr(ref_path, with_layers=True)
         except VmlabError as e:
-            raise VmlabError(f"{e}; {integrity.rerun_hint(run_dir)}") from None
+            raise VmlabError(f"{e}; {rerun_hint(run_dir)}") from None
         cols = [("reference", ref, None)]
         for m in cfg.methods:
             done = [
@@ -765,8 +756,6 @@ def _analysis(run_dir, log):
             return records.read_json(fits_path, default=[]), records.read_csv(ens_path, verify=True)
         except VmlabError as e:
             log(f"vmlab: warning: {e}; fitting again")
-    from .fit import fit_run
-
     fit_run(run_dir, log=log)
     return records.read_json(fits_path, default=[]), records.read_csv(ens_path, verify=True)
 

@@ -17,6 +17,7 @@ import numpy as np
 
 from .. import durable
 from ..errors import IntegrityError, VmlabError
+from ..film import read_exr
 
 PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -34,11 +35,11 @@ def write_text(path, text):
     durable.write_text(path, text)
 
 
-def _jsonable(v):
+def jsonable(v):
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, (np.floating, float)):
         v = float(v)
         return v if math.isfinite(v) else None
@@ -50,7 +51,7 @@ def _jsonable(v):
 
 
 def write_json(path, obj):
-    write_text(path, json.dumps(_jsonable(obj), indent=2) + "\n")
+    write_text(path, json.dumps(jsonable(obj), indent=2) + "\n")
 
 
 def read_json(path, default=None):
@@ -63,6 +64,26 @@ def read_json(path, default=None):
             return json.load(f)
     except (ValueError, UnicodeDecodeError) as e:
         raise IntegrityError(f"{path}: damaged or truncated JSON ({e})") from None
+
+
+def read_record(path, say):
+    """run.json / references.json: records that a run rewrites, so a damaged one is replaced (and
+    said so)."""
+    try:
+        return read_json(path, default=None)
+    except IntegrityError as e:
+        say(f"vmlab: warning: {e}; writing it anew")
+        return None
+
+
+def exr_intact(path):
+    """True if the EXR at `path` is there and checks out (a missing or damaged one is written
+    again)."""
+    try:
+        read_exr(path)
+        return True
+    except VmlabError:
+        return False
 
 
 def write_npy(path, array):

@@ -1,5 +1,12 @@
 """References: rendered on demand and cached by a key of all that affects them, or given as EXR.
 
+The references step (`references`) obtains every scene's reference and copies it into the run
+folder, which it owns:
+
+    RUN/references/SCENE.exr   the reference used, with its per-pixel variance as layer 'variance'
+    RUN/references.json        per scene: where the reference came from, its cache key, its noise
+                               floor per mask
+
 A rendered reference is the mean of `reference.iterations` iterations split into `chunks`
 consecutive chunks (iterations 1..N of one seed; iteration i is a pure function of (seed, i), so
 the split changes nothing but lets a long render resume chunk by chunk). The spread of the chunk
@@ -13,16 +20,20 @@ chunks also differ by their shrinking bias, which makes the estimate conservativ
 """
 
 import hashlib
+import io
 import json
 import os
 import shutil
+import sys
 import time
 
 import numpy as np
 
 from .. import durable
 from ..errors import VmlabError
-from . import records
+from ..film import read_exr, write_exr
+from . import metrics, records
+from .layout import reference_image
 
 KEY_VERSION = 2  # bump when the meaning of a cached reference changes (2: the connection and
 #                 next-event shadow rays fixed, camerapass.connect/next_event: bpt and vcm images
@@ -94,18 +105,14 @@ class Reference:
 
     def floor(self, rect=None):
         """Expected MSE over `rect` due to the reference's noise (None when unknown)."""
-        from .metrics import noise_floor
-
         if self.variance is not None:
-            return noise_floor(self.variance, rect)
+            return metrics.noise_floor(self.variance, rect)
         return self.given_floor
 
 
 def load_reference_exr(
     path, resolution=None, what="reference", noise_floor=None, require_checksum=False
 ):
-    from ..film import read_exr
-
     image, meta, layers = read_exr(path, with_layers=True, require_checksum=require_checksum)
     if resolution is not None and (image.shape[1], image.shape[0]) != tuple(resolution):
         raise VmlabError(
@@ -144,8 +151,6 @@ def _cached(exr, key, cfg, log=None):
 def _load_chunk(path, shape):
     """A finished chunk's mean image; VmlabError if the file is damaged (FileNotFoundError
     passes)."""
-    import io
-
     with open(path, "rb") as f:
         data = f.read()
     try:
@@ -207,8 +212,6 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
     `pool(scene, [(chunk, first, size), ...])`, if given, renders the chunks this process has
     locked elsewhere (on a Dask cluster: vmlab.exp.cluster) and yields (chunk, mean) as they finish,
     each mean computed by `chunk_mean`, so the reference is the same wherever its chunks ran."""
-    from ..film import write_exr
-
     if scene.key in cfg.reference.files:
         path = cfg.reference.files[scene.key]
         ref = load_reference_exr(
@@ -351,3 +354,50 @@ def obtain(cfg, scene, factory, progress=None, log=print, pool=None):
     # return what was written (float32-rounded), so a later run reading the cache sees the same
     # numbers
     return load_reference_exr(exr, cfg.resolution, f"reference cache {exr}")
+
+
+# ----------------------------------------------------------------------------------------------
+# the references step
+
+
+def _bars(enabled):
+    """A tqdm bar per reference render (tqdm only when there are bars to show)."""
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return lambda **kw: tqdm(dynamic_ncols=True, file=sys.stderr, **kw)
+
+
+def references(run, factory, pool=None):
+    """{scene key: Reference} of every scene of the run, obtained (given, cached or rendered now,
+    on `pool` if given) and copied into the run folder, with references.json describing each and
+    its noise floors."""
+    cfg, out, say = run.cfg, run.out, run.say
+    refs, ref_info = {}, records.read_record(run.paths["refs"], say) or {}
+    for scene in cfg.scenes:
+        ref = obtain(cfg, scene, factory, progress=_bars(run.progress), log=say, pool=pool)
+        refs[scene.key] = ref
+        copy = reference_image(out, scene.key)
+        if ref_info.get(scene.key, {}).get("key") != ref.key or not records.exr_intact(copy):
+            layers = {"variance": ref.variance} if ref.variance is not None else None
+            meta = dict(reference_key=ref.key, source=ref.source)
+            write_exr(copy, ref.image, metadata=meta, layers=layers)
+        floors = {"all": ref.floor()}
+        floors.update({m.name: ref.floor(m.rect) for m in cfg.masks_for(scene.key)})
+        ref_info[scene.key] = dict(
+            key=ref.key,
+            source=ref.source,
+            file=os.path.relpath(copy, out),
+            algorithm=ref.meta.get("algorithm"),
+            iterations=ref.meta.get("iterations"),
+            noise_floor=floors,
+            noise_floor_known=ref.variance is not None or ref.given_floor is not None,
+        )
+        if ref.floor() is None:
+            say(
+                f"vmlab: warning: the noise floor of the reference of {scene.key} is unknown "
+                "(give reference.noise_floor or an EXR with a 'variance' layer)"
+            )
+    records.write_json(run.paths["refs"], ref_info)
+    return refs

@@ -13,6 +13,7 @@ top, little-endian float32 (float16 above F16_ABOVE pixels, to keep large runs s
 """
 
 import base64
+import glob
 import html
 import json
 import os
@@ -23,7 +24,9 @@ from urllib.parse import quote
 import numpy as np
 
 from ..errors import VmlabError
+from ..film import read_exr
 from . import records
+from .config import Checkpoints, load_config
 from .layout import checkpoint_image, ckpt_tag, reference_image
 from .summary import fit_warnings
 
@@ -62,8 +65,6 @@ class ImageFiles:
         if image is None and not (
             os.path.isfile(path) and os.path.getmtime(path) >= os.path.getmtime(source)
         ):
-            from ..film import read_exr
-
             image = read_exr(source)[0]
         if image is not None:
             write_image_script(path, name, image)
@@ -132,7 +133,7 @@ def _e(v):
 
 def _script_json(obj):
     # "</" would end the <script> element early
-    return json.dumps(records._jsonable(obj), separators=(",", ":")).replace("</", "<\\/")
+    return json.dumps(records.jsonable(obj), separators=(",", ":")).replace("</", "<\\/")
 
 
 KEYS = (
@@ -495,8 +496,6 @@ def _plots_section(run_dir, cfg):
 
 
 def _scene_viewer(run_dir, cfg, scene, files, metrics, ref_info):
-    from .config import Checkpoints
-
     ref_path = reference_image(run_dir, scene.key)
     entries = []
     # every checkpoint any method has, in order; a method's frame is None where it has none
@@ -567,11 +566,6 @@ def write_report(run_dir, techniques=(), log=print):
     `techniques`: EXR files with technique layers (`vmlab render --techniques`) shown as pyramids,
     after the run's own (RUN_DIR/techniques/SCENE/METHOD.exr, from the config's
     [technique_images])."""
-    import glob
-
-    from ..film import read_exr
-    from .config import load_config
-
     run_dir = os.path.abspath(run_dir)
     cfg_path = os.path.join(run_dir, "config.resolved.toml")
     if not os.path.isfile(cfg_path):

@@ -5,6 +5,8 @@ import os
 
 from ..durable import WriteError, probe_dir
 from ..errors import VmlabError
+from ..resources import parse_size
+from ..validate import positive_int, scheduler_address
 
 
 def check_out(out):
@@ -21,9 +23,6 @@ def check_out(out):
 
 
 def prepare_experiment(args):
-    from ..resources import parse_size
-    from ..validate import positive_int, scheduler_address
-
     scheduler_address(args.scheduler)
     positive_int(args.workers, "--workers")
     if args.max_memory is not None:
