@@ -13,7 +13,7 @@ import os
 
 from ..errors import IntegrityError
 from . import records, states
-from .layout import ckpt_tag, metric_columns, run_dir_paths
+from .layout import ckpt_tag, metric_columns, run_dir_paths, state_dir
 from .metrics import METRICS, add_efficiency, column, image_metrics
 
 
@@ -47,14 +47,14 @@ class Metrics:
         add_efficiency(row, [mk.name for mk in masks], cfg.time_basis)
         return row
 
-    def measured(self, st, scene, method):
+    def measured(self, st, scene, method, rep):
         """A run's state with its rows on this reference, these masks and this time basis: where
         only they changed, the rows are recomputed from the stored images and the state written
         again."""
         cfg = self.run.cfg
         key = self._key(scene)
         if st.get("metric_key") != key and st["rows"]:
-            sd = states.folder(self.run.out, st)
+            sd = state_dir(self.run.out, scene.key, method.name, rep)
             for row in st["rows"]:
                 name = f"img-{ckpt_tag(method.checkpoints.kind, row['checkpoint'])}.npy"
                 for k in list(row):
@@ -69,21 +69,21 @@ class Metrics:
             add_efficiency(row, [mk.name for mk in cfg.masks_for(scene.key)], cfg.time_basis)
         return st
 
-    def row(self, scene, method, rep, v, image, iterations, elapsed, cpu):
-        """The metrics.csv row of checkpoint `v` of a run, its image measured."""
+    def row(self, scene, method, rep, ck):
+        """The metrics.csv row of states.Checkpoint `ck` of a run, its image measured."""
         cfg = self.run.cfg
         row = dict(
             scene=scene.key,
             method=method.name,
             repetition=rep,
             seed=cfg.seed + rep,
-            checkpoint=v,
+            checkpoint=ck.value,
             stop=method.checkpoints.kind,
-            iterations=iterations,
-            time_s=elapsed,
-            cpu_s=cpu,
+            iterations=ck.iterations,
+            time_s=ck.elapsed,
+            cpu_s=ck.cpu,
         )
-        self._measure(row, scene, image)
+        self._measure(row, scene, ck.image)
         row["finished_at"] = records.now()
         return row
 
@@ -92,8 +92,10 @@ class Metrics:
         rows = ordered_rows(self.run.cfg, run_states)
         records.write_csv(run_dir_paths(self.run.out)["metrics"], rows, self.columns)
 
-    def warn_near_floor(self, scene, method, row, say):
-        """Warn once per (scene, method, mask) when the error reaches the reference's own noise."""
+    def committed(self, run_states, scene, method, row, say):
+        """After a checkpoint's commit: metrics.csv rewritten, and a warning (once per scene,
+        method and mask) where the error has reached the reference's own noise."""
+        self.write(run_states)
         cfg = self.run.cfg
         ref = self.refs[scene.key]
         for name, rect in [("all", None)] + [(mk.name, mk.rect) for mk in cfg.masks_for(scene.key)]:

@@ -27,7 +27,7 @@ from ..errors import VmlabError
 from ..film import write_exr
 from . import states
 from .clock import Clock
-from .layout import checkpoint_image, ckpt_tag
+from .layout import checkpoint_image, ckpt_tag, state_dir
 from .renderers import snapshot, warm_up
 
 
@@ -44,7 +44,9 @@ class Renders:
             (s, m, r) for r in range(cfg.repetitions) for s in cfg.scenes for m in cfg.methods
         ]
         self.saved = states.read_all(run.out, cfg)
-        self.states = {}
+        self.states = {}  # of every run, once render() has begun
+        self.metrics = self.bar = self.unit = None
+        self.done = self.total = 0
 
     def refuse_changes(self):
         """A saved run rendered with other settings, or past a checkpoint the config now asks for,
@@ -59,7 +61,7 @@ class Renders:
         cfg = self.run.cfg
         for s, m, r in self.runs:
             st = self.saved.get((s.key, m.name, r)) or states.new_state(cfg, s, m, r)
-            self.states[(s.key, m.name, r)] = metrics.measured(st, s, m)
+            self.states[(s.key, m.name, r)] = metrics.measured(st, s, m, r)
         self.metrics = metrics
         self.done = sum(len(st["done"]) for st in self.states.values())
         self.total = sum(len(m.checkpoints.values) for _, m, _ in self.runs)
@@ -102,35 +104,34 @@ class Renders:
         bar = _Progress(self.run.progress, total=total, initial=initial, unit=unit, desc=cfg.name)
         return bar, unit
 
-    def _commit(self, s, m, r, v, img, running_sum, iterations, elapsed, cpu, sequential=None):
-        """Commit checkpoint `v` of a run: measured (the row goes into state.json), repetition 0's
-        image in images/, the state files (states.commit), then metrics.csv.
-        sequential: a sequential algorithm's state (sppm: Sppm.snapshot()), or None."""
+    def _commit(self, s, m, r, ck):
+        """Commit states.Checkpoint `ck` of a run: measured (the row goes into state.json),
+        repetition 0's image in images/, the state files (states.commit), then metrics.csv."""
         cfg, out = self.run.cfg, self.run.out
-        st = self.states[(s.key, m.name, r)]
-        row = self.metrics.row(s, m, r, v, img, iterations, elapsed, cpu)
+        row = self.metrics.row(s, m, r, ck)
         if r == 0:
             write_exr(
-                checkpoint_image(out, s.key, m.name, m.checkpoints.kind, v),
-                img,
+                checkpoint_image(out, s.key, m.name, m.checkpoints.kind, ck.value),
+                ck.image,
                 metadata=dict(
                     scene=s.key,
                     method=m.name,
                     repetition=r,
                     seed=cfg.seed + r,
-                    checkpoint=v,
-                    iterations=iterations,
-                    time_s=f"{elapsed:.6g}",
-                    cpu_s="" if cpu is None else f"{cpu:.6g}",
+                    checkpoint=ck.value,
+                    iterations=ck.iterations,
+                    time_s=f"{ck.elapsed:.6g}",
+                    cpu_s="" if ck.cpu is None else f"{ck.cpu:.6g}",
                     settings=json.dumps(m.render_kwargs(), sort_keys=True),
                 ),
             )
-        tag = ckpt_tag(m.checkpoints.kind, v)
-        states.commit(out, st, tag, row, img, running_sum, iterations, elapsed, cpu, sequential)
-        self.metrics.write(self.states)
+        sd = state_dir(out, s.key, m.name, r)
+        states.commit(
+            sd, self.states[(s.key, m.name, r)], ckpt_tag(m.checkpoints.kind, ck.value), row, ck
+        )
         self.done += 1
         self.run.note_progress(self.done, self.total)
-        self.metrics.warn_near_floor(s, m, row, self.bar.write)
+        self.metrics.committed(self.states, s, m, row, self.bar.write)
 
     def _locally(self):
         """The runs one after another in this process, each from its saved state to its last
@@ -143,6 +144,7 @@ class Renders:
             if not todo:
                 continue
             st = self.states[(s.key, m.name, r)]
+            sd = state_dir(out, s.key, m.name, r)
             bar.note(f"{s.key} {m.name} rep {r}")
             renderer = self.factory(
                 s.spec,
@@ -153,7 +155,7 @@ class Renders:
             )
             if cfg.warmup:
                 warm_up(renderer)
-            acc = _Accumulator.resume(out, st, renderer, shape)
+            acc = _Accumulator.resume(sd, st, renderer, shape)
             for v in todo:
                 if m.checkpoints.kind == "iterations":
                     acc.to_iterations(v, lambda n: bar.update(n if unit == "it" else 0))
@@ -161,18 +163,11 @@ class Renders:
                     acc.to_time(v, lambda dt: bar.update(dt if unit == "s" else 0), cfg.time_basis)
                 if unit == "checkpoint":
                     bar.update(1)
-                self._commit(
-                    s,
-                    m,
-                    r,
-                    v,
-                    acc.image().astype(np.float32),
-                    acc.running_sum(),
-                    acc.iterations,
-                    acc.elapsed,
-                    acc.cpu,
-                    snapshot(renderer),
+                image, running_sum = acc.image().astype(np.float32), acc.running_sum()
+                ck = states.Checkpoint(
+                    v, image, running_sum, acc.iterations, acc.elapsed, acc.cpu, snapshot(renderer)
                 )
+                self._commit(s, m, r, ck)
             del renderer
 
     def _on_cluster(self):
@@ -190,11 +185,12 @@ class Renders:
             if not todo:
                 continue
             st = self.states[(s.key, m.name, r)]
-            total = states.saved_sum(out, st, shape)
+            sd = state_dir(out, s.key, m.name, r)
+            total = states.saved_sum(sd, st, shape)
             if total is not None:  # continue from the saved sum, as _Accumulator.resume
                 a = st["accum"]
                 start = dict(
-                    sequential=states.saved_sequential(out, st),
+                    sequential=states.saved_sequential(sd, st),
                     sum=total,
                     shape=shape,
                     iterations=a["iterations"],
@@ -254,10 +250,7 @@ class Renders:
                     total, n = res["sum"], res["iterations"]
                     image = total / max(n, 1)  # as _Accumulator.image and .running_sum
                     running_sum = image * n if res["fresh"] else total
-                    self._commit(
-                        s,
-                        m,
-                        r,
+                    ck = states.Checkpoint(
                         v,
                         image.astype(np.float32),
                         running_sum,
@@ -266,6 +259,7 @@ class Renders:
                         res.get("cpu"),
                         res.get("sequential"),
                     )
+                    self._commit(s, m, r, ck)
                     chain[2] = dict(iterations=n, elapsed=res["elapsed"], cpu=res.get("cpu"))
                     chain[3] += 1
                     n_finished += 1
@@ -333,13 +327,13 @@ class _Accumulator:
         self.clock = Clock(elapsed, cpu)
 
     @classmethod
-    def resume(cls, out, st, renderer, shape):
-        """The accumulator of a run from its saved state (a sequential state restored into
-        `renderer`)."""
-        total = states.saved_sum(out, st, shape)
+    def resume(cls, sd, st, renderer, shape):
+        """The accumulator of a run from its state `st` in folder `sd` (a sequential state
+        restored into `renderer`)."""
+        total = states.saved_sum(sd, st, shape)
         if total is None:
             return cls(renderer, shape)
-        seq = states.saved_sequential(out, st)
+        seq = states.saved_sequential(sd, st)
         if seq is not None:
             renderer.sequential_state.restore(seq)
         a = st["accum"]

@@ -18,6 +18,7 @@ import hashlib
 import io
 import json
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -180,45 +181,54 @@ def new_state(cfg, scene, method, rep):
 # continuing and committing
 
 
-def folder(out, st):
-    return state_dir(out, st["scene"], st["method"], st["repetition"])
+@dataclass
+class Checkpoint:
+    """A run's state at a checkpoint just rendered, to be measured and committed."""
+
+    value: float  # the checkpoint: iterations, or seconds of render time
+    image: np.ndarray  # (H, W, 3) float32 mean
+    running_sum: np.ndarray  # (H, W, 3) float64, what a resumed run continues from
+    iterations: int
+    elapsed: float  # wall seconds of rendering
+    cpu: float | None  # process CPU seconds (clock.py); None where not known
+    sequential: dict | None = None  # a sequential algorithm's state (sppm: Sppm.snapshot())
 
 
-def saved_sum(out, st, shape):
-    """The float64 running sum the run continues from, or None for a run not begun."""
+def saved_sum(sd, st, shape):
+    """The float64 running sum the run of state `st` in folder `sd` continues from, or None for a
+    run not begun."""
     a = st["accum"]
     if not a.get("file") or a["iterations"] == 0:
         return None
-    total = load_npy(folder(out, st), a["file"], st, size=int(np.prod(shape)))
+    total = load_npy(sd, a["file"], st, size=int(np.prod(shape)))
     return np.asarray(total, np.float64).reshape(shape)
 
 
-def saved_sequential(out, st):
+def saved_sequential(sd, st):
     """The sequential state committed with the run's last checkpoint, or None."""
     files = st["accum"].get("sequential")
     if not files:
         return None
-    sd = folder(out, st)
     return {key: load_npy(sd, name, st) for key, name in files.items()}
 
 
-def commit(out, st, tag, row, image, running_sum, iterations, elapsed, cpu, sequential=None):
-    """Commit a finished checkpoint: 1. the data files, 2. state.json (the commit point, which
-    names them), 3. the files of the checkpoint before it, which it no longer names, removed."""
-    sd = folder(out, st)
+def commit(sd, st, tag, row, ck):
+    """Commit Checkpoint `ck` (file tag `tag`, metrics row `row`) of the run of state `st` in folder
+    `sd`: 1. the data files, 2. state.json (the commit point, which names them), 3. the files of the
+    checkpoint before, which it no longer names, removed."""
     files = st.setdefault("files", {})
-    files[f"img-{tag}.npy"] = records.write_npy(os.path.join(sd, f"img-{tag}.npy"), image)
+    files[f"img-{tag}.npy"] = records.write_npy(os.path.join(sd, f"img-{tag}.npy"), ck.image)
     sum_file = f"sum-{tag}.npy"
-    files[sum_file] = records.write_npy(os.path.join(sd, sum_file), running_sum)
+    files[sum_file] = records.write_npy(os.path.join(sd, sum_file), ck.running_sum)
     seq_files = {}
-    for key, array in (sequential or {}).items():  # what a resumed sequential run continues from
+    for key, array in (ck.sequential or {}).items():  # what a resumed sequential run continues from
         seq_files[key] = f"seq-{key}-{tag}.npy"
         files[seq_files[key]] = records.write_npy(os.path.join(sd, seq_files[key]), array)
     old = [st["accum"].get("file")] + list((st["accum"].get("sequential") or {}).values())
     old = [f for f in old if f and f != sum_file and f not in seq_files.values()]
-    st["done"].append(row["checkpoint"])
+    st["done"].append(ck.value)
     st["rows"].append(row)
-    st["accum"] = dict(file=sum_file, iterations=iterations, elapsed=elapsed, cpu=cpu)
+    st["accum"] = dict(file=sum_file, iterations=ck.iterations, elapsed=ck.elapsed, cpu=ck.cpu)
     if seq_files:
         st["accum"]["sequential"] = seq_files
     st["updated"] = row["finished_at"]
