@@ -63,7 +63,7 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
 def _shared_worker():
     """True on a Dask worker running more than one task thread: its process CPU time mixes tasks."""
     try:
-        from distributed import get_worker  # dask is optional: only its workers call this
+        from distributed import get_worker  # tasks call this on a worker, where dask is loaded
 
         w = get_worker()
     except (ImportError, ValueError):  # not on a worker: this process is the render's
@@ -229,7 +229,7 @@ class Cluster:
 
     def reference_pool(self, cfg):
         """A `pool` for reference.obtain: its chunks rendered as tasks on the cluster."""
-        from dask.distributed import as_completed  # dask is optional: only the cluster needs it
+        from dask.distributed import as_completed  # on first use: it takes a second to import
 
         r = cfg.reference
         w, h = cfg.resolution

@@ -199,7 +199,7 @@ def two_rate_model(x, y, slopes):
     crossover, residual, local): crossover is the x where the two terms are equal (None if one term
     is 0), residual the rms of log(model / y), local(x) the model's local slope
     d log y / d log x."""
-    from scipy.optimize import nnls
+    from scipy.optimize import nnls  # on first use: it takes a second to import
 
     x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     ok = (y > 0) & np.isfinite(y)

@@ -40,6 +40,8 @@ SWEEP_PARAMS = ("alpha", "radius_factor", "radius", "mis_beta", "light_paths", "
 
 
 def _plt():
+    # matplotlib on first use: it takes seconds to import, and the Agg backend must be chosen
+    # before pyplot loads
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -61,7 +63,7 @@ def _save(fig, plot_dir, name, formats, written, tight=False):
 
 
 def _colors(cfg):
-    import matplotlib
+    import matplotlib  # on first use, as in _plt
 
     cmap = matplotlib.colormaps["tab10"]
     return {m.name: cmap(i % 10) for i, m in enumerate(cfg.methods)}
@@ -642,7 +644,7 @@ def _checkpoint_image(run_dir, path, scene, method, v, log):
 
 def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
     plt = _plt()
-    import matplotlib.patches as patches
+    import matplotlib.patches as patches  # on first use, as in _plt
 
     for scene in cfg.scenes:
         ref_path = reference_image(run_dir, scene.key)
@@ -675,7 +677,7 @@ def plot_insets(cfg, run_dir, ensemble, plot_dir, written, log=print):
         insets = [(mk.name, mk.rect) for mk in chosen] or [
             ("centre", (w // 4, h // 4, 3 * w // 4, 3 * h // 4))
         ]
-        from matplotlib.colors import LogNorm
+        from matplotlib.colors import LogNorm  # on first use, as in _plt
 
         errs = [np.mean((img - ref) ** 2, axis=2) for _, img, _ in cols[1:]]
         flat = np.concatenate([e.ravel() for e in errs])

@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 import time
+from importlib import metadata
 
 import numpy as np
 
@@ -208,8 +209,6 @@ def git_info(directory=PACKAGE_DIR):
 
 
 def versions():
-    from importlib import metadata
-
     out = {"python": platform.python_version()}
     for dist in ("vmlab", "numba", "embreex", "numpy", "scipy", "matplotlib"):
         try:

@@ -29,6 +29,11 @@ import time
 
 import numpy as np
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
 from .. import durable
 from ..errors import VmlabError
 from ..film import read_exr, write_exr
@@ -53,10 +58,6 @@ def scene_digest(scene_path):
     h = hashlib.sha256()
     h.update(file_digest(scene_path).encode())
     try:
-        try:
-            import tomllib
-        except ModuleNotFoundError:
-            import tomli as tomllib
         with open(scene_path, "rb") as f:
             doc = tomllib.load(f)
         base = os.path.dirname(os.path.abspath(scene_path))
@@ -364,7 +365,7 @@ def _bars(enabled):
     """A tqdm bar per reference render (tqdm only when there are bars to show)."""
     if not enabled:
         return None
-    from tqdm import tqdm
+    from tqdm import tqdm  # only when there are bars to show: it adds to every start-up
 
     return lambda **kw: tqdm(dynamic_ncols=True, file=sys.stderr, **kw)
 

@@ -173,7 +173,7 @@ class Renders:
     def _on_cluster(self):
         """Every checkpoint still to do as a Dask task (a chain per run); commits in each run's
         order."""
-        from dask.distributed import as_completed  # dask is optional: only the cluster needs it
+        from dask.distributed import as_completed  # on first use: it takes a second to import
 
         cfg, out, cluster, bar, unit = self.run.cfg, self.run.out, self.cluster, self.bar, self.unit
         w, h = cfg.resolution
@@ -280,7 +280,7 @@ class _Progress:
     def __init__(self, enabled, total, initial, unit, desc):
         self.bar = None
         if enabled:
-            from tqdm import tqdm  # only when there is a bar to show
+            from tqdm import tqdm  # only when there is a bar to show: it adds to every start-up
 
             self.bar = tqdm(
                 total=total,
