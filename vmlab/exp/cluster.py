@@ -27,7 +27,7 @@ import contextlib
 
 import numpy as np
 
-from .. import distributed
+from ..distributed import close, connect, dashboard, worker_threads
 from ..errors import VmlabError
 from ..render import cached_renderer
 from ..scene import load_scene
@@ -49,7 +49,7 @@ def task_renderer(factory, scene, scene_id, settings, seed, warmup):
     factory None: vmlab.render.cached_renderer, which builds the scene's structures once per
     (scene, settings) on this worker. Otherwise `factory(scene, seed=seed, **settings)` (a
     picklable class or function), built each time."""
-    distributed.worker_threads()
+    worker_threads()
     if factory is not None:
         r = factory(scene, seed=seed, **settings)
         if warmup:
@@ -270,21 +270,21 @@ def check_executor(executor):
 
 @contextlib.contextmanager
 def open_cluster(executor="local", client=None, scheduler=None, workers=2, factory=None, say=print):
-    """The Cluster to render on, or None to render locally. executor "dask": on `client` (a
-    dask.distributed Client, kept open), else on one from vmlab.distributed.connect(scheduler,
-    workers), closed at the end. A client given means "dask"."""
-    check_executor(executor)
+    """The Cluster to render on, or None to render locally. executor (checked: check_executor)
+    "dask": on `client` (a dask.distributed Client, kept open), else on one from
+    vmlab.distributed.connect(scheduler, workers), closed at the end. A client given means
+    "dask"."""
     if client is None and executor == "local":
         yield None
         return
     own = None
     if client is None:
-        client = own = distributed.connect(scheduler, workers)
+        client = own = connect(scheduler, workers)
     try:
-        link = distributed.dashboard(client)
+        link = dashboard(client)
         if link:
             say(f"dask dashboard: {link}")
         yield Cluster(client, factory)
     finally:
         if own is not None:
-            distributed.close(own)
+            close(own)
