@@ -11,9 +11,28 @@ docs/experiments.md is the config reference; experiments/README.md lists the shi
 """
 
 from .config import load_config
-from .fit import fit_run
 from .metrics import compare
-from .pipeline import run_experiment
-from .plot import plot_run
+
+# The steps load on first use: every vmlab command imports this package (vmlab/cli.py registers
+# the experiment subcommands), and loading them all adds tens of milliseconds to each start.
+
+
+def run_experiment(config_path, out_dir=None, **kwargs):
+    from .pipeline import run_experiment as _run
+
+    return _run(config_path, out_dir, **kwargs)
+
+
+def fit_run(run_dir, **kwargs):
+    from .fit import fit_run as _fit
+
+    return _fit(run_dir, **kwargs)
+
+
+def plot_run(run_dir, **kwargs):
+    from .plot import plot_run as _plot
+
+    return _plot(run_dir, **kwargs)
+
 
 __all__ = ["compare", "fit_run", "load_config", "plot_run", "run_experiment"]

@@ -9,14 +9,9 @@ import os
 import sys
 
 from ..errors import VmlabError
-from . import records
-from .fit import fit_run
-from .metrics import compare
-from .pipeline import run_experiment
-from .plot import plot_run
-from .report import write_report
-from .safety import experiment_errors, prepare_experiment
-from .summary import fit_table
+
+# Each handler imports the steps it runs: every vmlab command builds this parser, and loading the
+# whole experiment layer adds tens of milliseconds to each start.
 
 
 def register(subparsers):
@@ -118,6 +113,9 @@ def register(subparsers):
 
 
 def cmd_experiment(args):
+    from .pipeline import run_experiment
+    from .safety import experiment_errors, prepare_experiment
+
     if args.executor == "local" and (args.scheduler or args.workers is not None):
         raise VmlabError("--scheduler and --workers need --executor dask")
     if args.scheduler and args.workers is not None:
@@ -142,12 +140,18 @@ def cmd_experiment(args):
 
 
 def _print_fits(run_dir):
+    from . import records
+    from .summary import fit_table
+
     fits = records.read_json(os.path.join(run_dir, "fits.json"), default=None)
     if fits:
         print(fit_table(fits))
 
 
 def cmd_fit(args):
+    from .fit import fit_run
+    from .summary import fit_table
+
     window = None
     if args.window:
         try:
@@ -165,16 +169,22 @@ def cmd_fit(args):
 
 
 def cmd_plot(args):
+    from .plot import plot_run
+
     plot_run(args.run_dir, log=lambda s: print(s, file=sys.stderr))
     return 0
 
 
 def cmd_report(args):
+    from .report import write_report
+
     write_report(args.run_dir, techniques=args.techniques, log=lambda s: print(s, file=sys.stderr))
     return 0
 
 
 def cmd_compare(args):
+    from .metrics import compare
+
     res = compare(args.a, args.b, mask=args.mask)
     if args.json:
         print(json.dumps(res, indent=2))

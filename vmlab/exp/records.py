@@ -12,7 +12,6 @@ import socket
 import subprocess
 import sys
 import time
-from importlib import metadata
 
 import numpy as np
 
@@ -209,6 +208,8 @@ def git_info(directory=PACKAGE_DIR):
 
 
 def versions():
+    from importlib import metadata  # on first use: it adds 30 ms to every vmlab command's start
+
     out = {"python": platform.python_version()}
     for dist in ("vmlab", "numba", "embreex", "numpy", "scipy", "matplotlib"):
         try:
