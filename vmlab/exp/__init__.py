@@ -2,7 +2,7 @@
 and plots.
 
     run_experiment(config_path, out_dir)   run or resume an experiment into a run folder, then
-                                           analyse it
+                                           analyse it (pipeline.py: the steps in order)
     fit_run(run_dir), plot_run(run_dir)    analyse a run folder (never renders)
     compare(a, b, mask=None)               MSE, relMSE, RMSE and mean difference of two images
     load_config(path)                      parse and validate an experiment TOML file
@@ -12,6 +12,9 @@ docs/experiments.md is the config reference; experiments/README.md lists the shi
 
 from .config import load_config
 from .metrics import compare
+
+# The steps load on first use: every vmlab command imports this package (vmlab/cli.py registers
+# the experiment subcommands), and loading them all adds tens of milliseconds to each start.
 
 
 def run_experiment(config_path, out_dir=None, **kwargs):
