@@ -112,6 +112,19 @@ def pixel_digest(data, names):
     return h.hexdigest()
 
 
+def oiio_error(obj=None):
+    """The pending error of an OpenImageIO object (or the global one) as one line. Its Python
+    binding raises UnicodeDecodeError on a message quoting non-UTF-8 bytes of a damaged file."""
+    from .guard import one_line
+
+    oiio = _oiio()
+    try:
+        text = (obj if obj is not None else oiio).geterror()
+    except UnicodeDecodeError:
+        return "the image library's message quotes bytes that are not text (a damaged file)"
+    return one_line(text) if text else ""
+
+
 def _oiio_write(tmp, spec, data, kind):
     """Write `data` to `tmp` with OpenImageIO; raises unless the output object reports success."""
     oiio = _oiio()
@@ -119,26 +132,49 @@ def _oiio_write(tmp, spec, data, kind):
         kind.lower()
     )  # by format: the temporary name has no image extension
     if out is None:
-        raise VmlabError(f"no {kind} writer: {oiio.geterror() or 'unknown format'}")
+        raise VmlabError(f"no {kind} writer: {oiio_error() or 'unknown format'}")
     if not out.open(tmp, spec):
-        raise VmlabError(out.geterror() or oiio.geterror() or "cannot open the file")
+        raise VmlabError(oiio_error(out) or oiio_error() or "cannot open the file")
     ok = out.write_image(data)
     closed = out.close()  # the last flush happens here
-    err = out.geterror()  # the error of this output, not of some earlier call
+    err = oiio_error(out)  # the error of this output, not of some earlier call
     if not ok or not closed or err:
         raise VmlabError(err or "the write did not complete")
 
 
-def _read_pixels(path):
-    """(spec, float32 (H, W, C) array) of the file at path; VmlabError naming it if unreadable."""
+def _open_image(path):
     oiio = _oiio()
+    oiio_error()  # clear an earlier call's pending global error: this file's is reported
     inp = oiio.ImageInput.open(path)
     if inp is None:
-        raise VmlabError(f"{path}: cannot read image: {oiio.geterror() or 'unknown format'}")
-    spec = inp.spec()
-    data = inp.read_image(format="float")
-    err = inp.geterror()
-    inp.close()
+        raise VmlabError(f"{path}: cannot read image: {oiio_error() or 'unknown format'}")
+    return inp
+
+
+def image_attributes(path):
+    """{name: value} of an image file's header (EXR `vmlab:...`, PNG `Software`), {} if none can
+    be read."""
+    try:
+        inp = _open_image(path)
+    except VmlabError:
+        return {}
+    try:
+        return {a.name: a.value for a in inp.spec().extra_attribs}
+    finally:
+        inp.close()
+
+
+def read_pixels(path):
+    """(spec, float32 (H, W, C) array) of the image file at path; a one-line VmlabError naming it
+    if unreadable. Every error channel is checked: some readers (JPEG) return pixels from a file
+    cut short, filling what is missing, and report that only through has_error / geterror()."""
+    inp = _open_image(path)
+    try:
+        spec = inp.spec()
+        data = inp.read_image(format="float")
+        err = oiio_error(inp) if inp.has_error or data is None else ""
+    finally:
+        inp.close()
     if data is None or err:
         raise VmlabError(f"{path}: image is truncated or corrupt ({err or 'no pixel data'})")
     data = np.asarray(data, np.float32)
@@ -175,7 +211,7 @@ def write_exr(path, image, metadata=None, layers=None):
     spec.attribute(f"vmlab:{CHECKSUM}", pixel_digest(data, names))
 
     def verify(tmp):
-        spec_back, back = _read_pixels(tmp)
+        spec_back, back = read_pixels(tmp)
         want, got = _by_name(data, names), _by_name(back, list(spec_back.channelnames))
         if (
             want[0] != got[0]
@@ -194,7 +230,7 @@ def read_exr(path, with_layers=False, require_checksum=False):
     file is refused naming it (also one without a checksum, with `require_checksum`)."""
     if not os.path.isfile(path):
         raise VmlabError(f"{path}: image not found")
-    spec, data = _read_pixels(path)
+    spec, data = read_pixels(path)
     names = list(spec.channelnames)
     meta = {
         a.name[len("vmlab:") :]: a.value for a in spec.extra_attribs if a.name.startswith("vmlab:")
@@ -238,6 +274,7 @@ def to_srgb8(image, exposure=0.0):
 def write_png(path, image, exposure=0.0):
     """8-bit sRGB preview, written durably like write_exr (read back and compared before the
     rename)."""
+    from ._version import __version__
     from .durable import write_with
 
     oiio = _oiio()
@@ -245,10 +282,10 @@ def write_png(path, image, exposure=0.0):
     h, w = img.shape[:2]
 
     def verify(tmp):
-        _, back = _read_pixels(tmp)
+        _, back = read_pixels(tmp)
         if back.shape != img.shape or not np.array_equal(np.rint(back * 255.0), img):
             raise VmlabError("the file read back differs from the image written")
 
-    write_with(
-        path, lambda tmp: _oiio_write(tmp, oiio.ImageSpec(w, h, 3, "uint8"), img, "PNG"), verify
-    )
+    spec = oiio.ImageSpec(w, h, 3, "uint8")
+    spec.attribute("Software", f"vmlab {__version__}")  # vmlab's own file (vmlab/outputs.py)
+    write_with(path, lambda tmp: _oiio_write(tmp, spec, img, "PNG"), verify)

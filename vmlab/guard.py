@@ -50,6 +50,18 @@ def signals_as_interrupt():
             signal.signal(s, h)
 
 
+def one_line(text):
+    """A message as one line: a library's multi-line report (an image library repeats its
+    error per block and adds a generic last line) joined with "; ", each distinct line once,
+    control characters and runs of spaces collapsed."""
+    lines = []
+    for line in str(text).splitlines():
+        line = " ".join("".join(ch if ch.isprintable() else " " for ch in line).split())
+        if line and not any(line in seen for seen in lines):
+            lines = [seen for seen in lines if seen not in line] + [line]
+    return "; ".join(lines) or "unknown error"
+
+
 def _os_message(e):
     text = e.strerror or str(e)
     if e.errno in (errno.ENOSPC, errno.EDQUOT):
@@ -63,7 +75,7 @@ def run(func, args, debug=False):
     def fail(message, status):
         if debug:
             traceback.print_exc()
-        print(f"vmlab: error: {message}", file=sys.stderr)
+        print(f"vmlab: error: {one_line(message)}", file=sys.stderr)
         return status
 
     try:

@@ -217,17 +217,14 @@ def read_rgb(c, path, key, raw):
     already and taken as they are. Grey (and grey + alpha) files become three equal channels."""
     import OpenImageIO as oiio
 
-    inp = oiio.ImageInput.open(path)
-    if inp is None:
-        c.fail(key, f"OpenImageIO cannot read {path}: {oiio.geterror()}")
+    from ..errors import VmlabError
+    from ..film import read_pixels
+
     try:
-        spec = inp.spec()
-        data = inp.read_image(0, 0, 0, spec.nchannels, "float")
-    finally:
-        inp.close()
-    if data is None:
-        c.fail(key, f"OpenImageIO cannot read {path}")
-    img = np.asarray(data, np.float64).reshape(spec.height, spec.width, spec.nchannels)
+        spec, data = read_pixels(path)  # every error channel checked (a file cut short)
+    except VmlabError as e:
+        c.fail(key, str(e))
+    img = np.asarray(data, np.float64)
     img = np.repeat(img[..., :1], 3, axis=2) if spec.nchannels in (1, 2) else img[..., :3]
     if not raw and spec.format.basetype in (oiio.UINT8, oiio.UINT16):
         img = srgb_to_linear(img)
