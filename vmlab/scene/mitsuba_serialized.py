@@ -50,14 +50,19 @@ def read_serialized(path, index=0):
     magic, v = struct.unpack_from("<HH", data, start)
     if magic != MAGIC:
         raise SerializedError(f"mesh {index}: bad header {magic:#06x}")
+    z = zlib.decompressobj()
     try:
-        raw = zlib.decompressobj().decompress(data[start + 4 : end])
+        raw = z.decompress(data[start + 4 : end])
     except zlib.error as e:
         raise SerializedError(f"mesh {index}: zlib: {e}") from None
+    if not z.eof:  # decompress returns what it has of a stream cut short, without an error
+        raise SerializedError(f"mesh {index}: its compressed data is cut short")
     try:
         return _decode(raw, v)
-    except (struct.error, ValueError) as e:
+    except struct.error as e:
         raise SerializedError(f"mesh {index}: truncated or damaged data ({e})") from None
+    except ValueError as e:  # numpy's short buffer, or what mesh_problem found
+        raise SerializedError(f"mesh {index}: damaged data: {e}") from None
 
 
 def _decode(raw, version):
@@ -84,8 +89,19 @@ def _decode(raw, version):
     if flags & F_COLORS:
         take(3 * nv, dt)
     faces = take(3 * nt, np.dtype("<u8") if nv > 0xFFFFFFFF else np.dtype("<u4")).reshape(nt, 3)
-    if nt and faces.max() >= nv:
-        raise ValueError(f"a face index {int(faces.max())} is beyond the {nv} vertices")
+    if pos != len(raw):
+        raise ValueError(
+            f"{len(raw) - pos} bytes after the {nv} vertices and {nt} triangles its header counts"
+        )
+    from .shapes import mesh_problem
+
+    problem = mesh_problem(verts, faces.astype(np.int64))
+    for what, a in (("normal", normals), ("texture coordinate", uvs)):
+        if problem is None and a is not None and not np.isfinite(a).all():
+            j = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
+            problem = f"{what} {j} {a[j].tolist()} is not finite"
+    if problem:
+        raise ValueError(problem)
     return dict(
         vertices=verts,
         faces=faces.astype(np.int64),
@@ -149,6 +165,7 @@ def write_ply(path, mesh):
     faces = np.asarray(mesh["faces"])
     head = (
         "ply\nformat binary_little_endian 1.0\n"
+        + "comment written by vmlab\n"  # vmlab's own file (vmlab/outputs.py)
         + f"element vertex {len(v)}\n"
         + "".join(f"property {t} {p}\n" for p in props)
         + f"element face {len(faces)}\nproperty list uchar uint vertex_indices\nend_header\n"

@@ -96,6 +96,9 @@ def parse_shapes(c, doc, file, material):
                         f"expected {n} integer indices in 0..{len(verts) - 1}, got {f!r}",
                     )
                 tris += [f] if n == 3 else [[f[0], f[1], f[2]], [f[0], f[2], f[3]]]
+            problem = mesh_problem(verts, np.array(tris))
+            if problem:
+                c.fail(f"{key}.{idx_key}", problem)
             m = material(s["material"], f"{key}.material")
             tri = verts[np.array(tris)]
             mids = np.full(len(tri), m)
@@ -145,6 +148,39 @@ def parse_shapes(c, doc, file, material):
         tri_uv,
         tri_ns,
     )
+
+
+def mesh_problem(vertices, faces):
+    """What is wrong with a triangle list, as text naming the face, or None: a vertex index
+    outside the vertex list (a negative one would silently wrap to its end in numpy), a
+    vertex that is not finite, a degenerate triangle (zero area: no ray can hit it, and its
+    normal is undefined)."""
+    v, f = np.asarray(vertices), np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+        return f"expected triangles of 3 integer vertex indices, got an array of shape {f.shape}"
+    n = len(v)
+    bad = np.flatnonzero(((f < 0) | (f >= n)).any(axis=1))
+    if len(bad):
+        j = int(bad[0])
+        wrap = " (a negative index would wrap to the end of the list)" if np.any(f[j] < 0) else ""
+        return (
+            f"face {j} {f[j].tolist()}: a vertex index outside 0..{n - 1} "
+            f"(the mesh has {n} vertices){wrap}; {len(bad)} such faces"
+        )
+    finite = np.isfinite(v).all(axis=1)
+    if not finite.all():
+        j = int(np.flatnonzero(~finite)[0])
+        return f"vertex {j} {v[j].tolist()} is not finite"
+    tri = v[f].astype(np.float64)
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    zero = np.flatnonzero(~(area2 > 0))
+    if len(zero):
+        j = int(zero[0])
+        return (
+            f"face {j} {f[j].tolist()} is degenerate (zero area); {len(zero)} such faces "
+            "(remove them from the mesh)"
+        )
+    return None
 
 
 def _face_normals(tri):
@@ -240,8 +276,10 @@ def _load_mesh(c, s, key, scene_file, material):
             if ext == ".obj"
             else trimesh.load(path, process=False)
         )
-    except Exception as e:  # trimesh raises many kinds
-        c.fail(f"{key}.file", f"trimesh cannot read {path}: {e}")
+    except Exception as e:  # trimesh raises many kinds; numpy's messages span lines
+        from ..guard import one_line
+
+        c.fail(f"{key}.file", f"trimesh cannot read {path}: {one_line(e)}")
     if isinstance(loaded, trimesh.Scene):
         parts = []
         for node in loaded.graph.nodes_geometry:
@@ -294,6 +332,9 @@ def _load_mesh(c, s, key, scene_file, material):
                 f"and within the float32 range (|x| <= {FLOAT32_MAX:.4g})",
             )
         faces = np.asarray(g.faces)
+        problem = mesh_problem(v, faces)  # before v[faces]: a negative index would wrap
+        if problem:
+            c.fail(f"{key}.file", f"{path}: {problem}")
         if flags["flip_normals"]:
             faces = faces[:, ::-1]
         tris.append(v[faces])
@@ -309,8 +350,12 @@ def _load_mesh(c, s, key, scene_file, material):
                 c.fail(f"{key}.file", f"{path}: vertex normals must be finite and non-zero")
             vn = (-1.0 if flags["flip_normals"] else 1.0) * vn / ln
         uv = getattr(getattr(g, "visual", None), "uv", None)
-        if uv is not None and len(uv) == len(v):
+        if uv is not None and len(uv) and len(uv) != len(v):
+            c.fail(f"{key}.file", f"{path}: {len(uv)} texture coordinates for {len(v)} vertices")
+        if uv is not None and len(uv):
             uv = np.array(uv, np.float64)
+            if not np.all(np.isfinite(uv)):
+                c.fail(f"{key}.file", f"{path}: texture coordinates must be finite")
             if flags["flip_tex_coords"]:
                 uv[:, 1] = 1.0 - uv[:, 1]
         else:
