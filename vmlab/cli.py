@@ -9,6 +9,8 @@ from . import guard
 from .errors import VmlabError
 from .guard import Terminated, exit_status
 
+MAX_EXPOSURE = 64  # stops: --exposure's range
+
 
 def render_settings(args):
     """The RenderSettings of `vmlab render`'s flags (validated there)."""
@@ -52,6 +54,9 @@ def _render(args):
     _check_render_args(args)
     if args.report and not args.report.lower().endswith((".html", ".htm")):
         raise VmlabError(f"--report: expected an .html path, got {args.report}")
+    from .outputs import check_outputs
+
+    check_outputs(render_outputs(args), getattr(settings.load_scene(), "inputs", ()), args.force)
     t0 = time.perf_counter()
     r = Renderer(settings, max_memory=args.max_memory)
     print(
@@ -101,7 +106,7 @@ def _render(args):
             "pixel.variance, techniques.variance"
         )
         write_exr(args.techniques, r.image(), dict(meta, layers=what), layers=layers)
-        fig = os.path.splitext(args.techniques)[0] + ".png"
+        fig = technique_figure_path(args.techniques)
         technique_figure(
             fig,
             layers,
@@ -135,9 +140,28 @@ def _render(args):
     return interrupted or 0
 
 
+def technique_figure_path(techniques):
+    """The PNG figure written beside the --techniques EXR."""
+    return os.path.splitext(techniques)[0] + ".png"
+
+
+def render_outputs(args):
+    """[(what, path)] of every file `vmlab render` will write (vmlab/outputs.py checks them)."""
+    out = [(flag, path) for flag, path in (("--output", args.output), ("--png", args.png)) if path]
+    if args.techniques:
+        out += [
+            ("--techniques", args.techniques),
+            ("--techniques' PNG figure", technique_figure_path(args.techniques)),
+        ]
+    if args.report:
+        out.append(("--report", args.report))
+    return out
+
+
 def _check_render_args(args):
     """What can fail only after a long render is refused before it starts."""
     from .durable import check_writable
+    from .scene.fields import Fields
     from .validate import positive_int, scheduler_address
 
     for flag, path in (
@@ -149,6 +173,8 @@ def _check_render_args(args):
         if path:
             check_writable(path, flag)
     positive_int(args.chunk, "--chunk")
+    # 2^64 is beyond any radiance an 8-bit preview could show; inf or nan would make every pixel 0
+    Fields().number(args.exposure, "--exposure", lo=-MAX_EXPOSURE, hi=MAX_EXPOSURE)
     scheduler_address(args.scheduler)
 
 
@@ -175,8 +201,10 @@ def _bench(args):
         raise VmlabError("--baseline-resolution-flag needs --baseline")
     if args.out:
         from .durable import check_writable
+        from .outputs import check_outputs
 
         check_writable(args.out, "--out")
+        check_outputs([("--out", args.out)], force=args.force)
     rec = run_bench(
         args.out,
         resolutions=res,
@@ -239,6 +267,15 @@ def add_setting_flags(p):
         )
 
 
+def add_force_flag(p):
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace existing output files that vmlab did not write (files it wrote, which "
+        "say so inside, are replaced without it)",
+    )
+
+
 def add_xml_flags(p):
     p.add_argument(
         "--strict",
@@ -263,7 +300,7 @@ def _convert(args):
         raise VmlabError(f"convert: expected a Mitsuba .xml scene, got {args.scene}")
     if not args.out.lower().endswith(".toml"):
         raise VmlabError(f"--out: expected a .toml path, got {args.out}")
-    warnings = convert(args.scene, args.out, defines(args), args.strict)
+    warnings = convert(args.scene, args.out, defines(args), args.strict, args.force)
     for w in warnings:
         print(f"vmlab: warning: {w}", file=sys.stderr)
     print(f"{args.out}: written ({len(warnings)} warnings)")
@@ -298,7 +335,12 @@ def build_parser():
     g.add_argument("--time", type=float, help="render for this many seconds instead")
     r.add_argument("--output", help="EXR of the mean radiance")
     r.add_argument("--png", help="sRGB PNG preview")
-    r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    r.add_argument(
+        "--exposure",
+        type=float,
+        default=0.0,
+        help=f"PNG exposure in stops ([-{MAX_EXPOSURE}, {MAX_EXPOSURE}])",
+    )
     r.add_argument(
         "--techniques",
         help="EXR of per-technique layers (weighted, unweighted, and the variance over "
@@ -332,6 +374,7 @@ def build_parser():
     )
     r.set_defaults(func=_render)
     add_xml_flags(r)
+    add_force_flag(r)
     c = sub.add_parser(
         "convert", help="write a Mitsuba XML scene as the equivalent vmlab TOML scene"
     )
@@ -343,6 +386,7 @@ def build_parser():
         help="the TOML file (a serialized mesh is written beside it as a PLY file)",
     )
     add_xml_flags(c)
+    add_force_flag(c)
     c.set_defaults(func=_convert)
 
     b = sub.add_parser(
@@ -379,6 +423,7 @@ def build_parser():
     b.add_argument(
         "--no-startup", action="store_true", help="skip the cold/warm start-up measurement"
     )
+    add_force_flag(b)
     b.set_defaults(func=_bench)
 
     s = sub.add_parser("scenes", help="list the built-in scenes")

@@ -70,7 +70,10 @@ def technique_figure(path, layers, layer_max, exposure=0.0, title=None):
     from .durable import write_bytes
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    from ._version import __version__
+
+    # the Software text marks vmlab's own file (vmlab/outputs.py)
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": f"vmlab {__version__}"})
     plt.close(fig)
     write_bytes(path, buf.getvalue())
     return path

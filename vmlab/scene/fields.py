@@ -32,6 +32,7 @@ class Fields:
 
     def __init__(self, file=None):
         self.file = file
+        self.inputs = []  # the files `path` resolved: what a scene reads (vmlab/outputs.py)
 
     def fail(self, key, msg):
         raise VmlabError(": ".join(str(p) for p in (self.file, key, msg) if p))
@@ -124,4 +125,5 @@ class Fields:
         )
         if not os.path.isfile(path):
             self.fail(key, f"{what} file not found: {path}")
+        self.inputs.append(path)
         return path

@@ -111,6 +111,8 @@ def build_scene(doc, file="<scene>"):
         textures=textures,
     )
     scene.render_defaults = dict(film, **integrator)
+    # the files it read (vmlab/outputs.py: no output of the same command may be one of them)
+    scene.inputs = ([os.path.abspath(file)] if os.path.isfile(file) else []) + c.inputs
     return scene
 
 

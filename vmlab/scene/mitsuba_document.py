@@ -31,7 +31,7 @@ COLOR_TAGS = {"rgb", "srgb", "spectrum", "float", "integer"}
 
 
 class Node:
-    __slots__ = ("tag", "attrib", "children", "file", "line")
+    __slots__ = ("tag", "attrib", "children", "file", "line", "written")
 
     def __init__(self, tag, attrib, file, line):
         self.tag, self.attrib, self.children, self.file, self.line = (
@@ -41,12 +41,14 @@ class Node:
             file,
             line,
         )
+        # as the file has it: messages cite the element as written there, not as the 0.x
+        # upgrade (intIOR -> int_ior) or a $name substitution left it
+        self.written = (tag, dict(attrib))
 
     def where(self):
-        what = " ".join(
-            f'{k}="{self.attrib[k]}"' for k in ("type", "name", "id") if k in self.attrib
-        )
-        return f"{self.file}:{self.line}: <{self.tag}{' ' + what if what else ''}>"
+        tag, attrib = self.written
+        what = " ".join(f'{k}="{attrib[k]}"' for k in ("type", "name", "id") if k in attrib)
+        return f"{self.file}:{self.line}: <{tag}{' ' + what if what else ''}>"
 
 
 def parse_file(path):
@@ -111,6 +113,7 @@ class Document:
         self.strict = strict
         self.warnings = []
         self.ids = {}
+        self.files = [self.path]  # every file the scene reads (vmlab/outputs.py)
 
     # ---- reporting
     def warn(self, node, msg):
@@ -220,6 +223,7 @@ class Document:
         for d in (os.path.dirname(base or node.file), os.path.dirname(self.path)):
             p = rel if os.path.isabs(rel) else os.path.join(d, rel)
             if os.path.isfile(p):
+                self.files.append(os.path.abspath(p))
                 return os.path.abspath(p)
         self.fail(node, f"file not found: {rel}", attr)
 

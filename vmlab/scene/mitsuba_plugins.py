@@ -279,7 +279,10 @@ def _serialized_mesh(x, node, path, k):
         x.fail(node, f"{path}: mesh {k} holds no triangles", "filename")
     if x.mesh_dir is not None:
         stem = os.path.splitext(os.path.basename(path))[0]
-        out = os.path.join(x.mesh_dir, f"{stem}-{k}.ply")
+        out, n = os.path.join(x.mesh_dir, f"{stem}-{k}.ply"), 0
+        while any(o == out and m["source"] != (path, k) for o, m in x.serialized):
+            n += 1  # another file's mesh of the same name and index (a/m.serialized, b/m...)
+            out = os.path.join(x.mesh_dir, f"{stem}-{k}-{n}.ply")
     else:
         st = os.stat(path)
         h = hashlib.sha1(f"{path}|{k}|{st.st_mtime_ns}|{st.st_size}".encode()).hexdigest()[:16]
@@ -290,7 +293,7 @@ def _serialized_mesh(x, node, path, k):
         out = os.path.join(base, "serialized", f"{h}.ply")
     if mesh["face_normals"]:
         mesh = dict(mesh, normals=None)  # Mitsuba ignores the stored normals then
-    x.serialized.append((out, mesh))
+    x.serialized.append((out, dict(mesh, source=(path, k))))
     if x.mesh_dir is None and not os.path.isfile(out):
         ser.write_ply(out, mesh)
     return out

@@ -89,16 +89,49 @@ def _relative(doc, folder):
     return walk(doc)
 
 
-def convert(xml_path, out, defines=None, strict=False):
-    """Write the TOML (and PLY files of serialized meshes) and return the importer's warnings."""
+def _renamed(doc, names):
+    """The document with each mesh `file` in `names` (old path -> new path) replaced."""
+    if isinstance(doc, dict):
+        return {
+            k: names.get(v, v) if k == "file" and isinstance(v, str) else _renamed(v, names)
+            for k, v in doc.items()
+        }
+    if isinstance(doc, list):
+        return [_renamed(x, names) for x in doc]
+    return doc
+
+
+def convert(xml_path, out, defines=None, strict=False, force=False):
+    """Write the TOML (and PLY files of serialized meshes) and return the importer's warnings.
+
+    The output policy (vmlab/outputs.py) holds: a PLY whose name is taken (by a file the scene
+    reads, the TOML, or an existing file vmlab did not write) is named NAME-1.ply, NAME-2.ply, ...
+    instead; the TOML replaces an existing file only if vmlab wrote it, or with `force`."""
     from ..durable import check_writable, write_text
+    from ..outputs import check_outputs, identity, unique_path
     from .mitsuba_serialized import write_ply
     from .mitsuba_xml import read_xml
 
     check_writable(out, "--out")
     folder = os.path.dirname(os.path.abspath(out))
-    doc, warnings, imp = read_xml(xml_path, defines, strict, mesh_dir=folder)
+    # the translator names the PLY files in a folder no file can be in (a NUL in its name), so
+    # that each reference to one is told from a reference to a file of the same name it reads
+    draft = os.path.join(folder, "\0serialized")
+    doc, warnings, imp = read_xml(xml_path, defines, strict, mesh_dir=draft)
+    inputs = imp.doc.files
+    taken = {identity(p) for p in inputs} | {identity(out)}
+    names, meshes = {}, []
     for path, mesh in imp.serialized:
+        if path not in names:  # the same mesh of the same file, used twice: one PLY
+            names[path] = unique_path(os.path.join(folder, os.path.basename(path)), taken)
+            taken.add(identity(names[path]))
+            meshes.append((names[path], mesh))
+    source = lambda m: "{} mesh {}".format(*m["source"])  # noqa: E731
+    check_outputs(
+        [("--out", out)] + [(f"the PLY of {source(m)}", p) for p, m in meshes], inputs, force
+    )
+    doc = _renamed(doc, names)
+    for path, mesh in meshes:
         write_ply(path, mesh)
     header = [
         f"converted by `vmlab convert` from {os.path.relpath(os.path.abspath(xml_path), folder)}"

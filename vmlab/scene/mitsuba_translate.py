@@ -292,8 +292,13 @@ class Translator:
                 f'{self.doc.path}: the scene has no <sensor type="perspective">; '
                 "vmlab needs a camera"
             )
-        if integrator is None:
-            integrator = self.integrator(Node("integrator", {"type": "path"}, self.doc.path, 0))
+        if integrator is None:  # a warning cites the <scene>: the file has no <integrator>
+            self.warn(
+                root,
+                "no <integrator>: Mitsuba's default (path, max_depth -1: unlimited) is not "
+                "available: vmlab's --max-length default applies",
+            )
+            integrator = {}
         doc["camera"] = camera
         if film:
             doc["film"] = film

@@ -29,10 +29,12 @@ def read_xml(path, defines=None, strict=False, mesh_dir=None):
 
 def load_xml(path, defines=None, strict=False, report=None):
     """A Scene from a Mitsuba XML file; warnings go to report (default: stderr, one line each)."""
-    doc, warnings, _ = read_xml(path, defines, strict)
+    doc, warnings, tr = read_xml(path, defines, strict)
     for w in warnings:
         if report is not None:
             report(w)
         else:
             print(f"vmlab: warning: {w}", file=sys.stderr)
-    return build_scene(doc, os.fspath(path))
+    scene = build_scene(doc, os.fspath(path))
+    scene.inputs = list(dict.fromkeys(tr.doc.files + scene.inputs))  # includes, serialized files
+    return scene
