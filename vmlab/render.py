@@ -187,8 +187,10 @@ class Renderer:
             not isinstance(iterations, (int, np.integer)) or iterations < 1
         ):
             raise VmlabError(f"--iterations: expected a positive integer, got {iterations!r}")
-        if time is not None and not time > 0:
-            raise VmlabError(f"--time: expected a positive number of seconds, got {time!r}")
+        if time is not None and not 0 < time < float("inf"):  # inf would never stop
+            raise VmlabError(
+                f"--time: expected a positive number of seconds (finite), got {time!r}"
+            )
         bar = None
         if progress:
             from tqdm import tqdm

@@ -29,9 +29,15 @@ from .engine.params import (
 )
 from .errors import VmlabError
 from .scene import load_scene, resolve_scene_path
-from .scene.fields import Fields
+from .scene.fields import MAX_PATH_LENGTH, Fields
 
 MAX_TECHNIQUE_LAYERS = 12  # each path length k adds 2k layers
+# Upper bounds where a larger value could never finish or overflows: max_length (fields.py says
+# why), mis_beta: the MIS weights raise densities and the merging factor pi r^2 N to mis_beta,
+# which under- or overflow float64 for exponents in the hundreds (mis_beta 1000 ended vcm on
+# cbox-glossy-spheres-point with a ZeroDivisionError in the light pass); beyond a few the power
+# heuristic is the maximum heuristic already (Veach 1997, sec. 9.2.4)
+MAX_MIS_BETA = 8.0
 # algorithms whose weights the non-recursive MIS evaluates: MIS over the bidirectional integrator's
 # techniques
 CORRELATION_ALGORITHMS = {
@@ -94,7 +100,8 @@ class Setting:
         names = {s.name: name_of(s) for s in SETTINGS}
         choices = choices_text(self.choices) if self.choices else None
         range_ = self.range_text() if self.lo is not None else None
-        return self.help.format(**names, choices=choices, range=range_)
+        text = self.help.format(**names, choices=choices, range=range_)
+        return text if range_ is None or "{range}" in self.help else f"{text}; range {range_}"
 
 
 def setting(default, help, *, flag=None, key=True, **spec):
@@ -197,7 +204,12 @@ class RenderSettings:
         "closed-form", "merge radius schedule: {choices}", choices=SCHEDULES, what="radius schedule"
     )
     radius_factor: float = setting(
-        0.003, "r_1 as a fraction of the scene's bounding-sphere radius", lo=0, lo_open=True
+        0.003,
+        "r_1 as a fraction of the scene's bounding-sphere radius (beyond 1 every photon is merged "
+        "at every vertex: an iteration costs light paths x pixels)",
+        lo=0,
+        hi=1,
+        lo_open=True,
     )
     radius: float = setting(
         None, "r_1 in scene units (overrides {radius_factor})", lo=0, lo_open=True, unset="none"
@@ -210,13 +222,19 @@ class RenderSettings:
         lo_open=True,
     )
     mis_beta: float = setting(
-        2.0, "MIS exponent (2 power heuristic, 1 balance)", lo=0, lo_open=True
+        2.0, "MIS exponent (2 power heuristic, 1 balance)", lo=0, hi=MAX_MIS_BETA, lo_open=True
     )
-    light_paths: int = setting(None, "light sub-paths per iteration", lo=1, unset="one per pixel")
+    light_paths: int = setting(
+        None,
+        "light sub-paths per iteration (as many as the memory check allows: vmlab/resources.py)",
+        lo=1,
+        unset="one per pixel",
+    )
     max_length: int = setting(
         None,
         "maximum path length in segments",
         lo=1,
+        hi=MAX_PATH_LENGTH,
         unset=f"the scene's max_depth, else {DEFAULT_MAX_LENGTH}",
         key_unset="top level",
     )

@@ -564,7 +564,9 @@ def build_config(doc, file="<config>", check_files=True):
     else:
         n = c.integer(res, "resolution", lo=1)
         resolution = (n, n)
-    max_length = c.integer(doc.get("max_length", DEFAULT_MAX_LENGTH), "max_length", lo=1)
+    max_length = c.integer(
+        doc.get("max_length", DEFAULT_MAX_LENGTH), "max_length", lo=1, hi=SETTING["max_length"].hi
+    )
     repetitions = c.integer(doc.get("repetitions", 4), "repetitions", lo=1)
     seed = c.integer(doc.get("seed", 1), "seed", lo=0)
     _check_seed(c, seed, "seed", repetitions - 1)
@@ -654,7 +656,7 @@ def build_config(doc, file="<config>", check_files=True):
         arr = c.array(pd["formats"], "plots.formats")
         plots.formats = tuple(c.string(x, "plots.formats", PLOT_FORMATS) for x in arr)
     if "exposure" in pd:
-        plots.exposure = c.number(pd["exposure"], "plots.exposure")
+        plots.exposure = c.number(pd["exposure"], "plots.exposure", lo=-64, hi=64)  # as --exposure
     if "inset" in pd:  # one mask name, or a list of them (one inset row each)
         names = [m.name for m in masks]
         v = pd["inset"]

@@ -13,6 +13,10 @@ from ..errors import VmlabError
 # The kernels and Embree hold scene values (vertices in float32) and images are float32: a value
 # beyond float32's range becomes inf there and poisons every pixel it reaches.
 FLOAT32_MAX = float(np.finfo(np.float32).max)
+# The longest path (segments) a render traces: a path continues at each bounce with the
+# probability of its BSDF's albedo (kernels/bsdf.py), 1 for a mirror or glass, so in a closed
+# mirrored box only the maximum length ends it and an iteration traces every path to it.
+MAX_PATH_LENGTH = 1024
 
 
 def subkey(key, sub):
@@ -59,10 +63,10 @@ class Fields:
     def integer(self, v, key, lo=None, hi=None):
         if isinstance(v, bool) or not isinstance(v, numbers.Integral):
             self.fail(key, f"expected an integer, got {v!r}")
-        if hi is not None and not lo <= v <= hi:
-            self.fail(key, f"expected an integer in {lo} .. {hi}, got {v}")
         if lo is not None and v < lo:
             self.fail(key, f"expected an integer >= {lo}, got {v}")
+        if hi is not None and v > hi:
+            self.fail(key, f"expected an integer in {lo} .. {hi}, got {v}")
         return int(v)
 
     def number(self, v, key, lo=None, hi=None, lo_open=False, hi_open=False):

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import VmlabError
 from .emitters import parse_lights
-from .fields import Fields
+from .fields import MAX_PATH_LENGTH, Fields
 from .materials import parse_textured_materials
 from .scene import Scene
 from .shapes import parse_shapes
@@ -126,13 +126,17 @@ def _render_defaults(c, doc):
     if film:
         out_f["resolution"] = tuple(_count(c, film[k], f"film.{k}", 1) for k in ("width", "height"))
     if "max_depth" in integ:
-        out_i["max_length"] = _count(c, integ["max_depth"], "integrator.max_depth", 1)
+        out_i["max_length"] = _count(
+            c, integ["max_depth"], "integrator.max_depth", 1, MAX_PATH_LENGTH
+        )
     return out_f, out_i
 
 
-def _count(c, v, key, lo):
+def _count(c, v, key, lo, hi=None):
     if isinstance(v, bool) or not isinstance(v, int) or v < lo:
         c.fail(key, f"expected an integer >= {lo}, got {v!r}")
+    if hi is not None and v > hi:
+        c.fail(key, f"expected an integer in {lo} .. {hi}, got {v!r}")
     return v
 
 
