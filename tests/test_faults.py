@@ -345,6 +345,18 @@ def test_an_infinite_time_is_refused(tmp_path):
     refused(lambda: r.run(time=float("inf"), callback=stop), "--time")
 
 
+def test_a_million_local_workers_are_refused(monkeypatch):
+    """--workers 1000000 started that many processes."""
+    distributed = pytest.importorskip("dask.distributed")
+    from vmlab.distributed import connect
+
+    def started(**kw):
+        raise AssertionError("a LocalCluster was started")
+
+    monkeypatch.setattr(distributed, "LocalCluster", started)
+    refused(lambda: connect(workers=10**6), "--workers", "at most")
+
+
 def test_an_experiment_max_length_beyond_the_bound_is_refused(tmp_path):
     from vmlab.exp.config import load_config
 

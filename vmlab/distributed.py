@@ -52,6 +52,9 @@ def render_chunk_task(settings, first, count):
     return film.sum, film.layers, film.sum2, film.layers2, film.iterations
 
 
+MAX_LOCAL_WORKERS = 256  # --workers: a LocalCluster of a million processes would never start
+
+
 def connect(scheduler=None, workers=2, timeout=10.0):
     """A dask.distributed Client: to `scheduler` (tcp://host:port), or to a new LocalCluster on
     127.0.0.1."""
@@ -69,8 +72,10 @@ def connect(scheduler=None, workers=2, timeout=10.0):
             raise VmlabError(
                 f"--scheduler: cannot reach {scheduler} within {timeout:g} s ({e})"
             ) from None
-    if workers < 1:
-        raise VmlabError(f"--workers: expected a positive integer, got {workers}")
+    if not 1 <= workers <= MAX_LOCAL_WORKERS:  # each one a process started on this machine
+        raise VmlabError(
+            f"--workers: expected a positive integer (at most {MAX_LOCAL_WORKERS}), got {workers}"
+        )
     threads = max(1, (os.cpu_count() or 1) // workers)
     cluster = LocalCluster(
         n_workers=workers,
