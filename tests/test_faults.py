@@ -258,6 +258,16 @@ def test_a_file_vmlab_did_not_write_needs_force(tmp_path, capsys):
     assert open(photo, "rb").read() != before
 
 
+def test_a_report_keeps_scripts_it_did_not_write(tmp_path, capsys):
+    """A new page removes the .js files of its folder that it does not write (an older page's):
+    also a user's own script there."""
+    (tmp_path / "r_files").mkdir()
+    mine = tmp_path / "r_files" / "tool.js"
+    mine.write_text("console.log(1)\n")
+    assert main(floor_args(tmp_path, "--quiet", "--report", tmp_path / "r.html")) == 2
+    assert "not written by vmlab" in capsys.readouterr().err and mine.exists()
+
+
 def test_a_hard_link_is_the_same_output(tmp_path, capsys):
     a, b = tmp_path / "a.exr", tmp_path / "b.exr"
     write_exr(str(a), np.ones((2, 2, 3)))

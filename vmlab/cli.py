@@ -154,7 +154,14 @@ def render_outputs(args):
             ("--techniques' PNG figure", technique_figure_path(args.techniques)),
         ]
     if args.report:
+        from .exp.report import ImageFiles
+
         out.append(("--report", args.report))
+        # its data files: the page's folder of .js files, which the new page replaces or removes
+        for d, _, files in os.walk(ImageFiles(args.report).folder):
+            out += [
+                ("--report's data files", os.path.join(d, f)) for f in files if f.endswith(".js")
+            ]
     return out
 
 

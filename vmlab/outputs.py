@@ -8,8 +8,9 @@ before any work starts.
 - An existing file is replaced only if vmlab wrote it, or with `--force`. vmlab knows its own
   files by what they say inside, with no sidecar to lose: an EXR with `vmlab:` attributes (every
   vmlab EXR has its `vmlab:sha256`), a PNG whose Software text is "vmlab ...", the HTML page of a
-  vmlab report, a JSON record with `vmlab_version`, a PLY whose header has the comment
-  `written by vmlab`, a TOML that begins "# converted by `vmlab convert`". So rendering to the
+  vmlab report and its `vmlabData(` image scripts, a JSON record with `vmlab_version`, a PLY
+  whose header has the comment `written by vmlab`, a TOML that begins
+  "# converted by `vmlab convert`". So rendering to the
   same `--output x.exr` twice replaces the first image, and a user's own photo.png is never
   overwritten by a preview. Run folders (`vmlab experiment --out`) keep their own rules
   (docs/experiments.md): vmlab owns everything in them.
@@ -61,6 +62,8 @@ def written_by_vmlab(path):
         return PLY_MARK in header.splitlines()
     if ext == ".toml":
         return head.startswith(TOML_MARK.encode())
+    if ext == ".js":  # a report's image data (exp/report.py, write_image_script)
+        return head.startswith(b"vmlabData(")
     if ext in (".html", ".htm"):
         try:
             with open(path, encoding="utf-8", errors="replace") as f:
