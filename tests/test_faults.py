@@ -136,10 +136,8 @@ SQUARE = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)]
     [
         ([(0, 1, 2), (0, 2, -1)], SQUARE, "face 1 [0, 2, -1]"),  # -1 wrapped to vertex 3
         ([(0, 1, 2), (0, 2, 9)], SQUARE, "face 1 [0, 2, 9]"),  # IndexError, status 1
-        ([(0, 1, 2), (0, 2, 2)], SQUARE, "face 1 [0, 2, 2] is degenerate"),
-        ([(0, 1, 2), (0, 1, 3)], [(0, 0, 0), (1, 0, 0), (1, 1, 0), (2, 0, 0)], "degenerate"),
     ],
-    ids=["negative-index", "index-beyond", "repeated-corner", "collinear"],
+    ids=["negative-index", "index-beyond"],
 )
 def test_a_damaged_ply_is_refused_naming_the_face(tmp_path, faces, vertices, match):
     (tmp_path / "m.ply").write_text(ply_text(vertices, faces))
@@ -147,10 +145,29 @@ def test_a_damaged_ply_is_refused_naming_the_face(tmp_path, faces, vertices, mat
     refused(lambda: load_scene(scene), "shapes[0].file", "m.ply", match)
 
 
-def test_an_obj_degenerate_face_is_refused(tmp_path):
-    (tmp_path / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\n")
-    scene = quad_scene(tmp_path, shape='type = "mesh"\nfile = "m.obj"\nmaterial = "white"\n')
-    refused(lambda: load_scene(scene), "shapes[0].file", "m.obj", "face 1", "degenerate")
+@pytest.mark.parametrize(
+    "name, text",
+    [
+        ("m.ply", ply_text(SQUARE, [(0, 1, 2), (0, 2, 2)])),  # a repeated corner
+        ("m.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\n"),  # collinear
+    ],
+)
+def test_a_mesh_files_degenerate_faces_are_dropped_with_a_warning(tmp_path, capsys, name, text):
+    """Exporters write zero-area slivers and Mitsuba 3 loads such meshes: no ray can hit them and
+    area sampling never picks them, so they are dropped, saying so, rather than refused."""
+    (tmp_path / name).write_text(text)
+    shape = f'type = "mesh"\nfile = "{name}"\nmaterial = "white"\n'
+    scene = load_scene(quad_scene(tmp_path, shape=shape))
+    assert scene.n_triangles == 1
+    err = capsys.readouterr().err
+    assert "vmlab: warning:" in err and name in err and "1 degenerate" in err and "face 1" in err
+    assert err.count("\n") == 1
+
+
+def test_a_mesh_file_of_only_degenerate_faces_is_refused(tmp_path):
+    (tmp_path / "m.ply").write_text(ply_text(SQUARE, [(0, 1, 1)]))
+    scene = quad_scene(tmp_path, shape='type = "mesh"\nfile = "m.ply"\nmaterial = "white"\n')
+    refused(lambda: load_scene(scene), "shapes[0].file", "m.ply", "holds no triangles")
 
 
 def test_inline_degenerate_triangles_are_refused(tmp_path):
@@ -186,10 +203,10 @@ def record(vertices, faces, extra=b""):
     "raw, match",
     [
         (record([(0, 0, 0), (1, 0, 0), (np.nan, 1, 0)], [(0, 1, 2)]), "vertex 2"),
-        (record(SQUARE, [(0, 1, 2), (0, 2, 2)]), "face 1 [0, 2, 2] is degenerate"),
+        (record(SQUARE, [(0, 1, 2), (0, 2, 9)]), "face 1 [0, 2, 9]"),
         (record(SQUARE, [(0, 1, 2)], extra=b"\0" * 12), "bytes after"),
     ],
-    ids=["nan-vertex", "degenerate", "trailing-data"],
+    ids=["nan-vertex", "index-beyond", "trailing-data"],
 )
 def test_a_damaged_serialized_mesh_is_refused(tmp_path, raw, match):
     p = tmp_path / "m.serialized"

@@ -95,7 +95,7 @@ def _decode(raw, version):
         )
     from .shapes import mesh_problem
 
-    problem = mesh_problem(verts, faces.astype(np.int64))
+    problem = mesh_problem(verts, faces.astype(np.int64), degenerate=False)
     for what, a in (("normal", normals), ("texture coordinate", uvs)):
         if problem is None and a is not None and not np.isfinite(a).all():
             j = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])

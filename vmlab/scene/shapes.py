@@ -6,6 +6,7 @@ some shape has them and another does not, the other gets what Mitsuba uses for a
 them: uv = the barycentrics (corners (0, 0), (1, 0), (0, 1)) and the face normal (flat)."""
 
 import os
+import sys
 
 import numpy as np
 
@@ -150,11 +151,12 @@ def parse_shapes(c, doc, file, material):
     )
 
 
-def mesh_problem(vertices, faces):
+def mesh_problem(vertices, faces, degenerate=True):
     """What is wrong with a triangle list, as text naming the face, or None: a vertex index
     outside the vertex list (a negative one would silently wrap to its end in numpy), a
-    vertex that is not finite, a degenerate triangle (zero area: no ray can hit it, and its
-    normal is undefined)."""
+    vertex that is not finite, and (with `degenerate`) a degenerate triangle (zero area: no ray
+    can hit it, and its normal is undefined). Mesh files leave degenerate triangles to
+    `degenerate_faces`: exporters write slivers that Mitsuba 3 loads, so they are dropped there."""
     v, f = np.asarray(vertices), np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
         return f"expected triangles of 3 integer vertex indices, got an array of shape {f.shape}"
@@ -171,9 +173,7 @@ def mesh_problem(vertices, faces):
     if not finite.all():
         j = int(np.flatnonzero(~finite)[0])
         return f"vertex {j} {v[j].tolist()} is not finite"
-    tri = v[f].astype(np.float64)
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    zero = np.flatnonzero(~(area2 > 0))
+    zero = degenerate_faces(v, f) if degenerate else ()
     if len(zero):
         j = int(zero[0])
         return (
@@ -181,6 +181,13 @@ def mesh_problem(vertices, faces):
             "(remove them from the mesh)"
         )
     return None
+
+
+def degenerate_faces(vertices, faces):
+    """Indices of the triangles of zero area (in float64, as the scene stores them)."""
+    tri = np.asarray(vertices)[np.asarray(faces)].astype(np.float64)
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return np.flatnonzero(~(area2 > 0))
 
 
 def _face_normals(tri):
@@ -332,9 +339,19 @@ def _load_mesh(c, s, key, scene_file, material):
                 f"and within the float32 range (|x| <= {FLOAT32_MAX:.4g})",
             )
         faces = np.asarray(g.faces)
-        problem = mesh_problem(v, faces)  # before v[faces]: a negative index would wrap
+        problem = mesh_problem(v, faces, degenerate=False)  # before v[faces]: no index wraps
         if problem:
             c.fail(f"{key}.file", f"{path}: {problem}")
+        zero = degenerate_faces(v, faces)
+        if len(zero):  # no ray can hit them, and light sampling (by area) never picks them
+            print(
+                f"vmlab: warning: {path}: {len(zero)} degenerate (zero-area) triangles dropped "
+                f"(the first is face {int(zero[0])} {faces[zero[0]].tolist()})",
+                file=sys.stderr,
+            )
+            faces = np.delete(faces, zero, axis=0)
+            if len(faces) == 0:
+                continue
         if flags["flip_normals"]:
             faces = faces[:, ::-1]
         tris.append(v[faces])
