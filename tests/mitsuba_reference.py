@@ -15,19 +15,21 @@ import os
 
 import numpy as np
 
-from vmlab.scene.scene import (
+from vmlab.layout import (
     L_AREA,
     L_BACKGROUND,
+    L_DIR,
     L_DIRECTIONAL,
     L_E,
-    L_E1,
-    L_E2,
     L_ENVMAP,
-    L_P,
     L_POINT,
+    L_POS,
     L_ROT,
     L_SPHERE,
     L_SPOT,
+    L_SPOT_AXIS,
+    L_SPOT_COS_BEAM,
+    L_SPOT_CUTOFF,
     L_TYPE,
     M_AU,
     M_AV,
@@ -239,25 +241,25 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
         if t == L_POINT:
             d[f"light-{l}"] = {
                 "type": "point",
-                "position": row[L_P : L_P + 3].tolist(),
+                "position": row[L_POS : L_POS + 3].tolist(),
                 "intensity": _rgb(row[L_E : L_E + 3]),
             }
         elif t == L_DIRECTIONAL:
             d[f"light-{l}"] = {
                 "type": "directional",
-                "direction": row[L_E1 : L_E1 + 3].tolist(),
+                "direction": row[L_DIR : L_DIR + 3].tolist(),
                 "irradiance": _rgb(row[L_E : L_E + 3]),
             }
         elif t == L_BACKGROUND:
             d[f"light-{l}"] = {"type": "constant", "radiance": _rgb(row[L_E : L_E + 3])}
         elif t == L_SPOT:
-            p, axis = row[L_P : L_P + 3], row[L_E1 : L_E1 + 3]
+            p, axis = row[L_POS : L_POS + 3], row[L_SPOT_AXIS : L_SPOT_AXIS + 3]
             up = [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0]
             d[f"light-{l}"] = {
                 "type": "spot",
                 "intensity": _rgb(row[L_E : L_E + 3]),
-                "cutoff_angle": float(np.degrees(row[L_E2 + 2])),
-                "beam_width": float(np.degrees(np.arccos(min(1.0, row[L_E2 + 1])))),
+                "cutoff_angle": float(np.degrees(row[L_SPOT_CUTOFF])),
+                "beam_width": float(np.degrees(np.arccos(min(1.0, row[L_SPOT_COS_BEAM])))),
                 "to_world": mi.ScalarTransform4f().look_at(
                     origin=p.tolist(), target=(p + axis).tolist(), up=up
                 ),

@@ -83,8 +83,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from vmlab.kernels import bsdf
-from vmlab.kernels.camera import C_F, C_FWD
-from vmlab.scene.scene import L_AREA, L_AREA_COL, L_BACKGROUND, L_DIRECTIONAL, L_N, L_POINT, L_TYPE
+from vmlab.layout import (
+    C_F,
+    C_FWD,
+    L_AREA,
+    L_AREA_COL,
+    L_BACKGROUND,
+    L_DIRECTIONAL,
+    L_N,
+    L_POINT,
+    L_TYPE,
+)
 
 CLASSES = ("s0", "nee", "conn", "lt", "merge")
 NEG_INF = -math.inf

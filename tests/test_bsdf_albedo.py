@@ -21,15 +21,9 @@ import math
 import numpy as np
 import pytest
 from chi2 import frame_from_axis
-from test_sampling import (
-    EVENT_REFLECT,
-    EVENT_REFRACT,
-    _bsdf_eval_pairs,
-    _bsdf_sample_many,
-    direction_at,
-    material_row,
-    unit,
-)
+from test_sampling import _bsdf_eval_pairs, _bsdf_sample_many, direction_at, material_row, unit
+
+from vmlab.layout import EVENT_REFLECT, EVENT_REFRACT
 
 N = unit([0.2, -0.4, 0.9])
 

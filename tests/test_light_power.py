@@ -21,18 +21,19 @@ import numpy as np
 import pytest
 from test_sampling import _emit_many, _illuminate_many, _radiance_many, uniforms, unit
 
-from vmlab.scene import load_scene
-from vmlab.scene.scene import (
+from vmlab.layout import (
     L_AREA,
     L_BACKGROUND,
     L_DIRECTIONAL,
     L_E,
     L_E1,
     L_E2,
-    L_P,
+    L_P0,
     L_POINT,
+    L_POS,
     L_TYPE,
 )
+from vmlab.scene import load_scene
 
 K_ACCEPT, Z_POWER, POWER = 5.0, 1.645, 0.03
 
@@ -80,7 +81,7 @@ def illuminate_irradiance(sc, l, p, n, count, seed):
 
 def test_point_light_irradiance():
     sc, l = light_of("cbox-spheres-point", L_POINT)
-    I, pos = sc.lights[l, L_E : L_E + 3], sc.lights[l, L_P : L_P + 3]
+    I, pos = sc.lights[l, L_E : L_E + 3], sc.lights[l, L_POS : L_POS + 3]
     assert np.allclose(I, 5.570423008216337)  # the scene file's intensity
     p, n = np.array([0.3, 0.2, -1.28]), np.array([0.0, 0.0, 1.0])
     d = pos - p
@@ -135,9 +136,9 @@ def test_area_light_irradiance(p, n):
     for l in rows:
         row = sc.lights[l]
         corners = [
-            row[L_P : L_P + 3],
-            row[L_P : L_P + 3] + row[L_E1 : L_E1 + 3],
-            row[L_P : L_P + 3] + row[L_E2 : L_E2 + 3],
+            row[L_P0 : L_P0 + 3],
+            row[L_P0 : L_P0 + 3] + row[L_E1 : L_E1 + 3],
+            row[L_P0 : L_P0 + 3] + row[L_E2 : L_E2 + 3],
         ]
         truth = row[L_E : L_E + 3] * polygon_irradiance(corners, p, n)
         check_mc(illuminate_irradiance(sc, l, p, n, 400_000, 10 + l), truth)
@@ -158,7 +159,7 @@ def disc_irradiance(sc, l, centre, n, rho, count, seed):
 
 def test_point_light_emits_its_flux():
     sc, l = light_of("cbox-spheres-point", L_POINT)
-    I, pos = sc.lights[l, L_E : L_E + 3], sc.lights[l, L_P : L_P + 3]
+    I, pos = sc.lights[l, L_E : L_E + 3], sc.lights[l, L_POS : L_POS + 3]
     h, rho = 1.5, 1.0
     n = unit([0.2, 0.1, 1.0])
     truth = I * 2 * math.pi * (1 - h / math.hypot(h, rho)) / (math.pi * rho * rho)

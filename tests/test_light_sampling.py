@@ -31,8 +31,9 @@ from test_mitsuba_lights import env_image, write_exr
 from test_sampling import _emit_many, _illuminate_many, _radiance_from, _radiance_many, uniforms
 
 from vmlab.kernels import lights as lk
+from vmlab.layout import L_DIRECTIONAL, L_ENVMAP, L_POINT, L_SPHERE, L_SPOT, L_TYPE
 from vmlab.scene import build_scene
-from vmlab.scene.scene import L_DIRECTIONAL, L_ENVMAP, L_POINT, L_SPHERE, L_SPOT, L_TYPE, luminance
+from vmlab.scene.scene import luminance
 
 N = 200_000
 THRESHOLD = sidak(ALPHA, 14)  # the chi-square and Kolmogorov-Smirnov tests of this file

@@ -26,9 +26,19 @@ from test_sampling import _bsdf_eval_pairs, _bsdf_sample_many, direction_at, uni
 
 from vmlab.errors import VmlabError
 from vmlab.kernels import bsdf, microfacet
+from vmlab.layout import (
+    EVENT_DIFFUSE,
+    EVENT_GLOSSY,
+    EVENT_NONE,
+    EVENT_REFRACT,
+    M_BACK,
+    M_TYPE,
+    T_CONDUCTOR,
+    T_DIELECTRIC,
+    T_ROUGHCONDUCTOR,
+)
 from vmlab.scene.fields import Fields
 from vmlab.scene.materials import fresnel_diffuse_reflectance, parse_materials
-from vmlab.scene.scene import M_BACK, M_TYPE, T_CONDUCTOR, T_DIELECTRIC, T_ROUGHCONDUCTOR
 
 DOC = {
     "ggx": {"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.3},
@@ -113,7 +123,7 @@ def test_sampling_chi2(name, theta, below, from_light, res):
     s = _bsdf_sample_many(
         MATS, m, N, wf, from_light, np.random.default_rng(700 + m).random((SAMPLES, 3))
     )
-    ok = (s[:, 8] == bsdf.EVENT_DIFFUSE) | (s[:, 8] == bsdf.EVENT_PHONG)  # non-delta events only
+    ok = (s[:, 8] == EVENT_DIFFUSE) | (s[:, 8] == EVENT_GLOSSY)  # non-delta events only
     w = s[ok, 3:6]
     np.testing.assert_allclose(np.linalg.norm(w, axis=1), 1.0, atol=1e-9)
 
@@ -145,7 +155,7 @@ def test_sample_matches_evaluate(name, from_light):
     for k, theta in enumerate([5.0, 35.0, 70.0, 87.0]):
         wf = _wf(name, theta, k % 2 == 1)
         s = _bsdf_sample_many(MATS, m, N, wf, from_light, rng.random((20_000, 3)))
-        s = s[(s[:, 8] == bsdf.EVENT_DIFFUSE) | (s[:, 8] == bsdf.EVENT_PHONG)]
+        s = s[(s[:, 8] == EVENT_DIFFUSE) | (s[:, 8] == EVENT_GLOSSY)]
         assert len(s) > 1000
         WF = np.ascontiguousarray(np.broadcast_to(wf, (len(s), 3)))
         ev = (_eval_light_pairs if from_light else _bsdf_eval_pairs)(
@@ -197,7 +207,7 @@ def test_reverse_pdf_and_reciprocity(name):
 
 def _sampled_albedo(m, wf, from_light, n=400_000, seed=1):
     s = _bsdf_sample_many(MATS, m, N, wf, from_light, np.random.default_rng(seed).random((n, 3)))
-    ok = s[:, 8] != bsdf.EVENT_NONE
+    ok = s[:, 8] != EVENT_NONE
     w = np.zeros((n, 3))
     w[ok] = s[ok, 0:3] * (s[ok, 7] / s[ok, 6])[:, None]
     return w.mean(0), w.std(0) / math.sqrt(n)
@@ -308,7 +318,7 @@ def test_specular_types_are_delta_and_conserve():
     m = IDX["thin"]
     wf = direction_at(N, 50.0)
     s = _bsdf_sample_many(MATS, m, N, wf, False, np.random.default_rng(2).random((50_000, 3)))
-    t = s[:, 8] == bsdf.EVENT_REFRACT
+    t = s[:, 8] == EVENT_REFRACT
     np.testing.assert_allclose(s[t, 3:6], np.broadcast_to(-wf, (t.sum(), 3)), atol=1e-12)
     w = s[:, 0] * s[:, 7] / s[:, 6]
     np.testing.assert_allclose(w, 1.0, rtol=1e-12)

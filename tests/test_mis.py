@@ -59,25 +59,33 @@ from vmlab.engine.params import TECHNIQUES, make_params
 from vmlab.engine.state import FilmArrays, LightVertices, camera_splats, path_state
 from vmlab.engine.vertex import continue_path
 from vmlab.kernels import bsdf, lights
-from vmlab.kernels.camera import C_F, C_FWD, C_POS, camera_array, primary_ray, world_to_raster
+from vmlab.kernels.camera import camera_array, primary_ray, world_to_raster
 from vmlab.kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from vmlab.kernels.sampling import frame
-from vmlab.mergegrid import gather_block
-from vmlab.scene.scene import (
+from vmlab.layout import (
+    C_F,
+    C_FWD,
+    C_POS,
+    EVENT_DIFFUSE,
+    EVENT_NONE,
+    EVENT_REFLECT,
     L_AREA,
     L_BACKGROUND,
+    L_DIR,
     L_DIRECTIONAL,
     L_E1,
     L_E2,
     L_N,
-    L_P,
+    L_P0,
     L_POINT,
+    L_POS,
     L_TYPE,
     M_IOR,
     M_KD,
     M_KM,
     M_KS,
 )
+from vmlab.mergegrid import gather_block
 
 pytestmark = pytest.mark.mis
 
@@ -251,7 +259,7 @@ def specular_step(geo, rng, m, n_geom, w_fix, from_light, reflect=None):
         0.5,
         specular_lobe_u(sc, m, cos_fix, reflect),
     )
-    if r[8] == bsdf.EVENT_NONE:
+    if r[8] == EVENT_NONE:
         return None
     return unit(np.array(r[3:6]))
 
@@ -309,15 +317,15 @@ def try_connected_path(geo, rng, k, c, l):
         if a + b > 1:
             a, b = 1 - a, 1 - b
         pos[0] = (
-            sc.lights[l, L_P : L_P + 3]
+            sc.lights[l, L_P0 : L_P0 + 3]
             + a * sc.lights[l, L_E1 : L_E1 + 3]
             + b * sc.lights[l, L_E2 : L_E2 + 3]
         )
         nrm[0] = sc.lights[l, L_N : L_N + 3]
     elif t == L_POINT:
-        pos[0] = sc.lights[l, L_P : L_P + 3]
+        pos[0] = sc.lights[l, L_POS : L_POS + 3]
     elif t == L_DIRECTIONAL:
-        omega = unit(sc.lights[l, L_E1 : L_E1 + 3])
+        omega = unit(sc.lights[l, L_DIR : L_DIR + 3])
 
     def put(i, hit):
         pos[i], nrm[i], mat[i] = hit[0], hit[1], geo.prim_mat[hit[2]]
@@ -428,7 +436,7 @@ def _aim_at_light(geo, rng, d, lobes):
     a, b = rng.random(2)
     if a + b > 1:
         a, b = 1 - a, 1 - b
-    p0, n_l = sc.lights[l, L_P : L_P + 3], sc.lights[l, L_N : L_N + 3]
+    p0, n_l = sc.lights[l, L_P0 : L_P0 + 3], sc.lights[l, L_N : L_N + 3]
     q = p0 + a * sc.lights[l, L_E1 : L_E1 + 3] + b * sc.lights[l, L_E2 : L_E2 + 3]
     e1 = unit(sc.lights[l, L_E1 : L_E1 + 3])
     e2 = np.cross(n_l, e1)
@@ -559,7 +567,7 @@ def random_path(name, k, seed):
 def _u_triangle(sc, l, x):
     """Random numbers (u1, u2) for which sampling.uniform_triangle lands on x."""
     A = np.stack([sc.lights[l, L_E1 : L_E1 + 3], sc.lights[l, L_E2 : L_E2 + 3]], 1)
-    b1, b2 = np.linalg.lstsq(A, x - sc.lights[l, L_P : L_P + 3], rcond=None)[0]
+    b1, b2 = np.linalg.lstsq(A, x - sc.lights[l, L_P0 : L_P0 + 3], rcond=None)[0]
     u1 = (1.0 - b1) ** 2
     return u1, (b2 / (1.0 - b1) if b1 < 1.0 else 0.0)
 
@@ -631,12 +639,12 @@ def sample_toward(sc, m, n, w_fix, w_gen, from_light):
             0.5,
             specular_lobe_u(sc, m, cos_fix, reflect),
         )
-        assert r[8] >= bsdf.EVENT_REFLECT and np.allclose(r[3:6], w_gen, atol=1e-8), (r, w_gen)
+        assert r[8] >= EVENT_REFLECT and np.allclose(r[3:6], w_gen, atol=1e-8), (r, w_gen)
         return r
     e = bsdf.evaluate(
         sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2]
     )
-    return e[0], e[1], e[2], w_gen[0], w_gen[1], w_gen[2], e[4], e[3], bsdf.EVENT_DIFFUSE
+    return e[0], e[1], e[2], w_gen[0], w_gen[1], w_gen[2], e[4], e[3], EVENT_DIFFUSE
 
 
 def locate(geo, x, m):

@@ -29,8 +29,8 @@ import pytest
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
 
+from vmlab.layout import L_POS, L_SPOT, L_SPOT_CUTOFF, L_TYPE
 from vmlab.scene.format import build_scene
-from vmlab.scene.scene import L_E2, L_P, L_SPOT, L_TYPE
 
 pytestmark = pytest.mark.skipif(
     not mitsuba_reference.available(),
@@ -214,7 +214,7 @@ def test_spot_intensity_equals_mitsuba(tmp_path):
     )
     axis = row[7:10]
     rng = np.random.default_rng(2)
-    cut = row[L_E2 + 2]
+    cut = row[L_SPOT_CUTOFF]
     angles = np.concatenate(
         [
             rng.uniform(0, 1.3 * cut, 480),
@@ -228,7 +228,7 @@ def test_spot_intensity_equals_mitsuba(tmp_path):
     for a in angles:
         phi = rng.uniform(0, 2 * math.pi)
         w = math.cos(a) * axis + math.sin(a) * (math.cos(phi) * s + math.sin(phi) * t)
-        p = row[L_P : L_P + 3] + 2.0 * w
+        p = row[L_POS : L_POS + 3] + 2.0 * w
         ours = _illuminate_many(sc.arrays, l, p, np.full((1, 2), 0.5))[0]
         it = mi.Interaction3f()
         it.p = mi.Point3f(p)

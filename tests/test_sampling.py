@@ -36,15 +36,7 @@ from scipy import stats
 
 from vmlab.kernels import bsdf, sampling
 from vmlab.kernels import lights as lk
-from vmlab.kernels.bsdf import (
-    EVENT_DIFFUSE,
-    EVENT_NONE,
-    EVENT_PHONG,
-    EVENT_REFLECT,
-    EVENT_REFRACT,
-    evaluate,
-    fresnel_dielectric,
-)
+from vmlab.kernels.bsdf import evaluate, fresnel_dielectric
 from vmlab.kernels.lights import emit, illuminate, radiance
 from vmlab.kernels.sampling import (
     concentric_disc,
@@ -55,18 +47,24 @@ from vmlab.kernels.sampling import (
     uniform_sphere,
     uniform_triangle,
 )
-from vmlab.scene import load_scene
-from vmlab.scene.scene import (
+from vmlab.layout import (
+    EVENT_DIFFUSE,
+    EVENT_NONE,
+    EVENT_PHONG,
+    EVENT_REFLECT,
+    EVENT_REFRACT,
     L_AREA,
     L_AREA_COL,
     L_BACKGROUND,
+    L_DIR,
     L_DIRECTIONAL,
     L_E,
     L_E1,
     L_E2,
     L_N,
-    L_P,
+    L_P0,
     L_POINT,
+    L_POS,
     L_TYPE,
     M_EXP,
     M_IOR,
@@ -75,6 +73,7 @@ from vmlab.scene.scene import (
     M_KS,
     MATERIAL_WIDTH,
 )
+from vmlab.scene import load_scene
 
 # ---------------------------------------------------------------------------------------------
 # Drivers: vectorised loops over the kernels (uniforms come from numpy with a fixed seed). Their
@@ -810,7 +809,7 @@ def point():
 
 
 def _triangle(row):
-    p0, e1, e2 = row[L_P : L_P + 3], row[L_E1 : L_E1 + 3], row[L_E2 : L_E2 + 3]
+    p0, e1, e2 = row[L_P0 : L_P0 + 3], row[L_E1 : L_E1 + 3], row[L_E2 : L_E2 + 3]
     c = np.cross(e1, e2)
     return p0, e1, e2, c / np.linalg.norm(c), 0.5 * np.linalg.norm(c)
 
@@ -1102,7 +1101,7 @@ def test_point_light(point):
     lights = point.lights
     l = 0
     assert int(lights[l, L_TYPE]) == L_POINT
-    pos = lights[l, L_P : L_P + 3]
+    pos = lights[l, L_POS : L_POS + 3]
     s = _emit_many(point, l, uniforms(LIGHT_SAMPLES, 4, 870))
     np.testing.assert_array_equal(s[:, 3:6], np.broadcast_to(pos, (len(s), 3)))
     np.testing.assert_allclose(s[:, 9], 1.0 / (4 * math.pi), rtol=1e-12)
@@ -1145,7 +1144,7 @@ def test_point_light(point):
 def test_directional_light(sun):
     lights, bounds = sun.lights, sun.bounds
     l = [i for i in range(len(lights)) if int(lights[i, L_TYPE]) == L_DIRECTIONAL][0]
-    travel = lights[l, L_E1 : L_E1 + 3]
+    travel = lights[l, L_DIR : L_DIR + 3]
     np.testing.assert_allclose(travel, unit([-1.0, 1.5, -1.0]), atol=1e-12)
     s = _emit_many(sun, l, uniforms(LIGHT_SAMPLES, 4, 880))
     np.testing.assert_allclose(s[:, 6:9], np.broadcast_to(travel, (len(s), 3)), atol=0)

@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 
 from vmlab.errors import VmlabError
-from vmlab.scene import build_scene, builtin_scenes, load_scene, load_scene_file
-from vmlab.scene.scene import (
+from vmlab.layout import (
     L_AREA,
     L_AREA_COL,
     L_BACKGROUND,
+    L_DIR,
     L_DIRECTIONAL,
     L_E,
-    L_E1,
     L_N,
-    L_P,
+    L_P0,
     L_POINT,
+    L_POS,
     L_TYPE,
     M_EXP,
     M_IOR,
@@ -26,6 +26,7 @@ from vmlab.scene.scene import (
     M_KM,
     M_KS,
 )
+from vmlab.scene import build_scene, builtin_scenes, load_scene, load_scene_file
 
 REFERENCE = [
     "cbox-glossy-spheres-sun",
@@ -118,16 +119,18 @@ def test_reference_facts(name):
         assert np.all(a.lights[:, L_E : L_E + 3] == 25.03329895614464)
         assert np.allclose(a.lights[:, L_N : L_N + 3], [0, 0, -1])
         assert a.lights[:, L_AREA_COL].sum() == pytest.approx(0.25)
-        assert np.all(a.lights[:, L_P + 2] == 1.26002)
+        assert np.all(a.lights[:, L_P0 + 2] == 1.26002)
     elif name.endswith("point"):
         assert list(types) == [L_POINT]
-        assert np.array_equal(a.lights[0, L_P : L_P + 3], [0, -0.5, 1.0])
+        assert np.array_equal(a.lights[0, L_POS : L_POS + 3], [0, -0.5, 1.0])
         assert np.all(a.lights[0, L_E : L_E + 3] == 70 / (4 * math.pi))
         assert len(a.tri_v) == 10  # no light box
     elif name.endswith("sun"):
         assert list(types) == [L_DIRECTIONAL]
         d = np.array([-1, 1.5, -1.0])
-        assert np.allclose(a.lights[0, L_E1 : L_E1 + 3], d / np.linalg.norm(d), rtol=0, atol=1e-16)
+        assert np.allclose(
+            a.lights[0, L_DIR : L_DIR + 3], d / np.linalg.norm(d), rtol=0, atol=1e-16
+        )
         assert np.array_equal(a.lights[0, L_E : L_E + 3], [10, 4, 0])
     elif name.endswith("sky"):
         assert list(types) == [L_BACKGROUND]

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from vmlab.errors import VmlabError
-from vmlab.kernels.texture import WRAPS, TextureTable, lookup, resolve
+from vmlab.kernels.texture import TextureTable, lookup, resolve
+from vmlab.layout import M_KD, WRAPS
 from vmlab.scene.fields import Fields
 from vmlab.scene.format import build_scene
-from vmlab.scene.scene import M_KD
 
 
 def write_png(path, img8):

@@ -21,6 +21,7 @@ KERNEL_SOURCES = (
     "_numba_cache.py",
     "kernels",
     "engine",
+    "layout.py",
     "accel.py",
     "embree.py",
     "mergegrid.py",

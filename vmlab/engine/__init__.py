@@ -8,6 +8,7 @@ technique subset), `light_tracing` (the light pass alone) and `eye_light` (a pre
 
 import numpy as np
 
+from ..layout import MERGE_RECORD
 from ..mergegrid import empty_grid
 from .camerapass import trace_camera_paths
 from .common import layer_names
@@ -24,7 +25,7 @@ from .params import (
     resolve_techniques,
 )
 from .sppm import Sppm, SppmRadii
-from .state import MERGE_RECORD, FilmArrays, light_vertices
+from .state import FilmArrays, light_vertices
 from .variance import VarianceAware
 
 
@@ -153,7 +154,7 @@ def with_features(sc, features):
     rows."""
     import numpy as np
 
-    from ..scene.scene import N_SLOTS
+    from ..layout import N_SLOTS
 
     textured, mitsuba = features
     if textured and sc.mat_tex.shape[0] == 0:

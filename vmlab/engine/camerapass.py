@@ -20,10 +20,11 @@ import numpy as np
 
 from ..accel import OFFSET_REL, occluded_one, offset, spawn
 from ..kernels import bsdf, lights
-from ..kernels.camera import C_POS, pixel_ray, ray_pdf_w
+from ..kernels.camera import pixel_ray, ray_pdf_w
 from ..kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
+from ..layout import C_POS, R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI
 from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, parallel_stages, stage
 from .common import if_present, layer_index
@@ -41,7 +42,7 @@ from .mis import (
     w_next_event_px,
 )
 from .mis_full import record_hit, w_connect_full, w_emission_full, w_merge_full, w_next_event_full
-from .state import R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI, full_mis, path_state
+from .state import full_mis, path_state
 from .vertex import arrive, is_smooth, scatter, shading_correction
 
 INF = 1e30
@@ -242,7 +243,7 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
     mergegrid.gather_block): tech. rep. (38)-(39) with the pixel's constants pm (state.PixelMis;
     None: the iteration's), normalised by 1 / (pi r_p^2 N). At the pixel's first merging vertex the
     count within r_p goes to pm.found (SPPM radii's photon statistics). The grid's rows are the
-    light vertices' merge records (state.R_*)."""
+    light vertices' merge records (layout.R_*)."""
     if end == first:
         return
     px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]

@@ -7,9 +7,9 @@ one batch of closest hits, one shading stage; no light paths, no MIS."""
 import numpy as np
 
 from ..kernels import lights
-from ..kernels.camera import C_POS, pixel_ray
+from ..kernels.camera import pixel_ray
+from ..layout import C_POS, M_KD, M_KM, M_KS
 from ..parallel import parallel_for, stage
-from ..scene.scene import M_KD, M_KM, M_KS
 from .common import surface
 from .state import path_state
 

@@ -20,13 +20,13 @@ import numpy as np
 
 from ..accel import OFFSET_REL, occluded_one, spawn
 from ..kernels import bsdf, lights
-from ..kernels.camera import C_F, C_FWD, C_POS, pixel_at, world_to_raster
+from ..kernels.camera import pixel_at, world_to_raster
 from ..kernels.rng import D_EMIT, D_LIGHT_PICK, LIGHT_STREAM, rand
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
+from ..layout import C_F, C_FWD, C_POS, L_AREA, L_CENTRE, L_N, L_RADIUS, L_SPHERE, L_TYPE
 from ..mergegrid import build_grid_with
 from ..parallel import parallel_for, parallel_stages, stage, threads
-from ..scene.scene import L_AREA, L_E1, L_N, L_P, L_SPHERE, L_TYPE
 from .common import if_present, layer_index, mis
 from .mis import light_init, lt_of, vc_of, vm_w_of, w_light_trace_px
 from .mis_full import record_emit, record_hit, w_light_trace_full
@@ -79,10 +79,10 @@ def start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4):
         oy += eps * sc.lights[l, L_N + 1]
         oz += eps * sc.lights[l, L_N + 2]
     elif t == L_SPHERE:  # the same, along the sphere's outward normal
-        eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30) / sc.lights[l, L_E1]
-        ox += eps * (ox - sc.lights[l, L_P])
-        oy += eps * (oy - sc.lights[l, L_P + 1])
-        oz += eps * (oz - sc.lights[l, L_P + 2])
+        eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30) / sc.lights[l, L_RADIUS]
+        ox += eps * (ox - sc.lights[l, L_CENTRE])
+        oy += eps * (oy - sc.lights[l, L_CENTRE + 1])
+        oz += eps * (oz - sc.lights[l, L_CENTRE + 2])
     ps.o[i, 0], ps.o[i, 1], ps.o[i, 2] = ox, oy, oz
     ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = dx, dy, dz
     ps.thr[i, 0], ps.thr[i, 1], ps.thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
@@ -290,5 +290,5 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
 
 def build_merge_grid(sc, lv, radius):
     """The merge grid of radius r over light vertices lv: its rows are their merge records
-    (state.R_*)."""
+    (layout.R_*)."""
     return build_grid_with(lv.pos, radius, record_width(lv), merge_records, sc, lv)

@@ -19,6 +19,7 @@ connection later, except in an emission hit where it stands for next-event.
 import math
 
 import numba as nb
+import numpy as np
 
 from .common import if_present, mis
 
@@ -347,7 +348,6 @@ def w_merge_px(
 def pixel_constants(radius2, n_light, beta, merging, merge_factor=1.0):
     """Per-pixel (vm_w, vc_w, vm_norm) arrays for radii^2 radius2: constants() per pixel, with the
     merge techniques' MIS terms scaled by merge_factor (variance-aware MIS: c_merge / c_connect)."""
-    import numpy as np
 
     def power(x):  # common.mis on arrays
         return x * x if beta == 2.0 else (x if beta == 1.0 else x**beta)

@@ -52,7 +52,7 @@ import numpy as np
 
 from ..kernels import lights
 from ..kernels.rng import D_LIGHT_PICK, LIGHT_STREAM, rand
-from ..scene.scene import L_SPHERE, L_TYPE
+from ..layout import L_SPHERE, L_TYPE
 
 HEURISTICS = ("power", "balance", "correlation")
 CORRELATION_TAN = math.tan(math.pi / 180.0)  # r_c = d_1 tan(1 degree)

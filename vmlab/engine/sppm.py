@@ -30,11 +30,11 @@ import numpy as np
 from ..errors import VmlabError
 from ..kernels import bsdf
 from ..kernels.texture import material_of
+from ..layout import R_PLEN, R_THR, R_WI
 from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, stage
 from .camerapass import lobes_at, trace_camera_paths
 from .lightpass import build_merge_grid, trace_light_paths
-from .state import R_PLEN, R_THR, R_WI
 from .vertex import is_smooth, shading_correction
 
 SppmState = namedtuple(

@@ -18,8 +18,8 @@ import numpy as np
 
 from ..kernels import bsdf
 from ..kernels.texture import material_of
+from ..layout import MATERIAL_WIDTH, R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI
 from ..parallel import parallel_for, stage
-from ..scene.scene import MATERIAL_WIDTH
 from .common import if_present
 from .mis_full import mis_scratch
 
@@ -262,18 +262,6 @@ def sort_by_path(stored, count):
     return lv
 
 
-# A light vertex as merging reads it: one contiguous row per vertex, kept by the merge grid
-# in bucket order. The roulette of continuing the light path there (the reverse pdf's factor)
-# is evaluated once per vertex here instead of once per merge.
-# Its position is not in it: the grid keeps positions apart (mergegrid.Grid.pos).
-R_WI, R_THR, R_VCM, R_VM, R_PLEN, R_CONT = 0, 3, 6, 7, 8, 9
-R_PATH = 10  # the light path (its row of SubPathPdfs, for the non-recursive MIS of mis_full.py)
-R_VM_D = 11  # dVM's coefficient of vc_w (per-pixel merge factors)
-MERGE_RECORD = (
-    12  # the widest record; a render's records end after the last column it reads (record_width)
-)
-
-
 def record_width(lv):
     """The merge record's width for light vertices lv: R_VM_D only with per-pixel merge factors
     (lv.vc_b), R_PATH only with the non-recursive MIS (lv.pdfs), neither in an ordinary render."""
@@ -284,7 +272,7 @@ def record_width(lv):
 
 @stage
 def merge_records(lo, hi, sc, lv, slot, out):
-    """Light vertex j's merge record (state.R_*) into row slot[j] of out (the merge grid's
+    """Light vertex j's merge record (layout.R_*) into row slot[j] of out (the merge grid's
     bucket order: mergegrid.build_grid_with)."""
     for j in range(lo, hi):
         q = slot[j]

@@ -31,7 +31,7 @@ renders the pilot again into a scratch film (not into the image) to get the same
 
 import numpy as np
 
-from ..kernels.camera import C_H, C_W
+from ..layout import C_H, C_W
 from .common import layer_index as _layer_index
 from .common import layer_names
 from .state import FilmArrays, PixelMis, pixel_mis
@@ -69,7 +69,7 @@ def class_values(layers, classes):
 
 
 def _box(img, radius):
-    from scipy.ndimage import uniform_filter
+    from scipy.ndimage import uniform_filter  # here: 0.7 s to import, for variance-aware MIS only
 
     return uniform_filter(img, size=2 * radius + 1, mode="nearest")
 

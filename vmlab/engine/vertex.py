@@ -18,8 +18,8 @@ from ..accel import spawn
 from ..kernels import bsdf
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
 from ..kernels.texture import is_textured, material_of, resolve
+from ..layout import EVENT_NONE, EVENT_REFLECT, M_IOR
 from ..parallel import stage
-from ..scene.scene import M_IOR
 from .common import if_present, surface
 from .mis import (
     affine_on_hit,
@@ -163,14 +163,14 @@ def continue_path(
 ):
     """Sub-path i goes on in the direction w that bsdf.sample returned (f, pdf, |cos|, event), if
     Russian roulette (u_roulette against the continuation probability) lets it."""
-    if event == bsdf.EVENT_NONE:
+    if event == EVENT_NONE:
         ps.alive[i] = False
         return
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, i, ps.mat[i])
     nx, ny, nz = ps.n[i, 0], ps.n[i, 1], ps.n[i, 2]
     sx, sy, sz = ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]
     wfx, wfy, wfz = -ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2]
-    specular = event >= bsdf.EVENT_REFLECT
+    specular = event >= EVENT_REFLECT
     pdf_rev = (
         pdf
         if specular

@@ -25,7 +25,20 @@ import math
 import numba as nb
 
 from .._numba_cache import if_present, shared
-from ..scene.scene import M_BACK, M_EXP, M_IOR, M_KD, M_KM, M_KS, M_TYPE
+from ..layout import (
+    EVENT_DIFFUSE,
+    EVENT_NONE,
+    EVENT_PHONG,
+    EVENT_REFLECT,
+    EVENT_REFRACT,
+    M_BACK,
+    M_EXP,
+    M_IOR,
+    M_KD,
+    M_KM,
+    M_KS,
+    M_TYPE,
+)
 from . import microfacet
 from .sampling import (
     EPS_COSINE,
@@ -38,7 +51,6 @@ from .sampling import (
 
 EPS_PHONG = 1e-3
 
-EVENT_NONE, EVENT_DIFFUSE, EVENT_PHONG, EVENT_REFLECT, EVENT_REFRACT = 0, 1, 2, 3, 4
 _BLACK = (
     0.0,
     0.0,

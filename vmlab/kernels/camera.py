@@ -1,8 +1,8 @@
 """Pinhole camera with box-filtered pixels, its importance and pdfs.
 
-cam = [position(3), forward(3), right(3), up(3), f, W, H]; f = W / (2 tan(fov/2)) puts
-the image plane where one pixel has unit area, so the image-plane pdf of a pixel
-sample is 1 and the solid-angle pdf of a ray is f^2 / cos^3 (SmallVCM Camera).
+cam = [position(3), forward(3), right(3), up(3), f, W, H] (vmlab/layout.py's C_* columns);
+f = W / (2 tan(fov/2)) puts the image plane where one pixel has unit area, so the image-plane pdf
+of a pixel sample is 1 and the solid-angle pdf of a ray is f^2 / cos^3 (SmallVCM Camera).
 Row 0 of the image is its top.
 """
 
@@ -12,9 +12,8 @@ import numba as nb
 import numpy as np
 
 from .._numba_cache import shared
+from ..layout import C_F, C_FWD, C_H, C_POS, C_RIGHT, C_UP, C_W
 from .rng import D_PIXEL, rand
-
-C_POS, C_FWD, C_RIGHT, C_UP, C_F, C_W, C_H = 0, 3, 6, 9, 12, 13, 14
 
 
 def camera_array(camera, width, height):

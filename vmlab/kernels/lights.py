@@ -26,21 +26,30 @@ import math
 import numba as nb
 
 from .._numba_cache import shared
-from ..scene.scene import (
+from ..layout import (
     L_AREA,
     L_AREA_COL,
     L_BACKGROUND,
+    L_CENTRE,
+    L_DIR,
     L_DIRECTIONAL,
     L_E,
     L_E1,
     L_E2,
     L_ENVMAP,
     L_N,
-    L_P,
+    L_P0,
     L_POINT,
+    L_POS,
+    L_RADIUS,
     L_ROT,
     L_SPHERE,
     L_SPOT,
+    L_SPOT_AXIS,
+    L_SPOT_COS_BEAM,
+    L_SPOT_COS_CUTOFF,
+    L_SPOT_CUTOFF,
+    L_SPOT_INV_RAMP,
     L_TYPE,
 )
 from . import envmap
@@ -85,27 +94,35 @@ def hit_light(sc, prim, light):
 def spot_falloff(lights, l, wx, wy, wz):
     """Mitsuba 3's spot profile along unit w (leaving the light): 1 within the beam width, falling
     linearly in angle to 0 at the cutoff angle."""
-    cos_t = lights[l, L_E1] * wx + lights[l, L_E1 + 1] * wy + lights[l, L_E1 + 2] * wz
-    if cos_t < lights[l, L_E2]:
+    cos_t = (
+        lights[l, L_SPOT_AXIS] * wx
+        + lights[l, L_SPOT_AXIS + 1] * wy
+        + lights[l, L_SPOT_AXIS + 2] * wz
+    )
+    if cos_t < lights[l, L_SPOT_COS_CUTOFF]:
         return 0.0
-    if cos_t >= lights[l, L_E2 + 1]:
+    if cos_t >= lights[l, L_SPOT_COS_BEAM]:
         return 1.0
-    return (lights[l, L_E2 + 2] - math.acos(min(cos_t, 1.0))) * lights[l, L_N]
+    return (lights[l, L_SPOT_CUTOFF] - math.acos(min(cos_t, 1.0))) * lights[l, L_SPOT_INV_RAMP]
 
 
 @nb.njit(cache=True, inline="always")
 def cone_pdf(lights, l):
     """Solid-angle pdf of uniform directions within the spot's cutoff cone."""
-    return 0.5 * INV_PI / (1.0 - lights[l, L_E2])
+    return 0.5 * INV_PI / (1.0 - lights[l, L_SPOT_COS_CUTOFF])
 
 
 @nb.njit(cache=True, inline="always")
 def sphere_cone(lights, l, px, py, pz):
     """(1 - cos theta_max, distance to the centre) of the cone sphere light l subtends from p;
     (0, d) if p lies inside the sphere."""
-    cx, cy, cz = lights[l, L_P] - px, lights[l, L_P + 1] - py, lights[l, L_P + 2] - pz
+    cx, cy, cz = (
+        lights[l, L_CENTRE] - px,
+        lights[l, L_CENTRE + 1] - py,
+        lights[l, L_CENTRE + 2] - pz,
+    )
     d = math.sqrt(cx * cx + cy * cy + cz * cz)
-    r = lights[l, L_E1]
+    r = lights[l, L_RADIUS]
     if d <= r:
         return 0.0, d
     sin2 = (r / d) * (r / d)
@@ -130,9 +147,13 @@ def shadow_tmax(lights, l, ox, oy, oz, dx, dy, dz, tmax):
     margin."""
     if int(lights[l, L_TYPE]) != L_SPHERE:
         return tmax
-    lx, ly, lz = ox - lights[l, L_P], oy - lights[l, L_P + 1], oz - lights[l, L_P + 2]
+    lx, ly, lz = (
+        ox - lights[l, L_CENTRE],
+        oy - lights[l, L_CENTRE + 1],
+        oz - lights[l, L_CENTRE + 2],
+    )
     b = lx * dx + ly * dy + lz * dz
-    disc = b * b - (lx * lx + ly * ly + lz * lz - lights[l, L_E1] * lights[l, L_E1])
+    disc = b * b - (lx * lx + ly * ly + lz * lz - lights[l, L_RADIUS] * lights[l, L_RADIUS])
     if disc < 0.0:
         return tmax  # it passes by: nothing of the light blocks it
     t = -b - math.sqrt(disc)
@@ -163,9 +184,9 @@ def illuminate(sc, l, px, py, pz, u1, u2):
     inv_r2 = 1.0 / (bounds[3] * bounds[3])
     if t == L_AREA:
         b1, b2 = uniform_triangle(u1, u2)
-        qx = lights[l, L_P] + b1 * lights[l, L_E1] + b2 * lights[l, L_E2]
-        qy = lights[l, L_P + 1] + b1 * lights[l, L_E1 + 1] + b2 * lights[l, L_E2 + 1]
-        qz = lights[l, L_P + 2] + b1 * lights[l, L_E1 + 2] + b2 * lights[l, L_E2 + 2]
+        qx = lights[l, L_P0] + b1 * lights[l, L_E1] + b2 * lights[l, L_E2]
+        qy = lights[l, L_P0 + 1] + b1 * lights[l, L_E1 + 1] + b2 * lights[l, L_E2 + 1]
+        qz = lights[l, L_P0 + 2] + b1 * lights[l, L_E1 + 2] + b2 * lights[l, L_E2 + 2]
         dx, dy, dz = qx - px, qy - py, qz - pz
         d2 = dx * dx + dy * dy + dz * dz
         d = math.sqrt(d2)
@@ -176,7 +197,7 @@ def illuminate(sc, l, px, py, pz, u1, u2):
         inv_area = 1.0 / lights[l, L_AREA_COL]
         return er, eg, eb, dx, dy, dz, d, inv_area * d2 / cos_l, inv_area * cos_l * INV_PI, cos_l
     if t == L_POINT:
-        dx, dy, dz = lights[l, L_P] - px, lights[l, L_P + 1] - py, lights[l, L_P + 2] - pz
+        dx, dy, dz = lights[l, L_POS] - px, lights[l, L_POS + 1] - py, lights[l, L_POS + 2] - pz
         d2 = dx * dx + dy * dy + dz * dz
         d = math.sqrt(d2)
         return er, eg, eb, dx / d, dy / d, dz / d, d, d2, UNIFORM_SPHERE_PDF, 1.0
@@ -185,16 +206,16 @@ def illuminate(sc, l, px, py, pz, u1, u2):
             er,
             eg,
             eb,
-            -lights[l, L_E1],
-            -lights[l, L_E1 + 1],
-            -lights[l, L_E1 + 2],
+            -lights[l, L_DIR],
+            -lights[l, L_DIR + 1],
+            -lights[l, L_DIR + 2],
             INFINITY,
             1.0,
             INV_PI * inv_r2,
             1.0,
         )
     if t == L_SPOT:
-        dx, dy, dz = lights[l, L_P] - px, lights[l, L_P + 1] - py, lights[l, L_P + 2] - pz
+        dx, dy, dz = lights[l, L_POS] - px, lights[l, L_POS + 1] - py, lights[l, L_POS + 2] - pz
         d2 = dx * dx + dy * dy + dz * dz
         d = math.sqrt(d2)
         dx, dy, dz = dx / d, dy / d, dz / d
@@ -235,11 +256,11 @@ def _illuminate_sphere(lights, l, px, py, pz, u1, u2):
     if one_minus_cos == 0.0:  # p inside: the outward-emitting surface is not seen
         return 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0
     ax, ay, az = (
-        (lights[l, L_P] - px) / dc,
-        (lights[l, L_P + 1] - py) / dc,
-        (lights[l, L_P + 2] - pz) / dc,
+        (lights[l, L_CENTRE] - px) / dc,
+        (lights[l, L_CENTRE + 1] - py) / dc,
+        (lights[l, L_CENTRE + 2] - pz) / dc,
     )
-    r = lights[l, L_E1]
+    r = lights[l, L_RADIUS]
     cos_t = 1.0 - u1 * one_minus_cos
     sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
     phi = 2.0 * math.pi * u2
@@ -247,9 +268,9 @@ def _illuminate_sphere(lights, l, px, py, pz, u1, u2):
     # the nearer intersection of the ray with the sphere
     d = dc * cos_t - math.sqrt(max(0.0, r * r - dc * dc * sin_t * sin_t))
     qx, qy, qz = (
-        px + d * dx - lights[l, L_P],
-        py + d * dy - lights[l, L_P + 1],
-        pz + d * dz - lights[l, L_P + 2],
+        px + d * dx - lights[l, L_CENTRE],
+        py + d * dy - lights[l, L_CENTRE + 1],
+        pz + d * dz - lights[l, L_CENTRE + 2],
     )
     cos_l = -(qx * dx + qy * dy + qz * dz) / r
     if cos_l < EPS_COSINE:
@@ -282,9 +303,9 @@ def emit(sc, l, u1, u2, u3, u4):
     cx, cy, cz, R = bounds[0], bounds[1], bounds[2], bounds[3]
     if t == L_AREA:
         b1, b2 = uniform_triangle(u3, u4)
-        ox = lights[l, L_P] + b1 * lights[l, L_E1] + b2 * lights[l, L_E2]
-        oy = lights[l, L_P + 1] + b1 * lights[l, L_E1 + 1] + b2 * lights[l, L_E2 + 1]
-        oz = lights[l, L_P + 2] + b1 * lights[l, L_E1 + 2] + b2 * lights[l, L_E2 + 2]
+        ox = lights[l, L_P0] + b1 * lights[l, L_E1] + b2 * lights[l, L_E2]
+        oy = lights[l, L_P0 + 1] + b1 * lights[l, L_E1 + 1] + b2 * lights[l, L_E2 + 1]
+        oz = lights[l, L_P0 + 2] + b1 * lights[l, L_E1 + 2] + b2 * lights[l, L_E2 + 2]
         lx, ly, lz = cosine_hemisphere(u1, u2)
         lz = max(lz, EPS_COSINE)
         dx, dy, dz = to_world(lx, ly, lz, lights[l, L_N], lights[l, L_N + 1], lights[l, L_N + 2])
@@ -309,9 +330,9 @@ def emit(sc, l, u1, u2, u3, u4):
             er,
             eg,
             eb,
-            lights[l, L_P],
-            lights[l, L_P + 1],
-            lights[l, L_P + 2],
+            lights[l, L_POS],
+            lights[l, L_POS + 1],
+            lights[l, L_POS + 2],
             dx,
             dy,
             dz,
@@ -320,25 +341,25 @@ def emit(sc, l, u1, u2, u3, u4):
             1.0,
         )
     if t == L_SPOT:  # uniform within the cutoff cone
-        cos_t = 1.0 - u1 * (1.0 - lights[l, L_E2])
+        cos_t = 1.0 - u1 * (1.0 - lights[l, L_SPOT_COS_CUTOFF])
         sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
         phi = 2.0 * math.pi * u2
         dx, dy, dz = to_world(
             sin_t * math.cos(phi),
             sin_t * math.sin(phi),
             cos_t,
-            lights[l, L_E1],
-            lights[l, L_E1 + 1],
-            lights[l, L_E1 + 2],
+            lights[l, L_SPOT_AXIS],
+            lights[l, L_SPOT_AXIS + 1],
+            lights[l, L_SPOT_AXIS + 2],
         )
         f = spot_falloff(lights, l, dx, dy, dz)
         return (
             er * f,
             eg * f,
             eb * f,
-            lights[l, L_P],
-            lights[l, L_P + 1],
-            lights[l, L_P + 2],
+            lights[l, L_POS],
+            lights[l, L_POS + 1],
+            lights[l, L_POS + 2],
             dx,
             dy,
             dz,
@@ -348,11 +369,11 @@ def emit(sc, l, u1, u2, u3, u4):
         )
     if t == L_SPHERE:  # uniform on the surface, cosine-weighted about the outward normal
         nx, ny, nz = uniform_sphere(u3, u4)
-        r = lights[l, L_E1]
+        r = lights[l, L_RADIUS]
         ox, oy, oz = (
-            lights[l, L_P] + r * nx,
-            lights[l, L_P + 1] + r * ny,
-            lights[l, L_P + 2] + r * nz,
+            lights[l, L_CENTRE] + r * nx,
+            lights[l, L_CENTRE + 1] + r * ny,
+            lights[l, L_CENTRE + 2] + r * nz,
         )
         lx, ly, cos_l = cosine_hemisphere(u1, u2)
         cos_l = max(cos_l, EPS_COSINE)
@@ -373,7 +394,7 @@ def emit(sc, l, u1, u2, u3, u4):
             cos_l,
         )
     if t == L_DIRECTIONAL:
-        dx, dy, dz = lights[l, L_E1], lights[l, L_E1 + 1], lights[l, L_E1 + 2]
+        dx, dy, dz = lights[l, L_DIR], lights[l, L_DIR + 1], lights[l, L_DIR + 2]
         pdf_w = 1.0
     elif t == L_ENVMAP:  # toward the map's sampled direction, travelling the other way
         wx, wy, wz, pdf_w = envmap.sample(
@@ -436,11 +457,11 @@ def radiance(sc, l, ox, oy, oz, dx, dy, dz, dist):
             pdf_w * INV_PI / (R * R),
         )
     if t == L_SPHERE:
-        r = lights[l, L_E1]
+        r = lights[l, L_RADIUS]
         qx, qy, qz = (
-            ox + dist * dx - lights[l, L_P],
-            oy + dist * dy - lights[l, L_P + 1],
-            oz + dist * dz - lights[l, L_P + 2],
+            ox + dist * dx - lights[l, L_CENTRE],
+            oy + dist * dy - lights[l, L_CENTRE + 1],
+            oz + dist * dz - lights[l, L_CENTRE + 2],
         )
         cos_l = -(qx * dx + qy * dy + qz * dz) / r
         if cos_l <= 0.0:

@@ -44,7 +44,12 @@ import numba as nb
 import numpy as np
 
 from .._numba_cache import shared
-from ..scene.scene import (
+from ..layout import (
+    EVENT_DIFFUSE,
+    EVENT_GLOSSY,
+    EVENT_NONE,
+    EVENT_REFLECT,
+    EVENT_REFRACT,
     M_AU,
     M_AV,
     M_CONT,
@@ -72,7 +77,6 @@ from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, frame
 
 ALPHA_MIN = 1e-4
 ALPHA_DELTA = 1e-3
-EV_NONE, EV_DIFFUSE, EV_GLOSSY, EV_REFLECT, EV_REFRACT = 0, 1, 2, 3, 4  # bsdf.EVENT_*
 
 
 @nb.njit(cache=True, inline="always")
@@ -480,7 +484,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
     t = int(mats[m, M_TYPE])
     cos_f = nx * wfx + ny * wfy + nz * wfz
     pd, pp, pr, pt, cont, f = lobes(mats, m, cos_f)
-    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EV_NONE)
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EVENT_NONE)
     c = abs(cos_f)
     if c < EPS_COSINE:
         return zero
@@ -490,7 +494,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
         if u3 < pd:  # plastic's substrate
             lx, ly, lz = cosine_hemisphere(u1, u2)
             lz *= sign
-            event = EV_DIFFUSE
+            event = EVENT_DIFFUSE
         else:
             fx, fy, fz = _local(wfx, wfy, wfz, s, tt, nx, ny, nz)
             fx, fy, fz = sign * fx, sign * fy, sign * fz  # above the surface
@@ -501,7 +505,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
             c_fh = fx * hx + fy * hy + fz * hz
             if c_fh <= 0.0:
                 return zero
-            event = EV_GLOSSY
+            event = EVENT_GLOSSY
             refract, cos_t = False, 0.0
             if t == T_ROUGHDIELECTRIC:
                 # choose reflection with probability F at h (u3 rescaled to [0, 1) within the lobe)
@@ -544,7 +548,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
                 wgz,
                 pr,
                 c,
-                EV_REFLECT,
+                EVENT_REFLECT,
             )
         k = f / c
         return (
@@ -556,7 +560,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
             wgz,
             pr,
             c,
-            EV_REFLECT,
+            EVENT_REFLECT,
         )
     if pt <= 0.0:
         return zero
@@ -571,7 +575,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
             -wfz,
             pt,
             c,
-            EV_REFRACT,
+            EVENT_REFRACT,
         )
     eta = mats[m, M_ETA]
     e = eta if cos_f < 0.0 else 1.0 / eta  # eta_fix / eta_gen
@@ -593,5 +597,5 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
         wgz,
         pt,
         ct,
-        EV_REFRACT,
+        EVENT_REFRACT,
     )

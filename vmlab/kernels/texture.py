@@ -1,10 +1,10 @@
 """Textures: Mitsuba 3's `bitmap` and `checkerboard`, looked up at a vertex's texture coordinates.
 
-Every texture of a scene is one row of `tex_head` (the H_* columns below) and a span of the flat
-`tex_data` array: a bitmap's texels, rgb per texel, row-major from the image's first (top) row;
-a checkerboard's two colours. The uv mapping is Mitsuba's (probed with Mitsuba 3.9.1, scalar_rgb):
-u' = su u + ou, v' = sv v + ov (`to_uv`); v' = 0 is the image's top row; texel (x, y) covers
-[x, x + 1) / width. Lookups (Mitsuba's bitmap.cpp):
+Every texture of a scene is one row of `tex_head` (vmlab/layout.py's H_* columns) and a span of
+the flat `tex_data` array: a bitmap's texels, rgb per texel, row-major from the image's first
+(top) row; a checkerboard's two colours. The uv mapping is Mitsuba's (probed with Mitsuba 3.9.1,
+scalar_rgb): u' = su u + ou, v' = sv v + ov (`to_uv`); v' = 0 is the image's top row; texel (x, y)
+covers [x, x + 1) / width. Lookups (Mitsuba's bitmap.cpp):
     nearest   texel floor(u' W), floor(v' H)
     bilinear  x = u' W - 1/2, y = v' H - 1/2; the four texels around (x, y) weighted by fractions
 and wrap modes repeat (x mod W), mirror (x mod 2W, reflected past W) and clamp (0 .. W - 1). No mip
@@ -19,11 +19,24 @@ parameter replaced by its lookup and the columns derived from them recomputed (m
 rules), so that bsdf.py evaluates it exactly as an untextured row of those values.
 """
 
+import os
+
 import numba as nb
 import numpy as np
 
 from .._numba_cache import if_present
-from ..scene.scene import (
+from ..layout import (
+    FILTERS,
+    H_FILTER,
+    H_H,
+    H_OFF,
+    H_OU,
+    H_OV,
+    H_SU,
+    H_SV,
+    H_TYPE,
+    H_W,
+    H_WRAP,
     M_AU,
     M_AV,
     M_CONT,
@@ -43,14 +56,12 @@ from ..scene.scene import (
     T_ROUGHDIELECTRIC,
     T_ROUGHPLASTIC,
     T_THINDIELECTRIC,
+    TEX_HEAD,
+    TX_BITMAP,
+    TX_CHECKERBOARD,
+    WRAPS,
 )
 from .microfacet import ALPHA_DELTA
-
-H_TYPE, H_OFF, H_W, H_H, H_FILTER, H_WRAP, H_SU, H_SV, H_OU, H_OV = range(10)
-TEX_HEAD = 10
-TX_BITMAP, TX_CHECKERBOARD = 0, 1
-FILTERS = ("nearest", "bilinear")
-WRAPS = ("repeat", "mirror", "clamp")
 
 _SLOT_COLUMN = np.array(SLOT_COLUMN, np.int64)
 _SLOT_WIDTH = np.array(SLOT_WIDTH, np.int64)
@@ -215,7 +226,7 @@ def read_rgb(c, path, key, raw):
     """An image file as linear float64 (H, W, 3) through OpenImageIO: integer files (PNG, JPEG)
     sRGB-decoded unless raw (as Mitsuba decodes them); floating-point files (EXR, HDR) are linear
     already and taken as they are. Grey (and grey + alpha) files become three equal channels."""
-    import OpenImageIO as oiio
+    import OpenImageIO as oiio  # here: its 65 ms at import only where a scene reads an image
 
     inp = oiio.ImageInput.open(path)
     if inp is None:
@@ -285,8 +296,6 @@ class TextureTable:
             if "filename" not in tex:
                 c.fail(f"{key}.filename", "missing required key")
             path = c.path(tex["filename"], f"{key}.filename", self.file, "image")
-            import os
-
             if os.path.splitext(path)[1].lower() not in IMAGE_EXTENSIONS:
                 c.fail(
                     f"{key}.filename",

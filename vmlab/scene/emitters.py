@@ -8,6 +8,7 @@ import os
 
 import numpy as np
 
+from ..kernels.texture import read_rgb
 from .transform import parse_transform
 
 LIGHT_KEYS = {
@@ -159,8 +160,6 @@ def _envmap(c, light, key, m, scale, scene_file):
 def read_latlong(c, path, key):
     """A lat-long image as linear float64 (H, W, 3): floating-point files as they are, 8- and 16-bit
     integer files (PNG, JPEG) decoded from sRGB as Mitsuba decodes them (texture.read_rgb)."""
-    from ..kernels.texture import read_rgb
-
     img = read_rgb(c, path, key, raw=False)
     if img.shape[0] < 2 or img.shape[1] < 2:
         c.fail(

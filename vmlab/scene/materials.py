@@ -1,4 +1,4 @@
-"""[materials.NAME] tables -> material rows (vmlab/scene/scene.py's M_* columns).
+"""[materials.NAME] tables -> material rows (vmlab/layout.py's M_* columns).
 
 vmlab's own types (diffuse, glossy, mirror, glass, black) are SmallVCM-style rows; the others are
 Mitsuba 3's plugins of the same names, with its parameter names and defaults
@@ -9,7 +9,7 @@ import numpy as np
 
 from ..kernels.microfacet import ALPHA_DELTA, ALPHA_MIN, rough_tables
 from ..kernels.texture import TextureTable
-from .scene import (
+from ..layout import (
     M_AU,
     M_AV,
     M_BACK,

@@ -1,7 +1,8 @@
 """The scene as flat arrays: what every kernel sees.
 
 Kernels receive a `SceneArrays` named tuple of numpy arrays (numba types it as
-a tuple, so it can be cached); they never see a Python object.
+a tuple, so it can be cached); they never see a Python object. The columns of its tables
+(materials, lights, textures) are vmlab/layout.py's.
 """
 
 import math
@@ -10,79 +11,39 @@ from collections import namedtuple
 import numpy as np
 
 from ..kernels import envmap
-
-# Material columns (one row per material). A material is a SmallVCM-style
-# combination of lobes: diffuse + Phong + mirror, and refraction when ior > 0.
-M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
-
-# --- Mitsuba 3's BSDFs (kernels/microfacet.py; docs/scene-format.md, materials) ----------------
-# M_TYPE selects the model: T_SMALLVCM rows (all of the above, every existing scene) keep their
-# exact arithmetic; the others read the columns below. M_BACK is 1 + the row used when a path
-# arrives from behind the geometric normal (0: none; one-sided materials point it at a black row).
-# M_SPEC specular reflectance | M_TRANS specular transmittance, or plastic's diffuse reflectance |
-# M_ETA conductor eta (rgb) or dielectric / plastic relative IOR (first) | M_K conductor k (rgb) |
-# M_AU, M_AV roughness | M_DIST 0 beckmann, 1 ggx | M_VIS sample visible normals | M_FDR plastic's
-# internal diffuse reflectance | M_NONLIN plastic nonlinear | M_SPW plastic's specular sampling
-# weight | M_CONT Russian roulette continuation (a constant per material).
-(
+from ..layout import (
+    L_AREA,
+    L_AREA_COL,
+    L_BACKGROUND,
+    L_CENTRE,
+    L_DIR,
+    L_DIRECTIONAL,
+    L_E,
+    L_E1,
+    L_E2,
+    L_ENVMAP,
+    L_N,
+    L_P0,
+    L_POINT,
+    L_POS,
+    L_RADIUS,
+    L_ROT,
+    L_SPHERE,
+    L_SPOT,
+    L_SPOT_AXIS,
+    L_SPOT_COS_BEAM,
+    L_SPOT_COS_CUTOFF,
+    L_SPOT_CUTOFF,
+    L_SPOT_INV_RAMP,
+    L_TYPE,
+    LIGHT_TYPE_NAMES,
+    LIGHT_WIDTH,
     M_TYPE,
-    M_BACK,
-    M_SPEC,
-    M_TRANS,
-    M_ETA,
-    M_K,
-    M_AU,
-    M_AV,
-    M_DIST,
-    M_VIS,
-    M_FDR,
-    M_NONLIN,
-    M_SPW,
-    M_CONT,
-) = (11, 12, 13, 16, 19, 22, 25, 26, 27, 28, 29, 30, 31, 32)
-# M_TEXT: roughplastic's table of the coating's transmittance at cos theta = 0, 1/63, .., 1
-# (TEXT_RES entries, Mitsuba's resolution; kernels/microfacet.py rough_tables).
-(
+    MATERIAL_WIDTH,
+    N_SLOTS,
     T_SMALLVCM,
-    T_CONDUCTOR,
-    T_ROUGHCONDUCTOR,
-    T_DIELECTRIC,
-    T_THINDIELECTRIC,
-    T_ROUGHDIELECTRIC,
-    T_PLASTIC,
-    T_ROUGHPLASTIC,
-) = range(8)
-M_TEXT, TEXT_RES = 33, 64
-MATERIAL_WIDTH = M_TEXT + TEXT_RES
-# Material parameters a texture may drive (mat_tex's columns): the first column of each in the row,
-# and its width (3 rgb, 1 a scalar: the texture's luminance, as Mitsuba's eval_1).
-S_KD, S_KS, S_KM, S_SPEC, S_TRANS, S_AU, S_AV = range(7)
-SLOT_COLUMN = (M_KD, M_KS, M_KM, M_SPEC, M_TRANS, M_AU, M_AV)
-SLOT_WIDTH = (3, 3, 3, 3, 3, 1, 1)
-N_SLOTS = 7
-# --- end of the materials block ----------------------------------------------------------------
-
-# Light types and columns (one row per light; an area light is one triangle or one sphere).
-L_AREA, L_POINT, L_DIRECTIONAL, L_BACKGROUND, L_ENVMAP, L_SPOT, L_SPHERE = 0, 1, 2, 3, 4, 5, 6
-LIGHT_TYPE_NAMES = {
-    L_AREA: "area",
-    L_POINT: "point",
-    L_DIRECTIONAL: "directional",
-    L_BACKGROUND: "background",
-    L_ENVMAP: "envmap",
-    L_SPOT: "spot",
-    L_SPHERE: "sphere area",
-}
-# 0 type | 1-3 radiance (area, sphere, background), intensity (point, spot), irradiance
-#   (directional), scale (envmap: times the image)
-# 4-6 p0 (area), position (point, spot), centre (sphere) | 7-9 e1 (area), travel direction
-#   (directional), beam axis (spot), radius (sphere, col 7) | 10-12 e2 (area), cos cutoff,
-#   cos beam width, cutoff angle in radians (spot) | 13-15 unit normal (area), 1 / (cutoff - beam
-#   width) (spot, col 13) | 16 area (area, sphere)
-# envmap: 4-12 the world-to-local rotation, row-major (columns L_ROT ..)
-L_TYPE, L_E, L_P, L_E1, L_E2, L_N, L_AREA_COL = 0, 1, 4, 7, 10, 13, 16
-L_ROT = 4
-LIGHT_WIDTH = 17
+    TEX_HEAD,
+)
 
 SceneArrays = namedtuple(
     "SceneArrays",
@@ -109,7 +70,7 @@ SceneArrays = namedtuple(
         "tri_uv",  # (T, 3, 2) float64 texture coordinates at the corners; (0, 3, 2): uv =
         # barycentrics
         "tri_ns",  # (T, 3, 3) float64 unit shading normals at the corners; (0, 3, 3): flat shading
-        "tex_head",  # (K, TEX_HEAD) float64 one row per texture (kernels/texture.py's H_* columns)
+        "tex_head",  # (K, TEX_HEAD) float64 one row per texture (layout.py's H_* columns)
         "tex_data",  # (D,) float64 every texture's texels (rgb, row-major from the image's top row)
         "mat_tex",  # (M, N_SLOTS + 1) int32 texture of each textured parameter slot (S_*), -1 none;
         # column N_SLOTS: 1 if any is; (0, N_SLOTS + 1) when no material is textured
@@ -130,8 +91,6 @@ def mitsuba_rows(mats):
 
 
 def _texture_arrays(textures):
-    from ..kernels.texture import TEX_HEAD
-
     if textures is None:
         return dict(
             tex_head=np.zeros((0, TEX_HEAD)),
@@ -152,21 +111,22 @@ def spot_row(light):
     row = np.zeros(LIGHT_WIDTH)
     cut, beam = math.radians(light["cutoff_angle"]), math.radians(light["beam_width"])
     axis = np.asarray(light["axis"], np.float64)
-    row[L_TYPE], row[L_E : L_E + 3], row[L_P : L_P + 3] = (
+    row[L_TYPE], row[L_E : L_E + 3], row[L_POS : L_POS + 3] = (
         L_SPOT,
         light["intensity"],
         light["position"],
     )
-    row[L_E1 : L_E1 + 3] = axis / np.linalg.norm(axis)
-    row[L_E2], row[L_E2 + 1], row[L_E2 + 2] = math.cos(cut), math.cos(beam), cut
-    row[L_N] = 1.0 / (cut - beam) if cut > beam else 0.0
+    row[L_SPOT_AXIS : L_SPOT_AXIS + 3] = axis / np.linalg.norm(axis)
+    row[L_SPOT_COS_CUTOFF], row[L_SPOT_COS_BEAM] = math.cos(cut), math.cos(beam)
+    row[L_SPOT_CUTOFF] = cut
+    row[L_SPOT_INV_RAMP] = 1.0 / (cut - beam) if cut > beam else 0.0
     return row
 
 
 def spot_solid_angle(row):
     """Integral of Mitsuba's spot falloff over the sphere: 2 pi (1 - cos b) + the linear ramp from
     b to c."""
-    c, b = row[L_E2 + 2], math.acos(min(1.0, row[L_E2 + 1]))
+    c, b = row[L_SPOT_CUTOFF], math.acos(min(1.0, row[L_SPOT_COS_BEAM]))
     total = 2 * math.pi * (1 - math.cos(b))
     if c > b:  # integral of (c - t) / (c - b) sin t dt from b to c, in closed form
         total += 2 * math.pi * ((c - b) * math.cos(b) - (math.sin(c) - math.sin(b))) / (c - b)
@@ -230,7 +190,7 @@ class Scene:
                 continue
             row = np.zeros(LIGHT_WIDTH)
             row[L_TYPE] = L_AREA
-            row[L_E : L_E + 3], row[L_P : L_P + 3] = e, p0
+            row[L_E : L_E + 3], row[L_P0 : L_P0 + 3] = e, p0
             row[L_E1 : L_E1 + 3], row[L_E2 : L_E2 + 3] = e1, e2
             row[L_N : L_N + 3], row[L_AREA_COL] = c / np.linalg.norm(c), area
             tri_light[i] = len(rows)
@@ -240,8 +200,8 @@ class Scene:
             if e is None:
                 continue
             row = np.zeros(LIGHT_WIDTH)
-            row[L_TYPE], row[L_E : L_E + 3], row[L_P : L_P + 3] = L_SPHERE, e, sph[k, :3]
-            row[L_E1], row[L_AREA_COL] = sph[k, 3], 4 * np.pi * sph[k, 3] ** 2
+            row[L_TYPE], row[L_E : L_E + 3], row[L_CENTRE : L_CENTRE + 3] = L_SPHERE, e, sph[k, :3]
+            row[L_RADIUS], row[L_AREA_COL] = sph[k, 3], 4 * np.pi * sph[k, 3] ** 2
             sph_light[k] = len(rows)
             rows.append(row)
         if not np.any(sph_light >= 0):
@@ -250,12 +210,12 @@ class Scene:
             ]  # no sphere emits: the light pass's first-hit correction is skipped
         for pos, intensity in point_lights:
             row = np.zeros(LIGHT_WIDTH)
-            row[L_TYPE], row[L_E : L_E + 3], row[L_P : L_P + 3] = L_POINT, intensity, pos
+            row[L_TYPE], row[L_E : L_E + 3], row[L_POS : L_POS + 3] = L_POINT, intensity, pos
             rows.append(row)
         for direction, irradiance in directional_lights:
             row = np.zeros(LIGHT_WIDTH)
             d = np.asarray(direction, np.float64)
-            row[L_TYPE], row[L_E : L_E + 3], row[L_E1 : L_E1 + 3] = (
+            row[L_TYPE], row[L_E : L_E + 3], row[L_DIR : L_DIR + 3] = (
                 L_DIRECTIONAL,
                 irradiance,
                 d / np.linalg.norm(d),
