@@ -3,16 +3,14 @@
 Which stages run, and which MIS terms are switched on, follows from the enabled
 techniques (see params.py); the stages themselves never branch on the algorithm's name.
 Each algorithm of params.ALGORITHMS names its integrator here: `bidirectional` (every
-technique subset), `light_tracing` (the light pass alone) and `eye_light` (a preview).
+technique subset), `light_tracing` (the light pass alone) and `eye_light` (a preview), all three
+in iteration.py, or a sequential one (sppm.py, variance.py).
 """
-
-import numpy as np
 
 from ..layout import MERGE_RECORD
 from ..mergegrid import empty_grid
-from .camerapass import trace_camera_paths
 from .common import layer_names
-from .eyelight import trace_eye_light
+from .iteration import bidirectional, eye_light, light_tracing
 from .lightpass import build_merge_grid, trace_light_paths
 from .params import (
     ALGORITHMS,
@@ -27,33 +25,6 @@ from .params import (
 from .sppm import Sppm, SppmRadii
 from .state import FilmArrays, light_vertices
 from .variance import VarianceAware
-
-
-def bidirectional(accel, sc, cam, prm, film, pm=None):
-    """light pass -> merge grid -> camera pass; returns the number of light vertices stored.
-    pm: per-pixel MIS constants and radii (state.PixelMis; None: uniform). The grid's cells fit
-    the largest radius; each camera vertex filters by its pixel's."""
-    needs_light = prm.en_lt > 0 or prm.en_conn > 0 or prm.en_merge > 0
-    lv = (
-        trace_light_paths(accel, sc, cam, prm, film, pm)
-        if needs_light
-        else light_vertices(0, prm.n_light, pixel=pm is not None)
-    )
-    r = prm.radius if pm is None else max(prm.radius, float(np.sqrt(pm.radius2.max())))
-    grid = build_merge_grid(sc, lv, r) if prm.en_merge > 0 else empty_grid(prm.radius, MERGE_RECORD)
-    trace_camera_paths(accel, sc, cam, prm, film, lv, grid, pm=pm)
-    return len(lv.path)
-
-
-def light_tracing(accel, sc, cam, prm, film):
-    """Traditional light tracing: the light pass alone, every vertex connected to the camera."""
-    return len(trace_light_paths(accel, sc, cam, prm, film).path)
-
-
-def eye_light(accel, sc, cam, prm, film):
-    trace_eye_light(accel, sc, cam, prm, film)
-    return 0
-
 
 INTEGRATORS = {
     "bidirectional": bidirectional,

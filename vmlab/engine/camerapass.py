@@ -599,7 +599,8 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
 
     Wavefront with a queue of active paths (pbrt-v4 style): path state lives in a PathState
     indexed by pixel and stays in place; each bounce the queue keeps the paths still alive.
-    sppm: an SppmState (engine/sppm.py) whose visible points gather instead of merging.
+    sppm: SPPM's (gather, SppmState) (engine/sppm.py, which builds on this module and so hands its
+    stage in): the visible points gather into the state with that stage instead of merging.
     pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own)."""
     n = prm.n_pixels
     ps = path_state(n, sc.mat_tex.shape[0] > 0, pm is not None)
@@ -613,9 +614,8 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
         # fused pass of chunks
         stages = [accel.trace_stage(active, ps), (camera_hit, sc, prm, active, ps, film, pm)]
         if prm.en_merge > 0 and sppm is not None:
-            from .sppm import gather  # sppm.py builds on this module
-
-            stages.append((gather, sc, prm, active, ps, sppm, grid))
+            gather, st = sppm
+            stages.append((gather, sc, prm, active, ps, st, grid))
         elif prm.en_merge > 0:
             stages.append((camera_merge, sc, prm, active, ps, film, grid, pm))
         if prm.en_nee > 0 or prm.en_conn > 0:

@@ -34,7 +34,10 @@ from ..layout import R_PLEN, R_THR, R_WI
 from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, stage
 from .camerapass import lobes_at, trace_camera_paths
+from .iteration import bidirectional
 from .lightpass import build_merge_grid, trace_light_paths
+from .mis import constants, pixel_constants
+from .state import PixelMis
 from .vertex import is_smooth, shading_correction
 
 SppmState = namedtuple(
@@ -200,7 +203,7 @@ class Sppm:
         st = self.state
         lv = trace_light_paths(accel, sc, cam, prm, film)
         grid = build_merge_grid(sc, lv, math.sqrt(st.radius2.max()))  # cells fit the largest radius
-        trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=st)
+        trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=(gather, st))
         parallel_for(update, prm.n_pixels, st, self.alpha, 1.0 / prm.n_light, film.sum)
         self.iterations += 1
         return len(lv.path)
@@ -249,10 +252,6 @@ class SppmRadii(Sppm):
     same snapshot() / restore() (its flux tau stays zero: the film holds the estimate)."""
 
     def __call__(self, accel, sc, cam, prm, film):
-        from . import bidirectional  # the engine's package builds on this module
-        from .mis import constants, pixel_constants
-        from .state import PixelMis
-
         self._in_order(prm, "--radius-mode sppm")
         st = self.state
         merging = prm.en_merge > 0

@@ -34,6 +34,7 @@ import numpy as np
 from ..layout import C_H, C_W
 from .common import layer_index as _layer_index
 from .common import layer_names
+from .iteration import bidirectional
 from .state import FilmArrays, PixelMis, pixel_mis
 
 layer_index = _layer_index.py_func  # called from Python here: no compilation for it
@@ -105,8 +106,6 @@ class VarianceAware:
     def _pilot_iteration(self, accel, sc, cam, prm, film):
         """Render pilot iteration prm.iteration with technique layers; add it to film (None: a
         scratch run for the statistics only) and to the statistics."""
-        from . import bidirectional
-
         lengths = max(prm.layer_max, min(prm.max_len, PILOT_LENGTHS))
         rows = len(layer_names(lengths))
         one = FilmArrays(np.zeros((self.n_pixels, 3)), np.zeros((rows, 2, self.n_pixels, 3)))
@@ -146,8 +145,6 @@ class VarianceAware:
         )
 
     def __call__(self, accel, sc, cam, prm, film):
-        from . import bidirectional
-
         if prm.iteration <= self.pilot:
             return self._pilot_iteration(accel, sc, cam, prm, film)
         return bidirectional(accel, sc, cam, prm, film, self.pixel_mis(accel, sc, cam, prm))
