@@ -83,8 +83,9 @@ MUTANTS = [
             "-k", "material and plastic and pt and not rough and not nonlinear"]),
     # --- lights ------------------------------------------------------------------------------
     Mutant("sun-10pct", "lights: directional power", "vmlab/kernels/lights.py",
-           "er,\n            eg,\n            eb,\n            -lights[l, L_E1],",
-           "1.1 * er,\n            1.1 * eg,\n            1.1 * eb,\n            -lights[l, L_E1],",
+           "er,\n            eg,\n            eb,\n            -lights[l, L_DIR],",
+           "1.1 * er,\n            1.1 * eg,\n            1.1 * eb,\n"
+           "            -lights[l, L_DIR],",
            ["tests/test_light_power.py"]),
     Mutant("infinite-emit-10pct", "lights: directional/background power", "vmlab/kernels/lights.py",
            "return er, eg, eb, ox, oy, oz, dx, dy, dz, pdf_w * pos_pdf, pdf_w, 1.0",
@@ -145,8 +146,10 @@ MUTANTS = [
            "return mis(pdf_w / (ps.t[i] * ps.t[i]), prm.beta)", "return 1.0",
            ["tests/test_mitsuba_lights.py", "-k", "bpt-sphere"]),
     Mutant("spot-cosine-ramp", "lights: spot falloff", "vmlab/kernels/lights.py",
-           "return (lights[l, L_E2 + 2] - math.acos(min(cos_t, 1.0))) * lights[l, L_N]",
-           "return (cos_t - lights[l, L_E2]) / (lights[l, L_E2 + 1] - lights[l, L_E2])",
+           "return (lights[l, L_SPOT_CUTOFF] - math.acos(min(cos_t, 1.0)))"
+           " * lights[l, L_SPOT_INV_RAMP]",
+           "return (cos_t - lights[l, L_SPOT_COS_CUTOFF])"
+           " / (lights[l, L_SPOT_COS_BEAM] - lights[l, L_SPOT_COS_CUTOFF])",
            ["tests/test_light_sampling.py", "-k", "spot"]),
     # --- radius schedules --------------------------------------------------------------------
     Mutant("radius-grows", "radius schedule", "vmlab/engine/params.py",
