@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 
+from vmlab import layout
 from vmlab.errors import VmlabError
 from vmlab.layout import (
     L_AREA,
@@ -148,6 +149,32 @@ def _minimal(**over):
     }
     doc.update(over)
     return doc
+
+
+def test_each_light_types_columns_are_disjoint_and_within_the_row():
+    """layout.py names the light row's columns per light type, several names to one index: within
+    one type no two of its fields overlap, and every field lies in the row."""
+    fields = {
+        layout.L_AREA: [(layout.L_P0, 3), (layout.L_E1, 3), (layout.L_E2, 3), (layout.L_N, 3)]
+        + [(layout.L_AREA_COL, 1)],
+        layout.L_SPHERE: [(layout.L_CENTRE, 3), (layout.L_RADIUS, 1), (layout.L_AREA_COL, 1)],
+        layout.L_POINT: [(layout.L_POS, 3)],
+        layout.L_SPOT: [(layout.L_POS, 3), (layout.L_SPOT_AXIS, 3), (layout.L_SPOT_COS_CUTOFF, 1)]
+        + [(layout.L_SPOT_COS_BEAM, 1), (layout.L_SPOT_CUTOFF, 1), (layout.L_SPOT_INV_RAMP, 1)],
+        layout.L_DIRECTIONAL: [(layout.L_DIR, 3)],
+        layout.L_ENVMAP: [(layout.L_ROT, 9)],
+        layout.L_BACKGROUND: [],
+    }
+    assert set(fields) == set(layout.LIGHT_TYPE_NAMES)
+    for t, own in fields.items():
+        name = layout.LIGHT_TYPE_NAMES[t]
+        columns = [
+            c
+            for start, n in [(layout.L_TYPE, 1), (layout.L_E, 3)] + own
+            for c in range(start, start + n)
+        ]
+        assert len(columns) == len(set(columns)), f"{name}: two fields share a column"
+        assert max(columns) < layout.LIGHT_WIDTH, f"{name}: past the row"
 
 
 @pytest.mark.parametrize(
