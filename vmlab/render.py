@@ -24,8 +24,7 @@ from .engine import (
 from .errors import VmlabError
 from .film import Film
 from .kernels.camera import camera_array
-from .scene import Scene, load_scene
-from .settings import RenderSettings
+from .settings import SETTING, RenderSettings
 
 ALGORITHM_NAMES = tuple(ALGORITHMS)
 _heap.keep_freed_memory()  # before the first render allocates (vmlab/_heap.py)
@@ -51,9 +50,7 @@ class Renderer:
             settings = scene
         else:
             settings = RenderSettings(**({} if scene is None else {"scene": scene}), **options)
-        self.scene = (
-            settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
-        )
+        self.scene = settings.load_scene()  # the Scene the settings read their defaults from
         if not len(self.scene.arrays.lights) or self.scene.light_power.sum() <= 0:
             raise VmlabError(f"{self.scene.source}: the scene emits no light")
         self.settings = settings
@@ -284,18 +281,16 @@ def cached_renderer(settings, scene_key=None, warmup=False):
 
 def render(
     scene,
-    algorithm="pt",
+    algorithm=SETTING["algorithm"].default,
     iterations=None,
     time=None,
-    resolution=None,
-    seed=0,
     progress=False,
     **options,
 ):
-    """Render and return the (H, W, 3) float64 mean radiance image (resolution None: the scene's
-    film, else 256)."""
+    """Render and return the (H, W, 3) float64 mean radiance image; options: the other
+    RenderSettings fields (resolution None: the scene's film, else 256)."""
     if iterations is None and time is None:
         iterations = 16
-    r = Renderer(scene, algorithm=algorithm, resolution=resolution, seed=seed, **options)
+    r = Renderer(scene, algorithm=algorithm, **options)
     r.run(iterations=iterations, time=time, progress=progress)
     return r.image()
