@@ -24,15 +24,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent / "vmlab"
 
-# Circles that remain in modules another change restructures: each entry is one strongly
-# connected set of modules, as the test finds it. Empty this list as they are resolved; any other
-# circle, or one of these grown by a module, fails.
-KNOWN_CYCLES = [
-    # exp/runner.py imports exp/cluster.py to submit a run, and cluster.py runs a run's part with
-    # runner.py (the experiment pipeline is being restructured into steps)
-    {"vmlab.exp.cluster", "vmlab.exp.runner"},
-]
-
 
 def module_name(path):
     parts = list(path.relative_to(ROOT.parent).with_suffix("").parts)
@@ -120,13 +111,10 @@ def described(g, loop):
     return " -> ".join(steps + [loop[-1]])
 
 
-def test_the_import_graph_has_no_new_cycle():
+def test_the_import_graph_has_no_cycle():
     g = graph()
-    parts = strongly_connected(g)
-    new = [described(g, a_cycle(g, p)) for p in parts if p not in KNOWN_CYCLES]
-    assert not new, "import cycles in vmlab/:\n" + "\n".join(new)
-    gone = [sorted(k) for k in KNOWN_CYCLES if k not in parts]
-    assert not gone, f"no longer a cycle, remove it from KNOWN_CYCLES: {gone}"
+    found = [described(g, a_cycle(g, p)) for p in strongly_connected(g)]
+    assert not found, "import cycles in vmlab/:\n" + "\n".join(found)
 
 
 def test_the_graph_sees_function_level_and_relative_imports():
