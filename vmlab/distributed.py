@@ -32,10 +32,11 @@ def worker_threads():
     compile in a task: "Cannot set NUMBA_NUM_THREADS ... once the threads have been launched").
     Returns the count in effect."""
     import numba
-    from numba.np.ufunc import parallel
 
-    if not parallel._is_initialized:
-        numba.core.config.reload_config()
+    from ._numba_internals import reload_config, threads_launched
+
+    if not threads_launched():
+        reload_config()
     want = os.environ.get("NUMBA_NUM_THREADS")
     if want and want.isdigit() and int(want) >= 1:
         numba.set_num_threads(min(int(want), numba.config.NUMBA_NUM_THREADS))
@@ -50,6 +51,9 @@ def render_chunk_task(settings, first, count):
     worker_threads()
     film = cached_renderer(settings).render_chunk(first, count)
     return film.sum, film.layers, film.sum2, film.layers2, film.iterations
+
+
+MAX_LOCAL_WORKERS = 256  # --workers: a LocalCluster of a million processes would never start
 
 
 def connect(scheduler=None, workers=2, timeout=10.0):
@@ -69,8 +73,10 @@ def connect(scheduler=None, workers=2, timeout=10.0):
             raise VmlabError(
                 f"--scheduler: cannot reach {scheduler} within {timeout:g} s ({e})"
             ) from None
-    if workers < 1:
-        raise VmlabError(f"--workers: expected a positive integer, got {workers}")
+    if not 1 <= workers <= MAX_LOCAL_WORKERS:  # each one a process started on this machine
+        raise VmlabError(
+            f"--workers: expected a positive integer (at most {MAX_LOCAL_WORKERS}), got {workers}"
+        )
     threads = max(1, (os.cpu_count() or 1) // workers)
     cluster = LocalCluster(
         n_workers=workers,

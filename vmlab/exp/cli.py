@@ -5,9 +5,13 @@ Every handler raises VmlabError for bad input; the caller prints it and exits 2.
 """
 
 import json
+import os
 import sys
 
 from ..errors import VmlabError
+
+# Each handler imports the steps it runs: every vmlab command builds this parser, and loading the
+# whole experiment layer adds tens of milliseconds to each start.
 
 
 def register(subparsers):
@@ -110,6 +114,7 @@ def register(subparsers):
 
 def cmd_experiment(args):
     from .pipeline import run_experiment
+    from .safety import experiment_errors, prepare_experiment
 
     if args.executor == "local" and (args.scheduler or args.workers is not None):
         raise VmlabError("--scheduler and --workers need --executor dask")
@@ -118,8 +123,6 @@ def cmd_experiment(args):
             "--workers: starts a LocalCluster; with --scheduler the cluster's own workers run "
             "the tasks"
         )
-    from .safety import experiment_errors, prepare_experiment
-
     prepare_experiment(args)
     with experiment_errors():
         out = run_experiment(
@@ -137,8 +140,6 @@ def cmd_experiment(args):
 
 
 def _print_fits(run_dir):
-    import os
-
     from . import records
     from .summary import fit_table
 
