@@ -25,10 +25,10 @@ import os
 import numpy as np
 
 from ..errors import VmlabError
+from ..layout import M_AU, M_AV, M_DIST, M_ETA, M_IOR, M_K, M_KD, M_KM, M_SPEC, M_TRANS
 from .fields import Fields
 from .format import build_scene
 from .mitsuba_xml import read_xml
-from .scene import M_AU, M_AV, M_DIST, M_ETA, M_IOR, M_K, M_KD, M_KM, M_SPEC, M_TRANS
 
 RTOL, GEOM = 1e-4, 1e-3
 UVS = [(0.1, 0.2), (0.37, 0.81), (0.5, 0.5), (0.93, 0.06), (0.71, 0.44)]
@@ -111,7 +111,8 @@ def check(path, defines=None, reference=None, strict=False):
 
 
 def _sensor(rep, mi, ms, doc, scene, path):
-    from ..kernels.camera import C_F, camera_array
+    from ..kernels.camera import camera_array
+    from ..layout import C_F
 
     sensors = ms.sensors()
     if not sensors:
