@@ -317,7 +317,7 @@ def _convert(args):
 def _check_import(args):
     from .scene.mitsuba_check import main as check_import
 
-    return check_import(args)
+    return check_import(args.scene, defines(args), args.reference, args.strict)
 
 
 def build_parser():

@@ -376,16 +376,14 @@ def _emitters(rep, mi, ms, doc, tr, path):
             )
 
 
-def main(args):
+def main(scene, defines=None, reference=None, strict=False):
     """The CLI command: prints each disagreement; exit status 1 if any, 0 if none."""
-    from ..cli import defines
-
-    rep = check(args.scene, defines(args), args.reference, args.strict)
+    rep = check(scene, defines, reference, strict)
     for line in rep.lines():
         print(line)
     n = len(rep.disagreements)
     print(
-        f"{args.scene}: {rep.compared} values compared with Mitsuba 3's loader, "
+        f"{scene}: {rep.compared} values compared with Mitsuba 3's loader, "
         f"{n} disagreement{'s' if n != 1 else ''}"
     )
     return 1 if n else 0
