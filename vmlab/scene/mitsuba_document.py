@@ -7,11 +7,13 @@ plugin. Version 0.x files are upgraded to 3.x names as Mitsuba 3 does (camelCase
 snake_case, <lookAt> to <lookat>).
 """
 
+import math
 import os
 import re
 import xml.parsers.expat
 
 from ..errors import VmlabError
+from . import mitsuba_spectra as spectra
 
 VALUE_TAGS = {
     "float",
@@ -113,6 +115,7 @@ class Document:
         self.strict = strict
         self.warnings = []
         self.ids = {}
+        self.search = []  # folders of <path value> elements, searched after the usual two
         self.files = [self.path]  # every file the scene reads (vmlab/outputs.py)
 
     # ---- reporting
@@ -159,6 +162,10 @@ class Document:
         out = []
         for c in root.children:
             if c.tag == "default":
+                continue
+            if c.tag == "path":  # Mitsuba 3: a folder added to its file resolver
+                rel = c.attrib.get("value") or self.fail(c, "missing", "value")
+                self.search.append(os.path.normpath(os.path.join(os.path.dirname(path), rel)))
                 continue
             if c.tag == "include":
                 rel = c.attrib.get("filename") or self.fail(c, "missing", "filename")
@@ -219,8 +226,9 @@ class Document:
         return target
 
     def resolve(self, node, rel, attr, base=None):
-        """A file named in the scene: relative to the file that names it, then to the main scene."""
-        for d in (os.path.dirname(base or node.file), os.path.dirname(self.path)):
+        """A file named in the scene: relative to the file that names it, then to the main scene,
+        then to each <path> folder."""
+        for d in (os.path.dirname(base or node.file), os.path.dirname(self.path), *self.search):
             p = rel if os.path.isabs(rel) else os.path.join(d, rel)
             if os.path.isfile(p):
                 self.files.append(os.path.abspath(p))
@@ -290,26 +298,73 @@ class Document:
                 rgb = rgb * 3 if len(rgb) == 1 else rgb
                 return [_srgb_to_linear(x) for x in rgb] if tag == "srgb" else rgb
             if tag == "spectrum":
-                if "filename" in a:
-                    self.fail(c, "spectra from files are not supported; give <rgb>", "filename")
-                v = a["value"]
-                if ":" in v:
-                    vals = [float(p.split(":")[1]) for p in v.replace(",", " ").split()]
-                    self.warn(
-                        c,
-                        "a sampled spectrum is rendered as its mean (grey); give <rgb> for colour",
-                    )
-                    return sum(vals) / len(vals)
-                return float(v)
+                return self.spectrum(c)
             if tag == "transform":
                 return self.transform(c)
             if tag == "blackbody":
-                self.fail(c, "blackbody spectra are not supported; give <rgb>")
+                self.fail(
+                    c,
+                    "<blackbody> is Mitsuba 0.x syntax that Mitsuba 3 does not read; write "
+                    '<spectrum type="blackbody" name="..."><float name="temperature" '
+                    'value="..."/></spectrum>',
+                )
         except KeyError as e:
             self.fail(c, "missing", e.args[0])
         except (ValueError, IndexError):
             self.fail(c, f"expected a {tag} value, got {a.get('value')!r}", "value")
         self.fail(c, f"<{tag}> is not a value")
+
+    def spectrum(self, c, emitter=False, unbounded=False):
+        """A <spectrum> as the colour Mitsuba 3's RGB variants give it (mitsuba_spectra.py): on an
+        emitter's radiance, intensity or irradiance (emitter=True) a uniform spectrum is the
+        equal-energy illuminant's sRGB colour and a sampled one is not D65-weighted; unbounded
+        (a conductor's eta, k): not clamped at 1. A number for a grey, else [r, g, b]."""
+        a = c.attrib
+        if "type" in a:
+            if a["type"] != "blackbody":
+                self.fail(
+                    c,
+                    f"spectrum type {a['type']!r} is not supported; allowed: blackbody, "
+                    "or the value / filename attributes",
+                    "type",
+                )
+            p = self.props(c)
+            t = self.number(p, "temperature")
+            if t is None or t <= 0:
+                self.fail(c, 'needs <float name="temperature"> > 0 (kelvin)')
+            lo = self.number(p, "wavelength_min", spectra.CIE_MIN)
+            hi = self.number(p, "wavelength_max", spectra.CIE_MAX)
+            self.leftover(c, p)
+            rgb, clamped = spectra.blackbody_rgb(t, lo, hi)
+        else:
+            if ("value" in a) == ("filename" in a):
+                self.fail(c, "needs a value or a filename attribute (not both)")
+            try:
+                if "filename" in a:
+                    wl, vals = spectra.read_spd(self.resolve(c, a["filename"], "filename"))
+                else:
+                    tokens = a["value"].replace(",", " ").split()
+                    if len(tokens) == 1 and ":" not in tokens[0]:
+                        v = float(tokens[0])
+                        return spectra.uniform_emitter_rgb(v) if emitter else v
+                    pairs = [t.split(":") for t in tokens]
+                    if any(len(q) != 2 for q in pairs):
+                        raise ValueError("expected wavelength:value pairs")
+                    wl, vals = [float(q[0]) for q in pairs], [float(q[1]) for q in pairs]
+                spectra.check_sampled(wl, vals)
+            except ValueError as e:
+                attr = "filename" if "filename" in a else "value"
+                self.fail(c, f"{e} ({a[attr]!r})", attr)
+            rgb, clamped = spectra.sampled_rgb(wl, vals, emitter, unbounded)
+        if clamped:
+            bound = "0" if emitter or unbounded else "[0, 1]"
+            shown = ", ".join(f"{v:.4g}" for v in rgb)
+            self.warn(
+                c,
+                f"the spectrum's sRGB colour is out of gamut: clamped to {bound} as Mitsuba 3 "
+                f"clamps it, ({shown})",
+            )
+        return rgb
 
     def _numbers(self, c, text, n):
         vals = [float(x) for x in text.replace(",", " ").split()]
@@ -344,7 +399,7 @@ class Document:
                         if "value" in a
                         else [float(a.get(k, 0)) for k in "xyz"]
                     )
-                    ops.append({"rotate": {"axis": axis, "angle": float(a["angle"])}})
+                    ops.append(_rotate(axis, float(a["angle"])))
                 elif c.tag == "matrix":
                     m = self._numbers(c, a["value"], (9, 16))
                     if len(m) == 9:
@@ -386,3 +441,23 @@ def _hex(v):
 
 def _srgb_to_linear(x):
     return x / 12.92 if x <= 0.04045 else ((x + 0.055) / 1.055) ** 2.4
+
+
+def _rotate(axis, angle):
+    """Mitsuba 3's <rotate>: Rodrigues' matrix of the axis as written (drjit's rotate does not
+    normalise it, so an axis like (0, 1, 1) also scales); a unit axis stays a rotate operation."""
+    n = math.sqrt(sum(v * v for v in axis))
+    if n == 0:
+        raise ValueError
+    if abs(n - 1.0) < 1e-12:
+        return {"rotate": {"axis": axis, "angle": angle}}
+    x, y, z = axis
+    t = math.radians(angle)
+    c, s, cm = math.cos(t), math.sin(t), 1.0 - math.cos(t)
+    m = [
+        [c + x * x * cm, x * y * cm - z * s, x * z * cm + y * s, 0.0],
+        [x * y * cm + z * s, c + y * y * cm, y * z * cm - x * s, 0.0],
+        [x * z * cm - y * s, y * z * cm + x * s, c + z * z * cm, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+    return {"matrix": m}

@@ -204,7 +204,7 @@ def _conductor(x, node, p):
     t = node.attrib.get("type")
     out = {"type": t}
     mat = x.number(p, "material", None, ("string",))
-    eta, k = x.color(p, "eta"), x.color(p, "k")
+    eta, k = x.color(p, "eta", unbounded=True), x.color(p, "k", unbounded=True)
     sr = x.color(p, "specular_reflectance")
     if t == "conductor" and mat in (None, "none") and eta is None and k is None:
         return {"type": "mirror", "reflectance": 1.0 if sr is None else sr}
@@ -361,7 +361,7 @@ def _shapegroup(x, node, p, index, instance_ops):
 def area_emission(x, node):
     """A shape's nested area emitter -> its `emission`."""
     p = x.props(node)
-    rad = x.color(p, "radiance", 1.0)
+    rad = x.color(p, "radiance", 1.0, emitter=True)
     if isinstance(rad, (str, dict)):
         x.fail(node, 'textured area emission is not supported; give <rgb name="radiance">')
     s = x.number(p, "scale", 1.0)
@@ -383,7 +383,10 @@ def _scaled(x, node, v, scale):
 
 
 def _point(x, node, p, scale, ops):
-    out = {"type": "point", "intensity": _scaled(x, node, x.color(p, "intensity", 1.0), scale)}
+    out = {
+        "type": "point",
+        "intensity": _scaled(x, node, x.color(p, "intensity", 1.0, emitter=True), scale),
+    }
     c = p.pop("position", None)
     if c is not None:
         out["position"] = x.value(c, ("point", "vector"))
@@ -397,7 +400,7 @@ def _point(x, node, p, scale, ops):
 
 
 def _directional(x, node, p, scale, ops):
-    irradiance = _scaled(x, node, x.color(p, "irradiance", 1.0), scale)
+    irradiance = _scaled(x, node, x.color(p, "irradiance", 1.0, emitter=True), scale)
     out = {"type": "directional", "irradiance": irradiance}
     c = p.pop("direction", None)
     if c is not None:
@@ -408,17 +411,22 @@ def _directional(x, node, p, scale, ops):
 
 
 def _constant(x, node, p, scale, ops):
-    return {"type": "background", "radiance": _scaled(x, node, x.color(p, "radiance", 1.0), scale)}
+    return {
+        "type": "background",
+        "radiance": _scaled(x, node, x.color(p, "radiance", 1.0, emitter=True), scale),
+    }
 
 
 def _spot(x, node, p, scale, ops):
-    out = {"type": "spot", "intensity": _scaled(x, node, x.color(p, "intensity", 1.0), scale)}
+    out = {
+        "type": "spot",
+        "intensity": _scaled(x, node, x.color(p, "intensity", 1.0, emitter=True), scale),
+    }
     for k in ("cutoff_angle", "beam_width"):
         v = x.number(p, k)
         if v is not None:
             out[k] = v
-    if ops:
-        out["to_world"] = ops
+    out["to_world"] = ops or [{"scale": 1.0}]  # Mitsuba's default: at the origin, along +z
     texture = p.pop("texture", None)
     if texture is not None:
         x.warn(texture, "a projected spot texture is not supported: dropped")
@@ -672,21 +680,23 @@ TABLE = (
         _bitmap,
         "`bitmap`: `filter_type` bilinear or nearest (others warned as bilinear), `wrap_mode` "
         "repeat, mirror, clamp; 0.x `gamma` and `uscale`/`vscale`/`uoffset`/`voffset`; `to_uv` "
-        "its scale and translate (another operation is warned)",
+        "its scale, translate and a `matrix` that scales and translates u and v apart (another "
+        "operation is warned)",
         ("filename", "raw", "gamma", "filter_type", "wrap_mode", *UV),
     ),
     Plugin(
         "texture",
         ("checkerboard",),
         _checkerboard,
-        "`checkerboard`",
+        "`checkerboard`; `color0`, `color1` colours as reflectances (spectra: below)",
         ("color0", "color1", *UV),
     ),
     Plugin(
         "emitter",
         ("area",),
         area_emission,
-        "(in a shape) the shape's `emission` (radiance times scale); textured radiance: error",
+        "(in a shape) the shape's `emission` (radiance times scale; a `<spectrum>` as an "
+        "emitter's, below); textured radiance: error",
         ("radiance", "scale"),
     ),
     Plugin(
@@ -700,7 +710,8 @@ TABLE = (
         "emitter",
         ("spot",),
         _spot,
-        "`spot`, `intensity` times scale; a projected `texture` warned",
+        "`spot`, `intensity` times scale; no `to_world`: at the origin along +z (Mitsuba's "
+        "default); a projected `texture` warned",
         ("intensity", "cutoff_angle", "beam_width", "scale", "to_world"),
         ignored=("texture",),
     ),
@@ -768,13 +779,20 @@ NOTES = {
     "shape": (
         (
             "nested `<bsdf>` or `<ref>`",
-            "`material`; no BSDF: Mitsuba's default, a one-sided grey diffuse (0.5)",
+            "`material`; no BSDF: Mitsuba's default, a one-sided grey diffuse (0.5), black "
+            "on a shape that emits",
         ),
         ('nested `<emitter type="area">`', "`emission`: the area emitter's (below)"),
         ("others (`hair`, `heightfield`, curves, ...)", "warned, dropped"),
     ),
     "bsdf": (("others (`principled`, `hair`, `measured`, ...)", "warned: a grey diffuse (0.5)"),),
     "texture": (("others", "warned: 0.5"),),
-    "emitter": (("others (`sun`, `sky`, `sunsky`, `projector`, ...)", "warned, dropped"),),
+    "emitter": (
+        ("others (`sun`, `sky`, `sunsky`, `projector`, ...)", "warned, dropped"),
+        (
+            "`scale` on any but `envmap`",
+            "read (Mitsuba 0.x has it); Mitsuba 3 refuses the file (an unreferenced property)",
+        ),
+    ),
     "sensor": (("others", "error"),),
 }
