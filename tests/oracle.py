@@ -192,14 +192,12 @@ def scatter_density(sc, m, n_geom, w_fix, w_gen):
     continuation probability (the delta is dropped, see the module docstring)."""
     n = oriented_normal(sc, m, n_geom, w_fix)
     cos_fix = float(np.dot(n, w_fix))
-    cont = bsdf.continuation(sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2])
+    cont = bsdf.continuation(sc.mats, m, tuple(n), tuple(w_fix))
     if bsdf.is_delta(sc.mats, m, cos_fix):
         pd, pp, pr, pt, _, _ = bsdf.lobe_probabilities(sc.mats, m, cos_fix)
         reflect = cos_fix * float(np.dot(n, w_gen)) > 0.0
         return (pr if reflect else pt) * cont
-    pdf_w = bsdf.evaluate(
-        sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2]
-    )[4]
+    pdf_w = bsdf.evaluate(sc.mats, m, tuple(n), tuple(w_fix), tuple(w_gen))[4]
     return pdf_w * cont
 
 

@@ -89,7 +89,11 @@ def _eval_light_pairs(mats, m, n, WF, WG):
     out = np.empty((WG.shape[0], 6))
     for i in range(WG.shape[0]):
         r = bsdf.evaluate_light(
-            mats, m, n[0], n[1], n[2], WF[i, 0], WF[i, 1], WF[i, 2], WG[i, 0], WG[i, 1], WG[i, 2]
+            mats,
+            m,
+            (n[0], n[1], n[2]),
+            (WF[i, 0], WF[i, 1], WF[i, 2]),
+            (WG[i, 0], WG[i, 1], WG[i, 2]),
         )
         for j in range(6):
             out[i, j] = r[j]

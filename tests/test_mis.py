@@ -61,7 +61,7 @@ from vmlab.engine.vertex import continue_path
 from vmlab.kernels import bsdf, lights
 from vmlab.kernels.camera import C_F, C_FWD, C_POS, camera_array, primary_ray, world_to_raster
 from vmlab.kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
-from vmlab.kernels.sampling import frame
+from vmlab.kernels.sampling import BsdfSample, frame
 from vmlab.mergegrid import gather_block
 from vmlab.scene.scene import (
     L_AREA,
@@ -240,20 +240,14 @@ def specular_step(geo, rng, m, n_geom, w_fix, from_light, reflect=None):
     r = bsdf.sample(
         sc.mats,
         m,
-        n[0],
-        n[1],
-        n[2],
-        w_fix[0],
-        w_fix[1],
-        w_fix[2],
+        tuple(n),
+        tuple(w_fix),
         from_light,
-        0.5,
-        0.5,
-        specular_lobe_u(sc, m, cos_fix, reflect),
+        (0.5, 0.5, specular_lobe_u(sc, m, cos_fix, reflect)),
     )
-    if r[8] == bsdf.EVENT_NONE:
+    if r.event == bsdf.EVENT_NONE:
         return None
-    return unit(np.array(r[3:6]))
+    return unit(np.array(r.w))
 
 
 def diffuse_step(geo, rng, x, n_oriented):
@@ -288,9 +282,7 @@ def bsdf_side_ok(sc, m, n_geom, w_fix, w_gen):
     a, b = float(np.dot(n, w_fix)), float(np.dot(n, w_gen))
     if a * b <= 0 or abs(a) < 1e-2 or abs(b) < 1e-2:
         return False
-    r = bsdf.evaluate(
-        sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2]
-    )
+    r = bsdf.evaluate(sc.mats, m, tuple(n), tuple(w_fix), tuple(w_gen))
     return r[4] > 0 and r[5] > 0
 
 
@@ -620,23 +612,15 @@ def sample_toward(sc, m, n, w_fix, w_gen, from_light):
         r = bsdf.sample(
             sc.mats,
             m,
-            n[0],
-            n[1],
-            n[2],
-            w_fix[0],
-            w_fix[1],
-            w_fix[2],
+            tuple(n),
+            tuple(w_fix),
             from_light,
-            0.5,
-            0.5,
-            specular_lobe_u(sc, m, cos_fix, reflect),
+            (0.5, 0.5, specular_lobe_u(sc, m, cos_fix, reflect)),
         )
-        assert r[8] >= bsdf.EVENT_REFLECT and np.allclose(r[3:6], w_gen, atol=1e-8), (r, w_gen)
+        assert r.event >= bsdf.EVENT_REFLECT and np.allclose(r.w, w_gen, atol=1e-8), (r, w_gen)
         return r
-    e = bsdf.evaluate(
-        sc.mats, m, n[0], n[1], n[2], w_fix[0], w_fix[1], w_fix[2], w_gen[0], w_gen[1], w_gen[2]
-    )
-    return e[0], e[1], e[2], w_gen[0], w_gen[1], w_gen[2], e[4], e[3], bsdf.EVENT_DIFFUSE
+    e = bsdf.evaluate(sc.mats, m, tuple(n), tuple(w_fix), tuple(w_gen))
+    return BsdfSample((e[0], e[1], e[2]), tuple(w_gen), e[4], e[3], bsdf.EVENT_DIFFUSE)
 
 
 def locate(geo, x, m):
@@ -723,7 +707,7 @@ def engine_states(ei, prm, pm=None):
                     ps,
                     0,
                     True,
-                    *sample_toward(sc, m, n, wf, p.to_camera(i), True),
+                    sample_toward(sc, m, n, wf, p.to_camera(i), True),
                     0.0,
                 )
     # camera sub-path: start_camera_path, then camera_hit / continue_path per vertex
@@ -743,7 +727,7 @@ def engine_states(ei, prm, pm=None):
         if i >= 2 or ei.hittable:
             m, n, wf = int(ps.mat[0]), ps.n[0].copy(), -ps.d[0]
             continue_path(
-                sc, prm, ax, ps, 0, False, *sample_toward(sc, m, n, wf, p.to_light(i), False), 0.0
+                sc, prm, ax, ps, 0, False, sample_toward(sc, m, n, wf, p.to_light(i), False), 0.0
             )
     s0 = None
     if reaches_light:  # the camera ray hits the area light or escapes to the background
@@ -802,11 +786,11 @@ class EngineInputs:
             r = illuminate_for_path(p)
             _, _, _, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = r
             n, wf, m = self.c_n[1], self.c_wf[1], int(p.mat[1])
-            e = bsdf.evaluate(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], lx, ly, lz)
-            cont = bsdf.continuation(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2])
+            e = bsdf.evaluate(sc.mats, m, tuple(n), tuple(wf), (lx, ly, lz))
+            cont = bsdf.continuation(sc.mats, m, tuple(n), tuple(wf))
             pdf_f = e[4] * (0.0 if self.delta else cont)
             pdf_r = e[5] * cont
-            self.nee = (pdf_f, pdf_r, pick * pdf_w, pdf_e, e[3], pdf_w, cos_l)
+            self.nee = (pdf_f, pdf_r, mis.NeeLight(pick * pdf_w, pdf_e, pdf_w, cos_l), e[3])
         # connections x_{s-1} (light) -- x_s (camera), camerapass.connect
         self.conn = {}
         for s in range(2, k):
@@ -817,16 +801,12 @@ class EngineInputs:
             dist2 = float(np.dot(dd, dd))
             dx = dd / math.sqrt(dist2)
             n, wf, m = self.c_n[s], self.c_wf[s], int(p.mat[s])
-            e = bsdf.evaluate(
-                sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], dx[0], dx[1], dx[2]
-            )
-            cont = bsdf.continuation(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2])
+            e = bsdf.evaluate(sc.mats, m, tuple(n), tuple(wf), tuple(dx))
+            cont = bsdf.continuation(sc.mats, m, tuple(n), tuple(wf))
             cos_cam, cpdf_f, cpdf_r = e[3], e[4] * cont, e[5] * cont
             ln, lw, lm = self.l_n[s - 1], self.l_wi[s - 1], int(p.mat[s - 1])
-            g = bsdf.evaluate(
-                sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2], -dx[0], -dx[1], -dx[2]
-            )
-            lcont = bsdf.continuation(sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2])
+            g = bsdf.evaluate(sc.mats, lm, tuple(ln), tuple(lw), tuple(-dx))
+            lcont = bsdf.continuation(sc.mats, lm, tuple(ln), tuple(lw))
             cos_l, lpdf_f, lpdf_r = g[3], g[4] * lcont, g[5] * lcont
             self.conn[s] = (lpdf_r, cpdf_f * cos_l / dist2, cpdf_r, lpdf_f * cos_cam / dist2)
         # light tracing from x_{k-1} (lightpass.light_trace)
@@ -841,10 +821,8 @@ class EngineInputs:
             dx = dd / dist
             cos_cam /= dist
             ln, lw, lm = self.l_n[k - 1], self.l_wi[k - 1], int(p.mat[k - 1])
-            e = bsdf.evaluate(
-                sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2], dx[0], dx[1], dx[2]
-            )
-            pdf_r = e[5] * bsdf.continuation(sc.mats, lm, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2])
+            e = bsdf.evaluate(sc.mats, lm, tuple(ln), tuple(lw), tuple(dx))
+            pdf_r = e[5] * bsdf.continuation(sc.mats, lm, tuple(ln), tuple(lw))
             r_img = cam[C_F] / cos_cam
             self.lt = (pdf_r, r_img * r_img / cos_cam * e[3] / dist2)
         # merging at x_j (camerapass.merge_at): the light vertex sits at the camera vertex
@@ -854,11 +832,9 @@ class EngineInputs:
                 continue
             n, wf, m = self.c_n[j], self.c_wf[j], int(p.mat[j])
             lw, ln = self.l_wi[j], self.l_n[j]
-            e = bsdf.evaluate(
-                sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], lw[0], lw[1], lw[2]
-            )
-            cont_cam = bsdf.continuation(sc.mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2])
-            lcont = bsdf.continuation(sc.mats, m, ln[0], ln[1], ln[2], lw[0], lw[1], lw[2])
+            e = bsdf.evaluate(sc.mats, m, tuple(n), tuple(wf), tuple(lw))
+            cont_cam = bsdf.continuation(sc.mats, m, tuple(n), tuple(wf))
+            lcont = bsdf.continuation(sc.mats, m, tuple(ln), tuple(lw))
             self.merge[j] = (e[4] * cont_cam, e[5] * lcont)
 
 

@@ -130,8 +130,13 @@ def _bsdf_sample_many(mats, m, n, wf, from_light, U):
     """Rows: f rgb, w_gen xyz, pdf, |cos|, event."""
     out = np.empty((U.shape[0], 9))
     for i in range(U.shape[0]):
-        fr, fg, fb, x, y, z, p, c, ev = bsdf.sample(
-            mats, m, n[0], n[1], n[2], wf[0], wf[1], wf[2], from_light, U[i, 0], U[i, 1], U[i, 2]
+        (fr, fg, fb), (x, y, z), p, c, ev = bsdf.sample(
+            mats,
+            m,
+            (n[0], n[1], n[2]),
+            (wf[0], wf[1], wf[2]),
+            from_light,
+            (U[i, 0], U[i, 1], U[i, 2]),
         )
         out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5] = fr, fg, fb, x, y, z
         out[i, 6], out[i, 7], out[i, 8] = p, c, ev
@@ -144,7 +149,11 @@ def _bsdf_eval_pairs(mats, m, n, WF, WG):
     out = np.empty((WG.shape[0], 6))
     for i in range(WG.shape[0]):
         r = evaluate(
-            mats, m, n[0], n[1], n[2], WF[i, 0], WF[i, 1], WF[i, 2], WG[i, 0], WG[i, 1], WG[i, 2]
+            mats,
+            m,
+            (n[0], n[1], n[2]),
+            (WF[i, 0], WF[i, 1], WF[i, 2]),
+            (WG[i, 0], WG[i, 1], WG[i, 2]),
         )
         for j in range(6):
             out[i, j] = r[j]
@@ -637,8 +646,8 @@ def test_bsdf_pdf_reverse_and_reciprocity(m):
     assert np.all(fwd[same, 4] > 0) and np.all(fwd[same, 5] > 0)
     np.testing.assert_allclose(fwd[same, 3], np.abs(WG[same] @ n), rtol=1e-9)
     for i in range(0, k, 5000):  # bsdf.pdf is evaluate's pdf column
-        assert bsdf.pdf(MATS, m, *n, *WF[i], *WG[i], False) == fwd[i, 4]
-        assert bsdf.pdf(MATS, m, *n, *WF[i], *WG[i], True) == fwd[i, 5]
+        assert bsdf.pdf(MATS, m, tuple(n), tuple(WF[i]), tuple(WG[i]), False) == fwd[i, 4]
+        assert bsdf.pdf(MATS, m, tuple(n), tuple(WF[i]), tuple(WG[i]), True) == fwd[i, 5]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -169,18 +169,22 @@ def _sphere_t(ox, oy, oz, dx, dy, dz, s, tmax):
 
 
 @nb.njit(cache=True, inline="always")
-def offset(px, py, pz, nx, ny, nz, eps, wx, wy, wz):
-    """p moved by eps along the normal n, to the side direction w leaves toward."""
+def offset(p, n, eps, w):
+    """Point p moved by eps along the normal n, to the side direction w leaves toward (p, n, w:
+    3-tuples)."""
+    px, py, pz = p
+    nx, ny, nz = n
+    wx, wy, wz = w
     if nx * wx + ny * wy + nz * wz < 0.0:
         eps = -eps
     return px + eps * nx, py + eps * ny, pz + eps * nz
 
 
 @nb.njit(cache=True, inline="always")
-def spawn(q, prim, px, py, pz, nx, ny, nz, wx, wy, wz):
+def spawn(q, prim, p, n, w):
     """Origin of a ray leaving point p of primitive prim (normal n) in direction w: p moved by the
-    primitive's offset along n, to the side w leaves toward."""
-    return offset(px, py, pz, nx, ny, nz, q.eps[prim], wx, wy, wz)
+    primitive's offset along n, to the side w leaves toward (p, n, w: 3-tuples)."""
+    return offset(p, n, q.eps[prim], w)
 
 
 @nb.njit(cache=True, inline="always")

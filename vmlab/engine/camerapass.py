@@ -28,6 +28,7 @@ from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, parallel_stages, stage
 from .common import if_present, layer_index
 from .mis import (
+    NeeLight,
     camera_init,
     camera_vcm,
     pixel_vm,
@@ -111,9 +112,11 @@ def add(film, prm, p, k, column, w, cr, cg, cb):
 
 
 @nb.njit(cache=True, inline="always")
-def emission(sc, prm, l, plen, vcm, vc, specular, ox, oy, oz, dx, dy, dz, dist):
-    """(r, g, b, weight) of a camera ray o + t d that hits light l at t = dist or escapes to it:
-    tech. rep. (42)-(43)."""
+def emission(sc, prm, l, plen, vcm, vc, specular, o, d, dist):
+    """(r, g, b, weight) of a camera ray o + t d (3-tuples) that hits light l at t = dist or escapes
+    to it: tech. rep. (42)-(43)."""
+    ox, oy, oz = o
+    dx, dy, dz = d
     er, eg, eb, pdf_a, pdf_e = lights.radiance(sc, l, ox, oy, oz, dx, dy, dz, dist)
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return 0.0, 0.0, 0.0, 0.0
@@ -155,12 +158,8 @@ def _add_emission(sc, prm, ps, p, l, film, pm):
         ps.vcm[p],
         vc,
         ps.spec[p],
-        ps.o[p, 0],
-        ps.o[p, 1],
-        ps.o[p, 2],
-        ps.d[p, 0],
-        ps.d[p, 1],
-        ps.d[p, 2],
+        (ps.o[p, 0], ps.o[p, 1], ps.o[p, 2]),
+        (ps.d[p, 0], ps.d[p, 1], ps.d[p, 2]),
         ps.t[p],
     )
     er, eg, eb, w = if_present(ps.mis, emission_full, (sc, prm, ps, p, l), e)
@@ -250,11 +249,11 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
     visible = ps.spec[p]  # every earlier vertex was specular: this is the pixel's visible point
     plen = ps.plen[p]
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
-    nx, ny, nz = ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2]
-    wfx, wfy, wfz = -ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2]
+    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])
+    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
     tr, tg, tb = ps.thr[p, 0], ps.thr[p, 1], ps.thr[p, 2]
     smooth = is_smooth(ps.n, ps.ns, p)
-    pd, pp, cont_cam = lobes_at(sc, ps, p)
+    p_diffuse, p_glossy, cont_cam = lobes_at(sc, ps, p)
     vc_w_p = vc_w_of(pm, p, prm)
     vm_norm_p = if_present(pm, _vm_norm_at, (pm, p), prm.vm_norm)
     vcm_m, vm = camera_vcm(ps.vcm[p], plen, prm), vm_of(ps, p, vc_w_p, prm)
@@ -268,21 +267,9 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
         if k > prm.max_len or not if_present(pm, within, (grid, found[j], px, py, pz, r2), True):
             continue
         counted += 1
+        w_photon = (rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
         fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(
-            mt,
-            m,
-            pd,
-            pp,
-            nx,
-            ny,
-            nz,
-            wfx,
-            wfy,
-            wfz,
-            rec[R_WI],
-            rec[R_WI + 1],
-            rec[R_WI + 2],
-            sc.mitsuba_rows,
+            mt, m, p_diffuse, p_glossy, ns, w_fix, w_photon, sc.mitsuba_rows
         )
         if fr == 0.0 and fg == 0.0 and fb == 0.0:
             continue
@@ -290,19 +277,7 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
             # photons arrive per geometric area: |w.ns| / |w.n| turns their cosine into
             # the shading one
             corr, cos_g = shading_correction(
-                ps.n[p, 0],
-                ps.n[p, 1],
-                ps.n[p, 2],
-                nx,
-                ny,
-                nz,
-                wfx,
-                wfy,
-                wfz,
-                rec[R_WI],
-                rec[R_WI + 1],
-                rec[R_WI + 2],
-                False,
+                (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]), ns, w_fix, w_photon, False
             )
             if cos_g == 0.0:
                 continue
@@ -407,13 +382,13 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
     """Next-event estimation at camera vertex p: tech. rep. (44)-(45); the light and its point are
     drawn from the vertex's V_NEE_* numbers. lobes = lobes_at(sc, ps, p). Returns the shadow ray
     (origin, direction, tmax), its contribution and weight (weight 0: no ray)."""
-    pd, pp, cont = lobes
+    p_diffuse, p_glossy, cont = lobes
     plen = ps.plen[p]
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
     px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
-    nx, ny, nz = ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]
-    sx, sy, sz = ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2]
-    wfx, wfy, wfz = -ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2]
+    n = (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2])
+    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])
+    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
     l = lights.pick_light(
         sc.light_cdf, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_PICK))
     )
@@ -430,7 +405,7 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(
-        mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz, sc.mitsuba_rows
+        mt, m, p_diffuse, p_glossy, ns, w_fix, (lx, ly, lz), sc.mitsuba_rows
     )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
@@ -438,35 +413,31 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
     if is_smooth(
         ps.n, ps.ns, p
     ):  # the contribution takes the shading cosine, MIS the geometric one
-        corr, cos_to_g = shading_correction(
-            nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, lx, ly, lz, False
-        )
+        corr, cos_to_g = shading_correction(n, ns, w_fix, (lx, ly, lz), False)
         if corr == 0.0:
             return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
     pdf_r *= cont
     vm_w_p = vm_w_of(pm, p, prm)
+    light = NeeLight(pick * pdf_w, pdf_e, pdf_w, cos_l)
     w = w_next_event_px(
         camera_vcm(ps.vcm[p], plen, prm),
         vc_of(ps, p, vm_w_p, prm),
         pdf_f,
         pdf_r,
-        pick * pdf_w,
-        pdf_e,
+        light,
         cos_to_g,
-        pdf_w,
-        cos_l,
         vm_w_p,
         prm,
     )
     w = if_present(
         ps.mis,
         w_next_event_full,
-        (ps, p, pdf_f, pdf_r, pick * pdf_w, pdf_e, cos_to_g, pdf_w, cos_l, dist, dist < INF, prm),
+        (ps, p, pdf_f, pdf_r, light, cos_to_g, dist, dist < INF, prm),
         w,
     )
     g = w * cos_to / (pick * pdf_w)
-    ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, lx, ly, lz)
+    ox, oy, oz = spawn(ax, ps.prim[p], (px, py, pz), n, (lx, ly, lz))
     sx, sy, sz, tmax = lx, ly, lz, INF
     if dist < INF:
         # aimed from the offset origin at the light point, stopping short of it by the spawn
@@ -499,12 +470,12 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
     """Connect camera vertex p to light vertex q: tech. rep. (40)-(41). lobes = lobes_at(sc, ps, p).
     Returns the shadow ray (origin, direction, tmax), its contribution and weight (weight 0:
     no ray)."""
-    pd, pp, cont = lobes
+    p_diffuse, p_glossy, cont = lobes
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
     px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
-    nx, ny, nz = ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]
-    sx, sy, sz = ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2]
-    wfx, wfy, wfz = -ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2]
+    n = (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2])
+    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])
+    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
     dx, dy, dz = lv.pos[q, 0] - px, lv.pos[q, 1] - py, lv.pos[q, 2] - pz
     dist2 = dx * dx + dy * dy + dz * dz
     dist = np.sqrt(dist2)
@@ -512,36 +483,32 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate_lobes(
-        mt, m, pd, pp, sx, sy, sz, wfx, wfy, wfz, dx, dy, dz, sc.mitsuba_rows
+        mt, m, p_diffuse, p_glossy, ns, w_fix, (dx, dy, dz), sc.mitsuba_rows
     )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     cpdf_f *= cont
     cpdf_r *= cont
     lmt, lm = material_of(sc.mats, sc.mat_tex, lv.row, q, lv.mat[q])
-    lnx, lny, lnz = lv.n[q, 0], lv.n[q, 1], lv.n[q, 2]
-    lsx, lsy, lsz = lv.ns[q, 0], lv.ns[q, 1], lv.ns[q, 2]
-    lwx, lwy, lwz = lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2]
+    light_n = (lv.n[q, 0], lv.n[q, 1], lv.n[q, 2])
+    light_ns = (lv.ns[q, 0], lv.ns[q, 1], lv.ns[q, 2])
+    light_w_fix = (lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2])
     gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate_light(
-        lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz, sc.mitsuba_rows
+        lmt, lm, light_ns, light_w_fix, (-dx, -dy, -dz), sc.mitsuba_rows
     )
     if gr == 0.0 and gg == 0.0 and gb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
-    lcont = bsdf.continuation(lmt, lm, lsx, lsy, lsz, lwx, lwy, lwz, sc.mitsuba_rows)
+    lcont = bsdf.continuation(lmt, lm, light_ns, light_w_fix, sc.mitsuba_rows)
     lpdf_f *= lcont
     lpdf_r *= lcont
     geom = cos_l * cos_cam / dist2
     cos_cam_g, cos_l_g = cos_cam, cos_l
     if is_smooth(ps.n, ps.ns, p):  # shading cosines in the contribution, geometric ones in MIS
-        corr, cos_cam_g = shading_correction(
-            nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, dx, dy, dz, False
-        )
+        corr, cos_cam_g = shading_correction(n, ns, w_fix, (dx, dy, dz), False)
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     if is_smooth(lv.n, lv.ns, q):  # and the light vertex's adjoint correction
-        corr, cos_l_g = shading_correction(
-            lnx, lny, lnz, lsx, lsy, lsz, lwx, lwy, lwz, -dx, -dy, -dz, True
-        )
+        corr, cos_l_g = shading_correction(light_n, light_ns, light_w_fix, (-dx, -dy, -dz), True)
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
         geom *= corr
@@ -567,13 +534,13 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
         w,
     )
     g = w * geom
-    ox, oy, oz = spawn(ax, ps.prim[p], px, py, pz, nx, ny, nz, dx, dy, dz)
+    ox, oy, oz = spawn(ax, ps.prim[p], (px, py, pz), n, (dx, dy, dz))
     # end just before the light vertex, offset (by the camera vertex's margin) to the side the
     # connection arrives from, and aim at that point: along d itself, the end's projection onto d
     # can lie past the light vertex's surface (between facing parallel walls whenever
     # cos < 1 / sqrt(2)), which then occludes the connection
     eps = ax.eps[ps.prim[p]]
-    tx, ty, tz = offset(lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2], lnx, lny, lnz, eps, -dx, -dy, -dz)
+    tx, ty, tz = offset((lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2]), light_n, eps, (-dx, -dy, -dz))
     sx, sy, sz = tx - ox, ty - oy, tz - oz
     tmax = np.sqrt(sx * sx + sy * sy + sz * sz)
     if tmax == 0.0:

@@ -18,9 +18,10 @@ def mis(x, beta):
 
 
 @nb.njit(cache=True)
-def surface(sc, prim, ox, oy, oz, dx, dy, dz, t, u, v):
-    """(px, py, pz, nx, ny, nz, material, light) of a hit: position rebuilt in float64
-    from the barycentrics (triangles) or projected onto the sphere; unit geometric normal."""
+def surface(sc, prim, o, d, t, u, v):
+    """(px, py, pz, nx, ny, nz, material, light) of the hit of ray o + t d (o, d: 3-tuples) on
+    primitive prim at barycentrics (u, v): position rebuilt in float64 from the barycentrics
+    (triangles) or projected onto the sphere; unit geometric normal."""
     n_tri = sc.tri_v.shape[0]
     if prim < n_tri:
         tv = sc.tri_v[prim]
@@ -34,6 +35,8 @@ def surface(sc, prim, ox, oy, oz, dx, dy, dz, t, u, v):
         return px, py, pz, nx / ln, ny / ln, nz / ln, sc.tri_mat[prim], sc.tri_light[prim]
     k = prim - n_tri
     s = sc.sph[k]
+    ox, oy, oz = o
+    dx, dy, dz = d
     px, py, pz = ox + t * dx - s[0], oy + t * dy - s[1], oz + t * dz - s[2]
     ln = math.sqrt(px * px + py * py + pz * pz)
     nx, ny, nz = px / ln, py / ln, pz / ln

@@ -168,15 +168,15 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     cos_cam /= dist
     fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(
-        mt, m, sx, sy, sz, wix, wiy, wiz, dx, dy, dz, sc.mitsuba_rows
+        mt, m, (sx, sy, sz), (wix, wiy, wiz), (dx, dy, dz), sc.mitsuba_rows
     )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return none
-    pdf_r *= bsdf.continuation(mt, m, sx, sy, sz, wix, wiy, wiz, sc.mitsuba_rows)
+    pdf_r *= bsdf.continuation(mt, m, (sx, sy, sz), (wix, wiy, wiz), sc.mitsuba_rows)
     corr, cos_to_cam_g = 1.0, cos_to_cam
     if is_smooth(ps.n, ps.ns, i):  # the adjoint correction; MIS converts with the geometric cosine
         corr, cos_to_cam_g = shading_correction(
-            nx, ny, nz, sx, sy, sz, wix, wiy, wiz, dx, dy, dz, True
+            (nx, ny, nz), (sx, sy, sz), (wix, wiy, wiz), (dx, dy, dz), True
         )
         if corr == 0.0:
             return none
@@ -193,7 +193,7 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     if corr != 1.0 or cos_to_cam_g != cos_to_cam:
         s *= corr * cos_to_cam / cos_to_cam_g
     cu_r, cu_g, cu_b = ps.thr[i, 0] * fr * s, ps.thr[i, 1] * fg * s, ps.thr[i, 2] * fb * s
-    ox, oy, oz = spawn(ax, ps.prim[i], px, py, pz, nx, ny, nz, dx, dy, dz)
+    ox, oy, oz = spawn(ax, ps.prim[i], (px, py, pz), (nx, ny, nz), (dx, dy, dz))
     k_len = ps.plen[i] + 1
     layer = layer_index(k_len, k_len) if k_len <= prm.layer_max else -1
     return (

@@ -17,10 +17,17 @@ connection later, except in an emission hit where it stands for next-event.
 """
 
 import math
+from collections import namedtuple
 
 import numba as nb
 
 from .common import if_present, mis
+
+# The light point next-event estimation drew (lights.illuminate), as the s = 1 weights read it:
+# pick_direct_w the light's selection probability times direct_w, direct_w the solid-angle density
+# of the point seen from the camera vertex, emit_w the light's emission density toward that vertex,
+# cos_at_light the cosine there. numba passes it as its four doubles.
+NeeLight = namedtuple("NeeLight", ["pick_direct_w", "emit_w", "direct_w", "cos_at_light"])
 
 
 def constants(radius, n_light, beta, merging):
@@ -107,32 +114,11 @@ def w_emission(vcm, vc, pdf_direct_a, pdf_emit_w, prm):
 
 
 @nb.njit(cache=True, inline="always")
-def w_next_event(
-    vcm_masked,
-    vc,
-    bsdf_fwd_w,
-    bsdf_rev_w,
-    pick_direct_w,
-    emit_w,
-    cos_to_light,
-    direct_w,
-    cos_at_light,
-    prm,
-):
-    """s = 1: tech. rep. (44)-(45), (37). bsdf_fwd_w is 0 for delta lights; pdfs include
-    roulette."""
+def w_next_event(vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, prm):
+    """s = 1: tech. rep. (44)-(45), (37). light: a NeeLight; bsdf_fwd_w is 0 for delta lights;
+    pdfs include roulette."""
     return w_next_event_px(
-        vcm_masked,
-        vc,
-        bsdf_fwd_w,
-        bsdf_rev_w,
-        pick_direct_w,
-        emit_w,
-        cos_to_light,
-        direct_w,
-        cos_at_light,
-        prm.vm_w,
-        prm,
+        vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, prm.vm_w, prm
     )
 
 
@@ -278,20 +264,10 @@ def affine_on_scatter(vcm_masked, vc_b, vm_d, pdf_fwd, pdf_rev, cos_out, specula
 
 
 @nb.njit(cache=True, inline="always")
-def w_next_event_px(
-    vcm_masked,
-    vc,
-    bsdf_fwd_w,
-    bsdf_rev_w,
-    pick_direct_w,
-    emit_w,
-    cos_to_light,
-    direct_w,
-    cos_at_light,
-    vm_w_p,
-    prm,
-):
-    """s = 1 for pixel p (vm_w_p its vm_w; vc already pixel_vc): tech. rep. (44)-(45), (37)."""
+def w_next_event_px(vcm_masked, vc, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, vm_w_p, prm):
+    """s = 1 for pixel p (vm_w_p its vm_w; vc already pixel_vc; light a NeeLight): tech. rep.
+    (44)-(45), (37)."""
+    pick_direct_w, emit_w, direct_w, cos_at_light = light
     w_light = mis(bsdf_fwd_w / pick_direct_w, prm.beta) * prm.en_s0
     w_camera = mis(emit_w * cos_to_light / (direct_w * cos_at_light), prm.beta) * (
         vm_w_p + vcm_masked + vc * mis(bsdf_rev_w, prm.beta)

@@ -118,29 +118,15 @@ def correlation_factor(ms, r, k, j, area, n_light):
 
 
 @nb.njit(cache=True)
-def row_weights(
-    ms,
-    r,
-    k,
-    p_nee,
-    n_light,
-    radius,
-    en_s0,
-    en_nee,
-    en_conn,
-    en_lt,
-    en_merge,
-    forced_s0,
-    beta,
-    correl_area,
-):
+def row_weights(ms, r, k, p_nee, n_light, radius, enabled, forced_s0, beta, correl_area):
     """Every technique's weight for the path in row r of ms (pl, pc, spec filled for i < k) into
     ms.out[r]: s = 0 .. k at out[r, s], the merge at x_j at out[r, k + j] (j = 1 .. k-1). The power
-    heuristic of exponent beta over the enabled techniques (en_* 1.0 / 0.0, as Params) that can
-    build the path, with the merges corrected for correlation when correl_area > 0 (A of the module
-    docstring; the paper's heuristic takes beta = 1). forced_s0: a purely specular camera path,
-    which only s = 0 can build, counts it whatever the set. Disabled and impossible techniques
-    get 0."""
+    heuristic of exponent beta over the enabled techniques (enabled: the switches (en_s0, en_nee,
+    en_conn, en_lt, en_merge), 1.0 / 0.0 as in Params) that can build the path, with the merges
+    corrected for correlation when correl_area > 0 (A of the module docstring; the paper's
+    heuristic takes beta = 1). forced_s0: a purely specular camera path, which only s = 0 can
+    build, counts it whatever the set. Disabled and impossible techniques get 0."""
+    en_s0, en_nee, en_conn, en_lt, en_merge = enabled
     pl, pc, spec, lsum, csum, out = ms.pl, ms.pc, ms.spec, ms.lsum, ms.csum, ms.out
     spec[r, 0] = spec[r, k] = False  # the light's and the camera's own vertices
     lsum[r, 0] = 0.0
@@ -204,7 +190,7 @@ def path_weights(
         float(p_nee),
         float(n_light),
         float(radius),
-        *map(float, enabled),
+        tuple(map(float, enabled)),
         bool(forced_s0),
         float(beta),
         float(correl_area),
@@ -252,11 +238,7 @@ def _weigh(ms, r, k, t, p_nee, prm, forced_s0, dist1):
         p_nee,
         prm.n_light,
         prm.radius,
-        prm.en_s0,
-        prm.en_nee,
-        prm.en_conn,
-        prm.en_lt,
-        prm.en_merge,
+        (prm.en_s0, prm.en_nee, prm.en_conn, prm.en_lt, prm.en_merge),
         forced_s0,
         1.0 if correl else prm.beta,
         correlation_area(dist1) if correl else 0.0,
@@ -299,24 +281,12 @@ def w_merge_full(ps, p, lp, a, camera_fwd_w, camera_rev_w, prm):
 
 
 @nb.njit(cache=True, inline="always")
-def w_next_event_full(
-    ps,
-    p,
-    bsdf_fwd_w,
-    bsdf_rev_w,
-    pick_direct_w,
-    emit_w,
-    cos_to_light,
-    direct_w,
-    cos_at_light,
-    dist,
-    finite,
-    prm,
-):
-    """s = 1 at camera path p's vertex (depth plen), the arguments of mis.w_next_event: the light
-    point's nee density p_nee = pick direct_w cos_at_light / dist^2 (area; solid angle for infinite
-    lights), its emission density of the camera vertex, and the BSDF's pdfs toward the light (x_0)
-    and back."""
+def w_next_event_full(ps, p, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, dist, finite, prm):
+    """s = 1 at camera path p's vertex (depth plen), the arguments of mis.w_next_event (light a
+    mis.NeeLight): the light point's nee density p_nee = pick direct_w cos_at_light / dist^2 (area;
+    solid angle for infinite lights), its emission density of the camera vertex, and the BSDF's
+    pdfs toward the light (x_0) and back."""
+    pick_direct_w, emit_w, direct_w, cos_at_light = light
     ms, ch = ps.mis.scratch, ps.mis.own
     b = ps.plen[p]
     k = 1 + b
@@ -416,14 +386,15 @@ def record_hit(sc, prm, ps, i, cos_hit, from_light):
 
 
 @nb.njit(cache=True)
-def record_scatter(ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz):
+def record_scatter(ps, i, specular, pdf, pdf_rev, cont, cos_out, w):
     """vertex.continue_path, at sub-path i's vertex v, before roulette: the sampled direction w's
-    pdf and the reverse pdf (both with roulette); the reverse pdf gives vertex v - 1's density from
-    the other side, so it is kept even if roulette ends the path here. A specular scattering keeps 1
-    for both: its lobe probability cancels in every weight (the recursion drops it too,
-    mis.on_scatter). Densities convert with the geometric cosine (cos_out is the shading one where
-    ns != n)."""
+    (x, y, z) pdf and the reverse pdf (both with roulette); the reverse pdf gives vertex v - 1's
+    density from the other side, so it is kept even if roulette ends the path here. A specular
+    scattering keeps 1 for both: its lobe probability cancels in every weight (the recursion drops
+    it too, mis.on_scatter). Densities convert with the geometric cosine (cos_out is the shading
+    one where ns != n)."""
     h, v = ps.mis.own, ps.plen[i]
+    wx, wy, wz = w
     if ps.ns[i, 0] != ps.n[i, 0] or ps.ns[i, 1] != ps.n[i, 1] or ps.ns[i, 2] != ps.n[i, 2]:
         cos_out = abs(ps.n[i, 0] * wx + ps.n[i, 1] * wy + ps.n[i, 2] * wz)
     fwd, rev = (1.0, 1.0) if specular else (pdf * cont, pdf_rev * cont)

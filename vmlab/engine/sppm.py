@@ -87,10 +87,10 @@ def gather_at(sc, prm, ps, p, st, grid, found, first, end):
     px, py, pz, r2 = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2], st.radius2[p]
     plen = ps.plen[p]
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
-    nx, ny, nz = ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2]  # the shading frame (vertex.py)
+    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])  # the shading frame (vertex.py)
     smooth = is_smooth(ps.n, ps.ns, p)
-    wfx, wfy, wfz = -ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2]
-    pd, pp, _ = lobes_at(sc, ps, p)
+    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
+    p_diffuse, p_glossy, _ = lobes_at(sc, ps, p)
     data = grid.data
     count, fr_sum, fg_sum, fb_sum = 0, 0.0, 0.0, 0.0
     for j in range(first, end):
@@ -100,37 +100,13 @@ def gather_at(sc, prm, ps, p, st, grid, found, first, end):
             # not counted
             continue
         count += 1
+        w_photon = (rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
         fr, fg, fb, cos_c, _, _ = bsdf.evaluate_lobes(
-            mt,
-            m,
-            pd,
-            pp,
-            nx,
-            ny,
-            nz,
-            wfx,
-            wfy,
-            wfz,
-            rec[R_WI],
-            rec[R_WI + 1],
-            rec[R_WI + 2],
-            sc.mitsuba_rows,
+            mt, m, p_diffuse, p_glossy, ns, w_fix, w_photon, sc.mitsuba_rows
         )
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| (camerapass.merge_at)
             _, cos_g = shading_correction(
-                ps.n[p, 0],
-                ps.n[p, 1],
-                ps.n[p, 2],
-                nx,
-                ny,
-                nz,
-                wfx,
-                wfy,
-                wfz,
-                rec[R_WI],
-                rec[R_WI + 1],
-                rec[R_WI + 2],
-                False,
+                (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]), ns, w_fix, w_photon, False
             )
             k = cos_c / cos_g if cos_g > 0.0 else 0.0
             fr, fg, fb = fr * k, fg * k, fb * k

@@ -298,12 +298,8 @@ def merge_records(lo, hi, sc, lv, slot, out):
         out[q, R_CONT] = bsdf.continuation(
             mt,
             mi,
-            lv.n[j, 0],
-            lv.n[j, 1],
-            lv.n[j, 2],
-            lv.wi[j, 0],
-            lv.wi[j, 1],
-            lv.wi[j, 2],
+            (lv.n[j, 0], lv.n[j, 1], lv.n[j, 2]),
+            (lv.wi[j, 0], lv.wi[j, 1], lv.wi[j, 2]),
             sc.mitsuba_rows,
         )
 

@@ -41,7 +41,13 @@ def arrive(sc, prm, ps, i, in_solid_angle):
     or -1)."""
     dx, dy, dz = ps.d[i, 0], ps.d[i, 1], ps.d[i, 2]
     px, py, pz, nx, ny, nz, m, light = surface(
-        sc, ps.prim[i], ps.o[i, 0], ps.o[i, 1], ps.o[i, 2], dx, dy, dz, ps.t[i], ps.u[i], ps.v[i]
+        sc,
+        ps.prim[i],
+        (ps.o[i, 0], ps.o[i, 1], ps.o[i, 2]),
+        (dx, dy, dz),
+        ps.t[i],
+        ps.u[i],
+        ps.v[i],
     )
     cos_hit = abs(nx * dx + ny * dy + nz * dz)
     ps.vcm[i], ps.vc[i], ps.vm[i] = on_hit(
@@ -122,19 +128,17 @@ def scatter(lo, hi, sc, prm, ax, queue, ps, from_light):
             continue
         path, plen = stream + i, ps.plen[i]
         mt, mi = material_of(sc.mats, sc.mat_tex, ps.row, i, ps.mat[i])
-        fr, fg, fb, wx, wy, wz, pdf, cos_out, event = bsdf.sample(
+        sampled = bsdf.sample(
             mt,
             mi,
-            ps.ns[i, 0],
-            ps.ns[i, 1],
-            ps.ns[i, 2],
-            -ps.d[i, 0],
-            -ps.d[i, 1],
-            -ps.d[i, 2],
+            (ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]),
+            (-ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2]),
             from_light,
-            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF)),
-            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 1)),
-            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 2)),
+            (
+                rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF)),
+                rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 1)),
+                rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 2)),
+            ),
             sc.mitsuba_rows,
         )
         continue_path(
@@ -144,42 +148,30 @@ def scatter(lo, hi, sc, prm, ax, queue, ps, from_light):
             ps,
             i,
             from_light,
-            fr,
-            fg,
-            fb,
-            wx,
-            wy,
-            wz,
-            pdf,
-            cos_out,
-            event,
+            sampled,
             rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_ROULETTE)),
         )
 
 
 @nb.njit(cache=True, inline="always")
-def continue_path(
-    sc, prm, ax, ps, i, from_light, fr, fg, fb, wx, wy, wz, pdf, cos_out, event, u_roulette
-):
-    """Sub-path i goes on in the direction w that bsdf.sample returned (f, pdf, |cos|, event), if
-    Russian roulette (u_roulette against the continuation probability) lets it."""
+def continue_path(sc, prm, ax, ps, i, from_light, sampled, u_roulette):
+    """Sub-path i goes on in the direction w that bsdf.sample returned (`sampled`, a
+    sampling.BsdfSample: f, w, pdf, |cos|, event), if Russian roulette (u_roulette against the
+    continuation probability) lets it."""
+    f_bsdf, w, pdf, cos_out, event = sampled
     if event == bsdf.EVENT_NONE:
         ps.alive[i] = False
         return
     mt, m = material_of(sc.mats, sc.mat_tex, ps.row, i, ps.mat[i])
-    nx, ny, nz = ps.n[i, 0], ps.n[i, 1], ps.n[i, 2]
-    sx, sy, sz = ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]
-    wfx, wfy, wfz = -ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2]
+    fr, fg, fb = f_bsdf
+    wx, wy, wz = w
+    n = (ps.n[i, 0], ps.n[i, 1], ps.n[i, 2])
+    ns = (ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2])
+    w_fix = (-ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2])
     specular = event >= bsdf.EVENT_REFLECT
-    pdf_rev = (
-        pdf
-        if specular
-        else bsdf.pdf(mt, m, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, True, sc.mitsuba_rows)
-    )
-    cont = bsdf.continuation(mt, m, sx, sy, sz, wfx, wfy, wfz, sc.mitsuba_rows)
-    if_present(
-        ps.mis, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, wx, wy, wz), None
-    )
+    pdf_rev = pdf if specular else bsdf.pdf(mt, m, ns, w_fix, w, True, sc.mitsuba_rows)
+    cont = bsdf.continuation(mt, m, ns, w_fix, sc.mitsuba_rows)
+    if_present(ps.mis, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, w), None)
     if u_roulette > cont:
         ps.alive[i] = False
         return
@@ -187,9 +179,7 @@ def continue_path(
     if is_smooth(
         ps.n, ps.ns, i
     ):  # cos_out is the shading cosine; MIS converts with the geometric one
-        corr, cos_out_g = shading_correction(
-            nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, wx, wy, wz, from_light
-        )
+        corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light)
         if corr == 0.0:
             ps.alive[i] = False
             return
@@ -219,7 +209,7 @@ def continue_path(
     ps.thr[i, 1] *= fg * f
     ps.thr[i, 2] *= fb * f
     ps.o[i, 0], ps.o[i, 1], ps.o[i, 2] = spawn(
-        ax, ps.prim[i], ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2], nx, ny, nz, wx, wy, wz
+        ax, ps.prim[i], (ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2]), n, w
     )
     ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = wx, wy, wz
     ps.plen[i] += 1
@@ -255,11 +245,15 @@ def is_smooth(n, ns, i):
 
 
 @nb.njit(cache=True)
-def shading_correction(nx, ny, nz, sx, sy, sz, wfx, wfy, wfz, wgx, wgy, wgz, from_light):
-    """(factor on f |w_gen.ns|, |w_gen.n|) at a vertex with shading normal s and geometric normal n
-    (both on w_fix's side): factor 0 when w_gen leaves through the other side of the geometric
-    surface (shading normals must not leak light through a reflective surface); the adjoint
-    correction on light sub-paths (from_light), 1 on camera sub-paths."""
+def shading_correction(n, ns, w_fix, w_gen, from_light):
+    """(factor on f |w_gen.ns|, |w_gen.n|) at a vertex with shading normal ns and geometric normal
+    n (both on w_fix's side; all four 3-tuples): factor 0 when w_gen leaves through the other side
+    of the geometric surface (shading normals must not leak light through a reflective surface);
+    the adjoint correction on light sub-paths (from_light), 1 on camera sub-paths."""
+    nx, ny, nz = n
+    sx, sy, sz = ns
+    wfx, wfy, wfz = w_fix
+    wgx, wgy, wgz = w_gen
     cgf = nx * wfx + ny * wfy + nz * wfz
     cgg = nx * wgx + ny * wgy + nz * wgz
     if cgf * cgg <= 0.0:

@@ -9,8 +9,10 @@ sub-paths; Veach 1997, Sec. 5.2).
 Every non-refractive material is two-sided: `orient_normal` flips n to w_fix's side.
 Refractive materials keep the outward normal so the side tells inside from outside.
 
-Evaluate returns f (no cosine), |cos(n, w_gen)|, and the forward (w_fix -> w_gen) and
-reverse (w_gen -> w_fix) solid-angle pdfs of the lobes that `sample` can produce. The
+Vectors travel as 3-tuples (UniTuple(float64, 3)): numba passes a tuple argument as its three
+doubles, so a signature of tuples compiles to the code its scalars did. Evaluate returns f (no
+cosine), |cos(n, w_gen)|, and the forward (w_fix -> w_gen) and reverse (w_gen -> w_fix)
+solid-angle pdfs of the lobes that `sample` can produce; `sample` returns a `BsdfSample`. The
 component selection probabilities are luminance albedos (SmallVCM `GetComponentProbabilities`).
 
 Rows whose M_TYPE is not T_SMALLVCM are Mitsuba 3's BSDFs (kernels/microfacet.py): every function
@@ -30,6 +32,7 @@ from . import microfacet
 from .sampling import (
     EPS_COSINE,
     INV_PI,
+    BsdfSample,
     cosine_hemisphere,
     power_cosine_hemisphere,
     power_cosine_pdf,
@@ -120,46 +123,60 @@ def lobe_probabilities(mats, m, cos_fix, mitsuba=True):
 @shared
 def is_delta(mats, m, cos_fix, mitsuba=True):
     """True when the vertex scatters only specularly (no connection or merging possible)."""
-    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix, mitsuba)
-    return pd == 0.0 and pp == 0.0
+    p_diffuse, p_glossy, p_reflect, p_refract, cont, R = lobe_probabilities(
+        mats, m, cos_fix, mitsuba
+    )
+    return p_diffuse == 0.0 and p_glossy == 0.0
 
 
 @shared
-def continuation(mats, m, nx, ny, nz, wfx, wfy, wfz, mitsuba=True):
+def continuation(mats, m, n, w_fix, mitsuba=True):
+    """The Russian-roulette continuation probability at vertex (m, n, w_fix)."""
+    nx, ny, nz = n
+    wfx, wfy, wfz = w_fix
     return lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz, mitsuba)[4]
 
 
 @shared
-def evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba=True):
+def evaluate(mats, m, n, w_fix, w_gen, mitsuba=True):
     """(f_r, f_g, f_b, |cos_gen|, pdf_forward, pdf_reverse) for the non-specular lobes."""
-    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, nx * wfx + ny * wfy + nz * wfz, mitsuba)
-    return evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
+    nx, ny, nz = n
+    wfx, wfy, wfz = w_fix
+    p_diffuse, p_glossy, _, _, _, _ = lobe_probabilities(
+        mats, m, nx * wfx + ny * wfy + nz * wfz, mitsuba
+    )
+    return evaluate_lobes(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, mitsuba)
 
 
 @shared
-def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba=True):
-    """evaluate() with the lobe probabilities of (m, w_fix) given: a vertex evaluated against
-    many directions (merging, connections) computes them once. Camera sub-paths (radiance)."""
+def evaluate_lobes(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, mitsuba=True):
+    """evaluate() with the non-delta lobe probabilities of (m, w_fix) given (lobe_probabilities'
+    first two: diffuse and Phong, or a Mitsuba model's diffuse and glossy): a vertex evaluated
+    against many directions (merging, connections) computes them once. Camera sub-paths
+    (radiance)."""
     if mats[m, M_TYPE] != 0.0:
         return if_present(
             mitsuba,
             microfacet.evaluate,
-            (mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, False),
+            (mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, False),
             _BLACK,
         )
+    nx, ny, nz = n
+    wfx, wfy, wfz = w_fix
+    wgx, wgy, wgz = w_gen
     cos_fix = nx * wfx + ny * wfy + nz * wfz
     cos_gen = nx * wgx + ny * wgy + nz * wgz
     if cos_fix * cos_gen <= 0.0:
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     fr = fg = fb = 0.0
     pdf_f = pdf_r = 0.0
-    if pd > 0.0:
+    if p_diffuse > 0.0:
         fr += mats[m, M_KD] * INV_PI
         fg += mats[m, M_KD + 1] * INV_PI
         fb += mats[m, M_KD + 2] * INV_PI
-        pdf_f += pd * abs(cos_gen) * INV_PI
-        pdf_r += pd * abs(cos_fix) * INV_PI
-    if pp > 0.0:
+        pdf_f += p_diffuse * abs(cos_gen) * INV_PI
+        pdf_r += p_diffuse * abs(cos_fix) * INV_PI
+    if p_glossy > 0.0:
         # Phong lobe about the mirror direction of w_fix: rho (n+2)/(2 pi) max(0, <r, w_gen>)^n
         rx, ry, rz = 2.0 * cos_fix * nx - wfx, 2.0 * cos_fix * ny - wfy, 2.0 * cos_fix * nz - wfz
         dot_r = rx * wgx + ry * wgy + rz * wgz
@@ -169,56 +186,55 @@ def evaluate_lobes(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mi
             fr += mats[m, M_KS] * lobe
             fg += mats[m, M_KS + 1] * lobe
             fb += mats[m, M_KS + 2] * lobe
-            p = pp * power_cosine_pdf(dot_r, e)  # symmetric in w_fix and w_gen
+            p = p_glossy * power_cosine_pdf(dot_r, e)  # symmetric in w_fix and w_gen
             pdf_f += p
             pdf_r += p
     return fr, fg, fb, abs(cos_gen), pdf_f, pdf_r
 
 
 @shared
-def evaluate_light(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba=True):
+def evaluate_light(mats, m, n, w_fix, w_gen, mitsuba=True):
     """evaluate() at a light sub-path's vertex: the adjoint BSDF (it differs from evaluate only for
     rough refraction, whose radiance form has eta_o^2; microfacet.py)."""
     if mats[m, M_TYPE] != 0.0:
-        return if_present(
-            mitsuba, _mitsuba_adjoint, (mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz), _BLACK
-        )
-    return evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
+        return if_present(mitsuba, _mitsuba_adjoint, (mats, m, n, w_fix, w_gen), _BLACK)
+    return evaluate(mats, m, n, w_fix, w_gen, mitsuba)
 
 
 @nb.njit(cache=True, inline="always")
-def _mitsuba_adjoint(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz):
-    pd, pp, pr, pt, cont, R = microfacet.lobes(mats, m, nx * wfx + ny * wfy + nz * wfz)
-    return microfacet.evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, True)
+def _mitsuba_adjoint(mats, m, n, w_fix, w_gen):
+    nx, ny, nz = n
+    wfx, wfy, wfz = w_fix
+    p_diffuse, p_glossy, _, _, _, _ = microfacet.lobes(mats, m, nx * wfx + ny * wfy + nz * wfz)
+    return microfacet.evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, True)
 
 
 @shared
-def pdf(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, reverse, mitsuba=True):
+def pdf(mats, m, n, w_fix, w_gen, reverse, mitsuba=True):
     """Solid-angle pdf of sampling w_gen from w_fix (or w_fix from w_gen if reverse), non-specular
     lobes."""
-    r = evaluate(mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba)
+    r = evaluate(mats, m, n, w_fix, w_gen, mitsuba)
     return r[5] if reverse else r[4]
 
 
 @shared
-def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=True):
-    """Sample w_gen. Returns (f_r, f_g, f_b, wgx, wgy, wgz, pdf, |cos_gen|, event).
-
-    f is the BSDF value (specular lobes pre-divided by |cos_gen|, so that
-    f |cos| / pdf is the lobe's weight); pdf includes the lobe selection
-    probability; event is EVENT_NONE when nothing was sampled."""
-    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EVENT_NONE)
+def sample(mats, m, n, w_fix, from_light, u, mitsuba=True):
+    """Sample w_gen from the three uniform numbers u = (u1, u2, u3). Returns a BsdfSample
+    (sampling.py): f is the BSDF value (specular lobes pre-divided by |cos_gen|, so that
+    f |cos| / pdf is the lobe's weight); pdf includes the lobe selection probability; event is
+    EVENT_NONE when nothing was sampled."""
+    zero = BsdfSample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, EVENT_NONE)
     if mats[m, M_TYPE] != 0.0:
-        return if_present(
-            mitsuba,
-            microfacet.sample,
-            (mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3),
-            zero,
-        )
+        return if_present(mitsuba, microfacet.sample, (mats, m, n, w_fix, from_light, u), zero)
+    nx, ny, nz = n
+    wfx, wfy, wfz = w_fix
+    u1, u2, u3 = u
     cos_fix = nx * wfx + ny * wfy + nz * wfz
-    pd, pp, pr, pt, cont, R = lobe_probabilities(mats, m, cos_fix, mitsuba)
-    if u3 < pd + pp:
-        if u3 < pd:
+    p_diffuse, p_glossy, p_reflect, p_refract, cont, R = lobe_probabilities(
+        mats, m, cos_fix, mitsuba
+    )
+    if u3 < p_diffuse + p_glossy:
+        if u3 < p_diffuse:
             lx, ly, lz = cosine_hemisphere(u1, u2)
             if cos_fix < 0.0:
                 lz = -lz
@@ -233,30 +249,24 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=T
             lx, ly, lz = power_cosine_hemisphere(u1, u2, mats[m, M_EXP])
             wgx, wgy, wgz = to_world(lx, ly, lz, rx, ry, rz)
             event = EVENT_PHONG
-        fr, fg, fb, c, pdf_f, pdf_r = evaluate(
-            mats, m, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, mitsuba
-        )
+        fr, fg, fb, c, pdf_f, pdf_r = evaluate(mats, m, n, w_fix, (wgx, wgy, wgz), mitsuba)
         if pdf_f <= 0.0 or c < EPS_COSINE:
             return zero
-        return fr, fg, fb, wgx, wgy, wgz, pdf_f, c, event
-    if u3 < pd + pp + pr:
+        return BsdfSample((fr, fg, fb), (wgx, wgy, wgz), pdf_f, c, event)
+    if u3 < p_diffuse + p_glossy + p_reflect:
         wgx, wgy, wgz = 2.0 * cos_fix * nx - wfx, 2.0 * cos_fix * ny - wfy, 2.0 * cos_fix * nz - wfz
         c = abs(cos_fix)
         if c < EPS_COSINE:
             return zero
         k = R / c
-        return (
-            k * mats[m, M_KM],
-            k * mats[m, M_KM + 1],
-            k * mats[m, M_KM + 2],
-            wgx,
-            wgy,
-            wgz,
-            pr,
+        return BsdfSample(
+            (k * mats[m, M_KM], k * mats[m, M_KM + 1], k * mats[m, M_KM + 2]),
+            (wgx, wgy, wgz),
+            p_reflect,
             c,
             EVENT_REFLECT,
         )
-    if pt <= 0.0:
+    if p_refract <= 0.0:
         return zero
     ior = mats[m, M_IOR]
     if cos_fix < 0.0:  # inside the medium, leaving it
@@ -265,7 +275,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=T
         eta, ci, sign = 1.0 / ior, cos_fix, 1.0
     sin_t2 = eta * eta * (1.0 - ci * ci)
     if sin_t2 >= 1.0:
-        return zero  # total internal reflection: R = 1 so pt = 0; kept for safety
+        return zero  # total internal reflection: R = 1 so p_refract = 0; kept for safety
     ct = math.sqrt(1.0 - sin_t2)
     # w_gen = -eta w_fix + (eta cos_i - cos_t) n, on the far side of the surface
     a = eta * ci - ct
@@ -277,4 +287,4 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3, mitsuba=T
     k = (1.0 - R) / ct
     if not from_light:
         k *= eta * eta  # radiance compresses entering a denser medium
-    return k, k, k, wgx, wgy, wgz, pt, ct, EVENT_REFRACT
+    return BsdfSample((k, k, k), (wgx, wgy, wgz), p_refract, ct, EVENT_REFRACT)

@@ -68,7 +68,7 @@ from ..scene.scene import (
     T_THINDIELECTRIC,
     TEXT_RES,
 )
-from .sampling import EPS_COSINE, INV_PI, cosine_hemisphere, frame
+from .sampling import EPS_COSINE, INV_PI, BsdfSample, cosine_hemisphere, frame
 
 ALPHA_MIN = 1e-4
 ALPHA_DELTA = 1e-3
@@ -331,14 +331,18 @@ def _plastic_diffuse(mats, m, c, f_fix, f_gen):
 
 
 @shared
-def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_light):
-    """(f_r, f_g, f_b, |cos_gen|, pdf_forward, pdf_reverse) of the non-delta lobes; pd, pp are
-    lobes(m, w_fix)'s first two (the reverse ones are computed here, at w_gen)."""
+def evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, from_light):
+    """(f_r, f_g, f_b, |cos_gen|, pdf_forward, pdf_reverse) of the non-delta lobes; p_diffuse,
+    p_glossy are lobes(m, w_fix)'s first two (the reverse ones are computed here, at w_gen); n,
+    w_fix, w_gen 3-tuples."""
+    nx, ny, nz = n
+    wfx, wfy, wfz = w_fix
+    wgx, wgy, wgz = w_gen
     t = int(mats[m, M_TYPE])
     cos_f = nx * wfx + ny * wfy + nz * wfz
     cos_g = nx * wgx + ny * wgy + nz * wgz
     zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    if pd == 0.0 and pp == 0.0:
+    if p_diffuse == 0.0 and p_glossy == 0.0:
         return zero
     if t == T_PLASTIC:  # the coating's reflection is a delta lobe: only the substrate here
         if cos_f * cos_g <= 0.0:
@@ -352,7 +356,7 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
             _plastic_diffuse(mats, m, 1, f_f, f_g),
             _plastic_diffuse(mats, m, 2, f_f, f_g),
             abs(cos_g),
-            pd * abs(cos_g) * INV_PI,
+            p_diffuse * abs(cos_g) * INV_PI,
             pd_rev * abs(cos_f) * INV_PI,
         )
     s, tt = frame(nx, ny, nz)
@@ -398,7 +402,7 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
                 f * mats[m, M_SPEC + 1] + k * dg,
                 f * mats[m, M_SPEC + 2] + k * db,
                 abs(gz),
-                pp * pf + pd * abs(gz) * INV_PI,
+                p_glossy * pf + p_diffuse * abs(gz) * INV_PI,
                 pp_r * pr + pd_r * abs(fz) * INV_PI,
             )
         if t == T_ROUGHCONDUCTOR:
@@ -413,7 +417,7 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
                 * mats[m, M_SPEC + 2]
                 * fresnel_conductor(c_fh, mats[m, M_ETA + 2], mats[m, M_K + 2])
             )
-            return fr, fg, fb, abs(gz), pp * pf, pp * pr
+            return fr, fg, fb, abs(gz), p_glossy * pf, p_glossy * pr
         # rough dielectric: reflection chosen with probability F at the sampled normal
         f = fresnel_dielectric(fx * hx + fy * hy + fz * hz, mats[m, M_ETA])[0]
         k = common * f
@@ -422,8 +426,8 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
             k * mats[m, M_SPEC + 1],
             k * mats[m, M_SPEC + 2],
             abs(gz),
-            pp * f * pf,
-            pp * f * pr,
+            p_glossy * f * pf,
+            p_glossy * f * pr,
         )
     if t != T_ROUGHDIELECTRIC or fz == 0.0 or gz == 0.0:
         return zero
@@ -469,25 +473,28 @@ def evaluate(mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_lig
         k * mats[m, M_TRANS + 1],
         k * mats[m, M_TRANS + 2],
         abs(gz),
-        pp * (1.0 - f) * pf,
-        pp * (1.0 - f) * pr,
+        p_glossy * (1.0 - f) * pf,
+        p_glossy * (1.0 - f) * pr,
     )
 
 
 @shared
-def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
-    """bsdf.sample for these types: (f_r, f_g, f_b, wgx, wgy, wgz, pdf, |cos_gen|, event)."""
+def sample(mats, m, n, w_fix, from_light, u):
+    """bsdf.sample for these types: a sampling.BsdfSample."""
+    nx, ny, nz = n
+    wfx, wfy, wfz = w_fix
+    u1, u2, u3 = u
     t = int(mats[m, M_TYPE])
     cos_f = nx * wfx + ny * wfy + nz * wfz
-    pd, pp, pr, pt, cont, f = lobes(mats, m, cos_f)
-    zero = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, EV_NONE)
+    p_diffuse, p_glossy, p_reflect, p_refract, cont, f = lobes(mats, m, cos_f)
+    zero = BsdfSample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, EV_NONE)
     c = abs(cos_f)
     if c < EPS_COSINE:
         return zero
-    if u3 < pd + pp:
+    if u3 < p_diffuse + p_glossy:
         s, tt = frame(nx, ny, nz)
         sign = 1.0 if cos_f > 0.0 else -1.0
-        if u3 < pd:  # plastic's substrate
+        if u3 < p_diffuse:  # plastic's substrate
             lx, ly, lz = cosine_hemisphere(u1, u2)
             lz *= sign
             event = EV_DIFFUSE
@@ -506,7 +513,7 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
             if t == T_ROUGHDIELECTRIC:
                 # choose reflection with probability F at h (u3 rescaled to [0, 1) within the lobe)
                 fh, cos_t = fresnel_dielectric(sign * c_fh, mats[m, M_ETA])
-                refract = (u3 - pd) / pp >= fh
+                refract = (u3 - p_diffuse) / p_glossy >= fh
             if refract:
                 e = 1.0 / mats[m, M_ETA] if sign > 0.0 else mats[m, M_ETA]  # eta_fix / eta_gen
                 a = e * c_fh - cos_t
@@ -522,54 +529,46 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
         wgy = lx * s[1] + ly * tt[1] + lz * ny
         wgz = lx * s[2] + ly * tt[2] + lz * nz
         fr, fg, fb, cg, pdf_f, _ = evaluate(
-            mats, m, pd, pp, nx, ny, nz, wfx, wfy, wfz, wgx, wgy, wgz, from_light
+            mats, m, p_diffuse, p_glossy, n, w_fix, (wgx, wgy, wgz), from_light
         )
         if pdf_f <= 0.0 or cg < EPS_COSINE:
             return zero
-        return fr, fg, fb, wgx, wgy, wgz, pdf_f, cg, event
-    if u3 < pd + pp + pr:
+        return BsdfSample((fr, fg, fb), (wgx, wgy, wgz), pdf_f, cg, event)
+    if u3 < p_diffuse + p_glossy + p_reflect:
         wgx, wgy, wgz = 2.0 * cos_f * nx - wfx, 2.0 * cos_f * ny - wfy, 2.0 * cos_f * nz - wfz
         if t == T_CONDUCTOR:
             k = 1.0 / c
-            return (
-                k * mats[m, M_SPEC] * fresnel_conductor(c, mats[m, M_ETA], mats[m, M_K]),
-                k
-                * mats[m, M_SPEC + 1]
-                * fresnel_conductor(c, mats[m, M_ETA + 1], mats[m, M_K + 1]),
-                k
-                * mats[m, M_SPEC + 2]
-                * fresnel_conductor(c, mats[m, M_ETA + 2], mats[m, M_K + 2]),
-                wgx,
-                wgy,
-                wgz,
-                pr,
+            return BsdfSample(
+                (
+                    k * mats[m, M_SPEC] * fresnel_conductor(c, mats[m, M_ETA], mats[m, M_K]),
+                    k
+                    * mats[m, M_SPEC + 1]
+                    * fresnel_conductor(c, mats[m, M_ETA + 1], mats[m, M_K + 1]),
+                    k
+                    * mats[m, M_SPEC + 2]
+                    * fresnel_conductor(c, mats[m, M_ETA + 2], mats[m, M_K + 2]),
+                ),
+                (wgx, wgy, wgz),
+                p_reflect,
                 c,
                 EV_REFLECT,
             )
         k = f / c
-        return (
-            k * mats[m, M_SPEC],
-            k * mats[m, M_SPEC + 1],
-            k * mats[m, M_SPEC + 2],
-            wgx,
-            wgy,
-            wgz,
-            pr,
+        return BsdfSample(
+            (k * mats[m, M_SPEC], k * mats[m, M_SPEC + 1], k * mats[m, M_SPEC + 2]),
+            (wgx, wgy, wgz),
+            p_reflect,
             c,
             EV_REFLECT,
         )
-    if pt <= 0.0:
+    if p_refract <= 0.0:
         return zero
     if t == T_THINDIELECTRIC:  # straight through the slab
         k = (1.0 - f) / c
-        return (
-            k * mats[m, M_TRANS],
-            k * mats[m, M_TRANS + 1],
-            k * mats[m, M_TRANS + 2],
-            -wfx,
-            -wfy,
-            -wfz,
-            pt,
+        return BsdfSample(
+            (k * mats[m, M_TRANS], k * mats[m, M_TRANS + 1], k * mats[m, M_TRANS + 2]),
+            (-wfx, -wfy, -wfz),
+            p_refract,
             c,
             EV_REFRACT,
         )
@@ -584,14 +583,10 @@ def sample(mats, m, nx, ny, nz, wfx, wfy, wfz, from_light, u1, u2, u3):
     k = (1.0 - f) / ct
     if not from_light:
         k *= e * e  # radiance compresses entering a denser medium (bsdf.sample's rule)
-    return (
-        k * mats[m, M_TRANS],
-        k * mats[m, M_TRANS + 1],
-        k * mats[m, M_TRANS + 2],
-        wgx,
-        wgy,
-        wgz,
-        pt,
+    return BsdfSample(
+        (k * mats[m, M_TRANS], k * mats[m, M_TRANS + 1], k * mats[m, M_TRANS + 2]),
+        (wgx, wgy, wgz),
+        p_refract,
         ct,
         EV_REFRACT,
     )

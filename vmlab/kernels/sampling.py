@@ -1,11 +1,19 @@
 """Sampling warps and their pdfs (solid angle unless said otherwise), and orthonormal frames."""
 
 import math
+from collections import namedtuple
 
 import numba as nb
 
 INV_PI = 1.0 / math.pi
 EPS_COSINE = 1e-6  # directions closer than this to a tangent plane are rejected (as in SmallVCM)
+
+# What a BSDF's `sample` returns (bsdf.py, microfacet.py): f the BSDF value as an (r, g, b) tuple
+# (specular lobes pre-divided by |cos_gen|), w the sampled unit direction w_gen (x, y, z), pdf its
+# solid-angle density with the lobe's selection probability, cos = |cos(n, w_gen)|, event the lobe
+# (bsdf.EVENT_*; EVENT_NONE: nothing sampled). numba types it as a tuple of these values, so
+# returning it costs what the flat 9-tuple did.
+BsdfSample = namedtuple("BsdfSample", ["f", "w", "pdf", "cos", "event"])
 
 
 @nb.njit(cache=True, inline="always")
