@@ -181,67 +181,69 @@ def offset(p, n, eps, w):
 
 
 @nb.njit(cache=True, inline="always")
-def spawn(q, prim, p, n, w):
+def spawn(ray_query, prim, p, n, w):
     """Origin of a ray leaving point p of primitive prim (normal n) in direction w: p moved by the
     primitive's offset along n, to the side w leaves toward (p, n, w: 3-tuples)."""
-    return offset(p, n, q.eps[prim], w)
+    return offset(p, n, ray_query.eps[prim], w)
 
 
 @nb.njit(cache=True, inline="always")
-def occluded_one(q, slot, ox, oy, oz, dx, dy, dz, tmax):
+def occluded_one(ray_query, slot, ox, oy, oz, dx, dy, dz, tmax):
     """True if something lies on o + s d, 0 < s < tmax: Embree's triangles on ray row `slot`
-    (the caller's own), then the spheres. Counts the ray in q.traced[slot]."""
-    q.traced[slot] += 1
-    if q.scene != 0:
-        embree.set_ray(q.rays, q.bits, slot, ox, oy, oz, dx, dy, dz, min(tmax, 3e38))
-        embree.occlude(q.scene, q.address, slot)
-        if q.rays[slot, 8] == -np.inf:  # Embree's mark of an occluded ray
+    (the caller's own), then the spheres. Counts the ray in ray_query.traced[slot]."""
+    ray_query.traced[slot] += 1
+    if ray_query.scene != 0:
+        embree.set_ray(
+            ray_query.rays, ray_query.bits, slot, ox, oy, oz, dx, dy, dz, min(tmax, 3e38)
+        )
+        embree.occlude(ray_query.scene, ray_query.address, slot)
+        if ray_query.rays[slot, 8] == -np.inf:  # Embree's mark of an occluded ray
             return True
-    for s in range(q.sph.shape[0]):
-        if _sphere_t(ox, oy, oz, dx, dy, dz, q.sph[s], tmax) > 0.0:
+    for s in range(ray_query.sph.shape[0]):
+        if _sphere_t(ox, oy, oz, dx, dy, dz, ray_query.sph[s], tmax) > 0.0:
             return True
     return False
 
 
 @nb.njit(cache=True, inline="always")
-def closest_one(q, slot, ox, oy, oz, dx, dy, dz):
+def closest_one(ray_query, slot, ox, oy, oz, dx, dy, dz):
     """(t, prim, u, v) of the closest hit along o + s d, s > 0 (inf, NO_HIT, 0, 0 on a miss):
     Embree's triangles on ray row `slot`, then the spheres in float64. Counts the ray."""
-    q.traced[slot] += 1
+    ray_query.traced[slot] += 1
     t, prim, u, v = np.inf, NO_HIT, 0.0, 0.0
-    if q.scene != 0:
-        embree.set_ray(q.rays, q.bits, slot, ox, oy, oz, dx, dy, dz, np.inf)
-        embree.intersect(q.scene, q.address, slot)
-        if q.bits[slot, 18] != embree.INVALID:
+    if ray_query.scene != 0:
+        embree.set_ray(ray_query.rays, ray_query.bits, slot, ox, oy, oz, dx, dy, dz, np.inf)
+        embree.intersect(ray_query.scene, ray_query.address, slot)
+        if ray_query.bits[slot, 18] != embree.INVALID:
             t, prim, u, v = (
-                np.float64(q.rays[slot, 8]),
-                np.int64(q.bits[slot, 17]),
-                np.float64(q.rays[slot, 15]),
-                np.float64(q.rays[slot, 16]),
+                np.float64(ray_query.rays[slot, 8]),
+                np.int64(ray_query.bits[slot, 17]),
+                np.float64(ray_query.rays[slot, 15]),
+                np.float64(ray_query.rays[slot, 16]),
             )
-    for s in range(q.sph.shape[0]):
-        ts = _sphere_t(ox, oy, oz, dx, dy, dz, q.sph[s], t)
+    for s in range(ray_query.sph.shape[0]):
+        ts = _sphere_t(ox, oy, oz, dx, dy, dz, ray_query.sph[s], t)
         if ts > 0.0:
             t = ts
-            prim = q.n_tri + s
+            prim = ray_query.n_tri + s
     return t, prim, u, v
 
 
 @stage
-def _closest(lo, hi, q, rows, o, d, t, prim, u, v):
+def _closest(lo, hi, ray_query, rows, o, d, t, prim, u, v):
     """Closest hits of rays rows[lo:hi], written at their rows."""
     for k in range(lo, hi):
         i = rows[k]
         t[i], prim[i], u[i], v[i] = closest_one(
-            q, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2]
+            ray_query, k, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2]
         )
 
 
 @stage
-def _occluded(lo, hi, q, o, d, tmax, occ):
+def _occluded(lo, hi, ray_query, o, d, tmax, occ):
     """occ[i] = occluded_one(ray i) for lo <= i < hi with tmax[i] > 0."""
     for i in range(lo, hi):
         if tmax[i] > 0.0:
             occ[i] = occluded_one(
-                q, i, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], tmax[i]
+                ray_query, i, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], tmax[i]
             )

@@ -49,59 +49,63 @@ INF = 1e30
 
 
 @stage
-def camera_generate(lo, hi, cam, prm, ps, pm):
+def camera_generate(lo, hi, camera, params, paths, pixel_mis):
     """Primary rays of pixels lo .. hi - 1 (kernels.camera.pixel_ray), tech. rep. (31)-(33); dVCM,
-    light tracing's term, carries the pixel's factor on light tracing (pm.lt)."""
+    light tracing's term, carries the pixel's factor on light tracing (pixel_mis.lt)."""
     for p in range(lo, hi):
-        dx, dy, dz = pixel_ray(cam, prm.seed, prm.iteration, p)
-        start_camera_path_px(cam, prm, ps, p, dx, dy, dz, pm)
-        if_present(ps.mis, record_camera_start, (cam, ps, p, dx, dy, dz), None)
+        dx, dy, dz = pixel_ray(camera, params.seed, params.iteration, p)
+        start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis)
+        if_present(paths.mis, record_camera_start, (camera, paths, p, dx, dy, dz), None)
 
 
 @nb.njit(cache=True)
-def record_camera_start(cam, ps, p, dx, dy, dz):
-    ps.mis.own.pend[p] = ray_pdf_w(cam, dx, dy, dz)
+def record_camera_start(camera, paths, p, dx, dy, dz):
+    paths.mis.own.pend[p] = ray_pdf_w(camera, dx, dy, dz)
 
 
 @nb.njit(cache=True)
-def record_escape(ps, p):
-    ps.mis.own.fwd[p, ps.plen[p]] = ps.mis.own.pend[
+def record_escape(paths, p):
+    paths.mis.own.fwd[p, paths.plen[p]] = paths.mis.own.pend[
         p
     ]  # the escaping direction's density, in solid angle
 
 
 @nb.njit(cache=True, inline="always")
-def start_camera_path(cam, prm, ps, p, dx, dy, dz):
+def start_camera_path(camera, params, paths, p, dx, dy, dz):
     """Camera sub-path p leaves the pinhole in unit direction d."""
-    ps.o[p, 0], ps.o[p, 1], ps.o[p, 2] = cam[C_POS], cam[C_POS + 1], cam[C_POS + 2]
-    ps.d[p, 0], ps.d[p, 1], ps.d[p, 2] = dx, dy, dz
-    ps.thr[p, 0] = ps.thr[p, 1] = ps.thr[p, 2] = 1.0
-    ps.vcm[p], ps.vc[p], ps.vm[p] = camera_init(ray_pdf_w(cam, dx, dy, dz), prm)
+    paths.o[p, 0], paths.o[p, 1], paths.o[p, 2] = (
+        camera[C_POS],
+        camera[C_POS + 1],
+        camera[C_POS + 2],
+    )
+    paths.d[p, 0], paths.d[p, 1], paths.d[p, 2] = dx, dy, dz
+    paths.thr[p, 0] = paths.thr[p, 1] = paths.thr[p, 2] = 1.0
+    paths.vcm[p], paths.vc[p], paths.vm[p] = camera_init(ray_pdf_w(camera, dx, dy, dz), params)
 
 
 @nb.njit(cache=True, inline="always")
-def start_camera_path_px(cam, prm, ps, p, dx, dy, dz, pm):
+def start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis):
     """start_camera_path with pixel p's factor on light tracing in dVCM (its t = 1 term) and the
     affine coefficients of dVC and dVM at zero (mis.pixel_vc); nothing more in uniform renders
-    (pm None)."""
-    start_camera_path(cam, prm, ps, p, dx, dy, dz)
-    if_present(pm, _start_pixel, (ps, p, pm), None)
+    (pixel_mis None)."""
+    start_camera_path(camera, params, paths, p, dx, dy, dz)
+    if_present(pixel_mis, _start_pixel, (paths, p, pixel_mis), None)
 
 
 @nb.njit(cache=True, inline="always")
-def _start_pixel(ps, p, pm):
-    ps.vcm[p] *= pm.lt[p]
-    ps.vc_b[p], ps.vm_d[p] = 0.0, 0.0
+def _start_pixel(paths, p, pixel_mis):
+    paths.vcm[p] *= pixel_mis.lt[p]
+    paths.vc_b[p], paths.vm_d[p] = 0.0, 0.0
 
 
 @nb.njit(cache=True, inline="always")
-def add(film, prm, p, k, column, w, cr, cg, cb):
+def add(film, params, p, k, column, w, cr, cg, cb):
     """Add a contribution of weight w (cr, cg, cb already weighted) to pixel p and its technique
     layer."""
     film.sum[p, 0] += cr
     film.sum[p, 1] += cg
     film.sum[p, 2] += cb
-    if k <= prm.layer_max and w > 0.0:
+    if k <= params.layer_max and w > 0.0:
         li = layer_index(k, column)
         film.layers[li, 0, p, 0] += cr
         film.layers[li, 0, p, 1] += cg
@@ -112,100 +116,122 @@ def add(film, prm, p, k, column, w, cr, cg, cb):
 
 
 @nb.njit(cache=True, inline="always")
-def emission(sc, prm, l, plen, vcm, vc, specular, o, d, dist):
+def emission(scene, params, l, plen, vcm, vc, specular, o, d, dist):
     """(r, g, b, weight) of a camera ray o + t d (3-tuples) that hits light l at t = dist or escapes
     to it: tech. rep. (42)-(43)."""
     ox, oy, oz = o
     dx, dy, dz = d
-    er, eg, eb, pdf_a, pdf_e = lights.radiance(sc, l, ox, oy, oz, dx, dy, dz, dist)
+    er, eg, eb, pdf_a, pdf_e = lights.radiance(scene, l, ox, oy, oz, dx, dy, dz, dist)
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     if plen == 1:
         return er, eg, eb, 1.0  # the light seen directly: only s = 0 can build it
-    if prm.en_s0 == 0.0 and not specular:
+    if params.en_s0 == 0.0 and not specular:
         return 0.0, 0.0, 0.0, 0.0
-    pick = sc.light_pmf[l]
-    w = w_emission(vcm, vc, pdf_a * pick, pdf_e * pick, prm)
+    pick = scene.light_pmf[l]
+    w = w_emission(vcm, vc, pdf_a * pick, pdf_e * pick, params)
     return er * w, eg * w, eb * w, w
 
 
 @nb.njit(cache=True, inline="always")
-def emission_full(sc, prm, ps, p, l):
+def emission_full(scene, params, paths, p, l):
     """emission with the non-recursive weight (mis_full.w_emission_full)."""
-    dist = ps.t[p]
+    dist = paths.t[p]
     er, eg, eb, pdf_a, pdf_e = lights.radiance(
-        sc, l, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], ps.d[p, 0], ps.d[p, 1], ps.d[p, 2], dist
+        scene,
+        l,
+        paths.o[p, 0],
+        paths.o[p, 1],
+        paths.o[p, 2],
+        paths.d[p, 0],
+        paths.d[p, 1],
+        paths.d[p, 2],
+        dist,
     )
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return 0.0, 0.0, 0.0, 0.0
-    if ps.plen[p] == 1:
+    if paths.plen[p] == 1:
         return er, eg, eb, 1.0
-    if prm.en_s0 == 0.0 and not ps.spec[p]:
+    if params.en_s0 == 0.0 and not paths.spec[p]:
         return 0.0, 0.0, 0.0, 0.0
-    pick = sc.light_pmf[l]
-    w = w_emission_full(ps, p, pdf_a * pick, pdf_e * pick, dist, ps.prim[p] >= 0, prm)
+    pick = scene.light_pmf[l]
+    w = w_emission_full(paths, p, pdf_a * pick, pdf_e * pick, dist, paths.prim[p] >= 0, params)
     return er * w, eg * w, eb * w, w
 
 
 @nb.njit(cache=True, inline="always")
-def _add_emission(sc, prm, ps, p, l, film, pm):
-    vc = vc_of(ps, p, vm_w_of(pm, p, prm), prm)
+def _add_emission(scene, params, paths, p, l, film, pixel_mis):
+    vc = vc_of(paths, p, vm_w_of(pixel_mis, p, params), params)
     e = emission(
-        sc,
-        prm,
+        scene,
+        params,
         l,
-        ps.plen[p],
-        ps.vcm[p],
+        paths.plen[p],
+        paths.vcm[p],
         vc,
-        ps.spec[p],
-        (ps.o[p, 0], ps.o[p, 1], ps.o[p, 2]),
-        (ps.d[p, 0], ps.d[p, 1], ps.d[p, 2]),
-        ps.t[p],
+        paths.spec[p],
+        (paths.o[p, 0], paths.o[p, 1], paths.o[p, 2]),
+        (paths.d[p, 0], paths.d[p, 1], paths.d[p, 2]),
+        paths.t[p],
     )
-    er, eg, eb, w = if_present(ps.mis, emission_full, (sc, prm, ps, p, l), e)
-    add(film, prm, p, ps.plen[p], 0, w, ps.thr[p, 0] * er, ps.thr[p, 1] * eg, ps.thr[p, 2] * eb)
+    er, eg, eb, w = if_present(paths.mis, emission_full, (scene, params, paths, p, l), e)
+    add(
+        film,
+        params,
+        p,
+        paths.plen[p],
+        0,
+        w,
+        paths.thr[p, 0] * er,
+        paths.thr[p, 1] * eg,
+        paths.thr[p, 2] * eb,
+    )
 
 
 @stage
-def camera_hit(lo, hi, sc, prm, queue, ps, film, pm):
+def camera_hit(lo, hi, scene, params, queue, paths, film, pixel_mis):
     """Complete each active path's new vertex (vertex.arrive), add emission (s = 0), and decide
-    whether it goes on and whether it can merge and connect (ps.nonspec)."""
+    whether it goes on and whether it can merge and connect (paths.nonspec)."""
     for k in range(lo, hi):
         p = queue[k]  # a camera path is its pixel
-        ps.alive[p] = True
-        escaped, cos_hit = ps.prim[p] < 0, 0.0
+        paths.alive[p] = True
+        escaped, cos_hit = paths.prim[p] < 0, 0.0
         if escaped:
-            ps.alive[p] = ps.nonspec[p] = False
-            light = sc.background[0]
+            paths.alive[p] = paths.nonspec[p] = False
+            light = scene.background[0]
             if light >= 0:
-                if_present(ps.mis, record_escape, (ps, p), None)
+                if_present(paths.mis, record_escape, (paths, p), None)
         else:
-            cos_hit, light = arrive(sc, prm, ps, p, False)
-            if_present(ps.mis, record_hit, (sc, prm, ps, p, cos_hit, False), None)
-            light = lights.hit_light(sc, ps.prim[p], light)
+            cos_hit, light = arrive(scene, params, paths, p, False)
+            if_present(paths.mis, record_hit, (scene, params, paths, p, cos_hit, False), None)
+            light = lights.hit_light(scene, paths.prim[p], light)
         if light >= 0:  # emission (s = 0): one call site for both, so the kernel compiles it once
-            _add_emission(sc, prm, ps, p, light, film, pm)
+            _add_emission(scene, params, paths, p, light, film, pixel_mis)
         if escaped:
             continue  # (a path that hit an emitter goes on if the emitter's material also reflects)
-        if cos_hit < EPS_COSINE or ps.plen[p] >= prm.max_len:
-            ps.alive[p] = ps.nonspec[p] = False
+        if cos_hit < EPS_COSINE or paths.plen[p] >= params.max_len:
+            paths.alive[p] = paths.nonspec[p] = False
             continue
-        if ps.nonspec[p] and prm.ppm and prm.en_merge > 0.0:
-            ps.alive[p] = False  # PPM merges at the first non-specular camera vertex only
+        if paths.nonspec[p] and params.ppm and params.en_merge > 0.0:
+            paths.alive[p] = False  # PPM merges at the first non-specular camera vertex only
 
 
 @nb.njit(cache=True, inline="always")
-def lobes_at(sc, ps, p):
+def lobes_at(scene, paths, p):
     """(p_diffuse, p_phong, continuation) of camera vertex p: computed once per vertex, used by
     every merge and connection made there."""
-    mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
-    cos_fix = -(ps.ns[p, 0] * ps.d[p, 0] + ps.ns[p, 1] * ps.d[p, 1] + ps.ns[p, 2] * ps.d[p, 2])
-    pd, pp, _, _, cont, _ = bsdf.lobe_probabilities(mt, m, cos_fix, sc.mitsuba_rows)
-    return pd, pp, cont
+    mt, m = material_of(scene.mats, scene.mat_tex, paths.row, p, paths.mat[p])
+    cos_fix = -(
+        paths.ns[p, 0] * paths.d[p, 0]
+        + paths.ns[p, 1] * paths.d[p, 1]
+        + paths.ns[p, 2] * paths.d[p, 2]
+    )
+    p_diffuse, p_glossy, _, _, cont, _ = bsdf.lobe_probabilities(mt, m, cos_fix, scene.mitsuba_rows)
+    return p_diffuse, p_glossy, cont
 
 
 @nb.njit(cache=True, nogil=True)
-def camera_merge(lo, hi, sc, prm, queue, ps, film, grid, pm):
+def camera_merge(lo, hi, scene, params, queue, paths, film, grid, pixel_mis):
     """Vertex merging at the active paths' non-specular vertices. A stage of its own, so that
     algorithms without merging neither run nor compile it. The one stage that allocates (the
     range query's row buffer), so it keeps numba's reference counting and hands each vertex to
@@ -214,62 +240,64 @@ def camera_merge(lo, hi, sc, prm, queue, ps, film, grid, pm):
     overlap (mergegrid.gather_block)."""
     found = np.empty(64 * QUERY_BLOCK, np.int64)  # the grid's range-query rows, grown as needed
     ranges, offsets = np.empty((QUERY_BLOCK, 16), np.int64), np.empty(QUERY_BLOCK + 1, np.int64)
-    nonspec = ps.nonspec
+    nonspec = paths.nonspec
     for k0 in range(lo, hi, QUERY_BLOCK):
         k1 = min(k0 + QUERY_BLOCK, hi)
-        found = gather_block(grid, ps.pos, queue, k0, k1, nonspec, ranges, found, offsets)
+        found = gather_block(grid, paths.pos, queue, k0, k1, nonspec, ranges, found, offsets)
         for k in range(k0, k1):
             if nonspec[queue[k]]:
                 merge_at(
-                    sc,
-                    prm,
-                    ps,
+                    scene,
+                    params,
+                    paths,
                     queue[k],
                     film,
                     grid,
                     found,
                     offsets[k - k0],
                     offsets[k - k0 + 1],
-                    pm,
+                    pixel_mis,
                 )
 
 
 @stage  # not a stage, but compiled as one: without reference counting (see camera_merge)
-def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
+def merge_at(scene, params, paths, p, film, grid, found, first, end, pixel_mis):
     """Vertex merging of camera vertex p with every light vertex within r_p, its pixel's radius,
     among the grid's rows found[first .. end - 1] (those within the grid's r, which is the largest:
-    mergegrid.gather_block): tech. rep. (38)-(39) with the pixel's constants pm (state.PixelMis;
-    None: the iteration's), normalised by 1 / (pi r_p^2 N). At the pixel's first merging vertex the
-    count within r_p goes to pm.found (SPPM radii's photon statistics). The grid's rows are the
-    light vertices' merge records (state.R_*)."""
+    mergegrid.gather_block): tech. rep. (38)-(39) with the pixel's constants pixel_mis
+    (state.PixelMis; None: the iteration's), normalised by 1 / (pi r_p^2 N). At the pixel's first
+    merging vertex the count within r_p goes to pixel_mis.found (SPPM radii's photon statistics).
+    The grid's rows are the light vertices' merge records (state.R_*)."""
     if end == first:
         return
-    px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
-    r2 = if_present(pm, _radius2_at, (pm, p), prm.radius * prm.radius)
-    visible = ps.spec[p]  # every earlier vertex was specular: this is the pixel's visible point
-    plen = ps.plen[p]
-    mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
-    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])
-    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
-    tr, tg, tb = ps.thr[p, 0], ps.thr[p, 1], ps.thr[p, 2]
-    smooth = is_smooth(ps.n, ps.ns, p)
-    p_diffuse, p_glossy, cont_cam = lobes_at(sc, ps, p)
-    vc_w_p = vc_w_of(pm, p, prm)
-    vm_norm_p = if_present(pm, _vm_norm_at, (pm, p), prm.vm_norm)
-    vcm_m, vm = camera_vcm(ps.vcm[p], plen, prm), vm_of(ps, p, vc_w_p, prm)
+    px, py, pz = paths.pos[p, 0], paths.pos[p, 1], paths.pos[p, 2]
+    r2 = if_present(pixel_mis, _radius2_at, (pixel_mis, p), params.radius * params.radius)
+    visible = paths.spec[p]  # every earlier vertex was specular: this is the pixel's visible point
+    plen = paths.plen[p]
+    mt, m = material_of(scene.mats, scene.mat_tex, paths.row, p, paths.mat[p])
+    ns = (paths.ns[p, 0], paths.ns[p, 1], paths.ns[p, 2])
+    w_fix = (-paths.d[p, 0], -paths.d[p, 1], -paths.d[p, 2])
+    tr, tg, tb = paths.thr[p, 0], paths.thr[p, 1], paths.thr[p, 2]
+    smooth = is_smooth(paths.n, paths.ns, p)
+    p_diffuse, p_glossy, cont_cam = lobes_at(scene, paths, p)
+    vc_w_p = vc_w_of(pixel_mis, p, params)
+    vm_norm_p = if_present(pixel_mis, _vm_norm_at, (pixel_mis, p), params.vm_norm)
+    vcm_m, vm = camera_vcm(paths.vcm[p], plen, params), vm_of(paths, p, vc_w_p, params)
     counted = 0
     data = grid.data
     for j in range(first, end):
         rec = data[found[j]]
         k = int(rec[R_PLEN]) + plen
-        # the grid found the rows within its r; only a pixel radius of its own (pm)
+        # the grid found the rows within its r; only a pixel radius of its own (pixel_mis)
         # filters them further
-        if k > prm.max_len or not if_present(pm, within, (grid, found[j], px, py, pz, r2), True):
+        if k > params.max_len or not if_present(
+            pixel_mis, within, (grid, found[j], px, py, pz, r2), True
+        ):
             continue
         counted += 1
         w_photon = (rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
         fr, fg, fb, cos_c, pdf_f, pdf_r = bsdf.evaluate_lobes(
-            mt, m, p_diffuse, p_glossy, ns, w_fix, w_photon, sc.mitsuba_rows
+            mt, m, p_diffuse, p_glossy, ns, w_fix, w_photon, scene.mitsuba_rows
         )
         if fr == 0.0 and fg == 0.0 and fb == 0.0:
             continue
@@ -277,7 +305,7 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
             # photons arrive per geometric area: |w.ns| / |w.n| turns their cosine into
             # the shading one
             corr, cos_g = shading_correction(
-                (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]), ns, w_fix, w_photon, False
+                (paths.n[p, 0], paths.n[p, 1], paths.n[p, 2]), ns, w_fix, w_photon, False
             )
             if cos_g == 0.0:
                 continue
@@ -287,19 +315,19 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
         pdf_r *= rec[R_CONT]
         w = w_merge_px(
             rec[R_VCM],
-            if_present(pm, _record_vm, (rec, vc_w_p, prm), rec[R_VM]),
+            if_present(pixel_mis, _record_vm, (rec, vc_w_p, params), rec[R_VM]),
             pdf_f,
             vcm_m,
             vm,
             pdf_r,
             vc_w_p,
-            prm,
+            params,
         )
-        w = if_present(ps.mis, _w_merge_record, (ps, p, rec, pdf_f, pdf_r, prm), w)
+        w = if_present(paths.mis, _w_merge_record, (paths, p, rec, pdf_f, pdf_r, params), w)
         s = w * vm_norm_p
         add(
             film,
-            prm,
+            params,
             p,
             k,
             k + plen,
@@ -309,135 +337,146 @@ def merge_at(sc, prm, ps, p, film, grid, found, first, end, pm):
             s * tb * fb * rec[R_THR + 2],
         )
     if visible:
-        if_present(pm, _count_found, (pm, p, counted), None)
+        if_present(pixel_mis, _count_found, (pixel_mis, p, counted), None)
 
 
 @nb.njit(cache=True, inline="always")
-def _radius2_at(pm, p):
-    return pm.radius2[p]
+def _radius2_at(pixel_mis, p):
+    return pixel_mis.radius2[p]
 
 
 @nb.njit(cache=True, inline="always")
-def _vm_norm_at(pm, p):
-    return pm.vm_norm[p]
+def _vm_norm_at(pixel_mis, p):
+    return pixel_mis.vm_norm[p]
 
 
 @nb.njit(cache=True, inline="always")
-def _record_vm(rec, vc_w_p, prm):
+def _record_vm(rec, vc_w_p, params):
     """dVM of a merge record for a pixel whose vc_w is vc_w_p (records have R_VM_D with per-pixel
     factors)."""
-    return pixel_vm(rec[R_VM], rec[R_VM_D], vc_w_p, prm)
+    return pixel_vm(rec[R_VM], rec[R_VM_D], vc_w_p, params)
 
 
 @nb.njit(cache=True, inline="always")
-def _w_merge_record(ps, p, rec, pdf_f, pdf_r, prm):
+def _w_merge_record(paths, p, rec, pdf_f, pdf_r, params):
     """mis_full.w_merge_full of a merge record (records have R_PATH with the non-recursive MIS
     only)."""
-    return w_merge_full(ps, p, int(rec[R_PATH]), int(rec[R_PLEN]), pdf_f, pdf_r, prm)
+    return w_merge_full(paths, p, int(rec[R_PATH]), int(rec[R_PLEN]), pdf_f, pdf_r, params)
 
 
 @nb.njit(cache=True, inline="always")
-def _count_found(pm, p, counted):
-    pm.found[p] += counted
+def _count_found(pixel_mis, p, counted):
+    pixel_mis.found[p] += counted
 
 
 @stage
-def camera_connect(lo, hi, sc, prm, ax, queue, ps, lv, film, pm):
-    """Next-event estimation (s = 1) and connections to the vertices of one light sub-path
-    (s >= 2) at each active path's non-specular vertex. Each shadow ray is traced where it
-    is made (accel.occluded_one on the row's own ray slot k) and, if clear, added to the
-    path's pixel. lv None: a render without connections (pt), whose kernel compiles none of their
-    code (a ninth of a cold pt start, docs/performance.md)."""
+def camera_connect(lo, hi, scene, params, ray_query, queue, paths, light_vertices, film, pixel_mis):
+    """Next-event estimation (s = 1) and connections to the vertices of one light sub-path (s >= 2)
+    at each active path's non-specular vertex. Each shadow ray is traced where it is made
+    (accel.occluded_one on the row's own ray slot k) and, if clear, added to the path's pixel.
+    light_vertices None: a render without connections (pt), whose kernel compiles none of their code
+    (a ninth of a cold pt start, docs/performance.md)."""
     for k in range(lo, hi):
         p = queue[k]
-        if not ps.nonspec[p]:
+        if not paths.nonspec[p]:
             continue
-        lobes = lobes_at(sc, ps, p)
-        if prm.en_nee > 0.0:
-            ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = next_event(sc, prm, ax, ps, p, lobes, pm)
-            if w > 0.0 and not occluded_one(ax, k, ox, oy, oz, dx, dy, dz, tmax):
-                add(film, prm, p, ps.plen[p] + 1, 1, w, cr, cg, cb)
-        if_present(lv, connect_light_path, (sc, prm, ax, k, ps, p, lobes, lv, film, pm), None)
+        lobes = lobes_at(scene, paths, p)
+        if params.en_nee > 0.0:
+            ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = next_event(
+                scene, params, ray_query, paths, p, lobes, pixel_mis
+            )
+            if w > 0.0 and not occluded_one(ray_query, k, ox, oy, oz, dx, dy, dz, tmax):
+                add(film, params, p, paths.plen[p] + 1, 1, w, cr, cg, cb)
+        if_present(
+            light_vertices,
+            connect_light_path,
+            (scene, params, ray_query, k, paths, p, lobes, light_vertices, film, pixel_mis),
+            None,
+        )
 
 
 @nb.njit(cache=True, inline="always")
-def connect_light_path(sc, prm, ax, k, ps, p, lobes, lv, film, pm):
+def connect_light_path(
+    scene, params, ray_query, k, paths, p, lobes, light_vertices, film, pixel_mis
+):
     """The connections (s >= 2) of camera vertex p to the vertices of its light sub-path, each
     shadow ray traced on ray slot k."""
-    if prm.en_conn == 0.0 or lv.path.shape[0] == 0:
+    if params.en_conn == 0.0 or light_vertices.path.shape[0] == 0:
         return
-    plen = ps.plen[p]
-    lp = p % prm.n_light
-    for q in range(lv.start[lp], lv.start[lp + 1]):
-        if lv.plen[q] + 1 + plen > prm.max_len:
+    plen = paths.plen[p]
+    lp = p % params.n_light
+    for q in range(light_vertices.start[lp], light_vertices.start[lp + 1]):
+        if light_vertices.plen[q] + 1 + plen > params.max_len:
             break  # a light path's vertices are stored in increasing length
-        ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = connect(sc, prm, ax, ps, p, lobes, lv, q, pm)
-        if w > 0.0 and not occluded_one(ax, k, ox, oy, oz, dx, dy, dz, tmax):
-            s = lv.plen[q] + 1  # light vertices incl. the one on the light
-            add(film, prm, p, s + plen, s, w, cr, cg, cb)
+        ox, oy, oz, dx, dy, dz, tmax, cr, cg, cb, w = connect(
+            scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_mis
+        )
+        if w > 0.0 and not occluded_one(ray_query, k, ox, oy, oz, dx, dy, dz, tmax):
+            s = light_vertices.plen[q] + 1  # light vertices incl. the one on the light
+            add(film, params, p, s + plen, s, w, cr, cg, cb)
 
 
 @nb.njit(cache=True, inline="always")
-def next_event(sc, prm, ax, ps, p, lobes, pm):
+def next_event(scene, params, ray_query, paths, p, lobes, pixel_mis):
     """Next-event estimation at camera vertex p: tech. rep. (44)-(45); the light and its point are
-    drawn from the vertex's V_NEE_* numbers. lobes = lobes_at(sc, ps, p). Returns the shadow ray
-    (origin, direction, tmax), its contribution and weight (weight 0: no ray)."""
+    drawn from the vertex's V_NEE_* numbers. lobes = lobes_at(scene, paths, p). Returns the shadow
+    ray (origin, direction, tmax), its contribution and weight (weight 0: no ray)."""
     p_diffuse, p_glossy, cont = lobes
-    plen = ps.plen[p]
-    mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
-    px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
-    n = (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2])
-    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])
-    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
+    plen = paths.plen[p]
+    mt, m = material_of(scene.mats, scene.mat_tex, paths.row, p, paths.mat[p])
+    px, py, pz = paths.pos[p, 0], paths.pos[p, 1], paths.pos[p, 2]
+    n = (paths.n[p, 0], paths.n[p, 1], paths.n[p, 2])
+    ns = (paths.ns[p, 0], paths.ns[p, 1], paths.ns[p, 2])
+    w_fix = (-paths.d[p, 0], -paths.d[p, 1], -paths.d[p, 2])
     l = lights.pick_light(
-        sc.light_cdf, rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_PICK))
+        scene.light_cdf, rand(params.seed, params.iteration, p, vertex_dim(plen, V_NEE_PICK))
     )
-    pick = sc.light_pmf[l]
+    pick = scene.light_pmf[l]
     er, eg, eb, lx, ly, lz, dist, pdf_w, pdf_e, cos_l = lights.illuminate(
-        sc,
+        scene,
         l,
         px,
         py,
         pz,
-        rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT)),
-        rand(prm.seed, prm.iteration, p, vertex_dim(plen, V_NEE_POINT + 1)),
+        rand(params.seed, params.iteration, p, vertex_dim(plen, V_NEE_POINT)),
+        rand(params.seed, params.iteration, p, vertex_dim(plen, V_NEE_POINT + 1)),
     )
     if er == 0.0 and eg == 0.0 and eb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     fr, fg, fb, cos_to, pdf_f, pdf_r = bsdf.evaluate_lobes(
-        mt, m, p_diffuse, p_glossy, ns, w_fix, (lx, ly, lz), sc.mitsuba_rows
+        mt, m, p_diffuse, p_glossy, ns, w_fix, (lx, ly, lz), scene.mitsuba_rows
     )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     cos_to_g = cos_to
     if is_smooth(
-        ps.n, ps.ns, p
+        paths.n, paths.ns, p
     ):  # the contribution takes the shading cosine, MIS the geometric one
         corr, cos_to_g = shading_correction(n, ns, w_fix, (lx, ly, lz), False)
         if corr == 0.0:
             return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
-    pdf_f *= 0.0 if lights.is_delta_light(sc.lights, l) else cont
+    pdf_f *= 0.0 if lights.is_delta_light(scene.lights, l) else cont
     pdf_r *= cont
-    vm_w_p = vm_w_of(pm, p, prm)
+    vm_w_p = vm_w_of(pixel_mis, p, params)
     light = NeeLight(pick * pdf_w, pdf_e, pdf_w, cos_l)
     w = w_next_event_px(
-        camera_vcm(ps.vcm[p], plen, prm),
-        vc_of(ps, p, vm_w_p, prm),
+        camera_vcm(paths.vcm[p], plen, params),
+        vc_of(paths, p, vm_w_p, params),
         pdf_f,
         pdf_r,
         light,
         cos_to_g,
         vm_w_p,
-        prm,
+        params,
     )
     w = if_present(
-        ps.mis,
+        paths.mis,
         w_next_event_full,
-        (ps, p, pdf_f, pdf_r, light, cos_to_g, dist, dist < INF, prm),
+        (paths, p, pdf_f, pdf_r, light, cos_to_g, dist, dist < INF, params),
         w,
     )
     g = w * cos_to / (pick * pdf_w)
-    ox, oy, oz = spawn(ax, ps.prim[p], (px, py, pz), n, (lx, ly, lz))
+    ox, oy, oz = spawn(ray_query, paths.prim[p], (px, py, pz), n, (lx, ly, lz))
     sx, sy, sz, tmax = lx, ly, lz, INF
     if dist < INF:
         # aimed from the offset origin at the light point, stopping short of it by the spawn
@@ -449,7 +488,7 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
         to_q = np.sqrt(sx * sx + sy * sy + sz * sz)
         sx, sy, sz = sx / to_q, sy / to_q, sz / to_q
         tmax = to_q - OFFSET_REL * max(abs(qx), abs(qy), abs(qz), dist)
-        tmax = lights.shadow_tmax(sc.lights, l, ox, oy, oz, sx, sy, sz, tmax)
+        tmax = lights.shadow_tmax(scene.lights, l, ox, oy, oz, sx, sy, sz, tmax)
     return (
         ox,
         oy,
@@ -458,89 +497,112 @@ def next_event(sc, prm, ax, ps, p, lobes, pm):
         sy,
         sz,
         tmax,
-        g * er * fr * ps.thr[p, 0],
-        g * eg * fg * ps.thr[p, 1],
-        g * eb * fb * ps.thr[p, 2],
+        g * er * fr * paths.thr[p, 0],
+        g * eg * fg * paths.thr[p, 1],
+        g * eb * fb * paths.thr[p, 2],
         w,
     )
 
 
 @nb.njit(cache=True, inline="always")
-def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
-    """Connect camera vertex p to light vertex q: tech. rep. (40)-(41). lobes = lobes_at(sc, ps, p).
-    Returns the shadow ray (origin, direction, tmax), its contribution and weight (weight 0:
-    no ray)."""
+def connect(scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_mis):
+    """Connect camera vertex p to light vertex q: tech. rep. (40)-(41). lobes = lobes_at(scene,
+    paths, p). Returns the shadow ray (origin, direction, tmax), its contribution and weight (weight
+    0: no ray)."""
     p_diffuse, p_glossy, cont = lobes
-    mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
-    px, py, pz = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2]
-    n = (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2])
-    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])
-    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
-    dx, dy, dz = lv.pos[q, 0] - px, lv.pos[q, 1] - py, lv.pos[q, 2] - pz
+    mt, m = material_of(scene.mats, scene.mat_tex, paths.row, p, paths.mat[p])
+    px, py, pz = paths.pos[p, 0], paths.pos[p, 1], paths.pos[p, 2]
+    n = (paths.n[p, 0], paths.n[p, 1], paths.n[p, 2])
+    ns = (paths.ns[p, 0], paths.ns[p, 1], paths.ns[p, 2])
+    w_fix = (-paths.d[p, 0], -paths.d[p, 1], -paths.d[p, 2])
+    dx, dy, dz = (
+        light_vertices.pos[q, 0] - px,
+        light_vertices.pos[q, 1] - py,
+        light_vertices.pos[q, 2] - pz,
+    )
     dist2 = dx * dx + dy * dy + dz * dz
     dist = np.sqrt(dist2)
     if dist == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     fr, fg, fb, cos_cam, cpdf_f, cpdf_r = bsdf.evaluate_lobes(
-        mt, m, p_diffuse, p_glossy, ns, w_fix, (dx, dy, dz), sc.mitsuba_rows
+        mt, m, p_diffuse, p_glossy, ns, w_fix, (dx, dy, dz), scene.mitsuba_rows
     )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     cpdf_f *= cont
     cpdf_r *= cont
-    lmt, lm = material_of(sc.mats, sc.mat_tex, lv.row, q, lv.mat[q])
-    light_n = (lv.n[q, 0], lv.n[q, 1], lv.n[q, 2])
-    light_ns = (lv.ns[q, 0], lv.ns[q, 1], lv.ns[q, 2])
-    light_w_fix = (lv.wi[q, 0], lv.wi[q, 1], lv.wi[q, 2])
+    lmt, lm = material_of(scene.mats, scene.mat_tex, light_vertices.row, q, light_vertices.mat[q])
+    light_n = (light_vertices.n[q, 0], light_vertices.n[q, 1], light_vertices.n[q, 2])
+    light_ns = (light_vertices.ns[q, 0], light_vertices.ns[q, 1], light_vertices.ns[q, 2])
+    light_w_fix = (light_vertices.wi[q, 0], light_vertices.wi[q, 1], light_vertices.wi[q, 2])
     gr, gg, gb, cos_l, lpdf_f, lpdf_r = bsdf.evaluate_light(
-        lmt, lm, light_ns, light_w_fix, (-dx, -dy, -dz), sc.mitsuba_rows
+        lmt, lm, light_ns, light_w_fix, (-dx, -dy, -dz), scene.mitsuba_rows
     )
     if gr == 0.0 and gg == 0.0 and gb == 0.0:
         return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
-    lcont = bsdf.continuation(lmt, lm, light_ns, light_w_fix, sc.mitsuba_rows)
+    lcont = bsdf.continuation(lmt, lm, light_ns, light_w_fix, scene.mitsuba_rows)
     lpdf_f *= lcont
     lpdf_r *= lcont
     geom = cos_l * cos_cam / dist2
     cos_cam_g, cos_l_g = cos_cam, cos_l
-    if is_smooth(ps.n, ps.ns, p):  # shading cosines in the contribution, geometric ones in MIS
+    if is_smooth(
+        paths.n, paths.ns, p
+    ):  # shading cosines in the contribution, geometric ones in MIS
         corr, cos_cam_g = shading_correction(n, ns, w_fix, (dx, dy, dz), False)
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
-    if is_smooth(lv.n, lv.ns, q):  # and the light vertex's adjoint correction
+    if is_smooth(
+        light_vertices.n, light_vertices.ns, q
+    ):  # and the light vertex's adjoint correction
         corr, cos_l_g = shading_correction(light_n, light_ns, light_w_fix, (-dx, -dy, -dz), True)
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
         geom *= corr
     cpdf_a = cpdf_f * cos_l_g / dist2
     lpdf_a = lpdf_f * cos_cam_g / dist2
-    vm_w_p = vm_w_of(pm, p, prm)
+    vm_w_p = vm_w_of(pixel_mis, p, params)
     w = w_connect_px(
-        lv.vcm[q],
-        vc_of(lv, q, vm_w_p, prm),
+        light_vertices.vcm[q],
+        vc_of(light_vertices, q, vm_w_p, params),
         lpdf_r,
         cpdf_a,
-        camera_vcm(ps.vcm[p], ps.plen[p], prm),
-        vc_of(ps, p, vm_w_p, prm),
+        camera_vcm(paths.vcm[p], paths.plen[p], params),
+        vc_of(paths, p, vm_w_p, params),
         cpdf_r,
         lpdf_a,
         vm_w_p,
-        prm,
+        params,
     )
     w = if_present(
-        ps.mis,
+        paths.mis,
         w_connect_full,
-        (ps, p, lv.path[q], lv.plen[q], lpdf_a, cpdf_a, lpdf_r, cpdf_r, prm),
+        (
+            paths,
+            p,
+            light_vertices.path[q],
+            light_vertices.plen[q],
+            lpdf_a,
+            cpdf_a,
+            lpdf_r,
+            cpdf_r,
+            params,
+        ),
         w,
     )
     g = w * geom
-    ox, oy, oz = spawn(ax, ps.prim[p], (px, py, pz), n, (dx, dy, dz))
+    ox, oy, oz = spawn(ray_query, paths.prim[p], (px, py, pz), n, (dx, dy, dz))
     # end just before the light vertex, offset (by the camera vertex's margin) to the side the
     # connection arrives from, and aim at that point: along d itself, the end's projection onto d
     # can lie past the light vertex's surface (between facing parallel walls whenever
     # cos < 1 / sqrt(2)), which then occludes the connection
-    eps = ax.eps[ps.prim[p]]
-    tx, ty, tz = offset((lv.pos[q, 0], lv.pos[q, 1], lv.pos[q, 2]), light_n, eps, (-dx, -dy, -dz))
+    eps = ray_query.eps[paths.prim[p]]
+    tx, ty, tz = offset(
+        (light_vertices.pos[q, 0], light_vertices.pos[q, 1], light_vertices.pos[q, 2]),
+        light_n,
+        eps,
+        (-dx, -dy, -dz),
+    )
     sx, sy, sz = tx - ox, ty - oy, tz - oz
     tmax = np.sqrt(sx * sx + sy * sy + sz * sz)
     if tmax == 0.0:
@@ -553,9 +615,9 @@ def connect(sc, prm, ax, ps, p, lobes, lv, q, pm):
         sy / tmax,
         sz / tmax,
         tmax,
-        g * fr * gr * ps.thr[p, 0] * lv.thr[q, 0],
-        g * fg * gg * ps.thr[p, 1] * lv.thr[q, 1],
-        g * fb * gb * ps.thr[p, 2] * lv.thr[q, 2],
+        g * fr * gr * paths.thr[p, 0] * light_vertices.thr[q, 0],
+        g * fg * gg * paths.thr[p, 1] * light_vertices.thr[q, 1],
+        g * fb * gb * paths.thr[p, 2] * light_vertices.thr[q, 2],
         w,
     )
 

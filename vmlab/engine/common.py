@@ -18,13 +18,13 @@ def mis(x, beta):
 
 
 @nb.njit(cache=True)
-def surface(sc, prim, o, d, t, u, v):
+def surface(scene, prim, o, d, t, u, v):
     """(px, py, pz, nx, ny, nz, material, light) of the hit of ray o + t d (o, d: 3-tuples) on
     primitive prim at barycentrics (u, v): position rebuilt in float64 from the barycentrics
     (triangles) or projected onto the sphere; unit geometric normal."""
-    n_tri = sc.tri_v.shape[0]
+    n_tri = scene.tri_v.shape[0]
     if prim < n_tri:
-        tv = sc.tri_v[prim]
+        tv = scene.tri_v[prim]
         e1x, e1y, e1z = tv[1, 0] - tv[0, 0], tv[1, 1] - tv[0, 1], tv[1, 2] - tv[0, 2]
         e2x, e2y, e2z = tv[2, 0] - tv[0, 0], tv[2, 1] - tv[0, 1], tv[2, 2] - tv[0, 2]
         px = tv[0, 0] + u * e1x + v * e2x
@@ -32,15 +32,15 @@ def surface(sc, prim, o, d, t, u, v):
         pz = tv[0, 2] + u * e1z + v * e2z
         nx, ny, nz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
         ln = math.sqrt(nx * nx + ny * ny + nz * nz)
-        return px, py, pz, nx / ln, ny / ln, nz / ln, sc.tri_mat[prim], sc.tri_light[prim]
+        return px, py, pz, nx / ln, ny / ln, nz / ln, scene.tri_mat[prim], scene.tri_light[prim]
     k = prim - n_tri
-    s = sc.sph[k]
+    s = scene.sph[k]
     ox, oy, oz = o
     dx, dy, dz = d
     px, py, pz = ox + t * dx - s[0], oy + t * dy - s[1], oz + t * dz - s[2]
     ln = math.sqrt(px * px + py * py + pz * pz)
     nx, ny, nz = px / ln, py / ln, pz / ln
-    return s[0] + s[3] * nx, s[1] + s[3] * ny, s[2] + s[3] * nz, nx, ny, nz, sc.sph_mat[k], -1
+    return s[0] + s[3] * nx, s[1] + s[3] * ny, s[2] + s[3] * nz, nx, ny, nz, scene.sph_mat[k], -1
 
 
 @nb.njit(cache=True, inline="always")

@@ -15,39 +15,45 @@ from .state import path_state
 
 
 @stage
-def eye_rays(lo, hi, cam, prm, ps):
+def eye_rays(lo, hi, camera, params, paths):
     for p in range(lo, hi):
-        ps.d[p, 0], ps.d[p, 1], ps.d[p, 2] = pixel_ray(cam, prm.seed, prm.iteration, p)
-        ps.o[p, 0], ps.o[p, 1], ps.o[p, 2] = cam[C_POS], cam[C_POS + 1], cam[C_POS + 2]
+        paths.d[p, 0], paths.d[p, 1], paths.d[p, 2] = pixel_ray(
+            camera, params.seed, params.iteration, p
+        )
+        paths.o[p, 0], paths.o[p, 1], paths.o[p, 2] = (
+            camera[C_POS],
+            camera[C_POS + 1],
+            camera[C_POS + 2],
+        )
 
 
 @stage
-def eye_shade(lo, hi, sc, ps, film):
+def eye_shade(lo, hi, scene, paths, film):
     for p in range(lo, hi):
-        dx, dy, dz = ps.d[p, 0], ps.d[p, 1], ps.d[p, 2]
-        if ps.prim[p] < 0:
-            bg = sc.background[0]
+        dx, dy, dz = paths.d[p, 0], paths.d[p, 1], paths.d[p, 2]
+        if paths.prim[p] < 0:
+            bg = scene.background[0]
             if bg >= 0:
                 r, g, b, _, _ = lights.radiance(
-                    sc, bg, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p]
+                    scene, bg, paths.o[p, 0], paths.o[p, 1], paths.o[p, 2], dx, dy, dz, paths.t[p]
                 )
                 film.sum[p, 0] += r
                 film.sum[p, 1] += g
                 film.sum[p, 2] += b
             continue
         px, py, pz, nx, ny, nz, m, light = surface(
-            sc,
-            ps.prim[p],
-            (ps.o[p, 0], ps.o[p, 1], ps.o[p, 2]),
+            scene,
+            paths.prim[p],
+            (paths.o[p, 0], paths.o[p, 1], paths.o[p, 2]),
             (dx, dy, dz),
-            ps.t[p],
-            ps.u[p],
-            ps.v[p],
+            paths.t[p],
+            paths.u[p],
+            paths.v[p],
         )
-        light = lights.hit_light(sc, ps.prim[p], light)
+        light = lights.hit_light(scene, paths.prim[p], light)
         if light >= 0:
             r, g, b, _, _ = lights.radiance(
-                sc, light, ps.o[p, 0], ps.o[p, 1], ps.o[p, 2], dx, dy, dz, ps.t[p]
+                scene, light, paths.o[p, 0], paths.o[p, 1], paths.o[p, 2], dx, dy, dz, paths.t[p]
             )
             film.sum[p, 0] += r
             film.sum[p, 1] += g
@@ -56,7 +62,7 @@ def eye_shade(lo, hi, sc, ps, film):
         c = abs(nx * dx + ny * dy + nz * dz)
         for k in range(3):
             film.sum[p, k] += c * (
-                sc.mats[m, M_KD + k] + sc.mats[m, M_KS + k] + sc.mats[m, M_KM + k]
+                scene.mats[m, M_KD + k] + scene.mats[m, M_KS + k] + scene.mats[m, M_KM + k]
             )
 
 

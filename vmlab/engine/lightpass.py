@@ -46,121 +46,130 @@ from .vertex import arrive, is_smooth, scatter, shading_correction
 
 
 @stage
-def emit(lo, hi, sc, prm, ps):
+def emit(lo, hi, scene, params, paths):
     """Start light sub-paths lo .. hi - 1: pick a light, sample its first ray."""
     for i in range(lo, hi):
         path = LIGHT_STREAM + i
-        l = lights.pick_light(sc.light_cdf, rand(prm.seed, prm.iteration, path, D_LIGHT_PICK))
+        l = lights.pick_light(
+            scene.light_cdf, rand(params.seed, params.iteration, path, D_LIGHT_PICK)
+        )
         u1, u2 = (
-            rand(prm.seed, prm.iteration, path, D_EMIT),
-            rand(prm.seed, prm.iteration, path, D_EMIT + 1),
+            rand(params.seed, params.iteration, path, D_EMIT),
+            rand(params.seed, params.iteration, path, D_EMIT + 1),
         )
         u3, u4 = (
-            rand(prm.seed, prm.iteration, path, D_EMIT + 2),
-            rand(prm.seed, prm.iteration, path, D_EMIT + 3),
+            rand(params.seed, params.iteration, path, D_EMIT + 2),
+            rand(params.seed, params.iteration, path, D_EMIT + 3),
         )
-        start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4)
-        if_present(ps.mis, record_emit, (sc, ps, i, l, sc.light_pmf[l], u1, u2, u3, u4), None)
+        start_light_path(scene, params, paths, i, l, u1, u2, u3, u4)
+        if_present(
+            paths.mis, record_emit, (scene, paths, i, l, scene.light_pmf[l], u1, u2, u3, u4), None
+        )
 
 
 @nb.njit(cache=True, inline="always")
-def start_light_path(sc, prm, ps, i, l, u1, u2, u3, u4):
+def start_light_path(scene, params, paths, i, l, u1, u2, u3, u4):
     """Light sub-path i leaves light l along the ray lights.emit samples from (u1 .. u4), with its
     MIS quantities initialised (tech. rep. (31)-(33); the light's selection folded into both
     pdfs)."""
-    pick = sc.light_pmf[l]
-    r, g, b, ox, oy, oz, dx, dy, dz, pdf_e, pdf_d, cos_l = lights.emit(sc, l, u1, u2, u3, u4)
+    pick = scene.light_pmf[l]
+    r, g, b, ox, oy, oz, dx, dy, dz, pdf_e, pdf_d, cos_l = lights.emit(scene, l, u1, u2, u3, u4)
     pdf_e *= pick
     pdf_d *= pick
-    t = int(sc.lights[l, L_TYPE])
+    t = int(scene.lights[l, L_TYPE])
     if t == L_AREA:  # leave the emitter's surface (accel.py explains the offset)
         eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30)
-        ox += eps * sc.lights[l, L_N]
-        oy += eps * sc.lights[l, L_N + 1]
-        oz += eps * sc.lights[l, L_N + 2]
+        ox += eps * scene.lights[l, L_N]
+        oy += eps * scene.lights[l, L_N + 1]
+        oz += eps * scene.lights[l, L_N + 2]
     elif t == L_SPHERE:  # the same, along the sphere's outward normal
-        eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30) / sc.lights[l, L_E1]
-        ox += eps * (ox - sc.lights[l, L_P])
-        oy += eps * (oy - sc.lights[l, L_P + 1])
-        oz += eps * (oz - sc.lights[l, L_P + 2])
-    ps.o[i, 0], ps.o[i, 1], ps.o[i, 2] = ox, oy, oz
-    ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = dx, dy, dz
-    ps.thr[i, 0], ps.thr[i, 1], ps.thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
-    ps.finite[i] = lights.is_finite_light(sc.lights, l)
-    ps.vcm[i], ps.vc[i], ps.vm[i] = light_init(
-        pdf_e, pdf_d, cos_l, lights.is_delta_light(sc.lights, l), ps.finite[i], prm
+        eps = OFFSET_REL * max(abs(ox), abs(oy), abs(oz), 1e-30) / scene.lights[l, L_E1]
+        ox += eps * (ox - scene.lights[l, L_P])
+        oy += eps * (oy - scene.lights[l, L_P + 1])
+        oz += eps * (oz - scene.lights[l, L_P + 2])
+    paths.o[i, 0], paths.o[i, 1], paths.o[i, 2] = ox, oy, oz
+    paths.d[i, 0], paths.d[i, 1], paths.d[i, 2] = dx, dy, dz
+    paths.thr[i, 0], paths.thr[i, 1], paths.thr[i, 2] = r / pdf_e, g / pdf_e, b / pdf_e
+    paths.finite[i] = lights.is_finite_light(scene.lights, l)
+    paths.vcm[i], paths.vc[i], paths.vm[i] = light_init(
+        pdf_e, pdf_d, cos_l, lights.is_delta_light(scene.lights, l), paths.finite[i], params
     )
-    if_present(ps.vc_b, _start_affine, (ps, i), None)
+    if_present(paths.vc_b, _start_affine, (paths, i), None)
 
 
 @nb.njit(cache=True, inline="always")
-def _start_affine(ps, i):
-    ps.vc_b[i], ps.vm_d[i] = 0.0, ps.vc[i]  # dVM = dVC vc_w: D = dVC, and no vm_w in dVC yet
+def _start_affine(paths, i):
+    paths.vc_b[i], paths.vm_d[i] = (
+        0.0,
+        paths.vc[i],
+    )  # dVM = dVC vc_w: D = dVC, and no vm_w in dVC yet
 
 
 @stage
-def light_hit(lo, hi, sc, cam, prm, ax, queue, ps, splats, pm):
+def light_hit(lo, hi, scene, camera, params, ray_query, queue, paths, splats, pixel_mis):
     """Complete each active path's new vertex (vertex.arrive) and connect it to the camera (t = 1)
     into splats row k (pix -1: none). An emitter is a surface like any other here: its material
     decides (black absorbs)."""
     for k in range(lo, hi):
         i = queue[k]
         splats.pix[k] = -1
-        ps.alive[i] = True
-        if ps.prim[i] < 0:
-            ps.alive[i] = ps.nonspec[i] = False
+        paths.alive[i] = True
+        if paths.prim[i] < 0:
+            paths.alive[i] = paths.nonspec[i] = False
             continue
-        cos_hit, _ = arrive(sc, prm, ps, i, ps.plen[i] == 1 and not ps.finite[i])
-        if ps.plen[i] == 1 and sc.sph_light.shape[0] > 0:
-            ps.vcm[i] *= sphere_first_hit(sc, prm, ps, i)
+        cos_hit, _ = arrive(scene, params, paths, i, paths.plen[i] == 1 and not paths.finite[i])
+        if paths.plen[i] == 1 and scene.sph_light.shape[0] > 0:
+            paths.vcm[i] *= sphere_first_hit(scene, params, paths, i)
         if cos_hit < EPS_COSINE:
-            ps.alive[i] = ps.nonspec[i] = False
+            paths.alive[i] = paths.nonspec[i] = False
             continue
-        if_present(ps.mis, record_hit, (sc, prm, ps, i, cos_hit, True), None)
-        if ps.nonspec[i] and prm.en_lt > 0.0:
+        if_present(paths.mis, record_hit, (scene, params, paths, i, cos_hit, True), None)
+        if paths.nonspec[i] and params.en_lt > 0.0:
             ox, oy, oz, dx, dy, dz, dist, cr, cg, cb, cur, cug, cub, pix, layer = light_trace(
-                sc, cam, prm, ax, ps, i, pm
+                scene, camera, params, ray_query, paths, i, pixel_mis
             )
-            if pix >= 0 and not occluded_one(ax, k, ox, oy, oz, dx, dy, dz, dist):
+            if pix >= 0 and not occluded_one(ray_query, k, ox, oy, oz, dx, dy, dz, dist):
                 splats.c[k, 0], splats.c[k, 1], splats.c[k, 2] = cr, cg, cb
                 splats.cu[k, 0], splats.cu[k, 1], splats.cu[k, 2] = cur, cug, cub
                 splats.pix[k], splats.layer[k] = pix, layer
-        if ps.plen[i] + 2 > prm.max_len:  # the next vertex could make no path short enough
-            ps.alive[i] = False
+        if paths.plen[i] + 2 > params.max_len:  # the next vertex could make no path short enough
+            paths.alive[i] = False
 
 
 @nb.njit(cache=True, inline="always")
-def sphere_first_hit(sc, prm, ps, i):
+def sphere_first_hit(scene, params, paths, i):
     """Mis(directPdfA / cosAtLight) of light path i's first vertex if it left a sphere light,
     else 1: the cone's solid-angle pdf seen from the hit over the squared distance (lights.emit put
     cosAtLight in directPdfA's place, as the pdf depends on this point). The light is drawn again
     from the path's numbers, as emit drew it."""
     l = lights.pick_light(
-        sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK)
+        scene.light_cdf, rand(params.seed, params.iteration, LIGHT_STREAM + i, D_LIGHT_PICK)
     )
-    if int(sc.lights[l, L_TYPE]) != L_SPHERE:
+    if int(scene.lights[l, L_TYPE]) != L_SPHERE:
         return 1.0
-    pdf_w = lights.sphere_direct_pdf(sc.lights, l, ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2])
-    return mis(pdf_w / (ps.t[i] * ps.t[i]), prm.beta)
+    pdf_w = lights.sphere_direct_pdf(
+        scene.lights, l, paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2]
+    )
+    return mis(pdf_w / (paths.t[i] * paths.t[i]), params.beta)
 
 
 @nb.njit(cache=True, inline="always")
-def light_trace(sc, cam, prm, ax, ps, i, pm):
+def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
     """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): weight against
     every technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis,
     None: uniform). Returns the shadow ray (origin, direction, length), the weighted and unweighted
     contribution, the pixel (-1: none) and the layer row (-1: none)."""
-    px, py, pz = ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2]
-    nx, ny, nz = ps.n[i, 0], ps.n[i, 1], ps.n[i, 2]
-    sx, sy, sz = ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]
-    wix, wiy, wiz = -ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2]
-    mt, m = material_of(sc.mats, sc.mat_tex, ps.row, i, ps.mat[i])
-    dx, dy, dz = cam[C_POS] - px, cam[C_POS + 1] - py, cam[C_POS + 2] - pz
-    cos_cam = -(cam[C_FWD] * dx + cam[C_FWD + 1] * dy + cam[C_FWD + 2] * dz)
+    px, py, pz = paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2]
+    nx, ny, nz = paths.n[i, 0], paths.n[i, 1], paths.n[i, 2]
+    sx, sy, sz = paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2]
+    wix, wiy, wiz = -paths.d[i, 0], -paths.d[i, 1], -paths.d[i, 2]
+    mt, m = material_of(scene.mats, scene.mat_tex, paths.row, i, paths.mat[i])
+    dx, dy, dz = camera[C_POS] - px, camera[C_POS + 1] - py, camera[C_POS + 2] - pz
+    cos_cam = -(camera[C_FWD] * dx + camera[C_FWD + 1] * dy + camera[C_FWD + 2] * dz)
     none = (px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1)
     if cos_cam <= 0.0:
         return none
-    x, y, inside = world_to_raster(cam, px, py, pz)
+    x, y, inside = world_to_raster(camera, px, py, pz)
     if not inside:
         return none
     dist2 = dx * dx + dy * dy + dz * dz
@@ -168,34 +177,44 @@ def light_trace(sc, cam, prm, ax, ps, i, pm):
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     cos_cam /= dist
     fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(
-        mt, m, (sx, sy, sz), (wix, wiy, wiz), (dx, dy, dz), sc.mitsuba_rows
+        mt, m, (sx, sy, sz), (wix, wiy, wiz), (dx, dy, dz), scene.mitsuba_rows
     )
     if fr == 0.0 and fg == 0.0 and fb == 0.0:
         return none
-    pdf_r *= bsdf.continuation(mt, m, (sx, sy, sz), (wix, wiy, wiz), sc.mitsuba_rows)
+    pdf_r *= bsdf.continuation(mt, m, (sx, sy, sz), (wix, wiy, wiz), scene.mitsuba_rows)
     corr, cos_to_cam_g = 1.0, cos_to_cam
-    if is_smooth(ps.n, ps.ns, i):  # the adjoint correction; MIS converts with the geometric cosine
+    if is_smooth(
+        paths.n, paths.ns, i
+    ):  # the adjoint correction; MIS converts with the geometric cosine
         corr, cos_to_cam_g = shading_correction(
             (nx, ny, nz), (sx, sy, sz), (wix, wiy, wiz), (dx, dy, dz), True
         )
         if corr == 0.0:
             return none
     # image-plane (unit pixel area) density -> surface area density at the vertex
-    r_img = cam[C_F] / cos_cam
+    r_img = camera[C_F] / cos_cam
     image_to_surface = r_img * r_img / cos_cam * cos_to_cam_g / dist2
-    pix = pixel_at(cam, x, y)
-    vm_w_p = vm_w_of(pm, pix, prm)
+    pix = pixel_at(camera, x, y)
+    vm_w_p = vm_w_of(pixel_mis, pix, params)
     w = w_light_trace_px(
-        ps.vcm[i], vc_of(ps, i, vm_w_p, prm), pdf_r, image_to_surface, vm_w_p, lt_of(pm, pix), prm
+        paths.vcm[i],
+        vc_of(paths, i, vm_w_p, params),
+        pdf_r,
+        image_to_surface,
+        vm_w_p,
+        lt_of(pixel_mis, pix),
+        params,
     )
-    w = if_present(ps.mis, w_light_trace_full, (ps, i, pdf_r, image_to_surface, dist, prm), w)
-    s = image_to_surface / prm.n_light
+    w = if_present(
+        paths.mis, w_light_trace_full, (paths, i, pdf_r, image_to_surface, dist, params), w
+    )
+    s = image_to_surface / params.n_light
     if corr != 1.0 or cos_to_cam_g != cos_to_cam:
         s *= corr * cos_to_cam / cos_to_cam_g
-    cu_r, cu_g, cu_b = ps.thr[i, 0] * fr * s, ps.thr[i, 1] * fg * s, ps.thr[i, 2] * fb * s
-    ox, oy, oz = spawn(ax, ps.prim[i], (px, py, pz), (nx, ny, nz), (dx, dy, dz))
-    k_len = ps.plen[i] + 1
-    layer = layer_index(k_len, k_len) if k_len <= prm.layer_max else -1
+    cu_r, cu_g, cu_b = paths.thr[i, 0] * fr * s, paths.thr[i, 1] * fg * s, paths.thr[i, 2] * fb * s
+    ox, oy, oz = spawn(ray_query, paths.prim[i], (px, py, pz), (nx, ny, nz), (dx, dy, dz))
+    k_len = paths.plen[i] + 1
+    layer = layer_index(k_len, k_len) if k_len <= params.layer_max else -1
     return (
         ox,
         oy,

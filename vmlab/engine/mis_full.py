@@ -228,31 +228,31 @@ def fill_camera(ms, r, ch, p, k, j0):
 
 
 @nb.njit(cache=True, inline="always")
-def _weigh(ms, r, k, t, p_nee, prm, forced_s0, dist1):
-    """Weight of technique t (row_weights' order) of the path in row r, under prm.mis_mode."""
-    correl = prm.mis_mode == 2
+def _weigh(ms, r, k, t, p_nee, params, forced_s0, dist1):
+    """Weight of technique t (row_weights' order) of the path in row r, under params.mis_mode."""
+    correl = params.mis_mode == 2
     row_weights(
         ms,
         r,
         k,
         p_nee,
-        prm.n_light,
-        prm.radius,
-        (prm.en_s0, prm.en_nee, prm.en_conn, prm.en_lt, prm.en_merge),
+        params.n_light,
+        params.radius,
+        (params.en_s0, params.en_nee, params.en_conn, params.en_lt, params.en_merge),
         forced_s0,
-        1.0 if correl else prm.beta,
+        1.0 if correl else params.beta,
         correlation_area(dist1) if correl else 0.0,
     )
     return ms.out[r, t]
 
 
 @nb.njit(cache=True, inline="always")
-def w_connect_full(ps, p, lp, a, light_fwd_a, camera_fwd_a, light_rev_w, camera_rev_w, prm):
+def w_connect_full(paths, p, lp, a, light_fwd_a, camera_fwd_a, light_rev_w, camera_rev_w, params):
     """s = a + 1 >= 2: light vertex x_a of light path lp connected to camera path p's vertex
     (depth plen). light_fwd_a: p_light of the camera vertex (area), camera_fwd_a: p_camera of x_a;
     the reverse pdfs (solid angle) give x_{a-1} and the camera vertex before it."""
-    ms, lh, ch = ps.mis.scratch, ps.mis.light, ps.mis.own
-    b = ps.plen[p]
+    ms, lh, ch = paths.mis.scratch, paths.mis.light, paths.mis.own
+    b = paths.plen[p]
     k = a + 1 + b
     fill_light(ms, p, lh, lp, a)
     fill_camera(ms, p, ch, p, k, a + 1)
@@ -261,34 +261,34 @@ def w_connect_full(ps, p, lp, a, light_fwd_a, camera_fwd_a, light_rev_w, camera_
     ms.pc[p, a - 1] = light_rev_w * lh.g[lp, a]
     if b >= 2:
         ms.pl[p, a + 2] = camera_rev_w * ch.g[p, b]
-    return _weigh(ms, p, k, a + 1, lh.fwd[lp, 0], prm, False, ch.dist1[p])
+    return _weigh(ms, p, k, a + 1, lh.fwd[lp, 0], params, False, ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
-def w_merge_full(ps, p, lp, a, camera_fwd_w, camera_rev_w, prm):
+def w_merge_full(paths, p, lp, a, camera_fwd_w, camera_rev_w, params):
     """Merge of light vertex x_a (light path lp) at camera path p's vertex (depth plen): the
     camera's BSDF pdfs toward the light vertex's direction (fwd, giving x_{a-1}) and back (rev, the
     vertex before)."""
-    ms, lh, ch = ps.mis.scratch, ps.mis.light, ps.mis.own
-    b = ps.plen[p]
+    ms, lh, ch = paths.mis.scratch, paths.mis.light, paths.mis.own
+    b = paths.plen[p]
     k = a + b
     fill_light(ms, p, lh, lp, a)
     fill_camera(ms, p, ch, p, k, a)
     ms.pc[p, a - 1] = camera_fwd_w * lh.g[lp, a]
     if b >= 2:
         ms.pl[p, a + 1] = camera_rev_w * ch.g[p, b]
-    return _weigh(ms, p, k, k + a, lh.fwd[lp, 0], prm, False, ch.dist1[p])
+    return _weigh(ms, p, k, k + a, lh.fwd[lp, 0], params, False, ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
-def w_next_event_full(ps, p, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, dist, finite, prm):
+def w_next_event_full(paths, p, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, dist, finite, params):
     """s = 1 at camera path p's vertex (depth plen), the arguments of mis.w_next_event (light a
     mis.NeeLight): the light point's nee density p_nee = pick direct_w cos_at_light / dist^2 (area;
     solid angle for infinite lights), its emission density of the camera vertex, and the BSDF's
     pdfs toward the light (x_0) and back."""
     pick_direct_w, emit_w, direct_w, cos_at_light = light
-    ms, ch = ps.mis.scratch, ps.mis.own
-    b = ps.plen[p]
+    ms, ch = paths.mis.scratch, paths.mis.own
+    b = paths.plen[p]
     k = 1 + b
     fill_camera(ms, p, ch, p, k, 1)
     g0 = cos_at_light / (dist * dist) if finite else 1.0
@@ -297,39 +297,39 @@ def w_next_event_full(ps, p, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, dist, 
     ms.pc[p, 0] = bsdf_fwd_w * g0
     if b >= 2:
         ms.pl[p, 2] = bsdf_rev_w * ch.g[p, b]
-    return _weigh(ms, p, k, 1, ms.pl[p, 0], prm, False, ch.dist1[p])
+    return _weigh(ms, p, k, 1, ms.pl[p, 0], params, False, ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
-def w_emission_full(ps, p, pdf_direct_a, pdf_emit_w, dist, finite, prm):
+def w_emission_full(paths, p, pdf_direct_a, pdf_emit_w, dist, finite, params):
     """s = 0: camera path p reaches a light (at depth plen, distance dist from the last vertex);
     pdf_direct_a: next event's density of the point (area, solid angle for infinite lights),
     pdf_emit_w: the emission density of the ray (both with the light's selection), as mis.w_emission
     takes them."""
-    ms, ch = ps.mis.scratch, ps.mis.own
-    k = ps.plen[p]
+    ms, ch = paths.mis.scratch, paths.mis.own
+    k = paths.plen[p]
     fill_camera(ms, p, ch, p, k, 0)
     ms.pl[p, 0] = pdf_direct_a
     ms.pl[p, 1] = (
         pdf_emit_w
         / pdf_direct_a
-        * (ps.mis.own.cos_out[p] / (dist * dist) if finite else ps.mis.own.cos_out[p])
+        * (paths.mis.own.cos_out[p] / (dist * dist) if finite else paths.mis.own.cos_out[p])
     )
-    return _weigh(ms, p, k, 0, pdf_direct_a, prm, ps.spec[p], ch.dist1[p])
+    return _weigh(ms, p, k, 0, pdf_direct_a, params, paths.spec[p], ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
-def w_light_trace_full(ps, i, light_rev_w, camera_pdf_a, dist, prm):
+def w_light_trace_full(paths, i, light_rev_w, camera_pdf_a, dist, params):
     """t = 1 from light path i's vertex (x_a, a = plen): camera_pdf_a, the camera's area density of
     it; light_rev_w, the reverse pdf that gives x_{a-1}. The correlation disc's distance is the
     camera's."""
-    ms, lh = ps.mis.scratch, ps.mis.own
-    a = ps.plen[i]
+    ms, lh = paths.mis.scratch, paths.mis.own
+    a = paths.plen[i]
     k = a + 1
     fill_light(ms, i, lh, i, a)
     ms.pc[i, a] = camera_pdf_a
     ms.pc[i, a - 1] = light_rev_w * lh.g[i, a]
-    return _weigh(ms, i, k, k, lh.fwd[i, 0], prm, False, dist)
+    return _weigh(ms, i, k, k, lh.fwd[i, 0], params, False, dist)
 
 
 # --------------------------------------------------------------------------------------------
@@ -339,35 +339,37 @@ def w_light_trace_full(ps, i, light_rev_w, camera_pdf_a, dist, prm):
 
 
 @nb.njit(cache=True, inline="always")
-def record_emit(sc, ps, i, l, pick, u1, u2, u3, u4):
+def record_emit(scene, paths, i, l, pick, u1, u2, u3, u4):
     """Light path i left light l (drawn with probability pick) from lights.emit(u1 .. u4), as
     lightpass.start_light_path did: fwd[0] = directPdfA (next event's density of x_0; for a sphere
     light completed at the first hit), pend = emissionPdfW (position and direction),
     cos_out = cosAtLight."""
-    h = ps.mis.own
-    r = lights.emit(sc, l, u1, u2, u3, u4)
+    h = paths.mis.own
+    r = lights.emit(scene, l, u1, u2, u3, u4)
     h.fwd[i, 0], h.pend[i], h.cos_out[i] = r[10] * pick, r[9] * pick, r[11]
     h.spec[i, 0] = False
 
 
 @nb.njit(cache=True, inline="always")
-def record_hit(sc, prm, ps, i, cos_hit, from_light):
+def record_hit(scene, params, paths, i, cos_hit, from_light):
     """Sub-path i has reached vertex v = plen (vertex.arrive): its density (the direction's pdf
     times |cos| / d^2) and the factor g that turns a reverse pdf at v into the area density of
     v - 1."""
-    h = ps.mis.own
-    v, t = ps.plen[i], ps.t[i]
+    h = paths.mis.own
+    v, t = paths.plen[i], paths.t[i]
     d2 = t * t
     if v == 1 and from_light:
         l = lights.pick_light(
-            sc.light_cdf, rand(prm.seed, prm.iteration, LIGHT_STREAM + i, D_LIGHT_PICK)
+            scene.light_cdf, rand(params.seed, params.iteration, LIGHT_STREAM + i, D_LIGHT_PICK)
         )
-        if ps.finite[i]:
+        if paths.finite[i]:
             if (
-                int(sc.lights[l, L_TYPE]) == L_SPHERE
+                int(scene.lights[l, L_TYPE]) == L_SPHERE
             ):  # emit gave cosAtLight for directPdfA: the cone's pdf at x_1
                 h.fwd[i, 0] *= (
-                    lights.sphere_direct_pdf(sc.lights, l, ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2])
+                    lights.sphere_direct_pdf(
+                        scene.lights, l, paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2]
+                    )
                     / d2
                 )
             h.fwd[i, 1] = h.pend[i] * cos_hit / (d2 * h.fwd[i, 0])
@@ -377,7 +379,7 @@ def record_hit(sc, prm, ps, i, cos_hit, from_light):
             h.fwd[i, 1] = h.pend[i] * cos_hit / h.fwd[i, 0]
             g = 1.0
         # no camera ray hits a delta light
-        h.g[i, 1] = 0.0 if lights.is_delta_light(sc.lights, l) else g
+        h.g[i, 1] = 0.0 if lights.is_delta_light(scene.lights, l) else g
     else:
         h.fwd[i, v] = h.pend[i] * cos_hit / d2
         h.g[i, v] = h.cos_out[i] / d2
@@ -386,17 +388,21 @@ def record_hit(sc, prm, ps, i, cos_hit, from_light):
 
 
 @nb.njit(cache=True)
-def record_scatter(ps, i, specular, pdf, pdf_rev, cont, cos_out, w):
+def record_scatter(paths, i, specular, pdf, pdf_rev, cont, cos_out, w):
     """vertex.continue_path, at sub-path i's vertex v, before roulette: the sampled direction w's
     (x, y, z) pdf and the reverse pdf (both with roulette); the reverse pdf gives vertex v - 1's
     density from the other side, so it is kept even if roulette ends the path here. A specular
     scattering keeps 1 for both: its lobe probability cancels in every weight (the recursion drops
     it too, mis.on_scatter). Densities convert with the geometric cosine (cos_out is the shading
     one where ns != n)."""
-    h, v = ps.mis.own, ps.plen[i]
+    h, v = paths.mis.own, paths.plen[i]
     wx, wy, wz = w
-    if ps.ns[i, 0] != ps.n[i, 0] or ps.ns[i, 1] != ps.n[i, 1] or ps.ns[i, 2] != ps.n[i, 2]:
-        cos_out = abs(ps.n[i, 0] * wx + ps.n[i, 1] * wy + ps.n[i, 2] * wz)
+    if (
+        paths.ns[i, 0] != paths.n[i, 0]
+        or paths.ns[i, 1] != paths.n[i, 1]
+        or paths.ns[i, 2] != paths.n[i, 2]
+    ):
+        cos_out = abs(paths.n[i, 0] * wx + paths.n[i, 1] * wy + paths.n[i, 2] * wz)
     fwd, rev = (1.0, 1.0) if specular else (pdf * cont, pdf_rev * cont)
     h.rev[i, v - 1] = rev * h.g[i, v]
     h.spec[i, v] = specular

@@ -61,7 +61,7 @@ def sppm_state(n_pixels, r1):
 
 
 @nb.njit(cache=True, nogil=True)
-def gather(lo, hi, sc, prm, queue, ps, st, grid):
+def gather(lo, hi, scene, params, queue, paths, pixel_stats, grid):
     """The visible points among the active paths gather their photons (the camera pass's merge
     stage for SPPM; it allocates the range query's row buffer and looks up a block of queries at
     a time, like camerapass.camera_merge)."""
@@ -69,84 +69,96 @@ def gather(lo, hi, sc, prm, queue, ps, st, grid):
     ranges, offsets = np.empty((QUERY_BLOCK, 16), np.int64), np.empty(QUERY_BLOCK + 1, np.int64)
     for k0 in range(lo, hi, QUERY_BLOCK):
         k1 = min(k0 + QUERY_BLOCK, hi)
-        found = gather_block(grid, ps.pos, queue, k0, k1, ps.nonspec, ranges, found, offsets)
+        found = gather_block(grid, paths.pos, queue, k0, k1, paths.nonspec, ranges, found, offsets)
         for k in range(k0, k1):
-            if ps.nonspec[queue[k]]:
+            if paths.nonspec[queue[k]]:
                 gather_at(
-                    sc, prm, ps, queue[k], st, grid, found, offsets[k - k0], offsets[k - k0 + 1]
+                    scene,
+                    params,
+                    paths,
+                    queue[k],
+                    pixel_stats,
+                    grid,
+                    found,
+                    offsets[k - k0],
+                    offsets[k - k0 + 1],
                 )
 
 
 @stage  # not a stage, but compiled as one: without reference counting (see gather)
-def gather_at(sc, prm, ps, p, st, grid, found, first, end):
+def gather_at(scene, params, paths, p, pixel_stats, grid, found, first, end):
     """Add the photons within R_p of pixel p's visible point, among the grid's rows
     found[first .. end - 1] (those within the grid's r, the largest R: mergegrid.gather_block),
     to M_p and Phi_p."""
     if end == first:
         return
-    px, py, pz, r2 = ps.pos[p, 0], ps.pos[p, 1], ps.pos[p, 2], st.radius2[p]
-    plen = ps.plen[p]
-    mt, m = material_of(sc.mats, sc.mat_tex, ps.row, p, ps.mat[p])
-    ns = (ps.ns[p, 0], ps.ns[p, 1], ps.ns[p, 2])  # the shading frame (vertex.py)
-    smooth = is_smooth(ps.n, ps.ns, p)
-    w_fix = (-ps.d[p, 0], -ps.d[p, 1], -ps.d[p, 2])
-    p_diffuse, p_glossy, _ = lobes_at(sc, ps, p)
+    px, py, pz, r2 = paths.pos[p, 0], paths.pos[p, 1], paths.pos[p, 2], pixel_stats.radius2[p]
+    plen = paths.plen[p]
+    mt, m = material_of(scene.mats, scene.mat_tex, paths.row, p, paths.mat[p])
+    ns = (paths.ns[p, 0], paths.ns[p, 1], paths.ns[p, 2])  # the shading frame (vertex.py)
+    smooth = is_smooth(paths.n, paths.ns, p)
+    w_fix = (-paths.d[p, 0], -paths.d[p, 1], -paths.d[p, 2])
+    p_diffuse, p_glossy, _ = lobes_at(scene, paths, p)
     data = grid.data
     count, fr_sum, fg_sum, fb_sum = 0, 0.0, 0.0, 0.0
     for j in range(first, end):
         rec = data[found[j]]
-        if not within(grid, found[j], px, py, pz, r2) or int(rec[R_PLEN]) + plen > prm.max_len:
+        if not within(grid, found[j], px, py, pz, r2) or int(rec[R_PLEN]) + plen > params.max_len:
             # farther than R_p, or a path longer than max_length: not part of the estimate,
             # not counted
             continue
         count += 1
         w_photon = (rec[R_WI], rec[R_WI + 1], rec[R_WI + 2])
         fr, fg, fb, cos_c, _, _ = bsdf.evaluate_lobes(
-            mt, m, p_diffuse, p_glossy, ns, w_fix, w_photon, sc.mitsuba_rows
+            mt, m, p_diffuse, p_glossy, ns, w_fix, w_photon, scene.mitsuba_rows
         )
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| (camerapass.merge_at)
             _, cos_g = shading_correction(
-                (ps.n[p, 0], ps.n[p, 1], ps.n[p, 2]), ns, w_fix, w_photon, False
+                (paths.n[p, 0], paths.n[p, 1], paths.n[p, 2]), ns, w_fix, w_photon, False
             )
             k = cos_c / cos_g if cos_g > 0.0 else 0.0
             fr, fg, fb = fr * k, fg * k, fb * k
         fr_sum += fr * rec[R_THR]
         fg_sum += fg * rec[R_THR + 1]
         fb_sum += fb * rec[R_THR + 2]
-    st.found[p] += count
-    st.flux[p, 0] += ps.thr[p, 0] * fr_sum
-    st.flux[p, 1] += ps.thr[p, 1] * fg_sum
-    st.flux[p, 2] += ps.thr[p, 2] * fb_sum
+    pixel_stats.found[p] += count
+    pixel_stats.flux[p, 0] += paths.thr[p, 0] * fr_sum
+    pixel_stats.flux[p, 1] += paths.thr[p, 1] * fg_sum
+    pixel_stats.flux[p, 2] += paths.thr[p, 2] * fb_sum
 
 
 @nb.njit(cache=True, inline="always")
-def shrink_radius(st, p, m, alpha):
+def shrink_radius(pixel_stats, p, m, alpha):
     """Pixel p after m new photons: N' = N + alpha M, R'^2 = R^2 N' / (N + M) (Hachisuka and
     Jensen 2009, eqs. 6-7); returns R'^2 / R^2 (1 when no photon came)."""
     if m <= 0.0:
         return 1.0
-    n_new = st.photons[p] + alpha * m
-    shrink = n_new / (st.photons[p] + m)
-    st.photons[p] = n_new
-    st.radius2[p] *= shrink
+    n_new = pixel_stats.photons[p] + alpha * m
+    shrink = n_new / (pixel_stats.photons[p] + m)
+    pixel_stats.photons[p] = n_new
+    pixel_stats.radius2[p] *= shrink
     return shrink
 
 
 @stage
-def update(lo, hi, st, alpha, inv_n_light, film_sum):
+def update(lo, hi, pixel_stats, alpha, inv_n_light, film_sum):
     """Hachisuka and Jensen's per-pixel update after an iteration; adds E_p(i) - E_p(i - 1) to
     the film (see the module docstring) and clears the iteration's M_p and Phi_p."""
     for p in range(lo, hi):
-        r2 = st.radius2[p]
+        r2 = pixel_stats.radius2[p]
         before = 1.0 / (math.pi * r2) * inv_n_light
-        old = (st.tau[p, 0] * before, st.tau[p, 1] * before, st.tau[p, 2] * before)
-        shrink = shrink_radius(st, p, st.found[p], alpha)
-        after = 1.0 / (math.pi * st.radius2[p]) * inv_n_light
+        old = (
+            pixel_stats.tau[p, 0] * before,
+            pixel_stats.tau[p, 1] * before,
+            pixel_stats.tau[p, 2] * before,
+        )
+        shrink = shrink_radius(pixel_stats, p, pixel_stats.found[p], alpha)
+        after = 1.0 / (math.pi * pixel_stats.radius2[p]) * inv_n_light
         for c in range(3):
-            st.tau[p, c] = (st.tau[p, c] + st.flux[p, c]) * shrink
-            film_sum[p, c] += st.tau[p, c] * after - old[c]
-            st.flux[p, c] = 0.0
-        st.found[p] = 0.0
+            pixel_stats.tau[p, c] = (pixel_stats.tau[p, c] + pixel_stats.flux[p, c]) * shrink
+            film_sum[p, c] += pixel_stats.tau[p, c] * after - old[c]
+            pixel_stats.flux[p, c] = 0.0
+        pixel_stats.found[p] = 0.0
 
 
 class Sppm:
@@ -214,10 +226,10 @@ class Sppm:
 
 
 @stage
-def update_radii(lo, hi, st, alpha, found):
+def update_radii(lo, hi, pixel_stats, alpha, found):
     """N' = N + alpha M, R'^2 = R^2 N' / (N + M) per pixel (Hachisuka and Jensen 2009, eqs. 6-7)."""
     for p in range(lo, hi):
-        shrink_radius(st, p, found[p], alpha)
+        shrink_radius(pixel_stats, p, found[p], alpha)
 
 
 class SppmRadii(Sppm):

@@ -163,28 +163,28 @@ def grow(lv, count, need):
 
 
 @stage
-def store_vertices(lo, hi, queue, slots, ps, out):
-    """Store the vertex just hit by each sub-path queue[k] of state ps that can connect and merge
-    (ps.nonspec) in row slots[k] of out."""
+def store_vertices(lo, hi, queue, slots, paths, out):
+    """Store the vertex just hit by each sub-path queue[k] of state paths that can connect and merge
+    (paths.nonspec) in row slots[k] of out."""
     for k in range(lo, hi):
         i, j = queue[k], slots[k]
-        if not ps.nonspec[i]:
+        if not paths.nonspec[i]:
             continue
         for c in range(3):
-            out.pos[j, c] = ps.pos[i, c]
-            out.n[j, c] = ps.n[i, c]
-            out.wi[j, c] = -ps.d[i, c]
-            out.thr[j, c] = ps.thr[i, c]
+            out.pos[j, c] = paths.pos[i, c]
+            out.n[j, c] = paths.n[i, c]
+            out.wi[j, c] = -paths.d[i, c]
+            out.thr[j, c] = paths.thr[i, c]
         out.mat[j], out.plen[j], out.vcm[j], out.vc[j], out.vm[j] = (
-            ps.mat[i],
-            ps.plen[i],
-            ps.vcm[i],
-            ps.vc[i],
-            ps.vm[i],
+            paths.mat[i],
+            paths.plen[i],
+            paths.vcm[i],
+            paths.vc[i],
+            paths.vm[i],
         )
         out.path[j] = i
-        if_present(out.vc_b, _copy_affine, (ps, i, out, j), None)
-        _copy_shading(ps, i, out, j)
+        if_present(out.vc_b, _copy_affine, (paths, i, out, j), None)
+        _copy_shading(paths, i, out, j)
 
 
 @nb.njit(cache=True)
@@ -283,35 +283,41 @@ def record_width(lv):
 
 
 @stage
-def merge_records(lo, hi, sc, lv, slot, out):
+def merge_records(lo, hi, scene, light_vertices, slot, out):
     """Light vertex j's merge record (state.R_*) into row slot[j] of out (the merge grid's
     bucket order: mergegrid.build_grid_with)."""
     for j in range(lo, hi):
         q = slot[j]
         for c in range(3):
-            out[q, R_WI + c] = lv.wi[j, c]
-            out[q, R_THR + c] = lv.thr[j, c]
-        out[q, R_VCM], out[q, R_VM], out[q, R_PLEN] = lv.vcm[j], lv.vm[j], lv.plen[j]
-        if_present(lv.pdfs, _record_path, (lv, j, out, q), None)
-        if_present(lv.vm_d, _record_vm_d, (lv, j, out, q), None)
-        mt, mi = material_of(sc.mats, sc.mat_tex, lv.row, j, lv.mat[j])
+            out[q, R_WI + c] = light_vertices.wi[j, c]
+            out[q, R_THR + c] = light_vertices.thr[j, c]
+        out[q, R_VCM], out[q, R_VM], out[q, R_PLEN] = (
+            light_vertices.vcm[j],
+            light_vertices.vm[j],
+            light_vertices.plen[j],
+        )
+        if_present(light_vertices.pdfs, _record_path, (light_vertices, j, out, q), None)
+        if_present(light_vertices.vm_d, _record_vm_d, (light_vertices, j, out, q), None)
+        mt, mi = material_of(
+            scene.mats, scene.mat_tex, light_vertices.row, j, light_vertices.mat[j]
+        )
         out[q, R_CONT] = bsdf.continuation(
             mt,
             mi,
-            (lv.n[j, 0], lv.n[j, 1], lv.n[j, 2]),
-            (lv.wi[j, 0], lv.wi[j, 1], lv.wi[j, 2]),
-            sc.mitsuba_rows,
+            (light_vertices.n[j, 0], light_vertices.n[j, 1], light_vertices.n[j, 2]),
+            (light_vertices.wi[j, 0], light_vertices.wi[j, 1], light_vertices.wi[j, 2]),
+            scene.mitsuba_rows,
         )
 
 
 @nb.njit(cache=True, inline="always")
-def _record_path(lv, j, out, q):
-    out[q, R_PATH] = lv.path[j]
+def _record_path(light_vertices, j, out, q):
+    out[q, R_PATH] = light_vertices.path[j]
 
 
 @nb.njit(cache=True, inline="always")
-def _record_vm_d(lv, j, out, q):
-    out[q, R_VM_D] = lv.vm_d[j]
+def _record_vm_d(light_vertices, j, out, q):
+    out[q, R_VM_D] = light_vertices.vm_d[j]
 
 
 # Per queue row of a light pass bounce: the light-tracing contribution (t = 1) it makes, if any.

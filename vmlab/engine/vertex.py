@@ -33,72 +33,85 @@ from .mis_full import record_scatter
 
 
 @nb.njit(cache=True, inline="always")
-def arrive(sc, prm, ps, i, in_solid_angle):
-    """Complete sub-path i's vertex at its hit (ps.prim[i] >= 0): writes ps.pos, ps.n (on the side
-    the path arrives from, or outward for refractive materials), ps.mat, ps.nonspec and the MIS
-    quantities. `in_solid_angle`: the segment is an infinite light's first, whose density is in
-    solid angle already (tech. rep. Sec. 5.1). Returns (|cos| at the hit, the light it lies on
-    or -1)."""
-    dx, dy, dz = ps.d[i, 0], ps.d[i, 1], ps.d[i, 2]
+def arrive(scene, params, paths, i, in_solid_angle):
+    """Complete sub-path i's vertex at its hit (paths.prim[i] >= 0): writes paths.pos, paths.n (on
+    the side the path arrives from, or outward for refractive materials), paths.mat, paths.nonspec
+    and the MIS quantities. `in_solid_angle`: the segment is an infinite light's first, whose
+    density is in solid angle already (tech. rep. Sec. 5.1). Returns (|cos| at the hit, the light it
+    lies on or -1)."""
+    dx, dy, dz = paths.d[i, 0], paths.d[i, 1], paths.d[i, 2]
     px, py, pz, nx, ny, nz, m, light = surface(
-        sc,
-        ps.prim[i],
-        (ps.o[i, 0], ps.o[i, 1], ps.o[i, 2]),
+        scene,
+        paths.prim[i],
+        (paths.o[i, 0], paths.o[i, 1], paths.o[i, 2]),
         (dx, dy, dz),
-        ps.t[i],
-        ps.u[i],
-        ps.v[i],
+        paths.t[i],
+        paths.u[i],
+        paths.v[i],
     )
     cos_hit = abs(nx * dx + ny * dy + nz * dz)
-    ps.vcm[i], ps.vc[i], ps.vm[i] = on_hit(
-        ps.vcm[i], ps.vc[i], ps.vm[i], ps.t[i] * ps.t[i], cos_hit, in_solid_angle, prm
+    paths.vcm[i], paths.vc[i], paths.vm[i] = on_hit(
+        paths.vcm[i],
+        paths.vc[i],
+        paths.vm[i],
+        paths.t[i] * paths.t[i],
+        cos_hit,
+        in_solid_angle,
+        params,
     )
-    if_present(ps.vc_b, _affine_hit, (ps, i, cos_hit, prm), None)
-    m = bsdf.facing_material(sc.mats, m, nx, ny, nz, -dx, -dy, -dz)
+    if_present(paths.vc_b, _affine_hit, (paths, i, cos_hit, params), None)
+    m = bsdf.facing_material(scene.mats, m, nx, ny, nz, -dx, -dy, -dz)
     gx, gy, gz = nx, ny, nz
-    nx, ny, nz = bsdf.orient_normal(sc.mats, m, nx, ny, nz, -dx, -dy, -dz)
-    ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2] = px, py, pz
-    ps.n[i, 0], ps.n[i, 1], ps.n[i, 2] = nx, ny, nz
-    ps.mat[i] = m
+    nx, ny, nz = bsdf.orient_normal(scene.mats, m, nx, ny, nz, -dx, -dy, -dz)
+    paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2] = px, py, pz
+    paths.n[i, 0], paths.n[i, 1], paths.n[i, 2] = nx, ny, nz
+    paths.mat[i] = m
     texcoords_and_shading_normal(
-        sc, ps, i, gx * nx + gy * ny + gz * nz < 0.0, sc.mats[m, M_IOR] > 0.0
+        scene, paths, i, gx * nx + gy * ny + gz * nz < 0.0, scene.mats[m, M_IOR] > 0.0
     )
-    if_present(ps.row, _resolve_row, (sc, ps, i, m), None)
-    mt, mi = material_of(sc.mats, sc.mat_tex, ps.row, i, m)
-    ps.nonspec[i] = not bsdf.is_delta(mt, mi, -(nx * dx + ny * dy + nz * dz), sc.mitsuba_rows)
+    if_present(paths.row, _resolve_row, (scene, paths, i, m), None)
+    mt, mi = material_of(scene.mats, scene.mat_tex, paths.row, i, m)
+    paths.nonspec[i] = not bsdf.is_delta(mt, mi, -(nx * dx + ny * dy + nz * dz), scene.mitsuba_rows)
     return cos_hit, light
 
 
 @nb.njit(cache=True, inline="always")
-def _resolve_row(sc, ps, i, m):
+def _resolve_row(scene, paths, i, m):
     """Vertex i's resolved material row (kernels/texture.py) if its material m is textured."""
-    if is_textured(sc.mat_tex, m):
+    if is_textured(scene.mat_tex, m):
         resolve(
-            sc.mats, sc.mat_tex, sc.tex_head, sc.tex_data, m, ps.uv[i, 0], ps.uv[i, 1], ps.row[i]
+            scene.mats,
+            scene.mat_tex,
+            scene.tex_head,
+            scene.tex_data,
+            m,
+            paths.uv[i, 0],
+            paths.uv[i, 1],
+            paths.row[i],
         )
 
 
 @nb.njit(cache=True)
-def texcoords_and_shading_normal(sc, ps, i, flipped, refractive):
-    """ps.uv[i] and ps.ns[i] at sub-path i's hit: triangles interpolate the corners' uv and shading
-    normals (sc.tri_uv, sc.tri_ns) with the hit's barycentrics, uv = the barycentrics and ns = n
-    where the scene has none (Mitsuba's mesh); spheres take Mitsuba's sphere uv,
-    (phi / 2 pi, theta / pi) of the outward normal about the z axis, and ns = n. flipped: n was
-    turned to the arriving side (bsdf.orient_normal), so ns is too. refractive: the material
-    transmits (its side is the geometric normal's), so it shades with ns = n."""
-    prim, u, v = ps.prim[i], ps.u[i], ps.v[i]
-    sx, sy, sz = ps.n[i, 0], ps.n[i, 1], ps.n[i, 2]
-    if prim < sc.tri_v.shape[0]:
-        if sc.tri_uv.shape[0] > 0:
+def texcoords_and_shading_normal(scene, paths, i, flipped, refractive):
+    """paths.uv[i] and paths.ns[i] at sub-path i's hit: triangles interpolate the corners' uv and
+    shading normals (scene.tri_uv, scene.tri_ns) with the hit's barycentrics, uv = the barycentrics
+    and ns = n where the scene has none (Mitsuba's mesh); spheres take Mitsuba's sphere uv, (phi / 2
+    pi, theta / pi) of the outward normal about the z axis, and ns = n. flipped: n was turned to the
+    arriving side (bsdf.orient_normal), so ns is too. refractive: the material transmits (its side
+    is the geometric normal's), so it shades with ns = n."""
+    prim, u, v = paths.prim[i], paths.u[i], paths.v[i]
+    sx, sy, sz = paths.n[i, 0], paths.n[i, 1], paths.n[i, 2]
+    if prim < scene.tri_v.shape[0]:
+        if scene.tri_uv.shape[0] > 0:
             w = 1.0 - u - v
-            t = sc.tri_uv[prim]
-            ps.uv[i, 0] = w * t[0, 0] + u * t[1, 0] + v * t[2, 0]
-            ps.uv[i, 1] = w * t[0, 1] + u * t[1, 1] + v * t[2, 1]
+            t = scene.tri_uv[prim]
+            paths.uv[i, 0] = w * t[0, 0] + u * t[1, 0] + v * t[2, 0]
+            paths.uv[i, 1] = w * t[0, 1] + u * t[1, 1] + v * t[2, 1]
         else:
-            ps.uv[i, 0], ps.uv[i, 1] = u, v
-        if sc.tri_ns.shape[0] > 0 and not refractive:
+            paths.uv[i, 0], paths.uv[i, 1] = u, v
+        if scene.tri_ns.shape[0] > 0 and not refractive:
             w = 1.0 - u - v
-            t = sc.tri_ns[prim]
+            t = scene.tri_ns[prim]
             sx = w * t[0, 0] + u * t[1, 0] + v * t[2, 0]
             sy = w * t[0, 1] + u * t[1, 1] + v * t[2, 1]
             sz = w * t[0, 2] + u * t[1, 2] + v * t[2, 2]
@@ -113,119 +126,132 @@ def texcoords_and_shading_normal(sc, ps, i, flipped, refractive):
         phi = math.atan2(oy, ox)
         if phi < 0.0:
             phi += 2.0 * math.pi
-        ps.uv[i, 0] = phi / (2.0 * math.pi)
-        ps.uv[i, 1] = math.acos(min(1.0, max(-1.0, oz))) / math.pi
-    ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2] = sx, sy, sz
+        paths.uv[i, 0] = phi / (2.0 * math.pi)
+        paths.uv[i, 1] = math.acos(min(1.0, max(-1.0, oz))) / math.pi
+    paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2] = sx, sy, sz
 
 
 @stage
-def scatter(lo, hi, sc, prm, ax, queue, ps, from_light):
+def scatter(lo, hi, scene, params, ray_query, queue, paths, from_light):
     """Sample the next direction of each live sub-path in queue[lo:hi] and continue it."""
     stream = LIGHT_STREAM if from_light else 0
     for k in range(lo, hi):
         i = queue[k]
-        if not ps.alive[i]:
+        if not paths.alive[i]:
             continue
-        path, plen = stream + i, ps.plen[i]
-        mt, mi = material_of(sc.mats, sc.mat_tex, ps.row, i, ps.mat[i])
+        path, plen = stream + i, paths.plen[i]
+        mt, mi = material_of(scene.mats, scene.mat_tex, paths.row, i, paths.mat[i])
         sampled = bsdf.sample(
             mt,
             mi,
-            (ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2]),
-            (-ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2]),
+            (paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2]),
+            (-paths.d[i, 0], -paths.d[i, 1], -paths.d[i, 2]),
             from_light,
             (
-                rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF)),
-                rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 1)),
-                rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_BSDF + 2)),
+                rand(params.seed, params.iteration, path, vertex_dim(plen, V_BSDF)),
+                rand(params.seed, params.iteration, path, vertex_dim(plen, V_BSDF + 1)),
+                rand(params.seed, params.iteration, path, vertex_dim(plen, V_BSDF + 2)),
             ),
-            sc.mitsuba_rows,
+            scene.mitsuba_rows,
         )
         continue_path(
-            sc,
-            prm,
-            ax,
-            ps,
+            scene,
+            params,
+            ray_query,
+            paths,
             i,
             from_light,
             sampled,
-            rand(prm.seed, prm.iteration, path, vertex_dim(plen, V_ROULETTE)),
+            rand(params.seed, params.iteration, path, vertex_dim(plen, V_ROULETTE)),
         )
 
 
 @nb.njit(cache=True, inline="always")
-def continue_path(sc, prm, ax, ps, i, from_light, sampled, u_roulette):
+def continue_path(scene, params, ray_query, paths, i, from_light, sampled, u_roulette):
     """Sub-path i goes on in the direction w that bsdf.sample returned (`sampled`, a
     sampling.BsdfSample: f, w, pdf, |cos|, event), if Russian roulette (u_roulette against the
     continuation probability) lets it."""
     f_bsdf, w, pdf, cos_out, event = sampled
     if event == bsdf.EVENT_NONE:
-        ps.alive[i] = False
+        paths.alive[i] = False
         return
-    mt, m = material_of(sc.mats, sc.mat_tex, ps.row, i, ps.mat[i])
+    mt, m = material_of(scene.mats, scene.mat_tex, paths.row, i, paths.mat[i])
     fr, fg, fb = f_bsdf
     wx, wy, wz = w
-    n = (ps.n[i, 0], ps.n[i, 1], ps.n[i, 2])
-    ns = (ps.ns[i, 0], ps.ns[i, 1], ps.ns[i, 2])
-    w_fix = (-ps.d[i, 0], -ps.d[i, 1], -ps.d[i, 2])
+    n = (paths.n[i, 0], paths.n[i, 1], paths.n[i, 2])
+    ns = (paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2])
+    w_fix = (-paths.d[i, 0], -paths.d[i, 1], -paths.d[i, 2])
     specular = event >= bsdf.EVENT_REFLECT
-    pdf_rev = pdf if specular else bsdf.pdf(mt, m, ns, w_fix, w, True, sc.mitsuba_rows)
-    cont = bsdf.continuation(mt, m, ns, w_fix, sc.mitsuba_rows)
-    if_present(ps.mis, record_scatter, (ps, i, specular, pdf, pdf_rev, cont, cos_out, w), None)
+    pdf_rev = pdf if specular else bsdf.pdf(mt, m, ns, w_fix, w, True, scene.mitsuba_rows)
+    cont = bsdf.continuation(mt, m, ns, w_fix, scene.mitsuba_rows)
+    if_present(
+        paths.mis, record_scatter, (paths, i, specular, pdf, pdf_rev, cont, cos_out, w), None
+    )
     if u_roulette > cont:
-        ps.alive[i] = False
+        paths.alive[i] = False
         return
     corr = 1.0
     if is_smooth(
-        ps.n, ps.ns, i
+        paths.n, paths.ns, i
     ):  # cos_out is the shading cosine; MIS converts with the geometric one
         corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light)
         if corr == 0.0:
-            ps.alive[i] = False
+            paths.alive[i] = False
             return
     else:
         cos_out_g = cos_out
     pdf *= cont
     pdf_rev *= cont
-    vcm_masked = ps.vcm[i] if from_light else camera_vcm(ps.vcm[i], ps.plen[i], prm)
+    vcm_masked = paths.vcm[i] if from_light else camera_vcm(paths.vcm[i], paths.plen[i], params)
     if_present(
-        ps.vc_b, _affine_scatter, (ps, i, vcm_masked, pdf, pdf_rev, cos_out_g, specular, prm), None
+        paths.vc_b,
+        _affine_scatter,
+        (paths, i, vcm_masked, pdf, pdf_rev, cos_out_g, specular, params),
+        None,
     )
     if from_light:
-        ps.vcm[i], ps.vc[i], ps.vm[i] = light_on_scatter(
-            ps.vcm[i], ps.vc[i], ps.vm[i], pdf, pdf_rev, cos_out_g, specular, prm
+        paths.vcm[i], paths.vc[i], paths.vm[i] = light_on_scatter(
+            paths.vcm[i], paths.vc[i], paths.vm[i], pdf, pdf_rev, cos_out_g, specular, params
         )
     else:
         # dVCM stays unmasked: its class depends on the technique that will use it (mis.camera_vcm)
-        ps.vcm[i], ps.vc[i], ps.vm[i] = camera_on_scatter(
-            ps.vcm[i], ps.vc[i], ps.vm[i], ps.plen[i], pdf, pdf_rev, cos_out_g, specular, prm
+        paths.vcm[i], paths.vc[i], paths.vm[i] = camera_on_scatter(
+            paths.vcm[i],
+            paths.vc[i],
+            paths.vm[i],
+            paths.plen[i],
+            pdf,
+            pdf_rev,
+            cos_out_g,
+            specular,
+            params,
         )
     if not specular:
-        ps.spec[i] = False
+        paths.spec[i] = False
     f = cos_out / pdf
     if corr != 1.0:
         f *= corr
-    ps.thr[i, 0] *= fr * f
-    ps.thr[i, 1] *= fg * f
-    ps.thr[i, 2] *= fb * f
-    ps.o[i, 0], ps.o[i, 1], ps.o[i, 2] = spawn(
-        ax, ps.prim[i], (ps.pos[i, 0], ps.pos[i, 1], ps.pos[i, 2]), n, w
+    paths.thr[i, 0] *= fr * f
+    paths.thr[i, 1] *= fg * f
+    paths.thr[i, 2] *= fb * f
+    paths.o[i, 0], paths.o[i, 1], paths.o[i, 2] = spawn(
+        ray_query, paths.prim[i], (paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2]), n, w
     )
-    ps.d[i, 0], ps.d[i, 1], ps.d[i, 2] = wx, wy, wz
-    ps.plen[i] += 1
+    paths.d[i, 0], paths.d[i, 1], paths.d[i, 2] = wx, wy, wz
+    paths.plen[i] += 1
 
 
 @nb.njit(cache=True, inline="always")
-def _affine_hit(ps, i, cos_hit, prm):
+def _affine_hit(paths, i, cos_hit, params):
     """The per-pixel merge factors' coefficients through the hit (mis.affine_on_hit)."""
-    ps.vc_b[i], ps.vm_d[i] = affine_on_hit(ps.vc_b[i], ps.vm_d[i], cos_hit, prm)
+    paths.vc_b[i], paths.vm_d[i] = affine_on_hit(paths.vc_b[i], paths.vm_d[i], cos_hit, params)
 
 
 @nb.njit(cache=True, inline="always")
-def _affine_scatter(ps, i, vcm_masked, pdf, pdf_rev, cos_out, specular, prm):
+def _affine_scatter(paths, i, vcm_masked, pdf, pdf_rev, cos_out, specular, params):
     """... and through the scattering (mis.affine_on_scatter)."""
-    ps.vc_b[i], ps.vm_d[i] = affine_on_scatter(
-        vcm_masked, ps.vc_b[i], ps.vm_d[i], pdf, pdf_rev, cos_out, specular, prm
+    paths.vc_b[i], paths.vm_d[i] = affine_on_scatter(
+        vcm_masked, paths.vc_b[i], paths.vm_d[i], pdf, pdf_rev, cos_out, specular, params
     )
 
 
