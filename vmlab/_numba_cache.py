@@ -26,6 +26,7 @@ KERNEL_SOURCES = (
     "_numba_internals.py",
     "kernels",
     "engine",
+    "layout.py",
     "accel.py",
     "embree.py",
     "mergegrid.py",

@@ -16,15 +16,14 @@ import numpy as np
 from .._numba_internals import cached_signatures, named_tuple_fields
 from ..accel import Accel, _closest
 from ..kernels.camera import camera_array
+from ..layout import MERGE_RECORD, N_SLOTS
 from ..mergegrid import empty_grid
 from ..scene import load_scene
-from ..scene.scene import N_SLOTS
 from .camerapass import camera_connect, camera_generate, camera_hit, camera_merge
 from .lightpass import build_merge_grid, light_hit, trace_light_paths
 from .params import ALGORITHMS, TECHNIQUES, make_params, resolve_techniques
 from .sppm import gather, sppm_state, update, update_radii
 from .state import (
-    MERGE_RECORD,
     FilmArrays,
     LightVertices,
     PathState,

@@ -20,6 +20,7 @@ import math
 from collections import namedtuple
 
 import numba as nb
+import numpy as np
 
 from .common import if_present, mis
 
@@ -337,7 +338,6 @@ def w_merge_px(
 def pixel_constants(radius2, n_light, beta, merging, merge_factor=1.0):
     """Per-pixel (vm_w, vc_w, vm_norm) arrays for radii^2 radius2: constants() per pixel, with the
     merge techniques' MIS terms scaled by merge_factor (variance-aware MIS: c_merge / c_connect)."""
-    import numpy as np
 
     def power(x):  # common.mis on arrays
         return x * x if beta == 2.0 else (x if beta == 1.0 else x**beta)

@@ -18,8 +18,8 @@ from ..accel import spawn
 from ..kernels import bsdf
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
 from ..kernels.texture import is_textured, material_of, resolve
+from ..layout import EVENT_NONE, EVENT_REFLECT, M_IOR
 from ..parallel import stage
-from ..scene.scene import M_IOR
 from .common import if_present, surface
 from .mis import (
     affine_on_hit,
@@ -172,7 +172,7 @@ def continue_path(scene, params, ray_query, paths, i, from_light, sampled, u_rou
     sampling.BsdfSample: f, w, pdf, |cos|, event), if Russian roulette (u_roulette against the
     continuation probability) lets it."""
     f_bsdf, w, pdf, cos_out, event = sampled
-    if event == bsdf.EVENT_NONE:
+    if event == EVENT_NONE:
         paths.alive[i] = False
         return
     mt, m = material_of(scene.mats, scene.mat_tex, paths.row, i, paths.mat[i])
@@ -181,7 +181,7 @@ def continue_path(scene, params, ray_query, paths, i, from_light, sampled, u_rou
     n = (paths.n[i, 0], paths.n[i, 1], paths.n[i, 2])
     ns = (paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2])
     w_fix = (-paths.d[i, 0], -paths.d[i, 1], -paths.d[i, 2])
-    specular = event >= bsdf.EVENT_REFLECT
+    specular = event >= EVENT_REFLECT
     pdf_rev = pdf if specular else bsdf.pdf(mt, m, ns, w_fix, w, True, scene.mitsuba_rows)
     cont = bsdf.continuation(mt, m, ns, w_fix, scene.mitsuba_rows)
     if_present(

@@ -44,7 +44,12 @@ import numba as nb
 import numpy as np
 
 from .._numba_cache import shared
-from ..scene.scene import (
+from ..layout import (
+    EVENT_DIFFUSE,
+    EVENT_GLOSSY,
+    EVENT_NONE,
+    EVENT_REFLECT,
+    EVENT_REFRACT,
     M_AU,
     M_AV,
     M_CONT,
@@ -72,7 +77,6 @@ from .sampling import EPS_COSINE, INV_PI, BsdfSample, cosine_hemisphere, frame
 
 ALPHA_MIN = 1e-4
 ALPHA_DELTA = 1e-3
-EV_NONE, EV_DIFFUSE, EV_GLOSSY, EV_REFLECT, EV_REFRACT = 0, 1, 2, 3, 4  # bsdf.EVENT_*
 
 
 @nb.njit(cache=True, inline="always")
@@ -487,7 +491,7 @@ def sample(mats, m, n, w_fix, from_light, u):
     t = int(mats[m, M_TYPE])
     cos_f = nx * wfx + ny * wfy + nz * wfz
     p_diffuse, p_glossy, p_reflect, p_refract, cont, f = lobes(mats, m, cos_f)
-    zero = BsdfSample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, EV_NONE)
+    zero = BsdfSample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, EVENT_NONE)
     c = abs(cos_f)
     if c < EPS_COSINE:
         return zero
@@ -497,7 +501,7 @@ def sample(mats, m, n, w_fix, from_light, u):
         if u3 < p_diffuse:  # plastic's substrate
             lx, ly, lz = cosine_hemisphere(u1, u2)
             lz *= sign
-            event = EV_DIFFUSE
+            event = EVENT_DIFFUSE
         else:
             fx, fy, fz = _local(wfx, wfy, wfz, s, tt, nx, ny, nz)
             fx, fy, fz = sign * fx, sign * fy, sign * fz  # above the surface
@@ -508,7 +512,7 @@ def sample(mats, m, n, w_fix, from_light, u):
             c_fh = fx * hx + fy * hy + fz * hz
             if c_fh <= 0.0:
                 return zero
-            event = EV_GLOSSY
+            event = EVENT_GLOSSY
             refract, cos_t = False, 0.0
             if t == T_ROUGHDIELECTRIC:
                 # choose reflection with probability F at h (u3 rescaled to [0, 1) within the lobe)
@@ -551,7 +555,7 @@ def sample(mats, m, n, w_fix, from_light, u):
                 (wgx, wgy, wgz),
                 p_reflect,
                 c,
-                EV_REFLECT,
+                EVENT_REFLECT,
             )
         k = f / c
         return BsdfSample(
@@ -559,7 +563,7 @@ def sample(mats, m, n, w_fix, from_light, u):
             (wgx, wgy, wgz),
             p_reflect,
             c,
-            EV_REFLECT,
+            EVENT_REFLECT,
         )
     if p_refract <= 0.0:
         return zero
@@ -570,7 +574,7 @@ def sample(mats, m, n, w_fix, from_light, u):
             (-wfx, -wfy, -wfz),
             p_refract,
             c,
-            EV_REFRACT,
+            EVENT_REFRACT,
         )
     eta = mats[m, M_ETA]
     e = eta if cos_f < 0.0 else 1.0 / eta  # eta_fix / eta_gen
@@ -588,5 +592,5 @@ def sample(mats, m, n, w_fix, from_light, u):
         (wgx, wgy, wgz),
         p_refract,
         ct,
-        EV_REFRACT,
+        EVENT_REFRACT,
     )
