@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from . import mitsuba_serialized as ser
 from .fields import Fields
+from .materials import IORS as IOR  # Mitsuba 3's named indices of refraction
 from .transform import apply_vectors, parse_transform
 
 ANY = "*"  # a table entry for every type of its family
@@ -141,34 +142,6 @@ def _phong(x, node, p):
         "specular": x.color(p, "specular_reflectance", 0.2),
         "exponent": x.number(p, "exponent", 30.0),
     }
-
-
-# Mitsuba 3's named indices of refraction (its dielectric documentation's table)
-IOR = {
-    "vacuum": 1.0,
-    "helium": 1.000036,
-    "hydrogen": 1.000132,
-    "air": 1.000277,
-    "carbon dioxide": 1.00045,
-    "water": 1.333,
-    "acetone": 1.36,
-    "ethanol": 1.361,
-    "carbon tetrachloride": 1.461,
-    "glycerol": 1.4729,
-    "benzene": 1.501,
-    "silicone oil": 1.52045,
-    "bromine": 1.661,
-    "water ice": 1.31,
-    "fused quartz": 1.458,
-    "pyrex": 1.47,
-    "acrylic glass": 1.49,
-    "polypropylene": 1.49,
-    "bk7": 1.5046,
-    "sodium chloride": 1.544,
-    "amber": 1.55,
-    "pet": 1.575,
-    "diamond": 2.419,
-}
 
 
 def _ior(x, p, name, default):
