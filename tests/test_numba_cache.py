@@ -14,6 +14,9 @@ import numpy as np
 import pytest
 
 import vmlab
+from vmlab import mergegrid
+from vmlab._numba_internals import cache_index_path
+from vmlab.engine import lightpass, state
 
 RENDER = (
     "import sys, numpy as np, vmlab; "
@@ -27,13 +30,22 @@ VERSION = pickle.dumps(numba.__version__, protocol=-1)  # how numba 0.68 starts 
 # the cache itself (not only as callees linked into another kernel), so each costs a short
 # compilation
 DAMAGE = {
-    "mergegrid._count_parts": (".nbi", "truncated"),
-    "mergegrid._fill_parts": (".nbi", "random"),
-    "mergegrid._part_offsets": (".nbi", "other version"),  # numba's own check: silently stale
-    "state._path_order": (".nbc", "truncated"),
-    "state._gather_vertices": (".nbc", "random"),
-    "lightpass.splat": (".nbc", "other version"),
+    mergegrid._count_parts: (".nbi", "truncated"),
+    mergegrid._fill_parts: (".nbi", "random"),
+    mergegrid._part_offsets: (".nbi", "other version"),  # numba's own check: silently stale
+    state._path_order: (".nbc", "truncated"),
+    state._gather_vertices: (".nbc", "random"),
+    lightpass.splat: (".nbc", "other version"),
 }
+
+
+def _files_in(copy, kernel, ext):
+    """The kernel's files of kind ext in the copy of this process's cache: those of its current
+    source only (the cache folder also holds other checkouts' files of the same sources)."""
+    index = os.path.relpath(cache_index_path(kernel), vmlab.NUMBA_CACHE)
+    if ext == ".nbi":
+        return [os.path.join(copy, index)]
+    return glob.glob(os.path.join(copy, index[: -len(".nbi")] + ".*.nbc"))
 
 
 def _damaged(data, how):
@@ -67,8 +79,9 @@ def test_a_damaged_cache_is_set_aside_and_the_render_is_unchanged(tmp_path):
     shutil.copytree(vmlab.NUMBA_CACHE, copy)
     files = {}
     for kernel, (ext, how) in DAMAGE.items():
-        files[kernel] = glob.glob(os.path.join(str(copy), "**", f"{kernel}-*{ext}"), recursive=True)
-        assert files[kernel], f"no {ext} file of {kernel} in the cache: rename the test's kernels"
+        files[kernel] = [p for p in _files_in(str(copy), kernel, ext) if os.path.exists(p)]
+        name = kernel.py_func.__qualname__
+        assert files[kernel], f"no {ext} file of {name} in the cache: choose the test's kernels"
         for path in files[kernel]:
             with open(path, "rb") as f:
                 data = f.read()
@@ -85,9 +98,9 @@ def test_a_damaged_cache_is_set_aside_and_the_render_is_unchanged(tmp_path):
         if ext == ".nbi" and how == "other version":  # rewritten by numba, nothing set aside
             (index,) = files[kernel]
             with open(index, "rb") as f:
-                assert not set_aside and f.read().startswith(VERSION), kernel
+                assert not set_aside and f.read().startswith(VERSION), kernel.py_func
         else:  # the file the render read (the kernel may have others, of other signatures)
-            assert set_aside, (kernel, ext, how)
+            assert set_aside, (kernel.py_func, ext, how)
 
     image, stderr = _render(tmp_path, "healed", cache)
     assert np.array_equal(image, clean) and "numba cache" not in stderr, stderr

@@ -109,6 +109,19 @@ def test_cached_signatures_read_the_cache_index(cache_dir):
     assert internals.cached_signatures(_twice) == ()
 
 
+def test_cache_index_path_names_the_index_this_process_reads(cache_dir):
+    """The index of a kernel's current source (FunctionCache._cache_file._index_path): the file
+    numba writes, under the cache folder; None for what is not cached."""
+    kernel = numba.njit(cache=True)(_twice)
+    kernel(1.5)
+    path = internals.cache_index_path(kernel)
+    assert path is not None and [path] == _cache_files(cache_dir, ".nbi"), changed(
+        "Dispatcher._cache._cache_file._index_path"
+    )
+    assert internals.cache_index_path(numba.njit(_twice)) is None
+    assert internals.cache_index_path(_twice) is None
+
+
 def test_named_tuple_fields():
     t = numba.typeof(Rows(np.ones(2), None))
     assert internals.named_tuple_fields(t) == (Rows, {"a": True, "b": False}), changed(

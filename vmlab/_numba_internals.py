@@ -80,6 +80,17 @@ def cached_signatures(kernel):
     return tuple(key[0] for key in index)
 
 
+def cache_index_path(kernel):
+    """The path of the index file (*.nbi) numba's on-disk cache keeps for `kernel`'s current
+    source, whether or not it exists yet; None for a function that is not a cached dispatcher.
+    Its data files (*.nbc) lie beside it, named after it. One cache folder serves every checkout
+    of the same sources (a subfolder per source folder, numba's UserProvidedCacheLocator), so
+    this is the one file of a kernel that this process reads. numba 0.68: the dispatcher's
+    `_cache._cache_file._index_path`."""
+    files = getattr(getattr(kernel, "_cache", None), "_cache_file", None)
+    return None if files is None else files._index_path
+
+
 def named_tuple_fields(t):
     """(the Python class, {field: whether it is not None}) of a numba named-tuple type, None for
     any other type. numba 0.68: types.BaseNamedTuple with `fields`, `types` and `instance_class`;
