@@ -16,7 +16,8 @@ The rule for an edge:
   package's __init__ (`from . import bidirectional` in engine/sppm.py, once) closes a circle and
   is reported.
 
-Imports of modules outside vmlab are not edges; importlib calls are not read (vmlab has none).
+Imports of modules outside vmlab are not edges; importlib calls are not read (vmlab.extend has
+the only ones, and they import user code, not vmlab).
 """
 
 import ast
