@@ -8,6 +8,8 @@ in iteration.py, or a sequential one (sppm.py, variance.py).
 What a render compiles, and whether numba's cache holds it, is compile.py's.
 """
 
+import functools
+
 from .common import layer_names
 from .compile import (
     PARTS,
@@ -50,13 +52,17 @@ def integrator(
     mis="power",
     pilot=4,
     params=None,
+    heuristic=None,
 ):
     """The iteration function of an algorithm: f(accel, sc, cam, prm, film) -> light vertices
     stored. A sequential algorithm (ALGORITHMS[...]["sequential"], e.g. sppm, or bpm/vcm with
     radius_mode "sppm") gets an integrator object of its own that holds the render's state:
     n_pixels, r1 and alpha set it up. mis "variance": an object that keeps its pilot's per-pixel
     factors; params(i) gives the render's Params of iteration i (its pilot may render iterations
-    aside)."""
+    aside). heuristic: a user's MIS heuristic, compiled (vmlab/extend/heuristics.py; mis its
+    reference), for the bidirectional integrator."""
+    if heuristic is not None:
+        return functools.partial(bidirectional, heuristic=heuristic)
     if radius_mode == "sppm":
         return SppmRadii(n_pixels, r1, alpha)
     if mis == "variance":

@@ -623,18 +623,19 @@ def connect(scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_
     )
 
 
-def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
+def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None, heuristic=None):
     """Trace one camera sub-path per pixel and add every technique's contributions to the film.
 
     Wavefront with a queue of active paths (pbrt-v4 style): path state lives in a PathState
     indexed by pixel and stays in place; each bounce the queue keeps the paths still alive.
     sppm: SPPM's (gather, SppmState) (engine/sppm.py, which builds on this module and so hands its
     stage in): the visible points gather into the state with that stage instead of merging.
-    pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own)."""
+    pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own).
+    heuristic: a user's MIS heuristic (state.FullMis), with prm.mis_mode > 0."""
     n = prm.n_pixels
     ps = path_state(n, sc.mat_tex.shape[0] > 0, pm is not None)
     if prm.mis_mode > 0:  # the non-recursive MIS keeps every vertex's densities (mis_full.py)
-        ps = ps._replace(mis=full_mis(n, prm.max_len, lv.pdfs))
+        ps = ps._replace(mis=full_mis(n, prm.max_len, lv.pdfs, heuristic))
     parallel_for(camera_generate, n, cam, prm, ps, pm)
     active = np.arange(n, dtype=np.int64)
     while len(active):

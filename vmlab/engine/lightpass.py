@@ -253,10 +253,10 @@ def splat(lo, hi, film, splats):
                 film.layers[li, 1, p, c] += splats.cu[k, c]
 
 
-def trace_light_paths(accel, sc, cam, prm, film, pm=None):
+def trace_light_paths(accel, sc, cam, prm, film, pm=None, heuristic=None):
     """Trace prm.n_light light sub-paths; splat light tracing into film; return the stored
     LightVertices. pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's
-    own).
+    own). heuristic: a user's MIS heuristic (state.FullMis), with prm.mis_mode > 0.
 
     State stays at the path's row; stored vertices are appended bounce by bounce (storage grows
     with the vertices made, not with paths times maximum length) and finally sorted by path."""
@@ -264,7 +264,7 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
     textured, pixel = sc.mat_tex.shape[0] > 0, pm is not None
     ps = path_state(n, textured, pixel)
     if prm.mis_mode > 0:  # the non-recursive MIS keeps every vertex's densities (mis_full.py)
-        ps = ps._replace(mis=full_mis(n, prm.max_len))
+        ps = ps._replace(mis=full_mis(n, prm.max_len, heuristic=heuristic))
     parallel_for(emit, n, sc, prm, ps)
     storing = prm.en_conn > 0 or prm.en_merge > 0
     # a light path stores at most one vertex a bounce, about two in a closed box (resources.py):

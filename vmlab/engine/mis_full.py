@@ -42,6 +42,12 @@ product starts at x_1 without an extra factor A for the emitter (that code multi
 in, marked as provisional there). Every c_j > 0, and the weights are normalised over the
 same corrected densities, so they remain a partition of unity over the enabled techniques
 and the estimator stays unbiased.
+
+A user's heuristic (vmlab/extend/heuristics.py, docs/extending-mis.md) takes the place of that
+weighting: `row_techniques` lays out the techniques of the path, and the heuristic, a C function
+of signature HEURISTIC (a numba.cfunc, passed in FullMis.heuristic), returns the weight of the one
+that sampled it. The kernels call it through its address, so they are compiled (and cached) once
+for every user heuristic; renders without one (FullMis.heuristic None) compile none of it.
 """
 
 import math
@@ -49,6 +55,8 @@ from collections import namedtuple
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.extending import overload
 
 from ..kernels import lights
 from ..kernels.rng import D_LIGHT_PICK, LIGHT_STREAM, rand
@@ -56,6 +64,14 @@ from ..layout import L_SPHERE, L_TYPE
 
 HEURISTICS = ("power", "balance", "correlation")
 CORRELATION_TAN = math.tan(math.pi / 180.0)  # r_c = d_1 tan(1 degree)
+
+# A user's MIS heuristic: heuristic(log_np, enabled, kind, sampled) -> the weight of technique
+# `sampled` of a path of length k, every array of length 2k in row_weights' order (s = 0 .. k at
+# index s, the merge at x_j at k + j): log_np the technique's log(n_T p_T) (-inf: it cannot build
+# the path), enabled whether it can and its class is enabled, kind its class (the index in
+# params.TECHNIQUES: S0, NEE, CONN, LT, MERGE).
+HEURISTIC = types.float64(types.float64[::1], types.boolean[::1], types.int64[::1], types.int64)
+S0, NEE, CONN, LT, MERGE = range(5)
 
 
 @nb.njit(cache=True)
@@ -77,6 +93,8 @@ MisScratch = namedtuple(
         "csum",  # (m, w) prefix sums of log p_light, suffix sums of log p_camera; csum also
         # holds cam of c_j
         "out",  # (m, w) log(n_T p_T), then the weights (order of row_weights)
+        "on",  # (m, w) bool: the technique can build the path and its class is enabled
+        "kind",  # (m, w) the technique's class (S0 .. MERGE), for a user's heuristic
     ],
 )
 
@@ -92,6 +110,8 @@ def mis_scratch(m, max_len):
         lsum=np.zeros((m, w)),
         csum=np.zeros((m, w)),
         out=np.zeros((m, w)),
+        on=np.zeros((m, w), np.bool_),
+        kind=np.zeros((m, w), np.int64),
     )
 
 
@@ -118,16 +138,15 @@ def correlation_factor(ms, r, k, j, area, n_light):
 
 
 @nb.njit(cache=True)
-def row_weights(ms, r, k, p_nee, n_light, radius, enabled, forced_s0, beta, correl_area):
-    """Every technique's weight for the path in row r of ms (pl, pc, spec filled for i < k) into
-    ms.out[r]: s = 0 .. k at out[r, s], the merge at x_j at out[r, k + j] (j = 1 .. k-1). The power
-    heuristic of exponent beta over the enabled techniques (enabled: the switches (en_s0, en_nee,
-    en_conn, en_lt, en_merge), 1.0 / 0.0 as in Params) that can build the path, with the merges
-    corrected for correlation when correl_area > 0 (A of the module docstring; the paper's
-    heuristic takes beta = 1). forced_s0: a purely specular camera path, which only s = 0 can
-    build, counts it whatever the set. Disabled and impossible techniques get 0."""
+def row_techniques(ms, r, k, p_nee, n_light, radius, enabled, forced_s0):
+    """Every technique of the path in row r of ms (pl, pc, spec filled for i < k), in row_weights'
+    order: log(n_T p_T) into ms.out[r] (-inf where it cannot build the path: a connection or merge
+    at a specular vertex, a zero density) and ms.on[r], whether it can and its class is enabled
+    (enabled: the switches (en_s0, en_nee, en_conn, en_lt, en_merge), 1.0 / 0.0 as in Params;
+    forced_s0: a purely specular camera path, which only s = 0 can build, counts it whatever the
+    set)."""
     en_s0, en_nee, en_conn, en_lt, en_merge = enabled
-    pl, pc, spec, lsum, csum, out = ms.pl, ms.pc, ms.spec, ms.lsum, ms.csum, ms.out
+    pl, pc, spec, lsum, csum, out, on = ms.pl, ms.pc, ms.spec, ms.lsum, ms.csum, ms.out, ms.on
     spec[r, 0] = spec[r, k] = False  # the light's and the camera's own vertices
     lsum[r, 0] = 0.0
     for i in range(k):
@@ -137,27 +156,48 @@ def row_weights(ms, r, k, p_nee, n_light, radius, enabled, forced_s0, beta, corr
         csum[r, i] = csum[r, i + 1] + _log(pc[r, i])
     for t in range(2 * k):
         out[r, t] = -math.inf
-    if en_s0 > 0.0 or forced_s0:
-        out[r, 0] = csum[r, 0]
+        on[r, t] = False
+    out[r, 0] = csum[r, 0]
+    on[r, 0] = en_s0 > 0.0 or forced_s0
     if k >= 2:
-        if en_nee > 0.0 and not spec[r, 1]:
+        if not spec[r, 1]:
             out[r, 1] = _log(p_nee) + csum[r, 1]
+            on[r, 1] = en_nee > 0.0
         for s in range(2, k + 1):
             if spec[r, s - 1] or spec[r, s]:
                 continue  # a connection's ends scatter non-specularly
-            if s == k and en_lt > 0.0:
+            if s == k:
                 out[r, s] = math.log(n_light) + lsum[r, k]
-            elif s < k and en_conn > 0.0:
+                on[r, s] = en_lt > 0.0
+            else:
                 out[r, s] = lsum[r, s] + csum[r, s]
-        if en_merge > 0.0:
-            log_eta = math.log(math.pi * radius * radius * n_light)
-            for j in range(1, k):
-                if not spec[r, j]:
-                    out[r, k + j] = log_eta + lsum[r, j + 1] + csum[r, j]
-                    if correl_area > 0.0:
-                        out[r, k + j] += math.log(
-                            correlation_factor(ms, r, k, j, correl_area, n_light)
-                        )
+                on[r, s] = en_conn > 0.0
+        log_eta = math.log(math.pi * radius * radius * n_light)
+        for j in range(1, k):
+            if not spec[r, j]:
+                out[r, k + j] = log_eta + lsum[r, j + 1] + csum[r, j]
+                on[r, k + j] = en_merge > 0.0
+    for t in range(2 * k):
+        on[r, t] = on[r, t] and out[r, t] > -math.inf
+
+
+@nb.njit(cache=True)
+def row_weights(ms, r, k, p_nee, n_light, radius, enabled, forced_s0, beta, correl_area):
+    """Every technique's weight for the path in row r of ms (pl, pc, spec filled for i < k) into
+    ms.out[r]: s = 0 .. k at out[r, s], the merge at x_j at out[r, k + j] (j = 1 .. k-1). The power
+    heuristic of exponent beta over the enabled techniques that can build the path
+    (row_techniques), with the merges corrected for correlation when correl_area > 0 (A of the
+    module docstring; the paper's heuristic takes beta = 1). Disabled and impossible techniques
+    get 0."""
+    row_techniques(ms, r, k, p_nee, n_light, radius, enabled, forced_s0)
+    out, on = ms.out, ms.on
+    for t in range(2 * k):
+        if not on[r, t]:
+            out[r, t] = -math.inf
+    if correl_area > 0.0:
+        for j in range(1, k):
+            if on[r, k + j]:
+                out[r, k + j] += math.log(correlation_factor(ms, r, k, j, correl_area, n_light))
     top = -math.inf
     for t in range(2 * k):
         out[r, t] *= beta
@@ -172,6 +212,15 @@ def row_weights(ms, r, k, p_nee, n_light, radius, enabled, forced_s0, beta, corr
         z += out[r, t]
     for t in range(2 * k):
         out[r, t] /= z
+
+
+@nb.njit(cache=True)
+def row_kinds(ms, r, k):
+    """ms.kind[r]: each technique's class, in row_weights' order (s = k is light tracing)."""
+    for t in range(2 * k):
+        ms.kind[r, t] = S0 if t == 0 else LT if t == k else NEE if t == 1 else CONN
+        if t > k:
+            ms.kind[r, t] = MERGE
 
 
 def path_weights(
@@ -196,6 +245,26 @@ def path_weights(
         float(correl_area),
     )
     return ms.out[0, : 2 * k].copy()
+
+
+def path_techniques(p_light, p_camera, p_nee, spec, n_light, radius, enabled, forced_s0):
+    """(log_np, enabled, kind) of one path given as lists: what a user's heuristic is called with
+    (HEURISTIC), from row_techniques and row_kinds."""
+    k = len(p_light)
+    ms = mis_scratch(1, k)
+    ms.pl[0, :k], ms.pc[0, :k], ms.spec[0, : k + 1] = p_light, p_camera, spec
+    row_techniques(
+        ms,
+        0,
+        k,
+        float(p_nee),
+        float(n_light),
+        float(radius),
+        tuple(map(float, enabled)),
+        bool(forced_s0),
+    )
+    row_kinds(ms, 0, k)
+    return ms.out[0, : 2 * k].copy(), ms.on[0, : 2 * k].copy(), ms.kind[0, : 2 * k].copy()
 
 
 # --------------------------------------------------------------------------------------------
@@ -225,6 +294,44 @@ def fill_camera(ms, r, ch, p, k, j0):
         ms.spec[r, i] = ch.spec[p, k - i] if i > j0 else False
     for i in range(j0 + 2, k):
         ms.pl[r, i] = ch.rev[p, k - i]
+
+
+def weigh(heuristic, ms, r, k, t, p_nee, params, forced_s0, dist1):
+    """Weight of technique t (row_weights' order) of the path in row r: a user's heuristic's where
+    FullMis.heuristic holds one, else params.mis_mode's; decided by its type when a kernel is
+    compiled (None: no code of the user's path)."""
+    if heuristic is None:
+        return _weigh(ms, r, k, t, p_nee, params, forced_s0, dist1)
+    return _weigh_user(heuristic, ms, r, k, t, p_nee, params, forced_s0)
+
+
+@overload(weigh)
+def _weigh_by_type(heuristic, ms, r, k, t, p_nee, params, forced_s0, dist1):
+    if isinstance(heuristic, types.NoneType):
+        return lambda heuristic, ms, r, k, t, p_nee, params, forced_s0, dist1: _weigh(
+            ms, r, k, t, p_nee, params, forced_s0, dist1
+        )
+    return lambda heuristic, ms, r, k, t, p_nee, params, forced_s0, dist1: _weigh_user(
+        heuristic, ms, r, k, t, p_nee, params, forced_s0
+    )
+
+
+@nb.njit(cache=True)
+def _weigh_user(heuristic, ms, r, k, t, p_nee, params, forced_s0):
+    """The user's heuristic (a HEURISTIC cfunc) on the techniques of the path in row r."""
+    row_techniques(
+        ms,
+        r,
+        k,
+        p_nee,
+        params.n_light,
+        params.radius,
+        (params.en_s0, params.en_nee, params.en_conn, params.en_lt, params.en_merge),
+        forced_s0,
+    )
+    row_kinds(ms, r, k)
+    n = 2 * k
+    return heuristic(ms.out[r, :n], ms.on[r, :n], ms.kind[r, :n], t)
 
 
 @nb.njit(cache=True, inline="always")
@@ -261,7 +368,7 @@ def w_connect_full(paths, p, lp, a, light_fwd_a, camera_fwd_a, light_rev_w, came
     ms.pc[p, a - 1] = light_rev_w * lh.g[lp, a]
     if b >= 2:
         ms.pl[p, a + 2] = camera_rev_w * ch.g[p, b]
-    return _weigh(ms, p, k, a + 1, lh.fwd[lp, 0], params, False, ch.dist1[p])
+    return weigh(paths.mis.heuristic, ms, p, k, a + 1, lh.fwd[lp, 0], params, False, ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
@@ -277,7 +384,7 @@ def w_merge_full(paths, p, lp, a, camera_fwd_w, camera_rev_w, params):
     ms.pc[p, a - 1] = camera_fwd_w * lh.g[lp, a]
     if b >= 2:
         ms.pl[p, a + 1] = camera_rev_w * ch.g[p, b]
-    return _weigh(ms, p, k, k + a, lh.fwd[lp, 0], params, False, ch.dist1[p])
+    return weigh(paths.mis.heuristic, ms, p, k, k + a, lh.fwd[lp, 0], params, False, ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
@@ -297,7 +404,7 @@ def w_next_event_full(paths, p, bsdf_fwd_w, bsdf_rev_w, light, cos_to_light, dis
     ms.pc[p, 0] = bsdf_fwd_w * g0
     if b >= 2:
         ms.pl[p, 2] = bsdf_rev_w * ch.g[p, b]
-    return _weigh(ms, p, k, 1, ms.pl[p, 0], params, False, ch.dist1[p])
+    return weigh(paths.mis.heuristic, ms, p, k, 1, ms.pl[p, 0], params, False, ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
@@ -315,7 +422,7 @@ def w_emission_full(paths, p, pdf_direct_a, pdf_emit_w, dist, finite, params):
         / pdf_direct_a
         * (paths.mis.own.cos_out[p] / (dist * dist) if finite else paths.mis.own.cos_out[p])
     )
-    return _weigh(ms, p, k, 0, pdf_direct_a, params, paths.spec[p], ch.dist1[p])
+    return weigh(paths.mis.heuristic, ms, p, k, 0, pdf_direct_a, params, paths.spec[p], ch.dist1[p])
 
 
 @nb.njit(cache=True, inline="always")
@@ -329,7 +436,7 @@ def w_light_trace_full(paths, i, light_rev_w, camera_pdf_a, dist, params):
     fill_light(ms, i, lh, i, a)
     ms.pc[i, a] = camera_pdf_a
     ms.pc[i, a - 1] = light_rev_w * lh.g[i, a]
-    return _weigh(ms, i, k, k, lh.fwd[i, 0], params, False, dist)
+    return weigh(paths.mis.heuristic, ms, i, k, k, lh.fwd[i, 0], params, False, dist)
 
 
 # --------------------------------------------------------------------------------------------

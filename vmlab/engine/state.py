@@ -408,17 +408,19 @@ def sub_path_pdfs(n, max_len):
 
 
 # Everything a pass's kernels read for the non-recursive MIS, as one PathState field: its own
-# sub-paths' densities, the light sub-paths' (the camera pass; empty in the light pass) and per-path
-# scratch.
-FullMis = namedtuple("FullMis", ["own", "light", "scratch"])
+# sub-paths' densities, the light sub-paths' (the camera pass; empty in the light pass), per-path
+# scratch, and a user's MIS heuristic (a mis_full.HEURISTIC cfunc; None: params.mis_mode's weights,
+# and the kernels compile no call of one).
+FullMis = namedtuple("FullMis", ["own", "light", "scratch", "heuristic"])
 
 
-def full_mis(n, max_len, light=None):
+def full_mis(n, max_len, light=None, heuristic=None):
     """FullMis for n sub-paths of up to max_len segments; light: the light pass's SubPathPdfs."""
     return FullMis(
         own=sub_path_pdfs(n, max_len),
         light=light if light is not None else sub_path_pdfs(0, 0),
         scratch=mis_scratch(n, max_len),
+        heuristic=heuristic,
     )
 
 
