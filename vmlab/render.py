@@ -22,6 +22,8 @@ from .engine import (
     sequential,
 )
 from .errors import VmlabError
+from .extend import is_reference
+from .extend.heuristics import load_heuristic
 from .film import Film
 from .kernels.camera import camera_array
 from .settings import SETTING, RenderSettings
@@ -111,6 +113,7 @@ class Renderer:
             s.mis,
             s.mis_pilot,
             self.params,
+            load_heuristic(s.mis) if is_reference(s.mis) else None,
         )
 
     @property

@@ -20,6 +20,7 @@ from . import validate
 from .engine.params import (
     ALGORITHMS,
     MIS_CORRELATION,
+    MIS_FULL,
     MIS_MODES,
     MIS_RECURSIVE,
     RADIUS_MODES,
@@ -28,6 +29,8 @@ from .engine.params import (
     resolve_techniques,
 )
 from .errors import VmlabError
+from .extend import is_reference
+from .extend.heuristics import normalise_reference
 from .scene import load_scene, resolve_scene_path
 from .scene.fields import MAX_PATH_LENGTH, Fields
 
@@ -57,7 +60,9 @@ class Setting:
     as {name} and hold {choices} and {range}. `unset` says what None means (`key_unset`: in an
     experiment config). `flag_default`: the flag's default where it differs from the field's.
     `optional`: kept in an experiment's settings only where it differs from the default, so that
-    runs and references made before it existed keep their fingerprints."""
+    runs and references made before it existed keep their fingerprints. `reference`: the name of
+    user code that may stand in for one of the choices (module:function, file.py:function) and
+    its check (reference, key) -> the reference kept."""
 
     name: str
     type: object
@@ -74,6 +79,7 @@ class Setting:
     key_unset: str = None
     flag_default: object = None
     optional: bool = False
+    reference: tuple = None
 
     @property
     def dest(self):
@@ -82,6 +88,22 @@ class Setting:
 
     def check(self, c, v, key):
         """v validated by the Fields reader c, normalised (int, float or str); errors name key."""
+        if self.reference is not None and callable(v):
+            c.fail(
+                key,
+                f"name the {self.reference[0]} {getattr(v, '__name__', v)} as 'module:function' "
+                "or 'path/to/file.py:function': a setting keeps the name, which Dask workers and "
+                "resumed runs load again",
+            )
+        if self.reference is not None and isinstance(v, str) and v not in self.choices:
+            if not is_reference(v):
+                c.fail(
+                    key,
+                    f"unknown {self.what} {v!r}; allowed: {', '.join(self.choices)}, or a "
+                    f"{self.reference[0]} of your own as module:function or "
+                    "path/to/file.py:function",
+                )
+            return self.reference[1](v, key)
         if self.choices is not None:
             return c.string(v, key, self.choices, self.what)
         if self.type is int:
@@ -253,10 +275,13 @@ class RenderSettings:
         "vcm; slower: the weights come from every vertex's densities; docs/engine.md, "
         '"Non-recursive MIS") or variance (variance-aware, Grittmann et al. 2019: per-pixel '
         "factors on light tracing and merging from pilot iterations, on the {mis_beta} heuristic; "
-        'docs/engine.md, "Per-pixel merge factors")',
+        'docs/engine.md, "Per-pixel merge factors"), or a heuristic of your own, '
+        "module:function or path/to/file.py:function (pt, bpm, bpt, vcm; slower, as "
+        "correlation; docs/extending-mis.md)",
         choices=MIS_MODES,
         what="MIS weighting",
         optional=True,
+        reference=("heuristic", normalise_reference),
     )
     mis_pilot: int = setting(
         4,
@@ -311,6 +336,8 @@ class RenderSettings:
     def _check_combinations(self):
         """What one setting allows of another."""
         resolve_techniques(self.algorithm, self.techniques)  # raises on an impossible subset
+        if is_reference(self.mis):  # a user's heuristic has an exponent of its own, if any
+            self._check_heuristic()
         if self.mis in ("balance", "correlation"):
             if self.mis_beta not in (1.0, 2.0):  # 2: the flag's default
                 raise VmlabError(
@@ -333,6 +360,21 @@ class RenderSettings:
                 "use ppm for them"
             )
         self._check_merge_factors()
+
+    def _check_heuristic(self):
+        """A user's MIS heuristic: the algorithms and modes the non-recursive weights serve."""
+        if self.mis_beta != 2.0:
+            raise VmlabError(
+                "--mis-beta: an exponent applies to --mis power and variance only "
+                f"(got --mis {self.mis} --mis-beta {self.mis_beta})"
+            )
+        if not CORRELATION_ALGORITHMS.get(self.algorithm) or self.radius_mode == "sppm":
+            raise VmlabError(
+                "--mis: a heuristic of your own weighs the techniques of "
+                f"{', '.join(a for a, ok in CORRELATION_ALGORITHMS.items() if ok)} with "
+                f"--radius-mode global (got --algorithm {self.algorithm} --radius-mode "
+                f"{self.radius_mode})"
+            )
 
     def _check_merge_factors(self):
         """radius_mode and mis: the algorithms they apply to."""
@@ -367,7 +409,9 @@ class RenderSettings:
     @property
     def mis_mode(self):
         """Params.mis_mode: the recursive weights (power, balance) or the full lists
-        (correlation)."""
+        (correlation; a user's heuristic, vmlab/extend/heuristics.py)."""
+        if is_reference(self.mis):
+            return MIS_FULL
         return MIS_CORRELATION if self.mis == "correlation" else MIS_RECURSIVE
 
     @property
