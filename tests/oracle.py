@@ -48,7 +48,9 @@ Then
   p(s = 1)   = p_nee * prod_{i=1}^{k-1} p_C[i]
   p(s >= 2)  = prod_{i=0}^{s-1} p_L[i] * prod_{i=s}^{k-1} p_C[i]
   p(merge j) = prod_{i=0}^{j} p_L[i] * prod_{i=j}^{k-1} p_C[i] * pi r^2
-with sample counts n = 1, except n = N_light for light tracing and for merging.
+with sample counts n = 1, except n = N_light for light tracing and for merging: the products
+that vmlab/testing/_oracle.py (shared with vmlab.testing's checks of a user's heuristic) writes out
+over these lists.
 
 Specular vertices (mirror, glass: `bsdf.is_delta`)
 --------------------------------------------------
@@ -71,7 +73,7 @@ set to 1 by the convention; the weights remain a partition of unity over the tec
 Weights
 -------
   w_T = (n_T p_T)^beta / sum over enabled techniques U with p_U > 0 of (n_U p_U)^beta,
-computed in log space so that products of many small densities do not underflow.
+computed in log space so that products of many small densities do not underflow (_oracle.weights).
 Technique classes are enabled as a set; a purely specular camera path (x_1 .. x_{k-1} all
 specular, including k = 1) is always counted by s = 0 whether or not "s0" is enabled,
 since nothing else can build it.
@@ -94,9 +96,7 @@ from vmlab.layout import (
     L_POINT,
     L_TYPE,
 )
-
-CLASSES = ("s0", "nee", "conn", "lt", "merge")
-NEG_INF = -math.inf
+from vmlab.testing import _oracle
 
 
 @dataclass
@@ -227,22 +227,6 @@ def camera_ray_density(cam, w):
     return cam[C_F] ** 2 / c**3
 
 
-def _log(x):
-    return math.log(x) if x > 0.0 else NEG_INF
-
-
-@dataclass
-class Technique:
-    name: str  # "s=2", "merge@3", ...
-    cls: str  # one of CLASSES
-    log_np: float  # log(n_T p_T); -inf when the technique cannot build the path
-    count: float  # n_T
-
-    @property
-    def possible(self):
-        return self.log_np > NEG_INF
-
-
 def densities(path):
     """(p_L, p_C, p_nee): the per-vertex densities of the module docstring, as floats."""
     sc, k, l = path.sc, path.k, path.light
@@ -318,34 +302,22 @@ def densities(path):
     return p_L, p_C, p_nee
 
 
-def techniques(path, n_light, radius):
-    """Every technique of the engine for this path, with log(n_T p_T) (-inf: cannot build it)."""
-    k = path.k
+def lists(path):
+    """(p_L, p_C, p_nee, spec) of a path: densities() and its specular vertices."""
     p_L, p_C, p_nee = densities(path)
-    spec = [False] + [path.specular(i) for i in range(1, k)] + [False]
-    lL = [_log(p) for p in p_L]
-    lC = [_log(p) for p in p_C]
-    out = []
-    # s = 0
-    lp = sum(lC) if not path.delta_light else NEG_INF
-    out.append(Technique("s=0", "s0", lp, 1.0))
-    if k == 1:
-        return out
-    # s = 1 (next event): x_1 must be able to evaluate its BSDF toward the light
-    lp = _log(p_nee) + sum(lC[1:]) if not spec[1] else NEG_INF
-    out.append(Technique("s=1", "nee", lp, 1.0))
-    # 2 <= s <= k: connections and light tracing; both ends of the connecting edge non-specular
-    for s in range(2, k + 1):
-        ok = not spec[s - 1] and not spec[s]  # spec[k] (the camera) is False
-        n = float(n_light) if s == k else 1.0
-        lp = math.log(n) + sum(lL[:s]) + sum(lC[s:]) if ok else NEG_INF
-        out.append(Technique(f"s={s}", "lt" if s == k else "conn", lp, n))
-    # merging at camera vertex x_j
-    eta = math.pi * radius * radius * n_light
-    for j in range(1, k):
-        lp = math.log(eta) + sum(lL[: j + 1]) + sum(lC[j:]) if not spec[j] else NEG_INF
-        out.append(Technique(f"merge@{j}", "merge", lp, float(n_light)))
-    return out
+    return p_L, p_C, p_nee, [False] + [path.specular(i) for i in range(1, path.k)] + [False]
+
+
+def path_densities(path, n_light, radius):
+    """The path as vmlab.testing takes one (_oracle.PathDensities)."""
+    return _oracle.PathDensities(*lists(path), n_light, radius)
+
+
+def techniques(path, n_light, radius):
+    """Every technique of the engine for this path, with log(n_T p_T) (-inf: cannot build it):
+    the products of vmlab/testing/_oracle.py over its density lists (a delta light's p_C[0] is 0,
+    so s = 0 cannot build the path)."""
+    return _oracle.techniques(*lists(path), n_light, radius)
 
 
 def purely_specular_camera_path(path):
@@ -356,20 +328,4 @@ def weights(path, techs, enabled, beta, factors=None):
     """{name: weight} over all techniques: (n p)^beta normalised over the enabled techniques
     that can build the path (0 for the others). factors: {class: c} multiplies a class's
     (n p)^beta by c (variance-aware MIS; default 1). A per-pixel radius is techniques()'s radius."""
-    enabled = set(enabled)
-    if purely_specular_camera_path(path):
-        enabled.add("s0")
-    factors = factors or {}
-    logs = {
-        t.name: beta * t.log_np + math.log(factors.get(t.cls, 1.0))
-        for t in techs
-        if t.possible and t.cls in enabled
-    }
-    out = {t.name: 0.0 for t in techs}
-    if not logs:
-        return out
-    top = max(logs.values())
-    z = sum(math.exp(v - top) for v in logs.values())
-    for name, v in logs.items():
-        out[name] = math.exp(v - top) / z
-    return out
+    return _oracle.weights(techs, enabled, beta, purely_specular_camera_path(path), factors)

@@ -5,7 +5,8 @@ Random valid paths x_0 (light) ... x_k (camera), k = 1..10, in the reference sce
 every light type (area, point, directional, background), with diffuse, glossy and
 specular (mirror, glass) vertices; random merge radii, light-path counts, MIS exponents,
 and every one of the 31 technique subsets.  Properties:
-  1. the oracle's weights over the techniques that can build a path sum to 1 (1e-9);
+  1. the oracle's weights over the techniques that can build a path sum to 1 (1e-9), and so do
+     the built-in power and balance heuristics' as vmlab.testing.mis checks a user's;
   2. the weight the engine computes through dVCM / dVC / dVM for each technique equals
      the oracle's (relative 1e-6), and the engine's weights sum to 1 as well;
   3. techniques with zero density (a connection or merge at a specular vertex, s = 0 on
@@ -58,6 +59,7 @@ from vmlab.engine.lightpass import build_merge_grid, light_hit, light_trace, sta
 from vmlab.engine.params import TECHNIQUES, make_params
 from vmlab.engine.state import FilmArrays, LightVertices, camera_splats, path_state
 from vmlab.engine.vertex import continue_path
+from vmlab.extend import heuristics
 from vmlab.kernels import bsdf, lights
 from vmlab.kernels.camera import camera_array, primary_ray, world_to_raster
 from vmlab.kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
@@ -86,6 +88,7 @@ from vmlab.layout import (
     M_KS,
 )
 from vmlab.mergegrid import gather_block
+from vmlab.testing.mis import check_mis_heuristic
 
 pytestmark = pytest.mark.mis
 
@@ -1133,6 +1136,10 @@ def test_oracle_weights_are_a_partition_of_unity(case, beta, radius, n_light):
             assert abs(total - 1.0) <= SUM_TOL, (subset, w, path.describe())
         else:
             assert total == 0.0
+    # the user's check (vmlab.testing) on the built-in heuristics, written as a user writes one
+    builtin = {1.0: heuristics.balance, 2.0: heuristics.power}.get(beta)
+    if builtin is not None:
+        check_mis_heuristic(builtin, [oracle.path_densities(path, n_light, radius)], tol=SUM_TOL)
 
 
 @given(paths, betas, radii, light_counts)
