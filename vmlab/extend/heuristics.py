@@ -105,11 +105,13 @@ def load_heuristic(reference, key="--mis"):
 def compile_heuristic(func, what="the MIS heuristic"):
     """func (a numba.njit function or a plain one) as the engine calls it: a numba.cfunc of
     signature HEURISTIC. Errors (VmlabError) name `what`, the file and the line: a wrong signature,
-    or numba's message, shortened, when it cannot compile."""
+    or numba's message, shortened, when it cannot compile. Not cached on disk: numba's cache keys a
+    function on its file, and one file may be loaded under two module names (file.py:f and
+    module:f), whose cached entries cannot load each other; compiling it takes about a second."""
     py = getattr(func, "py_func", func)
     _check_signature(py, what)
     try:
-        return numba.cfunc(HEURISTIC, cache=_cacheable(py))(py)
+        return numba.cfunc(HEURISTIC)(py)
     except Exception as e:  # numba's TypingError, UnsupportedError, ... (and what they wrap)
         raise VmlabError(f"{what}: numba cannot compile it: {_short(e, py)}") from None
 
@@ -127,14 +129,6 @@ def _check_signature(py, what):
             f"({', '.join(PARAMETERS)}), and return the weight of technique `sampled` "
             "(docs/extending-mis.md)"
         )
-
-
-def _cacheable(py):
-    """numba can cache a function defined at the top of a file (not in __main__ or a notebook)."""
-    try:
-        return os.path.isfile(inspect.getfile(py)) and py.__qualname__ == py.__name__
-    except TypeError:
-        return False
 
 
 def _where(py):
