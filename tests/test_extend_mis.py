@@ -166,16 +166,10 @@ def test_the_example_through_the_cli(tmp_path):
     assert meta["mis"] == EXAMPLE and np.isfinite(img).all() and img.mean() > 0
 
 
-def test_the_example_through_its_experiment_config(tmp_path, monkeypatch):
-    """examples/mis.toml, shrunk: both methods run and are fitted, and the user's method renders
-    with the example's heuristic (its path kept absolute in the resolved config)."""
-    import json
-
-    from vmlab.exp import records, run_experiment
+def _shrunk_config(tmp_path):
+    """examples/mis.toml at 8x8, 2 repetitions, N = 1, 2, 4, its reference cached in tmp_path."""
     from vmlab.exp.config import dumps_toml
 
-    monkeypatch.chdir(ROOT)  # the config names the example relative to the repository's root
-    monkeypatch.setenv("VMLAB_NO_GIT", "1")
     with open(os.path.join(ROOT, "examples", "mis.toml"), "rb") as f:
         doc = tomllib.load(f)
     doc.update(resolution=8, max_length=5, repetitions=2)
@@ -184,13 +178,64 @@ def test_the_example_through_its_experiment_config(tmp_path, monkeypatch):
     doc["fit"] = {"octaves": 2, "bootstrap": 20}
     doc["plots"] = {"enabled": False}
     (tmp_path / "mis.toml").write_text(dumps_toml(doc))
-    out = run_experiment(
-        str(tmp_path / "mis.toml"), str(tmp_path / "run"), progress=False, log=lambda s: None
-    )
+    return str(tmp_path / "mis.toml")
+
+
+def _metrics(out):
+    """metrics.csv's rows without the columns that depend on how long the renders took."""
+    from vmlab.exp import records
+
+    timed = ("time_s", "cpu_s", "finished_at", "efficiency")
+    return [
+        {k: v for k, v in row.items() if not k.startswith(timed)}
+        for row in records.read_csv(os.path.join(out, "metrics.csv"))
+    ]
+
+
+def test_the_example_through_its_experiment_config(tmp_path, monkeypatch):
+    """examples/mis.toml, shrunk: both methods run and are fitted, and the user's method renders
+    with the example's heuristic (its path kept absolute in the resolved config)."""
+    import json
+
+    from vmlab.exp import run_experiment
+
+    monkeypatch.chdir(ROOT)  # the config names the example relative to the repository's root
+    monkeypatch.setenv("VMLAB_NO_GIT", "1")
+    cfg = _shrunk_config(tmp_path)
+    out = run_experiment(cfg, str(tmp_path / "run"), progress=False, log=lambda s: None)
     fits = json.load(open(os.path.join(out, "fits.json")))
     assert {f["method"] for f in fits} == {"power", "discount-merges"}
     assert f'mis = "{EXAMPLE}"' in open(os.path.join(out, "config.resolved.toml")).read()
     mse = {}
-    for row in records.read_csv(os.path.join(out, "metrics.csv")):
-        mse.setdefault(row["method"], []).append(float(row["mse"]))
+    for row in _metrics(out):
+        mse.setdefault(row["method"], []).append(row["mse"])
     assert len(mse["power"]) == 6 and mse["power"] != mse["discount-merges"]
+
+
+@pytest.mark.full
+def test_the_heuristic_travels_to_dask_workers(tmp_path, monkeypatch):
+    """The same shrunk run on a 2-worker LocalCluster: the workers load the heuristic from its
+    reference and render what this process renders (every metric but the timings, exactly)."""
+    pytest.importorskip("dask.distributed")
+    from vmlab.distributed import close, connect
+    from vmlab.exp import run_experiment
+
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("VMLAB_NO_GIT", "1")
+    cfg = _shrunk_config(tmp_path)
+    local = run_experiment(
+        cfg, str(tmp_path / "local"), progress=False, analyse=False, log=lambda s: None
+    )
+    client = connect(workers=2)
+    try:
+        dask = run_experiment(
+            cfg,
+            str(tmp_path / "dask"),
+            progress=False,
+            analyse=False,
+            client=client,
+            log=lambda s: None,
+        )
+    finally:
+        close(client)
+    assert _metrics(local) == _metrics(dask)
