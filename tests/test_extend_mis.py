@@ -138,6 +138,10 @@ def test_a_wrong_signature_says_the_right_one(tmp_path):
         ),
         (dict(algorithm="vcm", mis=USER_POWER, mis_beta=1.0), r"--mis-beta: an exponent applies"),
         (dict(algorithm="vcm", mis="no_such_module_xyz:h"), r"--mis .*no module 'no_such_"),
+        (
+            dict(algorithm="vcm", mis=heuristics.power),
+            r"--mis: name the heuristic power as 'module:function' or 'path/to/file.py:function'",
+        ),
     ],
 )
 def test_settings_a_heuristic_cannot_serve_are_refused(options, error):
