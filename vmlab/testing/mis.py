@@ -23,7 +23,10 @@ from ..extend import is_reference, load_function
 from ..extend.heuristics import CONN, LT, MERGE, NEE, S0, compile_heuristic
 from . import _oracle
 
-__all__ = ["SUBSETS", "check_mis_heuristic", "heuristic_inputs"]
+__all__ = ["SUBSETS", "PathDensities", "check_mis_heuristic", "heuristic_inputs", "random_paths"]
+
+# a path as the checks take one (its density lists, N_light and r), and random ones
+PathDensities, random_paths = _oracle.PathDensities, _oracle.random_paths
 
 # every non-empty set of technique classes (--techniques-enabled)
 SUBSETS = tuple(
@@ -34,7 +37,7 @@ SUBSETS = tuple(
 
 
 def heuristic_inputs(path, subset):
-    """(log_np, enabled, kind) of a path (an _oracle.PathDensities) with the technique classes in
+    """(log_np, enabled, kind) of a path (a PathDensities) with the technique classes in
     `subset` enabled: what the renderer passes a heuristic (its arrays of 2k entries), here from
     the oracle's products; and the oracle's techniques."""
     k = len(path.p_light)
@@ -59,7 +62,7 @@ def check_mis_heuristic(heuristic, paths=None, n_paths=200, seed=0, subsets=SUBS
     heuristic: a reference ("module:function", "path/to/file.py:function"), a numba.njit function
     or a plain one of the signature vmlab.extend.heuristics describes; it must also compile as the
     renderer compiles it (a VmlabError names the file and line where it does not). paths: the
-    paths to check, _oracle.PathDensities (default: n_paths random ones from seed). Returns what
+    paths to check, PathDensities (default: n_paths random_paths from seed). Returns what
     was checked: {"paths", "weights", "max_deviation"}."""
     name = heuristic if isinstance(heuristic, str) else getattr(heuristic, "__name__", heuristic)
     func = (
@@ -69,7 +72,7 @@ def check_mis_heuristic(heuristic, paths=None, n_paths=200, seed=0, subsets=SUBS
     )
     compile_heuristic(func, f"MIS heuristic {name}")
     weigh = func if isinstance(func, numba.core.registry.CPUDispatcher) else numba.njit(func)
-    paths = list(_oracle.random_paths(n_paths, seed) if paths is None else paths)
+    paths = list(random_paths(n_paths, seed) if paths is None else paths)
     checked, worst = 0, 0.0
     for path in paths:
         for subset in subsets:
