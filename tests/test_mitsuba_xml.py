@@ -623,7 +623,9 @@ def test_each_plugin_reads_the_parameters_its_table_entry_lists(tmp_path, monkey
     quad, _ = _serialized_meshes()
     write_serialized(str(tmp_path / "m.serialized"), [quad])
     (tmp_path / "quad.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n")
-    thinlens = SENSOR.replace('"perspective"', '"thinlens"')
+    thinlens = SENSOR.replace(
+        '"perspective">', '"thinlens"><float name="aperture_radius" value="0.1"/>'
+    )
     files = [os.path.join(DATA, "spec-plugins.xml"), os.path.join(DATA, "asym-v06.xml")]
     files += [os.path.join(SCENE_XML, f) for f in sorted(os.listdir(SCENE_XML))]
     files.append(scene_file(tmp_path, EVERY_OTHER_PLUGIN + LIGHT, sensor=thinlens))

@@ -109,9 +109,12 @@ L_SPOT_AXIS, L_SPOT_COS_CUTOFF, L_SPOT_COS_BEAM, L_SPOT_CUTOFF, L_SPOT_INV_RAMP 
 L_ROT = 4
 LIGHT_WIDTH = 17
 
-# --- camera: kernels/camera.py's camera_array, one row of 15 float64 ----------------------------
+# --- camera: kernels/camera.py's camera_array, one row of 19 float64 ----------------------------
 # position, forward, right, up (3 each), f = W / (2 tan(fov / 2)), the film's width and height
 C_POS, C_FWD, C_RIGHT, C_UP, C_F, C_W, C_H = 0, 3, 6, 9, 12, 13, 14
+# Mitsuba's thinlens: the aperture's radius (0: a pinhole) and the focal plane's depth; the near and
+# far clip planes' depths along the forward axis (0 and inf: no clipping)
+C_LENS, C_FOCUS, C_NEAR, C_FAR = 15, 16, 17, 18
 
 # --- merge records: mergegrid.Grid.data, one row per stored light vertex (engine/state.py) -------
 # A light vertex as merging reads it: one contiguous row per vertex, kept by the merge grid in

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..accel import OFFSET_REL, occluded_one, offset, spawn
 from ..kernels import bsdf, lights
-from ..kernels.camera import pixel_ray, ray_pdf_w
+from ..kernels.camera import camera_ray, clip_span, clips, ray_pdf_w
 from ..kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
@@ -51,12 +51,33 @@ INF = 1e30
 
 @stage
 def camera_generate(lo, hi, camera, params, paths, pixel_mis):
-    """Primary rays of pixels lo .. hi - 1 (kernels.camera.pixel_ray), tech. rep. (31)-(33); dVCM,
-    light tracing's term, carries the pixel's factor on light tracing (pixel_mis.lt)."""
+    """Primary rays of pixels lo .. hi - 1 (kernels.camera.camera_ray), tech. rep. (31)-(33); dVCM,
+    light tracing's term, carries the pixel's factor on light tracing (pixel_mis.lt). The density of
+    a thin lens's point cancels from every weight (kernels/camera.py), so only the direction's
+    enters."""
     for p in range(lo, hi):
-        dx, dy, dz = pixel_ray(camera, params.seed, params.iteration, p)
+        ox, oy, oz, dx, dy, dz = camera_ray(camera, params.seed, params.iteration, p)
         start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis)
+        paths.o[p, 0], paths.o[p, 1], paths.o[p, 2] = ox, oy, oz  # the lens point or near plane
         if_present(paths.mis, record_camera_start, (camera, paths, p, dx, dy, dz), None)
+
+
+@stage
+def unclip(lo, hi, camera, queue, paths):
+    """The first segments of a clipping camera's paths, which camera_ray started on the near plane:
+    restored as traced from the lens (the hit's distance from it is what the MIS update and the
+    surface read), and a hit beyond the far plane made a miss, as Mitsuba's ray ends there."""
+    for k in range(lo, hi):
+        p = queue[k]
+        dx, dy, dz = paths.d[p, 0], paths.d[p, 1], paths.d[p, 2]
+        near, far = clip_span(camera, dx, dy, dz)
+        paths.o[p, 0] -= near * dx
+        paths.o[p, 1] -= near * dy
+        paths.o[p, 2] -= near * dz
+        if paths.prim[p] >= 0:
+            paths.t[p] += near
+            if paths.t[p] > far:
+                paths.prim[p], paths.t[p] = -1, np.inf
 
 
 @nb.njit(cache=True)
@@ -637,11 +658,15 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
         ps = ps._replace(mis=full_mis(n, prm.max_len, lv.pdfs))
     parallel_for(camera_generate, n, cam, prm, ps, pm)
     active = np.arange(n, dtype=np.int64)
+    clipped = clips(cam)
     while len(active):
         m = len(active)
         # every stage of a bounce touches only its own path's row (and pixel): one
         # fused pass of chunks
         stages = [accel.trace_stage(active, ps), (camera_hit, sc, prm, active, ps, film, pm)]
+        if clipped:  # the first bounce only: later segments start on surfaces
+            stages.insert(1, (unclip, cam, active, ps))
+            clipped = False
         if prm.en_merge > 0 and sppm is not None:
             gather, st = sppm
             stages.append((gather, sc, prm, active, ps, st, grid))

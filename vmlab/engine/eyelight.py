@@ -1,15 +1,16 @@
 """Eye light (`el`): a fast preview, |cos| times the total albedo at the first hit; lights show
 their radiance.
 
-An integrator of its own: one primary ray per pixel (the camera pass's kernels.camera.pixel_ray),
+An integrator of its own: one primary ray per pixel (the camera pass's kernels.camera.camera_ray),
 one batch of closest hits, one shading stage; no light paths, no MIS."""
 
 import numpy as np
 
 from ..kernels import lights
-from ..kernels.camera import pixel_ray
-from ..layout import C_POS, M_KD, M_KM, M_KS
+from ..kernels.camera import camera_ray, clips
+from ..layout import M_KD, M_KM, M_KS
 from ..parallel import parallel_for, stage
+from .camerapass import unclip
 from .common import surface
 from .state import path_state
 
@@ -17,14 +18,9 @@ from .state import path_state
 @stage
 def eye_rays(lo, hi, camera, params, paths):
     for p in range(lo, hi):
-        paths.d[p, 0], paths.d[p, 1], paths.d[p, 2] = pixel_ray(
-            camera, params.seed, params.iteration, p
-        )
-        paths.o[p, 0], paths.o[p, 1], paths.o[p, 2] = (
-            camera[C_POS],
-            camera[C_POS + 1],
-            camera[C_POS + 2],
-        )
+        ox, oy, oz, dx, dy, dz = camera_ray(camera, params.seed, params.iteration, p)
+        paths.o[p, 0], paths.o[p, 1], paths.o[p, 2] = ox, oy, oz
+        paths.d[p, 0], paths.d[p, 1], paths.d[p, 2] = dx, dy, dz
 
 
 @stage
@@ -70,5 +66,8 @@ def trace_eye_light(accel, sc, cam, prm, film):
     n = prm.n_pixels
     ps = path_state(n)
     parallel_for(eye_rays, n, cam, prm, ps)
-    accel.trace(np.arange(n, dtype=np.int64), ps)
+    rows = np.arange(n, dtype=np.int64)
+    accel.trace(rows, ps)
+    if clips(cam):
+        parallel_for(unclip, n, cam, rows, ps)
     parallel_for(eye_shade, n, sc, ps, film)

@@ -20,11 +20,24 @@ import numpy as np
 
 from ..accel import OFFSET_REL, occluded_one, spawn
 from ..kernels import bsdf, lights
-from ..kernels.camera import pixel_at, world_to_raster
-from ..kernels.rng import D_EMIT, D_LIGHT_PICK, LIGHT_STREAM, rand
+from ..kernels.camera import clip_reach, lens_point, lens_to_raster, pixel_at
+from ..kernels.rng import D_EMIT, D_LIGHT_PICK, LIGHT_STREAM, V_LENS, rand, vertex_dim
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
-from ..layout import C_F, C_FWD, C_POS, L_AREA, L_CENTRE, L_N, L_RADIUS, L_SPHERE, L_TYPE
+from ..layout import (
+    C_F,
+    C_FAR,
+    C_FWD,
+    C_LENS,
+    C_NEAR,
+    C_POS,
+    L_AREA,
+    L_CENTRE,
+    L_N,
+    L_RADIUS,
+    L_SPHERE,
+    L_TYPE,
+)
 from ..mergegrid import build_grid_with
 from ..parallel import parallel_for, parallel_stages, stage, threads
 from .common import if_present, layer_index, mis
@@ -158,22 +171,37 @@ def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
     """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): weight against
     every technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis,
     None: uniform). Returns the shadow ray (origin, direction, length), the weighted and unweighted
-    contribution, the pixel (-1: none) and the layer row (-1: none)."""
+    contribution, the pixel (-1: none) and the layer row (-1: none). A thin lens's camera vertex is
+    a point of its aperture drawn from the vertex's V_LENS numbers (kernels/camera.py: the
+    contribution and the weights are the pinhole's formulas from that point)."""
     px, py, pz = paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2]
     nx, ny, nz = paths.n[i, 0], paths.n[i, 1], paths.n[i, 2]
     sx, sy, sz = paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2]
     wix, wiy, wiz = -paths.d[i, 0], -paths.d[i, 1], -paths.d[i, 2]
     mt, m = material_of(scene.mats, scene.mat_tex, paths.row, i, paths.mat[i])
-    dx, dy, dz = camera[C_POS] - px, camera[C_POS + 1] - py, camera[C_POS + 2] - pz
+    ex, ey, ez = camera[C_POS], camera[C_POS + 1], camera[C_POS + 2]
+    if camera[C_LENS] > 0.0:
+        dim = vertex_dim(paths.plen[i], V_LENS)
+        ex, ey, ez = lens_point(
+            camera,
+            rand(params.seed, params.iteration, LIGHT_STREAM + i, dim),
+            rand(params.seed, params.iteration, LIGHT_STREAM + i, dim + 1),
+        )
+    dx, dy, dz = ex - px, ey - py, ez - pz
     cos_cam = -(camera[C_FWD] * dx + camera[C_FWD + 1] * dy + camera[C_FWD + 2] * dz)
     none = (px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1)
     if cos_cam <= 0.0:
         return none
-    x, y, inside = world_to_raster(camera, px, py, pz)
+    x, y, inside = lens_to_raster(camera, ex, ey, ez, px, py, pz)
     if not inside:
         return none
     dist2 = dx * dx + dy * dy + dz * dz
     dist = np.sqrt(dist2)
+    reach = dist  # how much of the way to the camera can occlude the vertex
+    if camera[C_NEAR] > 0.0 or camera[C_FAR] < np.inf:
+        reach = clip_reach(camera, px, py, pz, dist)
+        if reach <= 0.0:
+            return none
     dx, dy, dz = dx / dist, dy / dist, dz / dist
     cos_cam /= dist
     fr, fg, fb, cos_to_cam, pdf_f, pdf_r = bsdf.evaluate_light(
@@ -222,7 +250,7 @@ def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
         dx,
         dy,
         dz,
-        dist,
+        reach,
         w * cu_r,
         w * cu_g,
         w * cu_b,

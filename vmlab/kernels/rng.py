@@ -17,6 +17,7 @@ LIGHT_STREAM = 1 << 40  # light sub-path p draws from stream LIGHT_STREAM + p; c
 # vertex_dim(plen, slot) for slot < DIMS_PER_VERTEX, so a bounce's numbers never depend on
 # another's.
 D_PIXEL = 0  # camera path: jitter of the raster position, x then y (2)
+D_LENS = 2  # camera path: the point on a thin lens's aperture (2)
 D_LIGHT_PICK = 0  # light path: the emitting light (1)
 D_EMIT = 1  # light path: emission direction (2), then position on the light (2)
 DIMS_PER_VERTEX = 8
@@ -24,6 +25,8 @@ V_NEE_PICK = 0  # camera vertex: the light chosen for next-event estimation (1)
 V_NEE_POINT = 1  # camera vertex: the point on that light (2)
 V_BSDF = 3  # the next direction: two for the direction, one for the lobe (3)
 V_ROULETTE = 6  # Russian roulette (1)
+V_LENS = 1  # light vertex: the lens point of its connection to the camera (2; V_NEE_POINT's slots,
+# which only camera vertices use)
 
 _K1 = np.uint64(0x9E3779B97F4A7C15)
 _K2 = np.uint64(0xD1B54A32D192ED03)

@@ -1,7 +1,7 @@
 """The TOML scene format: parse, validate, and build a `Scene`.
 
     [camera]    position, forward (or look_at), up, or to_world (Mitsuba's sensor frame); fov,
-                fov_axis
+                fov_axis; aperture_radius, focus_distance (a thin lens), near_clip, far_clip
     [film]      width, height: the default resolution
     [integrator]  max_depth: the default max length
     [materials.NAME]  type = diffuse | glossy | mirror | glass | black
@@ -40,7 +40,8 @@ TOP_KEYS = {
     "integrator",
     "textures",
 }
-CAMERA_KEYS = {"position", "forward", "look_at", "up", "fov", "fov_axis", "to_world"}
+LENS_KEYS = ("aperture_radius", "focus_distance", "near_clip", "far_clip")
+CAMERA_KEYS = {"position", "forward", "look_at", "up", "fov", "fov_axis", "to_world", *LENS_KEYS}
 FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
 
 
@@ -141,13 +142,40 @@ def _count(c, v, key, lo, hi=None):
 
 
 def _camera(c, cam):
-    """position, unit forward, up, fov, fov_axis, and (from to_world) the image's right vector."""
+    """position, unit forward, up, fov, fov_axis, (from to_world) the image's right vector, and the
+    lens and clip planes that are given (kernels/camera.py)."""
     c.check_keys(
         cam,
         CAMERA_KEYS,
         "camera",
         required=("fov",) if "to_world" in cam else ("position", "up", "fov"),
     )
+    out = _frame(c, cam)
+    out.update(_lens(c, cam))
+    return out
+
+
+def _lens(c, cam):
+    """Mitsuba's thinlens and clip planes: aperture_radius >= 0 (0: a pinhole), focus_distance > 0
+    (default far_clip, else 1e4, as Mitsuba's), near_clip >= 0 < far_clip; only the keys given (a
+    camera without them is the pinhole without clipping)."""
+    out = {}
+    if "aperture_radius" in cam:
+        out["aperture_radius"] = c.number(cam["aperture_radius"], "camera.aperture_radius", lo=0)
+    if "focus_distance" in cam:
+        out["focus_distance"] = c.number(
+            cam["focus_distance"], "camera.focus_distance", lo=0, lo_open=True
+        )
+    if "near_clip" in cam:
+        out["near_clip"] = c.number(cam["near_clip"], "camera.near_clip", lo=0)
+    if "far_clip" in cam:
+        out["far_clip"] = c.number(
+            cam["far_clip"], "camera.far_clip", lo=out.get("near_clip", 0.0), lo_open=True
+        )
+    return out
+
+
+def _frame(c, cam):
     fov = c.number(cam["fov"], "camera.fov", lo=0, hi=179, lo_open=True)
     fov_axis = cam.get("fov_axis", "x")
     if fov_axis not in FOV_AXES:

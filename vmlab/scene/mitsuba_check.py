@@ -5,7 +5,8 @@ Compared, each within float32's precision (relative 1e-4; geometry 1e-3 of the s
 vmlab tessellating curved primitives with their area kept):
 
 - the sensor: position and viewing frame (to_world's columns), the horizontal field of view
-  (Mitsuba's x_fov) after fov_axis, the film size;
+  (Mitsuba's x_fov) after fov_axis, the film size, a thinlens's aperture radius and focus
+  distance, and the clip planes the file gives (without them vmlab clips nothing);
 - each shape, matched in file order: its surface area and bounding box (so its transform), the
   triangle count of a mesh, its area emitter's radiance, and its BSDF as vmlab's material row
   holds it: sidedness, colours (reflectance, specular, transmittance), the IOR ratio as Mitsuba
@@ -112,7 +113,7 @@ def check(path, defines=None, reference=None, strict=False):
 
 def _sensor(rep, mi, ms, doc, scene, path):
     from ..kernels.camera import camera_array
-    from ..layout import C_F
+    from ..layout import C_F, C_FOCUS, C_LENS
 
     sensors = ms.sensors()
     if not sensors:
@@ -135,6 +136,13 @@ def _sensor(rep, mi, ms, doc, scene, path):
         rep.value(
             where, "to_world image x (-x)", cam["right"], -m[:3, 0] / np.linalg.norm(m[:3, 0])
         )
+    if "aperture_radius" in p:  # a thinlens (Mitsuba turns a radius of 0 into float32's epsilon)
+        ours = camera_array(cam, w, h)
+        rep.value(where, "aperture_radius", ours[C_LENS], p["aperture_radius"], atol=1e-7)
+        rep.value(where, "focus_distance", ours[C_FOCUS], p["focus_distance"])
+    for k in ("near_clip", "far_clip"):
+        if k in cam:
+            rep.value(where, k, cam[k], p[k])
 
 
 # ---- shapes
@@ -146,7 +154,8 @@ def _shapes(rep, mi, ms, doc, tr, scene, path):
     if len(ours) != len(theirs):
         rep.same(f"{path}", "shape count (instances aside)", len(ours), len(theirs))
         return
-    size = max(float(np.ptp(scene.arrays.tri_v.reshape(-1, 3), axis=0).max(initial=0)), 1e-9)
+    tri_v = scene.arrays.tri_v.reshape(-1, 3)
+    size = max(float(np.ptp(tri_v, axis=0).max()) if len(tri_v) else 0.0, 1e-9)
     names = scene.material_names
     for (node, i), m in zip(ours, theirs):
         if i is None:

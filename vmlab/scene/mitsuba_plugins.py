@@ -448,14 +448,18 @@ def _perspective(x, node, p):
         cam["fov_axis"] = axis
     ops = x.pop_transform(p)
     cam["to_world"] = ops or [{"scale": 1.0}]
-    for k in ("near_clip", "far_clip"):
-        v = x.number(p, k)
-        if (
-            v is not None
-            and not (k == "near_clip" and v <= 0.01)
-            and not (k == "far_clip" and v >= 1e4)
-        ):
-            x.warn(p.get(k) or node, f"{k} = {v} ignored (vmlab has no clipping planes)")
+    # the clip planes the file gives (depths along the viewing axis, Mitsuba's rule 0 < near < far
+    # with its defaults 0.01 and 1e4); absent, vmlab clips nothing (Mitsuba's defaults differ only
+    # for surfaces within 0.01 of the camera or beyond 1e4)
+    near, far = x.number(p, "near_clip"), x.number(p, "far_clip")
+    if near is not None and near <= 0:
+        x.fail(node, f"near_clip must be greater than zero, got {near}", "near_clip")
+    if (1e-2 if near is None else near) >= (1e4 if far is None else far):
+        x.fail(node, f"near_clip must be smaller than far_clip ({near} >= {far})", "near_clip")
+    if near is not None:
+        cam["near_clip"] = near
+    if far is not None:
+        cam["far_clip"] = far
     p.pop("#sampler", None)  # sample counts are --iterations / --time in vmlab
     film = {}
     for f in p.pop("#film", []):
@@ -464,10 +468,19 @@ def _perspective(x, node, p):
 
 
 def _thinlens(x, node, p):
-    p.pop("aperture_radius", None)
-    p.pop("focus_distance", None)
-    x.warn(node, "thinlens: rendered as a pinhole (no depth of field)")
-    return _perspective(x, node, p)
+    """Mitsuba 3's thinlens: aperture_radius required (0 is Mitsuba's epsilon, a pinhole here),
+    focus_distance by default far_clip (Mitsuba's ProjectiveCamera)."""
+    radius, focus = x.number(p, "aperture_radius"), x.number(p, "focus_distance")
+    if radius is None:
+        x.fail(node, "thinlens needs aperture_radius (Mitsuba 3 has no default)", "aperture_radius")
+    if radius < 0:
+        x.fail(node, f"aperture_radius must be >= 0, got {radius}", "aperture_radius")
+    cam, film = _perspective(x, node, p)
+    if focus is not None and focus <= 0:
+        x.fail(node, f"focus_distance must be greater than zero, got {focus}", "focus_distance")
+    cam["aperture_radius"] = radius
+    cam["focus_distance"] = focus if focus is not None else cam.get("far_clip", 1e4)
+    return cam, film
 
 
 def _film(x, node, p):
@@ -710,18 +723,27 @@ TABLE = (
         _perspective,
         "`[camera]`: `fov_axis` x, y, diagonal, smaller, larger; `focal_length` (35 mm "
         "equivalent) as the diagonal fov 2 atan(43.27 mm / 2f); neither: Mitsuba's 50 mm; "
-        "`near_clip`, `far_clip` beyond Mitsuba's defaults warned; `<sampler>` ignored "
+        "`near_clip`, `far_clip` as given (depths along the viewing axis; absent: no clipping, "
+        "where Mitsuba clips at 0.01 and 1e4); `<sampler>` ignored "
         "(samples are `--iterations`/`--time`)",
-        ("fov", "focal_length", "fov_axis", "to_world"),
-        ignored=("near_clip", "far_clip"),
+        ("fov", "focal_length", "fov_axis", "to_world", "near_clip", "far_clip"),
     ),
     Plugin(
         "sensor",
         ("thinlens",),
         _thinlens,
-        "warned: a pinhole, as `perspective`",
-        ("fov", "focal_length", "fov_axis", "to_world"),
-        ignored=("aperture_radius", "focus_distance", "near_clip", "far_clip"),
+        "`[camera]` as `perspective`, with `aperture_radius` (required; 0: a pinhole) and "
+        "`focus_distance` (default `far_clip`, else 1e4): depth of field on every algorithm",
+        (
+            "fov",
+            "focal_length",
+            "fov_axis",
+            "to_world",
+            "near_clip",
+            "far_clip",
+            "aperture_radius",
+            "focus_distance",
+        ),
     ),
     Plugin(
         "film",

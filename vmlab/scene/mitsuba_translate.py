@@ -258,7 +258,7 @@ class Translator:
         if entry is None:
             self.fail(
                 node,
-                f"sensor type {t!r} is not supported; allowed: perspective (thinlens as a pinhole)",
+                f"sensor type {t!r} is not supported; allowed: perspective, thinlens",
                 "type",
             )
         p = self.props(node)

@@ -168,7 +168,9 @@ class Scene:
         textures: (tex_head, tex_data, mat_tex) of kernels/texture.py, or None."""
         self.name = name
         self.source = source  # the file it was loaded from (or None)
-        self.camera = camera  # dict: position, forward, up, fov (degrees, horizontal)
+        # dict: position, forward, up, fov (degrees, horizontal), and where given right, fov_axis,
+        # aperture_radius, focus_distance, near_clip, far_clip (kernels/camera.py camera_array)
+        self.camera = camera
         self.material_names = list(material_names)
         tri_v = np.asarray(tri_v, np.float64).reshape(-1, 3, 3)
         sph = np.asarray(sph, np.float64).reshape(-1, 4)
