@@ -8,11 +8,13 @@
   a diffuse scene with spheres in front of, on and behind the focal plane, 32x32, B batches, 8x8
   blocks (defocus moves light by a few pixels, so the blocks are small); each case states its
   power: the smallest uniform relative error of vmlab's image rejected with probability 0.95 must
-  be below CLAIM (measured 1.6-1.9 % for the lens, 2.3-2.6 % for the clip scene), and the same test
-  rejects vmlab's pinhole image of the lens scene and its unclipped image of the clip scene.
+  be below CLAIM (measured 0.96 % for pt, bpt and vcm on the lens scene, 0.94-0.97 % on the clip
+  scene), and the same test rejects vmlab's pinhole image of the lens scene and its unclipped image
+  of the clip scene (p < 1e-300 for both).
 - Light tracing against path tracing (both vmlab) under the lens, where lt's connection to the
   camera draws its own lens point and weighs it by the lens importance, and under the clip planes,
-  where a connection must pass through what lies before the near plane.
+  where a connection must pass through what lies before the near plane (power: LT_CLAIM, measured
+  1.8 % and 1.5 %); and lt's weight through a lens against the MIS oracle (tests/oracle.py).
 - The importer translates thinlens, near_clip and far_clip, and check-import compares them with
   mi.traverse.
 """
@@ -39,7 +41,8 @@ needs_mitsuba = pytest.mark.skipif(
 
 RES, B, SPP, MAX_LEN, BLOCK = 32, 8, 64, 5, 8
 LT_SPP = 192  # light tracing's iterations per batch: its pixels are noisier than pt's
-CLAIM = {"lens": 0.03, "clip": 0.04}
+CLAIM = {"lens": 0.02, "clip": 0.02}
+LT_CLAIM = 0.03
 LENS = {"aperture_radius": 0.3, "focus_distance": 4.0}
 CLIP = {"near_clip": 2.0, "far_clip": 6.0}
 CAMERA = {"position": [0, -4, 1], "look_at": [0, 0, 0.6], "up": [0, 0, 1], "fov": 40}
@@ -142,7 +145,22 @@ def test_light_tracing_agrees_with_path_tracing(name):
     lt = batches(scene(SCENES[name]), "lt", RES, B, LT_SPP, seed=8, max_length=MAX_LEN)[0]
     p = agreement_pvalue(pt, lt, block=BLOCK)
     assert p > ALPHA, f"{name}: lt / pt mean - 1 = {lt.mean() / pt.mean() - 1.0:+.4f}, p = {p:.2e}"
-    assert detectable_error(pt, lt, block=BLOCK) < CLAIM[name]
+    assert detectable_error(pt, lt, block=BLOCK) < LT_CLAIM
+
+
+def test_the_near_plane_cuts_the_curtain_off_for_the_eye_light():
+    """el shades the first hit (|cos| times albedo, no shadows): with the near plane at 2 its image
+    is the same, bit for bit, whether the curtain at depth 1 is there or not, and differs without
+    the clip; the lens scene's el image differs from the pinhole's (its rays leave the aperture)."""
+    from vmlab import render
+
+    doc = scene_doc(CLIP)
+    bare = dict(doc, shapes=[s for i, s in enumerate(doc["shapes"]) if i != 2])
+    kw = dict(algorithm="el", iterations=2, resolution=16, seed=1)
+    clipped = render(build_scene(doc, "clip.toml"), **kw)
+    assert np.array_equal(clipped, render(build_scene(bare, "bare.toml"), **kw))
+    assert not np.array_equal(clipped, render(scene({}), **kw))
+    assert not np.array_equal(render(scene(LENS), **kw), render(scene({}), **kw))
 
 
 # ---- sampling
@@ -191,7 +209,8 @@ def test_lens_points_are_uniform_on_the_aperture():
 
 def test_rays_aim_at_the_focal_plane_point_of_their_raster_sample():
     """A lens ray meets the focal plane where the pinhole ray of its raster sample does, and
-    lens_to_raster (light tracing's map) returns that raster position; each pixel's rays land in it."""
+    lens_to_raster (light tracing's map) returns that raster position: each pixel's rays land in
+    it."""
     cam = _lens_camera()
     n = int(cam[C_W] * cam[C_H]) * 4
     o, d = _rays(cam, n, 1)
@@ -245,6 +264,61 @@ def test_a_pinhole_camera_ray_is_the_pinhole_ray():
     for p in range(64):
         o = camera_ray(cam, 1, 2, p)
         assert o[:3] == tuple(cam[C_POS : C_POS + 3]) and o[3:] == pixel_ray(cam, 1, 2, p)
+
+
+def test_light_tracing_through_a_lens_takes_the_oracle_weight():
+    """Both techniques that make a lens camera's vertex (a camera ray, a light vertex's connection)
+    draw it uniformly on the aperture, so its density cancels from every MIS weight and each
+    technique's weight is the one a pinhole at that lens point would give (kernels/camera.py).
+    lightpass.light_trace through a lens, on random paths of every light type of tests/test_mis.py
+    with every technique enabled, must give the path whose camera vertex is the lens point it draws
+    the oracle's light-tracing weight (tests/oracle.py, whose weights sum to one) and the pinhole's
+    unweighted contribution there; a kernel that connected to the lens centre instead is off by the
+    aperture's offset."""
+    import oracle
+    import test_mis as M
+
+    from vmlab.engine.lightpass import light_trace
+    from vmlab.engine.params import TECHNIQUES
+    from vmlab.engine.state import path_state
+    from vmlab.kernels.rng import LIGHT_STREAM, V_LENS, rand, vertex_dim
+    from vmlab.kernels.sampling import concentric_disc
+    from vmlab.layout import C_FOCUS, C_LENS
+
+    subset, checked = frozenset(TECHNIQUES), 0
+    for seed in range(40):
+        path = M.random_path(M.SCENES[seed % len(M.SCENES)], 2 + seed % 6, seed)
+        k, n_light, radius = path.k, 1000 + seed, 0.01
+        prm = M.params(subset, 2.0, radius, n_light, layer_max=k, seed=seed)
+        ei = M.EngineInputs(path)
+        L, _, _ = M.engine_states(ei, prm)
+        want = oracle.weights(path, oracle.techniques(path, n_light, radius), subset, 2.0)
+        # a lens (radius 0.05, focused at 3) whose point drawn for this vertex is the path's camera
+        cam = path.cam.copy()
+        cam[C_LENS], cam[C_FOCUS] = 0.05, 3.0
+        dim = vertex_dim(k - 1, V_LENS)
+        a, b = concentric_disc(
+            rand(prm.seed, prm.iteration, LIGHT_STREAM, dim),
+            rand(prm.seed, prm.iteration, LIGHT_STREAM, dim + 1),
+        )
+        cam[C_POS : C_POS + 3] -= 0.05 * (a * cam[C_RIGHT : C_RIGHT + 3] + b * cam[C_UP : C_UP + 3])
+        vcm, vc, _, n, wi, _, _, _ = L[k - 1]
+        out = []
+        for c in (cam, path.cam):
+            ps = path_state(1)
+            ps.pos[0], ps.n[0], ps.ns[0], ps.d[0] = path.pos[k - 1], n, n, -wi
+            ps.mat[0], ps.plen[0] = path.mat[k - 1], k - 1
+            ps.prim[0] = M.locate(ei.geo, path.pos[k - 1], path.mat[k - 1])[0]
+            ps.vcm[0], ps.vc[0], ps.thr[0] = vcm, vc, 1.0
+            out.append(light_trace(path.sc, c, prm, ei.geo.accel.query(1), ps, 0, None))
+        lens, pinhole = out
+        if lens[13] < 0 or pinhole[13] < 0 or want[f"s={k}"] < M.TINY:
+            continue  # off the film
+        w = sum(lens[7:10]) / sum(lens[10:13])
+        assert math.isclose(w, want[f"s={k}"], rel_tol=1e-9), (seed, w, want[f"s={k}"])
+        np.testing.assert_allclose(lens[10:13], pinhole[10:13], rtol=1e-9)
+        checked += 1
+    assert checked >= 25
 
 
 # ---- scene formats
