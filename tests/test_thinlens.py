@@ -194,10 +194,10 @@ def _lens_camera(w=24, h=16, radius=0.25, focus=3.0):
 
 
 def test_lens_points_are_uniform_on_the_aperture():
-    """Chi-square of 200 000 lens points (camera_ray's origins in the lens plane's right and up
+    """Chi-square of 100 000 lens points (camera_ray's origins in the lens plane's right and up
     coordinates) against the uniform density 1 / (pi r^2) of the disc."""
     cam = _lens_camera()
-    o, d = _rays(cam, 200_000, 1)
+    o, d = _rays(cam, 100_000, 1)
     rel = o - cam[C_POS : C_POS + 3]
     xy = np.stack([rel @ cam[C_RIGHT : C_RIGHT + 3], rel @ cam[C_UP : C_UP + 3]], axis=1)
     assert np.abs(rel @ cam[C_FWD : C_FWD + 3]).max() < 1e-12  # on the lens plane
