@@ -1003,7 +1003,7 @@ def kernel_merge(ei, prm, L, C, j, pm=None):
         offsets,
     )
     assert offsets[1] - offsets[0] == 1
-    merge_at(p.sc, prm, camera, 0, film, grid, found, offsets[0], offsets[1], pm)
+    merge_at(p.sc, prm, camera, 0, film, grid, found, offsets[0], offsets[1], pm, None)
     row = np.flatnonzero(film.layers[:, 1, 0, :].sum(1))
     assert len(row) == 1
     return film.layers[row[0], 0, 0].sum() / film.layers[row[0], 1, 0].sum()

@@ -2,6 +2,7 @@
 `cached_renderer`, the one cache of scene structures every executor shares."""
 
 import copy
+import functools
 import threading
 from collections import OrderedDict
 
@@ -22,6 +23,7 @@ from .engine import (
     sequential,
 )
 from .errors import VmlabError
+from .extend import kernels, schedules
 from .film import Film
 from .kernels.camera import camera_array
 from .settings import SETTING, RenderSettings
@@ -60,6 +62,7 @@ class Renderer:
             if settings.radius is not None
             else settings.radius_factor * float(self.scene.bounds[3])
         )
+        self._schedule = schedules.Schedule(settings.schedule, self.r1, settings.alpha)
         self._iterate = self._integrator()
         self.layer_names = layer_names(settings.technique_layers)
         light, stores, camera = resources.light_load(
@@ -102,7 +105,7 @@ class Renderer:
         """The algorithm's iteration function; a sequential one (sppm) is an object holding this
         render's state."""
         s = self.settings
-        return integrator(
+        iterate = integrator(
             self.algorithm,
             self.width * self.height,
             self.r1,
@@ -112,14 +115,23 @@ class Renderer:
             s.mis_pilot,
             self.params,
         )
+        # a merge kernel other than the box is compiled into the merge stage
+        # (vmlab/extend/kernels.py; settings allow one with the plain bidirectional integrator only)
+        kernel = kernels.merge_kernel(s.merge_kernel).args
+        return iterate if kernel is None else functools.partial(iterate, kernel=kernel)
 
     @property
     def sequential_state(self):
-        """A sequential algorithm's state (engine/sppm.py Sppm: snapshot(), restore()), or None."""
+        """A sequential algorithm's state (engine/sppm.py Sppm: snapshot(), restore()), an adaptive
+        radius schedule's (vmlab/extend/schedules.py Schedule), or None."""
+        if self._schedule.keeps_state:
+            return self._schedule
         return self._iterate if sequential(self.settings) else None
 
     def radius(self, iteration):
-        return radius_at(iteration, self.r1, self.alpha, self.schedule)
+        if self._schedule.func is None:  # a built-in: engine/params.py radius_at
+            return radius_at(iteration, self.r1, self.alpha, self.schedule)
+        return self._schedule.radius(iteration)
 
     def params(self, iteration):
         return make_params(
@@ -143,6 +155,7 @@ class Renderer:
         r.settings = self.settings.replace(seed=seed)
         r.film = Film(self.width, self.height, self.layer_names)
         r.elapsed, r.light_vertices = 0.0, 0
+        r._schedule = schedules.Schedule(r.settings.schedule, r.r1, r.settings.alpha)
         r._iterate = r._integrator()
         return r
 
@@ -158,6 +171,7 @@ class Renderer:
                 self.light_vertices = self._iterate(
                     self.accel, self.scene.arrays, self.cam, self.params(i), arrays
                 )
+                self._schedule.observe(i, self.light_vertices)
                 film.iterations += 1
             return film
         # technique layers: each iteration into a scratch film, so its second moments can be kept
@@ -168,6 +182,7 @@ class Renderer:
             self.light_vertices = self._iterate(
                 self.accel, self.scene.arrays, self.cam, self.params(i), one
             )
+            self._schedule.observe(i, self.light_vertices)
             film.add_iteration(one.sum, one.layers)
         return film
 
@@ -246,7 +261,12 @@ class Renderer:
             light_paths=self.light_paths,
             r1=self.r1,
             alpha=self.alpha,
-            schedule=self.schedule,
+            schedule=schedules.describe(self.schedule),
+            **(
+                {}
+                if self.settings.merge_kernel == "box"
+                else {"merge_kernel": kernels.merge_kernel(self.settings.merge_kernel).name}
+            ),
             mis_beta=self.mis_beta,
             mis=self.settings.mis,
             vmlab_version=__version__,

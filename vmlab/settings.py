@@ -28,6 +28,9 @@ from .engine.params import (
     resolve_techniques,
 )
 from .errors import VmlabError
+from .extend import is_reference
+from .extend.kernels import MERGE_KERNELS, merge_kernel
+from .extend.schedules import keeps_state
 from .scene import load_scene, resolve_scene_path
 from .scene.fields import MAX_PATH_LENGTH, Fields
 
@@ -57,7 +60,9 @@ class Setting:
     as {name} and hold {choices} and {range}. `unset` says what None means (`key_unset`: in an
     experiment config). `flag_default`: the flag's default where it differs from the field's.
     `optional`: kept in an experiment's settings only where it differs from the default, so that
-    runs and references made before it existed keep their fingerprints."""
+    runs and references made before it existed keep their fingerprints. `user`: beside `choices`,
+    a function of the user's own, by reference (module:function, vmlab.extend) or, from Python,
+    the function itself."""
 
     name: str
     type: object
@@ -74,6 +79,7 @@ class Setting:
     key_unset: str = None
     flag_default: object = None
     optional: bool = False
+    user: bool = False
 
     @property
     def dest(self):
@@ -82,6 +88,8 @@ class Setting:
 
     def check(self, c, v, key):
         """v validated by the Fields reader c, normalised (int, float or str); errors name key."""
+        if self.user and (is_reference(v) or callable(v)):
+            return v  # loaded and checked by RenderSettings (vmlab.extend)
         if self.choices is not None:
             return c.string(v, key, self.choices, self.what)
         if self.type is int:
@@ -201,7 +209,20 @@ class RenderSettings:
         unset="the algorithm's",
     )
     schedule: str = setting(
-        "closed-form", "merge radius schedule: {choices}", choices=SCHEDULES, what="radius schedule"
+        "closed-form",
+        "merge radius schedule: {choices}, or module:function of your own (docs/extending.md)",
+        choices=SCHEDULES,
+        what="radius schedule",
+        user=True,
+    )
+    merge_kernel: str = setting(
+        "box",
+        "weight of a light vertex within the merge radius: {choices} (normalised over the disc), "
+        "or module:function of your own, k(t) of t = d^2 / r^2 (docs/extending.md)",
+        choices=MERGE_KERNELS,
+        what="merge kernel",
+        optional=True,
+        user=True,
     )
     radius_factor: float = setting(
         0.003,
@@ -333,6 +354,39 @@ class RenderSettings:
                 "use ppm for them"
             )
         self._check_merge_factors()
+        self._check_extensions()
+
+    def _check_extensions(self):
+        """A schedule or merge kernel of the user's own: loaded (its errors name the flag), and
+        what it allows of the other settings."""
+        if keeps_state(self.schedule) and (
+            self.mis == "variance"
+            or self.radius_mode == "sppm"
+            or ALGORITHMS[self.algorithm].get("sequential")
+        ):
+            raise VmlabError(
+                "--schedule: an adaptive schedule (f(i, r1, alpha, state)) is not supported with "
+                "--mis variance (its pilot renders iterations aside) or SPPM's radii (sppm, "
+                "--radius-mode sppm: their radii are their own); choose one"
+            )
+        if merge_kernel(self.merge_kernel).func is None:  # the box: every algorithm's default
+            return
+        techniques, _, _ = resolve_techniques(self.algorithm, self.techniques)
+        if "merge" not in techniques or ALGORITHMS[self.algorithm]["integrator"] != "bidirectional":
+            raise VmlabError(
+                f"--merge-kernel: weights the merges of ppm, bpm and vcm; {self.algorithm} has "
+                "none it could weight (sppm's estimate counts its photons: Hachisuka and Jensen)"
+            )
+        if self.radius_mode == "sppm" or self.mis == "variance":
+            raise VmlabError(
+                "--merge-kernel: a kernel other than box is not supported with --radius-mode sppm "
+                "or --mis variance (their per-pixel constants assume the box); choose one"
+            )
+
+    @property
+    def schedule_keeps_state(self):
+        """Is the schedule adaptive, so that iteration i depends on the ones before?"""
+        return keeps_state(self.schedule)
 
     def _check_merge_factors(self):
         """radius_mode and mis: the algorithms they apply to."""

@@ -70,9 +70,11 @@ def integrator(
 def sequential(algorithm):
     """Does iteration i of the algorithm depend on iterations 1 .. i - 1 (so no chunk can run
     elsewhere)? algorithm: its name, or RenderSettings (whose radius_mode "sppm" makes bpm and vcm
-    sequential)."""
+    sequential, as an adaptive radius schedule makes any algorithm: vmlab/extend/schedules.py)."""
     if not isinstance(algorithm, str):
         if getattr(algorithm, "radius_mode", "global") == "sppm":
+            return True
+        if getattr(algorithm, "schedule_keeps_state", False):
             return True
         algorithm = algorithm.algorithm
     return bool(ALGORITHMS[algorithm].get("sequential"))

@@ -232,13 +232,14 @@ def lobes_at(scene, paths, p):
 
 
 @nb.njit(cache=True, nogil=True)
-def camera_merge(lo, hi, scene, params, queue, paths, film, grid, pixel_mis):
+def camera_merge(lo, hi, scene, params, queue, paths, film, grid, pixel_mis, kernel):
     """Vertex merging at the active paths' non-specular vertices. A stage of its own, so that
     algorithms without merging neither run nor compile it. The one stage that allocates (the
     range query's row buffer), so it keeps numba's reference counting and hands each vertex to
     merge_at, which is compiled without it (see parallel.stage). It makes the range queries of a
     block of QUERY_BLOCK rows before it merges at any of them, so that their cache misses
-    overlap (mergegrid.gather_block)."""
+    overlap (mergegrid.gather_block). kernel: the merge kernel, None for the box (compiled
+    without a kernel's code), else its normalised weight k(t) / I (vmlab/extend/kernels.py)."""
     found = np.empty(64 * QUERY_BLOCK, np.int64)  # the grid's range-query rows, grown as needed
     ranges, offsets = np.empty((QUERY_BLOCK, 16), np.int64), np.empty(QUERY_BLOCK + 1, np.int64)
     nonspec = paths.nonspec
@@ -258,15 +259,17 @@ def camera_merge(lo, hi, scene, params, queue, paths, film, grid, pixel_mis):
                     offsets[k - k0],
                     offsets[k - k0 + 1],
                     pixel_mis,
+                    kernel,
                 )
 
 
 @stage  # not a stage, but compiled as one: without reference counting (see camera_merge)
-def merge_at(scene, params, paths, p, film, grid, found, first, end, pixel_mis):
+def merge_at(scene, params, paths, p, film, grid, found, first, end, pixel_mis, kernel):
     """Vertex merging of camera vertex p with every light vertex within r_p, its pixel's radius,
     among the grid's rows found[first .. end - 1] (those within the grid's r, which is the largest:
     mergegrid.gather_block): tech. rep. (38)-(39) with the pixel's constants pixel_mis
-    (state.PixelMis; None: the iteration's), normalised by 1 / (pi r_p^2 N). At the pixel's first
+    (state.PixelMis; None: the iteration's), normalised by 1 / (pi r_p^2 N) and, with a merge
+    kernel, weighted by its normalised k(d^2 / r_p^2) (camera_merge). At the pixel's first
     merging vertex the count within r_p goes to pixel_mis.found (SPPM radii's photon statistics).
     The grid's rows are the light vertices' merge records (layout.R_*)."""
     if end == first:
@@ -326,6 +329,11 @@ def merge_at(scene, params, paths, p, film, grid, found, first, end, pixel_mis):
         )
         w = if_present(paths.mis, _w_merge_record, (paths, p, rec, pdf_f, pdf_r, params), w)
         s = w * vm_norm_p
+        # a kernel weights the estimator's contribution only: the MIS weight w keeps merging's pdf
+        # pi r^2 p (the acceptance probability of the tech. report, mis.py's eta_VCM), against
+        # which every technique's weight is written, so the weights still sum to one; the kernel,
+        # normalised over the disc, changes only the merge's kernel bias, which vanishes with r
+        s = if_present(kernel, _kernel_weighted, (kernel, s, grid, found[j], px, py, pz, r2), s)
         add(
             film,
             params,
@@ -339,6 +347,14 @@ def merge_at(scene, params, paths, p, film, grid, found, first, end, pixel_mis):
         )
     if visible:
         if_present(pixel_mis, _count_found, (pixel_mis, p, counted), None)
+
+
+@nb.njit(cache=True, inline="always")
+def _kernel_weighted(kernel, s, grid, q, px, py, pz, r2):
+    """s times the merge kernel's normalised weight k(t) / I at t = d^2 / r^2 for grid row q
+    (within r of p: t in [0, 1])."""
+    dx, dy, dz = grid.pos[q, 0] - px, grid.pos[q, 1] - py, grid.pos[q, 2] - pz
+    return s * kernel(min((dx * dx + dy * dy + dz * dz) / r2, 1.0))
 
 
 @nb.njit(cache=True, inline="always")
@@ -623,14 +639,15 @@ def connect(scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_
     )
 
 
-def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
+def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None, kernel=None):
     """Trace one camera sub-path per pixel and add every technique's contributions to the film.
 
     Wavefront with a queue of active paths (pbrt-v4 style): path state lives in a PathState
     indexed by pixel and stays in place; each bounce the queue keeps the paths still alive.
     sppm: SPPM's (gather, SppmState) (engine/sppm.py, which builds on this module and so hands its
     stage in): the visible points gather into the state with that stage instead of merging.
-    pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own)."""
+    pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own).
+    kernel: the merge kernel (camera_merge; None: the box)."""
     n = prm.n_pixels
     ps = path_state(n, sc.mat_tex.shape[0] > 0, pm is not None)
     if prm.mis_mode > 0:  # the non-recursive MIS keeps every vertex's densities (mis_full.py)
@@ -646,7 +663,7 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
             gather, st = sppm
             stages.append((gather, sc, prm, active, ps, st, grid))
         elif prm.en_merge > 0:
-            stages.append((camera_merge, sc, prm, active, ps, film, grid, pm))
+            stages.append((camera_merge, sc, prm, active, ps, film, grid, pm, kernel))
         if prm.en_nee > 0 or prm.en_conn > 0:
             stages.append(
                 (

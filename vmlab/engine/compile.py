@@ -161,7 +161,7 @@ def _compile(parts, pixel, features):
         "camera_hit": [(camera_hit, sc, prm, rows, ps, film, pm)],
         # the per-pixel variant's merges: SPPM radii update the radii from pm.found
         # (variance-aware MIS does not)
-        "camera_merge": [(camera_merge, sc, prm, rows, ps, film, grid, pm)]
+        "camera_merge": [(camera_merge, sc, prm, rows, ps, film, grid, pm, None)]
         + ([(update_radii, sppm_state(16, 1.0), 0.7, pm.found)] if pixel else []),
         "gather": [
             (gather, sc, prm, rows, ps, sppm_state(16, 1.0), grid),

@@ -16,10 +16,11 @@ from .lightpass import build_merge_grid, trace_light_paths
 from .state import light_vertices
 
 
-def bidirectional(accel, sc, cam, prm, film, pm=None):
+def bidirectional(accel, sc, cam, prm, film, pm=None, kernel=None):
     """light pass -> merge grid -> camera pass; returns the number of light vertices stored.
     pm: per-pixel MIS constants and radii (state.PixelMis; None: uniform). The grid's cells fit
-    the largest radius; each camera vertex filters by its pixel's."""
+    the largest radius; each camera vertex filters by its pixel's. kernel: the merge kernel
+    (camerapass.camera_merge; None: the box)."""
     needs_light = prm.en_lt > 0 or prm.en_conn > 0 or prm.en_merge > 0
     lv = (
         trace_light_paths(accel, sc, cam, prm, film, pm)
@@ -28,7 +29,7 @@ def bidirectional(accel, sc, cam, prm, film, pm=None):
     )
     r = prm.radius if pm is None else max(prm.radius, float(np.sqrt(pm.radius2.max())))
     grid = build_merge_grid(sc, lv, r) if prm.en_merge > 0 else empty_grid(prm.radius, MERGE_RECORD)
-    trace_camera_paths(accel, sc, cam, prm, film, lv, grid, pm=pm)
+    trace_camera_paths(accel, sc, cam, prm, film, lv, grid, pm=pm, kernel=kernel)
     return len(lv.path)
 
 
