@@ -24,6 +24,7 @@ against an independent rule).
 import functools
 import inspect
 import math
+import os
 import re
 import warnings
 from dataclasses import dataclass
@@ -214,7 +215,9 @@ def shorten(error):
         type(error).__name__,
     )
     cause = re.sub(r"\x1b\[[0-9;]*m", "", cause)  # numba colours its messages on a terminal
-    return f"{where.group(1)}, line {where.group(2)}: {cause}" if where else cause
+    if where is None:
+        return cause
+    return f"{os.path.abspath(where.group(1))}, line {where.group(2)}: {cause}"  # numba's: relative
 
 
 def integrate(func, panels=PANELS):

@@ -20,8 +20,9 @@ from ..errors import VmlabError
 from ..extend.kernels import merge_kernel
 
 # the independent rule: midpoint cells of a GRID x GRID lattice over the unit disc's square. Its
-# error on the disc's edge (the cells it cuts) is below 1e-4 for a kernel bounded by a few times
-# its mean (the box's: the lattice points in a circle, Gauss's circle problem, about 3e-6 here)
+# error comes from the disc's edge, the cells it cuts: measured 2.7e-5 for the box (whose weight
+# jumps there: the lattice points in a circle, Gauss's circle problem) and below 1e-8 for the
+# built-ins that vanish at the edge, well inside TOLERANCE
 GRID = 2000
 TOLERANCE = 1e-3
 
