@@ -131,3 +131,33 @@ def test_the_example_through_the_cli(tmp_path):
     assert meta["schedule"] == EXAMPLE
     api = vmlab.Renderer("cbox-spheres-ceiling", schedule=EXAMPLE, **TINY).run(iterations=2)
     assert np.array_equal(image, api.image().astype(np.float32))
+
+
+def test_dask_refuses_an_adaptive_schedule():
+    from vmlab.distributed import render_distributed
+
+    s = RenderSettings(scene="cbox-spheres-ceiling", schedule=EXAMPLE, **TINY)
+    with pytest.raises(VmlabError, match=r"--executor dask: ppm renders its iterations in order"):
+        render_distributed(None, s, 1, 4)
+
+
+@pytest.mark.full
+def test_dask_workers_load_a_schedule_and_a_kernel_by_reference(tmp_path):
+    """The workers are other processes: they import the user's files from the references."""
+    pytest.importorskip("dask.distributed")
+    from vmlab.distributed import close, connect, render_distributed
+
+    path = _write(
+        tmp_path, "halving.py", "def halve(i, r1, alpha):\n    return r1 / 2 ** (i / 4)\n"
+    )
+    kernel = os.path.join(ROOT, "examples", "epanechnikov.py") + ":epanechnikov"
+    local = vmlab.Renderer(
+        "cbox-spheres-ceiling", schedule=f"{path}:halve", merge_kernel=kernel, **TINY
+    )
+    local.run(iterations=4)
+    client = connect(workers=2)
+    try:
+        film = render_distributed(client, local.settings, 1, 4, chunk=1)
+    finally:
+        close(client)
+    assert np.array_equal(film.sum, local.film.sum)  # one iteration per chunk: bit-identical
