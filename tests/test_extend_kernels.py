@@ -124,6 +124,17 @@ def test_a_user_box_renders_the_built_in_box_bit_for_bit():
     assert np.array_equal(box, mine) and box.max() > 0
 
 
+@pytest.mark.full
+def test_the_example_renders_the_built_in_epanechnikov_in_vcm():
+    """vcm's merges (every camera vertex, with MIS) take the kernel as ppm's do; the user file's
+    1 / I is numerical, the built-in's exact: the images agree to rounding."""
+    vcm = dict(TINY, algorithm="vcm")
+    built_in = vmlab.render("cbox-spheres-ceiling", merge_kernel="epanechnikov", **vcm)
+    mine = vmlab.render("cbox-spheres-ceiling", merge_kernel=EXAMPLE, **vcm)
+    box = vmlab.render("cbox-spheres-ceiling", **vcm)
+    assert np.allclose(mine, built_in, rtol=1e-12, atol=1e-15) and not np.allclose(mine, box)
+
+
 def test_the_example_through_the_cli_weights_the_merges(tmp_path):
     out = tmp_path / "epa.exr"
     argv = ["render", "--quiet", "--scene", "cbox-spheres-ceiling", "--algorithm", "ppm"]
