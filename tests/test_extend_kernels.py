@@ -23,6 +23,7 @@ from vmlab.testing.kernels import check_merge_kernel
 pytestmark = pytest.mark.filterwarnings("ignore:First-class function type")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXAMPLE = os.path.join(ROOT, "examples", "epanechnikov.py") + ":epanechnikov"
+SCHEDULE = os.path.join(ROOT, "examples", "adaptive_schedule.py") + ":photon_count"
 # a tiny PPM render: every pixel is a merge, so a kernel changes every pixel it lights
 TINY = dict(algorithm="ppm", resolution=8, max_length=3, iterations=2, radius_factor=0.1)
 
@@ -157,13 +158,14 @@ def test_the_examples_run_through_an_experiment_config(tmp_path, monkeypatch):
     from vmlab.exp import records, run_experiment
     from vmlab.exp.config import load_config
 
+    monkeypatch.chdir(ROOT)  # the config names the examples relative to the repository root
     shipped = load_config(os.path.join(ROOT, "examples", "kernels.toml"))
     kinds = {
         m.name: (m.settings["schedule"], m.settings.get("merge_kernel")) for m in shipped.methods
     }
-    assert kinds["ppm-epanechnikov"][1] == "examples/epanechnikov.py:epanechnikov"
-    assert kinds["ppm-adaptive"][0] == "examples/adaptive_schedule.py:photon_count"
-    monkeypatch.chdir(ROOT)  # the config names the examples relative to the repository root
+    # settings keep a file's path absolute: Dask workers and resumed runs load the same file
+    assert kinds["ppm-epanechnikov"][1] == EXAMPLE
+    assert kinds["ppm-adaptive"][0] == SCHEDULE
     monkeypatch.setenv("VMLAB_NO_GIT", "1")
     config = tmp_path / "tiny.toml"
     config.write_text(

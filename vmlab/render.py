@@ -23,7 +23,8 @@ from .engine import (
     sequential,
 )
 from .errors import VmlabError
-from .extend import kernels, schedules
+from .extend import is_reference, kernels, schedules
+from .extend.heuristics import load_heuristic
 from .film import Film
 from .kernels.camera import camera_array
 from .settings import SETTING, RenderSettings
@@ -114,6 +115,7 @@ class Renderer:
             s.mis,
             s.mis_pilot,
             self.params,
+            load_heuristic(s.mis) if is_reference(s.mis) else None,
         )
         # a merge kernel other than the box is compiled into the merge stage
         # (vmlab/extend/kernels.py; settings allow one with the plain bidirectional integrator only)

@@ -20,6 +20,7 @@ from . import validate
 from .engine.params import (
     ALGORITHMS,
     MIS_CORRELATION,
+    MIS_FULL,
     MIS_MODES,
     MIS_RECURSIVE,
     RADIUS_MODES,
@@ -29,8 +30,11 @@ from .engine.params import (
 )
 from .errors import VmlabError
 from .extend import is_reference
+from .extend.heuristics import normalise_reference
 from .extend.kernels import MERGE_KERNELS, merge_kernel
+from .extend.kernels import normalise_reference as normalise_kernel
 from .extend.schedules import keeps_state
+from .extend.schedules import normalise_reference as normalise_schedule
 from .scene import load_scene, resolve_scene_path
 from .scene.fields import MAX_PATH_LENGTH, Fields
 
@@ -60,9 +64,9 @@ class Setting:
     as {name} and hold {choices} and {range}. `unset` says what None means (`key_unset`: in an
     experiment config). `flag_default`: the flag's default where it differs from the field's.
     `optional`: kept in an experiment's settings only where it differs from the default, so that
-    runs and references made before it existed keep their fingerprints. `user`: beside `choices`,
-    a function of the user's own, by reference (module:function, vmlab.extend) or, from Python,
-    the function itself."""
+    runs and references made before it existed keep their fingerprints. `reference`: the name of
+    user code that may stand in for one of the choices (module:function, file.py:function) and
+    its check (reference, key) -> the reference kept."""
 
     name: str
     type: object
@@ -79,7 +83,7 @@ class Setting:
     key_unset: str = None
     flag_default: object = None
     optional: bool = False
-    user: bool = False
+    reference: tuple = None
 
     @property
     def dest(self):
@@ -88,8 +92,22 @@ class Setting:
 
     def check(self, c, v, key):
         """v validated by the Fields reader c, normalised (int, float or str); errors name key."""
-        if self.user and (is_reference(v) or callable(v)):
-            return v  # loaded and checked by RenderSettings (vmlab.extend)
+        if self.reference is not None and callable(v):
+            c.fail(
+                key,
+                f"name the {self.reference[0]} {getattr(v, '__name__', v)} as 'module:function' "
+                "or 'path/to/file.py:function': a setting keeps the name, which Dask workers and "
+                "resumed runs load again",
+            )
+        if self.reference is not None and isinstance(v, str) and v not in self.choices:
+            if not is_reference(v):
+                c.fail(
+                    key,
+                    f"unknown {self.what} {v!r}; allowed: {', '.join(self.choices)}, or a "
+                    f"{self.reference[0]} of your own as module:function or "
+                    "path/to/file.py:function",
+                )
+            return self.reference[1](v, key)
         if self.choices is not None:
             return c.string(v, key, self.choices, self.what)
         if self.type is int:
@@ -213,7 +231,7 @@ class RenderSettings:
         "merge radius schedule: {choices}, or module:function of your own (docs/extending.md)",
         choices=SCHEDULES,
         what="radius schedule",
-        user=True,
+        reference=("radius schedule", normalise_schedule),
     )
     merge_kernel: str = setting(
         "box",
@@ -222,7 +240,7 @@ class RenderSettings:
         choices=MERGE_KERNELS,
         what="merge kernel",
         optional=True,
-        user=True,
+        reference=("merge kernel", normalise_kernel),
     )
     radius_factor: float = setting(
         0.003,
@@ -274,10 +292,13 @@ class RenderSettings:
         "vcm; slower: the weights come from every vertex's densities; docs/engine.md, "
         '"Non-recursive MIS") or variance (variance-aware, Grittmann et al. 2019: per-pixel '
         "factors on light tracing and merging from pilot iterations, on the {mis_beta} heuristic; "
-        'docs/engine.md, "Per-pixel merge factors")',
+        'docs/engine.md, "Per-pixel merge factors"), or a heuristic of your own, '
+        "module:function or path/to/file.py:function (pt, bpm, bpt, vcm; slower, as "
+        "correlation; docs/extending-mis.md)",
         choices=MIS_MODES,
         what="MIS weighting",
         optional=True,
+        reference=("heuristic", normalise_reference),
     )
     mis_pilot: int = setting(
         4,
@@ -321,6 +342,10 @@ class RenderSettings:
             return parse_resolution(v)
         if s.name == "seed":
             return validate.seed(v, s.flag)  # an integer in 0 .. 2^63 - 1
+        if s.name in ("schedule", "merge_kernel") and callable(v):
+            # from Python, the function itself (vmlab/extend); Dask workers and experiments need
+            # its reference, which they load again
+            return v
         if s.name == "techniques":  # its checks: resolve_techniques, with the algorithm's
             return (
                 tuple(x.strip() for x in v.split(",") if x.strip())
@@ -332,6 +357,8 @@ class RenderSettings:
     def _check_combinations(self):
         """What one setting allows of another."""
         resolve_techniques(self.algorithm, self.techniques)  # raises on an impossible subset
+        if is_reference(self.mis):  # a user's heuristic has an exponent of its own, if any
+            self._check_heuristic()
         if self.mis in ("balance", "correlation"):
             if self.mis_beta not in (1.0, 2.0):  # 2: the flag's default
                 raise VmlabError(
@@ -388,6 +415,21 @@ class RenderSettings:
         """Is the schedule adaptive, so that iteration i depends on the ones before?"""
         return keeps_state(self.schedule)
 
+    def _check_heuristic(self):
+        """A user's MIS heuristic: the algorithms and modes the non-recursive weights serve."""
+        if self.mis_beta != 2.0:
+            raise VmlabError(
+                "--mis-beta: an exponent applies to --mis power and variance only "
+                f"(got --mis {self.mis} --mis-beta {self.mis_beta})"
+            )
+        if not CORRELATION_ALGORITHMS.get(self.algorithm) or self.radius_mode == "sppm":
+            raise VmlabError(
+                "--mis: a heuristic of your own weighs the techniques of "
+                f"{', '.join(a for a, ok in CORRELATION_ALGORITHMS.items() if ok)} with "
+                f"--radius-mode global (got --algorithm {self.algorithm} --radius-mode "
+                f"{self.radius_mode})"
+            )
+
     def _check_merge_factors(self):
         """radius_mode and mis: the algorithms they apply to."""
         techniques, ppm, _ = resolve_techniques(self.algorithm, self.techniques)
@@ -421,7 +463,9 @@ class RenderSettings:
     @property
     def mis_mode(self):
         """Params.mis_mode: the recursive weights (power, balance) or the full lists
-        (correlation)."""
+        (correlation; a user's heuristic, vmlab/extend/heuristics.py)."""
+        if is_reference(self.mis):
+            return MIS_FULL
         return MIS_CORRELATION if self.mis == "correlation" else MIS_RECURSIVE
 
     @property

@@ -128,6 +128,22 @@ def merge_kernel(spec, key=KEY):
     raise VmlabError(f"{key}: expected a merge kernel's name or function, got {spec!r}")
 
 
+def absolute(reference):
+    """A reference with its file's path made absolute (a Dask worker or a resumed run started in
+    another folder loads the same file); a module's reference as it is."""
+    where, _, name = reference.rpartition(":")
+    if (where.endswith(".py") or "/" in where or os.sep in where) and os.path.isfile(where):
+        return f"{os.path.abspath(where)}:{name}"
+    return reference
+
+
+def normalise_reference(reference, key=KEY):
+    """A merge kernel's reference as settings keep it (absolute), once it loads and compiles."""
+    reference = absolute(reference)
+    merge_kernel(reference, key)
+    return reference
+
+
 # one MergeKernel per process and kernel: the merge stage numba compiles for it is this object's
 @functools.cache
 def _builtin(name):

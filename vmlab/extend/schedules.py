@@ -33,6 +33,7 @@ import numpy as np
 from ..engine.params import SCHEDULES, radius_at
 from ..errors import VmlabError
 from . import is_reference, load_function
+from .kernels import absolute
 
 KEY = "--schedule"
 ENGINE_KEYS = ("photons", "radius")  # what vmlab writes into a state before each iteration
@@ -64,6 +65,14 @@ def schedule_function(spec, key=KEY):
     if not callable(func):
         raise VmlabError(f"{key}: expected a radius schedule's name or function, got {spec!r}")
     return func, _arity(func, describe(spec), key) == 4
+
+
+def normalise_reference(reference, key=KEY):
+    """A schedule's reference as settings keep it (absolute), once it loads with a schedule's
+    signature."""
+    reference = absolute(reference)
+    schedule_function(reference, key)
+    return reference
 
 
 def keeps_state(spec, key=KEY):
