@@ -31,6 +31,10 @@ from .engine.params import (
 from .errors import VmlabError
 from .extend import is_reference
 from .extend.heuristics import normalise_reference
+from .extend.kernels import MERGE_KERNELS, merge_kernel
+from .extend.kernels import normalise_reference as normalise_kernel
+from .extend.schedules import keeps_state
+from .extend.schedules import normalise_reference as normalise_schedule
 from .scene import load_scene, resolve_scene_path
 from .scene.fields import MAX_PATH_LENGTH, Fields
 
@@ -223,7 +227,20 @@ class RenderSettings:
         unset="the algorithm's",
     )
     schedule: str = setting(
-        "closed-form", "merge radius schedule: {choices}", choices=SCHEDULES, what="radius schedule"
+        "closed-form",
+        "merge radius schedule: {choices}, or module:function of your own (docs/extending.md)",
+        choices=SCHEDULES,
+        what="radius schedule",
+        reference=("radius schedule", normalise_schedule),
+    )
+    merge_kernel: str = setting(
+        "box",
+        "weight of a light vertex within the merge radius: {choices} (normalised over the disc), "
+        "or module:function of your own, k(t) of t = d^2 / r^2 (docs/extending.md)",
+        choices=MERGE_KERNELS,
+        what="merge kernel",
+        optional=True,
+        reference=("merge kernel", normalise_kernel),
     )
     radius_factor: float = setting(
         0.003,
@@ -325,6 +342,10 @@ class RenderSettings:
             return parse_resolution(v)
         if s.name == "seed":
             return validate.seed(v, s.flag)  # an integer in 0 .. 2^63 - 1
+        if s.name in ("schedule", "merge_kernel") and callable(v):
+            # from Python, the function itself (vmlab/extend); Dask workers and experiments need
+            # its reference, which they load again
+            return v
         if s.name == "techniques":  # its checks: resolve_techniques, with the algorithm's
             return (
                 tuple(x.strip() for x in v.split(",") if x.strip())
@@ -360,6 +381,39 @@ class RenderSettings:
                 "use ppm for them"
             )
         self._check_merge_factors()
+        self._check_extensions()
+
+    def _check_extensions(self):
+        """A schedule or merge kernel of the user's own: loaded (its errors name the flag), and
+        what it allows of the other settings."""
+        if keeps_state(self.schedule) and (
+            self.mis == "variance"
+            or self.radius_mode == "sppm"
+            or ALGORITHMS[self.algorithm].get("sequential")
+        ):
+            raise VmlabError(
+                "--schedule: an adaptive schedule (f(i, r1, alpha, state)) is not supported with "
+                "--mis variance (its pilot renders iterations aside) or SPPM's radii (sppm, "
+                "--radius-mode sppm: their radii are their own); choose one"
+            )
+        if merge_kernel(self.merge_kernel).func is None:  # the box: every algorithm's default
+            return
+        techniques, _, _ = resolve_techniques(self.algorithm, self.techniques)
+        if "merge" not in techniques or ALGORITHMS[self.algorithm]["integrator"] != "bidirectional":
+            raise VmlabError(
+                f"--merge-kernel: weights the merges of ppm, bpm and vcm; {self.algorithm} has "
+                "none it could weight (sppm's estimate counts its photons: Hachisuka and Jensen)"
+            )
+        if self.radius_mode == "sppm" or self.mis == "variance":
+            raise VmlabError(
+                "--merge-kernel: a kernel other than box is not supported with --radius-mode sppm "
+                "or --mis variance (their per-pixel constants assume the box); choose one"
+            )
+
+    @property
+    def schedule_keeps_state(self):
+        """Is the schedule adaptive, so that iteration i depends on the ones before?"""
+        return keeps_state(self.schedule)
 
     def _check_heuristic(self):
         """A user's MIS heuristic: the algorithms and modes the non-recursive weights serve."""
