@@ -4,7 +4,7 @@ paths that merging shares with them, and merging keeps the paths only it samples
 seen through specular surfaces). Any factor > 0 keeps the weights a partition of unity, so the
 estimator stays unbiased beyond merging's own bias; DISCOUNT = 1 is the power heuristic itself.
 
-Render with it from the repository's root (docs/extending-mis.md):
+Render with it from the repository's root (docs/extending.md):
 
     vmlab render --scene cbox-spheres-point --algorithm vcm \
         --mis examples/discount_merges.py:discount_merges

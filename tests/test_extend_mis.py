@@ -1,4 +1,4 @@
-"""MIS heuristics of your own (vmlab/extend/heuristics.py, docs/extending-mis.md).
+"""MIS heuristics of your own (vmlab/extend/heuristics.py, docs/extending.md).
 
 1. A user heuristic that re-implements the power heuristic renders the built-in (recursive) power
    heuristic's image to 1e-12 relative, for bpt and vcm: the techniques the engine hands a

@@ -294,7 +294,7 @@ class RenderSettings:
         "factors on light tracing and merging from pilot iterations, on the {mis_beta} heuristic; "
         'docs/engine.md, "Per-pixel merge factors"), or a heuristic of your own, '
         "module:function or path/to/file.py:function (pt, bpm, bpt, vcm; slower, as "
-        "correlation; docs/extending-mis.md)",
+        "correlation; docs/extending.md)",
         choices=MIS_MODES,
         what="MIS weighting",
         optional=True,

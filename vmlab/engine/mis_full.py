@@ -43,7 +43,7 @@ in, marked as provisional there). Every c_j > 0, and the weights are normalised 
 same corrected densities, so they remain a partition of unity over the enabled techniques
 and the estimator stays unbiased.
 
-A user's heuristic (vmlab/extend/heuristics.py, docs/extending-mis.md) takes the place of that
+A user's heuristic (vmlab/extend/heuristics.py, docs/extending.md) takes the place of that
 weighting: `row_techniques` lays out the techniques of the path, and the heuristic, a C function
 of signature HEURISTIC (a numba.cfunc, passed in FullMis.heuristic), returns the weight of the one
 that sampled it. The kernels call it through its address, so they are compiled (and cached) once

@@ -1,5 +1,5 @@
 """MIS heuristics of your own: a function that weighs the technique that sampled a path against
-every other technique that could have built it (docs/extending-mis.md).
+every other technique that could have built it (docs/extending.md).
 
     @numba.njit
     def my_heuristic(log_np, enabled, kind, sampled):
@@ -127,7 +127,7 @@ def _check_signature(py, what):
         raise VmlabError(
             f"{what}: {_where(py)}{py.__name__}({got}) must take four arguments, "
             f"({', '.join(PARAMETERS)}), and return the weight of technique `sampled` "
-            "(docs/extending-mis.md)"
+            "(docs/extending.md)"
         )
 
 
