@@ -162,7 +162,7 @@ def test_errors_name_file_element_and_attribute(tmp_path, body, fragment, capsys
 
 
 def test_unsupported_features_warn_once_each_and_strict_makes_them_errors(tmp_path):
-    sensor = SENSOR.replace('<rfilter type="box"/>', '<rfilter type="gaussian"/>')
+    sensor = SENSOR.replace('<rfilter type="box"/>', '<rfilter type="lanczos"/>')
     body = (
         '<shape type="rectangle"><bsdf type="bumpmap"><texture type="checkerboard"/>'
         '<bsdf type="twosided"><bsdf type="diffuse"/></bsdf></bsdf></shape>'
@@ -173,12 +173,14 @@ def test_unsupported_features_warn_once_each_and_strict_makes_them_errors(tmp_pa
     f = scene_file(tmp_path, body, sensor=sensor)
     doc, warnings, _ = read_xml(f)
     assert len(warnings) == 4, warnings
-    assert "reconstruction filter gaussian: vmlab renders with a box filter" in warnings[0]
+    assert "reconstruction filter 'lanczos' is not supported: vmlab renders with a box" in (
+        warnings[0]
+    )
     assert "bsdf 'bumpmap' is not supported: the bump map ignored" in warnings[1]
     assert "parameter 'sheen' of <bsdf type=\"diffuse\"> is not supported: dropped" in warnings[2]
     assert "shape type 'hair' is not supported: dropped" in warnings[3]
     assert len(doc["shapes"]) == 2
-    with pytest.raises(VmlabError, match="gaussian.*an error under --strict"):
+    with pytest.raises(VmlabError, match="lanczos.*an error under --strict"):
         read_xml(f, strict=True)
 
 
@@ -627,6 +629,9 @@ def test_each_plugin_reads_the_parameters_its_table_entry_lists(tmp_path, monkey
     files = [os.path.join(DATA, "spec-plugins.xml"), os.path.join(DATA, "asym-v06.xml")]
     files += [os.path.join(SCENE_XML, f) for f in sorted(os.listdir(SCENE_XML))]
     files.append(scene_file(tmp_path, EVERY_OTHER_PLUGIN + LIGHT, sensor=thinlens))
+    for t, param in (("tent", '<float name="radius" value="1.5"/>'), ("gaussian", "")):
+        sensor = SENSOR.replace('<rfilter type="box"/>', f'<rfilter type="{t}">{param}</rfilter>')
+        files.append(scene_file(tmp_path, LIGHT, name=f"{t}.xml", sensor=sensor))
     for f in files:
         read_xml(f, mesh_dir=str(tmp_path))  # serialized meshes listed, not written
     for e in TABLE:

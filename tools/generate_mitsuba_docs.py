@@ -19,7 +19,7 @@ SECTIONS = {
     "bsdfs": ("bsdf",),
     "textures": ("texture",),
     "emitters": ("emitter",),
-    "sensor": ("sensor", "film", "integrator"),
+    "sensor": ("sensor", "film", "rfilter", "integrator"),
 }
 BLOCK = re.compile(
     r"(<!-- plugin table: (\w+)[^>]*-->\n).*?(<!-- end of plugin table -->)", re.DOTALL

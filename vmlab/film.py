@@ -1,10 +1,14 @@
-"""Film: float64 accumulation of per-pixel sums, per-technique layers, EXR/PNG output.
+"""Film: float64 accumulation of per-pixel sums, per-technique layers, EXR/PNG output, and the
+reconstruction filters a film can have.
 
 A `Film` holds sums over a range of iterations, so films from chunks rendered
 anywhere add up (`Film.merge`) to the film of the whole range.
 """
 
+import math
 import os
+from collections import namedtuple
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -84,6 +88,126 @@ class Film:
             out["pixel.variance"] = self._variance(self.sum, self.sum2)
             out["techniques.variance"] = total
         return out
+
+
+# ---- reconstruction filters ---------------------------------------------------------------------
+# Mitsuba 3's `box`, `tent` and `gaussian` rfilters (src/rfilters/*.cpp), separable, with their
+# parameters and defaults; docs/scene-format.md ("The film's reconstruction filter") says how vmlab
+# renders with them. Mitsuba's scalar variants evaluate a filter from a table of
+# FILTER_RESOLUTION values at radius i / FILTER_RESOLUTION (ReconstructionFilter::
+# eval_discretized: piecewise constant in |x|), and so does vmlab, which is why pixels can be
+# drawn from the filter exactly.
+
+FILTER_RESOLUTION = 31  # Mitsuba 3's MI_FILTER_RESOLUTION
+FILTER_TYPES = ("box", "tent", "gaussian")
+MAX_FILTER_RADIUS = 16.0  # pixels: a light-tracing splat reaches (2 r + 1)^2 pixels at most
+
+
+@dataclass(frozen=True)
+class ReconstructionFilter:
+    """A filter by Mitsuba 3's definition: `box` (radius 1/2: one pixel, vmlab's own default),
+    `tent` max(0, 1 - |x| / radius) (radius 1), `gaussian` exp(-x^2 / (2 stddev^2)) less its
+    value at the radius 4 stddev, clamped at 0 (stddev 0.5; Mitsuba's default for hdrfilm).
+    sample_border: hdrfilm's option, camera samples also beyond the image's edge, so that
+    a border pixel's filter is not cut off there."""
+
+    type: str = "box"
+    radius: float = 0.5
+    stddev: float = 0.0  # gaussian only
+    sample_border: bool = False
+
+    @classmethod
+    def make(cls, type="box", radius=None, stddev=None, sample_border=False):
+        if type not in FILTER_TYPES:
+            raise ValueError(f"unknown filter {type!r}; allowed: {', '.join(FILTER_TYPES)}")
+        if type == "gaussian":
+            stddev = 0.5 if stddev is None else float(stddev)
+            return cls(type, 4.0 * stddev, stddev, bool(sample_border))
+        if type == "tent":
+            return cls(type, 1.0 if radius is None else float(radius), 0.0, bool(sample_border))
+        return cls("box", 0.5, 0.0, bool(sample_border))
+
+    def describe(self):
+        if self.type == "gaussian":
+            return f"gaussian (stddev {self.stddev:g})"
+        return "box (one pixel)" if self.type == "box" else f"tent (radius {self.radius:g})"
+
+    def eval(self, x):
+        """The filter at offsets x (pixels) from a pixel's centre, as Mitsuba 3 defines it."""
+        x = np.asarray(x, np.float64)
+        if self.type == "box":
+            return np.where((x >= -0.5) & (x < 0.5), 1.0, 0.0)
+        if self.type == "tent":
+            return np.maximum(0.0, 1.0 - np.abs(x / self.radius))
+        a = -0.5 / (self.stddev * self.stddev)
+        return np.maximum(0.0, np.exp(a * x * x) - math.exp(a * self.radius * self.radius))
+
+    def table(self):
+        """Mitsuba 3's tabulation (ReconstructionFilter::init_discretization): the filter at
+        radius i / FILTER_RESOLUTION, i = 0 .. FILTER_RESOLUTION - 1, then 0."""
+        i = np.arange(FILTER_RESOLUTION)
+        return np.append(self.eval(self.radius * i / FILTER_RESOLUTION), 0.0)
+
+    def discretized(self, x):
+        """The filter as Mitsuba 3's scalar variants evaluate it (eval_discretized): the table's
+        entry floor(|x| FILTER_RESOLUTION / radius), 0 from the radius on."""
+        i = np.minimum(np.abs(np.asarray(x, np.float64)) * (FILTER_RESOLUTION / self.radius), 1e9)
+        return self.table()[np.minimum(i.astype(np.int64), FILTER_RESOLUTION)]
+
+    def extent(self, size):
+        """The raster interval [lo, hi] of one axis of `size` pixels where camera samples lie:
+        the image, or with sample_border every point some pixel's filter reaches."""
+        if not self.sample_border:
+            return 0.0, float(size)
+        return 0.5 - self.radius, size - 0.5 + self.radius
+
+    def integrals(self, size):
+        """Per pixel of an axis of `size` pixels: the integral of the tabulated filter about its
+        centre over the extent (the pixel's normalisation, smaller near a cut-off edge)."""
+        n, r = FILTER_RESOLUTION, self.radius
+        d = r / n
+        table = self.table()
+        values = np.concatenate([table[n - 1 :: -1], table[:n]])  # bins from -r to r
+        edges = (np.arange(2 * n + 1) - n) * d
+        lo, hi = self.extent(size)
+        centre = np.arange(size)[:, None] + 0.5
+        a, b = np.maximum(edges[:-1], lo - centre), np.minimum(edges[1:], hi - centre)
+        return (values * np.maximum(b - a, 0.0)).sum(axis=1)
+
+
+# What the kernels read of a film's filter (engine/camerapass.py samples pixels from it,
+# engine/lightpass.py splats with it); None for the box, whose kernels are today's.
+FilmFilter = namedtuple(
+    "FilmFilter",
+    [
+        "table",  # (FILTER_RESOLUTION + 1,) ReconstructionFilter.table()
+        "radius",  # pixels
+        "scale",  # FILTER_RESOLUTION / radius: an offset's table entry is floor(|x| scale)
+        "span",  # pixels a splat can reach along an axis: floor(2 radius) + 1
+        "inv_x",  # (W,) 1 / the integral of column x's filter over the extent (integrals)
+        "inv_y",  # (H,) the same for row y
+        "lo",  # (2,) lowest raster x, y of a camera sample (extent)
+        "hi",  # (2,) the highest
+    ],
+)
+
+
+def film_filter(rfilter, width, height):
+    """The FilmFilter of a ReconstructionFilter on a film of width x height pixels; None for the
+    box (or no filter)."""
+    if rfilter is None or rfilter.type == "box":
+        return None
+    (x0, x1), (y0, y1) = rfilter.extent(width), rfilter.extent(height)
+    return FilmFilter(
+        table=rfilter.table(),
+        radius=float(rfilter.radius),
+        scale=FILTER_RESOLUTION / rfilter.radius,
+        span=int(math.floor(2.0 * rfilter.radius)) + 1,
+        inv_x=1.0 / rfilter.integrals(width),
+        inv_y=1.0 / rfilter.integrals(height),
+        lo=np.array([x0, y0]),
+        hi=np.array([x1, y1]),
+    )
 
 
 def _oiio():

@@ -22,7 +22,7 @@ from .engine import (
     sequential,
 )
 from .errors import VmlabError
-from .film import Film
+from .film import Film, film_filter
 from .kernels.camera import camera_array
 from .settings import SETTING, RenderSettings
 
@@ -79,6 +79,8 @@ class Renderer:
         self.cam = camera_array(self.scene.camera, self.width, self.height)
         self.accel = Accel(self.scene.arrays)
         self.film = Film(self.width, self.height, self.layer_names)
+        # the scene's reconstruction filter on this film (None: the box, today's kernels)
+        self.film_filter = film_filter(self.scene.rfilter, self.width, self.height)
         self.elapsed = 0.0
         self.light_vertices = 0
 
@@ -153,7 +155,7 @@ class Renderer:
         film = Film(self.width, self.height, self.layer_names)
         _warmup.ensure(self.settings, scene_features(self.scene.arrays))
         if not self.layer_names:  # sums only: the kernels add straight into the film
-            arrays = FilmArrays(film.sum, film.layers)
+            arrays = FilmArrays(film.sum, film.layers, self.film_filter)
             for i in range(first, first + count):
                 self.light_vertices = self._iterate(
                     self.accel, self.scene.arrays, self.cam, self.params(i), arrays
@@ -161,7 +163,7 @@ class Renderer:
                 film.iterations += 1
             return film
         # technique layers: each iteration into a scratch film, so its second moments can be kept
-        one = FilmArrays(np.zeros_like(film.sum), np.zeros_like(film.layers))
+        one = FilmArrays(np.zeros_like(film.sum), np.zeros_like(film.layers), self.film_filter)
         for i in range(first, first + count):
             one.sum.fill(0.0)
             one.layers.fill(0.0)

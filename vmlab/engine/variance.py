@@ -103,12 +103,15 @@ class VarianceAware:
         self.values = {}  # pilot iteration -> its class_values
         self.f_lt = self.f_merge = None
 
-    def _pilot_iteration(self, accel, sc, cam, prm, film):
-        """Render pilot iteration prm.iteration with technique layers; add it to film (None: a
-        scratch run for the statistics only) and to the statistics."""
+    def _pilot_iteration(self, accel, sc, cam, prm, film, rfilter):
+        """Render pilot iteration prm.iteration with technique layers, on a film with the filter
+        rfilter (film.FilmFilter, None: the box); add it to film (None: a scratch run for the
+        statistics only) and to the statistics."""
         lengths = max(prm.layer_max, min(prm.max_len, PILOT_LENGTHS))
         rows = len(layer_names(lengths))
-        one = FilmArrays(np.zeros((self.n_pixels, 3)), np.zeros((rows, 2, self.n_pixels, 3)))
+        one = FilmArrays(
+            np.zeros((self.n_pixels, 3)), np.zeros((rows, 2, self.n_pixels, 3)), rfilter
+        )
         stored = bidirectional(accel, sc, cam, prm._replace(layer_max=lengths), one)
         if film is not None:
             film.sum[...] += one.sum
@@ -119,15 +122,15 @@ class VarianceAware:
         self.values.setdefault(prm.iteration, class_values(one.layers, technique_classes(lengths)))
         return stored
 
-    def pixel_mis(self, accel, sc, cam, prm):
+    def pixel_mis(self, accel, sc, cam, prm, rfilter=None):
         """The per-pixel constants of an iteration after the pilot (renders what the pilot
-        lacks)."""
+        lacks, on a film with the filter rfilter)."""
         if self.f_lt is None:
             for i in range(1, self.pilot + 1):
                 if (
                     i not in self.values
                 ):  # with iteration i's own parameters (its radius), as the render's
-                    self._pilot_iteration(accel, sc, cam, self.params(i), None)
+                    self._pilot_iteration(accel, sc, cam, self.params(i), None, rfilter)
             x = np.array(
                 [self.values[i] for i in range(1, self.pilot + 1)]
             )  # summed in order: pure
@@ -146,5 +149,6 @@ class VarianceAware:
 
     def __call__(self, accel, sc, cam, prm, film):
         if prm.iteration <= self.pilot:
-            return self._pilot_iteration(accel, sc, cam, prm, film)
-        return bidirectional(accel, sc, cam, prm, film, self.pixel_mis(accel, sc, cam, prm))
+            return self._pilot_iteration(accel, sc, cam, prm, film, film.filter)
+        pm = self.pixel_mis(accel, sc, cam, prm, film.filter)
+        return bidirectional(accel, sc, cam, prm, film, pm)

@@ -2,7 +2,8 @@
 
     [camera]    position, forward (or look_at), up, or to_world (Mitsuba's sensor frame); fov,
                 fov_axis
-    [film]      width, height: the default resolution
+    [film]      width, height: the default resolution; rfilter, sample_border: the
+                reconstruction filter (film.py)
     [integrator]  max_depth: the default max length
     [materials.NAME]  type = diffuse | glossy | mirror | glass | black
     [[shapes]]  type = triangles | quads | mesh | sphere  (+ material, optional emission)
@@ -17,6 +18,7 @@ import os
 import numpy as np
 
 from ..errors import VmlabError
+from ..film import FILTER_TYPES, MAX_FILTER_RADIUS, ReconstructionFilter
 from .emitters import parse_lights
 from .fields import MAX_PATH_LENGTH, Fields
 from .materials import parse_textured_materials
@@ -63,6 +65,7 @@ def build_scene(doc, file="<scene>"):
 
     camera = _camera(c, doc["camera"])
     film, integrator = _render_defaults(c, doc)
+    rfilter = _rfilter(c, doc.get("film", {}))
 
     names, rows, textures = parse_textured_materials(c, doc["materials"], doc.get("textures"), file)
     mat_index = {n: i for i, n in enumerate(names)}
@@ -109,6 +112,7 @@ def build_scene(doc, file="<scene>"):
         tri_uv=tri_uv,
         tri_ns=tri_ns,
         textures=textures,
+        rfilter=rfilter,
     )
     scene.render_defaults = dict(film, **integrator)
     # the files it read (vmlab/outputs.py: no output of the same command may be one of them)
@@ -120,16 +124,44 @@ def _render_defaults(c, doc):
     """[film] width, height -> resolution; [integrator] max_depth -> max_length (used where the
     user gives neither: RenderSettings)."""
     film, integ = doc.get("film", {}), doc.get("integrator", {})
-    c.check_keys(film, {"width", "height"}, "film", required=("width", "height") if film else ())
+    sized = isinstance(film, dict) and ("width" in film or "height" in film)
+    c.check_keys(film, FILM_KEYS, "film", required=("width", "height") if sized else ())
     c.check_keys(integ, {"max_depth"}, "integrator")
     out_f, out_i = {}, {}
-    if film:
+    if sized:
         out_f["resolution"] = tuple(_count(c, film[k], f"film.{k}", 1) for k in ("width", "height"))
     if "max_depth" in integ:
         out_i["max_length"] = _count(
             c, integ["max_depth"], "integrator.max_depth", 1, MAX_PATH_LENGTH
         )
     return out_f, out_i
+
+
+FILM_KEYS = {"width", "height", "rfilter", "sample_border"}
+FILTER_KEYS = {"box": set(), "tent": {"radius"}, "gaussian": {"stddev"}}
+
+
+def _rfilter(c, film):
+    """[film] rfilter (a type name or a table: type = box | tent | gaussian, with radius or stddev,
+    Mitsuba 3's parameters and defaults) and sample_border -> a film.ReconstructionFilter; None
+    without rfilter (vmlab's box, one pixel)."""
+    v = film.get("rfilter")
+    border = c.boolean(film.get("sample_border", False), "film.sample_border")
+    if v is None:
+        return None
+    if isinstance(v, str):
+        v = {"type": v}
+    c.table(v, "film.rfilter", sorted({"type"} | set().union(*FILTER_KEYS.values())))
+    t = c.string(v.get("type"), "film.rfilter.type", FILTER_TYPES, "filter")
+    c.check_keys(v, FILTER_KEYS[t], "film.rfilter")
+    limit = MAX_FILTER_RADIUS
+    radius = v.get("radius")
+    if radius is not None:
+        radius = c.number(radius, "film.rfilter.radius", 0.0, limit, lo_open=True)
+    stddev = v.get("stddev")
+    if stddev is not None:
+        stddev = c.number(stddev, "film.rfilter.stddev", 0.0, limit / 4, lo_open=True)
+    return ReconstructionFilter.make(t, radius, stddev, border)
 
 
 def _count(c, v, key, lo, hi=None):

@@ -27,7 +27,7 @@ ANY = "*"  # a table entry for every type of its family
 class Plugin:
     """One row of the translation table."""
 
-    family: str  # the element: shape, bsdf, texture, emitter, sensor, film, integrator
+    family: str  # the element: shape, bsdf, texture, emitter, sensor, film, rfilter, integrator
     types: tuple  # Mitsuba's type names (ANY: every type)
     translate: object  # the function (its arguments: its family's dispatcher, Translator)
     becomes: str  # what it becomes in vmlab's scene (docs/mitsuba-import.md)
@@ -427,7 +427,6 @@ FILM_ENCODINGS = (
     "gamma",
     "exposure",
     "attach_log",
-    "sample_border",
 )
 
 
@@ -476,16 +475,32 @@ def _film(x, node, p):
         "height": x.number(p, "height", 576, ("integer",)),
     }
     filters = p.pop("#rfilter", [])
-    ftype = filters[0].attrib.get("type") if filters else None
-    if ftype != "box":
-        x.warn(
-            node,
-            f"reconstruction filter {ftype or 'gaussian (the default)'}: vmlab renders "
-            "with a box filter one pixel wide",
-        )
+    for extra in filters[1:]:
+        x.warn(extra, "a second <rfilter>: ignored (the first is used)")
+    # no <rfilter>: hdrfilm's default, Mitsuba 3's gaussian (src/render/film.cpp)
+    out["rfilter"] = x.rfilter(filters[0]) if filters else {"type": "gaussian"}
+    if x.number(p, "sample_border", False, ("boolean",)):
+        out["sample_border"] = True
     for k in FILM_ENCODINGS:
         p.pop(k, None)  # output encodings: vmlab writes EXR/PNG of its own choice
     return out
+
+
+# ---- reconstruction filters: (x, node, props) -> the [film] rfilter's keys after `type`
+
+
+def _box(x, node, p):
+    return {}
+
+
+def _tent(x, node, p):
+    r = x.number(p, "radius", None)
+    return {} if r is None else {"radius": r}
+
+
+def _gaussian(x, node, p):
+    s = x.number(p, "stddev", None)
+    return {} if s is None else {"stddev": s}
 
 
 # ---- integrators: (x, node, props) -> [integrator] (its leftovers its own)
@@ -727,11 +742,28 @@ TABLE = (
         "film",
         (ANY,),
         _film,
-        "`[film]`: the render's resolution when `--resolution` is not given; an `<rfilter>` "
-        "other than `box` (or none: Mitsuba's gaussian) warned: vmlab's box filter one pixel "
-        "wide; the output encodings ignored: vmlab writes its own EXR/PNG",
-        ("width", "height"),
+        "`[film]`: the render's resolution when `--resolution` is not given; its `<rfilter>` "
+        "(below; none: Mitsuba's default, `gaussian`) as `rfilter`, `sample_border` (camera "
+        "samples beyond the image's edge); the output encodings ignored: vmlab writes its own "
+        "EXR/PNG",
+        ("width", "height", "sample_border"),
         ignored=FILM_ENCODINGS,
+    ),
+    Plugin("rfilter", ("box",), _box, "`[film] rfilter`: the box, one pixel (vmlab's own filter)"),
+    Plugin(
+        "rfilter",
+        ("tent",),
+        _tent,
+        "`[film] rfilter`: max(0, 1 - \\|x\\| / radius) (radius 1)",
+        ("radius",),
+    ),
+    Plugin(
+        "rfilter",
+        ("gaussian",),
+        _gaussian,
+        "`[film] rfilter`: exp(-x^2 / (2 stddev^2)) less its value at the radius 4 stddev "
+        "(stddev 0.5)",
+        ("stddev",),
     ),
     Plugin(
         "integrator",
@@ -768,4 +800,7 @@ NOTES = {
         ),
     ),
     "sensor": (("others", "error"),),
+    "rfilter": (
+        ("others (`mitchell`, `catmullrom`, `lanczos`: negative lobes)", "warned: the box"),
+    ),
 }

@@ -1,7 +1,7 @@
 """Mitsuba scene XML -> vmlab's scene document: the Translator walks a loaded Document
 (mitsuba_document.py) and hands each plugin to the function the translation table names
 (mitsuba_plugins.py). Each family's dispatcher (`shape`, `bsdf`, `texture`, `emitter`, `sensor`,
-`film`, `integrator`) does what every type of the family shares (a shape's transform, material
+`film`, `rfilter`, `integrator`) does what every type of the family shares (a shape's transform, material
 and emission, an emitter's scale, a texture's to_uv, a BSDF's sidedness), and reports whatever
 parameter is left (`Document.leftover`): nothing is dropped silently.
 """
@@ -269,6 +269,22 @@ class Translator:
     def film(self, node):
         p = self.props(node)
         out = lookup("film", node.attrib.get("type")).translate(self, node, p)
+        self.leftover(node, p)
+        return out
+
+    def rfilter(self, node):
+        """The [film] rfilter table of an <rfilter> (film.py's filters: box, tent, gaussian)."""
+        t = node.attrib.get("type")
+        p = self.props(node)
+        entry = lookup("rfilter", t)
+        if entry is None:
+            self.warn(
+                node,
+                f"reconstruction filter {t!r} is not supported: vmlab renders with a box filter "
+                "one pixel wide; allowed: box, tent, gaussian",
+            )
+            return {"type": "box"}
+        out = {"type": t, **entry.translate(self, node, p)}
         self.leftover(node, p)
         return out
 

@@ -161,12 +161,15 @@ class Scene:
         tri_uv=None,
         tri_ns=None,
         textures=None,
+        rfilter=None,
     ):
         """background: a constant radiance (rgb) or None; sph_emission: per sphere rgb or None;
         lights: further [[lights]] as dicts (emitters.py): spot and envmap. tri_uv (T, 3, 2), tri_ns
         (T, 3, 3): per-corner texture coordinates and shading normals, or None (barycentrics, flat);
-        textures: (tex_head, tex_data, mat_tex) of kernels/texture.py, or None."""
+        textures: (tex_head, tex_data, mat_tex) of kernels/texture.py, or None; rfilter: the film's
+        reconstruction filter (film.ReconstructionFilter; None: the box, one pixel)."""
         self.name = name
+        self.rfilter = rfilter
         self.source = source  # the file it was loaded from (or None)
         self.camera = camera  # dict: position, forward, up, fov (degrees, horizontal)
         self.material_names = list(material_names)
