@@ -173,8 +173,9 @@ def test_unsupported_features_warn_once_each_and_strict_makes_them_errors(tmp_pa
     f = scene_file(tmp_path, body, sensor=sensor)
     doc, warnings, _ = read_xml(f)
     assert len(warnings) == 4, warnings
-    assert "reconstruction filter 'lanczos' is not supported: vmlab renders with a box" in (
-        warnings[0]
+    assert (
+        "reconstruction filter 'lanczos' is not supported: vmlab renders with a box"
+        in (warnings[0])
     )
     assert "bsdf 'bumpmap' is not supported: the bump map ignored" in warnings[1]
     assert "parameter 'sheen' of <bsdf type=\"diffuse\"> is not supported: dropped" in warnings[2]

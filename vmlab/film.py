@@ -92,40 +92,45 @@ class Film:
 
 # ---- reconstruction filters ---------------------------------------------------------------------
 # Mitsuba 3's `box`, `tent` and `gaussian` rfilters (src/rfilters/*.cpp), separable, with their
-# parameters and defaults; docs/scene-format.md ("The film's reconstruction filter") says how vmlab
-# renders with them. Mitsuba's scalar variants evaluate a filter from a table of
+# parameters and defaults. Mitsuba's scalar variants evaluate a filter from a table of
 # FILTER_RESOLUTION values at radius i / FILTER_RESOLUTION (ReconstructionFilter::
-# eval_discretized: piecewise constant in |x|), and so does vmlab, which is why pixels can be
-# drawn from the filter exactly.
+# eval_discretized: piecewise constant in |x|), and so does vmlab. How a film uses it
+# (engine/camerapass.py, engine/lightpass.py): pixel j estimates the filtered image
+#     I_j = integral over the image of h_j(x) L(x) dx,  h_j(x) = f(x - c_j) / F_j,
+# f the tabulated filter about pixel j's centre c_j and F_j its integral over the image (smaller
+# near the image's edge, where Mitsuba's hdrfilm has no samples either). Every estimate is
+# splatted: a camera sample (uniform in its pixel, density 1 per unit image area, as with the box)
+# and a light-tracing splat add h_j(x) times their contribution to each pixel j they reach. Both
+# are unbiased estimates of I_j, so their MIS weights are the box's; Mitsuba's hdrfilm divides by
+# the accumulated weights instead (a ratio estimator, biased at finite sample counts, converging to
+# the same I_j), and its particle tracer normalises each splat by its own weight sum (another
+# limit, unless the filter's shifts sum to one).
 
 FILTER_RESOLUTION = 31  # Mitsuba 3's MI_FILTER_RESOLUTION
 FILTER_TYPES = ("box", "tent", "gaussian")
-MAX_FILTER_RADIUS = 16.0  # pixels: a light-tracing splat reaches (2 r + 1)^2 pixels at most
+MAX_FILTER_RADIUS = 16.0  # pixels: a splat reaches (2 r + 2)^2 pixels at most
 
 
 @dataclass(frozen=True)
 class ReconstructionFilter:
     """A filter by Mitsuba 3's definition: `box` (radius 1/2: one pixel, vmlab's own default),
     `tent` max(0, 1 - |x| / radius) (radius 1), `gaussian` exp(-x^2 / (2 stddev^2)) less its
-    value at the radius 4 stddev, clamped at 0 (stddev 0.5; Mitsuba's default for hdrfilm).
-    sample_border: hdrfilm's option, camera samples also beyond the image's edge, so that
-    a border pixel's filter is not cut off there."""
+    value at the radius 4 stddev, clamped at 0 (stddev 0.5; Mitsuba's default for hdrfilm)."""
 
     type: str = "box"
     radius: float = 0.5
     stddev: float = 0.0  # gaussian only
-    sample_border: bool = False
 
     @classmethod
-    def make(cls, type="box", radius=None, stddev=None, sample_border=False):
+    def make(cls, type="box", radius=None, stddev=None):
         if type not in FILTER_TYPES:
             raise ValueError(f"unknown filter {type!r}; allowed: {', '.join(FILTER_TYPES)}")
         if type == "gaussian":
             stddev = 0.5 if stddev is None else float(stddev)
-            return cls(type, 4.0 * stddev, stddev, bool(sample_border))
+            return cls(type, 4.0 * stddev, stddev)
         if type == "tent":
-            return cls(type, 1.0 if radius is None else float(radius), 0.0, bool(sample_border))
-        return cls("box", 0.5, 0.0, bool(sample_border))
+            return cls(type, 1.0 if radius is None else float(radius))
+        return cls()
 
     def describe(self):
         if self.type == "gaussian":
@@ -154,40 +159,28 @@ class ReconstructionFilter:
         i = np.minimum(np.abs(np.asarray(x, np.float64)) * (FILTER_RESOLUTION / self.radius), 1e9)
         return self.table()[np.minimum(i.astype(np.int64), FILTER_RESOLUTION)]
 
-    def extent(self, size):
-        """The raster interval [lo, hi] of one axis of `size` pixels where camera samples lie:
-        the image, or with sample_border every point some pixel's filter reaches."""
-        if not self.sample_border:
-            return 0.0, float(size)
-        return 0.5 - self.radius, size - 0.5 + self.radius
-
     def integrals(self, size):
-        """Per pixel of an axis of `size` pixels: the integral of the tabulated filter about its
-        centre over the extent (the pixel's normalisation, smaller near a cut-off edge)."""
+        """F per pixel of an axis of `size` pixels: the integral of the tabulated filter about the
+        pixel's centre over [0, size] (smaller within the radius of the edge)."""
         n, r = FILTER_RESOLUTION, self.radius
-        d = r / n
         table = self.table()
-        values = np.concatenate([table[n - 1 :: -1], table[:n]])  # bins from -r to r
-        edges = (np.arange(2 * n + 1) - n) * d
-        lo, hi = self.extent(size)
+        values = np.concatenate([table[n - 1 :: -1], table[:n]])  # its bins from -r to r
+        edges = (np.arange(2 * n + 1) - n) * (r / n)
         centre = np.arange(size)[:, None] + 0.5
-        a, b = np.maximum(edges[:-1], lo - centre), np.minimum(edges[1:], hi - centre)
+        a, b = np.maximum(edges[:-1], -centre), np.minimum(edges[1:], size - centre)
         return (values * np.maximum(b - a, 0.0)).sum(axis=1)
 
 
-# What the kernels read of a film's filter (engine/camerapass.py samples pixels from it,
-# engine/lightpass.py splats with it); None for the box, whose kernels are today's.
+# What the kernels read of a film's filter (engine/camerapass.py and engine/lightpass.py splat
+# with it); None for the box, whose kernels are today's.
 FilmFilter = namedtuple(
     "FilmFilter",
     [
         "table",  # (FILTER_RESOLUTION + 1,) ReconstructionFilter.table()
         "radius",  # pixels
         "scale",  # FILTER_RESOLUTION / radius: an offset's table entry is floor(|x| scale)
-        "span",  # pixels a splat can reach along an axis: floor(2 radius) + 1
-        "inv_x",  # (W,) 1 / the integral of column x's filter over the extent (integrals)
-        "inv_y",  # (H,) the same for row y
-        "lo",  # (2,) lowest raster x, y of a camera sample (extent)
-        "hi",  # (2,) the highest
+        "inv_x",  # (W,) 1 / F of each column (ReconstructionFilter.integrals)
+        "inv_y",  # (H,) 1 / F of each row
     ],
 )
 
@@ -197,16 +190,12 @@ def film_filter(rfilter, width, height):
     box (or no filter)."""
     if rfilter is None or rfilter.type == "box":
         return None
-    (x0, x1), (y0, y1) = rfilter.extent(width), rfilter.extent(height)
     return FilmFilter(
         table=rfilter.table(),
         radius=float(rfilter.radius),
         scale=FILTER_RESOLUTION / rfilter.radius,
-        span=int(math.floor(2.0 * rfilter.radius)) + 1,
         inv_x=1.0 / rfilter.integrals(width),
         inv_y=1.0 / rfilter.integrals(height),
-        lo=np.array([x0, y0]),
-        hi=np.array([x1, y1]),
     )
 
 

@@ -79,8 +79,12 @@ class Renderer:
         self.cam = camera_array(self.scene.camera, self.width, self.height)
         self.accel = Accel(self.scene.arrays)
         self.film = Film(self.width, self.height, self.layer_names)
-        # the scene's reconstruction filter on this film (None: the box, today's kernels)
-        self.film_filter = film_filter(self.scene.rfilter, self.width, self.height)
+        # the scene's reconstruction filter on this film (None: the box, today's kernels). The
+        # eye-light preview and sppm render with the box: sppm's pixels accumulate the flux of
+        # their own visible points over iterations (engine/sppm.py), which no splat can share
+        boxed = sequential(self.algorithm) or self.algorithm == "el"
+        rfilter = None if boxed else self.scene.rfilter
+        self.film_filter = film_filter(rfilter, self.width, self.height)
         self.elapsed = 0.0
         self.light_vertices = 0
 

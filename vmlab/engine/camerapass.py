@@ -7,10 +7,10 @@ new vertex (vertex.arrive) and adds emission (s = 0); `camera_merge` adds mergin
 each shadow ray where it is made; `vertex.scatter` samples the next ray.
 
 Camera path i is pixel i's, its state stays at row i, and every film write goes to that
-pixel only, so chunks of the active queue never write one pixel from two threads. A film with a
-reconstruction filter wider than the box (film.FilmFilter) keeps it so: pixel i's primary ray goes
-through a raster point drawn from pixel i's own filter (`camera_generate_filtered`), the
-estimator of the filtered pixel that light tracing's splats also estimate (lightpass.py).
+pixel only, so chunks of the active queue never write one pixel from two threads. On a film with a
+reconstruction filter wider than the box (film.FilmFilter) the pass writes into one row per camera
+sample as well, and `splat_camera` then has each pixel gather the samples its filter reaches
+(film.py: h_j(x) times the sample's contributions).
 
 Equations: the VCM technical report (Georgiev et al. 2012): hit update (34)-(36),
 s = 0 (42)-(43), next-event (44)-(45), connection (40)-(41), merging (38)-(39),
@@ -23,11 +23,11 @@ import numpy as np
 
 from ..accel import OFFSET_REL, occluded_one, offset, spawn
 from ..kernels import bsdf, lights
-from ..kernels.camera import pixel_ray, primary_ray, ray_pdf_w
+from ..kernels.camera import pixel_ray, ray_pdf_w
 from ..kernels.rng import D_PIXEL, V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
-from ..layout import C_POS, C_W, R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI
+from ..layout import C_H, C_POS, C_W, R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI
 from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, parallel_stages, stage
 from .common import if_present, layer_index
@@ -46,7 +46,7 @@ from .mis import (
     w_next_event_px,
 )
 from .mis_full import record_hit, w_connect_full, w_emission_full, w_merge_full, w_next_event_full
-from .state import full_mis, path_state
+from .state import FilmArrays, full_mis, path_state
 from .vertex import arrive, is_smooth, scatter, shading_correction
 
 INF = 1e30
@@ -58,113 +58,13 @@ def camera_generate(lo, hi, camera, params, paths, pixel_mis):
     light tracing's term, carries the pixel's factor on light tracing (pixel_mis.lt)."""
     for p in range(lo, hi):
         dx, dy, dz = pixel_ray(camera, params.seed, params.iteration, p)
-        start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis, 1.0)
-        if_present(paths.mis, record_camera_start, (camera, paths, p, dx, dy, dz, 1.0), None)
-
-
-@stage
-def camera_generate_filtered(lo, hi, camera, rfilter, params, paths, pixel_mis):
-    """camera_generate on a film with a reconstruction filter (film.FilmFilter): pixel p's ray
-    goes through a raster point drawn from p's filter (filter_sample), and the camera's density
-    of it, in every MIS weight, is the ray's times that point's density on the image plane."""
-    for p in range(lo, hi):
-        x, y, density = filter_sample(camera, rfilter, params, p)
-        dx, dy, dz = primary_ray(camera, x, y)
-        start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis, density)
-        if_present(paths.mis, record_camera_start, (camera, paths, p, dx, dy, dz, density), None)
+        start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis)
+        if_present(paths.mis, record_camera_start, (camera, paths, p, dx, dy, dz), None)
 
 
 @nb.njit(cache=True)
-def record_camera_start(camera, paths, p, dx, dy, dz, density):
-    paths.mis.own.pend[p] = ray_pdf_w(camera, dx, dy, dz) * density
-
-
-# ---- the film's reconstruction filter (film.FilmFilter) -----------------------------------------
-# Pixel j estimates the filtered image I_j = integral of h_j(x) L(x) over the image plane, with
-# h_j pixel j's filter about its centre, cut to the samples' extent and normalised (film.py
-# ReconstructionFilter.integrals): what Mitsuba 3's hdrfilm converges to (its weighted sum of
-# filter-weighted samples over their weights, samples uniform over the image). Camera paths draw
-# x from h_j itself (filter importance sampling, as pbrt-v4), so their estimate is L(x), weight 1,
-# and stays at pixel j's row; light tracing adds h_j(x) L(x) / N to every pixel j it reaches.
-# Both are unbiased estimates of the same I_j, and the camera's density of x for pixel j is h_j(x)
-# per unit image area, which is the factor every MIS weight gets (lightpass.splat_filtered).
-
-
-@nb.njit(cache=True, inline="always")
-def filter_value(rfilter, x):
-    """The tabulated filter at offset x from a pixel's centre (Mitsuba 3's eval_discretized)."""
-    n = rfilter.table.shape[0] - 1
-    return rfilter.table[int(min(abs(x) * rfilter.scale, n))]
-
-
-@nb.njit(cache=True, inline="always")
-def filter_density(rfilter, jx, jy, x, y):
-    """h_j(x, y) of pixel j = (jx, jy): the density of its camera samples at raster point (x, y)."""
-    return (
-        filter_value(rfilter, x - jx - 0.5)
-        * filter_value(rfilter, y - jy - 0.5)
-        * rfilter.inv_x[jx]
-        * rfilter.inv_y[jy]
-    )
-
-
-@nb.njit(cache=True, inline="always")
-def footprint(rfilter, x, y):
-    """The pixels whose filter can reach raster point (x, y): columns x0 .. x1 and rows y0 .. y1
-    (empty where x1 < x0 or y1 < y0), clamped to the film."""
-    r = rfilter.radius
-    x0 = max(int(np.ceil(x - 0.5 - r)), 0)
-    x1 = min(int(np.floor(x - 0.5 + r)), rfilter.inv_x.shape[0] - 1)
-    y0 = max(int(np.ceil(y - 0.5 - r)), 0)
-    y1 = min(int(np.floor(y - 0.5 + r)), rfilter.inv_y.shape[0] - 1)
-    return x0, x1, y0, y1
-
-
-@nb.njit(cache=True, inline="always")
-def filter_offset(rfilter, centre, lo, hi, inv_total, u):
-    """(offset, the filter's value there): an offset from a pixel's centre drawn from u with
-    density filter_value(offset) inv_total on the extent [lo, hi]: the table's 2 FILTER_RESOLUTION
-    bins from -radius to radius, each cut to the extent, inverted in order."""
-    n = rfilter.table.shape[0] - 1
-    d = rfilter.radius / n
-    a, b = max(-rfilter.radius, lo - centre), min(rfilter.radius, hi - centre)
-    t, x, value = u / inv_total, a, 0.0
-    for k in range(2 * n):
-        v = rfilter.table[n - 1 - k] if k < n else rfilter.table[k - n]
-        x0, x1 = max((k - n) * d, a), min((k - n + 1) * d, b)
-        if v <= 0.0 or x1 <= x0:
-            continue
-        m = v * (x1 - x0)
-        if t < m:
-            return min(x0 + t / v, x1), v
-        t -= m
-        x, value = x1, v  # rounding may leave t just past the last bin: its end
-    return x, value
-
-
-@nb.njit(cache=True, inline="always")
-def filter_sample(camera, rfilter, params, p):
-    """(x, y, density): pixel p's raster point drawn from its filter with the numbers pixel_ray
-    uses (D_PIXEL), and h_p there."""
-    w = int(camera[C_W])
-    cx, cy = p % w, p // w
-    ox, vx = filter_offset(
-        rfilter,
-        cx + 0.5,
-        rfilter.lo[0],
-        rfilter.hi[0],
-        rfilter.inv_x[cx],
-        rand(params.seed, params.iteration, p, D_PIXEL),
-    )
-    oy, vy = filter_offset(
-        rfilter,
-        cy + 0.5,
-        rfilter.lo[1],
-        rfilter.hi[1],
-        rfilter.inv_y[cy],
-        rand(params.seed, params.iteration, p, D_PIXEL + 1),
-    )
-    return cx + 0.5 + ox, cy + 0.5 + oy, vx * vy * rfilter.inv_x[cx] * rfilter.inv_y[cy]
+def record_camera_start(camera, paths, p, dx, dy, dz):
+    paths.mis.own.pend[p] = ray_pdf_w(camera, dx, dy, dz)
 
 
 @nb.njit(cache=True)
@@ -175,9 +75,8 @@ def record_escape(paths, p):
 
 
 @nb.njit(cache=True, inline="always")
-def start_camera_path(camera, params, paths, p, dx, dy, dz, density):
-    """Camera sub-path p leaves the pinhole in unit direction d, drawn with `density` per unit
-    image area (1: the box, one pixel of unit area)."""
+def start_camera_path(camera, params, paths, p, dx, dy, dz):
+    """Camera sub-path p leaves the pinhole in unit direction d."""
     paths.o[p, 0], paths.o[p, 1], paths.o[p, 2] = (
         camera[C_POS],
         camera[C_POS + 1],
@@ -185,17 +84,15 @@ def start_camera_path(camera, params, paths, p, dx, dy, dz, density):
     )
     paths.d[p, 0], paths.d[p, 1], paths.d[p, 2] = dx, dy, dz
     paths.thr[p, 0] = paths.thr[p, 1] = paths.thr[p, 2] = 1.0
-    paths.vcm[p], paths.vc[p], paths.vm[p] = camera_init(
-        ray_pdf_w(camera, dx, dy, dz) * density, params
-    )
+    paths.vcm[p], paths.vc[p], paths.vm[p] = camera_init(ray_pdf_w(camera, dx, dy, dz), params)
 
 
 @nb.njit(cache=True, inline="always")
-def start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis, density):
+def start_camera_path_px(camera, params, paths, p, dx, dy, dz, pixel_mis):
     """start_camera_path with pixel p's factor on light tracing in dVCM (its t = 1 term) and the
     affine coefficients of dVC and dVM at zero (mis.pixel_vc); nothing more in uniform renders
     (pixel_mis None)."""
-    start_camera_path(camera, params, paths, p, dx, dy, dz, density)
+    start_camera_path(camera, params, paths, p, dx, dy, dz)
     if_present(pixel_mis, _start_pixel, (paths, p, pixel_mis), None)
 
 
@@ -729,6 +626,76 @@ def connect(scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_
     )
 
 
+# ---- the film's reconstruction filter (film.FilmFilter; film.py says what a pixel estimates) ----
+
+
+@nb.njit(cache=True, inline="always")
+def filter_value(rfilter, x):
+    """The tabulated filter at offset x from a pixel's centre (Mitsuba 3's eval_discretized)."""
+    n = rfilter.table.shape[0] - 1
+    return rfilter.table[int(min(abs(x) * rfilter.scale, n))]
+
+
+@nb.njit(cache=True, inline="always")
+def filter_density(rfilter, jx, jy, x, y):
+    """h_j(x, y) of pixel j = (jx, jy) at raster point (x, y): its filter over its integral."""
+    return (
+        filter_value(rfilter, x - jx - 0.5)
+        * filter_value(rfilter, y - jy - 0.5)
+        * rfilter.inv_x[jx]
+        * rfilter.inv_y[jy]
+    )
+
+
+@nb.njit(cache=True, inline="always")
+def footprint(rfilter, x, y):
+    """The pixels whose filter can reach raster point (x, y): columns x0 .. x1 and rows y0 .. y1,
+    clamped to the film."""
+    r = rfilter.radius
+    x0 = max(int(np.ceil(x - 0.5 - r)), 0)
+    x1 = min(int(np.floor(x - 0.5 + r)), rfilter.inv_x.shape[0] - 1)
+    y0 = max(int(np.ceil(y - 0.5 - r)), 0)
+    y1 = min(int(np.floor(y - 0.5 + r)), rfilter.inv_y.shape[0] - 1)
+    return x0, x1, y0, y1
+
+
+@nb.njit(cache=True, inline="always")
+def sample_point(camera, params, p):
+    """The raster point of pixel p's camera sample in this iteration: kernels.camera.pixel_ray's
+    jittered position, from the same numbers (tests/test_filters.py checks they agree)."""
+    w = int(camera[C_W])
+    x = (p % w) + rand(params.seed, params.iteration, p, D_PIXEL)
+    y = (p // w) + rand(params.seed, params.iteration, p, D_PIXEL + 1)
+    return x, y
+
+
+@stage
+def splat_camera(lo, hi, film, samples, rfilter, camera, params):
+    """Each pixel j in lo .. hi - 1 gathers h_j(x_p) times the contributions of every camera sample
+    p its filter reaches (samples: the pass's sums, row p camera path p's; x_p: sample_point). A
+    sample's pixel p lies within ceil(radius - 1/2) pixels of j, since x_p is in pixel p. Each
+    pixel adds the samples in the order of p and only its own pixel is written, whatever the
+    threads."""
+    w, h = int(camera[C_W]), int(camera[C_H])
+    reach = int(np.ceil(rfilter.radius - 0.5))
+    n_layers = samples.layers.shape[0]
+    for j in range(lo, hi):
+        jx, jy = j % w, j // w
+        for py in range(max(jy - reach, 0), min(jy + reach, h - 1) + 1):
+            for px in range(max(jx - reach, 0), min(jx + reach, w - 1) + 1):
+                p = py * w + px
+                x, y = sample_point(camera, params, p)
+                f = filter_density(rfilter, jx, jy, x, y)
+                if f == 0.0:
+                    continue
+                for c in range(3):
+                    film.sum[j, c] += f * samples.sum[p, c]
+                for li in range(n_layers):
+                    for c in range(3):
+                        film.layers[li, 0, j, c] += f * samples.layers[li, 0, p, c]
+                        film.layers[li, 1, j, c] += f * samples.layers[li, 1, p, c]
+
+
 def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
     """Trace one camera sub-path per pixel and add every technique's contributions to the film.
 
@@ -736,15 +703,16 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
     indexed by pixel and stays in place; each bounce the queue keeps the paths still alive.
     sppm: SPPM's (gather, SppmState) (engine/sppm.py, which builds on this module and so hands its
     stage in): the visible points gather into the state with that stage instead of merging.
-    pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own)."""
+    pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own).
+    A film with a filter (film.filter): the pass's sums per camera sample, then splat_camera."""
     n = prm.n_pixels
+    rfilter, into = film.filter, film
+    if rfilter is not None:  # the stages below write the samples' rows
+        film = FilmArrays(np.zeros_like(into.sum), np.zeros_like(into.layers))
     ps = path_state(n, sc.mat_tex.shape[0] > 0, pm is not None)
     if prm.mis_mode > 0:  # the non-recursive MIS keeps every vertex's densities (mis_full.py)
         ps = ps._replace(mis=full_mis(n, prm.max_len, lv.pdfs))
-    if film.filter is None:
-        parallel_for(camera_generate, n, cam, prm, ps, pm)
-    else:
-        parallel_for(camera_generate_filtered, n, cam, film.filter, prm, ps, pm)
+    parallel_for(camera_generate, n, cam, prm, ps, pm)
     active = np.arange(n, dtype=np.int64)
     while len(active):
         m = len(active)
@@ -773,3 +741,5 @@ def trace_camera_paths(accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None):
         stages.append((scatter, sc, prm, accel.query(m), active, ps, False))
         accel.count_seconds(parallel_stages(m, *stages))
         active = active[ps.alive[active]]
+    if rfilter is not None:
+        parallel_for(splat_camera, n, into, film, rfilter, cam, prm)

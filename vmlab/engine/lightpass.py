@@ -5,9 +5,8 @@ accelerator answers one batch of closest-hit queries (`Accel.trace`), `light_hit
 completes each new vertex (vertex.arrive) and connects it to the camera (light
 tracing, t = 1, its shadow ray traced in place), the non-specular vertices are
 appended to the stored LightVertices, `splat` adds the visible camera connections to
-the film (each pixel's in queue order, whatever the threads), and `vertex.scatter` samples the
-next ray. On a film with a reconstruction filter (film.FilmFilter) `splat_filtered` adds each
-connection to every pixel its filter reaches, with that pixel's filter value and MIS weight.
+the film (each pixel's in queue order, whatever the threads; `splat_filtered` to every pixel the
+film's reconstruction filter reaches, film.py), and `vertex.scatter` samples the next ray.
 Where connections read them, the vertices are finally sorted by path (state.sort_by_path).
 
 MIS quantities follow the VCM technical report (Georgiev et al. 2012): initialisation
@@ -109,10 +108,10 @@ def _start_affine(paths, i):
 
 
 @stage
-def light_hit(lo, hi, scene, camera, params, ray_query, queue, paths, splats, pixel_mis, rfilter):
+def light_hit(lo, hi, scene, camera, params, ray_query, queue, paths, splats, pixel_mis):
     """Complete each active path's new vertex (vertex.arrive) and connect it to the camera (t = 1)
     into splats row k (pix -1: none). An emitter is a surface like any other here: its material
-    decides (black absorbs). rfilter: the film's filter (film.FilmFilter; None: the box)."""
+    decides (black absorbs)."""
     for k in range(lo, hi):
         i = queue[k]
         splats.pix[k] = -1
@@ -128,35 +127,14 @@ def light_hit(lo, hi, scene, camera, params, ray_query, queue, paths, splats, pi
             continue
         if_present(paths.mis, record_hit, (scene, params, paths, i, cos_hit, True), None)
         if paths.nonspec[i] and params.en_lt > 0.0:
-            ok, ox, oy, oz, dx, dy, dz, dist, x, y, cur, cug, cub, pdf_r, to_surface = light_trace(
-                scene, camera, params, ray_query, paths, i, rfilter
+            ox, oy, oz, dx, dy, dz, dist, cr, cg, cb, cur, cug, cub, pix, layer, x, y = light_trace(
+                scene, camera, params, ray_query, paths, i, pixel_mis
             )
-            if ok and not occluded_one(ray_query, k, ox, oy, oz, dx, dy, dz, dist):
-                k_len = paths.plen[i] + 1
-                layer = layer_index(k_len, k_len) if k_len <= params.layer_max else -1
+            if pix >= 0 and not occluded_one(ray_query, k, ox, oy, oz, dx, dy, dz, dist):
+                splats.c[k, 0], splats.c[k, 1], splats.c[k, 2] = cr, cg, cb
                 splats.cu[k, 0], splats.cu[k, 1], splats.cu[k, 2] = cur, cug, cub
-                splats.layer[k] = layer
-                if rfilter is None:  # the box: one pixel, its weight (decided at compile time)
-                    pix = pixel_at(camera, x, y)
-                    w = light_weight(params, paths, i, pdf_r, to_surface, pix, pixel_mis)
-                    w = if_present(
-                        paths.mis,
-                        w_light_trace_full,
-                        (paths, i, pdf_r, to_surface, dist, params),
-                        w,
-                    )
-                    splats.c[k, 0], splats.c[k, 1], splats.c[k, 2] = w * cur, w * cug, w * cub
-                    splats.pix[k] = pix
-                else:  # every pixel of the filter's footprint: splat_filtered
-                    splats.xy[k, 0], splats.xy[k, 1] = x, y
-                    splats.terms[k, 0], splats.terms[k, 1] = pdf_r, to_surface
-                    splats.pix[k] = 0
-                    if_present(
-                        paths.mis,
-                        footprint_weights_full,
-                        (params, paths, i, splats, k, rfilter, dist),
-                        None,
-                    )
+                splats.pix[k], splats.layer[k] = pix, layer
+                splats.xy[k, 0], splats.xy[k, 1] = x, y
         if paths.plen[i] + 2 > params.max_len:  # the next vertex could make no path short enough
             paths.alive[i] = False
 
@@ -179,12 +157,14 @@ def sphere_first_hit(scene, params, paths, i):
 
 
 @nb.njit(cache=True, inline="always")
-def light_trace(scene, camera, params, ray_query, paths, i, rfilter):
-    """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): its connection to
-    the camera. Returns (ok, the shadow ray's origin, direction and length, the raster point (x, y),
-    the unweighted contribution per unit image-plane density (the box: to the pixel, of unit area),
-    the vertex's reverse pdf and the factor that turns an image-plane density into an area density
-    at the vertex); ok False: none (behind the camera, off the film or the filter's reach, zero)."""
+def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
+    """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): weight against
+    every technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis,
+    None: uniform). Returns the shadow ray (origin, direction, length), the weighted and unweighted
+    contribution, the pixel (-1: none), the layer row (-1: none) and the raster point. Its MIS
+    weight is the pixel's own also on a film with a filter: there, as on the box, the camera's
+    samples are uniform over the pixel, and each adds to its neighbours what this adds to them
+    (splat_filtered)."""
     px, py, pz = paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2]
     nx, ny, nz = paths.n[i, 0], paths.n[i, 1], paths.n[i, 2]
     sx, sy, sz = paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2]
@@ -192,11 +172,10 @@ def light_trace(scene, camera, params, ray_query, paths, i, rfilter):
     mt, m = material_of(scene.mats, scene.mat_tex, paths.row, i, paths.mat[i])
     dx, dy, dz = camera[C_POS] - px, camera[C_POS + 1] - py, camera[C_POS + 2] - pz
     cos_cam = -(camera[C_FWD] * dx + camera[C_FWD + 1] * dy + camera[C_FWD + 2] * dz)
-    none = (False, px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    none = (px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1, 0.0, 0.0)
     if cos_cam <= 0.0:
         return none
     x, y, inside = world_to_raster(camera, px, py, pz)
-    inside = if_present(rfilter, _within_extent, (rfilter, x, y), inside)
     if not inside:
         return none
     dist2 = dx * dx + dy * dy + dz * dz
@@ -221,55 +200,46 @@ def light_trace(scene, camera, params, ray_query, paths, i, rfilter):
     # image-plane (unit pixel area) density -> surface area density at the vertex
     r_img = camera[C_F] / cos_cam
     image_to_surface = r_img * r_img / cos_cam * cos_to_cam_g / dist2
+    pix = pixel_at(camera, x, y)
+    vm_w_p = vm_w_of(pixel_mis, pix, params)
+    w = w_light_trace_px(
+        paths.vcm[i],
+        vc_of(paths, i, vm_w_p, params),
+        pdf_r,
+        image_to_surface,
+        vm_w_p,
+        lt_of(pixel_mis, pix),
+        params,
+    )
+    w = if_present(
+        paths.mis, w_light_trace_full, (paths, i, pdf_r, image_to_surface, dist, params), w
+    )
     s = image_to_surface / params.n_light
     if corr != 1.0 or cos_to_cam_g != cos_to_cam:
         s *= corr * cos_to_cam / cos_to_cam_g
     cu_r, cu_g, cu_b = paths.thr[i, 0] * fr * s, paths.thr[i, 1] * fg * s, paths.thr[i, 2] * fb * s
     ox, oy, oz = spawn(ray_query, paths.prim[i], (px, py, pz), (nx, ny, nz), (dx, dy, dz))
-    return (True, ox, oy, oz, dx, dy, dz, dist, x, y, cu_r, cu_g, cu_b, pdf_r, image_to_surface)
-
-
-@nb.njit(cache=True, inline="always")
-def _within_extent(rfilter, x, y):
-    """A raster point where camera samples of the filtered film lie (film.py's extent)."""
-    return rfilter.lo[0] <= x < rfilter.hi[0] and rfilter.lo[1] <= y < rfilter.hi[1]
-
-
-@nb.njit(cache=True, inline="always")
-def light_weight(params, paths, i, pdf_r, camera_pdf_a, pix, pixel_mis):
-    """The weight of light tracing from light path i's vertex into pixel pix (mis.w_light_trace_px
-    with that pixel's constants, pixel_mis: state.PixelMis, None: uniform); camera_pdf_a: the
-    camera's area density of the vertex for that pixel."""
-    vm_w_p = vm_w_of(pixel_mis, pix, params)
-    return w_light_trace_px(
-        paths.vcm[i],
-        vc_of(paths, i, vm_w_p, params),
-        pdf_r,
-        camera_pdf_a,
-        vm_w_p,
-        lt_of(pixel_mis, pix),
-        params,
+    k_len = paths.plen[i] + 1
+    layer = layer_index(k_len, k_len) if k_len <= params.layer_max else -1
+    return (
+        ox,
+        oy,
+        oz,
+        dx,
+        dy,
+        dz,
+        dist,
+        w * cu_r,
+        w * cu_g,
+        w * cu_b,
+        cu_r,
+        cu_g,
+        cu_b,
+        pix,
+        layer,
+        x,
+        y,
     )
-
-
-@nb.njit(cache=True, inline="always")
-def footprint_weights_full(params, paths, i, splats, k, rfilter, dist):
-    """The non-recursive weights (mis_full.w_light_trace_full) of splat row k for every pixel of
-    its footprint, into splats.w[k]: evaluated here, on the row's own thread, since they use the
-    path's scratch row."""
-    x, y = splats.xy[k, 0], splats.xy[k, 1]
-    pdf_r, to_surface = splats.terms[k, 0], splats.terms[k, 1]
-    x0, x1, y0, y1 = footprint(rfilter, x, y)
-    for jy in range(y0, y1 + 1):
-        for jx in range(x0, x1 + 1):
-            h = filter_density(rfilter, jx, jy, x, y)
-            w = w_light_trace_full(paths, i, pdf_r, to_surface * h, dist, params) if h > 0 else 0.0
-            splats.w[k, (jy - y0) * rfilter.span + jx - x0] = w
-
-
-@nb.njit(cache=True, inline="always")
-def _stored_weight(splats, k, slot):
-    return splats.w[k, slot]
 
 
 @stage
@@ -292,22 +262,19 @@ def splat(lo, hi, film, splats):
 
 
 @stage
-def splat_filtered(lo, hi, film, splats, rfilter, params, queue, paths, pixel_mis):
-    """splat on a film with a reconstruction filter: each visible connection (row k, at raster
-    point x) adds h_j(x) times its contribution, weighted for pixel j (MIS with the camera's
-    density of x for pixel j, h_j(x) times the box's), to every pixel j in lo .. hi - 1 that its
-    footprint reaches. Rows in queue order for every pixel, whatever the bands: the sums do not
-    depend on the threads. The light paths' state is the bounce's (scatter has not moved it)."""
+def splat_filtered(lo, hi, film, splats, rfilter):
+    """splat on a film with a reconstruction filter: a visible connection at raster point x adds
+    h_j(x) times its contribution to every pixel j in lo .. hi - 1 that the filter reaches
+    (camerapass.filter_density). Rows in queue order for every pixel, whatever the bands."""
     width = rfilter.inv_x.shape[0]
     for k in range(splats.pix.shape[0]):
         if splats.pix[k] < 0:
             continue
         x, y = splats.xy[k, 0], splats.xy[k, 1]
         x0, x1, y0, y1 = footprint(rfilter, x, y)
-        if x1 < x0 or y1 * width + x1 < lo or y0 * width + x0 >= hi:
+        if y1 * width + x1 < lo or y0 * width + x0 >= hi:
             continue
-        i, li = queue[k], splats.layer[k]
-        pdf_r, to_surface = splats.terms[k, 0], splats.terms[k, 1]
+        li = splats.layer[k]
         for jy in range(y0, y1 + 1):
             for jx in range(x0, x1 + 1):
                 p = jy * width + jx
@@ -316,15 +283,12 @@ def splat_filtered(lo, hi, film, splats, rfilter, params, queue, paths, pixel_mi
                 h = filter_density(rfilter, jx, jy, x, y)
                 if h == 0.0:
                     continue
-                w = light_weight(params, paths, i, pdf_r, to_surface * h, p, pixel_mis)
-                slot = (jy - y0) * rfilter.span + jx - x0
-                w = if_present(paths.mis, _stored_weight, (splats, k, slot), w)
                 for c in range(3):
-                    u = h * splats.cu[k, c]
-                    film.sum[p, c] += w * u
-                    if li >= 0:
-                        film.layers[li, 0, p, c] += w * u
-                        film.layers[li, 1, p, c] += u
+                    film.sum[p, c] += h * splats.c[k, c]
+                if li >= 0:
+                    for c in range(3):
+                        film.layers[li, 0, p, c] += h * splats.c[k, c]
+                        film.layers[li, 1, p, c] += h * splats.cu[k, c]
 
 
 def trace_light_paths(accel, sc, cam, prm, film, pm=None):
@@ -348,10 +312,10 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
     active = np.arange(n, dtype=np.int64)
     while len(active):
         m = len(active)
-        splats = camera_splats(m, film.filter, prm.mis_mode > 0)
+        splats = camera_splats(m)
         stages = [
             accel.trace_stage(active, ps),
-            (light_hit, sc, cam, prm, accel.query(m), active, ps, splats, pm, film.filter),
+            (light_hit, sc, cam, prm, accel.query(m), active, ps, splats, pm),
         ]
         moving = (scatter, sc, prm, accel.query(m), active, ps, True)
         if not storing:  # light tracing alone: nothing between the hit and the next ray
@@ -362,18 +326,7 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None):
                 splat, prm.n_pixels, film, splats, chunks=threads()
             )  # one band per thread: one scan each
         elif prm.en_lt > 0:
-            parallel_for(
-                splat_filtered,
-                prm.n_pixels,
-                film,
-                splats,
-                film.filter,
-                prm,
-                active,
-                ps,
-                pm,
-                chunks=threads(),
-            )
+            parallel_for(splat_filtered, prm.n_pixels, film, splats, film.filter, chunks=threads())
         if storing:  # the vertices that can connect and merge, in queue order, from row `count` on
             keep = ps.nonspec[active]
             slots = np.cumsum(keep) + (count - 1)

@@ -309,35 +309,25 @@ def _record_vm_d(light_vertices, j, out, q):
 
 
 # Per queue row of a light pass bounce: the light-tracing contribution (t = 1) it makes, if any.
-# On a film with a reconstruction filter a row reaches every pixel of the filter's footprint, each
-# with its own weight: the row keeps what they need (lightpass.splat_filtered).
 CameraSplats = namedtuple(
     "CameraSplats",
     [
         "c",
-        "cu",  # (m, 3) weighted and unweighted contribution (a filter: unweighted per unit
-        # image-plane density)
-        "pix",  # (m,) int64 pixel, -1: none (off the film, zero, or occluded); a filter: >= 0
+        "cu",  # (m, 3) weighted and unweighted contribution
+        "pix",  # (m,) int64 pixel, -1: none (off the film, zero, or occluded)
         "layer",  # (m,) int64 per-technique layer row, -1: none
-        "xy",  # (m, 2) raster position (a filter; (0, 2) without)
-        "terms",  # (m, 2) the light vertex's reverse pdf and image-to-surface factor (a filter)
-        "w",  # (m, span^2) each footprint pixel's non-recursive MIS weight (a filter and
-        # PathState.mis; else (m, 0))
+        "xy",  # (m, 2) raster position (a film with a filter spreads it: lightpass.splat_filtered)
     ],
 )
 
 
-def camera_splats(m, rfilter=None, full=False):
-    """rfilter: the film's filter (film.FilmFilter, None: the box); full: non-recursive MIS."""
-    f = 0 if rfilter is None else m
+def camera_splats(m):
     return CameraSplats(
         c=np.empty((m, 3)),
         cu=np.empty((m, 3)),
         pix=np.empty(m, np.int64),
         layer=np.empty(m, np.int64),
-        xy=np.empty((f, 2)),
-        terms=np.empty((f, 2)),
-        w=np.empty((m, rfilter.span**2 if full and rfilter is not None else 0)),
+        xy=np.empty((m, 2)),
     )
 
 

@@ -2,8 +2,7 @@
 
     [camera]    position, forward (or look_at), up, or to_world (Mitsuba's sensor frame); fov,
                 fov_axis
-    [film]      width, height: the default resolution; rfilter, sample_border: the
-                reconstruction filter (film.py)
+    [film]      width, height: the default resolution; rfilter: the reconstruction filter
     [integrator]  max_depth: the default max length
     [materials.NAME]  type = diffuse | glossy | mirror | glass | black
     [[shapes]]  type = triangles | quads | mesh | sphere  (+ material, optional emission)
@@ -137,16 +136,15 @@ def _render_defaults(c, doc):
     return out_f, out_i
 
 
-FILM_KEYS = {"width", "height", "rfilter", "sample_border"}
+FILM_KEYS = {"width", "height", "rfilter"}
 FILTER_KEYS = {"box": set(), "tent": {"radius"}, "gaussian": {"stddev"}}
 
 
 def _rfilter(c, film):
     """[film] rfilter (a type name or a table: type = box | tent | gaussian, with radius or stddev,
-    Mitsuba 3's parameters and defaults) and sample_border -> a film.ReconstructionFilter; None
-    without rfilter (vmlab's box, one pixel)."""
+    Mitsuba 3's parameters and defaults) -> a film.ReconstructionFilter; None without one (vmlab's
+    box, one pixel)."""
     v = film.get("rfilter")
-    border = c.boolean(film.get("sample_border", False), "film.sample_border")
     if v is None:
         return None
     if isinstance(v, str):
@@ -161,7 +159,7 @@ def _rfilter(c, film):
     stddev = v.get("stddev")
     if stddev is not None:
         stddev = c.number(stddev, "film.rfilter.stddev", 0.0, limit / 4, lo_open=True)
-    return ReconstructionFilter.make(t, radius, stddev, border)
+    return ReconstructionFilter.make(t, radius, stddev)
 
 
 def _count(c, v, key, lo, hi=None):

@@ -427,6 +427,7 @@ FILM_ENCODINGS = (
     "gamma",
     "exposure",
     "attach_log",
+    "sample_border",
 )
 
 
@@ -480,7 +481,7 @@ def _film(x, node, p):
     # no <rfilter>: hdrfilm's default, Mitsuba 3's gaussian (src/render/film.cpp)
     out["rfilter"] = x.rfilter(filters[0]) if filters else {"type": "gaussian"}
     if x.number(p, "sample_border", False, ("boolean",)):
-        out["sample_border"] = True
+        x.warn(node, "sample_border ignored: vmlab samples the image only")
     for k in FILM_ENCODINGS:
         p.pop(k, None)  # output encodings: vmlab writes EXR/PNG of its own choice
     return out
@@ -743,10 +744,10 @@ TABLE = (
         (ANY,),
         _film,
         "`[film]`: the render's resolution when `--resolution` is not given; its `<rfilter>` "
-        "(below; none: Mitsuba's default, `gaussian`) as `rfilter`, `sample_border` (camera "
-        "samples beyond the image's edge); the output encodings ignored: vmlab writes its own "
-        "EXR/PNG",
-        ("width", "height", "sample_border"),
+        "(below; none: Mitsuba's default, `gaussian`) as `rfilter`; `sample_border = true` "
+        "warned (samples within the image only); the output encodings ignored: vmlab writes "
+        "its own EXR/PNG",
+        ("width", "height"),
         ignored=FILM_ENCODINGS,
     ),
     Plugin("rfilter", ("box",), _box, "`[film] rfilter`: the box, one pixel (vmlab's own filter)"),

@@ -1,9 +1,9 @@
 """Mitsuba scene XML -> vmlab's scene document: the Translator walks a loaded Document
 (mitsuba_document.py) and hands each plugin to the function the translation table names
 (mitsuba_plugins.py). Each family's dispatcher (`shape`, `bsdf`, `texture`, `emitter`, `sensor`,
-`film`, `rfilter`, `integrator`) does what every type of the family shares (a shape's transform, material
-and emission, an emitter's scale, a texture's to_uv, a BSDF's sidedness), and reports whatever
-parameter is left (`Document.leftover`): nothing is dropped silently.
+`film`, `rfilter`, `integrator`) does what every type of the family shares (a shape's transform,
+material and emission, an emitter's scale, a texture's to_uv, a BSDF's sidedness), and reports
+whatever parameter is left (`Document.leftover`): nothing is dropped silently.
 """
 
 import os
