@@ -1,10 +1,14 @@
-"""Film: float64 accumulation of per-pixel sums, per-technique layers, EXR/PNG output.
+"""Film: float64 accumulation of per-pixel sums, per-technique layers, EXR/PNG output, and the
+reconstruction filters a film can have.
 
 A `Film` holds sums over a range of iterations, so films from chunks rendered
 anywhere add up (`Film.merge`) to the film of the whole range.
 """
 
+import math
 import os
+from collections import namedtuple
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -84,6 +88,115 @@ class Film:
             out["pixel.variance"] = self._variance(self.sum, self.sum2)
             out["techniques.variance"] = total
         return out
+
+
+# ---- reconstruction filters ---------------------------------------------------------------------
+# Mitsuba 3's `box`, `tent` and `gaussian` rfilters (src/rfilters/*.cpp), separable, with their
+# parameters and defaults. Mitsuba's scalar variants evaluate a filter from a table of
+# FILTER_RESOLUTION values at radius i / FILTER_RESOLUTION (ReconstructionFilter::
+# eval_discretized: piecewise constant in |x|), and so does vmlab. How a film uses it
+# (engine/camerapass.py, engine/lightpass.py): pixel j estimates the filtered image
+#     I_j = integral over the image of h_j(x) L(x) dx,  h_j(x) = f(x - c_j) / F_j,
+# f the tabulated filter about pixel j's centre c_j and F_j its integral over the image (smaller
+# near the image's edge, where Mitsuba's hdrfilm has no samples either). Every estimate is
+# splatted: a camera sample (uniform in its pixel, density 1 per unit image area, as with the box)
+# and a light-tracing splat add h_j(x) times their contribution to each pixel j they reach. Both
+# are unbiased estimates of I_j, so their MIS weights are the box's; Mitsuba's hdrfilm divides by
+# the accumulated weights instead (a ratio estimator, biased at finite sample counts, converging to
+# the same I_j), and its particle tracer normalises each splat by its own weight sum (another
+# limit, unless the filter's shifts sum to one).
+
+FILTER_RESOLUTION = 31  # Mitsuba 3's MI_FILTER_RESOLUTION
+FILTER_TYPES = ("box", "tent", "gaussian")
+MAX_FILTER_RADIUS = 16.0  # pixels: a splat reaches (2 r + 2)^2 pixels at most
+
+
+@dataclass(frozen=True)
+class ReconstructionFilter:
+    """A filter by Mitsuba 3's definition: `box` (radius 1/2: one pixel, vmlab's own default),
+    `tent` max(0, 1 - |x| / radius) (radius 1), `gaussian` exp(-x^2 / (2 stddev^2)) less its
+    value at the radius 4 stddev, clamped at 0 (stddev 0.5; Mitsuba's default for hdrfilm)."""
+
+    type: str = "box"
+    radius: float = 0.5
+    stddev: float = 0.0  # gaussian only
+
+    @classmethod
+    def make(cls, type="box", radius=None, stddev=None):
+        if type not in FILTER_TYPES:
+            raise ValueError(f"unknown filter {type!r}; allowed: {', '.join(FILTER_TYPES)}")
+        if type == "gaussian":
+            stddev = 0.5 if stddev is None else float(stddev)
+            return cls(type, 4.0 * stddev, stddev)
+        if type == "tent":
+            return cls(type, 1.0 if radius is None else float(radius))
+        return cls()
+
+    def describe(self):
+        if self.type == "gaussian":
+            return f"gaussian (stddev {self.stddev:g})"
+        return "box (one pixel)" if self.type == "box" else f"tent (radius {self.radius:g})"
+
+    def eval(self, x):
+        """The filter at offsets x (pixels) from a pixel's centre, as Mitsuba 3 defines it."""
+        x = np.asarray(x, np.float64)
+        if self.type == "box":
+            return np.where((x >= -0.5) & (x < 0.5), 1.0, 0.0)
+        if self.type == "tent":
+            return np.maximum(0.0, 1.0 - np.abs(x / self.radius))
+        a = -0.5 / (self.stddev * self.stddev)
+        return np.maximum(0.0, np.exp(a * x * x) - math.exp(a * self.radius * self.radius))
+
+    def table(self):
+        """Mitsuba 3's tabulation (ReconstructionFilter::init_discretization): the filter at
+        radius i / FILTER_RESOLUTION, i = 0 .. FILTER_RESOLUTION - 1, then 0."""
+        i = np.arange(FILTER_RESOLUTION)
+        return np.append(self.eval(self.radius * i / FILTER_RESOLUTION), 0.0)
+
+    def discretized(self, x):
+        """The filter as Mitsuba 3's scalar variants evaluate it (eval_discretized): the table's
+        entry floor(|x| FILTER_RESOLUTION / radius), 0 from the radius on."""
+        i = np.minimum(np.abs(np.asarray(x, np.float64)) * (FILTER_RESOLUTION / self.radius), 1e9)
+        return self.table()[np.minimum(i.astype(np.int64), FILTER_RESOLUTION)]
+
+    def integrals(self, size):
+        """F per pixel of an axis of `size` pixels: the integral of the tabulated filter about the
+        pixel's centre over [0, size] (smaller within the radius of the edge)."""
+        n, r = FILTER_RESOLUTION, self.radius
+        table = self.table()
+        values = np.concatenate([table[n - 1 :: -1], table[:n]])  # its bins from -r to r
+        edges = (np.arange(2 * n + 1) - n) * (r / n)
+        centre = np.arange(size)[:, None] + 0.5
+        a, b = np.maximum(edges[:-1], -centre), np.minimum(edges[1:], size - centre)
+        return (values * np.maximum(b - a, 0.0)).sum(axis=1)
+
+
+# What the kernels read of a film's filter (engine/camerapass.py and engine/lightpass.py splat
+# with it); None for the box, whose kernels are today's.
+FilmFilter = namedtuple(
+    "FilmFilter",
+    [
+        "table",  # (FILTER_RESOLUTION + 1,) ReconstructionFilter.table()
+        "radius",  # pixels
+        "scale",  # FILTER_RESOLUTION / radius: an offset's table entry is floor(|x| scale)
+        "inv_x",  # (W,) 1 / F of each column (ReconstructionFilter.integrals)
+        "inv_y",  # (H,) 1 / F of each row
+    ],
+)
+
+
+def film_filter(rfilter, width, height):
+    """The FilmFilter of a ReconstructionFilter on a film of width x height pixels; None for the
+    box (or no filter)."""
+    if rfilter is None or rfilter.type == "box":
+        return None
+    return FilmFilter(
+        table=rfilter.table(),
+        radius=float(rfilter.radius),
+        scale=FILTER_RESOLUTION / rfilter.radius,
+        inv_x=1.0 / rfilter.integrals(width),
+        inv_y=1.0 / rfilter.integrals(height),
+    )
 
 
 def _oiio():

@@ -25,7 +25,7 @@ from .engine import (
 from .errors import VmlabError
 from .extend import is_reference, kernels, schedules
 from .extend.heuristics import load_heuristic
-from .film import Film
+from .film import Film, film_filter
 from .kernels.camera import camera_array
 from .settings import SETTING, RenderSettings
 
@@ -83,6 +83,12 @@ class Renderer:
         self.cam = camera_array(self.scene.camera, self.width, self.height)
         self.accel = Accel(self.scene.arrays)
         self.film = Film(self.width, self.height, self.layer_names)
+        # the scene's reconstruction filter on this film (None: the box, today's kernels). The
+        # eye-light preview and sppm render with the box: sppm's pixels accumulate the flux of
+        # their own visible points over iterations (engine/sppm.py), which no splat can share
+        boxed = sequential(self.algorithm) or self.algorithm == "el"
+        rfilter = None if boxed else self.scene.rfilter
+        self.film_filter = film_filter(rfilter, self.width, self.height)
         self.elapsed = 0.0
         self.light_vertices = 0
 
@@ -168,7 +174,7 @@ class Renderer:
         film = Film(self.width, self.height, self.layer_names)
         _warmup.ensure(self.settings, scene_features(self.scene.arrays))
         if not self.layer_names:  # sums only: the kernels add straight into the film
-            arrays = FilmArrays(film.sum, film.layers)
+            arrays = FilmArrays(film.sum, film.layers, self.film_filter)
             for i in range(first, first + count):
                 self.light_vertices = self._iterate(
                     self.accel, self.scene.arrays, self.cam, self.params(i), arrays
@@ -177,7 +183,7 @@ class Renderer:
                 film.iterations += 1
             return film
         # technique layers: each iteration into a scratch film, so its second moments can be kept
-        one = FilmArrays(np.zeros_like(film.sum), np.zeros_like(film.layers))
+        one = FilmArrays(np.zeros_like(film.sum), np.zeros_like(film.layers), self.film_filter)
         for i in range(first, first + count):
             one.sum.fill(0.0)
             one.layers.fill(0.0)

@@ -7,7 +7,10 @@ new vertex (vertex.arrive) and adds emission (s = 0); `camera_merge` adds mergin
 each shadow ray where it is made; `vertex.scatter` samples the next ray.
 
 Camera path i is pixel i's, its state stays at row i, and every film write goes to that
-pixel only, so chunks of the active queue never write one pixel from two threads.
+pixel only, so chunks of the active queue never write one pixel from two threads. On a film with a
+reconstruction filter wider than the box (film.FilmFilter) the pass writes into one row per camera
+sample as well, and `splat_camera` then has each pixel gather the samples its filter reaches
+(film.py: h_j(x) times the sample's contributions).
 
 Equations: the VCM technical report (Georgiev et al. 2012): hit update (34)-(36),
 s = 0 (42)-(43), next-event (44)-(45), connection (40)-(41), merging (38)-(39),
@@ -21,10 +24,10 @@ import numpy as np
 from ..accel import OFFSET_REL, occluded_one, offset, spawn
 from ..kernels import bsdf, lights
 from ..kernels.camera import camera_ray, clip_span, clips, ray_pdf_w
-from ..kernels.rng import V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
+from ..kernels.rng import D_PIXEL, V_NEE_PICK, V_NEE_POINT, rand, vertex_dim
 from ..kernels.sampling import EPS_COSINE
 from ..kernels.texture import material_of
-from ..layout import C_POS, R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI
+from ..layout import C_H, C_POS, C_W, R_CONT, R_PATH, R_PLEN, R_THR, R_VCM, R_VM, R_VM_D, R_WI
 from ..mergegrid import QUERY_BLOCK, gather_block, within
 from ..parallel import parallel_for, parallel_stages, stage
 from .common import if_present, layer_index
@@ -43,7 +46,7 @@ from .mis import (
     w_next_event_px,
 )
 from .mis_full import record_hit, w_connect_full, w_emission_full, w_merge_full, w_next_event_full
-from .state import full_mis, path_state
+from .state import FilmArrays, full_mis, path_state
 from .vertex import arrive, is_smooth, scatter, shading_correction
 
 INF = 1e30
@@ -660,6 +663,76 @@ def connect(scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_
     )
 
 
+# ---- the film's reconstruction filter (film.FilmFilter; film.py says what a pixel estimates) ----
+
+
+@nb.njit(cache=True, inline="always")
+def filter_value(rfilter, x):
+    """The tabulated filter at offset x from a pixel's centre (Mitsuba 3's eval_discretized)."""
+    n = rfilter.table.shape[0] - 1
+    return rfilter.table[int(min(abs(x) * rfilter.scale, n))]
+
+
+@nb.njit(cache=True, inline="always")
+def filter_density(rfilter, jx, jy, x, y):
+    """h_j(x, y) of pixel j = (jx, jy) at raster point (x, y): its filter over its integral."""
+    return (
+        filter_value(rfilter, x - jx - 0.5)
+        * filter_value(rfilter, y - jy - 0.5)
+        * rfilter.inv_x[jx]
+        * rfilter.inv_y[jy]
+    )
+
+
+@nb.njit(cache=True, inline="always")
+def footprint(rfilter, x, y):
+    """The pixels whose filter can reach raster point (x, y): columns x0 .. x1 and rows y0 .. y1,
+    clamped to the film."""
+    r = rfilter.radius
+    x0 = max(int(np.ceil(x - 0.5 - r)), 0)
+    x1 = min(int(np.floor(x - 0.5 + r)), rfilter.inv_x.shape[0] - 1)
+    y0 = max(int(np.ceil(y - 0.5 - r)), 0)
+    y1 = min(int(np.floor(y - 0.5 + r)), rfilter.inv_y.shape[0] - 1)
+    return x0, x1, y0, y1
+
+
+@nb.njit(cache=True, inline="always")
+def sample_point(camera, params, p):
+    """The raster point of pixel p's camera sample in this iteration: kernels.camera.pixel_ray's
+    jittered position, from the same numbers (tests/test_filters.py checks they agree)."""
+    w = int(camera[C_W])
+    x = (p % w) + rand(params.seed, params.iteration, p, D_PIXEL)
+    y = (p // w) + rand(params.seed, params.iteration, p, D_PIXEL + 1)
+    return x, y
+
+
+@stage
+def splat_camera(lo, hi, film, samples, rfilter, camera, params):
+    """Each pixel j in lo .. hi - 1 gathers h_j(x_p) times the contributions of every camera sample
+    p its filter reaches (samples: the pass's sums, row p camera path p's; x_p: sample_point). A
+    sample's pixel p lies within ceil(radius - 1/2) pixels of j, since x_p is in pixel p. Each
+    pixel adds the samples in the order of p and only its own pixel is written, whatever the
+    threads."""
+    w, h = int(camera[C_W]), int(camera[C_H])
+    reach = int(np.ceil(rfilter.radius - 0.5))
+    n_layers = samples.layers.shape[0]
+    for j in range(lo, hi):
+        jx, jy = j % w, j // w
+        for py in range(max(jy - reach, 0), min(jy + reach, h - 1) + 1):
+            for px in range(max(jx - reach, 0), min(jx + reach, w - 1) + 1):
+                p = py * w + px
+                x, y = sample_point(camera, params, p)
+                f = filter_density(rfilter, jx, jy, x, y)
+                if f == 0.0:
+                    continue
+                for c in range(3):
+                    film.sum[j, c] += f * samples.sum[p, c]
+                for li in range(n_layers):
+                    for c in range(3):
+                        film.layers[li, 0, j, c] += f * samples.layers[li, 0, p, c]
+                        film.layers[li, 1, j, c] += f * samples.layers[li, 1, p, c]
+
+
 def trace_camera_paths(
     accel, sc, cam, prm, film, lv, grid, sppm=None, pm=None, heuristic=None, kernel=None
 ):
@@ -671,8 +744,12 @@ def trace_camera_paths(
     stage in): the visible points gather into the state with that stage instead of merging.
     pm: the per-pixel MIS constants (state.PixelMis; None: uniform, the iteration's own).
     heuristic: a user's MIS heuristic (state.FullMis), with prm.mis_mode > 0.
-    kernel: the merge kernel (camera_merge; None: the box)."""
+    kernel: the merge kernel (camera_merge; None: the box).
+    A film with a filter (film.filter): the pass's sums per camera sample, then splat_camera."""
     n = prm.n_pixels
+    rfilter, into = film.filter, film
+    if rfilter is not None:  # the stages below write the samples' rows
+        film = FilmArrays(np.zeros_like(into.sum), np.zeros_like(into.layers))
     ps = path_state(n, sc.mat_tex.shape[0] > 0, pm is not None)
     if prm.mis_mode > 0:  # the non-recursive MIS keeps every vertex's densities (mis_full.py)
         ps = ps._replace(mis=full_mis(n, prm.max_len, lv.pdfs, heuristic))
@@ -709,3 +786,5 @@ def trace_camera_paths(
         stages.append((scatter, sc, prm, accel.query(m), active, ps, False))
         accel.count_seconds(parallel_stages(m, *stages))
         active = active[ps.alive[active]]
+    if rfilter is not None:
+        parallel_for(splat_camera, n, into, film, rfilter, cam, prm)

@@ -5,8 +5,9 @@ accelerator answers one batch of closest-hit queries (`Accel.trace`), `light_hit
 completes each new vertex (vertex.arrive) and connects it to the camera (light
 tracing, t = 1, its shadow ray traced in place), the non-specular vertices are
 appended to the stored LightVertices, `splat` adds the visible camera connections to
-the film (each pixel's in queue order, whatever the threads), and `vertex.scatter` samples the
-next ray. Where connections read them, the vertices are finally sorted by path (state.sort_by_path).
+the film (each pixel's in queue order, whatever the threads; `splat_filtered` to every pixel the
+film's reconstruction filter reaches, film.py), and `vertex.scatter` samples the next ray.
+Where connections read them, the vertices are finally sorted by path (state.sort_by_path).
 
 MIS quantities follow the VCM technical report (Georgiev et al. 2012): initialisation
 eqs. (31)-(33), update on hit and scattering eqs. (34)-(36), specular scattering eqs.
@@ -40,6 +41,7 @@ from ..layout import (
 )
 from ..mergegrid import build_grid_with
 from ..parallel import parallel_for, parallel_stages, stage, threads
+from .camerapass import filter_density, footprint
 from .common import if_present, layer_index, mis
 from .mis import light_init, lt_of, vc_of, vm_w_of, w_light_trace_px
 from .mis_full import record_emit, record_hit, w_light_trace_full
@@ -138,13 +140,14 @@ def light_hit(lo, hi, scene, camera, params, ray_query, queue, paths, splats, pi
             continue
         if_present(paths.mis, record_hit, (scene, params, paths, i, cos_hit, True), None)
         if paths.nonspec[i] and params.en_lt > 0.0:
-            ox, oy, oz, dx, dy, dz, dist, cr, cg, cb, cur, cug, cub, pix, layer = light_trace(
+            ox, oy, oz, dx, dy, dz, dist, cr, cg, cb, cur, cug, cub, pix, layer, x, y = light_trace(
                 scene, camera, params, ray_query, paths, i, pixel_mis
             )
             if pix >= 0 and not occluded_one(ray_query, k, ox, oy, oz, dx, dy, dz, dist):
                 splats.c[k, 0], splats.c[k, 1], splats.c[k, 2] = cr, cg, cb
                 splats.cu[k, 0], splats.cu[k, 1], splats.cu[k, 2] = cur, cug, cub
                 splats.pix[k], splats.layer[k] = pix, layer
+                splats.xy[k, 0], splats.xy[k, 1] = x, y
         if paths.plen[i] + 2 > params.max_len:  # the next vertex could make no path short enough
             paths.alive[i] = False
 
@@ -171,9 +174,12 @@ def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
     """Light tracing (t = 1) from light sub-path i's vertex, tech. rep. (46)-(47): weight against
     every technique with more camera vertices, for the pixel it lands on (pm: state.PixelMis,
     None: uniform). Returns the shadow ray (origin, direction, length), the weighted and unweighted
-    contribution, the pixel (-1: none) and the layer row (-1: none). A thin lens's camera vertex is
-    a point of its aperture drawn from the vertex's V_LENS numbers (kernels/camera.py: the
-    contribution and the weights are the pinhole's formulas from that point)."""
+    contribution, the pixel (-1: none), the layer row (-1: none) and the raster point. A thin
+    lens's camera vertex is a point of its aperture drawn from the vertex's V_LENS numbers
+    (kernels/camera.py: the contribution and the weights are the pinhole's formulas from that
+    point). Its MIS weight is the pixel's own also on a film with a filter: there, as on the box,
+    the camera's samples are uniform over the pixel, and each adds to its neighbours what this adds
+    to them (splat_filtered)."""
     px, py, pz = paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2]
     nx, ny, nz = paths.n[i, 0], paths.n[i, 1], paths.n[i, 2]
     sx, sy, sz = paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2]
@@ -189,7 +195,7 @@ def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
         )
     dx, dy, dz = ex - px, ey - py, ez - pz
     cos_cam = -(camera[C_FWD] * dx + camera[C_FWD + 1] * dy + camera[C_FWD + 2] * dz)
-    none = (px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1)
+    none = (px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1, 0.0, 0.0)
     if cos_cam <= 0.0:
         return none
     x, y, inside = lens_to_raster(camera, ex, ey, ez, px, py, pz)
@@ -259,6 +265,8 @@ def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
         cu_b,
         pix,
         layer,
+        x,
+        y,
     )
 
 
@@ -279,6 +287,36 @@ def splat(lo, hi, film, splats):
             for c in range(3):
                 film.layers[li, 0, p, c] += splats.c[k, c]
                 film.layers[li, 1, p, c] += splats.cu[k, c]
+
+
+@stage
+def splat_filtered(lo, hi, film, splats, rfilter):
+    """splat on a film with a reconstruction filter: a visible connection at raster point x adds
+    h_j(x) times its contribution to every pixel j in lo .. hi - 1 that the filter reaches
+    (camerapass.filter_density). Rows in queue order for every pixel, whatever the bands."""
+    width = rfilter.inv_x.shape[0]
+    for k in range(splats.pix.shape[0]):
+        if splats.pix[k] < 0:
+            continue
+        x, y = splats.xy[k, 0], splats.xy[k, 1]
+        x0, x1, y0, y1 = footprint(rfilter, x, y)
+        if y1 * width + x1 < lo or y0 * width + x0 >= hi:
+            continue
+        li = splats.layer[k]
+        for jy in range(y0, y1 + 1):
+            for jx in range(x0, x1 + 1):
+                p = jy * width + jx
+                if p < lo or p >= hi:
+                    continue
+                h = filter_density(rfilter, jx, jy, x, y)
+                if h == 0.0:
+                    continue
+                for c in range(3):
+                    film.sum[p, c] += h * splats.c[k, c]
+                if li >= 0:
+                    for c in range(3):
+                        film.layers[li, 0, p, c] += h * splats.c[k, c]
+                        film.layers[li, 1, p, c] += h * splats.cu[k, c]
 
 
 def trace_light_paths(accel, sc, cam, prm, film, pm=None, heuristic=None):
@@ -311,10 +349,12 @@ def trace_light_paths(accel, sc, cam, prm, film, pm=None, heuristic=None):
         if not storing:  # light tracing alone: nothing between the hit and the next ray
             stages.append(moving)
         accel.count_seconds(parallel_stages(m, *stages))
-        if prm.en_lt > 0:
+        if prm.en_lt > 0 and film.filter is None:
             parallel_for(
                 splat, prm.n_pixels, film, splats, chunks=threads()
             )  # one band per thread: one scan each
+        elif prm.en_lt > 0:
+            parallel_for(splat_filtered, prm.n_pixels, film, splats, film.filter, chunks=threads())
         if storing:  # the vertices that can connect and merge, in queue order, from row `count` on
             keep = ps.nonspec[active]
             slots = np.cumsum(keep) + (count - 1)

@@ -316,6 +316,7 @@ CameraSplats = namedtuple(
         "cu",  # (m, 3) weighted and unweighted contribution
         "pix",  # (m,) int64 pixel, -1: none (off the film, zero, or occluded)
         "layer",  # (m,) int64 per-technique layer row, -1: none
+        "xy",  # (m, 2) raster position (a film with a filter spreads it: lightpass.splat_filtered)
     ],
 )
 
@@ -326,6 +327,7 @@ def camera_splats(m):
         cu=np.empty((m, 3)),
         pix=np.empty(m, np.int64),
         layer=np.empty(m, np.int64),
+        xy=np.empty((m, 2)),
     )
 
 
@@ -335,7 +337,9 @@ FilmArrays = namedtuple(
         "sum",  # (n_pixels, 3) sums of every contribution
         "layers",  # (n_layers, 2, n_pixels, 3) per-technique sums: [:, 0] weighted,
         # [:, 1] unweighted
+        "filter",  # film.FilmFilter, the film's reconstruction filter; None: the box
     ],
+    defaults=(None,),
 )
 
 
