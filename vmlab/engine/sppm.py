@@ -38,7 +38,7 @@ from .iteration import bidirectional
 from .lightpass import build_merge_grid, trace_light_paths
 from .mis import constants, pixel_constants
 from .state import PixelMis
-from .vertex import is_smooth, shading_correction
+from .vertex import is_smooth, shading_correction, transmits
 
 SppmState = namedtuple(
     "SppmState",
@@ -117,7 +117,12 @@ def gather_at(scene, params, paths, p, pixel_stats, grid, found, first, end):
         )
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| (camerapass.merge_at)
             _, cos_g = shading_correction(
-                (paths.n[p, 0], paths.n[p, 1], paths.n[p, 2]), ns, w_fix, w_photon, False
+                (paths.n[p, 0], paths.n[p, 1], paths.n[p, 2]),
+                ns,
+                w_fix,
+                w_photon,
+                False,
+                transmits(mt, m),
             )
             k = cos_c / cos_g if cos_g > 0.0 else 0.0
             fr, fg, fb = fr * k, fg * k, fb * k

@@ -31,6 +31,8 @@ from .mis import (
 )
 from .mis_full import record_scatter
 
+FLAT_NS = 1e-9  # a shading normal this close to the geometric one is a flat triangle's, rounded
+
 
 @nb.njit(cache=True, inline="always")
 def arrive(scene, params, paths, i, in_solid_angle):
@@ -97,8 +99,9 @@ def texcoords_and_shading_normal(scene, paths, i, flipped, refractive):
     shading normals (scene.tri_uv, scene.tri_ns) with the hit's barycentrics, uv = the barycentrics
     and ns = n where the scene has none (Mitsuba's mesh); spheres take Mitsuba's sphere uv, (phi / 2
     pi, theta / pi) of the outward normal about the z axis, and ns = n. flipped: n was turned to the
-    arriving side (bsdf.orient_normal), so ns is too. refractive: the material transmits (its side
-    is the geometric normal's), so it shades with ns = n."""
+    arriving side (bsdf.orient_normal), so ns is too. refractive: the material transmits, so n and
+    ns stay outward (the side tells inside from outside, as in Mitsuba's shading frame); a flat
+    triangle's corner normals (the face normal, rounded) then give ns = n exactly."""
     prim, u, v = paths.prim[i], paths.u[i], paths.v[i]
     sx, sy, sz = paths.n[i, 0], paths.n[i, 1], paths.n[i, 2]
     if prim < scene.tri_v.shape[0]:
@@ -109,16 +112,18 @@ def texcoords_and_shading_normal(scene, paths, i, flipped, refractive):
             paths.uv[i, 1] = w * t[0, 1] + u * t[1, 1] + v * t[2, 1]
         else:
             paths.uv[i, 0], paths.uv[i, 1] = u, v
-        if scene.tri_ns.shape[0] > 0 and not refractive:
+        if scene.tri_ns.shape[0] > 0:
             w = 1.0 - u - v
             t = scene.tri_ns[prim]
-            sx = w * t[0, 0] + u * t[1, 0] + v * t[2, 0]
-            sy = w * t[0, 1] + u * t[1, 1] + v * t[2, 1]
-            sz = w * t[0, 2] + u * t[1, 2] + v * t[2, 2]
-            ln = math.sqrt(sx * sx + sy * sy + sz * sz)
-            sx, sy, sz = sx / ln, sy / ln, sz / ln
+            ix = w * t[0, 0] + u * t[1, 0] + v * t[2, 0]
+            iy = w * t[0, 1] + u * t[1, 1] + v * t[2, 1]
+            iz = w * t[0, 2] + u * t[1, 2] + v * t[2, 2]
+            ln = math.sqrt(ix * ix + iy * iy + iz * iz)
+            ix, iy, iz = ix / ln, iy / ln, iz / ln
             if flipped:
-                sx, sy, sz = -sx, -sy, -sz
+                ix, iy, iz = -ix, -iy, -iz
+            if not refractive or max(abs(ix - sx), abs(iy - sy), abs(iz - sz)) > FLAT_NS:
+                sx, sy, sz = ix, iy, iz
     else:
         ox, oy, oz = sx, sy, sz  # the outward normal: (p - centre) / r
         if flipped:
@@ -194,7 +199,7 @@ def continue_path(scene, params, ray_query, paths, i, from_light, sampled, u_rou
     if is_smooth(
         paths.n, paths.ns, i
     ):  # cos_out is the shading cosine; MIS converts with the geometric one
-        corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light)
+        corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light, transmits(mt, m))
         if corr == 0.0:
             paths.alive[i] = False
             return
@@ -270,19 +275,28 @@ def is_smooth(n, ns, i):
     return ns[i, 0] != n[i, 0] or ns[i, 1] != n[i, 1] or ns[i, 2] != n[i, 2]
 
 
+@nb.njit(cache=True, inline="always")
+def transmits(mats, m):
+    """Row m transmits light (shading_correction's `transmissive`)."""
+    return mats[m, M_IOR] > 0.0
+
+
 @nb.njit(cache=True)
-def shading_correction(n, ns, w_fix, w_gen, from_light):
+def shading_correction(n, ns, w_fix, w_gen, from_light, transmissive):
     """(factor on f |w_gen.ns|, |w_gen.n|) at a vertex with shading normal ns and geometric normal
-    n (both on w_fix's side; all four 3-tuples): factor 0 when w_gen leaves through the other side
-    of the geometric surface (shading normals must not leak light through a reflective surface);
-    the adjoint correction on light sub-paths (from_light), 1 on camera sub-paths."""
+    n (on the same side; all four 3-tuples): the adjoint correction on light sub-paths
+    (from_light), 1 on camera sub-paths; factor 0 when a reflective material's w_gen leaves
+    through the other side of the geometric surface (shading normals must not leak light through
+    it). A transmissive material (`transmits`) has no such test: as in Mitsuba 3, its shading frame
+    alone tells reflection from refraction, and the ray leaves on the geometric side w_gen points
+    to (accel.spawn)."""
     nx, ny, nz = n
     sx, sy, sz = ns
     wfx, wfy, wfz = w_fix
     wgx, wgy, wgz = w_gen
     cgf = nx * wfx + ny * wfy + nz * wfz
     cgg = nx * wgx + ny * wgy + nz * wgz
-    if cgf * cgg <= 0.0:
+    if cgg == 0.0 or (cgf * cgg <= 0.0 and not transmissive):
         return 0.0, 0.0
     if not from_light:
         return 1.0, abs(cgg)

@@ -1,0 +1,202 @@
+"""Shading frames as Mitsuba 3 uses them, against Mitsuba 3: smooth-shaded transmissive meshes.
+
+The scene: a glass icosphere of 80 faces whose corner normals are the exact sphere normals (so it
+refracts like a sphere, not through its facets), on a grey floor in front of a wall half red and
+half grey that fills the frame's back, under a constant sky (seen only through the scene: a pixel
+that saw it directly would have no variance in either renderer, and Mitsuba's float32 radiance
+against vmlab's float64 would reject it). Mitsuba's path
+tracer reads the same corner normals from a PLY file (face_normals = false) and refracts about the
+interpolated normal (its shading frame); so must vmlab's pt, bpt and vcm. Compared with
+tests/stats.py's per-block Welch tests (8x8 blocks of 32x32 pixels and the mean, Sidak and
+Bonferroni corrected at ALPHA) and the power claim CLAIM; the same comparison rejects the glass
+refracting through its facets (the geometric normal, what vmlab did before). Mitsuba tests no
+geometric side for a transmissive BSDF (its shading frame alone tells reflection from refraction):
+vmlab's reflective test applied to glass (a reflection leaving through the facet is dropped) made
+the glass pt 1 - 2 % too dark in 8x8 blocks and was rejected (p = 0). The same holds for a
+smooth plastic ball (a reflective coating: its shading frame was already Mitsuba's) and a rough
+dielectric one (its lobe about the shading normal, and connections and merging through it).
+
+Light paths through a smooth-shaded refraction carry importance, whose adjoint BSDF has the factor
+|w_fix.ns| |w_gen.n| / (|w_fix.n| |w_gen.ns|) (Veach 1997, ch. 5.3): the kernel test below states
+it as detailed balance of one vertex, and the mutant without it (tools/mutants.py: shading-adjoint)
+fails it.
+"""
+
+import mitsuba_reference
+import numpy as np
+import pytest
+from conftest import ALPHA
+from stats import agreement_pvalue, batches, detectable_error
+from test_shading_normals import _write_ply_normals, icosphere
+
+from vmlab.engine.vertex import shading_correction
+from vmlab.kernels import bsdf
+from vmlab.scene.format import build_scene
+
+RES, B, SPP, MAX_LEN, BLOCK = 32, 8, 64, 6, 8
+CLAIM = 0.03  # rejected with probability >= 0.95 (the glass's pt; measured in the asserts)
+needs_mitsuba = pytest.mark.skipif(
+    not mitsuba_reference.available(),
+    reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",
+)
+
+MATERIALS = {
+    "glass": {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0},
+    "rough-glass": {
+        "type": "roughdielectric",
+        "int_ior": 1.5,
+        "ext_ior": 1.0,
+        "alpha": 0.15,
+        "distribution": "ggx",
+    },
+    "plastic": {"type": "plastic", "diffuse_reflectance": [0.6, 0.3, 0.2]},
+}
+
+
+def scene_doc(material, flat=False):
+    v, f = icosphere(1)
+    centre, r = np.array([0.0, 0.0, 0.75]), 0.75
+    ball = {
+        "type": "triangles",
+        "vertices": (centre + r * v).tolist(),
+        "triangles": f.tolist(),
+        "material": "ball",
+    }
+    if not flat:
+        ball["normals"] = v.tolist()
+    return {
+        "camera": {"position": [0, -4, 1.4], "look_at": [0, 0, 0.6], "up": [0, 0, 1], "fov": 35},
+        "materials": {
+            "ball": MATERIALS[material],
+            "floor": {"type": "diffuse", "reflectance": 0.5},
+            "wall": {"type": "diffuse", "reflectance": [0.7, 0.15, 0.1]},
+        },
+        "shapes": [
+            {
+                "type": "quads",
+                "vertices": [[-3, -3, 0], [3, -3, 0], [3, 3, 0], [-3, 3, 0]],
+                "quads": [[0, 1, 2, 3]],
+                "material": "floor",
+            },
+            {
+                "type": "quads",
+                "vertices": [[-3, 1.5, 0], [0.3, 1.5, 0], [0.3, 1.5, 3], [-3, 1.5, 3]],
+                "quads": [[0, 1, 2, 3]],
+                "material": "wall",
+            },
+            {
+                "type": "quads",
+                "vertices": [[0.3, 1.5, 0], [3, 1.5, 0], [3, 1.5, 3], [0.3, 1.5, 3]],
+                "quads": [[0, 1, 2, 3]],
+                "material": "floor",
+            },
+            ball,
+        ],
+        "lights": [{"type": "background", "radiance": [1.0, 0.95, 0.9]}],
+    }
+
+
+_CACHE = {}
+
+
+def reference(material, tmp_path_factory):
+    """Mitsuba's batches of the smooth scene, each mesh group's PLY written with its corner
+    normals (tests/test_shading_normals.py's reference)."""
+    if material not in _CACHE:
+        import mitsuba as mi
+
+        mi.set_variant("scalar_rgb")
+        folder = tmp_path_factory.mktemp("frames")
+        scene = build_scene(scene_doc(material), str(folder / "s.toml"))
+        sc = scene.arrays
+        d = mitsuba_reference.mitsuba_dict(scene, RES, RES, SPP, MAX_LEN, str(folder))
+        for key, shape in d.items():
+            if key.startswith("mesh-"):
+                m, light = (int(x) for x in key[len("mesh-") :].split("-", 1))
+                rows = [
+                    i
+                    for i in range(len(sc.tri_v))
+                    if sc.tri_mat[i] == m and sc.tri_light[i] == light
+                ]
+                _write_ply_normals(shape["filename"], sc.tri_v[rows], sc.tri_ns[rows])
+                shape["face_normals"] = False
+        loaded = mi.load_dict(d)
+        ref = np.array(
+            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
+        _CACHE[material] = ref, scene
+    return _CACHE[material]
+
+
+@needs_mitsuba
+@pytest.mark.parametrize(
+    "material,algorithm",
+    [
+        ("glass", "pt"),
+        ("glass", "bpt"),
+        pytest.param("glass", "vcm", marks=pytest.mark.slow),
+        pytest.param("rough-glass", "pt", marks=pytest.mark.slow),
+        pytest.param("rough-glass", "vcm", marks=pytest.mark.slow),
+        pytest.param("plastic", "pt", marks=pytest.mark.slow),
+        pytest.param("plastic", "bpt", marks=pytest.mark.slow),
+    ],
+)
+def test_smooth_transmissive_mesh_agrees_with_mitsuba(material, algorithm, tmp_path_factory):
+    ref, scene = reference(material, tmp_path_factory)
+    imgs = batches(scene, algorithm, RES, B, SPP, seed=5, max_length=MAX_LEN)[0]
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    rel = imgs.mean() / ref.mean() - 1.0
+    err = detectable_error(ref, imgs, block=BLOCK)
+    assert p > ALPHA, f"{material} {algorithm}: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"
+    assert err < CLAIM, f"{material} {algorithm}: detectable error {err:.4f}"
+
+
+@needs_mitsuba
+def test_the_comparison_rejects_refraction_through_facets(tmp_path_factory):
+    ref, _ = reference("glass", tmp_path_factory)
+    folder = tmp_path_factory.mktemp("facets")
+    imgs = batches(
+        build_scene(scene_doc("glass", flat=True), str(folder / "f.toml")),
+        "pt",
+        RES,
+        B,
+        SPP,
+        seed=6,
+        max_length=MAX_LEN,
+    )[0]
+    assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def test_adjoint_shading_factor_balances_a_rough_refraction(tmp_path):
+    """Detailed balance at one smooth-shaded rough-glass vertex x between directions a and b:
+    built from the camera (arriving along b, scattering to a) a path's measurement takes
+    f(b -> a) |a.ns| (and |b.n| from the segment it arrived on); built from the light (arriving
+    along a, scattering to b) it takes f*(a -> b) |b.ns| corr (and |a.n|). The two must agree for
+    every pair, reflection and refraction, from outside and inside: corr is the adjoint factor
+    |a.ns| |b.n| / (|a.n| |b.ns|). Without it (corr = 1) they differ by up to the ratio of the
+    cosines, tens of per cent at the 20 degree tilts drawn here."""
+    sc = build_scene(scene_doc("rough-glass"), str(tmp_path / "s.toml")).arrays
+    mats, m, rows = sc.mats, int(sc.tri_mat[-1]), sc.mitsuba_rows
+    rng = np.random.default_rng(3)
+    checked, worst_without = 0, 0.0
+    for _ in range(400):
+        n = _unit(rng.normal(size=3))
+        ns = _unit(n + 0.35 * _unit(np.cross(n, rng.normal(size=3))))
+        a, b = _unit(rng.normal(size=3)), _unit(rng.normal(size=3))
+        f_cam = np.array(bsdf.evaluate(mats, m, tuple(ns), tuple(b), tuple(a), rows)[:3])
+        f_light = np.array(bsdf.evaluate_light(mats, m, tuple(ns), tuple(a), tuple(b), rows)[:3])
+        corr_cam, _ = shading_correction(tuple(n), tuple(ns), tuple(b), tuple(a), False, True)
+        corr, _ = shading_correction(tuple(n), tuple(ns), tuple(a), tuple(b), True, True)
+        if not f_cam.any() or corr == 0.0:
+            continue
+        camera = f_cam * abs(a @ ns) * corr_cam * abs(b @ n)
+        light = f_light * abs(b @ ns) * corr * abs(a @ n)
+        np.testing.assert_allclose(light, camera, rtol=1e-9)
+        worst_without = max(worst_without, abs(light[0] / corr / camera[0] - 1.0))
+        checked += 1
+    assert checked > 100
+    assert worst_without > 0.1  # what the balance detects: the factor matters here
