@@ -200,3 +200,80 @@ def test_adjoint_shading_factor_balances_a_rough_refraction(tmp_path):
         checked += 1
     assert checked > 100
     assert worst_without > 0.1  # what the balance detects: the factor matters here
+
+
+# --- a sphere's uv turned by its to_world ---------------------------------------------------------
+# A checkered diffuse sphere filling the frame under a constant sky, turned by its to_world so that
+# its pole faces the camera: Mitsuba's uv is that of the direction in the sphere's own frame. The
+# same comparison rejects the sphere rendered with the world frame's uv (what vmlab did before).
+TURN = [{"rotate": {"axis": [1.0, 0.0, 0.0], "angle": 90.0}}]
+
+
+def turned_sphere_doc(turn=True):
+    sphere = {"type": "sphere", "material": "checker"}
+    if turn:
+        sphere["to_world"] = TURN
+    else:
+        sphere.update(center=[0.0, 0.0, 0.0], radius=1.0)
+    return {
+        "camera": {"position": [0, -3, 0], "look_at": [0, 0, 0], "up": [0, 0, 1], "fov": 30},
+        "materials": {
+            "checker": {
+                "type": "diffuse",
+                "reflectance": {
+                    "type": "checkerboard",
+                    "color0": [0.8, 0.7, 0.2],
+                    "color1": [0.1, 0.2, 0.6],
+                    "to_uv": {"scale": [6.0, 3.0]},
+                },
+            }
+        },
+        "shapes": [sphere],
+        "lights": [{"type": "background", "radiance": [1.0, 1.0, 1.0]}],
+    }
+
+
+def turned_sphere_reference():
+    if "turned" not in _CACHE:
+        import mitsuba as mi
+
+        mi.set_variant("scalar_rgb")
+        d = mitsuba_reference.mitsuba_dict(
+            build_scene(turned_sphere_doc(), "turned.toml"), RES, RES, SPP, MAX_LEN, "."
+        )
+        checker = {
+            "type": "checkerboard",
+            "color0": {"type": "rgb", "value": [0.8, 0.7, 0.2]},
+            "color1": {"type": "rgb", "value": [0.1, 0.2, 0.6]},
+            "to_uv": mi.ScalarTransform4f().scale([6.0, 3.0, 1.0]),
+        }
+        d["sphere-0"] = {
+            "type": "sphere",
+            "to_world": mi.ScalarTransform4f().rotate([1.0, 0.0, 0.0], 90.0),
+            "bsdf": {"type": "diffuse", "reflectance": checker},
+        }
+        loaded = mi.load_dict(d)
+        _CACHE["turned"] = np.array(
+            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
+    return _CACHE["turned"]
+
+
+@needs_mitsuba
+@pytest.mark.parametrize("algorithm", ["pt", pytest.param("bpt", marks=pytest.mark.slow), "vcm"])
+def test_turned_sphere_uv_agrees_with_mitsuba(algorithm, tmp_path):
+    ref = turned_sphere_reference()
+    scene = build_scene(turned_sphere_doc(), str(tmp_path / "t.toml"))
+    imgs = batches(scene, algorithm, RES, B, SPP, seed=9, max_length=MAX_LEN)[0]
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    err = detectable_error(ref, imgs, block=BLOCK)
+    assert p > ALPHA, f"turned sphere {algorithm}: p = {p:.2e}"
+    assert err < CLAIM, f"turned sphere {algorithm}: detectable error {err:.4f}"
+
+
+@needs_mitsuba
+def test_the_comparison_rejects_the_world_frames_uv(tmp_path):
+    ref = turned_sphere_reference()
+    scene = build_scene(turned_sphere_doc(turn=False), str(tmp_path / "u.toml"))
+    imgs = batches(scene, "pt", RES, B, SPP, seed=10, max_length=MAX_LEN)[0]
+    assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA

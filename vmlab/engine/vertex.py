@@ -98,7 +98,8 @@ def texcoords_and_shading_normal(scene, paths, i, flipped, refractive):
     """paths.uv[i] and paths.ns[i] at sub-path i's hit: triangles interpolate the corners' uv and
     shading normals (scene.tri_uv, scene.tri_ns) with the hit's barycentrics, uv = the barycentrics
     and ns = n where the scene has none (Mitsuba's mesh); spheres take Mitsuba's sphere uv, (phi / 2
-    pi, theta / pi) of the outward normal about the z axis, and ns = n. flipped: n was turned to the
+    pi, theta / pi) of the outward normal about the z axis of the sphere's frame (its to_world's
+    rotation turned back), and ns = n. flipped: n was turned to the
     arriving side (bsdf.orient_normal), so ns is too. refractive: the material transmits, so n and
     ns stay outward (the side tells inside from outside, as in Mitsuba's shading frame); a flat
     triangle's corner normals (the face normal, rounded) then give ns = n exactly."""
@@ -128,6 +129,13 @@ def texcoords_and_shading_normal(scene, paths, i, flipped, refractive):
         ox, oy, oz = sx, sy, sz  # the outward normal: (p - centre) / r
         if flipped:
             ox, oy, oz = -ox, -oy, -oz
+        if scene.sph_rot.shape[0] > 0:  # in the sphere's own frame: R^T o (Mitsuba's to_object)
+            r = scene.sph_rot[prim - scene.tri_v.shape[0]]
+            ox, oy, oz = (
+                r[0, 0] * ox + r[1, 0] * oy + r[2, 0] * oz,
+                r[0, 1] * ox + r[1, 1] * oy + r[2, 1] * oz,
+                r[0, 2] * ox + r[1, 2] * oy + r[2, 2] * oz,
+            )
         phi = math.atan2(oy, ox)
         if phi < 0.0:
             phi += 2.0 * math.pi

@@ -72,7 +72,7 @@ def build_scene(doc, file="<scene>"):
             c.fail(key, f"unknown material {v!r}; defined: {', '.join(names)}")
         return mat_index[v]
 
-    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, tri_uv, tri_ns = parse_shapes(
+    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, tri_uv, tri_ns, sph_rot = parse_shapes(
         c, doc, file, material
     )
     point, directional, background, others = parse_lights(c, doc, file)
@@ -109,6 +109,7 @@ def build_scene(doc, file="<scene>"):
         tri_uv=tri_uv,
         tri_ns=tri_ns,
         textures=textures,
+        sph_rot=sph_rot,
     )
     scene.render_defaults = dict(film, **integrator)
     # the files it read (vmlab/outputs.py: no output of the same command may be one of them)

@@ -77,6 +77,8 @@ SceneArrays = namedtuple(
         "mitsuba_rows",  # (K,) int64 the material rows of Mitsuba's models (M_TYPE not
         # T_SMALLVCM); None when there are none, so that kernels compile none of them
         # (kernels/bsdf.py)
+        "sph_rot",  # (S, 3, 3) float64 each sphere's rotation (its to_world's): its uv is that of
+        # the direction turned back (Mitsuba's sphere); (0, 3, 3) when no sphere is turned
     ],
 )
 
@@ -161,11 +163,13 @@ class Scene:
         tri_uv=None,
         tri_ns=None,
         textures=None,
+        sph_rot=None,
     ):
         """background: a constant radiance (rgb) or None; sph_emission: per sphere rgb or None;
         lights: further [[lights]] as dicts (emitters.py): spot and envmap. tri_uv (T, 3, 2), tri_ns
         (T, 3, 3): per-corner texture coordinates and shading normals, or None (barycentrics, flat);
-        textures: (tex_head, tex_data, mat_tex) of kernels/texture.py, or None."""
+        textures: (tex_head, tex_data, mat_tex) of kernels/texture.py, or None; sph_rot (S, 3, 3):
+        each sphere's rotation, or None (none is turned)."""
         self.name = name
         self.source = source  # the file it was loaded from (or None)
         self.camera = camera  # dict: position, forward, up, fov (degrees, horizontal)
@@ -273,6 +277,9 @@ class Scene:
             else np.ascontiguousarray(tri_ns, np.float64),
             **_texture_arrays(textures),
             mitsuba_rows=mitsuba_rows(mats),
+            sph_rot=np.zeros((0, 3, 3))
+            if sph_rot is None
+            else np.ascontiguousarray(sph_rot, np.float64).reshape(-1, 3, 3),
         )
 
     @staticmethod

@@ -40,10 +40,12 @@ for _keys in SHAPE_KEYS.values():
 
 
 def parse_shapes(c, doc, file, material):
-    """(tri_v, tri_mat, tri_emission, sph, sph_mat, sph_emission, tri_uv, tri_ns);
+    """(tri_v, tri_mat, tri_emission, sph, sph_mat, sph_emission, tri_uv, tri_ns, sph_rot);
     material(name, key) -> material row; tri_uv (T, 3, 2) and tri_ns (T, 3, 3) are None when no
-    shape has them."""
+    shape has them; sph_rot (S, 3, 3) each sphere's rotation (its to_world's, which turns its uv
+    as Mitsuba's), None when no sphere is turned."""
     tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, uvs, normals = [], [], [], [], [], [], [], []
+    sph_rot = []
     shapes = doc.get("shapes", [])
     if not isinstance(shapes, list):
         c.fail("shapes", "expected an array of tables [[shapes]]")
@@ -62,7 +64,9 @@ def parse_shapes(c, doc, file, material):
         )
         to_world = parse_transform(c, s["to_world"], f"{key}.to_world") if "to_world" in s else None
         if t == "sphere":
-            sph.append(_sphere(c, s, key, to_world))
+            row, rot = _sphere(c, s, key, to_world)
+            sph.append(row)
+            sph_rot.append(rot)
             sph_mat.append(material(s["material"], f"{key}.material"))
             sph_em.append(
                 emission if emission is not None and np.any(emission > 0) else None
@@ -148,6 +152,7 @@ def parse_shapes(c, doc, file, material):
         sph_em,
         tri_uv,
         tri_ns,
+        np.array(sph_rot) if any(np.any(r != np.eye(3)) for r in sph_rot) else None,
     )
 
 
@@ -229,7 +234,7 @@ def _sphere(c, s, key, to_world):
         for k in ("center", "radius"):
             if k not in s:
                 c.fail(f"{key}.{k}", "missing required key (or give to_world)")
-        return np.concatenate([center, [radius]])
+        return np.concatenate([center, [radius]]), np.eye(3)
     m = to_world[:3, :3]
     k = abs(np.linalg.det(m)) ** (1 / 3)
     if not np.allclose(m.T @ m, k * k * np.eye(3), rtol=0, atol=1e-9 * max(k * k, 1)) or np.any(
@@ -240,7 +245,7 @@ def _sphere(c, s, key, to_world):
             "a sphere's transform must be a rotation, uniform scale and translation "
             "(vmlab's spheres are analytic)",
         )
-    return np.concatenate([apply_points(to_world, center), [radius * k]])
+    return np.concatenate([apply_points(to_world, center), [radius * k]]), m / k
 
 
 def _primitive(c, s, key, t):
