@@ -50,6 +50,7 @@ MATERIALS = {
         "distribution": "ggx",
     },
     "plastic": {"type": "plastic", "diffuse_reflectance": [0.6, 0.3, 0.2]},
+    "gold": {"type": "conductor", "material": "Au"},
 }
 
 
@@ -134,6 +135,7 @@ def reference(material, tmp_path_factory):
     [
         ("glass", "pt"),
         ("glass", "bpt"),
+        ("gold", "pt"),
         pytest.param("glass", "vcm", marks=pytest.mark.slow),
         pytest.param("rough-glass", "pt", marks=pytest.mark.slow),
         pytest.param("rough-glass", "vcm", marks=pytest.mark.slow),
@@ -276,4 +278,95 @@ def test_the_comparison_rejects_the_world_frames_uv(tmp_path):
     ref = turned_sphere_reference()
     scene = build_scene(turned_sphere_doc(turn=False), str(tmp_path / "u.toml"))
     imgs = batches(scene, "pt", RES, B, SPP, seed=10, max_length=MAX_LEN)[0]
+    assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA
+
+
+# --- anisotropic roughness along dp/du ------------------------------------------------------------
+# A rough conductor floor (alpha 0.05 along u, 0.4 along v) whose texture coordinates are the
+# floor's x, y turned by 45 degrees, under a small lamp whose highlight it stretches along v:
+# Mitsuba's shading frame has s = dp/du, so the streak turns with the uv. The same comparison
+# rejects the floor without uv (vmlab's frame about n alone: s = x, what vmlab did before).
+def aniso_doc(uv=True):
+    c = np.sqrt(0.5)
+    corners = [[-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0]]
+    floor = {"type": "quads", "vertices": corners, "quads": [[0, 1, 2, 3]], "material": "brushed"}
+    if uv:
+        floor["uvs"] = [[c * (x + y), c * (y - x)] for x, y, _ in corners]
+    return {
+        "camera": {"position": [0, -3, 2], "look_at": [0, 0, 0], "up": [0, 0, 1], "fov": 40},
+        "materials": {
+            "brushed": {
+                "type": "roughconductor",
+                "material": "Al",
+                "distribution": "ggx",
+                "alpha_u": 0.05,
+                "alpha_v": 0.4,
+            },
+            "lamp": {"type": "diffuse", "reflectance": 0},
+        },
+        "shapes": [
+            floor,
+            {
+                "type": "quads",
+                "vertices": [[-0.3, 2.7, 2], [-0.3, 3.3, 2], [0.3, 3.3, 2], [0.3, 2.7, 2]],
+                "quads": [[0, 1, 2, 3]],
+                "material": "lamp",
+                "emission": [30, 30, 30],
+            },
+        ],
+    }
+
+
+def _write_ply_uv(path, tri, uv):
+    n = len(tri)
+    with open(path, "w") as f:
+        f.write(
+            f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
+            "property float z\nproperty float u\nproperty float v\n"
+            f"element face {n}\nproperty list uchar int vertex_indices\nend_header\n"
+        )
+        for p, q in zip(tri.reshape(-1, 3), uv.reshape(-1, 2)):
+            f.write(" ".join(f"{x:.17g}" for x in (*p, *q)) + "\n")
+        for i in range(n):
+            f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
+
+
+def aniso_reference(tmp_path_factory):
+    if "aniso" not in _CACHE:
+        import mitsuba as mi
+
+        mi.set_variant("scalar_rgb")
+        folder = tmp_path_factory.mktemp("aniso")
+        scene = build_scene(aniso_doc(), str(folder / "a.toml"))
+        sc = scene.arrays
+        d = mitsuba_reference.mitsuba_dict(scene, RES, RES, SPP, MAX_LEN, str(folder))
+        m = scene.material_names.index("brushed")
+        rows = np.flatnonzero(sc.tri_mat == m)
+        _write_ply_uv(d[f"mesh-{m}--1"]["filename"], sc.tri_v[rows], sc.tri_uv[rows])
+        loaded = mi.load_dict(d)
+        _CACHE["aniso"] = np.array(
+            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
+    return _CACHE["aniso"]
+
+
+@needs_mitsuba
+@pytest.mark.parametrize("algorithm", ["pt", pytest.param("bpt", marks=pytest.mark.slow), "vcm"])
+def test_anisotropic_roughness_follows_dp_du_as_mitsuba(algorithm, tmp_path_factory):
+    ref = aniso_reference(tmp_path_factory)
+    folder = tmp_path_factory.mktemp("aniso-vmlab")
+    scene = build_scene(aniso_doc(), str(folder / "a.toml"))
+    imgs = batches(scene, algorithm, RES, B, SPP, seed=11, max_length=MAX_LEN)[0]
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    err = detectable_error(ref, imgs, block=BLOCK)
+    assert p > ALPHA, f"anisotropic {algorithm}: p = {p:.2e}"
+    assert err < CLAIM, f"anisotropic {algorithm}: detectable error {err:.4f}"
+
+
+@needs_mitsuba
+def test_the_comparison_rejects_the_frame_about_n_alone(tmp_path_factory):
+    ref = aniso_reference(tmp_path_factory)
+    folder = tmp_path_factory.mktemp("aniso-nouv")
+    scene = build_scene(aniso_doc(uv=False), str(folder / "n.toml"))
+    imgs = batches(scene, "pt", RES, B, SPP, seed=12, max_length=MAX_LEN)[0]
     assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA

@@ -54,7 +54,11 @@ M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
 # M_TEXT: roughplastic's table of the coating's transmittance at cos theta = 0, 1/63, .., 1
 # (TEXT_RES entries, Mitsuba's resolution; kernels/microfacet.py rough_tables).
 M_TEXT, TEXT_RES = 33, 64
-MATERIAL_WIDTH = M_TEXT + TEXT_RES
+# M_DPDU: the surface's tangent dp/du (world, not normalised) at the vertex whose resolved row this
+# is, for anisotropic roughness along it (Mitsuba's shading frame; kernels/microfacet.py `_frame`);
+# 0 in the material table, which then shades in sampling.frame(n)'s frame.
+M_DPDU = M_TEXT + TEXT_RES
+MATERIAL_WIDTH = M_DPDU + 3
 
 # --- textured materials: SceneArrays.mat_tex, one row of N_SLOTS + 1 int32 per material ----------
 # The material parameters a texture may drive: column S_* holds the texture of that slot (-1 none),

@@ -44,7 +44,7 @@ from .mis import (
 )
 from .mis_full import record_hit, w_connect_full, w_emission_full, w_merge_full, w_next_event_full
 from .state import full_mis, path_state
-from .vertex import arrive, is_smooth, scatter, shading_correction, transmits
+from .vertex import arrive, frame_only, is_smooth, scatter, shading_correction
 
 INF = 1e30
 
@@ -311,7 +311,7 @@ def merge_at(scene, params, paths, p, film, grid, found, first, end, pixel_mis):
                 w_fix,
                 w_photon,
                 False,
-                transmits(mt, m),
+                frame_only(mt, m),
             )
             if cos_g == 0.0:
                 continue
@@ -458,7 +458,7 @@ def next_event(scene, params, ray_query, paths, p, lobes, pixel_mis):
     if is_smooth(
         paths.n, paths.ns, p
     ):  # the contribution takes the shading cosine, MIS the geometric one
-        corr, cos_to_g = shading_correction(n, ns, w_fix, (lx, ly, lz), False, transmits(mt, m))
+        corr, cos_to_g = shading_correction(n, ns, w_fix, (lx, ly, lz), False, frame_only(mt, m))
         if corr == 0.0:
             return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
     pdf_f *= 0.0 if lights.is_delta_light(scene.lights, l) else cont
@@ -555,14 +555,14 @@ def connect(scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_
     if is_smooth(
         paths.n, paths.ns, p
     ):  # shading cosines in the contribution, geometric ones in MIS
-        corr, cos_cam_g = shading_correction(n, ns, w_fix, (dx, dy, dz), False, transmits(mt, m))
+        corr, cos_cam_g = shading_correction(n, ns, w_fix, (dx, dy, dz), False, frame_only(mt, m))
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
     if is_smooth(
         light_vertices.n, light_vertices.ns, q
     ):  # and the light vertex's adjoint correction
         corr, cos_l_g = shading_correction(
-            light_n, light_ns, light_w_fix, (-dx, -dy, -dz), True, transmits(lmt, lm)
+            light_n, light_ns, light_w_fix, (-dx, -dy, -dz), True, frame_only(lmt, lm)
         )
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0

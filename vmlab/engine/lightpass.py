@@ -42,7 +42,7 @@ from .state import (
     sort_by_path,
     store_vertices,
 )
-from .vertex import arrive, is_smooth, scatter, shading_correction, transmits
+from .vertex import arrive, frame_only, is_smooth, scatter, shading_correction
 
 
 @stage
@@ -187,7 +187,7 @@ def light_trace(scene, camera, params, ray_query, paths, i, pixel_mis):
         paths.n, paths.ns, i
     ):  # the adjoint correction; MIS converts with the geometric cosine
         corr, cos_to_cam_g = shading_correction(
-            (nx, ny, nz), (sx, sy, sz), (wix, wiy, wiz), (dx, dy, dz), True, transmits(mt, m)
+            (nx, ny, nz), (sx, sy, sz), (wix, wiy, wiz), (dx, dy, dz), True, frame_only(mt, m)
         )
         if corr == 0.0:
             return none

@@ -38,7 +38,7 @@ from .iteration import bidirectional
 from .lightpass import build_merge_grid, trace_light_paths
 from .mis import constants, pixel_constants
 from .state import PixelMis
-from .vertex import is_smooth, shading_correction, transmits
+from .vertex import frame_only, is_smooth, shading_correction
 
 SppmState = namedtuple(
     "SppmState",
@@ -122,7 +122,7 @@ def gather_at(scene, params, paths, p, pixel_stats, grid, found, first, end):
                 w_fix,
                 w_photon,
                 False,
-                transmits(mt, m),
+                frame_only(mt, m),
             )
             k = cos_c / cos_g if cos_g > 0.0 else 0.0
             fr, fg, fb = fr * k, fg * k, fb * k

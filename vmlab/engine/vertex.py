@@ -18,7 +18,7 @@ from ..accel import spawn
 from ..kernels import bsdf
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
 from ..kernels.texture import is_textured, material_of, resolve
-from ..layout import EVENT_NONE, EVENT_REFLECT, M_IOR
+from ..layout import EVENT_NONE, EVENT_REFLECT, M_AU, M_AV, M_DPDU, M_IOR, M_TYPE, T_SMALLVCM
 from ..parallel import stage
 from .common import if_present, surface
 from .mis import (
@@ -79,7 +79,9 @@ def arrive(scene, params, paths, i, in_solid_angle):
 
 @nb.njit(cache=True, inline="always")
 def _resolve_row(scene, paths, i, m):
-    """Vertex i's resolved material row (kernels/texture.py) if its material m is textured."""
+    """Vertex i's resolved material row (kernels/texture.py) if its material m is textured, with
+    the hit's tangent where the row is anisotropic (scene.py makes every anisotropic material
+    resolve per vertex: its frame follows dp/du, kernels/microfacet.py)."""
     if is_textured(scene.mat_tex, m):
         resolve(
             scene.mats,
@@ -91,6 +93,47 @@ def _resolve_row(scene, paths, i, m):
             paths.uv[i, 1],
             paths.row[i],
         )
+        if paths.row[i, M_AU] != paths.row[i, M_AV]:
+            paths.row[i, M_DPDU], paths.row[i, M_DPDU + 1], paths.row[i, M_DPDU + 2] = dp_du(
+                scene, paths, i
+            )
+
+
+@nb.njit(cache=True)
+def dp_du(scene, paths, i):
+    """The tangent dp/du at sub-path i's hit as Mitsuba 3 computes it: a triangle's from its
+    corners' uv, (duv1.v e1 - duv0.v e2) / det with e1, e2 its edges and duv0, duv1 their uv
+    differences (0 where the uv are degenerate or the scene has none: then sampling.frame(n)
+    applies, where Mitsuba's barycentric dp/du would be e1); a sphere's, (-y, x, 0) in its own
+    frame (scene.sph_rot) turned to the world."""
+    prim = paths.prim[i]
+    n_tri = scene.tri_v.shape[0]
+    if prim < n_tri:
+        if scene.tri_uv.shape[0] == 0:
+            return 0.0, 0.0, 0.0
+        p, t = scene.tri_v[prim], scene.tri_uv[prim]
+        du0, dv0 = t[1, 0] - t[0, 0], t[1, 1] - t[0, 1]
+        du1, dv1 = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1]
+        det = du0 * dv1 - dv0 * du1
+        if det == 0.0:
+            return 0.0, 0.0, 0.0
+        return (
+            (dv1 * (p[1, 0] - p[0, 0]) - dv0 * (p[2, 0] - p[0, 0])) / det,
+            (dv1 * (p[1, 1] - p[0, 1]) - dv0 * (p[2, 1] - p[0, 1])) / det,
+            (dv1 * (p[1, 2] - p[0, 2]) - dv0 * (p[2, 2] - p[0, 2])) / det,
+        )
+    s = scene.sph[prim - n_tri]
+    ox, oy, oz = paths.pos[i, 0] - s[0], paths.pos[i, 1] - s[1], paths.pos[i, 2] - s[2]
+    if scene.sph_rot.shape[0] == 0:
+        return -oy, ox, 0.0
+    r = scene.sph_rot[prim - n_tri]
+    lx = r[0, 0] * ox + r[1, 0] * oy + r[2, 0] * oz
+    ly = r[0, 1] * ox + r[1, 1] * oy + r[2, 1] * oz
+    return (
+        -r[0, 0] * ly + r[0, 1] * lx,
+        -r[1, 0] * ly + r[1, 1] * lx,
+        -r[2, 0] * ly + r[2, 1] * lx,
+    )
 
 
 @nb.njit(cache=True)
@@ -207,7 +250,7 @@ def continue_path(scene, params, ray_query, paths, i, from_light, sampled, u_rou
     if is_smooth(
         paths.n, paths.ns, i
     ):  # cos_out is the shading cosine; MIS converts with the geometric one
-        corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light, transmits(mt, m))
+        corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light, frame_only(mt, m))
         if corr == 0.0:
             paths.alive[i] = False
             return
@@ -284,27 +327,31 @@ def is_smooth(n, ns, i):
 
 
 @nb.njit(cache=True, inline="always")
-def transmits(mats, m):
-    """Row m transmits light (shading_correction's `transmissive`)."""
-    return mats[m, M_IOR] > 0.0
+def frame_only(mats, m):
+    """Row m's scattering is tested in its shading frame only (shading_correction's `frame_only`):
+    Mitsuba 3's models (kernels/microfacet.py), which Mitsuba tests against no geometric normal,
+    and every transmissive material (its shading frame alone tells reflection from refraction)."""
+    return mats[m, M_TYPE] != T_SMALLVCM or mats[m, M_IOR] > 0.0
 
 
 @nb.njit(cache=True)
-def shading_correction(n, ns, w_fix, w_gen, from_light, transmissive):
+def shading_correction(n, ns, w_fix, w_gen, from_light, in_frame):
     """(factor on f |w_gen.ns|, |w_gen.n|) at a vertex with shading normal ns and geometric normal
     n (on the same side; all four 3-tuples): the adjoint correction on light sub-paths
-    (from_light), 1 on camera sub-paths; factor 0 when a reflective material's w_gen leaves
-    through the other side of the geometric surface (shading normals must not leak light through
-    it). A transmissive material (`transmits`) has no such test: as in Mitsuba 3, its shading frame
-    alone tells reflection from refraction, and the ray leaves on the geometric side w_gen points
-    to (accel.spawn)."""
+    (from_light), 1 on camera sub-paths; factor 0 when w_gen leaves through the other side of the
+    geometric surface while the BSDF reflected it (shading normals must not leak light through a
+    reflective surface), unless in_frame (the row's `frame_only`): then, as in Mitsuba 3, the
+    shading frame alone decides, and the ray leaves on the geometric side w_gen points to
+    (accel.spawn). Mitsuba's delta reflections about a tilted normal (a conductor, plastic's
+    coating, glass) fall below the facet often enough at grazing angles that dropping them shows
+    against Mitsuba (tests/test_mitsuba_frames.py)."""
     nx, ny, nz = n
     sx, sy, sz = ns
     wfx, wfy, wfz = w_fix
     wgx, wgy, wgz = w_gen
     cgf = nx * wfx + ny * wfy + nz * wfz
     cgg = nx * wgx + ny * wgy + nz * wgz
-    if cgg == 0.0 or (cgf * cgg <= 0.0 and not transmissive):
+    if cgg == 0.0 or (cgf * cgg <= 0.0 and not in_frame):
         return 0.0, 0.0
     if not from_light:
         return 1.0, abs(cgg)

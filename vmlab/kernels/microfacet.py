@@ -54,6 +54,7 @@ from ..layout import (
     M_AV,
     M_CONT,
     M_DIST,
+    M_DPDU,
     M_ETA,
     M_FDR,
     M_K,
@@ -279,6 +280,23 @@ def _transmittance(mats, m, mu):
 
 
 @nb.njit(cache=True, inline="always")
+def _frame(mats, m, nx, ny, nz):
+    """The tangents (s, t) of the local frame about n: Mitsuba's shading frame, s = dp/du made
+    orthogonal to n and t = n x s, where row m is anisotropic and carries a tangent (M_DPDU, a
+    vertex's resolved row), else sampling.frame(n)'s (isotropic rows do not depend on it)."""
+    if mats[m, M_AU] != mats[m, M_AV]:
+        ux, uy, uz = mats[m, M_DPDU], mats[m, M_DPDU + 1], mats[m, M_DPDU + 2]
+        d = ux * nx + uy * ny + uz * nz
+        sx, sy, sz = ux - d * nx, uy - d * ny, uz - d * nz
+        l2 = sx * sx + sy * sy + sz * sz
+        if l2 > 0.0:
+            il = 1.0 / math.sqrt(l2)
+            sx, sy, sz = sx * il, sy * il, sz * il
+            return (sx, sy, sz), (ny * sz - nz * sy, nz * sx - nx * sz, nx * sy - ny * sx)
+    return frame(nx, ny, nz)
+
+
+@nb.njit(cache=True, inline="always")
 def _local(wx, wy, wz, s, t, nx, ny, nz):
     return (
         wx * s[0] + wy * s[1] + wz * s[2],
@@ -363,7 +381,7 @@ def evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, from_light):
             p_diffuse * abs(cos_g) * INV_PI,
             pd_rev * abs(cos_f) * INV_PI,
         )
-    s, tt = frame(nx, ny, nz)
+    s, tt = _frame(mats, m, nx, ny, nz)
     fx, fy, fz = _local(wfx, wfy, wfz, s, tt, nx, ny, nz)
     gx, gy, gz = _local(wgx, wgy, wgz, s, tt, nx, ny, nz)
     ggx, visible = mats[m, M_DIST] > 0.0, mats[m, M_VIS] > 0.0
@@ -496,7 +514,7 @@ def sample(mats, m, n, w_fix, from_light, u):
     if c < EPS_COSINE:
         return zero
     if u3 < p_diffuse + p_glossy:
-        s, tt = frame(nx, ny, nz)
+        s, tt = _frame(mats, m, nx, ny, nz)
         sign = 1.0 if cos_f > 0.0 else -1.0
         if u3 < p_diffuse:  # plastic's substrate
             lx, ly, lz = cosine_hemisphere(u1, u2)

@@ -38,9 +38,15 @@ from ..layout import (
     L_TYPE,
     LIGHT_TYPE_NAMES,
     LIGHT_WIDTH,
+    M_AU,
+    M_AV,
     M_TYPE,
     MATERIAL_WIDTH,
     N_SLOTS,
+    S_AU,
+    S_AV,
+    T_ROUGHCONDUCTOR,
+    T_ROUGHDIELECTRIC,
     T_SMALLVCM,
     TEX_HEAD,
 )
@@ -92,18 +98,30 @@ def mitsuba_rows(mats):
     return rows.astype(np.int64) if len(rows) else None
 
 
-def _texture_arrays(textures):
+def _texture_arrays(textures, mats):
+    """tex_head, tex_data and mat_tex; an anisotropic material (alpha_u != alpha_v, or a textured
+    alpha) is marked resolved per vertex (mat_tex's last column) so that its row carries the hit's
+    tangent (layout.M_DPDU; Mitsuba's frame along dp/du), also in a scene without textures."""
     if textures is None:
-        return dict(
-            tex_head=np.zeros((0, TEX_HEAD)),
-            tex_data=np.zeros(0),
-            mat_tex=np.zeros((0, N_SLOTS + 1), np.int32),
-        )
-    head, data, mat_tex = textures
+        head, data = np.zeros((0, TEX_HEAD)), np.zeros(0)
+        mat_tex = np.zeros((0, N_SLOTS + 1), np.int32)
+    else:
+        head, data, mat_tex = textures
+        mat_tex = np.asarray(mat_tex, np.int32).reshape(-1, N_SLOTS + 1)
+    rough = np.isin(mats[:, M_TYPE], (T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC))
+    aniso = rough & (mats[:, M_AU] != mats[:, M_AV])
+    if len(mat_tex):
+        aniso |= rough & ((mat_tex[:, S_AU] >= 0) | (mat_tex[:, S_AV] >= 0))
+    if aniso.any():
+        if not len(mat_tex):
+            mat_tex = np.full((len(mats), N_SLOTS + 1), -1, np.int32)
+            mat_tex[:, N_SLOTS] = 0
+        mat_tex = mat_tex.copy()
+        mat_tex[aniso, N_SLOTS] = 1
     return dict(
         tex_head=np.asarray(head, np.float64).reshape(-1, TEX_HEAD),
         tex_data=np.asarray(data, np.float64),
-        mat_tex=np.asarray(mat_tex, np.int32).reshape(-1, N_SLOTS + 1),
+        mat_tex=mat_tex,
     )
 
 
@@ -275,7 +293,7 @@ class Scene:
             tri_ns=np.zeros((0, 3, 3))
             if tri_ns is None
             else np.ascontiguousarray(tri_ns, np.float64),
-            **_texture_arrays(textures),
+            **_texture_arrays(textures, np.asarray(mats, np.float64).reshape(-1, MATERIAL_WIDTH)),
             mitsuba_rows=mitsuba_rows(mats),
             sph_rot=np.zeros((0, 3, 3))
             if sph_rot is None
