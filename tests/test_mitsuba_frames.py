@@ -1,25 +1,28 @@
-"""Shading frames as Mitsuba 3 uses them, against Mitsuba 3: smooth-shaded transmissive meshes.
+"""Shading frames as Mitsuba 3 uses them, against Mitsuba 3's path tracer (`scalar_rgb`).
 
-The scene: a glass icosphere of 80 faces whose corner normals are the exact sphere normals (so it
-refracts like a sphere, not through its facets), on a grey floor in front of a wall half red and
-half grey that fills the frame's back, under a constant sky (seen only through the scene: a pixel
-that saw it directly would have no variance in either renderer, and Mitsuba's float32 radiance
-against vmlab's float64 would reject it). Mitsuba's path
-tracer reads the same corner normals from a PLY file (face_normals = false) and refracts about the
-interpolated normal (its shading frame); so must vmlab's pt, bpt and vcm. Compared with
-tests/stats.py's per-block Welch tests (8x8 blocks of 32x32 pixels and the mean, Sidak and
-Bonferroni corrected at ALPHA) and the power claim CLAIM; the same comparison rejects the glass
-refracting through its facets (the geometric normal, what vmlab did before). Mitsuba tests no
-geometric side for a transmissive BSDF (its shading frame alone tells reflection from refraction):
-vmlab's reflective test applied to glass (a reflection leaving through the facet is dropped) made
-the glass pt 1 - 2 % too dark in 8x8 blocks and was rejected (p = 0). The same holds for a
-smooth plastic ball (a reflective coating: its shading frame was already Mitsuba's) and a rough
-dielectric one (its lobe about the shading normal, and connections and merging through it).
+Every comparison uses tests/stats.py's per-block Welch tests (8x8 blocks of 32x32 pixels and the
+mean, Sidak and Bonferroni corrected at ALPHA) and asserts the power claim CLAIM (the smallest
+uniform relative error rejected with probability 0.95); each states the error it detects by a
+comparison that must reject what vmlab did before.
+
+Smooth-shaded meshes: an icosphere of 80 faces whose corner normals are the exact sphere normals,
+on a grey floor before a wall half red and half grey that fills the frame's back, under a
+constant sky (seen only through the scene: a pixel that saw it directly would have no variance in
+either renderer, and Mitsuba's float32 radiance against vmlab's float64 would reject it).
+Mitsuba reads the same corner normals from a PLY file (face_normals = false) and shades about the
+interpolated normal (its shading frame); so must vmlab's pt, bpt and vcm. Glass: the comparison
+rejects it refracting through its facets (the geometric normal). Mitsuba tests no direction
+against the geometric normal: vmlab's leak test (a reflection leaving through the facet is
+dropped) made the glass 1 - 2 % too dark in 8x8 blocks (p = 0), smooth plastic 0.75 % (p = 2e-4)
+and gold rejected (p = 5e-6), so Mitsuba's models and transmissive rows skip it
+(vertex.frame_only). Rough glass adds connections and merging through a smooth-shaded lobe.
 
 Light paths through a smooth-shaded refraction carry importance, whose adjoint BSDF has the factor
 |w_fix.ns| |w_gen.n| / (|w_fix.n| |w_gen.ns|) (Veach 1997, ch. 5.3): the kernel test below states
 it as detailed balance of one vertex, and the mutant without it (tools/mutants.py: shading-adjoint)
-fails it.
+fails it in the default tier.
+
+A sphere's uv turned by its to_world, and anisotropic roughness along dp/du: see their sections.
 """
 
 import mitsuba_reference
@@ -34,7 +37,7 @@ from vmlab.kernels import bsdf
 from vmlab.scene.format import build_scene
 
 RES, B, SPP, MAX_LEN, BLOCK = 32, 8, 64, 6, 8
-CLAIM = 0.03  # rejected with probability >= 0.95 (the glass's pt; measured in the asserts)
+CLAIM = 0.03  # rejected with probability >= 0.95 (asserted for every case)
 needs_mitsuba = pytest.mark.skipif(
     not mitsuba_reference.available(),
     reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",

@@ -142,10 +142,10 @@ def texcoords_and_shading_normal(scene, paths, i, flipped, refractive):
     shading normals (scene.tri_uv, scene.tri_ns) with the hit's barycentrics, uv = the barycentrics
     and ns = n where the scene has none (Mitsuba's mesh); spheres take Mitsuba's sphere uv, (phi / 2
     pi, theta / pi) of the outward normal about the z axis of the sphere's frame (its to_world's
-    rotation turned back), and ns = n. flipped: n was turned to the
-    arriving side (bsdf.orient_normal), so ns is too. refractive: the material transmits, so n and
-    ns stay outward (the side tells inside from outside, as in Mitsuba's shading frame); a flat
-    triangle's corner normals (the face normal, rounded) then give ns = n exactly."""
+    rotation turned back), and ns = n. flipped: n was turned to the arriving side
+    (bsdf.orient_normal), so ns is too. refractive: the material transmits, so n and ns stay
+    outward (the side tells inside from outside, as in Mitsuba's shading frame); a flat triangle's
+    corner normals (the face normal, rounded) then give ns = n exactly."""
     prim, u, v = paths.prim[i], paths.u[i], paths.v[i]
     sx, sy, sz = paths.n[i, 0], paths.n[i, 1], paths.n[i, 2]
     if prim < scene.tri_v.shape[0]:
