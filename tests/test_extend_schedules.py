@@ -137,7 +137,11 @@ def test_dask_refuses_an_adaptive_schedule():
     from vmlab.distributed import render_distributed
 
     s = RenderSettings(scene="cbox-spheres-ceiling", schedule=EXAMPLE, **TINY)
-    with pytest.raises(VmlabError, match=r"--executor dask: ppm renders its iterations in order"):
+    said = (
+        r"--executor dask: ppm with --schedule /.*adaptive_schedule\.py:photon_count renders its "
+        r"iterations in order \(its radius schedule keeps a state"
+    )
+    with pytest.raises(VmlabError, match=said):
         render_distributed(None, s, 1, 4)
 
 

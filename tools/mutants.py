@@ -334,6 +334,19 @@ MUTANTS = [
            "v = self.doc.spectrum(c, emitter, unbounded)",
            "v = self.doc.spectrum(c, False, unbounded)",
            ["tests/test_mitsuba_spectra.py"]),
+    # --- camera, film and extensions ------------------------------------------------------------
+    Mutant("lens-centre", "camera: light tracing through a lens", "vmlab/engine/lightpass.py",
+           "    if camera[C_LENS] > 0.0:\n        dim = vertex_dim(paths.plen[i], V_LENS)",
+           "    if camera[C_LENS] < 0.0:\n        dim = vertex_dim(paths.plen[i], V_LENS)",
+           ["tests/test_thinlens.py", "-k", "light_tracing"]),
+    Mutant("filter-camera-box", "film: camera samples not filtered", "vmlab/engine/camerapass.py",
+           "        parallel_for(splat_camera, n, into, film, rfilter, cam, prm)",
+           "        into.sum[:] += film.sum\n        into.layers[:] += film.layers",
+           ["tests/test_filters.py"]),
+    Mutant("kernel-integral", "extensions: merge kernel normalisation",
+           "vmlab/extend/kernels.py",
+           '"epanechnikov": (epanechnikov, 0.5)', '"epanechnikov": (epanechnikov, 0.6)',
+           ["tests/test_extend_kernels.py"]),
 ]
 # fmt: on
 

@@ -119,10 +119,15 @@ def render_distributed(client, settings, first, count, chunk=None, progress=Fals
 
     positive_int(chunk, "--chunk")
     if sequential(settings):
+        what, why = settings.algorithm, "each depends on the ones before"
+        if getattr(settings, "schedule_keeps_state", False):
+            what += f" with --schedule {settings.schedule}"
+            why = "its radius schedule keeps a state from one iteration to the next"
+        elif settings.radius_mode == "sppm":
+            what += " with --radius-mode sppm"
         raise VmlabError(
-            f"--executor dask: {settings.algorithm} renders its iterations in order "
-            "(each depends on the ones before), so they cannot run as chunks on several workers; "
-            "use --executor local"
+            f"--executor dask: {what} renders its iterations in order ({why}), so they cannot "
+            "run as chunks on several workers; use --executor local"
         )
     if chunk is None:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
