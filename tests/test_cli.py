@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from vmlab.cli import main
+from vmlab.cli import main, speed_line
 from vmlab.film import read_exr
 
 
@@ -48,6 +48,19 @@ def test_render_writes_exr_png_and_reports_speed(tmp_path):
     )
     assert meta["seed"] == "0" and "vmlab_version" in meta and "time" in meta
     assert png.stat().st_size > 0
+
+
+def test_the_speed_line_says_compilation_apart():
+    """Seconds numba spends compiling (a cold cache, a user's kernel) are not render time."""
+    line = speed_line(2, 64, 1.0, 0.6, 1.25)
+    assert line == (
+        "2 iterations in 0.40 s (0.2000 s/iteration, 320 samples/s; 0.6 s compiling kernels "
+        "(numba: a cold cache, or code of yours); 1.25 s with set-up)"
+    )
+    assert speed_line(4, 10, 2.0, 0.01, 2.1, True) == (
+        "4 iterations in 1.99 s (0.4975 s/iteration, 20 samples/s; 2.10 s with set-up)"
+        " [interrupted]"
+    )
 
 
 @pytest.mark.full

@@ -138,6 +138,18 @@ def test_compilations_lists_what_numba_compiles_not_what_it_loads(cache_dir):
     assert compiled == [_helper], changed(f'the "numba:compile" event (saw {compiled})')
 
 
+def test_compile_clock_times_compilations_not_cache_loads(cache_dir):
+    numba.njit(cache=True)(_twice)(1.5)
+    with internals.compile_clock() as loading:
+        numba.njit(cache=True)(_twice)(2.5)  # from the cache
+    with internals.compile_clock() as compiling:
+        numba.njit(_helper)(1.0, 2.0)
+    assert loading.seconds == 0.0 and compiling.seconds > 0.0, changed(
+        'the "numba:compile" event\'s start and end'
+    )
+    assert compiling.depth == 0
+
+
 def test_threads_launched():
     numba.get_num_threads()  # launches the pool
     assert internals.threads_launched() is True, changed("numba.np.ufunc.parallel._is_initialized")

@@ -8,6 +8,7 @@ cold start deep in a render. Nothing else in vmlab reaches below numba's public 
 
 import contextlib
 import os
+import time
 
 import numba
 from numba.core import caching, config, dispatcher, event, types
@@ -169,6 +170,39 @@ def compilations():
     event.register("numba:compile", listener)
     try:
         yield seen
+    finally:
+        event.unregister("numba:compile", listener)
+
+
+class CompileClock:
+    """Seconds numba spends compiling (cache loads excluded) while a `compile_clock()` block runs:
+    the outermost "numba:compile" events only, since compiling a kernel compiles its callees
+    inside it."""
+
+    def __init__(self):
+        self.seconds, self.depth, self.started = 0.0, 0, 0.0
+
+
+@contextlib.contextmanager
+def compile_clock():
+    """A CompileClock filled while the block runs, from numba 0.68's "numba:compile" events."""
+    clock = CompileClock()
+
+    class Listener(event.Listener):
+        def on_start(self, e):
+            if clock.depth == 0:
+                clock.started = time.perf_counter()
+            clock.depth += 1
+
+        def on_end(self, e):
+            clock.depth -= 1
+            if clock.depth == 0:
+                clock.seconds += time.perf_counter() - clock.started
+
+    listener = Listener()
+    event.register("numba:compile", listener)
+    try:
+        yield clock
     finally:
         event.unregister("numba:compile", listener)
 

@@ -65,7 +65,7 @@ def _render(args):
         f"at {r.width}x{r.height}",
         file=sys.stderr,
     )
-    interrupted = False
+    interrupted, compiling = False, None
     try:
         if args.executor == "dask":
             from .distributed import close, connect, dashboard, run_on_dask
@@ -81,7 +81,10 @@ def _render(args):
             finally:
                 close(client)
         else:
-            r.run(iterations=args.iterations, time=args.time, progress=not args.quiet)
+            from ._numba_internals import compile_clock
+
+            with compile_clock() as compiling:
+                r.run(iterations=args.iterations, time=args.time, progress=not args.quiet)
     except KeyboardInterrupt as e:
         interrupted = exit_status(e)
         print(
@@ -130,14 +133,26 @@ def _render(args):
             title=f"{r.scene.name}, {args.algorithm}, {r.iterations} iterations",
         )
         print(f"report: {args.report}", file=sys.stderr)
-    n = r.iterations
-    sps = n * r.width * r.height / max(r.elapsed, 1e-9)
-    print(
-        f"{n} iterations in {r.elapsed:.2f} s ({r.elapsed / n:.4f} s/iteration, "
-        f"{sps:,.0f} samples/s; "
-        f"{time.perf_counter() - t0:.2f} s with set-up)" + (" [interrupted]" if interrupted else "")
-    )
+    compiled = compiling.seconds if compiling is not None else 0.0
+    total = time.perf_counter() - t0
+    print(speed_line(r.iterations, r.width * r.height, r.elapsed, compiled, total, interrupted))
     return interrupted or 0
+
+
+def speed_line(n, pixels, elapsed, compiled, total, interrupted=False):
+    """The render's one line of speed. numba compiles kernels in the first iteration on a cold
+    cache (and a user's kernel or heuristic in every process): those seconds are said apart, not
+    counted as render time."""
+    compiled = min(compiled, elapsed)
+    rendering = elapsed - compiled
+    note = f"{compiled:.1f} s compiling kernels (numba: a cold cache, or code of yours); "
+    return (
+        f"{n} iterations in {rendering:.2f} s ({rendering / n:.4f} s/iteration, "
+        f"{n * pixels / max(rendering, 1e-9):,.0f} samples/s; "
+        + (note if compiled >= 0.05 else "")
+        + f"{total:.2f} s with set-up)"
+        + (" [interrupted]" if interrupted else "")
+    )
 
 
 def technique_figure_path(techniques):
