@@ -232,29 +232,45 @@ CBOX = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "xml", "
 B, PER, BLOCK = 8, 256, 16
 
 
-@pytest.mark.full
-@pytest.mark.parametrize("light", ["sampled", "uniform"])
-def test_spectral_cornell_box_renders_like_mitsuba(tmp_path, light):
-    """The Cornell box of measured spectra (tests/data/xml/cbox-spectral.xml), its luminaire
-    sampled or uniform (12: the equal-energy white, pink in sRGB), rendered by vmlab's pt and by
-    Mitsuba 3's path tracer from the same file: 8 batches x 256 spp at 32x32, 16x16 blocks and the
-    image mean (tests/stats.py); the stated power (detectable error) is asserted below 3 %."""
-    import mitsuba as mi
+_REFERENCES = {}
 
-    path = CBOX
-    if light == "uniform":
-        text = open(CBOX).read().replace('value="400:0, 500:8, 600:15.6, 700:18.4"', 'value="12"')
-        path = str(tmp_path / "cbox-uniform.xml")
-        with open(path, "w") as f:
-            f.write(text)
-    mi.set_variant("scalar_rgb")
-    scene = mi.load_file(path)
-    ref = np.array([np.array(mi.render(scene, seed=b, spp=PER), dtype=float) for b in range(B)])
-    imgs = batches(path, "pt", None, B, PER, seed=5)[0]
+
+def _spectral_box(light, folder):
+    """(the XML path, Mitsuba 3's B batches of PER spp) of the spectral box with its luminaire
+    sampled or uniform; Mitsuba renders each once per test process."""
+    if light not in _REFERENCES:
+        import mitsuba as mi
+
+        path = CBOX
+        if light == "uniform":
+            text = (
+                open(CBOX).read().replace('value="400:0, 500:8, 600:15.6, 700:18.4"', 'value="12"')
+            )
+            path = str(folder / "cbox-uniform.xml")
+            with open(path, "w") as f:
+                f.write(text)
+        mi.set_variant("scalar_rgb")
+        scene = mi.load_file(path)
+        ref = [np.array(mi.render(scene, seed=b, spp=PER), dtype=float) for b in range(B)]
+        _REFERENCES[light] = path, np.array(ref)
+    return _REFERENCES[light]
+
+
+@pytest.mark.full
+@pytest.mark.parametrize("algorithm", ["pt", "bpt", "vcm"])
+@pytest.mark.parametrize("light", ["sampled", "uniform"])
+def test_spectral_cornell_box_renders_like_mitsuba(tmp_path_factory, light, algorithm):
+    """The Cornell box of measured spectra (tests/data/xml/cbox-spectral.xml), its luminaire
+    sampled or uniform (12: the equal-energy white, pink in sRGB), rendered by vmlab's pt, bpt and
+    vcm and by Mitsuba 3's path tracer from the same file: 8 batches x 256 spp at 32x32, 16x16
+    blocks and the image mean (tests/stats.py); the stated power (detectable error) is asserted
+    below 3 %."""
+    path, ref = _spectral_box(light, tmp_path_factory.mktemp("spectral"))
+    imgs = batches(path, algorithm, None, B, PER, seed=5)[0]
     assert imgs.shape == ref.shape == (B, 32, 32, 3)
     p = agreement_pvalue(ref, imgs, block=BLOCK)
     rel = imgs.mean(axis=(0, 1, 2)) / ref.mean(axis=(0, 1, 2)) - 1.0
     det = detectable_error(ref, imgs, block=BLOCK)
-    print(f"{light}: mean - 1 per channel {rel}, p = {p:.3g}, detectable {det:.4f}")
-    assert p > ALPHA, f"{light}: vmlab / Mitsuba mean - 1 per channel = {rel}, p = {p:.2e}"
+    print(f"{light} {algorithm}: mean - 1 per channel {rel}, p = {p:.3g}, detectable {det:.4f}")
+    assert p > ALPHA, f"{light} {algorithm}: vmlab / Mitsuba mean - 1 = {rel}, p = {p:.2e}"
     assert det < 0.03
