@@ -93,17 +93,27 @@ def read_toml(path):
         return tomllib.load(f)
 
 
+def _winsorized_mean(img):
+    """The image mean with every pixel above the 99th percentile of pixel means (8 of 768 at
+    32x24) lowered to it. Density estimates on matpreview's sharp lobes (the brushed prism's
+    anisotropic highlight) have rare single-sample fireflies at these sample counts: ppm at seed 3
+    puts 177 into one pixel whose neighbours in rank hold 4.5, a 44 % move of the plain mean of
+    an unbiased estimate; a bias over the image still moves this mean as it moves the plain one."""
+    m = img.mean(axis=-1)
+    return float(np.minimum(m, np.percentile(m, 99.0)).mean())
+
+
 @pytest.fixture(scope="module")
 def matpreview_mean():
-    """The image mean of matpreview at 32x24 by vcm (256 iterations): the yardstick of the next test
-    (the absolute level is Mitsuba's business: test_library_scene_agrees_with_mitsuba, slow)."""
+    """The (winsorized) image mean of matpreview at 32x24 by vcm (256 iterations): the yardstick of
+    the next test (the absolute level is Mitsuba's business: test_library_scene_agrees_with_mitsuba,
+    slow)."""
     from vmlab.render import Renderer
 
-    return (
+    return _winsorized_mean(
         Renderer(load_scene("matpreview"), algorithm="vcm", resolution=(32, 24), seed=99)
         .render_chunk(1, 256)
         .image()
-        .mean()
     )
 
 
@@ -132,7 +142,7 @@ def test_matpreview_renders_with_every_algorithm(algorithm, matpreview_mean):
         .image()
     )
     assert img.shape == (24, 32, 3) and np.isfinite(img).all() and img.min() >= 0
-    ratio = img.mean() / matpreview_mean
+    ratio = _winsorized_mean(img) / matpreview_mean
     if (
         algorithm == "el"
     ):  # |cos| x albedo at the first hit: a preview, not an estimate of the image
