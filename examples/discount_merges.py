@@ -23,7 +23,7 @@ import math
 
 import numba
 
-from vmlab.extend.heuristics import MERGE
+from vmlab.extend.heuristics import MERGE, largest_enabled
 
 DISCOUNT = 0.25  # a compile-time constant: numba reads it when it compiles the heuristic
 
@@ -32,10 +32,7 @@ DISCOUNT = 0.25  # a compile-time constant: numba reads it when it compiles the 
 def discount_merges(log_np, enabled, kind, sampled):
     """The weight of technique `sampled`: its discounted (n p)^2 over the sum of every enabled
     technique's, in log space (relative to the largest) so that long paths do not underflow."""
-    top = -math.inf
-    for t in range(len(log_np)):
-        if enabled[t]:
-            top = max(top, log_np[t])
+    top = largest_enabled(log_np, enabled)
     z = 0.0
     for t in range(len(log_np)):
         if enabled[t]:

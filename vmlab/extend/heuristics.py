@@ -46,6 +46,7 @@ __all__ = [
     "S0",
     "balance",
     "compile_heuristic",
+    "largest_enabled",
     "load_heuristic",
     "normalise_reference",
     "power",
@@ -55,12 +56,20 @@ PARAMETERS = ("log_np", "enabled", "kind", "sampled")
 
 
 @numba.njit(cache=True)
-def power(log_np, enabled, kind, sampled):
-    """The power heuristic, exponent 2 (Veach 1997, sec. 9.2.4), in log space as mis_full.py."""
+def largest_enabled(log_np, enabled):
+    """The largest log(n_t p_t) of the enabled techniques: a heuristic's weights computed relative
+    to it, exp(log_np[t] - top), cannot overflow or underflow together on long paths."""
     top = -math.inf
     for t in range(len(log_np)):
         if enabled[t]:
             top = max(top, log_np[t])
+    return top
+
+
+@numba.njit(cache=True)
+def power(log_np, enabled, kind, sampled):
+    """The power heuristic, exponent 2 (Veach 1997, sec. 9.2.4), in log space as mis_full.py."""
+    top = largest_enabled(log_np, enabled)
     z = 0.0
     for t in range(len(log_np)):
         if enabled[t]:
@@ -71,10 +80,7 @@ def power(log_np, enabled, kind, sampled):
 @numba.njit(cache=True)
 def balance(log_np, enabled, kind, sampled):
     """The balance heuristic (Veach 1997, sec. 9.2.2)."""
-    top = -math.inf
-    for t in range(len(log_np)):
-        if enabled[t]:
-            top = max(top, log_np[t])
+    top = largest_enabled(log_np, enabled)
     z = 0.0
     for t in range(len(log_np)):
         if enabled[t]:
