@@ -255,6 +255,41 @@ def _scenes(args):
     return 0
 
 
+def _cache(args):
+    from . import NUMBA_CACHE
+    from .cachedir import cache_folders, prune_cache
+
+    if args.prune:
+        gone = prune_cache(NUMBA_CACHE, args.idle_hours * 3600.0)
+        for path, size in gone:
+            print(f"deleted {path} ({size / 1e6:.1f} MB)")
+        freed = sum(size for _, size in gone)
+        print(f"{len(gone)} folder(s) deleted, {freed / 1e6:.1f} MB freed")
+        return 0
+    print(f"numba kernel cache of this vmlab: {NUMBA_CACHE}")
+    folders = cache_folders(NUMBA_CACHE)
+    if not any(same for *_, same in folders):
+        print("  (empty: nothing compiled yet)")
+    for path, size, idle, same in folders:
+        what = "this vmlab's kernels" if same else "other kernel sources"
+        print(f"  {os.path.basename(path)}  {size / 1e6:8.1f} MB  written {_ago(idle)} ago  {what}")
+    stale = [f for f in folders if not f[3]]
+    if stale:
+        print(
+            f"{len(stale)} folder(s) of other kernel sources (older versions or checkouts), "
+            f"{sum(f[1] for f in stale) / 1e6:.1f} MB: `vmlab cache --prune` deletes those idle "
+            "for an hour"
+        )
+    return 0
+
+
+def _ago(seconds):
+    for unit, size in (("d", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= size:
+            return f"{seconds / size:.0f} {unit}"
+    return f"{seconds:.0f} s"
+
+
 def _experiments(args):
     from .configs import EXPERIMENT_DIR, builtin_experiments
     from .exp.config import tomllib
@@ -473,6 +508,23 @@ def build_parser():
         "experiments", help="list the shipped experiment configs (`vmlab experiment NAME` runs one)"
     )
     s.set_defaults(func=_experiments)
+    s = sub.add_parser(
+        "cache",
+        help="show the numba kernel cache's folders (one per version of vmlab's kernel sources); "
+        "--prune deletes those of other versions",
+    )
+    s.add_argument(
+        "--prune",
+        action="store_true",
+        help="delete the folders of other kernel sources idle for --idle-hours",
+    )
+    s.add_argument(
+        "--idle-hours",
+        type=float,
+        default=1.0,
+        help="with --prune: only folders nothing wrote to for this long (default 1; 0: all)",
+    )
+    s.set_defaults(func=_cache)
     try:
         from .exp import cli as exp_cli
     except ImportError:
