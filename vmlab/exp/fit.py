@@ -35,9 +35,9 @@ from ..film import read_exr
 from . import records, states
 from .clock import column as time_column
 from .config import load_config
-from .layout import checkpoint_array, rerun_hint, state_dir
 from .measure import read_rows
 from .metrics import column, crop, efficiency
+from .rundir import checkpoint_array, rerun_hint, state_dir
 from .summary import write_summary
 
 ENSEMBLE_COLUMNS = (

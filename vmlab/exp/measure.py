@@ -13,8 +13,8 @@ import os
 
 from ..errors import IntegrityError
 from . import records, states
-from .layout import ckpt_tag, metric_columns, run_dir_paths, state_dir
 from .metrics import METRICS, add_efficiency, column, image_metrics
+from .rundir import ckpt_tag, metric_columns, run_dir_paths, state_dir
 
 
 def _digest(obj):

@@ -24,12 +24,12 @@ from . import records, renderers
 from .cluster import check_executor, open_cluster
 from .config import load_config
 from .fit import fit_run
-from .layout import run_dir_paths
 from .measure import Metrics
 from .plot import plot_run
 from .reference import references
 from .renders import Renders
 from .report import write_report
+from .rundir import run_dir_paths
 from .runstate import RunState
 from .techniques import technique_images
 

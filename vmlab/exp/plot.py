@@ -34,7 +34,7 @@ from .clock import column as time_column
 from .clock import label as time_label
 from .config import load_config
 from .fit import fit_run, loglog_fit, two_rate_local
-from .layout import checkpoint_image, ckpt_tag, reference_image, rerun_hint, state_dir
+from .rundir import checkpoint_image, ckpt_tag, reference_image, rerun_hint, state_dir
 
 SWEEP_PARAMS = ("alpha", "radius_factor", "radius", "mis_beta", "light_paths", "max_length")
 

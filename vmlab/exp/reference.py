@@ -38,7 +38,7 @@ from .. import durable
 from ..errors import VmlabError
 from ..film import read_exr, write_exr
 from . import metrics, records
-from .layout import reference_image
+from .rundir import reference_image
 
 KEY_VERSION = 2  # bump when the meaning of a cached reference changes (2: the connection and
 #                 next-event shadow rays fixed, camerapass.connect/next_event: bpt and vcm images

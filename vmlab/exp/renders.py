@@ -27,8 +27,8 @@ from ..errors import VmlabError
 from ..film import write_exr
 from . import states
 from .clock import Clock
-from .layout import checkpoint_image, ckpt_tag, state_dir
 from .renderers import snapshot, warm_up
+from .rundir import checkpoint_image, ckpt_tag, state_dir
 
 
 class Renders:

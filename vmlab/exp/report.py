@@ -27,7 +27,7 @@ from ..errors import VmlabError
 from ..film import read_exr
 from . import records
 from .config import Checkpoints, load_config
-from .layout import checkpoint_image, ckpt_tag, reference_image
+from .rundir import checkpoint_image, ckpt_tag, reference_image
 from .summary import fit_warnings
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "report_assets")

@@ -19,7 +19,7 @@ from ..errors import VmlabError
 from ..resources import check_experiment_memory
 from . import records
 from .config import resolved_toml
-from .layout import run_dir_paths
+from .rundir import run_dir_paths
 
 
 class RunState:

@@ -24,8 +24,8 @@ import numpy as np
 
 from ..errors import IntegrityError, VmlabError
 from . import records
-from .layout import state_dir
 from .reference import scene_digest
+from .rundir import state_dir
 
 STATE_KEYS = ("render", "done", "rows", "accum")
 

@@ -13,7 +13,7 @@ from ..errors import VmlabError
 from ..film import write_exr
 from ..techfig import technique_figure
 from . import records
-from .layout import technique_image
+from .rundir import technique_image
 
 
 def technique_images(run, factory):
