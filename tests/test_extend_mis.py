@@ -47,6 +47,13 @@ def test_a_user_power_heuristic_renders_the_built_in_image(algorithm):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
 
 
+def test_from_python_the_function_itself_renders_as_its_reference():
+    """vmlab.render(mis=f) compiles f as the reference to it would (a notebook's heuristic)."""
+    got = _render(heuristics.power, "vcm")
+    np.testing.assert_array_equal(got, _render(USER_POWER, "vcm"))
+    assert RenderSettings(algorithm="vcm", mis=heuristics.power, **TINY).mis_mode > 0
+
+
 def test_a_user_heuristic_changes_the_image_where_merges_count():
     """The discount reaches the estimator: merging's weight moves to the other techniques."""
     power, discount = _render("power", "vcm"), _render(EXAMPLE, "vcm")
@@ -139,8 +146,8 @@ def test_a_wrong_signature_says_the_right_one(tmp_path):
         (dict(algorithm="vcm", mis=USER_POWER, mis_beta=1.0), r"--mis-beta: an exponent applies"),
         (dict(algorithm="vcm", mis="no_such_module_xyz:h"), r"--mis .*no module 'no_such_"),
         (
-            dict(algorithm="vcm", mis=heuristics.power),
-            r"--mis: name the heuristic power as 'module:function' or 'path/to/file.py:function'",
+            dict(algorithm="ppm", mis=heuristics.power),
+            r"--mis: a heuristic of your own weighs .* pt, ",
         ),
     ],
 )

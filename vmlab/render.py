@@ -23,7 +23,7 @@ from .engine import (
     sequential,
 )
 from .errors import VmlabError
-from .extend import is_reference, kernels, schedules
+from .extend import kernels, schedules
 from .extend.heuristics import load_heuristic
 from .film import Film, film_filter
 from .kernels.camera import camera_array
@@ -121,7 +121,7 @@ class Renderer:
             s.mis,
             s.mis_pilot,
             self.params,
-            load_heuristic(s.mis) if is_reference(s.mis) else None,
+            load_heuristic(s.mis) if s.own_heuristic else None,
         )
         # a merge kernel other than the box is compiled into the merge stage
         # (vmlab/extend/kernels.py; settings allow one with the plain bidirectional integrator only)

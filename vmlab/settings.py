@@ -342,7 +342,7 @@ class RenderSettings:
             return parse_resolution(v)
         if s.name == "seed":
             return validate.seed(v, s.flag)  # an integer in 0 .. 2^63 - 1
-        if s.name in ("schedule", "merge_kernel") and callable(v):
+        if s.name in ("schedule", "merge_kernel", "mis") and callable(v):
             # from Python, the function itself (vmlab/extend); Dask workers and experiments need
             # its reference, which they load again
             return v
@@ -357,7 +357,7 @@ class RenderSettings:
     def _check_combinations(self):
         """What one setting allows of another."""
         resolve_techniques(self.algorithm, self.techniques)  # raises on an impossible subset
-        if is_reference(self.mis):  # a user's heuristic has an exponent of its own, if any
+        if self.own_heuristic:  # a user's heuristic has an exponent of its own, if any
             self._check_heuristic()
         if self.mis in ("balance", "correlation"):
             if self.mis_beta not in (1.0, 2.0):  # 2: the flag's default
@@ -461,10 +461,15 @@ class RenderSettings:
         return self.scene.load() if isinstance(self.scene, SceneRef) else self.scene
 
     @property
+    def own_heuristic(self):
+        """--mis names a heuristic of the user's (a reference, or from Python the function)."""
+        return is_reference(self.mis) or callable(self.mis)
+
+    @property
     def mis_mode(self):
         """Params.mis_mode: the recursive weights (power, balance) or the full lists
         (correlation; a user's heuristic, vmlab/extend/heuristics.py)."""
-        if is_reference(self.mis):
+        if self.own_heuristic:
             return MIS_FULL
         return MIS_CORRELATION if self.mis == "correlation" else MIS_RECURSIVE
 

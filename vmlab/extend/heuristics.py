@@ -102,7 +102,10 @@ def normalise_reference(reference, key="--mis"):
 @functools.cache
 def load_heuristic(reference, key="--mis"):
     """The compiled heuristic (a numba.cfunc of signature HEURISTIC) that `reference`
-    ("module:function", "path/to/file.py:function") names; once per process."""
+    ("module:function", "path/to/file.py:function") names, or of the function itself (from
+    Python); once per process."""
+    if callable(reference):
+        return compile_heuristic(reference, f"{key} {getattr(reference, '__name__', reference)}")
     if not is_reference(reference):
         raise VmlabError(f"{key} {reference!r}: not a reference to a heuristic (module:function)")
     return compile_heuristic(load_function(reference, "MIS heuristic", key), f"{key} {reference!r}")
