@@ -43,9 +43,12 @@ RayQuery = namedtuple(
         "sph",  # (S, 4) analytic spheres: centre, radius
         "n_tri",  # primitives 0 .. n_tri - 1 are triangles, then the spheres
         "eps",  # (n_tri + S,) spawn offset of each primitive (see the module docstring)
-        "traced",  # (n,) int64 rays traced per slot (each slot is written by one thread only)
+        "traced",  # (n, 2) int64 rays traced per slot, closest-hit (column CLOSEST) and occlusion
+        # (OCCLUDED) apart (each slot is written by one thread only; vmlab.parallel reads the
+        # rows a chunk wrote to count rays per stage kernel for `vmlab bench`)
     ],
 )
+CLOSEST, OCCLUDED = 0, 1  # the columns of RayQuery.traced
 
 
 class Accel:
@@ -63,7 +66,7 @@ class Accel:
         )  # ray rows per Python thread (Dask workers may share an Accel)
         self._lock = threading.Lock()
         self._counters = []  # every thread's `traced` array, summed by rays_traced
-        self._folded = 0  # rays counted in counters since reset
+        self._folded = np.zeros(2, np.int64)  # rays counted in counters since dropped
         tri_scale = np.abs(arrays.tri_v).max(axis=(1, 2)) if self.n_tri else np.zeros(0)
         sph_scale = (
             (np.abs(self.sph[:, :3]).max(axis=1) + self.sph[:, 3]) if len(self.sph) else np.zeros(0)
@@ -79,10 +82,10 @@ class Accel:
             size = max(n, 2 * len(rays)) if rays is not None else n
             with self._lock:
                 if rays is not None:
-                    self._folded += int(loc.traced.sum())
+                    self._folded = self._folded + loc.traced.sum(axis=0)
                     self._counters.remove(loc.traced)
                 loc.rays = np.zeros((size, embree.STRIDE), np.float32)
-                loc.traced = np.zeros(size, np.int64)
+                loc.traced = np.zeros((size, 2), np.int64)
                 self._counters.append(loc.traced)
         return RayQuery(
             self.handle,
@@ -98,8 +101,15 @@ class Accel:
     @property
     def rays_traced(self):
         """Every ray traced so far: batched queries and the ones stage kernels traced themselves."""
+        return int(self.rays_traced_apart.sum())
+
+    @property
+    def rays_traced_apart(self):
+        """rays_traced as (closest-hit, occlusion) rays, an int64 array."""
         with self._lock:
-            return self._folded + sum(int(c.sum()) for c in self._counters)
+            return self._folded + sum(
+                (c.sum(axis=0) for c in self._counters), np.zeros(2, np.int64)
+            )
 
     def closest_hit(self, o, d):
         """t (inf on a miss), primitive (triangles first, then spheres; -1 on a miss), u, v
@@ -132,6 +142,29 @@ class Accel:
         """The closest hits of the sub-paths `rows` of PathState ps (its o, d), into its
         t, prim, u, v."""
         self.intersect(ps.o, ps.d, rows, ps.t, ps.prim, ps.u, ps.v)
+
+    def embree_rate(self, o, d, tfar, occlusion=False, repeats=3):
+        """Rays per second of Embree alone on the rays o[i] + s d[i], 0 < s < tfar[i] ((n, 3),
+        (n, 3), (n,) arrays): the rtcIntersect1 (or, with occlusion, rtcOccluded1) calls the stage
+        kernels make, here over one batch in parallel_for on threads() threads with nothing else in
+        the loop (the rays are written to their RTCRayHit rows before the clock starts, the
+        spheres are not tested); the best of `repeats` passes, each on a fresh copy of the rows.
+        None without triangles. For `vmlab bench`'s raw rate (docs/performance.md)."""
+        n = len(o)
+        if self.scene is None or n == 0:
+            return None
+        rows = np.zeros((n, embree.STRIDE), np.float32)
+        rows[:, 0:3], rows[:, 4:7], rows[:, 8] = o, d, np.minimum(tfar, 3e38)
+        bits = rows.view(np.uint32)
+        bits[:, 9] = bits[:, 17] = bits[:, 18] = bits[:, 19] = embree.INVALID  # as set_ray
+        kernel = _embree_occluded if occlusion else _embree_closest
+        best = np.inf
+        for _ in range(repeats):
+            fresh = rows.copy()
+            t0 = time.perf_counter()
+            parallel_for(kernel, n, self.handle, fresh.ctypes.data)
+            best = min(best, time.perf_counter() - t0)
+        return n / best
 
     def occluded(self, o, d, tmax):
         """True where something lies on the segment o + s d, 0 < s < tmax; rows with tmax <= 0 are
@@ -190,8 +223,8 @@ def spawn(ray_query, prim, p, n, w):
 @nb.njit(cache=True, inline="always")
 def occluded_one(ray_query, slot, ox, oy, oz, dx, dy, dz, tmax):
     """True if something lies on o + s d, 0 < s < tmax: Embree's triangles on ray row `slot`
-    (the caller's own), then the spheres. Counts the ray in ray_query.traced[slot]."""
-    ray_query.traced[slot] += 1
+    (the caller's own), then the spheres. Counts the ray in ray_query.traced[slot, OCCLUDED]."""
+    ray_query.traced[slot, OCCLUDED] += 1
     if ray_query.scene != 0:
         embree.set_ray(
             ray_query.rays, ray_query.bits, slot, ox, oy, oz, dx, dy, dz, min(tmax, 3e38)
@@ -208,8 +241,9 @@ def occluded_one(ray_query, slot, ox, oy, oz, dx, dy, dz, tmax):
 @nb.njit(cache=True, inline="always")
 def closest_one(ray_query, slot, ox, oy, oz, dx, dy, dz):
     """(t, prim, u, v) of the closest hit along o + s d, s > 0 (inf, NO_HIT, 0, 0 on a miss):
-    Embree's triangles on ray row `slot`, then the spheres in float64. Counts the ray."""
-    ray_query.traced[slot] += 1
+    Embree's triangles on ray row `slot`, then the spheres in float64. Counts the ray in
+    ray_query.traced[slot, CLOSEST]."""
+    ray_query.traced[slot, CLOSEST] += 1
     t, prim, u, v = np.inf, NO_HIT, 0.0, 0.0
     if ray_query.scene != 0:
         embree.set_ray(ray_query.rays, ray_query.bits, slot, ox, oy, oz, dx, dy, dz, np.inf)
@@ -247,3 +281,17 @@ def _occluded(lo, hi, ray_query, o, d, tmax, occ):
             occ[i] = occluded_one(
                 ray_query, i, o[i, 0], o[i, 1], o[i, 2], d[i, 0], d[i, 1], d[i, 2], tmax[i]
             )
+
+
+@stage
+def _embree_closest(lo, hi, scene, address):
+    """rtcIntersect1 on ray rows lo .. hi - 1 at `address`, and nothing else (Accel.embree_rate)."""
+    for i in range(lo, hi):
+        embree.intersect(scene, address, i)
+
+
+@stage
+def _embree_occluded(lo, hi, scene, address):
+    """rtcOccluded1 on ray rows lo .. hi - 1 at `address`, and nothing else (Accel.embree_rate)."""
+    for i in range(lo, hi):
+        embree.occlude(scene, address, i)

@@ -19,6 +19,7 @@ from collections import defaultdict
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
+import numpy as np
 
 from ._numba_internals import jit_without_refcounts
 
@@ -46,6 +47,26 @@ _lock = threading.Lock()
 kernel_seconds = defaultdict(
     float
 )  # wall time per kernel name, for `vmlab bench` (always on: ~1 us a call)
+count_rays = False  # `vmlab bench` sets it: kernel_rays then counts each kernel's rays
+kernel_rays = defaultdict(
+    lambda: np.zeros(2, np.int64)
+)  # (closest-hit, occlusion) rays per kernel name, while count_rays
+
+
+def _ray_counters(args):
+    """The distinct `traced` arrays (accel.RayQuery: rays per row, closest-hit and occlusion
+    apart) among a kernel's arguments."""
+    found = {}
+    for a in args:
+        traced = getattr(a, "traced", None) if isinstance(a, tuple) else None
+        if traced is not None:
+            found[id(traced)] = traced
+    return list(found.values())
+
+
+def _rays(counters, lo=0, hi=None):
+    """Rays counted in rows lo .. hi - 1 of every counter, (closest-hit, occlusion)."""
+    return sum((c[lo:hi].sum(axis=0) for c in counters), np.zeros(2, np.int64))
 
 
 def threads():
@@ -65,12 +86,17 @@ def parallel_for(kernel, n, *args, chunks=None):
     """Run kernel(lo, hi, *args) over rows [0, n) in chunks on threads() threads (the caller's
     among them); return the chunks' results in row order. chunks: exactly that many equal chunks
     (for kernels whose every call has a cost of its own), else as many as GRAIN and the threads
-    make."""
+    make. With count_rays, kernel_rays gets the rays the kernel traced (its RayQuery arguments'
+    counters before and after the call)."""
+    counters = _ray_counters(args) if count_rays else ()
+    before = _rays(counters) if counters else None
     t0 = time.perf_counter()
     try:
         return _run(kernel, n, args, chunks)
     finally:
         kernel_seconds[kernel.__name__] += time.perf_counter() - t0
+        if counters:
+            kernel_rays[kernel.__name__] += _rays(counters) - before
 
 
 def stage_bounds(n, nt):
@@ -98,23 +124,33 @@ def parallel_stages(n, *stages):
     bounce pays one thread wake-up instead of one per stage (about 50 us each here;
     docs/performance.md, "Fourth round"). kernel_seconds gets each kernel's time summed over chunks,
     divided by the threads (its share of the call's wall time); returns {kernel name: that time} for
-    this call."""
+    this call. With count_rays, kernel_rays gets each kernel's rays: a stage traces the rays of its
+    chunk's rows on those rows' RayQuery slots (accel.py), so what the chunk's rows of the counters
+    gained during the stage is that stage's (counted outside the stage's clock)."""
     nt = threads()
     bounds = stage_bounds(n, nt)
     chunks = len(bounds) - 1
     next_chunk = itertools.count()
     spent = [[0.0] * len(stages) for _ in range(nt)]
+    counters = _ray_counters([a for _, *args in stages for a in args]) if count_rays else ()
+    rays = [[np.zeros(2, np.int64) for _ in stages] for _ in range(nt)] if counters else [()] * nt
 
     def work(t):
-        mine = spent[t]
+        mine, my_rays = spent[t], rays[t]
         while True:
             c = next(next_chunk)
             if c >= chunks:
                 return
+            lo, hi = bounds[c], bounds[c + 1]
+            seen = _rays(counters, lo, hi) if counters else None
             for j, (kernel, *args) in enumerate(stages):
                 t0 = time.perf_counter()
-                kernel(bounds[c], bounds[c + 1], *args)
+                kernel(lo, hi, *args)
                 mine[j] += time.perf_counter() - t0
+                if counters:
+                    now = _rays(counters, lo, hi)
+                    my_rays[j] += now - seen
+                    seen = now
 
     helpers = [_executor(nt - 1).submit(work, t) for t in range(1, min(nt, chunks))]
     work(0)
@@ -127,6 +163,9 @@ def parallel_stages(n, *stages):
         )
     for name, seconds in out.items():
         kernel_seconds[name] += seconds
+    if counters:
+        for j, (kernel, *_) in enumerate(stages):
+            kernel_rays[kernel.__name__] += sum(r[j] for r in rays)
     return out
 
 
