@@ -70,9 +70,16 @@ def mesh_scene_path(cache_dir, subdivisions=8):
     return path
 
 
-def measure(scene, algorithm, resolution, iterations):
-    """Run in this process: one warm-up iteration, then `iterations` timed ones."""
+RAW_RAYS = 1 << 18  # camera rays of the raw Embree batch (the bounce and shadow rays follow them)
+
+
+def measure(scene, algorithm, resolution, iterations, raw_rays=RAW_RAYS):
+    """Run in this process: one warm-up iteration, then `iterations` timed ones, counting each
+    stage kernel's rays (parallel.count_rays); then Embree's own rate on rays like the engine's
+    (raw_embree, `raw_rays` camera rays)."""
     import resource
+
+    import numpy as np
 
     from . import parallel
     from .render import Renderer
@@ -83,18 +90,38 @@ def measure(scene, algorithm, resolution, iterations):
     first = time.perf_counter() - t0
     times, rays, queries, kernels = [], 0, 0.0, 0.0
     per_kernel = dict(parallel.kernel_seconds)
-    for _ in range(iterations):
-        a_rays, a_queries = r.accel.rays_traced, r.accel.seconds
-        a_kernels = sum(parallel.kernel_seconds.values())
-        t = time.perf_counter()
-        r.run(iterations=1)
-        times.append(time.perf_counter() - t)
-        rays += r.accel.rays_traced - a_rays
-        queries += r.accel.seconds - a_queries
-        kernels += sum(parallel.kernel_seconds.values()) - a_kernels
+    counting = parallel.count_rays
+    parallel.count_rays = True
+    try:
+        per_rays = {k: v.copy() for k, v in parallel.kernel_rays.items()}
+        apart = r.accel.rays_traced_apart
+        for _ in range(iterations):
+            a_rays, a_queries = r.accel.rays_traced, r.accel.seconds
+            a_kernels = sum(parallel.kernel_seconds.values())
+            t = time.perf_counter()
+            r.run(iterations=1)
+            times.append(time.perf_counter() - t)
+            rays += r.accel.rays_traced - a_rays
+            queries += r.accel.seconds - a_queries
+            kernels += sum(parallel.kernel_seconds.values()) - a_kernels
+        apart = r.accel.rays_traced_apart - apart
+        stage_rays = {
+            k: v - per_rays.get(k, np.zeros(2, np.int64)) for k, v in parallel.kernel_rays.items()
+        }
+    finally:
+        parallel.count_rays = counting
     kernels -= queries  # the ray-query kernels run through parallel_for too
     total = sum(times)
-    split = {k: (v - per_kernel.get(k, 0.0)) / total for k, v in parallel.kernel_seconds.items()}
+    spent = {k: v - per_kernel.get(k, 0.0) for k, v in parallel.kernel_seconds.items()}
+    split = {k: v / total for k, v in spent.items()}
+    raw = raw_embree(r, raw_rays)
+    closest, occluded = (int(x) for x in apart)
+    stages = {
+        k: stage_record(spent.get(k, 0.0), *stage_rays.get(k, (0, 0)), raw, iterations)
+        for k in sorted(set(spent) | set(stage_rays), key=lambda k: -spent.get(k, 0.0))
+        if spent.get(k, 0.0) > 0 or k in stage_rays and stage_rays[k].any()
+    }
+    at_raw = raw_seconds(closest, occluded, raw)
     return dict(
         scene=r.scene.name,
         algorithm=algorithm,
@@ -105,14 +132,134 @@ def measure(scene, algorithm, resolution, iterations):
         seconds_min=min(times),
         rays_per_second=rays / total,
         rays_per_iteration=rays / iterations,
+        closest_rays_per_iteration=closest / iterations,
+        occluded_rays_per_iteration=occluded / iterations,
+        raw_embree=raw,
+        raw_rays_per_second=None if not at_raw else (closest + occluded) / at_raw,
+        ray_fraction=None if at_raw is None else at_raw / total,
         share_queries=queries / total,
         share_kernels=max(0.0, kernels / total),
         share_glue=max(0.0, 1 - (queries + kernels) / total),
         first_iteration_seconds=first,
         light_vertices=r.light_vertices,
         kernel_shares=dict(sorted(split.items(), key=lambda kv: -kv[1])),
+        stages=stages,
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         threads=parallel.threads(),
+    )
+
+
+def raw_seconds(closest, occluded, raw):
+    """Seconds Embree alone takes for that many closest-hit and occlusion rays at the raw rates
+    (raw_embree); None where a rate needed is missing (no triangles)."""
+    total = 0.0
+    for n, rate in (
+        (closest, raw["closest_rays_per_second"]),
+        (occluded, raw["occluded_rays_per_second"]),
+    ):
+        if n:
+            if not rate:
+                return None
+            total += n / rate
+    return total
+
+
+def stage_record(seconds, closest, occluded, raw, iterations):
+    """One stage kernel's seconds and rays per iteration, and its ray fraction: the time its rays
+    take Embree alone (raw_seconds) over the stage's time."""
+    at_raw = raw_seconds(closest, occluded, raw)
+    return dict(
+        seconds_per_iteration=seconds / iterations,
+        closest_rays_per_iteration=int(closest) / iterations,
+        occluded_rays_per_iteration=int(occluded) / iterations,
+        ray_fraction=at_raw / seconds if at_raw is not None and seconds > 0 else None,
+    )
+
+
+def representative_rays(renderer, n, seed=0):
+    """Rays like the engine's on the renderer's scene and camera, in its queue order (pixel order):
+    `n` camera rays through jittered raster points of pixels sorted in raster order (pinhole);
+    from each camera hit, a bounce ray in a uniformly random direction of the hemisphere the
+    camera ray came from; from each bounce hit, a shadow ray to the camera hit of another
+    pixel (a connection; pairs whose ends face away from each other are dropped, as a zero
+    contribution traces no ray). Origins and ends are offset as accel.spawn offsets them.
+    Returns {"camera": (o, d), "bounce": (o, d), "shadow": (o, d, tmax)}. The batch is traced
+    with Accel.closest_hit (spheres included), after the timed iterations."""
+    import numpy as np
+
+    from .layout import C_F, C_FWD, C_H, C_POS, C_RIGHT, C_UP, C_W
+
+    rng = np.random.default_rng(seed)
+    cam, accel = renderer.cam, renderer.accel
+    w, h = int(cam[C_W]), int(cam[C_H])
+    pix = np.sort(rng.integers(0, w * h, n))
+    a = pix % w + rng.random(n) - 0.5 * w
+    b = 0.5 * h - (pix // w + rng.random(n))
+    d = cam[C_FWD : C_FWD + 3] * cam[C_F] + np.outer(a, cam[C_RIGHT : C_RIGHT + 3])
+    d += np.outer(b, cam[C_UP : C_UP + 3])
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    o = np.broadcast_to(cam[C_POS : C_POS + 3], d.shape).copy()
+    tri_v = renderer.scene.arrays.tri_v
+
+    def hits(o, d):
+        """Hit points, facing normals (toward the ray's origin), spawn offsets of the rays that
+        hit."""
+        t, prim, _, _ = accel.closest_hit(o, d)
+        ok = np.isfinite(t)
+        o, d, t, prim = o[ok], d[ok], t[ok], prim[ok]
+        p = o + t[:, None] * d
+        nrm = np.empty_like(p)
+        tri = prim < accel.n_tri
+        v = tri_v[prim[tri]]
+        nrm[tri] = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+        s = accel.sph[prim[~tri] - accel.n_tri]
+        nrm[~tri] = p[~tri] - s[:, :3]
+        nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+        nrm[np.einsum("ij,ij->i", nrm, d) > 0] *= -1
+        return p, nrm, accel.prim_eps[prim]
+
+    p, pn, pe = hits(o, d)
+    wb = rng.normal(size=p.shape)
+    wb /= np.linalg.norm(wb, axis=1)[:, None]
+    wb[np.einsum("ij,ij->i", wb, pn) < 0] *= -1
+    ob = p + pe[:, None] * pn
+    q, qn, qe = hits(ob, wb)
+    target = rng.integers(0, len(p), len(q)) if len(p) else np.zeros(0, np.int64)
+    start = q + qe[:, None] * qn
+    end = p[target] + pe[target, None] * pn[target]
+    sd = end - start
+    tmax = np.linalg.norm(sd, axis=1)
+    keep = tmax > 0
+    sd[keep] /= tmax[keep, None]
+    keep &= (np.einsum("ij,ij->i", sd, qn) > 0) & (np.einsum("ij,ij->i", sd, pn[target]) < 0)
+    return {
+        "camera": (o, d),
+        "bounce": (ob, wb),
+        "shadow": (start[keep], sd[keep], tmax[keep]),
+    }
+
+
+def raw_embree(renderer, n=RAW_RAYS, seed=0):
+    """Embree's own rays per second on representative_rays of the renderer's scene
+    (Accel.embree_rate: the engine's Embree calls in one batch, nothing else in the loop), on
+    the engine's threads: closest hit over the camera and bounce rays together (and each apart),
+    occlusion over the shadow rays; rates None without triangles."""
+    import numpy as np
+
+    rays = representative_rays(renderer, n, seed)
+    accel = renderer.accel
+
+    def rate(o, d, tfar=None, occlusion=False):
+        tfar = np.full(len(o), np.inf) if tfar is None else tfar
+        return accel.embree_rate(o, d, tfar, occlusion)
+
+    (co, cd), (bo, bd) = rays["camera"], rays["bounce"]
+    return dict(
+        closest_rays_per_second=rate(np.concatenate([co, bo]), np.concatenate([cd, bd])),
+        occluded_rays_per_second=rate(*rays["shadow"], occlusion=True),
+        camera_rays_per_second=rate(co, cd),
+        bounce_rays_per_second=rate(bo, bd),
+        rays={k: len(v[0]) for k, v in rays.items()},
     )
 
 
