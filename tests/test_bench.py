@@ -1,17 +1,24 @@
 """`vmlab bench --baseline`: the SmallVCM side is driven through its command line. A stand-in
 script speaks that command line (scene list on -h, "done in X s", a BMP of the size it
-renders), so these tests check the parsing, the resolution check and the record, not times."""
+renders), so these tests check the parsing, the resolution check and the record, not times.
+The per-stage ray counts and Embree's raw rate (docs/performance.md, "Ray fraction") are checked
+on a tiny render: counts exactly, rates and fractions only for their range."""
 
 import json
 import stat
 import struct
 import sys
+from collections import defaultdict
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
-from vmlab import bench
+from vmlab import bench, parallel
+from vmlab.accel import Accel, _occluded
 from vmlab.cli import main
 from vmlab.errors import VmlabError
+from vmlab.scene import load_scene
 
 FAKE = r"""#!{python}
 import struct, sys
@@ -140,6 +147,121 @@ def test_interleaved_record(tmp_path, monkeypatch):
     assert json.loads(out.read_text())["runs"][0]["ratio_to_baseline"] == x["ratio_to_baseline"]
     table = bench.format_table(rec)
     assert "resolution set with -r" in table and f"{x['ratio_to_baseline']:.2f}" in table
+
+
+def test_stage_rays_sum_to_the_rays_traced():
+    """A tiny vcm render: each stage's rays, closest hit and occlusion apart, add up to the rays
+    the accelerator counted; the batched queries trace closest hits only, the connections and
+    light tracing occlusion only; fractions lie in [0, ~1]; the record is plain JSON."""
+    before = {k: v.copy() for k, v in parallel.kernel_rays.items()}
+    x = bench.measure("cbox-spheres-ceiling", "vcm", 16, 2, raw_rays=1024)
+    assert not parallel.count_rays  # counting is off again for ordinary renders
+    st = x["stages"]
+    closest = sum(v["closest_rays_per_iteration"] for v in st.values())
+    occluded = sum(v["occluded_rays_per_iteration"] for v in st.values())
+    assert closest == x["closest_rays_per_iteration"] > 0
+    assert occluded == x["occluded_rays_per_iteration"] > 0
+    assert closest + occluded == x["rays_per_iteration"]
+    assert st["_closest"]["closest_rays_per_iteration"] == closest
+    assert st["camera_connect"]["occluded_rays_per_iteration"] > 0
+    assert st["light_hit"]["occluded_rays_per_iteration"] > 0
+    assert st["camera_hit"]["closest_rays_per_iteration"] == 0 == st["camera_hit"]["ray_fraction"]
+    for v in st.values():
+        assert v["seconds_per_iteration"] > 0 and 0 <= v["ray_fraction"] <= 2
+    assert 0 < x["ray_fraction"] <= 2
+    raw = x["raw_embree"]
+    assert raw["rays"]["camera"] == raw["rays"]["bounce"] == 1024 and raw["rays"]["shadow"] > 100
+    rates = [raw["closest_rays_per_second"], raw["occluded_rays_per_second"]]
+    assert min(rates) <= x["raw_rays_per_second"] <= max(rates)
+    assert json.loads(json.dumps(x)) == x
+    bench.format_table({"runs": [x | dict(baseline_seconds=None)], "rounds": 1}, stages=True)
+    # kernels count rays only while measured: Embree's raw pass after them adds none
+    assert set(parallel.kernel_rays) - set(before) <= set(st)
+
+
+def test_parallel_stages_count_each_stages_rays(monkeypatch):
+    """Three threads on many chunks: what the closest-hit stage and the occlusion stage of one
+    parallel_stages call traced is counted to each, none while counting is off."""
+    monkeypatch.setattr(parallel, "threads", lambda: 3)
+    accel = Accel(load_scene("cbox-spheres-ceiling").arrays)
+    rng = np.random.default_rng(4)
+    n = 5 * parallel.GRAIN + 3
+    o, d = rng.uniform(-0.9, 0.9, (n, 3)), rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    tmax = np.where(rng.random(n) < 0.3, 0.0, 1.0)  # tmax 0: no ray
+    ps = SimpleNamespace(o=o, d=d, t=np.zeros(n), prim=np.zeros(n, np.int32), u=np.zeros(n))
+    ps.v, rows, occ = np.zeros(n), np.arange(n, dtype=np.int64), np.zeros(n, np.bool_)
+    assert len(parallel.stage_bounds(n, 3)) > 4
+    stages = [accel.trace_stage(rows, ps), (_occluded, accel.query(n), o, d, tmax, occ)]
+    monkeypatch.setattr(parallel, "kernel_rays", defaultdict(lambda: np.zeros(2, np.int64)))
+    parallel.parallel_stages(n, *stages)
+    assert not parallel.kernel_rays
+    monkeypatch.setattr(parallel, "count_rays", True)
+    before = accel.rays_traced_apart
+    parallel.parallel_stages(n, *stages)
+    assert list(parallel.kernel_rays["_closest"]) == [n, 0]
+    assert list(parallel.kernel_rays["_occluded"]) == [0, np.sum(tmax > 0)]
+    assert list(accel.rays_traced_apart - before) == [n, np.sum(tmax > 0)]
+    accel.occluded(o, d, tmax)  # parallel_for counts too
+    assert list(parallel.kernel_rays["_occluded"]) == [0, 2 * np.sum(tmax > 0)]
+
+
+def test_embree_rate():
+    """Embree's own rate is positive for both queries, and absent without triangles."""
+    arrays = load_scene("cbox-spheres-ceiling").arrays
+    accel = Accel(arrays)
+    rng = np.random.default_rng(5)
+    o, d = rng.uniform(-0.9, 0.9, (3000, 3)), rng.normal(size=(3000, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    assert accel.embree_rate(o, d, np.full(3000, np.inf)) > 0
+    assert accel.embree_rate(o, d, np.ones(3000), occlusion=True) > 0
+    spheres = Accel(arrays._replace(tri_v=arrays.tri_v[:0]))
+    assert spheres.embree_rate(o, d, np.ones(3000)) is None
+
+
+def test_stages_flag_prints_the_stage_table(capsys, monkeypatch, tmp_path):
+    """`vmlab bench --stages` prints each run's stage kernels under the main table; a record
+    without the stage fields (an older one) prints dashes."""
+    run = dict(
+        scene="cbox-spheres-ceiling",
+        resolution=64,
+        algorithm="pt",
+        seconds_per_iteration=0.5,
+        baseline_seconds=None,
+        ratio_to_baseline=None,
+        rays_per_second=2e6,
+        raw_rays_per_second=8e6,
+        ray_fraction=0.25,
+        share_queries=0.2,
+        share_kernels=0.7,
+        share_glue=0.1,
+        peak_rss_mb=100,
+        kernel_shares={"camera_connect": 0.3},
+        raw_embree=dict(
+            closest_rays_per_second=9e6,
+            occluded_rays_per_second=7e6,
+            camera_rays_per_second=12e6,
+            bounce_rays_per_second=8e6,
+        ),
+        stages={
+            "camera_connect": dict(
+                seconds_per_iteration=0.15,
+                closest_rays_per_iteration=0.0,
+                occluded_rays_per_iteration=70000.0,
+                ray_fraction=0.0667,
+            )
+        },
+    )
+    monkeypatch.setattr(bench, "run_bench", lambda *a, **k: dict(runs=[run], rounds=1))
+    assert main(["bench", "--stages", "--no-startup", "--out", str(tmp_path / "b.json")]) == 0
+    out = capsys.readouterr().out
+    assert "    8.0  0.25 " in out  # raw Mray/s and the iteration's ray fraction
+    assert "Embree alone 9.0 Mray/s closest hit (camera 12.0, bounce 8.0), 7.0 occlusion" in out
+    assert "camera_connect" in out and " 30.0%           0       70000  0.07" in out
+    old = {k: v for k, v in run.items() if k not in ("raw_rays_per_second", "ray_fraction")}
+    old.pop("stages"), old.pop("raw_embree")
+    table = bench.format_table(dict(runs=[old], rounds=1), stages=True)
+    assert "      -     - " in table and "Embree alone - Mray/s" in table
 
 
 def test_start_up_line_gives_cpu_seconds_when_recorded():

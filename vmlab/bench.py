@@ -494,7 +494,9 @@ def run_bench(
     return record
 
 
-def format_table(record):
+def format_table(record, stages=False):
+    """The run's tables as text: one line a configuration, and with `stages` each one's stage
+    kernels (seconds, rays and ray fraction per iteration; docs/performance.md)."""
     lines = []
     c = record.get("compile")
     if c:
@@ -529,15 +531,54 @@ def format_table(record):
         )
     lines.append(
         f"{'scene':28s} {'res':>4s} {'alg':4s} {'s/it':>8s} {'base':>7s} {'ratio':>6s} "
-        f"{'Mray/s':>7s} {'rays':>6s} {'kernel':>6s} {'glue':>5s} {'MB':>6s}"
+        f"{'Mray/s':>7s} {'raw':>6s} {'rayfr':>5s} {'rays':>6s} {'kernel':>6s} {'glue':>5s} "
+        f"{'MB':>6s}"
     )
     for x in record["runs"]:
         ref = f"{x['baseline_seconds']:.3f}" if x.get("baseline_seconds") else "-"
         ratio = f"{x['ratio_to_baseline']:.2f}" if x.get("ratio_to_baseline") else "-"
+        raw = f"{x['raw_rays_per_second'] / 1e6:.1f}" if x.get("raw_rays_per_second") else "-"
+        fraction = _fraction(x.get("ray_fraction"))
         lines.append(
             f"{x['scene']:28s} {x['resolution']:4d} {x['algorithm']:4s} "
             f"{x['seconds_per_iteration']:8.3f} "
-            f"{ref:>7s} {ratio:>6s} {x['rays_per_second'] / 1e6:7.2f} {x['share_queries']:6.0%} "
-            f"{x['share_kernels']:6.0%} {x['share_glue']:5.0%} {x['peak_rss_mb']:6.0f}"
+            f"{ref:>7s} {ratio:>6s} {x['rays_per_second'] / 1e6:7.2f} {raw:>6s} {fraction:>5s} "
+            f"{x['share_queries']:6.0%} {x['share_kernels']:6.0%} {x['share_glue']:5.0%} "
+            f"{x['peak_rss_mb']:6.0f}"
         )
+    if stages:
+        for x in record["runs"]:
+            lines += ["", *stage_table(x)]
     return "\n".join(lines)
+
+
+def _fraction(f):
+    return "-" if f is None else f"{f:.2f}"
+
+
+def stage_table(run):
+    """The lines of one run's per-stage table (`vmlab bench --stages`)."""
+    raw = run.get("raw_embree") or {}
+
+    def rate(key):
+        return f"{raw[key] / 1e6:.1f}" if raw.get(key) else "-"
+
+    head = (
+        f"{run['scene']} {run['resolution']} {run['algorithm']}: Embree alone "
+        f"{rate('closest_rays_per_second')} Mray/s closest hit (camera "
+        f"{rate('camera_rays_per_second')}, bounce {rate('bounce_rays_per_second')}), "
+        f"{rate('occluded_rays_per_second')} occlusion"
+    )
+    lines = [
+        head,
+        f"  {'stage':24s} {'s/it':>8s} {'share':>6s} {'closest/it':>11s} {'occluded/it':>11s} "
+        f"{'rayfr':>5s}",
+    ]
+    shares = run.get("kernel_shares", {})
+    for name, st in (run.get("stages") or {}).items():
+        lines.append(
+            f"  {name:24s} {st['seconds_per_iteration']:8.4f} {shares.get(name, 0.0):6.1%} "
+            f"{st['closest_rays_per_iteration']:11.0f} {st['occluded_rays_per_iteration']:11.0f} "
+            f"{_fraction(st['ray_fraction']):>5s}"
+        )
+    return lines

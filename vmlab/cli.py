@@ -237,7 +237,7 @@ def _bench(args):
         rounds=args.rounds,
         compile=not args.no_startup,
     )
-    print(format_table(rec))
+    print(format_table(rec, stages=args.stages))
     if args.out:
         print(f"record: {args.out}")
     return 0
@@ -463,6 +463,12 @@ def build_parser():
     )
     b.add_argument(
         "--no-startup", action="store_true", help="skip the cold/warm start-up measurement"
+    )
+    b.add_argument(
+        "--stages",
+        action="store_true",
+        help="print each configuration's stage kernels: seconds, closest-hit and occlusion rays "
+        "and ray fraction per iteration (the JSON record has them always)",
     )
     add_force_flag(b)
     b.set_defaults(func=_bench)
