@@ -6,7 +6,11 @@ belongs to that configuration alone. Wall time is split three ways: batched ray 
 rays), the other stage kernels (vmlab.parallel times each; camera_connect's shadow rays
 are traced inside it, so they count here), and glue: the rest (Python, numpy queue
 updates, allocation, and the serial kernels: light-tracing splats, merge-grid build,
-vertex sort). Rays per second counts every ray, wherever it was traced.
+vertex sort). Rays per second counts every ray, wherever it was traced. Each stage kernel's
+rays are counted too (closest hit and occlusion apart, parallel.kernel_rays), and Embree's own
+rate on rays like the engine's (raw_embree) turns them into ray fractions: the time the rays
+would take Embree alone over the stage's, or the iteration's, time (docs/performance.md,
+"Ray fraction").
 With `--baseline PATH` a SmallVCM binary the user built runs the same scene, resolution
 and iteration count interleaved with vmlab's runs (vmlab, SmallVCM, vmlab, SmallVCM ...);
 each side keeps its best round and the ratio vmlab / SmallVCM (below 1 is faster) is of
