@@ -134,6 +134,70 @@ def test_agreement_exits_0(capsys):
     assert ", 0 disagreements" in capsys.readouterr().out
 
 
+
+FILTER_SCENE = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="3"/></integrator>
+    <sensor type="perspective"><float name="fov" value="45"/>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="8"/>
+            {}
+        </film></sensor>
+    <shape type="rectangle"><emitter type="area"><rgb name="radiance" value="1"/></emitter></shape>
+</scene>
+"""
+
+
+@pytest.mark.parametrize(
+    "rfilter",
+    [
+        "",  # hdrfilm's default: a gaussian of stddev 0.5
+        '<rfilter type="box"/>',
+        '<rfilter type="tent"><float name="radius" value="1.5"/></rfilter>',
+        '<rfilter type="gaussian"><float name="stddev" value="0.3"/></rfilter>',
+    ],
+)
+def test_the_film_filter_agrees_and_a_misread_one_is_reported(tmp_path, monkeypatch, rfilter):
+    """The film's filter: its type and the radius (a gaussian's stddev) of Mitsuba's loaded
+    film; a filter vmlab would read wider, or as another type, is one line naming the sensor and
+    the parameter."""
+    from vmlab.scene import mitsuba_check
+
+    (tmp_path / "s.xml").write_text(FILTER_SCENE.format(rfilter))
+    path = str(tmp_path / "s.xml")
+    rep = check(path)
+    assert rep.disagreements == [], "\n".join(rep.disagreements)
+    real = mitsuba_check.build_scene
+
+    def misread(wider):
+        def build(doc, file):
+            f = doc["film"]["rfilter"]
+            if f["type"] == "box":
+                f["type"] = "tent"
+            elif wider:
+                f.update({"stddev": 0.7} if f["type"] == "gaussian" else {"radius": 2.5})
+            return real(doc, file)
+
+        monkeypatch.setattr(mitsuba_check, "build_scene", build)
+        return check(path).disagreements
+
+    if "box" in rfilter:
+        (line,) = misread(False)
+        assert line == f"{path}: <sensor>: film rfilter type: vmlab tent, Mitsuba 3 box"
+    else:
+        (line,) = misread(True)
+        param = "radius" if "tent" in rfilter else "stddev"
+        assert line.startswith(f"{path}: <sensor>: film rfilter {param}: vmlab ")
+
+
+def test_a_filter_vmlab_does_not_translate_is_a_disagreement(tmp_path):
+    """Mitsuba's lanczos, which vmlab replaces by the box (warned): the check names both."""
+    (tmp_path / "s.xml").write_text(FILTER_SCENE.format('<rfilter type="lanczos"/>'))
+    rep = check(str(tmp_path / "s.xml"))
+    assert rep.disagreements == [
+        f"{tmp_path / 's.xml'}: <sensor>: film rfilter type: vmlab box, Mitsuba 3 LanczosSincFilter"
+    ]
+    assert any("'lanczos' is not supported" in n for n in rep.notes)
+
+
 MITSUBA_DATA = os.environ.get("VMLAB_MITSUBA_DATA", "")
 # the published scenes the check was run on (docs/mitsuba-import.md lists what it found); each
 # agrees with Mitsuba 3's loader in every value vmlab translates

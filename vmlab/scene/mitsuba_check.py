@@ -6,7 +6,8 @@ vmlab tessellating curved primitives with their area kept):
 
 - the sensor: position and viewing frame (to_world's columns), the horizontal field of view
   (Mitsuba's x_fov) after fov_axis, the film size, a thinlens's aperture radius and focus
-  distance, and the clip planes the file gives (without them vmlab clips nothing);
+  distance, and the clip planes the file gives (without them vmlab clips nothing); the film's
+  reconstruction filter: its type and radius, a gaussian's stddev;
 - each shape, matched in file order: its surface area and bounding box (so its transform), the
   triangle count of a mesh, its area emitter's radiance, and its BSDF as vmlab's material row
   holds it: sidedness, colours (reflectance, specular, transmittance), the IOR ratio as Mitsuba
@@ -143,6 +144,27 @@ def _sensor(rep, mi, ms, doc, scene, path):
     for k in ("near_clip", "far_clip"):
         if k in cam:
             rep.value(where, k, cam[k], p[k])
+    _rfilter(rep, sensors[0].film().rfilter(), scene.rfilter, where)
+
+
+# Mitsuba 3's filter classes by the rfilter type that names them in a file
+FILTER_KINDS = {"BoxFilter": "box", "TentFilter": "tent", "GaussianFilter": "gaussian"}
+
+
+def _rfilter(rep, theirs, ours, where):
+    """The film's reconstruction filter: its type, and the radius of a box or tent, the stddev of a
+    gaussian, as the loaded film's rfilter() reports them (mi.traverse lists none of them)."""
+    from ..film import ReconstructionFilter
+
+    ours = ours or ReconstructionFilter()  # vmlab's box, one pixel (the box is Mitsuba's too)
+    kind = _kind(theirs)
+    rep.same(where, "film rfilter type", ours.type, FILTER_KINDS.get(kind, kind))
+    if ours.type != FILTER_KINDS.get(kind):
+        return
+    if ours.type == "gaussian":  # Mitsuba's gaussian reaches 4 stddev (src/rfilters/gaussian.cpp)
+        rep.value(where, "film rfilter stddev", ours.stddev, theirs.radius() / 4)
+    else:
+        rep.value(where, "film rfilter radius", ours.radius, theirs.radius())
 
 
 # ---- shapes

@@ -461,7 +461,9 @@ def _perspective(x, node, p):
     if far is not None:
         cam["far_clip"] = far
     p.pop("#sampler", None)  # sample counts are --iterations / --time in vmlab
-    film = {}
+    # no <film>: Mitsuba 3 makes a default hdrfilm, whose filter is its gaussian (the resolution
+    # stays --resolution's)
+    film = {"rfilter": {"type": "gaussian"}}
     for f in p.pop("#film", []):
         film = x.film(f)
     return cam, film
@@ -741,7 +743,8 @@ TABLE = (
         "equivalent) as the diagonal fov 2 atan(43.27 mm / 2f); neither: Mitsuba's 50 mm; "
         "`near_clip`, `far_clip` as given (depths along the viewing axis; absent: no clipping, "
         "where Mitsuba clips at 0.01 and 1e4); `<sampler>` ignored "
-        "(samples are `--iterations`/`--time`)",
+        "(samples are `--iterations`/`--time`); no `<film>`: Mitsuba's default film's `gaussian` "
+        "filter",
         ("fov", "focal_length", "fov_axis", "to_world", "near_clip", "far_clip"),
     ),
     Plugin(
