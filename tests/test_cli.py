@@ -123,6 +123,12 @@ def test_technique_layers_exr_and_figure(tmp_path):
             ["--output", "/no/such/dir/x.exr"],
             "--output: directory of /no/such/dir/x.exr does not exist",
         ),
+        (
+            ["--filter", "lanczos"],
+            "--filter: unknown filter 'lanczos'; allowed: box, tent[=RADIUS], gaussian[=STDDEV]",
+        ),
+        (["--filter", "tent=-1"], "--filter: tent's radius must be a number in (0, 16]"),
+        (["--algorithm", "sppm", "--filter", "tent"], "--filter: sppm renders with the box"),
         (["--workers", "3"], "--scheduler and --workers need --executor dask"),
         (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler and --workers need --executor dask"),
     ],

@@ -30,6 +30,7 @@ from vmlab.render import Renderer
 from vmlab.scene import load_scene
 from vmlab.scene.format import build_scene
 from vmlab.scene.mitsuba_xml import read_xml
+from vmlab.settings import RenderSettings
 
 MITSUBA = pytest.mark.skipif(
     not mitsuba_reference.available(),
@@ -188,6 +189,76 @@ def test_mitsuba_import_takes_the_rfilter_or_mitsubas_default(tmp_path):
     assert "sample_border ignored" in w
     s = Renderer(str(tmp_path / "s.xml")).scene
     assert s.rfilter == ReconstructionFilter("gaussian", 2.0, 0.5)
+
+
+# --- the --filter setting: a filter in place of the scene's --------------------------------------
+
+
+def test_the_filter_setting_takes_the_place_of_the_scenes():
+    """rfilter (--filter, an experiment's rfilter key) names Mitsuba's filters with their
+    defaults, kept in one spelling; unset, the scene's own filter renders."""
+    assert Renderer(edges("gaussian"), resolution=8, rfilter="box").film_filter is None
+    f = Renderer(edges(), resolution=(6, 4), rfilter="tent=1.5").film_filter
+    assert f.radius == 1.5 and f.inv_x.shape == (6,)
+    r = Renderer(edges("tent"), resolution=8)
+    assert r.settings.rfilter is None and r.film_filter.radius == 1.0
+    assert RenderSettings(scene=edges(), rfilter="gaussian").rfilter == "gaussian=0.5"
+    assert RenderSettings(scene=edges(), rfilter=" tent ").rfilter == "tent=1.0"
+    assert RenderSettings(scene=edges(), algorithm="sppm", rfilter="box").rfilter == "box"
+
+
+@pytest.mark.parametrize("algorithm", ["pt", "lt"])
+def test_a_filter_setting_renders_as_the_scene_asking_for_it(algorithm):
+    """Camera samples and light-tracing splats alike: the setting's filter gives the image of the
+    scene whose film names that filter, bit for bit, and `box` that of the scene without one."""
+
+    def image(scene, **options):
+        r = Renderer(scene, algorithm=algorithm, resolution=(9, 7), seed=2, **options)
+        r.run(iterations=2)
+        return r.image()
+
+    want = image(edges({"type": "tent", "radius": 1.5}))
+    assert np.array_equal(image(edges(), rfilter="tent=1.5"), want)
+    assert np.array_equal(image(edges("gaussian"), rfilter="box"), image(edges()))
+    assert not np.array_equal(image(edges()), want)
+
+
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("mitchell", "--filter: unknown filter 'mitchell'; allowed: box, tent[=RADIUS], gaussian"),
+        ("box=2", "--filter: unknown filter 'box=2'; allowed: box, tent[=RADIUS]"),
+        ("tent=0", "--filter: tent's radius must be a number in (0, 16], got '0'"),
+        ("gaussian=five", "--filter: gaussian's stddev must be a number in (0, 4], got 'five'"),
+        (1.5, "--filter: expected a filter such as 'gaussian' or 'tent=1.5', got 1.5"),
+    ],
+)
+def test_filter_setting_errors_name_the_flag_and_the_values(value, message):
+    with pytest.raises(VmlabError) as e:
+        RenderSettings(scene=edges(), rfilter=value)
+    assert message in str(e.value)
+
+
+@pytest.mark.parametrize("algorithm", ["el", "sppm"])
+def test_el_and_sppm_refuse_a_filter_setting_other_than_the_box(algorithm):
+    with pytest.raises(VmlabError, match=f"--filter: {algorithm} renders with the box"):
+        RenderSettings(scene=edges(), algorithm=algorithm, rfilter="gaussian")
+
+
+def test_an_experiment_method_sets_the_filter(tmp_path):
+    from vmlab.exp.config import load_config
+
+    base = (
+        'scenes = ["cbox-spheres-ceiling"]\nresolution = 16\nrepetitions = 2\n'
+        '[checkpoints]\niterations = [4, 8]\n[[methods]]\nalgorithm = "pt"\n'
+    )
+    (tmp_path / "exp.toml").write_text(base + 'rfilter = ["box", "tent=2"]\n')
+    cfg = load_config(str(tmp_path / "exp.toml"))
+    assert [m.settings["rfilter"] for m in cfg.methods] == ["box", "tent=2.0"]
+    (tmp_path / "exp.toml").write_text(base + 'rfilter = "lanczos"\n')
+    with pytest.raises(VmlabError) as e:
+        load_config(str(tmp_path / "exp.toml"))
+    assert "exp.toml: methods[0].rfilter: unknown filter 'lanczos'; allowed: box" in str(e.value)
 
 
 # --- the film: layers, determinism ----------------------------------------------------------------

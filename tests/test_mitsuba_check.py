@@ -134,7 +134,6 @@ def test_agreement_exits_0(capsys):
     assert ", 0 disagreements" in capsys.readouterr().out
 
 
-
 FILTER_SCENE = """<scene version="3.0.0">
     <integrator type="path"><integer name="max_depth" value="3"/></integrator>
     <sensor type="perspective"><float name="fov" value="45"/>

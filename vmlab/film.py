@@ -132,6 +132,13 @@ class ReconstructionFilter:
             return cls(type, 1.0 if radius is None else float(radius))
         return cls()
 
+    @property
+    def spec(self):
+        """The filter as the --filter setting writes it (parse_filter reads it back)."""
+        if self.type == "box":
+            return "box"
+        return f"{self.type}={self.stddev if self.type == 'gaussian' else self.radius!r}"
+
     def describe(self):
         if self.type == "gaussian":
             return f"gaussian (stddev {self.stddev:g})"
@@ -169,6 +176,36 @@ class ReconstructionFilter:
         centre = np.arange(size)[:, None] + 0.5
         a, b = np.maximum(edges[:-1], -centre), np.minimum(edges[1:], size - centre)
         return (values * np.maximum(b - a, 0.0)).sum(axis=1)
+
+
+FILTER_PARAMETERS = {"tent": "radius", "gaussian": "stddev"}
+FILTER_SPECS = "box, tent[=RADIUS], gaussian[=STDDEV]"  # --filter's values
+
+
+def _fail(msg):
+    raise VmlabError(f"--filter: {msg}")
+
+
+def parse_filter(text, fail=_fail):
+    """A --filter value, 'box', 'tent[=RADIUS]' or 'gaussian[=STDDEV]' (Mitsuba 3's parameters
+    and defaults, the ranges of a scene's [film] rfilter), as its ReconstructionFilter; an error
+    is fail(message), which raises."""
+    if not isinstance(text, str):
+        fail(f"expected a filter such as 'gaussian' or 'tent=1.5', got {text!r}")
+    name, eq, value = text.strip().partition("=")
+    if name not in FILTER_TYPES or (eq and name == "box"):
+        fail(f"unknown filter {text!r}; allowed: {FILTER_SPECS}")
+    if not eq:
+        return ReconstructionFilter.make(name)
+    param = FILTER_PARAMETERS[name]
+    hi = MAX_FILTER_RADIUS if name == "tent" else MAX_FILTER_RADIUS / 4  # the reach is 4 stddev
+    try:
+        x = float(value)
+    except ValueError:
+        x = math.nan
+    if not 0.0 < x <= hi:
+        fail(f"{name}'s {param} must be a number in (0, {hi:g}], got {value!r}")
+    return ReconstructionFilter.make(name, **{param: x})
 
 
 # What the kernels read of a film's filter (engine/camerapass.py and engine/lightpass.py splat

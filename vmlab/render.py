@@ -25,7 +25,7 @@ from .engine import (
 from .errors import VmlabError
 from .extend import is_reference, kernels, schedules
 from .extend.heuristics import load_heuristic
-from .film import Film, film_filter
+from .film import Film, film_filter, parse_filter
 from .kernels.camera import camera_array
 from .settings import SETTING, RenderSettings
 
@@ -83,11 +83,15 @@ class Renderer:
         self.cam = camera_array(self.scene.camera, self.width, self.height)
         self.accel = Accel(self.scene.arrays)
         self.film = Film(self.width, self.height, self.layer_names)
-        # the scene's reconstruction filter on this film (None: the box, today's kernels). The
-        # eye-light preview and sppm render with the box: sppm's pixels accumulate the flux of
-        # their own visible points over iterations (engine/sppm.py), which no splat can share
+        # the scene's reconstruction filter on this film, or the --filter setting's (None: the
+        # box, today's kernels). The eye-light preview and sppm render with the box: sppm's pixels
+        # accumulate the flux of their own visible points over iterations (engine/sppm.py), which
+        # no splat can share
         boxed = sequential(self.algorithm) or self.algorithm == "el"
-        rfilter = None if boxed else self.scene.rfilter
+        rfilter = self.scene.rfilter
+        if settings.rfilter is not None:
+            rfilter = parse_filter(settings.rfilter)
+        rfilter = None if boxed else rfilter
         self.film_filter = film_filter(rfilter, self.width, self.height)
         self.elapsed = 0.0
         self.light_vertices = 0

@@ -35,6 +35,7 @@ from .extend.kernels import MERGE_KERNELS, merge_kernel
 from .extend.kernels import normalise_reference as normalise_kernel
 from .extend.schedules import keeps_state
 from .extend.schedules import normalise_reference as normalise_schedule
+from .film import FILTER_SPECS, parse_filter
 from .scene import load_scene, resolve_scene_path
 from .scene.fields import MAX_PATH_LENGTH, Fields
 
@@ -66,7 +67,8 @@ class Setting:
     `optional`: kept in an experiment's settings only where it differs from the default, so that
     runs and references made before it existed keep their fingerprints. `reference`: the name of
     user code that may stand in for one of the choices (module:function, file.py:function) and
-    its check (reference, key) -> the reference kept."""
+    its check (reference, key) -> the reference kept. `parse`: the check of a value of a form
+    of its own, (c, v, key) -> the value kept."""
 
     name: str
     type: object
@@ -84,6 +86,7 @@ class Setting:
     flag_default: object = None
     optional: bool = False
     reference: tuple = None
+    parse: object = None
 
     @property
     def dest(self):
@@ -108,6 +111,8 @@ class Setting:
                     "path/to/file.py:function",
                 )
             return self.reference[1](v, key)
+        if self.parse is not None:
+            return self.parse(c, v, key)
         if self.choices is not None:
             return c.string(v, key, self.choices, self.what)
         if self.type is int:
@@ -306,6 +311,17 @@ class RenderSettings:
         lo=2,
         optional=True,
     )
+    rfilter: str = setting(
+        None,
+        "the film's reconstruction filter, in place of the scene's: {choices} (Mitsuba 3's "
+        "filters and defaults: radius 1, stddev 0.5; el and sppm render with the box)",
+        flag="--filter",
+        choices=FILTER_SPECS.split(", "),
+        what="filter",
+        unset="the scene's ([film] rfilter; a Mitsuba film's, gaussian by default), else the box",
+        optional=True,
+        parse=lambda c, v, key: parse_filter(v, lambda msg: c.fail(key, msg)).spec,
+    )
     technique_layers: int = setting(
         0,
         "path lengths in --techniques and --report (each length k adds 2k layers)",
@@ -373,6 +389,14 @@ class RenderSettings:
                 "techniques; allowed: "
                 f"{', '.join(a for a, ok in CORRELATION_ALGORITHMS.items() if ok)} "
                 f"(got --algorithm {self.algorithm})"
+            )
+        if self.rfilter not in (None, "box") and (
+            self.algorithm == "el" or ALGORITHMS[self.algorithm].get("sequential")
+        ):
+            raise VmlabError(
+                f"--filter: {self.algorithm} renders with the box (sppm's pixels gather their own "
+                "photons over iterations, which no splat shares; el is a preview); got --filter "
+                f"{self.rfilter}"
             )
         if ALGORITHMS[self.algorithm].get("sequential") and self.technique_layers:
             raise VmlabError(
