@@ -205,6 +205,8 @@ def test_the_filter_setting_takes_the_place_of_the_scenes():
     assert RenderSettings(scene=edges(), rfilter="gaussian").rfilter == "gaussian=0.5"
     assert RenderSettings(scene=edges(), rfilter=" tent ").rfilter == "tent=1.0"
     assert RenderSettings(scene=edges(), algorithm="sppm", rfilter="box").rfilter == "box"
+    assert Renderer(edges(), resolution=8, rfilter="tent").metadata()["rfilter"] == "tent=1.0"
+    assert "rfilter" not in r.metadata()  # the scene's own: as before
 
 
 @pytest.mark.parametrize("algorithm", ["pt", "lt"])

@@ -281,6 +281,7 @@ class Renderer:
             ),
             mis_beta=self.mis_beta,
             mis=self.settings.mis,
+            **({} if self.settings.rfilter is None else {"rfilter": self.settings.rfilter}),
             vmlab_version=__version__,
             render_seconds=round(self.elapsed, 3),
         )
