@@ -68,8 +68,9 @@ from vmlab.settings import RenderSettings
 
 alg, options, scene = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 features = scene_features(load_scene(scene).arrays)
+filtered = options.get("rfilter", "box") != "box"
 with compilations() as compiled:
-    _warmup.ensure(RenderSettings(algorithm=alg, **options), features)
+    _warmup.ensure(RenderSettings(algorithm=alg, **options), features, filtered)
     warm_up = [f.__name__ for f in compiled]
     vmlab.render(scene, alg, iterations=3, resolution=8, seed=1, **options)
 names, modules = [f.__name__ for f in compiled], sorted({f.__module__ for f in compiled})
@@ -162,6 +163,51 @@ def test_cold_warm_up_compiles_the_per_pixel_variant_where_a_render_uses_it(tmp_
     warm_up, render, no_per_pixel, _ = _warm_then_render(tmp_path, "vcm", options)
     assert render == [] and "camera_hit" in warm_up
     assert no_per_pixel == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algorithm", ["pt", "lt", "vcm"])
+def test_cold_warm_up_compiles_the_filtered_splats(tmp_path, algorithm):
+    """A film with a filter (an imported Mitsuba film's default gaussian): the warm-up compiles
+    its splat kernels too, in this process, so the render after it compiles nothing."""
+    warm_up, render, _, _ = _warm_then_render(tmp_path, algorithm, {"rfilter": "gaussian"})
+    assert render == []
+    assert ("splat_filtered" in warm_up) == (algorithm != "pt"), warm_up
+    assert ("splat_camera" in warm_up) == (algorithm != "lt"), warm_up
+
+
+@pytest.mark.parametrize("algorithm", ["lt", "vcm"])
+def test_the_filtered_splats_warm_up_with_a_renders_argument_types(algorithm, monkeypatch):
+    """_warmup.filter_calls calls splat_filtered and splat_camera with the numba types a filtered
+    render passes them (else the render would compile them anew), whatever the filter."""
+    from numba import typeof
+
+    from vmlab.engine import camerapass, lightpass
+
+    seen = {}
+
+    def recording(module):
+        real = module.parallel_for
+
+        def parallel_for(kernel, n, *args, **kw):
+            if kernel.__name__ in ("splat_camera", "splat_filtered"):
+                seen.setdefault(kernel.__name__, set()).add(tuple(typeof(a) for a in args))
+            return real(kernel, n, *args, **kw)
+
+        monkeypatch.setattr(module, "parallel_for", parallel_for)
+
+    recording(camerapass)
+    recording(lightpass)
+    for rfilter in ("tent=1.5", "gaussian"):
+        vmlab.render("cbox-spheres-ceiling", algorithm, iterations=1, resolution=6, rfilter=rfilter)
+    warm = {
+        k.__name__: {tuple(typeof(a) for a in args)}
+        for k, *args in _warmup.filter_calls(True, True)
+    }
+    want = {"splat_filtered"} | ({"splat_camera"} if algorithm == "vcm" else set())
+    assert set(seen) == want
+    for name in want:
+        assert seen[name] == warm[name], name
 
 
 def test_split_gives_each_process_a_share_and_covers_every_part():

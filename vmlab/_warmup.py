@@ -7,7 +7,9 @@ process therefore splits the compilation units it needs (engine.parts_needed, fo
 engine.scene_features; the ones engine.missing reports) between a helper process and itself
 (`split`), compiles its share, waits for the helper, and then loads the helper's kernels
 from the shared on-disk cache (_numba_cache.py). If the helper fails, the render compiles
-the rest itself as usual.
+the rest itself as usual. A film with a reconstruction filter other than the box (an imported
+Mitsuba film's default gaussian; film.py) adds two splat kernels (`filter_calls`), compiled in
+this process's share.
 """
 
 import os
@@ -36,21 +38,60 @@ def split(parts):
     return helper, mine
 
 
-def ensure(settings, features=(False, False)):
+def filter_calls(light_tracing, camera):
+    """The kernels a film with a reconstruction filter adds (film.py), each as (kernel, *args)
+    with the argument types a render passes, called on an empty range: light tracing's
+    splat_filtered, the camera pass's splat_camera. Their types depend on neither the scene's
+    features nor the MIS variant, nor on the filter's type (film.FilmFilter is its table)."""
+    from .engine.camerapass import splat_camera
+    from .engine.compile import _tiny
+    from .engine.lightpass import splat_filtered
+    from .engine.state import FilmArrays, camera_splats
+    from .film import ReconstructionFilter, film_filter
+
+    _, _, cam, prm, film = _tiny()
+    rfilter = film_filter(ReconstructionFilter.make("gaussian"), 4, 4)
+    filtered = FilmArrays(film.sum, film.layers, rfilter)
+    return ([(splat_filtered, filtered, camera_splats(0), rfilter)] if light_tracing else []) + (
+        [(splat_camera, filtered, film, rfilter, cam, prm)] if camera else []
+    )
+
+
+def _filter_kernels(settings, filtered):
+    """(light tracing's, the camera pass's) filtered splats: whether the render uses each and
+    numba's cache does not hold it yet."""
+    from ._numba_internals import cached_signatures
+    from .engine.camerapass import splat_camera
+    from .engine.lightpass import splat_filtered
+
+    if not filtered:
+        return False, False
+    techniques, _, light_only = settings.enabled
+    return (
+        "lt" in techniques and not cached_signatures(splat_filtered),
+        not light_only and not cached_signatures(splat_camera),
+    )
+
+
+def ensure(settings, features=(False, False), filtered=False):
     """Before the first render of this process: on a cold cache, compile what the render needs
-    in two processes, for a scene with these features (engine.scene_features)."""
+    in two processes, for a scene with these features (engine.scene_features) and, `filtered`,
+    a film with a reconstruction filter (filter_calls, compiled in this process's share)."""
     from .engine import compile_kernels, mis_variants, missing, parts_needed
 
     variants = mis_variants(settings)  # uniform and / or per-pixel merge factors (engine/mis.py)
     features = tuple(bool(f) for f in features)
     needed = parts_needed(settings.algorithm, settings.techniques)
     units = {(p, v, features) for p in needed for v in variants}
+    units |= {("filtered",)} if filtered else set()
     if _done.issuperset(units) or os.environ.get("VMLAB_NO_WARMUP"):
         return
     _done.update(units)
     helper_parts, mine = split(missing(needed, variants, features))
     if not helper_parts or not mine:
         return  # nothing to overlap: the render compiles what is missing
+    splats = _filter_kernels(settings, filtered)
+    splats = filter_calls(*splats) if any(splats) else ()
     helper = subprocess.Popen(
         [
             sys.executable,
@@ -65,6 +106,8 @@ def ensure(settings, features=(False, False)):
     )
     try:
         compile_kernels(parts=mine, variants=variants, features=features)
+        for kernel, *args in splats:
+            kernel(0, 0, *args)  # an empty range: compiles for these types, runs nothing
     finally:
         try:
             helper.wait(timeout=300)
