@@ -14,7 +14,9 @@
 - Light tracing against path tracing (both vmlab) under the lens, where lt's connection to the
   camera draws its own lens point and weighs it by the lens importance, and under the clip planes,
   where a connection must pass through what lies before the near plane (power: LT_CLAIM, measured
-  1.8 % and 1.5 %); and lt's weight through a lens against the MIS oracle (tests/oracle.py).
+  1.8 % and 1.5 %); the same lt images against Mitsuba 3's (power: LT_CLAIM, measured 1.82 % on
+  the lens scene, 1.53 % on the clip scene; lt's pinhole and unclipped images are rejected with
+  p = 6e-14 and 8e-15); and lt's weight through a lens against the MIS oracle (tests/oracle.py).
 - The importer translates thinlens, near_clip and far_clip, and check-import compares them with
   mi.traverse.
 """
@@ -137,12 +139,37 @@ def test_the_comparison_rejects_a_pinhole_and_no_clipping(name, tmp_path_factory
     assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA
 
 
+_LT = {}
+
+
+def lt_batches(name):
+    """B batch images of vmlab's light tracing (LT_SPP iterations each), made once per scene."""
+    if name not in _LT:
+        _LT[name] = batches(scene(SCENES[name]), "lt", RES, B, LT_SPP, seed=8, max_length=MAX_LEN)[
+            0
+        ]
+    return _LT[name]
+
+
+@needs_mitsuba
+@pytest.mark.parametrize("name", full_except(list(SCENES), "lens"))
+def test_light_tracing_agrees_with_mitsuba(name, tmp_path_factory):
+    """vmlab's lt through the lens (the clip planes) against Mitsuba 3's path tracer: the same
+    block test as pt's, at LT_SPP iterations a batch (the power: LT_CLAIM, module docstring)."""
+    ref = mitsuba(name, tmp_path_factory)
+    lt = lt_batches(name)
+    p = agreement_pvalue(ref, lt, block=BLOCK)
+    rel = lt.mean() / ref.mean() - 1.0
+    assert p > ALPHA, f"{name} lt: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"
+    assert detectable_error(ref, lt, block=BLOCK) < LT_CLAIM
+
+
 @pytest.mark.parametrize("name", full_except(list(SCENES), "lens"))
 def test_light_tracing_agrees_with_path_tracing(name):
     """lt (the camera reached only by connections to lens points, weighted by the lens
     importance; through the curtain before the near plane) against pt."""
     pt = vmlab_batches(SCENES[name], "pt", seed=7)
-    lt = batches(scene(SCENES[name]), "lt", RES, B, LT_SPP, seed=8, max_length=MAX_LEN)[0]
+    lt = lt_batches(name)
     p = agreement_pvalue(pt, lt, block=BLOCK)
     assert p > ALPHA, f"{name}: lt / pt mean - 1 = {lt.mean() / pt.mean() - 1.0:+.4f}, p = {p:.2e}"
     assert detectable_error(pt, lt, block=BLOCK) < LT_CLAIM
