@@ -82,6 +82,32 @@ def test_spec_plugins_agree_once_the_0x_emitter_scales_are_gone(tmp_path):
     assert rep.compared >= 80
 
 
+@pytest.mark.parametrize(
+    "emitter",
+    [
+        {"type": "rectangle", "emitter": {"type": "area", "radiance": 1.0, "scale": 2.0}},
+        {"type": "point", "intensity": 1.0, "scale": 2.0},
+        {"type": "spot", "intensity": 1.0, "scale": 2.0},
+        {"type": "directional", "irradiance": 1.0, "scale": 2.0},
+        {"type": "constant", "radiance": 1.0, "scale": 2.0},
+        {"type": "envmap", "filename": os.path.join(DATA, "sky.exr"), "scale": 2.0},
+    ],
+    ids=lambda d: d.get("emitter", d)["type"],
+)
+def test_mitsuba_3_gives_only_its_envmap_a_scale(emitter):
+    """What docs/mitsuba-import.md says of an emitter's `scale`: of the emitters vmlab
+    translates, Mitsuba 3 reads it on envmap alone and refuses it on the others (vmlab reads it on
+    every one, as Mitsuba 0.x did)."""
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    if emitter["type"] == "envmap":
+        assert mi.traverse(mi.load_dict(emitter))["scale"] == 2.0
+    else:
+        with pytest.raises(RuntimeError, match='(?s)unreferenced property .*"scale"'):
+            mi.load_dict(emitter)
+
+
 def test_a_difference_is_reported_naming_element_and_parameter(tmp_path, capsys):
     """A to_uv rotation vmlab drops (warned) changes the checkerboard's lookups: each differing
     uv is one line naming the shape, its BSDF and the parameter; exit status 1."""

@@ -822,7 +822,9 @@ NOTES = {
         ("others (`sun`, `sky`, `sunsky`, `projector`, ...)", "warned, dropped"),
         (
             "`scale` on any but `envmap`",
-            "read (Mitsuba 0.x has it); Mitsuba 3 refuses the file (an unreferenced property)",
+            "read as Mitsuba 0.x read it, in a file of any version (the radiance, intensity or "
+            "irradiance times scale); Mitsuba 3 refuses the file (an unreferenced property; "
+            "below)",
         ),
     ),
     "sensor": (("others", "error"),),
