@@ -139,6 +139,15 @@ def test_bad_arguments_get_one_clear_line(args, needle, capsys):
     assert needle in err and "Traceback" not in err, err
 
 
+def test_the_filter_flag_renders_and_is_recorded(tmp_path, capsys):
+    out = tmp_path / "f.exr"
+    args = ["render", "--quiet", "--resolution", "8", "--iterations", "1", "--output", str(out)]
+    assert main([*args, "--filter", "tent=1.5"]) == 0
+    assert read_exr(str(out))[1]["rfilter"] == "tent=1.5"
+    assert main([*args, "--force"]) == 0
+    assert "rfilter" not in read_exr(str(out))[1]  # the scene's own filter
+
+
 def test_bad_scene_file_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(
