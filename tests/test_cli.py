@@ -123,6 +123,12 @@ def test_technique_layers_exr_and_figure(tmp_path):
             ["--output", "/no/such/dir/x.exr"],
             "--output: directory of /no/such/dir/x.exr does not exist",
         ),
+        (
+            ["--filter", "lanczos"],
+            "--filter: unknown filter 'lanczos'; allowed: box, tent[=RADIUS], gaussian[=STDDEV]",
+        ),
+        (["--filter", "tent=-1"], "--filter: tent's radius must be a number in (0, 16]"),
+        (["--algorithm", "sppm", "--filter", "tent"], "--filter: sppm renders with the box"),
         (["--workers", "3"], "--scheduler and --workers need --executor dask"),
         (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler and --workers need --executor dask"),
     ],
@@ -131,6 +137,15 @@ def test_bad_arguments_get_one_clear_line(args, needle, capsys):
     assert main(["render", "--quiet", "--resolution", "8", *args]) == 2
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err, err
+
+
+def test_the_filter_flag_renders_and_is_recorded(tmp_path, capsys):
+    out = tmp_path / "f.exr"
+    args = ["render", "--quiet", "--resolution", "8", "--iterations", "1", "--output", str(out)]
+    assert main([*args, "--filter", "tent=1.5"]) == 0
+    assert read_exr(str(out))[1]["rfilter"] == "tent=1.5"
+    assert main([*args, "--force"]) == 0
+    assert "rfilter" not in read_exr(str(out))[1]  # the scene's own filter
 
 
 def test_bad_scene_file_exits_2_without_traceback(tmp_path):

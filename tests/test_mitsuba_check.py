@@ -82,6 +82,32 @@ def test_spec_plugins_agree_once_the_0x_emitter_scales_are_gone(tmp_path):
     assert rep.compared >= 80
 
 
+@pytest.mark.parametrize(
+    "emitter",
+    [
+        {"type": "rectangle", "emitter": {"type": "area", "radiance": 1.0, "scale": 2.0}},
+        {"type": "point", "intensity": 1.0, "scale": 2.0},
+        {"type": "spot", "intensity": 1.0, "scale": 2.0},
+        {"type": "directional", "irradiance": 1.0, "scale": 2.0},
+        {"type": "constant", "radiance": 1.0, "scale": 2.0},
+        {"type": "envmap", "filename": os.path.join(DATA, "sky.exr"), "scale": 2.0},
+    ],
+    ids=lambda d: d.get("emitter", d)["type"],
+)
+def test_mitsuba_3_gives_only_its_envmap_a_scale(emitter):
+    """What docs/mitsuba-import.md says of an emitter's `scale`: of the emitters vmlab
+    translates, Mitsuba 3 reads it on envmap alone and refuses it on the others (vmlab reads it on
+    every one, as Mitsuba 0.x did)."""
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    if emitter["type"] == "envmap":
+        assert mi.traverse(mi.load_dict(emitter))["scale"] == 2.0
+    else:
+        with pytest.raises(RuntimeError, match='(?s)unreferenced property .*"scale"'):
+            mi.load_dict(emitter)
+
+
 def test_a_difference_is_reported_naming_element_and_parameter(tmp_path, capsys):
     """A to_uv rotation vmlab drops (warned) changes the checkerboard's lookups: each differing
     uv is one line naming the shape, its BSDF and the parameter; exit status 1."""
@@ -132,6 +158,69 @@ def test_a_rotation_about_an_axis_as_written(tmp_path):
 def test_agreement_exits_0(capsys):
     assert main(["check-import", os.path.join(DATA, "asym.xml")]) == 0
     assert ", 0 disagreements" in capsys.readouterr().out
+
+
+FILTER_SCENE = """<scene version="3.0.0">
+    <integrator type="path"><integer name="max_depth" value="3"/></integrator>
+    <sensor type="perspective"><float name="fov" value="45"/>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="8"/>
+            {}
+        </film></sensor>
+    <shape type="rectangle"><emitter type="area"><rgb name="radiance" value="1"/></emitter></shape>
+</scene>
+"""
+
+
+@pytest.mark.parametrize(
+    "rfilter",
+    [
+        "",  # hdrfilm's default: a gaussian of stddev 0.5
+        '<rfilter type="box"/>',
+        '<rfilter type="tent"><float name="radius" value="1.5"/></rfilter>',
+        '<rfilter type="gaussian"><float name="stddev" value="0.3"/></rfilter>',
+    ],
+)
+def test_the_film_filter_agrees_and_a_misread_one_is_reported(tmp_path, monkeypatch, rfilter):
+    """The film's filter: its type and the radius (a gaussian's stddev) of Mitsuba's loaded
+    film; a filter vmlab would read wider, or as another type, is one line naming the sensor and
+    the parameter."""
+    from vmlab.scene import mitsuba_check
+
+    (tmp_path / "s.xml").write_text(FILTER_SCENE.format(rfilter))
+    path = str(tmp_path / "s.xml")
+    rep = check(path)
+    assert rep.disagreements == [], "\n".join(rep.disagreements)
+    real = mitsuba_check.build_scene
+
+    def misread(wider):
+        def build(doc, file):
+            f = doc["film"]["rfilter"]
+            if f["type"] == "box":
+                f["type"] = "tent"
+            elif wider:
+                f.update({"stddev": 0.7} if f["type"] == "gaussian" else {"radius": 2.5})
+            return real(doc, file)
+
+        monkeypatch.setattr(mitsuba_check, "build_scene", build)
+        return check(path).disagreements
+
+    if "box" in rfilter:
+        (line,) = misread(False)
+        assert line == f"{path}: <sensor>: film rfilter type: vmlab tent, Mitsuba 3 box"
+    else:
+        (line,) = misread(True)
+        param = "radius" if "tent" in rfilter else "stddev"
+        assert line.startswith(f"{path}: <sensor>: film rfilter {param}: vmlab ")
+
+
+def test_a_filter_vmlab_does_not_translate_is_a_disagreement(tmp_path):
+    """Mitsuba's lanczos, which vmlab replaces by the box (warned): the check names both."""
+    (tmp_path / "s.xml").write_text(FILTER_SCENE.format('<rfilter type="lanczos"/>'))
+    rep = check(str(tmp_path / "s.xml"))
+    assert rep.disagreements == [
+        f"{tmp_path / 's.xml'}: <sensor>: film rfilter type: vmlab box, Mitsuba 3 LanczosSincFilter"
+    ]
+    assert any("'lanczos' is not supported" in n for n in rep.notes)
 
 
 MITSUBA_DATA = os.environ.get("VMLAB_MITSUBA_DATA", "")
