@@ -54,6 +54,12 @@ class Renderer:
         else:
             settings = RenderSettings(**({} if scene is None else {"scene": scene}), **options)
         self.scene = settings.load_scene()  # the Scene the settings read their defaults from
+        if self.scene.media is not None:
+            raise VmlabError(
+                f"{self.scene.source}: the scene has participating media "
+                f"({', '.join(repr(n) for n in self.scene.medium_names)}); vmlab reads them "
+                "(docs/media.md) but its estimators do not render media yet"
+            )
         if not len(self.scene.arrays.lights) or self.scene.light_power.sum() <= 0:
             raise VmlabError(f"{self.scene.source}: the scene emits no light")
         self.settings = settings

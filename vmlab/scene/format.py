@@ -7,6 +7,7 @@
     [materials.NAME]  type = diffuse | glossy | mirror | glass | black
     [[shapes]]  type = triangles | quads | mesh | sphere  (+ material, optional emission)
     [[lights]]  type = point | spot | directional | background (constant) | envmap
+    [media.NAME]  type = homogeneous | heterogeneous (media.py), bound by shapes' interior/exterior
 
 docs/scene-format.md is the full reference. Every error names the file and key. One module per
 section: materials.py, shapes.py, emitters.py; fields.py reads and checks values.
@@ -18,6 +19,7 @@ import numpy as np
 
 from ..errors import VmlabError
 from ..film import FILTER_TYPES, MAX_FILTER_RADIUS, ReconstructionFilter
+from . import media
 from .emitters import parse_lights
 from .fields import MAX_PATH_LENGTH, Fields
 from .materials import parse_textured_materials
@@ -40,9 +42,20 @@ TOP_KEYS = {
     "film",
     "integrator",
     "textures",
+    "media",
 }
 LENS_KEYS = ("aperture_radius", "focus_distance", "near_clip", "far_clip")
-CAMERA_KEYS = {"position", "forward", "look_at", "up", "fov", "fov_axis", "to_world", *LENS_KEYS}
+CAMERA_KEYS = {
+    "position",
+    "forward",
+    "look_at",
+    "up",
+    "fov",
+    "fov_axis",
+    "to_world",
+    "medium",
+    *LENS_KEYS,
+}
 FOV_AXES = ("x", "y", "diagonal", "smaller", "larger")
 
 
@@ -67,7 +80,18 @@ def build_scene(doc, file="<scene>"):
     film, integrator = _render_defaults(c, doc)
     rfilter = _rfilter(c, doc.get("film", {}))
 
-    names, rows, textures = parse_textured_materials(c, doc["materials"], doc.get("textures"), file)
+    # participating media (media.py): nothing of it runs for a scene without [media] or interior /
+    # exterior keys
+    parsed = media.parse_media(c, doc, file)
+    medium_names = parsed[0] if parsed else None
+    shapes, bindings, null = media.shape_media(c, doc, medium_names)
+    cam_medium = media.camera_medium(c, doc["camera"], medium_names)
+    if parsed is not None or null:
+        doc = dict(doc, shapes=shapes)
+    mats_doc = doc["materials"]
+    if null and isinstance(mats_doc, dict):
+        mats_doc = dict(mats_doc, **{media.NULL_MATERIAL: {"type": "black"}})
+    names, rows, textures = parse_textured_materials(c, mats_doc, doc.get("textures"), file)
     mat_index = {n: i for i, n in enumerate(names)}
 
     def material(v, key):
@@ -75,7 +99,7 @@ def build_scene(doc, file="<scene>"):
             c.fail(key, f"unknown material {v!r}; defined: {', '.join(names)}")
         return mat_index[v]
 
-    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, tri_uv, tri_ns, sph_rot = parse_shapes(
+    tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, tri_uv, tri_ns, sph_rot, counts = parse_shapes(
         c, doc, file, material
     )
     point, directional, background, others = parse_lights(c, doc, file)
@@ -114,6 +138,12 @@ def build_scene(doc, file="<scene>"):
         textures=textures,
         rfilter=rfilter,
         sph_rot=sph_rot,
+        media=None
+        if parsed is None
+        else media.media_arrays(
+            parsed, shapes, bindings, counts, cam_medium, mat_index.get(media.NULL_MATERIAL, -1)
+        ),
+        medium_names=medium_names,
     )
     scene.render_defaults = dict(film, **integrator)
     # the files it read (vmlab/outputs.py: no output of the same command may be one of them)

@@ -183,15 +183,21 @@ class Scene:
         textures=None,
         rfilter=None,
         sph_rot=None,
+        media=None,
+        medium_names=None,
     ):
         """background: a constant radiance (rgb) or None; sph_emission: per sphere rgb or None;
         lights: further [[lights]] as dicts (emitters.py): spot and envmap. tri_uv (T, 3, 2), tri_ns
         (T, 3, 3): per-corner texture coordinates and shading normals, or None (barycentrics, flat);
         textures: (tex_head, tex_data, mat_tex) of kernels/texture.py, or None; rfilter: the film's
         reconstruction filter (film.ReconstructionFilter; None: the box, one pixel); sph_rot
-        (S, 3, 3): each sphere's rotation, or None (none is turned)."""
+        (S, 3, 3): each sphere's rotation, or None (none is turned); media: the scene's
+        participating media (scene/media.py's MediaArrays), None without any, and medium_names
+        their names in row order."""
         self.name = name
         self.rfilter = rfilter
+        self.media = media
+        self.medium_names = list(medium_names or ())
         self.source = source  # the file it was loaded from (or None)
         # dict: position, forward, up, fov (degrees, horizontal), and where given right, fov_axis,
         # aperture_radius, focus_distance, near_clip, far_clip (kernels/camera.py camera_array)

@@ -40,12 +40,13 @@ for _keys in SHAPE_KEYS.values():
 
 
 def parse_shapes(c, doc, file, material):
-    """(tri_v, tri_mat, tri_emission, sph, sph_mat, sph_emission, tri_uv, tri_ns, sph_rot);
+    """(tri_v, tri_mat, tri_emission, sph, sph_mat, sph_emission, tri_uv, tri_ns, sph_rot,
+    tri_counts) where tri_counts is each shape's number of triangles (0 for a sphere);
     material(name, key) -> material row; tri_uv (T, 3, 2) and tri_ns (T, 3, 3) are None when no
     shape has them; sph_rot (S, 3, 3) each sphere's rotation (its to_world's, which turns its uv
     as Mitsuba's), None when no sphere is turned."""
     tri_v, tri_mat, tri_em, sph, sph_mat, sph_em, uvs, normals = [], [], [], [], [], [], [], []
-    sph_rot = []
+    sph_rot, tri_counts = [], []
     shapes = doc.get("shapes", [])
     if not isinstance(shapes, list):
         c.fail("shapes", "expected an array of tables [[shapes]]")
@@ -71,6 +72,7 @@ def parse_shapes(c, doc, file, material):
             sph_em.append(
                 emission if emission is not None and np.any(emission > 0) else None
             )  # outward radiance
+            tri_counts.append(0)
             continue
         uv = ns = None
         if t in primitives.BUILDERS:
@@ -120,6 +122,7 @@ def parse_shapes(c, doc, file, material):
             if not np.all(np.abs(tri) <= FLOAT32_MAX):
                 c.fail(f"{key}.to_world", "vertices beyond the float32 range after the transform")
         tri_v.append(tri)
+        tri_counts.append(len(tri))
         uvs.append(uv)
         normals.append(ns)
         tri_mat.append(mids)
@@ -153,6 +156,7 @@ def parse_shapes(c, doc, file, material):
         tri_uv,
         tri_ns,
         np.array(sph_rot) if any(np.any(r != np.eye(3)) for r in sph_rot) else None,
+        tri_counts,
     )
 
 
