@@ -141,10 +141,15 @@ def test_include_and_ref(tmp_path):
         ),
         (
             '<shape type="cube"><ref name="interior" id="fog"/></shape>'
-            '<medium type="homogeneous" id="fog"/>',
-            r"participating media \(interior\) are not supported by vmlab",
+            '<medium type="fluid" id="fog"/>',
+            r"s.xml:5: <medium type=\"fluid\" id=\"fog\">: attribute 'type': medium type "
+            r"'fluid' is not supported; allowed: homogeneous, heterogeneous",
         ),
-        ('<medium type="homogeneous" id="fog"/>', "participating media are not supported"),
+        (
+            '<medium type="homogeneous" id="fog"><phase type="rayleigh"/></medium>',
+            r"<phase type=\"rayleigh\">: attribute 'type': phase function 'rayleigh' is not "
+            r"supported; allowed: isotropic, hg",
+        ),
         (
             '<shape type="cube"><bsdf type="diffuse"></shape>',
             r"s.xml:5: malformed XML: mismatched tag",

@@ -243,22 +243,23 @@ def grid_eval(grid_head, grid_data, g, px, py, pz):
 
 
 @nb.njit(cache=True)
+def _slab(t0, t1, lo, hi, o, d):
+    """[t0, t1] narrowed to where o + t d lies in [lo, hi] (empty: t0 > t1)."""
+    if d == 0.0:
+        return (t0, t1) if lo <= o <= hi else (1.0, 0.0)
+    ta, tb = (lo - o) / d, (hi - o) / d
+    if ta > tb:
+        ta, tb = tb, ta
+    return max(t0, ta), min(t1, tb)
+
+
+@nb.njit(cache=True)
 def clip_box(box, ox, oy, oz, dx, dy, dz, t_max):
     """(t0, t1): the part of the ray's [0, t_max] inside the box (lo xyz, hi xyz); t0 >= t1 where
     it misses."""
-    t0, t1 = 0.0, t_max
-    o, d = (ox, oy, oz), (dx, dy, dz)
-    for a in range(3):
-        lo, hi = box[a], box[3 + a]
-        if d[a] == 0.0:
-            if o[a] < lo or o[a] > hi:
-                return 1.0, 0.0
-            continue
-        ta, tb = (lo - o[a]) / d[a], (hi - o[a]) / d[a]
-        if ta > tb:
-            ta, tb = tb, ta
-        t0, t1 = max(t0, ta), min(t1, tb)
-    return t0, t1
+    t0, t1 = _slab(0.0, float(t_max), box[0], box[3], float(ox), float(dx))
+    t0, t1 = _slab(t0, t1, box[1], box[4], float(oy), float(dy))
+    return _slab(t0, t1, box[2], box[5], float(oz), float(dz))
 
 
 @nb.njit(cache=True)

@@ -152,7 +152,8 @@ def _medium(c, m, key, file, grids):
         a = c.vec3(m.get("sigma_a", 0.0), f"{key}.sigma_a", nonneg=True)
         s = c.vec3(m.get("sigma_s", 0.0), f"{key}.sigma_s", nonneg=True)
         sigma_t = a + s
-        albedo = np.divide(s, sigma_t, out=np.zeros(3), where=sigma_t > 0)
+        albedo = np.divide(s, sigma_t, out=np.zeros(3), where=sigma_t > 0).tolist()
+        sigma_t = sigma_t.tolist()
     else:
         sigma_t = m.get("sigma_t", 1.0)
         albedo = m.get("albedo", 0.75)

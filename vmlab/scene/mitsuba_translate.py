@@ -3,12 +3,14 @@
 (mitsuba_plugins.py). Each family's dispatcher (`shape`, `bsdf`, `texture`, `emitter`, `sensor`,
 `film`, `rfilter`, `integrator`) does what every type of the family shares (a shape's transform,
 material and emission, an emitter's scale, a texture's to_uv, a BSDF's sidedness), and reports
-whatever parameter is left (`Document.leftover`): nothing is dropped silently.
+whatever parameter is left (`Document.leftover`): nothing is dropped silently. Media, their volumes
+and phase functions (`medium`, `volume`, `phase`) become media.py's [media.NAME] tables.
 """
 
 import os
 
 from ..errors import VmlabError
+from .media import MEDIUM_TYPES, PHASE_TYPES
 from .mitsuba_document import COLOR_TAGS, Node
 from .mitsuba_plugins import area_emission, lookup
 
@@ -26,6 +28,7 @@ class Translator:
         self.resolve, self.ref = doc.resolve, doc.ref
         self.mesh_dir = mesh_dir  # where serialized meshes become PLY files (None: the cache)
         self.materials, self.textures, self.shapes, self.lights = {}, {}, [], []
+        self.media, self._medium_names = {}, {}  # [media.NAME] tables; id(node) -> NAME
         self._bsdf_names = {}  # id(node) -> material name
         self.serialized = []  # (PLY path, decoded mesh): written by convert beside the TOML
         # each <shape> and <emitter> translated, in file order, with the index of the entry it
@@ -159,17 +162,7 @@ class Translator:
         t = node.attrib.get("type")
         p = self.props(node)
         name = node.attrib.get("id") or f"shape{index}"
-        for k in ("interior", "exterior"):
-            if k in p or any(r.attrib.get("name") == k for r in node.children if r.tag == "ref"):
-                raise VmlabError(
-                    f"{node.where()}: participating media ({k}) are not supported by vmlab "
-                    "(surfaces only); remove the medium to render the surfaces"
-                )
-        if "#medium" in p:
-            raise VmlabError(
-                f"{p['#medium'][0].where()}: participating media are not supported by vmlab "
-                "(surfaces only)"
-            )
+        bound = self.shape_media(node, p)
         entry = lookup("shape", t)
         if entry is None:
             self.warn(
@@ -180,9 +173,12 @@ class Translator:
             self.shape_nodes.append((node, None, instance_ops is not None))
             return
         if entry.wrapper:
+            if bound:
+                self.fail(node, f"a medium on a shape of type {t!r} is not supported")
             entry.translate(self, node, p, index, instance_ops)
             return
         out = entry.translate(self, node, p)
+        out.update(bound)
         ops = self.pop_transform(p) + (instance_ops or [])
         if ops:
             out["to_world"] = ops
@@ -191,7 +187,9 @@ class Translator:
             self.fail(node, f"a shape takes one <bsdf>, got {len(bsdfs)}")
         if bsdfs:
             mat = self.material(bsdfs[0], f"{name}-bsdf")
-            if mat is None:
+            if mat is None and bound and not p.get("#emitter"):
+                pass  # a null interface: the boundary of a medium, no material (media.py)
+            elif mat is None:
                 if not p.get("#emitter"):
                     self.leftover(node, p)
                     self.shape_nodes.append((node, None, instance_ops is not None))
@@ -200,7 +198,8 @@ class Translator:
         else:
             # Mitsuba's default BSDF: black for a shape that emits (src/render/shape.cpp)
             mat = self._black() if p.get("#emitter") else self._default_material(node)
-        out["material"] = mat
+        if mat is not None:
+            out["material"] = mat
         for e in p.pop("#emitter", []):
             if e.attrib.get("type") != "area":
                 self.fail(e, "a shape's emitter must be of type area")
@@ -228,6 +227,153 @@ class Translator:
                 two_sided=False,
             )
         return "default-diffuse"
+
+    # ---- media (media.py: Mitsuba 3's homogeneous and heterogeneous, their volumes and phases)
+    def _medium_children(self, node, p):
+        """(name attribute, <medium>) of node's nested media and references to media, taken out of
+        its props p."""
+        out = []
+        for c in node.children:
+            target = self.ref(c, c.attrib.get("id")) if c.tag == "ref" else c
+            if target.tag == "medium":
+                out.append((c.attrib.get("name"), target))
+        if out:
+            for k in ("interior", "exterior"):
+                if k in p and p[k].tag == "medium":
+                    del p[k]
+            p.pop("#medium", None)
+        return out
+
+    def shape_media(self, node, p):
+        """A shape's {interior, exterior: [media.NAME]} (Mitsuba's shape reads media by these
+        names)."""
+        out = {}
+        for name, m in self._medium_children(node, p):
+            if name not in ("interior", "exterior"):
+                self.fail(node, f"a shape's medium is named interior or exterior, got {name!r}")
+            if name in out:
+                self.fail(node, f"a shape takes one {name} medium")
+            out[name] = self.medium(m, f"{node.attrib.get('id') or 'shape'}-{name}")
+        return out
+
+    def medium(self, node, hint):
+        """The name of the [media.NAME] a <medium> becomes (each translated once)."""
+        if id(node) in self._medium_names:
+            return self._medium_names[id(node)]
+        t = node.attrib.get("type")
+        if t not in MEDIUM_TYPES:
+            self.fail(
+                node,
+                f"medium type {t!r} is not supported; allowed: {', '.join(MEDIUM_TYPES)}",
+                "type",
+            )
+        name = base = node.attrib.get("id") or hint
+        i = 2
+        while name in self.media:
+            name, i = f"{base}-{i}", i + 1
+        p = self.props(node)
+        out = {"type": t}
+        volumes = {}
+        for c in node.children:
+            target = self.ref(c, c.attrib.get("id")) if c.tag == "ref" else c
+            if target.tag == "volume":
+                volumes[c.attrib.get("name")] = target
+        p.pop("#volume", None)
+        for k in ("sigma_t", "albedo"):
+            v = self._medium_value(node, p, k, volumes.pop(k, None))
+            if v is not None:
+                out[k] = v
+        for k, v in volumes.items():
+            self.warn(v, f"volume {k!r} of <medium type={t!r}> is not supported: dropped")
+        for k, kind in (("scale", ("float", "integer")), ("sample_emitters", ("boolean",))):
+            v = self.number(p, k, kind=kind)
+            if v is not None:
+                out[k] = v
+        phases = p.pop("#phase", [])
+        if len(phases) > 1:
+            self.fail(node, f"a medium takes one <phase>, got {len(phases)}")
+        if phases:
+            out["phase"] = self.phase(phases[0])
+        self.leftover(node, p)
+        self.media[name] = out
+        self._medium_names[id(node)] = name
+        return name
+
+    def _medium_value(self, node, p, k, volume):
+        """sigma_t or albedo: a number, an [r, g, b], or a gridvolume table (None: the default)."""
+        c = p.pop(k, None)
+        if c is not None and volume is not None:
+            self.fail(node, f"{k} given twice")
+        if volume is not None:
+            return self.volume(volume, k)
+        if c is None:
+            return None
+        v = self.doc.spectrum(c) if c.tag == "spectrum" else self.value(c, COLOR_TAGS)
+        if c.tag in ("rgb", "srgb") and any(x < 0 or x > 1 for x in v):
+            # Mitsuba 3 reads an <rgb> here as a reflectance and refuses it
+            self.fail(
+                c,
+                f"an <rgb> {k} must lie in [0, 1] (Mitsuba 3 refuses it); give a <float>, a "
+                'constvolume or <float name="scale">',
+            )
+        return v[0] if isinstance(v, list) and len(set(v)) == 1 else v
+
+    def volume(self, node, k):
+        """A <volume> (gridvolume, constvolume) as media.py's value of parameter k."""
+        t = node.attrib.get("type")
+        p = self.props(node)
+        if t == "constvolume":
+            c = p.pop("value", None)
+            if c is None:
+                v = 1.0  # constvolume's default
+            elif c.tag == "spectrum":
+                v = self.doc.spectrum(c, unbounded=True)
+            else:
+                v = self.value(c, COLOR_TAGS)
+            ops = self.pop_transform(p)
+            if ops:
+                self.warn(node, "a constvolume's to_world changes nothing vmlab reads: dropped")
+            self.leftover(node, p)
+            return v[0] if isinstance(v, list) and len(set(v)) == 1 else v
+        if t != "gridvolume":
+            self.fail(
+                node,
+                f"volume type {t!r} is not supported; allowed: gridvolume, constvolume",
+                "type",
+            )
+        out = {"type": "gridvolume", "file": self.file(node, p)}
+        ops = self.pop_transform(p)
+        if ops:
+            out["to_world"] = ops
+        for key in ("filter_type", "wrap_mode"):
+            v = self.number(p, key, kind=("string",))
+            if v is not None:
+                out[key] = v
+        v = self.number(p, "use_grid_bbox", kind=("boolean",))
+        if v is not None:
+            out["use_grid_bbox"] = v
+        for key in ("raw", "accel"):  # raw: no spectral upsampling in RGB; accel: GPU textures
+            p.pop(key, None)
+        self.leftover(node, p)
+        return out
+
+    def phase(self, node):
+        """A <phase> as media.py's phase table (isotropic, hg with Mitsuba's g)."""
+        t = node.attrib.get("type")
+        if t not in PHASE_TYPES:
+            self.fail(
+                node,
+                f"phase function {t!r} is not supported; allowed: {', '.join(PHASE_TYPES)}",
+                "type",
+            )
+        p = self.props(node)
+        out = {"type": t}
+        if t == "hg":
+            g = self.number(p, "g")
+            if g is not None:
+                out["g"] = g
+        self.leftover(node, p)
+        return out
 
     # ---- emitters
     def emitter(self, node):
@@ -262,7 +408,12 @@ class Translator:
                 "type",
             )
         p = self.props(node)
+        inside = [m for _, m in self._medium_children(node, p)]
+        if len(inside) > 1:
+            self.fail(node, f"a sensor takes one medium, got {len(inside)}")
         cam, film = entry.translate(self, node, p)
+        if inside:
+            cam["medium"] = self.medium(inside[0], "camera-medium")
         self.leftover(node, p)
         return cam, film
 
@@ -316,12 +467,12 @@ class Translator:
                 if c.attrib.get("type") == "area" and "id" in c.attrib:
                     continue  # referenced from a shape
                 self.emitter(c)
-            elif c.tag in ("bsdf", "texture", "shapegroup", "alias"):
+            elif c.tag in ("bsdf", "texture", "shapegroup", "alias", "volume"):
                 pass  # translated where referenced
-            elif c.tag in ("medium", "phase"):
-                raise VmlabError(
-                    f"{c.where()}: participating media are not supported by vmlab (surfaces only)"
-                )
+            elif c.tag == "medium":
+                self.medium(c, f"medium{i}")  # Mitsuba loads an unreferenced medium too
+            elif c.tag == "phase":
+                self.warn(c, "a <phase> outside a <medium> is used by none: dropped")
             else:
                 self.warn(c, f"element <{c.tag}> is not supported: dropped")
         if camera is None:
@@ -347,6 +498,8 @@ class Translator:
         doc["shapes"] = self.shapes
         if self.lights:
             doc["lights"] = self.lights
+        if self.media:
+            doc["media"] = self.media
         return doc
 
 
