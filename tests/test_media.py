@@ -832,3 +832,31 @@ def test_xml_media_errors(tmp_path, old, new, message):
     with pytest.raises(VmlabError) as e:
         load_scene(path)
     assert str(e.value).startswith(path + ":") and message in str(e.value), str(e.value)
+
+
+@needs_mitsuba
+def test_check_import_compares_media(tmp_path):
+    """`vmlab check-import` on the media scene agrees; against a reference whose fog is denser and
+    whose ball has no exterior medium it names the element and the parameter."""
+    from vmlab.scene.mitsuba_check import check
+
+    path = write_xml(tmp_path)
+    rep = check(path)
+    assert rep.disagreements == [], rep.lines()
+    text = open(path).read()
+    other = tmp_path / "other.xml"
+    other.write_text(
+        text.replace(
+            '<float name="sigma_t" value="0.25"/>', '<float name="sigma_t" value="0.3"/>'
+        ).replace(
+            '<ref name="exterior" id="fog"/>\n  </shape>\n  <shape type="sphere" id="glass">',
+            '</shape>\n  <shape type="sphere" id="glass">',
+        )
+    )
+    lines = check(path, reference=str(other)).disagreements
+    assert any(
+        "(exterior 'fog'): sigma_t * scale: vmlab (0.5, 0.5, 0.5), Mitsuba 3 (0.6," in x
+        for x in lines
+    )
+    assert any("exterior medium: vmlab fog, Mitsuba 3 None" in x for x in lines), lines
+    assert any("<sensor> (medium 'fog'): sigma_t * scale" in x for x in lines), lines

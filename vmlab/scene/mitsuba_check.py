@@ -13,7 +13,9 @@ vmlab tessellating curved primitives with their area kept):
   resolves named IORs, conductor eta and k, roughness and the microfacet distribution; a bitmap
   or checkerboard on a diffuse reflectance at sample uvs;
 - each other emitter: point and spot intensity and position, directional irradiance and
-  direction, constant radiance, envmap scale.
+  direction, constant radiance, envmap scale;
+- the media inside and outside each shape and around the sensor (`_media`): which, and their
+  sigma_t times scale, constant albedo, hg's g and a grid medium's majorant.
 
 Each disagreement is one line naming the element (its file and line, as vmlab's warnings do)
 and the parameter, with both values. Mitsuba 3 must be installed (`pip install mitsuba`); a file
@@ -105,6 +107,7 @@ def check(path, defines=None, reference=None, strict=False):
     _sensor(rep, mi, ms, doc, scene, path)
     _shapes(rep, mi, ms, doc, tr, scene, path)
     _emitters(rep, mi, ms, doc, tr, path)
+    _media(rep, mi, ms, doc, tr, scene, path)
     return rep
 
 
@@ -193,11 +196,19 @@ def _shapes(rep, mi, ms, doc, tr, scene, path):
             )
 
 
+def _surface(s):
+    """The shape without its media (compared by _media)."""
+    return {k: v for k, v in s.items() if k not in ("interior", "exterior")}
+
+
 def _geometry(s, path):
     from .shapes import parse_shapes
 
     tri, _, _, sph, *_ = parse_shapes(
-        Fields(path), {"shapes": [dict(s, material="m")]}, path, lambda v, k: 0
+        Fields(path),
+        {"shapes": [dict(_surface(s), material="m")]},
+        path,
+        lambda v, k: 0,
     )
     return np.asarray(tri, float).reshape(-1, 3, 3), np.asarray(sph, float).reshape(-1, 4)
 
@@ -396,3 +407,51 @@ def main(scene, defines=None, reference=None, strict=False):
         f"{n} disagreement{'s' if n != 1 else ''}"
     )
     return 1 if n else 0
+
+
+# ---- media
+
+
+def _media(rep, mi, ms, doc, tr, scene, path):
+    """Each shape's interior and exterior medium and the sensor's against Mitsuba's."""
+    if scene.media is None:
+        return
+    pairs = []  # (where, side, our medium name or None, Mitsuba's medium or None)
+    theirs = [s for s in ms.shapes() if _kind(s) != "Instance"]
+    ours = [(node, i) for node, i, instanced in tr.shape_nodes if not instanced]
+    if len(ours) == len(theirs):  # else _shapes reported the counts
+        for (node, i), m in zip(ours, theirs):
+            if i is not None:
+                s = doc["shapes"][i]
+                pairs.append((node.where(), "interior", s.get("interior"), m.interior_medium()))
+                pairs.append((node.where(), "exterior", s.get("exterior"), m.exterior_medium()))
+    for sensor in ms.sensors()[:1]:
+        pairs.append(
+            (f"{path}: <sensor>", "medium", doc["camera"].get("medium"), sensor.get_medium())
+        )
+    for where, side, name, med in pairs:
+        if (name is None) != (med is None):
+            rep.same(where, f"{side} medium", name, med and med.id())
+        elif name is not None:
+            _medium(rep, mi, f"{where} ({side} {name!r})", scene, name, med)
+
+
+def _medium(rep, mi, where, scene, name, med):
+    from ..kernels import media as km
+
+    row = scene.media.media[scene.medium_names.index(name)]
+    p = mi.traverse(med)
+    rep.value(where, "scale", row[km.MED_SCALE], p["scale"])
+    if "sigma_t.value.value" in p:
+        sigma = p["scale"] * _vec(p["sigma_t.value.value"])
+        if row[km.MED_TYPE] == km.MED_HOMOGENEOUS:
+            rep.value(where, "sigma_t * scale", row[km.MED_SIGMA_T : km.MED_SIGMA_T + 3], sigma)
+    if row[km.MED_TYPE] == km.MED_HETEROGENEOUS:
+        majorant = med.get_majorant(mi.MediumInteraction3f())[0]
+        rep.value(where, "majorant (scale * max sigma_t)", row[km.MED_MAJORANT], majorant)
+    if "albedo.value.value" in p and row[km.MED_ALBEDO_GRID] < 0:
+        rep.value(where, "albedo", row[km.MED_ALBEDO : km.MED_ALBEDO + 3], p["albedo.value.value"])
+    kind = "HGPhaseFunction" if row[km.MED_PHASE] == km.PHASE_HG else "IsotropicPhaseFunction"
+    rep.same(where, "phase function", kind, _kind(med.phase_function()))
+    if "phase_function.g" in p:
+        rep.value(where, "g", row[km.MED_G], p["phase_function.g"])
