@@ -860,3 +860,32 @@ def test_check_import_compares_media(tmp_path):
     )
     assert any("exterior medium: vmlab fog, Mitsuba 3 None" in x for x in lines), lines
     assert any("<sensor> (medium 'fog'): sigma_t * scale" in x for x in lines), lines
+
+
+def test_albedo_grid_in_a_homogeneous_medium(tmp_path):
+    """Mitsuba's homogeneous medium takes a spatially varying albedo: a collision's weight holds
+    the albedo grid's value there, E[w 1{collision}] = integral of exp(-t) albedo(t) over the
+    crossing (a 16-voxel ramp from 0.2 to 1 along x: 0.338; the ramp looked up reversed gives
+    0.421; 200k flights detect about 1 % of the truth)."""
+    ramp_vol(tmp_path / "a.vol", 16, 0.2, 1.0)
+    m = one_medium(tmp_path, type="homogeneous", albedo={"type": "gridvolume", "file": "a.vol"})
+    o, d = np.array([0.0, 0.5, 0.5]), np.array([1.0, 0, 0])
+    _, sc, w = _flights(m.media, m.grid_head, m.grid_data, 0, o, d, 1.0, 200_000, 6, True, False)
+    xs = np.linspace(0, 1, 100_001)
+    f = np.exp(-xs) * (0.2 + 0.8 * np.clip(xs, 0.5 / 16, 1 - 0.5 / 16))
+    truth = float(np.sum((f[1:] + f[:-1]) / 2 * np.diff(xs)))
+    assert_mean(w[:, 0] * sc, truth, "albedo grid")
+
+
+def test_convert_keeps_media(tmp_path):
+    """`vmlab convert` of the media scene writes [media.NAME] tables, interior / exterior keys and
+    the camera's medium that load into the same arrays as the XML."""
+    from vmlab.scene import load_scene
+    from vmlab.scene.mitsuba_toml import convert
+
+    path = write_xml(tmp_path)
+    convert(path, str(tmp_path / "media.toml"))
+    a, b = load_scene(path), load_scene(str(tmp_path / "media.toml"))
+    for name, x, y in zip(a.media._fields, a.media, b.media):
+        np.testing.assert_array_equal(x, y, err_msg=name)
+    assert a.medium_names == b.medium_names
