@@ -122,11 +122,11 @@ def _flights(media, gh, gd, m, o, d, t_max, n, seed, spectral_mis, tracked):
 
 
 @nb.njit(cache=True)
-def _transmittances(media, gh, gd, m, o, d, t_max, n, seed):
+def _transmittances(media, gh, gd, m, o, d, t_max, n, seed, dim=5):
     out = np.empty((n, 3))
     for i in range(n):
         out[i] = km.transmittance(
-            media, gh, gd, m, o[0], o[1], o[2], d[0], d[1], d[2], t_max, seed, 2, i, 5
+            media, gh, gd, m, o[0], o[1], o[2], d[0], d[1], d[2], t_max, seed, 2, i, dim
         )
     return out
 
@@ -398,11 +398,18 @@ def test_ramp_grid_delta_tracking_chi2(tmp_path):
     r.assert_passed()
 
 
-def test_tracking_draws_from_its_own_dimensions():
-    """A walk's j-th number is at dim + j 2^32: distinct walks (dims 0..7 of a vertex) share none
-    and none is a vertex's own slot beyond the first."""
-    dims = {d + j * int(km.TRACK_STRIDE) for d in range(64) for j in range(100)}
-    assert len(dims) == 64 * 100
+def test_tracking_walks_of_neighbouring_dimensions_are_independent(tmp_path):
+    """A walk's j-th number is at dim + j 2^32, so the walks of a vertex's dimensions 5 and 6
+    share no number: their ratio-tracking estimates on one path are uncorrelated (|r| within 5
+    standard errors of 0 over 20k paths). Walks that stepped through consecutive dimensions would
+    be the same walk shifted by one number (r = 0.47 with a stride of 1)."""
+    write_vol(tmp_path / "c.vol", np.broadcast_to([0.5, 1.0, 2.0], (2, 2, 2, 3)))
+    m = one_medium(tmp_path, type="heterogeneous", sigma_t={"type": "gridvolume", "file": "c.vol"})
+    args = (m.media, m.grid_head, m.grid_data, 0, np.array([-1.0, 0.5, 0.5]), np.array([1.0, 0, 0]))
+    n = 20_000
+    a = _transmittances(*args, 5.0, n, 3, 5)[:, 0]
+    b = _transmittances(*args, 5.0, n, 3, 6)[:, 0]
+    assert abs(np.corrcoef(a, b)[0, 1]) < 5 / math.sqrt(n)
 
 
 @needs_mitsuba
