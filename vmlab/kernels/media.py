@@ -20,6 +20,7 @@ import numba as nb
 import numpy as np
 
 from .rng import rand
+from .sampling import to_world
 
 INV_FOUR_PI = 0.25 / math.pi
 TRACK_STRIDE = np.uint64(1 << 32)  # dimension step between the numbers of one tracking walk
@@ -72,21 +73,6 @@ def phase_eval(kind, g, wix, wiy, wiz, wox, woy, woz):
 
 
 @nb.njit(cache=True)
-def _frame_to_world(lx, ly, lz, nx, ny, nz):
-    """Local (lx, ly, lz) about the unit axis n to world (Duff et al. 2017's frame)."""
-    sign = 1.0 if nz >= 0.0 else -1.0
-    a = -1.0 / (sign + nz)
-    b = nx * ny * a
-    s = (1.0 + sign * nx * nx * a, sign * b, -sign * nx)
-    t = (b, sign + ny * ny * a, -ny)
-    return (
-        lx * s[0] + ly * t[0] + lz * nx,
-        lx * s[1] + ly * t[1] + lz * ny,
-        lx * s[2] + ly * t[2] + lz * nz,
-    )
-
-
-@nb.njit(cache=True)
 def phase_sample(kind, g, wix, wiy, wiz, u1, u2):
     """(wox, woy, woz, pdf): wo drawn from the phase function given wi, by inverting its cdf in
     cos theta about -wi (Mitsuba's hg.cpp sample; its |g| < eps fallback is the uniform sphere,
@@ -100,7 +86,7 @@ def phase_sample(kind, g, wix, wiy, wiz, u1, u2):
     sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
     phi = 2.0 * math.pi * u2
     # cos_t is measured about -wi (the direction of travel): local z is wi, so wo's z is -cos_t
-    wo = _frame_to_world(sin_t * math.cos(phi), sin_t * math.sin(phi), -cos_t, wix, wiy, wiz)
+    wo = to_world(sin_t * math.cos(phi), sin_t * math.sin(phi), -cos_t, wix, wiy, wiz)
     pdf = INV_FOUR_PI if kind == PHASE_ISOTROPIC else hg_eval(g, -cos_t)
     return wo[0], wo[1], wo[2], pdf
 
