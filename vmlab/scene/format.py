@@ -117,6 +117,10 @@ def build_scene(doc, file="<scene>"):
     if not len(tri_v) and not len(sph):
         c.fail("shapes", "the scene has no geometry")
 
+    media_arrays = None
+    if parsed is not None:
+        null_row = mat_index.get(media.NULL_MATERIAL, -1)
+        media_arrays = media.media_arrays(parsed, shapes, bindings, counts, cam_medium, null_row)
     scene = Scene(
         name,
         file,
@@ -138,11 +142,7 @@ def build_scene(doc, file="<scene>"):
         textures=textures,
         rfilter=rfilter,
         sph_rot=sph_rot,
-        media=None
-        if parsed is None
-        else media.media_arrays(
-            parsed, shapes, bindings, counts, cam_medium, mat_index.get(media.NULL_MATERIAL, -1)
-        ),
+        media=media_arrays,
         medium_names=medium_names,
     )
     scene.render_defaults = dict(film, **integrator)
