@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from chi2 import PlanarDomain, SphericalDomain, chi2_test, frame_from_axis, sidak
 
+from vmlab import layout as L
 from vmlab.errors import VmlabError
 from vmlab.kernels import media as km
 from vmlab.kernels.rng import rand
@@ -161,7 +162,12 @@ def hg_reference(g, cos_wo_wi):
 
 @pytest.mark.parametrize(
     "kind,g",
-    [(km.PHASE_ISOTROPIC, 0.0), (km.PHASE_HG, -0.6), (km.PHASE_HG, 0.3), (km.PHASE_HG, 0.9)],
+    [
+        (L.PHASE_ISOTROPIC, 0.0),
+        (L.PHASE_HG, -0.6),
+        (L.PHASE_HG, 0.3),
+        (L.PHASE_HG, 0.9),
+    ],
 )
 def test_phase_sampling_chi2(kind, g):
     """200k directions from phase_sample against phase_eval (= pdf) in a frame about the travel
@@ -180,7 +186,7 @@ def test_phase_sampling_chi2(kind, g):
     np.testing.assert_allclose(val, ref(d), rtol=1e-9)
     r = chi2_test(d, ref, SphericalDomain(frame_from_axis(-wi)), THRESHOLD, res=(32, 32))
     r.assert_passed()
-    if kind == km.PHASE_HG:  # g is the mean cosine about the direction of travel, -wi
+    if kind == L.PHASE_HG:  # g is the mean cosine about the direction of travel, -wi
         assert_mean(d @ -wi, g, "mean cosine")
 
 
@@ -200,7 +206,7 @@ def test_hg_matches_mitsuba_eval():
             mei.wi = mi.Vector3f(*wi)
             mei.sh_frame = mi.Frame3f(mei.wi)
             val, pdf = ph.eval_pdf(ctx, mei, mi.Vector3f(*wo))
-            ours = km.phase_eval(km.PHASE_HG, g, *wi, *wo)
+            ours = km.phase_eval(L.PHASE_HG, g, *wi, *wo)
             assert ours == pytest.approx(pdf, rel=1e-5)
             assert ours == pytest.approx(val[0], rel=1e-5)
 
@@ -305,8 +311,8 @@ def test_constant_grid_tracking_matches_closed_form(tmp_path):
         "to_world": [{"scale": 2.0}, {"translate": [-1, -1, -1]}],
     }
     m = one_medium(tmp_path, type="heterogeneous", sigma_t=grid, albedo=[0.9, 0.6, 0.3])
-    assert m.media[0, km.MED_MAJORANT] == 2.0
-    np.testing.assert_allclose(m.media[0, km.MED_BOX : km.MED_BOX + 6], [-1, -1, -1, 1, 1, 1])
+    assert m.media[0, L.MED_MAJORANT] == 2.0
+    np.testing.assert_allclose(m.media[0, L.MED_BOX : L.MED_BOX + 6], [-1, -1, -1, 1, 1, 1])
     o, d = np.array([0.2, -0.3, -5.0]), np.array([0.0, 0.0, 1.0])
     T = np.exp(-2 * sigma)
     args = (m.media, m.grid_head, m.grid_data, 0, o, d)
@@ -358,7 +364,7 @@ def test_ramp_grid_transmittance_matches_exp_integral(tmp_path):
     ramp_vol(tmp_path / "r.vol", 8, lo, hi, channels=3)
     grid = {"type": "gridvolume", "file": "r.vol", "to_world": {"scale": [3, 1, 1]}}
     m = one_medium(tmp_path, type="heterogeneous", sigma_t=grid, scale=0.5)
-    assert m.media[0, km.MED_MAJORANT] == pytest.approx(0.5 * (lo + (hi - lo) * 15 / 16).max())
+    assert m.media[0, L.MED_MAJORANT] == pytest.approx(0.5 * (lo + (hi - lo) * 15 / 16).max())
     d = np.array([1.0, 0, 0])
     for x0, t_max in ((-2.0, 10.0), (0.6, 1.8)):
         o = np.array([x0, 0.5, 0.5])
@@ -450,7 +456,7 @@ def test_grid_lookup_matches_mitsuba(tmp_path):
                 )
                 lo, hi = np.array(vol.bbox().min), np.array(vol.bbox().max)
                 np.testing.assert_allclose(
-                    m.grid_head[0, km.G_BOX : km.G_BOX + 6],
+                    m.grid_head[0, L.G_BOX : L.G_BOX + 6],
                     np.concatenate([lo, hi]),
                     rtol=1e-5,
                     atol=1e-5,
@@ -465,7 +471,7 @@ def test_grid_lookup_matches_mitsuba(tmp_path):
                 np.testing.assert_allclose(
                     ours, theirs, rtol=1e-4, atol=1e-5, err_msg=f"{f} {filt} use_grid_bbox={bbox}"
                 )
-                assert m.media[0, km.MED_MAJORANT] == pytest.approx(vol.max(), rel=1e-6)
+                assert m.media[0, L.MED_MAJORANT] == pytest.approx(vol.max(), rel=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -568,13 +574,13 @@ def test_media_defaults_bindings_and_null_interfaces():
     s = build_scene(doc)
     m = s.media
     assert s.medium_names == ["fog", "ink"]
-    np.testing.assert_array_equal(m.media[0, km.MED_SIGMA_T : km.MED_SIGMA_T + 3], 1.0)
-    np.testing.assert_array_equal(m.media[0, km.MED_ALBEDO : km.MED_ALBEDO + 3], 0.75)
-    assert m.media[0, km.MED_PHASE] == km.PHASE_ISOTROPIC and m.media[0, km.MED_SAMPLE_EMITTERS]
-    np.testing.assert_allclose(m.media[1, km.MED_SIGMA_T : km.MED_SIGMA_T + 3], [0.8, 0.4, 0.0])
-    np.testing.assert_allclose(m.media[1, km.MED_ALBEDO : km.MED_ALBEDO + 3], [0.75, 0.0, 0.0])
-    assert m.media[1, km.MED_PHASE] == km.PHASE_HG and m.media[1, km.MED_G] == 0.8
-    assert m.media[1, km.MED_SAMPLE_EMITTERS] == 0
+    np.testing.assert_array_equal(m.media[0, L.MED_SIGMA_T : L.MED_SIGMA_T + 3], 1.0)
+    np.testing.assert_array_equal(m.media[0, L.MED_ALBEDO : L.MED_ALBEDO + 3], 0.75)
+    assert m.media[0, L.MED_PHASE] == L.PHASE_ISOTROPIC and m.media[0, L.MED_SAMPLE_EMITTERS]
+    np.testing.assert_allclose(m.media[1, L.MED_SIGMA_T : L.MED_SIGMA_T + 3], [0.8, 0.4, 0.0])
+    np.testing.assert_allclose(m.media[1, L.MED_ALBEDO : L.MED_ALBEDO + 3], [0.75, 0.0, 0.0])
+    assert m.media[1, L.MED_PHASE] == L.PHASE_HG and m.media[1, L.MED_G] == 0.8
+    assert m.media[1, L.MED_SAMPLE_EMITTERS] == 0
     np.testing.assert_array_equal(m.tri_exterior, [0, 0] + [-1] * 12)
     np.testing.assert_array_equal(m.tri_interior, [-1] * 14)
     np.testing.assert_array_equal(m.sph_interior, [1, -1])
@@ -760,33 +766,36 @@ def test_xml_media_match_mitsuba_parameters(tmp_path):
     fog = by_id["ball"][1]
     fog_p = mi.traverse(fog)
     row = m.media[0]
-    assert row[km.MED_TYPE] == km.MED_HOMOGENEOUS
+    assert row[L.MED_TYPE] == L.MED_HOMOGENEOUS
     np.testing.assert_allclose(
-        row[km.MED_SIGMA_T : km.MED_SIGMA_T + 3],
+        row[L.MED_SIGMA_T : L.MED_SIGMA_T + 3],
         fog_p["scale"] * np.broadcast_to(fog_p["sigma_t.value.value"], 3),
         rtol=1e-6,
     )
     np.testing.assert_allclose(
-        row[km.MED_ALBEDO : km.MED_ALBEDO + 3], np.array(fog_p["albedo.value.value"]), rtol=1e-6
+        row[L.MED_ALBEDO : L.MED_ALBEDO + 3],
+        np.array(fog_p["albedo.value.value"]),
+        rtol=1e-6,
     )
-    assert row[km.MED_G] == pytest.approx(fog_p["phase_function.g"], rel=1e-6)
+    assert row[L.MED_G] == pytest.approx(fog_p["phase_function.g"], rel=1e-6)
     smoke = mi.traverse(by_id["ball"][0])
     row = m.media[1]
-    assert row[km.MED_SCALE] == smoke["scale"] and row[km.MED_PHASE] == km.PHASE_ISOTROPIC
-    np.testing.assert_allclose(row[km.MED_ALBEDO : km.MED_ALBEDO + 3], smoke["albedo.value.value"])
-    g = int(row[km.MED_SIGMA_GRID])
+    assert row[L.MED_SCALE] == smoke["scale"] and row[L.MED_PHASE] == L.PHASE_ISOTROPIC
+    np.testing.assert_allclose(row[L.MED_ALBEDO : L.MED_ALBEDO + 3], smoke["albedo.value.value"])
+    g = int(row[L.MED_SIGMA_GRID])
     data = np.array(smoke["sigma_t.data"]).reshape(-1)
-    off = int(m.grid_head[g, km.G_OFFSET])
+    off = int(m.grid_head[g, L.G_OFFSET])
     np.testing.assert_allclose(m.grid_data[off : off + len(data)], data, rtol=1e-7)
     mei = mi.MediumInteraction3f()
-    assert row[km.MED_MAJORANT] == pytest.approx(by_id["ball"][0].get_majorant(mei)[0], rel=1e-6)
+    assert row[L.MED_MAJORANT] == pytest.approx(by_id["ball"][0].get_majorant(mei)[0], rel=1e-6)
     ray = mi.Ray3f(mi.Point3f(-5, 0.1, 0.2), mi.Vector3f(1, 0, 0))
     hit, t0, t1 = by_id["ball"][0].intersect_aabb(ray)
-    ours = km.clip_box(row[km.MED_BOX :], -5, 0.1, 0.2, 1, 0, 0, np.inf)
+    ours = km.clip_box(row[L.MED_BOX :], -5, 0.1, 0.2, 1, 0, 0, np.inf)
     assert hit and ours == pytest.approx((t0, t1), rel=1e-6)
     ink = mi.traverse(by_id["glass"][0])
     np.testing.assert_allclose(
-        m.media[2, km.MED_SIGMA_T : km.MED_SIGMA_T + 3], np.array(ink["sigma_t.value.value"])
+        m.media[2, L.MED_SIGMA_T : L.MED_SIGMA_T + 3],
+        np.array(ink["sigma_t.value.value"]),
     )
     # bindings: ball is a null interface (smoke inside, fog outside), glass a dielectric
     np.testing.assert_array_equal(m.sph_interior, [1, 2])

@@ -19,41 +19,29 @@ import math
 import numba as nb
 import numpy as np
 
+from ..layout import (
+    FILTER_NEAREST,
+    G_CHANNELS,
+    G_FILTER,
+    G_OFFSET,
+    G_RES,
+    G_TO_LOCAL,
+    MED_ALBEDO,
+    MED_ALBEDO_GRID,
+    MED_BOX,
+    MED_HOMOGENEOUS,
+    MED_MAJORANT,
+    MED_SCALE,
+    MED_SIGMA_GRID,
+    MED_SIGMA_T,
+    MED_TYPE,
+    PHASE_ISOTROPIC,
+)
 from .rng import rand
 from .sampling import to_world
 
 INV_FOUR_PI = 0.25 / math.pi
 TRACK_STRIDE = np.uint64(1 << 32)  # dimension step between the numbers of one tracking walk
-
-# ---- the medium table: one row per medium (scene/media.py builds it) -------------------------
-MED_TYPE = 0  # MED_HOMOGENEOUS or MED_HETEROGENEOUS
-MED_SIGMA_T = 1  # (3) homogeneous: sigma_t * scale per channel (1/scene units)
-MED_ALBEDO = 4  # (3) the albedo where MED_ALBEDO_GRID < 0
-MED_SCALE = 7  # the factor on the sigma_t grid's values (heterogeneous)
-MED_PHASE = 8  # PHASE_ISOTROPIC or PHASE_HG
-MED_G = 9  # Henyey-Greenstein's mean cosine g
-MED_SIGMA_GRID = 10  # grid row of sigma_t (heterogeneous; -1 for homogeneous)
-MED_ALBEDO_GRID = 11  # grid row of the albedo, -1: constant (MED_ALBEDO)
-MED_MAJORANT = 12  # heterogeneous: scale * the sigma_t grid's maximum over voxels and channels
-# (Mitsuba's m_max_density); homogeneous: the largest channel of MED_SIGMA_T
-MED_BOX = 13  # (6) world box outside which the medium does not interact: lo xyz, hi xyz
-# (heterogeneous: the sigma_t grid's bbox, Mitsuba's intersect_aabb; homogeneous: infinite)
-MED_SAMPLE_EMITTERS = 19  # 1: next-event estimation from inside the medium (Mitsuba's flag)
-MEDIUM_WIDTH = 20
-MED_HOMOGENEOUS, MED_HETEROGENEOUS = 0, 1
-PHASE_ISOTROPIC, PHASE_HG = 0, 1
-
-# ---- the grid table: one row per grid volume, its voxels in grid_data ------------------------
-G_RES = 0  # (3) xres, yres, zres
-G_CHANNELS = 3  # 1 or 3 (one channel is grey)
-G_OFFSET = 4  # index of the first value in grid_data; value (x, y, z, c) at
-# offset + ((z * yres + y) * xres + x) * channels + c (Mitsuba's .vol order, x fastest)
-G_FILTER = 5  # FILTER_NEAREST or FILTER_TRILINEAR
-G_MAX = 6  # the largest value over voxels and channels
-G_TO_LOCAL = 7  # (12) rows of the 3x4 map world -> the unit cube [0, 1]^3 of the voxels
-G_BOX = 19  # (6) world bounding box of the unit cube mapped back: lo xyz, hi xyz
-GRID_WIDTH = 25
-FILTER_NEAREST, FILTER_TRILINEAR = 0, 1
 
 
 # ---- phase functions -------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ..kernels.media import (
+from ..layout import (
     FILTER_NEAREST,
     FILTER_TRILINEAR,
     G_BOX,

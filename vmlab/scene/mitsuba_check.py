@@ -459,21 +459,21 @@ def _media(rep, mi, ms, doc, tr, scene, path):
 
 
 def _medium(rep, mi, where, scene, name, med):
-    from ..kernels import media as km
+    from .. import layout as L
 
     row = scene.media.media[scene.medium_names.index(name)]
     p = mi.traverse(med)
-    rep.value(where, "scale", row[km.MED_SCALE], p["scale"])
+    rep.value(where, "scale", row[L.MED_SCALE], p["scale"])
     if "sigma_t.value.value" in p:
         sigma = p["scale"] * _vec(p["sigma_t.value.value"])
-        if row[km.MED_TYPE] == km.MED_HOMOGENEOUS:
-            rep.value(where, "sigma_t * scale", row[km.MED_SIGMA_T : km.MED_SIGMA_T + 3], sigma)
-    if row[km.MED_TYPE] == km.MED_HETEROGENEOUS:
+        if row[L.MED_TYPE] == L.MED_HOMOGENEOUS:
+            rep.value(where, "sigma_t * scale", row[L.MED_SIGMA_T : L.MED_SIGMA_T + 3], sigma)
+    if row[L.MED_TYPE] == L.MED_HETEROGENEOUS:
         majorant = med.get_majorant(mi.MediumInteraction3f())[0]
-        rep.value(where, "majorant (scale * max sigma_t)", row[km.MED_MAJORANT], majorant)
-    if "albedo.value.value" in p and row[km.MED_ALBEDO_GRID] < 0:
-        rep.value(where, "albedo", row[km.MED_ALBEDO : km.MED_ALBEDO + 3], p["albedo.value.value"])
-    kind = "HGPhaseFunction" if row[km.MED_PHASE] == km.PHASE_HG else "IsotropicPhaseFunction"
+        rep.value(where, "majorant (scale * max sigma_t)", row[L.MED_MAJORANT], majorant)
+    if "albedo.value.value" in p and row[L.MED_ALBEDO_GRID] < 0:
+        rep.value(where, "albedo", row[L.MED_ALBEDO : L.MED_ALBEDO + 3], p["albedo.value.value"])
+    kind = "HGPhaseFunction" if row[L.MED_PHASE] == L.PHASE_HG else "IsotropicPhaseFunction"
     rep.same(where, "phase function", kind, _kind(med.phase_function()))
     if "phase_function.g" in p:
-        rep.value(where, "g", row[km.MED_G], p["phase_function.g"])
+        rep.value(where, "g", row[L.MED_G], p["phase_function.g"])
