@@ -51,6 +51,7 @@ M_KD, M_KS, M_EXP, M_KM, M_IOR = 0, 3, 6, 7, 10
     T_PLASTIC,
     T_ROUGHPLASTIC,
 ) = range(8)
+T_MASKED_SMALLVCM = -1  # a SmallVCM row under a mask (M_MASKED): below every Mitsuba type
 # M_TEXT: roughplastic's table of the coating's transmittance at cos theta = 0, 1/63, .., 1
 # (TEXT_RES entries, Mitsuba's resolution; kernels/microfacet.py rough_tables).
 M_TEXT, TEXT_RES = 33, 64
@@ -58,16 +59,23 @@ M_TEXT, TEXT_RES = 33, 64
 # is, for anisotropic roughness along it (Mitsuba's shading frame; kernels/microfacet.py `_frame`);
 # 0 in the material table, which then shades in sampling.frame(n)'s frame.
 M_DPDU = M_TEXT + TEXT_RES
-MATERIAL_WIDTH = M_DPDU + 3
+# Mitsuba's mask (kernels/bsdf.py `_masked_*`): M_MASKED 1 where the row's BSDF is masked, 0
+# elsewhere; M_OPACITY the probability of the row's own BSDF, the rest passes straight through (a
+# null lobe). A masked row keeps its BSDF's columns; a masked SmallVCM row has M_TYPE
+# T_MASKED_SMALLVCM, so that it reaches the Mitsuba branch of bsdf.py (compiled only in scenes with
+# Mitsuba rows) and every other scene's kernels compile no mask code.
+M_MASKED, M_OPACITY = M_DPDU + 3, M_DPDU + 4
+MATERIAL_WIDTH = M_DPDU + 5
 
 # --- textured materials: SceneArrays.mat_tex, one row of N_SLOTS + 1 int32 per material ----------
 # The material parameters a texture may drive: column S_* holds the texture of that slot (-1 none),
 # column N_SLOTS 1 if any slot is textured. SLOT_COLUMN is each slot's first column in the material
 # row, SLOT_WIDTH its width (3 rgb, 1 a scalar: the texture's luminance, as Mitsuba's eval_1).
 S_KD, S_KS, S_KM, S_SPEC, S_TRANS, S_AU, S_AV = range(7)
-SLOT_COLUMN = (M_KD, M_KS, M_KM, M_SPEC, M_TRANS, M_AU, M_AV)
-SLOT_WIDTH = (3, 3, 3, 3, 3, 1, 1)
-N_SLOTS = 7
+S_OPACITY = 7  # a mask's opacity (the texture's luminance)
+SLOT_COLUMN = (M_KD, M_KS, M_KM, M_SPEC, M_TRANS, M_AU, M_AV, M_OPACITY)
+SLOT_WIDTH = (3, 3, 3, 3, 3, 1, 1, 1)
+N_SLOTS = 8
 
 # --- textures: SceneArrays.tex_head, one row of TEX_HEAD float64 per texture (kernels/texture.py)
 # H_TYPE a TX_* | H_OFF the texture's first entry in tex_data | H_W, H_H its size in texels |
@@ -132,7 +140,9 @@ MERGE_RECORD = 12  # the widest record; a render's records end after the last co
 # (state.record_width)
 
 # --- scattering events: what bsdf.sample drew (its last value) ----------------------------------
-# Delta events (a mirror reflection or a refraction) compare >= EVENT_REFLECT. The glossy lobe is
-# SmallVCM's Phong lobe or a rough Mitsuba model's (kernels/microfacet.py).
+# Delta events (a mirror reflection, a refraction or a mask's pass-through) compare >= EVENT_REFLECT.
+# The glossy lobe is SmallVCM's Phong lobe or a rough Mitsuba model's (kernels/microfacet.py).
+# EVENT_PASS: a mask's null lobe, the ray goes on unchanged through the surface (kernels/bsdf.py).
 EVENT_NONE, EVENT_DIFFUSE, EVENT_GLOSSY, EVENT_REFLECT, EVENT_REFRACT = 0, 1, 2, 3, 4
+EVENT_PASS = 5
 EVENT_PHONG = EVENT_GLOSSY

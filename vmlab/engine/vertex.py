@@ -18,7 +18,17 @@ from ..accel import spawn
 from ..kernels import bsdf
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
 from ..kernels.texture import is_textured, material_of, resolve
-from ..layout import EVENT_NONE, EVENT_REFLECT, M_AU, M_AV, M_DPDU, M_IOR, M_TYPE, T_SMALLVCM
+from ..layout import (
+    EVENT_NONE,
+    EVENT_PASS,
+    EVENT_REFLECT,
+    M_AU,
+    M_AV,
+    M_DPDU,
+    M_IOR,
+    M_TYPE,
+    T_SMALLVCM,
+)
 from ..parallel import stage
 from .common import if_present, surface
 from .mis import (
@@ -250,7 +260,9 @@ def continue_path(scene, params, ray_query, paths, i, from_light, sampled, u_rou
     if is_smooth(
         paths.n, paths.ns, i
     ):  # cos_out is the shading cosine; MIS converts with the geometric one
-        corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light, frame_only(mt, m))
+        # a mask's pass-through leaves through the far side by construction (bsdf._other_sample)
+        in_frame = event == EVENT_PASS or frame_only(mt, m)
+        corr, cos_out_g = shading_correction(n, ns, w_fix, w, from_light, in_frame)
         if corr == 0.0:
             paths.alive[i] = False
             return
@@ -330,8 +342,9 @@ def is_smooth(n, ns, i):
 def frame_only(mats, m):
     """Row m's scattering is tested in its shading frame only (shading_correction's `frame_only`):
     Mitsuba 3's models (kernels/microfacet.py), which Mitsuba tests against no geometric normal,
-    and every transmissive material (its shading frame alone tells reflection from refraction)."""
-    return mats[m, M_TYPE] != T_SMALLVCM or mats[m, M_IOR] > 0.0
+    and every transmissive material (its shading frame alone tells reflection from refraction). A
+    masked SmallVCM row (T_MASKED_SMALLVCM, below T_SMALLVCM) keeps its BSDF's side test."""
+    return mats[m, M_TYPE] > T_SMALLVCM or mats[m, M_IOR] > 0.0
 
 
 @nb.njit(cache=True)

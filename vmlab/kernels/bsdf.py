@@ -30,6 +30,7 @@ from .._numba_cache import if_present, shared
 from ..layout import (
     EVENT_DIFFUSE,
     EVENT_NONE,
+    EVENT_PASS,
     EVENT_PHONG,
     EVENT_REFLECT,
     EVENT_REFRACT,
@@ -39,7 +40,10 @@ from ..layout import (
     M_KD,
     M_KM,
     M_KS,
+    M_MASKED,
+    M_OPACITY,
     M_TYPE,
+    T_MASKED_SMALLVCM,
 )
 from . import microfacet
 from .sampling import (
@@ -115,7 +119,12 @@ def lobe_probabilities(mats, m, cos_fix, mitsuba=True):
     The continuation (Russian roulette) probability is the largest channel of the
     total reflectance, so throughput never grows (SmallVCM)."""
     if mats[m, M_TYPE] != 0.0:
-        return if_present(mitsuba, microfacet.lobes, (mats, m, cos_fix), _BLACK)
+        return if_present(mitsuba, _other_lobes, (mats, m, cos_fix), _BLACK)
+    return _smallvcm_lobes(mats, m, cos_fix)
+
+
+@nb.njit(cache=True, inline="always")
+def _smallvcm_lobes(mats, m, cos_fix):
     ior = mats[m, M_IOR]
     R = fresnel_dielectric(cos_fix, ior)
     ad = _lum(mats[m, M_KD], mats[m, M_KD + 1], mats[m, M_KD + 2])
@@ -169,10 +178,15 @@ def evaluate_lobes(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, mitsuba=True):
     if mats[m, M_TYPE] != 0.0:
         return if_present(
             mitsuba,
-            microfacet.evaluate,
+            _other_evaluate,
             (mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, False),
             _BLACK,
         )
+    return _smallvcm_evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen)
+
+
+@nb.njit(cache=True, inline="always")
+def _smallvcm_evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen):
     nx, ny, nz = n
     wfx, wfy, wfz = w_fix
     wgx, wgy, wgz = w_gen
@@ -217,8 +231,8 @@ def evaluate_light(mats, m, n, w_fix, w_gen, mitsuba=True):
 def _mitsuba_adjoint(mats, m, n, w_fix, w_gen):
     nx, ny, nz = n
     wfx, wfy, wfz = w_fix
-    p_diffuse, p_glossy, _, _, _, _ = microfacet.lobes(mats, m, nx * wfx + ny * wfy + nz * wfz)
-    return microfacet.evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, True)
+    p_diffuse, p_glossy, _, _, _, _ = _other_lobes(mats, m, nx * wfx + ny * wfy + nz * wfz)
+    return _other_evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, True)
 
 
 @shared
@@ -237,14 +251,18 @@ def sample(mats, m, n, w_fix, from_light, u, mitsuba=True):
     EVENT_NONE when nothing was sampled."""
     zero = BsdfSample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, EVENT_NONE)
     if mats[m, M_TYPE] != 0.0:
-        return if_present(mitsuba, microfacet.sample, (mats, m, n, w_fix, from_light, u), zero)
+        return if_present(mitsuba, _other_sample, (mats, m, n, w_fix, from_light, u), zero)
+    return _smallvcm_sample(mats, m, n, w_fix, from_light, u)
+
+
+@nb.njit(cache=True, inline="always")
+def _smallvcm_sample(mats, m, n, w_fix, from_light, u):
+    zero = BsdfSample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, EVENT_NONE)
     nx, ny, nz = n
     wfx, wfy, wfz = w_fix
     u1, u2, u3 = u
     cos_fix = nx * wfx + ny * wfy + nz * wfz
-    p_diffuse, p_glossy, p_reflect, p_refract, cont, R = lobe_probabilities(
-        mats, m, cos_fix, mitsuba
-    )
+    p_diffuse, p_glossy, p_reflect, p_refract, cont, R = _smallvcm_lobes(mats, m, cos_fix)
     if u3 < p_diffuse + p_glossy:
         if u3 < p_diffuse:
             lx, ly, lz = cosine_hemisphere(u1, u2)
@@ -261,7 +279,9 @@ def sample(mats, m, n, w_fix, from_light, u, mitsuba=True):
             lx, ly, lz = power_cosine_hemisphere(u1, u2, mats[m, M_EXP])
             wgx, wgy, wgz = to_world(lx, ly, lz, rx, ry, rz)
             event = EVENT_PHONG
-        fr, fg, fb, c, pdf_f, pdf_r = evaluate(mats, m, n, w_fix, (wgx, wgy, wgz), mitsuba)
+        fr, fg, fb, c, pdf_f, pdf_r = _smallvcm_evaluate(
+            mats, m, p_diffuse, p_glossy, n, w_fix, (wgx, wgy, wgz)
+        )
         if pdf_f <= 0.0 or c < EPS_COSINE:
             return zero
         return BsdfSample((fr, fg, fb), (wgx, wgy, wgz), pdf_f, c, event)
@@ -300,3 +320,72 @@ def sample(mats, m, n, w_fix, from_light, u, mitsuba=True):
     if not from_light:
         k *= eta * eta  # radiance compresses entering a denser medium
     return BsdfSample((k, k, k), (wgx, wgy, wgz), p_refract, ct, EVENT_REFRACT)
+
+
+# --- Mitsuba 3's mask (its bsdfs/mask.cpp, read for its conventions): with probability opacity
+# the row's own BSDF, else a null lobe that passes the ray on unchanged (a delta transmission
+# w_gen = -w_fix of weight 1). Its non-delta lobes are the BSDF's scaled by opacity (f, both pdfs
+# and the lobe probabilities); the pass-through is a delta lobe (EVENT_PASS): no connection or
+# merging through it, and MIS treats it as specular. These functions sit behind the Mitsuba branch
+# (M_TYPE != T_SMALLVCM; a masked SmallVCM row has T_MASKED_SMALLVCM), so a scene without
+# Mitsuba rows compiles none of them, and unmasked Mitsuba rows pay one test of M_MASKED.
+
+
+@nb.njit(cache=True, inline="always")
+def _other_lobes(mats, m, cos_fix):
+    """lobe_probabilities of a non-SmallVCM row: Mitsuba's models, or a masked row (the
+    pass-through's probability is 1 - the sum of the other four; continuation: opacity times the
+    BSDF's, plus 1 - opacity, a convex mix, so it never exceeds one)."""
+    if mats[m, M_MASKED] == 0.0:
+        return microfacet.lobes(mats, m, cos_fix)
+    a = mats[m, M_OPACITY]
+    pd, pg, pr, pt, cont, R = _nested_lobes(mats, m, cos_fix)
+    return a * pd, a * pg, a * pr, a * pt, a * cont + (1.0 - a), R
+
+
+@nb.njit(cache=True, inline="always")
+def _nested_lobes(mats, m, cos_fix):
+    if mats[m, M_TYPE] == T_MASKED_SMALLVCM:
+        return _smallvcm_lobes(mats, m, cos_fix)
+    return microfacet.lobes(mats, m, cos_fix)
+
+
+@nb.njit(cache=True, inline="always")
+def _other_evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, from_light):
+    """evaluate_lobes of a non-SmallVCM row. A masked row's p_diffuse, p_glossy are _other_lobes',
+    opacity times its BSDF's: divided back for the BSDF, whose f and pdfs are then scaled."""
+    if mats[m, M_MASKED] == 0.0:
+        return microfacet.evaluate(mats, m, p_diffuse, p_glossy, n, w_fix, w_gen, from_light)
+    a = mats[m, M_OPACITY]
+    if a <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    pd, pg = p_diffuse / a, p_glossy / a
+    if mats[m, M_TYPE] == T_MASKED_SMALLVCM:
+        fr, fg, fb, c, pf, pr = _smallvcm_evaluate(mats, m, pd, pg, n, w_fix, w_gen)
+    else:
+        fr, fg, fb, c, pf, pr = microfacet.evaluate(mats, m, pd, pg, n, w_fix, w_gen, from_light)
+    return a * fr, a * fg, a * fb, c, a * pf, a * pr
+
+
+@nb.njit(cache=True, inline="always")
+def _other_sample(mats, m, n, w_fix, from_light, u):
+    """sample of a non-SmallVCM row. A masked row samples its BSDF where u3 < opacity (u3 rescaled
+    to [0, 1) for it), with f and pdf scaled by opacity, else the pass-through: w_gen = -w_fix,
+    pdf 1 - opacity, f (1 - opacity) / |cos| (a delta lobe's convention), so its weight is 1."""
+    if mats[m, M_MASKED] == 0.0:
+        return microfacet.sample(mats, m, n, w_fix, from_light, u)
+    a = mats[m, M_OPACITY]
+    u1, u2, u3 = u
+    wfx, wfy, wfz = w_fix
+    if u3 < a:
+        if mats[m, M_TYPE] == T_MASKED_SMALLVCM:
+            s = _smallvcm_sample(mats, m, n, w_fix, from_light, (u1, u2, u3 / a))
+        else:
+            s = microfacet.sample(mats, m, n, w_fix, from_light, (u1, u2, u3 / a))
+        (fr, fg, fb), w, p, c, event = s
+        return BsdfSample((a * fr, a * fg, a * fb), w, a * p, c, event)
+    c = abs(n[0] * wfx + n[1] * wfy + n[2] * wfz)
+    if c == 0.0:
+        return BsdfSample((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, EVENT_NONE)
+    k = (1.0 - a) / c
+    return BsdfSample((k, k, k), (-wfx, -wfy, -wfz), 1.0 - a, c, EVENT_PASS)

@@ -23,7 +23,9 @@ from ..layout import (
     M_KD,
     M_KM,
     M_KS,
+    M_MASKED,
     M_NONLIN,
+    M_OPACITY,
     M_SPEC,
     M_SPW,
     M_TEXT,
@@ -37,14 +39,17 @@ from ..layout import (
     S_KD,
     S_KM,
     S_KS,
+    S_OPACITY,
     S_SPEC,
     S_TRANS,
     T_CONDUCTOR,
     T_DIELECTRIC,
+    T_MASKED_SMALLVCM,
     T_PLASTIC,
     T_ROUGHCONDUCTOR,
     T_ROUGHDIELECTRIC,
     T_ROUGHPLASTIC,
+    T_SMALLVCM,
     T_THINDIELECTRIC,
     TEXT_RES,
 )
@@ -83,6 +88,8 @@ MATERIAL_KEYS = {
     },
     "twosided": {"bsdf", "back"},
 }
+for _keys in MATERIAL_KEYS.values():
+    _keys.add("opacity")  # Mitsuba's mask around the material (`_opacity`)
 
 # Conductors' complex IOR (eta, k) per RGB channel: the values Mitsuba 3.9.1 (scalar_rgb) derives
 # from its spectral tables of measured optical constants (`mi.load_dict({"type": "conductor",
@@ -271,6 +278,35 @@ def _textures(c, m, key, t, table, slots):
     return m
 
 
+def _opacity(c, m, key, table, slots):
+    """A material's `opacity` (Mitsuba's mask: a number in [0, 1] or a texture, whose luminance is
+    the opacity at a vertex, as Mitsuba's float texture reads it) into the texture slots; None where
+    the material is opaque (no key, or 1: then its row stays as it was)."""
+    v = m.get("opacity")
+    if v is None:
+        return None
+    if isinstance(v, (dict, str)):
+        k, peak = table.get(v, f"{key}.opacity")
+        if peak > 1.0:
+            c.fail(f"{key}.opacity", f"an opacity texture must lie in [0, 1] (largest {peak})")
+        slots[S_OPACITY] = k
+        return peak
+    a = c.number(v, f"{key}.opacity", lo=0)
+    if a > 1.0:
+        c.fail(f"{key}.opacity", f"must lie in [0, 1], got {a}")
+    return None if a == 1.0 else a
+
+
+def _mask(row, opacity):
+    """row masked with that opacity (layout.M_MASKED; kernels/bsdf.py's mask functions): a
+    SmallVCM row becomes T_MASKED_SMALLVCM so that it takes bsdf.py's Mitsuba branch."""
+    row = row.copy()
+    row[M_MASKED], row[M_OPACITY] = 1.0, opacity
+    if row[M_TYPE] == T_SMALLVCM:
+        row[M_TYPE] = T_MASKED_SMALLVCM
+    return row
+
+
 def parse_materials(c, mats_doc):
     """(names, rows) of the scene's materials, in file order; c is the file's `Fields`. Rows past
     len(names) are hidden: the black back face of one-sided materials."""
@@ -284,7 +320,7 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
         c.fail("materials", "expected a table with at least one [materials.NAME]")
     names = list(mats_doc)
     rows = [None] * len(names)
-    one_sided, types = [], {}
+    one_sided, types, opacity, extra = [], {}, {}, []
     table = TextureTable(c, scene_file, textures_doc)
     mat_tex = np.full((len(names), N_SLOTS + 1), -1, np.int32)
     for i, (mname, m) in enumerate(mats_doc.items()):
@@ -346,7 +382,8 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
             one_sided.append(i)
         if row[M_TYPE] not in (T_ROUGHCONDUCTOR, T_ROUGHDIELECTRIC):
             mat_tex[i, S_AU] = mat_tex[i, S_AV] = -1  # below the delta threshold everywhere: smooth
-        rows[i] = row
+        opacity[i] = _opacity(c, m, key, table, mat_tex[i])
+        rows[i] = row if opacity[i] is None else _mask(row, opacity[i])
     for i, (mname, m) in enumerate(mats_doc.items()):
         if rows[i] is not None:
             continue
@@ -357,16 +394,43 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
             back = _named(c, m, key, "back", names, rows, types)
         row = rows[front].copy()
         row[M_BACK] = 0.0 if back is None else back + 1.0
-        rows[i] = row
         mat_tex[i] = mat_tex[front]
+        opacity[i] = _opacity(c, m, key, table, mat_tex[i])
+        if opacity[i] is not None:
+            if rows[front][M_MASKED] or (back is not None and rows[back][M_MASKED]):
+                c.fail(f"{key}.opacity", "its materials are masked already (opacity)")
+            row = _mask(row, opacity[i])
+            if back is not None:  # the back face masked alike: a row of its own, after the others
+                extra.append((back, i))
+                row[M_BACK] = len(names) + len(extra)
+        rows[i] = row
     rows = np.array(rows)
+    for back, i in extra:
+        rows = np.vstack([rows, _mask(rows[back], opacity[i])])
+        mat_tex = np.vstack([mat_tex, _merged_slots(mat_tex[back], mat_tex[i])])
+    masked = [i for i in one_sided if opacity[i] is not None]
     if one_sided:
         black = np.zeros(MATERIAL_WIDTH)
         black[M_IOR] = -1.0
         rows[one_sided, M_BACK] = len(rows) + 1.0
-        rows = np.vstack([rows, black])
-        mat_tex = np.vstack([mat_tex, np.full((1, N_SLOTS + 1), -1, np.int32)])
+        # a masked one-sided material is, seen from behind, a black surface masked alike (Mitsuba's
+        # mask passes the ray on from either side): one row of its own each, after the black one
+        for k, i in enumerate(masked):
+            rows[i, M_BACK] = len(rows) + 2.0 + k
+        backs = [_mask(black, opacity[i]) for i in masked]
+        rows = np.vstack([rows, black, *backs])
+        slots = np.full((1 + len(masked), N_SLOTS + 1), -1, np.int32)
+        for k, i in enumerate(masked):
+            slots[1 + k, S_OPACITY] = mat_tex[i, S_OPACITY]
+        mat_tex = np.vstack([mat_tex, slots])
     return names, rows, table.arrays(mat_tex)
+
+
+def _merged_slots(back, wrapper):
+    """The texture slots of a twosided's back row masked by the twosided's opacity."""
+    out = back.copy()
+    out[S_OPACITY] = wrapper[S_OPACITY]
+    return out
 
 
 def _named(c, m, key, name, names, rows, mats_types):

@@ -11,7 +11,8 @@ vmlab tessellating curved primitives with their area kept):
   triangle count of a mesh, its area emitter's radiance, and its BSDF as vmlab's material row
   holds it: sidedness, colours (reflectance, specular, transmittance), the IOR ratio as Mitsuba
   resolves named IORs, conductor eta and k, roughness and the microfacet distribution; a bitmap
-  or checkerboard on a diffuse reflectance at sample uvs;
+  or checkerboard on a diffuse reflectance at sample uvs; a mask's opacity (at sample uvs, against
+  Mitsuba's null transmission 1 - opacity) and then its nested BSDF as above;
 - each other emitter: point and spot intensity and position, directional irradiance and
   direction, constant radiance, envmap scale.
 
@@ -26,7 +27,21 @@ import os
 import numpy as np
 
 from ..errors import VmlabError
-from ..layout import M_AU, M_AV, M_DIST, M_ETA, M_IOR, M_K, M_KD, M_KM, M_SPEC, M_TRANS
+from ..layout import (
+    M_AU,
+    M_AV,
+    M_DIST,
+    M_ETA,
+    M_IOR,
+    M_K,
+    M_KD,
+    M_KM,
+    M_MASKED,
+    M_OPACITY,
+    M_SPEC,
+    M_TRANS,
+    S_OPACITY,
+)
 from .fields import Fields
 from .format import build_scene
 from .mitsuba_xml import read_xml
@@ -220,7 +235,7 @@ def _param(mi, obj, name):
 TRANSMISSIVE = ("glass", "dielectric", "thindielectric", "roughdielectric")
 
 
-WRAPPERS = ("Mask", "BumpMap", "NormalMap", "BlendBSDF")  # vmlab warns, reads the inner BSDF
+WRAPPERS = ("BumpMap", "NormalMap", "BlendBSDF")  # vmlab warns, reads the inner BSDF
 
 
 def _bsdf(rep, mi, where, mats, mdoc, scene, i, shape):
@@ -230,13 +245,20 @@ def _bsdf(rep, mi, where, mats, mdoc, scene, i, shape):
         rep.notes.append(f"{where}: Mitsuba's {kind} is not translated (warned), not compared")
         return
     p = mi.traverse(bsdf)
+    base = ""
+    if kind == "Mask":  # its opacity, then the nested BSDF (traverse's nested_bsdf.*)
+        _opacity(rep, mi, where, scene, i, bsdf)
+        base = "nested_bsdf."
+        kind = str(bsdf).split("nested_bsdf = ", 1)[1].split("[", 1)[0].strip()
+    elif mdoc.get("opacity") is not None:
+        rep.same(where, "mask", "masked (opacity)", f"no mask ({kind})")
     two_sided = kind == "TwoSided"
     t = mdoc["type"]
     if t == "twosided":
         names = scene.material_names
         for name, prefix in (
-            (mdoc["bsdf"], "brdf_0."),
-            (mdoc.get("back", mdoc["bsdf"]), "brdf_1."),
+            (mdoc["bsdf"], base + "brdf_0."),
+            (mdoc.get("back", mdoc["bsdf"]), base + "brdf_1."),
         ):
             j = names.index(name)
             inner = mats[name]
@@ -244,7 +266,29 @@ def _bsdf(rep, mi, where, mats, mdoc, scene, i, shape):
         return
     if t not in TRANSMISSIVE + ("black",):  # nor to one that transmits or reflects nothing
         rep.same(where, "two-sided", mdoc.get("two_sided", True), two_sided)
-    _params(rep, mi, where, mdoc, scene, i, shape, p, "brdf_0." if two_sided else "", bsdf)
+    _params(rep, mi, where, mdoc, scene, i, shape, p, base + ("brdf_0." if two_sided else ""), bsdf)
+
+
+def _opacity(rep, mi, where, scene, i, bsdf):
+    """A mask's opacity: vmlab's row (resolved at sample uvs where it is textured) against 1 -
+    Mitsuba's null transmission there."""
+    from ..kernels import texture as tk
+
+    a = scene.arrays
+    row = a.mats[i]
+    si = mi.SurfaceInteraction3f()
+    si.wi = mi.Vector3f(0.0, 0.0, 1.0)
+    textured = len(a.mat_tex) > 0 and a.mat_tex[i, S_OPACITY] >= 0
+    out = np.zeros(a.mats.shape[1])
+    for u, v in UVS if textured else UVS[:1]:
+        if textured:
+            tk.resolve(a.mats, a.mat_tex, a.tex_head, a.tex_data, i, u, v, out)
+            ours, param = out[M_OPACITY], f"opacity at uv ({u}, {v})"
+        else:
+            ours, param = (row[M_OPACITY] if row[M_MASKED] else 1.0), "opacity"
+        si.uv = mi.Point2f(u, v)
+        theirs = 1.0 - float(bsdf.eval_null_transmission(si)[0])
+        rep.value(where, param, ours, theirs, rtol=1e-3 if textured else RTOL, atol=1e-4)
 
 
 def _params(rep, mi, where, mdoc, scene, i, shape, p, prefix, bsdf):
@@ -271,7 +315,8 @@ def _params(rep, mi, where, mdoc, scene, i, shape, p, prefix, bsdf):
 
     if t == "diffuse":
         cmp("albedo", row[M_KD : M_KD + 3], "reflectance")
-        _texture_lookups(rep, mi, where, scene, i, shape, M_KD, back=prefix == "brdf_1.")
+        if not prefix.startswith("nested_bsdf."):  # (a mask's BSDF gives no diffuse reflectance)
+            _texture_lookups(rep, mi, where, scene, i, shape, M_KD, back=prefix == "brdf_1.")
     elif t == "black":  # Mitsuba: a black diffuse
         cmp("albedo", 0.0, "reflectance")
     elif t == "mirror":

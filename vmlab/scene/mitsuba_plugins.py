@@ -83,7 +83,6 @@ def _checkerboard(x, node, p):
 # ---- BSDFs: (x, node, props) -> the material (None: null); wrappers get two_sided too
 
 WRAPPED = {
-    "mask": "its opacity ignored (opaque)",
     "bumpmap": "the bump map ignored",
     "normalmap": "the normal map ignored",
     "blendbsdf": "rendered as its first nested BSDF",
@@ -117,6 +116,30 @@ def _wrapped(x, node, p, two_sided):
         x.fail(node, f"{t} without a nested <bsdf>")
     x.warn(node, f"bsdf {t!r} is not supported: {WRAPPED[t]}")
     return x.bsdf(inner[0], two_sided)
+
+
+def _mask(x, node, p, two_sided):
+    """Mitsuba's mask: the nested BSDF with its `opacity` (a number or a texture; Mitsuba's default
+    0.5) as the material's `opacity` key (docs/scene-format.md); a mask of a mask multiplies the
+    opacities."""
+    inner = p.pop("#bsdf", []) + p.pop("#ref", [])
+    if len(inner) != 1:
+        x.fail(node, f"mask takes one nested <bsdf>, got {len(inner)}")
+    opacity = x.color(p, "opacity", 0.5)
+    x.leftover(node, p)
+    if isinstance(opacity, list):
+        x.fail(node, f"mask: opacity is a number or a texture, got the colour {opacity}")
+    nested = inner[0]
+    if nested.tag == "ref":
+        nested = x.ref(nested, nested.attrib.get("id"), ("bsdf",))
+    out = x.bsdf(nested, two_sided)
+    if out is None:
+        return None
+    if "opacity" in out:
+        if not all(isinstance(v, (int, float)) for v in (opacity, out["opacity"])):
+            x.fail(node, "mask of a mask: one of the two opacities may be a texture, not both")
+        opacity = opacity * out["opacity"]
+    return {**out, "opacity": opacity}
 
 
 def _null(x, node, p):
@@ -663,10 +686,19 @@ TABLE = (
     ),
     Plugin(
         "bsdf",
+        ("mask",),
+        _mask,
+        "the nested BSDF with its `opacity` (a number or a texture, as a float texture reads it: "
+        "the luminance; default 0.5): with that probability the BSDF, else the ray passes on "
+        "unchanged (docs/scene-format.md)",
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
         tuple(WRAPPED),
         _wrapped,
-        "warned: the nested BSDF, the wrapper's own parameters dropped with it (opacity, bump "
-        "and normal maps, coating; blend: its first BSDF)",
+        "warned: the nested BSDF, the wrapper's own parameters dropped with it (bump and normal "
+        "maps, coating; blend: its first BSDF)",
         wrapper=True,
     ),
     Plugin(
