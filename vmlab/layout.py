@@ -140,7 +140,7 @@ MERGE_RECORD = 12  # the widest record; a render's records end after the last co
 # (state.record_width)
 
 # --- scattering events: what bsdf.sample drew (its last value) ----------------------------------
-# Delta events (a mirror reflection, a refraction or a mask's pass-through) compare >= EVENT_REFLECT.
+# Delta events (a mirror reflection, a refraction, a mask's pass-through) compare >= EVENT_REFLECT.
 # The glossy lobe is SmallVCM's Phong lobe or a rough Mitsuba model's (kernels/microfacet.py).
 # EVENT_PASS: a mask's null lobe, the ray goes on unchanged through the surface (kernels/bsdf.py).
 EVENT_NONE, EVENT_DIFFUSE, EVENT_GLOSSY, EVENT_REFLECT, EVENT_REFRACT = 0, 1, 2, 3, 4

@@ -333,14 +333,14 @@ def _smallvcm_sample(mats, m, n, w_fix, from_light, u):
 
 @nb.njit(cache=True, inline="always")
 def _other_lobes(mats, m, cos_fix):
-    """lobe_probabilities of a non-SmallVCM row: Mitsuba's models, or a masked row (the
-    pass-through's probability is 1 - the sum of the other four; continuation: opacity times the
-    BSDF's, plus 1 - opacity, a convex mix, so it never exceeds one)."""
+    """lobe_probabilities of a non-SmallVCM row: Mitsuba's models, or a masked row: its BSDF's
+    lobes times opacity, the pass-through (a delta transmission) counted in p_refract, and a
+    continuation of opacity times the BSDF's plus 1 - opacity (a convex mix: never above one)."""
     if mats[m, M_MASKED] == 0.0:
         return microfacet.lobes(mats, m, cos_fix)
     a = mats[m, M_OPACITY]
     pd, pg, pr, pt, cont, R = _nested_lobes(mats, m, cos_fix)
-    return a * pd, a * pg, a * pr, a * pt, a * cont + (1.0 - a), R
+    return a * pd, a * pg, a * pr, a * pt + (1.0 - a), a * cont + (1.0 - a), R
 
 
 @nb.njit(cache=True, inline="always")
