@@ -15,7 +15,7 @@ import pytest
 
 from vmlab.errors import VmlabError
 from vmlab.kernels.texture import TextureTable, lookup, resolve
-from vmlab.layout import M_KD, WRAPS
+from vmlab.layout import M_KD, N_SLOTS, WRAPS
 from vmlab.scene.fields import Fields
 from vmlab.scene.format import build_scene
 
@@ -41,7 +41,7 @@ def ramp(tmp_path):
 def table(tmp_path, **tex):
     t = TextureTable(Fields(str(tmp_path / "s.toml")), str(tmp_path / "s.toml"), {})
     k, _ = t.get(tex, "materials.a.reflectance")
-    head, data, _ = t.arrays(np.array([[k, -1, -1, -1, -1, -1, -1, 0]]))
+    head, data, _ = t.arrays(np.array([[k] + [-1] * (N_SLOTS - 1) + [0]]))
     return head, data, k
 
 
