@@ -137,7 +137,7 @@ def _mask(x, node, p, two_sided):
         return None
     if "opacity" in out:
         if not all(isinstance(v, (int, float)) for v in (opacity, out["opacity"])):
-            x.fail(node, "mask of a mask: one of the two opacities may be a texture, not both")
+            x.fail(node, "a mask of a mask takes numbers for opacity (a texture is not scaled)")
         opacity = opacity * out["opacity"]
     return {**out, "opacity": opacity}
 
