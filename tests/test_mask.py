@@ -507,13 +507,15 @@ material = "veil"
 """
 
 
-@pytest.mark.parametrize("light", ["ceiling", "point"])
+@pytest.mark.parametrize("light", ["ceiling", pytest.param("point", marks=pytest.mark.full)])
 def test_mis_weights_through_a_pass_through_equal_the_oracle(light, tmp_path):
     """A Cornell box with a tilted veil of opacity 0 across it, so that random paths pass through
     it: a pure delta vertex (the pass-through, p_refract 1), which tests/oracle.py expresses as it
     does glass. tests/test_mis.py's property runs on these paths: the engine's weights (dVCM, dVC,
     dVM through the pass-through, as any specular vertex) equal the brute-force oracle's for every
-    technique subset, and sum to one. (A vertex of opacity between 0 and 1 mixes a delta lobe
+    technique subset, and sum to one. A mutant whose continue_path updates the MIS quantities
+    after a pass-through as after a non-specular scattering is rejected (measured: a connection's
+    weight 0.9967 where the oracle's is 1). (A vertex of opacity between 0 and 1 mixes a delta lobe
     with non-delta ones, which the oracle does not express, as for plastic's coating.)"""
     import test_mis
 
