@@ -691,6 +691,7 @@ TABLE = (
         "the nested BSDF with its `opacity` (a number or a texture, as a float texture reads it: "
         "the luminance; default 0.5): with that probability the BSDF, else the ray passes on "
         "unchanged (docs/scene-format.md)",
+        ("opacity",),
         wrapper=True,
     ),
     Plugin(
