@@ -58,7 +58,12 @@ M_TEXT, TEXT_RES = 33, 64
 # is, for anisotropic roughness along it (Mitsuba's shading frame; kernels/microfacet.py `_frame`);
 # 0 in the material table, which then shades in sampling.frame(n)'s frame.
 M_DPDU = M_TEXT + TEXT_RES
-MATERIAL_WIDTH = M_DPDU + 3
+# Mitsuba's normalmap and bumpmap wrappers (engine/vertex.py `perturb_normal`): M_NMAP 1 + the
+# texture of a normal map, M_BUMP 1 + the texture of a bump map (0: none), M_BUMP_SCALE the bump
+# map's scale; M_NS0 the unperturbed shading normal at the vertex whose resolved row this is (the
+# frame Mitsuba's shadowing term and side test refer to; vertex.py shading_correction).
+M_NMAP, M_BUMP, M_BUMP_SCALE, M_NS0 = M_DPDU + 3, M_DPDU + 4, M_DPDU + 5, M_DPDU + 6
+MATERIAL_WIDTH = M_NS0 + 3
 
 # --- textured materials: SceneArrays.mat_tex, one row of N_SLOTS + 1 int32 per material ----------
 # The material parameters a texture may drive: column S_* holds the texture of that slot (-1 none),

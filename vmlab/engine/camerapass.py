@@ -343,6 +343,7 @@ def merge_at(scene, params, paths, p, film, grid, found, first, end, pixel_mis, 
             if cos_g == 0.0:
                 continue
             fr, fg, fb = fr * cos_c / cos_g, fg * cos_c / cos_g, fb * cos_c / cos_g
+            fr, fg, fb = fr * corr, fg * corr, fb * corr  # 1 but under a normal or bump map
         pdf_f *= cont_cam
         # the reverse pdf continues the light path, so its roulette is the light vertex's
         pdf_r *= rec[R_CONT]
@@ -501,6 +502,7 @@ def next_event(scene, params, ray_query, paths, p, lobes, pixel_mis):
         corr, cos_to_g = shading_correction(n, ns, w_fix, (lx, ly, lz), False, frame_only(mt, m))
         if corr == 0.0:
             return px, py, pz, lx, ly, lz, 0.0, 0.0, 0.0, 0.0, 0.0
+        cos_to *= corr  # 1 but for a normal or bump map's shadowing term
     pdf_f *= 0.0 if lights.is_delta_light(scene.lights, l) else cont
     pdf_r *= cont
     vm_w_p = vm_w_of(pixel_mis, p, params)
@@ -598,6 +600,7 @@ def connect(scene, params, ray_query, paths, p, lobes, light_vertices, q, pixel_
         corr, cos_cam_g = shading_correction(n, ns, w_fix, (dx, dy, dz), False, frame_only(mt, m))
         if corr == 0.0:
             return px, py, pz, dx, dy, dz, 0.0, 0.0, 0.0, 0.0, 0.0
+        geom *= corr  # 1 but for a normal or bump map's shadowing term
     if is_smooth(
         light_vertices.n, light_vertices.ns, q
     ):  # and the light vertex's adjoint correction

@@ -116,7 +116,7 @@ def gather_at(scene, params, paths, p, pixel_stats, grid, found, first, end):
             mt, m, p_diffuse, p_glossy, ns, w_fix, w_photon, scene.mitsuba_rows
         )
         if smooth:  # photons arrive per geometric area: |w.ns| / |w.n| (camerapass.merge_at)
-            _, cos_g = shading_correction(
+            corr, cos_g = shading_correction(
                 (paths.n[p, 0], paths.n[p, 1], paths.n[p, 2]),
                 ns,
                 w_fix,
@@ -124,7 +124,7 @@ def gather_at(scene, params, paths, p, pixel_stats, grid, found, first, end):
                 False,
                 frame_only(mt, m),
             )
-            k = cos_c / cos_g if cos_g > 0.0 else 0.0
+            k = corr * cos_c / cos_g if cos_g > 0.0 else 0.0  # corr 1 but under normal maps
             fr, fg, fb = fr * k, fg * k, fb * k
         fr_sum += fr * rec[R_THR]
         fg_sum += fg * rec[R_THR + 1]

@@ -13,12 +13,28 @@ stream, and how dVCM is masked (mis.light_on_scatter / mis.camera_on_scatter).
 import math
 
 import numba as nb
+from numba import types
+from numba.extending import overload
 
 from ..accel import spawn
 from ..kernels import bsdf
 from ..kernels.rng import LIGHT_STREAM, V_BSDF, V_ROULETTE, rand, vertex_dim
-from ..kernels.texture import is_textured, material_of, resolve
-from ..layout import EVENT_NONE, EVENT_REFLECT, M_AU, M_AV, M_DPDU, M_IOR, M_TYPE, T_SMALLVCM
+from ..kernels.sampling import frame
+from ..kernels.texture import is_textured, lookup, lookup_grad, material_of, resolve
+from ..layout import (
+    EVENT_NONE,
+    EVENT_REFLECT,
+    M_AU,
+    M_AV,
+    M_BUMP,
+    M_BUMP_SCALE,
+    M_DPDU,
+    M_IOR,
+    M_NMAP,
+    M_NS0,
+    M_TYPE,
+    T_SMALLVCM,
+)
 from ..parallel import stage
 from .common import if_present, surface
 from .mis import (
@@ -68,20 +84,20 @@ def arrive(scene, params, paths, i, in_solid_angle):
     paths.pos[i, 0], paths.pos[i, 1], paths.pos[i, 2] = px, py, pz
     paths.n[i, 0], paths.n[i, 1], paths.n[i, 2] = nx, ny, nz
     paths.mat[i] = m
-    texcoords_and_shading_normal(
-        scene, paths, i, gx * nx + gy * ny + gz * nz < 0.0, scene.mats[m, M_IOR] > 0.0
-    )
-    if_present(paths.row, _resolve_row, (scene, paths, i, m), None)
+    flipped = gx * nx + gy * ny + gz * nz < 0.0
+    texcoords_and_shading_normal(scene, paths, i, flipped, scene.mats[m, M_IOR] > 0.0)
+    if_present(paths.row, _resolve_row, (scene, paths, i, m, flipped), None)
     mt, mi = material_of(scene.mats, scene.mat_tex, paths.row, i, m)
     paths.nonspec[i] = not bsdf.is_delta(mt, mi, -(nx * dx + ny * dy + nz * dz), scene.mitsuba_rows)
     return cos_hit, light
 
 
 @nb.njit(cache=True, inline="always")
-def _resolve_row(scene, paths, i, m):
+def _resolve_row(scene, paths, i, m, flipped):
     """Vertex i's resolved material row (kernels/texture.py) if its material m is textured, with
     the hit's tangent where the row is anisotropic (scene.py makes every anisotropic material
-    resolve per vertex: its frame follows dp/du, kernels/microfacet.py)."""
+    resolve per vertex: its frame follows dp/du, kernels/microfacet.py), and its shading normal
+    perturbed where the material has a normal or bump map (`perturb_normal`)."""
     if is_textured(scene.mat_tex, m):
         resolve(
             scene.mats,
@@ -97,6 +113,8 @@ def _resolve_row(scene, paths, i, m):
             paths.row[i, M_DPDU], paths.row[i, M_DPDU + 1], paths.row[i, M_DPDU + 2] = dp_du(
                 scene, paths, i
             )
+        if paths.row[i, M_NMAP] != 0.0 or paths.row[i, M_BUMP] != 0.0:
+            perturb_normal(scene, paths, i, flipped)
 
 
 @nb.njit(cache=True)
@@ -134,6 +152,177 @@ def dp_du(scene, paths, i):
         -r[1, 0] * ly + r[1, 1] * lx,
         -r[2, 0] * ly + r[2, 1] * lx,
     )
+
+
+# --- Mitsuba 3's normalmap and bumpmap (its src/bsdfs/normalmap.cpp, bumpmap.cpp) ----------------
+# Both replace the shading frame the nested BSDF sees; the perturbed normal becomes the vertex's
+# shading normal (paths.ns), so every technique (light tracing, connections, merging) shades in it
+# through the shading-normal machinery below, and the unperturbed one is kept in the resolved row
+# (M_NS0) for Mitsuba's side test and shadowing term (`shading_correction`). The perturbation is
+# expressed in Mitsuba's unperturbed frame (s = dp/du made orthogonal to n, t = n x s) and read in
+# the frame the material sees: seen from behind a two-sided material, (s, t, -n), as Mitsuba's
+# twosided reads it (it flips the local z axis).
+
+
+@nb.njit(cache=True)
+def mitsuba_dp_duv(scene, paths, i, gn):
+    """(dp/du, dp/dv) at sub-path i's hit with Mitsuba 3's magnitudes: a triangle's from its
+    corners' uv (`dp_du`), its edges p1 - p0, p2 - p0 without uv, coordinate_system(gn) (the
+    unflipped geometric normal) where the uv are degenerate; a sphere's 2 pi (-y, x, 0) and
+    pi (z cos phi, z sin phi, -sqrt(x^2 + y^2)) of its local point, turned to the world."""
+    prim = paths.prim[i]
+    n_tri = scene.tri_v.shape[0]
+    if prim < n_tri:
+        p = scene.tri_v[prim]
+        e1 = (p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2])
+        e2 = (p[2, 0] - p[0, 0], p[2, 1] - p[0, 1], p[2, 2] - p[0, 2])
+        if scene.tri_uv.shape[0] == 0:
+            return e1, e2
+        t = scene.tri_uv[prim]
+        du0, dv0 = t[1, 0] - t[0, 0], t[1, 1] - t[0, 1]
+        du1, dv1 = t[2, 0] - t[0, 0], t[2, 1] - t[0, 1]
+        det = du0 * dv1 - dv0 * du1
+        if det == 0.0:
+            return frame(gn[0], gn[1], gn[2])
+        a, b = dv1 / det, dv0 / det
+        c, d = du1 / det, du0 / det
+        return (
+            (a * e1[0] - b * e2[0], a * e1[1] - b * e2[1], a * e1[2] - b * e2[2]),
+            (d * e2[0] - c * e1[0], d * e2[1] - c * e1[1], d * e2[2] - c * e1[2]),
+        )
+    s = scene.sph[prim - n_tri]
+    ox, oy, oz = paths.pos[i, 0] - s[0], paths.pos[i, 1] - s[1], paths.pos[i, 2] - s[2]
+    rot = scene.sph_rot.shape[0] > 0
+    if rot:
+        r = scene.sph_rot[prim - n_tri]
+        ox, oy, oz = (
+            r[0, 0] * ox + r[1, 0] * oy + r[2, 0] * oz,
+            r[0, 1] * ox + r[1, 1] * oy + r[2, 1] * oz,
+            r[0, 2] * ox + r[1, 2] * oy + r[2, 2] * oz,
+        )
+    rd = math.sqrt(ox * ox + oy * oy)
+    u = (-2.0 * math.pi * oy, 2.0 * math.pi * ox, 0.0)
+    if rd == 0.0:
+        v = (math.pi * s[3], 0.0, 0.0)
+    else:
+        v = (math.pi * oz * ox / rd, math.pi * oz * oy / rd, -math.pi * rd)
+    if rot:
+        u = (
+            r[0, 0] * u[0] + r[0, 1] * u[1] + r[0, 2] * u[2],
+            r[1, 0] * u[0] + r[1, 1] * u[1] + r[1, 2] * u[2],
+            r[2, 0] * u[0] + r[2, 1] * u[1] + r[2, 2] * u[2],
+        )
+        v = (
+            r[0, 0] * v[0] + r[0, 1] * v[1] + r[0, 2] * v[2],
+            r[1, 0] * v[0] + r[1, 1] * v[1] + r[1, 2] * v[2],
+            r[2, 0] * v[0] + r[2, 1] * v[1] + r[2, 2] * v[2],
+        )
+    return u, v
+
+
+@nb.njit(cache=True, inline="always")
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@nb.njit(cache=True, inline="always")
+def _unit(a):
+    """a normalised; a itself where it is zero (a degenerate frame; callers fall back)."""
+    l2 = _dot(a, a)
+    if l2 == 0.0:
+        return a
+    il = 1.0 / math.sqrt(l2)
+    return a[0] * il, a[1] * il, a[2] * il
+
+
+@nb.njit(cache=True, inline="always")
+def _cross(a, b):
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+@nb.njit(cache=True)
+def perturbed_frame(ns, flipped, gn, dpdu, dpdv, wi, nmap, bump, grad):
+    """(n', s') of Mitsuba's normalmap (nmap = the map's rgb, bump False) or bumpmap (bump True,
+    grad = scale * the height's (d/du, d/dv)): the perturbed shading normal and tangent in world
+    space. ns: the vertex's shading normal as the material sees it (turned to the arriving side
+    where `flipped`); gn: the unflipped geometric normal; dpdu, dpdv: `mitsuba_dp_duv`; wi: the
+    direction the path arrives from. Mitsuba flips the local x and y of a normal that wi sees from
+    the other side than the unperturbed frame (its flip_invalid_normals)."""
+    n0 = (-ns[0], -ns[1], -ns[2]) if flipped else ns  # Mitsuba's unflipped sh_frame.n
+    d = _dot(n0, dpdu)
+    sv = (dpdu[0] - d * n0[0], dpdu[1] - d * n0[1], dpdu[2] - d * n0[2])
+    if _dot(sv, sv) > 0.0:
+        s = _unit(sv)
+    else:
+        s = frame(n0[0], n0[1], n0[2])[0]
+    t = _cross(n0, s)
+    if bump:
+        du, dv = _dot(n0, dpdu), _dot(n0, dpdv)
+        pu = (
+            dpdu[0] + n0[0] * (grad[0] - du),
+            dpdu[1] + n0[1] * (grad[0] - du),
+            dpdu[2] + n0[2] * (grad[0] - du),
+        )
+        pv = (
+            dpdv[0] + n0[0] * (grad[1] - dv),
+            dpdv[1] + n0[1] * (grad[1] - dv),
+            dpdv[2] + n0[2] * (grad[1] - dv),
+        )
+        nw = _unit(_cross(pu, pv))
+        if _dot(gn, nw) < 0.0:
+            nw = (-nw[0], -nw[1], -nw[2])
+        x, y, z = _dot(nw, s), _dot(nw, t), _dot(nw, n0)
+    else:
+        x, y, z = 2.0 * nmap[0] - 1.0, 2.0 * nmap[1] - 1.0, 2.0 * nmap[2] - 1.0
+    c = _dot(wi, ns)  # Mitsuba's cos_theta(wi) in the frame the material sees
+    if c * (x * _dot(wi, s) + y * _dot(wi, t) + z * c) <= 0.0:
+        x, y = -x, -y
+    l2 = x * x + y * y + z * z
+    if l2 == 0.0:  # no direction (a texel of 0.5 grey): the unperturbed frame
+        return ns, s
+    il = 1.0 / math.sqrt(l2)
+    x, y, z = x * il, y * il, z * il
+    n = (
+        x * s[0] + y * t[0] + z * ns[0],
+        x * s[1] + y * t[1] + z * ns[1],
+        x * s[2] + y * t[2] + z * ns[2],
+    )
+    if bump:  # Mitsuba's tangent: world dp/du less its part along the local normal, read as local
+        k = x * dpdu[0] + y * dpdu[1] + z * dpdu[2]
+        a, b, e = _unit((dpdu[0] - k * x, dpdu[1] - k * y, dpdu[2] - k * z))
+    else:  # the local x axis less its part along the local normal
+        a, b, e = _unit((1.0 - x * x, -x * y, -x * z))
+    tan = (
+        a * s[0] + b * t[0] + e * ns[0],
+        a * s[1] + b * t[1] + e * ns[1],
+        a * s[2] + b * t[2] + e * ns[2],
+    )
+    return n, tan
+
+
+@nb.njit(cache=True)
+def perturb_normal(scene, paths, i, flipped):
+    """Sub-path i's shading normal (paths.ns) perturbed by its resolved row's normal or bump map
+    (`perturbed_frame`); the unperturbed one into the row's M_NS0, the perturbed tangent into its
+    M_DPDU where the row is anisotropic (kernels/microfacet.py's frame follows it)."""
+    row = paths.row[i]
+    ns = (paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2])
+    sgn = -1.0 if flipped else 1.0
+    gn = (sgn * paths.n[i, 0], sgn * paths.n[i, 1], sgn * paths.n[i, 2])
+    dpdu, dpdv = mitsuba_dp_duv(scene, paths, i, gn)
+    u, v = paths.uv[i, 0], paths.uv[i, 1]
+    bump = row[M_NMAP] == 0.0
+    if bump:
+        gu, gv = lookup_grad(scene.tex_head, scene.tex_data, int(row[M_BUMP]) - 1, u, v)
+        grad, rgb = (row[M_BUMP_SCALE] * gu, row[M_BUMP_SCALE] * gv), (0.0, 0.0, 0.0)
+    else:
+        grad, rgb = (0.0, 0.0), lookup(scene.tex_head, scene.tex_data, int(row[M_NMAP]) - 1, u, v)
+    wi = (-paths.d[i, 0], -paths.d[i, 1], -paths.d[i, 2])
+    n, tan = perturbed_frame(ns, flipped, gn, dpdu, dpdv, wi, rgb, bump, grad)
+    row[M_NS0], row[M_NS0 + 1], row[M_NS0 + 2] = ns
+    paths.ns[i, 0], paths.ns[i, 1], paths.ns[i, 2] = n
+    if row[M_AU] != row[M_AV]:
+        row[M_DPDU], row[M_DPDU + 1], row[M_DPDU + 2] = tan
 
 
 @nb.njit(cache=True)
@@ -328,10 +517,45 @@ def is_smooth(n, ns, i):
 
 @nb.njit(cache=True, inline="always")
 def frame_only(mats, m):
-    """Row m's scattering is tested in its shading frame only (shading_correction's `frame_only`):
-    Mitsuba 3's models (kernels/microfacet.py), which Mitsuba tests against no geometric normal,
-    and every transmissive material (its shading frame alone tells reflection from refraction)."""
-    return mats[m, M_TYPE] != T_SMALLVCM or mats[m, M_IOR] > 0.0
+    """(in_frame, ns0) of row m: whether its scattering is tested in its shading frame only
+    (shading_correction's `in_frame`): Mitsuba 3's models (kernels/microfacet.py), which Mitsuba
+    tests against no geometric normal, and every transmissive material (its shading frame alone
+    tells reflection from refraction); and the unperturbed shading normal where a normal or bump
+    map perturbed the frame (a resolved row's M_NS0; zero elsewhere)."""
+    return (
+        mats[m, M_TYPE] != T_SMALLVCM or mats[m, M_IOR] > 0.0,
+        (mats[m, M_NS0], mats[m, M_NS0 + 1], mats[m, M_NS0 + 2]),
+    )
+
+
+def frame_info(in_frame):
+    """shading_correction's last argument as (in_frame, ns0): `frame_only`'s pair as it is, a bare
+    in_frame flag (a caller without a material row) with no perturbation."""
+    return in_frame if isinstance(in_frame, tuple) else (in_frame, (0.0, 0.0, 0.0))
+
+
+@overload(frame_info, inline="always")
+def _frame_info(in_frame):
+    if isinstance(in_frame, types.Boolean):
+        return lambda in_frame: (in_frame, (0.0, 0.0, 0.0))
+    return lambda in_frame: in_frame
+
+
+@nb.njit(cache=True, inline="always")
+def mapped_factor(ns0, ns, w_light):
+    """The factor Mitsuba's normalmap and bumpmap put on the nested BSDF's value towards w_light
+    (the direction towards the light: w_gen on camera sub-paths, w_fix on light sub-paths; both
+    renderers' radiance BSDF): 0 where w_light lies on different sides of the unperturbed normal
+    ns0 and the perturbed ns, else the microfacet shadowing term of Estevez et al., "A
+    Microfacet-Based Shadowing Function to Solve the Bump Terminator Problem" (Ray Tracing Gems
+    2019), 2 / (1 + sqrt(1 + a2 tan^2 theta_l)), a2 = min(tan^2 theta_n / 8, 1), both angles
+    measured from ns0 (Mitsuba's use_shadowing_function, on by default)."""
+    c0 = _dot(ns0, w_light)
+    if c0 * _dot(ns, w_light) <= 0.0:
+        return 0.0
+    cn = _dot(ns0, ns)
+    a2 = min(0.125 * max(0.0, 1.0 - cn * cn) / (cn * cn), 1.0)
+    return 2.0 / (1.0 + math.sqrt(1.0 + a2 * max(0.0, 1.0 - c0 * c0) / (c0 * c0)))
 
 
 @nb.njit(cache=True)
@@ -340,11 +564,14 @@ def shading_correction(n, ns, w_fix, w_gen, from_light, in_frame):
     n (on the same side; all four 3-tuples): the adjoint correction on light sub-paths
     (from_light), 1 on camera sub-paths; factor 0 when w_gen leaves through the other side of the
     geometric surface while the BSDF reflected it (shading normals must not leak light through a
-    reflective surface), unless in_frame (the row's `frame_only`): then, as in Mitsuba 3, the
-    shading frame alone decides, and the ray leaves on the geometric side w_gen points to
-    (accel.spawn). Mitsuba's delta reflections about a tilted normal (a conductor, plastic's
-    coating, glass) fall below the facet often enough at grazing angles that dropping them shows
-    against Mitsuba (tests/test_mitsuba_frames.py)."""
+    reflective surface), unless in_frame (the row's `frame_only`, or a bare flag): then, as in
+    Mitsuba 3, the shading frame alone decides, and the ray leaves on the geometric side w_gen
+    points to (accel.spawn). Mitsuba's delta reflections about a tilted normal (a conductor,
+    plastic's coating, glass) fall below the facet often enough at grazing angles that dropping
+    them shows against Mitsuba (tests/test_mitsuba_frames.py). Where a normal or bump map
+    perturbed ns, the factor carries Mitsuba's side test and shadowing term (`mapped_factor`) on
+    both kinds of sub-path."""
+    in_frame, ns0 = frame_info(in_frame)
     nx, ny, nz = n
     sx, sy, sz = ns
     wfx, wfy, wfz = w_fix
@@ -353,9 +580,15 @@ def shading_correction(n, ns, w_fix, w_gen, from_light, in_frame):
     cgg = nx * wgx + ny * wgy + nz * wgz
     if cgg == 0.0 or (cgf * cgg <= 0.0 and not in_frame):
         return 0.0, 0.0
+    k = 1.0
+    if ns0[2] != 0.0 or ns0[0] != 0.0 or ns0[1] != 0.0:  # a normal or bump map (frame_only)
+        k = mapped_factor(ns0, ns, w_fix if from_light else w_gen)
+        if k == 0.0:
+            return 0.0, 0.0
     if not from_light:
-        return 1.0, abs(cgg)
+        return k, abs(cgg)
     den = abs(cgf) * abs(sx * wgx + sy * wgy + sz * wgz)
     if den == 0.0:
         return 0.0, 0.0
-    return abs(sx * wfx + sy * wfy + sz * wfz) * abs(cgg) / den, abs(cgg)
+    corr = abs(sx * wfx + sy * wfy + sz * wfz) * abs(cgg) / den
+    return (corr if k == 1.0 else corr * k), abs(cgg)

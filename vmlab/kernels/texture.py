@@ -112,6 +112,36 @@ def lookup(head, data, t, u, v):
     return r, g, b
 
 
+@nb.njit(cache=True)
+def lookup_grad(head, data, t, u, v):
+    """(d/du, d/dv) of texture t's luminance at (u, v), a bitmap's: the derivative of the bilinear
+    interpolant within the texel cell (u, v) lies in, 0 for nearest filtering (Mitsuba's
+    bitmap.cpp eval_1_grad, which a bump map reads). The cell's four texels are `lookup`'s."""
+    h = head[t]
+    if h[H_FILTER] == 0.0:
+        return 0.0, 0.0
+    su, sv = h[H_SU], h[H_SV]
+    u, v = su * u + h[H_OU], sv * v + h[H_OV]
+    off, w, ht, mode = int(h[H_OFF]), int(h[H_W]), int(h[H_H]), int(h[H_WRAP])
+    fx, fy = u * w - 0.5, v * ht - 0.5
+    x0, y0 = np.floor(fx), np.floor(fy)
+    ax, ay = fx - x0, fy - y0
+    xs = (_wrap(int(x0), w, mode), _wrap(int(x0) + 1, w, mode))
+    ys = (_wrap(int(y0), ht, mode), _wrap(int(y0) + 1, ht, mode))
+    f00 = _luminance(data, off + 3 * (ys[0] * w + xs[0]))
+    f10 = _luminance(data, off + 3 * (ys[0] * w + xs[1]))
+    f01 = _luminance(data, off + 3 * (ys[1] * w + xs[0]))
+    f11 = _luminance(data, off + 3 * (ys[1] * w + xs[1]))
+    dx = (1.0 - ay) * (f10 - f00) + ay * (f11 - f01)
+    dy = (1.0 - ax) * (f01 - f00) + ax * (f11 - f10)
+    return su * w * dx, sv * ht * dy
+
+
+@nb.njit(cache=True, inline="always")
+def _luminance(data, k):
+    return 0.212671 * data[k] + 0.715160 * data[k + 1] + 0.072169 * data[k + 2]
+
+
 @nb.njit(cache=True, inline="always")
 def is_textured(mat_tex, m):
     """Material m is textured (mat_tex is empty in a scene without textures)."""
@@ -317,6 +347,10 @@ class TextureTable:
         self.peak.append(float(texels.max()) if len(texels) else 0.0)
         return len(self.head) - 1
 
+    def kind(self, t):
+        """Texture t's type: "bitmap" or "checkerboard"."""
+        return "checkerboard" if self.head[t][H_TYPE] == TX_CHECKERBOARD else "bitmap"
+
     def _to_uv(self, v, key):
         if v is None:
             return (1.0, 1.0), (0.0, 0.0)
@@ -331,10 +365,13 @@ class TextureTable:
             pair.append(tuple(self.c.number(e, f"{key}.{name}") for e in x))
         return pair
 
-    def arrays(self, mat_tex):
-        """(tex_head, tex_data, mat_tex) for Scene, or None when no material is textured."""
+    def arrays(self, mat_tex, mapped=None):
+        """(tex_head, tex_data, mat_tex) for Scene, or None when no material is textured. mapped:
+        per material, whether a normal or bump map perturbs its frame (it is then resolved per
+        vertex too, engine/vertex.py)."""
         mat_tex = np.asarray(mat_tex, np.int32).reshape(-1, N_SLOTS + 1)
-        if not np.any(mat_tex[:, :N_SLOTS] >= 0):
+        mapped = np.zeros(len(mat_tex), bool) if mapped is None else np.asarray(mapped, bool)
+        if not np.any(mat_tex[:, :N_SLOTS] >= 0) and not mapped.any():
             return None
-        mat_tex[:, N_SLOTS] = np.any(mat_tex[:, :N_SLOTS] >= 0, axis=1)
+        mat_tex[:, N_SLOTS] = np.any(mat_tex[:, :N_SLOTS] >= 0, axis=1) | mapped
         return np.array(self.head).reshape(-1, TEX_HEAD), np.concatenate(self.data), mat_tex

@@ -13,6 +13,8 @@ from ..layout import (
     M_AU,
     M_AV,
     M_BACK,
+    M_BUMP,
+    M_BUMP_SCALE,
     M_CONT,
     M_DIST,
     M_ETA,
@@ -23,6 +25,7 @@ from ..layout import (
     M_KD,
     M_KM,
     M_KS,
+    M_NMAP,
     M_NONLIN,
     M_SPEC,
     M_SPW,
@@ -271,6 +274,38 @@ def _textures(c, m, key, t, table, slots):
     return m
 
 
+# Mitsuba's normalmap and bumpmap wrappers, keys of every type but twosided (engine/vertex.py
+# perturb_normal): `normalmap` a texture (its rgb mapped by 2 rgb - 1 into the shading frame; raw
+# = true as Mitsuba wants it), `bumpmap` a table {texture = a bitmap (its luminance the height),
+# scale = 1}.
+MAP_KEYS = {"normalmap", "bumpmap"}
+
+
+def _maps(c, m, key, table, row):
+    """The material's normal or bump map into row (M_NMAP, M_BUMP, M_BUMP_SCALE); whether it has
+    one."""
+    if "normalmap" in m and "bumpmap" in m:
+        c.fail(f"{key}.bumpmap", "give normalmap or bumpmap, not both")
+    if "normalmap" in m:
+        v = m["normalmap"]
+        if not isinstance(v, (dict, str)):
+            c.fail(f"{key}.normalmap", f"expected a texture (table or name), got {v!r}")
+        row[M_NMAP] = table.get(v, f"{key}.normalmap")[0] + 1.0
+        return True
+    if "bumpmap" in m:
+        v = m["bumpmap"]
+        if not isinstance(v, dict):
+            c.fail(f"{key}.bumpmap", f"expected a table {{texture, scale}}, got {v!r}")
+        c.check_keys(v, {"texture", "scale"}, f"{key}.bumpmap", required=("texture",))
+        t = table.get(v["texture"], f"{key}.bumpmap.texture")[0]
+        if table.kind(t) != "bitmap":
+            c.fail(f"{key}.bumpmap.texture", "a bump map's height is a bitmap (its gradient)")
+        row[M_BUMP] = t + 1.0
+        row[M_BUMP_SCALE] = c.number(v.get("scale", 1.0), f"{key}.bumpmap.scale")
+        return True
+    return False
+
+
 def parse_materials(c, mats_doc):
     """(names, rows) of the scene's materials, in file order; c is the file's `Fields`. Rows past
     len(names) are hidden: the black back face of one-sided materials."""
@@ -287,16 +322,18 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
     one_sided, types = [], {}
     table = TextureTable(c, scene_file, textures_doc)
     mat_tex = np.full((len(names), N_SLOTS + 1), -1, np.int32)
+    mapped = np.zeros(len(names), bool)
     for i, (mname, m) in enumerate(mats_doc.items()):
         key = f"materials.{mname}"
         t = c.choice(m, key, list(MATERIAL_KEYS))
-        c.check_keys(m, MATERIAL_KEYS[t], key)
+        c.check_keys(m, MATERIAL_KEYS[t] | (MAP_KEYS if t != "twosided" else set()), key)
         types[mname] = t
         if t == "twosided":
             continue
         m = _textures(c, m, key, t, table, mat_tex[i])
         row = np.zeros(MATERIAL_WIDTH)
         row[M_IOR] = -1.0
+        mapped[i] = _maps(c, m, key, table, row)
         if t == "diffuse":
             if "albedo" in m and "reflectance" in m:
                 c.fail(f"{key}.reflectance", "give reflectance (or its alias albedo), not both")
@@ -359,6 +396,7 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
         row[M_BACK] = 0.0 if back is None else back + 1.0
         rows[i] = row
         mat_tex[i] = mat_tex[front]
+        mapped[i] = mapped[front]
     rows = np.array(rows)
     if one_sided:
         black = np.zeros(MATERIAL_WIDTH)
@@ -366,7 +404,8 @@ def parse_textured_materials(c, mats_doc, textures_doc=None, scene_file=None):
         rows[one_sided, M_BACK] = len(rows) + 1.0
         rows = np.vstack([rows, black])
         mat_tex = np.vstack([mat_tex, np.full((1, N_SLOTS + 1), -1, np.int32)])
-    return names, rows, table.arrays(mat_tex)
+        mapped = np.append(mapped, False)
+    return names, rows, table.arrays(mat_tex, mapped)
 
 
 def _named(c, m, key, name, names, rows, mats_types):
