@@ -190,6 +190,7 @@ def _shapes(rep, mi, ms, doc, tr, scene, path):
                 scene,
                 i,
                 m,
+                doc.get("textures", {}),
             )
 
 
@@ -220,17 +221,21 @@ def _param(mi, obj, name):
 TRANSMISSIVE = ("glass", "dielectric", "thindielectric", "roughdielectric")
 
 
-WRAPPERS = ("Mask", "BumpMap", "NormalMap", "BlendBSDF")  # vmlab warns, reads the inner BSDF
+WRAPPERS = ("Mask", "BlendBSDF")  # vmlab warns, reads the inner BSDF
+MAPS = {"normalmap.": "normalmap", "nested_texture.": "bumpmap"}  # traverse's keys of each map
 
 
-def _bsdf(rep, mi, where, mats, mdoc, scene, i, shape):
+def _bsdf(rep, mi, where, mats, mdoc, scene, i, shape, textures=None):
     bsdf = shape.bsdf()
     kind = _kind(bsdf)
     if kind in WRAPPERS:
         rep.notes.append(f"{where}: Mitsuba's {kind} is not translated (warned), not compared")
         return
     p = mi.traverse(bsdf)
-    two_sided = kind == "TwoSided"
+    # a normal or bump map inside Mitsuba's twosided or around it (vmlab reads both alike)
+    front = "brdf_0." if kind == "TwoSided" else ""
+    prefix = _maps(rep, where, mdoc, scene, i, p, front, textures or {})
+    two_sided = kind == "TwoSided" or any(k.startswith(prefix + "brdf_0.") for k in p.keys())
     t = mdoc["type"]
     if t == "twosided":
         names = scene.material_names
@@ -244,7 +249,48 @@ def _bsdf(rep, mi, where, mats, mdoc, scene, i, shape):
         return
     if t not in TRANSMISSIVE + ("black",):  # nor to one that transmits or reflects nothing
         rep.same(where, "two-sided", mdoc.get("two_sided", True), two_sided)
-    _params(rep, mi, where, mdoc, scene, i, shape, p, "brdf_0." if two_sided else "", bsdf)
+    if kind != "TwoSided" and two_sided:
+        prefix += "brdf_0."
+    _params(rep, mi, where, mdoc, scene, i, shape, p, prefix, bsdf)
+
+
+def _maps(rep, where, mdoc, scene, i, p, prefix, textures):
+    """A normalmap or bumpmap at prefix in Mitsuba's parameters p against the material's (its
+    kind, a bump map's scale, the texels as read: file and size; Mitsuba keeps an integer file's
+    codes, decoded here as vmlab's texture is, raw or sRGB) when either side has one; the prefix
+    of the nested BSDF's parameters. textures: the scene's [textures] tables."""
+    from ..kernels.texture import srgb_to_linear
+    from ..layout import H_H, H_OFF, H_W, M_BUMP, M_BUMP_SCALE, M_NMAP
+
+    keys = [k for k in p.keys() if k.startswith(prefix)]
+    theirs = next((v for k, v in MAPS.items() if any(q.startswith(prefix + k) for q in keys)), None)
+    ours = "normalmap" if "normalmap" in mdoc else "bumpmap" if "bumpmap" in mdoc else None
+    if theirs is None and ours is None:
+        return prefix
+    rep.same(where, "normal or bump map", ours, theirs)
+    if theirs is None or ours != theirs:
+        return prefix + ("nested_bsdf." if theirs else "")
+    a, row = scene.arrays, scene.arrays.mats[i]
+    t = int(row[M_NMAP if ours == "normalmap" else M_BUMP]) - 1
+    if ours == "bumpmap":
+        rep.value(where, "bumpmap scale", row[M_BUMP_SCALE], p[prefix + "scale"])
+    key = prefix + ("normalmap.data" if ours == "normalmap" else "nested_texture.data")
+    if key in p.keys() and t >= 0:
+        data = np.array(p[key])
+        if data.dtype.kind in "ui":
+            data = data / float(np.iinfo(data.dtype).max)
+            tex = mdoc[ours] if ours == "normalmap" else mdoc[ours]["texture"]
+            if not (textures.get(tex, {}) if isinstance(tex, str) else tex).get("raw", False):
+                data = srgb_to_linear(data)
+        h = a.tex_head[t]
+        w, ht, off = int(h[H_W]), int(h[H_H]), int(h[H_OFF])
+        texels = a.tex_data[off : off + 3 * w * ht].reshape(ht, w, 3)
+        if data.ndim == 3 and data.shape[2] == 1:
+            texels = texels[..., :1]
+        rep.same(where, f"{ours} texture size", texels.shape, data.shape)
+        if texels.shape == data.shape:
+            rep.value(where, f"{ours} texels", texels.ravel(), data.ravel(), rtol=1e-3, atol=1e-4)
+    return prefix + "nested_bsdf."
 
 
 def _params(rep, mi, where, mdoc, scene, i, shape, p, prefix, bsdf):

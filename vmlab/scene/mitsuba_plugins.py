@@ -84,8 +84,6 @@ def _checkerboard(x, node, p):
 
 WRAPPED = {
     "mask": "its opacity ignored (opaque)",
-    "bumpmap": "the bump map ignored",
-    "normalmap": "the normal map ignored",
     "blendbsdf": "rendered as its first nested BSDF",
     "coating": "the coating layer dropped",
     "roughcoating": "the coating layer dropped",
@@ -117,6 +115,56 @@ def _wrapped(x, node, p, two_sided):
         x.fail(node, f"{t} without a nested <bsdf>")
     x.warn(node, f"bsdf {t!r} is not supported: {WRAPPED[t]}")
     return x.bsdf(inner[0], two_sided)
+
+
+MAP_FLAGS = ("flip_invalid_normals", "use_shadowing_function")  # both on in vmlab, as by default
+
+
+def _perturbed(x, node, p, two_sided, key, value):
+    """The nested BSDF's material with the scene format's `normalmap` or `bumpmap` key (`key`,
+    `value`; engine/vertex.py perturb_normal): Mitsuba's normalmap and bumpmap wrappers."""
+    t = node.attrib.get("type")
+    for k in MAP_FLAGS:
+        if not x.number(p, k, True, ("boolean",)):
+            x.warn(p.get(k, node), f"{k} = false is not supported: true used")
+    inner = p.pop("#bsdf", [])
+    x.leftover(node, p)
+    if len(inner) != 1:
+        x.fail(node, f"{t} takes one nested <bsdf>, got {len(inner)}")
+    nested = inner[0]
+    out = x.bsdf(nested, two_sided)
+    if out is None:
+        return None
+    if out["type"] == "twosided" or "normalmap" in out or "bumpmap" in out:
+        x.warn(node, f"bsdf {t!r} around {nested.attrib.get('type')!r} is not supported: dropped")
+        return out
+    if nested.attrib.get("type") == "twosided":
+        x.warn(
+            node,
+            f"{t} around twosided: read as twosided around {t} (the map's tangent directions "
+            "mirror on the back face)",
+        )
+    out[key] = value
+    return out
+
+
+def _normalmap(x, node, p, two_sided):
+    tex = x.color(p, "normalmap")
+    if not isinstance(tex, (str, dict)):
+        x.fail(node, 'normalmap takes a <texture name="normalmap"> (a bitmap, raw = true)')
+    return _perturbed(x, node, p, two_sided, "normalmap", tex)
+
+
+def _bumpmap(x, node, p, two_sided):
+    nodes = p.pop("#texture", [])
+    nodes += [p.pop(k) for k in [k for k, c in p.items() if k[0] != "#" and c.tag == "texture"]]
+    if len(nodes) != 1:
+        x.fail(node, f"bumpmap takes one nested <texture>, got {len(nodes)}")
+    tex = x.texture(nodes[0])
+    if not isinstance(tex, (str, dict)):
+        x.fail(nodes[0], "bumpmap takes a bitmap texture")
+    bump = {"texture": tex, "scale": x.number(p, "scale", 1.0)}
+    return _perturbed(x, node, p, two_sided, "bumpmap", bump)
 
 
 def _null(x, node, p):
@@ -663,10 +711,29 @@ TABLE = (
     ),
     Plugin(
         "bsdf",
+        ("normalmap",),
+        _normalmap,
+        "the nested BSDF with `normalmap` = the texture (its rgb mapped by 2 rgb - 1 into the "
+        "shading frame, Mitsuba's flip of invalid normals and shadowing term); around a twosided "
+        "warned (read as twosided around the map)",
+        ("normalmap", *MAP_FLAGS),
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
+        ("bumpmap",),
+        _bumpmap,
+        "the nested BSDF with `bumpmap` = {texture, scale}: the bitmap's height gradient "
+        "(bilinear) perturbs dp/du, dp/dv and the shading normal; around a twosided warned",
+        ("scale", *MAP_FLAGS),
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
         tuple(WRAPPED),
         _wrapped,
-        "warned: the nested BSDF, the wrapper's own parameters dropped with it (opacity, bump "
-        "and normal maps, coating; blend: its first BSDF)",
+        "warned: the nested BSDF, the wrapper's own parameters dropped with it (opacity, "
+        "coating; blend: its first BSDF)",
         wrapper=True,
     ),
     Plugin(
