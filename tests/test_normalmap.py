@@ -12,7 +12,9 @@ path tracer on the same PLY floor wrapped as twosided(normalmap(diffuse)) and
 twosided(bumpmap(diffuse)); tests/stats.py's per-block Welch tests (4x4 blocks of 8x8 pixels and
 the mean) at ALPHA, each asserting its power claim CLAIM (the smallest uniform relative error
 rejected with probability 0.95). The same comparison rejects the floor without its map (what vmlab
-rendered before: the wrapper dropped with a warning).
+rendered before: the wrapper dropped with a warning). Two spheres imported from Mitsuba XML (a
+normal map with a to_uv scale, a bump map on a turned sphere) test the spheres' dp/du and dp/dv
+and the importer the same way.
 """
 
 import os
@@ -30,7 +32,7 @@ from vmlab.kernels.texture import lookup, lookup_grad
 from vmlab.scene.format import build_scene
 
 RES, B, SPP, MAX_LEN, BLOCK = 32, 8, 64, 6, 8
-CLAIM = 0.02
+CLAIM = 0.01
 needs_mitsuba = pytest.mark.skipif(
     not mitsuba_reference.available(),
     reason="Mitsuba 3 (pip install mitsuba, variant scalar_rgb) is not installed",
@@ -152,6 +154,96 @@ def test_the_comparison_rejects_the_unperturbed_floor(kind, tmp_path_factory):
     folder = str(tmp_path_factory.mktemp(f"{kind}-plain"))
     doc = floor_doc(vmlab_floor(kind, "", plain=True))
     imgs = batches(build_scene(doc, os.path.join(folder, "a.toml")), "pt", RES, B, SPP, seed=22)[0]
+    assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA
+
+
+# --- spheres from Mitsuba XML -------------------------------------------------------------------
+# Two spheres through the importer: a normal-mapped roughplastic (the map's to_uv scaled by 3) and
+# a bump-mapped diffuse (scale 2) turned by its to_world, under two point lights (no sky: blocks
+# that see nothing are black in both renderers). Their dp/du and dp/dv (2 pi and pi times the
+# local parameterisation's, turned) orient and scale the maps; the same comparison rejects the
+# spheres without their maps.
+SPHERES = """<scene version="3.0.0">
+  <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+  <sensor type="perspective"><float name="fov" value="50"/>
+    <transform name="to_world"><lookat origin="0,-4,1" target="0,0,0" up="0,0,1"/></transform>
+    <film type="hdrfilm"><integer name="width" value="32"/><integer name="height" value="32"/>
+      <rfilter type="box"/></film>
+  </sensor>
+  <shape type="sphere"><point name="center" value="-1,0,0"/><float name="radius" value="0.9"/>
+    <bsdf type="normalmap">
+      <texture name="normalmap" type="bitmap">
+        <string name="filename" value="normals.png"/><boolean name="raw" value="true"/>
+        <transform name="to_uv"><scale value="3"/></transform>
+      </texture>
+      <bsdf type="roughplastic"><float name="alpha" value="0.1"/></bsdf>
+    </bsdf>
+  </shape>
+  <shape type="sphere">
+    <transform name="to_world">
+      <scale value="0.9"/><rotate x="1" angle="60"/><translate value="1,0,0"/>
+    </transform>
+    <bsdf type="twosided"><bsdf type="bumpmap">
+      <texture type="bitmap">
+        <string name="filename" value="height.png"/><boolean name="raw" value="true"/>
+      </texture>
+      <float name="scale" value="2"/>
+      <bsdf type="diffuse"/>
+    </bsdf></bsdf>
+  </shape>
+  <emitter type="point"><point name="position" value="-2,-3,3"/><rgb name="intensity" value="20"/>
+  </emitter>
+  <emitter type="point"><point name="position" value="3,-2,-1"/><rgb name="intensity" value="10"/>
+  </emitter>
+</scene>
+"""
+SPHERES_CLAIM = 0.03  # darker than the floor (point lights alone): noisier blocks
+PLAIN_SPHERES = SPHERES.replace('<bsdf type="normalmap">', '<bsdf type="twosided">').replace(
+    '<bsdf type="bumpmap">', '<bsdf type="twosided">'
+)
+
+
+def spheres_file(folder, text=SPHERES):
+    normal_png(str(folder))
+    height_png(str(folder))
+    path = folder / "spheres.xml"
+    path.write_text(text)
+    return str(path)
+
+
+def spheres_reference(tmp_path_factory):
+    if "spheres" not in _CACHE:
+        import mitsuba as mi
+
+        mi.set_variant("scalar_rgb")
+        loaded = mi.load_file(spheres_file(tmp_path_factory.mktemp("spheres-ref")))
+        _CACHE["spheres"] = np.array(
+            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
+    return _CACHE["spheres"]
+
+
+@needs_mitsuba
+@pytest.mark.parametrize("algorithm", ["pt", pytest.param("bpt", marks=pytest.mark.full), "vcm"])
+def test_mapped_spheres_from_xml_agree_with_mitsuba(algorithm, tmp_path, tmp_path_factory):
+    from vmlab.scene.mitsuba_xml import load_xml
+
+    ref = spheres_reference(tmp_path_factory)
+    scene = load_xml(spheres_file(tmp_path), report=lambda w: None)
+    imgs = batches(scene, algorithm, RES, B, SPP, seed=23, max_length=MAX_LEN)[0]
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    err = detectable_error(ref, imgs, block=BLOCK)
+    assert p > ALPHA, f"spheres {algorithm}: p = {p:.2e}"
+    assert err < SPHERES_CLAIM, f"spheres {algorithm}: detectable error {err:.4f}"
+
+
+@needs_mitsuba
+def test_the_comparison_rejects_the_spheres_without_maps(tmp_path, tmp_path_factory):
+    from vmlab.scene.mitsuba_xml import load_xml
+
+    ref = spheres_reference(tmp_path_factory)
+    scene = load_xml(spheres_file(tmp_path, PLAIN_SPHERES), report=lambda w: None)
+    imgs = batches(scene, "pt", RES, B, SPP, seed=24, max_length=MAX_LEN)[0]
     assert agreement_pvalue(ref, imgs, block=BLOCK) < ALPHA
 
 

@@ -11,7 +11,8 @@ vmlab tessellating curved primitives with their area kept):
   triangle count of a mesh, its area emitter's radiance, and its BSDF as vmlab's material row
   holds it: sidedness, colours (reflectance, specular, transmittance), the IOR ratio as Mitsuba
   resolves named IORs, conductor eta and k, roughness and the microfacet distribution; a bitmap
-  or checkerboard on a diffuse reflectance at sample uvs;
+  or checkerboard on a diffuse reflectance at sample uvs; a normalmap or bumpmap wrapper's kind,
+  scale and texels (the nested BSDF compared as above);
 - each other emitter: point and spot intensity and position, directional irradiance and
   direction, constant radiance, envmap scale.
 

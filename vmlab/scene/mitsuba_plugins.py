@@ -715,7 +715,8 @@ TABLE = (
         _normalmap,
         "the nested BSDF with `normalmap` = the texture (its rgb mapped by 2 rgb - 1 into the "
         "shading frame, Mitsuba's flip of invalid normals and shadowing term); around a twosided "
-        "warned (read as twosided around the map)",
+        "warned (read as twosided around the map); `flip_invalid_normals` or "
+        "`use_shadowing_function` false warned (true used)",
         ("normalmap", *MAP_FLAGS),
         wrapper=True,
     ),
@@ -724,7 +725,8 @@ TABLE = (
         ("bumpmap",),
         _bumpmap,
         "the nested BSDF with `bumpmap` = {texture, scale}: the bitmap's height gradient "
-        "(bilinear) perturbs dp/du, dp/dv and the shading normal; around a twosided warned",
+        "(bilinear) perturbs dp/du, dp/dv and the shading normal; around a twosided and the "
+        "two flags false warned, as for normalmap",
         ("scale", *MAP_FLAGS),
         wrapper=True,
     ),
