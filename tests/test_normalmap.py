@@ -6,13 +6,15 @@ the tangent), the bump map's gradient against finite differences of the bilinear
 against Mitsuba's own eval_1_grad, and the shadowing term (Estevez et al. 2019) by hand.
 
 Renders: a diffuse floor under a small lamp, its texture coordinates the floor's x, y scaled to
-[0, 1], perturbed by an 8x8 normal map (raw PNG: tangent-plane tilts up to 37 degrees that vary
-along u and v) or by an 8x8 height map (scale 0.5: tilts up to 45 degrees), against Mitsuba 3's
+[0, 1], perturbed by an 8x8 normal map (raw PNG: tangent-plane tilts up to 34 degrees that vary
+along u and v) or by an 8x8 height map (scale 0.5: tilts up to 22 degrees), against Mitsuba 3's
 path tracer on the same PLY floor wrapped as twosided(normalmap(diffuse)) and
 twosided(bumpmap(diffuse)); tests/stats.py's per-block Welch tests (4x4 blocks of 8x8 pixels and
 the mean) at ALPHA, each asserting its power claim CLAIM (the smallest uniform relative error
 rejected with probability 0.95). The same comparison rejects the floor without its map (what vmlab
-rendered before: the wrapper dropped with a warning). Two spheres imported from Mitsuba XML (a
+rendered before: the wrapper dropped with a warning), and vmlab without Mitsuba's shadowing term
+fails the normal map's pt and vcm comparisons (vcm p = 1e-5; the bump map's milder tilts do not
+show it at this size, the kernel test of the term does). Two spheres imported from Mitsuba XML (a
 normal map with a to_uv scale, a bump map on a turned sphere) test the spheres' dp/du and dp/dv
 and the importer the same way.
 """
