@@ -122,7 +122,8 @@ MAP_FLAGS = ("flip_invalid_normals", "use_shadowing_function")  # both on in vml
 
 def _perturbed(x, node, p, two_sided, key, value):
     """The nested BSDF's material with the scene format's `normalmap` or `bumpmap` key (`key`,
-    `value`; engine/vertex.py perturb_normal): Mitsuba's normalmap and bumpmap wrappers."""
+    `value`; engine/vertex.py perturb_normal): Mitsuba's normalmap and bumpmap wrappers. value
+    None: a map vmlab cannot read, warned and dropped."""
     t = node.attrib.get("type")
     for k in MAP_FLAGS:
         if not x.number(p, k, True, ("boolean",)):
@@ -133,8 +134,8 @@ def _perturbed(x, node, p, two_sided, key, value):
         x.fail(node, f"{t} takes one nested <bsdf>, got {len(inner)}")
     nested = inner[0]
     out = x.bsdf(nested, two_sided)
-    if out is None:
-        return None
+    if out is None or value is None:
+        return out
     if out["type"] == "twosided" or "normalmap" in out or "bumpmap" in out:
         x.warn(node, f"bsdf {t!r} around {nested.attrib.get('type')!r} is not supported: dropped")
         return out
@@ -151,20 +152,31 @@ def _perturbed(x, node, p, two_sided, key, value):
 def _normalmap(x, node, p, two_sided):
     tex = x.color(p, "normalmap")
     if not isinstance(tex, (str, dict)):
-        x.fail(node, 'normalmap takes a <texture name="normalmap"> (a bitmap, raw = true)')
+        x.warn(
+            node,
+            "bsdf 'normalmap' is not supported: the normal map ignored (it takes a "
+            '<texture name="normalmap">, a bitmap)',
+        )
+        tex = None
     return _perturbed(x, node, p, two_sided, "normalmap", tex)
 
 
 def _bumpmap(x, node, p, two_sided):
     nodes = p.pop("#texture", [])
     nodes += [p.pop(k) for k in [k for k, c in p.items() if k[0] != "#" and c.tag == "texture"]]
-    if len(nodes) != 1:
-        x.fail(node, f"bumpmap takes one nested <texture>, got {len(nodes)}")
-    tex = x.texture(nodes[0])
-    if not isinstance(tex, (str, dict)):
-        x.fail(nodes[0], "bumpmap takes a bitmap texture")
-    bump = {"texture": tex, "scale": x.number(p, "scale", 1.0)}
-    return _perturbed(x, node, p, two_sided, "bumpmap", bump)
+    scale = x.number(p, "scale", 1.0)
+    tex = x.texture(nodes[0]) if len(nodes) == 1 else None
+    src = x.textures.get(tex, {}) if isinstance(tex, str) else tex
+    if not isinstance(src, dict) or src.get("type") != "bitmap":
+        # only a bitmap has a gradient (Mitsuba's eval_1_grad; its others raise)
+        what = f"a {nodes[0].attrib.get('type')} texture" if nodes else "no texture"
+        what = what if len(nodes) < 2 else f"{len(nodes)} textures"
+        x.warn(
+            node,
+            f"bsdf 'bumpmap' is not supported: the bump map ignored (of {what}; it takes a bitmap)",
+        )
+        return _perturbed(x, node, p, two_sided, "bumpmap", None)
+    return _perturbed(x, node, p, two_sided, "bumpmap", {"texture": tex, "scale": scale})
 
 
 def _null(x, node, p):
