@@ -590,5 +590,6 @@ def shading_correction(n, ns, w_fix, w_gen, from_light, in_frame):
     den = abs(cgf) * abs(sx * wgx + sy * wgy + sz * wgz)
     if den == 0.0:
         return 0.0, 0.0
-    corr = abs(sx * wfx + sy * wfy + sz * wfz) * abs(cgg) / den
-    return (corr if k == 1.0 else corr * k), abs(cgg)
+    if k != 1.0:
+        return k * abs(sx * wfx + sy * wfy + sz * wfz) * abs(cgg) / den, abs(cgg)
+    return abs(sx * wfx + sy * wfy + sz * wfz) * abs(cgg) / den, abs(cgg)
