@@ -65,7 +65,12 @@ M_DPDU = M_TEXT + TEXT_RES
 # T_MASKED_SMALLVCM, so that it reaches the Mitsuba branch of bsdf.py (compiled only in scenes with
 # Mitsuba rows) and every other scene's kernels compile no mask code.
 M_MASKED, M_OPACITY = M_DPDU + 3, M_DPDU + 4
-MATERIAL_WIDTH = M_DPDU + 5
+# Mitsuba's normalmap and bumpmap wrappers (engine/vertex.py `perturb_normal`): M_NMAP 1 + the
+# texture of a normal map, M_BUMP 1 + the texture of a bump map (0: none), M_BUMP_SCALE the bump
+# map's scale; M_NS0 the unperturbed shading normal at the vertex whose resolved row this is (the
+# frame Mitsuba's shadowing term and side test refer to; vertex.py shading_correction).
+M_NMAP, M_BUMP, M_BUMP_SCALE, M_NS0 = M_DPDU + 5, M_DPDU + 6, M_DPDU + 7, M_DPDU + 8
+MATERIAL_WIDTH = M_NS0 + 3
 
 # --- textured materials: SceneArrays.mat_tex, one row of N_SLOTS + 1 int32 per material ----------
 # The material parameters a texture may drive: column S_* holds the texture of that slot (-1 none),

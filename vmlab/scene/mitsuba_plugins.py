@@ -83,8 +83,6 @@ def _checkerboard(x, node, p):
 # ---- BSDFs: (x, node, props) -> the material (None: null); wrappers get two_sided too
 
 WRAPPED = {
-    "bumpmap": "the bump map ignored",
-    "normalmap": "the normal map ignored",
     "blendbsdf": "rendered as its first nested BSDF",
     "coating": "the coating layer dropped",
     "roughcoating": "the coating layer dropped",
@@ -140,6 +138,68 @@ def _mask(x, node, p, two_sided):
             x.fail(node, "a mask of a mask takes numbers for opacity (a texture is not scaled)")
         opacity = opacity * out["opacity"]
     return {**out, "opacity": opacity}
+
+
+MAP_FLAGS = ("flip_invalid_normals", "use_shadowing_function")  # both on in vmlab, as by default
+
+
+def _perturbed(x, node, p, two_sided, key, value):
+    """The nested BSDF's material with the scene format's `normalmap` or `bumpmap` key (`key`,
+    `value`; engine/vertex.py perturb_normal): Mitsuba's normalmap and bumpmap wrappers. value
+    None: a map vmlab cannot read, warned and dropped."""
+    t = node.attrib.get("type")
+    for k in MAP_FLAGS:
+        if not x.number(p, k, True, ("boolean",)):
+            x.warn(p.get(k, node), f"{k} = false is not supported: true used")
+    inner = p.pop("#bsdf", [])
+    x.leftover(node, p)
+    if len(inner) != 1:
+        x.fail(node, f"{t} takes one nested <bsdf>, got {len(inner)}")
+    nested = inner[0]
+    out = x.bsdf(nested, two_sided)
+    if out is None or value is None:
+        return out
+    if out["type"] == "twosided" or "normalmap" in out or "bumpmap" in out:
+        x.warn(node, f"bsdf {t!r} around {nested.attrib.get('type')!r} is not supported: dropped")
+        return out
+    if nested.attrib.get("type") == "twosided":
+        x.warn(
+            node,
+            f"{t} around twosided: read as twosided around {t} (the map's tangent directions "
+            "mirror on the back face)",
+        )
+    out[key] = value
+    return out
+
+
+def _normalmap(x, node, p, two_sided):
+    tex = x.color(p, "normalmap")
+    if not isinstance(tex, (str, dict)):
+        x.warn(
+            node,
+            "bsdf 'normalmap' is not supported: the normal map ignored (it takes a "
+            '<texture name="normalmap">, a bitmap)',
+        )
+        tex = None
+    return _perturbed(x, node, p, two_sided, "normalmap", tex)
+
+
+def _bumpmap(x, node, p, two_sided):
+    nodes = p.pop("#texture", [])
+    nodes += [p.pop(k) for k in [k for k, c in p.items() if k[0] != "#" and c.tag == "texture"]]
+    scale = x.number(p, "scale", 1.0)
+    tex = x.texture(nodes[0]) if len(nodes) == 1 else None
+    src = x.textures.get(tex, {}) if isinstance(tex, str) else tex
+    if not isinstance(src, dict) or src.get("type") != "bitmap":
+        # only a bitmap has a gradient (Mitsuba's eval_1_grad; its others raise)
+        what = f"a {nodes[0].attrib.get('type')} texture" if nodes else "no texture"
+        what = what if len(nodes) < 2 else f"{len(nodes)} textures"
+        x.warn(
+            node,
+            f"bsdf 'bumpmap' is not supported: the bump map ignored (of {what}; it takes a bitmap)",
+        )
+        return _perturbed(x, node, p, two_sided, "bumpmap", None)
+    return _perturbed(x, node, p, two_sided, "bumpmap", {"texture": tex, "scale": scale})
 
 
 def _null(x, node, p):
@@ -698,10 +758,31 @@ TABLE = (
     ),
     Plugin(
         "bsdf",
+        ("normalmap",),
+        _normalmap,
+        "the nested BSDF with `normalmap` = the texture (its rgb mapped by 2 rgb - 1 into the "
+        "shading frame, Mitsuba's flip of invalid normals and shadowing term); around a twosided "
+        "warned (read as twosided around the map); `flip_invalid_normals` or "
+        "`use_shadowing_function` false warned (true used)",
+        ("normalmap", *MAP_FLAGS),
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
+        ("bumpmap",),
+        _bumpmap,
+        "the nested BSDF with `bumpmap` = {texture, scale}: the bitmap's height gradient "
+        "(bilinear) perturbs dp/du, dp/dv and the shading normal; around a twosided and the "
+        "two flags false warned, as for normalmap",
+        ("scale", *MAP_FLAGS),
+        wrapper=True,
+    ),
+    Plugin(
+        "bsdf",
         tuple(WRAPPED),
         _wrapped,
-        "warned: the nested BSDF, the wrapper's own parameters dropped with it (bump and normal "
-        "maps, coating; blend: its first BSDF)",
+        "warned: the nested BSDF, the wrapper's own parameters dropped with it (coating; "
+        "blend: its first BSDF)",
         wrapper=True,
     ),
     Plugin(
