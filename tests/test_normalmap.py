@@ -499,3 +499,50 @@ def test_check_import_compares_the_maps(tmp_path, monkeypatch):
     monkeypatch.setattr(materials, "_maps", doubled)
     (line,) = check(str(tmp_path / "s.xml")).disagreements
     assert "bumpmap scale: vmlab 0.8, Mitsuba 3 0.4" in line
+
+
+# A mask around the normal map (Mitsuba's mask(normalmap(roughplastic))): the pass-through skips
+# the map's side test and shadowing term, the opaque part keeps them (engine/vertex.py
+# continue_path); through the sphere, its masked inside and the bump-mapped sphere behind it.
+# Mitsuba's reference is its volpath: its `path` (3.9.1) drops a camera path's whole result,
+# next-event estimates at the mask included, when the path leaves the scene after null crossings
+# only (its valid_ray), here 0.4 x 0.4 of them: 16 % too dark where nothing lies behind
+# (docs/mitsuba-import.md, "Masks").
+MASKED_SPHERES = (
+    SPHERES.replace('<integrator type="path">', '<integrator type="volpath">')
+    .replace(
+        '<bsdf type="normalmap">',
+        '<bsdf type="mask"><float name="opacity" value="0.6"/>\n    <bsdf type="normalmap">',
+        1,
+    )
+    .replace("</bsdf>\n    </bsdf>\n  </shape>", "</bsdf>\n    </bsdf></bsdf>\n  </shape>", 1)
+)
+
+
+MASKED_CLAIM = 0.04  # measured 3.3 % (pt): a mask's pass-throughs make the sphere's pixels noisier
+
+
+@needs_mitsuba
+@pytest.mark.full
+@pytest.mark.parametrize("algorithm", ["pt", "vcm"])
+def test_a_masked_normal_map_agrees_with_mitsuba(algorithm, tmp_path, tmp_path_factory):
+    import mitsuba as mi
+
+    from vmlab.scene.mitsuba_xml import load_xml
+
+    if "masked" not in _CACHE:
+        mi.set_variant("scalar_rgb")
+        loaded = mi.load_file(spheres_file(tmp_path_factory.mktemp("masked"), MASKED_SPHERES))
+        _CACHE["masked"] = np.array(
+            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        )
+    ref = _CACHE["masked"]
+    scene = load_xml(spheres_file(tmp_path, MASKED_SPHERES), report=lambda w: None)
+    imgs = batches(scene, algorithm, RES, B, SPP, seed=25, max_length=MAX_LEN)[0]
+    p = agreement_pvalue(ref, imgs, block=BLOCK)
+    err = detectable_error(ref, imgs, block=BLOCK)
+    assert p > ALPHA, f"masked spheres {algorithm}: p = {p:.2e}"
+    assert err < MASKED_CLAIM, f"masked spheres {algorithm}: detectable error {err:.4f}"
+    plain = load_xml(spheres_file(tmp_path, SPHERES), report=lambda w: None)
+    unmasked = batches(plain, "pt", RES, B, SPP, seed=26, max_length=MAX_LEN)[0]
+    assert agreement_pvalue(ref, unmasked, block=BLOCK) < ALPHA  # the mask shows
