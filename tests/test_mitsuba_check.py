@@ -66,46 +66,57 @@ def test_a_0x_scene_against_its_3x_twin():
         check(os.path.join(DATA, "asym-v06.xml"))  # Mitsuba 3 reads no 0.x files
 
 
-def test_spec_plugins_agree_once_the_0x_emitter_scales_are_gone(tmp_path):
-    """spec-plugins.xml gives area and directional emitters a `scale`, which vmlab reads (Mitsuba
-    0.x had it) and Mitsuba 3 refuses (only its envmap has one): without them they agree."""
-    with pytest.raises(VmlabError, match='(?s)unreferenced property .*"scale"'):
-        check(os.path.join(DATA, "spec-plugins.xml"))
-    text = open(os.path.join(DATA, "spec-plugins.xml")).read()
-    text = re.sub(r'\n\s*<float name="scale" value="2"/>', "", text)
-    for f in os.listdir(DATA):
-        if not f.endswith(".xml"):
-            os.symlink(os.path.join(DATA, f), tmp_path / f)
-    (tmp_path / "spec-plugins.xml").write_text(text)
-    rep = check(str(tmp_path / "spec-plugins.xml"))
+def test_spec_plugins_agree_with_mitsuba():
+    """spec-plugins.xml, one of each plugin vmlab translates, in every value (its area and
+    directional emitters' 0.x `scale` of 2, which Mitsuba 3 refuses, is folded into their
+    radiance and irradiance)."""
+    rep = check(os.path.join(DATA, "spec-plugins.xml"))
     assert rep.disagreements == [], "\n".join(rep.disagreements)
     assert rep.compared >= 80
+
+
+SCALE = '<float name="scale" value="2"/>'
 
 
 @pytest.mark.parametrize(
     "emitter",
     [
-        {"type": "rectangle", "emitter": {"type": "area", "radiance": 1.0, "scale": 2.0}},
-        {"type": "point", "intensity": 1.0, "scale": 2.0},
-        {"type": "spot", "intensity": 1.0, "scale": 2.0},
-        {"type": "directional", "irradiance": 1.0, "scale": 2.0},
-        {"type": "constant", "radiance": 1.0, "scale": 2.0},
-        {"type": "envmap", "filename": os.path.join(DATA, "sky.exr"), "scale": 2.0},
+        '<shape type="rectangle"><emitter type="area"><float name="radiance" value="1"/>'
+        f"{SCALE}</emitter></shape>",
+        f'<emitter type="point"><float name="intensity" value="1"/>{SCALE}</emitter>',
+        f'<emitter type="spot"><float name="intensity" value="1"/>{SCALE}</emitter>',
+        f'<emitter type="directional"><float name="irradiance" value="1"/>{SCALE}</emitter>',
+        f'<emitter type="constant"><float name="radiance" value="1"/>{SCALE}</emitter>',
+        f'<emitter type="envmap"><string name="filename" value="sky.exr"/>{SCALE}</emitter>',
     ],
-    ids=lambda d: d.get("emitter", d)["type"],
+    ids=lambda e: re.findall(r'emitter type="(\w+)"', e)[0],
 )
-def test_mitsuba_3_gives_only_its_envmap_a_scale(emitter):
+def test_an_emitter_scale_is_refused_where_mitsuba_3_refuses_it(tmp_path, emitter):
     """What docs/mitsuba-import.md says of an emitter's `scale`: of the emitters vmlab
-    translates, Mitsuba 3 reads it on envmap alone and refuses it on the others (vmlab reads it on
-    every one, as Mitsuba 0.x did)."""
+    translates, Mitsuba 3 reads it on envmap alone and refuses the file where another has one;
+    vmlab refuses the same 3.x files, naming the parameter, and reads the envmap's scale as
+    Mitsuba 3 does (a 0.x file's scale: tests/test_mitsuba_xml.py)."""
     import mitsuba as mi
 
     mi.set_variant("scalar_rgb")
-    if emitter["type"] == "envmap":
-        assert mi.traverse(mi.load_dict(emitter))["scale"] == 2.0
+    os.symlink(os.path.join(DATA, "sky.exr"), tmp_path / "sky.exr")
+    path = str(tmp_path / "s.xml")
+    with open(path, "w") as f:
+        f.write(
+            '<scene version="3.0.0"><sensor type="perspective"><film type="hdrfilm">'
+            '<integer name="width" value="8"/><integer name="height" value="8"/></film></sensor>'
+            f'<shape type="sphere"><bsdf type="diffuse"/></shape>{emitter}</scene>'
+        )
+    if 'type="envmap"' in emitter:
+        rep = check(path)  # its scale among the values compared
+        assert rep.disagreements == [], "\n".join(rep.disagreements)
     else:
         with pytest.raises(RuntimeError, match='(?s)unreferenced property .*"scale"'):
-            mi.load_dict(emitter)
+            mi.load_file(path)
+        with pytest.raises(
+            VmlabError, match=r"s.xml:1: <float name=\"scale\">: parameter 'scale' "
+        ):
+            check(path)
 
 
 def test_a_difference_is_reported_naming_element_and_parameter(tmp_path, capsys):

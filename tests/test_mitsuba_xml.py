@@ -4,6 +4,7 @@ translation table against what the plugins read and against docs/mitsuba-import.
 
 import math
 import os
+import re
 import shutil
 
 import numpy as np
@@ -277,7 +278,7 @@ def test_every_plugin_of_the_spec_translates():
         ],
     }
     assert np.allclose(lights["directional"]["direction"], [0, 0, -1])  # to_world's +z
-    assert lights["directional"]["irradiance"] == [2.0, 2.0, 2.0]  # scale 2 folded in
+    assert lights["directional"]["irradiance"] == [2.0, 2.0, 2.0]
     assert lights["envmap"] == {
         "type": "envmap",
         "filename": os.path.join(DATA, "sky.exr"),
@@ -287,6 +288,54 @@ def test_every_plugin_of_the_spec_translates():
     assert lights["point"]["position"] == [1.0, 2.0, 3.0]  # to_world's origin
     assert doc["shapes"][0]["emission"] == [3.0, 3.0, 3.0] and doc["shapes"][0]["type"] == "sphere"
     assert not warnings, warnings
+
+
+EMITTER_SCALE = {  # what a 0.x scale multiplies, as doc[...] holds it
+    '<shape type="sphere"><emitter type="area"><rgb name="radiance" value="1.5"/>{s}</emitter>'
+    "</shape>": ("shapes", "emission"),
+    '<emitter type="point"><rgb name="intensity" value="1.5"/>{s}</emitter>': (
+        "lights",
+        "intensity",
+    ),
+    '<emitter type="spot"><rgb name="intensity" value="1.5"/>{s}</emitter>': (
+        "lights",
+        "intensity",
+    ),
+    '<emitter type="directional"><rgb name="irradiance" value="1.5"/>{s}</emitter>': (
+        "lights",
+        "irradiance",
+    ),
+    '<emitter type="constant"><rgb name="radiance" value="1.5"/>{s}</emitter>': (
+        "lights",
+        "radiance",
+    ),
+}
+
+
+def _emitter_type(xml):
+    return re.findall(r'emitter type="(\w+)"', xml)[0]
+
+
+@pytest.mark.parametrize("emitter", EMITTER_SCALE, ids=_emitter_type)
+def test_an_emitter_scale_is_read_in_a_0x_file_and_refused_in_a_3x_one(tmp_path, emitter):
+    """Mitsuba 0.x multiplied every emitter by its `scale`; Mitsuba 3 reads one on envmap alone
+    (tests/test_mitsuba_check.py): a 0.x file's scale is folded in, a 3.x file's is an error
+    naming file, line, element and parameter and saying how to fold it in; an included file is
+    read by its own version."""
+    family, key = EMITTER_SCALE[emitter]
+    body = FLOOR + emitter.format(s='\n<float name="scale" value="2"/>') + "\n"
+    old = scene_file(tmp_path, body, "old.xml", head='<scene version="0.6.0">\n')
+    assert read_xml(old)[0][family][-1][key] == [3.0, 3.0, 3.0]
+    what = {"shapes": "radiance"}.get(family, key)
+    t = _emitter_type(emitter)
+    with pytest.raises(
+        VmlabError,
+        match=rf'new.xml:6: <float name="scale">: parameter \'scale\' of <emitter type="{t}">: '
+        rf"Mitsuba 3 has no scale on this emitter .*multiply the {what} by 2\)",
+    ):
+        read_xml(scene_file(tmp_path, body, "new.xml"))
+    included = scene_file(tmp_path, '<include filename="old.xml"/>\n', "inc.xml", sensor="")
+    assert read_xml(included)[0][family][-1][key] == [3.0, 3.0, 3.0]
 
 
 def test_instances_are_flattened_with_composed_transforms(tmp_path):

@@ -4,7 +4,8 @@ values, and the warnings and errors that name file, line, element and attribute.
 
 What the plugins become in vmlab's scene is mitsuba_plugins.py's business; this module knows no
 plugin. Version 0.x files are upgraded to 3.x names as Mitsuba 3 does (camelCase names to
-snake_case, <lookAt> to <lookat>).
+snake_case, <lookAt> to <lookat>); each file's version is kept (`Document.version`), for what the
+two dialects read differently (an emitter's scale, mitsuba_translate.py).
 """
 
 import math
@@ -117,6 +118,7 @@ class Document:
         self.ids = {}
         self.search = []  # folders of <path value> elements, searched after the usual two
         self.files = [self.path]  # every file the scene reads (vmlab/outputs.py)
+        self.versions = {}  # path -> its <scene version> (an included file has its own)
 
     # ---- reporting
     def warn(self, node, msg):
@@ -127,6 +129,10 @@ class Document:
 
     def fail(self, node, msg, attr=None):
         raise VmlabError(f"{node.where()}: {'attribute ' + repr(attr) + ': ' if attr else ''}{msg}")
+
+    def version(self, node):
+        """The <scene version> of the file the node is written in, as a tuple (3, 0, 0)."""
+        return self.versions[node.file]
 
     # ---- tree: includes, defaults, $substitution, ids
     def load(self):
@@ -148,7 +154,8 @@ class Document:
         root = parse_file(path)
         if root.tag != "scene":
             raise VmlabError(f"{root.where()}: the root element must be <scene>")
-        if _version(root) < (2, 0, 0):
+        self.versions[path] = _version(root)
+        if self.versions[path] < (2, 0, 0):
             _upgrade(root)
         params = self.defines.copy()
         for c in root.children:  # defaults first, as Mitsuba reads them before the rest

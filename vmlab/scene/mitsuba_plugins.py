@@ -337,7 +337,7 @@ def area_emission(x, node):
     rad = x.color(p, "radiance", 1.0, emitter=True)
     if isinstance(rad, (str, dict)):
         x.fail(node, 'textured area emission is not supported; give <rgb name="radiance">')
-    s = x.number(p, "scale", 1.0)
+    s = x.emitter_scale(node, p)
     x.leftover(node, p)
     return [c * s for c in (rad if isinstance(rad, list) else [rad] * 3)]
 
@@ -699,23 +699,23 @@ TABLE = (
         "emitter",
         ("area",),
         area_emission,
-        "(in a shape) the shape's `emission` (radiance times scale; a `<spectrum>` as an "
-        "emitter's, below); textured radiance: error",
+        "(in a shape) the shape's `emission` (radiance, times a 0.x file's scale; a `<spectrum>` "
+        "as an emitter's, below); textured radiance: error",
         ("radiance", "scale"),
     ),
     Plugin(
         "emitter",
         ("point",),
         _point,
-        "`point`: `position` (or `to_world`'s origin), `intensity` times scale",
+        "`point`: `position` (or `to_world`'s origin), `intensity` (times a 0.x file's scale)",
         ("intensity", "position", "scale", "to_world"),
     ),
     Plugin(
         "emitter",
         ("spot",),
         _spot,
-        "`spot`, `intensity` times scale; no `to_world`: at the origin along +z (Mitsuba's "
-        "default); a projected `texture` warned",
+        "`spot`, `intensity` (times a 0.x file's scale); no `to_world`: at the origin along "
+        "+z (Mitsuba's default); a projected `texture` warned",
         ("intensity", "cutoff_angle", "beam_width", "scale", "to_world"),
         ignored=("texture",),
     ),
@@ -723,18 +723,24 @@ TABLE = (
         "emitter",
         ("directional",),
         _directional,
-        "`directional`: `direction` (or `to_world`'s +z), `irradiance` times scale",
+        "`directional`: `direction` (or `to_world`'s +z), `irradiance` (times a 0.x file's scale)",
         ("irradiance", "direction", "scale", "to_world"),
     ),
     Plugin(
         "emitter",
         ("constant",),
         _constant,
-        "`background`, `radiance` times scale",
+        "`background`, `radiance` (times a 0.x file's scale)",
         ("radiance", "scale"),
         ignored=("to_world",),
     ),
-    Plugin("emitter", ("envmap",), _envmap, "`envmap`", ("filename", "scale", "to_world")),
+    Plugin(
+        "emitter",
+        ("envmap",),
+        _envmap,
+        "`envmap`, its `scale` (in a file of any version)",
+        ("filename", "scale", "to_world"),
+    ),
     Plugin(
         "sensor",
         ("perspective",),
@@ -822,9 +828,9 @@ NOTES = {
         ("others (`sun`, `sky`, `sunsky`, `projector`, ...)", "warned, dropped"),
         (
             "`scale` on any but `envmap`",
-            "read as Mitsuba 0.x read it, in a file of any version (the radiance, intensity or "
-            "irradiance times scale); Mitsuba 3 refuses the file (an unreferenced property; "
-            "below)",
+            "in a 0.x file read as Mitsuba 0.x read it (the radiance, intensity or irradiance "
+            "times scale); in a 2.x or 3.x file an error, as Mitsuba 3 refuses the file (an "
+            "unreferenced property; below)",
         ),
     ),
     "sensor": (("others", "error"),),

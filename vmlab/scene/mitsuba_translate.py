@@ -12,6 +12,16 @@ from ..errors import VmlabError
 from .mitsuba_document import COLOR_TAGS, Node
 from .mitsuba_plugins import area_emission, lookup
 
+# the emitters vmlab translates whose `scale` Mitsuba 3 refuses, with what a 0.x file's scale
+# multiplies (Mitsuba 3 reads one on envmap, and on projector, which vmlab drops)
+SCALED = {
+    "area": "radiance",
+    "point": "intensity",
+    "spot": "intensity",
+    "directional": "irradiance",
+    "constant": "radiance",
+}
+
 
 class Translator:
     """The vmlab scene document of a loaded Document; `serialized` lists the (PLY path, mesh) of
@@ -230,13 +240,30 @@ class Translator:
         return "default-diffuse"
 
     # ---- emitters
+    def emitter_scale(self, node, p):
+        """An emitter's `scale`. Mitsuba 0.x multiplied every emitter by it; Mitsuba 3 reads it on
+        `envmap` (of those vmlab translates) and refuses the file where another has one (an
+        unreferenced property), so vmlab reads it on the others in a 0.x file only (a file of
+        version 2 or later is one Mitsuba 3 reads as its own; docs/mitsuba-import.md)."""
+        c, t = p.get("scale"), node.attrib.get("type")
+        if c is not None and t in SCALED and self.doc.version(node) >= (2, 0, 0):
+            what = SCALED[t]
+            self.fail(
+                c,
+                f"parameter 'scale' of <emitter type=\"{t}\">: Mitsuba 3 has no scale on this "
+                "emitter and refuses the file (an unreferenced property); fold it into the "
+                f"{what} (multiply the {what} by {c.attrib.get('value')}). Mitsuba 0.x multiplied "
+                "every emitter by its scale, as vmlab does in a file of version 0.x",
+            )
+        return self.number(p, "scale", 1.0)
+
     def emitter(self, node):
         t = node.attrib.get("type")
         p = self.props(node)
-        scale = self.number(p, "scale", 1.0)
-        ops = self.pop_transform(p)
         if t == "area":
             self.fail(node, "an area emitter must be nested in a <shape>")
+        scale = self.emitter_scale(node, p)
+        ops = self.pop_transform(p)
         entry = lookup("emitter", t)
         if entry is None:
             self.warn(

@@ -78,8 +78,7 @@
         <float name="radius" value="0.2"/>
         <ref id="bare"/>
         <emitter type="area">
-            <rgb name="radiance" value="1.5"/>
-            <float name="scale" value="2"/>
+            <rgb name="radiance" value="3"/>
         </emitter>
     </shape>
     <shape type="rectangle"><transform name="to_world"><scale value="4"/></transform><ref id="both"/></shape>
@@ -103,7 +102,7 @@
         <transform name="to_world">
             <rotate x="1" angle="180"/>
         </transform>
-        <float name="scale" value="2"/>
+        <rgb name="irradiance" value="2"/>
     </emitter>
     <emitter type="envmap">
         <string name="filename" value="sky.exr"/>
