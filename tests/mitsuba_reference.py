@@ -279,13 +279,17 @@ def mitsuba_dict(scene, width, height, spp, max_length, folder):
     return d
 
 
-def mitsuba_batches(scene, width, height, n_batches, spp, max_length, folder):
+def mitsuba_batches(scene, width, height, n_batches, spp, max_length, folder, edit=None):
     """(B, H, W, 3) independent batch images of Mitsuba's path tracer (seeds 0 .. B-1), row 0 at the
-    top."""
+    top. edit(d), if given, changes the scene dict before Mitsuba loads it (a test's own shapes,
+    e.g. tests/smooth_sphere.py's corner normals)."""
     import mitsuba as mi
 
     mi.set_variant("scalar_rgb")
-    loaded = mi.load_dict(mitsuba_dict(scene, width, height, spp, max_length, folder))
+    d = mitsuba_dict(scene, width, height, spp, max_length, folder)
+    if edit is not None:
+        edit(d)
+    loaded = mi.load_dict(d)
     return np.array(
         [np.array(mi.render(loaded, seed=b, spp=spp), dtype=np.float64) for b in range(n_batches)]
     )

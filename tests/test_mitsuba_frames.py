@@ -28,9 +28,9 @@ A sphere's uv turned by its to_world, and anisotropic roughness along dp/du: see
 import mitsuba_reference
 import numpy as np
 import pytest
+import smooth_sphere
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
-from test_shading_normals import _write_ply_normals, icosphere
 
 from vmlab.engine.vertex import shading_correction
 from vmlab.kernels import bsdf
@@ -58,16 +58,6 @@ MATERIALS = {
 
 
 def scene_doc(material, flat=False):
-    v, f = icosphere(1)
-    centre, r = np.array([0.0, 0.0, 0.75]), 0.75
-    ball = {
-        "type": "triangles",
-        "vertices": (centre + r * v).tolist(),
-        "triangles": f.tolist(),
-        "material": "ball",
-    }
-    if not flat:
-        ball["normals"] = v.tolist()
     return {
         "camera": {"position": [0, -4, 1.4], "look_at": [0, 0, 0.6], "up": [0, 0, 1], "fov": 35},
         "materials": {
@@ -76,12 +66,7 @@ def scene_doc(material, flat=False):
             "wall": {"type": "diffuse", "reflectance": [0.7, 0.15, 0.1]},
         },
         "shapes": [
-            {
-                "type": "quads",
-                "vertices": [[-3, -3, 0], [3, -3, 0], [3, 3, 0], [-3, 3, 0]],
-                "quads": [[0, 1, 2, 3]],
-                "material": "floor",
-            },
+            smooth_sphere.floor(),
             {
                 "type": "quads",
                 "vertices": [[-3, 1.5, 0], [0.3, 1.5, 0], [0.3, 1.5, 3], [-3, 1.5, 3]],
@@ -94,7 +79,7 @@ def scene_doc(material, flat=False):
                 "quads": [[0, 1, 2, 3]],
                 "material": "floor",
             },
-            ball,
+            smooth_sphere.ball("ball", flat),
         ],
         "lights": [{"type": "background", "radiance": [1.0, 0.95, 0.9]}],
     }
@@ -104,30 +89,12 @@ _CACHE = {}
 
 
 def reference(material, tmp_path_factory):
-    """Mitsuba's batches of the smooth scene, each mesh group's PLY written with its corner
-    normals (tests/test_shading_normals.py's reference)."""
+    """Mitsuba's batches of the smooth scene, reading its per-corner normals
+    (tests/smooth_sphere.py)."""
     if material not in _CACHE:
-        import mitsuba as mi
-
-        mi.set_variant("scalar_rgb")
         folder = tmp_path_factory.mktemp("frames")
         scene = build_scene(scene_doc(material), str(folder / "s.toml"))
-        sc = scene.arrays
-        d = mitsuba_reference.mitsuba_dict(scene, RES, RES, SPP, MAX_LEN, str(folder))
-        for key, shape in d.items():
-            if key.startswith("mesh-"):
-                m, light = (int(x) for x in key[len("mesh-") :].split("-", 1))
-                rows = [
-                    i
-                    for i in range(len(sc.tri_v))
-                    if sc.tri_mat[i] == m and sc.tri_light[i] == light
-                ]
-                _write_ply_normals(shape["filename"], sc.tri_v[rows], sc.tri_ns[rows])
-                shape["face_normals"] = False
-        loaded = mi.load_dict(d)
-        ref = np.array(
-            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
-        )
+        ref = smooth_sphere.reference(scene, RES, B, SPP, MAX_LEN, str(folder))
         _CACHE[material] = ref, scene
     return _CACHE[material]
 
@@ -243,23 +210,26 @@ def turned_sphere_reference():
         import mitsuba as mi
 
         mi.set_variant("scalar_rgb")
-        d = mitsuba_reference.mitsuba_dict(
-            build_scene(turned_sphere_doc(), "turned.toml"), RES, RES, SPP, MAX_LEN, "."
-        )
         checker = {
             "type": "checkerboard",
             "color0": {"type": "rgb", "value": [0.8, 0.7, 0.2]},
             "color1": {"type": "rgb", "value": [0.1, 0.2, 0.6]},
             "to_uv": mi.ScalarTransform4f().scale([6.0, 3.0, 1.0]),
         }
-        d["sphere-0"] = {
+        sphere = {
             "type": "sphere",
             "to_world": mi.ScalarTransform4f().rotate([1.0, 0.0, 0.0], 90.0),
             "bsdf": {"type": "diffuse", "reflectance": checker},
         }
-        loaded = mi.load_dict(d)
-        _CACHE["turned"] = np.array(
-            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+        _CACHE["turned"] = mitsuba_reference.mitsuba_batches(
+            build_scene(turned_sphere_doc(), "turned.toml"),
+            RES,
+            RES,
+            B,
+            SPP,
+            MAX_LEN,
+            ".",
+            edit=lambda d: d.update({"sphere-0": sphere}),
         )
     return _CACHE["turned"]
 
@@ -320,35 +290,20 @@ def aniso_doc(uv=True):
     }
 
 
-def _write_ply_uv(path, tri, uv):
-    n = len(tri)
-    with open(path, "w") as f:
-        f.write(
-            f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-            "property float z\nproperty float u\nproperty float v\n"
-            f"element face {n}\nproperty list uchar int vertex_indices\nend_header\n"
-        )
-        for p, q in zip(tri.reshape(-1, 3), uv.reshape(-1, 2)):
-            f.write(" ".join(f"{x:.17g}" for x in (*p, *q)) + "\n")
-        for i in range(n):
-            f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
-
-
 def aniso_reference(tmp_path_factory):
     if "aniso" not in _CACHE:
-        import mitsuba as mi
-
-        mi.set_variant("scalar_rgb")
         folder = tmp_path_factory.mktemp("aniso")
         scene = build_scene(aniso_doc(), str(folder / "a.toml"))
         sc = scene.arrays
-        d = mitsuba_reference.mitsuba_dict(scene, RES, RES, SPP, MAX_LEN, str(folder))
         m = scene.material_names.index("brushed")
         rows = np.flatnonzero(sc.tri_mat == m)
-        _write_ply_uv(d[f"mesh-{m}--1"]["filename"], sc.tri_v[rows], sc.tri_uv[rows])
-        loaded = mi.load_dict(d)
-        _CACHE["aniso"] = np.array(
-            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
+
+        def floor_uv(d):
+            path = d[f"mesh-{m}--1"]["filename"]
+            smooth_sphere.write_ply_corners(path, sc.tri_v[rows], ("u", "v"), sc.tri_uv[rows])
+
+        _CACHE["aniso"] = mitsuba_reference.mitsuba_batches(
+            scene, RES, RES, B, SPP, MAX_LEN, str(folder), edit=floor_uv
         )
     return _CACHE["aniso"]
 

@@ -16,8 +16,8 @@ Measured (stated in the asserts' messages): see docs/testing.md.
 """
 
 import mitsuba_reference
-import numpy as np
 import pytest
+import smooth_sphere
 from conftest import ALPHA
 from stats import agreement_pvalue, batches, detectable_error
 
@@ -31,75 +31,7 @@ needs_mitsuba = pytest.mark.skipif(
 )
 
 
-def icosphere(subdivisions=1):
-    """Vertices on the unit sphere and faces (outward winding) of a subdivided icosahedron."""
-    t = (1 + 5**0.5) / 2
-    v = [
-        [-1, t, 0],
-        [1, t, 0],
-        [-1, -t, 0],
-        [1, -t, 0],
-        [0, -1, t],
-        [0, 1, t],
-        [0, -1, -t],
-        [0, 1, -t],
-        [t, 0, -1],
-        [t, 0, 1],
-        [-t, 0, -1],
-        [-t, 0, 1],
-    ]
-    f = [
-        [0, 11, 5],
-        [0, 5, 1],
-        [0, 1, 7],
-        [0, 7, 10],
-        [0, 10, 11],
-        [1, 5, 9],
-        [5, 11, 4],
-        [11, 10, 2],
-        [10, 7, 6],
-        [7, 1, 8],
-        [3, 9, 4],
-        [3, 4, 2],
-        [3, 2, 6],
-        [3, 6, 8],
-        [3, 8, 9],
-        [4, 9, 5],
-        [2, 4, 11],
-        [6, 2, 10],
-        [8, 6, 7],
-        [9, 8, 1],
-    ]
-    v = [list(np.array(p) / np.linalg.norm(p)) for p in v]
-    for _ in range(subdivisions):
-        mid, nf = {}, []
-
-        def m(a, b, mid=mid):
-            k = (min(a, b), max(a, b))
-            if k not in mid:
-                p = (np.array(v[a]) + np.array(v[b])) / 2
-                v.append(list(p / np.linalg.norm(p)))
-                mid[k] = len(v) - 1
-            return mid[k]
-
-        for a, b, c in f:
-            ab, bc, ca = m(a, b), m(b, c), m(c, a)
-            nf += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
-        f = nf
-    return np.array(v), np.array(f)
-
-
 def scene_doc(flat=False, material="white"):
-    v, f = icosphere(1)
-    centre, r = np.array([0.0, 0.0, 0.75]), 0.75
-    ball = {
-        "type": "triangles",
-        "vertices": (centre + r * v).tolist(),
-        "triangles": f.tolist(),
-        "material": material,
-    }
-    if not flat:
-        ball["normals"] = v.tolist()
     return {
         "camera": {"position": [0, -4, 1.4], "look_at": [0, 0, 0.6], "up": [0, 0, 1], "fov": 40},
         "materials": {
@@ -114,13 +46,8 @@ def scene_doc(flat=False, material="white"):
             "lamp": {"type": "diffuse", "reflectance": 0},
         },
         "shapes": [
-            {
-                "type": "quads",
-                "vertices": [[-3, -3, 0], [3, -3, 0], [3, 3, 0], [-3, 3, 0]],
-                "quads": [[0, 1, 2, 3]],
-                "material": "floor",
-            },
-            ball,
+            smooth_sphere.floor(),
+            smooth_sphere.ball(material, flat),
             {
                 "type": "quads",
                 "vertices": [
@@ -137,49 +64,16 @@ def scene_doc(flat=False, material="white"):
     }
 
 
-def _write_ply_normals(path, tri, ns):
-    n = len(tri)
-    with open(path, "w") as f:
-        f.write(
-            f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-            "property float z\nproperty float nx\nproperty float ny\nproperty float nz\n"
-            f"element face {n}\n"
-            "property list uchar int vertex_indices\nend_header\n"
-        )
-        for p, q in zip(tri.reshape(-1, 3), ns.reshape(-1, 3)):
-            f.write(" ".join(f"{x:.17g}" for x in (*p, *q)) + "\n")
-        for i in range(n):
-            f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
-
-
 _CACHE = {}
 
 
 def reference(material, tmp_path_factory):
-    """Mitsuba's batches of the smooth scene: mitsuba_reference's dict with each group's PLY
-    rewritten with its per-corner normals (Mitsuba then interpolates them: face_normals = false)."""
+    """Mitsuba's batches of the smooth scene, reading its per-corner normals
+    (tests/smooth_sphere.py)."""
     if material not in _CACHE:
-        import mitsuba as mi
-
-        mi.set_variant("scalar_rgb")
         folder = tmp_path_factory.mktemp("shading")
         scene = build_scene(scene_doc(material=material), str(folder / "s.toml"))
-        sc = scene.arrays
-        d = mitsuba_reference.mitsuba_dict(scene, RES, RES, SPP, MAX_LEN, str(folder))
-        for key, shape in d.items():
-            if key.startswith("mesh-"):
-                m, light = (int(x) for x in key[len("mesh-") :].split("-", 1))
-                rows = [
-                    i
-                    for i in range(len(sc.tri_v))
-                    if sc.tri_mat[i] == m and sc.tri_light[i] == light
-                ]
-                _write_ply_normals(shape["filename"], sc.tri_v[rows], sc.tri_ns[rows])
-                shape["face_normals"] = False
-        loaded = mi.load_dict(d)
-        ref = np.array(
-            [np.array(mi.render(loaded, seed=b, spp=SPP), dtype=np.float64) for b in range(B)]
-        )
+        ref = smooth_sphere.reference(scene, RES, B, SPP, MAX_LEN, str(folder))
         _CACHE[material] = ref, scene
     return _CACHE[material]
 
