@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 from chi2 import SphericalDomain, chi2_discrete, chi2_test, frame_from_axis, sidak
 from conftest import ALPHA
+from smooth_sphere import write_ply_corners
 from stats import agreement_pvalue, batches, detectable_error
 
 from vmlab.kernels import bsdf
@@ -143,23 +144,9 @@ def mitsuba_scene(folder, scene, opaque, max_len=MAX_LEN):
             shape["bsdf"] = {"type": "mask", "opacity": 0.4, "bsdf": shape["bsdf"]}
         elif names[m] == "right":
             rows = [i for i in range(len(sc.tri_v)) if sc.tri_mat[i] == m]
-            _write_ply_uv(shape["filename"], sc.tri_v[rows], sc.tri_uv[rows])
+            write_ply_corners(shape["filename"], sc.tri_v[rows], ("u", "v"), sc.tri_uv[rows])
             shape["bsdf"] = {"type": "mask", "opacity": bitmap, "bsdf": shape["bsdf"]}
     return mi.load_dict(d)
-
-
-def _write_ply_uv(path, tri, uv):
-    n = len(tri)
-    with open(path, "w") as f:
-        f.write(
-            f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-            f"property float z\nproperty float u\nproperty float v\nelement face {n}\n"
-            "property list uchar int vertex_indices\nend_header\n"
-        )
-        for p, t in zip(tri.reshape(-1, 3), uv.reshape(-1, 2)):
-            f.write(f"{p[0]:.17g} {p[1]:.17g} {p[2]:.17g} {t[0]:.17g} {t[1]:.17g}\n")
-        for i in range(n):
-            f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
 
 
 _CACHE = {}

@@ -21,6 +21,7 @@ import mitsuba_reference
 import numpy as np
 import pytest
 from conftest import ALPHA
+from smooth_sphere import write_ply_corners
 from stats import agreement_pvalue, batches, detectable_error
 
 from vmlab.scene.format import build_scene
@@ -154,7 +155,7 @@ def mitsuba_scene(folder, scene):
             continue
         m, light = (int(x) for x in key[len("mesh-") :].split("-", 1))
         rows = [i for i in range(len(sc.tri_v)) if sc.tri_mat[i] == m and sc.tri_light[i] == light]
-        _write_ply_uv(shape["filename"], sc.tri_v[rows], sc.tri_uv[rows])
+        write_ply_corners(shape["filename"], sc.tri_v[rows], ("u", "v"), sc.tri_uv[rows])
         if names[m] == "floor":
             shape["bsdf"]["bsdf"]["reflectance"] = floor
         elif names[m] == "wall":
@@ -165,20 +166,6 @@ def mitsuba_scene(folder, scene):
             inner.pop("alpha_u"), inner.pop("alpha_v")
             inner["alpha"] = alpha
     return mi.load_dict(d)
-
-
-def _write_ply_uv(path, tri, uv):
-    n = len(tri)
-    with open(path, "w") as f:
-        f.write(
-            f"ply\nformat ascii 1.0\nelement vertex {3 * n}\nproperty float x\nproperty float y\n"
-            f"property float z\nproperty float u\nproperty float v\nelement face {n}\n"
-            "property list uchar int vertex_indices\nend_header\n"
-        )
-        for p, t in zip(tri.reshape(-1, 3), uv.reshape(-1, 2)):
-            f.write(f"{p[0]:.17g} {p[1]:.17g} {p[2]:.17g} {t[0]:.17g} {t[1]:.17g}\n")
-        for i in range(n):
-            f.write(f"3 {3 * i} {3 * i + 1} {3 * i + 2}\n")
 
 
 _CACHE = {}

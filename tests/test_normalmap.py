@@ -25,8 +25,8 @@ import mitsuba_reference
 import numpy as np
 import pytest
 from conftest import ALPHA
+from smooth_sphere import write_ply_corners
 from stats import agreement_pvalue, batches, detectable_error
-from test_mitsuba_frames import _write_ply_uv
 
 from vmlab.engine.vertex import mapped_factor, perturbed_frame
 from vmlab.errors import VmlabError
@@ -119,7 +119,9 @@ def reference(kind, tmp_path_factory):
         d = mitsuba_reference.mitsuba_dict(scene, RES, RES, SPP, MAX_LEN, folder)
         m = scene.material_names.index("floor")
         rows = np.flatnonzero(sc.tri_mat == m)
-        _write_ply_uv(d[f"mesh-{m}--1"]["filename"], sc.tri_v[rows], sc.tri_uv[rows])
+        write_ply_corners(
+            d[f"mesh-{m}--1"]["filename"], sc.tri_v[rows], ("u", "v"), sc.tri_uv[rows]
+        )
         tex = {"type": "bitmap", "filename": path, "raw": True}
         inner = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.6] * 3}}
         if kind == "normalmap":
