@@ -675,7 +675,8 @@ def test_media_errors_name_file_key_and_allowed_values(tmp_path, media, shape_ex
 
 
 def test_render_refuses_media_naming_them(tmp_path):
-    """The scene loads; the render entry refuses it, naming the medium, not the parser."""
+    """The scene loads; the render entry refuses an algorithm other than pt, naming the medium,
+    the algorithm and what renders media (tests/test_volpath.py renders them with pt)."""
     from vmlab.render import Renderer
 
     (tmp_path / "fog.toml").write_text(
@@ -685,9 +686,9 @@ def test_render_refuses_media_naming_them(tmp_path):
         "radius = 1\n"
         'material = "white"\n[[lights]]\ntype = "point"\nposition = [0, 3, 0]\nintensity = 1\n'
     )
-    with pytest.raises(VmlabError, match=r"participating media \('fog'\); vmlab reads them") as e:
-        Renderer(str(tmp_path / "fog.toml"), algorithm="pt", resolution=(4, 4))
-    assert "do not render media yet" in str(e.value)
+    with pytest.raises(VmlabError, match=r"participating media \('fog'\); algorithm 'bpt'") as e:
+        Renderer(str(tmp_path / "fog.toml"), algorithm="bpt", resolution=(4, 4))
+    assert "use --algorithm pt" in str(e.value)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ from .engine import (
     radius_at,
     scene_features,
     sequential,
+    volpath,
 )
 from .errors import VmlabError
 from .extend import kernels, schedules
@@ -31,6 +32,26 @@ from .settings import SETTING, RenderSettings
 
 ALGORITHM_NAMES = tuple(ALGORITHMS)
 _heap.keep_freed_memory()  # before the first render allocates (vmlab/_heap.py)
+
+
+def _check_media(scene, settings):
+    """A scene with participating media renders with pt only (engine/volpath.py), with its own
+    techniques and the recursive weights' heuristics (power, balance): refuse anything else."""
+    names = ", ".join(repr(n) for n in scene.medium_names)
+    where = f"{scene.source}: the scene has participating media ({names})"
+    techniques, _, _ = settings.enabled
+    if settings.algorithm != "pt" or not set(techniques) <= {"s0", "nee"}:
+        raise VmlabError(
+            f"{where}; algorithm {settings.algorithm!r} with techniques "
+            f"{'+'.join(techniques) or 'none'} does not render media: use --algorithm pt "
+            "(techniques s0, nee or both; docs/media.md)"
+        )
+    if settings.mis_mode != 0 or settings.mis not in ("power", "balance"):
+        raise VmlabError(
+            f"{where}; with media --mis must be power or balance, not {settings.mis!r}"
+        )
+    if settings.radius_mode != "global":
+        raise VmlabError(f"{where}; with media --radius-mode must be global")
 
 
 class Renderer:
@@ -55,11 +76,7 @@ class Renderer:
             settings = RenderSettings(**({} if scene is None else {"scene": scene}), **options)
         self.scene = settings.load_scene()  # the Scene the settings read their defaults from
         if self.scene.media is not None:
-            raise VmlabError(
-                f"{self.scene.source}: the scene has participating media "
-                f"({', '.join(repr(n) for n in self.scene.medium_names)}); vmlab reads them "
-                "(docs/media.md) but its estimators do not render media yet"
-            )
+            _check_media(self.scene, settings)
         if not len(self.scene.arrays.lights) or self.scene.light_power.sum() <= 0:
             raise VmlabError(f"{self.scene.source}: the scene emits no light")
         self.settings = settings
@@ -122,6 +139,8 @@ class Renderer:
         """The algorithm's iteration function; a sequential one (sppm) is an object holding this
         render's state."""
         s = self.settings
+        if self.scene.media is not None:  # volumetric path tracing (engine/volpath.py)
+            return functools.partial(volpath.path_tracing, media=self.scene.media)
         iterate = integrator(
             self.algorithm,
             self.width * self.height,
