@@ -201,9 +201,10 @@ class Renderer:
         film). A sequential algorithm (sppm) is not pure: it renders the iterations that follow the
         ones it has rendered, and its film's increments add up to its running estimate."""
         film = Film(self.width, self.height, self.layer_names)
-        _warmup.ensure(
-            self.settings, scene_features(self.scene.arrays), self.film_filter is not None
-        )
+        if self.scene.media is None:  # (volpath's one kernel compiles in the render itself)
+            _warmup.ensure(
+                self.settings, scene_features(self.scene.arrays), self.film_filter is not None
+            )
         if not self.layer_names:  # sums only: the kernels add straight into the film
             arrays = FilmArrays(film.sum, film.layers, self.film_filter)
             for i in range(first, first + count):
