@@ -196,6 +196,18 @@ def fog_ball(folder):
     }
 
 
+def fog_ball_sphere_light(folder):
+    """fog_ball lit by a small spherical light instead, next to the ball: the light is reached by
+    phase sampling across the null boundary, where MIS takes its cone's density from the last
+    medium vertex."""
+    doc = fog_ball(folder)
+    doc["materials"]["black"] = {"type": "black"}
+    light = {"type": "sphere", "center": [0.6, 2.2, 0.0], "radius": 0.4, "material": "black"}
+    doc["shapes"].append(dict(light, emission=[8.0, 8.0, 8.0]))  # out of view
+    doc["lights"] = []
+    return doc
+
+
 def glass_ink(folder):
     """A glass ball filled with a scattering medium on a diffuse floor under a constant sky (which
     reaches the medium through the glass by BSDF sampling only)."""
@@ -274,6 +286,7 @@ def smoke_grid(folder):
 # name: (doc builder, claim: the smallest uniform relative error rejected with probability 0.95)
 CASES = {
     "fog-ball": (fog_ball, 0.04),  # measured 0.020 (16x16, 8 batches of 64 spp)
+    "fog-ball-sphere-light": (fog_ball_sphere_light, 0.06),  # 0.033
     "glass-ink": (glass_ink, 0.03),  # 0.010
     "camera-in-fog": (camera_in_fog, 0.08),  # 0.045
     "smoke-grid": (smoke_grid, 0.04),  # 0.018

@@ -382,10 +382,14 @@ def volpath_paths(lo, hi, scene, media, camera, params, ray_query, paths, film):
             cos_hit, light = arrive(scene, params, paths, p, False)
             light = lights.hit_light(scene, prim, light)
             if light >= 0:
-                er, eg, eb, pdf_a, _ = lights.radiance(scene, light, ox, oy, oz, dx, dy, dz, t)
+                # seen from the last real vertex, whose solid angle MIS compares (a sphere light's
+                # density is its cone's from there), across any null crossings since
+                ex, ey, ez = hx - lx, hy - ly, hz - lz
+                d2 = ex * ex + ey * ey + ez * ez
+                er, eg, eb, pdf_a, _ = lights.radiance(
+                    scene, light, lx, ly, lz, dx, dy, dz, math.sqrt(d2)
+                )
                 if er != 0.0 or eg != 0.0 or eb != 0.0:
-                    ex, ey, ez = hx - lx, hy - ly, hz - lz
-                    d2 = ex * ex + ey * ey + ez * ez
                     pdf_light = scene.light_pmf[light] * pdf_a * d2 / max(cos_hit, 1e-300)
                     w = _hit_weight(params, direct, pdf_dir, pdf_light)
                     add(film, params, p, plen, 0, w, w * thr0 * er, w * thr1 * eg, w * thr2 * eb)
