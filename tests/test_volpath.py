@@ -208,6 +208,16 @@ def fog_ball_sphere_light(folder):
     return doc
 
 
+def fog_ball_without_emitter_sampling(folder):
+    """fog_ball_sphere_light with the medium's sample_emitters false (and a larger light, still
+    out of view): medium vertices make no next-event estimate, and emission reached from them
+    counts whole (Mitsuba's specular_chain)."""
+    doc = fog_ball_sphere_light(folder)
+    doc["media"]["fog"]["sample_emitters"] = False
+    doc["shapes"][-1].update(center=[0.6, 2.6, 0.0], radius=0.8, emission=[2.0, 2.0, 2.0])
+    return doc
+
+
 def glass_ink(folder):
     """A glass ball filled with a scattering medium on a diffuse floor under a constant sky (which
     reaches the medium through the glass by BSDF sampling only)."""
@@ -287,11 +297,14 @@ def smoke_grid(folder):
 CASES = {
     "fog-ball": (fog_ball, 0.04),  # measured 0.020 (16x16, 8 batches of 64 spp)
     "fog-ball-sphere-light": (fog_ball_sphere_light, 0.06),  # 0.033
+    # 256 spp (SPP_OF): only phase sampling lights the fog
+    "fog-ball-no-emitter-sampling": (fog_ball_without_emitter_sampling, 0.15),
     "glass-ink": (glass_ink, 0.03),  # 0.010
     "camera-in-fog": (camera_in_fog, 0.08),  # 0.045
     "smoke-grid": (smoke_grid, 0.04),  # 0.018
 }
-RES, B, PER, SPP, MAX_LEN, BLOCK = 16, 8, 64, 64, 6, 8
+RES, B, SPP, MAX_LEN, BLOCK = 16, 8, 64, 6, 8
+SPP_OF = {"fog-ball-no-emitter-sampling": 256}
 
 
 @needs_mitsuba
@@ -300,8 +313,9 @@ def test_volpath_agrees_with_mitsuba(case, tmp_path):
     make, claim = CASES[case]
     doc = make(tmp_path)
     scene = build_scene(doc, str(tmp_path / f"{case}.toml"))
-    ref = mitsuba_volpath(doc, scene, RES, B, SPP, MAX_LEN, tmp_path)
-    imgs = batches(scene, "pt", (RES, RES), B, PER, seed=3, max_length=MAX_LEN)[0]
+    spp = SPP_OF.get(case, SPP)
+    ref = mitsuba_volpath(doc, scene, RES, B, spp, MAX_LEN, tmp_path)
+    imgs = batches(scene, "pt", (RES, RES), B, spp, seed=3, max_length=MAX_LEN)[0]
     p = agreement_pvalue(ref, imgs, block=BLOCK)
     rel = imgs.mean() / ref.mean() - 1.0
     assert p > ALPHA, f"{case}: vmlab / Mitsuba mean - 1 = {rel:+.4f}, p = {p:.2e}"
