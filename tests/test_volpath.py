@@ -106,6 +106,18 @@ def test_volpath_on_surfaces_agrees_with_the_engines_pt():
     assert detectable_error(ref, imgs, block=8) < 0.06
 
 
+def test_next_event_alone_agrees_with_both_techniques(tmp_path):
+    """techniques nee alone (emission reached by direction sampling then has weight 0, and next
+    events weight 1) renders what s0 + nee do, on the fog ball under a spherical light: the MIS
+    weights of the two techniques sum to one. Stated power: 6 % (measured 3.5 %)."""
+    scene = build_scene(fog_ball_sphere_light(tmp_path), "fog.toml")
+    ref = batches(scene, "pt", (16, 16), 8, 64, seed=3, max_length=6)[0]
+    imgs = batches(scene, "pt", (16, 16), 8, 64, seed=4, max_length=6, techniques=("nee",))[0]
+    p = agreement_pvalue(ref, imgs, block=8)
+    assert p > ALPHA, f"nee / s0+nee mean - 1 = {imgs.mean() / ref.mean() - 1.0:+.4f}, p = {p:.2e}"
+    assert detectable_error(ref, imgs, block=8) < 0.06
+
+
 # --- Mitsuba 3's volpath ------------------------------------------------------------------------
 
 
