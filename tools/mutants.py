@@ -347,6 +347,15 @@ MUTANTS = [
            "vmlab/extend/kernels.py",
            '"epanechnikov": (epanechnikov, 0.5)', '"epanechnikov": (epanechnikov, 0.6)',
            ["tests/test_extend_kernels.py"]),
+    Mutant("shadow-transmittance", "media: a shadow ray's transmittance dropped",
+           "vmlab/engine/volpath.py",
+           "            t0, t1, t2 = t0 * a, t1 * b, t2 * c\n",
+           "            t0, t1, t2 = t0, t1, t2\n",
+           ["tests/test_volpath.py"]),
+    Mutant("flight-coefficient", "media: distances sampled with the wrong coefficient",
+           "vmlab/kernels/media.py",
+           "    return -math.log1p(-u) / sigma\n", "    return -math.log1p(-u) / (0.9 * sigma)\n",
+           ["tests/test_volpath.py", "tests/test_media.py"]),
 ]
 # fmt: on
 
